@@ -1,0 +1,44 @@
+"""``maniwav ingest``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from maniwav_data.errors import InputError
+from maniwav_data.ingest import ingest
+
+from .app import app
+from .progress import console, progress_bar
+
+
+@app.command("ingest")
+def ingest_command(
+    sources: list[Path] = typer.Argument(
+        ..., help="MP4 files or folders: plain folders, GoPro SD cards (DCIM/1xxGOPRO), UMI sessions."
+    ),
+    output: Path = typer.Option(Path("workspace"), "-o", "--output", help="Workspace folder to create or update."),
+    workers: int = typer.Option(0, "--workers", "-j", help="Parallel processes; 0 = one per core."),
+    force: bool = typer.Option(False, "--force", help="Re-ingest recordings even when their sources are unchanged."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+) -> None:
+    """Discover recordings, probe every MP4 (video, audio, GPMF IMU, timecode) without
+    decoding video, extract audio losslessly at its native rate, and build a workspace.
+
+    Re-running skips unchanged sources. The exit code is 1 when any recording failed; the
+    others are still ingested and the manifest says why each failure happened.
+    """
+    with progress_bar("ingest", quiet) as progress:
+        summary = ingest(
+            list(sources), output, workers=workers or None, force=force, progress=progress
+        )
+    console.print(
+        f"{summary.recordings} recordings in {summary.workspace} "
+        f"({summary.hours:.3f} h): {len(summary.ingested) - len(summary.failed)} ingested, "
+        f"{len(summary.skipped)} unchanged, {len(summary.failed)} failed"
+    )
+    for rec_id, reason in summary.failed:
+        console.print(f"  failed {rec_id}: {reason}", soft_wrap=True, highlight=False)
+    if summary.failed:
+        raise InputError(f"{len(summary.failed)} recording(s) failed to ingest (see above)", summary.workspace)

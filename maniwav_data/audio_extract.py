@@ -1,0 +1,163 @@
+"""Decode a recording's audio at its native rate and channel count, with exact timing.
+
+Nothing is resampled. AAC decodes to float32 and is kept as the decoder's output; PCM is
+converted to float32 exactly (every int16/int24 value is representable). The time of the
+first decoded sample comes from the first decoded frame's timestamp, so encoder priming and
+an audio stream that starts after (or before) the first video frame are accounted for.
+Gaps in the audio timestamps are filled with silence so that sample ``i`` is always at
+``start_s + i / sample_rate_hz``; overlaps are trimmed. Both are counted and reported.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+
+from .errors import MediaError
+
+# Timestamp jitter below this is rounding in the container, not a real gap.
+_GAP_TOLERANCE_SAMPLES = 1
+
+
+@dataclass(frozen=True)
+class AudioTiming:
+    """Timing of decoded audio relative to the video clock.
+
+    Attributes:
+        start_s: video-clock time of decoded sample 0 (first video frame = 0.0).
+        sample_rate_hz: native rate.
+        channels: channel count.
+        n_samples: decoded samples per channel, after gap filling.
+        gaps_filled_samples: silent samples inserted where timestamps jumped forward.
+        overlap_trimmed_samples: samples dropped where timestamps went backwards.
+    """
+
+    start_s: float
+    sample_rate_hz: int
+    channels: int
+    n_samples: int
+    gaps_filled_samples: int
+    overlap_trimmed_samples: int
+
+
+class AudioDecoder:
+    """Iterate a file's audio as ``(n, channels) float32`` blocks; timing after iteration.
+
+    Use as a context manager; iterate :meth:`blocks`, then read :attr:`timing`.
+    """
+
+    def __init__(self, path: str | Path, video_first_pts_s: float, block_samples: int = 480_000):
+        self.path = Path(path)
+        self.video_first_pts_s = video_first_pts_s
+        self.block_samples = block_samples
+        self._timing: AudioTiming | None = None
+        self.start_s: float | None = None  # known once the first block has been yielded
+        try:
+            self._container = av.open(str(self.path), mode="r")
+        except (av.error.FFmpegError, OSError) as err:
+            raise MediaError(f"cannot open for audio ({err})", self.path) from err
+
+    def __enter__(self) -> AudioDecoder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._container.close()
+
+    @property
+    def timing(self) -> AudioTiming:
+        if self._timing is None:
+            raise RuntimeError("iterate blocks() before reading timing")
+        return self._timing
+
+    def blocks(self) -> Iterator[np.ndarray]:
+        """Yield decoded audio in blocks of about ``block_samples`` samples.
+
+        Yields:
+            ``(n, channels) float32`` arrays, contiguous in time.
+
+        Raises:
+            MediaError: on a decode error (corrupt or truncated audio) or no audio at all.
+        """
+        if not self._container.streams.audio:
+            raise MediaError("no audio track", self.path)
+        stream = self._container.streams.audio[0]
+        rate = int(stream.codec_context.sample_rate)
+        channels = int(stream.codec_context.channels)
+        pending: list[np.ndarray] = []
+        pending_n = 0
+        n_out = 0
+        start_s: float | None = None
+        next_pts: int | None = None  # expected pts (in samples) of the next frame
+        gaps = overlaps = 0
+        try:
+            for frame in self._container.decode(stream):
+                data = frame.to_ndarray()
+                if frame.format.is_planar:
+                    data = data.T
+                else:
+                    data = data.reshape(-1, channels)
+                data = _to_float32(data)
+                if frame.pts is not None and frame.time_base is not None:
+                    pts_samples = round(frame.pts * Fraction(frame.time_base) * rate)
+                    if start_s is None:
+                        start_s = pts_samples / rate - self.video_first_pts_s
+                        self.start_s = start_s
+                        next_pts = pts_samples
+                    assert next_pts is not None
+                    delta = pts_samples - next_pts
+                    if delta > _GAP_TOLERANCE_SAMPLES:
+                        silence = np.zeros((delta, channels), np.float32)
+                        pending.append(silence)
+                        pending_n += delta
+                        gaps += delta
+                        next_pts += delta
+                    elif delta < -_GAP_TOLERANCE_SAMPLES:
+                        cut = min(-delta, len(data))
+                        data = data[cut:]
+                        overlaps += cut  # the kept tail starts at next_pts
+                if start_s is None:
+                    start_s = self.start_s = -self.video_first_pts_s
+                    next_pts = 0
+                assert next_pts is not None
+                next_pts += len(data)
+                pending.append(data)
+                pending_n += len(data)
+                if pending_n >= self.block_samples:
+                    block = np.concatenate(pending)
+                    pending, pending_n = [], 0
+                    n_out += len(block)
+                    yield block
+        except av.error.FFmpegError as err:
+            raise MediaError(f"audio decode failed ({err})", self.path) from err
+        if pending:
+            block = np.concatenate(pending)
+            n_out += len(block)
+            yield block
+        if n_out == 0 or start_s is None:
+            raise MediaError("audio track decodes to no samples", self.path)
+        self._timing = AudioTiming(
+            start_s=start_s,
+            sample_rate_hz=rate,
+            channels=channels,
+            n_samples=n_out,
+            gaps_filled_samples=gaps,
+            overlap_trimmed_samples=overlaps,
+        )
+
+
+def _to_float32(data: np.ndarray) -> np.ndarray:
+    if data.dtype == np.float32:
+        return np.ascontiguousarray(data)
+    if data.dtype == np.float64:
+        return data.astype(np.float32)
+    if np.issubdtype(data.dtype, np.integer):
+        scale = float(2 ** (8 * data.dtype.itemsize - 1))
+        if data.dtype.kind == "u":  # unsigned 8-bit PCM is offset binary
+            return ((data.astype(np.float32) - scale) / scale).astype(np.float32)
+        return (data.astype(np.float32) / scale).astype(np.float32)
+    raise TypeError(f"unsupported sample type {data.dtype}")

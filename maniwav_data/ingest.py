@@ -1,0 +1,429 @@
+"""``maniwav ingest``: discover recordings, probe them, extract audio and telemetry.
+
+The work per recording is :func:`ingest_recording`, a pure task of (discovered recording,
+workspace folder, config) that writes one zarr store and returns the manifest record; it
+never raises for a bad file, it returns a ``failed`` record that says why. :func:`ingest`
+schedules those tasks, skips unchanged sources, and writes the manifest atomically.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from datetime import UTC, datetime, timedelta
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+
+from . import __version__
+from .atomic import atomic_path
+from .audio_extract import AudioDecoder
+from .discover import DiscoveredRecording, discover
+from .errors import InputError, ManiwavError, MediaError, WorkspaceError
+from .executor import run_tasks
+from .probe import ProbeResult, probe
+from .progress import ProgressCallback, ProgressEvent, no_progress
+from .timebase import fraction_str, parse_fraction
+from .workspace import RECORDINGS_DIR, Workspace, new_manifest
+
+_FINGERPRINT_BYTES = 1 << 20
+CHANNEL_NAMES = ("contact", "environment")
+
+
+@dataclass(frozen=True)
+class IngestConfig:
+    """Options of one ingest.
+
+    Attributes:
+        audio_chunk_samples: zarr chunk length of the audio array (10 s at 48 kHz), the
+            unit later stages read.
+        read_imu: extract GPMF telemetry when the file has it.
+    """
+
+    audio_chunk_samples: int = 480_000
+    read_imu: bool = True
+
+
+@dataclass(frozen=True)
+class IngestSummary:
+    """What one ingest did.
+
+    Attributes:
+        workspace: the workspace folder.
+        ingested: recordings probed and extracted in this run.
+        skipped: recordings whose sources were unchanged since the last run.
+        failed: ``(recording id, one-line reason)`` per failed recording.
+        hours: total duration of the workspace's ok recordings, in hours.
+    """
+
+    workspace: Path
+    ingested: tuple[str, ...]
+    skipped: tuple[str, ...]
+    failed: tuple[tuple[str, str], ...]
+    hours: float
+    recordings: int
+
+
+def fingerprint(path: Path) -> dict[str, Any]:
+    """Size, mtime and a sha256 of the size, first and last MiB: cheap change detection."""
+    stat = path.stat()
+    digest = hashlib.sha256(str(stat.st_size).encode())
+    with path.open("rb") as fh:
+        digest.update(fh.read(_FINGERPRINT_BYTES))
+        if stat.st_size > _FINGERPRINT_BYTES:
+            fh.seek(max(_FINGERPRINT_BYTES, stat.st_size - _FINGERPRINT_BYTES))
+            digest.update(fh.read(_FINGERPRINT_BYTES))
+    return {
+        "path": str(path.resolve()),
+        "size_bytes": stat.st_size,
+        "mtime_ns": stat.st_mtime_ns,
+        "fingerprint": digest.hexdigest(),
+    }
+
+
+def _start_time_utc(creation_time: str | None, seconds_of_day_s: float | None) -> str | None:
+    """UMI's start time: the date of ``creation_time`` plus the timecode's time of day."""
+    if not creation_time:
+        return None
+    try:
+        created = datetime.fromisoformat(creation_time.replace("Z", "+00:00"))
+    except ValueError:
+        return None
+    if seconds_of_day_s is None:
+        return created.astimezone(UTC).isoformat()
+    midnight = created.replace(hour=0, minute=0, second=0, microsecond=0)
+    return (midnight + timedelta(seconds=seconds_of_day_s)).isoformat()
+
+
+def _check_chapters(probes: list[ProbeResult]) -> None:
+    first = probes[0]
+    for p in probes[1:]:
+        for attr in ("codec", "width", "height", "frame_rate", "time_base"):
+            if getattr(p.video, attr) != getattr(first.video, attr):
+                raise MediaError(
+                    f"chapter {p.path.name} differs from {first.path.name} in video {attr}", p.path
+                )
+        if (p.audio.sample_rate_hz, p.audio.channels) != (
+            first.audio.sample_rate_hz,
+            first.audio.channels,
+        ):
+            raise MediaError(f"chapter {p.path.name} differs in audio format", p.path)
+
+
+def _write_arrays(
+    store_path: Path, rec: DiscoveredRecording, probes: list[ProbeResult], config: IngestConfig
+) -> tuple[dict[str, Any], dict[str, Any], list[float]]:
+    """Write frame times, audio and IMU of all chapters into one zarr store."""
+    v_tb = parse_fraction(probes[0].video.time_base)
+    group = zarr.open_group(str(store_path), mode="w", zarr_format=3)
+    group.attrs.update({"format_version": 1, "recording_id": rec.recording_id})
+
+    # Video clock: chapter k starts where chapter k-1's last frame ends.
+    pts_parts = []
+    chapter_start_ticks = [0]
+    for p in probes:
+        offset = chapter_start_ticks[-1]
+        pts_parts.append(p.frame_pts - p.video.first_pts + offset)
+        duration_ticks = round(Fraction(p.video.duration_s).limit_denominator(10**9) / v_tb)
+        chapter_start_ticks.append(offset + duration_ticks)
+    chapter_start_s = [float(t * v_tb) for t in chapter_start_ticks[:-1]]
+    frame_pts = np.concatenate(pts_parts).astype(np.int64)
+    frame_time_s = frame_pts.astype(np.float64) * float(v_tb)
+    group.create_array("frame_pts", data=frame_pts, chunks=(max(1, len(frame_pts)),))
+    group["frame_pts"].attrs["time_base"] = fraction_str(v_tb)
+    group.create_array("frame_time_s", data=frame_time_s, chunks=(max(1, len(frame_pts)),))
+
+    rate = probes[0].audio.sample_rate_hz
+    channels = probes[0].audio.channels
+    audio = group.create_array(
+        "audio",
+        shape=(0, channels),
+        chunks=(config.audio_chunk_samples, channels),
+        dtype="float32",
+    )
+    written = 0
+    start_s = 0.0
+    gaps = overlaps = 0
+    for k, p in enumerate(probes):
+        video_first_s = float(p.video.first_pts * v_tb)
+        with AudioDecoder(p.path, video_first_s) as decoder:
+            first = True
+            for block in decoder.blocks():
+                if first:
+                    first = False
+                    assert decoder.start_s is not None
+                    if k == 0:
+                        start_s = decoder.start_s  # chapter 0's first sample starts the clock
+                    else:
+                        # place this chapter's sample 0 where its time says, not after the
+                        # last sample written: GoPro chapters are contiguous, but a gap or
+                        # overlap must not shift all later audio
+                        chapter_first_s = chapter_start_s[k] + decoder.start_s
+                        expected = round((chapter_first_s - start_s) * rate)
+                        if expected > written:
+                            audio.append(np.zeros((expected - written, channels), np.float32))
+                            gaps += expected - written
+                            written = expected
+                        elif expected < written:
+                            cut = min(written - expected, len(block))
+                            block = block[cut:]
+                            overlaps += cut
+                audio.append(block)
+                written += len(block)
+            timing = decoder.timing
+        gaps += timing.gaps_filled_samples
+        overlaps += timing.overlap_trimmed_samples
+    audio.attrs.update(
+        {
+            "sample_rate_hz": rate,
+            "start_s": start_s,
+            "channel_names": list(CHANNEL_NAMES[:channels])
+            + [f"ch{i}" for i in range(2, channels)],
+        }
+    )
+    audio_record = {
+        "codec": probes[0].audio.codec,
+        "sample_rate_hz": rate,
+        "channels": channels,
+        "layout": probes[0].audio.layout,
+        "channel_names": audio.attrs["channel_names"],
+        "n_samples": written,
+        "duration_s": written / rate,
+        "start_offset_s": start_s,
+        "gaps_filled_samples": gaps,
+        "overlap_trimmed_samples": overlaps,
+    }
+
+    imu_record: dict[str, Any] = {}
+    if config.read_imu and any(p.gpmd_stream_index is not None for p in probes):
+        from .gpmf import read_telemetry_from_file
+
+        series: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+        meta: dict[str, Any] = {}
+        for k, p in enumerate(probes):
+            if p.gpmd_stream_index is None:
+                continue
+            for fourcc, s in read_telemetry_from_file(p.path).items():
+                series.setdefault(fourcc, []).append((s.time_s + chapter_start_s[k], s.values))
+                meta[fourcc] = (s.units, s.name, s.rate_hz)
+        imu = group.create_group("imu")
+        for fourcc, parts in series.items():
+            times = np.concatenate([t for t, _ in parts]).astype(np.float64)
+            values = np.concatenate([v for _, v in parts]).astype(np.float32)
+            if values.ndim == 1:
+                values = values[:, None]
+            sub = imu.create_group(fourcc)
+            sub.create_array("time_s", data=times, chunks=(max(1, len(times)),))
+            sub.create_array("values", data=values, chunks=(max(1, len(values)), values.shape[1]))
+            units, name, rate_hz = meta[fourcc]
+            sub.attrs.update({"units": units, "name": name, "rate_hz": rate_hz})
+            imu_record[fourcc] = {
+                "count": len(times),
+                "rate_hz": float(rate_hz),
+                "units": units,
+                "name": name,
+                "first_time_s": float(times[0]) if len(times) else None,
+                "columns": int(values.shape[1]),
+            }
+    return audio_record, imu_record, chapter_start_s
+
+
+def ingest_recording(
+    rec: DiscoveredRecording, workspace_root: Path, config: IngestConfig, sources: list[dict]
+) -> dict[str, Any]:
+    """Probe and extract one recording; return its manifest record (never raises for bad input).
+
+    Args:
+        rec: what discovery found.
+        workspace_root: the workspace folder; arrays go to ``recordings/<id>.zarr``.
+        config: ingest options.
+        sources: fingerprints of ``rec.chapters`` (computed by the caller).
+    """
+    t0 = time.perf_counter()
+    record: dict[str, Any] = {
+        "recording_id": rec.recording_id,
+        "session_id": rec.session_id,
+        "role": rec.role,
+        "status": "failed",
+        "error": None,
+        "sources": sources,
+        "arrays": None,
+    }
+    try:
+        probes = [probe(path) for path in rec.chapters]
+        _check_chapters(probes)
+        rel = f"{RECORDINGS_DIR}/{rec.recording_id}.zarr"
+        with atomic_path(workspace_root / rel) as tmp:
+            audio, imu, chapter_start_s = _write_arrays(tmp, rec, probes, config)
+        first = probes[0]
+        frame_count = sum(p.video.frame_count for p in probes)
+        duration_s = chapter_start_s[-1] + probes[-1].video.duration_s
+        video = asdict(first.video)
+        video.update(frame_count=frame_count, duration_s=duration_s)
+        tc = first.timecode
+        record.update(
+            status="ok",
+            arrays=rel,
+            container={
+                "format": first.format_name,
+                "duration_s": duration_s,
+                "chapters": len(probes),
+                "chapter_start_s": chapter_start_s,
+            },
+            video=video,
+            audio=audio,
+            camera=asdict(first.camera),
+            timecode=None
+            if tc is None
+            else {
+                "text": tc.text,
+                "drop_frame": tc.drop_frame,
+                "frame_number": tc.frame_number,
+                "seconds_of_day_s": tc.seconds_of_day_s,
+            },
+            creation_time=first.creation_time,
+            start_time_utc=_start_time_utc(
+                first.creation_time, tc.seconds_of_day_s if tc else None
+            ),
+            imu=imu,
+        )
+    except ManiwavError as err:
+        record["error"] = err.one_line()
+    except Exception as err:
+        name = rec.chapters[0]
+        record["error"] = f"{name}: unexpected {type(err).__name__}: {err}"
+    record["probe_seconds"] = time.perf_counter() - t0
+    return record
+
+
+def ingest(
+    sources: list[str | Path],
+    workspace: str | Path,
+    *,
+    workers: int | None = None,
+    force: bool = False,
+    config: IngestConfig | None = None,
+    progress: ProgressCallback = no_progress,
+) -> IngestSummary:
+    """Ingest recordings from ``sources`` into the workspace folder ``workspace``.
+
+    Re-running skips recordings whose sources are unchanged (size, mtime and a hash of the
+    head and tail); ``force`` redoes them. Failed recordings are retried on every run.
+
+    Raises:
+        InputError: when a source does not exist or no recording is found at all.
+    """
+    config = config or IngestConfig()
+    root = Path(workspace)
+    discovery = discover(list(sources))
+    if not discovery.recordings:
+        where = ", ".join(str(s) for s in sources)
+        if discovery.errors:
+            raise discovery.errors[0]
+        raise InputError("no recordings (.mp4) found", where)
+    root.mkdir(parents=True, exist_ok=True)
+    try:
+        manifest = Workspace.open(root).manifest if (root / "manifest.json").exists() else None
+    except ManiwavError:
+        if not force:
+            raise
+        manifest = None
+    manifest = manifest or new_manifest()
+    old = {r["recording_id"]: r for r in manifest["recordings"]}
+
+    tasks = []
+    records: dict[str, dict[str, Any]] = dict(old)
+    skipped: list[str] = []
+    for rec in discovery.recordings:
+        try:
+            fps = [fingerprint(p) for p in rec.chapters]
+        except OSError as err:
+            records[rec.recording_id] = {
+                "recording_id": rec.recording_id,
+                "session_id": rec.session_id,
+                "role": rec.role,
+                "status": "failed",
+                "error": f"{rec.chapters[0]}: cannot read ({err.strerror})",
+                "sources": [
+                    {"path": str(p), "size_bytes": 0, "mtime_ns": 0, "fingerprint": ""}
+                    for p in rec.chapters
+                ],
+                "arrays": None,
+            }
+            continue
+        prev = old.get(rec.recording_id)
+        if (
+            not force
+            and prev is not None
+            and prev["status"] == "ok"
+            and prev["sources"] == fps
+            and prev.get("arrays")
+            and (root / prev["arrays"]).exists()
+        ):
+            skipped.append(rec.recording_id)
+            continue
+        tasks.append((rec.recording_id, (rec, root, config, fps)))
+
+    total = len(tasks)
+    progress(ProgressEvent("ingest", 0, total))
+    ingested: list[str] = []
+    for done, outcome in enumerate(run_tasks(ingest_recording, tasks, workers), start=1):
+        if outcome.value is not None:
+            record = outcome.value
+        else:  # the worker itself died
+            rec = next(r for r in discovery.recordings if r.recording_id == outcome.key)
+            record = {
+                "recording_id": rec.recording_id,
+                "session_id": rec.session_id,
+                "role": rec.role,
+                "status": "failed",
+                "error": f"{rec.chapters[0]}: worker failed ({outcome.error})",
+                "sources": tasks[[k for k, _ in tasks].index(outcome.key)][1][3],
+                "arrays": None,
+            }
+        records[record["recording_id"]] = record
+        ingested.append(record["recording_id"])
+        msg = None if record["status"] == "ok" else record["error"]
+        progress(ProgressEvent("ingest", done, total, item=record["recording_id"], message=msg))
+
+    sessions = {s["session_id"]: s for s in manifest["sessions"]}
+    for s in discovery.sessions:
+        sessions[s.session_id] = {
+            "session_id": s.session_id,
+            "root": str(s.root),
+            "layout": s.layout,
+        }
+    manifest["sessions"] = sorted(sessions.values(), key=lambda s: s["session_id"])
+    manifest["recordings"] = sorted(records.values(), key=lambda r: r["recording_id"])
+    manifest["errors"] = [e.one_line() for e in discovery.errors]
+    manifest["tool"] = {"name": "maniwav-data", "version": __version__}
+    ws = Workspace.write_manifest(root, manifest)
+    for r in manifest["recordings"]:
+        if r["status"] != "ok" and r.get("arrays") is None:
+            stale = root / RECORDINGS_DIR / f"{r['recording_id']}.zarr"
+            if stale.exists():
+                shutil.rmtree(stale, ignore_errors=True)
+    failed = tuple(
+        (r["recording_id"], r["error"])
+        for r in manifest["recordings"]
+        if r["status"] != "ok" and r["recording_id"] in ingested
+    )
+    hours = (
+        sum(r["container"]["duration_s"] for r in ws.manifest["recordings"] if r["status"] == "ok")
+        / 3600
+    )
+    if not root.exists():  # pragma: no cover - defensive
+        raise WorkspaceError("workspace vanished while writing", root)
+    return IngestSummary(
+        workspace=root,
+        ingested=tuple(ingested),
+        skipped=tuple(skipped),
+        failed=failed + tuple((e.path or "", e.one_line()) for e in discovery.errors),
+        hours=hours,
+        recordings=len(manifest["recordings"]),
+    )

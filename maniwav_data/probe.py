@@ -1,0 +1,230 @@
+"""Probe one MP4: streams, exact frame timestamps, timecode, camera, without decoding video.
+
+Frame presentation times come from the container's sample index (``stream.index_entries``,
+decode timestamps after FFmpeg applied the edit list) plus the ``ctts`` composition offsets
+read by :mod:`maniwav_data.mp4box`. That reads no video bytes, so probing a 60 s 2.7K
+file costs milliseconds. Where the index cannot be trusted (not MP4, or FFmpeg changed the
+sample count while applying an edit list) the video packets are demuxed instead: slower but
+still no decoding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+
+from .errors import InputError, MediaError
+from .mp4box import MovieBoxes, read_movie_boxes
+from .timebase import Timecode, fraction_str, parse_timecode
+
+GPMD_HANDLER = "GoPro MET"
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    """The video track.
+
+    Attributes:
+        frame_rate: exact average rate as ``"num/den"`` (``"60000/1001"``).
+        time_base: the stream's time base as ``"num/den"``.
+        first_pts: presentation timestamp of the first frame, in ``time_base`` units.
+    """
+
+    codec: str
+    width: int
+    height: int
+    pix_fmt: str | None
+    frame_rate: str
+    time_base: str
+    frame_count: int
+    duration_s: float
+    has_b_frames: bool
+    first_pts: int
+    bit_rate: int | None
+
+
+@dataclass(frozen=True)
+class AudioInfo:
+    """The audio track as the container declares it (decoding refines the start time).
+
+    Attributes:
+        container_start_offset_s: the audio stream's start time minus the video's, from the
+            container's timestamps; positive when audio starts after the first frame.
+    """
+
+    codec: str
+    sample_rate_hz: int
+    channels: int
+    layout: str
+    time_base: str
+    container_start_offset_s: float
+
+
+@dataclass(frozen=True)
+class CameraInfo:
+    """Camera identity where the file records it."""
+
+    model: str | None
+    serial: str | None
+    firmware: str | None
+
+
+@dataclass(frozen=True)
+class ProbeResult:
+    """Everything ingest learns from a file without decoding video.
+
+    Attributes:
+        frame_pts: ``(frame_count,) int64`` presentation timestamps in presentation order,
+            in units of ``video.time_base``.
+        gpmd_stream_index: index of the GoPro telemetry stream, or None.
+    """
+
+    path: Path
+    size_bytes: int
+    format_name: str
+    duration_s: float
+    video: VideoInfo
+    audio: AudioInfo
+    camera: CameraInfo
+    timecode: Timecode | None
+    creation_time: str | None
+    frame_pts: np.ndarray
+    gpmd_stream_index: int | None
+
+
+def _frame_pts(
+    container: av.container.InputContainer, stream: av.VideoStream, boxes: MovieBoxes | None
+) -> np.ndarray:
+    entries = stream.index_entries
+    track = boxes.tracks.get(stream.id) if boxes is not None else None
+    if entries is not None and len(entries) > 0 and track is not None:
+        dts = np.fromiter((e.timestamp for e in entries), dtype=np.int64, count=len(entries))
+        keep = np.fromiter((not e.is_discard for e in entries), dtype=bool, count=len(entries))
+        if track.ctts is None:
+            return np.sort(dts[keep])
+        if track.sample_count == len(entries) and len(track.ctts) == len(entries):
+            return np.sort((dts + track.ctts)[keep])
+    # Fallback: demux the video packets (reads the bytes, still decodes nothing).
+    container.seek(0)
+    pts = [p.pts for p in container.demux(stream) if p.pts is not None]
+    return np.sort(np.asarray(pts, dtype=np.int64))
+
+
+def _camera(container: av.container.InputContainer, boxes: MovieBoxes | None) -> CameraInfo:
+    meta = dict(container.metadata)
+    firmware = meta.get("firmware")
+    model = meta.get("model") or meta.get("com.apple.quicktime.model")
+    serial = meta.get("serial") or meta.get("camera_serial")
+    if boxes is not None and boxes.udta_gpmf:
+        try:
+            from .gpmf import device_info
+
+            info = device_info(boxes.udta_gpmf)
+        except Exception:
+            info = {}
+        model = info.get("model") or model
+        serial = info.get("serial") or serial
+        firmware = info.get("firmware") or firmware
+    return CameraInfo(model=model, serial=serial, firmware=firmware)
+
+
+def _timecode(container: av.container.InputContainer, frame_rate: Fraction) -> Timecode | None:
+    texts = [s.metadata.get("timecode") for s in container.streams]
+    texts.append(container.metadata.get("timecode"))
+    for text in texts:
+        if text:
+            return parse_timecode(text, frame_rate)
+    return None
+
+
+def probe(path: str | Path) -> ProbeResult:
+    """Probe an MP4 recording read-only.
+
+    Raises:
+        MediaError: when the file is empty, not a media file, truncated, or lacks a video
+            or an audio track.
+    """
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+    except OSError as err:
+        raise InputError(f"cannot read file ({err.strerror})", path) from err
+    if size == 0:
+        raise MediaError("file is empty (0 bytes)", path)
+    try:
+        container = av.open(str(path), mode="r")
+    except (av.error.FFmpegError, OSError) as err:
+        raise MediaError(f"not a readable media file ({err})", path) from err
+    with container:
+        try:
+            boxes: MovieBoxes | None = read_movie_boxes(path)
+        except MediaError:
+            if "mp4" in container.format.name or "mov" in container.format.name:
+                raise
+            boxes = None
+        if not container.streams.video:
+            raise MediaError("no video track", path)
+        if not container.streams.audio:
+            raise MediaError("no audio track", path)
+        vs = container.streams.video[0]
+        as_ = container.streams.audio[0]
+        if vs.time_base is None or as_.time_base is None:
+            raise MediaError("stream without a time base", path)
+        frame_pts = _frame_pts(container, vs, boxes)
+        if len(frame_pts) == 0:
+            raise MediaError("video track has no frames (truncated?)", path)
+        rate = vs.average_rate or vs.guessed_rate
+        if not rate:
+            raise MediaError("video frame rate unknown", path)
+        frame_rate = Fraction(rate.numerator, rate.denominator)
+        v_tb = Fraction(vs.time_base.numerator, vs.time_base.denominator)
+        a_tb = Fraction(as_.time_base.numerator, as_.time_base.denominator)
+        first_pts = int(frame_pts[0])
+        frame_duration = (
+            int(np.median(np.diff(frame_pts)))
+            if len(frame_pts) > 1
+            else int(1 / (frame_rate * v_tb))
+        )
+        duration_s = float((int(frame_pts[-1]) - first_pts + frame_duration) * v_tb)
+        a_start = as_.start_time if as_.start_time is not None else 0
+        gpmd = None
+        for s in container.streams:
+            if s.type == "data" and GPMD_HANDLER in (s.metadata.get("handler_name") or ""):
+                gpmd = s.index
+        ctx = vs.codec_context
+        return ProbeResult(
+            path=path,
+            size_bytes=size,
+            format_name=container.format.name,
+            duration_s=duration_s,
+            video=VideoInfo(
+                codec=ctx.name,
+                width=ctx.width,
+                height=ctx.height,
+                pix_fmt=ctx.pix_fmt,
+                frame_rate=fraction_str(frame_rate),
+                time_base=fraction_str(v_tb),
+                frame_count=len(frame_pts),
+                duration_s=duration_s,
+                has_b_frames=bool(ctx.has_b_frames),
+                first_pts=first_pts,
+                bit_rate=ctx.bit_rate or None,
+            ),
+            audio=AudioInfo(
+                codec=as_.codec_context.name,
+                sample_rate_hz=int(as_.codec_context.sample_rate),
+                channels=int(as_.codec_context.channels),
+                layout=as_.codec_context.layout.name,
+                time_base=fraction_str(a_tb),
+                container_start_offset_s=float(a_start * a_tb - first_pts * v_tb),
+            ),
+            camera=_camera(container, boxes),
+            timecode=_timecode(container, frame_rate),
+            creation_time=container.metadata.get("creation_time"),
+            frame_pts=frame_pts,
+            gpmd_stream_index=gpmd,
+        )

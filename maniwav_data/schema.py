@@ -1,0 +1,70 @@
+"""Load our JSON Schemas (package data) and validate what we read and write.
+
+Every file maniwav-data writes has a schema in ``schemas/`` (installed as
+``maniwav_data.schemas``) and a ``format_version``. Readers validate before use, so a file
+from a newer or broken tool fails with a message that names the file and the field.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import cache
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+
+from .errors import SchemaError
+
+SCHEMA_NAMES = (
+    "manifest",
+    "episodes",
+    "calibration",
+    "augmentation",
+    "report",
+    "noise_bank",
+    "export",
+)
+
+
+@cache
+def load_schema(name: str) -> dict[str, Any]:
+    """The JSON Schema ``schemas/<name>.schema.json`` as a dict."""
+    try:
+        text = resources.files("maniwav_data.schemas").joinpath(f"{name}.schema.json").read_text()
+    except FileNotFoundError as err:
+        raise SchemaError(f"no schema named {name!r}") from err
+    schema: dict[str, Any] = json.loads(text)
+    jsonschema.Draft202012Validator.check_schema(schema)
+    return schema
+
+
+def validate(document: Any, name: str, path: str | Path | None = None) -> None:
+    """Validate ``document`` against schema ``name``.
+
+    Raises:
+        SchemaError: naming ``path`` and the first offending field.
+    """
+    validator = jsonschema.Draft202012Validator(load_schema(name))
+    error = jsonschema.exceptions.best_match(validator.iter_errors(document))
+    if error is not None:
+        where = "/".join(str(p) for p in error.absolute_path) or "(top level)"
+        raise SchemaError(f"does not match the {name} schema at {where}: {error.message}", path)
+
+
+def read_json(path: str | Path, name: str) -> dict[str, Any]:
+    """Read a JSON file we wrote and validate it against schema ``name``.
+
+    Raises:
+        SchemaError: when the file is not JSON or does not validate.
+        WorkspaceError: never; a missing file raises ``FileNotFoundError`` for the caller
+            to turn into a stage-specific message.
+    """
+    path = Path(path)
+    try:
+        document = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise SchemaError(f"not valid JSON ({err.msg} at line {err.lineno})", path) from err
+    validate(document, name, path)
+    return document  # type: ignore[no-any-return]

@@ -1,0 +1,236 @@
+"""The workspace: what ingest builds and every later stage reads.
+
+Layout (see docs/workspace.md)::
+
+    WORKSPACE/
+      manifest.json              sessions, recordings, probe results (schemas/manifest)
+      recordings/<id>.zarr/      one zarr v3 store per recording:
+        frame_pts                (n_frames,) int64, video time base in attrs
+        frame_time_s             (n_frames,) float64 on the video clock
+        audio                    (n_samples, n_channels) float32 at the native rate;
+                                 attrs sample_rate_hz, start_s, channel_names
+        imu/<FOURCC>/time_s      (n,) float64 on the video clock
+        imu/<FOURCC>/values      (n, k) float32, SI units in attrs
+      episodes.parquet           from ``split``
+      calibration.json           from ``calibrate-latency``
+      augment/                   from ``augment``
+
+Later stages read arrays through :class:`Workspace`, never the MP4s, except to decode
+frames (:mod:`maniwav_data.frames`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+
+from . import __version__
+from .atomic import write_json_atomic
+from .errors import WorkspaceError
+from .schema import read_json, validate
+from .timebase import parse_fraction
+
+MANIFEST = "manifest.json"
+RECORDINGS_DIR = "recordings"
+FORMAT_VERSION = 1
+
+
+def new_manifest() -> dict[str, Any]:
+    """An empty manifest of the current format version."""
+    return {
+        "format_version": FORMAT_VERSION,
+        "kind": "maniwav-workspace",
+        "tool": {"name": "maniwav-data", "version": __version__},
+        "updated_utc": datetime.now(UTC).isoformat(),
+        "sessions": [],
+        "recordings": [],
+        "errors": [],
+    }
+
+
+@dataclass(frozen=True)
+class Recording:
+    """Typed view of one ``ok`` recording of the manifest.
+
+    Attributes:
+        frame_rate: exact nominal rate (``Fraction(60000, 1001)``); frames still carry their
+            own timestamps, use :meth:`Workspace.frame_times_s` for time.
+        audio_start_s: video-clock time of audio sample 0.
+        sources: the MP4 chapters in order.
+        raw: the manifest record itself.
+    """
+
+    recording_id: str
+    session_id: str
+    role: str
+    sources: tuple[Path, ...]
+    frame_rate: Fraction
+    n_frames: int
+    width: int
+    height: int
+    duration_s: float
+    sample_rate_hz: int
+    channels: int
+    n_samples: int
+    audio_start_s: float
+    chapter_start_s: tuple[float, ...]
+    raw: dict[str, Any]
+
+    @classmethod
+    def from_record(cls, record: dict[str, Any]) -> Recording:
+        video, audio = record["video"], record["audio"]
+        return cls(
+            recording_id=record["recording_id"],
+            session_id=record["session_id"],
+            role=record["role"],
+            sources=tuple(Path(s["path"]) for s in record["sources"]),
+            frame_rate=parse_fraction(video["frame_rate"]),
+            n_frames=int(video["frame_count"]),
+            width=int(video["width"]),
+            height=int(video["height"]),
+            duration_s=float(record["container"]["duration_s"]),
+            sample_rate_hz=int(audio["sample_rate_hz"]),
+            channels=int(audio["channels"]),
+            n_samples=int(audio["n_samples"]),
+            audio_start_s=float(audio["start_offset_s"]),
+            chapter_start_s=tuple(record["container"].get("chapter_start_s", [0.0])),
+            raw=record,
+        )
+
+
+class Workspace:
+    """A validated workspace folder.
+
+    Use :meth:`open` for an existing workspace. Reads are lazy: arrays are zarr arrays
+    that read only the chunks a slice touches.
+    """
+
+    def __init__(self, root: Path, manifest: dict[str, Any]) -> None:
+        self.root = root
+        self.manifest = manifest
+        self._by_id = {r["recording_id"]: r for r in manifest["recordings"]}
+
+    @classmethod
+    def open(cls, root: str | Path) -> Workspace:
+        """Open and validate a workspace.
+
+        Raises:
+            WorkspaceError: when the folder or its manifest is missing.
+            SchemaError: when the manifest does not validate.
+        """
+        root = Path(root)
+        path = root / MANIFEST
+        if not path.is_file():
+            raise WorkspaceError(
+                "not a workspace (no manifest.json); run `maniwav ingest` first", root
+            )
+        return cls(root, read_json(path, "manifest"))
+
+    @classmethod
+    def write_manifest(cls, root: str | Path, manifest: dict[str, Any]) -> Workspace:
+        """Validate and atomically write ``manifest`` into ``root``; return the workspace."""
+        root = Path(root)
+        manifest = dict(manifest)
+        manifest["updated_utc"] = datetime.now(UTC).isoformat()
+        validate(manifest, "manifest", root / MANIFEST)
+        write_json_atomic(root / MANIFEST, manifest)
+        return cls(root, manifest)
+
+    def path(self, name: str) -> Path:
+        """A file or folder of the workspace (``episodes.parquet``, ``calibration.json``...)."""
+        return self.root / name
+
+    def record(self, recording_id: str) -> dict[str, Any]:
+        """The manifest record of ``recording_id`` (any status)."""
+        try:
+            return self._by_id[recording_id]
+        except KeyError:
+            raise WorkspaceError(
+                f"no recording {recording_id!r} in this workspace", self.root
+            ) from None
+
+    def recordings(self, role: str | None = None) -> list[Recording]:
+        """The ``ok`` recordings, optionally of one role, in id order."""
+        return [
+            Recording.from_record(r)
+            for r in self.manifest["recordings"]
+            if r["status"] == "ok" and (role is None or r["role"] == role)
+        ]
+
+    def recording(self, recording_id: str) -> Recording:
+        """The typed view of an ``ok`` recording.
+
+        Raises:
+            WorkspaceError: when it does not exist or failed to ingest.
+        """
+        record = self.record(recording_id)
+        if record["status"] != "ok":
+            raise WorkspaceError(
+                f"recording {recording_id} failed to ingest: {record.get('error')}", self.root
+            )
+        return Recording.from_record(record)
+
+    def failed(self) -> list[dict[str, Any]]:
+        """Manifest records of recordings that failed to ingest."""
+        return [r for r in self.manifest["recordings"] if r["status"] != "ok"]
+
+    def arrays(self, recording_id: str) -> zarr.Group:
+        """The recording's zarr group, opened read-only."""
+        rel = self.record(recording_id).get("arrays")
+        if not rel or not (self.root / rel).exists():
+            raise WorkspaceError(
+                f"arrays of {recording_id} are missing; re-run `maniwav ingest`", self.root
+            )
+        return zarr.open_group(str(self.root / rel), mode="r")
+
+    def frame_times_s(self, recording_id: str) -> np.ndarray:
+        """``(n_frames,) float64`` presentation time of every frame on the video clock."""
+        return np.asarray(self.arrays(recording_id)["frame_time_s"][:])
+
+    def frame_pts(self, recording_id: str) -> tuple[np.ndarray, Fraction]:
+        """``(n_frames,) int64`` frame timestamps and their time base."""
+        arr = self.arrays(recording_id)["frame_pts"]
+        return np.asarray(arr[:]), parse_fraction(str(arr.attrs["time_base"]))
+
+    def audio(self, recording_id: str) -> zarr.Array:
+        """The ``(n_samples, n_channels) float32`` audio array (lazy)."""
+        arr = self.arrays(recording_id)["audio"]
+        assert isinstance(arr, zarr.Array)
+        return arr
+
+    def read_audio(
+        self, recording_id: str, start_sample: int = 0, stop_sample: int | None = None
+    ) -> np.ndarray:
+        """Audio samples ``[start, stop)`` as ``(n, n_channels) float32``; out-of-range
+        parts are zero-filled so a window at a recording's edge keeps its length."""
+        arr = self.audio(recording_id)
+        n = arr.shape[0]
+        stop = n if stop_sample is None else stop_sample
+        out = np.zeros((max(0, stop - start_sample), arr.shape[1]), np.float32)
+        lo, hi = max(0, start_sample), min(n, stop)
+        if hi > lo:
+            out[lo - start_sample : hi - start_sample] = arr[lo:hi]
+        return out
+
+    def sample_index(self, recording_id: str, time_s: np.ndarray | float) -> np.ndarray:
+        """Audio sample index (rounded) at video-clock ``time_s``."""
+        rec = self.recording(recording_id)
+        return np.round((np.asarray(time_s) - rec.audio_start_s) * rec.sample_rate_hz).astype(
+            np.int64
+        )
+
+    def imu(self, recording_id: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """``{fourcc: (time_s (n,), values (n, k))}`` of the recording's telemetry."""
+        group = self.arrays(recording_id)
+        if "imu" not in group:
+            return {}
+        out = {}
+        for fourcc, sub in group["imu"].groups():
+            out[fourcc] = (np.asarray(sub["time_s"][:]), np.asarray(sub["values"][:]))
+        return out

@@ -117,7 +117,7 @@ def _check_chapters(probes: list[ProbeResult]) -> None:
 
 def _write_arrays(
     store_path: Path, rec: DiscoveredRecording, probes: list[ProbeResult], config: IngestConfig
-) -> tuple[dict[str, Any], dict[str, Any], list[float]]:
+) -> tuple[dict[str, Any], dict[str, Any], list[float], list[int]]:
     """Write frame times, audio and IMU of all chapters into one zarr store."""
     v_tb = parse_fraction(probes[0].video.time_base)
     group = zarr.open_group(str(store_path), mode="w", zarr_format=3)
@@ -230,7 +230,8 @@ def _write_arrays(
                 "first_time_s": float(times[0]) if len(times) else None,
                 "columns": int(values.shape[1]),
             }
-    return audio_record, imu_record, chapter_start_s
+    pts_offsets = [chapter_start_ticks[k] - p.video.first_pts for k, p in enumerate(probes)]
+    return audio_record, imu_record, chapter_start_s, pts_offsets
 
 
 def ingest_recording(
@@ -259,7 +260,7 @@ def ingest_recording(
         _check_chapters(probes)
         rel = f"{RECORDINGS_DIR}/{rec.recording_id}.zarr"
         with atomic_path(workspace_root / rel) as tmp:
-            audio, imu, chapter_start_s = _write_arrays(tmp, rec, probes, config)
+            audio, imu, chapter_start_s, pts_offsets = _write_arrays(tmp, rec, probes, config)
         first = probes[0]
         frame_count = sum(p.video.frame_count for p in probes)
         duration_s = chapter_start_s[-1] + probes[-1].video.duration_s
@@ -274,6 +275,9 @@ def ingest_recording(
                 "duration_s": duration_s,
                 "chapters": len(probes),
                 "chapter_start_s": chapter_start_s,
+                "chapter_frame_counts": [p.video.frame_count for p in probes],
+                # global frame_pts = local pts + offset (per chapter), for decoding by index
+                "chapter_pts_offsets": pts_offsets,
             },
             video=video,
             audio=audio,

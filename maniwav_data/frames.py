@@ -1,0 +1,153 @@
+"""Decode video frames of a recording by frame index, across GoPro chapters.
+
+Frames are identified by their presentation timestamp, never by counting decoder output,
+so B-frames, dropped frames and chapter joins cannot shift an index. Decoding uses
+FFmpeg's frame threads; an optional centre square crop and area-averaging resize run in an
+FFmpeg filter graph (as UMI's ``INTER_AREA`` on a 2028x2028 crop), before conversion to RGB.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+
+from .errors import MediaError
+from .workspace import Recording
+
+
+@dataclass(frozen=True)
+class FrameRequest:
+    """How frames should come out.
+
+    Attributes:
+        size: ``(width, height)`` of the output, or None for the source size.
+        center_crop_square: crop the centre ``min(w, h)`` square first (UMI: 2028x2028 of
+            2704x2028) so that the resize keeps the aspect ratio.
+        threads: decoder threads; 0 lets FFmpeg choose.
+    """
+
+    size: tuple[int, int] | None = None
+    center_crop_square: bool = False
+    threads: int = 0
+
+
+def _chapters(rec: Recording) -> list[tuple[Path, int, int, int]]:
+    """``(path, first global frame index, frame count, pts offset)`` per chapter."""
+    container = rec.raw["container"]
+    counts = container.get("chapter_frame_counts") or [rec.n_frames]
+    offsets = container.get("chapter_pts_offsets") or [0]
+    out = []
+    first = 0
+    for path, count, offset in zip(rec.sources, counts, offsets, strict=True):
+        out.append((path, first, int(count), int(offset)))
+        first += int(count)
+    return out
+
+
+def _graph(stream: av.VideoStream, request: FrameRequest) -> av.filter.Graph | None:
+    if request.size is None and not request.center_crop_square:
+        return None
+    graph = av.filter.Graph()
+    src = graph.add_buffer(template=stream)
+    last = src
+    ctx = stream.codec_context
+    if request.center_crop_square:
+        side = min(ctx.width, ctx.height)
+        last_crop = graph.add(
+            "crop", f"{side}:{side}:{(ctx.width - side) // 2}:{(ctx.height - side) // 2}"
+        )
+        last.link_to(last_crop)
+        last = last_crop
+    if request.size is not None:
+        w, h = request.size
+        scale = graph.add("scale", f"{w}:{h}:flags=area")
+        last.link_to(scale)
+        last = scale
+    fmt = graph.add("format", "rgb24")
+    last.link_to(fmt)
+    sink = graph.add("buffersink")
+    fmt.link_to(sink)
+    graph.configure()
+    return graph
+
+
+def iter_frames(
+    rec: Recording,
+    frame_pts: np.ndarray,
+    start: int,
+    stop: int,
+    request: FrameRequest | None = None,
+) -> Iterator[tuple[int, np.ndarray]]:
+    """Yield ``(frame index, (H, W, 3) uint8 RGB)`` for frames ``start <= i < stop``.
+
+    Args:
+        rec: the recording (its chapters and their pts offsets come from the manifest).
+        frame_pts: ``(n_frames,)`` global frame pts from :meth:`Workspace.frame_pts`.
+        start, stop: global frame index range.
+        request: output size and crop.
+
+    Raises:
+        MediaError: when a source cannot be opened or decoded.
+    """
+    request = request or FrameRequest()
+    start, stop = max(0, start), min(stop, len(frame_pts))
+    for path, first, count, offset in _chapters(rec):
+        lo, hi = max(start, first), min(stop, first + count)
+        if lo >= hi:
+            continue
+        local_pts = frame_pts[first : first + count] - offset
+        yield from _decode_range(path, local_pts, lo - first, hi - first, first, request)
+
+
+def _decode_range(
+    path: Path,
+    local_pts: np.ndarray,
+    lo: int,
+    hi: int,
+    index_base: int,
+    request: FrameRequest,
+) -> Iterator[tuple[int, np.ndarray]]:
+    try:
+        container = av.open(str(path), mode="r")
+    except (av.error.FFmpegError, OSError) as err:
+        raise MediaError(f"cannot open video ({err})", path) from err
+    with container:
+        stream = container.streams.video[0]
+        stream.thread_type = "AUTO"
+        stream.codec_context.thread_count = request.threads
+        graph = _graph(stream, request)
+        target = int(local_pts[lo])
+        last = int(local_pts[hi - 1])
+        if lo > 0:
+            container.seek(target, stream=stream, backward=True, any_frame=False)
+        try:
+            for frame in container.decode(stream):
+                if frame.pts is None:
+                    continue
+                pts = int(frame.pts)
+                if pts < target:
+                    continue
+                if pts > last:
+                    break
+                i = int(np.searchsorted(local_pts, pts))
+                if i >= len(local_pts) or local_pts[i] != pts:
+                    continue  # a frame the index does not list (should not happen in MP4)
+                if graph is not None:
+                    graph.push(frame)
+                    out = graph.pull()
+                    rgb = out.to_ndarray()
+                else:
+                    rgb = frame.to_ndarray(format="rgb24")
+                yield index_base + i, rgb
+        except av.error.FFmpegError as err:
+            raise MediaError(f"video decode failed ({err})", path) from err
+
+
+def frame_time_base(rec: Recording) -> Fraction:
+    """The video time base of a recording."""
+    return Fraction(rec.raw["video"]["time_base"])

@@ -1,0 +1,54 @@
+"""The audio-video offset that export and training apply, and its sign.
+
+Convention (used everywhere): ``audio_video_offset_s`` is how much *later* an event is
+recorded in the audio than in the video, on the recording's video clock. The paper's
+clapperboard measured +0.06 s (audio arrives after the image). To align, the audio for
+video frame ``k`` at time ``t_k`` is read at ``t_k + audio_video_offset_s``.
+
+The total audio latency of the paper (0.23 s) is ``image_latency_s + audio_video_offset_s``;
+it matters at deployment, the offset matters for training data.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .errors import ConfigError
+from .schema import read_json
+
+CALIBRATION_FILE = "calibration.json"
+
+
+def resolve_offset_s(
+    latency: float | str | Path | None, workspace_root: str | Path | None = None
+) -> tuple[float, str]:
+    """The offset to apply and where it came from.
+
+    Args:
+        latency: a number of seconds (or its string), a path to a ``calibration.json``, or
+            None to use the workspace's ``calibration.json`` when there is one, else 0.
+
+    Returns:
+        ``(audio_video_offset_s, source)`` where source is ``"given"``, the calibration
+        file's path, or ``"none"``.
+
+    Raises:
+        ConfigError: when ``latency`` is neither a number nor an existing file.
+        SchemaError: when the calibration file does not validate.
+    """
+    if latency is None:
+        if workspace_root is not None and (Path(workspace_root) / CALIBRATION_FILE).exists():
+            latency = Path(workspace_root) / CALIBRATION_FILE
+        else:
+            return 0.0, "none"
+    if isinstance(latency, int | float):
+        return float(latency), "given"
+    try:
+        return float(str(latency)), "given"
+    except ValueError:
+        pass
+    path = Path(latency)
+    if not path.is_file():
+        raise ConfigError(f"--latency is neither seconds nor a calibration file: {latency}")
+    doc = read_json(path, "calibration")
+    return float(doc["audio_video_offset_s"]), str(path)

@@ -106,10 +106,10 @@ def group_chapters(files: list[Path]) -> list[tuple[str, tuple[Path, ...]]]:
         else:
             groups.setdefault((f.parent, key[0]), []).append((key[1], f))
     out = list(singles)
-    for (_parent, key), members in groups.items():
+    for (_parent, group_key), members in groups.items():
         members.sort()
         first = members[0][1]
-        name = first.stem if len(members) == 1 else key
+        name = first.stem if len(members) == 1 else group_key
         out.append((name, tuple(m[1] for m in members)))
     return sorted(out, key=lambda item: str(item[1][0]))
 
@@ -226,10 +226,10 @@ def discover(sources: list[str | Path]) -> Discovery:
                     if len(raw) > 1:
                         roles[max(raw, key=lambda f: f.stat().st_size)] = "mapping"
             for name, chapters in group_chapters(files):
-                real = [c.resolve() for c in chapters]
-                if any(r in seen_files for r in real):
+                resolved = [c.resolve() for c in chapters]
+                if any(r in seen_files for r in resolved):
                     continue
-                seen_files.update(real)
+                seen_files.update(resolved)
                 role = roles[chapters[0]] if layout == "umi" else "unknown"
                 if layout == "umi" and chapters[0].name == "raw_video.mp4":
                     name = chapters[0].parent.name

@@ -189,20 +189,24 @@ class Workspace:
             )
         return zarr.open_group(str(self.root / rel), mode="r")
 
+    def _array(self, recording_id: str, name: str) -> zarr.Array:
+        arr = self.arrays(recording_id)[name]
+        if not isinstance(arr, zarr.Array):
+            raise WorkspaceError(f"{name} of {recording_id} is not an array", self.root)
+        return arr
+
     def frame_times_s(self, recording_id: str) -> np.ndarray:
         """``(n_frames,) float64`` presentation time of every frame on the video clock."""
-        return np.asarray(self.arrays(recording_id)["frame_time_s"][:])
+        return np.asarray(self._array(recording_id, "frame_time_s")[:])
 
     def frame_pts(self, recording_id: str) -> tuple[np.ndarray, Fraction]:
         """``(n_frames,) int64`` frame timestamps and their time base."""
-        arr = self.arrays(recording_id)["frame_pts"]
+        arr = self._array(recording_id, "frame_pts")
         return np.asarray(arr[:]), parse_fraction(str(arr.attrs["time_base"]))
 
     def audio(self, recording_id: str) -> zarr.Array:
         """The ``(n_samples, n_channels) float32`` audio array (lazy)."""
-        arr = self.arrays(recording_id)["audio"]
-        assert isinstance(arr, zarr.Array)
-        return arr
+        return self._array(recording_id, "audio")
 
     def read_audio(
         self, recording_id: str, start_sample: int = 0, stop_sample: int | None = None
@@ -230,7 +234,11 @@ class Workspace:
         group = self.arrays(recording_id)
         if "imu" not in group:
             return {}
+        imu = group["imu"]
+        assert isinstance(imu, zarr.Group)
         out = {}
-        for fourcc, sub in group["imu"].groups():
-            out[fourcc] = (np.asarray(sub["time_s"][:]), np.asarray(sub["values"][:]))
+        for fourcc, sub in imu.groups():
+            times, values = sub["time_s"], sub["values"]
+            assert isinstance(times, zarr.Array) and isinstance(values, zarr.Array)
+            out[fourcc] = (np.asarray(times[:]), np.asarray(values[:]))
         return out

@@ -13,8 +13,18 @@ from maniwav_data import Workspace, ingest
 from maniwav_data.probe import probe
 
 EXPECTED = {
-    "hero7.mp4": {"frames": 352, "timecode": "11:12:47:22", "creation": "2019-05-06"},
-    "max-heromode.mp4": {"frames": 315, "timecode": "15:44:35:10", "creation": "2019-11-18"},
+    "hero7.mp4": {
+        "frames": 352,
+        "timecode": "11:12:47:22",
+        "creation": "2019-05-06",
+        "camera": ("HERO7 Black", "C3281324500963", "HD7.01.01.70.00"),
+    },
+    "max-heromode.mp4": {
+        "frames": 315,
+        "timecode": "15:44:35:10",
+        "creation": "2019-11-18",
+        "camera": ("GoPro Max", "C3353424500199", "H19.03.01.30.00"),
+    },
 }
 
 
@@ -30,7 +40,8 @@ def test_probe_reads_real_gopro_files(gopro_dir: Path, name: str):
     assert result.timecode is not None and result.timecode.text == want["timecode"]
     assert result.creation_time is not None and result.creation_time.startswith(want["creation"])
     assert result.gpmd_stream_index is not None
-    assert result.camera.firmware  # both files record their firmware
+    camera = result.camera
+    assert (camera.model, camera.serial, camera.firmware) == want["camera"]
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from maniwav_data.errors import InputError
+from maniwav_data.executor import ExecutorConfig
 from maniwav_data.ingest import ingest
 
 from .app import app
@@ -22,6 +23,8 @@ def ingest_command(
     workers: int = typer.Option(0, "--workers", "-j", help="Parallel processes; 0 = one per core."),
     force: bool = typer.Option(False, "--force", help="Re-ingest recordings even when their sources are unchanged."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    executor: str = typer.Option("local", "--executor", help="Where tasks run: local (process pool on this machine) or dask. Default local."),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:8786); default: start a local Dask cluster of --workers processes."),
 ) -> None:
     """Discover recordings, probe every MP4 (video, audio, GPMF IMU, timecode) without
     decoding video, extract audio losslessly at its native rate, and build a workspace.
@@ -29,9 +32,18 @@ def ingest_command(
     Re-running skips unchanged sources. The exit code is 1 when any recording failed; the
     others are still ingested and the manifest says why each failure happened.
     """
+    config = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
+    config.check()
+    if config.kind != "local":  # workers run elsewhere: hand them absolute paths
+        sources, output = [s.resolve() for s in sources], output.resolve()
     with progress_bar("ingest", quiet) as progress:
         summary = ingest(
-            list(sources), output, workers=workers or None, force=force, progress=progress
+            list(sources),
+            output,
+            workers=workers or None,
+            force=force,
+            progress=progress,
+            executor=config if config.kind != "local" else None,
         )
     console.print(
         f"{summary.recordings} recordings in {summary.workspace} "

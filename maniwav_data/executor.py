@@ -1,21 +1,45 @@
-"""Run pure tasks (a function of plain, picklable inputs) locally or on a process pool.
+"""Run pure tasks (a function of plain, picklable inputs) locally, on a process pool, or on
+a Dask cluster.
 
 Each pipeline stage is written as ``task(inputs, config) -> result`` per recording or
 episode, writing its own files. The executor only schedules: results come back in
 completion order with the task's key, and an exception in one task is returned as that
 task's result so a failed file never aborts a batch.
+
+Two backends implement :class:`Executor`:
+
+* :class:`LocalExecutor` (the default): in-process for one worker, else a ``spawn``
+  process pool on this machine.
+* :class:`DaskExecutor`: Dask ``distributed``, either a cluster given by its scheduler
+  address or a ``LocalCluster`` of worker processes started here. Outcomes are collected
+  with ``as_completed`` in the client, so the caller's progress callback (and so the
+  CLI's progress bar and one-line errors) sees remote tasks exactly as local ones. A task
+  whose worker process dies is re-run by the scheduler on another worker; ``retries``
+  also re-runs tasks that raised (network blips on object storage).
+
+Stages call :func:`run_tasks`; the choice of backend travels as an
+:class:`ExecutorConfig` (or an already open :class:`Executor`). See docs/scale-out.md.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 import os
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from typing import Any, Generic, TypeVar
+from types import TracebackType
+from typing import Any, Generic, Protocol, TypeVar, runtime_checkable
+
+from .errors import ConfigError
 
 T = TypeVar("T")
+Task = tuple[str, tuple[Any, ...]]
+"""``(key, args)``: the key names the task's item (a recording or episode id)."""
+
+EXECUTOR_KINDS = ("local", "dask")
 
 
 @dataclass(frozen=True)
@@ -27,6 +51,54 @@ class TaskOutcome(Generic[T]):
     error: BaseException | None
 
 
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """Which backend runs a stage's tasks.
+
+    Attributes:
+        kind: ``"local"`` (process pool on this machine) or ``"dask"``.
+        workers: local processes, or Dask worker processes of a cluster started here;
+            None means one per core. Ignored when ``scheduler_address`` is given (the
+            cluster decides).
+        scheduler_address: a running Dask scheduler (``tcp://host:8786``); None with
+            ``kind="dask"`` starts a ``LocalCluster`` on 127.0.0.1 for this run.
+        retries: extra attempts of a task that raised on a Dask worker. A worker process
+            that dies is handled by the scheduler itself (its task is re-run elsewhere,
+            up to ``distributed.scheduler.allowed-failures`` times).
+        connect_timeout_s: how long to wait for ``scheduler_address`` to answer.
+    """
+
+    kind: str = "local"
+    workers: int | None = None
+    scheduler_address: str | None = None
+    retries: int = 2
+    connect_timeout_s: float = 30.0
+
+    def check(self) -> None:
+        """Raise :class:`ConfigError` for an unknown kind or impossible values."""
+        if self.kind not in EXECUTOR_KINDS:
+            raise ConfigError(
+                f"unknown executor {self.kind!r}; choose one of {', '.join(EXECUTOR_KINDS)}"
+            )
+        if self.workers is not None and self.workers < 1:
+            raise ConfigError(f"workers must be >= 1, got {self.workers}")
+        if self.retries < 0:
+            raise ConfigError(f"retries must be >= 0, got {self.retries}")
+        if self.scheduler_address and self.kind != "dask":
+            raise ConfigError("a scheduler address needs --executor dask")
+
+
+@runtime_checkable
+class Executor(Protocol):
+    """Runs ``fn(*args)`` per task and yields outcomes as they finish (any order)."""
+
+    name: str
+
+    def map_unordered(
+        self, fn: Callable[..., T], tasks: Sequence[Task]
+    ) -> Iterator[TaskOutcome[T]]: ...
+
+
 def default_workers() -> int:
     """The core count this process may use."""
     try:
@@ -35,32 +107,187 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+class LocalExecutor:
+    """In-process for one worker or one task, else a ``spawn`` process pool.
+
+    ``spawn``, not ``fork``: FFmpeg and zarr hold threads and locks that ``fork`` would
+    copy in an undefined state.
+    """
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = default_workers() if workers is None else max(1, workers)
+
+    def map_unordered(
+        self, fn: Callable[..., T], tasks: Sequence[Task]
+    ) -> Iterator[TaskOutcome[T]]:
+        if self.workers == 1 or len(tasks) <= 1:
+            # in-process keeps tracebacks simple and avoids start-up for small jobs
+            for key, args in tasks:
+                try:
+                    yield TaskOutcome(key, fn(*args), None)
+                except Exception as err:
+                    yield TaskOutcome(key, None, err)
+            return
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(self.workers, len(tasks)), mp_context=ctx) as pool:
+            futures = {pool.submit(fn, *args): key for key, args in tasks}
+            for future in as_completed(futures):
+                key = futures[future]
+                try:
+                    yield TaskOutcome(key, future.result(), None)
+                except Exception as err:
+                    yield TaskOutcome(key, None, err)
+
+
+def _import_distributed() -> Any:
+    try:
+        import distributed  # optional extra, imported only when asked
+    except ImportError as err:
+        raise ConfigError(
+            "--executor dask needs Dask distributed: pip install 'maniwav-data[distributed]'"
+        ) from err
+    return distributed
+
+
+class DaskExecutor:
+    """Tasks as Dask futures, collected with ``as_completed`` in this process.
+
+    Use as a context manager. Give ``client`` to run on a cluster the caller owns (it is
+    not closed here); otherwise the executor connects to ``config.scheduler_address`` or
+    starts a ``LocalCluster`` (worker processes, one thread each, loopback only, no
+    dashboard) and closes what it opened on exit.
+
+    The task function must be importable on the workers (a function of an installed
+    module, as every stage's task is); arguments travel pickled, so they are plain
+    values and paths, and every path must be reachable from the workers (a shared
+    folder or an fsspec URL of object storage).
+    """
+
+    name = "dask"
+
+    def __init__(self, config: ExecutorConfig | None = None, client: Any = None) -> None:
+        self.config = config or ExecutorConfig(kind="dask")
+        self._client = client
+        self._owned: list[Any] = []
+
+    def __enter__(self) -> DaskExecutor:
+        self.client  # noqa: B018 - connect now, so errors surface at the `with`
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    @property
+    def client(self) -> Any:
+        """The ``distributed.Client`` in use (connected or started on first use)."""
+        if self._client is None:
+            distributed = _import_distributed()
+            address = self.config.scheduler_address
+            if address:
+                try:
+                    self._client = distributed.Client(
+                        address, timeout=f"{self.config.connect_timeout_s}s"
+                    )
+                except (OSError, TimeoutError) as err:
+                    raise ConfigError(
+                        f"cannot reach the Dask scheduler at {address}: {err}"
+                    ) from err
+            else:
+                cluster = distributed.LocalCluster(
+                    n_workers=self.config.workers or default_workers(),
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address=None,
+                )
+                self._owned.append(cluster)
+                self._client = distributed.Client(cluster)
+            self._owned.insert(0, self._client)
+        return self._client
+
+    def close(self) -> None:
+        """Close the client and cluster this executor opened (not a given client)."""
+        for thing in self._owned:
+            thing.close()
+        self._owned.clear()
+        self._client = None
+
+    def map_unordered(
+        self, fn: Callable[..., T], tasks: Sequence[Task]
+    ) -> Iterator[TaskOutcome[T]]:
+        if not tasks:
+            return
+        distributed = _import_distributed()
+        client = self.client
+        run = uuid.uuid4().hex[:8]
+        name = getattr(fn, "__name__", "task")
+        futures = {
+            # pure=False: a task writes files, so an identical resubmission must run again;
+            # the key names the item, which makes the dashboard and worker logs readable
+            client.submit(
+                fn, *args, key=f"{name}-{key}-{run}", pure=False, retries=self.config.retries
+            ): key
+            for key, args in tasks
+        }
+        try:
+            for future in distributed.as_completed(futures):
+                key = futures[future]
+                if future.status == "finished":
+                    yield TaskOutcome(key, future.result(), None)
+                else:  # "error" (the task raised on every attempt) or "cancelled"
+                    try:
+                        err = future.exception()
+                    except BaseException as cancelled:
+                        err = cancelled
+                    yield TaskOutcome(key, None, err)
+        finally:
+            # a caller that stops early (or is interrupted) must not leave work running
+            client.cancel(list(futures))
+
+
+def make_executor(config: ExecutorConfig | None = None) -> LocalExecutor | DaskExecutor:
+    """The executor ``config`` asks for (not yet connected; use it in a ``with``)."""
+    config = config or ExecutorConfig()
+    config.check()
+    if config.kind == "dask":
+        return DaskExecutor(config)
+    return LocalExecutor(config.workers)
+
+
 def run_tasks(
     fn: Callable[..., T],
-    tasks: Sequence[tuple[str, tuple[Any, ...]]],
+    tasks: Sequence[Task],
     workers: int | None = None,
+    *,
+    executor: ExecutorConfig | Executor | None = None,
 ) -> Iterator[TaskOutcome[T]]:
     """Run ``fn(*args)`` for each ``(key, args)`` and yield outcomes as they finish.
 
-    With ``workers == 1`` (or a single task) the tasks run in this process, which keeps
-    tracebacks simple and avoids process start-up for small jobs. Otherwise a process pool
-    with the ``spawn`` start method is used: FFmpeg and zarr hold threads and locks that
-    ``fork`` would copy in an undefined state.
+    Args:
+        workers: local processes when ``executor`` is None (None: one per core; 1: in
+            this process).
+        executor: an :class:`ExecutorConfig` (an executor is opened for this call and
+            closed after) or an open :class:`Executor` the caller keeps (a Dask client
+            reused across stages).
     """
-    workers = default_workers() if workers is None else max(1, workers)
-    if workers == 1 or len(tasks) <= 1:
-        for key, args in tasks:
-            try:
-                yield TaskOutcome(key, fn(*args), None)
-            except Exception as err:
-                yield TaskOutcome(key, None, err)
+    if executor is None:
+        yield from LocalExecutor(workers).map_unordered(fn, tasks)
         return
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as pool:
-        futures = {pool.submit(fn, *args): key for key, args in tasks}
-        for future in as_completed(futures):
-            key = futures[future]
-            try:
-                yield TaskOutcome(key, future.result(), None)
-            except Exception as err:
-                yield TaskOutcome(key, None, err)
+    if isinstance(executor, ExecutorConfig):
+        if executor.workers is None and workers is not None:
+            executor = dataclasses.replace(executor, workers=workers)
+        opened = make_executor(executor)
+        if isinstance(opened, DaskExecutor):
+            with opened:
+                yield from opened.map_unordered(fn, tasks)
+        else:
+            yield from opened.map_unordered(fn, tasks)
+        return
+    yield from executor.map_unordered(fn, tasks)

@@ -25,7 +25,7 @@ from .atomic import atomic_path
 from .audio_extract import AudioDecoder
 from .discover import DiscoveredRecording, discover
 from .errors import InputError, ManiwavError, MediaError, WorkspaceError
-from .executor import run_tasks
+from .executor import Executor, ExecutorConfig, run_tasks
 from .probe import ProbeResult, probe
 from .progress import ProgressCallback, ProgressEvent, no_progress
 from .timebase import fraction_str, parse_fraction
@@ -313,11 +313,14 @@ def ingest(
     force: bool = False,
     config: IngestConfig | None = None,
     progress: ProgressCallback = no_progress,
+    executor: ExecutorConfig | Executor | None = None,
 ) -> IngestSummary:
     """Ingest recordings from ``sources`` into the workspace folder ``workspace``.
 
     Re-running skips recordings whose sources are unchanged (size, mtime and a hash of the
     head and tail); ``force`` redoes them. Failed recordings are retried on every run.
+    ``executor`` runs the per-recording tasks elsewhere (a Dask cluster, see
+    docs/scale-out.md); its workers must reach the sources and the workspace folder.
 
     Raises:
         InputError: when a source does not exist or no recording is found at all.
@@ -376,7 +379,7 @@ def ingest(
     total = len(tasks)
     progress(ProgressEvent("ingest", 0, total))
     ingested: list[str] = []
-    for done, outcome in enumerate(run_tasks(ingest_recording, tasks, workers), start=1):
+    for done, outcome in enumerate(run_tasks(ingest_recording, tasks, workers, executor=executor), start=1):
         if outcome.value is not None:
             record = outcome.value
         else:  # the worker itself died

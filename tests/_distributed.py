@@ -1,0 +1,118 @@
+"""Helpers of the tests/test_distributed_*.py files: a Dask cluster and an S3 server, both on
+loopback and started by the tests, and exact comparisons of zarr stores and manifests."""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import zarr
+
+VOLATILE_RECORD_KEYS = ("probe_seconds",)
+VOLATILE_SOURCE_KEYS: tuple[str, ...] = ()
+
+
+@contextmanager
+def local_cluster(n_workers: int = 2) -> Iterator[Any]:
+    """A Dask client of a LocalCluster of ``n_workers`` processes on 127.0.0.1."""
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(
+        n_workers=n_workers,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+    )
+    client = distributed.Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextmanager
+def s3_server() -> Iterator[str]:
+    """A moto S3 server on loopback with dummy credentials in the environment.
+
+    The environment is set before any Dask cluster starts, so worker processes (which
+    inherit it) reach the same server. Yields the endpoint URL.
+    """
+    pytest.importorskip("s3fs")
+    moto_server = pytest.importorskip("moto.server")
+    logging.getLogger("werkzeug").setLevel(logging.ERROR)
+    port = free_port()
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
+    server.start()
+    endpoint = f"http://127.0.0.1:{port}"
+    env = {
+        "AWS_ACCESS_KEY_ID": "testing",
+        "AWS_SECRET_ACCESS_KEY": "testing",
+        "AWS_DEFAULT_REGION": "us-east-1",
+        "AWS_ENDPOINT_URL": endpoint,
+    }
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        yield endpoint
+    finally:
+        server.stop()
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def zarr_tree(store: Any) -> dict[str, Any]:
+    """``{path: attrs dict or (dtype, shape, chunks, values)}`` of every node of a store."""
+    root = zarr.open_group(store, mode="r")
+    out: dict[str, Any] = {"/": dict(root.attrs)}
+    for path, node in root.members(max_depth=None):
+        if isinstance(node, zarr.Array):
+            out[path] = (str(node.dtype), node.shape, dict(node.attrs), node[...])
+        else:
+            out[path] = dict(node.attrs)
+    return out
+
+
+def assert_zarr_equal(a: Any, b: Any) -> None:
+    """Same nodes, attributes, dtypes, shapes and array contents (bit for bit)."""
+    ta, tb = zarr_tree(a), zarr_tree(b)
+    assert sorted(ta) == sorted(tb)
+    for key in ta:
+        va, vb = ta[key], tb[key]
+        if isinstance(va, tuple):
+            assert va[:3] == vb[:3], key
+            assert np.array_equal(va[3], vb[3], equal_nan=va[3].dtype.kind == "f"), key
+        else:
+            assert va == vb, key
+
+
+def comparable_manifest(manifest: dict[str, Any]) -> list[dict[str, Any]]:
+    """The manifest's recordings without what differs between two runs (timings)."""
+    out = []
+    for r in manifest["recordings"]:
+        r = {k: v for k, v in r.items() if k not in VOLATILE_RECORD_KEYS}
+        r["sources"] = [
+            {k: v for k, v in s.items() if k not in VOLATILE_SOURCE_KEYS} for s in r["sources"]
+        ]
+        out.append(r)
+    return out
+
+
+def recording_stores(ws_root: Path) -> list[Path]:
+    return sorted((ws_root / "recordings").glob("*.zarr"))

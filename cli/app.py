@@ -52,7 +52,11 @@ def _root(
         False, "--debug", help="Show full tracebacks on errors (also MANIWAV_DEBUG=1)."
     ),
     version: bool = typer.Option(
-        False, "--version", callback=_version_callback, is_eager=True, help="Print the version and exit."
+        False,
+        "--version",
+        callback=_version_callback,
+        is_eager=True,
+        help="Print the version and exit.",
     ),
 ) -> None:
     """maniwav: ingest, calibrate, split, augment, export and report on gripper recordings."""
@@ -72,7 +76,10 @@ def _register() -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``maniwav`` console script; returns the exit code."""
     _register()
-    debug = "--debug" in (argv if argv is not None else sys.argv[1:]) or os.environ.get(_DEBUG_ENV) == "1"
+    debug = (
+        "--debug" in (argv if argv is not None else sys.argv[1:])
+        or os.environ.get(_DEBUG_ENV) == "1"
+    )
     try:
         app(args=argv, standalone_mode=False)
     except ManiwavError as err:
@@ -88,12 +95,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         typer.echo("Interrupted.", err=True)
         return 130
-    except Exception as err:  # click usage errors and library bugs
-        import click
-
-        if isinstance(err, click.ClickException):
+    except Exception as err:  # usage errors (Typer's vendored Click) and library bugs
+        if isinstance(err, typer.TyperException) and hasattr(err, "show"):
             err.show()
-            return err.exit_code
+            return int(getattr(err, "exit_code", 2))
         if debug:
             traceback.print_exc()
         typer.secho(
@@ -103,7 +108,3 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 70
     return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -17,14 +17,27 @@ from .progress import console, progress_bar
 @app.command("ingest")
 def ingest_command(
     sources: list[Path] = typer.Argument(
-        ..., help="MP4 files or folders: plain folders, GoPro SD cards (DCIM/1xxGOPRO), UMI sessions."
+        ...,
+        help="MP4 files or folders: plain folders, GoPro SD cards (DCIM/1xxGOPRO), UMI sessions.",
     ),
-    output: Path = typer.Option(Path("workspace"), "-o", "--output", help="Workspace folder to create or update."),
+    output: Path = typer.Option(
+        Path("workspace"), "-o", "--output", help="Workspace folder to create or update."
+    ),
     workers: int = typer.Option(0, "--workers", "-j", help="Parallel processes; 0 = one per core."),
-    force: bool = typer.Option(False, "--force", help="Re-ingest recordings even when their sources are unchanged."),
+    force: bool = typer.Option(
+        False, "--force", help="Re-ingest recordings even when their sources are unchanged."
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
-    executor: str = typer.Option("local", "--executor", help="Where tasks run: local (process pool on this machine) or dask. Default local."),
-    scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:8786); default: start a local Dask cluster of --workers processes."),
+    executor: str = typer.Option(
+        "local",
+        "--executor",
+        help="Where tasks run: local (process pool on this machine) or dask. Default local.",
+    ),
+    scheduler: str | None = typer.Option(
+        None,
+        "--scheduler",
+        help="Dask scheduler address (tcp://host:8786); default: start a local Dask cluster of --workers processes.",
+    ),
 ) -> None:
     """Discover recordings, probe every MP4 (video, audio, GPMF IMU, timecode) without
     decoding video, extract audio losslessly at its native rate, and build a workspace.
@@ -53,4 +66,6 @@ def ingest_command(
     for rec_id, reason in summary.failed:
         console.print(f"  failed {rec_id}: {reason}", soft_wrap=True, highlight=False)
     if summary.failed:
-        raise InputError(f"{len(summary.failed)} recording(s) failed to ingest (see above)", summary.workspace)
+        raise InputError(
+            f"{len(summary.failed)} recording(s) failed to ingest (see above)", summary.workspace
+        )

@@ -44,7 +44,7 @@ def test_each_bad_file_fails_alone_with_a_one_line_reason(mixed_folder: Path, tm
 
 
 def test_truncated_file_is_reported_as_such(mixed_folder: Path):
-    with pytest.raises(MediaError, match="truncated|moov|not a readable"):
+    with pytest.raises(MediaError, match=r"truncated|moov|not a readable"):
         probe(mixed_folder / "truncated.mp4")
 
 
@@ -77,7 +77,9 @@ def test_unreadable_subfolder_is_reported_and_the_rest_ingests(
 
     monkeypatch.setattr(os, "scandir", scandir)
     summary = ingest([src], tmp_path / "ws", workers=1)
-    assert any("locked" in reason and "cannot read folder" in reason for _, reason in summary.failed)
+    assert any(
+        "locked" in reason and "cannot read folder" in reason for _, reason in summary.failed
+    )
     assert Workspace.open(tmp_path / "ws").recordings()[0].recording_id == "src-good"
     assert any("locked" in e for e in Workspace.open(tmp_path / "ws").manifest["errors"])
 
@@ -104,6 +106,59 @@ def test_parallel_ingest_gives_the_same_manifest(gopro_dir: Path, tmp_path: Path
     ingest([gopro_dir], tmp_path / "two", workers=2)
 
     def strip(ws: Workspace) -> list[dict]:
-        return [{k: v for k, v in r.items() if k != "probe_seconds"} for r in ws.manifest["recordings"]]
+        return [
+            {k: v for k, v in r.items() if k != "probe_seconds"} for r in ws.manifest["recordings"]
+        ]
 
     assert strip(Workspace.open(tmp_path / "one")) == strip(Workspace.open(tmp_path / "two"))
+
+
+@pytest.mark.parametrize(
+    ("kind", "reason"), [("no_audio", "no audio track"), ("no_video", "no video track")]
+)
+def test_file_missing_a_track_fails_with_that_reason(tmp_path: Path, kind: str, reason: str):
+    from maniwav_data.synth.broken import write_broken
+
+    path = write_broken(tmp_path / "src" / f"{kind}.mp4", kind)
+    summary = ingest([tmp_path / "src"], tmp_path / "ws", workers=1)
+    ((rec_id, message),) = summary.failed
+    assert rec_id == f"src-{kind}"
+    assert message == f"{path}: {reason}"
+
+
+def test_cli_reports_failures_in_one_line_and_exits_non_zero(mixed_folder: Path, tmp_path: Path):
+    import subprocess
+    import sys
+
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "maniwav_cli",
+            "ingest",
+            str(mixed_folder),
+            "-o",
+            str(tmp_path / "ws"),
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    lines = [line for line in result.stderr.splitlines() if "failed src-" in line]
+    assert len(lines) == 3 and any("empty.mp4: file is empty" in line for line in lines)
+    assert result.stderr.strip().splitlines()[-1].startswith("ERROR: ")
+    # --debug shows the traceback of the closing error
+    debug = subprocess.run(
+        [sys.executable, "-m", "maniwav_cli", "--debug", "ingest", str(tmp_path / "missing")],
+        capture_output=True,
+        text=True,
+    )
+    assert debug.returncode == 2 and "Traceback" in debug.stderr
+    plain = subprocess.run(
+        [sys.executable, "-m", "maniwav_cli", "ingest", str(tmp_path / "missing")],
+        capture_output=True,
+        text=True,
+    )
+    assert plain.stderr.strip() == f"ERROR: {tmp_path / 'missing'}: no such file or folder"

@@ -1,0 +1,624 @@
+"""What every export format shares: the plan, episodes as exported, audio blocks, frames.
+
+An export is planned before anything is written (:func:`build_plan`): episodes are read and
+selected, the audio-video offset is resolved once (:func:`maniwav_data.offset.resolve_offset_s`),
+poses are checked against the episodes' frames, and every problem that would make the
+output wrong is raised here, naming the file. The format writers then stream episode by
+episode and batch by batch, so memory depends on the batch size, never on the dataset.
+
+The audio block rule (the same in every format)::
+
+    block k of an episode starts at recording sample
+        s_k = round((t_k + audio_video_offset_s - audio_start_s) * sample_rate_hz)
+    and holds samples [s_k, s_k + samples_per_block), zero-filled outside the recording.
+
+``t_k`` is frame k's own presentation time on the video clock, so neither 59.94 fps nor the
+audio stream's start offset can make blocks drift. ``round`` is numpy's (half to even),
+the same as :meth:`maniwav_data.workspace.Workspace.sample_index`.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+from .. import __version__
+from ..episodes import Episode, EpisodePoses, read_episodes, read_poses, select
+from ..errors import ConfigError, ExportError, MediaError, WorkspaceError
+from ..frames import FrameRequest, iter_frames
+from ..offset import resolve_offset_s
+from ..schema import validate
+from ..timebase import fraction_str
+from ..workspace import Recording, Workspace
+
+FORMATS = ("umi-zarr", "lerobot", "mcap", "parquet")
+EXPORT_FORMAT_VERSION = 1
+EXPORT_INFO_FILE = "export_info.json"
+BLOCK_RULE = (
+    "block k starts at recording sample round((t_k + audio_video_offset_s - audio_start_s)"
+    " * sample_rate_hz) and holds samples_per_block samples, zero-filled outside the audio"
+)
+DEFAULT_OUTPUTS = {
+    "umi-zarr": "export/dataset.zarr.zip",
+    "lerobot": "export/lerobot",
+    "mcap": "export/mcap",
+    "parquet": "export/tables",
+}
+
+T = TypeVar("T")
+AudioReader = Callable[[int, int], np.ndarray]
+"""``read(start_sample, stop_sample) -> (stop - start, n_channels) float32``, zero-filled
+outside the recorded range."""
+
+
+@dataclass(frozen=True)
+class ExportOptions:
+    """Tuning of an export; the defaults are what UMI/ManiWAV training code expects.
+
+    Attributes:
+        samples_per_block: length of the per-frame audio blocks ``mic_0``/``mic_1`` (800
+            for ManiWAV compatibility).
+        image_size: side of the square centre-crop frames of umi-zarr and lerobot (pixels).
+        jpegxl_level: JPEG XL level of ``camera0_rgb`` (99 as UMI, lossy).
+        jpegxl_effort: JPEG XL encoder effort 1-9; 3 keeps encoding faster than decoding.
+        encode_threads: image encoder threads; 0 means one per core.
+        decode_threads: FFmpeg decoder threads; 0 lets FFmpeg choose.
+        batch_frames: frames decoded and written per step (bounds memory).
+        mcap_video: ``"jpeg"`` (foxglove.CompressedImage) or ``"h264"``
+            (foxglove.CompressedVideo, Annex B, no B-frames).
+        mcap_image_height: height of MCAP camera images (pixels), aspect ratio kept.
+        jpeg_quality: JPEG quality of MCAP images (1-100).
+        mcap_audio_block_samples: samples per foxglove.RawAudio message.
+        lerobot_fps: the integer fps LeRobot declares; None rounds the recording's rate.
+        lerobot_crf: x264 CRF of LeRobot videos (lower is better quality).
+        lerobot_gop: keyframe interval of LeRobot videos (frames); small keeps seeks cheap.
+        lerobot_audio_in_features: declare audio as ``dtype: audio`` features (LeRobot's
+            audio branch); off keeps ``meta/info.json`` loadable by lerobot 0.4.x.
+        repo_id: the LeRobot repo id written into the dataset card fields.
+    """
+
+    samples_per_block: int = 800
+    image_size: int = 224
+    jpegxl_level: int = 99
+    jpegxl_effort: int = 3
+    encode_threads: int = 0
+    decode_threads: int = 0
+    batch_frames: int = 32
+    mcap_video: str = "jpeg"
+    mcap_image_height: int = 480
+    jpeg_quality: int = 90
+    mcap_audio_block_samples: int = 2400
+    lerobot_fps: int | None = None
+    lerobot_crf: int = 18
+    lerobot_gop: int = 4
+    lerobot_audio_in_features: bool = False
+    repo_id: str = "local/maniwav"
+
+    def check(self) -> None:
+        """Raise :class:`ConfigError` for values out of range."""
+        if self.samples_per_block < 1:
+            raise ConfigError(f"samples_per_block must be >= 1, got {self.samples_per_block}")
+        if not 16 <= self.image_size <= 4096:
+            raise ConfigError(f"image_size must be in 16..4096 pixels, got {self.image_size}")
+        if not 1 <= self.jpegxl_effort <= 9:
+            raise ConfigError(f"jpegxl_effort must be in 1..9, got {self.jpegxl_effort}")
+        if self.mcap_video not in ("jpeg", "h264"):
+            raise ConfigError(f"mcap_video must be jpeg or h264, got {self.mcap_video!r}")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ConfigError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality}")
+        if self.batch_frames < 1 or self.mcap_audio_block_samples < 1:
+            raise ConfigError("batch_frames and mcap_audio_block_samples must be >= 1")
+        if self.lerobot_fps is not None and self.lerobot_fps < 1:
+            raise ConfigError(f"lerobot_fps must be >= 1, got {self.lerobot_fps}")
+
+
+@dataclass(frozen=True)
+class ExportEpisode:
+    """One episode as it is exported.
+
+    Attributes:
+        export_index: position in the export (0-based, the order episodes are written).
+        episode: the workspace episode (for a variant: the episode it was made from).
+        recording: the episode's recording.
+        variant: None for the original, else the augmented variant's id.
+        frame_time_s: ``(n_frames,) float64`` video-clock time of each frame.
+        block_start_sample: ``(n_frames,) int64`` recording sample where block k starts.
+        audio_start_sample, audio_stop_sample: the continuous audio exported for the
+            episode, ``[block_start_sample[0], max(end, last block end))`` in recording
+            samples, so every block is a slice of it.
+        poses: per-frame poses aligned with the frames, or None.
+        read_audio: reads ``(n, n_channels) float32`` recording samples (the variant's
+            audio for a variant).
+    """
+
+    export_index: int
+    episode: Episode
+    recording: Recording
+    variant: str | None
+    frame_time_s: np.ndarray
+    block_start_sample: np.ndarray
+    audio_start_sample: int
+    audio_stop_sample: int
+    poses: EpisodePoses | None
+    read_audio: AudioReader = field(repr=False, compare=False)
+
+    @property
+    def export_id(self) -> str:
+        """The episode id, with ``+<variant>`` for an augmented variant."""
+        return (
+            self.episode.episode_id
+            if self.variant is None
+            else (f"{self.episode.episode_id}+{self.variant}")
+        )
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.frame_time_s)
+
+    @property
+    def n_audio_samples(self) -> int:
+        return self.audio_stop_sample - self.audio_start_sample
+
+
+@dataclass(frozen=True)
+class ExportPlan:
+    """Everything an export writes, decided before writing.
+
+    Attributes:
+        workspace: the source workspace.
+        format: one of :data:`FORMATS`.
+        output: the final output path.
+        episodes: in export order; variants directly follow their original.
+        offset_s: the audio-video offset applied (audio for frame k read at t_k + offset).
+        offset_source: ``"given"``, a calibration file path, or ``"none"``.
+        sample_rate_hz: the audio rate shared by all exported recordings.
+        channel_names: audio channels exported (``contact``, then ``environment``).
+        has_poses: every exported episode has poses for every frame.
+        warnings: what the export could not include and why (one line each).
+        options: the tuning in effect.
+    """
+
+    workspace: Workspace
+    format: str
+    output: Path
+    episodes: tuple[ExportEpisode, ...]
+    offset_s: float
+    offset_source: str
+    sample_rate_hz: int
+    channel_names: tuple[str, ...]
+    has_poses: bool
+    warnings: tuple[str, ...]
+    options: ExportOptions
+
+    @property
+    def n_frames(self) -> int:
+        return sum(e.n_frames for e in self.episodes)
+
+    @property
+    def n_audio_samples(self) -> int:
+        return sum(e.n_audio_samples for e in self.episodes)
+
+
+def block_starts(
+    frame_time_s: np.ndarray, offset_s: float, audio_start_s: float, sample_rate_hz: int
+) -> np.ndarray:
+    """``(n,) int64`` first recording sample of each frame's audio block (the block rule)."""
+    t = np.asarray(frame_time_s, np.float64)
+    return np.round((t + offset_s - audio_start_s) * sample_rate_hz).astype(np.int64)
+
+
+def cut_blocks(
+    segment: np.ndarray, segment_start: int, starts: np.ndarray, samples_per_block: int
+) -> np.ndarray:
+    """Blocks ``[s, s + samples_per_block)`` for each ``s`` in ``starts``, from ``segment``.
+
+    Args:
+        segment: ``(m, n_channels)`` audio holding recording samples
+            ``[segment_start, segment_start + m)``.
+        starts: ``(n,) int64`` recording sample of each block's first sample.
+
+    Returns:
+        ``(n, samples_per_block, n_channels)`` float32; samples the segment lacks are 0.
+    """
+    starts = np.asarray(starts, np.int64)
+    idx = (starts - segment_start)[:, None] + np.arange(samples_per_block, dtype=np.int64)
+    inside = (idx >= 0) & (idx < len(segment))
+    out = np.zeros((len(starts), samples_per_block, segment.shape[1]), np.float32)
+    out[inside] = segment[idx[inside]]
+    return out
+
+
+class AudioCursor:
+    """Sequential reads of one episode's audio through a chunk-sized read-ahead window.
+
+    The workspace stores audio in 10 s zarr chunks; reading a 1 s batch at a time would
+    decompress each chunk ten times. The cursor keeps one window (``window_samples`` plus
+    the request) in memory, so memory stays bounded and each chunk is read about once.
+    """
+
+    def __init__(self, read: AudioReader, window_samples: int = 480_000) -> None:
+        self._read = read
+        self._window = window_samples
+        self._lo = 0
+        self._data: np.ndarray | None = None
+
+    def read(self, start: int, stop: int) -> np.ndarray:
+        """``(stop - start, n_channels) float32`` recording samples, zero-filled outside."""
+        data = self._data
+        if data is None or start < self._lo or stop > self._lo + len(data):
+            self._lo = start
+            data = self._data = self._read(start, max(stop, start + self._window))
+        return data[start - self._lo : stop - self._lo]
+
+
+def episode_blocks(
+    ep: ExportEpisode, cursor: AudioCursor, lo: int, hi: int, samples_per_block: int
+) -> np.ndarray:
+    """``(hi - lo, samples_per_block, n_channels)`` blocks of frames ``lo..hi`` of ``ep``."""
+    starts = ep.block_start_sample[lo:hi]
+    first, last = int(starts.min()), int(starts.max()) + samples_per_block
+    return cut_blocks(cursor.read(first, last), first, starts, samples_per_block)
+
+
+def iter_audio_segment(
+    ep: ExportEpisode, step_samples: int = 480_000
+) -> Iterator[tuple[int, np.ndarray]]:
+    """Yield ``(offset in the episode's segment, (n, n_channels) float32)`` pieces of the
+    episode's continuous audio ``[audio_start_sample, audio_stop_sample)``."""
+    pos = ep.audio_start_sample
+    while pos < ep.audio_stop_sample:
+        stop = min(pos + step_samples, ep.audio_stop_sample)
+        yield pos - ep.audio_start_sample, ep.read_audio(pos, stop)
+        pos = stop
+
+
+def prefetch(items: Iterator[T], depth: int = 2) -> Iterator[T]:
+    """Run ``items`` in a background thread, ``depth`` items ahead (bounded memory).
+
+    FFmpeg decoding releases the GIL, so decoding the next batch overlaps with encoding
+    and writing the current one.
+    """
+    q: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize=max(1, depth))
+    stop = threading.Event()
+
+    def run() -> None:
+        try:
+            for item in items:
+                while not stop.is_set():
+                    try:
+                        q.put(("item", item), timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+            q.put(("done", None))
+        except BaseException as err:  # handed to the consumer, re-raised there
+            q.put(("error", err))
+
+    thread = threading.Thread(target=run, name="maniwav-prefetch", daemon=True)
+    thread.start()
+    try:
+        while True:
+            kind, value = q.get()
+            if kind == "done":
+                return
+            if kind == "error":
+                raise value
+            yield value
+    finally:
+        stop.set()
+        while thread.is_alive():
+            try:
+                q.get_nowait()
+            except queue.Empty:
+                thread.join(timeout=0.05)
+
+
+def iter_frame_batches(
+    ws: Workspace, ep: ExportEpisode, request: FrameRequest, batch_frames: int
+) -> Iterator[tuple[int, np.ndarray]]:
+    """Yield ``(first episode frame, (b, H, W, 3) uint8 RGB)`` over the episode's frames.
+
+    Every frame index is checked: a frame the decoder does not deliver raises instead of
+    shifting the rest of the episode.
+
+    Raises:
+        MediaError: naming the source file when a frame is missing or undecodable.
+    """
+    pts, _ = ws.frame_pts(ep.recording.recording_id)
+    start, stop = ep.episode.start_frame, ep.episode.stop_frame
+    expected = start
+    batch: list[np.ndarray] = []
+    batch_lo = 0
+    for index, rgb in iter_frames(ep.recording, pts, start, stop, request):
+        if index != expected:
+            raise MediaError(
+                f"frame {expected} of episode {ep.episode.episode_id} could not be decoded "
+                f"(decoder gave frame {index})",
+                ep.recording.sources[0],
+            )
+        expected += 1
+        batch.append(rgb)
+        if len(batch) == batch_frames:
+            yield batch_lo, np.stack(batch)
+            batch_lo += len(batch)
+            batch = []
+    if batch:
+        yield batch_lo, np.stack(batch)
+        batch_lo += len(batch)
+    if expected != stop:
+        raise MediaError(
+            f"episode {ep.episode.episode_id} has {stop - start} frames but only "
+            f"{expected - start} could be decoded",
+            ep.recording.sources[0],
+        )
+
+
+def square_request(options: ExportOptions) -> FrameRequest:
+    """UMI's frames: centre square crop, area-averaging resize to ``image_size``."""
+    size = options.image_size
+    return FrameRequest(size=(size, size), center_crop_square=True, threads=options.decode_threads)
+
+
+def _aligned_poses(ep: Episode, poses: EpisodePoses | None, path: Path) -> EpisodePoses | None:
+    if poses is None:
+        return None
+    expected = np.arange(ep.start_frame, ep.stop_frame, dtype=np.int64)
+    got = np.asarray(poses.frame_index, np.int64)
+    if len(got) != len(expected) or not np.array_equal(got, expected):
+        raise WorkspaceError(
+            f"poses of episode {ep.episode_id} cover {np.isin(expected, got).sum()} of its "
+            f"{len(expected)} frames; re-run `maniwav split`",
+            path,
+        )
+    return poses
+
+
+def _augmented_variants(ws: Workspace) -> dict[str, list[tuple[str, AudioReader, tuple[int, int]]]]:
+    """``{episode_id: [(variant id, audio reader, augmented sample range)]}`` from
+    ``maniwav_data.augment`` (imported only when asked for)."""
+    try:
+        from ..augment import read_augmented
+    except ImportError as err:
+        raise ExportError(
+            "--include-augmented needs the augment stage (maniwav_data.augment)", ws.root
+        ) from err
+    out: dict[str, list[tuple[str, AudioReader, tuple[int, int]]]] = {}
+    for variant in read_augmented(ws.root):
+        span = (int(variant.audio_start_sample), int(variant.audio_stop_sample))
+        out.setdefault(str(variant.episode_id), []).append(
+            (f"aug{variant.copy_index:02d}", _variant_reader(ws, variant), span)
+        )
+    return out
+
+
+def _variant_reader(ws: Workspace, variant: Any) -> AudioReader:
+    """Read recording samples with the variant's mixed channels where it has them.
+
+    A variant covers its episode's audio range ``[audio_start_sample, audio_stop_sample)``;
+    the export window is shifted by the offset, so samples outside that range come from the
+    original recording (never invented). The variant's zarr array ``audio`` has shape
+    ``(copies, n, len(mix_channels))`` and is read one slice at a time.
+    """
+    import zarr
+
+    rec_id = str(variant.recording_id)
+    lo, hi = int(variant.audio_start_sample), int(variant.audio_stop_sample)
+    channels = list(variant.mix_channels)
+    copy = int(variant.copy_index)
+    mixed = zarr.open_array(str(Path(variant.store) / "audio"), mode="r")
+
+    def read(start: int, stop: int) -> np.ndarray:
+        out = ws.read_audio(rec_id, start, stop)
+        a, b = max(start, lo), min(stop, hi)
+        if b > a:
+            out[a - start : b - start, channels] = mixed[copy, a - lo : b - lo]
+        return out
+
+    return read
+
+
+def resolve_output(ws_root: Path, fmt: str, out: str | Path | None, force: bool) -> Path:
+    """The output path: ``out`` or the format's default inside the workspace.
+
+    Raises:
+        ExportError: when it exists and ``force`` is not set.
+    """
+    path = Path(out) if out is not None else ws_root / DEFAULT_OUTPUTS[fmt]
+    if path.exists() and not force:
+        raise ExportError("output already exists; pass --force to replace it", path)
+    return path
+
+
+def build_plan(
+    ws_root: str | Path,
+    fmt: str,
+    out: str | Path | None = None,
+    *,
+    episodes: list[str] | None = None,
+    latency: float | str | Path | None = None,
+    include_augmented: bool = False,
+    require_poses: bool = False,
+    force: bool = False,
+    options: ExportOptions | None = None,
+) -> ExportPlan:
+    """Decide everything an export writes; raise every problem before writing.
+
+    Raises:
+        ConfigError: unknown format or bad options.
+        WorkspaceError: no workspace, no episodes, unknown episode ids.
+        ExportError: output exists, mixed sample rates, missing poses with
+            ``require_poses``, augmented variants requested but unavailable.
+    """
+    options = options or ExportOptions()
+    options.check()
+    if fmt not in FORMATS:
+        raise ConfigError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    root = Path(ws_root)
+    ws = Workspace.open(root)
+    chosen = select(read_episodes(root), episodes)
+    if not chosen:
+        raise WorkspaceError("the episodes table is empty; nothing to export", root)
+    output = resolve_output(root, fmt, out, force)
+    offset_s, offset_source = resolve_offset_s(latency, root)
+    poses = read_poses(root)
+    variants = _augmented_variants(ws) if include_augmented else {}
+
+    warnings: list[str] = []
+    recordings: dict[str, Recording] = {}
+    for ep in chosen:
+        if ep.recording_id not in recordings:
+            recordings[ep.recording_id] = ws.recording(ep.recording_id)
+        if ep.stop_frame <= ep.start_frame:
+            raise WorkspaceError(f"episode {ep.episode_id} has no frames", root)
+        if ep.stop_frame > recordings[ep.recording_id].n_frames:
+            raise WorkspaceError(
+                f"episode {ep.episode_id} ends at frame {ep.stop_frame} but "
+                f"{ep.recording_id} has {recordings[ep.recording_id].n_frames}",
+                root,
+            )
+    rates = {r.sample_rate_hz for r in recordings.values()}
+    if len(rates) != 1:
+        raise ExportError(
+            f"recordings have different audio sample rates {sorted(rates)} Hz; export them "
+            "separately (--episodes)",
+            root,
+        )
+    rate = rates.pop()
+    n_channels = min(r.channels for r in recordings.values())
+    names = ("contact", "environment")[: min(2, n_channels)]
+    if n_channels < 2:
+        warnings.append("mono audio: only the contact channel (mic_0) is exported")
+
+    missing = [e.episode_id for e in chosen if e.episode_id not in poses]
+    if missing and require_poses:
+        raise ExportError(
+            f"{len(missing)} episode(s) have no poses: {', '.join(missing[:5])}"
+            + (" ..." if len(missing) > 5 else ""),
+            root / "episode_poses.parquet",
+        )
+    if missing:
+        warnings.append(
+            f"{len(missing)} of {len(chosen)} episode(s) have no poses "
+            f"({', '.join(missing[:3])}{' ...' if len(missing) > 3 else ''}): "
+            "robot0_*/observation.state/action are not exported"
+        )
+    if include_augmented and not any(e.episode_id in variants for e in chosen):
+        warnings.append("no augmented variants exist for the chosen episodes")
+
+    spb = options.samples_per_block
+    planned: list[ExportEpisode] = []
+    edge_samples: list[int] = []  # per variant: samples outside its augmented range
+    for ep in chosen:
+        rec = recordings[ep.recording_id]
+        times = ws.frame_times_s(rec.recording_id)[ep.start_frame : ep.stop_frame]
+        starts = block_starts(times, offset_s, rec.audio_start_s, rate)
+        end = int(np.round((ep.end_s + offset_s - rec.audio_start_s) * rate))
+        stop = max(end, int(starts[-1]) + spb)
+        aligned = _aligned_poses(ep, poses.get(ep.episode_id), root / "episode_poses.parquet")
+        rec_id = rec.recording_id
+
+        def base_reader(a: int, b: int, rec_id: str = rec_id) -> np.ndarray:
+            return ws.read_audio(rec_id, a, b)
+
+        sources: list[tuple[str | None, AudioReader]] = [(None, base_reader)]
+        for vid, reader, (lo, hi) in variants.get(ep.episode_id, []):
+            sources.append((vid, reader))
+            edge_samples.append(max(0, lo - int(starts[0])) + max(0, stop - hi))
+        for variant_id, reader in sources:
+            planned.append(
+                ExportEpisode(
+                    export_index=len(planned),
+                    episode=ep,
+                    recording=rec,
+                    variant=variant_id,
+                    frame_time_s=times,
+                    block_start_sample=starts,
+                    audio_start_sample=int(starts[0]),
+                    audio_stop_sample=stop,
+                    poses=aligned,
+                    read_audio=reader,
+                )
+            )
+    if any(edge_samples):
+        warnings.append(
+            f"{sum(1 for n in edge_samples if n)} augmented variant(s) cover their episode's "
+            f"audio but not all of the offset-shifted export window (up to {max(edge_samples)} "
+            "samples at the edges come from the original audio)"
+        )
+    return ExportPlan(
+        workspace=ws,
+        format=fmt,
+        output=output,
+        episodes=tuple(planned),
+        offset_s=offset_s,
+        offset_source=offset_source,
+        sample_rate_hz=rate,
+        channel_names=names,
+        has_poses=not missing,
+        warnings=tuple(warnings),
+        options=options,
+    )
+
+
+def export_info(plan: ExportPlan, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The ``export_info`` document (schemas/export.schema.json) describing ``plan``."""
+    ws = plan.workspace
+    doc: dict[str, Any] = {
+        "format_version": EXPORT_FORMAT_VERSION,
+        "kind": "maniwav-export",
+        "format": plan.format,
+        "created_utc": datetime.now(UTC).isoformat(),
+        "tool": {"name": "maniwav-data", "version": __version__},
+        "source": {
+            "workspace": str(ws.root.resolve()),
+            "manifest_updated_utc": ws.manifest.get("updated_utc"),
+        },
+        "latency": {
+            "audio_video_offset_s": plan.offset_s,
+            "source": plan.offset_source,
+        },
+        "audio": {
+            "sample_rate_hz": plan.sample_rate_hz,
+            "channel_names": list(plan.channel_names),
+            "samples_per_block": plan.options.samples_per_block,
+            "block_rule": BLOCK_RULE,
+        },
+        "has_poses": plan.has_poses,
+        "n_frames": plan.n_frames,
+        "n_audio_samples": plan.n_audio_samples,
+        "episodes": [
+            {
+                "export_index": e.export_index,
+                "episode_id": e.episode.episode_id,
+                "variant": e.variant,
+                "episode_index": e.episode.episode_index,
+                "recording_id": e.recording.recording_id,
+                "task": e.episode.task,
+                "start_frame": e.episode.start_frame,
+                "stop_frame": e.episode.stop_frame,
+                "n_frames": e.n_frames,
+                "start_s": e.episode.start_s,
+                "end_s": e.episode.end_s,
+                "frame_rate": fraction_str(e.recording.frame_rate),
+                "audio_start_s": e.recording.audio_start_s,
+                "audio_start_sample": e.audio_start_sample,
+                "audio_stop_sample": e.audio_stop_sample,
+                "has_poses": e.poses is not None,
+            }
+            for e in plan.episodes
+        ],
+        "warnings": list(plan.warnings),
+    }
+    if extra:
+        doc["format_details"] = extra
+    validate(doc, "export")
+    return doc

@@ -1,0 +1,398 @@
+"""``--format umi-zarr``: the replay buffer UMI's and ManiWAV's training code reads.
+
+Layout (zarr format 2; a folder, or a ``.zarr.zip`` when the output name ends in ``.zip``)::
+
+    .zattrs                       {"maniwav_export": export info (schemas/export)}
+    meta/episode_ends             (E,) int64 cumulative frame counts, uncompressed
+    data/camera0_rgb              (N, S, S, 3) uint8, chunks (1, S, S, 3), imagecodecs_jpegxl
+    data/robot0_eef_pos           (N, 3) float32        } only when every episode has poses
+    data/robot0_eef_rot_axis_angle (N, 3) float32       }
+    data/robot0_gripper_width     (N, 1) float32        }
+    data/robot0_demo_start_pose   (N, 6) float32        }
+    data/robot0_demo_end_pose     (N, 6) float32        }
+    data/mic_0, data/mic_1        (N, samples_per_block) float32: block k of the block rule
+    data/audio_frame_index        (N,) int64: sample of audio/<channel> where block k starts
+    data/frame_time_s             (N,) float64: frame k's time on its recording's video clock
+    audio/contact, audio/environment  (M,) float32 continuous audio at the native rate
+    audio/episode_ends            (E,) int64 cumulative audio sample counts
+
+``audio/<channel>[audio_frame_index[k] : audio_frame_index[k] + samples_per_block]`` equals
+``mic_<c>[k]`` for every frame. Low-dim arrays are uncompressed, as UMI's. Frames are decoded
+once, encoded in a thread pool (imagecodecs releases the GIL) and written chunk by chunk.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import imagecodecs
+import numcodecs
+import numpy as np
+from numcodecs.abc import Codec
+
+from ..atomic import atomic_path
+from ..executor import default_workers
+from ..progress import ProgressCallback, ProgressEvent, no_progress
+from .common import (
+    BLOCK_RULE,
+    AudioCursor,
+    ExportEpisode,
+    ExportPlan,
+    cut_blocks,
+    export_info,
+    iter_frame_batches,
+    prefetch,
+    square_request,
+)
+from .zarr_v2 import RowStream, V2Array, V2Store, rows_per_chunk
+
+UMI_JPEGXL_KEYS = (
+    "level",
+    "effort",
+    "distance",
+    "lossless",
+    "decodingspeed",
+    "photometric",
+    "planar",
+    "usecontainer",
+    "index",
+    "keeporientation",
+    "numthreads",
+)
+_CHUNK_BYTES = 1 << 20
+_AUDIO_CHUNK_SAMPLES = 1 << 19
+
+
+class JpegXl(Codec):  # type: ignore[misc]
+    """JPEG XL numcodecs codec compatible with UMI's vendored ``JpegXl`` class.
+
+    UMI's class takes only the keys in :data:`UMI_JPEGXL_KEYS` and turns ``lossless=None``
+    into lossy; newer imagecodecs classes add ``bitspersample``/``squeeze`` to the config
+    (which UMI's constructor rejects) and default to lossless. This class writes only UMI's
+    keys, is lossy unless asked, and tolerates (ignores) the newer keys when reading.
+    """
+
+    codec_id = "imagecodecs_jpegxl"
+
+    def __init__(
+        self,
+        level: int | None = None,
+        effort: int | None = None,
+        distance: float | None = None,
+        lossless: bool | None = None,
+        decodingspeed: int | None = None,
+        photometric: int | str | None = None,
+        planar: bool | None = None,
+        usecontainer: bool | None = None,
+        index: int | None = None,
+        keeporientation: bool | None = None,
+        numthreads: int | None = None,
+        **newer_keys: Any,
+    ) -> None:
+        unknown = set(newer_keys) - {"bitspersample", "squeeze"}
+        if unknown:
+            raise TypeError(f"unexpected JpegXl config keys {sorted(unknown)}")
+        self.level = level
+        self.effort = effort
+        self.distance = distance
+        self.lossless = bool(lossless)  # as UMI: None means lossy
+        self.decodingspeed = decodingspeed
+        self.photometric = photometric
+        self.planar = planar
+        self.usecontainer = usecontainer
+        self.index = index
+        self.keeporientation = keeporientation
+        self.numthreads = numthreads
+
+    def get_config(self) -> dict[str, Any]:
+        return {"id": self.codec_id, **{k: getattr(self, k) for k in UMI_JPEGXL_KEYS}}
+
+    def encode(self, buf: Any) -> bytes:
+        image = np.asarray(buf)
+        if image.ndim > 3:  # a (1, H, W, C) chunk is one image
+            image = image.reshape(image.shape[-3:]) if np.prod(image.shape[:-3]) == 1 else image
+        return bytes(
+            imagecodecs.jpegxl_encode(
+                image,
+                level=self.level,
+                effort=self.effort,
+                distance=self.distance,
+                lossless=self.lossless,
+                decodingspeed=self.decodingspeed,
+                photometric=self.photometric,
+                planar=self.planar,
+                usecontainer=self.usecontainer,
+                numthreads=self.numthreads,
+            )
+        )
+
+    def decode(self, buf: Any, out: Any = None) -> Any:
+        return imagecodecs.jpegxl_decode(
+            buf,
+            index=self.index,
+            keeporientation=self.keeporientation,
+            numthreads=self.numthreads,
+            out=out,
+        )
+
+
+def register_codec() -> None:
+    """Register :class:`JpegXl` under ``imagecodecs_jpegxl`` (replacing any other)."""
+    numcodecs.register_codec(JpegXl, codec_id=JpegXl.codec_id)
+
+
+register_codec()
+
+
+class _Spool:
+    """Encoded frames of one episode kept on disk, for its augmented variants.
+
+    Variants share the original's video, so its frames are decoded and encoded once; the
+    encoded bytes are replayed from this temporary file (bounded memory).
+    """
+
+    def __init__(self, folder: Path) -> None:
+        self._fh: BinaryIO = tempfile.TemporaryFile(dir=folder)  # noqa: SIM115
+        self._sizes: list[int] = []
+
+    def add(self, chunks: list[bytes]) -> None:
+        for c in chunks:
+            self._fh.write(c)
+            self._sizes.append(len(c))
+
+    def replay(self, batch_frames: int) -> Iterator[list[bytes]]:
+        self._fh.seek(0)
+        for lo in range(0, len(self._sizes), batch_frames):
+            yield [self._fh.read(n) for n in self._sizes[lo : lo + batch_frames]]
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def _encoded_frames(
+    plan: ExportPlan, ep: ExportEpisode, codec: JpegXl, pool: ThreadPoolExecutor
+) -> Iterator[list[bytes]]:
+    """Decode the episode's frames once (threaded) and encode them in ``pool``."""
+    options = plan.options
+    batches = iter_frame_batches(plan.workspace, ep, square_request(options), options.batch_frames)
+    for _lo, frames in prefetch(batches, depth=2):
+        yield list(pool.map(codec.encode, frames))
+
+
+class _Arrays:
+    """The frame-axis and audio arrays of the export, written as streams."""
+
+    def __init__(self, store: V2Store, plan: ExportPlan) -> None:
+        n = plan.n_frames
+        spb = plan.options.samples_per_block
+        size = plan.options.image_size
+        rate = plan.sample_rate_hz
+        block_attrs = {
+            "samples_per_block": spb,
+            "sample_rate_hz": rate,
+            "audio_video_offset_s": plan.offset_s,
+            "block_rule": BLOCK_RULE,
+        }
+
+        def rows(name: str, row: tuple[int, ...], dtype: str, attrs: Any = None) -> RowStream:
+            per = min(max(1, n), rows_per_chunk(row, dtype, _CHUNK_BYTES))
+            return RowStream(
+                store.array(f"data/{name}", (n, *row), (per, *row), dtype, None, attrs)
+            )
+
+        self.camera: V2Array = store.array(
+            "data/camera0_rgb",
+            (n, size, size, 3),
+            (1, size, size, 3),
+            "uint8",
+            JpegXl(
+                level=plan.options.jpegxl_level, effort=plan.options.jpegxl_effort, numthreads=1
+            ).get_config(),
+        )
+        self.streams: dict[str, RowStream] = {}
+        if plan.has_poses:
+            self.streams["robot0_eef_pos"] = rows("robot0_eef_pos", (3,), "float32")
+            self.streams["robot0_eef_rot_axis_angle"] = rows(
+                "robot0_eef_rot_axis_angle", (3,), "float32"
+            )
+            self.streams["robot0_gripper_width"] = rows("robot0_gripper_width", (1,), "float32")
+            self.streams["robot0_demo_start_pose"] = rows("robot0_demo_start_pose", (6,), "float32")
+            self.streams["robot0_demo_end_pose"] = rows("robot0_demo_end_pose", (6,), "float32")
+        for c, name in enumerate(plan.channel_names):
+            self.streams[f"mic_{c}"] = rows(
+                f"mic_{c}", (spb,), "float32", {**block_attrs, "channel": name}
+            )
+        self.streams["audio_frame_index"] = rows(
+            "audio_frame_index", (), "int64", {"audio_group": "audio", **block_attrs}
+        )
+        self.streams["frame_time_s"] = rows("frame_time_s", (), "float64")
+        m = plan.n_audio_samples
+        per = min(max(1, m), _AUDIO_CHUNK_SAMPLES)
+        self.audio = [
+            RowStream(
+                store.array(
+                    f"audio/{name}",
+                    (m,),
+                    (per,),
+                    "float32",
+                    None,
+                    {"sample_rate_hz": rate, "channel": name},
+                )
+            )
+            for name in plan.channel_names
+        ]
+
+    def close(self) -> None:
+        for s in (*self.streams.values(), *self.audio):
+            s.close()
+
+
+def _write_episode(
+    arrays: _Arrays,
+    plan: ExportPlan,
+    ep: ExportEpisode,
+    chunks: Iterator[list[bytes]],
+    frame_base: int,
+    audio_base: int,
+    spool: _Spool | None,
+    on_batch: Any,
+) -> None:
+    """Write one episode's frames, poses, blocks and continuous audio (in frame order)."""
+    spb = plan.options.samples_per_block
+    starts = ep.block_start_sample
+    cursor = AudioCursor(ep.read_audio)
+    lo = 0
+    for encoded in chunks:
+        hi = lo + len(encoded)
+        for i, data in enumerate(encoded):
+            arrays.camera.put_chunk((frame_base + lo + i, 0, 0, 0), data)
+        if spool is not None:
+            spool.add(encoded)
+        # one audio read per batch: its blocks and the continuous piece up to the next batch
+        piece_stop = int(starts[hi]) if hi < ep.n_frames else ep.audio_stop_sample
+        first = int(starts[lo])
+        read_stop = max(piece_stop, int(starts[hi - 1]) + spb)
+        segment = cursor.read(first, read_stop)
+        blocks = cut_blocks(segment, first, starts[lo:hi], spb)
+        for c in range(len(plan.channel_names)):
+            arrays.streams[f"mic_{c}"].append(blocks[:, :, c])
+            arrays.audio[c].append(segment[: piece_stop - first, c])
+        arrays.streams["audio_frame_index"].append(audio_base + starts[lo:hi] - starts[0])
+        arrays.streams["frame_time_s"].append(ep.frame_time_s[lo:hi])
+        if plan.has_poses:
+            assert ep.poses is not None
+            pose = ep.poses.pose[lo:hi]
+            arrays.streams["robot0_eef_pos"].append(pose[:, :3])
+            arrays.streams["robot0_eef_rot_axis_angle"].append(pose[:, 3:6])
+            arrays.streams["robot0_gripper_width"].append(ep.poses.gripper_width_m[lo:hi])
+            n = hi - lo
+            arrays.streams["robot0_demo_start_pose"].append(
+                np.tile(ep.poses.demo_start_pose, (n, 1))
+            )
+            arrays.streams["robot0_demo_end_pose"].append(np.tile(ep.poses.demo_end_pose, (n, 1)))
+        on_batch(hi - lo)
+        lo = hi
+    if lo != ep.n_frames:
+        raise AssertionError(f"{ep.export_id}: wrote {lo} of {ep.n_frames} frames")
+
+
+def export_umi_zarr(plan: ExportPlan, progress: ProgressCallback = no_progress) -> dict[str, Any]:
+    """Write ``plan`` as a UMI/ManiWAV replay buffer at ``plan.output``.
+
+    Returns:
+        format details stored in the export info (array names, layout).
+    """
+    as_zip = plan.output.name.endswith(".zip")
+    options = plan.options
+    details: dict[str, Any] = {
+        "store": "zip" if as_zip else "directory",
+        "zarr_format": 2,
+        "image_size": options.image_size,
+        "jpegxl": {"level": options.jpegxl_level, "effort": options.jpegxl_effort},
+        "frame_arrays": ["camera0_rgb"]
+        + (
+            [
+                "robot0_eef_pos",
+                "robot0_eef_rot_axis_angle",
+                "robot0_gripper_width",
+                "robot0_demo_start_pose",
+                "robot0_demo_end_pose",
+            ]
+            if plan.has_poses
+            else []
+        )
+        + [f"mic_{c}" for c in range(len(plan.channel_names))]
+        + ["audio_frame_index", "frame_time_s"],
+        "audio_arrays": [f"audio/{name}" for name in plan.channel_names],
+    }
+    info = export_info(plan, details)
+    frame_ends = np.cumsum([e.n_frames for e in plan.episodes]).astype(np.int64)
+    audio_ends = np.cumsum([e.n_audio_samples for e in plan.episodes]).astype(np.int64)
+    codec = JpegXl(level=options.jpegxl_level, effort=options.jpegxl_effort, numthreads=1)
+    workers = options.encode_threads or default_workers()
+    total = plan.n_frames
+    done = 0
+
+    with atomic_path(plan.output) as tmp, V2Store(tmp, as_zip=as_zip) as store:
+        store.group("", {"maniwav_export": info})
+        store.group("meta")
+        store.group("data")
+        store.group(
+            "audio",
+            {
+                "sample_rate_hz": plan.sample_rate_hz,
+                "channel_names": list(plan.channel_names),
+                "audio_video_offset_s": plan.offset_s,
+                "offset_source": plan.offset_source,
+                "samples_per_block": options.samples_per_block,
+                "block_rule": BLOCK_RULE,
+                "episode_start_sample": [e.audio_start_sample for e in plan.episodes],
+            },
+        )
+        ends = store.array("meta/episode_ends", frame_ends.shape, frame_ends.shape, "int64")
+        ends.put_raw((0,), frame_ends)
+        aends = store.array("audio/episode_ends", audio_ends.shape, audio_ends.shape, "int64")
+        aends.put_raw((0,), audio_ends)
+        arrays = _Arrays(store, plan)
+        progress(ProgressEvent("export", 0, total))
+        spool: _Spool | None = None
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="jxl") as pool:
+            for k, ep in enumerate(plan.episodes):
+                nxt = plan.episodes[k + 1] if k + 1 < len(plan.episodes) else None
+                has_variants = (
+                    nxt is not None and nxt.variant is not None and nxt.episode is ep.episode
+                )
+                if ep.variant is None:
+                    if spool is not None:
+                        spool.close()
+                    spool = _Spool(tmp.parent) if has_variants else None
+                    chunks = _encoded_frames(plan, ep, codec, pool)
+                    writing_spool = spool
+                else:
+                    assert spool is not None, "a variant follows its original"
+                    chunks = spool.replay(options.batch_frames)
+                    writing_spool = None
+
+                def on_batch(n: int, item: str = ep.export_id) -> None:
+                    nonlocal done
+                    done += n
+                    progress(ProgressEvent("export", done, total, item=item))
+
+                _write_episode(
+                    arrays,
+                    plan,
+                    ep,
+                    chunks,
+                    int(frame_ends[k] - ep.n_frames),
+                    int(audio_ends[k] - ep.n_audio_samples),
+                    writing_spool,
+                    on_batch,
+                )
+        if spool is not None:
+            spool.close()
+        arrays.close()
+    return details

@@ -1,0 +1,265 @@
+"""``maniwav augment`` and ``maniwav build-noise-bank``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from maniwav_data.augment import (
+    AugmentConfig,
+    BaselineConfig,
+    Esc50Filter,
+    MixConfig,
+    NoiseReduceConfig,
+    augment_workspace,
+    build_robot_bank,
+)
+from maniwav_data.errors import ConfigError, InputError
+
+from .app import app
+from .progress import console, progress_bar
+
+
+def _ints(text: str | None, option: str) -> tuple[int, ...] | None:
+    if not text:
+        return None
+    try:
+        return tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise ConfigError(f"{option} takes comma-separated integers, got {text!r}") from None
+
+
+def _strs(text: str | None) -> tuple[str, ...] | None:
+    if not text:
+        return None
+    return tuple(t.strip() for t in text.split(",") if t.strip()) or None
+
+
+@app.command("augment")
+def augment_command(
+    workspace: Path = typer.Argument(..., help="Workspace folder (after `maniwav split`)."),
+    esc50: Path | None = typer.Option(
+        None,
+        "--esc50",
+        help="ESC-50 folder (audio/*.wav + meta/esc50.csv) for background noise. Default: none.",
+    ),
+    esc50_categories: str | None = typer.Option(
+        None,
+        "--esc50-categories",
+        help="Comma-separated ESC-50 categories to use, e.g. dog,rain. Default: all.",
+    ),
+    esc50_targets: str | None = typer.Option(
+        None, "--esc50-targets", help="Comma-separated ESC-50 target numbers (0-49). Default: all."
+    ),
+    esc50_folds: str | None = typer.Option(
+        None,
+        "--esc50-folds",
+        help="Comma-separated ESC-50 folds (1-5), e.g. 1,2,3,4 to hold fold 5 out. Default: all.",
+    ),
+    esc10: bool | None = typer.Option(
+        None,
+        "--esc10/--no-esc10",
+        help="Only the ESC-10 subset / only clips outside it. Default: both.",
+    ),
+    robot_noise: Path | None = typer.Option(
+        None,
+        "--robot-noise",
+        help="Folder of robot-motor noise (wav/flac/ogg/mp3, searched recursively). Default: none.",
+    ),
+    p_background: float = typer.Option(
+        0.5, "--p-background", help="Probability (0-1) of background noise per window. Default 0.5."
+    ),
+    p_robot: float = typer.Option(
+        0.5, "--p-robot", help="Probability (0-1) of robot noise per window. Default 0.5."
+    ),
+    level: str = typer.Option(
+        "same-scale",
+        "--level",
+        help="Noise level: same-scale (RMS-matched, 0 dB SNR) or snr (drawn from the SNR range). Default same-scale.",
+    ),
+    snr_db_min: float = typer.Option(
+        0.0, "--snr-db-min", help="Lowest SNR (dB) in --level snr. Default 0."
+    ),
+    snr_db_max: float = typer.Option(
+        20.0, "--snr-db-max", help="Highest SNR (dB) in --level snr. Default 20."
+    ),
+    level_reference: str = typer.Option(
+        "window",
+        "--level-reference",
+        help="What the noise level is matched to: window, episode or dataset RMS. Default window.",
+    ),
+    clip: str = typer.Option(
+        "scale",
+        "--clip",
+        help="Sums beyond full scale: scale the window down, clip hard, or none. Default scale.",
+    ),
+    copies: int = typer.Option(
+        1, "--copies", "-k", help="Augmented variants per episode. Default 1."
+    ),
+    seed: int = typer.Option(
+        0, "--seed", help="Seed (non-negative integer) of every draw. Default 0."
+    ),
+    window_s: float = typer.Option(
+        2.0,
+        "--window-s",
+        help="Window length in seconds, each mixed independently; 0 = whole episodes. Default 2.0 s.",
+    ),
+    mix_channels: str = typer.Option(
+        "0",
+        "--mix-channels",
+        help="Comma-separated workspace audio channels to mix (0 = contact mic). Default 0.",
+    ),
+    noise_channels: str = typer.Option(
+        "mono",
+        "--noise-channels",
+        help="Noise files as mono, or keep their channels (channel j gets j mod n). Default mono.",
+    ),
+    trim_silence: bool = typer.Option(
+        True,
+        "--trim-silence/--no-trim-silence",
+        help="Trim digital silence at the ends of noise files. Default on.",
+    ),
+    mask_below_hz: float | None = typer.Option(
+        None,
+        "--mask-below-hz",
+        help="Baseline: remove all content below this frequency (Hz; the paper used 500). Default off.",
+    ),
+    noise_reduce: bool = typer.Option(
+        False,
+        "--noise-reduce",
+        help="Baseline: non-stationary spectral-gating noise reduction (noisereduce). Default off.",
+    ),
+    noise_reduce_prop: float = typer.Option(
+        1.0,
+        "--noise-reduce-prop",
+        help="Proportion (0-1) of the noise removed by --noise-reduce. Default 1.0.",
+    ),
+    episodes: str | None = typer.Option(
+        None, "--episodes", help="Comma-separated episode ids or indices. Default: all."
+    ),
+    cache_dir: Path | None = typer.Option(
+        None,
+        "--cache-dir",
+        help="Cache of decoded, resampled noise. Default $MANIWAV_CACHE_DIR or ~/.cache/maniwav-data.",
+    ),
+    workers: int = typer.Option(
+        0, "--workers", "-j", help="Parallel processes; 0 = one per core. Default 0."
+    ),
+    force: bool = typer.Option(
+        False, "--force", help="Replace an existing WORKSPACE/augment/ folder."
+    ),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+) -> None:
+    """Overlay ESC-50 background noise and robot-motor noise on each episode's contact-mic
+    audio and write K variants to WORKSPACE/augment/ (the originals are not touched), with a
+    provenance table that rebuilds every sample exactly. The paper's baselines (noise
+    masking, noise reduction) can be applied instead of or after the noise.
+    """
+    config = AugmentConfig(
+        esc50=esc50,
+        esc50_filter=Esc50Filter(
+            categories=_strs(esc50_categories),
+            targets=_ints(esc50_targets, "--esc50-targets"),
+            folds=_ints(esc50_folds, "--esc50-folds"),
+            esc10=esc10,
+        ),
+        robot_noise=robot_noise,
+        mix=MixConfig(
+            p_background=p_background,
+            p_robot=p_robot,
+            level=level,  # type: ignore[arg-type]  # validated by MixConfig
+            snr_db_min=snr_db_min,
+            snr_db_max=snr_db_max,
+            clip=clip,  # type: ignore[arg-type]
+        ),
+        baselines=BaselineConfig(
+            mask_below_hz=mask_below_hz,
+            noise_reduce=NoiseReduceConfig(prop_decrease=noise_reduce_prop)
+            if noise_reduce
+            else None,
+        ),
+        copies=copies,
+        seed=seed,
+        window_s=window_s if window_s > 0 else None,
+        mix_channels=_ints(mix_channels, "--mix-channels") or (0,),
+        level_reference=level_reference,  # type: ignore[arg-type]
+        channel_mode=noise_channels,  # type: ignore[arg-type]
+        trim_silence=trim_silence,
+        episodes=_strs(episodes),
+        cache_dir=cache_dir,
+        force=force,
+    )
+    with progress_bar("augment", quiet) as progress:
+        summary = augment_workspace(workspace, config, workers=workers or None, progress=progress)
+    n = summary.windows * summary.copies
+    console.print(
+        f"{summary.episodes} episodes x {summary.copies} copies ({summary.audio_s:.1f} s of audio, "
+        f"{n} windows) in {summary.out_dir}: background noise in {summary.background_applied}, "
+        f"robot noise in {summary.robot_applied}; {len(summary.failed)} failed",
+        highlight=False,
+    )
+    for episode_id, reason in summary.failed:
+        console.print(f"  failed {episode_id}: {reason}", soft_wrap=True, highlight=False)
+    if summary.failed:
+        raise InputError(
+            f"{len(summary.failed)} episode(s) failed to augment (see above)", workspace
+        )
+
+
+@app.command("build-noise-bank")
+def build_noise_bank_command(
+    sources: list[Path] = typer.Argument(
+        ..., help="Recordings of the robot moving: MP4/MOV, wav/flac/ogg/mp3, or folders of them."
+    ),
+    output: Path = typer.Option(
+        ..., "-o", "--output", help="Noise-bank folder to create (WAVs + bank.json)."
+    ),
+    channel: str = typer.Option(
+        "0",
+        "--channel",
+        help="Audio channel to keep (0 = contact mic), or 'mean' to average all. Default 0.",
+    ),
+    sample_rate_hz: int | None = typer.Option(
+        None,
+        "--sample-rate-hz",
+        help="Resample clips to this rate (Hz, soxr VHQ). Default: keep each file's rate.",
+    ),
+    segment_s: float | None = typer.Option(
+        None,
+        "--segment-s",
+        help="Cut recordings into clips of this many seconds. Default: whole recordings.",
+    ),
+    min_segment_s: float = typer.Option(
+        0.5, "--min-segment-s", help="Drop clips shorter than this (seconds). Default 0.5 s."
+    ),
+    force: bool = typer.Option(False, "--force", help="Replace an existing output folder."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+) -> None:
+    """Build a robot-noise bank for `maniwav augment --robot-noise` from recordings of the
+    robot moving with the contact mic where it sits at deployment."""
+    if channel.strip().lower() == "mean":
+        ch: int | None = None
+    else:
+        parsed = _ints(channel, "--channel")
+        if not parsed or len(parsed) != 1:
+            raise ConfigError(f"--channel takes one index or 'mean', got {channel!r}")
+        ch = parsed[0]
+    with progress_bar("noise bank", quiet) as progress:
+        summary = build_robot_bank(
+            list(sources),
+            output,
+            channel=ch,
+            sample_rate_hz=sample_rate_hz,
+            segment_s=segment_s,
+            min_segment_s=min_segment_s,
+            force=force,
+            progress=progress,
+        )
+    console.print(
+        f"{summary.clips} clips ({summary.duration_s:.1f} s) in {summary.out_dir}; "
+        f"{len(summary.failed)} recording(s) skipped",
+        highlight=False,
+    )
+    for source, reason in summary.failed:
+        console.print(f"  skipped {source}: {reason}", soft_wrap=True, highlight=False)

@@ -1,0 +1,395 @@
+"""Offline augmentation: K noisy variants of every episode, beside the originals.
+
+Layout written by :func:`augment_workspace` (never over the recordings' own audio)::
+
+    WORKSPACE/augment/
+      augment.json              the run (schemas/augmentation.schema.json, kind
+                                maniwav-augmentation): config, noise banks and their
+                                fingerprints, one entry per episode, failures
+      provenance.parquet        one row per episode x copy x window (provenance.py)
+      episodes/<episode_id>.zarr/
+        audio                   (copies, n_samples, n_mix_channels) float32, zarr v3,
+                                lossless; sample i is episode audio sample
+                                audio_start_sample + i; column j is workspace channel
+                                mix_channels[j] (default only channel 0, the contact mic)
+
+The episode's audio range ``[audio_start_sample, audio_stop_sample)`` is cut into windows
+of ``window_s`` (default 2.0 s, the policy's audio horizon; the last may be shorter; or
+the whole episode when ``window_s`` is ``None``). Window ``w`` of copy ``k`` of episode
+index ``e`` is mixed with key ``(seed, e, w, k)``; the baselines (if any) are then applied
+to the whole mixed episode. Each episode is a pure task, so results are the same for any
+number of workers or executor.
+
+:func:`~maniwav_data.augment.variants.read_augmented` lists the variants for export and
+training; each loads as ``(n_samples, channels) float32`` aligned sample for sample with the
+episode's audio, the channels that were not mixed taken from the workspace unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import zarr
+
+from .. import __version__
+from ..atomic import atomic_path, write_json_atomic
+from ..episodes import Episode, read_episodes, select
+from ..errors import ConfigError, InputError, WorkspaceError
+from ..executor import Executor, ExecutorConfig, run_tasks
+from ..progress import ProgressCallback, ProgressEvent, no_progress
+from ..workspace import Workspace
+from .baselines import BaselineConfig
+from .mixer import MixConfig, MixKey, NoiseMixer, rms
+from .noise_bank import (
+    ChannelMode,
+    Esc50Filter,
+    NoiseBank,
+    default_cache_dir,
+    load_esc50,
+    load_folder_bank,
+)
+from .provenance import PROVENANCE_FILE, write_provenance
+
+AUGMENT_DIR = "augment"
+RUN_FILE = "augment.json"
+EPISODES_DIR = "episodes"
+FORMAT_VERSION = 1
+LevelReference = Literal["window", "episode", "dataset"]
+_CHUNK_SAMPLES = 1 << 18
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Options of :func:`augment_workspace`.
+
+    Attributes:
+        esc50: ESC-50 root (``audio/`` + ``meta/esc50.csv``), or ``None``.
+        esc50_filter: categories, targets, folds, ESC-10 subset to keep.
+        robot_noise: a folder of robot-motor recordings (searched recursively), or ``None``.
+        mix: probabilities, level mode, clipping.
+        baselines: masking / noise reduction applied after mixing.
+        copies: variants per episode.
+        seed: the run's seed (first element of every window key).
+        window_s: window length in seconds, ``None`` for whole episodes.
+        mix_channels: workspace channels mixed (0 = contact mic).
+        level_reference: what the noise level is matched to: each ``window``'s RMS, the
+            ``episode``'s RMS, or the RMS of all selected episodes (``dataset``).
+        channel_mode: noise banks as ``mono`` or keeping the files' channels.
+        trim_silence: trim digital silence at the ends of noise files.
+        episodes: episode ids or indices to augment (all when ``None``).
+        cache_dir: decoded-noise cache (default :func:`default_cache_dir`).
+        force: replace an existing ``augment/`` folder.
+    """
+
+    esc50: Path | None = None
+    esc50_filter: Esc50Filter = field(default_factory=Esc50Filter)
+    robot_noise: Path | None = None
+    mix: MixConfig = field(default_factory=MixConfig)
+    baselines: BaselineConfig = field(default_factory=BaselineConfig)
+    copies: int = 1
+    seed: int = 0
+    window_s: float | None = 2.0
+    mix_channels: tuple[int, ...] = (0,)
+    level_reference: LevelReference = "window"
+    channel_mode: ChannelMode = "mono"
+    trim_silence: bool = True
+    episodes: tuple[str, ...] | None = None
+    cache_dir: Path | None = None
+    force: bool = False
+
+    def __post_init__(self) -> None:
+        if self.copies < 1:
+            raise ConfigError(f"copies must be at least 1, got {self.copies}")
+        if self.seed < 0:
+            raise ConfigError(f"seed must be non-negative, got {self.seed}")
+        if self.window_s is not None and not self.window_s > 0:
+            raise ConfigError(f"window length must be positive, got {self.window_s} s")
+        if not self.mix_channels or min(self.mix_channels) < 0:
+            raise ConfigError(f"mix channels must be non-negative indices, got {self.mix_channels}")
+        if len(set(self.mix_channels)) != len(self.mix_channels):
+            raise ConfigError(f"mix channels repeat: {self.mix_channels}")
+        if self.level_reference not in ("window", "episode", "dataset"):
+            raise ConfigError(f"unknown level reference {self.level_reference!r}")
+        if self.esc50 is None and self.robot_noise is None and self.baselines.is_identity:
+            raise ConfigError(
+                "nothing to do: give an ESC-50 folder, a robot-noise folder, or a baseline"
+            )
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready form (stored in ``augment.json`` and the provenance metadata)."""
+        return {
+            "esc50": str(self.esc50) if self.esc50 else None,
+            "esc50_filter": self.esc50_filter.as_dict(),
+            "robot_noise": str(self.robot_noise) if self.robot_noise else None,
+            "mix": asdict(self.mix),
+            "baselines": self.baselines.describe(),
+            "copies": self.copies,
+            "seed": self.seed,
+            "window_s": self.window_s,
+            "mix_channels": list(self.mix_channels),
+            "level_reference": self.level_reference,
+            "channel_mode": self.channel_mode,
+            "trim_silence": self.trim_silence,
+        }
+
+
+@dataclass(frozen=True)
+class AugmentSummary:
+    """What :func:`augment_workspace` did."""
+
+    workspace: Path
+    out_dir: Path
+    episodes: int
+    copies: int
+    windows: int
+    background_applied: int
+    robot_applied: int
+    audio_s: float
+    failed: tuple[tuple[str, str], ...] = ()
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """Inputs of one episode's pure task (picklable; banks memory-map their cache)."""
+
+    workspace_root: Path
+    episode: Episode
+    sample_rate_hz: int
+    config: AugmentConfig
+    background: NoiseBank | None
+    robot: NoiseBank | None
+    dataset_reference_rms: float | None
+    store: Path
+
+
+def window_bounds(n_samples: int, window_samples: int | None) -> list[tuple[int, int]]:
+    """Half-open ``[start, stop)`` windows covering ``n_samples`` (last one may be shorter)."""
+    if n_samples <= 0:
+        return []
+    step = n_samples if window_samples is None else max(1, window_samples)
+    return [(a, min(a + step, n_samples)) for a in range(0, n_samples, step)]
+
+
+def _window_samples(config: AugmentConfig, rate: int) -> int | None:
+    return None if config.window_s is None else max(1, round(config.window_s * rate))
+
+
+def render_episode(
+    clean: np.ndarray,
+    episode_index: int,
+    rate: int,
+    config: AugmentConfig,
+    mixer: NoiseMixer,
+    dataset_reference_rms: float | None = None,
+) -> tuple[np.ndarray, list[dict[str, Any]]]:
+    """Mix every window of every copy of one episode's ``(n, c)`` clean audio.
+
+    Returns:
+        ``(audio (copies, n, c) float32, provenance rows)``.
+    """
+    n, c = clean.shape
+    out = np.empty((config.copies, n, c), np.float32)
+    rows: list[dict[str, Any]] = []
+    ref = {"episode": rms(clean), "dataset": dataset_reference_rms}.get(config.level_reference)
+    for k in range(config.copies):
+        for w, (a, b) in enumerate(window_bounds(n, _window_samples(config, rate))):
+            key = MixKey(config.seed, episode_index, w, k)
+            mixed, record = mixer(clean[a:b], key, reference_rms=ref)
+            out[k, a:b] = mixed
+            row = record.to_row()
+            row.update(window_start_sample=a, sample_rate_hz=rate)
+            rows.append(row)
+        if not config.baselines.is_identity:
+            # on the whole episode: the STFT mask and noisereduce would mark every window edge
+            out[k] = config.baselines(out[k], rate)
+    return out, rows
+
+
+def augment_episode(task: EpisodeTask) -> list[dict[str, Any]]:
+    """The pure task: read one episode's audio, write its variants' store, return rows."""
+    ep = task.episode
+    ws = Workspace.open(task.workspace_root)
+    audio = ws.read_audio(ep.recording_id, ep.audio_start_sample, ep.audio_stop_sample)
+    if audio.shape[0] == 0:
+        raise InputError(f"episode {ep.episode_id} has no audio samples", task.workspace_root)
+    clean = np.ascontiguousarray(audio[:, list(task.config.mix_channels)])
+    mixer = NoiseMixer(task.config.mix, task.background, task.robot, task.sample_rate_hz)
+    variants, rows = render_episode(
+        clean, ep.episode_index, task.sample_rate_hz, task.config, mixer, task.dataset_reference_rms
+    )
+    for row in rows:
+        row.update(episode_id=ep.episode_id, recording_id=ep.recording_id)
+    with atomic_path(task.store) as tmp:
+        group = zarr.open_group(str(tmp), mode="w", zarr_format=3)
+        group.attrs.update(
+            {
+                "format_version": FORMAT_VERSION,
+                "episode_id": ep.episode_id,
+                "sample_rate_hz": task.sample_rate_hz,
+                "audio_start_sample": ep.audio_start_sample,
+                "audio_stop_sample": ep.audio_stop_sample,
+                "mix_channels": list(task.config.mix_channels),
+            }
+        )
+        chunks = (1, min(len(clean), _CHUNK_SAMPLES), clean.shape[1])
+        group.create_array("audio", data=variants, chunks=chunks)
+    return rows
+
+
+def _load_banks(config: AugmentConfig, rate: int) -> tuple[NoiseBank | None, NoiseBank | None]:
+    cache = config.cache_dir or default_cache_dir()
+    bg = robot = None
+    if config.esc50 is not None:
+        bg = load_esc50(
+            config.esc50, rate, config.esc50_filter, config.channel_mode, config.trim_silence, cache
+        )
+    if config.robot_noise is not None:
+        robot = load_folder_bank(
+            config.robot_noise, rate, config.channel_mode, config.trim_silence, cache
+        )
+    return bg, robot
+
+
+def _dataset_rms(ws: Workspace, episodes: list[Episode], channels: tuple[int, ...]) -> float:
+    total, count = 0.0, 0
+    for ep in episodes:
+        a = ws.read_audio(ep.recording_id, ep.audio_start_sample, ep.audio_stop_sample)
+        x = a[:, list(channels)].astype(np.float64)
+        total += float(np.sum(x * x))
+        count += x.size
+    return (total / count) ** 0.5 if count else 0.0
+
+
+def augment_workspace(
+    workspace_root: str | Path,
+    config: AugmentConfig,
+    workers: int | None = None,
+    progress: ProgressCallback = no_progress,
+    executor: ExecutorConfig | Executor | None = None,
+) -> AugmentSummary:
+    """Write ``config.copies`` augmented variants of each episode into ``WORKSPACE/augment/``.
+
+    The folder is built under a temporary name and renamed when complete; an existing one
+    is replaced only with ``config.force``. An episode that fails is listed in the summary
+    and ``augment.json``; the others are still written. ``executor`` runs the episode tasks
+    elsewhere (a Dask cluster); its workers must reach the workspace and the noise folders.
+
+    Raises:
+        WorkspaceError: no workspace or episodes, or ``augment/`` exists without ``force``,
+            or every episode failed.
+        InputError, MediaError, ConfigError: bad noise folders or options.
+    """
+    root = Path(workspace_root)
+    ws = Workspace.open(root)
+    episodes = select(read_episodes(root), list(config.episodes) if config.episodes else None)
+    if not episodes:
+        raise WorkspaceError("the episodes table is empty; nothing to augment", root)
+    out_dir = root / AUGMENT_DIR
+    if out_dir.exists() and not config.force:
+        raise WorkspaceError("augment output exists; pass --force to replace it", out_dir)
+    recordings = {e.recording_id: ws.recording(e.recording_id) for e in episodes}
+    for rec in recordings.values():
+        if max(config.mix_channels) >= rec.channels:
+            raise ConfigError(
+                f"mix channel {max(config.mix_channels)} does not exist: recording "
+                f"{rec.recording_id} has {rec.channels} channel(s)"
+            )
+    rates = sorted({r.sample_rate_hz for r in recordings.values()})
+    banks = {rate: _load_banks(config, rate) for rate in rates}
+    dataset_ref = (
+        _dataset_rms(ws, episodes, config.mix_channels)
+        if config.level_reference == "dataset"
+        else None
+    )
+    rows: list[dict[str, Any]] = []
+    entries: list[dict[str, Any]] = []
+    failed: list[tuple[str, str]] = []
+    by_id = {e.episode_id: e for e in episodes}
+    with atomic_path(out_dir) as tmp:
+        (tmp / EPISODES_DIR).mkdir(parents=True)
+        tasks = []
+        for ep in episodes:
+            rate = recordings[ep.recording_id].sample_rate_hz
+            task = EpisodeTask(
+                root,
+                ep,
+                rate,
+                config,
+                *banks[rate],
+                dataset_ref,
+                tmp / EPISODES_DIR / f"{ep.episode_id}.zarr",
+            )
+            tasks.append((ep.episode_id, (task,)))
+        progress(ProgressEvent("augment", 0, len(tasks)))
+        for done, outcome in enumerate(
+            run_tasks(augment_episode, tasks, workers, executor=executor), start=1
+        ):
+            message = None
+            if outcome.error is not None:
+                message = str(outcome.error) or type(outcome.error).__name__
+                failed.append((outcome.key, message))
+            else:
+                assert outcome.value is not None
+                rows += outcome.value
+                ep = by_id[outcome.key]
+                rec = recordings[ep.recording_id]
+                entries.append(
+                    {
+                        "episode_id": ep.episode_id,
+                        "episode_index": ep.episode_index,
+                        "recording_id": ep.recording_id,
+                        "audio_start_sample": ep.audio_start_sample,
+                        "audio_stop_sample": ep.audio_stop_sample,
+                        "sample_rate_hz": rec.sample_rate_hz,
+                        "channels": rec.channels,
+                        "copies": config.copies,
+                        "windows": sum(1 for r in outcome.value if r["copy_index"] == 0),
+                        "store": f"{EPISODES_DIR}/{ep.episode_id}.zarr",
+                    }
+                )
+            progress(ProgressEvent("augment", done, len(tasks), outcome.key, message))
+        if not entries:
+            first = failed[0][1] if failed else "no episodes"
+            raise WorkspaceError(f"every episode failed to augment (first: {first})", root)
+        entries.sort(key=lambda e: e["episode_index"])
+        described = config.describe()
+        bank_docs = {}
+        for name in ("background", "robot"):
+            bank = banks[rates[0]][0 if name == "background" else 1]
+            bank_docs[name] = bank.describe() if bank is not None else None
+        described["dataset_reference_rms"] = dataset_ref
+        write_provenance(tmp / PROVENANCE_FILE, rows, described | {"banks": bank_docs})
+        write_json_atomic(
+            tmp / RUN_FILE,
+            {
+                "format_version": FORMAT_VERSION,
+                "kind": "maniwav-augmentation",
+                "tool": {"name": "maniwav-data", "version": __version__},
+                "created_utc": datetime.now(UTC).isoformat(),
+                "config": described,
+                "banks": bank_docs,
+                "sample_rates_hz": rates,
+                "episodes": entries,
+                "failed": [{"episode_id": k, "error": m} for k, m in sorted(failed)],
+                "provenance": PROVENANCE_FILE,
+            },
+        )
+    windows = sum(1 for r in rows if r["copy_index"] == 0)
+    return AugmentSummary(
+        workspace=root,
+        out_dir=out_dir,
+        episodes=len(entries),
+        copies=config.copies,
+        windows=windows,
+        background_applied=sum(bool(r["background_applied"]) for r in rows),
+        robot_applied=sum(bool(r["robot_applied"]) for r in rows),
+        audio_s=sum(
+            (e["audio_stop_sample"] - e["audio_start_sample"]) / e["sample_rate_hz"]
+            for e in entries
+        ),
+        failed=tuple(sorted(failed)),
+    )

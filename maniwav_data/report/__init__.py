@@ -1,0 +1,487 @@
+"""``maniwav report``: a spectrogram and data-quality report of a workspace.
+
+:func:`build_report` measures every recording (:func:`.stats.recording_stats`, a pure task
+per recording), runs the checks (:mod:`.checks`), measures and draws every episode
+(:func:`.episode.episode_task`, a pure task per episode) and writes ``report.json``
+(``schemas/report.schema.json``) and, for HTML, ``index.html`` with episode pages, all into
+one folder (default ``WORKSPACE/report``) that is built beside the target and renamed
+into place when complete.
+
+Example::
+
+    from maniwav_data.report import build_report
+    summary = build_report("./ws")
+    print(summary.counts, summary.html_path)
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+import shutil
+import time
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, Literal
+
+from .. import __version__
+from ..atomic import atomic_path, write_json_atomic
+from ..episodes import Episode, read_episodes, select
+from ..errors import ConfigError, ManiwavError, SchemaError, WorkspaceError
+from ..executor import run_tasks
+from ..progress import ProgressCallback, ProgressEvent, no_progress
+from ..schema import read_json, validate
+from ..workspace import Workspace
+from . import html as html_out
+from .augmentation import read_augmentation
+from .checks import (
+    CHECKS,
+    SEVERITIES,
+    Finding,
+    Severity,
+    Thresholds,
+    check_failed,
+    contact_unusable,
+    run_episode_checks,
+    run_recording_checks,
+    severity_rank,
+    threshold_of,
+    unreadable,
+)
+from .episode import EpisodeResult, EpisodeTask, episode_task
+from .stats import RecordingStats, recording_stats
+
+__all__ = [
+    "CHECKS",
+    "Finding",
+    "ReportSummary",
+    "Thresholds",
+    "build_report",
+    "episode_task",
+    "recording_stats",
+]
+
+FORMAT_VERSION = 1
+REPORT_DIR = "report"
+REPORT_JSON = "report.json"
+CALIBRATION_FILE = "calibration.json"
+CALIBRATION_PLOT = "calibration.png"
+_POOL_MIN_TASKS = 4  # fewer drawn episodes than this run in-process (spawn costs ~3 s)
+
+
+@dataclass(frozen=True)
+class ReportSummary:
+    """What one report run found and wrote.
+
+    Attributes:
+        out_dir: the report folder.
+        json_path: ``report.json``.
+        html_path: ``index.html``, None for ``fmt="json"``.
+        findings: every finding, recording checks first.
+        counts: findings per severity.
+        episode_audio_s: seconds of episode audio measured (the benchmark's unit).
+        seconds: wall time of the run.
+    """
+
+    out_dir: Path
+    json_path: Path
+    html_path: Path | None
+    findings: tuple[Finding, ...]
+    counts: dict[str, int]
+    recordings: int
+    episodes: int
+    episode_audio_s: float
+    seconds: float
+    problems: tuple[str, ...] = field(default=())
+
+    def at_least(self, severity: Severity) -> tuple[Finding, ...]:
+        """Findings of ``severity`` or worse."""
+        rank = severity_rank(severity)
+        return tuple(f for f in self.findings if severity_rank(f.severity) >= rank)
+
+
+def _safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]", "_", name)[:80]
+
+
+def _pseudo_episodes(ws: Workspace) -> list[Episode]:
+    """One episode per recording (all but mapping/calibration videos), for unsplit workspaces."""
+    out: list[Episode] = []
+    for rec in ws.recordings():
+        if rec.role in ("mapping", "gripper_calibration"):
+            continue
+        out.append(
+            Episode(
+                episode_id=rec.recording_id,
+                episode_index=len(out),
+                recording_id=rec.recording_id,
+                start_s=0.0,
+                end_s=rec.duration_s,
+                start_frame=0,
+                stop_frame=rec.n_frames,
+                # the samples at video-clock 0 and at the end (zero-filled where the audio
+                # stream starts late), as split computes them
+                audio_start_sample=round(-rec.audio_start_s * rec.sample_rate_hz),
+                audio_stop_sample=round((rec.duration_s - rec.audio_start_s) * rec.sample_rate_hz),
+                source="file",
+            )
+        )
+    return out
+
+
+def _calibration(ws: Workspace, out_dir: Path) -> dict[str, Any] | None:
+    """The workspace's calibration, its plot copied into the report; None when absent."""
+    path = ws.path(CALIBRATION_FILE)
+    if not path.exists():
+        return None
+    try:
+        doc = read_json(path, "calibration")
+    except (SchemaError, OSError) as err:
+        return {"file": str(path), "error": str(err)}
+    out: dict[str, Any] = {
+        "file": str(path),
+        "audio_video_offset_s": float(doc["audio_video_offset_s"]),
+        "image_latency_s": float(doc["image_latency_s"]),
+        "audio_latency_s": float(doc["audio_latency_s"]),
+        "plot": None,
+        "extra": {
+            k: v
+            for k, v in doc.items()
+            if k
+            not in (
+                "format_version",
+                "kind",
+                "audio_video_offset_s",
+                "image_latency_s",
+                "audio_latency_s",
+            )
+            and isinstance(v, str | int | float | bool)
+        },
+    }
+    plot = ws.path(CALIBRATION_PLOT)
+    if plot.is_file():
+        shutil.copyfile(plot, out_dir / CALIBRATION_PLOT)
+        out["plot"] = CALIBRATION_PLOT
+    return out
+
+
+def _stats_json(s: RecordingStats) -> dict[str, Any]:
+    names = ["contact", "environment"] + [f"ch{i}" for i in range(2, s.n_channels)]
+    return {
+        "audio_duration_s": s.audio_duration_s,
+        "video_duration_s": s.video_duration_s,
+        "audio_start_s": s.audio_start_s,
+        "channels": [{"name": names[c], **ch.__dict__} for c, ch in enumerate(s.channels)],
+        "channel_correlation": s.channel_correlation,
+        "frames": dict(s.frames.__dict__),
+        "imu": [dict(i.__dict__) for i in s.imu],
+    }
+
+
+def _recording_json(record: dict[str, Any], stats: RecordingStats | None) -> dict[str, Any]:
+    video = record.get("video") or {}
+    audio = record.get("audio") or {}
+    return {
+        "recording_id": record["recording_id"],
+        "session_id": record["session_id"],
+        "role": record["role"],
+        "status": record["status"],
+        "error": record.get("error"),
+        "duration_s": (record.get("container") or {}).get("duration_s"),
+        "frame_rate": video.get("frame_rate"),
+        "n_frames": video.get("frame_count"),
+        "width": video.get("width"),
+        "height": video.get("height"),
+        "sample_rate_hz": audio.get("sample_rate_hz"),
+        "channels": audio.get("channels"),
+        "camera": record.get("camera") or {},
+        "stats": None if stats is None else _stats_json(stats),
+    }
+
+
+def _count(values: list[Any]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for v in values:
+        if v is not None:
+            out[str(v)] = out.get(str(v), 0) + 1
+    return dict(sorted(out.items()))
+
+
+def _dataset(ws: Workspace, episodes: list[Episode], source: str) -> dict[str, Any]:
+    records = ws.manifest["recordings"]
+    ok = [r for r in records if r["status"] == "ok"]
+    per_session = _count([r["session_id"] for r in records])
+    cameras: dict[tuple[Any, ...], int] = {}
+    for r in ok:
+        cam = r.get("camera") or {}
+        key = (cam.get("model"), cam.get("serial"), cam.get("firmware"))
+        cameras[key] = cameras.get(key, 0) + 1
+    imu: list[str] = [f for r in ok for f in (r.get("imu") or {}) if f in ("ACCL", "GYRO")]
+    return {
+        "sessions": [
+            {
+                "session_id": s["session_id"],
+                "layout": s["layout"],
+                "recordings": per_session.get(s["session_id"], 0),
+            }
+            for s in ws.manifest["sessions"]
+        ],
+        "recordings_ok": len(ok),
+        "recordings_failed": len(records) - len(ok),
+        "episodes": len(episodes),
+        "episodes_source": source,
+        "recording_hours": sum(r["container"]["duration_s"] for r in ok) / 3600,
+        "episode_hours": sum(e.duration_s for e in episodes) / 3600,
+        "sample_rates_hz": _count([r["audio"]["sample_rate_hz"] for r in ok]),
+        "channels": _count([r["audio"]["channels"] for r in ok]),
+        "frame_rates": _count([r["video"]["frame_rate"] for r in ok]),
+        "resolutions": _count([f"{r['video']['width']}x{r['video']['height']}" for r in ok]),
+        "imu_streams": _count(imu),
+        "cameras": [
+            {"model": m, "serial": s, "firmware": f, "recordings": n}
+            for (m, s, f), n in sorted(cameras.items(), key=lambda kv: str(kv[0]))
+        ],
+    }
+
+
+def _episode_json(e: Episode, r: EpisodeResult | None, error: str | None) -> dict[str, Any]:
+    doc: dict[str, Any] = {
+        "episode_id": e.episode_id,
+        "episode_index": e.episode_index,
+        "recording_id": e.recording_id,
+        "start_s": e.start_s,
+        "end_s": e.end_s,
+        "duration_s": e.duration_s,
+        "n_frames": e.n_frames,
+        "contact_share": 0.0,
+        "onsets_s": [],
+        "peak": None,
+        "rms_db": None,
+        "files": None,
+        "thumbnail_times_s": [],
+        "variants": [],
+        "problems": [] if error is None else [error],
+    }
+    if r is None:
+        return doc
+    doc.update(
+        contact_share=r.contact_share,
+        onsets_s=list(r.onsets_s),
+        peak=r.peak,
+        rms_db=r.rms_db,
+        thumbnail_times_s=list(r.thumbnail_times_s),
+        variants=[v.__dict__ for v in r.variants],
+        problems=list(r.problems),
+    )
+    if r.figure is not None:
+        files = {"figure": r.figure, "thumbnails": r.thumbnails, "audio": r.audio}
+        if r.variants:
+            files["original"] = str(Path(r.figure).parent.as_posix() + "/original.png")
+        doc["files"] = files
+    return doc
+
+
+def _check_table(findings: list[Finding], t: Thresholds) -> list[dict[str, Any]]:
+    out = []
+    for spec in CHECKS:
+        hits = [f for f in findings if f.check == spec.name]
+        out.append(
+            {
+                "check": spec.name,
+                "severity": spec.severity,
+                "scope": spec.scope,
+                "unit": spec.unit,
+                "threshold": threshold_of(spec, t),
+                "description": spec.description,
+                "fired": len(hits),
+                "recordings": sorted({f.recording_id for f in hits if f.episode_id is None}),
+                "episodes": sorted({f.episode_id for f in hits if f.episode_id is not None}),
+            }
+        )
+    return out
+
+
+def _prepare_out_dir(out_dir: Path) -> None:
+    """Refuse to replace a folder that is not an earlier report."""
+    if out_dir.exists() and (
+        not out_dir.is_dir() or (any(out_dir.iterdir()) and not (out_dir / REPORT_JSON).exists())
+    ):
+        raise ConfigError(
+            "output exists and is not a maniwav report (no report.json); choose another folder",
+            out_dir,
+        )
+
+
+def build_report(
+    ws_root: str | Path,
+    out_dir: str | Path | None = None,
+    episodes: list[str] | None = None,
+    fmt: Literal["html", "json"] = "html",
+    *,
+    thresholds: Thresholds | None = None,
+    workers: int | None = None,
+    thumbnails: int = 8,
+    episodes_per_page: int = html_out.EPISODES_PER_PAGE,
+    progress: ProgressCallback = no_progress,
+) -> ReportSummary:
+    """Build the report of a workspace.
+
+    Args:
+        ws_root: the workspace folder.
+        out_dir: the report folder (default ``WORKSPACE/report``); replaced as a whole
+            when complete. An existing folder that is not a report is refused.
+        episodes: episode ids or indices to draw (default all); the checks always cover
+            the whole workspace.
+        fmt: ``"html"`` (figures, pages and report.json) or ``"json"`` (report.json only,
+            no figures: fast, for scripts and CI).
+        thresholds: check thresholds (defaults: :class:`Thresholds`).
+        workers: processes drawing episodes (None: one per core; fewer than 4 drawn episodes
+            are drawn in this process).
+        thumbnails: frames per episode in the thumbnail strip.
+        episodes_per_page: episodes per HTML page (each page loads its images lazily).
+
+    Raises:
+        WorkspaceError: when ``ws_root`` is not a workspace, or an episode id is unknown.
+        ConfigError: for a bad ``fmt`` or an output folder that is not a report.
+    """
+    t0 = time.perf_counter()
+    if fmt not in ("html", "json"):
+        raise ConfigError(f"unknown report format {fmt!r}; use 'html' or 'json'")
+    if thumbnails < 1 or episodes_per_page < 1:
+        raise ConfigError("thumbnails and episodes_per_page must be at least 1")
+    ws = Workspace.open(ws_root)
+    root = ws.root
+    t = thresholds or Thresholds()
+    out = Path(out_dir) if out_dir is not None else root / REPORT_DIR
+    _prepare_out_dir(out)
+    try:
+        all_episodes = read_episodes(root)
+        source = "episodes.parquet"
+    except WorkspaceError:
+        all_episodes = _pseudo_episodes(ws)
+        source = "recordings"
+    drawn = {e.episode_id for e in select(all_episodes, episodes)} if fmt == "html" else set()
+
+    records = ws.manifest["recordings"]
+    ok_ids = [r["recording_id"] for r in records if r["status"] == "ok"]
+    total = len(ok_ids) + len(all_episodes)
+    done = 0
+    progress(ProgressEvent("report", 0, total))
+    findings: list[Finding] = [f for r in records for f in check_failed(r)]
+    problems: list[str] = []
+    stats: dict[str, RecordingStats] = {}
+    # the recording pass reads audio once, sequentially: I/O bound, so no process pool
+    for outcome in run_tasks(recording_stats, [(i, (root, i)) for i in ok_ids], 1):
+        done += 1
+        if outcome.value is not None:
+            stats[outcome.key] = outcome.value
+            findings += run_recording_checks(outcome.value, t)
+            msg = None
+        else:
+            msg = _one_line(outcome.error)
+            findings.append(unreadable(outcome.key, msg))
+        progress(ProgressEvent("report", done, total, item=outcome.key, message=msg))
+
+    with atomic_path(out) as tmp:
+        tmp.mkdir(parents=True)
+        variants, aug_summary = read_augmentation(root, all_episodes, drawn)
+        tasks = []
+        for e in all_episodes:
+            s = stats.get(e.recording_id)
+            if s is None:
+                continue
+            task = EpisodeTask(
+                workspace_root=root,
+                episode=e,
+                report_dir=tmp,
+                assets_dir=tmp / "assets" / f"{e.episode_index:05d}-{_safe(e.episode_id)}",
+                floor_db=s.channels[0].floor_db if s.channels else -120.0,
+                contact_unusable=contact_unusable(s, t),
+                render=e.episode_id in drawn,
+                thumbnails=thumbnails,
+                variants=tuple(variants.get(e.episode_id, ())),
+            )
+            tasks.append((e.episode_id, (task,)))
+        results: dict[str, EpisodeResult] = {}
+        errors: dict[str, str] = {}
+        # Measuring an episode only reads its audio: cheaper than starting a process.
+        # Drawing decodes video and renders PNGs: worth a pool once there are a few.
+        light = [t for t in tasks if not t[1][0].render]
+        heavy = [t for t in tasks if t[1][0].render]
+        pool = workers if len(heavy) >= _POOL_MIN_TASKS else 1
+        outcomes = itertools.chain(
+            run_tasks(episode_task, light, 1), run_tasks(episode_task, heavy, pool)
+        )
+        for ep_outcome in outcomes:
+            done += 1
+            msg = None
+            if ep_outcome.value is not None:
+                results[ep_outcome.key] = ep_outcome.value
+            else:
+                msg = errors[ep_outcome.key] = _one_line(ep_outcome.error)
+                problems.append(f"{ep_outcome.key}: {msg}")
+            progress(ProgressEvent("report", done, total, item=ep_outcome.key, message=msg))
+        by_id = {e.episode_id: e for e in all_episodes}
+        for key in sorted(results, key=lambda k: by_id[k].episode_index):
+            s = stats[by_id[key].recording_id]
+            findings += run_episode_checks(results[key].measure(contact_unusable(s, t)), t)
+
+        counts: dict[str, int] = {
+            sev: sum(f.severity == sev for f in findings) for sev in SEVERITIES
+        }
+        doc: dict[str, Any] = {
+            "format_version": FORMAT_VERSION,
+            "kind": "maniwav-report",
+            "tool": {"name": "maniwav-data", "version": __version__},
+            "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+            "workspace": str(root.resolve()),
+            "format": fmt,
+            "dataset": _dataset(ws, all_episodes, source),
+            "thresholds": dict(t.__dict__),
+            "checks": _check_table(findings, t),
+            "findings": [f.to_json() for f in findings],
+            "counts": counts,
+            "recordings": [_recording_json(r, stats.get(r["recording_id"])) for r in records],
+            "episodes": [
+                _episode_json(e, results.get(e.episode_id), errors.get(e.episode_id))
+                for e in all_episodes
+            ],
+            "calibration": _calibration(ws, tmp),
+            "augmentation": aug_summary,
+            "html": "index.html" if fmt == "html" else None,
+        }
+        doc = _finite(doc)
+        validate(doc, "report", tmp / REPORT_JSON)
+        write_json_atomic(tmp / REPORT_JSON, doc)
+        if fmt == "html":
+            html_out.write_html(tmp, doc, episodes_per_page)
+    return ReportSummary(
+        out_dir=out,
+        json_path=out / REPORT_JSON,
+        html_path=out / "index.html" if fmt == "html" else None,
+        findings=tuple(findings),
+        counts=counts,
+        recordings=len(records),
+        episodes=len(all_episodes),
+        episode_audio_s=sum(r.audio_s for r in results.values()),
+        seconds=time.perf_counter() - t0,
+        problems=tuple(problems),
+    )
+
+
+def _one_line(err: BaseException | None) -> str:
+    if isinstance(err, ManiwavError):
+        return err.one_line()
+    return f"{type(err).__name__}: {err}"
+
+
+def _finite(value: Any) -> Any:
+    """JSON has no NaN/inf: replace them with None, recursively."""
+    if isinstance(value, float):
+        return value if value == value and abs(value) != float("inf") else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value

@@ -1,0 +1,99 @@
+"""What ``augment`` wrote, as the report shows it: a summary and variants per episode.
+
+Read lazily through :mod:`maniwav_data.augment` (its ``augment.json`` and provenance
+table); a workspace without ``augment/`` gives no summary, and an unreadable one gives a
+summary that carries the error instead of failing the report. Variant *audio* is never
+loaded here: each :class:`~.episode.AugmentVariant` holds a reference that the episode
+task loads in its own process.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from ..episodes import Episode
+from ..errors import ManiwavError
+from .episode import AugmentVariant
+
+AUGMENT_RUN = Path("augment") / "augment.json"
+
+
+def _describe_copies(root: Path, provenance: str) -> dict[tuple[str, int], str]:
+    """``{(episode_id, copy): "background 3/5 windows @ 12.1 dB SNR; robot 1/5 ..."}``."""
+    from ..augment import read_provenance
+
+    df = read_provenance(root / "augment" / provenance)
+    out: dict[tuple[str, int], str] = {}
+    for (episode_id, copy), g in df.groupby(["episode_id", "copy_index"], sort=False):
+        parts = []
+        for source in ("background", "robot"):
+            applied = g[f"{source}_applied"].astype(bool)
+            if not len(g):
+                continue
+            text = f"{source} in {int(applied.sum())}/{len(g)} window(s)"
+            if applied.any():
+                text += f" at {float(g.loc[applied, f'{source}_snr_db'].mean()):.1f} dB SNR"
+            parts.append(text)
+        clipped = int(g["clipped_samples"].sum())
+        if clipped:
+            parts.append(f"{clipped} clipped sample(s)")
+        out[(str(episode_id), int(copy))] = "; ".join(parts)
+    return out
+
+
+def read_augmentation(
+    root: Path, episodes: list[Episode], drawn: set[str]
+) -> tuple[dict[str, list[AugmentVariant]], dict[str, Any] | None]:
+    """Variants of the ``drawn`` episodes and a summary of the run.
+
+    Returns:
+        ``({episode_id: [variant, ...]}, summary)``; summary is None when the workspace
+        has no ``augment/augment.json``, ``{"error": ...}`` when it cannot be read.
+    """
+    if not (root / AUGMENT_RUN).is_file():
+        return {}, None
+    try:
+        from ..augment import read_augmented, read_run
+
+        run = read_run(root)
+        variants = read_augmented(root)
+        try:
+            described = _describe_copies(root, run["provenance"])
+        except (ManiwavError, KeyError, OSError):
+            described = {}
+    except (ManiwavError, KeyError, OSError, ImportError) as err:
+        return {}, {"error": str(err)}
+    config = run["config"]
+    mix = config.get("mix") or {}
+    known = {e.episode_id for e in episodes}
+    summary: dict[str, Any] = {
+        "created_utc": run.get("created_utc"),
+        "episodes_augmented": len(run["episodes"]),
+        "episodes_failed": len(run["failed"]),
+        "copies_per_episode": config["copies"],
+        "variants": len(variants),
+        "seed": config["seed"],
+        "window_s": config["window_s"],
+        "mix_channels": ", ".join(str(c) for c in config["mix_channels"]),
+        "level_reference": config["level_reference"],
+        "background_noise": config.get("esc50") or "none",
+        "robot_noise": config.get("robot_noise") or "none",
+        "episodes_not_in_table": sum(e["episode_id"] not in known for e in run["episodes"]),
+    }
+    for key, value in mix.items():
+        if isinstance(value, str | int | float | bool) or value is None:
+            summary[f"mix.{key}"] = "none" if value is None else value
+    out: dict[str, list[AugmentVariant]] = {}
+    for v in variants:
+        if v.episode_id not in drawn:
+            continue
+        out.setdefault(v.episode_id, []).append(
+            AugmentVariant(
+                name=f"copy {v.copy_index}",
+                source=v,
+                sample_rate_hz=v.sample_rate_hz,
+                description=described.get((v.episode_id, v.copy_index), ""),
+            )
+        )
+    return out, {"summary": summary}

@@ -1,0 +1,253 @@
+"""The report's pure task per episode: measure it and, for HTML, draw it.
+
+:func:`episode_task` takes an :class:`EpisodeTask` (workspace folder, the episode, where
+its files go, what the recording pass measured) and returns an :class:`EpisodeResult`;
+it writes only inside ``task.assets_dir``. The log-mel image is computed by
+:func:`maniwav_data.features.log_mel`, the training features themselves.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+import soundfile as sf
+
+from ..atomic import atomic_path
+from ..episodes import Episode
+from ..errors import ManiwavError
+from ..features import DEFAULT_PARAMS, LogMelParams, log_mel
+from ..frames import FrameRequest, iter_frames
+from ..workspace import Workspace
+from . import figures
+from .checks import EpisodeMeasure
+from .stats import ENVELOPE_HOP_S, contact_activity, window_rms_db
+
+
+class AudioSource(Protocol):
+    """Anything whose ``load()`` gives ``(n, channels) float32`` (an augmented variant)."""
+
+    def load(self) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class AugmentVariant:
+    """An augmented version of an episode's audio, to show beside the original.
+
+    Attributes:
+        name: a short label (``"copy 0"``).
+        source: loads the variant's ``(n, channels)`` audio when the task runs (e.g. a
+            :class:`maniwav_data.augment.AugmentedVariant`), so the report's main process
+            never holds variant audio.
+        sample_rate_hz: its rate.
+        description: what was mixed in (shown under the image).
+    """
+
+    name: str
+    source: AudioSource
+    sample_rate_hz: int
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """Inputs of one episode's report work.
+
+    Attributes:
+        report_dir: the report folder; file paths in the result are relative to it.
+        assets_dir: where this episode's PNG/FLAC files go (inside ``report_dir``).
+        floor_db: the recording's contact-channel noise floor (10 ms RMS, dBFS).
+        contact_unusable: whether channel 0 is not a working contact mic (dead/swapped).
+        render: draw figures and write the audio file (HTML); False only measures.
+        thumbnails: frames in the thumbnail strip.
+        thumb_width: thumbnail width in pixels (height keeps the aspect ratio).
+        variants: augmented versions to draw beside the original.
+    """
+
+    workspace_root: Path
+    episode: Episode
+    report_dir: Path
+    assets_dir: Path
+    floor_db: float
+    contact_unusable: bool
+    render: bool = True
+    thumbnails: int = 8
+    thumb_width: int = 160
+    params: LogMelParams = DEFAULT_PARAMS
+    variants: tuple[AugmentVariant, ...] = ()
+
+
+@dataclass(frozen=True)
+class VariantFiles:
+    name: str
+    description: str
+    figure: str
+    audio: str
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """What one episode task measured and wrote.
+
+    Attributes:
+        audio_s: seconds of contact audio read (the benchmark's unit).
+        contact_share: fraction of 10 ms windows in contact.
+        onsets_s: contact onsets, seconds from the episode start.
+        peak, rms_db: level of the episode's contact audio.
+        figure, thumbnails, audio: paths relative to the report folder, None when not drawn.
+        thumbnail_times_s: episode-relative time of each thumbnail.
+        problems: things that could not be drawn (e.g. a video that does not decode).
+    """
+
+    episode_id: str
+    recording_id: str
+    duration_s: float
+    n_frames: int
+    audio_s: float
+    contact_share: float
+    onsets_s: tuple[float, ...]
+    peak: float
+    rms_db: float
+    figure: str | None = None
+    thumbnails: str | None = None
+    thumbnail_times_s: tuple[float, ...] = ()
+    audio: str | None = None
+    variants: tuple[VariantFiles, ...] = ()
+    problems: tuple[str, ...] = field(default=())
+
+    def measure(self, contact_unusable: bool) -> EpisodeMeasure:
+        return EpisodeMeasure(
+            episode_id=self.episode_id,
+            recording_id=self.recording_id,
+            duration_s=self.duration_s,
+            contact_share=self.contact_share,
+            onsets=len(self.onsets_s),
+            contact_unusable=contact_unusable,
+        )
+
+
+def _rel(path: Path, root: Path) -> str:
+    return Path(os.path.relpath(path, root)).as_posix()
+
+
+def _imu_magnitudes(ws: Workspace, ep: Episode) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    out = {}
+    for fourcc, (t, v) in ws.imu(ep.recording_id).items():
+        if fourcc not in ("ACCL", "GYRO") or not len(t):
+            continue
+        keep = (t >= ep.start_s) & (t < ep.end_s)
+        out[fourcc] = (t[keep] - ep.start_s, np.linalg.norm(v[keep][:, :3], axis=1))
+    return out
+
+
+def _thumbnails(ws: Workspace, task: EpisodeTask) -> tuple[list[np.ndarray], list[float]]:
+    ep = task.episode
+    rec = ws.recording(ep.recording_id)
+    pts, _ = ws.frame_pts(ep.recording_id)
+    times = ws.frame_times_s(ep.recording_id)
+    count = max(1, min(task.thumbnails, ep.n_frames))
+    wanted = np.unique(np.linspace(ep.start_frame, ep.stop_frame - 1, count).round().astype(int))
+    height = max(2, round(task.thumb_width * rec.height / rec.width / 2) * 2)
+    request = FrameRequest(size=(task.thumb_width, height), threads=1)
+    frames, at = [], []
+    for i in wanted:
+        for _, rgb in iter_frames(rec, pts, int(i), int(i) + 1, request):
+            frames.append(rgb)
+            at.append(float(times[i] - ep.start_s))
+    return frames, at
+
+
+def _write_flac(path: Path, audio: np.ndarray, rate: int) -> Path:
+    with atomic_path(path) as tmp:
+        # 16-bit FLAC: lossless for what a person can hear, a third of the WAV size
+        sf.write(tmp, np.clip(audio, -1.0, 1.0), rate, format="FLAC", subtype="PCM_16")
+    return path
+
+
+def episode_task(task: EpisodeTask) -> EpisodeResult:
+    """Measure one episode and (when ``task.render``) write its figure, thumbnails, audio.
+
+    Raises:
+        WorkspaceError: when the episode's recording is missing from the workspace.
+    """
+    ws = Workspace.open(task.workspace_root)
+    ep = task.episode
+    rec = ws.recording(ep.recording_id)
+    audio = ws.read_audio(ep.recording_id, ep.audio_start_sample, ep.audio_stop_sample)
+    contact = np.ascontiguousarray(audio[:, 0]) if audio.shape[1] else np.zeros(0, np.float32)
+    rate = rec.sample_rate_hz
+    # episode-relative video-clock time of the first sample read (0 up to rounding)
+    t0_s = rec.audio_start_s + ep.audio_start_sample / rate - ep.start_s
+    window = max(1, round(rate * ENVELOPE_HOP_S))
+    envelope = window_rms_db(contact[:, None], window)[0]
+    activity = contact_activity(envelope, task.floor_db, window / rate)
+    peak = float(np.abs(contact).max()) if contact.size else 0.0
+    rms = float(np.sqrt(np.mean(contact.astype(np.float64) ** 2))) if contact.size else 0.0
+    result = EpisodeResult(
+        episode_id=ep.episode_id,
+        recording_id=ep.recording_id,
+        duration_s=ep.duration_s,
+        n_frames=ep.n_frames,
+        audio_s=len(contact) / rate,
+        contact_share=activity.share,
+        onsets_s=tuple(t0_s + o for o in activity.onsets_s),
+        peak=peak,
+        rms_db=float(20 * np.log10(rms)) if rms > 0 else -120.0,
+    )
+    if not task.render:
+        return result
+
+    assets = task.assets_dir
+    assets.mkdir(parents=True, exist_ok=True)
+    problems: list[str] = []
+    features = log_mel(contact, rate, task.params)
+    fig_path = figures.episode_figure(
+        assets / "overview.png",
+        contact,
+        rate,
+        features,
+        result.onsets_s,
+        _imu_magnitudes(ws, ep),
+        f"{ep.episode_id}  ({rec.recording_id}, {ep.start_s:.2f}-{ep.end_s:.2f} s, contact channel)",
+        task.params,
+        audio_t0_s=t0_s,
+    )
+    audio_path = _write_flac(assets / "contact.flac", contact, rate)
+    thumbs_rel: str | None = None
+    thumb_times: tuple[float, ...] = ()
+    try:
+        frames, at = _thumbnails(ws, task)
+        if frames:
+            thumbs_rel = _rel(
+                figures.thumbnail_strip(assets / "thumbs.png", frames), task.report_dir
+            )
+            thumb_times = tuple(at)
+        else:
+            problems.append("no frames decoded for the thumbnail strip")
+    except ManiwavError as err:
+        problems.append(f"thumbnails: {err.one_line()}")
+    variants = []
+    if task.variants:
+        figures.features_figure(assets / "original.png", features, "original", task.params)
+    for k, v in enumerate(task.variants):
+        v_audio_arr = np.ascontiguousarray(np.asarray(v.source.load(), np.float32)[:, 0])
+        v_feats = log_mel(v_audio_arr, v.sample_rate_hz, task.params)
+        v_fig = figures.features_figure(assets / f"variant-{k}.png", v_feats, v.name, task.params)
+        v_audio = _write_flac(assets / f"variant-{k}.flac", v_audio_arr, v.sample_rate_hz)
+        variants.append(
+            VariantFiles(
+                v.name, v.description, _rel(v_fig, task.report_dir), _rel(v_audio, task.report_dir)
+            )
+        )
+    return replace(
+        result,
+        figure=_rel(fig_path, task.report_dir),
+        thumbnails=thumbs_rel,
+        thumbnail_times_s=thumb_times,
+        audio=_rel(audio_path, task.report_dir),
+        variants=tuple(variants),
+        problems=tuple(problems),
+    )

@@ -1,0 +1,183 @@
+"""PNG figures of the report, drawn with matplotlib's Agg canvas (no display, no pyplot).
+
+Each function takes numpy arrays and a path and writes one PNG; none keeps global state,
+so they run unchanged in worker processes. Sizes are chosen so a page of 20 episodes
+stays a few MB: 100 dpi, about 1000 x 560 px per episode figure.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.image
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from ..atomic import atomic_path
+from ..features import DEFAULT_PARAMS, LogMelParams, mel_band_edges_hz, unscale_db
+
+DPI = 100
+_WAVE_COLUMNS = 2000  # min/max pairs drawn for the waveform, whatever the length
+_ONSET_COLOUR = "#d62728"
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    FigureCanvasAgg(fig)
+    with atomic_path(path) as tmp:
+        # zlib level 3: files ~10 % larger than the default 6, written twice as fast
+        fig.savefig(tmp, format="png", dpi=DPI, pil_kwargs={"compress_level": 3})
+    return path
+
+
+def envelope_minmax(audio: np.ndarray, columns: int = _WAVE_COLUMNS) -> tuple[np.ndarray, ...]:
+    """``(n,)`` samples -> ``(index (m,), low (m,), high (m,))`` with ``m <= columns``: the
+    min and max of each of ``m`` equal slices, so a long waveform draws in constant time."""
+    n = len(audio)
+    if n == 0:
+        z = np.zeros(1)
+        return z, z, z
+    m = min(columns, n)
+    edges = np.linspace(0, n, m + 1).astype(np.int64)
+    lo = np.minimum.reduceat(audio, edges[:-1])
+    hi = np.maximum.reduceat(audio, edges[:-1])
+    return edges[:-1].astype(np.float64), lo, hi
+
+
+def _mel_axis(ax: object, params: LogMelParams) -> None:
+    """Label the mel-bin axis in Hz at a few bins."""
+    centres = mel_band_edges_hz(params)[1:-1]
+    ticks = [0, params.n_mels // 4, params.n_mels // 2, 3 * params.n_mels // 4, params.n_mels - 1]
+    ax.set_yticks(ticks)  # type: ignore[attr-defined]
+    ax.set_yticklabels([f"{centres[t] / 1000:.1f}k" for t in ticks])  # type: ignore[attr-defined]
+    ax.set_ylabel("mel band (Hz)")  # type: ignore[attr-defined]
+
+
+def episode_figure(
+    path: Path,
+    contact: np.ndarray,
+    sample_rate_hz: int,
+    features: np.ndarray,
+    onsets_s: tuple[float, ...] | list[float],
+    imu: dict[str, tuple[np.ndarray, np.ndarray]],
+    title: str,
+    params: LogMelParams = DEFAULT_PARAMS,
+    audio_t0_s: float = 0.0,
+) -> Path:
+    """Waveform, log-mel and IMU magnitude of one episode on a shared time axis.
+
+    Args:
+        contact: ``(n,) float32`` contact-mic samples of the episode.
+        features: ``(n_mels, n_frames)`` in [-1, 1] from :func:`maniwav_data.features.log_mel`
+            of the same samples (the model's input, drawn as it is).
+        onsets_s: contact onsets, seconds from the episode start (drawn as red lines).
+        imu: ``{"ACCL": (time_s (n,), |a| (n,)), "GYRO": ...}`` with times from the
+            episode start; missing streams are left out.
+        audio_t0_s: episode time of ``contact[0]`` (0 up to a sample's rounding).
+    """
+    duration_s = max(len(contact) / sample_rate_hz, 1e-3)
+    # fixed margins instead of a layout engine: constrained layout costs more than drawing
+    fig = Figure(figsize=(10, 5.6))
+    fig.subplots_adjust(left=0.085, right=0.925, top=0.94, bottom=0.085, hspace=0.22)
+    axes = fig.subplots(3, 1, sharex=True, height_ratios=(1.0, 1.6, 0.9))
+    wave, spec, mot = axes
+
+    contact = np.asarray(contact, np.float32)
+    idx, lo, hi = envelope_minmax(contact)
+    t = audio_t0_s + idx / sample_rate_hz
+    peak = float(np.abs(contact).max()) if contact.size else 0.0
+    wave.fill_between(t, lo, hi, color="#1f77b4", linewidth=0.6, step="post")
+    # scale to the signal (a quiet mic stays readable) but mark full scale when near it
+    limit = max(1.1 * peak, 0.01)
+    if peak >= 0.5:
+        limit = 1.08
+        for level in (-1.0, 1.0):
+            wave.axhline(level, color=_ONSET_COLOUR, linewidth=0.6, linestyle="--")
+    wave.set_ylim(-limit, limit)
+    wave.set_ylabel("contact\n(full scale 1)")
+    wave.set_title(title, fontsize=10, loc="left")
+
+    n_frames = features.shape[1]
+    extent = (
+        audio_t0_s - params.hop_s / 2,
+        audio_t0_s + (n_frames - 0.5) * params.hop_s,
+        -0.5,
+        params.n_mels - 0.5,
+    )
+    spec.imshow(
+        features,
+        origin="lower",
+        aspect="auto",
+        extent=extent,
+        vmin=-1.0,
+        vmax=1.0,
+        cmap="magma",
+        interpolation="nearest",
+    )
+    _mel_axis(spec, params)
+    low, high = unscale_db(np.array([-1.0, 1.0]), params)
+    spec.set_title(
+        f"log-mel as the model sees it ({params.n_mels} mels, {params.sample_rate_hz // 1000} kHz, "
+        f"hop {params.hop_length}): black -1 = {low:.0f} dB ... white +1 = {high:+.0f} dB",
+        fontsize=8,
+        loc="left",
+    )
+
+    drew_imu = False
+    for fourcc, colour, unit in (("ACCL", "#2ca02c", "m/s²"), ("GYRO", "#9467bd", "rad/s")):
+        if fourcc in imu and len(imu[fourcc][0]):
+            times, mag = imu[fourcc]
+            target = mot if fourcc == "ACCL" else mot.twinx()
+            target.plot(times, mag, color=colour, linewidth=0.8, label=f"|{fourcc}| ({unit})")
+            target.set_ylabel(f"|{fourcc}|\n{unit}", color=colour, fontsize=8)
+            drew_imu = True
+    if not drew_imu:
+        mot.text(0.5, 0.5, "no IMU telemetry", ha="center", va="center", transform=mot.transAxes)
+        mot.set_yticks([])
+    mot.set_xlabel("time in episode (s)")
+    mot.set_xlim(0.0, duration_s)
+    for ax in (wave, spec, mot):
+        for onset in onsets_s:
+            ax.axvline(onset, color=_ONSET_COLOUR, linewidth=0.8, alpha=0.7)
+    return _save(fig, path)
+
+
+def features_figure(
+    path: Path, features: np.ndarray, title: str, params: LogMelParams = DEFAULT_PARAMS
+) -> Path:
+    """A small log-mel image (for augmented variants beside the original)."""
+    fig = Figure(figsize=(4.8, 2.2))
+    fig.subplots_adjust(left=0.16, right=0.98, top=0.87, bottom=0.2)
+    ax = fig.subplots()
+    n_frames = features.shape[1]
+    ax.imshow(
+        features,
+        origin="lower",
+        aspect="auto",
+        vmin=-1.0,
+        vmax=1.0,
+        cmap="magma",
+        extent=(0.0, n_frames * params.hop_s, -0.5, params.n_mels - 0.5),
+        interpolation="nearest",
+    )
+    _mel_axis(ax, params)
+    ax.set_xlabel("s")
+    ax.set_title(title, fontsize=9, loc="left")
+    return _save(fig, path)
+
+
+def thumbnail_strip(path: Path, frames: list[np.ndarray], gap_px: int = 2) -> Path:
+    """Frames (each ``(h, w, 3) uint8``, same size) side by side in one PNG."""
+    if not frames:
+        raise ValueError("thumbnail_strip needs at least one frame")
+    h = max(f.shape[0] for f in frames)
+    w = sum(f.shape[1] for f in frames) + gap_px * (len(frames) - 1)
+    strip = np.full((h, w, 3), 255, np.uint8)
+    x = 0
+    for f in frames:
+        strip[: f.shape[0], x : x + f.shape[1]] = f
+        x += f.shape[1] + gap_px
+    with atomic_path(path) as tmp:
+        # imsave writes the pixels 1:1 (a Figure would resample them)
+        matplotlib.image.imsave(tmp, strip, format="png")
+    return path

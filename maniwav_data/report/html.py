@@ -1,0 +1,441 @@
+"""The report as self-contained HTML: one folder, relative links, no network, no libraries.
+
+``index.html`` holds the dataset page (summary, table of checks, findings, calibration,
+augmentation, the list of episodes); the episodes themselves are on pages of
+:data:`EPISODES_PER_PAGE` (``pages/episodes-NNN.html``) whose images load lazily and whose
+audio players load nothing until played, so a report of hundreds of episodes opens at
+once. Every value that comes from data is escaped (:func:`esc`); pages are built from
+:class:`string.Template` skeletons.
+
+Each page carries a small inline script that records failed resources and script errors
+in ``data-errors`` on ``<html>`` and, once the page has loaded, whether every image
+decoded in ``data-images-loaded`` (``"ok"`` or ``"failed"``). Open a page with
+``?check-images`` to load lazy images eagerly first: that is how the tests check a
+report in headless Chromium.
+"""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from string import Template
+from typing import Any
+from urllib.parse import quote
+
+from ..atomic import write_bytes_atomic
+
+EPISODES_PER_PAGE = 20
+
+CSS = """
+body{font:14px/1.45 system-ui,-apple-system,"Segoe UI",sans-serif;margin:0;color:#1d1d1f;background:#fafafa}
+header{background:#20232a;color:#fff;padding:14px 24px}header h1{margin:0;font-size:20px}
+header p{margin:4px 0 0;color:#c8c8c8}main{padding:12px 24px 40px;max-width:1400px}
+h2{font-size:17px;margin:26px 0 8px;border-bottom:1px solid #ddd;padding-bottom:4px}
+table{border-collapse:collapse;background:#fff;margin:6px 0}th,td{border:1px solid #e0e0e0;padding:3px 8px;text-align:left;vertical-align:top}
+th{background:#f0f0f3}td.num{text-align:right;font-variant-numeric:tabular-nums}
+.sev{font-weight:600;border-radius:3px;padding:0 6px}.sev-error{background:#fde2e1;color:#a30d0d}
+.sev-warning{background:#fff1c7;color:#7a5200}.sev-info{background:#e3eefc;color:#1d4f91}.sev-ok{background:#e3f6e5;color:#1f6b2b}
+.card{background:#fff;border:1px solid #ddd;border-radius:6px;padding:10px 14px;margin:14px 0}
+.card h3{margin:0 0 6px;font-size:15px}.card img{max-width:100%;height:auto;display:block}
+.thumbs{overflow-x:auto}.meta{color:#555}.variants{display:flex;flex-wrap:wrap;gap:12px}
+.variants figure{margin:0}.variants figcaption{font-size:12px;color:#555;max-width:480px}
+nav.pages a,nav.pages span{margin-right:8px}code{background:#eef;padding:0 3px;border-radius:3px}
+.problems{color:#a30d0d}
+"""
+
+# Records resource and script errors, then (after load) whether all images decoded.
+SCRIPT = """
+(function(){
+  var root=document.documentElement, errors=[];
+  root.dataset.errors="0";
+  window.addEventListener("error",function(e){
+    var t=e.target, what=(t&&t!==window&&(t.src||t.href))||e.message||"error";
+    errors.push(String(what)); root.dataset.errors=String(errors.length);
+    root.dataset.errorList=errors.join(" | ");
+  },true);
+  if(location.search.indexOf("check-images")>=0){
+    document.addEventListener("DOMContentLoaded",function(){
+      document.querySelectorAll("img").forEach(function(i){i.loading="eager";});
+    });
+  }
+  window.addEventListener("load",function(){
+    var imgs=Array.prototype.slice.call(document.images);
+    function done(){
+      var bad=imgs.filter(function(i){return !(i.complete&&i.naturalWidth>0);});
+      root.dataset.imagesTotal=String(imgs.length);
+      root.dataset.imagesBroken=String(bad.length);
+      root.dataset.imagesLoaded=bad.length?"failed":"ok";
+    }
+    Promise.all(imgs.map(function(i){return i.decode?i.decode().catch(function(){}):null;})).then(done,done);
+  });
+})();
+"""
+
+PAGE = Template(
+    """<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<link rel="icon" href="data:,">
+<title>$title</title>
+<style>$css</style>
+<script>$script</script>
+</head><body>
+<header><h1>$title</h1><p>$subtitle</p></header>
+<main>
+$body
+</main>
+</body></html>
+"""
+)
+
+
+def esc(value: Any) -> str:
+    """Text for HTML content or a quoted attribute."""
+    return html.escape("" if value is None else str(value), quote=True)
+
+
+def url(path: str) -> str:
+    """A relative URL from a relative POSIX path (each segment percent-encoded)."""
+    return "/".join(quote(part) for part in path.split("/"))
+
+
+def fmt(value: Any, digits: int = 3) -> str:
+    """A number for a table cell."""
+    if value is None:
+        return "–"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return f"{value:,}"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def sev(severity: str) -> str:
+    return f'<span class="sev sev-{esc(severity)}">{esc(severity)}</span>'
+
+
+def table(
+    headers: Sequence[str], rows: Iterable[Sequence[str]], numeric: Sequence[int] = ()
+) -> str:
+    """A table; cells are HTML (escape before passing), headers are text."""
+    head = "".join(f"<th>{esc(h)}</th>" for h in headers)
+    body = []
+    for row in rows:
+        cells = "".join(
+            f'<td class="num">{c}</td>' if i in numeric else f"<td>{c}</td>"
+            for i, c in enumerate(row)
+        )
+        body.append(f"<tr>{cells}</tr>")
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def page(title: str, subtitle: str, body: str) -> bytes:
+    return PAGE.substitute(
+        title=esc(title), subtitle=esc(subtitle), css=CSS, script=SCRIPT, body=body
+    ).encode("utf-8")
+
+
+def page_name(number: int) -> str:
+    """File name of episode page ``number`` (1-based)."""
+    return f"episodes-{number:03d}.html"
+
+
+# ---- dataset page -------------------------------------------------------------------------
+
+
+def _summary(doc: dict[str, Any]) -> str:
+    d = doc["dataset"]
+    rows = [
+        ("workspace", esc(doc["workspace"])),
+        (
+            "sessions",
+            esc(
+                ", ".join(
+                    f"{s['session_id']} ({s['layout']}, {s['recordings']} rec.)"
+                    for s in d["sessions"]
+                )
+                or "–"
+            ),
+        ),
+        ("recordings", esc(f"{d['recordings_ok']} ok, {d['recordings_failed']} failed")),
+        (
+            "episodes",
+            esc(
+                f"{d['episodes']} ({'from episodes.parquet' if d['episodes_source'] == 'episodes.parquet' else 'no split yet: one per recording'})"
+            ),
+        ),
+        (
+            "hours",
+            esc(f"{d['recording_hours']:.3f} h recorded, {d['episode_hours']:.3f} h in episodes"),
+        ),
+        (
+            "audio rates",
+            esc(", ".join(f"{k} Hz × {v}" for k, v in d["sample_rates_hz"].items()) or "–"),
+        ),
+        ("audio channels", esc(", ".join(f"{k} × {v}" for k, v in d["channels"].items()) or "–")),
+        (
+            "frame rates",
+            esc(
+                ", ".join(
+                    f"{k} ({float(_frac(k)):.3f} fps) × {v}" for k, v in d["frame_rates"].items()
+                )
+                or "–"
+            ),
+        ),
+        ("resolutions", esc(", ".join(f"{k} × {v}" for k, v in d["resolutions"].items()) or "–")),
+        (
+            "IMU streams",
+            esc(", ".join(f"{k} × {v}" for k, v in d["imu_streams"].items()) or "none"),
+        ),
+    ]
+    cams = table(
+        ["camera model", "serial", "firmware", "recordings"],
+        (
+            [esc(c["model"]), esc(c["serial"]), esc(c["firmware"]), esc(c["recordings"])]
+            for c in d["cameras"]
+        ),
+        numeric=(3,),
+    )
+    return table(["", ""], ([f"<b>{esc(k)}</b>", v] for k, v in rows)) + "<h2>Cameras</h2>" + cams
+
+
+def _frac(text: str) -> float:
+    num, _, den = text.partition("/")
+    return float(num) / float(den or 1)
+
+
+def _checks(doc: dict[str, Any]) -> str:
+    rows = []
+    for c in doc["checks"]:
+        hits = c["recordings"] + [e for e in c["episodes"]]
+        shown = ", ".join(hits[:12]) + (f" … (+{len(hits) - 12})" if len(hits) > 12 else "")
+        status = sev(c["severity"]) if c["fired"] else sev("ok")
+        thr = "–" if c["threshold"] is None else f"{fmt(c['threshold'], 4)} {c['unit']}"
+        rows.append(
+            [
+                f"<code>{esc(c['check'])}</code>",
+                status,
+                esc(c["description"]),
+                esc(thr),
+                esc(c["fired"]),
+                esc(shown or "–"),
+            ]
+        )
+    return table(
+        ["check", "result", "what it looks for", "threshold", "findings", "hit"], rows, numeric=(4,)
+    )
+
+
+def _findings(findings: list[dict[str, Any]], link: dict[str, str] | None = None) -> str:
+    if not findings:
+        return '<p><span class="sev sev-ok">no findings</span></p>'
+    link = link or {}
+    rows = []
+    for f in sorted(
+        findings,
+        key=lambda f: (
+            -["info", "warning", "error"].index(f["severity"]),
+            f["check"],
+            f["recording_id"],
+        ),
+    ):
+        target = f["episode_id"] or f["recording_id"]
+        where = esc(target)
+        if target in link:
+            where = f'<a href="{esc(link[target])}">{where}</a>'
+        rows.append(
+            [sev(f["severity"]), f"<code>{esc(f['check'])}</code>", where, esc(f["message"])]
+        )
+    return table(["severity", "check", "recording / episode", "message"], rows)
+
+
+def _calibration(doc: dict[str, Any]) -> str:
+    cal = doc.get("calibration")
+    if not cal:
+        return "<p>No latency calibration in this workspace (<code>calibration.json</code>); export applies an audio-video offset of 0 s until <code>maniwav calibrate-latency</code> has run.</p>"
+    if cal.get("error"):
+        return f'<p class="problems">calibration.json could not be read: {esc(cal["error"])}</p>'
+    rows = [
+        (
+            "audio-video offset",
+            f"{1000 * cal['audio_video_offset_s']:+.1f} ms (audio recorded later when positive; audio for frame k is read at t_k + offset)",
+        ),
+        ("image latency", f"{1000 * cal['image_latency_s']:.1f} ms"),
+        ("audio latency", f"{1000 * cal['audio_latency_s']:.1f} ms"),
+    ]
+    rows += [(k, str(v)) for k, v in cal.get("extra", {}).items()]
+    out = table(["", ""], ([f"<b>{esc(k)}</b>", esc(v)] for k, v in rows))
+    if cal.get("plot"):
+        out += f'<p><img src="{esc(url(cal["plot"]))}" alt="latency calibration plot" loading="lazy" width="900"></p>'
+    return out
+
+
+def _augmentation(doc: dict[str, Any]) -> str:
+    aug = doc.get("augmentation")
+    if not aug:
+        return "<p>No augmentation in this workspace (<code>augment/</code>); run <code>maniwav augment</code> to add background and robot noise.</p>"
+    if aug.get("error"):
+        return f'<p class="problems">augment output could not be read: {esc(aug["error"])}</p>'
+    rows = [(k, v if isinstance(v, str) else fmt(v)) for k, v in aug.get("summary", {}).items()]
+    return table(["", ""], ([f"<b>{esc(k)}</b>", esc(v)] for k, v in rows))
+
+
+def _episode_index(doc: dict[str, Any], page_of: dict[str, str]) -> str:
+    by_ep: dict[str, int] = {}
+    for f in doc["findings"]:
+        key = f["episode_id"] or ""
+        by_ep[key] = by_ep.get(key, 0) + 1
+    rec_findings: dict[str, int] = {}
+    for f in doc["findings"]:
+        if f["episode_id"] is None:
+            rec_findings[f["recording_id"]] = rec_findings.get(f["recording_id"], 0) + 1
+    rows = []
+    for e in doc["episodes"]:
+        name = esc(e["episode_id"])
+        if e["episode_id"] in page_of:
+            name = f'<a href="{esc(page_of[e["episode_id"]])}">{name}</a>'
+        rows.append(
+            [
+                esc(e["episode_index"]),
+                name,
+                esc(e["recording_id"]),
+                esc(fmt(e["start_s"], 2)),
+                esc(fmt(e["duration_s"], 2)),
+                esc(f"{100 * e['contact_share']:.1f}%"),
+                esc(len(e["onsets_s"])),
+                esc(by_ep.get(e["episode_id"], 0) + rec_findings.get(e["recording_id"], 0)),
+            ]
+        )
+    return table(
+        ["#", "episode", "recording", "start (s)", "duration (s)", "contact", "onsets", "findings"],
+        rows,
+        numeric=(0, 3, 4, 5, 6, 7),
+    )
+
+
+def _pager(number: int, pages: int, on_index: bool) -> str:
+    """Links to the dataset page and every episode page (``number`` 0 on the index)."""
+    home = "index.html" if on_index else "../index.html"
+    links = [f'<a href="{home}">dataset</a>']
+    for k in range(1, pages + 1):
+        href = f"pages/{page_name(k)}" if on_index else page_name(k)
+        links.append(f"<span>[{k}]</span>" if k == number else f'<a href="{href}">{k}</a>')
+    return f'<nav class="pages">episode pages: {" ".join(links)}</nav>'
+
+
+def render_index(doc: dict[str, Any], pages: int, page_of: dict[str, str]) -> bytes:
+    counts = doc["counts"]
+    body = [
+        "<h2>Dataset</h2>",
+        _summary(doc),
+        "<h2>Checks</h2>",
+        f'<p>{sev("error")} {counts["error"]} &nbsp; {sev("warning")} {counts["warning"]} &nbsp; {sev("info")} {counts["info"]} findings. Thresholds are documented in <code>docs/report.md</code>; the same results are in <a href="report.json">report.json</a>.</p>',
+        _checks(doc),
+        "<h2>Findings</h2>",
+        _findings(doc["findings"], page_of),
+        "<h2>Latency calibration</h2>",
+        _calibration(doc),
+        "<h2>Augmentation</h2>",
+        _augmentation(doc),
+        "<h2>Episodes</h2>",
+        _pager(0, pages, True) if pages else "<p>No episode pages (JSON only or no episodes).</p>",
+        _episode_index(doc, page_of),
+    ]
+    return page("maniwav report", f"{doc['workspace']} · {doc['created_utc']}", "\n".join(body))
+
+
+# ---- episode pages ------------------------------------------------------------------------
+
+
+def _episode_card(e: dict[str, Any], findings: list[dict[str, Any]]) -> str:
+    files = e.get("files") or {}
+    up = "../"
+    meta = (
+        f"recording <b>{esc(e['recording_id'])}</b> · {fmt(e['start_s'], 2)}–{fmt(e['end_s'], 2)} s "
+        f"({fmt(e['duration_s'], 2)} s, {e['n_frames']} frames) · contact sound in "
+        f"{100 * e['contact_share']:.1f}% of the episode · {len(e['onsets_s'])} onset(s) · peak "
+        f"{fmt(e['peak'], 3)} · RMS {fmt(e['rms_db'], 1)} dBFS"
+    )
+    parts = [
+        f'<section class="card" id="{esc(e["episode_id"])}">',
+        f"<h3>{esc(e['episode_id'])}</h3>",
+        f'<p class="meta">{meta}</p>',
+    ]
+    if findings:
+        parts.append(_findings(findings))
+    if files.get("figure"):
+        parts.append(
+            f'<img src="{esc(up + url(files["figure"]))}" alt="waveform, log-mel and IMU of {esc(e["episode_id"])}" loading="lazy" width="1000" height="560">'
+        )
+    if files.get("thumbnails"):
+        times = ", ".join(f"{t:.2f}" for t in e.get("thumbnail_times_s", []))
+        parts.append(
+            f'<div class="thumbs"><img src="{esc(up + url(files["thumbnails"]))}" alt="frames of {esc(e["episode_id"])}" loading="lazy"></div>'
+            f'<p class="meta">frames at {esc(times)} s</p>'
+        )
+    if files.get("audio"):
+        parts.append(
+            f'<p><audio controls preload="none" src="{esc(up + url(files["audio"]))}"></audio> '
+            f'<a href="{esc(up + url(files["audio"]))}">contact audio (FLAC)</a></p>'
+        )
+    variants = e.get("variants") or []
+    if variants:
+        figs = (
+            [
+                f'<figure><img src="{esc(up + url(files["original"]))}" alt="original log-mel" loading="lazy" width="480" height="220"><figcaption>original</figcaption></figure>'
+            ]
+            if files.get("original")
+            else []
+        )
+        for v in variants:
+            figs.append(
+                f'<figure><img src="{esc(up + url(v["figure"]))}" alt="log-mel of {esc(v["name"])}" loading="lazy" width="480" height="220">'
+                f'<figcaption>{esc(v["name"])}: {esc(v["description"])}<br><audio controls preload="none" src="{esc(up + url(v["audio"]))}"></audio></figcaption></figure>'
+            )
+        parts.append(f'<h4>Augmented variants</h4><div class="variants">{"".join(figs)}</div>')
+    if e.get("problems"):
+        parts.append(f'<p class="problems">{esc("; ".join(e["problems"]))}</p>')
+    parts.append("</section>")
+    return "\n".join(parts)
+
+
+def render_episode_page(
+    doc: dict[str, Any], episodes: list[dict[str, Any]], number: int, pages: int
+) -> bytes:
+    by_target: dict[str, list[dict[str, Any]]] = {}
+    for f in doc["findings"]:
+        by_target.setdefault(f["episode_id"] or f["recording_id"], []).append(f)
+    cards = []
+    for e in episodes:
+        own = by_target.get(e["episode_id"], []) + (
+            by_target.get(e["recording_id"], []) if e["episode_id"] != e["recording_id"] else []
+        )
+        cards.append(_episode_card(e, own))
+    nav = _pager(number, pages, False)
+    body = "\n".join([nav, *cards, nav])
+    first, last = episodes[0]["episode_index"], episodes[-1]["episode_index"]
+    return page(f"episodes {first}–{last}", f"{doc['workspace']} · page {number} of {pages}", body)
+
+
+def write_html(out_dir: Path, doc: dict[str, Any], per_page: int = EPISODES_PER_PAGE) -> Path:
+    """Write ``index.html`` and the episode pages for ``doc`` (the report.json document).
+
+    Returns:
+        the path of ``index.html``.
+    """
+    drawn = [e for e in doc["episodes"] if e.get("files")]
+    chunks = [drawn[i : i + per_page] for i in range(0, len(drawn), per_page)]
+    page_of = {}
+    for k, chunk in enumerate(chunks, start=1):
+        for e in chunk:
+            page_of[e["episode_id"]] = f"pages/{page_name(k)}#{quote(e['episode_id'])}"
+    for k, chunk in enumerate(chunks, start=1):
+        write_bytes_atomic(
+            out_dir / "pages" / page_name(k), render_episode_page(doc, chunk, k, len(chunks))
+        )
+    index = out_dir / "index.html"
+    write_bytes_atomic(index, render_index(doc, len(chunks), page_of))
+    return index

@@ -89,9 +89,27 @@ def zarr_tree(store: Any) -> dict[str, Any]:
     return out
 
 
-def assert_zarr_equal(a: Any, b: Any) -> None:
-    """Same nodes, attributes, dtypes, shapes and array contents (bit for bit)."""
+def _drop(attrs: dict[str, Any], dotted: str) -> dict[str, Any]:
+    head, _, rest = dotted.partition(".")
+    if head not in attrs:
+        return attrs
+    attrs = dict(attrs)
+    if rest:
+        attrs[head] = _drop(dict(attrs[head]), rest)
+    else:
+        attrs.pop(head)
+    return attrs
+
+
+def assert_zarr_equal(a: Any, b: Any, volatile_root_attrs: tuple[str, ...] = ()) -> None:
+    """Same nodes, attributes, dtypes, shapes and array contents (bit for bit).
+
+    ``volatile_root_attrs``: dotted root attributes that differ between runs by design
+    (``maniwav_export.created_utc``), left out of the comparison.
+    """
     ta, tb = zarr_tree(a), zarr_tree(b)
+    for dotted in volatile_root_attrs:
+        ta["/"], tb["/"] = _drop(ta["/"], dotted), _drop(tb["/"], dotted)
     assert sorted(ta) == sorted(tb)
     for key in ta:
         va, vb = ta[key], tb[key]

@@ -1,0 +1,551 @@
+"""Sharded, resumable ``umi-zarr`` export: episode shards written in parallel, then one
+assembly step.
+
+The expensive work of an export is per episode (decode its frames, encode them as JPEG XL,
+cut its audio blocks). Here each episode (with its augmented variants, which share its
+frames) is a pure task: :func:`export_shard` rebuilds the export plan from the workspace
+and the options, writes that episode with the ordinary writer
+(:func:`maniwav_data.export.umi_zarr.export_umi_zarr`) into ``OUT.shards/<episode>.zarr``,
+and marks it complete by writing ``<episode>.done.json`` last (schemas/export_shard). Tasks
+run through :func:`maniwav_data.executor.run_tasks`, so on a process pool or a Dask cluster.
+
+:func:`assemble` then concatenates the shards into the final store: encoded frame chunks
+are copied byte for byte (no re-encoding), frame-axis and audio arrays are re-chunked as
+the ordinary writer chunks them, and sample indices into the continuous audio are shifted
+by the audio that precedes the episode. The result is identical, array for array and
+attribute for attribute, to a one-process export (``created_utc`` aside).
+
+Atomicity: a local output is built under a temporary name and renamed. On object storage
+(no rename) the root metadata (``.zgroup``, ``.zattrs``, ``.zmetadata``) is written last,
+so a reader finds no dataset until every chunk is there; a ``.zip`` output is uploaded as
+one object. A failed shard leaves no output at all, and a re-run reuses every shard whose
+marker matches the episode's fingerprint (its frames, audio, poses, sources and options).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..atomic import atomic_path
+from ..errors import ExportError, ManiwavError, SchemaError
+from ..executor import Executor, ExecutorConfig, run_tasks
+from ..progress import ProgressCallback, ProgressEvent, no_progress
+from ..remote import filesystem, is_url, join
+from ..schema import validate
+from .common import ExportOptions, ExportPlan, build_plan, export_info
+from .umi_zarr import _AUDIO_CHUNK_SAMPLES, _CHUNK_BYTES, export_umi_zarr
+from .zarr_v2 import RowStream, V2Store, rows_per_chunk
+
+SHARD_FORMAT_VERSION = 1
+SHARDS_SUFFIX = ".shards"
+MARKER_SUFFIX = ".done.json"
+_ROOT_KEYS = (".zgroup", ".zattrs", ".zmetadata")
+_PUT_BATCH = 64  # keys per concurrent write batch on object storage
+
+
+@dataclass(frozen=True)
+class ShardRequest:
+    """Everything a worker needs to rebuild the export plan (plain, picklable values).
+
+    Attributes:
+        ws_root: the workspace folder, as the workers see it (a shared folder).
+        episodes: episode ids or indices to export; None exports all.
+        latency: offset in seconds, a calibration.json path, or None (the workspace's).
+        include_augmented, require_poses: as :func:`maniwav_data.export.export_workspace`.
+        options: export tuning.
+    """
+
+    ws_root: str
+    episodes: tuple[str, ...] | None = None
+    latency: float | str | None = None
+    include_augmented: bool = False
+    require_poses: bool = False
+    options: ExportOptions = dataclasses.field(default_factory=ExportOptions)
+
+    def plan(self) -> ExportPlan:
+        # The output checked here is a placeholder: shards and the final store are handled
+        # by this module, which checks the real output itself (it may be a URL).
+        return build_plan(
+            self.ws_root,
+            "umi-zarr",
+            None,
+            episodes=list(self.episodes) if self.episodes is not None else None,
+            latency=self.latency,
+            include_augmented=self.include_augmented,
+            require_poses=self.require_poses,
+            force=True,
+            options=self.options,
+        )
+
+
+@dataclass(frozen=True)
+class ShardResult:
+    """What one shard task did: ``group`` (the episode id), frames, and whether it was reused."""
+
+    group: str
+    n_frames: int
+    reused: bool
+
+
+@dataclass(frozen=True)
+class ShardedExportSummary:
+    """What :func:`export_sharded` did.
+
+    Attributes:
+        output: the dataset written (a path or URL).
+        shards: where the shards were (removed after success unless ``keep_shards``).
+        written: episodes whose shard was written in this run.
+        reused: episodes whose finished shard was reused (a resumed run).
+        n_frames: frames in the dataset.
+        seconds: wall time.
+    """
+
+    output: str
+    shards: str
+    written: tuple[str, ...]
+    reused: tuple[str, ...]
+    n_frames: int
+    seconds: float
+
+
+def shard_groups(plan: ExportPlan) -> list[tuple[str, tuple[int, ...]]]:
+    """``[(episode id, indices into plan.episodes)]``: each original with its variants."""
+    groups: list[tuple[str, list[int]]] = []
+    for i, ep in enumerate(plan.episodes):
+        if ep.variant is None or not groups:
+            groups.append((ep.episode.episode_id, [i]))
+        else:
+            groups[-1][1].append(i)
+    return [(g, tuple(idx)) for g, idx in groups]
+
+
+def group_fingerprint(plan: ExportPlan, indices: tuple[int, ...]) -> str:
+    """sha256 over what a shard's contents depend on; a changed input means a new shard."""
+    digest = hashlib.sha256()
+    doc = {
+        "format_version": SHARD_FORMAT_VERSION,
+        "options": dataclasses.asdict(plan.options),
+        "offset_s": plan.offset_s,
+        "sample_rate_hz": plan.sample_rate_hz,
+        "channel_names": list(plan.channel_names),
+        "has_poses": plan.has_poses,
+    }
+    digest.update(json.dumps(doc, sort_keys=True).encode())
+    for i in indices:
+        ep = plan.episodes[i]
+        digest.update(
+            json.dumps(
+                [
+                    ep.export_id,
+                    dataclasses.asdict(ep.episode),
+                    ep.recording.raw.get("sources"),
+                    ep.recording.raw.get("arrays"),
+                    ep.audio_start_sample,
+                    ep.audio_stop_sample,
+                ],
+                sort_keys=True,
+                default=str,
+            ).encode()
+        )
+        digest.update(np.ascontiguousarray(ep.frame_time_s).tobytes())
+        digest.update(np.ascontiguousarray(ep.block_start_sample).tobytes())
+        if ep.poses is not None:
+            for arr in (ep.poses.pose, ep.poses.gripper_width_m):
+                digest.update(np.ascontiguousarray(arr, np.float64).tobytes())
+            for arr in (ep.poses.demo_start_pose, ep.poses.demo_end_pose):
+                digest.update(np.ascontiguousarray(arr, np.float64).tobytes())
+    return digest.hexdigest()
+
+
+def shards_location(output: str | Path) -> str:
+    """``OUT.shards``: the folder (or prefix) beside the output that holds the shards."""
+    return f"{str(output).rstrip('/')}{SHARDS_SUFFIX}"
+
+
+def _marker_ok(fs: Any, marker: str, fingerprint: str) -> bool:
+    if not fs.exists(marker):
+        return False
+    try:
+        doc = json.loads(fs.cat_file(marker))
+        validate(doc, "export_shard", marker)
+    except (ValueError, OSError, SchemaError):  # unreadable or invalid: not finished
+        return False
+    return bool(doc.get("fingerprint") == fingerprint)
+
+
+def export_shard(
+    request: ShardRequest, group_index: int, shards: str, fingerprint: str
+) -> ShardResult:
+    """Write the shard of group ``group_index`` of the plan into ``shards`` (the task).
+
+    The shard store is complete before its marker is written, so a worker killed at any
+    point leaves either a finished shard or one that the next run rewrites.
+    """
+    plan = request.plan()
+    group, indices = shard_groups(plan)[group_index]
+    if group_fingerprint(plan, indices) != fingerprint:
+        raise ExportError(
+            f"episode {group} changed while exporting (workspace re-split or re-ingested)",
+            request.ws_root,
+        )
+    fs, root = filesystem(shards)
+    marker = join(root, group + MARKER_SUFFIX)
+    frames = sum(plan.episodes[i].n_frames for i in indices)
+    if _marker_ok(fs, marker, fingerprint):
+        return ShardResult(group, frames, reused=True)
+    sub = dataclasses.replace(plan, episodes=tuple(plan.episodes[i] for i in indices))
+    store = join(root, group + ".zarr")
+    if is_url(shards):
+        with tempfile.TemporaryDirectory(prefix="maniwav-shard-") as tmp:
+            local = Path(tmp) / f"{group}.zarr"
+            export_umi_zarr(dataclasses.replace(sub, output=local))
+            if fs.exists(store):
+                fs.rm(store, recursive=True)
+            fs.put(str(local), store, recursive=True)
+    else:
+        fs.makedirs(root, exist_ok=True)
+        export_umi_zarr(dataclasses.replace(sub, output=Path(store)))  # renamed when complete
+    doc = {
+        "format_version": SHARD_FORMAT_VERSION,
+        "kind": "maniwav-export-shard",
+        "group": group,
+        "fingerprint": fingerprint,
+        "episodes": [sub.episodes[k].export_id for k in range(len(sub.episodes))],
+        "n_frames": sub.n_frames,
+        "n_audio_samples": sub.n_audio_samples,
+    }
+    validate(doc, "export_shard", marker)
+    fs.pipe_file(marker, (json.dumps(doc, indent=2) + "\n").encode())
+    return ShardResult(group, frames, reused=False)
+
+
+class _Shard:
+    """Raw read access to one finished shard store (zarr v2 keys)."""
+
+    def __init__(self, fs: Any, root: str) -> None:
+        self.fs = fs
+        self.root = root
+        self.meta: dict[str, Any] = json.loads(fs.cat_file(join(root, ".zmetadata")))["metadata"]
+
+    def get(self, key: str) -> bytes:
+        return bytes(self.fs.cat_file(join(self.root, key)))
+
+    def get_many(self, keys: list[str]) -> list[bytes]:
+        """Values of ``keys`` in order; object stores fetch them concurrently."""
+        paths = [join(self.root, k) for k in keys]
+        got = self.fs.cat(paths, on_error="raise") if paths else {}
+        if len(paths) == 1 and not isinstance(got, dict):
+            got = {paths[0]: got}
+        return [bytes(got[p]) for p in paths]
+
+    def attrs(self, node: str) -> dict[str, Any]:
+        return dict(self.meta.get(f"{node}/.zattrs" if node else ".zattrs", {}))
+
+    def zarray(self, name: str) -> dict[str, Any]:
+        return dict(self.meta[f"{name}/.zarray"])
+
+    def arrays(self, group: str) -> list[str]:
+        prefix = f"{group}/"
+        return sorted(
+            k[: -len("/.zarray")]
+            for k in self.meta
+            if k.startswith(prefix) and k.endswith("/.zarray") and k.count("/") == 2
+        )
+
+    def read(self, name: str) -> np.ndarray:
+        """An uncompressed array's values (chunks are raw C-order bytes, edge padded)."""
+        meta = self.zarray(name)
+        if meta["compressor"] is not None or meta.get("filters"):
+            raise ExportError(f"shard array {name} is compressed; cannot re-chunk", self.root)
+        shape, chunks, dtype = tuple(meta["shape"]), tuple(meta["chunks"]), np.dtype(meta["dtype"])
+        out = np.zeros(shape, dtype)
+        if shape[0] == 0:
+            return out
+        rest = (0,) * (len(shape) - 1)
+        n_chunks = -(-shape[0] // chunks[0])
+        keys = [f"{name}/{'.'.join(str(i) for i in (c, *rest))}" for c in range(n_chunks)]
+        for c, raw in enumerate(self.get_many(keys)):
+            block = np.frombuffer(raw, dtype).reshape(chunks)
+            lo = c * chunks[0]
+            hi = min(shape[0], lo + chunks[0])
+            out[lo:hi] = block[: hi - lo]
+        return out
+
+
+class _RemoteV2Store(V2Store):
+    """A :class:`V2Store` writing to object storage, root metadata deferred to the end.
+
+    Object stores have no rename; holding back the root keys makes the dataset appear
+    only once all of it is written.
+    """
+
+    def __init__(self, fs: Any, root: str) -> None:  # no folder or ZIP: the object store
+        self.path = Path(root)
+        self._zip = None
+        self._written = set()
+        self._metadata = {}
+        self._fs = fs
+        self._root = root
+        self._deferred: dict[str, bytes] = {}
+        self._pending: dict[str, bytes] = {}
+
+    def put(self, key: str, data: bytes) -> None:
+        if key in self._written:
+            raise ValueError(f"zarr key {key} written twice")
+        self._written.add(key)
+        if key in _ROOT_KEYS:
+            self._deferred[key] = data
+            return
+        self._pending[join(self._root, key)] = data
+        if len(self._pending) >= _PUT_BATCH:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._pending:  # one concurrent request batch instead of a round trip per key
+            self._fs.pipe(self._pending)
+            self._pending = {}
+
+    def close(self, consolidate: bool = True) -> None:
+        super().close(consolidate)
+        self._flush()
+        if consolidate:
+            for key in (".zattrs", ".zmetadata", ".zgroup"):  # .zgroup last: the commit
+                if key in self._deferred:
+                    self._fs.pipe_file(join(self._root, key), self._deferred.pop(key))
+
+
+@contextmanager
+def _final_store(output: str) -> Iterator[V2Store]:
+    """The output store, committed atomically when the block finishes without error."""
+    as_zip = output.rstrip("/").endswith(".zip")
+    if not is_url(output):
+        with (
+            atomic_path(Path(output.removeprefix("file://"))) as tmp,
+            V2Store(tmp, as_zip=as_zip) as store,
+        ):
+            yield store
+        return
+    fs, root = filesystem(output)
+    if as_zip:  # one object: it appears only when the upload completes
+        with tempfile.TemporaryDirectory(prefix="maniwav-assemble-") as tmp_dir:
+            local = Path(tmp_dir) / Path(root).name
+            with V2Store(local, as_zip=True) as store:
+                yield store
+            fs.put_file(str(local), root)
+        return
+    if fs.exists(root):  # leftovers of an interrupted assembly, or --force
+        fs.rm(root, recursive=True)
+    store = _RemoteV2Store(fs, root)
+    try:
+        yield store
+    except BaseException:
+        store.close(consolidate=False)
+        raise
+    store.close(consolidate=True)
+
+
+def _output_exists(output: str) -> bool:
+    """A finished dataset is at ``output`` (a leftover without root metadata is not one)."""
+    fs, root = filesystem(output)
+    if root.endswith(".zip"):
+        return bool(fs.exists(root))
+    return bool(fs.exists(join(root, ".zgroup")) or fs.isfile(root))
+
+
+def _concat_rows(
+    store: V2Store,
+    name: str,
+    parts: list[np.ndarray],
+    chunk_rows: int,
+    attrs: dict[str, Any] | None,
+) -> None:
+    values = np.concatenate(parts) if parts else np.zeros((0,))
+    per = min(max(1, len(values)), chunk_rows)
+    stream = RowStream(
+        store.array(name, values.shape, (per, *values.shape[1:]), values.dtype, None, attrs)
+    )
+    stream.append(values)
+    stream.close()
+
+
+def assemble(
+    plan: ExportPlan, shards: str, output: str, progress: ProgressCallback = no_progress
+) -> None:
+    """Concatenate the finished shards of ``plan`` into the umi-zarr store ``output``.
+
+    Raises:
+        ExportError: when a shard is missing or unfinished (nothing is written then).
+    """
+    fs, root = filesystem(shards)
+    groups = shard_groups(plan)
+    opened: list[_Shard] = []
+    for group, indices in groups:
+        if not _marker_ok(fs, join(root, group + MARKER_SUFFIX), group_fingerprint(plan, indices)):
+            raise ExportError(f"shard of episode {group} is missing or unfinished", shards)
+        opened.append(_Shard(fs, join(root, group + ".zarr")))
+    first = opened[0]
+    details = first.attrs("")["maniwav_export"].get("format_details")
+    frame_base = [0]
+    audio_base = [0]
+    for s in opened:
+        frame_base.append(frame_base[-1] + s.zarray("data/frame_time_s")["shape"][0])
+        audio_base.append(audio_base[-1] + int(s.read("audio/episode_ends")[-1]))
+    total = frame_base[-1]
+
+    with _final_store(output) as store:
+        store.group("", {"maniwav_export": export_info(plan, details)})
+        store.group("meta")
+        store.group("data")
+        audio_attrs = first.attrs("audio")
+        audio_attrs["episode_start_sample"] = [
+            v for s in opened for v in s.attrs("audio")["episode_start_sample"]
+        ]
+        store.group("audio", audio_attrs)
+        for name, bases in (("meta/episode_ends", frame_base), ("audio/episode_ends", audio_base)):
+            ends = np.concatenate([s.read(name) + b for s, b in zip(opened, bases, strict=False)])
+            store.array(name, ends.shape, ends.shape, "int64").put_raw((0,), ends)
+        progress(ProgressEvent("assemble", 0, total))
+        for name in first.arrays("data"):
+            meta = first.zarray(name)
+            attrs = first.attrs(name) or None
+            if meta["compressor"] is not None:
+                # encoded frames, one per chunk: copied as they are, never re-encoded
+                shape = (total, *meta["shape"][1:])
+                if tuple(meta["chunks"][1:]) != tuple(meta["shape"][1:]) or meta["chunks"][0] != 1:
+                    raise ExportError(f"shard array {name} is not one frame per chunk", shards)
+                array = store.array(
+                    name, shape, tuple(meta["chunks"]), meta["dtype"], meta["compressor"], attrs
+                )
+                rest = (0,) * (len(shape) - 1)
+                for s, base in zip(opened, frame_base, strict=False):
+                    n = s.zarray(name)["shape"][0]
+                    for lo in range(0, n, _PUT_BATCH):
+                        idx = range(lo, min(n, lo + _PUT_BATCH))
+                        keys = [f"{name}/{'.'.join(str(j) for j in (i, *rest))}" for i in idx]
+                        for i, data in zip(idx, s.get_many(keys), strict=True):
+                            array.put_chunk((base + i, *rest), data)
+                        progress(ProgressEvent("assemble", base + idx[-1] + 1, total))
+                continue
+            # sample indices into the continuous audio move with the audio before them
+            shift = attrs is not None and "audio_group" in attrs
+            parts = [
+                s.read(name) + (b if shift else 0) for s, b in zip(opened, audio_base, strict=False)
+            ]
+            row = tuple(meta["shape"][1:])
+            _concat_rows(
+                store, name, parts, rows_per_chunk(row, meta["dtype"], _CHUNK_BYTES), attrs
+            )
+        for name in first.arrays("audio"):
+            if name == "audio/episode_ends":
+                continue
+            parts = [s.read(name) for s in opened]
+            _concat_rows(store, name, parts, _AUDIO_CHUNK_SAMPLES, first.attrs(name) or None)
+        progress(ProgressEvent("assemble", total, total))
+
+
+def export_sharded(
+    ws_root: str | Path,
+    out: str | Path,
+    *,
+    episodes: list[str] | None = None,
+    latency: float | str | None = None,
+    include_augmented: bool = False,
+    require_poses: bool = False,
+    force: bool = False,
+    options: ExportOptions | None = None,
+    executor: ExecutorConfig | Executor | None = None,
+    workers: int | None = None,
+    keep_shards: bool = False,
+    progress: ProgressCallback = no_progress,
+) -> ShardedExportSummary:
+    """Export the workspace as umi-zarr at ``out`` (a path or fsspec URL) through shards.
+
+    Episode shards are written by tasks on ``executor`` (local processes by default; a
+    Dask cluster's workers must see ``ws_root`` at the same path), then assembled here.
+    A re-run after a failure reuses every finished shard.
+
+    Args:
+        out: final store; ``.zip`` for a ZIP store, anything else a folder store.
+        progress: ``ProgressEvent("export", frames done, total, item=episode id,
+            message=one-line error)`` per finished shard, then ``"assemble"`` events.
+
+    Raises:
+        ExportError: the output exists without ``force``, or shards failed (the finished
+            ones are kept for the next run, and no output is written).
+        ConfigError, WorkspaceError: as :func:`maniwav_data.export.export_workspace`.
+    """
+    t0 = time.perf_counter()
+    out_s = str(out)
+    request = ShardRequest(
+        ws_root=str(Path(ws_root).absolute()),
+        episodes=tuple(episodes) if episodes else None,
+        latency=str(latency) if isinstance(latency, Path) else latency,
+        include_augmented=include_augmented,
+        require_poses=require_poses,
+        options=options or ExportOptions(),
+    )
+    plan = request.plan()
+    if _output_exists(out_s) and not force:
+        raise ExportError("output already exists; pass --force to replace it", out_s)
+    shards = shards_location(out_s)
+    fs, root = filesystem(shards)
+    groups = shard_groups(plan)
+    prints = [group_fingerprint(plan, idx) for _, idx in groups]
+    frames = {g: sum(plan.episodes[i].n_frames for i in idx) for g, idx in groups}
+    total = plan.n_frames
+
+    reused = [
+        g
+        for (g, _), fp in zip(groups, prints, strict=True)
+        if _marker_ok(fs, join(root, g + MARKER_SUFFIX), fp)
+    ]
+    done = sum(frames[g] for g in reused)
+    progress(ProgressEvent("export", done, total))
+    tasks = [
+        (g, (request, k, shards, prints[k])) for k, (g, _) in enumerate(groups) if g not in reused
+    ]
+    written: list[str] = []
+    failed: list[tuple[str, str]] = []
+    for outcome in run_tasks(export_shard, tasks, workers, executor=executor):
+        done += frames[outcome.key]
+        if outcome.value is not None:
+            written.append(outcome.key)
+            progress(ProgressEvent("export", done, total, item=outcome.key))
+        else:
+            err = outcome.error
+            line = (
+                err.one_line()
+                if isinstance(err, ManiwavError)
+                else f"worker failed: {type(err).__name__}: {err}"
+            )
+            line = " ".join(line.split())
+            failed.append((outcome.key, line))
+            progress(ProgressEvent("export", done, total, item=outcome.key, message=line))
+    if failed:
+        raise ExportError(
+            f"{len(failed)} of {len(groups)} episode shard(s) failed (first: {failed[0][0]}: "
+            f"{failed[0][1]}); finished shards are kept in {shards} and a re-run resumes",
+            out_s,
+        )
+    assemble(plan, shards, out_s, progress)
+    if not keep_shards and fs.exists(root):
+        fs.rm(root, recursive=True)
+    return ShardedExportSummary(
+        output=out_s,
+        shards=shards,
+        written=tuple(written),
+        reused=tuple(reused),
+        n_frames=total,
+        seconds=time.perf_counter() - t0,
+    )

@@ -1,0 +1,245 @@
+"""Sharded umi-zarr export through a Dask LocalCluster (2 worker processes on loopback):
+identical to the one-process export, resumable, safe when a worker dies, and on S3."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("distributed")
+pytest.importorskip("s3fs")
+
+import cloudpickle
+from _distributed import assert_zarr_equal, local_cluster, s3_server
+
+from maniwav_data.episodes import Episode, EpisodePoses, write_episodes
+from maniwav_data.errors import ExportError
+from maniwav_data.executor import DaskExecutor, ExecutorConfig, Task, TaskOutcome
+from maniwav_data.export import ExportOptions, export_workspace
+from maniwav_data.export.sharded import MARKER_SUFFIX, export_sharded, shards_location
+from maniwav_data.ingest import ingest
+from maniwav_data.progress import ProgressEvent
+from maniwav_data.synth import RecordingSpec, write_recording
+from maniwav_data.workspace import Workspace
+
+# the crash wrapper below must reach the workers by value (they do not import tests/)
+cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+OPTIONS = ExportOptions(image_size=64, batch_frames=16)
+VOLATILE = ("maniwav_export.created_utc",)
+
+
+@pytest.fixture(scope="module")
+def env():
+    """An S3 server (first, so the workers inherit its environment) and a 2-worker cluster."""
+    with s3_server() as endpoint, local_cluster(2) as client:
+        yield {"endpoint": endpoint, "client": client}
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Two generated 1.5 s recordings, ingested, split into 4 episodes with poses."""
+    root = tmp_path_factory.mktemp("export")
+    for k in range(2):
+        write_recording(root / "src" / f"clip{k}.mp4", RecordingSpec(duration_s=1.5, seed=k))
+    ws_root = root / "ws"
+    assert not ingest([root / "src"], ws_root, workers=1).failed
+    ws = Workspace.open(ws_root)
+    rng = np.random.default_rng(7)
+    episodes, poses = [], []
+    for rec in ws.recordings():
+        times = ws.frame_times_s(rec.recording_id)
+        for j, (a, b) in enumerate(((3, 41), (45, rec.n_frames - 3))):
+            eid = f"{rec.recording_id}-e{j:03d}"
+            ep = Episode(
+                episode_id=eid,
+                episode_index=len(episodes),
+                recording_id=rec.recording_id,
+                start_s=float(times[a]),
+                end_s=float(times[b - 1] + (times[b] - times[b - 1])),
+                start_frame=a,
+                stop_frame=b,
+                audio_start_sample=ws.sample_index(rec.recording_id, float(times[a])),
+                audio_stop_sample=ws.sample_index(rec.recording_id, float(times[b])),
+                source="file",
+                has_poses=True,
+            )
+            episodes.append(ep)
+            n = b - a
+            poses.append(
+                EpisodePoses(
+                    episode_id=eid,
+                    frame_index=np.arange(a, b),
+                    time_s=times[a:b],
+                    pose=rng.normal(size=(n, 6)),
+                    gripper_width_m=rng.uniform(0, 0.08, n),
+                    demo_start_pose=rng.normal(size=6),
+                    demo_end_pose=rng.normal(size=6),
+                )
+            )
+    write_episodes(ws_root, episodes, poses)
+    return ws_root
+
+
+@pytest.fixture(scope="module")
+def reference(workspace: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The one-process export every sharded export must equal."""
+    out = tmp_path_factory.mktemp("ref") / "dataset.zarr"
+    export_workspace(workspace, "umi-zarr", out, options=OPTIONS)
+    return out
+
+
+def _raw_keys(fs: Any, root: str) -> dict[str, bytes]:
+    """Every key of a zarr v2 store except the root metadata, as bytes."""
+    paths = [
+        p
+        for p in fs.find(root)
+        if p.rsplit("/", 1)[-1] not in (".zattrs", ".zmetadata")
+        or p.count("/") > root.count("/") + 1
+    ]
+    return {p[len(root) + 1 :]: v for p, v in fs.cat(paths).items()}
+
+
+def assert_same_export(reference: Path, other: Any) -> None:
+    """Arrays and attributes equal, frame chunks byte-identical; export info equal except
+    its creation time."""
+    import fsspec
+    import zarr
+
+    assert_zarr_equal(str(reference), other, VOLATILE)
+    fs_ref = fsspec.filesystem("file")
+    fs_other, root_other = fsspec.core.url_to_fs(str(other))
+    assert _raw_keys(fs_ref, str(reference)) == _raw_keys(fs_other, root_other.rstrip("/"))
+    info_ref = dict(zarr.open_group(str(reference), mode="r").attrs["maniwav_export"])
+    info = dict(zarr.open_group(other, mode="r").attrs["maniwav_export"])
+    assert info.pop("created_utc") and info_ref.pop("created_utc")
+    assert info == info_ref and info["n_frames"] > 0
+
+
+def test_sharded_export_on_dask_equals_local_export(env, workspace, reference, tmp_path):
+    out = tmp_path / "dataset.zarr"
+    events: list[ProgressEvent] = []
+    summary = export_sharded(
+        workspace,
+        out,
+        options=OPTIONS,
+        executor=DaskExecutor(client=env["client"]),
+        progress=events.append,
+    )
+    assert sorted(summary.written) == sorted(
+        e["episode_id"] for e in json.loads(json.dumps(_episodes(reference)))
+    )
+    assert summary.reused == ()
+    assert_same_export(reference, str(out))
+    assert not Path(shards_location(out)).exists()  # removed after success
+    shard_events = [e for e in events if e.stage == "export" and e.item]
+    assert len(shard_events) == 4 and shard_events[-1].done == shard_events[-1].total
+    assert all(e.message is None for e in events)
+
+
+def _episodes(store: Path) -> list[dict[str, Any]]:
+    import zarr
+
+    return list(zarr.open_group(str(store), mode="r").attrs["maniwav_export"]["episodes"])
+
+
+def crash_once(marker: str, fn: Any, *args: Any) -> Any:
+    """Kill this worker process the first time any task runs, then behave as ``fn``."""
+    try:
+        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return fn(*args)
+    os.close(fd)
+    os._exit(1)  # the worker dies mid-export, as a killed or OOM-ed process does
+
+
+class CrashingExecutor:
+    """A real Dask executor whose tasks kill their worker process on the first attempt."""
+
+    name = "dask-crash-once"
+
+    def __init__(self, inner: DaskExecutor, marker: Path) -> None:
+        self.inner = inner
+        self.marker = str(marker)
+
+    def map_unordered(self, fn: Any, tasks: list[Task]) -> Any:
+        wrapped = [(key, (self.marker, fn, *args)) for key, args in tasks]
+        outcomes: list[TaskOutcome[Any]] = list(self.inner.map_unordered(crash_once, wrapped))
+        return iter(outcomes)
+
+
+def test_killed_worker_is_retried_and_the_export_is_identical(env, workspace, reference, tmp_path):
+    out = tmp_path / "dataset.zarr"
+    marker = tmp_path / "crashed"
+    before = set(env["client"].scheduler_info()["workers"])
+    executor = CrashingExecutor(DaskExecutor(client=env["client"]), marker)
+    summary = export_sharded(workspace, out, options=OPTIONS, executor=executor)
+    assert marker.exists()  # a worker really died
+    assert len(summary.written) == 4
+    assert_same_export(reference, str(out))
+    env["client"].wait_for_workers(2, timeout=30)
+    assert set(env["client"].scheduler_info()["workers"]) != before  # the nanny replaced it
+
+
+def test_failed_shard_leaves_no_dataset_and_rerun_resumes(env, workspace, reference, tmp_path):
+    out = tmp_path / "dataset.zarr"
+    ws = Workspace.open(workspace)
+    victim = ws.recordings()[1]
+    source = victim.sources[0]
+    hidden = source.with_suffix(".hidden")
+    source.rename(hidden)  # frames of this recording cannot be decoded now
+    events: list[ProgressEvent] = []
+    executor = DaskExecutor(ExecutorConfig("dask", retries=0), client=env["client"])
+    try:
+        with pytest.raises(ExportError, match="2 of 4 episode shard"):
+            export_sharded(
+                workspace, out, options=OPTIONS, executor=executor, progress=events.append
+            )
+    finally:
+        hidden.rename(source)
+    assert not out.exists()  # no half dataset
+    shards = Path(shards_location(out))
+    done = sorted(p.name for p in shards.glob(f"*{MARKER_SUFFIX}"))
+    assert done == sorted(
+        f"{r.recording_id}-e00{j}{MARKER_SUFFIX}" for r in ws.recordings()[:1] for j in (0, 1)
+    )
+    errors = [e for e in events if e.message]
+    assert len(errors) == 2 and all(victim.recording_id in e.item for e in errors)
+    assert all("\n" not in e.message for e in errors)
+
+    summary = export_sharded(workspace, out, options=OPTIONS, executor=executor)
+    assert sorted(summary.reused) == [f"{ws.recordings()[0].recording_id}-e00{j}" for j in (0, 1)]
+    assert sorted(summary.written) == [f"{victim.recording_id}-e00{j}" for j in (0, 1)]
+    assert_same_export(reference, str(out))
+    with pytest.raises(ExportError, match="already exists"):
+        export_sharded(workspace, out, options=OPTIONS, executor=executor)
+
+
+@pytest.mark.parametrize("name", ["dataset.zarr", "dataset.zarr.zip"])
+def test_export_to_s3_reads_back_identically(env, workspace, reference, tmp_path, name):
+    import fsspec
+    import zarr
+
+    fs = fsspec.filesystem("s3")
+    bucket = f"maniwav-{name.replace('.', '-')}"
+    fs.mkdir(bucket)
+    url = f"s3://{bucket}/exports/{name}"
+    summary = export_sharded(
+        workspace, url, options=OPTIONS, executor=DaskExecutor(client=env["client"])
+    )
+    assert summary.output == url and len(summary.written) == 4
+    assert not fs.exists(shards_location(url).removeprefix("s3://"))
+    if name.endswith(".zip"):
+        local = tmp_path / name
+        fs.get_file(url, str(local))
+        store = zarr.storage.ZipStore(local, mode="r")
+        assert_zarr_equal(str(reference), store, VOLATILE)
+        store.close()
+    else:
+        assert_same_export(reference, url)

@@ -1,0 +1,202 @@
+"""What every export shares: the block rule, the plan, atomic output, augmented variants."""
+
+from __future__ import annotations
+
+import json
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zarr
+from _export_support import Generated, expected_starts, make_workspace, truth_audio
+
+import maniwav_data.export.common as common
+from maniwav_data.errors import ConfigError, ExportError, WorkspaceError
+from maniwav_data.export import (
+    ExportOptions,
+    block_starts,
+    build_plan,
+    cut_blocks,
+    export_workspace,
+)
+from maniwav_data.export.common import AudioCursor
+from maniwav_data.progress import ProgressEvent
+
+FIXTURES = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures"
+
+
+@pytest.fixture(scope="module")
+def gen(tmp_path_factory: pytest.TempPathFactory) -> Generated:
+    return make_workspace(tmp_path_factory.mktemp("common"), frames=((6, 60), (120, 180)))
+
+
+def test_block_starts_follow_each_frames_time_for_an_hour_at_59_94_fps():
+    n = 60 * 60 * 60  # one hour of frames
+    fps = Fraction(60000, 1001)
+    t = np.arange(n) * float(1 / fps)
+    offset, audio_start = 0.23, -0.0123
+    starts = block_starts(t, offset, audio_start, 48000)
+    exact = [
+        round((Fraction(k) / fps + Fraction(offset) - Fraction(audio_start)) * 48000)
+        for k in range(0, n, 997)
+    ]
+    np.testing.assert_array_equal(starts[::997], exact)
+    # a fixed 800-sample stride would be 3.6 s (172800 samples) off after an hour
+    span = starts[-1] - starts[0]
+    assert abs(span - (n - 1) * 48000 / fps) <= 1
+    assert span - (n - 1) * 800 > 172_000
+
+
+def test_cut_blocks_zero_fills_outside_the_segment():
+    segment = np.arange(20, dtype=np.float32).reshape(10, 2)  # samples 100..109
+    blocks = cut_blocks(segment, 100, np.array([98, 104, 108]), 4)
+    np.testing.assert_array_equal(blocks[0, :, 0], [0, 0, 0, 2])
+    np.testing.assert_array_equal(blocks[1, :, 1], [9, 11, 13, 15])
+    np.testing.assert_array_equal(blocks[2, :, 0], [16, 18, 0, 0])
+
+
+def test_audio_cursor_reads_what_direct_reads_return():
+    audio = np.random.default_rng(0).normal(size=(5000, 2)).astype(np.float32)
+    calls = []
+
+    def direct(a: int, b: int) -> np.ndarray:
+        out = np.zeros((b - a, 2), np.float32)
+        lo, hi = max(0, a), min(len(audio), b)
+        if hi > lo:
+            out[lo - a : hi - a] = audio[lo:hi]
+        return out
+
+    def read(a: int, b: int) -> np.ndarray:
+        calls.append((a, b))
+        return direct(a, b)
+
+    cursor = AudioCursor(read, window_samples=1000)
+    requests = range(-300, 5200, 137)
+    for a in requests:
+        np.testing.assert_array_equal(cursor.read(a, a + 400), direct(a, a + 400))
+    assert len(calls) <= len(requests) // 3  # windows are reused, not re-read per request
+
+
+def test_plan_applies_the_workspace_calibration_and_selects_episodes(gen: Generated):
+    calibration = {
+        "format_version": 1,
+        "kind": "maniwav-calibration",
+        "audio_video_offset_s": 0.05,
+        "image_latency_s": 0.17,
+        "audio_latency_s": 0.22,
+    }
+    path = gen.root / "calibration.json"
+    path.write_text(json.dumps(calibration))
+    try:
+        plan = build_plan(gen.root, "parquet", gen.root.parent / "x", episodes=["1"])
+    finally:
+        path.unlink()
+    assert plan.offset_s == 0.05 and plan.offset_source == str(path)
+    assert [e.episode.episode_id for e in plan.episodes] == [gen.episodes[1].episode_id]
+    np.testing.assert_array_equal(
+        plan.episodes[0].block_start_sample, expected_starts(gen, gen.episodes[1], 0.05)
+    )
+    assert build_plan(gen.root, "parquet", gen.root.parent / "x").offset_source == "none"
+
+
+def test_plan_errors_name_the_problem(gen: Generated, tmp_path: Path):
+    with pytest.raises(ConfigError, match="unknown export format"):
+        build_plan(gen.root, "hdf5")
+    with pytest.raises(WorkspaceError, match="no such episode"):
+        build_plan(gen.root, "parquet", tmp_path / "x", episodes=["nope"])
+    with pytest.raises(ConfigError, match="neither seconds nor a calibration file"):
+        build_plan(gen.root, "parquet", tmp_path / "x", latency="missing.json")
+    with pytest.raises(ConfigError, match="samples_per_block"):
+        build_plan(gen.root, "parquet", tmp_path / "x", options=ExportOptions(samples_per_block=0))
+    (tmp_path / "exists").mkdir()
+    with pytest.raises(ExportError, match="--force") as err:
+        build_plan(gen.root, "parquet", tmp_path / "exists")
+    assert err.value.path == str(tmp_path / "exists")
+    with pytest.raises(WorkspaceError, match="not a workspace"):
+        build_plan(tmp_path, "parquet")
+
+
+@pytest.mark.parametrize("fmt", ["umi-zarr", "lerobot", "mcap", "parquet"])
+def test_an_interrupted_export_leaves_nothing_that_looks_finished(
+    gen: Generated, tmp_path: Path, fmt: str
+):
+    out = tmp_path / ("out.zarr.zip" if fmt == "umi-zarr" else "out")
+
+    def stop(event: ProgressEvent) -> None:
+        if event.done > 0:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        export_workspace(gen.root, fmt, out, progress=stop)
+    assert list(tmp_path.iterdir()) == []
+    # an existing export survives an interrupted --force replacement
+    export_workspace(gen.root, fmt, out, episodes=["0"])
+    before = sorted(p.name for p in out.parent.iterdir())
+    with pytest.raises(KeyboardInterrupt):
+        export_workspace(gen.root, fmt, out, progress=stop, force=True)
+    assert sorted(p.name for p in out.parent.iterdir()) == before
+
+
+def test_frames_are_decoded_once_and_augmented_variants_carry_their_own_audio(
+    gen: Generated, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    augment = pytest.importorskip("maniwav_data.augment")
+    noise = FIXTURES / "noise" / "contact"
+    if not noise.is_dir():
+        pytest.skip(f"noise fixtures not found at {noise}")
+    augment.augment_workspace(
+        gen.root,
+        augment.AugmentConfig(
+            robot_noise=noise,
+            copies=2,
+            mix=augment.MixConfig(p_background=0.0, p_robot=1.0),
+            cache_dir=tmp_path / "cache",
+            force=True,
+        ),
+        workers=1,
+    )
+    decoded: list[int] = []
+    real = common.iter_frames
+
+    def counting(*args, **kwargs):
+        for item in real(*args, **kwargs):
+            decoded.append(item[0])
+            yield item
+
+    monkeypatch.setattr(common, "iter_frames", counting)
+    out = tmp_path / "aug.zarr"
+    summary = export_workspace(gen.root, "umi-zarr", out, latency=0.05, include_augmented=True)
+    originals = [e.episode_id for e in gen.episodes]
+    assert summary.episodes == (
+        originals[0],
+        f"{originals[0]}+aug00",
+        f"{originals[0]}+aug01",
+        originals[1],
+        f"{originals[1]}+aug00",
+        f"{originals[1]}+aug01",
+    )
+    assert sorted(decoded) == sorted(
+        i for e in gen.episodes for i in range(e.start_frame, e.stop_frame)
+    )
+
+    root = zarr.open_group(out, mode="r")
+    ends = root["meta/episode_ends"][:]
+    n0 = gen.episodes[0].n_frames
+    assert list(ends[:3]) == [n0, 2 * n0, 3 * n0]
+    cam = root["data/camera0_rgb"]
+    np.testing.assert_array_equal(cam[5], cam[n0 + 5])  # a variant shows its original's frames
+    variants = [v for v in augment.read_augmented(gen.root) if v.episode_id == originals[0]]
+    starts = expected_starts(gen, gen.episodes[0], 0.05)
+    mic0 = root["data/mic_0"]
+    for v in variants:
+        mixed = v.load()  # the episode's audio range with the variant's contact channel
+        base = (1 + v.copy_index) * n0
+        k = 20
+        s = int(starts[k])
+        np.testing.assert_array_equal(
+            mic0[base + k], mixed[s - v.audio_start_sample : s - v.audio_start_sample + 800, 0]
+        )
+        assert not np.array_equal(mic0[base + k], truth_audio(gen, s, s + 800)[:, 0])
+    # the environment channel was not mixed: it is the original's
+    np.testing.assert_array_equal(root["data/mic_1"][n0 + 20], root["data/mic_1"][20])

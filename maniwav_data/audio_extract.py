@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
-from fractions import Fraction
 from pathlib import Path
 
 import av
@@ -51,12 +50,29 @@ class AudioDecoder:
     Use as a context manager; iterate :meth:`blocks`, then read :attr:`timing`.
     """
 
-    def __init__(self, path: str | Path, video_first_pts_s: float, block_samples: int = 480_000):
+    def __init__(
+        self,
+        path: str | Path,
+        video_first_pts_s: float,
+        block_samples: int = 480_000,
+        container: av.container.InputContainer | None = None,
+    ):
+        """Args:
+        path: the media file.
+        video_first_pts_s: container time of the first video frame (the clock's zero).
+        block_samples: samples per yielded block (the last one may be shorter).
+        container: the file already opened (it is rewound, and left open on exit).
+        """
         self.path = Path(path)
         self.video_first_pts_s = video_first_pts_s
         self.block_samples = block_samples
         self._timing: AudioTiming | None = None
         self.start_s: float | None = None  # known once the first block has been yielded
+        self._owned = container is None
+        if container is not None:
+            container.seek(0)
+            self._container = container
+            return
         try:
             self._container = av.open(str(self.path), mode="r")
         except (av.error.FFmpegError, OSError) as err:
@@ -66,7 +82,8 @@ class AudioDecoder:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._container.close()
+        if self._owned:
+            self._container.close()
 
     @property
     def timing(self) -> AudioTiming:
@@ -75,7 +92,7 @@ class AudioDecoder:
         return self._timing
 
     def blocks(self) -> Iterator[np.ndarray]:
-        """Yield decoded audio in blocks of about ``block_samples`` samples.
+        """Yield decoded audio in blocks of ``block_samples`` samples (the last shorter).
 
         Yields:
             ``(n, channels) float32`` arrays, contiguous in time.
@@ -88,22 +105,32 @@ class AudioDecoder:
         stream = self._container.streams.audio[0]
         rate = int(stream.codec_context.sample_rate)
         channels = int(stream.codec_context.channels)
-        pending: list[np.ndarray] = []
+        pending: list[np.ndarray] = []  # decoded audio not yet yielded, in time order
         pending_n = 0
         n_out = 0
         start_s: float | None = None
         next_pts: int | None = None  # expected pts (in samples) of the next frame
         gaps = overlaps = 0
+        # Integer pts -> sample arithmetic: Fraction per frame costs more than decoding.
+        tb = stream.time_base
+        if tb is None:
+            raise MediaError("audio stream without a time base", self.path)
+        tb_num, tb_den = tb.numerator * rate, tb.denominator
+        # Contiguous frames go through an FFmpeg FIFO and come out as one array per block:
+        # converting each 1024-sample frame to numpy costs more than decoding it.
+        fifo = av.AudioFifo()
+
+        def drain() -> None:
+            nonlocal pending_n
+            if fifo.samples:
+                data = _frame_to_array(fifo.read(), channels)
+                pending.append(data)
+                pending_n += len(data)
+
         try:
             for frame in self._container.decode(stream):
-                data = frame.to_ndarray()
-                if frame.format.is_planar:
-                    data = data.T
-                else:
-                    data = data.reshape(-1, channels)
-                data = _to_float32(data)
-                if frame.pts is not None and frame.time_base is not None:
-                    pts_samples = round(frame.pts * Fraction(frame.time_base) * rate)
+                if frame.pts is not None:
+                    pts_samples = (2 * frame.pts * tb_num + tb_den) // (2 * tb_den)
                     if start_s is None:
                         start_s = pts_samples / rate - self.video_first_pts_s
                         self.start_s = start_s
@@ -111,29 +138,38 @@ class AudioDecoder:
                     assert next_pts is not None
                     delta = pts_samples - next_pts
                     if delta > _GAP_TOLERANCE_SAMPLES:
-                        silence = np.zeros((delta, channels), np.float32)
-                        pending.append(silence)
+                        drain()
+                        pending.append(np.zeros((delta, channels), np.float32))
                         pending_n += delta
                         gaps += delta
                         next_pts += delta
                     elif delta < -_GAP_TOLERANCE_SAMPLES:
+                        drain()
+                        data = _frame_to_array(frame, channels)
                         cut = min(-delta, len(data))
-                        data = data[cut:]
                         overlaps += cut  # the kept tail starts at next_pts
+                        pending.append(data[cut:])
+                        pending_n += len(data) - cut
+                        next_pts += len(data) - cut
+                        continue
                 if start_s is None:
                     start_s = self.start_s = -self.video_first_pts_s
                     next_pts = 0
                 assert next_pts is not None
-                next_pts += len(data)
-                pending.append(data)
-                pending_n += len(data)
-                if pending_n >= self.block_samples:
-                    block = np.concatenate(pending)
-                    pending, pending_n = [], 0
+                next_pts += frame.samples
+                frame.pts = None  # the FIFO checks continuity itself; ours is done above
+                fifo.write(frame)
+                if fifo.samples + pending_n >= self.block_samples:
+                    drain()
+                    # exactly block_samples, so a chunked writer only writes whole chunks
+                    whole = np.concatenate(pending) if len(pending) > 1 else pending[0]
+                    block, rest = whole[: self.block_samples], whole[self.block_samples :]
+                    pending, pending_n = ([rest], len(rest)) if len(rest) else ([], 0)
                     n_out += len(block)
                     yield block
         except av.error.FFmpegError as err:
             raise MediaError(f"audio decode failed ({err})", self.path) from err
+        drain()
         if pending:
             block = np.concatenate(pending)
             n_out += len(block)
@@ -150,9 +186,16 @@ class AudioDecoder:
         )
 
 
+def _frame_to_array(frame: av.AudioFrame, channels: int) -> np.ndarray:
+    """``(n, channels) float32`` of a decoded (or FIFO) frame, planar or packed."""
+    data = frame.to_ndarray()
+    data = data.T if frame.format.is_planar else data.reshape(-1, channels)
+    return _to_float32(data)
+
+
 def _to_float32(data: np.ndarray) -> np.ndarray:
     if data.dtype == np.float32:
-        return np.ascontiguousarray(data)
+        return data  # np.concatenate makes the block contiguous
     if data.dtype == np.float64:
         return data.astype(np.float32)
     if np.issubdtype(data.dtype, np.integer):

@@ -20,9 +20,11 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterator, Sequence
+from contextlib import nullcontext
 from dataclasses import dataclass
 from itertools import islice
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -499,11 +501,17 @@ def _is_gpmd(stream: object) -> bool:
     return tag == "gpmd" or "GoPro MET" in handler
 
 
-def read_telemetry_from_file(path: str | Path) -> dict[str, ImuSeries]:
+def read_telemetry_from_file(
+    path: str | Path, video_start_s: float | None = None, container: Any = None
+) -> dict[str, ImuSeries]:
     """Read all GPMF streams of a GoPro MP4, timed on its video clock.
 
     Args:
         path: the MP4, opened read-only; only its ``gpmd`` track is demuxed.
+        video_start_s: container time of the first video frame when the caller knows it
+            (ingest's probe does); otherwise it is read from the first video packets.
+        container: the file already opened with PyAV (rewound and left open), so that a
+            caller that also probes and decodes audio opens the file once.
 
     Returns:
         As :func:`read_telemetry`; ``{}`` when the file has no ``gpmd`` track.
@@ -519,7 +527,10 @@ def read_telemetry_from_file(path: str | Path) -> dict[str, ImuSeries]:
     starts: list[float] = []
     ends: list[float] = []
     try:
-        with av.open(str(path), mode="r") as container:
+        with nullcontext(container) if container is not None else av.open(
+            str(path), mode="r"
+        ) as container:
+            container.seek(0)
             gpmd = next((s for s in container.streams if s.type == "data" and _is_gpmd(s)), None)
             if gpmd is None:
                 return {}
@@ -532,6 +543,8 @@ def read_telemetry_from_file(path: str | Path) -> dict[str, ImuSeries]:
                 payloads.append(bytes(packet))
                 starts.append(float(packet.pts * tb))
                 ends.append(float((packet.pts + (packet.duration or 0)) * tb))
+        if video_start_s is not None:
+            return _read_telemetry_named(payloads, starts, ends, video_start_s, path)
         # The first frame shown has the least pts; B-frame reordering is shallow, so the
         # first 32 packets hold it. A second container: the gpmd demux never seeks back.
         with av.open(str(path), mode="r") as container:
@@ -544,6 +557,12 @@ def read_telemetry_from_file(path: str | Path) -> dict[str, ImuSeries]:
         video_start_s = min(pts, default=0.0)
     except (av.FFmpegError, OSError) as err:
         raise MediaError(f"cannot demux telemetry: {err}", path) from err
+    return _read_telemetry_named(payloads, starts, ends, video_start_s, path)
+
+
+def _read_telemetry_named(
+    payloads: list[bytes], starts: list[float], ends: list[float], video_start_s: float, path: Path
+) -> dict[str, ImuSeries]:
     try:
         return read_telemetry(payloads, starts, ends, video_start_s)
     except TelemetryError as err:

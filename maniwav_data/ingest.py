@@ -11,12 +11,14 @@ from __future__ import annotations
 import hashlib
 import shutil
 import time
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime, timedelta
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
+import av
 import numpy as np
 import zarr
 
@@ -26,7 +28,7 @@ from .audio_extract import AudioDecoder
 from .discover import DiscoveredRecording, discover
 from .errors import InputError, ManiwavError, MediaError, WorkspaceError
 from .executor import Executor, ExecutorConfig, run_tasks
-from .probe import ProbeResult, probe
+from .probe import ProbeResult, open_media, probe
 from .progress import ProgressCallback, ProgressEvent, no_progress
 from .timebase import fraction_str, parse_fraction
 from .workspace import RECORDINGS_DIR, Workspace, new_manifest
@@ -116,7 +118,11 @@ def _check_chapters(probes: list[ProbeResult]) -> None:
 
 
 def _write_arrays(
-    store_path: Path, rec: DiscoveredRecording, probes: list[ProbeResult], config: IngestConfig
+    store_path: Path,
+    rec: DiscoveredRecording,
+    probes: list[ProbeResult],
+    containers: list[av.container.InputContainer],
+    config: IngestConfig,
 ) -> tuple[dict[str, Any], dict[str, Any], list[float], list[int]]:
     """Write frame times, audio and IMU of all chapters into one zarr store."""
     v_tb = parse_fraction(probes[0].video.time_base)
@@ -145,13 +151,18 @@ def _write_arrays(
         shape=(0, channels),
         chunks=(config.audio_chunk_samples, channels),
         dtype="float32",
+        # lz4 with byte shuffle: lossless, a few times faster than zstd on audio, which
+        # compresses little anyway
+        compressors=zarr.codecs.BloscCodec(cname="lz4", clevel=5, shuffle="shuffle"),
     )
     written = 0
     start_s = 0.0
     gaps = overlaps = 0
     for k, p in enumerate(probes):
         video_first_s = float(p.video.first_pts * v_tb)
-        with AudioDecoder(p.path, video_first_s) as decoder:
+        with AudioDecoder(
+            p.path, video_first_s, config.audio_chunk_samples, container=containers[k]
+        ) as decoder:
             first = True
             for block in decoder.blocks():
                 if first:
@@ -208,7 +219,10 @@ def _write_arrays(
         for k, p in enumerate(probes):
             if p.gpmd_stream_index is None:
                 continue
-            for fourcc, s in read_telemetry_from_file(p.path).items():
+            telemetry = read_telemetry_from_file(
+                p.path, video_start_s=float(p.video.first_pts * v_tb), container=containers[k]
+            )
+            for fourcc, s in telemetry.items():
                 series.setdefault(fourcc, []).append((s.time_s + chapter_start_s[k], s.values))
                 meta[fourcc] = (s.units, s.name, s.rate_hz)
         imu = group.create_group("imu")
@@ -256,11 +270,16 @@ def ingest_recording(
         "arrays": None,
     }
     try:
-        probes = [probe(path) for path in rec.chapters]
-        _check_chapters(probes)
         rel = f"{RECORDINGS_DIR}/{rec.recording_id}.zarr"
-        with atomic_path(workspace_root / rel) as tmp:
-            audio, imu, chapter_start_s, pts_offsets = _write_arrays(tmp, rec, probes, config)
+        with ExitStack() as stack:
+            # one open per chapter: probing, audio and telemetry share it
+            containers = [stack.enter_context(open_media(path)) for path in rec.chapters]
+            probes = [probe(path, c) for path, c in zip(rec.chapters, containers, strict=True)]
+            _check_chapters(probes)
+            with atomic_path(workspace_root / rel) as tmp:
+                audio, imu, chapter_start_s, pts_offsets = _write_arrays(
+                    tmp, rec, probes, containers, config
+                )
         first = probes[0]
         frame_count = sum(p.video.frame_count for p in probes)
         duration_s = chapter_start_s[-1] + probes[-1].video.duration_s
@@ -379,7 +398,9 @@ def ingest(
     total = len(tasks)
     progress(ProgressEvent("ingest", 0, total))
     ingested: list[str] = []
-    for done, outcome in enumerate(run_tasks(ingest_recording, tasks, workers, executor=executor), start=1):
+    for done, outcome in enumerate(
+        run_tasks(ingest_recording, tasks, workers, executor=executor), start=1
+    ):
         if outcome.value is not None:
             record = outcome.value
         else:  # the worker itself died

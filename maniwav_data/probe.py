@@ -141,12 +141,12 @@ def _timecode(container: av.container.InputContainer, frame_rate: Fraction) -> T
     return None
 
 
-def probe(path: str | Path) -> ProbeResult:
-    """Probe an MP4 recording read-only.
+def open_media(path: str | Path) -> av.container.InputContainer:
+    """Open a media file read-only, with the errors ingest reports.
 
     Raises:
-        MediaError: when the file is empty, not a media file, truncated, or lacks a video
-            or an audio track.
+        InputError: when the file cannot be read.
+        MediaError: when it is empty or not a media file.
     """
     path = Path(path)
     try:
@@ -156,75 +156,96 @@ def probe(path: str | Path) -> ProbeResult:
     if size == 0:
         raise MediaError("file is empty (0 bytes)", path)
     try:
-        container = av.open(str(path), mode="r")
+        return av.open(str(path), mode="r")
     except (av.error.FFmpegError, OSError) as err:
         raise MediaError(f"not a readable media file ({err})", path) from err
-    with container:
-        try:
-            boxes: MovieBoxes | None = read_movie_boxes(path)
-        except MediaError:
-            if "mp4" in container.format.name or "mov" in container.format.name:
-                raise
-            boxes = None
-        if not container.streams.video:
-            raise MediaError("no video track", path)
-        if not container.streams.audio:
-            raise MediaError("no audio track", path)
-        vs = container.streams.video[0]
-        as_ = container.streams.audio[0]
-        if vs.time_base is None or as_.time_base is None:
-            raise MediaError("stream without a time base", path)
-        frame_pts = _frame_pts(container, vs, boxes)
-        if len(frame_pts) == 0:
-            raise MediaError("video track has no frames (truncated?)", path)
-        rate = vs.average_rate or vs.guessed_rate
-        if not rate:
-            raise MediaError("video frame rate unknown", path)
-        frame_rate = Fraction(rate.numerator, rate.denominator)
-        v_tb = Fraction(vs.time_base.numerator, vs.time_base.denominator)
-        a_tb = Fraction(as_.time_base.numerator, as_.time_base.denominator)
-        first_pts = int(frame_pts[0])
-        frame_duration = (
-            int(np.median(np.diff(frame_pts)))
-            if len(frame_pts) > 1
-            else int(1 / (frame_rate * v_tb))
-        )
-        duration_s = float((int(frame_pts[-1]) - first_pts + frame_duration) * v_tb)
-        a_start = as_.start_time if as_.start_time is not None else 0
-        gpmd = None
-        for s in container.streams:
-            if s.type == "data" and GPMD_HANDLER in (s.metadata.get("handler_name") or ""):
-                gpmd = s.index
-        ctx = vs.codec_context
-        return ProbeResult(
-            path=path,
-            size_bytes=size,
-            format_name=container.format.name,
+
+
+def probe(path: str | Path, container: av.container.InputContainer | None = None) -> ProbeResult:
+    """Probe an MP4 recording read-only.
+
+    Args:
+        path: the file.
+        container: the file already opened with :func:`open_media` (opening a 2.7K file
+            costs about 0.1 s, as FFmpeg decodes a frame to learn the stream parameters,
+            so ingest opens each file once); left open.
+
+    Raises:
+        MediaError: when the file is empty, not a media file, truncated, or lacks a video
+            or an audio track.
+    """
+    path = Path(path)
+    if container is None:
+        with open_media(path) as opened:
+            return _probe(opened, path)
+    return _probe(container, path)
+
+
+def _probe(container: av.container.InputContainer, path: Path) -> ProbeResult:
+    size = path.stat().st_size
+    try:
+        boxes: MovieBoxes | None = read_movie_boxes(path)
+    except MediaError:
+        if "mp4" in container.format.name or "mov" in container.format.name:
+            raise
+        boxes = None
+    if not container.streams.video:
+        raise MediaError("no video track", path)
+    if not container.streams.audio:
+        raise MediaError("no audio track", path)
+    vs = container.streams.video[0]
+    as_ = container.streams.audio[0]
+    if vs.time_base is None or as_.time_base is None:
+        raise MediaError("stream without a time base", path)
+    frame_pts = _frame_pts(container, vs, boxes)
+    if len(frame_pts) == 0:
+        raise MediaError("video track has no frames (truncated?)", path)
+    rate = vs.average_rate or vs.guessed_rate
+    if not rate:
+        raise MediaError("video frame rate unknown", path)
+    frame_rate = Fraction(rate.numerator, rate.denominator)
+    v_tb = Fraction(vs.time_base.numerator, vs.time_base.denominator)
+    a_tb = Fraction(as_.time_base.numerator, as_.time_base.denominator)
+    first_pts = int(frame_pts[0])
+    frame_duration = (
+        int(np.median(np.diff(frame_pts))) if len(frame_pts) > 1 else int(1 / (frame_rate * v_tb))
+    )
+    duration_s = float((int(frame_pts[-1]) - first_pts + frame_duration) * v_tb)
+    a_start = as_.start_time if as_.start_time is not None else 0
+    gpmd = None
+    for s in container.streams:
+        if s.type == "data" and GPMD_HANDLER in (s.metadata.get("handler_name") or ""):
+            gpmd = s.index
+    ctx = vs.codec_context
+    return ProbeResult(
+        path=path,
+        size_bytes=size,
+        format_name=container.format.name,
+        duration_s=duration_s,
+        video=VideoInfo(
+            codec=ctx.name,
+            width=ctx.width,
+            height=ctx.height,
+            pix_fmt=ctx.pix_fmt,
+            frame_rate=fraction_str(frame_rate),
+            time_base=fraction_str(v_tb),
+            frame_count=len(frame_pts),
             duration_s=duration_s,
-            video=VideoInfo(
-                codec=ctx.name,
-                width=ctx.width,
-                height=ctx.height,
-                pix_fmt=ctx.pix_fmt,
-                frame_rate=fraction_str(frame_rate),
-                time_base=fraction_str(v_tb),
-                frame_count=len(frame_pts),
-                duration_s=duration_s,
-                has_b_frames=bool(ctx.has_b_frames),
-                first_pts=first_pts,
-                bit_rate=ctx.bit_rate or None,
-            ),
-            audio=AudioInfo(
-                codec=as_.codec_context.name,
-                sample_rate_hz=int(as_.codec_context.sample_rate),
-                channels=int(as_.codec_context.channels),
-                layout=as_.codec_context.layout.name,
-                time_base=fraction_str(a_tb),
-                container_start_offset_s=float(a_start * a_tb - first_pts * v_tb),
-            ),
-            camera=_camera(container, boxes),
-            timecode=_timecode(container, frame_rate),
-            creation_time=container.metadata.get("creation_time"),
-            frame_pts=frame_pts,
-            gpmd_stream_index=gpmd,
-        )
+            has_b_frames=bool(ctx.has_b_frames),
+            first_pts=first_pts,
+            bit_rate=ctx.bit_rate or None,
+        ),
+        audio=AudioInfo(
+            codec=as_.codec_context.name,
+            sample_rate_hz=int(as_.codec_context.sample_rate),
+            channels=int(as_.codec_context.channels),
+            layout=as_.codec_context.layout.name,
+            time_base=fraction_str(a_tb),
+            container_start_offset_s=float(a_start * a_tb - first_pts * v_tb),
+        ),
+        camera=_camera(container, boxes),
+        timecode=_timecode(container, frame_rate),
+        creation_time=container.metadata.get("creation_time"),
+        frame_pts=frame_pts,
+        gpmd_stream_index=gpmd,
+    )

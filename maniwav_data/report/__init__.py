@@ -130,8 +130,9 @@ def _pseudo_episodes(ws: Workspace) -> list[Episode]:
     return out
 
 
-def _calibration(ws: Workspace, out_dir: Path) -> dict[str, Any] | None:
-    """The workspace's calibration, its plot copied into the report; None when absent."""
+def _calibration(ws: Workspace, out_dir: Path, copy_plot: bool) -> dict[str, Any] | None:
+    """The workspace's calibration, its plot copied into the report (HTML only); None
+    when the workspace has none."""
     path = ws.path(CALIBRATION_FILE)
     if not path.exists():
         return None
@@ -160,7 +161,7 @@ def _calibration(ws: Workspace, out_dir: Path) -> dict[str, Any] | None:
         },
     }
     plot = ws.path(CALIBRATION_PLOT)
-    if plot.is_file():
+    if copy_plot and plot.is_file():
         shutil.copyfile(plot, out_dir / CALIBRATION_PLOT)
         out["plot"] = CALIBRATION_PLOT
     return out
@@ -208,7 +209,9 @@ def _count(values: list[Any]) -> dict[str, int]:
     return dict(sorted(out.items()))
 
 
-def _dataset(ws: Workspace, episodes: list[Episode], source: str) -> dict[str, Any]:
+def _dataset(
+    ws: Workspace, episodes: list[Episode], source: str, stats: dict[str, RecordingStats]
+) -> dict[str, Any]:
     records = ws.manifest["recordings"]
     ok = [r for r in records if r["status"] == "ok"]
     per_session = _count([r["session_id"] for r in records])
@@ -235,7 +238,16 @@ def _dataset(ws: Workspace, episodes: list[Episode], source: str) -> dict[str, A
         "episode_hours": sum(e.duration_s for e in episodes) / 3600,
         "sample_rates_hz": _count([r["audio"]["sample_rate_hz"] for r in ok]),
         "channels": _count([r["audio"]["channels"] for r in ok]),
-        "frame_rates": _count([r["video"]["frame_rate"] for r in ok]),
+        # the rate the camera ran at (median frame interval); the container's own rate
+        # can be an average that counts dropped frames
+        "frame_rates": _count(
+            [
+                stats[r["recording_id"]].frames.typical_rate
+                if r["recording_id"] in stats
+                else r["video"]["frame_rate"]
+                for r in ok
+            ]
+        ),
         "resolutions": _count([f"{r['video']['width']}x{r['video']['height']}" for r in ok]),
         "imu_streams": _count(imu),
         "cameras": [
@@ -437,7 +449,7 @@ def build_report(
             "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
             "workspace": str(root.resolve()),
             "format": fmt,
-            "dataset": _dataset(ws, all_episodes, source),
+            "dataset": _dataset(ws, all_episodes, source, stats),
             "thresholds": dict(t.__dict__),
             "checks": _check_table(findings, t),
             "findings": [f.to_json() for f in findings],
@@ -447,7 +459,7 @@ def build_report(
                 _episode_json(e, results.get(e.episode_id), errors.get(e.episode_id))
                 for e in all_episodes
             ],
-            "calibration": _calibration(ws, tmp),
+            "calibration": _calibration(ws, tmp, copy_plot=fmt == "html"),
             "augmentation": aug_summary,
             "html": "index.html" if fmt == "html" else None,
         }

@@ -34,6 +34,8 @@ def _describe_copies(root: Path, provenance: str) -> dict[tuple[str, int], str]:
             text = f"{source} in {int(applied.sum())}/{len(g)} window(s)"
             if applied.any():
                 text += f" at {float(g.loc[applied, f'{source}_snr_db'].mean()):.1f} dB SNR"
+                clips = sorted({str(c) for c in g.loc[applied, f"{source}_clip_id"]})
+                text += f" ({', '.join(clips[:3])}{', ...' if len(clips) > 3 else ''})"
             parts.append(text)
         clipped = int(g["clipped_samples"].sum())
         if clipped:

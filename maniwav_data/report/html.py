@@ -67,7 +67,7 @@ SCRIPT = """
       root.dataset.imagesBroken=String(bad.length);
       root.dataset.imagesLoaded=bad.length?"failed":"ok";
     }
-    Promise.all(imgs.map(function(i){return i.decode?i.decode().catch(function(){}):null;})).then(done,done);
+    done();  // the load event waits for every image that was not lazy
   });
 })();
 """

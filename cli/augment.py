@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import typer
@@ -16,6 +17,7 @@ from maniwav_data.augment import (
     build_robot_bank,
 )
 from maniwav_data.errors import ConfigError, InputError
+from maniwav_data.executor import ExecutorConfig
 
 from .app import app
 from .progress import console, progress_bar
@@ -150,6 +152,16 @@ def augment_command(
         False, "--force", help="Replace an existing WORKSPACE/augment/ folder."
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    executor: str = typer.Option(
+        "local",
+        "--executor",
+        help="Where episode tasks run: local (process pool on this machine) or dask. Default local.",
+    ),
+    scheduler: str | None = typer.Option(
+        None,
+        "--scheduler",
+        help="Dask scheduler address (tcp://host:8786); default: a local Dask cluster of --workers processes.",
+    ),
 ) -> None:
     """Overlay ESC-50 background noise and robot-motor noise on each episode's contact-mic
     audio and write K variants to WORKSPACE/augment/ (the originals are not touched), with a
@@ -190,8 +202,23 @@ def augment_command(
         cache_dir=cache_dir,
         force=force,
     )
+    run_on = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
+    run_on.check()
+    if run_on.kind != "local":  # workers run elsewhere: hand them absolute paths
+        workspace = workspace.resolve()
+        config = replace(
+            config,
+            esc50=esc50.resolve() if esc50 else None,
+            robot_noise=robot_noise.resolve() if robot_noise else None,
+        )
     with progress_bar("augment", quiet) as progress:
-        summary = augment_workspace(workspace, config, workers=workers or None, progress=progress)
+        summary = augment_workspace(
+            workspace,
+            config,
+            workers=workers or None,
+            progress=progress,
+            executor=run_on if run_on.kind != "local" else None,
+        )
     n = summary.windows * summary.copies
     console.print(
         f"{summary.episodes} episodes x {summary.copies} copies ({summary.audio_s:.1f} s of audio, "

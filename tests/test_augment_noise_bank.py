@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import pickle
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -137,6 +139,19 @@ def test_disk_cache_is_reused_and_a_pickled_bank_memory_maps_it(tmp_path: Path, 
         assert isinstance(loaded.audio(i), np.memmap)
         np.testing.assert_array_equal(loaded.audio(i), first.audio(i))
     assert loaded.fingerprint == first.fingerprint
+    # the loading process itself holds memory maps, not decoded copies
+    assert all(isinstance(first.audio(i), np.memmap) for i in range(len(first)))
+    # a worker that cannot see the cache (another machine) decodes the file again
+    np.save(tmp_path / "expected.npy", np.asarray(first.audio(3)))
+    (tmp_path / "bank.pkl").write_bytes(blob)
+    shutil.rmtree(cache)
+    code = (
+        "import pickle, sys, numpy as np; from pathlib import Path; d = Path(sys.argv[1]); "
+        "bank = pickle.loads((d / 'bank.pkl').read_bytes()); a = bank.audio(3); "
+        "assert not isinstance(a, np.memmap); "
+        "assert a.tobytes() == np.load(d / 'expected.npy').tobytes()"
+    )
+    subprocess.run([sys.executable, "-c", code, str(tmp_path)], check=True)
 
 
 def test_a_missing_or_empty_noise_folder_is_a_clear_error(tmp_path: Path):

@@ -6,12 +6,13 @@ probability, and returns the mixed window and a :class:`MixRecord` of every draw
 record alone (plus the same noise files) rebuilds the output bit for bit
 (:meth:`NoiseMixer.rebuild`).
 
-Draws. Each source takes exactly four uniform draws from its own generator, in this order:
-fire (``u < p``), clip index, crop offset, SNR. With a :class:`MixKey` the generator of
-source ``s`` is ``default_rng([seed, episode_index, window_index, copy_index, s])``, so a
-window's noise depends on nothing but its key: not on how many workers run, in which order,
-or on the other source's settings. A passed ``np.random.Generator`` is read sequentially
-(background, then robot), for callers that manage their own streams.
+Draws. A window takes exactly eight uniform draws: four for background, then four for
+robot, each in this order: fire (``u < p``), clip index, crop offset, SNR. The count never
+changes, so one source's settings never shift the other's draws. With a :class:`MixKey`
+they come from ``default_rng([seed, episode_index, window_index, copy_index])``, so a
+window's noise depends on nothing but its key: not on how many workers run or in which
+order. A passed ``np.random.Generator`` is read the same way, for callers that manage their
+own streams.
 
 Level. The noise's RMS over the window is set ``snr_db`` below the reference RMS (the
 window's own RMS unless the caller passes one): ``same-scale`` is 0 dB, the paper's
@@ -102,10 +103,10 @@ class MixKey:
             if not isinstance(value, int | np.integer) or value < 0:
                 raise ConfigError(f"{f.name} must be a non-negative integer, got {value!r}")
 
-    def generator(self, source_index: int) -> np.random.Generator:
-        """The generator of source ``source_index`` (0 background, 1 robot)."""
+    def generator(self) -> np.random.Generator:
+        """The window's generator (its draws are documented in this module)."""
         return np.random.default_rng(
-            [self.seed, self.episode_index, self.window_index, self.copy_index, source_index]
+            [self.seed, self.episode_index, self.window_index, self.copy_index]
         )
 
 
@@ -229,11 +230,16 @@ class MixRecord:
 
 
 def rms(x: np.ndarray) -> float:
-    """Root mean square over all elements, accumulated in float64 (deterministic)."""
+    """Root mean square over all elements.
+
+    Squares in float32 summed by numpy's pairwise summation: a fixed order of operations
+    (no BLAS, no threads), so the same samples give the same bits on every call, and a
+    relative error near 1e-6, far below what a level in dB needs.
+    """
     if x.size == 0:
         return 0.0
-    x64 = np.asarray(x, dtype=np.float64)
-    return math.sqrt(float(np.sum(x64 * x64)) / x64.size)
+    sq = np.square(np.asarray(x, dtype=np.float32))
+    return math.sqrt(float(sq.sum(dtype=np.float32)) / x.size)
 
 
 def _as_2d(audio: np.ndarray) -> np.ndarray:
@@ -326,12 +332,18 @@ class NoiseMixer:
         n, c = a.shape
         mix_key: MixKey | None = None
         if isinstance(key, np.random.Generator):
-            gens = [key, key]
+            rng = key
         else:
             mix_key = key if isinstance(key, MixKey) else MixKey(*key)
-            gens = [mix_key.generator(i) for i in range(len(SOURCES))]
+            rng = mix_key.generator()
+        u = rng.random(_DRAWS_PER_SOURCE * len(SOURCES))
         ref = rms(a) if reference_rms is None else float(reference_rms)
-        draws = {name: self._draw(name, gens[i], n, c, ref) for i, name in enumerate(SOURCES)}
+        draws = {
+            name: self._draw(
+                name, u[_DRAWS_PER_SOURCE * i : _DRAWS_PER_SOURCE * (i + 1)], n, c, ref
+            )
+            for i, name in enumerate(SOURCES)
+        }
         record = MixRecord(
             n_samples=n,
             n_channels=c,
@@ -344,8 +356,8 @@ class NoiseMixer:
         record = replace(record, output_gain=output_gain, clipped_samples=clipped)
         return (mixed[:, 0] if np.ndim(audio) == 1 else mixed), record
 
-    def _draw(self, name: str, rng: np.random.Generator, n: int, c: int, ref: float) -> SourceDraw:
-        u_fire, u_clip, u_offset, u_snr = rng.random(_DRAWS_PER_SOURCE)
+    def _draw(self, name: str, u: np.ndarray, n: int, c: int, ref: float) -> SourceDraw:
+        u_fire, u_clip, u_offset, u_snr = (float(v) for v in u)
         p = self.effective_p(name)
         fired = bool(u_fire < p)
         if not fired:
@@ -360,7 +372,8 @@ class NoiseMixer:
         offset = min(int(u_offset * span), span - 1)
         lo, hi = self.config.snr_range_db()
         snr_db = lo + (hi - lo) * float(u_snr)
-        seg = noise_segment(bank.audio(index), offset, n, c)
+        # a mono clip is the same on every channel: its RMS is that of the single column
+        seg = noise_segment(bank.audio(index), offset, n, 1 if clip.channels == 1 else c)
         noise_rms = rms(seg)
         target = ref * 10.0 ** (-snr_db / 20.0)
         applied = noise_rms > _RMS_FLOOR and target > _RMS_FLOOR
@@ -382,8 +395,9 @@ class NoiseMixer:
         )
 
     def _render(self, a: np.ndarray, record: MixRecord) -> tuple[np.ndarray, float, int]:
-        out = np.array(a, dtype=np.float32, copy=True)
-        n, c = out.shape
+        a32 = np.asarray(a, dtype=np.float32)
+        n, c = a32.shape
+        out: np.ndarray | None = None
         for name in SOURCES:
             d = record.source(name)
             if not d.applied:
@@ -398,7 +412,15 @@ class NoiseMixer:
                     bank.clips[index].path,
                 )
             seg = noise_segment(bank.audio(index), d.offset_samples, n, c)
-            out += np.float32(d.gain) * seg
+            if out is None:
+                # gain * noise + clean: float addition commutes, so this equals
+                # clean + gain * noise bit for bit, one pass over the window fewer
+                out = np.multiply(seg, np.float32(d.gain), dtype=np.float32)
+                out += a32
+            else:
+                out += np.float32(d.gain) * seg
+        if out is None:
+            out = a32.copy()
         output_gain, clipped = 1.0, 0
         peak = max(float(out.max()), -float(out.min())) if out.size else 0.0
         if peak <= 1.0:

@@ -111,6 +111,7 @@ class NoiseBank:
     esc50_filter: Esc50Filter | None = None
     _arrays: list[np.ndarray | None] = field(default_factory=list, repr=False)
     _cache_files: list[Path | None] = field(default_factory=list, repr=False)
+    _index: dict[str, int] = field(default_factory=dict, repr=False)
 
     def __len__(self) -> int:
         return len(self.clips)
@@ -143,10 +144,12 @@ class NoiseBank:
         Raises:
             InputError: when the bank has no such clip (the file was removed or filtered out).
         """
-        for i, clip in enumerate(self.clips):
-            if clip.clip_id == clip_id:
-                return i
-        raise InputError(f"noise bank has no clip {clip_id!r}", self.root)
+        if len(self._index) != len(self.clips):
+            self._index.update({c.clip_id: i for i, c in enumerate(self.clips)})
+        try:
+            return self._index[clip_id]
+        except KeyError:
+            raise InputError(f"noise bank has no clip {clip_id!r}", self.root) from None
 
     @property
     def fingerprint(self) -> str:
@@ -197,6 +200,11 @@ def default_cache_dir() -> Path:
 _memo: OrderedDict[tuple[Any, ...], tuple[str, int, int, np.ndarray]] = OrderedDict()
 _memo_bytes = 0
 _memo_lock = threading.Lock()
+
+
+def _ram_bytes(arr: np.ndarray) -> int:
+    """Bytes an array holds in this process (a memory-mapped cache file holds none)."""
+    return 0 if isinstance(arr, np.memmap) else int(arr.nbytes)
 
 
 def _sha256_file(path: Path) -> str:
@@ -292,14 +300,22 @@ def _load_clip(
         arr = loaded
         with _memo_lock:
             _memo[memo_key] = (sha, src_rate, src_channels, arr)
-            _memo_bytes += arr.nbytes
+            _memo_bytes += _ram_bytes(arr)
             while _memo_bytes > _MEMO_LIMIT_BYTES and len(_memo) > 1:
                 _, old = _memo.popitem(last=False)
-                _memo_bytes -= old[3].nbytes
-    if cache_file is not None and not cache_file.is_file():
-        buf = io.BytesIO()
-        np.save(buf, np.asarray(arr))
-        write_bytes_atomic(cache_file, buf.getvalue())
+                _memo_bytes -= _ram_bytes(old[3])
+    if cache_file is not None and not isinstance(arr, np.memmap):
+        if not cache_file.is_file():
+            buf = io.BytesIO()
+            np.save(buf, np.asarray(arr))
+            write_bytes_atomic(cache_file, buf.getvalue())
+        # hand out the memory-mapped file, not the decoded copy: all of ESC-50 at 48 kHz is
+        # about 2 GB, which then lives in the page cache, shared with the worker processes
+        arr = np.load(cache_file, mmap_mode="r")
+        with _memo_lock:
+            if memo_key in _memo:
+                _memo_bytes -= _ram_bytes(_memo[memo_key][3])
+            _memo[memo_key] = (sha, src_rate, src_channels, arr)
     return sha, src_rate, src_channels, arr, cache_file
 
 

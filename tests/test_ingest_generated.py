@@ -70,7 +70,9 @@ def test_b_frame_pts_come_from_the_index_not_decode_order(tmp_path: Path):
     ingest([truth.path], tmp_path / "ws", workers=1)
     ws = Workspace.open(tmp_path / "ws")
     rec = ws.recordings()[0]
-    np.testing.assert_array_equal(ws.frame_pts(rec.recording_id)[0], np.sort([p for p, _ in packets]))
+    np.testing.assert_array_equal(
+        ws.frame_pts(rec.recording_id)[0], np.sort([p for p, _ in packets])
+    )
 
 
 def test_chapters_ingest_as_one_recording_with_continuous_time(tmp_path: Path):
@@ -95,8 +97,12 @@ def test_chapters_ingest_as_one_recording_with_continuous_time(tmp_path: Path):
 
 
 def test_timecode_forms_and_creation_time_are_recorded(tmp_path: Path):
-    ndf = write_recording(tmp_path / "src" / "ndf.mp4", RecordingSpec(duration_s=0.5, timecode="11:12:47:22"))
-    df = write_recording(tmp_path / "src" / "df.mp4", RecordingSpec(duration_s=0.5, timecode="11:12:47;22"))
+    ndf = write_recording(
+        tmp_path / "src" / "ndf.mp4", RecordingSpec(duration_s=0.5, timecode="11:12:47:22")
+    )
+    df = write_recording(
+        tmp_path / "src" / "df.mp4", RecordingSpec(duration_s=0.5, timecode="11:12:47;22")
+    )
     del ndf, df
     ingest([tmp_path / "src"], tmp_path / "ws", workers=1)
     ws = Workspace.open(tmp_path / "ws")

@@ -67,9 +67,11 @@ def synth_ws(tmp_path_factory: pytest.TempPathFactory, fixtures_dir: Path) -> Pa
     root = tmp_path_factory.mktemp("report")
     src = root / "src"
     src.mkdir()
+    numbers = {}
     for seed, (name, (options, _)) in enumerate(CASES.items(), start=1):
         spec = RecordingSpec(duration_s=3.0, taps=TAPS, seed=seed, **options)
-        write_recording(src / f"{name}.mp4", spec)
+        numbers[f"src-{name}"] = write_recording(src / f"{name}.mp4", spec).frame_numbers
+    np.savez(root / "frame_numbers.npz", **numbers)  # the barcode value of every frame
     ws_root = root / "ws"
     ingest([src], ws_root, workers=1)
     ws = Workspace.open(ws_root)
@@ -218,6 +220,26 @@ def test_files_are_self_contained_and_linked(synth_report: Path) -> None:
         info = sf.info(str(synth_report / files["audio"]))
         assert info.format == "FLAC" and info.samplerate == 48_000 and info.channels == 1
         assert info.frames == pytest.approx(e["duration_s"] * 48_000, abs=2)
+
+
+def test_thumbnails_show_the_frames_they_are_labelled_with(synth_report: Path) -> None:
+    """Each tile's barcode is the frame the page says it is (keyframes or exact frames)."""
+    from maniwav_data.synth import read_frame_index
+
+    numbers = np.load(synth_report.parents[1] / "frame_numbers.npz")
+    ws = Workspace.open(synth_report.parent)
+    for e in _doc(synth_report)["episodes"]:
+        times = ws.frame_times_s(e["recording_id"])
+        strip = (
+            matplotlib.image.imread(synth_report / e["files"]["thumbnails"])[..., :3] * 255
+        ).round()
+        tiles = [strip[:, x : x + 160].astype(np.uint8) for x in range(0, strip.shape[1], 162)]
+        assert len(tiles) == len(e["thumbnail_times_s"]) == 8
+        for tile, t in zip(tiles, e["thumbnail_times_s"], strict=True):
+            k = int(np.argmin(np.abs(times - (e["start_s"] + t))))
+            assert e["start_s"] + t == pytest.approx(times[k], abs=1e-9)
+            assert read_frame_index(tile) == numbers[e["recording_id"]][k], (e["episode_id"], k)
+            assert e["start_frame"] <= k < e["stop_frame"]
 
 
 def test_json_only_and_episode_selection(synth_ws: Path, tmp_path: Path) -> None:

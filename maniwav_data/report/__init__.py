@@ -265,6 +265,8 @@ def _episode_json(e: Episode, r: EpisodeResult | None, error: str | None) -> dic
         "start_s": e.start_s,
         "end_s": e.end_s,
         "duration_s": e.duration_s,
+        "start_frame": e.start_frame,
+        "stop_frame": e.stop_frame,
         "n_frames": e.n_frames,
         "contact_share": 0.0,
         "onsets_s": [],

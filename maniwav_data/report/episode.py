@@ -13,15 +13,16 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Protocol
 
+import av
 import numpy as np
 import soundfile as sf
 
 from ..atomic import atomic_path
 from ..episodes import Episode
-from ..errors import ManiwavError
+from ..errors import ManiwavError, MediaError
 from ..features import DEFAULT_PARAMS, LogMelParams, log_mel
 from ..frames import FrameRequest, iter_frames
-from ..workspace import Workspace
+from ..workspace import Recording, Workspace
 from . import figures
 from .checks import EpisodeMeasure
 from .stats import ENVELOPE_HOP_S, contact_activity, window_rms_db
@@ -143,7 +144,52 @@ def _imu_magnitudes(ws: Workspace, ep: Episode) -> dict[str, tuple[np.ndarray, n
     return out
 
 
+def _chapter_of(rec: Recording, index: int) -> tuple[Path, int]:
+    """``(file, pts offset)`` of the chapter holding global frame ``index``."""
+    container = rec.raw["container"]
+    counts = container.get("chapter_frame_counts") or [rec.n_frames]
+    offsets = container.get("chapter_pts_offsets") or [0]
+    first = 0
+    for path, count, offset in zip(rec.sources, counts, offsets, strict=True):
+        if index < first + int(count):
+            return path, int(offset)
+        first += int(count)
+    return rec.sources[-1], int(offsets[-1])
+
+
+def _keyframe_at_or_before(
+    rec: Recording, pts: np.ndarray, index: int, size: tuple[int, int]
+) -> tuple[int, np.ndarray] | None:
+    """Decode only the keyframe at or before frame ``index``: ``(its index, RGB)``.
+
+    A thumbnail does not need the exact frame, and a keyframe needs no other frame
+    decoded: one packet instead of up to a whole GOP (at 2.7K the difference is most of
+    the report's time).
+    """
+    path, offset = _chapter_of(rec, index)
+    try:
+        with av.open(str(path)) as container:
+            stream = container.streams.video[0]
+            stream.codec_context.skip_frame = "NONKEY"
+            container.seek(int(pts[index]) - offset, stream=stream, backward=True, any_frame=False)
+            for frame in container.decode(stream):
+                if frame.pts is None:
+                    continue
+                k = int(np.searchsorted(pts, int(frame.pts) + offset))
+                if k >= len(pts) or pts[k] != int(frame.pts) + offset or k > index:
+                    return None
+                rgb = frame.reformat(
+                    width=size[0], height=size[1], format="rgb24", interpolation="AREA"
+                ).to_ndarray()
+                return k, rgb
+    except (av.error.FFmpegError, OSError) as err:
+        raise MediaError(f"cannot decode a thumbnail ({err})", path) from err
+    return None
+
+
 def _thumbnails(ws: Workspace, task: EpisodeTask) -> tuple[list[np.ndarray], list[float]]:
+    """Frames spread over the episode: the keyframe at or before each wanted frame, or the
+    exact frame when that keyframe is outside the episode or already shown."""
     ep = task.episode
     rec = ws.recording(ep.recording_id)
     pts, _ = ws.frame_pts(ep.recording_id)
@@ -151,13 +197,18 @@ def _thumbnails(ws: Workspace, task: EpisodeTask) -> tuple[list[np.ndarray], lis
     count = max(1, min(task.thumbnails, ep.n_frames))
     wanted = np.unique(np.linspace(ep.start_frame, ep.stop_frame - 1, count).round().astype(int))
     height = max(2, round(task.thumb_width * rec.height / rec.width / 2) * 2)
-    request = FrameRequest(size=(task.thumb_width, height), threads=1)
-    frames, at = [], []
+    size = (task.thumb_width, height)
+    shown: dict[int, np.ndarray] = {}
     for i in wanted:
-        for _, rgb in iter_frames(rec, pts, int(i), int(i) + 1, request):
-            frames.append(rgb)
-            at.append(float(times[i] - ep.start_s))
-    return frames, at
+        got = _keyframe_at_or_before(rec, pts, int(i), size)
+        if got is not None and got[0] >= ep.start_frame and got[0] not in shown:
+            shown[got[0]] = got[1]
+            continue
+        request = FrameRequest(size=size, threads=1)
+        for k, rgb in iter_frames(rec, pts, int(i), int(i) + 1, request):
+            shown[k] = rgb
+    order = sorted(shown)
+    return [shown[k] for k in order], [float(times[k] - ep.start_s) for k in order]
 
 
 def _write_flac(path: Path, audio: np.ndarray, rate: int) -> Path:

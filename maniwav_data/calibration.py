@@ -1,0 +1,518 @@
+"""Latency calibration runs: one pure task per recording, combined into ``calibration.json``.
+
+:func:`calibrate_recording` applies the stages of :mod:`maniwav_data.latency` to one
+recording of a workspace: taps in its audio, motion decoded only around them, pairing and
+a robust offset. :func:`calibrate_latency` runs it over the chosen recordings (a workspace,
+or one MP4 that is ingested into a temporary workspace first), pools the used taps of the
+recordings that succeeded, and writes ``calibration.json`` (schemas/calibration) and a
+PNG of the audio envelope, the motion curve and the matched events. Nothing is written
+when no recording gives a calibration.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .atomic import write_json_atomic
+from .errors import CalibrationError, ConfigError, ManiwavError, WorkspaceError
+from .executor import run_tasks
+from .frames import FrameRequest, iter_frames
+from .latency import (
+    CalibrationConfig,
+    OffsetEstimate,
+    TapPair,
+    VisualConfig,
+    detect_taps,
+    estimate_offset,
+    motion_energy,
+    motion_stops,
+    pair_events,
+    rms_envelope,
+    robust_estimate,
+)
+from .offset import CALIBRATION_FILE
+from .progress import ProgressCallback, ProgressEvent, no_progress
+from .schema import validate
+from .workspace import MANIFEST, Workspace
+
+FORMAT_VERSION = 1
+PLOT_SUFFIX = ".png"
+
+
+@dataclass(frozen=True)
+class MotionTrace:
+    """The motion curve over the decoded frames (for the plot)."""
+
+    frame_index: np.ndarray  # (n,) int64
+    time_s: np.ndarray  # (n,) float64
+    motion: np.ndarray  # (n,) float64, NaN where the previous frame was not decoded
+
+
+@dataclass(frozen=True)
+class RecordingCalibration:
+    """What one recording's taps say.
+
+    Attributes:
+        estimate: the recording's offset, or None when it failed (``error`` says why).
+        envelope_time_s, envelope_db: the audio envelope (for the plot), ``(n,)``.
+    """
+
+    recording_id: str
+    sample_rate_hz: int
+    frame_period_s: float
+    pairs: tuple[TapPair, ...]
+    estimate: OffsetEstimate | None
+    method: str
+    motion: MotionTrace
+    envelope_time_s: np.ndarray
+    envelope_db: np.ndarray
+    error: str | None = None
+    runner_up_offset_s: float | None = None
+
+
+def _frame_windows(
+    tap_times_s: np.ndarray, frame_times_s: np.ndarray, config: CalibrationConfig
+) -> list[tuple[int, int]]:
+    """Per tap ``[first, stop)`` frames to decode: the search window plus motion context."""
+    context = 0.15
+    out = []
+    for t in tap_times_s:
+        lo = int(np.searchsorted(frame_times_s, t - config.max_abs_offset_s - context))
+        hi = int(np.searchsorted(frame_times_s, t + config.max_abs_offset_s + context))
+        out.append((max(0, lo - 1), min(len(frame_times_s), hi + config.visual.still_frames + 1)))
+    return out
+
+
+def _merge(windows: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    merged: list[list[int]] = []
+    for lo, hi in sorted(windows):
+        if merged and lo <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], hi)
+        else:
+            merged.append([lo, hi])
+    return [(a, b) for a, b in merged]
+
+
+def decode_motion(
+    ws: Workspace, recording_id: str, ranges: list[tuple[int, int]], config: VisualConfig
+) -> tuple[dict[int, float], dict[int, float]]:
+    """Motion over frame ``ranges`` (see :func:`motion_energy`), decoding nothing else.
+
+    Returns:
+        ``({frame: motion from the previous frame}, {frame: active area})``.
+
+    Raises:
+        ConfigError: when the ROI is not inside the frame.
+    """
+    rec = ws.recording(recording_id)
+    pts, _tb = ws.frame_pts(recording_id)
+    width = min(config.width, rec.width)
+    height = max(2, round(width * rec.height / rec.width / 2) * 2)
+    crop = (slice(None), slice(None))
+    if config.roi is not None:
+        x, y, w, h = config.roi
+        if w <= 0 or h <= 0 or x < 0 or y < 0 or x + w > rec.width or y + h > rec.height:
+            raise ConfigError(
+                f"--roi {x},{y},{w},{h} is not inside the {rec.width}x{rec.height} frame"
+            )
+        sx, sy = width / rec.width, height / rec.height
+        x0, y0 = int(x * sx), int(y * sy)
+        x1 = max(x0 + 1, round((x + w) * sx))
+        y1 = max(y0 + 1, round((y + h) * sy))
+        crop = (slice(y0, y1), slice(x0, x1))
+    request = FrameRequest(size=(width, height))
+    weights = np.array([0.299, 0.587, 0.114], np.float32)
+    motion: dict[int, float] = {}
+    area: dict[int, float] = {}
+    for lo, hi in ranges:
+        index: list[int] = []
+        frames: list[np.ndarray] = []
+        for i, rgb in iter_frames(rec, pts, lo, hi, request):
+            index.append(i)
+            frames.append(rgb[crop].astype(np.float32) @ weights)
+        if len(frames) < 2:
+            continue
+        m, a = motion_energy(np.stack(frames), config)
+        for k in range(1, len(index)):
+            if index[k] == index[k - 1] + 1:  # a dropped frame breaks the difference
+                motion[index[k]] = float(m[k])
+                area[index[k]] = float(a[k])
+    return motion, area
+
+
+def calibrate_recording(
+    workspace_root: str | Path,
+    recording_id: str,
+    config: CalibrationConfig,
+    contact_frames: tuple[int, ...] | None = None,
+) -> RecordingCalibration:
+    """Calibrate one recording: taps, contact frames, pairing, robust offset.
+
+    A pure task: reads the workspace, returns the result (errors are returned in
+    ``error``, not raised, so a batch goes on).
+
+    Args:
+        contact_frames: the contact frames given by hand (``--contact-frames``); no video is
+            decoded then.
+    """
+    ws = Workspace.open(workspace_root)
+    rec = ws.recording(recording_id)
+    if not 0 <= config.channel < rec.channels:
+        raise ConfigError(
+            f"recording {recording_id} has {rec.channels} audio channel(s); "
+            f"channel {config.channel} does not exist"
+        )
+    frame_times = ws.frame_times_s(recording_id)
+    period = float(np.median(np.diff(frame_times))) if len(frame_times) > 1 else 1 / 60
+    audio = np.asarray(ws.audio(recording_id)[:, config.channel], np.float64)
+    rate = rec.sample_rate_hz
+    taps = detect_taps(audio, rate, config.taps)
+    hop = max(1, round(0.005 * rate))
+    env = rms_envelope(audio - audio.mean(), hop)
+    env_t = rec.audio_start_s + (np.arange(len(env)) + 0.5) * hop / rate
+    env_db = 20 * np.log10(np.maximum(env, 1e-7))
+    tap_t = np.array([rec.audio_start_s + t.sample / rate for t in taps], np.float64)
+    method = "manual-contact-frames" if contact_frames else "tap-onset+motion-stop"
+    empty = MotionTrace(np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+
+    def failed(
+        message: str, pairs: list[TapPair], motion: MotionTrace = empty
+    ) -> RecordingCalibration:
+        return RecordingCalibration(
+            recording_id, rate, period, tuple(pairs), None, method, motion, env_t, env_db, message
+        )
+
+    unpaired = [
+        TapPair(i, t, float(tap_t[i]), None, None, None, False, "no contact frame paired")
+        for i, t in enumerate(taps)
+    ]
+    if not taps:
+        return failed("no taps found in the audio", [])
+    if len(taps) < config.min_taps:
+        return failed(f"only {len(taps)} tap(s) in the audio (need {config.min_taps})", unpaired)
+    windows = _frame_windows(tap_t, frame_times, config)
+    if contact_frames:
+        bad = [f for f in contact_frames if not 0 <= f < len(frame_times)]
+        if bad:
+            raise ConfigError(
+                f"--contact-frames {bad} outside the recording's {len(frame_times)} frames"
+            )
+        events = np.array(sorted(contact_frames), np.int64)
+        motion = empty
+    else:
+        energy, area = decode_motion(ws, recording_id, _merge(windows), config.visual)
+        idx = np.array(sorted(energy), np.int64)
+        motion = MotionTrace(idx, frame_times[idx], np.array([energy[i] for i in idx]))
+        found: set[int] = set()
+        for lo, hi in windows:
+            frames = np.arange(lo, hi)
+            m = np.array([energy.get(int(f), np.nan) for f in frames])
+            a = np.array([area.get(int(f), np.nan) for f in frames])
+            found.update(int(frames[k]) for k in motion_stops(m, a, config.visual))
+        events = np.array(sorted(found), np.int64)
+    cands = []
+    for t in tap_t:
+        near = (
+            events[np.abs(t - frame_times[events]) <= config.max_abs_offset_s]
+            if len(events)
+            else events
+        )
+        cands.append(near)
+    try:
+        offset, choice, runner_up = pair_events(
+            tap_t, [frame_times[c] for c in cands], period, config
+        )
+    except CalibrationError as err:
+        return failed(err.message, unpaired, motion)
+    pairs = []
+    for i, (t, c, j) in enumerate(zip(taps, cands, choice, strict=True)):
+        if j is None:
+            pairs.append(unpaired[i])
+            continue
+        f = int(c[j])
+        v = float(frame_times[f])
+        pairs.append(TapPair(i, t, float(tap_t[i]), f, v, float(tap_t[i] - v), False))
+    del offset
+    try:
+        estimate, pairs = estimate_offset(pairs, period, config)
+    except CalibrationError as err:
+        return failed(err.message, pairs, motion)
+    return RecordingCalibration(
+        recording_id,
+        rate,
+        period,
+        tuple(pairs),
+        estimate,
+        method,
+        motion,
+        env_t,
+        env_db,
+        None,
+        runner_up,
+    )
+
+
+# ----------------------------------------------------------------------------- a run
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """What :func:`calibrate_latency` wrote.
+
+    Attributes:
+        path, plot_path: ``calibration.json`` and its PNG.
+        estimate: the pooled offset of every used tap.
+        recordings: each recording's own result (failed ones carry ``error``).
+        document: the JSON document written.
+    """
+
+    path: Path
+    plot_path: Path | None
+    estimate: OffsetEstimate
+    image_latency_s: float
+    audio_latency_s: float
+    recordings: tuple[RecordingCalibration, ...]
+    document: dict[str, Any]
+
+    @property
+    def audio_video_offset_s(self) -> float:
+        return self.estimate.offset_s
+
+
+def _tap_rows(result: RecordingCalibration) -> list[dict[str, Any]]:
+    rows = []
+    for p in result.pairs:
+        rows.append(
+            {
+                "recording_id": result.recording_id,
+                "tap_index": p.tap_index,
+                "audio_sample": p.tap.sample,
+                "audio_time_s": p.audio_time_s,
+                "peak": p.tap.peak,
+                "snr_db": p.tap.snr_db,
+                "hits": p.tap.hits,
+                "clipped": p.tap.clipped,
+                "contact_frame": p.contact_frame,
+                "video_time_s": p.video_time_s,
+                "offset_s": p.offset_s,
+                "used": p.used,
+                "reason": p.reason,
+            }
+        )
+    return rows
+
+
+def _estimate_json(e: OffsetEstimate) -> dict[str, Any]:
+    return {
+        "offset_s": e.offset_s,
+        "spread_s": e.spread_s,
+        "std_s": e.std_s,
+        "min_s": e.min_s,
+        "max_s": e.max_s,
+        "n_used": e.n_used,
+    }
+
+
+def calibration_document(
+    results: list[RecordingCalibration], config: CalibrationConfig, plot_name: str | None
+) -> tuple[dict[str, Any], OffsetEstimate]:
+    """The ``calibration.json`` document of per-recording results.
+
+    Raises:
+        CalibrationError: when no recording gave an estimate.
+    """
+    ok = [r for r in results if r.estimate is not None]
+    if not ok:
+        reasons = "; ".join(f"{r.recording_id}: {r.error}" for r in results) or "no recordings"
+        raise CalibrationError(f"no recording gave a calibration ({reasons})")
+    used = np.array(
+        [p.offset_s for r in ok for p in r.pairs if p.used and p.offset_s is not None], np.float64
+    )
+    pooled = robust_estimate(used)
+    taps = [row for r in results for row in _tap_rows(r)]
+    doc: dict[str, Any] = {
+        "format_version": FORMAT_VERSION,
+        "kind": "maniwav-calibration",
+        "tool": {"name": "maniwav-data", "version": __version__},
+        "audio_video_offset_s": pooled.offset_s,
+        "image_latency_s": config.image_latency_s,
+        "audio_latency_s": config.image_latency_s + pooled.offset_s,
+        "method": ok[0].method if len({r.method for r in ok}) == 1 else "mixed",
+        "spread_s": pooled.spread_s,
+        "std_s": pooled.std_s,
+        "n_taps": len(taps),
+        "n_used": pooled.n_used,
+        "recording_ids": [r.recording_id for r in ok],
+        "recordings": [
+            {
+                "recording_id": r.recording_id,
+                "status": "used" if r.estimate is not None else "skipped",
+                "reason": r.error or "",
+                "n_taps": len(r.pairs),
+                "estimate": None if r.estimate is None else _estimate_json(r.estimate),
+                "runner_up_offset_s": r.runner_up_offset_s,
+            }
+            for r in results
+        ],
+        "taps": taps,
+        "outliers": [
+            {
+                "recording_id": row["recording_id"],
+                "tap_index": row["tap_index"],
+                "offset_s": row["offset_s"],
+                "reason": row["reason"],
+            }
+            for row in taps
+            if not row["used"] and any(r.recording_id == row["recording_id"] for r in ok)
+        ],
+        "channel": config.channel,
+        "config": {
+            "max_abs_offset_s": config.max_abs_offset_s,
+            "min_taps": config.min_taps,
+            "outlier_frames": config.outlier_frames,
+            "pair_tolerance_frames": config.pair_tolerance_frames,
+            "roi": list(config.visual.roi) if config.visual.roi else None,
+            "tap_threshold_db": config.taps.threshold_db,
+            "min_gap_s": config.taps.min_gap_s,
+        },
+        "plot": plot_name,
+    }
+    validate(doc, "calibration")
+    return doc, pooled
+
+
+@contextlib.contextmanager
+def open_source(
+    source: str | Path, progress: ProgressCallback = no_progress
+) -> Iterator[Workspace]:
+    """A workspace for ``source``: itself, or a temporary one ingested from an MP4.
+
+    Raises:
+        WorkspaceError: when ``source`` is a folder that is not a workspace.
+        InputError / MediaError: when the MP4 cannot be ingested.
+    """
+    from .ingest import ingest  # ingest pulls in probing; not needed for a workspace
+
+    path = Path(source)
+    if path.is_dir():
+        if not (path / MANIFEST).is_file():
+            raise WorkspaceError(
+                "neither a workspace nor a recording; give an MP4 or run `maniwav ingest` first",
+                path,
+            )
+        yield Workspace.open(path)
+        return
+    if not path.exists():
+        raise WorkspaceError("no such recording or workspace", path)
+    with tempfile.TemporaryDirectory(prefix="maniwav-calibrate-") as tmp:
+        summary = ingest([path], Path(tmp) / "ws", workers=1, progress=progress)
+        ws = Workspace.open(summary.workspace)
+        if not ws.recordings():
+            failed = ws.failed()
+            reason = failed[0].get("error") if failed else "no recording found"
+            raise CalibrationError(f"cannot read the recording ({reason})", path)
+        yield ws
+
+
+def calibrate_latency(
+    source: str | Path,
+    output: str | Path | None = None,
+    config: CalibrationConfig | None = None,
+    recordings: list[str] | None = None,
+    contact_frames: tuple[int, ...] | None = None,
+    workers: int | None = None,
+    plot: bool = True,
+    progress: ProgressCallback = no_progress,
+) -> CalibrationResult:
+    """Calibrate the audio-video offset from taps and write ``calibration.json`` (+ PNG).
+
+    Args:
+        source: a workspace, or one MP4 recording (ingested into a temporary workspace).
+        output: the JSON to write; default ``WORKSPACE/calibration.json`` for a workspace,
+            ``./calibration.json`` for a recording. The PNG goes beside it.
+        recordings: the recordings to calibrate (default: every ok recording; those
+            without enough taps are skipped and listed).
+        contact_frames: contact frames given by hand, for a single recording.
+        workers: processes for several recordings (default one per core).
+
+    Raises:
+        CalibrationError: when no recording gives a trustworthy estimate (no taps, too
+            few, ambiguous pairing); nothing is written then.
+        ConfigError: on bad options (channel, ROI, contact frames for several recordings).
+    """
+    cfg = config or CalibrationConfig()
+    if cfg.min_taps < 1:
+        raise ConfigError(f"--min-taps must be at least 1, got {cfg.min_taps}")
+    if cfg.max_abs_offset_s <= 0:
+        raise ConfigError(f"--max-offset must be positive, got {cfg.max_abs_offset_s}")
+    src = Path(source)
+    with open_source(src, progress) as ws:
+        ids = recordings or [r.recording_id for r in ws.recordings()]
+        for rid in ids:
+            ws.recording(rid)  # unknown or failed ids are errors, before any work
+        if not ids:
+            raise CalibrationError("the workspace has no recordings to calibrate", ws.root)
+        if contact_frames and len(ids) != 1:
+            raise ConfigError(
+                "--contact-frames applies to one recording; choose it with --recording"
+            )
+        if output is None:
+            output = (ws.root / CALIBRATION_FILE) if src.is_dir() else Path(CALIBRATION_FILE)
+        out_path = Path(output)
+        tasks = [(rid, (str(ws.root), rid, cfg, contact_frames)) for rid in ids]
+        results: dict[str, RecordingCalibration] = {}
+        for done, outcome in enumerate(run_tasks(calibrate_recording, tasks, workers), 1):
+            if isinstance(outcome.error, ConfigError):
+                raise outcome.error
+            if outcome.error is not None:
+                if not isinstance(outcome.error, ManiwavError):
+                    raise outcome.error
+                results[outcome.key] = _failed_result(outcome.key, outcome.error.message)
+            else:
+                assert outcome.value is not None
+                results[outcome.key] = outcome.value
+            r = results[outcome.key]
+            progress(
+                ProgressEvent("calibrate", done, len(tasks), item=outcome.key, message=r.error)
+            )
+        ordered = [results[rid] for rid in ids]
+        plot_path = out_path.with_suffix(PLOT_SUFFIX) if plot else None
+        doc, pooled = calibration_document(ordered, cfg, plot_path.name if plot_path else None)
+        if plot_path is not None:
+            from .latency_plot import write_plot  # matplotlib only when drawing
+
+            write_plot(plot_path, ordered, pooled)
+        write_json_atomic(out_path, doc)
+    return CalibrationResult(
+        path=out_path,
+        plot_path=plot_path,
+        estimate=pooled,
+        image_latency_s=cfg.image_latency_s,
+        audio_latency_s=cfg.image_latency_s + pooled.offset_s,
+        recordings=tuple(ordered),
+        document=doc,
+    )
+
+
+def _failed_result(recording_id: str, message: str) -> RecordingCalibration:
+    empty = MotionTrace(np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+    return RecordingCalibration(
+        recording_id,
+        0,
+        0.0,
+        (),
+        None,
+        "tap-onset+motion-stop",
+        empty,
+        np.zeros(0),
+        np.zeros(0),
+        message,
+    )

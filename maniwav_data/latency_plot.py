@@ -1,0 +1,76 @@
+"""The calibration PNG: audio envelope, motion curve and matched events, per recording.
+
+One row of three panels per calibrated recording: the contact-channel envelope (dB) with
+tap onsets, the motion curve of the decoded windows with the paired contact frames, and
+the per-tap offsets (ms) against the pooled estimate, outliers marked. Drawn with
+a bare matplotlib Figure (Agg, no display, no pyplot state) and written atomically.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .atomic import write_bytes_atomic
+
+if TYPE_CHECKING:
+    from .calibration import RecordingCalibration
+    from .latency import OffsetEstimate
+
+MAX_ROWS = 6  # more recordings than this: the first ones are drawn, the JSON has all
+
+
+def write_plot(
+    path: str | Path, results: list[RecordingCalibration], pooled: OffsetEstimate
+) -> Path:
+    """Draw the calibration figure to ``path`` (PNG)."""
+    # A bare Figure renders with Agg without touching pyplot's global backend state.
+    from matplotlib.figure import Figure
+
+    shown = [r for r in results if r.estimate is not None][:MAX_ROWS] or results[:1]
+    fig = Figure(figsize=(13, 3.2 * len(shown)), dpi=100, layout="constrained")
+    axes = fig.subplots(len(shown), 3, squeeze=False)
+    for row, r in zip(axes, shown, strict=True):
+        ax_a, ax_v, ax_o = row
+        ax_a.plot(r.envelope_time_s, r.envelope_db, lw=0.6, color="0.3")
+        for p in r.pairs:
+            color = "tab:green" if p.used else "tab:red"
+            ax_a.axvline(p.audio_time_s, color=color, lw=1)
+        ax_a.set_title(f"{r.recording_id}: contact envelope and tap onsets", fontsize=9)
+        ax_a.set_xlabel("video clock (s)")
+        ax_a.set_ylabel("dBFS")
+
+        if len(r.motion.time_s):
+            ax_v.plot(r.motion.time_s, 100 * r.motion.motion, ".-", ms=2, lw=0.6, color="0.3")
+        for p in r.pairs:
+            if p.video_time_s is not None:
+                ax_v.axvline(p.video_time_s, color="tab:green" if p.used else "tab:red", lw=1)
+        ax_v.set_title("motion (% of area) and contact frames", fontsize=9)
+        ax_v.set_xlabel("video clock (s)")
+
+        offsets = [(p.tap_index, p.offset_s, p.used) for p in r.pairs if p.offset_s is not None]
+        if offsets:
+            idx, off, used = zip(*offsets, strict=True)
+            colors = ["tab:green" if u else "tab:red" for u in used]
+            ax_o.scatter(idx, 1e3 * np.asarray(off), c=colors, s=20, zorder=3)
+        ax_o.axhline(1e3 * pooled.offset_s, color="tab:blue", lw=1)
+        ax_o.axhspan(
+            1e3 * (pooled.offset_s - pooled.spread_s),
+            1e3 * (pooled.offset_s + pooled.spread_s),
+            color="tab:blue",
+            alpha=0.15,
+        )
+        ax_o.set_title(
+            f"offset per tap: median {1e3 * pooled.offset_s:+.1f} ms "
+            f"(spread {1e3 * pooled.spread_s:.1f} ms, {pooled.n_used} taps)",
+            fontsize=9,
+        )
+        ax_o.set_xlabel("tap")
+        ax_o.set_ylabel("audio - video (ms)")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    write_bytes_atomic(path, buf.getvalue())
+    return Path(path)

@@ -122,8 +122,9 @@ class AudioDecoder:
 
         def drain() -> None:
             nonlocal pending_n
-            if fifo.samples:
-                data = _frame_to_array(fifo.read(), channels)
+            frame = fifo.read() if fifo.samples else None
+            if frame is not None:
+                data = _frame_to_array(frame, channels)
                 pending.append(data)
                 pending_n += len(data)
 

@@ -21,6 +21,7 @@ from typing import Any
 import av
 import numpy as np
 import zarr
+from zarr.codecs import BloscCodec
 
 from . import __version__
 from .atomic import atomic_path
@@ -153,7 +154,7 @@ def _write_arrays(
         dtype="float32",
         # lz4 with byte shuffle: lossless, a few times faster than zstd on audio, which
         # compresses little anyway
-        compressors=zarr.codecs.BloscCodec(cname="lz4", clevel=5, shuffle="shuffle"),
+        compressors=BloscCodec(cname="lz4", clevel=5, shuffle="shuffle"),
     )
     written = 0
     start_s = 0.0

@@ -40,11 +40,11 @@ def write_broken(path: Path, kind: str, duration_s: float = 0.5) -> Path:
             audio = out.add_stream("aac", rate=48000, layout="stereo")
             n = 1024
             for k in range(max(1, round(duration_s * 48000 / n))):
-                frame = av.AudioFrame.from_ndarray(
+                silence = av.AudioFrame.from_ndarray(
                     np.zeros((2, n), np.float32), format="fltp", layout="stereo"
                 )
-                frame.sample_rate = 48000
-                frame.pts = k * n
-                out.mux(audio.encode(frame))
+                silence.sample_rate = 48000
+                silence.pts = k * n
+                out.mux(audio.encode(silence))
             out.mux(audio.encode(None))
     return path

@@ -1,0 +1,98 @@
+"""``maniwav split``: cut the workspace's recordings into episodes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from maniwav_data.split import SplitOptions, StillConfig, split_workspace
+
+from .app import app
+from .progress import console
+
+
+@app.command("split")
+def split_command(
+    workspace: Path = typer.Argument(
+        Path("workspace"), help="The workspace to split (default: ./workspace)."
+    ),
+    by: str = typer.Option(
+        "file",
+        "--by",
+        help="Where boundaries come from: file (one episode per recording), umi-plan (UMI's "
+        "dataset_plan.pkl or camera_trajectory.csv), hilight (GoPro HiLight tags), imu-still "
+        "(gripper held still), csv (your own). Default: file.",
+    ),
+    min_frames: int = typer.Option(
+        24, "--min-frames", help="Shorter episodes are dropped, frames. Default: 24 (as UMI)."
+    ),
+    recording: list[str] = typer.Option(
+        [],
+        "--recording",
+        "-r",
+        help="Split only this recording id (repeatable). Default: every demo (and unknown-role) recording.",
+    ),
+    csv_path: Path | None = typer.Option(
+        None,
+        "--csv",
+        help="--by csv: CSV with recording,start_s,end_s or recording,start_frame,stop_frame (+ optional task).",
+    ),
+    plan: Path | None = typer.Option(
+        None, "--plan", help="--by umi-plan: a dataset_plan.pkl other than each session's own."
+    ),
+    hilight_mode: str = typer.Option(
+        "cuts",
+        "--hilight-mode",
+        help="--by hilight: cuts (every tag splits) or pairs (tags 1-2, 3-4 ... are start and end). Default: cuts.",
+    ),
+    still_s: float = typer.Option(
+        0.5,
+        "--still-s",
+        help="--by imu-still: a boundary is a still interval at least this long, seconds. Default: 0.5.",
+    ),
+    gyro_rad_s: float = typer.Option(
+        0.05,
+        "--gyro-max",
+        help="--by imu-still: still when the mean gyro magnitude is below this, rad/s. Default: 0.05.",
+    ),
+    accel_m_s2: float = typer.Option(
+        0.3,
+        "--accel-max",
+        help="--by imu-still: still when the accelerometer magnitude stays within this of its mean, m/s^2. Default: 0.3.",
+    ),
+    task: str = typer.Option(
+        "",
+        "--task",
+        help="Task label for every episode (CSV rows may carry their own). Default: none.",
+    ),
+) -> None:
+    """Split recordings into episodes and write WORKSPACE/episodes.parquet.
+
+    Every source's candidates are checked the same way: inside the recording, at least
+    --min-frames long, no overlaps. The summary says how many episodes were written, their
+    total duration, and what was dropped and why. UMI plans are loaded with a restricted
+    unpickler: a pickle that would run code is refused.
+    """
+    options = SplitOptions(
+        min_frames=min_frames,
+        recordings=tuple(recording),
+        csv_path=csv_path,
+        plan_path=plan,
+        hilight_mode=hilight_mode,
+        still=StillConfig(min_still_s=still_s, gyro_rad_s=gyro_rad_s, accel_m_s2=accel_m_s2),
+        task=task,
+    )
+    summary = split_workspace(workspace, by, options)
+    console.print(
+        f"{len(summary.episodes)} episodes from {summary.recordings} recording(s) by {by}, "
+        f"{summary.total_duration_s:.1f} s in all"
+        + (", with poses" if summary.has_poses else "")
+        + f"; {len(summary.dropped)} dropped -> {summary.path}",
+        highlight=False,
+    )
+    for d in summary.dropped:
+        where = "" if d.start_s is None else f" at {d.start_s:.3f} s"
+        console.print(
+            f"  dropped {d.recording_id}{where}: {d.reason}", highlight=False, soft_wrap=True
+        )

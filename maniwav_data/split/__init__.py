@@ -1,0 +1,155 @@
+"""Split a workspace's recordings into episodes (``maniwav split``).
+
+Every source proposes frame ranges per recording; :func:`~.common.finalize` applies the
+same rules to all of them (inside the recording, at least ``min_frames`` frames, no
+overlaps) and :func:`split_workspace` writes ``episodes.parquet`` (and
+``episode_poses.parquet`` when the source has poses) with a summary of what was kept and
+what was dropped and why. Sources, one module each:
+
+* ``file`` (:mod:`.by_file`): one episode per recording, chapters joined;
+* ``umi-plan`` (:mod:`.umi_plan`): UMI's ``dataset_plan.pkl`` (or its inputs);
+* ``hilight`` (:mod:`.hilight`): GoPro HiLight tags;
+* ``imu-still`` (:mod:`.imu_still`): the gripper held still for a while;
+* ``csv`` (:mod:`.by_csv`): boundaries typed by the user.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from ..episodes import SPLIT_SOURCES, Episode, write_episodes
+from ..errors import ConfigError, WorkspaceError
+from ..workspace import Workspace
+from . import by_csv, by_file, hilight, imu_still, umi_plan
+from .common import Dropped, Proposal, finalize, select_recordings
+from .imu_still import StillConfig
+
+__all__ = ["SplitOptions", "SplitSummary", "StillConfig", "split_workspace"]
+
+DEFAULT_ROLES = ("demo", "unknown")
+
+
+@dataclass(frozen=True)
+class SplitOptions:
+    """Options of every split source (each uses its own).
+
+    Attributes:
+        min_frames: shorter episodes are dropped (UMI: 24).
+        recordings: split only these recording ids (default: every ok recording of
+            ``roles``).
+        roles: recording roles split by default (mapping and gripper calibration videos
+            are not demonstrations).
+        csv_path: ``--by csv``: the boundaries file.
+        plan_path: ``--by umi-plan``: a plan other than each session's own.
+        hilight_mode: ``--by hilight``: ``cuts`` or ``pairs``.
+        still: ``--by imu-still`` thresholds.
+        task: a task label for every episode (``--by csv`` rows may carry their own).
+    """
+
+    min_frames: int = 24
+    recordings: tuple[str, ...] = ()
+    roles: tuple[str, ...] = DEFAULT_ROLES
+    csv_path: Path | None = None
+    plan_path: Path | None = None
+    hilight_mode: str = "cuts"
+    still: StillConfig = field(default_factory=StillConfig)
+    task: str = ""
+
+
+@dataclass(frozen=True)
+class SplitSummary:
+    """What a split wrote.
+
+    Attributes:
+        path: ``episodes.parquet``.
+        episodes: the episodes written.
+        dropped: candidates that did not become episodes, with reasons.
+        has_poses: whether ``episode_poses.parquet`` was written.
+    """
+
+    path: Path
+    source: str
+    episodes: tuple[Episode, ...]
+    dropped: tuple[Dropped, ...]
+    recordings: int
+    has_poses: bool
+
+    @property
+    def total_duration_s(self) -> float:
+        return float(sum(e.duration_s for e in self.episodes))
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "episodes": len(self.episodes),
+            "total_duration_s": self.total_duration_s,
+            "recordings": self.recordings,
+            "dropped": [d.to_json() for d in self.dropped],
+        }
+
+
+def _propose(ws: Workspace, by: str, options: SplitOptions) -> tuple[Proposal, int]:
+    recordings = select_recordings(ws, list(options.recordings), options.roles)
+    if not recordings:
+        raise WorkspaceError(
+            f"no recordings to split (roles {', '.join(options.roles)}); name them with --recording",
+            ws.root,
+        )
+    if by == "file":
+        return by_file.propose(ws, recordings), len(recordings)
+    if by == "csv":
+        if options.csv_path is None:
+            raise ConfigError("--by csv needs --csv PATH")
+        # a CSV may name any ok recording, not only those of the default roles
+        named = recordings if options.recordings else ws.recordings()
+        return by_csv.propose(ws, named, options.csv_path), len(named)
+    if by == "umi-plan":
+        return umi_plan.propose(ws, recordings, options.plan_path), len(recordings)
+    if by == "hilight":
+        return hilight.propose(ws, recordings, options.hilight_mode), len(recordings)
+    if by == "imu-still":
+        return imu_still.propose(ws, recordings, options.still), len(recordings)
+    raise ConfigError(f"--by must be one of {', '.join(SPLIT_SOURCES)}, got {by!r}")
+
+
+def split_workspace(
+    workspace_root: str | Path, by: str = "file", options: SplitOptions | None = None
+) -> SplitSummary:
+    """Split the workspace into episodes and write the episodes table.
+
+    Raises:
+        ConfigError: on an unknown source or missing source option.
+        WorkspaceError: when there is nothing to split, or no candidate survives.
+        UnsafePickleError: when a UMI plan would run code.
+    """
+    opts = options or SplitOptions()
+    ws = Workspace.open(workspace_root)
+    proposal, n_recordings = _propose(ws, by, opts)
+    candidates = proposal.candidates
+    if opts.task:
+        candidates = [c if c.task else replace(c, task=opts.task) for c in candidates]
+    episodes, poses, dropped = finalize(ws, candidates, by, opts.min_frames)
+    all_dropped = tuple(proposal.dropped + dropped)
+    if not episodes:
+        reasons = "; ".join(f"{d.recording_id}: {d.reason}" for d in all_dropped[:5])
+        raise WorkspaceError(
+            f"no episodes from --by {by}" + (f" ({reasons})" if reasons else ""), ws.root
+        )
+    summary = SplitSummary(
+        path=ws.root / "episodes.parquet",
+        source=by,
+        episodes=tuple(episodes),
+        dropped=all_dropped,
+        recordings=n_recordings,
+        has_poses=bool(poses),
+    )
+    path = write_episodes(ws.root, episodes, poses or None, summary.to_json())
+    return SplitSummary(
+        path=path,
+        source=by,
+        episodes=summary.episodes,
+        dropped=summary.dropped,
+        recordings=n_recordings,
+        has_poses=bool(poses),
+    )

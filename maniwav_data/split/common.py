@@ -1,0 +1,217 @@
+"""What every split source shares: candidate episodes, time-to-frame rules, and the checks
+that turn candidates into the episodes table (bounds, minimum length, no overlaps).
+
+A split source only proposes :class:`Candidate` frame ranges per recording; the rules of
+what becomes an episode live here, once, so every source drops the same things for the
+same reasons.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..episodes import Episode, EpisodePoses
+from ..errors import ConfigError
+from ..workspace import Recording, Workspace
+
+TIME_TOLERANCE_S = 1e-4  # a frame "at" a boundary time within this counts as on it (LeRobot)
+
+
+@dataclass(frozen=True)
+class PoseTrack:
+    """Per-frame end-effector data of one candidate.
+
+    Attributes:
+        pose: ``(n, 6) float64`` position (m) and rotation vector (rad), one row per frame
+            of the candidate.
+        gripper_width_m: ``(n,) float64``.
+        demo_start_pose, demo_end_pose: ``(6,)``.
+    """
+
+    pose: np.ndarray
+    gripper_width_m: np.ndarray
+    demo_start_pose: np.ndarray
+    demo_end_pose: np.ndarray
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A proposed episode: frames ``[start_frame, stop_frame)`` of one recording."""
+
+    recording_id: str
+    start_frame: int
+    stop_frame: int
+    task: str = ""
+    poses: PoseTrack | None = None
+    label: str = ""  # where it came from, for messages ("plan episode 3", "csv row 2")
+
+
+@dataclass(frozen=True)
+class Dropped:
+    """A candidate that did not become an episode, and why."""
+
+    recording_id: str
+    start_s: float | None
+    end_s: float | None
+    reason: str
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "recording_id": self.recording_id,
+            "start_s": self.start_s,
+            "end_s": self.end_s,
+            "reason": self.reason,
+        }
+
+
+@dataclass
+class Proposal:
+    """What a source returns: candidates, and what it already had to drop."""
+
+    candidates: list[Candidate] = field(default_factory=list)
+    dropped: list[Dropped] = field(default_factory=list)
+
+
+def frame_duration_s(rec: Recording) -> float:
+    """One nominal frame duration (the exact rate, not 60 fps)."""
+    return float(1 / rec.frame_rate)
+
+
+def frames_for_times(frame_times_s: np.ndarray, start_s: float, end_s: float) -> tuple[int, int]:
+    """Frames ``[start, stop)`` whose times lie in ``[start_s, end_s)`` (within 0.1 ms)."""
+    start = int(np.searchsorted(frame_times_s, start_s - TIME_TOLERANCE_S, side="left"))
+    stop = int(np.searchsorted(frame_times_s, end_s - TIME_TOLERANCE_S, side="left"))
+    return start, stop
+
+
+def end_time_s(rec: Recording, frame_times_s: np.ndarray, stop_frame: int) -> float:
+    """Time just after frame ``stop_frame - 1`` (its time plus one frame duration)."""
+    return float(frame_times_s[stop_frame - 1]) + frame_duration_s(rec)
+
+
+def select_recordings(
+    ws: Workspace, recording_ids: list[str] | None, roles: tuple[str, ...]
+) -> list[Recording]:
+    """The recordings a split covers: the named ones, else the ok ones of ``roles``.
+
+    Raises:
+        WorkspaceError: naming a recording that does not exist or failed.
+    """
+    if recording_ids:
+        return [ws.recording(r) for r in recording_ids]
+    return [r for r in ws.recordings() if not roles or r.role in roles]
+
+
+def finalize(
+    ws: Workspace,
+    candidates: list[Candidate],
+    source: str,
+    min_frames: int,
+) -> tuple[list[Episode], list[EpisodePoses], list[Dropped]]:
+    """Check candidates and build the episodes (ids, audio ranges, poses).
+
+    Rules, in order: a candidate must lie inside its recording's frames; it must have at
+    least ``min_frames`` frames; it must not overlap an earlier kept episode of the same
+    recording (the earlier one wins). Everything dropped is returned with its reason.
+
+    Raises:
+        ConfigError: when ``min_frames`` is not positive.
+    """
+    if min_frames < 1:
+        raise ConfigError(f"--min-frames must be at least 1, got {min_frames}")
+    episodes: list[Episode] = []
+    poses: list[EpisodePoses] = []
+    dropped: list[Dropped] = []
+    by_rec: dict[str, list[Candidate]] = {}
+    for c in candidates:
+        by_rec.setdefault(c.recording_id, []).append(c)
+    for rec_id in sorted(by_rec):
+        rec = ws.recording(rec_id)
+        times = ws.frame_times_s(rec_id)
+        n = len(times)
+        kept_stop = -1
+        kept_id = ""
+        k = 0
+        for c in sorted(by_rec[rec_id], key=lambda c: (c.start_frame, c.stop_frame)):
+            label = f" ({c.label})" if c.label else ""
+
+            def t(i: int, times: np.ndarray = times) -> float | None:
+                return float(times[i]) if 0 <= i < len(times) else None
+
+            if c.start_frame < 0 or c.stop_frame > n or c.start_frame >= c.stop_frame:
+                dropped.append(
+                    Dropped(
+                        rec_id,
+                        t(c.start_frame),
+                        t(c.stop_frame - 1),
+                        f"frames {c.start_frame}..{c.stop_frame} are not inside the "
+                        f"recording's {n} frames{label}",
+                    )
+                )
+                continue
+            start_s = float(times[c.start_frame])
+            end_s = end_time_s(rec, times, c.stop_frame)
+            if c.stop_frame - c.start_frame < min_frames:
+                dropped.append(
+                    Dropped(
+                        rec_id,
+                        start_s,
+                        end_s,
+                        f"{c.stop_frame - c.start_frame} frames, shorter than the minimum "
+                        f"{min_frames}{label}",
+                    )
+                )
+                continue
+            if c.start_frame < kept_stop:
+                dropped.append(
+                    Dropped(rec_id, start_s, end_s, f"overlaps episode {kept_id}{label}")
+                )
+                continue
+            if c.poses is not None and len(c.poses.pose) != c.stop_frame - c.start_frame:
+                dropped.append(
+                    Dropped(
+                        rec_id,
+                        start_s,
+                        end_s,
+                        f"{len(c.poses.pose)} poses for {c.stop_frame - c.start_frame} "
+                        f"frames{label}",
+                    )
+                )
+                continue
+            episode_id = f"{rec_id}-e{k:03d}"
+            k += 1
+            a0, a1 = ws.sample_index(rec_id, np.array([start_s, end_s]))
+            episodes.append(
+                Episode(
+                    episode_id=episode_id,
+                    episode_index=len(episodes),
+                    recording_id=rec_id,
+                    start_s=start_s,
+                    end_s=end_s,
+                    start_frame=c.start_frame,
+                    stop_frame=c.stop_frame,
+                    audio_start_sample=int(a0),
+                    audio_stop_sample=int(a1),
+                    source=source,
+                    task=c.task,
+                    has_poses=c.poses is not None,
+                )
+            )
+            if c.poses is not None:
+                frames = np.arange(c.start_frame, c.stop_frame, dtype=np.int64)
+                poses.append(
+                    EpisodePoses(
+                        episode_id=episode_id,
+                        frame_index=frames,
+                        time_s=times[frames],
+                        pose=np.asarray(c.poses.pose, np.float64),
+                        gripper_width_m=np.asarray(c.poses.gripper_width_m, np.float64),
+                        demo_start_pose=np.asarray(c.poses.demo_start_pose, np.float64),
+                        demo_end_pose=np.asarray(c.poses.demo_end_pose, np.float64),
+                    )
+                )
+            kept_stop, kept_id = c.stop_frame, episode_id
+    return episodes, poses, dropped

@@ -1,0 +1,345 @@
+"""``--by umi-plan``: episodes of UMI's ``dataset_plan.pkl``, or of the plan's inputs.
+
+UMI's ``06_generate_dataset_plan.py`` writes a list of episodes, each::
+
+    {"episode_timestamps": (N,) float, "grippers": [{"tcp_pose": (N, 6),
+     "gripper_width": (N,), "demo_start_pose": (6,), "demo_end_pose": (6,)}, ...],
+     "cameras": [{"video_path": "demo_<serial>_<time>/raw_video.mp4",
+                  "video_start_end": (start_frame, end_frame)}, ...]}
+
+``video_path`` is relative to the session's ``demos/`` folder and ``video_start_end`` is a
+half-open frame range of that video. A plan video is matched to a workspace recording by
+its resolved path, or, when the session has not been processed yet (videos still in
+``raw_videos/``), by UMI's folder name ``demo_<camera serial>_<start>``, whose start is
+UMI's reading of the recording's timecode and creation date. Camera ``i`` carries gripper
+``i`` (UMI orders the gripper cameras first); its episode gets that gripper's poses. The
+pickle is loaded with :func:`~.safe_pickle.load_pickle`.
+
+Without a plan, the plan's inputs are used per demo: ``camera_trajectory.csv``
+(``frame_idx, timestamp, state, is_lost, is_keyframe, x, y, z, q_x, q_y, q_z, q_w``) gives
+poses, and tracked runs become episodes (as UMI segments a demo); gripper widths come from
+``tag_detection.pkl`` as UMI computes them (the x distance between the two finger tags,
+minus the closed width of ``gripper_range.json`` when the session has one). The camera pose
+is used as the pose: the SLAM-to-table and camera-to-TCP transforms need UMI's calibration
+files, which only UMI's own plan step applies.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import re
+from datetime import datetime, timedelta
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy.spatial.transform import Rotation
+
+from ..errors import InputError, WorkspaceError
+from ..workspace import Recording, Workspace
+from .common import Candidate, Dropped, PoseTrack, Proposal
+from .safe_pickle import load_pickle
+
+PLAN_FILE = "dataset_plan.pkl"
+TRAJECTORY_FILE = "camera_trajectory.csv"
+TAGS_FILE = "tag_detection.pkl"
+RANGE_FILE = "gripper_range.json"
+_TRAJ_COLUMNS = ("frame_idx", "is_lost", "x", "y", "z", "q_x", "q_y", "q_z", "q_w")
+
+
+def _session_roots(ws: Workspace, recordings: list[Recording]) -> dict[str, Path]:
+    roots = {s["session_id"]: Path(s["root"]) for s in ws.manifest["sessions"]}
+    return {r.session_id: roots[r.session_id] for r in recordings if r.session_id in roots}
+
+
+def _resolve(path: Path) -> Path:
+    try:
+        return path.resolve()
+    except OSError:
+        return path.absolute()
+
+
+_TIMECODE = re.compile(r"^(\d{1,2}):(\d{2}):(\d{2})[:;.,](\d{2,3})$")
+
+
+def umi_start(rec: Recording) -> datetime | None:
+    """UMI's start time of a recording (``mp4_get_start_datetime``): the date of its
+    creation time plus its timecode read as frames at the rounded rate over the real rate."""
+    tc = (rec.raw.get("timecode") or {}).get("text")
+    created = rec.raw.get("creation_time")
+    m = _TIMECODE.match(tc or "")
+    if not m or not created:
+        return None
+    try:
+        day = datetime.fromisoformat(str(created).replace("Z", "+00:00"))
+    except ValueError:
+        return None
+    h, mi, sec, f = (int(g) for g in m.groups())
+    frames = (3600 * h + 60 * mi + sec) * round(rec.frame_rate) + f
+    midnight = day.replace(hour=0, minute=0, second=0, microsecond=0, tzinfo=None)
+    return midnight + timedelta(seconds=float(Fraction(frames) / rec.frame_rate))
+
+
+def umi_folder_names(rec: Recording) -> list[str]:
+    """The ``demos/`` folder names UMI's pipeline gives this recording."""
+    start = umi_start(rec)
+    serial = (rec.raw.get("camera") or {}).get("serial")
+    if start is None or not serial:
+        return []
+    stamp = start.strftime("%Y.%m.%d_%H.%M.%S.%f")
+    return [f"{kind}_{serial}_{stamp}" for kind in ("demo", "gripper_calibration")]
+
+
+def _video_index(recordings: list[Recording]) -> dict[Path | str, Recording]:
+    """Recordings by the resolved path of their first chapter and by UMI folder name."""
+    out: dict[Path | str, Recording] = {}
+    for r in recordings:
+        if r.sources:
+            out[_resolve(r.sources[0])] = r
+        for name in umi_folder_names(r):
+            out.setdefault(name, r)
+    return out
+
+
+def _as_array(value: Any, shape_tail: tuple[int, ...], what: str, path: Path) -> np.ndarray:
+    try:
+        arr = np.asarray(value, np.float64)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{what} is not numeric ({err})", path) from err
+    if arr.shape[1:] != shape_tail:
+        raise InputError(f"{what} has shape {arr.shape}, expected (N, {shape_tail})", path)
+    return arr
+
+
+def _plan_episodes(plan: Any, path: Path) -> list[dict[str, Any]]:
+    if not isinstance(plan, list) or not all(isinstance(e, dict) for e in plan):
+        raise InputError("a dataset plan must be a list of episode dicts", path)
+    for i, ep in enumerate(plan):
+        missing = [k for k in ("episode_timestamps", "grippers", "cameras") if k not in ep]
+        if missing:
+            raise InputError(f"plan episode {i} lacks {', '.join(missing)}", path)
+    return plan
+
+
+def propose_from_plan(
+    plan_path: Path, demos_dir: Path, by_video: dict[Path | str, Recording]
+) -> Proposal:
+    """Candidates from one ``dataset_plan.pkl``.
+
+    Raises:
+        UnsafePickleError: when the plan would run code.
+        InputError: when it is not a UMI plan.
+    """
+    out = Proposal()
+    for i, ep in enumerate(_plan_episodes(load_pickle(plan_path), plan_path)):
+        n = len(np.asarray(ep["episode_timestamps"]))
+        grippers = ep["grippers"] or []
+        for cam_i, cam in enumerate(ep["cameras"] or []):
+            try:
+                rel = str(cam["video_path"])
+                start, stop = (int(v) for v in cam["video_start_end"])
+            except (KeyError, TypeError, ValueError) as err:
+                raise InputError(
+                    f"plan episode {i} camera {cam_i} is malformed ({err})", plan_path
+                ) from err
+            rec = (
+                by_video.get(_resolve(demos_dir / rel))
+                or by_video.get(_resolve(Path(rel)))
+                or by_video.get(Path(rel).parts[0] if Path(rel).parts else rel)
+            )
+            if rec is None:
+                out.dropped.append(
+                    Dropped(
+                        rel, None, None, f"plan episode {i}: video {rel} is not in the workspace"
+                    )
+                )
+                continue
+            poses = None
+            if cam_i < len(grippers):
+                g = grippers[cam_i]
+                pose = _as_array(g["tcp_pose"], (6,), f"plan episode {i} tcp_pose", plan_path)
+                width = np.asarray(g["gripper_width"], np.float64).reshape(-1)
+                poses = PoseTrack(
+                    pose=pose,
+                    gripper_width_m=width,
+                    demo_start_pose=np.asarray(
+                        g.get("demo_start_pose", pose[0]), np.float64
+                    ).reshape(6),
+                    demo_end_pose=np.asarray(g.get("demo_end_pose", pose[-1]), np.float64).reshape(
+                        6
+                    ),
+                )
+                if len(width) != len(pose):
+                    raise InputError(
+                        f"plan episode {i}: {len(pose)} poses but {len(width)} gripper widths",
+                        plan_path,
+                    )
+            if stop - start != n:
+                out.dropped.append(
+                    Dropped(
+                        rec.recording_id,
+                        None,
+                        None,
+                        f"plan episode {i}: video range {start}..{stop} does not match its "
+                        f"{n} timestamps",
+                    )
+                )
+                continue
+            out.candidates.append(
+                Candidate(rec.recording_id, start, stop, poses=poses, label=f"plan episode {i}")
+            )
+    return out
+
+
+def _tracked_runs(tracked: np.ndarray) -> list[tuple[int, int]]:
+    padded = np.concatenate([[False], tracked, [False]])
+    edges = np.diff(padded.astype(np.int8))
+    return list(
+        zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True)
+    )
+
+
+def _gripper_range(demo_dir: Path) -> dict[str, Any] | None:
+    for path in sorted(demo_dir.parent.glob(f"gripper*/{RANGE_FILE}")):
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise InputError(f"not a readable gripper range ({err})", path) from err
+        if isinstance(doc, dict):
+            return doc
+    return None
+
+
+def _tag_widths(demo_dir: Path, frames: np.ndarray) -> np.ndarray:
+    """``(n,)`` gripper widths (m) at ``frames`` from ``tag_detection.pkl``; NaN without it.
+
+    As UMI: the x distance of the right and left finger tags (twice the |x| of the one seen
+    when only one is), interpolated over frames where neither is seen, minus the closed
+    width measured in the gripper calibration.
+    """
+    path = demo_dir / TAGS_FILE
+    if not path.is_file():
+        return np.full(len(frames), np.nan)
+    rng = _gripper_range(demo_dir) or {}
+    left_id = int(rng.get("left_finger_tag_id", 0))
+    right_id = int(rng.get("right_finger_tag_id", 1))
+    detections = load_pickle(path)
+    if not isinstance(detections, list):
+        raise InputError("tag detections must be a list of per-frame dicts", path)
+    seen_f, seen_w = [], []
+    for i, det in enumerate(detections):
+        tags = det.get("tag_dict", {}) if isinstance(det, dict) else {}
+        xs = {}
+        for tag_id in (left_id, right_id):
+            if tag_id in tags and "tvec" in tags[tag_id]:
+                xs[tag_id] = float(np.asarray(tags[tag_id]["tvec"], np.float64).reshape(-1)[0])
+        if len(xs) == 2:
+            w = xs[right_id] - xs[left_id]
+        elif xs:
+            w = 2 * abs(next(iter(xs.values())))
+        else:
+            continue
+        seen_f.append(int(det.get("frame_idx", i)))
+        seen_w.append(w)
+    if not seen_f:
+        return np.full(len(frames), np.nan)
+    width = np.interp(frames, np.asarray(seen_f, np.float64), np.asarray(seen_w, np.float64))
+    return width - float(rng.get("min_width", 0.0))
+
+
+def propose_from_trajectory(rec: Recording, demo_dir: Path) -> Proposal:
+    """Candidates of one demo from ``camera_trajectory.csv`` (+ ``tag_detection.pkl``).
+
+    Raises:
+        InputError: when the CSV lacks UMI's columns.
+    """
+    out = Proposal()
+    csv_path = demo_dir / TRAJECTORY_FILE
+    try:
+        df = pd.read_csv(csv_path)
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as err:
+        raise InputError(f"not a readable camera trajectory ({err})", csv_path) from err
+    missing = [c for c in _TRAJ_COLUMNS if c not in df.columns]
+    if missing:
+        raise InputError(f"camera trajectory lacks columns {', '.join(missing)}", csv_path)
+    df = df.sort_values("frame_idx")
+    frames = df["frame_idx"].to_numpy(np.int64)
+    tracked = ~df["is_lost"].astype(bool).to_numpy()
+    pos = df[["x", "y", "z"]].to_numpy(np.float64)
+    quat = df[["q_x", "q_y", "q_z", "q_w"]].to_numpy(np.float64)
+    quat[~tracked] = (0.0, 0.0, 0.0, 1.0)  # lost frames carry no rotation (UMI does the same)
+    rotvec = Rotation.from_quat(quat).as_rotvec()
+    pose = np.hstack([pos, rotvec])
+    width = _tag_widths(demo_dir, frames)
+    # A run is consecutive tracked frames; a gap in frame_idx also ends it.
+    contiguous = np.concatenate([[True], np.diff(frames) == 1])
+    runs = []
+    for a, b in _tracked_runs(tracked):
+        cut = [a] + [k for k in range(a + 1, b) if not contiguous[k]] + [b]
+        runs += list(itertools.pairwise(cut))
+    for a, b in runs:
+        out.candidates.append(
+            Candidate(
+                rec.recording_id,
+                int(frames[a]),
+                int(frames[b - 1]) + 1,
+                poses=PoseTrack(
+                    pose=pose[a:b],
+                    gripper_width_m=width[a:b],
+                    demo_start_pose=pose[a],
+                    demo_end_pose=pose[b - 1],
+                ),
+                label=f"tracked frames {int(frames[a])}..{int(frames[b - 1]) + 1} of {TRAJECTORY_FILE}",
+            )
+        )
+    if not runs:
+        out.dropped.append(
+            Dropped(rec.recording_id, None, None, f"no tracked frames in {csv_path}")
+        )
+    return out
+
+
+def propose(ws: Workspace, recordings: list[Recording], plan: str | Path | None = None) -> Proposal:
+    """Candidates of every UMI session among ``recordings``.
+
+    Args:
+        plan: an explicit ``dataset_plan.pkl`` (its ``demos/`` folder is beside it);
+            default: each session's own plan, else its demos' trajectories.
+
+    Raises:
+        WorkspaceError: when no session has a plan or trajectories.
+    """
+    by_video = _video_index(recordings)
+    out = Proposal()
+    if plan is not None:
+        plan_path = Path(plan)
+        if not plan_path.is_file():
+            raise InputError("no such dataset plan", plan_path)
+        return propose_from_plan(plan_path, plan_path.parent / "demos", by_video)
+    found_any = False
+    for _sid, root in sorted(_session_roots(ws, recordings).items()):
+        plan_path = root / PLAN_FILE
+        if plan_path.is_file():
+            found_any = True
+            got = propose_from_plan(plan_path, root / "demos", by_video)
+            out.candidates += got.candidates
+            out.dropped += got.dropped
+    if found_any:
+        return out
+    for rec in recordings:
+        demo_dir = rec.sources[0].parent if rec.sources else None
+        if demo_dir is not None and (demo_dir / TRAJECTORY_FILE).is_file():
+            found_any = True
+            got = propose_from_trajectory(rec, demo_dir)
+            out.candidates += got.candidates
+            out.dropped += got.dropped
+    if not found_any:
+        raise WorkspaceError(
+            f"no {PLAN_FILE} in any session and no demo has a {TRAJECTORY_FILE}; run UMI's "
+            "SLAM pipeline first, or pass --plan PATH",
+            ws.root,
+        )
+    return out

@@ -72,8 +72,11 @@ def synth_ws(tmp_path_factory: pytest.TempPathFactory, fixtures_dir: Path) -> Pa
         spec = RecordingSpec(duration_s=3.0, taps=TAPS, seed=seed, **options)
         numbers[f"src-{name}"] = write_recording(src / f"{name}.mp4", spec).frame_numbers
     np.savez(root / "frame_numbers.npz", **numbers)  # the barcode value of every frame
+    whole = (src / "clean.mp4").read_bytes()
+    (src / "truncated.mp4").write_bytes(whole[: len(whole) // 3])  # fails to ingest
     ws_root = root / "ws"
-    ingest([src], ws_root, workers=1)
+    summary = ingest([src], ws_root, workers=1)
+    assert [rec_id for rec_id, _ in summary.failed] == ["src-truncated"]
     ws = Workspace.open(ws_root)
     episodes = []
     for rec in ws.recordings():
@@ -123,12 +126,13 @@ def test_each_defect_flagged_on_exactly_its_recording(synth_report: Path) -> Non
     for name, (_, check) in CASES.items():
         if check is not None:
             assert by_check.pop(check) == {f"src-{name}"}, check
-    # the split's short episode, and nothing else anywhere
+    # the file that failed to ingest, the split's short episode, and nothing else anywhere
+    assert by_check.pop("ingest_failed") == {"src-truncated"}
     assert by_check.pop("short_episode") == {"src-dropped-e000"}
     assert by_check == {}
     clean = [f for f in doc["findings"] if f["recording_id"] == "src-clean"]
     assert clean == []
-    assert doc["counts"] == {"info": 0, "warning": 5, "error": 1}
+    assert doc["counts"] == {"info": 0, "warning": 5, "error": 2}
     table = {c["check"]: c for c in doc["checks"]}
     assert table["dead_contact_mic"]["recordings"] == ["src-silent"]
     assert table["audio_clipping"]["threshold"] == pytest.approx(2e-5)
@@ -137,7 +141,7 @@ def test_each_defect_flagged_on_exactly_its_recording(synth_report: Path) -> Non
 def test_measurements_state_what_the_generator_wrote(synth_report: Path) -> None:
     doc = _doc(synth_report)
     d = doc["dataset"]
-    assert (d["recordings_ok"], d["recordings_failed"], d["episodes"]) == (6, 0, 7)
+    assert (d["recordings_ok"], d["recordings_failed"], d["episodes"]) == (6, 1, 7)
     assert d["episodes_source"] == "episodes.parquet"
     # the rate the camera ran at, also for the file with gaps
     assert d["frame_rates"] == {"60000/1001": 6}
@@ -154,6 +158,7 @@ def test_measurements_state_what_the_generator_wrote(synth_report: Path) -> None
     assert recs["src-offset"]["stats"]["audio_start_s"] == pytest.approx(0.2, abs=1e-6)
     assert recs["src-dropped"]["stats"]["frames"]["dropped_frames"] == 4
     assert recs["src-dropped"]["stats"]["frames"]["typical_rate"] == "60000/1001"
+    assert recs.pop("src-truncated")["status"] == "failed"
     for r in recs.values():
         rates = {i["fourcc"]: i["rate_hz"] for i in r["stats"]["imu"]}
         assert rates == {
@@ -248,7 +253,7 @@ def test_json_only_and_episode_selection(synth_ws: Path, tmp_path: Path) -> None
     assert summary.html_path is None and sorted(p.name for p in out.iterdir()) == ["report.json"]
     doc = _doc(out)
     assert all(e["files"] is None for e in doc["episodes"])
-    assert doc["counts"] == {"info": 0, "warning": 5, "error": 1}  # same checks as HTML
+    assert doc["counts"] == {"info": 0, "warning": 5, "error": 2}  # same checks as HTML
     one = build_report(synth_ws, tmp_path / "one", episodes=["src-offset-e000"], workers=1)
     drawn = [e["episode_id"] for e in _doc(one.out_dir)["episodes"] if e["files"]]
     assert drawn == ["src-offset-e000"]

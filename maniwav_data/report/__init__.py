@@ -262,6 +262,7 @@ def _episode_json(e: Episode, r: EpisodeResult | None, error: str | None) -> dic
         "episode_id": e.episode_id,
         "episode_index": e.episode_index,
         "recording_id": e.recording_id,
+        "task": e.task,
         "start_s": e.start_s,
         "end_s": e.end_s,
         "duration_s": e.duration_s,

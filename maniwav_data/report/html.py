@@ -359,6 +359,8 @@ def _episode_card(e: dict[str, Any], findings: list[dict[str, Any]]) -> str:
         f"{100 * e['contact_share']:.1f}% of the episode · {len(e['onsets_s'])} onset(s) · peak "
         f"{fmt(e['peak'], 3)} · RMS {fmt(e['rms_db'], 1)} dBFS"
     )
+    if e.get("task"):
+        meta += f" · task <i>{esc(e['task'])}</i>"
     parts = [
         f'<section class="card" id="{esc(e["episode_id"])}">',
         f"<h3>{esc(e['episode_id'])}</h3>",

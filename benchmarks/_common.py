@@ -51,14 +51,15 @@ def time_command(cmd: list[str]) -> float:
 def run_child(code: str) -> tuple[float, float, dict]:
     """Run Python ``code`` in a fresh process; return (wall s, peak RSS MiB, its JSON output).
 
-    The child prints one JSON object on its last line. Peak RSS is the child's own
-    ``ru_maxrss``, so the parent's memory does not count.
+    ``code`` sets a dict ``RESULT``. Peak RSS is the child's ``VmHWM`` from
+    ``/proc/self/status``: ``ru_maxrss`` would report the parent's size, since Linux keeps
+    the high-water mark of the forked copy across ``exec``.
     """
     wrapper = (
         code
-        + "\nimport resource, json, sys\n"
-        + "print(json.dumps({'__rss_kib': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,"
-        + " **RESULT}))\n"
+        + "\nimport json\n"
+        + "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0]\n"
+        + "print(json.dumps({'__hwm_kib': int(hwm.split()[1]), **RESULT}))\n"
     )
     t0 = time.perf_counter()
     out = subprocess.run(
@@ -66,4 +67,4 @@ def run_child(code: str) -> tuple[float, float, dict]:
     ).stdout
     wall = time.perf_counter() - t0
     result = json.loads(out.strip().splitlines()[-1])
-    return wall, result.pop("__rss_kib") / 1024, result
+    return wall, result.pop("__hwm_kib") / 1024, result

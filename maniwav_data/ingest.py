@@ -27,7 +27,7 @@ from . import __version__
 from .atomic import atomic_path
 from .audio_extract import AudioDecoder
 from .discover import DiscoveredRecording, discover
-from .errors import InputError, ManiwavError, MediaError, WorkspaceError
+from .errors import InputError, ManiwavError, MediaError
 from .executor import Executor, ExecutorConfig, run_tasks
 from .probe import ProbeResult, open_media, probe
 from .progress import ProgressCallback, ProgressEvent, no_progress
@@ -58,7 +58,7 @@ class IngestSummary:
 
     Attributes:
         workspace: the workspace folder.
-        ingested: recordings probed and extracted in this run.
+        ingested: recordings attempted in this run (ok or failed).
         skipped: recordings whose sources were unchanged since the last run.
         failed: ``(recording id, one-line reason)`` per failed recording.
         hours: total duration of the workspace's ok recordings, in hours.
@@ -249,6 +249,21 @@ def _write_arrays(
     return audio_record, imu_record, chapter_start_s, pts_offsets
 
 
+def _record(
+    rec: DiscoveredRecording, sources: list[dict[str, Any]], error: str | None = None
+) -> dict[str, Any]:
+    """A manifest record of ``rec``, failed with ``error`` until ingest fills it in."""
+    return {
+        "recording_id": rec.recording_id,
+        "session_id": rec.session_id,
+        "role": rec.role,
+        "status": "failed",
+        "error": error,
+        "sources": sources,
+        "arrays": None,
+    }
+
+
 def ingest_recording(
     rec: DiscoveredRecording, workspace_root: Path, config: IngestConfig, sources: list[dict]
 ) -> dict[str, Any]:
@@ -261,15 +276,7 @@ def ingest_recording(
         sources: fingerprints of ``rec.chapters`` (computed by the caller).
     """
     t0 = time.perf_counter()
-    record: dict[str, Any] = {
-        "recording_id": rec.recording_id,
-        "session_id": rec.session_id,
-        "role": rec.role,
-        "status": "failed",
-        "error": None,
-        "sources": sources,
-        "arrays": None,
-    }
+    record = _record(rec, sources)
     try:
         rel = f"{RECORDINGS_DIR}/{rec.recording_id}.zarr"
         with ExitStack() as stack:
@@ -364,24 +371,23 @@ def ingest(
     old = {r["recording_id"]: r for r in manifest["recordings"]}
 
     tasks = []
+    by_id = {rec.recording_id: rec for rec in discovery.recordings}
+    sources_of: dict[str, list[dict[str, Any]]] = {}
     records: dict[str, dict[str, Any]] = dict(old)
     skipped: list[str] = []
+    attempted: list[str] = []  # ingested or failed in this run
     for rec in discovery.recordings:
         try:
             fps = [fingerprint(p) for p in rec.chapters]
         except OSError as err:
-            records[rec.recording_id] = {
-                "recording_id": rec.recording_id,
-                "session_id": rec.session_id,
-                "role": rec.role,
-                "status": "failed",
-                "error": f"{rec.chapters[0]}: cannot read ({err.strerror})",
-                "sources": [
-                    {"path": str(p), "size_bytes": 0, "mtime_ns": 0, "fingerprint": ""}
-                    for p in rec.chapters
-                ],
-                "arrays": None,
-            }
+            unread = [
+                {"path": str(p), "size_bytes": 0, "mtime_ns": 0, "fingerprint": ""}
+                for p in rec.chapters
+            ]
+            records[rec.recording_id] = _record(
+                rec, unread, f"{err.filename or rec.chapters[0]}: cannot read ({err.strerror})"
+            )
+            attempted.append(rec.recording_id)
             continue
         prev = old.get(rec.recording_id)
         if (
@@ -394,29 +400,25 @@ def ingest(
         ):
             skipped.append(rec.recording_id)
             continue
+        sources_of[rec.recording_id] = fps
         tasks.append((rec.recording_id, (rec, root, config, fps)))
 
     total = len(tasks)
     progress(ProgressEvent("ingest", 0, total))
-    ingested: list[str] = []
     for done, outcome in enumerate(
         run_tasks(ingest_recording, tasks, workers, executor=executor), start=1
     ):
         if outcome.value is not None:
             record = outcome.value
         else:  # the worker itself died
-            rec = next(r for r in discovery.recordings if r.recording_id == outcome.key)
-            record = {
-                "recording_id": rec.recording_id,
-                "session_id": rec.session_id,
-                "role": rec.role,
-                "status": "failed",
-                "error": f"{rec.chapters[0]}: worker failed ({outcome.error})",
-                "sources": tasks[[k for k, _ in tasks].index(outcome.key)][1][3],
-                "arrays": None,
-            }
+            rec = by_id[outcome.key]
+            record = _record(
+                rec,
+                sources_of[outcome.key],
+                f"{rec.chapters[0]}: worker failed ({outcome.error})",
+            )
         records[record["recording_id"]] = record
-        ingested.append(record["recording_id"])
+        attempted.append(record["recording_id"])
         msg = None if record["status"] == "ok" else record["error"]
         progress(ProgressEvent("ingest", done, total, item=record["recording_id"], message=msg))
 
@@ -440,17 +442,15 @@ def ingest(
     failed = tuple(
         (r["recording_id"], r["error"])
         for r in manifest["recordings"]
-        if r["status"] != "ok" and r["recording_id"] in ingested
+        if r["status"] != "ok" and r["recording_id"] in attempted
     )
     hours = (
         sum(r["container"]["duration_s"] for r in ws.manifest["recordings"] if r["status"] == "ok")
         / 3600
     )
-    if not root.exists():  # pragma: no cover - defensive
-        raise WorkspaceError("workspace vanished while writing", root)
     return IngestSummary(
         workspace=root,
-        ingested=tuple(ingested),
+        ingested=tuple(attempted),
         skipped=tuple(skipped),
         failed=failed + tuple((e.path or "", e.one_line()) for e in discovery.errors),
         hours=hours,

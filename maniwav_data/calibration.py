@@ -479,10 +479,8 @@ def calibrate_latency(
             else:
                 assert outcome.value is not None
                 results[outcome.key] = outcome.value
-            r = results[outcome.key]
-            progress(
-                ProgressEvent("calibrate", done, len(tasks), item=outcome.key, message=r.error)
-            )
+            # a recording without taps is skipped, not failed: the summary lists it
+            progress(ProgressEvent("calibrate", done, len(tasks), item=outcome.key))
         ordered = [results[rid] for rid in ids]
         plot_path = out_path.with_suffix(PLOT_SUFFIX) if plot else None
         doc, pooled = calibration_document(ordered, cfg, plot_path.name if plot_path else None)

@@ -60,9 +60,10 @@ class TapConfig:
         peak_window_s: the early peak is looked for this long after the change point
             (longer than an AAC frame).
         max_rise_s: a tap is impulsive: within this time of its onset the envelope reaches
-            half of its peak over three times as long, and it is ``threshold_db`` above the
-            level 25-50 ms before. Friction and rubbing swell for tens of milliseconds and
-            are not taps.
+            80 % of its peak over four times as long, it has fallen 10 dB from that peak
+            by three to four times as long, and it is ``threshold_db`` above the level
+            25-50 ms before. Friction and rubbing swell and last for tens of milliseconds
+            and are not taps.
     """
 
     threshold_db: float = 20.0
@@ -73,7 +74,7 @@ class TapConfig:
     clip_level: float = 0.98
     onset_fraction: float = 0.5
     peak_window_s: float = 0.03
-    max_rise_s: float = 0.005
+    max_rise_s: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -271,9 +272,12 @@ def detect_taps(x: np.ndarray, sample_rate_hz: int, config: TapConfig | None = N
                 onset += int(np.argmax(seg >= cfg.onset_fraction * seg.max()))
         b0 = onset // hop
         early = env[b0 : b0 + max(1, round(cfg.max_rise_s * sample_rate_hz / hop))]
-        later = env[b0 : b0 + max(1, round(3 * cfg.max_rise_s * sample_rate_hz / hop))]
-        if len(early) and early.max() < 0.5 * later.max():
+        later = env[b0 : b0 + max(1, round(4 * cfg.max_rise_s * sample_rate_hz / hop))]
+        if len(early) and early.max() < 0.8 * later.max():
             continue  # swells for longer than a hit: friction, not a tap
+        tail = later[3 * len(later) // 4 :]
+        if len(tail) and len(early) and float(np.median(tail)) > 10 ** (-10 / 20) * early.max():
+            continue  # still as loud 30-40 ms on: a sustained rub, not a hit
         # ... and rises out of quiet: the level before it (past any AAC pre-echo) is at
         # least threshold_db lower, as it is for a hit and is not inside a rubbing sound
         quiet = env[max(0, b0 - 2 * pre_echo) : max(0, b0 - pre_echo)]

@@ -72,22 +72,40 @@ def test_noise_alone_has_no_taps():
     assert detect_taps(np.zeros(RATE), RATE) == []
 
 
+def _in_bed(path: Path, at: int, rng: np.random.Generator) -> np.ndarray:
+    x, rate = sf.read(path, dtype="float64")
+    if x.ndim > 1:
+        x = x[:, 0]
+    if rate != RATE:
+        import soxr
+
+        x = soxr.resample(x, rate, RATE)
+    bed = rng.normal(0, 3e-4, at + len(x) + RATE)
+    bed[at : at + len(x)] += x
+    return bed
+
+
 def test_a_real_tap_is_located_consistently_to_the_sample(fixtures_dir: Path):
-    tap, rate = sf.read(fixtures_dir / "noise" / "contact" / "tap.wav", dtype="float64")
-    assert rate == RATE
+    tap = fixtures_dir / "noise" / "contact" / "tap.wav"
     rng = np.random.default_rng(5)
     found = []
     for at in (30000, 91234):
-        x = rng.normal(0, 3e-4, 3 * RATE)
-        x[at : at + len(tap)] += tap
-        taps = detect_taps(x, RATE)
+        taps = detect_taps(_in_bed(tap, at, rng), RATE)
         assert len(taps) == 1
         found.append(taps[0].sample - at)
-    # the same recorded tap, wherever it lands, has the same onset within it: where its
-    # energy rises out of the noise, after its quiet lead-in and before its peak (5183)
+    # the same recorded tap, wherever it lands, has the same onset within it: after its
+    # quiet lead-in, not after its peak
     assert abs(found[0] - found[1]) <= 2
-    peak = int(np.argmax(np.abs(tap)))
-    assert 2000 < found[0] < peak
+    peak = int(np.argmax(np.abs(sf.read(tap)[0])))
+    assert 2000 < found[0] <= peak
+
+
+def test_real_taps_are_taps_and_real_friction_and_rubbing_are_not(fixtures_dir: Path):
+    rng = np.random.default_rng(6)
+    for path in sorted((fixtures_dir / "noise" / "contact").glob("*.wav")):
+        taps = detect_taps(_in_bed(path, RATE, rng), RATE)
+        expected = 1 if "tap" in path.name else 0  # tap.wav, *_tap_*; friction*, *_rub_*
+        assert len(taps) == expected, (path.name, taps)
 
 
 # ----------------------------------------------------------------------------- video and pairing

@@ -22,8 +22,8 @@ import numpy as np
 
 from . import __version__
 from .atomic import write_json_atomic
-from .errors import CalibrationError, ConfigError, ManiwavError, WorkspaceError
-from .executor import run_tasks
+from .errors import CalibrationError, ConfigError, InputError, ManiwavError, WorkspaceError
+from .executor import Executor, ExecutorConfig, run_tasks
 from .frames import FrameRequest, iter_frames
 from .latency import (
     CalibrationConfig,
@@ -411,7 +411,7 @@ def open_source(
         yield Workspace.open(path)
         return
     if not path.exists():
-        raise WorkspaceError("no such recording or workspace", path)
+        raise InputError("no such recording or workspace", path)
     with tempfile.TemporaryDirectory(prefix="maniwav-calibrate-") as tmp:
         summary = ingest([path], Path(tmp) / "ws", workers=1, progress=progress)
         ws = Workspace.open(summary.workspace)
@@ -431,6 +431,7 @@ def calibrate_latency(
     workers: int | None = None,
     plot: bool = True,
     progress: ProgressCallback = no_progress,
+    executor: ExecutorConfig | Executor | None = None,
 ) -> CalibrationResult:
     """Calibrate the audio-video offset from taps and write ``calibration.json`` (+ PNG).
 
@@ -442,6 +443,8 @@ def calibrate_latency(
             without enough taps are skipped and listed).
         contact_frames: contact frames given by hand, for a single recording.
         workers: processes for several recordings (default one per core).
+        executor: run the per-recording tasks on another backend (a Dask cluster), as
+            :func:`maniwav_data.executor.run_tasks` takes it.
 
     Raises:
         CalibrationError: when no recording gives a trustworthy estimate (no taps, too
@@ -469,7 +472,9 @@ def calibrate_latency(
         out_path = Path(output)
         tasks = [(rid, (str(ws.root), rid, cfg, contact_frames)) for rid in ids]
         results: dict[str, RecordingCalibration] = {}
-        for done, outcome in enumerate(run_tasks(calibrate_recording, tasks, workers), 1):
+        for done, outcome in enumerate(
+            run_tasks(calibrate_recording, tasks, workers, executor=executor), 1
+        ):
             if isinstance(outcome.error, ConfigError):
                 raise outcome.error
             if outcome.error is not None:

@@ -61,7 +61,9 @@ class AudioDecoder:
         path: the media file.
         video_first_pts_s: container time of the first video frame (the clock's zero).
         block_samples: samples per yielded block (the last one may be shorter).
-        container: the file already opened (it is rewound, and left open on exit).
+        container: the file already opened and not yet read (left open on exit). It is
+            not rewound: seeking to 0 lands on the first video keyframe, which skips audio
+            that starts before the first frame.
         """
         self.path = Path(path)
         self.video_first_pts_s = video_first_pts_s
@@ -70,7 +72,6 @@ class AudioDecoder:
         self.start_s: float | None = None  # known once the first block has been yielded
         self._owned = container is None
         if container is not None:
-            container.seek(0)
             self._container = container
             return
         try:

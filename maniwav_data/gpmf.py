@@ -510,8 +510,7 @@ def read_telemetry_from_file(
         path: the MP4, opened read-only; only its ``gpmd`` track is demuxed.
         video_start_s: container time of the first video frame when the caller knows it
             (ingest's probe does); otherwise it is read from the first video packets.
-        container: the file already opened with PyAV (rewound and left open), so that a
-            caller that also probes and decodes audio opens the file once.
+        container: the file already opened with PyAV and not yet read (left open).
 
     Returns:
         As :func:`read_telemetry`; ``{}`` when the file has no ``gpmd`` track.
@@ -530,7 +529,6 @@ def read_telemetry_from_file(
         with nullcontext(container) if container is not None else av.open(
             str(path), mode="r"
         ) as container:
-            container.seek(0)
             gpmd = next((s for s in container.streams if s.type == "data" and _is_gpmd(s)), None)
             if gpmd is None:
                 return {}

@@ -220,8 +220,9 @@ def _write_arrays(
         for k, p in enumerate(probes):
             if p.gpmd_stream_index is None:
                 continue
+            # a fresh open: rewinding the audio's container could skip early payloads
             telemetry = read_telemetry_from_file(
-                p.path, video_start_s=float(p.video.first_pts * v_tb), container=containers[k]
+                p.path, video_start_s=float(p.video.first_pts * v_tb)
             )
             for fourcc, s in telemetry.items():
                 series.setdefault(fourcc, []).append((s.time_s + chapter_start_s[k], s.values))

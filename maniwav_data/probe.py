@@ -108,9 +108,11 @@ def _frame_pts(
             return np.sort(dts[keep])
         if track.sample_count == len(entries) and len(track.ctts) == len(entries):
             return np.sort((dts + track.ctts)[keep])
-    # Fallback: demux the video packets (reads the bytes, still decodes nothing).
-    container.seek(0)
-    pts = [p.pts for p in container.demux(stream) if p.pts is not None]
+    # Fallback: demux the video packets (reads the bytes, still decodes nothing), in a
+    # container of its own: the caller's must stay unread, since seeking back to 0 lands on
+    # the first video keyframe and would skip audio that starts before it.
+    with av.open(container.name, mode="r") as own:
+        pts = [p.pts for p in own.demux(own.streams.video[stream.index]) if p.pts is not None]
     return np.sort(np.asarray(pts, dtype=np.int64))
 
 

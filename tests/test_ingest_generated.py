@@ -20,6 +20,7 @@ NTSC60 = Fraction(60000, 1001)
     [
         ("h264", 0, 0.137, "aac"),
         ("h264", 2, -0.05, "aac"),
+        ("h264", 0, -0.2, "aac"),  # audio before the first keyframe: nothing may be skipped
         ("hevc", 3, 0.0, "aac"),
         ("h264", 0, 0.25, "pcm_s16le"),
     ],

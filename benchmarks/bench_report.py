@@ -1,10 +1,12 @@
 """Report speed: seconds of ``maniwav report`` per minute of episode audio.
 
 A generated 59.94 fps H.264 recording (2704x2028, 30 s; ``--quick``: 960x720, 12 s) is
-ingested and cut into episodes of 10 s (``--quick``: 4 s). Timed, in the same run:
+ingested and cut into episodes of 5 s (``--quick``: 4 s). After one untimed warm-up
+report (font cache, librosa start-up, the file in the page cache), timed in the same run:
 
 1. ``build_report(fmt="html")`` in this process (figures, thumbnails, FLAC, pages);
-2. the same with a process pool (one worker per core);
+2. the same with the default workers (one per core; the pool is used from 24 drawn
+   episodes on, below that they are drawn in-process);
 3. ``build_report(fmt="json")`` (measurements and checks only);
 4. baseline: what a script that dumps a PNG per frame must at least do, decode every frame
    of every episode (PyAV, threaded), plus the log-mel of its audio.
@@ -74,11 +76,12 @@ def _baseline(ws_root: Path) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="960x720, 12 s, 4 s episodes")
+    parser.add_argument("--keep", type=Path, help="copy the HTML report here to look at it")
     args = parser.parse_args()
     if args.quick:
         w, h, dur, ep_s = 960, 720, 12.0, 4.0
     else:
-        w, h, dur, ep_s = 2704, 2028, 30.0, 10.0
+        w, h, dur, ep_s = 2704, 2028, 30.0, 5.0
     from maniwav_data import ingest
     from maniwav_data.features import log_mel
     from maniwav_data.report import build_report
@@ -95,11 +98,12 @@ def main() -> None:
         audio_s = _episodes(ws, ep_s)
         minutes = audio_s / 60.0
         log_mel(np.zeros(16_000, np.float32), 16_000)  # librosa's one-time start-up, not per report
+        build_report(ws, work / "out", episodes=["0"], workers=1)  # warm-up, untimed
 
         rows = []
         for label, kwargs in [
             ("report html, in-process", {"fmt": "html", "workers": 1}),
-            ("report html, process pool", {"fmt": "html", "workers": None}),
+            ("report html, default workers", {"fmt": "html", "workers": None}),
             ("report json (checks only)", {"fmt": "json", "workers": 1}),
         ]:
             t0 = time.perf_counter()
@@ -115,6 +119,8 @@ def main() -> None:
             f"  {'baseline: decode every frame':28s} {base_s:7.2f} s  = {base_s / minutes:6.2f} s per minute of audio"
         )
         html_s = min(secs for label, secs in rows if label.startswith("report html"))
+        if args.keep:
+            build_report(ws, args.keep, workers=None)
         print(f"ratio report html / baseline: {html_s / base_s:.3f}")
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -38,7 +38,7 @@ def report_command(
         None,
         "--episodes",
         "-e",
-        help="Episode ids or indices to draw (repeat the option). Default: all. Checks always cover the whole workspace.",
+        help="Episode ids or indices to draw (comma-separated or repeated). Default: all. Checks always cover the whole workspace.",
     ),
     fmt: ReportFormat = typer.Option(
         ReportFormat.html,
@@ -68,7 +68,7 @@ def report_command(
         summary = build_report(
             workspace,
             output,
-            episodes=list(episodes) if episodes else None,
+            episodes=[e for value in episodes or [] for e in value.split(",") if e] or None,
             fmt=fmt.value,
             workers=workers or None,
             thumbnails=thumbnails,

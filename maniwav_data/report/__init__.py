@@ -67,7 +67,10 @@ REPORT_DIR = "report"
 REPORT_JSON = "report.json"
 CALIBRATION_FILE = "calibration.json"
 CALIBRATION_PLOT = "calibration.png"
-_POOL_MIN_TASKS = 4  # fewer drawn episodes than this run in-process (spawn costs ~3 s)
+# Fewer drawn episodes than this are drawn in this process. Drawing one costs about 1 s;
+# a spawned worker costs 5-8 s before its first episode (imports, librosa's first call),
+# so on 2 cores 5 episodes took 19 s in a pool and 5 s in-process (bench_report.py).
+_POOL_MIN_TASKS = 24
 
 
 @dataclass(frozen=True)
@@ -146,24 +149,29 @@ def _calibration(ws: Workspace, out_dir: Path, copy_plot: bool) -> dict[str, Any
         "image_latency_s": float(doc["image_latency_s"]),
         "audio_latency_s": float(doc["audio_latency_s"]),
         "plot": None,
-        "extra": {
-            k: v
-            for k, v in doc.items()
-            if k
-            not in (
-                "format_version",
-                "kind",
-                "audio_video_offset_s",
-                "image_latency_s",
-                "audio_latency_s",
-            )
-            and isinstance(v, str | int | float | bool)
-        },
+        "extra": _calibration_extra(doc),
     }
-    plot = ws.path(CALIBRATION_PLOT)
+    # the plot the calibration names (calibrate-latency writes calibration.png beside it)
+    named = doc.get("plot")
+    plot = path.parent / Path(named if isinstance(named, str) else CALIBRATION_PLOT).name
     if copy_plot and plot.is_file():
         shutil.copyfile(plot, out_dir / CALIBRATION_PLOT)
         out["plot"] = CALIBRATION_PLOT
+    return out
+
+
+def _calibration_extra(doc: dict[str, Any]) -> dict[str, Any]:
+    """The calibration's other plain facts (method, spread, taps used, recordings)."""
+    skip = ("format_version", "kind", "audio_video_offset_s", "image_latency_s",
+            "audio_latency_s", "plot")  # fmt: skip
+    out: dict[str, Any] = {}
+    for key, value in doc.items():
+        if key in skip:
+            continue
+        if isinstance(value, str | int | float | bool):
+            out[key] = value
+        elif isinstance(value, list) and value and all(isinstance(v, str) for v in value):
+            out[key] = ", ".join(value)
     return out
 
 
@@ -291,8 +299,8 @@ def _episode_json(e: Episode, r: EpisodeResult | None, error: str | None) -> dic
     )
     if r.figure is not None:
         files = {"figure": r.figure, "thumbnails": r.thumbnails, "audio": r.audio}
-        if r.variants:
-            files["original"] = str(Path(r.figure).parent.as_posix() + "/original.png")
+        if r.original is not None:
+            files["original"] = r.original
         doc["files"] = files
     return doc
 
@@ -351,8 +359,8 @@ def build_report(
         fmt: ``"html"`` (figures, pages and report.json) or ``"json"`` (report.json only,
             no figures: fast, for scripts and CI).
         thresholds: check thresholds (defaults: :class:`Thresholds`).
-        workers: processes drawing episodes (None: one per core; fewer than 4 drawn episodes
-            are drawn in this process).
+        workers: processes drawing episodes (None: one per core; fewer than 24 drawn
+            episodes are drawn in this process, where they are faster).
         thumbnails: frames per episode in the thumbnail strip.
         episodes_per_page: episodes per HTML page (each page loads its images lazily).
 
@@ -376,7 +384,8 @@ def build_report(
     except WorkspaceError:
         all_episodes = _pseudo_episodes(ws)
         source = "recordings"
-    drawn = {e.episode_id for e in select(all_episodes, episodes)} if fmt == "html" else set()
+    selected = select(all_episodes, episodes)  # unknown ids fail here, whatever the format
+    drawn = {e.episode_id for e in selected} if fmt == "html" else set()
 
     records = ws.manifest["recordings"]
     ok_ids = [r["recording_id"] for r in records if r["status"] == "ok"]
@@ -401,10 +410,13 @@ def build_report(
     with atomic_path(out) as tmp:
         tmp.mkdir(parents=True)
         variants, aug_summary = read_augmentation(root, all_episodes, drawn)
+        results: dict[str, EpisodeResult] = {}
+        errors: dict[str, str] = {}
         tasks = []
         for e in all_episodes:
             s = stats.get(e.recording_id)
             if s is None:
+                errors[e.episode_id] = f"recording {e.recording_id} could not be measured"
                 continue
             task = EpisodeTask(
                 workspace_root=root,
@@ -418,12 +430,10 @@ def build_report(
                 variants=tuple(variants.get(e.episode_id, ())),
             )
             tasks.append((e.episode_id, (task,)))
-        results: dict[str, EpisodeResult] = {}
-        errors: dict[str, str] = {}
         # Measuring an episode only reads its audio: cheaper than starting a process.
         # Drawing decodes video and renders PNGs: worth a pool once there are a few.
-        light = [t for t in tasks if not t[1][0].render]
-        heavy = [t for t in tasks if t[1][0].render]
+        light = [item for item in tasks if not item[1][0].render]
+        heavy = [item for item in tasks if item[1][0].render]
         pool = workers if len(heavy) >= _POOL_MIN_TASKS else 1
         outcomes = itertools.chain(
             run_tasks(episode_task, light, 1), run_tasks(episode_task, heavy, pool)

@@ -99,6 +99,8 @@ class EpisodeResult:
         onsets_s: contact onsets, seconds from the episode start.
         peak, rms_db: level of the episode's contact audio.
         figure, thumbnails, audio: paths relative to the report folder, None when not drawn.
+        original, variants: log-mel images (and audio) of augmented copies beside the
+            original's, when augment ran.
         thumbnail_times_s: episode-relative time of each thumbnail.
         problems: things that could not be drawn (e.g. a video that does not decode).
     """
@@ -116,6 +118,7 @@ class EpisodeResult:
     thumbnails: str | None = None
     thumbnail_times_s: tuple[float, ...] = ()
     audio: str | None = None
+    original: str | None = None
     variants: tuple[VariantFiles, ...] = ()
     problems: tuple[str, ...] = field(default=())
 
@@ -281,8 +284,12 @@ def episode_task(task: EpisodeTask) -> EpisodeResult:
     except ManiwavError as err:
         problems.append(f"thumbnails: {err.one_line()}")
     variants = []
+    original = None
     if task.variants:
-        figures.features_figure(assets / "original.png", features, "original", task.params)
+        original = _rel(
+            figures.features_figure(assets / "original.png", features, "original", task.params),
+            task.report_dir,
+        )
     for k, v in enumerate(task.variants):
         v_audio_arr = np.ascontiguousarray(np.asarray(v.source.load(), np.float32)[:, 0])
         v_feats = log_mel(v_audio_arr, v.sample_rate_hz, task.params)
@@ -299,6 +306,7 @@ def episode_task(task: EpisodeTask) -> EpisodeResult:
         thumbnails=thumbs_rel,
         thumbnail_times_s=thumb_times,
         audio=_rel(audio_path, task.report_dir),
+        original=original,
         variants=tuple(variants),
         problems=tuple(problems),
     )

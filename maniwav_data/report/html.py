@@ -129,7 +129,8 @@ def table(
             for i, c in enumerate(row)
         )
         body.append(f"<tr>{cells}</tr>")
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+    thead = f"<thead><tr>{head}</tr></thead>" if any(headers) else ""
+    return f"<table>{thead}<tbody>{''.join(body)}</tbody></table>"
 
 
 def page(title: str, subtitle: str, body: str) -> bytes:
@@ -213,7 +214,7 @@ def _checks(doc: dict[str, Any]) -> str:
         hits = c["recordings"] + [e for e in c["episodes"]]
         shown = ", ".join(hits[:12]) + (f" … (+{len(hits) - 12})" if len(hits) > 12 else "")
         status = sev(c["severity"]) if c["fired"] else sev("ok")
-        thr = "–" if c["threshold"] is None else f"{fmt(c['threshold'], 4)} {c['unit']}"
+        thr = "–" if c["threshold"] is None else f"{c['threshold']:.4g} {c['unit']}"
         rows.append(
             [
                 f"<code>{esc(c['check'])}</code>",
@@ -266,7 +267,9 @@ def _calibration(doc: dict[str, Any]) -> str:
         ("image latency", f"{1000 * cal['image_latency_s']:.1f} ms"),
         ("audio latency", f"{1000 * cal['audio_latency_s']:.1f} ms"),
     ]
-    rows += [(k, str(v)) for k, v in cal.get("extra", {}).items()]
+    rows += [
+        (k, f"{v:.4g}" if isinstance(v, float) else str(v)) for k, v in cal.get("extra", {}).items()
+    ]
     out = table(["", ""], ([f"<b>{esc(k)}</b>", esc(v)] for k, v in rows))
     if cal.get("plot"):
         out += f'<p><img src="{esc(url(cal["plot"]))}" alt="latency calibration plot" loading="lazy" width="900"></p>'

@@ -202,16 +202,23 @@ def _probe(container: av.container.InputContainer, path: Path) -> ProbeResult:
     frame_pts = _frame_pts(container, vs, boxes)
     if len(frame_pts) == 0:
         raise MediaError("video track has no frames (truncated?)", path)
-    rate = vs.average_rate or vs.guessed_rate
-    if not rate:
-        raise MediaError("video frame rate unknown", path)
-    frame_rate = Fraction(rate.numerator, rate.denominator)
     v_tb = Fraction(vs.time_base.numerator, vs.time_base.denominator)
     a_tb = Fraction(as_.time_base.numerator, as_.time_base.denominator)
     first_pts = int(frame_pts[0])
-    frame_duration = (
-        int(np.median(np.diff(frame_pts))) if len(frame_pts) > 1 else int(1 / (frame_rate * v_tb))
-    )
+    if len(frame_pts) > 1:
+        # The nominal rate is the most common frame interval: FFmpeg's average rate is
+        # frames / duration, which a few dropped frames turn into 16000/273 for 59.94 fps.
+        deltas, counts = np.unique(np.diff(frame_pts), return_counts=True)
+        frame_duration = int(deltas[np.argmax(counts)])
+        if frame_duration <= 0:
+            raise MediaError("video frames share a timestamp", path)
+        frame_rate = 1 / (frame_duration * v_tb)
+    else:
+        rate = vs.average_rate or vs.guessed_rate
+        if not rate:
+            raise MediaError("video frame rate unknown", path)
+        frame_rate = Fraction(rate.numerator, rate.denominator)
+        frame_duration = round(1 / (frame_rate * v_tb))
     duration_s = float((int(frame_pts[-1]) - first_pts + frame_duration) * v_tb)
     a_start = as_.start_time if as_.start_time is not None else 0
     gpmd = None

@@ -115,3 +115,16 @@ def test_timecode_forms_and_creation_time_are_recorded(tmp_path: Path):
         ((11 * 60 + 12) * 60 + 47) * 60 + 22 - 4 * (11 * 60 + 12 - (11 * 60 + 12) // 10)
     )
     assert by_name["src-ndf"]["creation_time"].startswith("2024-03-14")
+
+
+def test_dropped_frames_keep_the_nominal_rate_and_show_as_pts_gaps(tmp_path: Path):
+    truth = write_recording(
+        tmp_path / "drop.mp4", RecordingSpec(duration_s=2.0, defects=frozenset({"dropped_frames"}))
+    )
+    ingest([truth.path], tmp_path / "ws", workers=1)
+    ws = Workspace.open(tmp_path / "ws")
+    rec = ws.recordings()[0]
+    assert rec.frame_rate == NTSC60  # not frames / duration
+    assert rec.n_frames == len(truth.frame_pts) < RecordingSpec(duration_s=2.0).n_frames
+    steps = np.diff(ws.frame_pts(rec.recording_id)[0])
+    assert set(np.unique(steps)) > {1001}  # the gaps are there, as the container has them

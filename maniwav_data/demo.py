@@ -14,6 +14,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from .errors import ConfigError
 from .progress import ProgressCallback, ProgressEvent, no_progress
 
@@ -83,11 +85,15 @@ def run_demo(
         done += 1
         progress(ProgressEvent("demo", done, stages, item=name))
 
+    if duration_s < 4.0:
+        raise ConfigError(f"demo recordings need at least 4 s for their taps, got {duration_s} s")
+    n_taps = 4 if duration_s >= 6.0 else 3
     session = root / "session"
     spec = synth.RecordingSpec(
         duration_s=duration_s,
         audio_latency_s=DEMO_LATENCY_S,
-        taps=tuple(synth.Tap(t) for t in (1.0, 2.2, 3.4, 4.6) if t < duration_s - 0.8),
+        # calibration needs at least 3 taps; a tap takes 0.8 s of finger motion
+        taps=tuple(synth.Tap(float(t)) for t in np.linspace(0.9, duration_s - 1.0, n_taps)),
         still_intervals_s=((0.0, 0.6),),
     )
 

@@ -1,0 +1,48 @@
+"""The README's first command: `maniwav demo` runs every stage on generated data."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from maniwav_data import Workspace
+from maniwav_data.episodes import read_episodes
+from maniwav_data.schema import read_json
+
+
+def test_demo_runs_every_stage_and_says_where_results_are(tmp_path: Path):
+    out = tmp_path / "demo"
+    result = subprocess.run(
+        [sys.executable, "-m", "maniwav_cli", "demo", "-o", str(out), "--demos", "1", "--duration", "4"],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert result.returncode == 0, result.stderr
+    text = result.stdout + result.stderr
+    for stage in ("workspace", "calibration", "episodes", "augment", "export umi-zarr", "report"):
+        assert stage in text
+    ws = Workspace.open(out / "workspace")
+    assert {r.role for r in ws.recordings()} == {"mapping", "gripper_calibration", "demo"}
+    assert not ws.failed()
+    calibration = read_json(out / "workspace" / "calibration.json", "calibration")
+    assert calibration["audio_video_offset_s"] == pytest.approx(0.06, abs=0.5 / 59.94)
+    assert len(read_episodes(out / "workspace")) == 1
+    for name in ("dataset.zarr.zip", "lerobot/meta/info.json", "dataset.mcap", "tables"):
+        assert (out / "exports" / name).exists(), name
+    assert (out / "report" / "index.html").is_file()
+    assert str(out / "report" / "index.html") in text.replace("\n", "")
+
+
+def test_demo_refuses_to_replace_a_folder_without_force(tmp_path: Path):
+    (tmp_path / "mine").mkdir()
+    result = subprocess.run(
+        [sys.executable, "-m", "maniwav_cli", "demo", "-o", str(tmp_path / "mine")],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 2
+    assert result.stderr.strip() == f"ERROR: {tmp_path / 'mine'} exists; pass --force to replace it"

@@ -59,7 +59,7 @@ def export_command(
         help="Side of the square centre-crop frames, pixels (umi-zarr, lerobot).",
     ),
     jpegxl_effort: int = typer.Option(
-        3, "--jpegxl-effort", help="JPEG XL encoder effort 1-9 of camera0_rgb (umi-zarr, level 99)."
+        2, "--jpegxl-effort", help="JPEG XL encoder effort 1-9 of camera0_rgb (umi-zarr, level 99)."
     ),
     mcap_video: str = typer.Option(
         "jpeg", "--mcap-video", help="MCAP camera encoding: jpeg (CompressedImage) or h264."

@@ -220,13 +220,45 @@ def test_audio_features_can_be_declared_for_lerobots_audio_branch(gen: Generated
     assert info["total_episodes"] == 1
 
 
-def test_loads_with_lerobot_dataset(gen: Generated, dataset: Path):
-    lerobot_dataset = pytest.importorskip("lerobot.datasets.lerobot_dataset")
-    ds = lerobot_dataset.LeRobotDataset("local/maniwav", root=dataset, video_backend="pyav")
-    assert len(ds) == sum(e.n_frames for e in gen.episodes)
-    assert ds.fps == 60 and ds.num_episodes == 2
-    item = ds[gen.episodes[0].n_frames + 5]
-    assert int(item["episode_index"]) == 1 and int(item["frame_index"]) == 5
-    image = (item[CAMERA_KEY].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
-    assert read_frame_index(image) == gen.episodes[1].start_frame + 5
-    assert item["task"] == "tap the mic"
+def test_loads_with_lerobot_dataset(gen: Generated, dataset: Path, tmp_path: Path):
+    """Runs where lerobot 0.4.x is importable, or with MANIWAV_LEROBOT_PYTHON set to an
+    interpreter that has it (lerobot needs its own torch; it is not a test dependency)."""
+    import importlib.util
+    import os
+    import subprocess
+    import sys
+
+    python = os.environ.get("MANIWAV_LEROBOT_PYTHON")
+    if python is None:
+        if importlib.util.find_spec("lerobot") is None:
+            pytest.skip("lerobot is not installed (set MANIWAV_LEROBOT_PYTHON to use another venv)")
+        python = sys.executable
+    n0 = gen.episodes[0].n_frames
+    picks = [5, n0 + 30, n0 + gen.episodes[1].n_frames - 3]
+    frames = tmp_path / "frames.npy"
+    loader = Path(__file__).with_name("_lerobot_loader.py")
+    proc = subprocess.run(
+        [python, str(loader), str(dataset), ",".join(map(str, picks)), str(frames)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "HF_HUB_OFFLINE": "1"},
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert report["len"] == n0 + gen.episodes[1].n_frames
+    assert report["fps"] == 60 and report["episodes"] == 2
+    images = np.load(frames)
+    for pick, item, stack in zip(picks, report["items"], images, strict=True):
+        ep = gen.episodes[0] if pick < n0 else gen.episodes[1]
+        k = pick if pick < n0 else pick - n0
+        assert item["frame_index"] == k and item["task"] == "tap the mic"
+        # the frame history LeRobot decodes from the MP4 is frames k-2, k-1, k (clamped at 0)
+        want = [ep.start_frame + max(0, k + d) for d in (-2, -1, 0)]
+        assert [read_frame_index(img) for img in stack] == want
+        assert psnr_db(stack[-1], reference_square(SPEC, ep.start_frame + k)) > 35
+        p = gen.poses[ep.episode_id]
+        state = np.concatenate([p.pose[k], [p.gripper_width_m[k]]]).astype(np.float32)
+        np.testing.assert_allclose(item["state"], state, rtol=1e-6)
+        pad = item["action_is_pad"]
+        assert pad == [k + i >= ep.n_frames for i in range(16)]

@@ -224,3 +224,33 @@ def test_without_poses_the_export_says_so_and_writes_no_robot_arrays(tmp_path: P
     with pytest.raises(ExportError, match="no poses"):
         export_workspace(gen.root, "umi-zarr", tmp_path / "x.zarr", require_poses=True)
     assert not (tmp_path / "x.zarr").exists()
+
+
+def test_umis_pinned_zarr_2_16_stack_reads_the_zip(gen: Generated, exported, tmp_path: Path):
+    """Set MANIWAV_ZARR2_PYTHON to an interpreter with zarr 2.16, numcodecs 0.11 and
+    imagecodecs 2023.9.18 (UMI's pins) to run this; it is skipped otherwise."""
+    import os
+    import subprocess
+
+    python = os.environ.get("MANIWAV_ZARR2_PYTHON")
+    if not python:
+        pytest.skip("MANIWAV_ZARR2_PYTHON (a python with zarr 2.16) is not set")
+    out, root = exported
+    frames = tmp_path / "camera0_rgb.npy"
+    reader = Path(__file__).with_name("_umi_zarr2_reader.py")
+    proc = subprocess.run(
+        [python, str(reader), str(out), str(frames)], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert report["episode_ends"] == list(root["meta/episode_ends"][:])
+    assert report["arrays"]["camera0_rgb"] == [[len(frames_of(gen)), 224, 224, 3], "uint8"]
+    assert set(report["compressor"]) == {"id", *UMI_JPEGXL_KEYS}
+    images = np.load(frames)
+    for k, index in enumerate(frames_of(gen)):
+        if k % 37 == 0:  # another libjxl decodes a little differently; still the same picture
+            assert psnr_db(images[k], reference_square(SPEC, index)) > 35
+
+
+def frames_of(gen: Generated) -> list[int]:
+    return [i for ep in gen.episodes for i in range(ep.start_frame, ep.stop_frame)]

@@ -67,7 +67,8 @@ class ExportOptions:
             for ManiWAV compatibility).
         image_size: side of the square centre-crop frames of umi-zarr and lerobot (pixels).
         jpegxl_level: JPEG XL level of ``camera0_rgb`` (99 as UMI, lossy).
-        jpegxl_effort: JPEG XL encoder effort 1-9; 3 keeps encoding faster than decoding.
+        jpegxl_effort: JPEG XL encoder effort 1-9. 2 encodes a 224x224 frame in about 4 ms
+            (3-4: about 6 ms for ~0.4 dB more), so encoding does not bound the export.
         encode_threads: image encoder threads; 0 means one per core.
         decode_threads: FFmpeg decoder threads; 0 lets FFmpeg choose.
         batch_frames: frames decoded and written per step (bounds memory).
@@ -87,7 +88,7 @@ class ExportOptions:
     samples_per_block: int = 800
     image_size: int = 224
     jpegxl_level: int = 99
-    jpegxl_effort: int = 3
+    jpegxl_effort: int = 2
     encode_threads: int = 0
     decode_threads: int = 0
     batch_frames: int = 32
@@ -105,8 +106,10 @@ class ExportOptions:
         """Raise :class:`ConfigError` for values out of range."""
         if self.samples_per_block < 1:
             raise ConfigError(f"samples_per_block must be >= 1, got {self.samples_per_block}")
-        if not 16 <= self.image_size <= 4096:
-            raise ConfigError(f"image_size must be in 16..4096 pixels, got {self.image_size}")
+        if not 16 <= self.image_size <= 4096 or self.image_size % 2:
+            raise ConfigError(
+                f"image_size must be even and in 16..4096 pixels (H.264 4:2:0), got {self.image_size}"
+            )
         if not 1 <= self.jpegxl_effort <= 9:
             raise ConfigError(f"jpegxl_effort must be in 1..9, got {self.jpegxl_effort}")
         if self.mcap_video not in ("jpeg", "h264"):

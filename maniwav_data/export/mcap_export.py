@@ -61,6 +61,7 @@ from ..offset import CALIBRATION_FILE
 from ..progress import ProgressCallback, ProgressEvent, no_progress
 from .common import (
     EXPORT_INFO_FILE,
+    AudioCursor,
     ExportEpisode,
     ExportPlan,
     export_info,
@@ -217,6 +218,7 @@ class _AudioMessages:
         self._topics = [f"{prefix}/audio/{name}" for name in plan.channel_names]
         self._block = plan.options.mcap_audio_block_samples
         self._pos = ep.audio_start_sample
+        self._cursor = AudioCursor(ep.read_audio)  # chunk-sized reads, not one per message
         self.topics = tuple(self._topics)
 
     def _time_s(self, sample: int) -> float:
@@ -228,7 +230,7 @@ class _AudioMessages:
         ep, rate = self._ep, self._plan.sample_rate_hz
         while self._pos < ep.audio_stop_sample and (t_s is None or self._time_s(self._pos) < t_s):
             stop = min(self._pos + self._block, ep.audio_stop_sample)
-            samples = ep.read_audio(self._pos, stop)
+            samples = self._cursor.read(self._pos, stop)
             ns = self._clock.ns(self._time_s(self._pos))
             for c, topic in enumerate(self._topics):
                 yield (

@@ -200,3 +200,73 @@ def test_frames_are_decoded_once_and_augmented_variants_carry_their_own_audio(
         assert not np.array_equal(mic0[base + k], truth_audio(gen, s, s + 800)[:, 0])
     # the environment channel was not mixed: it is the original's
     np.testing.assert_array_equal(root["data/mic_1"][n0 + 20], root["data/mic_1"][20])
+
+
+def test_chapters_b_frames_dropped_frames_and_mono_audio(tmp_path: Path):
+    """An episode across a GoPro chapter join, with B-frames, dropped frames and a mono mic."""
+    from maniwav_data import Workspace, ingest
+    from maniwav_data.episodes import Episode, write_episodes
+    from maniwav_data.export.parquet_tables import read_tables
+    from maniwav_data.synth import RecordingSpec, read_frame_index, write_chaptered_recording
+
+    spec = RecordingSpec(
+        duration_s=3.0,
+        audio_channels=1,
+        b_frames=2,
+        audio_codec="pcm_s16le",
+        audio_offset_s=-0.02,
+        defects={"dropped_frames"},
+        seed=5,
+    )
+    _, truth = write_chaptered_recording(tmp_path / "src", spec, 2)
+    ingest([tmp_path / "src"], tmp_path / "ws", workers=1)
+    ws = Workspace.open(tmp_path / "ws")
+    rec = ws.recordings()[0]
+    assert len(rec.sources) == 2
+    a, b = 20, rec.n_frames - 6  # crosses the join at truth.chapters[0].n_frames
+    assert a < truth.chapters[0].n_frames < b
+    t = ws.frame_times_s(rec.recording_id)
+    write_episodes(
+        tmp_path / "ws",
+        [
+            Episode(
+                f"{rec.recording_id}-e000",
+                0,
+                rec.recording_id,
+                float(t[a]),
+                float(t[b - 1] + 1001 / 60000),
+                a,
+                b,
+                0,
+                0,
+                "file",
+            )
+        ],
+    )
+    summary = export_workspace(tmp_path / "ws", "umi-zarr", tmp_path / "c.zarr.zip", latency=0.01)
+    assert any("mono" in w for w in summary.warnings)
+    root = zarr.open_group(zarr.storage.ZipStore(tmp_path / "c.zarr.zip", mode="r"), mode="r")
+    assert "mic_1" not in root["data"] and list(root["audio"].array_keys()) == [
+        "contact",
+        "episode_ends",
+    ]
+    cam, mic0 = root["data/camera0_rgb"], root["data/mic_0"]
+    for k in range(0, b - a, 9):
+        assert read_frame_index(cam[k]) == truth.frame_numbers[a + k]
+        s = round((truth.frame_time_s[a + k] + 0.01 - truth.audio_start_s) * 48000)
+        np.testing.assert_array_equal(mic0[k], truth_audio_of(truth, s, s + 800))
+    export_workspace(tmp_path / "ws", "parquet", tmp_path / "tables")
+    frames, episodes = read_tables(tmp_path / "tables")
+    dropped = np.flatnonzero(np.diff(truth.frame_numbers) > 1) + 1  # positions after a gap
+    want = sorted(int(i) - a for i in dropped if a < i < b)
+    assert list(np.flatnonzero(frames["qa_frame_gap"])) == want and want
+    assert episodes["n_frame_gaps"][0] == len(want)
+    assert frames["environment_peak"].isna().all()
+
+
+def truth_audio_of(truth, start: int, stop: int) -> np.ndarray:
+    clean = truth.audio_clean[:, 0]
+    out = np.zeros(stop - start, np.float32)
+    lo, hi = max(0, start), min(len(clean), stop)
+    out[lo - start : hi - start] = clean[lo:hi]
+    return out

@@ -124,3 +124,18 @@ def test_cli_refuses_an_unknown_format_and_an_existing_output(gen: Generated, ta
     assert "unknown export format" in capsys.readouterr().err
     assert main(["export", str(gen.root), "--format", "parquet", "-o", str(tables), "-q"]) == 6
     assert "--force" in capsys.readouterr().err
+
+
+def test_cli_exports_the_chosen_episodes(gen: Generated, tmp_path: Path):
+    from maniwav_cli.app import main
+
+    out = tmp_path / "one"
+    chosen = gen.episodes[1].episode_id
+    assert main(["export", str(gen.root), "-f", "parquet", "-o", str(out), "-e", chosen, "-q"]) == 0
+    frames, episodes = read_tables(out)
+    assert list(episodes["episode_id"]) == [chosen]
+    assert set(frames["episode_id"]) == {chosen}
+    # no --latency and no calibration.json: no offset, and the export says so
+    assert episodes["audio_video_offset_s"][0] == 0.0
+    info = json.loads((out / "export_info.json").read_text())
+    assert info["latency"] == {"audio_video_offset_s": 0.0, "source": "none"}

@@ -270,3 +270,19 @@ def truth_audio_of(truth, start: int, stop: int) -> np.ndarray:
     lo, hi = max(0, start), min(len(clean), stop)
     out[lo - start : hi - start] = clean[lo:hi]
     return out
+
+
+def test_a_source_that_became_unreadable_fails_with_its_path_and_leaves_no_output(
+    tmp_path: Path,
+):
+    from maniwav_data.errors import MediaError
+
+    small = make_workspace(tmp_path, frames=((0, 30),), with_poses=False)
+    source = small.truth.path
+    data = source.read_bytes()
+    source.write_bytes(data[: len(data) // 3])  # truncated after ingest (an SD card read error)
+    out = tmp_path / "broken.zarr.zip"
+    with pytest.raises(MediaError) as err:
+        export_workspace(small.root, "umi-zarr", out)
+    assert err.value.path == str(source)
+    assert not out.exists() and not list(tmp_path.glob(".broken*"))

@@ -147,6 +147,27 @@ def test_frame_count_and_pts_equal_the_demuxed_packets(tmp_path: Path, codec: st
             assert v.codec_context.codec_tag == "hvc1"
 
 
+@pytest.mark.parametrize(
+    ("rate", "timecode"),
+    [(Fraction(30), "01:02:03:04"), (Fraction(120000, 1001), "01:02:03;004")],
+    ids=["30", "119.88"],
+)
+def test_other_frame_rates_keep_exact_pts_offsets_and_timecodes(
+    tmp_path: Path, rate: Fraction, timecode: str
+):
+    spec = RecordingSpec(
+        duration_s=1.0, frame_rate=rate, b_frames=2, audio_offset_s=-0.0123, timecode=timecode
+    )
+    truth = write_recording(tmp_path / "r.mp4", spec)
+    pts, _, _ = demux_video(truth.path)
+    np.testing.assert_array_equal(np.sort(pts), truth.frame_pts)
+    video_start, audio_start = stream_starts(truth.path)
+    assert audio_start - video_start == Fraction(-590, 48000)
+    with av.open(str(truth.path)) as c:
+        assert c.streams.video[0].average_rate == rate
+        assert c.streams.video[0].metadata["timecode"] == timecode
+
+
 def test_dropped_frames_leave_gaps_in_pts_and_barcodes(tmp_path: Path):
     spec = RecordingSpec(duration_s=2.0, defects=frozenset({"dropped_frames"}), taps=(Tap(1.0),))
     truth = write_recording(tmp_path / "d.mp4", spec)

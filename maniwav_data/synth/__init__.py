@@ -4,9 +4,10 @@ Used by the demo, by every stage's tests and by the benchmarks. One MP4 holds wh
 with a contact mic writes: H.264/HEVC video (59.94 fps, time base 1/60000, frame ``i`` at
 pts ``1001 * i`` plus the video's start), AAC or PCM stereo audio (left = contact mic,
 right = environment mic), a ``gpmd`` telemetry track (handler "GoPro MET", GPMF KLV with
-ACCL/GYRO at 199.8 Hz, one payload per 1.001 s), a ``tmcd`` timecode track ("GoPro TCD"), container tags
-``camera_model``/``camera_serial``/``firmware`` and ``creation_time``, and ``moov/udta``
-boxes ``FIRM`` and ``GPMF`` (``CASN`` serial, ``MINF`` model, ``FMWR`` firmware).
+ACCL/GYRO at 199.8 Hz, one payload per 1.001 s), a ``tmcd`` timecode track ("GoPro TCD"),
+container tags ``camera_model``/``camera_serial``/``firmware`` and ``creation_time``, and
+``moov/udta`` boxes ``FIRM`` and ``GPMF`` (``CASN`` serial, ``MINF`` model, ``FMWR``
+firmware).
 :class:`RecordingTruth` says exactly what was written.
 
 Timestamps, and how a reader must compute them (PyAV / FFmpeg, which apply the edit lists):
@@ -43,6 +44,13 @@ either a start delay or AAC priming skip, not both, and rounds edits to 1 ms by 
 Timecode: the ``timecode`` tag reads back unchanged from ``stream.metadata["timecode"]`` on
 both the video stream and the tmcd data stream, for ``"11:12:47:22"`` and drop-frame
 ``"11:12:47;22"``. Chapters carry the timecode of their first frame.
+
+Chapters (:func:`write_chaptered_recording`): every chapter is its own encode (so it starts
+at a keyframe), starts at a multiple of 5 frames (whole audio samples at 59.94 fps / 48 kHz)
+and has the same audio/IMU offsets on its own video clock; its audio is the next slice of
+one continuous signal, so decoded chapters concatenate to ``audio_clean`` (bit-exact for
+PCM). The joined truth is on the first chapter's clock; ``truth.chapters`` has one truth per
+file.
 
 Frames carry a 20-bit frame-number barcode readable with :func:`read_frame_index` (also
 after a centre crop resized to 224x224); :func:`expected_frame` gives the exact picture.

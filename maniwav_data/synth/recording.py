@@ -2,7 +2,7 @@
 
 A recording is first *planned* for its whole length (frame numbers, clean PCM, IMU samples,
 taps), then cut into files (one, or one per chapter) and each file is muxed with PyAV:
-video (libx264/libx265, time base ``1/frame_rate.numerator``), audio (AAC or PCM), a
+video (libx264/libx265, time base :func:`~maniwav_data.synth.spec.video_time_base`), audio (AAC or PCM), a
 ``gpmd`` telemetry track ("GoPro MET"), and FFmpeg's ``tmcd`` timecode track. Every track
 is muxed starting at its own time 0; the exact start offsets are then written as empty
 edits into the edit lists (:mod:`maniwav_data.synth.mp4edit`).
@@ -40,6 +40,7 @@ from maniwav_data.synth.spec import (
     still_intervals,
     tap_frames,
     tap_onset_sample,
+    video_time_base,
 )
 from maniwav_data.synth.video import FrameRenderer, expected_frame
 
@@ -86,7 +87,8 @@ def chapter_unit_frames(spec: RecordingSpec) -> int:
 
 def data_time_base(spec: RecordingSpec) -> Fraction:
     """Time base of the gpmd track: whole ticks for both frames and 1.001 s payloads."""
-    return Fraction(1, math.lcm(spec.frame_rate.numerator, IMU_PAYLOAD_S.denominator))
+    video_tb, _ = video_time_base(spec.frame_rate)
+    return Fraction(1, math.lcm(video_tb.denominator, IMU_PAYLOAD_S.denominator))
 
 
 def _first_imu_sample_at(timing: Timing, t: Fraction) -> int:

@@ -4,8 +4,9 @@
 All timing is decided here with :class:`fractions.Fraction` so that every offset the file
 carries is representable *exactly* in the timescales of its tracks:
 
-- video: time base ``1 / frame_rate.numerator``; frame ``i`` lasts ``frame_rate.denominator``
-  ticks (59.94 fps: time base 1/60000, 1001 ticks per frame);
+- video: time base ``1 / frame_rate.numerator`` (doubled until at least 1/10000, as the MP4
+  muxer would); frame ``i`` lasts ``frame_rate.denominator`` ticks (59.94 fps: time base
+  1/60000, 1001 ticks per frame; 30 fps: 1/15360, 512 ticks);
 - audio: time base ``1 / audio_rate_hz``; ``audio_offset_s`` is snapped to a whole sample;
 - movie (``mvhd``) timescale: the least common multiple of both (240000 for the defaults),
   so the edit-list delays of the tracks are whole ticks of every clock;
@@ -50,7 +51,7 @@ TAP_RETRACT_S = 0.3
 # The camera is held still from this long before the approach to this long after retracting.
 TAP_STILL_MARGIN_S = 0.15
 
-_TIMECODE_RE = re.compile(r"^(\d{2}):(\d{2}):(\d{2})([:;])(\d{2})$")
+_TIMECODE_RE = re.compile(r"^(\d{2}):(\d{2}):(\d{2})([:;])(\d{2,3})$")
 
 
 @dataclass(frozen=True)
@@ -298,7 +299,8 @@ def format_timecode(frames: int, frame_rate: Fraction, drop_frame: bool) -> str:
     s = frames // nominal % 60
     mi = frames // (nominal * 60) % 60
     h = frames // (nominal * 3600) % 24
-    return f"{h:02d}:{mi:02d}:{s:02d}{';' if drop_frame else ':'}{f:02d}"
+    digits = 3 if nominal > 100 else 2  # as FFmpeg prints it
+    return f"{h:02d}:{mi:02d}:{s:02d}{';' if drop_frame else ':'}{f:0{digits}d}"
 
 
 def advance_timecode(timecode: str, frames: int, frame_rate: Fraction) -> str:
@@ -346,9 +348,18 @@ class Timing:
         return Fraction(self.imu_offset_us, 1_000_000)
 
 
+def video_time_base(frame_rate: Fraction) -> tuple[Fraction, int]:
+    """``(time base, ticks per frame)``: ``1 / numerator`` doubled until the timescale is at
+    least 10000 (what FFmpeg's MP4 muxer would pick itself)."""
+    den, ticks = frame_rate.numerator, frame_rate.denominator
+    while den < 10000:
+        den, ticks = 2 * den, 2 * ticks
+    return Fraction(1, den), ticks
+
+
 def plan_timing(spec: RecordingSpec) -> Timing:
     """Choose track delays so video and audio start at exact ticks of both clocks."""
-    tb_v = Fraction(1, spec.frame_rate.numerator)
+    tb_v, frame_ticks = video_time_base(spec.frame_rate)
     tb_a = Fraction(1, spec.audio_rate_hz)
     a_off = round(Fraction(spec.audio_offset_s) * spec.audio_rate_hz)
     audio_off_s = a_off * tb_a
@@ -362,7 +373,7 @@ def plan_timing(spec: RecordingSpec) -> Timing:
         raise ConfigError(f"movie timescale {timescale} too large for frame rate {spec.frame_rate}")
     return Timing(
         video_time_base=tb_v,
-        frame_ticks=spec.frame_rate.denominator,
+        frame_ticks=frame_ticks,
         audio_offset_samples=a_off,
         imu_offset_us=round(Fraction(spec.imu_offset_s) * 1_000_000) if spec.imu else 0,
         video_delay_ticks=k,

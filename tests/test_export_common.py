@@ -109,6 +109,10 @@ def test_plan_errors_name_the_problem(gen: Generated, tmp_path: Path):
         build_plan(gen.root, "parquet", tmp_path / "x", latency="missing.json")
     with pytest.raises(ConfigError, match="samples_per_block"):
         build_plan(gen.root, "parquet", tmp_path / "x", options=ExportOptions(samples_per_block=0))
+    with pytest.raises(ConfigError, match="even"):
+        build_plan(gen.root, "lerobot", tmp_path / "x", options=ExportOptions(image_size=225))
+    with pytest.raises(ConfigError, match="mcap_video"):
+        build_plan(gen.root, "mcap", tmp_path / "x", options=ExportOptions(mcap_video="av1"))
     (tmp_path / "exists").mkdir()
     with pytest.raises(ExportError, match="--force") as err:
         build_plan(gen.root, "parquet", tmp_path / "exists")

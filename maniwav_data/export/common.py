@@ -82,7 +82,6 @@ class ExportOptions:
         lerobot_gop: keyframe interval of LeRobot videos (frames); small keeps seeks cheap.
         lerobot_audio_in_features: declare audio as ``dtype: audio`` features (LeRobot's
             audio branch); off keeps ``meta/info.json`` loadable by lerobot 0.4.x.
-        repo_id: the LeRobot repo id written into the dataset card fields.
     """
 
     samples_per_block: int = 800
@@ -100,7 +99,6 @@ class ExportOptions:
     lerobot_crf: int = 18
     lerobot_gop: int = 4
     lerobot_audio_in_features: bool = False
-    repo_id: str = "local/maniwav"
 
     def check(self) -> None:
         """Raise :class:`ConfigError` for values out of range."""

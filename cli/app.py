@@ -64,6 +64,12 @@ def _root(
         os.environ[_DEBUG_ENV] = "1"
 
 
+def _first_sentence(doc: str) -> str:
+    paragraph = " ".join(doc.strip().split("\n\n")[0].split())
+    head, dot, _ = paragraph.partition(". ")
+    return head + ("." if dot else "")
+
+
 def _register() -> None:
     for name in COMMAND_MODULES:
         try:
@@ -71,6 +77,12 @@ def _register() -> None:
         except ModuleNotFoundError as err:
             if err.name != f"maniwav_cli.{name}":
                 raise
+    # `maniwav --help` lists each command by the first sentence of its docstring; the
+    # full text stays for `maniwav COMMAND --help`.
+    for command in app.registered_commands:
+        doc = command.help or (command.callback.__doc__ if command.callback else None)
+        if doc and not command.short_help:
+            command.short_help = _first_sentence(doc)
 
 
 def main(argv: list[str] | None = None) -> int:

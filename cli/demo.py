@@ -26,8 +26,12 @@ def demo_command(
     ),
     force: bool = typer.Option(False, "--force", help="Replace the output folder if it exists."),
 ) -> None:
-    """Generate a sample UMI session and run every stage on it (ingest, calibrate-latency,
-    split, augment, export to all formats, report); print where the results are."""
+    """Run every stage on a generated sample session and print where the results are.
+
+    Generates a UMI session (mapping, gripper calibration and demos with taps on the
+    contact mic), then runs ingest, calibrate-latency, split, augment, export to every
+    format, and report.
+    """
     with progress_bar("demo") as progress:
         summary = run_demo(
             output,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from maniwav_data.errors import InputError
+from maniwav_data.errors import ManiwavError
 from maniwav_data.executor import ExecutorConfig
 from maniwav_data.ingest import ingest
 
@@ -39,8 +39,10 @@ def ingest_command(
         help="Dask scheduler address (tcp://host:8786); default: start a local Dask cluster of --workers processes.",
     ),
 ) -> None:
-    """Discover recordings, probe every MP4 (video, audio, GPMF IMU, timecode) without
-    decoding video, extract audio losslessly at its native rate, and build a workspace.
+    """Build or update a workspace from GoPro/UMI recordings.
+
+    Discovers recordings, probes every MP4 (video, audio, GPMF IMU, timecode) without
+    decoding video, and extracts audio losslessly at its native rate.
 
     Re-running skips unchanged sources. The exit code is 1 when any recording failed; the
     others are still ingested and the manifest says why each failure happened.
@@ -66,6 +68,6 @@ def ingest_command(
     for rec_id, reason in summary.failed:
         console.print(f"  failed {rec_id}: {reason}", soft_wrap=True, highlight=False)
     if summary.failed:
-        raise InputError(
+        raise ManiwavError(
             f"{len(summary.failed)} recording(s) failed to ingest (see above)", summary.workspace
         )

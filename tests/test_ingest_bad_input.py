@@ -144,7 +144,7 @@ def test_cli_reports_failures_in_one_line_and_exits_non_zero(mixed_folder: Path,
         capture_output=True,
         text=True,
     )
-    assert result.returncode == 2
+    assert result.returncode == 1  # some recordings failed, the others were ingested
     assert "Traceback" not in result.stderr
     lines = [line for line in result.stderr.splitlines() if "failed src-" in line]
     assert len(lines) == 3 and any("empty.mp4: file is empty" in line for line in lines)

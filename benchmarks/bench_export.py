@@ -123,17 +123,23 @@ def _export(root: Path, out: Path, effort: int) -> tuple[float, float, int]:
 
 
 def _peak_rss_mb(root: Path, out: Path) -> tuple[float, float]:
-    """``(peak RSS MB, seconds)`` of one export in a fresh process."""
+    """``(peak RSS MB, seconds)`` of one export in a fresh process.
+
+    The child reports its own ``VmHWM``: the ``ru_maxrss`` of a child includes the parent's
+    resident size at fork, which Linux keeps across ``exec``.
+    """
     code = (
         "import sys; from maniwav_data.export import ExportOptions, export_workspace; "
-        "export_workspace(sys.argv[1], 'umi-zarr', sys.argv[2], force=True)"
+        "export_workspace(sys.argv[1], 'umi-zarr', sys.argv[2], force=True); "
+        "print([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1])"
     )
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-c", code, str(root), str(out)])
-    _, status, usage = os.wait4(proc.pid, 0)
-    if status != 0:
-        raise SystemExit(f"export subprocess failed with status {status}")
-    return usage.ru_maxrss / 1024, time.perf_counter() - t0
+    done = subprocess.run(
+        [sys.executable, "-c", code, str(root), str(out)], capture_output=True, text=True
+    )
+    if done.returncode != 0:
+        raise SystemExit(f"export subprocess failed: {done.stderr.strip()[-500:]}")
+    return int(done.stdout.strip().splitlines()[-1]) / 1024, time.perf_counter() - t0
 
 
 def main() -> None:

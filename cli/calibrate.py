@@ -9,6 +9,7 @@ import typer
 from maniwav_data.align import ALIGNMENT_FILE, ChannelRef, align_recordings, write_alignment
 from maniwav_data.calibration import calibrate_latency
 from maniwav_data.errors import ConfigError
+from maniwav_data.executor import ExecutorConfig
 from maniwav_data.latency import CHANNELS, CalibrationConfig, TapConfig, VisualConfig
 
 from .app import app
@@ -118,6 +119,16 @@ def calibrate_command(
         0, "--workers", "-j", help="Parallel processes for several recordings; 0 = one per core."
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    executor: str = typer.Option(
+        "local",
+        "--executor",
+        help="Where per-recording tasks run: local (process pool on this machine) or dask. Default local.",
+    ),
+    scheduler: str | None = typer.Option(
+        None,
+        "--scheduler",
+        help="Dask scheduler address (tcp://host:8786); default: a local Dask cluster of --workers processes.",
+    ),
 ) -> None:
     """Measure how much later the audio records an event than the video.
 
@@ -161,6 +172,10 @@ def calibrate_command(
         taps=TapConfig(threshold_db=threshold_db),
         visual=VisualConfig(roi=roi_box),  # type: ignore[arg-type]
     )
+    run_on = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
+    run_on.check()
+    if run_on.kind != "local":  # workers run elsewhere: hand them absolute paths
+        source = source.resolve()
     with progress_bar("calibrate", quiet) as progress:
         result = calibrate_latency(
             source,
@@ -171,6 +186,7 @@ def calibrate_command(
             workers=workers or None,
             plot=not no_plot,
             progress=progress,
+            executor=run_on if run_on.kind != "local" else None,
         )
     e = result.estimate
     console.print(

@@ -6,7 +6,11 @@ from pathlib import Path
 
 import typer
 
+from maniwav_data.errors import ConfigError
+from maniwav_data.executor import ExecutorConfig
 from maniwav_data.export import FORMATS, ExportOptions, export_workspace
+from maniwav_data.export.sharded import export_sharded
+from maniwav_data.remote import is_url
 
 from .app import app
 from .progress import console, progress_bar
@@ -23,11 +27,12 @@ def _episodes(values: list[str] | None) -> list[str] | None:
 def export_command(
     workspace: Path = typer.Argument(..., help="Workspace folder (ingested and split)."),
     format: str = typer.Option(..., "--format", "-f", help=f"Output format: {', '.join(FORMATS)}."),
-    output: Path | None = typer.Option(
+    output: str | None = typer.Option(
         None,
         "-o",
         "--output",
-        help="Output path. Default: WS/export/dataset.zarr.zip (umi-zarr; a name ending in "
+        help="Output path, or for umi-zarr an fsspec URL (s3://bucket/x.zarr, gs://...). "
+        "Default: WS/export/dataset.zarr.zip (umi-zarr; a name ending in "
         ".zip writes a ZIP store, else a folder), WS/export/lerobot, WS/export/mcap, "
         "WS/export/tables.",
     ),
@@ -75,6 +80,24 @@ def export_command(
     ),
     threads: int = typer.Option(0, "--threads", help="Image encoder threads; 0 = one per core."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    executor: str = typer.Option(
+        "local",
+        "--executor",
+        help="Where episode shards are written (umi-zarr): local (process pool on this "
+        "machine) or dask. Default local (one process unless --workers or a URL output).",
+    ),
+    scheduler: str | None = typer.Option(
+        None,
+        "--scheduler",
+        help="Dask scheduler address (tcp://host:8786); default: a local Dask cluster of "
+        "--workers processes.",
+    ),
+    workers: int = typer.Option(
+        0,
+        "--workers",
+        "-j",
+        help="Processes writing episode shards (umi-zarr, sharded); 0 = one per core.",
+    ),
 ) -> None:
     """Export episodes as a UMI/ManiWAV zarr, a LeRobot v3.0 dataset, MCAP files for
     Foxglove, or parquet tables.
@@ -92,6 +115,48 @@ def export_command(
         lerobot_audio_in_features=lerobot_audio_in_features,
         encode_threads=threads,
     )
+    run_on = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
+    run_on.check()
+    remote_out = output is not None and is_url(output)
+    if run_on.kind != "local" or remote_out or workers:
+        # sharded: episode shards written in parallel, then assembled (docs/scale-out.md)
+        if format != "umi-zarr":
+            raise ConfigError(
+                f"--executor, --workers and URL outputs are for --format umi-zarr, not {format}"
+            )
+        if run_on.kind != "local":  # workers run elsewhere: hand them absolute paths
+            workspace = workspace.resolve()
+            if latency is not None and Path(latency).is_file():
+                latency = str(Path(latency).resolve())
+        out: str | None = output
+        if output is not None and not remote_out:
+            out = str(Path(output).resolve() if run_on.kind != "local" else Path(output))
+        with progress_bar("export", quiet) as progress:
+            sharded = export_sharded(
+                workspace,
+                out,
+                episodes=_episodes(episodes),
+                latency=latency,
+                include_augmented=include_augmented,
+                require_poses=require_poses,
+                force=force,
+                options=options,
+                executor=run_on if run_on.kind != "local" else None,
+                workers=workers or None,
+                progress=progress,
+            )
+        console.print(
+            f"umi-zarr: {len(sharded.episodes)} episodes, {sharded.n_frames} frames, "
+            f"{sharded.n_audio_samples} audio samples -> {sharded.output} "
+            f"({sharded.seconds:.1f} s, {sharded.frames_per_s:.0f} frames/s; "
+            f"{len(sharded.written)} shards written, {len(sharded.reused)} reused); "
+            f"offset {sharded.offset_s:+.4f} s ({sharded.offset_source})",
+            soft_wrap=True,
+            highlight=False,
+        )
+        for warning in sharded.warnings:
+            console.print(f"  warning: {warning}", soft_wrap=True, highlight=False)
+        return
     with progress_bar("export", quiet) as progress:
         summary = export_workspace(
             workspace,

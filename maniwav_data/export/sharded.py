@@ -43,7 +43,7 @@ from ..executor import Executor, ExecutorConfig, run_tasks
 from ..progress import ProgressCallback, ProgressEvent, no_progress
 from ..remote import filesystem, is_url, join
 from ..schema import validate
-from .common import ExportOptions, ExportPlan, build_plan, export_info
+from .common import DEFAULT_OUTPUTS, ExportOptions, ExportPlan, build_plan, export_info
 from .umi_zarr import _AUDIO_CHUNK_SAMPLES, _CHUNK_BYTES, export_umi_zarr
 from .zarr_v2 import RowStream, V2Store, rows_per_chunk
 
@@ -109,6 +109,10 @@ class ShardedExportSummary:
         reused: episodes whose finished shard was reused (a resumed run).
         n_frames: frames in the dataset.
         seconds: wall time.
+        episodes: exported episode ids (``<id>+<variant>`` for augmented variants).
+        n_audio_samples: continuous audio samples per channel in the dataset.
+        offset_s, offset_source: the audio-video offset applied and where it came from.
+        warnings: what could not be exported and why (one line each).
     """
 
     output: str
@@ -117,6 +121,15 @@ class ShardedExportSummary:
     reused: tuple[str, ...]
     n_frames: int
     seconds: float
+    episodes: tuple[str, ...] = ()
+    n_audio_samples: int = 0
+    offset_s: float = 0.0
+    offset_source: str = "none"
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def frames_per_s(self) -> float:
+        return self.n_frames / self.seconds if self.seconds > 0 else 0.0
 
 
 def shard_groups(plan: ExportPlan) -> list[tuple[str, tuple[int, ...]]]:
@@ -456,7 +469,7 @@ def assemble(
 
 def export_sharded(
     ws_root: str | Path,
-    out: str | Path,
+    out: str | Path | None = None,
     *,
     episodes: list[str] | None = None,
     latency: float | str | None = None,
@@ -477,6 +490,7 @@ def export_sharded(
 
     Args:
         out: final store; ``.zip`` for a ZIP store, anything else a folder store.
+            Default: ``WS/export/dataset.zarr.zip`` (as :func:`export_workspace`).
         progress: ``ProgressEvent("export", frames done, total, item=episode id,
             message=one-line error)`` per finished shard, then ``"assemble"`` events.
 
@@ -486,7 +500,7 @@ def export_sharded(
         ConfigError, WorkspaceError: as :func:`maniwav_data.export.export_workspace`.
     """
     t0 = time.perf_counter()
-    out_s = str(out)
+    out_s = str(out if out is not None else Path(ws_root) / DEFAULT_OUTPUTS["umi-zarr"])
     request = ShardRequest(
         ws_root=str(Path(ws_root).absolute()),
         episodes=tuple(episodes) if episodes else None,
@@ -548,4 +562,9 @@ def export_sharded(
         reused=tuple(reused),
         n_frames=total,
         seconds=time.perf_counter() - t0,
+        episodes=tuple(e.export_id for e in plan.episodes),
+        n_audio_samples=plan.n_audio_samples,
+        offset_s=plan.offset_s,
+        offset_source=plan.offset_source,
+        warnings=plan.warnings,
     )

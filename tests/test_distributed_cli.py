@@ -1,0 +1,196 @@
+"""The CLI's --executor/--scheduler options and object-storage paths, end to end: one Dask
+LocalCluster (2 worker processes on 127.0.0.1) and one moto S3 server on loopback, shared
+by every test of this module (both are slow to start)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("distributed")
+pytest.importorskip("s3fs")
+
+from _distributed import assert_zarr_equal, local_cluster, s3_server
+from typer.testing import CliRunner
+
+from maniwav_data.calibration import calibrate_latency
+from maniwav_data.episodes import Episode, write_episodes
+from maniwav_data.errors import ConfigError, ExportError
+from maniwav_data.export import ExportOptions, export_workspace
+from maniwav_data.ingest import ingest
+from maniwav_data.latency import CalibrationConfig
+from maniwav_data.synth import RecordingSpec, Tap, write_recording
+from maniwav_data.workspace import Workspace
+
+IMAGE_SIZE = 64
+VOLATILE = ("maniwav_export.created_utc",)
+
+
+@pytest.fixture(scope="module")
+def env() -> Any:
+    """An S3 server (first, so the workers inherit its environment) and a 2-worker cluster."""
+    with s3_server() as endpoint, local_cluster(2) as client:
+        yield {"endpoint": endpoint, "address": client.scheduler.address, "client": client}
+
+
+def _cli(args: list[str]) -> Any:
+    from maniwav_cli.app import _register, app
+
+    _register()
+    return CliRunner().invoke(app, args)
+
+
+def _main_error(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    """Exit code and stderr of ``maniwav ARGS`` through ``main`` (which maps errors)."""
+    from maniwav_cli.app import main
+
+    capsys.readouterr()
+    code = main(args)
+    return code, capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One generated 1.5 s recording with 3 taps, ingested and split into 2 episodes."""
+    root = tmp_path_factory.mktemp("cli")
+    spec = RecordingSpec(
+        duration_s=3.6, audio_latency_s=0.05, taps=(Tap(0.8, 0.5), Tap(1.8, 0.3), Tap(2.8, 0.7))
+    )
+    write_recording(root / "src" / "clip.mp4", spec)
+    ws_root = root / "ws"
+    assert not ingest([root / "src"], ws_root, workers=1).failed
+    ws = Workspace.open(ws_root)
+    rec = ws.recordings()[0]
+    times = ws.frame_times_s(rec.recording_id)
+    episodes = []
+    for j, (a, b) in enumerate(((3, 80), (90, rec.n_frames - 3))):
+        episodes.append(
+            Episode(
+                episode_id=f"{rec.recording_id}-e{j:03d}",
+                episode_index=j,
+                recording_id=rec.recording_id,
+                start_s=float(times[a]),
+                end_s=float(times[b]),
+                start_frame=a,
+                stop_frame=b,
+                audio_start_sample=ws.sample_index(rec.recording_id, float(times[a])),
+                audio_stop_sample=ws.sample_index(rec.recording_id, float(times[b])),
+                source="file",
+                has_poses=False,
+            )
+        )
+    write_episodes(ws_root, episodes, [])
+    return ws_root
+
+
+@pytest.fixture(scope="module")
+def reference(workspace: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The one-process export through the library, which every CLI export must equal."""
+    out = tmp_path_factory.mktemp("ref") / "dataset.zarr"
+    export_workspace(
+        workspace, "umi-zarr", out, latency=0.0, options=ExportOptions(image_size=IMAGE_SIZE)
+    )
+    return out
+
+
+def _export_args(workspace: Path, out: str) -> list[str]:
+    return [
+        "export",
+        str(workspace),
+        "-f",
+        "umi-zarr",
+        "-o",
+        out,
+        "--image-size",
+        str(IMAGE_SIZE),
+        "--latency",
+        "0",
+    ]
+
+
+def test_cli_export_on_a_dask_scheduler_equals_the_local_export(
+    env: Any,
+    workspace: Path,
+    reference: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    out = tmp_path / "dataset.zarr"
+    args = [*_export_args(workspace, str(out)), "--executor", "dask", "--scheduler", env["address"]]
+    result = _cli(args)
+    assert result.exit_code == 0, result.output
+    assert "2 episodes" in result.output and "2 shards written, 0 reused" in result.output
+    assert_zarr_equal(str(reference), str(out), VOLATILE)
+    assert not Path(f"{out}.shards").exists()
+    # the output exists now: the same one-line error as a local export
+    code, err = _main_error(args, capsys)
+    assert code == ExportError.exit_code
+    assert err.strip() == f"ERROR: {out}: output already exists; pass --force to replace it"
+
+
+def test_cli_export_to_s3_reads_back_identically(
+    env: Any, workspace: Path, reference: Path
+) -> None:
+    import fsspec
+
+    fs = fsspec.filesystem("s3")
+    fs.mkdir("cli-export")
+    url = "s3://cli-export/runs/dataset.zarr"
+    result = _cli([*_export_args(workspace, url), "--workers", "2"])  # local processes
+    assert result.exit_code == 0, result.output
+    assert url in result.output
+    assert fs.exists("cli-export/runs/dataset.zarr/.zgroup")
+    assert not fs.exists("cli-export/runs/dataset.zarr.shards")
+    assert_zarr_equal(str(reference), url, VOLATILE)
+
+
+def test_cli_export_rejects_sharding_for_other_formats(
+    workspace: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, err = _main_error(
+        ["export", str(workspace), "-f", "lerobot", "--executor", "dask"], capsys
+    )
+    assert code == ConfigError.exit_code
+    assert "are for --format umi-zarr, not lerobot" in err and len(err.strip().splitlines()) == 1
+    assert not (workspace / "export" / "lerobot").exists()
+
+
+def test_cli_calibrate_on_a_dask_scheduler_equals_local(
+    env: Any, workspace: Path, tmp_path: Path
+) -> None:
+    local = calibrate_latency(workspace, tmp_path / "local.json", CalibrationConfig(), plot=False)
+    out = tmp_path / "dask.json"
+    result = _cli(
+        [
+            "calibrate-latency",
+            str(workspace),
+            "-o",
+            str(out),
+            "--no-plot",
+            "--executor",
+            "dask",
+            "--scheduler",
+            env["address"],
+        ]
+    )
+    assert result.exit_code == 0, result.output
+    doc, ref = json.loads(out.read_text()), local.document
+    assert doc["audio_video_offset_s"] == ref["audio_video_offset_s"]
+    assert abs(doc["audio_video_offset_s"] - 0.05) < 0.5 / 59.94  # the generated latency
+    assert doc["n_taps"] == ref["n_taps"] == 3
+    assert np.allclose(
+        [t["audio_time_s"] for t in doc["taps"]], [t["audio_time_s"] for t in ref["taps"]]
+    )
+
+
+def test_cli_calibrate_rejects_a_scheduler_without_dask(
+    workspace: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, err = _main_error(
+        ["calibrate-latency", str(workspace), "--scheduler", "tcp://127.0.0.1:1"], capsys
+    )
+    assert code == ConfigError.exit_code and "needs --executor dask" in err

@@ -5,6 +5,7 @@ by every test of this module (both are slow to start)."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -194,3 +195,40 @@ def test_cli_calibrate_rejects_a_scheduler_without_dask(
         ["calibrate-latency", str(workspace), "--scheduler", "tcp://127.0.0.1:1"], capsys
     )
     assert code == ConfigError.exit_code and "needs --executor dask" in err
+
+
+def test_cli_augment_on_a_dask_scheduler_equals_local(
+    env: Any, workspace: Path, fixtures_dir: Path, tmp_path: Path
+) -> None:
+    from maniwav_data.augment import (
+        AugmentConfig,
+        augment_workspace,
+        read_augmented,
+        read_provenance,
+    )
+
+    esc50, robot = fixtures_dir / "noise" / "esc50-mini", fixtures_dir / "noise" / "contact"
+    local_ws, dask_ws = tmp_path / "local", tmp_path / "dask"
+    shutil.copytree(workspace, local_ws)
+    shutil.copytree(workspace, dask_ws)
+    config = AugmentConfig(
+        esc50=esc50, robot_noise=robot, copies=2, seed=3, window_s=1.0, cache_dir=tmp_path / "c"
+    )
+    augment_workspace(local_ws, config, workers=1)
+    result = _cli(
+        [
+            "augment", str(dask_ws), "--esc50", str(esc50), "--robot-noise", str(robot),
+            "--copies", "2", "--seed", "3", "--window-s", "1.0",
+            "--cache-dir", str(tmp_path / "c"), "-q",
+            "--executor", "dask", "--scheduler", env["address"],
+        ]
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    a, b = read_augmented(local_ws), read_augmented(dask_ws)
+    assert [(v.episode_id, v.copy_index) for v in a] == [(v.episode_id, v.copy_index) for v in b]
+    assert len(b) == 4
+    for va, vb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(va.load(), vb.load())
+    pa = read_provenance(local_ws / "augment" / "provenance.parquet")
+    pb = read_provenance(dask_ws / "augment" / "provenance.parquet")
+    assert pa.equals(pb) and pb.background_clip_id.notna().any()

@@ -9,6 +9,7 @@ import typer
 from maniwav_data.errors import ManiwavError
 from maniwav_data.executor import ExecutorConfig
 from maniwav_data.ingest import ingest
+from maniwav_data.remote import is_url
 
 from .app import app
 from .progress import console, progress_bar
@@ -16,9 +17,10 @@ from .progress import console, progress_bar
 
 @app.command("ingest")
 def ingest_command(
-    sources: list[Path] = typer.Argument(
+    sources: list[str] = typer.Argument(
         ...,
-        help="MP4 files or folders: plain folders, GoPro SD cards (DCIM/1xxGOPRO), UMI sessions.",
+        help="MP4 files or folders: plain folders, GoPro SD cards (DCIM/1xxGOPRO), UMI sessions; "
+        "or object-storage URLs of MP4s or prefixes (s3://bucket/prefix, gs://...).",
     ),
     output: Path = typer.Option(
         Path("workspace"), "-o", "--output", help="Workspace folder to create or update."
@@ -49,11 +51,17 @@ def ingest_command(
     """
     config = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
     config.check()
-    if config.kind != "local":  # workers run elsewhere: hand them absolute paths
-        sources, output = [s.resolve() for s in sources], output.resolve()
+    # a URL stays a string (Path would fold its "//"); local paths are absolute for workers
+    # that run elsewhere
+    paths: list[str | Path] = [
+        s if is_url(s) else Path(s).resolve() if config.kind != "local" else Path(s)
+        for s in sources
+    ]
+    if config.kind != "local":
+        output = output.resolve()
     with progress_bar("ingest", quiet) as progress:
         summary = ingest(
-            list(sources),
+            paths,
             output,
             workers=workers or None,
             force=force,

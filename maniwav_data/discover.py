@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import InputError
+from .remote import is_url, list_recordings
 
 # GoPro names: G + encoding (H=AVC, X=HEVC) or GOPR/GP (HERO5-era); chapter then file number.
 _CHAPTER = re.compile(r"^G([HXLP])(\d{2})(\d{4})$", re.IGNORECASE)
@@ -33,21 +34,23 @@ class DiscoveredRecording:
         recording_id: unique in the workspace, safe as a file name.
         session_id: the session it belongs to.
         role: one of :data:`ROLES`.
-        chapters: source files in playback order (one unless GoPro chaptered it).
+        chapters: source files in playback order (one unless GoPro chaptered it); an
+            object on storage is its fsspec URL (``s3://bucket/key.mp4``, a str).
     """
 
     recording_id: str
     session_id: str
     role: str
-    chapters: tuple[Path, ...]
+    chapters: tuple[Path | str, ...]
 
 
 @dataclass(frozen=True)
 class DiscoveredSession:
-    """A folder of recordings and how it is laid out (``plain``, ``gopro_sd``, ``umi``)."""
+    """A folder (or storage prefix URL) of recordings and how it is laid out (``plain``,
+    ``gopro_sd``, ``umi``)."""
 
     session_id: str
-    root: Path
+    root: Path | str
     layout: str
 
 
@@ -161,7 +164,8 @@ def discover(sources: list[str | Path]) -> Discovery:
     UMI's pipeline moves raw videos into ``demos/*/raw_video.mp4`` and leaves links behind;
     files are de-duplicated by their resolved path so a capture is ingested once, under the
     most descriptive role. Mapping videos unnamed by the user are the largest in
-    ``raw_videos/``, as UMI assumes.
+    ``raw_videos/``, as UMI assumes. A source that is an fsspec URL (``s3://bucket/prefix``)
+    is listed on object storage (:func:`maniwav_data.remote.list_recordings`).
 
     Raises:
         InputError: when a source does not exist. A source that exists but holds no
@@ -170,11 +174,11 @@ def discover(sources: list[str | Path]) -> Discovery:
     sessions: list[DiscoveredSession] = []
     recordings: list[DiscoveredRecording] = []
     errors: list[InputError] = []
-    seen_files: set[Path] = set()
+    seen_files: set[Path | str] = set()
     used_ids: set[str] = set()
 
-    def add_session(root: Path, layout: str) -> str:
-        base = _safe_id(root.name or "session")
+    def add_session(root: Path | str, layout: str) -> str:
+        base = _safe_id(Path(str(root)).name or "session")
         sid = base
         n = 2
         while any(s.session_id == sid for s in sessions):
@@ -183,7 +187,9 @@ def discover(sources: list[str | Path]) -> Discovery:
         sessions.append(DiscoveredSession(session_id=sid, root=root, layout=layout))
         return sid
 
-    def add_recording(session_id: str, name: str, role: str, chapters: tuple[Path, ...]) -> None:
+    def add_recording(
+        session_id: str, name: str, role: str, chapters: tuple[Path | str, ...]
+    ) -> None:
         base = _safe_id(f"{session_id}-{name}")
         rid = base
         n = 2
@@ -194,6 +200,15 @@ def discover(sources: list[str | Path]) -> Discovery:
         recordings.append(DiscoveredRecording(rid, session_id, role, chapters))
 
     for src_in in sources:
+        if is_url(src_in):  # object storage: a listing instead of a walk, always "plain"
+            url_root, groups = list_recordings(str(src_in))
+            url_groups = [(n, ch) for n, ch in groups if not seen_files.intersection(ch)]
+            if url_groups:
+                sid = add_session(url_root, "plain")
+                for name, url_chapters in url_groups:
+                    seen_files.update(url_chapters)
+                    add_recording(sid, name, "unknown", url_chapters)
+            continue
         src = Path(src_in).expanduser()
         if not src.exists():
             raise InputError("no such file or folder", src)

@@ -31,6 +31,7 @@ from .errors import InputError, ManiwavError, MediaError
 from .executor import Executor, ExecutorConfig, run_tasks
 from .probe import ProbeResult, open_media, probe
 from .progress import ProgressCallback, ProgressEvent, no_progress
+from .remote import fingerprint_url, is_url, local_copies, source_names
 from .timebase import fraction_str, parse_fraction
 from .workspace import RECORDINGS_DIR, Workspace, new_manifest
 
@@ -72,8 +73,11 @@ class IngestSummary:
     recordings: int
 
 
-def fingerprint(path: Path) -> dict[str, Any]:
+def fingerprint(path: Path | str) -> dict[str, Any]:
     """Size, mtime and a sha256 of the size, first and last MiB: cheap change detection."""
+    if is_url(path):  # an object on storage: metadata and ranged reads, no download
+        return fingerprint_url(str(path))
+    path = Path(path)
     stat = path.stat()
     digest = hashlib.sha256(str(stat.st_size).encode())
     with path.open("rb") as fh:
@@ -278,12 +282,15 @@ def ingest_recording(
     """
     t0 = time.perf_counter()
     record = _record(rec, sources)
+    local: list[Path] = []
     try:
         rel = f"{RECORDINGS_DIR}/{rec.recording_id}.zarr"
         with ExitStack() as stack:
+            # an object on storage is fetched to a local file first: PyAV needs to seek
+            local = stack.enter_context(local_copies(rec.chapters))
             # one open per chapter: probing, audio and telemetry share it
-            containers = [stack.enter_context(open_media(path)) for path in rec.chapters]
-            probes = [probe(path, c) for path, c in zip(rec.chapters, containers, strict=True)]
+            containers = [stack.enter_context(open_media(path)) for path in local]
+            probes = [probe(path, c) for path, c in zip(local, containers, strict=True)]
             _check_chapters(probes)
             with atomic_path(workspace_root / rel) as tmp:
                 audio, imu, chapter_start_s, pts_offsets = _write_arrays(
@@ -329,6 +336,7 @@ def ingest_recording(
     except Exception as err:
         name = rec.chapters[0]
         record["error"] = f"{name}: unexpected {type(err).__name__}: {err}"
+    record["error"] = source_names(record["error"], local, rec.chapters)  # URLs, not copies
     record["probe_seconds"] = time.perf_counter() - t0
     return record
 
@@ -349,6 +357,8 @@ def ingest(
     head and tail); ``force`` redoes them. Failed recordings are retried on every run.
     ``executor`` runs the per-recording tasks elsewhere (a Dask cluster, see
     docs/scale-out.md); its workers must reach the sources and the workspace folder.
+    A source may be an fsspec URL (``s3://bucket/prefix``): each task fetches its objects
+    to a temporary local file, and the manifest records the URL.
 
     Raises:
         InputError: when a source does not exist or no recording is found at all.

@@ -6,17 +6,27 @@ filesystem. Credentials and endpoints come from the usual places of each backend
 ``AWS_ACCESS_KEY_ID``/``AWS_SECRET_ACCESS_KEY``, ``AWS_ENDPOINT_URL`` for an S3-compatible
 server, or ``~/.aws``), never from our options, so they are not written into any output.
 
-Sources (MP4s) are still read from local or shared folders: PyAV needs a seekable file, so
-a remote source would have to be fetched to a temporary file on the worker first (not done
-yet; see docs/scale-out.md).
+Sources (MP4s) may be URLs too: :func:`list_recordings` lists the MP4s under a prefix, and
+each ingest task fetches its object to a local temporary file (:func:`local_copies`) because
+PyAV needs a seekable file; the workspace records the URL, and :func:`fingerprint_url` tells
+an unchanged object from its metadata and a few ranged reads, without downloading it.
 """
 
 from __future__ import annotations
 
+import hashlib
+import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError
+from .errors import ConfigError, InputError
+
+FINGERPRINT_BYTES = 1 << 20
+"""Bytes hashed at each end of a source (the same rule as local sources)."""
+MP4_SUFFIXES = (".mp4", ".mov")
 
 LOCAL_PROTOCOLS = ("file", "local")
 
@@ -61,3 +71,114 @@ def filesystem(path: str | Path) -> tuple[Any, str]:
 def join(root: str, *parts: str) -> str:
     """``root/part/...`` with single slashes (fsspec paths use ``/`` everywhere)."""
     return "/".join([root.rstrip("/"), *(p.strip("/") for p in parts)])
+
+
+def _url(fs: Any, inner: str) -> str:
+    """The URL of ``inner`` on ``fs`` (``s3://bucket/key``)."""
+    return str(fs.unstrip_protocol(inner))
+
+
+def list_recordings(url: str) -> tuple[str, list[tuple[str, tuple[str, ...]]]]:
+    """``(session root URL, [(name, chapter URLs in playback order)])`` under ``url``.
+
+    ``url`` is one object (its prefix is the session) or a prefix, listed recursively for
+    ``.mp4``/``.mov`` objects (names starting with ``.`` are skipped). GoPro chapters of one
+    capture are grouped as for local folders.
+
+    Raises:
+        InputError: nothing exists at ``url`` or it cannot be listed.
+        ConfigError: fsspec or the protocol's package is missing.
+    """
+    from .discover import group_chapters  # discover imports this module
+
+    fs, inner = filesystem(url)
+    try:
+        if fs.isfile(inner):
+            root, files = inner.rsplit("/", 1)[0], [inner]
+        elif fs.isdir(inner):
+            root = inner
+            files = sorted(
+                p
+                for p in fs.find(inner)
+                if p.lower().endswith(MP4_SUFFIXES) and not p.rsplit("/", 1)[-1].startswith(".")
+            )
+        else:
+            raise InputError("no such object or prefix", url)
+    except OSError as err:
+        raise InputError(f"cannot list ({err})", url) from err
+    # group_chapters looks only at names and parents, which object keys have as paths do
+    by_path = {Path(f): f for f in files}
+    groups = group_chapters(list(by_path))
+    return _url(fs, root), [
+        (name, tuple(_url(fs, by_path[c]) for c in chapters)) for name, chapters in groups
+    ]
+
+
+def fingerprint_url(url: str) -> dict[str, Any]:
+    """A manifest source record of an object: size, mtime and a sha256 of size, ETag, and
+    the first and last MiB (ranged reads), so re-ingest skips unchanged objects.
+
+    Raises:
+        OSError: the object cannot be read (FileNotFoundError when it does not exist).
+    """
+    fs, inner = filesystem(url)
+    info = fs.info(inner)
+    if info.get("type") == "directory":
+        raise IsADirectoryError(21, "is a prefix, not an object", url)
+    size = int(info.get("size") or 0)
+    etag = str(info.get("ETag") or info.get("etag") or info.get("md5Hash") or "")
+    try:
+        modified = fs.modified(inner)
+        mtime_ns = int(modified.timestamp() * 1e9) if isinstance(modified, datetime) else 0
+    except (NotImplementedError, OSError, ValueError):
+        mtime_ns = 0
+    digest = hashlib.sha256(f"{size}:{etag}".encode())
+    digest.update(fs.cat_file(inner, start=0, end=min(size, FINGERPRINT_BYTES)))
+    if size > FINGERPRINT_BYTES:
+        digest.update(fs.cat_file(inner, start=max(FINGERPRINT_BYTES, size - FINGERPRINT_BYTES)))
+    return {
+        "path": url,
+        "size_bytes": size,
+        "mtime_ns": mtime_ns,
+        "fingerprint": digest.hexdigest(),
+    }
+
+
+@contextmanager
+def local_copies(sources: Sequence[str | Path]) -> Iterator[list[Path]]:
+    """Local paths of ``sources``: URLs are fetched into a temporary folder (removed on
+    exit) under their own file names, local paths are passed through.
+
+    Raises:
+        InputError: an object cannot be fetched (one line naming its URL).
+    """
+    if not any(is_url(s) for s in sources):
+        yield [Path(s) for s in sources]
+        return
+    with tempfile.TemporaryDirectory(prefix="maniwav-source-") as tmp:
+        out: list[Path] = []
+        for k, src in enumerate(sources):
+            if not is_url(src):
+                out.append(Path(src))
+                continue
+            fs, inner = filesystem(src)
+            local = Path(tmp) / str(k) / inner.rsplit("/", 1)[-1]
+            local.parent.mkdir()
+            try:
+                fs.get_file(inner, str(local))
+            except OSError as err:
+                raise InputError(f"cannot fetch ({err})", str(src)) from err
+            out.append(local)
+        yield out
+
+
+def source_names(
+    text: str | None, local: Sequence[Path], sources: Sequence[str | Path]
+) -> str | None:
+    """``text`` (an error message) naming each source as given, not its local copy."""
+    if text is None:
+        return None
+    for path, src in zip(local, sources, strict=False):
+        if str(path) != str(src):
+            text = text.replace(str(path), str(src))
+    return text

@@ -232,3 +232,115 @@ def test_cli_augment_on_a_dask_scheduler_equals_local(
     pa = read_provenance(local_ws / "augment" / "provenance.parquet")
     pb = read_provenance(dask_ws / "augment" / "provenance.parquet")
     assert pa.equals(pb) and pb.background_clip_id.notna().any()
+
+
+# ----------------------------------------------------------------------------- remote sources
+
+
+@pytest.fixture(scope="module")
+def s3_sources(env: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """Two generated 1 s recordings (320x240) in a local folder and under s3://rec/src/."""
+    import fsspec
+
+    src = tmp_path_factory.mktemp("s3src") / "src"
+    for k in range(2):
+        write_recording(src / f"clip{k}.mp4", RecordingSpec(duration_s=1.0, seed=10 + k))
+    fs = fsspec.filesystem("s3")
+    fs.mkdir("rec")
+    for mp4 in sorted(src.glob("*.mp4")):
+        fs.put_file(str(mp4), f"rec/src/{mp4.name}")
+    fs.pipe_file("rec/src/notes.txt", b"not a recording")
+    local_ws = src.parent / "local-ws"
+    assert not ingest([src], local_ws, workers=1).failed
+    return {"fs": fs, "src": src, "url": "s3://rec/src", "local_ws": local_ws}
+
+
+def _without_sources(manifest: dict[str, Any]) -> list[dict[str, Any]]:
+    return [
+        {k: v for k, v in r.items() if k not in ("sources", "probe_seconds")}
+        for r in manifest["recordings"]
+    ]
+
+
+def _assert_same_workspace(a_root: Path, b_root: Path) -> None:
+    a, b = Workspace.open(a_root), Workspace.open(b_root)
+    assert _without_sources(a.manifest) == _without_sources(b.manifest)
+    ids = [r.recording_id for r in a.recordings()]
+    assert ids == [r.recording_id for r in b.recordings()] and len(ids) == 2
+    for rid in ids:
+        np.testing.assert_array_equal(a.audio(rid)[...], b.audio(rid)[...])
+        np.testing.assert_array_equal(a.frame_pts(rid)[0], b.frame_pts(rid)[0])
+        np.testing.assert_array_equal(a.frame_times_s(rid), b.frame_times_s(rid))
+        ia, ib = a.imu(rid), b.imu(rid)
+        assert sorted(ia) == sorted(ib) and ia
+        for fourcc in ia:
+            for xa, xb in zip(ia[fourcc], ib[fourcc], strict=True):
+                np.testing.assert_array_equal(xa, xb)
+
+
+def test_ingest_from_s3_on_dask_equals_a_local_ingest(
+    env: Any, s3_sources: dict[str, Any], tmp_path: Path
+) -> None:
+    from maniwav_data.executor import DaskExecutor
+    from maniwav_data.progress import ProgressEvent
+
+    ws_root = tmp_path / "ws"
+    events: list[ProgressEvent] = []
+    summary = ingest(
+        [s3_sources["url"]],
+        ws_root,
+        executor=DaskExecutor(client=env["client"]),  # the workers fetch the objects
+        progress=events.append,
+    )
+    assert not summary.failed and len(summary.ingested) == 2
+    _assert_same_workspace(s3_sources["local_ws"], ws_root)
+    manifest = Workspace.open(ws_root).manifest
+    assert [s["root"] for s in manifest["sessions"]] == ["s3://rec/src"]
+    fs = s3_sources["fs"]
+    for r in manifest["recordings"]:
+        (source,) = r["sources"]
+        name = r["recording_id"].removeprefix("src-")
+        assert source["path"] == f"s3://rec/src/{name}.mp4"
+        assert source["size_bytes"] == fs.info(f"rec/src/{name}.mp4")["size"]
+        assert source["mtime_ns"] > 0 and len(source["fingerprint"]) == 64
+    assert [e.done for e in events if e.item] == [1, 2]
+    # nothing changed on the bucket: a re-run skips both without fetching them
+    again = ingest([s3_sources["url"]], ws_root, workers=1)
+    assert sorted(again.skipped) == ["src-clip0", "src-clip1"] and not again.ingested
+
+
+def test_cli_ingest_from_s3_reports_a_bad_object_by_its_url(
+    env: Any, s3_sources: dict[str, Any], tmp_path: Path
+) -> None:
+    fs = s3_sources["fs"]
+    data = (s3_sources["src"] / "clip0.mp4").read_bytes()
+    fs.mkdir("bad")
+    fs.pipe_file("bad/cam/clip0.mp4", data)
+    fs.pipe_file("bad/cam/truncated.mp4", data[: len(data) // 40])
+    ws_root = tmp_path / "ws"
+    result = _cli(["ingest", "s3://bad/cam", "-o", str(ws_root), "-j", "1"])
+    assert result.exit_code == 1, result.output  # the truncated object fails, the other is in
+    assert "failed cam-truncated: s3://bad/cam/truncated.mp4:" in result.output
+    assert "maniwav-source-" not in result.output  # the temporary copy is never named
+    ws = Workspace.open(ws_root)
+    assert [r.recording_id for r in ws.recordings()] == ["cam-clip0"]
+    (bad,) = ws.failed()
+    assert bad["error"].startswith("s3://bad/cam/truncated.mp4:")
+    ref = Workspace.open(s3_sources["local_ws"])
+    np.testing.assert_array_equal(ws.audio("cam-clip0")[...], ref.audio("src-clip0")[...])
+    # the object is replaced by a good one: only it is ingested again
+    fs.pipe_file("bad/cam/truncated.mp4", data)
+    result = _cli(["ingest", "s3://bad/cam", "-o", str(ws_root), "-j", "1"])
+    assert result.exit_code == 0, result.output
+    assert "1 ingested, 1 unchanged, 0 failed" in " ".join(result.output.split())
+
+
+def test_ingest_from_a_missing_prefix_is_one_line_error(
+    env: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from maniwav_data.errors import InputError
+
+    code, err = _main_error(["ingest", "s3://rec/nothing-here", "-o", str(tmp_path / "ws")], capsys)
+    assert code == InputError.exit_code
+    assert err.strip() == "ERROR: s3://rec/nothing-here: no such object or prefix"
+    assert not (tmp_path / "ws").exists()

@@ -10,7 +10,7 @@ from maniwav_data.errors import ConfigError
 from maniwav_data.executor import ExecutorConfig
 from maniwav_data.export import FORMATS, ExportOptions, export_workspace
 from maniwav_data.export.sharded import export_sharded
-from maniwav_data.remote import is_url
+from maniwav_data.remote import as_path_or_url
 
 from .app import app
 from .progress import console, progress_bar
@@ -117,7 +117,8 @@ def export_command(
     )
     run_on = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
     run_on.check()
-    remote_out = output is not None and is_url(output)
+    out = as_path_or_url(output) if output is not None else None
+    remote_out = isinstance(out, str)
     if run_on.kind != "local" or remote_out or workers:
         # sharded: episode shards written in parallel, then assembled (docs/scale-out.md)
         if format != "umi-zarr":
@@ -128,9 +129,8 @@ def export_command(
             workspace = workspace.resolve()
             if latency is not None and Path(latency).is_file():
                 latency = str(Path(latency).resolve())
-        out: str | None = output
-        if output is not None and not remote_out:
-            out = str(Path(output).resolve() if run_on.kind != "local" else Path(output))
+        if isinstance(out, Path) and run_on.kind != "local":
+            out = out.resolve()
         with progress_bar("export", quiet) as progress:
             sharded = export_sharded(
                 workspace,
@@ -161,7 +161,7 @@ def export_command(
         summary = export_workspace(
             workspace,
             format,
-            output,
+            out,
             episodes=_episodes(episodes),
             latency=latency,
             include_augmented=include_augmented,

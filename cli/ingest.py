@@ -9,7 +9,7 @@ import typer
 from maniwav_data.errors import ManiwavError
 from maniwav_data.executor import ExecutorConfig
 from maniwav_data.ingest import ingest
-from maniwav_data.remote import is_url
+from maniwav_data.remote import as_path_or_url
 
 from .app import app
 from .progress import console, progress_bar
@@ -51,13 +51,10 @@ def ingest_command(
     """
     config = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
     config.check()
-    # a URL stays a string (Path would fold its "//"); local paths are absolute for workers
-    # that run elsewhere
-    paths: list[str | Path] = [
-        s if is_url(s) else Path(s).resolve() if config.kind != "local" else Path(s)
-        for s in sources
-    ]
+    # a URL stays a string; local paths are absolute for workers that run elsewhere
+    paths = [as_path_or_url(s) for s in sources]
     if config.kind != "local":
+        paths = [p.resolve() if isinstance(p, Path) else p for p in paths]
         output = output.resolve()
     with progress_bar("ingest", quiet) as progress:
         summary = ingest(

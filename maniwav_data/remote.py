@@ -39,6 +39,14 @@ def is_url(path: str | Path) -> bool:
     return text.split("://", 1)[0].lower() not in LOCAL_PROTOCOLS
 
 
+def as_path_or_url(text: str) -> Path | str:
+    """A command-line location: a remote URL stays a str (``Path`` would fold its ``//``),
+    anything else (``file://`` stripped) becomes a :class:`~pathlib.Path`."""
+    if is_url(text):
+        return text
+    return Path(text.removeprefix("file://"))
+
+
 def _fsspec() -> Any:
     try:
         import fsspec  # optional extra `remote`; dask brings it too

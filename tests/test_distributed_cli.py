@@ -344,3 +344,10 @@ def test_ingest_from_a_missing_prefix_is_one_line_error(
     assert code == InputError.exit_code
     assert err.strip() == "ERROR: s3://rec/nothing-here: no such object or prefix"
     assert not (tmp_path / "ws").exists()
+
+
+def test_cli_ingest_takes_file_urls(s3_sources: dict[str, Any], tmp_path: Path) -> None:
+    ws_root = tmp_path / "ws"
+    result = _cli(["ingest", f"file://{s3_sources['src']}", "-o", str(ws_root), "-j", "1"])
+    assert result.exit_code == 0, result.output
+    _assert_same_workspace(s3_sources["local_ws"], ws_root)

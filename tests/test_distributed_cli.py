@@ -133,6 +133,36 @@ def test_cli_export_on_a_dask_scheduler_equals_the_local_export(
     assert err.strip() == f"ERROR: {out}: output already exists; pass --force to replace it"
 
 
+def test_cli_export_failures_on_workers_are_one_line_each_and_the_rerun_resumes(
+    env: Any,
+    workspace: Path,
+    reference: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    out = tmp_path / "dataset.zarr"
+    args = [*_export_args(workspace, str(out)), "--executor", "dask", "--scheduler", env["address"]]
+    source = Workspace.open(workspace).recordings()[0].sources[0]
+    hidden = source.with_suffix(".hidden")
+    source.rename(hidden)  # no frames can be decoded now, on any worker
+    try:
+        code, err = _main_error(args, capsys)
+    finally:
+        hidden.rename(source)
+    lines = err.strip().splitlines()
+    assert code == ExportError.exit_code
+    assert sorted(line.split(":")[0] for line in lines[:2]) == [
+        "failed src-clip-e000",
+        "failed src-clip-e001",
+    ]
+    assert all(source.name in line for line in lines[:2])
+    assert lines[2].startswith(f"ERROR: {out}: 2 of 2 episode shard(s) failed") and len(lines) == 3
+    assert not out.exists()
+    result = _cli(args)  # the source is back: the shards are written and assembled
+    assert result.exit_code == 0, result.output
+    assert_zarr_equal(str(reference), str(out), VOLATILE)
+
+
 def test_cli_export_to_s3_reads_back_identically(
     env: Any, workspace: Path, reference: Path
 ) -> None:

@@ -4,6 +4,7 @@ Frames are identified by their presentation timestamp, never by counting decoder
 so B-frames, dropped frames and chapter joins cannot shift an index. Decoding uses
 FFmpeg's frame threads; an optional centre square crop and area-averaging resize run in an
 FFmpeg filter graph (as UMI's ``INTER_AREA`` on a 2028x2028 crop), before conversion to RGB.
+Remote (URL) sources are decoded from the workspace's cached copy (:func:`chapter_file`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import av
 import numpy as np
 
 from .errors import MediaError
+from .remote import local_source
 from .workspace import Recording
 
 
@@ -36,8 +38,20 @@ class FrameRequest:
     threads: int = 0
 
 
-def _chapters(rec: Recording) -> list[tuple[Path, int, int, int]]:
-    """``(path, first global frame index, frame count, pts offset)`` per chapter."""
+def chapter_file(rec: Recording, chapter: int) -> Path:
+    """A local file of chapter ``chapter`` to decode: the path itself for a local source,
+    the workspace's cached copy (fetched on first use) for a URL.
+
+    Raises:
+        InputError: a remote source cannot be fetched; MediaError: it changed since ingest.
+    """
+    records = rec.raw.get("sources") or []
+    fingerprint = str(records[chapter].get("fingerprint", "")) if chapter < len(records) else ""
+    return local_source(rec.sources[chapter], fingerprint, rec.source_cache_dir)
+
+
+def _chapters(rec: Recording) -> list[tuple[Path | str, int, int, int]]:
+    """``(source, first global frame index, frame count, pts offset)`` per chapter."""
     container = rec.raw["container"]
     counts = container.get("chapter_frame_counts") or [rec.n_frames]
     offsets = container.get("chapter_pts_offsets") or [0]
@@ -96,16 +110,25 @@ def iter_frames(
     """
     request = request or FrameRequest()
     start, stop = max(0, start), min(stop, len(frame_pts))
-    for path, first, count, offset in _chapters(rec):
+    for k, (source, first, count, offset) in enumerate(_chapters(rec)):
         lo, hi = max(start, first), min(stop, first + count)
         if lo >= hi:
             continue
         local_pts = frame_pts[first : first + count] - offset
-        yield from _decode_range(path, local_pts, lo - first, hi - first, first, request)
+        yield from _decode_range(
+            chapter_file(rec, k),
+            source,
+            local_pts,
+            lo - first,
+            hi - first,
+            first,
+            request,
+        )
 
 
 def _decode_range(
     path: Path,
+    name: Path | str,
     local_pts: np.ndarray,
     lo: int,
     hi: int,
@@ -115,7 +138,7 @@ def _decode_range(
     try:
         container = av.open(str(path), mode="r")
     except (av.error.FFmpegError, OSError) as err:
-        raise MediaError(f"cannot open video ({err})", path) from err
+        raise MediaError(f"cannot open video ({err})", name) from err
     with container:
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
@@ -145,7 +168,7 @@ def _decode_range(
                     rgb = frame.to_ndarray(format="rgb24")
                 yield index_base + i, rgb
         except av.error.FFmpegError as err:
-            raise MediaError(f"video decode failed ({err})", path) from err
+            raise MediaError(f"video decode failed ({err})", name) from err
 
 
 def frame_time_base(rec: Recording) -> Fraction:

@@ -10,19 +10,22 @@ Sources (MP4s) may be URLs too: :func:`list_recordings` lists the MP4s under a p
 each ingest task fetches its object to a local temporary file (:func:`local_copies`) because
 PyAV needs a seekable file; the workspace records the URL, and :func:`fingerprint_url` tells
 an unchanged object from its metadata and a few ranged reads, without downloading it.
+Later stages that decode frames get a local file from :func:`local_source`: the object is
+fetched once into the workspace's cache, named by that fingerprint, and reused after.
 """
 
 from __future__ import annotations
 
 import hashlib
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from datetime import datetime
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
-from .errors import ConfigError, InputError
+from .atomic import atomic_path
+from .errors import ConfigError, InputError, MediaError
 
 FINGERPRINT_BYTES = 1 << 20
 """Bytes hashed at each end of a source (the same rule as local sources)."""
@@ -134,22 +137,31 @@ def fingerprint_url(url: str) -> dict[str, Any]:
     if info.get("type") == "directory":
         raise IsADirectoryError(21, "is a prefix, not an object", url)
     size = int(info.get("size") or 0)
-    etag = str(info.get("ETag") or info.get("etag") or info.get("md5Hash") or "")
+    etag = _etag(info)
     try:
         modified = fs.modified(inner)
         mtime_ns = int(modified.timestamp() * 1e9) if isinstance(modified, datetime) else 0
     except (NotImplementedError, OSError, ValueError):
         mtime_ns = 0
-    digest = hashlib.sha256(f"{size}:{etag}".encode())
-    digest.update(fs.cat_file(inner, start=0, end=min(size, FINGERPRINT_BYTES)))
-    if size > FINGERPRINT_BYTES:
-        digest.update(fs.cat_file(inner, start=max(FINGERPRINT_BYTES, size - FINGERPRINT_BYTES)))
     return {
         "path": url,
         "size_bytes": size,
         "mtime_ns": mtime_ns,
-        "fingerprint": digest.hexdigest(),
+        "fingerprint": _digest(size, etag, lambda a, b: bytes(fs.cat_file(inner, start=a, end=b))),
     }
+
+
+def _etag(info: dict[str, Any]) -> str:
+    return str(info.get("ETag") or info.get("etag") or info.get("md5Hash") or "")
+
+
+def _digest(size: int, etag: str, read: Callable[[int, int | None], bytes]) -> str:
+    """sha256 of size, ETag and the first and last MiB; ``read(start, end)`` reads bytes."""
+    digest = hashlib.sha256(f"{size}:{etag}".encode())
+    digest.update(read(0, min(size, FINGERPRINT_BYTES)))
+    if size > FINGERPRINT_BYTES:
+        digest.update(read(max(FINGERPRINT_BYTES, size - FINGERPRINT_BYTES), None))
+    return digest.hexdigest()
 
 
 @contextmanager
@@ -190,3 +202,51 @@ def source_names(
         if str(path) != str(src):
             text = text.replace(str(path), str(src))
     return text
+
+
+def local_source(source: str | Path, fingerprint: str, cache_dir: Path | None) -> Path:
+    """A local file with the content of ``source``, for PyAV (which needs a seekable file).
+
+    A local path is returned as it is (no I/O). A URL's object is fetched once into
+    ``cache_dir/<fingerprint><suffix>`` (``fingerprint``: the manifest's, so the cache is
+    content-addressed), written under a temporary name and renamed, so concurrent tasks and
+    later runs reuse it and an interrupted fetch leaves nothing. A fetched object whose
+    fingerprint is not ``fingerprint`` (changed since ingest) is rejected, not cached.
+
+    Raises:
+        InputError: no ``cache_dir``/``fingerprint`` for a URL, or the object cannot be fetched.
+        MediaError: the object changed since ingest.
+        ConfigError: fsspec or the protocol's package is missing.
+    """
+    if not is_url(source):
+        return Path(source)
+    url = str(source)
+    if cache_dir is None or not fingerprint:
+        raise InputError("a remote source needs a workspace cache and its fingerprint", url)
+    suffix = PurePosixPath(url.rsplit("/", 1)[-1]).suffix.lower()
+    cached = cache_dir / f"{fingerprint}{suffix}"
+    if cached.is_file():
+        return cached
+    fs, inner = filesystem(url)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        with atomic_path(cached) as tmp:
+            etag = _etag(fs.info(inner))
+            fs.get_file(inner, str(tmp))
+            with tmp.open("rb") as fh:
+
+                def read(start: int, end: int | None) -> bytes:
+                    fh.seek(start)
+                    return fh.read(-1 if end is None else end - start)
+
+                got = _digest(tmp.stat().st_size, etag, read)
+            if got != fingerprint:
+                raise MediaError("changed since ingest (fingerprint differs); re-run ingest", url)
+    except OSError as err:
+        raise InputError(f"cannot fetch ({err})", url) from err
+    return cached
+
+
+def source_name(source: str | Path) -> str:
+    """The file name of a source path or URL (``clip.mp4``)."""
+    return source.name if isinstance(source, Path) else str(source).rstrip("/").rsplit("/", 1)[-1]

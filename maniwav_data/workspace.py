@@ -14,6 +14,7 @@ Layout (see docs/workspace.md)::
       episodes.parquet           from ``split``
       calibration.json           from ``calibrate-latency``
       augment/                   from ``augment``
+      .cache/sources/            remote (URL) sources fetched for decoding, by fingerprint
 
 Later stages read arrays through :class:`Workspace`, never the MP4s, except to decode
 frames (:mod:`maniwav_data.frames`).
@@ -33,11 +34,13 @@ import zarr
 from . import __version__
 from .atomic import write_json_atomic
 from .errors import WorkspaceError
+from .remote import is_url
 from .schema import read_json, validate
 from .timebase import parse_fraction
 
 MANIFEST = "manifest.json"
 RECORDINGS_DIR = "recordings"
+SOURCE_CACHE_DIR = ".cache/sources"
 FORMAT_VERSION = 1
 
 
@@ -62,14 +65,16 @@ class Recording:
         frame_rate: exact nominal rate (``Fraction(60000, 1001)``); frames still carry their
             own timestamps, use :meth:`Workspace.frame_times_s` for time.
         audio_start_s: video-clock time of audio sample 0.
-        sources: the MP4 chapters in order.
+        sources: the MP4 chapters in order: local ``Path``s, or ``str`` URLs (``s3://...``)
+            for remote sources; decode through :func:`maniwav_data.frames.chapter_file`.
         raw: the manifest record itself.
+        source_cache_dir: where remote sources are fetched to (the workspace's cache).
     """
 
     recording_id: str
     session_id: str
     role: str
-    sources: tuple[Path, ...]
+    sources: tuple[Path | str, ...]
     frame_rate: Fraction
     n_frames: int
     width: int
@@ -81,15 +86,18 @@ class Recording:
     audio_start_s: float
     chapter_start_s: tuple[float, ...]
     raw: dict[str, Any]
+    source_cache_dir: Path | None = None
 
     @classmethod
-    def from_record(cls, record: dict[str, Any]) -> Recording:
+    def from_record(cls, record: dict[str, Any], source_cache_dir: Path | None = None) -> Recording:
         video, audio = record["video"], record["audio"]
         return cls(
             recording_id=record["recording_id"],
             session_id=record["session_id"],
             role=record["role"],
-            sources=tuple(Path(s["path"]) for s in record["sources"]),
+            sources=tuple(
+                s["path"] if is_url(s["path"]) else Path(s["path"]) for s in record["sources"]
+            ),
             frame_rate=parse_fraction(video["frame_rate"]),
             n_frames=int(video["frame_count"]),
             width=int(video["width"]),
@@ -101,6 +109,7 @@ class Recording:
             audio_start_s=float(audio["start_offset_s"]),
             chapter_start_s=tuple(record["container"].get("chapter_start_s", [0.0])),
             raw=record,
+            source_cache_dir=source_cache_dir,
         )
 
 
@@ -158,7 +167,7 @@ class Workspace:
     def recordings(self, role: str | None = None) -> list[Recording]:
         """The ``ok`` recordings, optionally of one role, in id order."""
         return [
-            Recording.from_record(r)
+            Recording.from_record(r, self.root / SOURCE_CACHE_DIR)
             for r in self.manifest["recordings"]
             if r["status"] == "ok" and (role is None or r["role"] == role)
         ]
@@ -174,7 +183,7 @@ class Workspace:
             raise WorkspaceError(
                 f"recording {recording_id} failed to ingest: {record.get('error')}", self.root
             )
-        return Recording.from_record(record)
+        return Recording.from_record(record, self.root / SOURCE_CACHE_DIR)
 
     def failed(self) -> list[dict[str, Any]]:
         """Manifest records of recordings that failed to ingest."""

@@ -21,7 +21,7 @@ from ..atomic import atomic_path
 from ..episodes import Episode
 from ..errors import ManiwavError, MediaError
 from ..features import DEFAULT_PARAMS, LogMelParams, log_mel
-from ..frames import FrameRequest, iter_frames
+from ..frames import FrameRequest, chapter_file, iter_frames
 from ..workspace import Recording, Workspace
 from . import figures
 from .checks import EpisodeMeasure
@@ -147,17 +147,17 @@ def _imu_magnitudes(ws: Workspace, ep: Episode) -> dict[str, tuple[np.ndarray, n
     return out
 
 
-def _chapter_of(rec: Recording, index: int) -> tuple[Path, int]:
-    """``(file, pts offset)`` of the chapter holding global frame ``index``."""
+def _chapter_of(rec: Recording, index: int) -> tuple[int, int]:
+    """``(chapter, pts offset)`` of the chapter holding global frame ``index``."""
     container = rec.raw["container"]
     counts = container.get("chapter_frame_counts") or [rec.n_frames]
     offsets = container.get("chapter_pts_offsets") or [0]
     first = 0
-    for path, count, offset in zip(rec.sources, counts, offsets, strict=True):
+    for k, (count, offset) in enumerate(zip(counts, offsets, strict=True)):
         if index < first + int(count):
-            return path, int(offset)
+            return k, int(offset)
         first += int(count)
-    return rec.sources[-1], int(offsets[-1])
+    return len(rec.sources) - 1, int(offsets[-1])
 
 
 def _keyframe_at_or_before(
@@ -169,7 +169,8 @@ def _keyframe_at_or_before(
     decoded: one packet instead of up to a whole GOP (at 2.7K the difference is most of
     the report's time).
     """
-    path, offset = _chapter_of(rec, index)
+    chapter, offset = _chapter_of(rec, index)
+    path = chapter_file(rec, chapter)
     try:
         with av.open(str(path)) as container:
             stream = container.streams.video[0]
@@ -186,7 +187,7 @@ def _keyframe_at_or_before(
                 ).to_ndarray()
                 return k, rgb
     except (av.error.FFmpegError, OSError) as err:
-        raise MediaError(f"cannot decode a thumbnail ({err})", path) from err
+        raise MediaError(f"cannot decode a thumbnail ({err})", rec.sources[chapter]) from err
     return None
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..errors import ConfigError, InputError
+from ..remote import source_name
 from ..workspace import Recording, Workspace
 from .common import Candidate, Dropped, Proposal, frames_for_times
 
@@ -29,8 +30,9 @@ def _lookup(recordings: list[Recording]) -> dict[str, str]:
     for r in recordings:
         names[r.recording_id] = r.recording_id
         if r.sources:
-            names.setdefault(r.sources[0].name, r.recording_id)
-            names.setdefault(r.sources[0].stem, r.recording_id)
+            name = source_name(r.sources[0])  # a local path's or a URL's file name
+            names.setdefault(name, r.recording_id)
+            names.setdefault(Path(name).stem, r.recording_id)
     return names
 
 

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, MediaError, TelemetryError
+from ..frames import chapter_file
 from ..gpmf import KlvItem, parse_klv
 from ..mp4box import _find_moov, _iter_boxes
 from ..workspace import Recording, Workspace
@@ -105,7 +106,11 @@ def recording_hilights_s(rec: Recording) -> list[float]:
     starts = list(rec.chapter_start_s) or [0.0]
     for i, src in enumerate(rec.sources):
         offset = starts[i] if i < len(starts) else 0.0
-        out += [offset + t for t in read_hilights_s(src)]
+        try:
+            tags = read_hilights_s(chapter_file(rec, i))
+        except MediaError as err:  # name the source, not its cached copy
+            raise MediaError(err.message, src) from err
+        out += [offset + t for t in tags]
     return sorted(out)
 
 

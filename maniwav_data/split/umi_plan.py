@@ -98,7 +98,8 @@ def _video_index(recordings: list[Recording]) -> dict[Path | str, Recording]:
     out: dict[Path | str, Recording] = {}
     for r in recordings:
         if r.sources:
-            out[_resolve(r.sources[0])] = r
+            first = r.sources[0]  # a URL is its own key (plans name local files)
+            out[_resolve(first) if isinstance(first, Path) else first] = r
         for name in umi_folder_names(r):
             out.setdefault(name, r)
     return out
@@ -330,7 +331,8 @@ def propose(ws: Workspace, recordings: list[Recording], plan: str | Path | None 
     if found_any:
         return out
     for rec in recordings:
-        demo_dir = rec.sources[0].parent if rec.sources else None
+        first = rec.sources[0] if rec.sources else None
+        demo_dir = first.parent if isinstance(first, Path) else None  # local UMI folders only
         if demo_dir is not None and (demo_dir / TRAJECTORY_FILE).is_file():
             found_any = True
             got = propose_from_trajectory(rec, demo_dir)

@@ -246,7 +246,7 @@ class Workspace:
         imu = group["imu"]
         assert isinstance(imu, zarr.Group)
         out = {}
-        for fourcc, sub in imu.groups():
+        for fourcc, sub in sorted(imu.groups(), key=lambda item: item[0]):  # listing order varies
             times, values = sub["time_s"], sub["values"]
             assert isinstance(times, zarr.Array) and isinstance(values, zarr.Array)
             out[fourcc] = (np.asarray(times[:]), np.asarray(values[:]))

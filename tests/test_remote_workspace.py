@@ -24,6 +24,7 @@ from matplotlib.image import imread
 from maniwav_data.calibration import calibrate_latency
 from maniwav_data.errors import MediaError
 from maniwav_data.export import ExportOptions, export_workspace
+from maniwav_data.export.sharded import export_sharded
 from maniwav_data.ingest import ingest
 from maniwav_data.latency import CalibrationConfig
 from maniwav_data.remote import local_source
@@ -224,3 +225,25 @@ def test_an_object_changed_since_ingest_is_refused_by_its_url(s3: Any, tmp_path:
         assert [p for p in cache.iterdir() if p.name.startswith(".")] == []
     finally:
         fs.put_file(str(s3["src"] / "taps.mp4"), "remote-ws/src/taps.mp4")
+
+
+def test_sharded_export_in_worker_processes_shares_one_cache(s3: Any, tmp_path: Path) -> None:
+    """Two spawned workers fetch into the workspace's one cache (atomic renames, no clash)."""
+    ws_root = tmp_path / "ws"
+    shutil.copytree(s3["remote"], ws_root, ignore=shutil.ignore_patterns(".cache"))
+    split_workspace(ws_root, "file")
+    split_workspace(s3["local"], "file")
+    ref = _export_umi(s3["local"], tmp_path / "local.zarr")
+    out = tmp_path / "sharded.zarr"
+    export_sharded(
+        ws_root.absolute(),
+        out,
+        latency=0.0,
+        options=ExportOptions(image_size=IMAGE_SIZE),
+        workers=2,
+    )
+    assert_zarr_equal(ref, out, VOLATILE)
+    manifest = Workspace.open(ws_root).manifest
+    assert sorted(_cache(ws_root)) == sorted(
+        s["fingerprint"] + ".mp4" for r in manifest["recordings"] for s in r["sources"]
+    )

@@ -24,7 +24,9 @@ def demo_command(
     workers: int = typer.Option(
         0, "--workers", "-j", help="Processes per stage; 0 = one per core."
     ),
-    force: bool = typer.Option(False, "--force", help="Replace the output folder if it exists."),
+    force: bool = typer.Option(
+        False, "--force", help="Replace the output folder if it holds an earlier demo."
+    ),
 ) -> None:
     """Run every stage on a generated sample session and print where the results are.
 
@@ -37,7 +39,7 @@ def demo_command(
             output,
             n_demos=demos,
             duration_s=duration,
-            force=force or output == Path("maniwav-demo"),
+            force=force,
             workers=workers or None,
             progress=progress,
         )

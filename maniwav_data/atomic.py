@@ -49,16 +49,18 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    old = path.parent / f".{path.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     try:
         yield tmp
         if path.is_dir() and not path.is_symlink():
-            old = path.parent / f".{path.name}.old-{os.getpid()}"
             path.rename(old)
             tmp.rename(path)
             shutil.rmtree(old, ignore_errors=True)
         else:
             tmp.replace(path)
     except BaseException:
+        if old.exists() and not path.exists():  # the swap failed half-way: put it back
+            old.rename(path)
         if tmp.is_dir():
             shutil.rmtree(tmp, ignore_errors=True)
         else:

@@ -20,6 +20,7 @@ from .errors import ConfigError
 from .progress import ProgressCallback, ProgressEvent, no_progress
 
 DEMO_LATENCY_S = 0.06  # the paper's measured audio-after-image offset
+DEMO_MARKER = ".maniwav-demo"
 
 
 @dataclass(frozen=True)
@@ -70,8 +71,16 @@ def run_demo(
     if root.exists():
         if not force:
             raise ConfigError(f"{root} exists; pass --force to replace it")
+        # --force replaces an earlier demo, never a folder of the user's own
+        if any(root.iterdir()) and not (root / DEMO_MARKER).exists():
+            raise ConfigError(
+                f"{root} is not a demo folder (no {DEMO_MARKER}); choose another --output"
+            )
         shutil.rmtree(root)
     root.mkdir(parents=True)
+    (root / DEMO_MARKER).write_text(
+        "written by `maniwav demo`; replaced by `maniwav demo --force`\n"
+    )
     summary = DemoSummary(root=root)
     stages = 3 + 1 + 1 + 1 + len(FORMATS) + 1
     done = 0

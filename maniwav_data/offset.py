@@ -11,6 +11,7 @@ it matters at deployment, the offset matters for training data.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from .errors import ConfigError
@@ -41,12 +42,16 @@ def resolve_offset_s(
             latency = Path(workspace_root) / CALIBRATION_FILE
         else:
             return 0.0, "none"
-    if isinstance(latency, int | float):
-        return float(latency), "given"
+    if isinstance(latency, bool):
+        raise ConfigError(f"--latency must be seconds or a calibration file, got {latency!r}")
     try:
-        return float(str(latency)), "given"
+        value = float(latency) if isinstance(latency, int | float) else float(str(latency))
     except ValueError:
-        pass
+        value = None
+    if value is not None:
+        if not math.isfinite(value):
+            raise ConfigError(f"--latency must be a finite number of seconds, got {latency}")
+        return value, "given"
     path = Path(latency)
     if not path.is_file():
         raise ConfigError(f"--latency is neither seconds nor a calibration file: {latency}")

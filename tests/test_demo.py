@@ -16,7 +16,18 @@ from maniwav_data.schema import read_json
 def test_demo_runs_every_stage_and_says_where_results_are(tmp_path: Path):
     out = tmp_path / "demo"
     result = subprocess.run(
-        [sys.executable, "-m", "maniwav_cli", "demo", "-o", str(out), "--demos", "1", "--duration", "4"],
+        [
+            sys.executable,
+            "-m",
+            "maniwav_cli",
+            "demo",
+            "-o",
+            str(out),
+            "--demos",
+            "1",
+            "--duration",
+            "4",
+        ],
         capture_output=True,
         text=True,
         timeout=900,
@@ -46,3 +57,11 @@ def test_demo_refuses_to_replace_a_folder_without_force(tmp_path: Path):
     )
     assert result.returncode == 2
     assert result.stderr.strip() == f"ERROR: {tmp_path / 'mine'} exists; pass --force to replace it"
+    (tmp_path / "mine" / "thesis.tex").write_text("my work")
+    forced = subprocess.run(
+        [sys.executable, "-m", "maniwav_cli", "demo", "-o", str(tmp_path / "mine"), "--force"],
+        capture_output=True,
+        text=True,
+    )
+    assert forced.returncode == 2 and "is not a demo folder" in forced.stderr
+    assert (tmp_path / "mine" / "thesis.tex").read_text() == "my work"

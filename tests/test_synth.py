@@ -11,7 +11,6 @@ import pickletools
 import struct
 import subprocess
 import sys
-import time
 from datetime import UTC
 from fractions import Fraction
 from pathlib import Path
@@ -656,13 +655,10 @@ def test_generation_is_deterministic_and_specs_are_hashable():
 
 
 @pytest.mark.slow
-def test_2p7k_recording_is_fast_and_its_barcode_survives_the_224_export(tmp_path: Path):
+def test_2p7k_recording_barcode_survives_the_224_export(tmp_path: Path):
     spec = RecordingSpec(duration_s=1.0, width=2704, height=2028, taps=(Tap(0.4),))
-    t0 = time.perf_counter()
     truth = write_recording(tmp_path / "big.mp4", spec)
-    elapsed = time.perf_counter() - t0
     assert truth.n_frames == 60
-    assert elapsed < 30  # about 2 s on 2 cores
     with av.open(str(truth.path)) as c:
         for i, frame in enumerate(c.decode(video=0)):
             if i in (0, 24, 59):

@@ -18,15 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, InputError
-
-
-def _as_2d(audio: np.ndarray) -> np.ndarray:
-    a = np.asarray(audio)
-    if a.ndim == 1:
-        a = a[:, None]
-    if a.ndim != 2:
-        raise InputError(f"audio must be (n,) or (n, channels), got shape {a.shape}")
-    return a
+from .mixer import as_2d_float
 
 
 def mask_below_hz(
@@ -61,7 +53,7 @@ def mask_below_hz(
         raise ConfigError(
             f"mask cutoff must be between 0 and {sample_rate_hz / 2:g} Hz, got {cutoff_hz:g} Hz"
         )
-    a = _as_2d(audio)
+    a = as_2d_float(audio)
     n = a.shape[0]
     if n == 0:
         return np.zeros(np.shape(audio), np.float32)
@@ -116,7 +108,7 @@ def reduce_noise(
     import noisereduce  # imported here: it pulls in joblib and tqdm, which most calls skip
 
     cfg = config or NoiseReduceConfig()
-    a = _as_2d(audio)
+    a = as_2d_float(audio)
     if a.shape[0] < cfg.n_fft:
         raise InputError(
             f"noise reduction needs at least n_fft={cfg.n_fft} samples, got {a.shape[0]}"

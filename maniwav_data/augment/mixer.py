@@ -242,7 +242,8 @@ def rms(x: np.ndarray) -> float:
     return math.sqrt(float(sq.sum(dtype=np.float32)) / x.size)
 
 
-def _as_2d(audio: np.ndarray) -> np.ndarray:
+def as_2d_float(audio: np.ndarray) -> np.ndarray:
+    """``audio`` as ``(n, channels)`` floating point; a 1-D array becomes one channel."""
     a = np.asarray(audio)
     if a.ndim == 1:
         a = a[:, None]
@@ -328,7 +329,7 @@ class NoiseMixer:
             raise ConfigError(
                 f"audio is at {sample_rate_hz} Hz but the noise banks at {self.sample_rate_hz} Hz"
             )
-        a = _as_2d(audio)
+        a = as_2d_float(audio)
         n, c = a.shape
         mix_key: MixKey | None = None
         if isinstance(key, np.random.Generator):
@@ -446,7 +447,7 @@ class NoiseMixer:
             InputError: when the window's shape or a noise file's digest does not match.
         """
         rec = record if isinstance(record, MixRecord) else MixRecord.from_row(record)
-        a = _as_2d(audio)
+        a = as_2d_float(audio)
         if a.shape != (rec.n_samples, rec.n_channels):
             raise InputError(
                 f"audio shape {a.shape} does not match the record's "

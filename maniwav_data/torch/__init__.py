@@ -1,0 +1,52 @@
+"""Training adapter: a torch ``Dataset`` over a umi-zarr export for ManiWAV-style policies.
+
+An optional extra (``pip install maniwav-data[torch]``); nothing else in ``maniwav_data``
+imports it, so the core package works without torch. Usage::
+
+    from torch.utils.data import DataLoader
+    from maniwav_data.torch import DatasetConfig, ManiwavDataset
+
+    train = ManiwavDataset("export/dataset.zarr.zip", DatasetConfig(val_ratio=0.1))
+    val = train.get_validation_dataset()
+    normalizer = train.get_normalizer()
+    loader = DataLoader(train, batch_size=32, shuffle=True, num_workers=2)
+    for epoch in range(n_epochs):
+        train.set_epoch(epoch)
+        for batch in loader:
+            batch["obs"]["camera0_rgb"], batch["action"], ...
+
+See docs/torch.md.
+"""
+
+from __future__ import annotations
+
+try:
+    import torch as _torch  # noqa: F401
+except ImportError as err:  # pragma: no cover - exercised only without the extra
+    raise ImportError(
+        "maniwav_data.torch needs PyTorch: pip install 'maniwav-data[torch]'"
+    ) from err
+
+from .dataset import AUDIO_FEATURES, DatasetConfig, ManiwavDataset, SampleInfo
+from .normalizer import FieldNormalizer, Normalizer
+from .poses import assemble, mat_to_rot6d, pose_to_mat, relative_to, rot6d_to_mat
+from .sampler import SamplerConfig, build_sample_index, val_mask
+from .store import ExportReader
+
+__all__ = [
+    "AUDIO_FEATURES",
+    "DatasetConfig",
+    "ExportReader",
+    "FieldNormalizer",
+    "ManiwavDataset",
+    "Normalizer",
+    "SampleInfo",
+    "SamplerConfig",
+    "assemble",
+    "build_sample_index",
+    "mat_to_rot6d",
+    "pose_to_mat",
+    "relative_to",
+    "rot6d_to_mat",
+    "val_mask",
+]

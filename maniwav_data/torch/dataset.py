@@ -1,0 +1,438 @@
+"""The map-style torch Dataset over a umi-zarr export.
+
+A sample (defaults: ManiWAV's policy inputs, ANCHORS section 2)::
+
+    {"obs": {"camera0_rgb": (To, 3, S, S) float32 in [0, 1],
+             "robot0_eef_pos": (To, 3) float32,             relative to the current pose
+             "robot0_eef_rot_axis_angle": (To, 6) float32,  rotation 6D, relative
+             "robot0_gripper_width": (To, 1) float32,       metres
+             "mic_0": (n_mels, n_frames) float32 log-mel in [-1, 1]   or (n,) raw samples},
+     "action": (Ta, 10) float32}                            pos (3) | rot 6D (6) | gripper (1)
+
+with ``To = 2`` at stride 3, ``Ta = 16`` at stride 3 and 2 s of audio ending at the current
+frame. Which frames and samples are read is :mod:`maniwav_data.torch.sampler`; the pose
+math is :mod:`maniwav_data.torch.poses`; the log-mel is :func:`maniwav_data.features.log_mel`.
+
+Audio timing. The export stores the contact mic as one continuous array per channel and,
+per frame, the sample where that frame's audio starts (``data/audio_frame_index``, with the
+export's audio-video offset applied). The window of the current frame ``c`` is the
+``n`` samples before that index. Passing ``audio_video_offset_s`` (seconds or a
+``calibration.json``) re-applies another offset at load time, recomputing each frame's
+sample from its own timestamp with the export's block rule, so no re-export is needed.
+
+Noise augmentation. With a :class:`maniwav_data.augment.mixer.NoiseMixer`, the training
+split overlays noise on the raw window before features are computed. The mix of sample
+``i`` in epoch ``e`` uses the key ``MixKey(seed, episode, current_frame, copy_index=e)``:
+it depends on the sample and the epoch only, never on which worker computes it or how many
+workers there are, so a run reproduces with any ``num_workers``. Call
+:meth:`ManiwavDataset.set_epoch` before each epoch; the epoch lives in shared memory, so
+persistent workers see it too.
+"""
+
+from __future__ import annotations
+
+import copy
+import gc
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ..errors import ConfigError, ExportError
+from ..features import DEFAULT_PARAMS, LogMelParams, log_mel
+from ..offset import resolve_offset_s
+from . import normalizer as norm
+from .poses import assemble
+from .sampler import (
+    SamplerConfig,
+    action_steps,
+    build_sample_index,
+    cut_window,
+    image_steps,
+    lowdim_steps,
+    val_mask,
+)
+from .store import ExportReader
+
+if TYPE_CHECKING:
+    from ..augment.mixer import MixRecord, NoiseMixer
+
+AUDIO_FEATURES = ("log_mel", "raw")
+IMAGE_KEY = "camera0_rgb"
+POS_KEY, ROT_KEY, GRIPPER_KEY = (
+    "robot0_eef_pos",
+    "robot0_eef_rot_axis_angle",
+    "robot0_gripper_width",
+)
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """What a sample holds.
+
+    Attributes:
+        sampler: horizons, strides, audio window, padding, pose representation.
+        audio_features: ``log_mel`` (the paper's features, ``log_mel`` params) or ``raw``
+            (the window itself at the export's rate, ``(n,) float32``).
+        audio_channels: export channels to load, by name; channel ``contact`` is ``mic_0``
+            and ``environment`` is ``mic_1`` (the key is ``mic_<index in the export>``).
+        log_mel: feature parameters (defaults: the paper's).
+        audio_video_offset_s: ``None`` keeps the offset the export applied; seconds or a
+            ``calibration.json`` path re-applies that offset instead.
+        val_ratio: share of episodes held out by :meth:`ManiwavDataset.get_validation_dataset`.
+        seed: seed of the episode split (the reference's ``get_val_mask``) and of the noise
+            mixing keys.
+    """
+
+    sampler: SamplerConfig = field(default_factory=SamplerConfig)
+    audio_features: str = "log_mel"
+    audio_channels: tuple[str, ...] = ("contact",)
+    log_mel: LogMelParams = DEFAULT_PARAMS
+    audio_video_offset_s: float | str | Path | None = None
+    val_ratio: float = 0.0
+    seed: int = 42
+
+    def __post_init__(self) -> None:
+        if self.audio_features not in AUDIO_FEATURES:
+            raise ConfigError(
+                f"audio_features must be one of {AUDIO_FEATURES}, got {self.audio_features!r}"
+            )
+        if not self.audio_channels:
+            raise ConfigError("audio_channels must name at least one channel")
+        if not 0.0 <= self.val_ratio < 1.0:
+            raise ConfigError(f"val_ratio must be in [0, 1), got {self.val_ratio}")
+
+
+@dataclass(frozen=True)
+class SampleInfo:
+    """Where sample ``index`` comes from (for tests, debugging and provenance).
+
+    Attributes:
+        episode: the episode's position in the export (``meta/episode_ends`` order).
+        episode_id: its id in the export info (``+<variant>`` for an augmented variant).
+        current_frame: the anchor frame (export frame index).
+        image_frames, lowdim_frames, action_frames: export frame indices read.
+        audio_window: ``(lo, hi)`` samples of the continuous audio the window spans.
+        audio_valid: ``(lo, hi)`` the episode's part of the continuous audio; the window
+            is zero outside it.
+        epoch: the epoch in force.
+        mix: the noise draws (``None`` without a mixer or on the validation split).
+    """
+
+    index: int
+    episode: int
+    episode_id: str
+    current_frame: int
+    image_frames: np.ndarray
+    lowdim_frames: np.ndarray
+    action_frames: np.ndarray
+    audio_window: tuple[int, int]
+    audio_valid: tuple[int, int]
+    epoch: int
+    mix: MixRecord | None = None
+
+
+def _source_groups(info: dict[str, Any]) -> np.ndarray:
+    """``(E,) int64`` group of each export episode: variants share their original's group,
+    so an episode-level split never puts an augmented copy on the other side."""
+    ids: dict[str, int] = {}
+    return np.array(
+        [ids.setdefault(str(e["episode_id"]), len(ids)) for e in info["episodes"]], np.int64
+    )
+
+
+class ManiwavDataset(Dataset[dict[str, Any]]):
+    """Training samples of a umi-zarr export (folder or ``.zarr.zip``), read lazily.
+
+    Args:
+        path: the export.
+        config: what a sample holds (:class:`DatasetConfig`).
+        mixer: online noise augmentation for the training split (``None``: off).
+
+    Raises:
+        InputError, SchemaError: the path is not a maniwav umi-zarr export.
+        ExportError: the export has no poses (``robot0_*``), so no actions can be built.
+        ConfigError: unknown audio channel, mixer at another sample rate, bad options.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        config: DatasetConfig | None = None,
+        mixer: NoiseMixer | None = None,
+    ) -> None:
+        # PyAV filter graphs (decoding, the export) are reference cycles holding FFmpeg
+        # threads; left to a DataLoader worker forked from this process, its garbage
+        # collector would free them there and hang joining threads that do not exist in
+        # the child. Collect them here, in the process that owns the threads.
+        gc.collect()
+        self.path = Path(path)
+        self.config = config or DatasetConfig()
+        self.mixer = mixer
+        self._reader_obj: ExportReader | None = None
+        self._reader_pid = -1
+        reader = self._reader()
+        if not reader.has_poses:
+            raise ExportError(
+                "export has no poses (robot0_* arrays): actions cannot be built; split with "
+                "poses (a UMI dataset plan) before exporting",
+                self.path,
+            )
+        channels = reader.channel_names
+        for name in self.config.audio_channels:
+            if name not in channels:
+                raise ConfigError(f"export has no audio channel {name!r} (it has {channels})")
+        self.audio_keys = {
+            name: f"mic_{channels.index(name)}" for name in self.config.audio_channels
+        }
+        self.sample_rate_hz = reader.sample_rate_hz
+        if mixer is not None and mixer.sample_rate_hz not in (None, self.sample_rate_hz):
+            raise ConfigError(
+                f"noise banks are at {mixer.sample_rate_hz} Hz but the export's audio is at "
+                f"{self.sample_rate_hz} Hz; load the banks at {self.sample_rate_hz} Hz"
+            )
+        self.window_samples = self.config.sampler.audio_window_samples(self.sample_rate_hz)
+        self.episode_ids = [
+            str(e["episode_id"]) + (f"+{e['variant']}" if e["variant"] else "")
+            for e in reader.info["episodes"]
+        ]
+        self.offset_s, self.offset_source = self._resolve_offset(reader)
+        self.audio_start_index = self._audio_start_index(reader, self.offset_s)
+        ends = reader.audio_episode_ends
+        self.audio_bounds = np.stack([np.concatenate([[0], ends[:-1]]), ends], axis=1)
+        groups = _source_groups(reader.info)
+        held_out = val_mask(
+            int(groups.max()) + 1 if len(groups) else 0, self.config.val_ratio, self.config.seed
+        )
+        self.val_episode_mask = held_out[groups] if len(groups) else np.zeros(0, bool)
+        self.split = "train"
+        self.index = build_sample_index(
+            reader.episode_ends, ~self.val_episode_mask, self.config.sampler
+        )
+        # shared memory: a persistent worker reads the epoch the main process set last
+        self._epoch = torch.zeros(1, dtype=torch.int64).share_memory_()
+
+    # ---- process-local store -------------------------------------------------------------
+
+    def _reader(self) -> ExportReader:
+        """This process's reader, opened on first use (never one inherited through fork)."""
+        pid = os.getpid()
+        if self._reader_obj is None or self._reader_pid != pid:
+            self._reader_obj = ExportReader(self.path)
+            self._reader_pid = pid
+        return self._reader_obj
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_reader_obj"] = None
+        state["_reader_pid"] = -1
+        return state
+
+    def close(self) -> None:
+        """Close this process's store handle (reopened on the next access)."""
+        if self._reader_obj is not None and self._reader_pid == os.getpid():
+            self._reader_obj.close()
+        self._reader_obj = None
+
+    # ---- timing ----------------------------------------------------------------------------
+
+    def _resolve_offset(self, reader: ExportReader) -> tuple[float, str]:
+        if self.config.audio_video_offset_s is None:
+            return reader.offset_s, "export"
+        return resolve_offset_s(self.config.audio_video_offset_s)
+
+    @staticmethod
+    def _audio_start_index(reader: ExportReader, offset_s: float) -> np.ndarray:
+        """``(N,) int64`` sample of the continuous audio where each frame's audio starts.
+
+        With the export's own offset this is ``data/audio_frame_index``; another offset is
+        applied through the export's block rule, from each frame's own timestamp:
+        ``round((t_k + offset - audio_start_s) * rate)`` in recording samples, moved into
+        the episode's slice of the continuous audio.
+        """
+        exported = np.asarray(reader.rows("audio_frame_index"), np.int64)
+        if offset_s == reader.offset_s:
+            return exported
+        times = np.asarray(reader.rows("frame_time_s"), np.float64)
+        rate = reader.sample_rate_hz
+        out = np.empty_like(exported)
+        frame_lo = 0
+        for e, ep in enumerate(reader.info["episodes"]):
+            frame_hi = int(reader.episode_ends[e])
+            audio_base = int(reader.audio_episode_ends[e - 1]) if e else 0
+            rec = np.round((times[frame_lo:frame_hi] + offset_s - ep["audio_start_s"]) * rate)
+            out[frame_lo:frame_hi] = (
+                audio_base + rec.astype(np.int64) - int(ep["audio_start_sample"])
+            )
+            frame_lo = frame_hi
+        return out
+
+    # ---- epochs and splits ----------------------------------------------------------------
+
+    def set_epoch(self, epoch: int) -> None:
+        """Set the epoch used in the noise keys (call before iterating a DataLoader)."""
+        if epoch < 0:
+            raise ConfigError(f"epoch must be >= 0, got {epoch}")
+        self._epoch[0] = int(epoch)
+
+    @property
+    def epoch(self) -> int:
+        return int(self._epoch[0])
+
+    def get_validation_dataset(self) -> ManiwavDataset:
+        """The held-out episodes (``val_ratio``, ``seed``), without noise augmentation.
+
+        Episodes are split, never frames: no validation sample shares an episode (or an
+        augmented copy of one) with a training sample.
+        """
+        val = copy.copy(self)
+        val.split = "val"
+        val.mixer = None
+        val.index = build_sample_index(
+            self._reader().episode_ends, self.val_episode_mask, self.config.sampler
+        )
+        return val
+
+    # ---- samples ---------------------------------------------------------------------------
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def _steps(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s = self.config.sampler
+        cur, start, end = rows[..., 0], rows[..., 1], rows[..., 2]
+        return (
+            image_steps(cur, start, s.obs_horizon, s.obs_stride),
+            lowdim_steps(cur, start, end, s.obs_horizon, s.obs_stride),
+            action_steps(cur, end, s.action_horizon, s.action_stride),
+        )
+
+    def _lowdim(
+        self, lowdim: np.ndarray, action: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        reader = self._reader()
+        pos, rot = reader.rows(POS_KEY), reader.rows(ROT_KEY)
+        grip = reader.rows(GRIPPER_KEY).reshape(-1, 1)
+        pose = np.concatenate([pos, rot], axis=-1)
+        return assemble(
+            pose[lowdim], grip[lowdim], pose[action], grip[action], self.config.sampler.pose_repr
+        )
+
+    def _audio_window(self, i: int) -> tuple[np.ndarray, tuple[int, int], tuple[int, int]]:
+        """``(n, n_channels) float32`` clean window of sample ``i`` and its ranges."""
+        cur, e = int(self.index[i, 0]), int(self.index[i, 3])
+        hi = int(self.audio_start_index[cur])
+        lo = hi - self.window_samples
+        valid = (int(self.audio_bounds[e, 0]), int(self.audio_bounds[e, 1]))
+        (r_lo, r_hi), (o_lo, o_hi) = cut_window(lo, hi, *valid)
+        window = np.zeros((self.window_samples, len(self.audio_keys)), np.float32)
+        reader = self._reader()
+        for c, name in enumerate(self.audio_keys):
+            window[o_lo:o_hi, c] = reader.audio(name, r_lo, r_hi)
+        return window, (lo, hi), valid
+
+    def _mix(self, i: int, window: np.ndarray) -> tuple[np.ndarray, MixRecord | None]:
+        if self.mixer is None or self.split != "train":
+            return window, None
+        from ..augment.mixer import MixKey  # the augment stage is only needed when mixing
+
+        cur, e = int(self.index[i, 0]), int(self.index[i, 3])
+        key = MixKey(self.config.seed, e, cur, self.epoch)
+        return self.mixer(window, key, sample_rate_hz=self.sample_rate_hz)
+
+    def audio_features(self, window: np.ndarray) -> np.ndarray:
+        """Features of a ``(n,)`` mono window: ``(n_mels, n_frames)`` log-mel or ``(n,)``."""
+        if self.config.audio_features == "raw":
+            return np.asarray(window, np.float32)
+        return log_mel(window, self.sample_rate_hz, self.config.log_mel)
+
+    def describe(self, i: int) -> SampleInfo:
+        """Which frames and samples sample ``i`` reads, and its noise draws."""
+        i = self._check_index(i)
+        image, lowdim, action = self._steps(self.index[i])
+        window, span, valid = self._audio_window(i)
+        _, record = self._mix(i, window)
+        e = int(self.index[i, 3])
+        return SampleInfo(
+            index=i,
+            episode=e,
+            episode_id=self.episode_ids[e],
+            current_frame=int(self.index[i, 0]),
+            image_frames=image,
+            lowdim_frames=lowdim,
+            action_frames=action,
+            audio_window=span,
+            audio_valid=valid,
+            epoch=self.epoch,
+            mix=record,
+        )
+
+    def _check_index(self, i: int) -> int:
+        n = len(self.index)
+        if not -n <= i < n:
+            raise IndexError(f"sample {i} out of range for a dataset of {n} samples")
+        return int(i) % n
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        i = self._check_index(i)
+        image, lowdim, action = self._steps(self.index[i])
+        eef_pos, eef_rot, grip, act = self._lowdim(lowdim, action)
+        frames = self._reader().frames(image)  # (To, S, S, 3) uint8
+        rgb = np.ascontiguousarray(frames.transpose(0, 3, 1, 2), dtype=np.float32)
+        rgb *= np.float32(1.0 / 255.0)
+        window, _, _ = self._audio_window(i)
+        window, _ = self._mix(i, window)
+        obs: dict[str, torch.Tensor] = {
+            IMAGE_KEY: torch.from_numpy(rgb),
+            POS_KEY: torch.from_numpy(eef_pos),
+            ROT_KEY: torch.from_numpy(eef_rot),
+            GRIPPER_KEY: torch.from_numpy(grip),
+        }
+        for c, key in enumerate(self.audio_keys.values()):
+            obs[key] = torch.from_numpy(self.audio_features(window[:, c]))
+        return {"obs": obs, "action": torch.from_numpy(act)}
+
+    # ---- normalization ----------------------------------------------------------------------
+
+    def get_normalizer(self, batch_samples: int = 4096) -> norm.Normalizer:
+        """Normalizer statistics over this split's samples (low-dim data only, no images or
+        audio are read; see :mod:`maniwav_data.torch.normalizer` for the choices)."""
+        if not len(self.index):
+            raise ConfigError("the dataset has no samples to compute statistics of")
+        acc = {
+            POS_KEY: norm.RunningStats(3),
+            ROT_KEY: norm.RunningStats(6),
+            GRIPPER_KEY: norm.RunningStats(1),
+            "action": norm.RunningStats(10),
+        }
+        for lo in range(0, len(self.index), batch_samples):
+            _, lowdim, action = self._steps(self.index[lo : lo + batch_samples])
+            eef_pos, eef_rot, grip, act = self._lowdim(lowdim, action)
+            for key, values in (
+                (POS_KEY, eef_pos),
+                (ROT_KEY, eef_rot),
+                (GRIPPER_KEY, grip),
+                ("action", act),
+            ):
+                acc[key].add(values)
+        a = acc["action"].stats()
+        fields = {
+            POS_KEY: norm.range_field(acc[POS_KEY].stats()),
+            ROT_KEY: norm.identity_field(acc[ROT_KEY].stats()),
+            GRIPPER_KEY: norm.range_field(acc[GRIPPER_KEY].stats()),
+            "action": norm.concat_fields(
+                [
+                    norm.range_field({k: v[:3] for k, v in a.items()}),
+                    norm.identity_field({k: v[3:9] for k, v in a.items()}),
+                    norm.range_field({k: v[9:] for k, v in a.items()}),
+                ]
+            ),
+            IMAGE_KEY: norm.identity_field(norm.nominal_stats(0.0, 1.0)),
+        }
+        for key in self.audio_keys.values():
+            fields[key] = norm.identity_field(norm.nominal_stats(-1.0, 1.0))
+        return norm.Normalizer(fields)

@@ -51,8 +51,11 @@ def s3_server() -> Iterator[str]:
     The environment is set before any Dask cluster starts, so worker processes (which
     inherit it) reach the same server. Yields the endpoint URL.
     """
-    pytest.importorskip("s3fs")
+    s3fs = pytest.importorskip("s3fs")
     moto_server = pytest.importorskip("moto.server")
+    # fsspec caches filesystem instances; one made for an earlier server (its endpoint read
+    # from the environment) would keep talking to that server's closed port.
+    s3fs.S3FileSystem.clear_instance_cache()
     logging.getLogger("werkzeug").setLevel(logging.ERROR)
     port = free_port()
     server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
@@ -70,6 +73,7 @@ def s3_server() -> Iterator[str]:
         yield endpoint
     finally:
         server.stop()
+        s3fs.S3FileSystem.clear_instance_cache()
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)

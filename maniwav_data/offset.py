@@ -52,7 +52,7 @@ def resolve_offset_s(
         if not math.isfinite(value):
             raise ConfigError(f"--latency must be a finite number of seconds, got {latency}")
         return value, "given"
-    path = Path(latency)
+    path = Path(str(latency))
     if not path.is_file():
         raise ConfigError(f"--latency is neither seconds nor a calibration file: {latency}")
     doc = read_json(path, "calibration")

@@ -34,13 +34,14 @@ from __future__ import annotations
 import copy
 import gc
 import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, get_worker_info
 
 from ..errors import ConfigError, ExportError
 from ..features import DEFAULT_PARAMS, LogMelParams, log_mel
@@ -83,6 +84,14 @@ class DatasetConfig:
         log_mel: feature parameters (defaults: the paper's).
         audio_video_offset_s: ``None`` keeps the offset the export applied; seconds or a
             ``calibration.json`` path re-applies that offset instead.
+        blas_threads: BLAS threads (numpy's OpenBLAS) of each process that builds samples,
+            set on its first sample with threadpoolctl, as the reference does
+            (``threadpool_limits(1)``): parallelism comes from DataLoader workers, and
+            competing BLAS threads make the log-mel's matrix product 3x slower on 2 cores.
+            ``None`` leaves the process's setting alone.
+        overlap_decode: outside DataLoader workers (``num_workers=0``), decode a sample's
+            images in a background thread while its audio features are computed; workers
+            never start threads (they already keep the cores busy).
         val_ratio: share of episodes held out by :meth:`ManiwavDataset.get_validation_dataset`.
         seed: seed of the episode split (the reference's ``get_val_mask``) and of the noise
             mixing keys.
@@ -93,6 +102,8 @@ class DatasetConfig:
     audio_channels: tuple[str, ...] = ("contact",)
     log_mel: LogMelParams = DEFAULT_PARAMS
     audio_video_offset_s: float | str | Path | None = None
+    blas_threads: int | None = 1
+    overlap_decode: bool = True
     val_ratio: float = 0.0
     seed: int = 42
 
@@ -105,6 +116,8 @@ class DatasetConfig:
             raise ConfigError("audio_channels must name at least one channel")
         if not 0.0 <= self.val_ratio < 1.0:
             raise ConfigError(f"val_ratio must be in [0, 1), got {self.val_ratio}")
+        if self.blas_threads is not None and self.blas_threads < 1:
+            raise ConfigError(f"blas_threads must be >= 1 or None, got {self.blas_threads}")
 
 
 @dataclass(frozen=True)
@@ -175,6 +188,9 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
         self.mixer = mixer
         self._reader_obj: ExportReader | None = None
         self._reader_pid = -1
+        self._blas_pid = -1
+        self._pool: ThreadPoolExecutor | None = None
+        self._pool_pid = -1
         reader = self._reader()
         if not reader.has_poses:
             raise ExportError(
@@ -226,10 +242,21 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
             self._reader_pid = pid
         return self._reader_obj
 
+    def _limit_blas(self) -> None:
+        """Apply ``blas_threads`` once per process, on its first sample."""
+        pid = os.getpid()
+        if self.config.blas_threads is not None and self._blas_pid != pid:
+            from threadpoolctl import threadpool_limits  # a dependency of librosa's
+
+            threadpool_limits(limits=self.config.blas_threads, user_api="blas")
+            self._blas_pid = pid
+
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_reader_obj"] = None
         state["_reader_pid"] = -1
+        state["_pool"] = None
+        state["_pool_pid"] = -1
         return state
 
     def close(self) -> None:
@@ -377,23 +404,44 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
             raise IndexError(f"sample {i} out of range for a dataset of {n} samples")
         return int(i) % n
 
-    def __getitem__(self, i: int) -> dict[str, Any]:
-        i = self._check_index(i)
-        image, lowdim, action = self._steps(self.index[i])
-        eef_pos, eef_rot, grip, act = self._lowdim(lowdim, action)
-        frames = self._reader().frames(image)  # (To, S, S, 3) uint8
+    def _images(self, frames_idx: np.ndarray) -> np.ndarray:
+        """``(To, 3, S, S) float32`` in ``[0, 1]`` of the given frames."""
+        frames = self._reader().frames(frames_idx)  # (To, S, S, 3) uint8
         rgb = np.ascontiguousarray(frames.transpose(0, 3, 1, 2), dtype=np.float32)
         rgb *= np.float32(1.0 / 255.0)
+        return rgb
+
+    def _image_pool(self) -> ThreadPoolExecutor | None:
+        """A thread to decode images in while this thread computes audio features, in a
+        process that is not a DataLoader worker (workers already use every core)."""
+        if not self.config.overlap_decode or get_worker_info() is not None:
+            return None
+        pid = os.getpid()
+        if self._pool is None or self._pool_pid != pid:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="maniwav-jxl")
+            self._pool_pid = pid
+        return self._pool
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        i = self._check_index(i)
+        self._limit_blas()
+        image, lowdim, action = self._steps(self.index[i])
+        # JPEG XL decoding releases the GIL: it overlaps with the audio work below
+        pool = self._image_pool()
+        pending = pool.submit(self._images, image) if pool is not None else None
+        eef_pos, eef_rot, grip, act = self._lowdim(lowdim, action)
         window, _, _ = self._audio_window(i)
         window, _ = self._mix(i, window)
+        audio = [self.audio_features(window[:, c]) for c in range(len(self.audio_keys))]
+        rgb = pending.result() if pending is not None else self._images(image)
         obs: dict[str, torch.Tensor] = {
             IMAGE_KEY: torch.from_numpy(rgb),
             POS_KEY: torch.from_numpy(eef_pos),
             ROT_KEY: torch.from_numpy(eef_rot),
             GRIPPER_KEY: torch.from_numpy(grip),
         }
-        for c, key in enumerate(self.audio_keys.values()):
-            obs[key] = torch.from_numpy(self.audio_features(window[:, c]))
+        for key, features in zip(self.audio_keys.values(), audio, strict=True):
+            obs[key] = torch.from_numpy(features)
         return {"obs": obs, "action": torch.from_numpy(act)}
 
     # ---- normalization ----------------------------------------------------------------------

@@ -512,3 +512,25 @@ def test_an_export_without_poses_is_refused(export: Path, tmp_path: Path) -> Non
     out = export_workspace(ws_copy, "umi-zarr", tmp_path / "noposes.zarr").output
     with pytest.raises(ExportError, match="no poses"):
         ManiwavDataset(out)
+
+
+def test_the_training_example_runs(export: Path) -> None:
+    """examples/train_tiny.py: a few optimizer steps on the export, tensors through a model."""
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "train_tiny.py"
+    out = subprocess.run(
+        [sys.executable, str(script), "--export", str(export), "--steps", "2", "--workers", "0"],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "action (8, 16, 10)" in out.stdout
+    losses = [
+        float(line.split()[-1]) for line in out.stdout.splitlines() if line.startswith("step")
+    ]
+    assert len(losses) == 2 and all(np.isfinite(losses))
+    assert "validation loss" in out.stdout

@@ -26,7 +26,7 @@ import pyarrow.parquet as pq
 
 from .atomic import atomic_path
 from .errors import SchemaError, WorkspaceError
-from .schema import validate
+from .schema import read_parquet_meta, validate
 
 EPISODES_FILE = "episodes.parquet"
 POSES_FILE = "episode_poses.parquet"
@@ -170,19 +170,7 @@ def write_episodes(
 
 
 def _read_meta(path: Path, kind: str) -> dict[str, Any]:
-    try:
-        meta = pq.read_schema(path).metadata or {}
-    except (OSError, pa.ArrowInvalid) as err:
-        raise SchemaError(f"not a parquet file ({err})", path) from err
-    if b"maniwav" not in meta:
-        raise SchemaError(
-            "parquet file has no maniwav metadata (not written by `maniwav split`)", path
-        )
-    doc = json.loads(meta[b"maniwav"])
-    validate(doc, "episodes", path)
-    if doc["kind"] != kind:
-        raise SchemaError(f"expected a {kind} table, found {doc['kind']}", path)
-    return doc  # type: ignore[no-any-return]
+    return read_parquet_meta(path, "episodes", kind, "`maniwav split`")
 
 
 def read_episodes(workspace_root: str | Path) -> list[Episode]:

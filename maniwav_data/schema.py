@@ -53,6 +53,33 @@ def validate(document: Any, name: str, path: str | Path | None = None) -> None:
         raise SchemaError(f"does not match the {name} schema at {where}: {error.message}", path)
 
 
+def read_parquet_meta(path: str | Path, name: str, kind: str, writer: str) -> dict[str, Any]:
+    """The ``maniwav`` document in a parquet file's metadata, validated against schema
+    ``name`` and required to be of ``kind``.
+
+    Args:
+        writer: the command that writes such files, for the error message.
+
+    Raises:
+        SchemaError: when the file is not parquet, not ours, or of another kind.
+    """
+    import pyarrow as pa  # here: most readers of this module never touch parquet
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    try:
+        meta = pq.read_schema(path).metadata or {}
+    except (OSError, pa.ArrowInvalid) as err:
+        raise SchemaError(f"not a parquet file ({err})", path) from err
+    if b"maniwav" not in meta:
+        raise SchemaError(f"parquet file has no maniwav metadata (not written by {writer})", path)
+    document = json.loads(meta[b"maniwav"])
+    validate(document, name, path)
+    if document["kind"] != kind:
+        raise SchemaError(f"expected a {kind} table, found {document['kind']}", path)
+    return document  # type: ignore[no-any-return]
+
+
 def read_json(path: str | Path, name: str) -> dict[str, Any]:
     """Read a JSON file we wrote and validate it against schema ``name``.
 

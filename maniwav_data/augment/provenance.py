@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 
 from ..atomic import atomic_path
 from ..errors import SchemaError, WorkspaceError
-from ..schema import validate
+from ..schema import read_parquet_meta, validate
 from .mixer import SOURCES
 
 PROVENANCE_FILE = "provenance.parquet"
@@ -102,17 +102,7 @@ def read_provenance_meta(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise WorkspaceError("no augmentation provenance; run `maniwav augment` first", path)
-    try:
-        meta = pq.read_schema(path).metadata or {}
-    except (OSError, pa.ArrowInvalid) as err:
-        raise SchemaError(f"not a parquet file ({err})", path) from err
-    if b"maniwav" not in meta:
-        raise SchemaError("parquet file has no maniwav metadata (not written by augment)", path)
-    doc = json.loads(meta[b"maniwav"])
-    validate(doc, "augmentation", path)
-    if doc["kind"] != "augmentation-provenance":
-        raise SchemaError(f"expected an augmentation-provenance table, found {doc['kind']}", path)
-    return doc  # type: ignore[no-any-return]
+    return read_parquet_meta(path, "augmentation", "augmentation-provenance", "augment")
 
 
 def read_provenance(path: str | Path) -> pd.DataFrame:

@@ -27,8 +27,8 @@ import scipy.fft
 import scipy.optimize
 
 from . import __version__
-from .atomic import write_json_atomic
 from .errors import CalibrationError, ConfigError
+from .location import parent_and_name
 from .schema import validate
 from .workspace import Workspace
 
@@ -303,9 +303,10 @@ def align_recordings(
     )
 
 
-def write_alignment(path: str | Path, alignment: RecordingAlignment) -> Path:
-    """Validate and atomically write ``alignment.json``."""
+def write_alignment(path: str | Path, alignment: RecordingAlignment) -> Path | str:
+    """Validate and atomically write ``alignment.json`` (a path or URL)."""
     doc = alignment.to_json()
     validate(doc, "alignment", path)
-    write_json_atomic(path, doc)
-    return Path(path)
+    folder, name = parent_and_name(path)
+    folder.write_json(name, doc)
+    return folder.child(name)

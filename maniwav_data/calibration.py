@@ -21,7 +21,6 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .atomic import write_json_atomic
 from .errors import CalibrationError, ConfigError, InputError, ManiwavError, WorkspaceError
 from .executor import Executor, ExecutorConfig, run_tasks
 from .frames import FrameRequest, iter_frames
@@ -38,8 +37,10 @@ from .latency import (
     rms_envelope,
     robust_estimate,
 )
+from .location import Location, parent_and_name
 from .offset import CALIBRATION_FILE
 from .progress import ProgressCallback, ProgressEvent, no_progress
+from .remote import is_url
 from .schema import validate
 from .workspace import MANIFEST, Workspace
 
@@ -274,8 +275,8 @@ class CalibrationResult:
         document: the JSON document written.
     """
 
-    path: Path
-    plot_path: Path | None
+    path: Path | str
+    plot_path: Path | str | None
     estimate: OffsetEstimate
     image_latency_s: float
     audio_latency_s: float
@@ -401,16 +402,17 @@ def open_source(
     """
     from .ingest import ingest  # ingest pulls in probing; not needed for a workspace
 
-    path = Path(source)
-    if path.is_dir():
-        if not (path / MANIFEST).is_file():
-            raise WorkspaceError(
-                "neither a workspace nor a recording; give an MP4 or run `maniwav ingest` first",
-                path,
-            )
-        yield Workspace.open(path)
+    location = Location(source)
+    if location.exists(MANIFEST):
+        yield Workspace.open(location)
         return
-    if not path.exists():
+    path: Path | str = source if is_url(source) else Path(source)
+    if isinstance(path, Path) and path.is_dir():
+        raise WorkspaceError(
+            "neither a workspace nor a recording; give an MP4 or run `maniwav ingest` first",
+            path,
+        )
+    if isinstance(path, Path) and not path.exists():
         raise InputError("no such recording or workspace", path)
     with tempfile.TemporaryDirectory(prefix="maniwav-calibrate-") as tmp:
         summary = ingest([path], Path(tmp) / "ws", workers=1, progress=progress)
@@ -456,8 +458,8 @@ def calibrate_latency(
         raise ConfigError(f"--min-taps must be at least 1, got {cfg.min_taps}")
     if cfg.max_abs_offset_s <= 0:
         raise ConfigError(f"--max-offset must be positive, got {cfg.max_abs_offset_s}")
-    src = Path(source)
-    with open_source(src, progress) as ws:
+    given_workspace = Location(source).exists(MANIFEST)
+    with open_source(source, progress) as ws:
         ids = recordings or [r.recording_id for r in ws.recordings()]
         for rid in ids:
             ws.recording(rid)  # unknown or failed ids are errors, before any work
@@ -468,8 +470,9 @@ def calibrate_latency(
                 "--contact-frames applies to one recording; choose it with --recording"
             )
         if output is None:
-            output = (ws.root / CALIBRATION_FILE) if src.is_dir() else Path(CALIBRATION_FILE)
-        out_path = Path(output)
+            output = ws.path(CALIBRATION_FILE) if given_workspace else Path(CALIBRATION_FILE)
+        out_dir, out_name = parent_and_name(output)
+        out_path = out_dir.child(out_name)
         tasks = [(rid, (str(ws.root), rid, cfg, contact_frames)) for rid in ids]
         results: dict[str, RecordingCalibration] = {}
         for done, outcome in enumerate(
@@ -487,13 +490,16 @@ def calibrate_latency(
             # a recording without taps is skipped, not failed: the summary lists it
             progress(ProgressEvent("calibrate", done, len(tasks), item=outcome.key))
         ordered = [results[rid] for rid in ids]
-        plot_path = out_path.with_suffix(PLOT_SUFFIX) if plot else None
-        doc, pooled = calibration_document(ordered, cfg, plot_path.name if plot_path else None)
-        if plot_path is not None:
+        plot_name = str(Path(out_name).with_suffix(PLOT_SUFFIX)) if plot else None
+        doc, pooled = calibration_document(ordered, cfg, plot_name)
+        plot_path = None
+        if plot_name is not None:
             from .latency_plot import write_plot  # matplotlib only when drawing
 
-            write_plot(plot_path, ordered, pooled)
-        write_json_atomic(out_path, doc)
+            with out_dir.output(plot_name) as tmp:
+                write_plot(tmp, ordered, pooled)
+            plot_path = out_dir.child(plot_name)
+        out_dir.write_json(out_name, doc)
     return CalibrationResult(
         path=out_path,
         plot_path=plot_path,

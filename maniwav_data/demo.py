@@ -34,7 +34,7 @@ class DemoSummary:
     """
 
     root: Path
-    outputs: dict[str, Path] = field(default_factory=dict)
+    outputs: dict[str, Path | str] = field(default_factory=dict)
     facts: dict[str, str] = field(default_factory=dict)
 
 
@@ -85,7 +85,7 @@ def run_demo(
     stages = 3 + 1 + 1 + 1 + len(FORMATS) + 1
     done = 0
 
-    def step(name: str, run: Callable[[], tuple[Path, str]]) -> None:
+    def step(name: str, run: Callable[[], tuple[Path | str, str]]) -> None:
         nonlocal done
         progress(ProgressEvent("demo", done, stages, item=name))
         path, fact = run()
@@ -106,36 +106,36 @@ def run_demo(
         still_intervals_s=((0.0, 0.6),),
     )
 
-    def make_session() -> tuple[Path, str]:
+    def make_session() -> tuple[Path | str, str]:
         synth.write_umi_session(session, n_demos=n_demos, spec=spec, with_plan=True)
         return session, f"UMI session: mapping, gripper calibration and {n_demos} demos"
 
-    def make_noise() -> tuple[Path, str]:
+    def make_noise() -> tuple[Path | str, str]:
         write_esc50_like(root / "noise" / "esc50")
         write_robot_noise(root / "noise" / "robot")
         return root / "noise", "ESC-50-layout and robot-motor noise folders"
 
     ws = root / "workspace"
 
-    def run_ingest() -> tuple[Path, str]:
+    def run_ingest() -> tuple[Path | str, str]:
         s = ingest([session], ws, workers=workers)
         return ws, f"{s.recordings} recordings, {s.hours * 3600:.1f} s, {len(s.failed)} failed"
 
-    def run_calibrate() -> tuple[Path, str]:
+    def run_calibrate() -> tuple[Path | str, str]:
         r = calibrate_latency(ws, workers=workers)
         return r.path, (
             f"audio-video offset {r.estimate.offset_s * 1000:.1f} ms "
             f"(generated: {DEMO_LATENCY_S * 1000:.1f} ms) from {r.estimate.n_used} taps"
         )
 
-    def run_split() -> tuple[Path, str]:
+    def run_split() -> tuple[Path | str, str]:
         s = split_workspace(ws, by="umi-plan")
         return (
             s.path,
             f"{len(s.episodes)} episodes, {s.total_duration_s:.1f} s, poses: {s.has_poses}",
         )
 
-    def run_augment() -> tuple[Path, str]:
+    def run_augment() -> tuple[Path | str, str]:
         config = AugmentConfig(
             esc50=root / "noise" / "esc50", robot_noise=root / "noise" / "robot", copies=1, seed=0
         )
@@ -156,7 +156,7 @@ def run_demo(
     }
     for fmt in FORMATS:
 
-        def run_export(fmt: str = fmt) -> tuple[Path, str]:
+        def run_export(fmt: str = fmt) -> tuple[Path | str, str]:
             out = root / "exports" / exports.get(fmt, fmt)
             s = export_workspace(
                 ws, fmt, out, include_augmented=fmt == "umi-zarr", progress=no_progress
@@ -168,7 +168,7 @@ def run_demo(
 
         step(f"export {fmt}", run_export)
 
-    def run_report() -> tuple[Path, str]:
+    def run_report() -> tuple[Path | str, str]:
         r = build_report(ws, root / "report", workers=workers)
         counts = ", ".join(f"{v} {k}" for k, v in sorted(r.counts.items())) or "no findings"
         return r.html_path or r.json_path, counts

@@ -24,8 +24,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .atomic import atomic_path
 from .errors import SchemaError, WorkspaceError
+from .location import Location
 from .schema import read_parquet_meta, validate
 
 EPISODES_FILE = "episodes.parquet"
@@ -110,32 +110,29 @@ def _meta(kind: str, source: str, columns: list[str], extra: dict[str, Any] | No
 
 
 def write_episodes(
-    workspace_root: str | Path,
+    workspace_root: str | Path | Location,
     episodes: list[Episode],
     poses: list[EpisodePoses] | None = None,
     summary: dict[str, Any] | None = None,
-) -> Path:
+) -> Path | str:
     """Write ``episodes.parquet`` (and ``episode_poses.parquet``) atomically.
 
     Args:
         summary: what the split did (counts, dropped episodes and why), stored in metadata.
 
     Returns:
-        the path of ``episodes.parquet``.
+        the path (or URL) of ``episodes.parquet``.
     """
-    root = Path(workspace_root)
+    loc = _location(workspace_root)
     ids = [e.episode_id for e in episodes]
     if len(set(ids)) != len(ids):
-        raise SchemaError("episode ids are not unique", root / EPISODES_FILE)
+        raise SchemaError("episode ids are not unique", loc.child(EPISODES_FILE))
     source = episodes[0].source if episodes else "file"
     df = pd.DataFrame([asdict(e) for e in episodes], columns=list(EPISODE_COLUMNS))
     table = pa.Table.from_pandas(df, preserve_index=False)
     table = table.replace_schema_metadata(
         {b"maniwav": _meta("episodes", source, list(EPISODE_COLUMNS), summary)}
     )
-    with atomic_path(root / EPISODES_FILE) as tmp:
-        pq.write_table(table, tmp)
-    poses_path = root / POSES_FILE
     if poses:
         rows: dict[str, list[Any]] = {
             "episode_id": [],
@@ -162,33 +159,45 @@ def write_episodes(
         ptable = ptable.replace_schema_metadata(
             {b"maniwav": _meta("episode_poses", source, list(rows), None)}
         )
-        with atomic_path(poses_path) as tmp:
+        with loc.output(POSES_FILE) as tmp:
             pq.write_table(ptable, tmp)
-    elif poses_path.exists():
-        poses_path.unlink()  # poses of an earlier split must not outlive it
-    return root / EPISODES_FILE
+    else:
+        loc.remove(POSES_FILE)  # poses of an earlier split must not outlive it
+    # the episodes table last: it is what readers look for, so with it come its poses
+    with loc.output(EPISODES_FILE) as tmp:
+        pq.write_table(table, tmp)
+    return loc.child(EPISODES_FILE)
 
 
-def _read_meta(path: Path, kind: str) -> dict[str, Any]:
-    return read_parquet_meta(path, "episodes", kind, "`maniwav split`")
+def _location(workspace_root: str | Path | Location) -> Location:
+    return workspace_root if isinstance(workspace_root, Location) else Location(workspace_root)
 
 
-def read_episodes(workspace_root: str | Path) -> list[Episode]:
+def _read_table(loc: Location, name: str, kind: str) -> tuple[dict[str, Any], pa.Table]:
+    """The validated maniwav document and the table of ``name`` (read once)."""
+    data = loc.read_bytes(name)
+    doc = read_parquet_meta(
+        loc.child(name), "episodes", kind, "`maniwav split`", pa.BufferReader(data)
+    )
+    return doc, pq.read_table(pa.BufferReader(data))
+
+
+def read_episodes(workspace_root: str | Path | Location) -> list[Episode]:
     """Read and validate ``episodes.parquet``.
 
     Raises:
         WorkspaceError: when the workspace has not been split yet.
         SchemaError: when the table is not ours or lacks columns.
     """
-    path = Path(workspace_root) / EPISODES_FILE
-    if not path.exists():
-        raise WorkspaceError("no episodes yet; run `maniwav split` first", Path(workspace_root))
-    doc = _read_meta(path, "episodes")
-    df = pq.read_table(path).to_pandas()
+    loc = _location(workspace_root)
+    try:
+        _, table = _read_table(loc, EPISODES_FILE, "episodes")
+    except FileNotFoundError:
+        raise WorkspaceError("no episodes yet; run `maniwav split` first", loc.path) from None
+    df = table.to_pandas()
     missing = [c for c in EPISODE_COLUMNS if c not in df.columns]
     if missing:
-        raise SchemaError(f"episodes table lacks columns {missing}", path)
-    del doc
+        raise SchemaError(f"episodes table lacks columns {missing}", loc.child(EPISODES_FILE))
     out = []
     for row in df.itertuples(index=False):
         values = {c: getattr(row, c) for c in EPISODE_COLUMNS}
@@ -200,19 +209,23 @@ def read_episodes(workspace_root: str | Path) -> list[Episode]:
     return out
 
 
-def read_split_summary(workspace_root: str | Path) -> dict[str, Any]:
+def read_split_summary(workspace_root: str | Path | Location) -> dict[str, Any]:
     """The summary the split stored in the episodes table's metadata (may be empty)."""
-    doc = _read_meta(Path(workspace_root) / EPISODES_FILE, "episodes")
+    loc = _location(workspace_root)
+    data = loc.read_bytes(EPISODES_FILE)
+    doc = read_parquet_meta(
+        loc.child(EPISODES_FILE), "episodes", "episodes", "`maniwav split`", pa.BufferReader(data)
+    )
     return dict(doc.get("summary") or {})
 
 
-def read_poses(workspace_root: str | Path) -> dict[str, EpisodePoses]:
+def read_poses(workspace_root: str | Path | Location) -> dict[str, EpisodePoses]:
     """Per-episode poses, ``{}`` when the split source had none."""
-    path = Path(workspace_root) / POSES_FILE
-    if not path.exists():
+    try:
+        _, table = _read_table(_location(workspace_root), POSES_FILE, "episode_poses")
+    except FileNotFoundError:
         return {}
-    _read_meta(path, "episode_poses")
-    df = pq.read_table(path).to_pandas()
+    df = table.to_pandas()
     out = {}
     for episode_id, g in df.groupby("episode_id", sort=False):
         g = g.sort_values("frame_index")

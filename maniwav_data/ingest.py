@@ -9,7 +9,6 @@ schedules those tasks, skips unchanged sources, and writes the manifest atomical
 from __future__ import annotations
 
 import hashlib
-import shutil
 import time
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass
@@ -24,16 +23,16 @@ import zarr
 from zarr.codecs import BloscCodec
 
 from . import __version__
-from .atomic import atomic_path
 from .audio_extract import AudioDecoder
 from .discover import DiscoveredRecording, discover
 from .errors import InputError, ManiwavError, MediaError
 from .executor import Executor, ExecutorConfig, run_tasks
+from .location import Location
 from .probe import ProbeResult, open_media, probe
 from .progress import ProgressCallback, ProgressEvent, no_progress
 from .remote import fingerprint_url, is_url, local_copies, source_names
 from .timebase import fraction_str, parse_fraction
-from .workspace import RECORDINGS_DIR, Workspace, new_manifest
+from .workspace import MANIFEST, RECORDINGS_DIR, Workspace, new_manifest
 
 _FINGERPRINT_BYTES = 1 << 20
 CHANNEL_NAMES = ("contact", "environment")
@@ -65,7 +64,7 @@ class IngestSummary:
         hours: total duration of the workspace's ok recordings, in hours.
     """
 
-    workspace: Path
+    workspace: Path | str
     ingested: tuple[str, ...]
     skipped: tuple[str, ...]
     failed: tuple[tuple[str, str], ...]
@@ -270,13 +269,17 @@ def _record(
 
 
 def ingest_recording(
-    rec: DiscoveredRecording, workspace_root: Path, config: IngestConfig, sources: list[dict]
+    rec: DiscoveredRecording,
+    workspace_root: Path | str,
+    config: IngestConfig,
+    sources: list[dict],
 ) -> dict[str, Any]:
     """Probe and extract one recording; return its manifest record (never raises for bad input).
 
     Args:
         rec: what discovery found.
-        workspace_root: the workspace folder; arrays go to ``recordings/<id>.zarr``.
+        workspace_root: the workspace folder or URL; arrays go to ``recordings/<id>.zarr``
+            (built locally, then renamed into place or uploaded).
         config: ingest options.
         sources: fingerprints of ``rec.chapters`` (computed by the caller).
     """
@@ -292,7 +295,7 @@ def ingest_recording(
             containers = [stack.enter_context(open_media(path)) for path in local]
             probes = [probe(path, c) for path, c in zip(local, containers, strict=True)]
             _check_chapters(probes)
-            with atomic_path(workspace_root / rel) as tmp:
+            with Location(workspace_root).output(rel) as tmp:
                 audio, imu, chapter_start_s, pts_offsets = _write_arrays(
                     tmp, rec, probes, containers, config
                 )
@@ -364,16 +367,17 @@ def ingest(
         InputError: when a source does not exist or no recording is found at all.
     """
     config = config or IngestConfig()
-    root = Path(workspace)
+    loc = Location(workspace)
+    root = loc.path
     discovery = discover(list(sources))
     if not discovery.recordings:
         where = ", ".join(str(s) for s in sources)
         if discovery.errors:
             raise discovery.errors[0]
         raise InputError("no recordings (.mp4) found", where)
-    root.mkdir(parents=True, exist_ok=True)
+    loc.makedirs()
     try:
-        manifest = Workspace.open(root).manifest if (root / "manifest.json").exists() else None
+        manifest = Workspace.open(loc).manifest if loc.exists(MANIFEST) else None
     except ManiwavError:
         if not force:
             raise
@@ -407,7 +411,7 @@ def ingest(
             and prev["status"] == "ok"
             and prev["sources"] == fps
             and prev.get("arrays")
-            and (root / prev["arrays"]).exists()
+            and loc.exists(f"{prev['arrays']}/zarr.json")
         ):
             skipped.append(rec.recording_id)
             continue
@@ -444,12 +448,10 @@ def ingest(
     manifest["recordings"] = sorted(records.values(), key=lambda r: r["recording_id"])
     manifest["errors"] = [e.one_line() for e in discovery.errors]
     manifest["tool"] = {"name": "maniwav-data", "version": __version__}
-    ws = Workspace.write_manifest(root, manifest)
+    ws = Workspace.write_manifest(loc, manifest)
     for r in manifest["recordings"]:
         if r["status"] != "ok" and r.get("arrays") is None:
-            stale = root / RECORDINGS_DIR / f"{r['recording_id']}.zarr"
-            if stale.exists():
-                shutil.rmtree(stale, ignore_errors=True)
+            loc.remove(f"{RECORDINGS_DIR}/{r['recording_id']}.zarr")
     failed = tuple(
         (r["recording_id"], r["error"])
         for r in manifest["recordings"]

@@ -15,19 +15,20 @@ import math
 from pathlib import Path
 
 from .errors import ConfigError
-from .schema import read_json
+from .location import Location, parent_and_name
 
 CALIBRATION_FILE = "calibration.json"
 
 
 def resolve_offset_s(
-    latency: float | str | Path | None, workspace_root: str | Path | None = None
+    latency: float | str | Path | None, workspace_root: str | Path | Location | None = None
 ) -> tuple[float, str]:
     """The offset to apply and where it came from.
 
     Args:
-        latency: a number of seconds (or its string), a path to a ``calibration.json``, or
-            None to use the workspace's ``calibration.json`` when there is one, else 0.
+        latency: a number of seconds (or its string), a path or URL of a
+            ``calibration.json``, or None to use the workspace's ``calibration.json`` when
+            there is one, else 0.
 
     Returns:
         ``(audio_video_offset_s, source)`` where source is ``"given"``, the calibration
@@ -38,10 +39,12 @@ def resolve_offset_s(
         SchemaError: when the calibration file does not validate.
     """
     if latency is None:
-        if workspace_root is not None and (Path(workspace_root) / CALIBRATION_FILE).exists():
-            latency = Path(workspace_root) / CALIBRATION_FILE
-        else:
+        if workspace_root is None:
             return 0.0, "none"
+        ws = workspace_root if isinstance(workspace_root, Location) else Location(workspace_root)
+        if not ws.exists(CALIBRATION_FILE):
+            return 0.0, "none"
+        latency = ws.child(CALIBRATION_FILE)
     if isinstance(latency, bool):
         raise ConfigError(f"--latency must be seconds or a calibration file, got {latency!r}")
     try:
@@ -52,8 +55,11 @@ def resolve_offset_s(
         if not math.isfinite(value):
             raise ConfigError(f"--latency must be a finite number of seconds, got {latency}")
         return value, "given"
-    path = Path(str(latency))
-    if not path.is_file():
-        raise ConfigError(f"--latency is neither seconds nor a calibration file: {latency}")
-    doc = read_json(path, "calibration")
-    return float(doc["audio_video_offset_s"]), str(path)
+    folder, name = parent_and_name(latency if isinstance(latency, Path) else str(latency))
+    try:
+        doc = folder.read_json(name, "calibration")
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
+        raise ConfigError(
+            f"--latency is neither seconds nor a calibration file: {latency}"
+        ) from None
+    return float(doc["audio_video_offset_s"]), str(folder.child(name))

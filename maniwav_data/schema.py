@@ -53,12 +53,16 @@ def validate(document: Any, name: str, path: str | Path | None = None) -> None:
         raise SchemaError(f"does not match the {name} schema at {where}: {error.message}", path)
 
 
-def read_parquet_meta(path: str | Path, name: str, kind: str, writer: str) -> dict[str, Any]:
+def read_parquet_meta(
+    path: str | Path, name: str, kind: str, writer: str, source: Any = None
+) -> dict[str, Any]:
     """The ``maniwav`` document in a parquet file's metadata, validated against schema
     ``name`` and required to be of ``kind``.
 
     Args:
         writer: the command that writes such files, for the error message.
+        source: what to read instead of ``path`` (a file object of a remote table);
+            ``path`` then only names it in errors.
 
     Raises:
         SchemaError: when the file is not parquet, not ours, or of another kind.
@@ -66,9 +70,8 @@ def read_parquet_meta(path: str | Path, name: str, kind: str, writer: str) -> di
     import pyarrow as pa  # here: most readers of this module never touch parquet
     import pyarrow.parquet as pq
 
-    path = Path(path)
     try:
-        meta = pq.read_schema(path).metadata or {}
+        meta = pq.read_schema(path if source is None else source).metadata or {}
     except (OSError, pa.ArrowInvalid) as err:
         raise SchemaError(f"not a parquet file ({err})", path) from err
     if b"maniwav" not in meta:
@@ -77,6 +80,22 @@ def read_parquet_meta(path: str | Path, name: str, kind: str, writer: str) -> di
     validate(document, name, path)
     if document["kind"] != kind:
         raise SchemaError(f"expected a {kind} table, found {document['kind']}", path)
+    return document  # type: ignore[no-any-return]
+
+
+def parse_json(data: bytes | str, name: str, path: str | Path | None = None) -> dict[str, Any]:
+    """Parse a JSON document we wrote and validate it against schema ``name``.
+
+    Raises:
+        SchemaError: when it is not JSON or does not validate (naming ``path``).
+    """
+    try:
+        document = json.loads(data)
+    except json.JSONDecodeError as err:
+        raise SchemaError(f"not valid JSON ({err.msg} at line {err.lineno})", path) from err
+    except UnicodeDecodeError as err:
+        raise SchemaError(f"not valid JSON ({err.reason})", path) from err
+    validate(document, name, path)
     return document  # type: ignore[no-any-return]
 
 
@@ -89,9 +108,4 @@ def read_json(path: str | Path, name: str) -> dict[str, Any]:
             to turn into a stage-specific message.
     """
     path = Path(path)
-    try:
-        document = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise SchemaError(f"not valid JSON ({err.msg} at line {err.lineno})", path) from err
-    validate(document, name, path)
-    return document  # type: ignore[no-any-return]
+    return parse_json(path.read_bytes(), name, path)

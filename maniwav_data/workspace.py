@@ -16,6 +16,11 @@ Layout (see docs/workspace.md)::
       augment/                   from ``augment``
       .cache/sources/            remote (URL) sources fetched for decoding, by fingerprint
 
+The folder may be an fsspec URL (``s3://bucket/ws``): files are then read and written
+through :class:`maniwav_data.location.Location`, arrays are read chunk by chunk from the
+object store, and sources fetched for decoding are cached on this machine instead
+(:func:`maniwav_data.location.user_cache_dir`, shared by workspaces: it is keyed by content).
+
 Later stages read arrays through :class:`Workspace`, never the MP4s, except to decode
 frames (:mod:`maniwav_data.frames`).
 """
@@ -32,10 +37,10 @@ import numpy as np
 import zarr
 
 from . import __version__
-from .atomic import write_json_atomic
 from .errors import WorkspaceError
+from .location import Location, user_cache_dir
 from .remote import is_url
-from .schema import read_json, validate
+from .schema import validate
 from .timebase import parse_fraction
 
 MANIFEST = "manifest.json"
@@ -114,46 +119,62 @@ class Recording:
 
 
 class Workspace:
-    """A validated workspace folder.
+    """A validated workspace: a local folder or a prefix on object storage.
 
     Use :meth:`open` for an existing workspace. Reads are lazy: arrays are zarr arrays
     that read only the chunks a slice touches.
+
+    Attributes:
+        location: where the workspace is; read and write its files through it.
+        root: the folder as given: a :class:`~pathlib.Path`, or the URL of a remote one.
     """
 
-    def __init__(self, root: Path, manifest: dict[str, Any]) -> None:
-        self.root = root
+    def __init__(self, root: str | Path | Location, manifest: dict[str, Any]) -> None:
+        self.location = root if isinstance(root, Location) else Location(root)
+        self.root: Path | str = self.location.path
         self.manifest = manifest
         self._by_id = {r["recording_id"]: r for r in manifest["recordings"]}
 
     @classmethod
-    def open(cls, root: str | Path) -> Workspace:
+    def open(cls, root: str | Path | Location) -> Workspace:
         """Open and validate a workspace.
 
         Raises:
             WorkspaceError: when the folder or its manifest is missing.
             SchemaError: when the manifest does not validate.
         """
-        root = Path(root)
-        path = root / MANIFEST
-        if not path.is_file():
+        location = root if isinstance(root, Location) else Location(root)
+        try:
+            manifest = location.read_json(MANIFEST, "manifest")
+        except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
             raise WorkspaceError(
-                "not a workspace (no manifest.json); run `maniwav ingest` first", root
-            )
-        return cls(root, read_json(path, "manifest"))
+                "not a workspace (no manifest.json); run `maniwav ingest` first", location.path
+            ) from None
+        return cls(location, manifest)
 
     @classmethod
-    def write_manifest(cls, root: str | Path, manifest: dict[str, Any]) -> Workspace:
+    def write_manifest(cls, root: str | Path | Location, manifest: dict[str, Any]) -> Workspace:
         """Validate and atomically write ``manifest`` into ``root``; return the workspace."""
-        root = Path(root)
+        location = root if isinstance(root, Location) else Location(root)
         manifest = dict(manifest)
         manifest["updated_utc"] = datetime.now(UTC).isoformat()
-        validate(manifest, "manifest", root / MANIFEST)
-        write_json_atomic(root / MANIFEST, manifest)
-        return cls(root, manifest)
+        validate(manifest, "manifest", location.child(MANIFEST))
+        location.write_json(MANIFEST, manifest)
+        return cls(location, manifest)
 
-    def path(self, name: str) -> Path:
-        """A file or folder of the workspace (``episodes.parquet``, ``calibration.json``...)."""
-        return self.root / name
+    def path(self, name: str) -> Path | str:
+        """A file or folder of the workspace (``episodes.parquet``, ``calibration.json``...):
+        a Path, or a URL for a workspace on object storage. Read it through
+        :attr:`location` (``ws.location.exists(name)``, ``read_bytes``, ``read_json``)."""
+        return self.location.child(name)
+
+    @property
+    def source_cache_dir(self) -> Path:
+        """Where remote sources are fetched to for decoding: inside a local workspace, in
+        this machine's cache for one on object storage."""
+        if self.location.remote:
+            return user_cache_dir() / "sources"
+        return Path(self.location.url) / SOURCE_CACHE_DIR
 
     def record(self, recording_id: str) -> dict[str, Any]:
         """The manifest record of ``recording_id`` (any status)."""
@@ -167,7 +188,7 @@ class Workspace:
     def recordings(self, role: str | None = None) -> list[Recording]:
         """The ``ok`` recordings, optionally of one role, in id order."""
         return [
-            Recording.from_record(r, self.root / SOURCE_CACHE_DIR)
+            Recording.from_record(r, self.source_cache_dir)
             for r in self.manifest["recordings"]
             if r["status"] == "ok" and (role is None or r["role"] == role)
         ]
@@ -183,7 +204,7 @@ class Workspace:
             raise WorkspaceError(
                 f"recording {recording_id} failed to ingest: {record.get('error')}", self.root
             )
-        return Recording.from_record(record, self.root / SOURCE_CACHE_DIR)
+        return Recording.from_record(record, self.source_cache_dir)
 
     def failed(self) -> list[dict[str, Any]]:
         """Manifest records of recordings that failed to ingest."""
@@ -192,11 +213,12 @@ class Workspace:
     def arrays(self, recording_id: str) -> zarr.Group:
         """The recording's zarr group, opened read-only."""
         rel = self.record(recording_id).get("arrays")
-        if not rel or not (self.root / rel).exists():
+        if not rel or not self.location.exists(f"{rel}/zarr.json"):
             raise WorkspaceError(
                 f"arrays of {recording_id} are missing; re-run `maniwav ingest`", self.root
             )
-        return zarr.open_group(str(self.root / rel), mode="r")
+        group: zarr.Group = self.location.open_group(rel)
+        return group
 
     def _array(self, recording_id: str, name: str) -> zarr.Array:
         arr = self.arrays(recording_id)[name]

@@ -27,6 +27,8 @@ episode's audio, the channels that were not mixed taken from the workspace uncha
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -36,10 +38,11 @@ import numpy as np
 import zarr
 
 from .. import __version__
-from ..atomic import atomic_path, write_json_atomic
+from ..atomic import atomic_path
 from ..episodes import Episode, read_episodes, select
 from ..errors import ConfigError, InputError, WorkspaceError
 from ..executor import Executor, ExecutorConfig, run_tasks
+from ..location import Location, parent_and_name
 from ..progress import ProgressCallback, ProgressEvent, no_progress
 from ..workspace import Workspace
 from .baselines import BaselineConfig
@@ -141,8 +144,8 @@ class AugmentConfig:
 class AugmentSummary:
     """What :func:`augment_workspace` did."""
 
-    workspace: Path
-    out_dir: Path
+    workspace: Path | str
+    out_dir: Path | str
     episodes: int
     copies: int
     windows: int
@@ -156,14 +159,14 @@ class AugmentSummary:
 class EpisodeTask:
     """Inputs of one episode's pure task (picklable; banks memory-map their cache)."""
 
-    workspace_root: Path
+    workspace_root: Path | str
     episode: Episode
     sample_rate_hz: int
     config: AugmentConfig
     background: NoiseBank | None
     robot: NoiseBank | None
     dataset_reference_rms: float | None
-    store: Path
+    store: Path | str
 
 
 def window_bounds(n_samples: int, window_samples: int | None) -> list[tuple[int, int]]:
@@ -223,7 +226,8 @@ def augment_episode(task: EpisodeTask) -> list[dict[str, Any]]:
     )
     for row in rows:
         row.update(episode_id=ep.episode_id, recording_id=ep.recording_id)
-    with atomic_path(task.store) as tmp:
+    folder, name = parent_and_name(task.store)
+    with folder.output(name) as tmp:  # renamed into place, or uploaded, when complete
         group = zarr.open_group(str(tmp), mode="w", zarr_format=3)
         group.attrs.update(
             {
@@ -264,6 +268,22 @@ def _dataset_rms(ws: Workspace, episodes: list[Episode], channels: tuple[int, ..
     return (total / count) ** 0.5 if count else 0.0
 
 
+@contextmanager
+def _staging(loc: Location) -> Iterator[Path | str]:
+    """Where this run builds ``augment/``: a local workspace's temporary sibling, renamed
+    into place when complete; on object storage (no rename) ``augment/`` itself, after the
+    old run's ``augment.json`` and stores are removed, with the new ``augment.json``
+    written last, so readers (who start from it) never see half a run or a mix of two."""
+    if not loc.remote:
+        with atomic_path(loc.child(AUGMENT_DIR)) as tmp:
+            (tmp / EPISODES_DIR).mkdir(parents=True)
+            yield tmp
+        return
+    loc.remove(f"{AUGMENT_DIR}/{RUN_FILE}")
+    loc.remove(AUGMENT_DIR)
+    yield loc.child(AUGMENT_DIR)
+
+
 def augment_workspace(
     workspace_root: str | Path,
     config: AugmentConfig,
@@ -283,13 +303,13 @@ def augment_workspace(
             or every episode failed.
         InputError, MediaError, ConfigError: bad noise folders or options.
     """
-    root = Path(workspace_root)
-    ws = Workspace.open(root)
-    episodes = select(read_episodes(root), list(config.episodes) if config.episodes else None)
+    ws = Workspace.open(workspace_root)
+    loc, root = ws.location, ws.root
+    episodes = select(read_episodes(loc), list(config.episodes) if config.episodes else None)
     if not episodes:
         raise WorkspaceError("the episodes table is empty; nothing to augment", root)
-    out_dir = root / AUGMENT_DIR
-    if out_dir.exists() and not config.force:
+    out_dir = loc.child(AUGMENT_DIR)
+    if loc.exists(AUGMENT_DIR) and not config.force:
         raise WorkspaceError("augment output exists; pass --force to replace it", out_dir)
     recordings = {e.recording_id: ws.recording(e.recording_id) for e in episodes}
     for rec in recordings.values():
@@ -309,8 +329,7 @@ def augment_workspace(
     entries: list[dict[str, Any]] = []
     failed: list[tuple[str, str]] = []
     by_id = {e.episode_id: e for e in episodes}
-    with atomic_path(out_dir) as tmp:
-        (tmp / EPISODES_DIR).mkdir(parents=True)
+    with _staging(loc) as tmp:
         tasks = []
         for ep in episodes:
             rate = recordings[ep.recording_id].sample_rate_hz
@@ -321,7 +340,7 @@ def augment_workspace(
                 config,
                 *banks[rate],
                 dataset_ref,
-                tmp / EPISODES_DIR / f"{ep.episode_id}.zarr",
+                Location(tmp).child(f"{EPISODES_DIR}/{ep.episode_id}.zarr"),
             )
             tasks.append((ep.episode_id, (task,)))
         progress(ProgressEvent("augment", 0, len(tasks)))
@@ -362,9 +381,11 @@ def augment_workspace(
             bank = banks[rates[0]][0 if name == "background" else 1]
             bank_docs[name] = bank.describe() if bank is not None else None
         described["dataset_reference_rms"] = dataset_ref
-        write_provenance(tmp / PROVENANCE_FILE, rows, described | {"banks": bank_docs})
-        write_json_atomic(
-            tmp / RUN_FILE,
+        write_provenance(
+            Location(tmp).child(PROVENANCE_FILE), rows, described | {"banks": bank_docs}
+        )
+        Location(tmp).write_json(  # last: on object storage, the run's commit point
+            RUN_FILE,
             {
                 "format_version": FORMAT_VERSION,
                 "kind": "maniwav-augmentation",

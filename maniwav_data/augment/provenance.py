@@ -17,8 +17,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..atomic import atomic_path
 from ..errors import SchemaError, WorkspaceError
+from ..location import parent_and_name
 from ..schema import read_parquet_meta, validate
 from .mixer import SOURCES
 
@@ -81,9 +81,11 @@ def _meta(config: dict[str, Any]) -> bytes:
     return json.dumps(doc, sort_keys=True).encode()
 
 
-def write_provenance(path: str | Path, rows: list[dict[str, Any]], config: dict[str, Any]) -> Path:
-    """Write the rows (any order; sorted here) atomically with the run's config."""
-    path = Path(path)
+def write_provenance(
+    path: str | Path, rows: list[dict[str, Any]], config: dict[str, Any]
+) -> str | Path:
+    """Write the rows (any order; sorted here) atomically with the run's config, to a
+    path or URL."""
     missing = [c for c in PROVENANCE_COLUMNS if rows and c not in rows[0]]
     if missing:
         raise SchemaError(f"provenance rows lack columns {missing}", path)
@@ -92,24 +94,34 @@ def write_provenance(path: str | Path, rows: list[dict[str, Any]], config: dict[
         [{c: r[c] for c in PROVENANCE_COLUMNS} for r in ordered], schema=PROVENANCE_SCHEMA
     )
     table = table.replace_schema_metadata({b"maniwav": _meta(config)})
-    with atomic_path(path) as tmp:
+    folder, name = parent_and_name(path)
+    with folder.output(name) as tmp:
         pq.write_table(table, tmp)
     return path
 
 
 def read_provenance_meta(path: str | Path) -> dict[str, Any]:
-    """The validated ``maniwav`` metadata document of a provenance table."""
-    path = Path(path)
-    if not path.is_file():
-        raise WorkspaceError("no augmentation provenance; run `maniwav augment` first", path)
-    return read_parquet_meta(path, "augmentation", "augmentation-provenance", "augment")
+    """The validated ``maniwav`` metadata document of a provenance table (path or URL)."""
+    return _read(path)[0]
+
+
+def _read(path: str | Path) -> tuple[dict[str, Any], pa.Table]:
+    folder, name = parent_and_name(path)
+    try:
+        data = folder.read_bytes(name)
+    except (FileNotFoundError, IsADirectoryError):
+        raise WorkspaceError(
+            "no augmentation provenance; run `maniwav augment` first", path
+        ) from None
+    doc = read_parquet_meta(
+        path, "augmentation", "augmentation-provenance", "augment", pa.BufferReader(data)
+    )
+    return doc, pq.read_table(pa.BufferReader(data))
 
 
 def read_provenance(path: str | Path) -> pd.DataFrame:
-    """The provenance table as a DataFrame (validated metadata and columns)."""
-    path = Path(path)
-    read_provenance_meta(path)
-    df = pq.read_table(path).to_pandas()
+    """The provenance table (path or URL) as a DataFrame (validated metadata and columns)."""
+    df = _read(path)[1].to_pandas()
     missing = [c for c in PROVENANCE_COLUMNS if c not in df.columns]
     if missing:
         raise SchemaError(f"provenance table lacks columns {missing}", path)

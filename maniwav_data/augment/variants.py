@@ -17,7 +17,7 @@ import numpy as np
 import zarr
 
 from ..errors import InputError, SchemaError, WorkspaceError
-from ..schema import read_json
+from ..location import Location
 from ..workspace import Workspace
 from .baselines import BaselineConfig
 from .mixer import MixConfig, MixRecord, NoiseMixer
@@ -38,7 +38,7 @@ class AugmentedVariant:
         store: the episode's zarr store (array ``audio`` of shape (copies, n, len(mix_channels))).
     """
 
-    workspace_root: Path
+    workspace_root: Path | str
     episode_id: str
     episode_index: int
     recording_id: str
@@ -48,18 +48,27 @@ class AugmentedVariant:
     sample_rate_hz: int
     channels: int
     mix_channels: tuple[int, ...]
-    store: Path = field(repr=False)
+    store: Path | str = field(repr=False)
 
     @property
     def n_samples(self) -> int:
         return self.audio_stop_sample - self.audio_start_sample
 
-    def load_mixed(self) -> np.ndarray:
-        """``(n_samples, len(mix_channels)) float32``: only the augmented channels."""
+    def audio_array(self) -> zarr.Array:
+        """The episode's ``(copies, n_samples, len(mix_channels))`` array (lazy; the store
+        may be on object storage).
+
+        Raises:
+            WorkspaceError: when the store is missing.
+        """
         try:
-            arr = zarr.open_array(str(self.store / "audio"), mode="r")
+            return zarr.open_array(f"{str(self.store).rstrip('/')}/audio", mode="r")
         except (FileNotFoundError, zarr.errors.BaseZarrError) as err:
             raise WorkspaceError(f"augmented audio is missing ({err})", self.store) from err
+
+    def load_mixed(self) -> np.ndarray:
+        """``(n_samples, len(mix_channels)) float32``: only the augmented channels."""
+        arr = self.audio_array()
         if arr.shape[1:] != (self.n_samples, len(self.mix_channels)):
             raise SchemaError(
                 f"augmented audio has shape {arr.shape}, expected "
@@ -84,10 +93,15 @@ def read_run(workspace_root: str | Path) -> dict[str, Any]:
         WorkspaceError: when the workspace has not been augmented.
         SchemaError: when it does not validate or is of another format version.
     """
-    path = Path(workspace_root) / AUGMENT_DIR / RUN_FILE
-    if not path.is_file():
-        raise WorkspaceError("no augmented variants; run `maniwav augment` first", path.parent)
-    doc = read_json(path, "augmentation")
+    loc = Location(workspace_root)
+    rel = f"{AUGMENT_DIR}/{RUN_FILE}"
+    path = loc.child(rel)
+    try:
+        doc = loc.read_json(rel, "augmentation")
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
+        raise WorkspaceError(
+            "no augmented variants; run `maniwav augment` first", loc.child(AUGMENT_DIR)
+        ) from None
     if doc["kind"] != "maniwav-augmentation" or doc["format_version"] != FORMAT_VERSION:
         raise SchemaError(f"not an augmentation run of format {FORMAT_VERSION}", path)
     return doc
@@ -99,17 +113,17 @@ def read_augmented(workspace_root: str | Path) -> list[AugmentedVariant]:
     Raises:
         SchemaError: when ``augment.json`` does not validate.
     """
-    root = Path(workspace_root)
-    if not (root / AUGMENT_DIR / RUN_FILE).is_file():
+    loc = Location(workspace_root)
+    if not loc.exists(f"{AUGMENT_DIR}/{RUN_FILE}"):
         return []
-    doc = read_run(root)
+    doc = read_run(loc.path)
     mix_channels = tuple(int(c) for c in doc["config"]["mix_channels"])
     out = []
     for e in sorted(doc["episodes"], key=lambda e: e["episode_index"]):
         for k in range(int(e["copies"])):
             out.append(
                 AugmentedVariant(
-                    workspace_root=root,
+                    workspace_root=loc.path,
                     episode_id=e["episode_id"],
                     episode_index=int(e["episode_index"]),
                     recording_id=e["recording_id"],
@@ -119,7 +133,7 @@ def read_augmented(workspace_root: str | Path) -> list[AugmentedVariant]:
                     sample_rate_hz=int(e["sample_rate_hz"]),
                     channels=int(e["channels"]),
                     mix_channels=mix_channels,
-                    store=root / AUGMENT_DIR / e["store"],
+                    store=loc.child(f"{AUGMENT_DIR}/{e['store']}"),
                 )
             )
     return out
@@ -178,13 +192,14 @@ def rebuild_variant(
         WorkspaceError: unknown episode or copy.
         InputError: a noise file or bank changed since augmentation.
     """
-    root = Path(workspace_root)
+    loc = Location(workspace_root)
+    root = loc.path
     doc = read_run(root)
     meta_config = doc["config"] | {"banks": doc["banks"]}
     entry = next((e for e in doc["episodes"] if e["episode_id"] == episode_id), None)
     if entry is None or not 0 <= copy_index < int(entry["copies"]):
         raise WorkspaceError(f"no augmented copy {copy_index} of episode {episode_id}", root)
-    df = read_provenance(root / AUGMENT_DIR / PROVENANCE_FILE)
+    df = read_provenance(loc.child(f"{AUGMENT_DIR}/{PROVENANCE_FILE}"))
     rows = df[(df["episode_id"] == episode_id) & (df["copy_index"] == copy_index)]
     rows = rows.sort_values("window_index")
     rate = int(entry["sample_rate_hz"])
@@ -201,7 +216,7 @@ def rebuild_variant(
     if covered != len(clean):
         raise SchemaError(
             f"provenance covers {covered} of {len(clean)} samples of {episode_id} copy {copy_index}",
-            root / AUGMENT_DIR / PROVENANCE_FILE,
+            loc.child(f"{AUGMENT_DIR}/{PROVENANCE_FILE}"),
         )
     for row in rows.to_dict("records"):
         record = MixRecord.from_row(row)

@@ -12,10 +12,12 @@ by episode into a temporary name that is renamed when complete.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..location import parent_and_name
 from ..progress import ProgressCallback, no_progress
 from .common import (
     BLOCK_RULE,
@@ -59,7 +61,7 @@ class ExportSummary:
     """
 
     format: str
-    output: Path
+    output: Path | str
     episodes: tuple[str, ...]
     n_frames: int
     n_audio_samples: int
@@ -127,10 +129,15 @@ def export_workspace(
         from .mcap_export import export_mcap as writer
     else:
         from .parquet_tables import export_parquet as writer
-    writer(plan, progress)
+    if plan.destination is None:
+        writer(plan, progress)
+    else:  # object storage: built here, uploaded when complete (no half dataset appears)
+        folder, name = parent_and_name(plan.destination)
+        with folder.output(name) as tmp:
+            writer(dataclasses.replace(plan, output=tmp), progress)
     return ExportSummary(
         format=format,
-        output=plan.output,
+        output=plan.destination or plan.output,
         episodes=tuple(e.export_id for e in plan.episodes),
         n_frames=plan.n_frames,
         n_audio_samples=plan.n_audio_samples,

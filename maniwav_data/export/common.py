@@ -30,10 +30,12 @@ from typing import Any, TypeVar
 import numpy as np
 
 from .. import __version__
-from ..episodes import Episode, EpisodePoses, read_episodes, read_poses, select
+from ..episodes import POSES_FILE, Episode, EpisodePoses, read_episodes, read_poses, select
 from ..errors import ConfigError, ExportError, MediaError, WorkspaceError
 from ..frames import FrameRequest, iter_frames
+from ..location import parent_and_name
 from ..offset import resolve_offset_s
+from ..remote import is_url
 from ..schema import validate
 from ..timebase import fraction_str
 from ..workspace import Recording, Workspace
@@ -175,7 +177,9 @@ class ExportPlan:
     Attributes:
         workspace: the source workspace.
         format: one of :data:`FORMATS`.
-        output: the final output path.
+        output: where the writer writes (a local path).
+        destination: the URL the finished ``output`` is uploaded to, for an output on
+            object storage (``output`` is then a local temporary of the same name).
         episodes: in export order; variants directly follow their original.
         offset_s: the audio-video offset applied (audio for frame k read at t_k + offset).
         offset_source: ``"given"``, a calibration file path, or ``"none"``.
@@ -197,6 +201,7 @@ class ExportPlan:
     has_poses: bool
     warnings: tuple[str, ...]
     options: ExportOptions
+    destination: str | None = None
 
     @property
     def n_frames(self) -> int:
@@ -369,7 +374,9 @@ def square_request(options: ExportOptions) -> FrameRequest:
     return FrameRequest(size=(size, size), center_crop_square=True, threads=options.decode_threads)
 
 
-def _aligned_poses(ep: Episode, poses: EpisodePoses | None, path: Path) -> EpisodePoses | None:
+def _aligned_poses(
+    ep: Episode, poses: EpisodePoses | None, path: Path | str
+) -> EpisodePoses | None:
     if poses is None:
         return None
     expected = np.arange(ep.start_frame, ep.stop_frame, dtype=np.int64)
@@ -393,7 +400,7 @@ def _augmented_variants(ws: Workspace) -> dict[str, list[tuple[str, AudioReader,
             "--include-augmented needs the augment stage (maniwav_data.augment)", ws.root
         ) from err
     out: dict[str, list[tuple[str, AudioReader, tuple[int, int]]]] = {}
-    for variant in read_augmented(ws.root):
+    for variant in read_augmented(ws.location.path):
         span = (int(variant.audio_start_sample), int(variant.audio_stop_sample))
         out.setdefault(str(variant.episode_id), []).append(
             (f"aug{variant.copy_index:02d}", _variant_reader(ws, variant), span)
@@ -409,13 +416,11 @@ def _variant_reader(ws: Workspace, variant: Any) -> AudioReader:
     original recording (never invented). The variant's zarr array ``audio`` has shape
     ``(copies, n, len(mix_channels))`` and is read one slice at a time.
     """
-    import zarr
-
     rec_id = str(variant.recording_id)
     lo, hi = int(variant.audio_start_sample), int(variant.audio_stop_sample)
     channels = list(variant.mix_channels)
     copy = int(variant.copy_index)
-    mixed = zarr.open_array(str(Path(variant.store) / "audio"), mode="r")
+    mixed = variant.audio_array()
 
     def read(start: int, stop: int) -> np.ndarray:
         out = ws.read_audio(rec_id, start, stop)
@@ -427,16 +432,18 @@ def _variant_reader(ws: Workspace, variant: Any) -> AudioReader:
     return read
 
 
-def resolve_output(ws_root: Path, fmt: str, out: str | Path | None, force: bool) -> Path:
-    """The output path: ``out`` or the format's default inside the workspace.
+def resolve_output(ws: Workspace, fmt: str, out: str | Path | None, force: bool) -> Path | str:
+    """The output: ``out`` or the format's default inside the workspace (a path, or a URL
+    when either is on object storage).
 
     Raises:
         ExportError: when it exists and ``force`` is not set.
     """
-    path = Path(out) if out is not None else ws_root / DEFAULT_OUTPUTS[fmt]
-    if path.exists() and not force:
-        raise ExportError("output already exists; pass --force to replace it", path)
-    return path
+    target = out if out is not None else ws.path(DEFAULT_OUTPUTS[fmt])
+    folder, name = parent_and_name(target)
+    if folder.exists(name) and not force:
+        raise ExportError("output already exists; pass --force to replace it", target)
+    return target if is_url(target) else Path(target)
 
 
 def build_plan(
@@ -463,14 +470,16 @@ def build_plan(
     options.check()
     if fmt not in FORMATS:
         raise ConfigError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
-    root = Path(ws_root)
-    ws = Workspace.open(root)
-    chosen = select(read_episodes(root), episodes)
+    ws = Workspace.open(ws_root)
+    root = ws.root
+    chosen = select(read_episodes(ws.location), episodes)
     if not chosen:
         raise WorkspaceError("the episodes table is empty; nothing to export", root)
-    output = resolve_output(root, fmt, out, force)
-    offset_s, offset_source = resolve_offset_s(latency, root)
-    poses = read_poses(root)
+    target = resolve_output(ws, fmt, out, force)
+    # an output on object storage is written locally and uploaded when complete
+    output = Path(parent_and_name(target)[1]) if isinstance(target, str) else target
+    offset_s, offset_source = resolve_offset_s(latency, ws.location)
+    poses = read_poses(ws.location)
     variants = _augmented_variants(ws) if include_augmented else {}
 
     warnings: list[str] = []
@@ -504,7 +513,7 @@ def build_plan(
         raise ExportError(
             f"{len(missing)} episode(s) have no poses: {', '.join(missing[:5])}"
             + (" ..." if len(missing) > 5 else ""),
-            root / "episode_poses.parquet",
+            ws.path(POSES_FILE),
         )
     if missing:
         warnings.append(
@@ -524,7 +533,7 @@ def build_plan(
         starts = block_starts(times, offset_s, rec.audio_start_s, rate)
         end = int(np.round((ep.end_s + offset_s - rec.audio_start_s) * rate))
         stop = max(end, int(starts[-1]) + spb)
-        aligned = _aligned_poses(ep, poses.get(ep.episode_id), root / "episode_poses.parquet")
+        aligned = _aligned_poses(ep, poses.get(ep.episode_id), ws.path(POSES_FILE))
         rec_id = rec.recording_id
 
         def base_reader(a: int, b: int, rec_id: str = rec_id) -> np.ndarray:
@@ -559,6 +568,7 @@ def build_plan(
         workspace=ws,
         format=fmt,
         output=output,
+        destination=target if isinstance(target, str) else None,
         episodes=tuple(planned),
         offset_s=offset_s,
         offset_source=offset_source,
@@ -580,7 +590,7 @@ def export_info(plan: ExportPlan, extra: dict[str, Any] | None = None) -> dict[s
         "created_utc": datetime.now(UTC).isoformat(),
         "tool": {"name": "maniwav-data", "version": __version__},
         "source": {
-            "workspace": str(ws.root.resolve()),
+            "workspace": str(ws.location),
             "manifest_updated_utc": ws.manifest.get("updated_utc"),
         },
         "latency": {

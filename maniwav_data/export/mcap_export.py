@@ -427,10 +427,10 @@ def _metadata(
     source = Path(plan.offset_source)
     if plan.offset_source not in ("given", "none") and source.is_file():
         calibration["calibration_json"] = source.read_text()
-    elif (plan.workspace.root / CALIBRATION_FILE).is_file():
-        calibration["workspace_calibration_json"] = (
-            plan.workspace.root / CALIBRATION_FILE
-        ).read_text()
+    elif plan.workspace.location.exists(CALIBRATION_FILE):
+        calibration["workspace_calibration_json"] = plan.workspace.location.read_bytes(
+            CALIBRATION_FILE
+        ).decode()
     writer.add_metadata("maniwav.calibration", calibration)
     # The export info also travels as an attachment (Foxglove lists attachments), which
     # keeps the attachment index group non-empty: mcap's Python writer otherwise points a

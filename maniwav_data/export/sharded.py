@@ -40,6 +40,7 @@ import numpy as np
 from ..atomic import atomic_path
 from ..errors import ExportError, ManiwavError, SchemaError
 from ..executor import Executor, ExecutorConfig, run_tasks
+from ..location import Location
 from ..progress import ProgressCallback, ProgressEvent, no_progress
 from ..remote import filesystem, is_url, join
 from ..schema import validate
@@ -500,9 +501,10 @@ def export_sharded(
         ConfigError, WorkspaceError: as :func:`maniwav_data.export.export_workspace`.
     """
     t0 = time.perf_counter()
-    out_s = str(out if out is not None else Path(ws_root) / DEFAULT_OUTPUTS["umi-zarr"])
+    ws_location = Location(ws_root)
+    out_s = str(out if out is not None else ws_location.child(DEFAULT_OUTPUTS["umi-zarr"]))
     request = ShardRequest(
-        ws_root=str(Path(ws_root).absolute()),
+        ws_root=ws_location.url,
         episodes=tuple(episodes) if episodes else None,
         latency=str(latency) if isinstance(latency, Path) else latency,
         include_augmented=include_augmented,

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import itertools
 import re
-import shutil
 import time
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -26,12 +25,13 @@ from pathlib import Path
 from typing import Any, Literal
 
 from .. import __version__
-from ..atomic import atomic_path, write_json_atomic
+from ..atomic import write_json_atomic
 from ..episodes import Episode, read_episodes, select
 from ..errors import ConfigError, ManiwavError, SchemaError, WorkspaceError
 from ..executor import run_tasks
+from ..location import Location, parent_and_name
 from ..progress import ProgressCallback, ProgressEvent, no_progress
-from ..schema import read_json, validate
+from ..schema import validate
 from ..workspace import Workspace
 from . import html as html_out
 from .augmentation import read_augmentation
@@ -87,9 +87,9 @@ class ReportSummary:
         seconds: wall time of the run.
     """
 
-    out_dir: Path
-    json_path: Path
-    html_path: Path | None
+    out_dir: Path | str
+    json_path: Path | str
+    html_path: Path | str | None
     findings: tuple[Finding, ...]
     counts: dict[str, int]
     recordings: int
@@ -137,10 +137,10 @@ def _calibration(ws: Workspace, out_dir: Path, copy_plot: bool) -> dict[str, Any
     """The workspace's calibration, its plot copied into the report (HTML only); None
     when the workspace has none."""
     path = ws.path(CALIBRATION_FILE)
-    if not path.exists():
+    if not ws.location.exists(CALIBRATION_FILE):
         return None
     try:
-        doc = read_json(path, "calibration")
+        doc = ws.location.read_json(CALIBRATION_FILE, "calibration")
     except (SchemaError, OSError) as err:
         return {"file": str(path), "error": str(err)}
     out: dict[str, Any] = {
@@ -153,9 +153,9 @@ def _calibration(ws: Workspace, out_dir: Path, copy_plot: bool) -> dict[str, Any
     }
     # the plot the calibration names (calibrate-latency writes calibration.png beside it)
     named = doc.get("plot")
-    plot = path.parent / Path(named if isinstance(named, str) else CALIBRATION_PLOT).name
-    if copy_plot and plot.is_file():
-        shutil.copyfile(plot, out_dir / CALIBRATION_PLOT)
+    plot = Path(named if isinstance(named, str) else CALIBRATION_PLOT).name
+    if copy_plot and ws.location.exists(plot):
+        (out_dir / CALIBRATION_PLOT).write_bytes(ws.location.read_bytes(plot))
         out["plot"] = CALIBRATION_PLOT
     return out
 
@@ -325,11 +325,17 @@ def _check_table(findings: list[Finding], t: Thresholds) -> list[dict[str, Any]]
     return out
 
 
-def _prepare_out_dir(out_dir: Path) -> None:
+def _prepare_out_dir(parent: Location, name: str) -> None:
     """Refuse to replace a folder that is not an earlier report."""
-    if out_dir.exists() and (
-        not out_dir.is_dir() or (any(out_dir.iterdir()) and not (out_dir / REPORT_JSON).exists())
-    ):
+    out_dir = parent.child(name)
+    if isinstance(out_dir, Path):
+        is_other = out_dir.exists() and (
+            not out_dir.is_dir()
+            or (any(out_dir.iterdir()) and not (out_dir / REPORT_JSON).exists())
+        )
+    else:
+        is_other = parent.exists(name) and not parent.exists(f"{name}/{REPORT_JSON}")
+    if is_other:
         raise ConfigError(
             "output exists and is not a maniwav report (no report.json); choose another folder",
             out_dir,
@@ -376,8 +382,10 @@ def build_report(
     ws = Workspace.open(ws_root)
     root = ws.root
     t = thresholds or Thresholds()
-    out = Path(out_dir) if out_dir is not None else root / REPORT_DIR
-    _prepare_out_dir(out)
+    target = out_dir if out_dir is not None else ws.path(REPORT_DIR)
+    out_parent, out_name = parent_and_name(target)
+    out = out_parent.child(out_name)
+    _prepare_out_dir(out_parent, out_name)
     try:
         all_episodes = read_episodes(root)
         source = "episodes.parquet"
@@ -407,7 +415,8 @@ def build_report(
             findings.append(unreadable(outcome.key, msg))
         progress(ProgressEvent("report", done, total, item=outcome.key, message=msg))
 
-    with atomic_path(out) as tmp:
+    # built here and renamed into place, or uploaded to object storage, when complete
+    with out_parent.output(out_name) as tmp:
         tmp.mkdir(parents=True)
         variants, aug_summary = read_augmentation(root, all_episodes, drawn)
         results: dict[str, EpisodeResult] = {}
@@ -460,7 +469,7 @@ def build_report(
             "kind": "maniwav-report",
             "tool": {"name": "maniwav-data", "version": __version__},
             "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
-            "workspace": str(root.resolve()),
+            "workspace": str(ws.location),
             "format": fmt,
             "dataset": _dataset(ws, all_episodes, source, stats),
             "thresholds": dict(t.__dict__),
@@ -483,8 +492,8 @@ def build_report(
             html_out.write_html(tmp, doc, episodes_per_page)
     return ReportSummary(
         out_dir=out,
-        json_path=out / REPORT_JSON,
-        html_path=out / "index.html" if fmt == "html" else None,
+        json_path=out_parent.child(f"{out_name}/{REPORT_JSON}"),
+        html_path=out_parent.child(f"{out_name}/index.html") if fmt == "html" else None,
         findings=tuple(findings),
         counts=counts,
         recordings=len(records),

@@ -14,16 +14,17 @@ from typing import Any
 
 from ..episodes import Episode
 from ..errors import ManiwavError
+from ..location import Location
 from .episode import AugmentVariant
 
-AUGMENT_RUN = Path("augment") / "augment.json"
+AUGMENT_RUN = "augment/augment.json"
 
 
-def _describe_copies(root: Path, provenance: str) -> dict[tuple[str, int], str]:
+def _describe_copies(root: Path | str, provenance: str) -> dict[tuple[str, int], str]:
     """``{(episode_id, copy): "background 3/5 windows @ 12.1 dB SNR; robot 1/5 ..."}``."""
     from ..augment import read_provenance
 
-    df = read_provenance(root / "augment" / provenance)
+    df = read_provenance(Location(root).child(f"augment/{provenance}"))
     out: dict[tuple[str, int], str] = {}
     for (episode_id, copy), g in df.groupby(["episode_id", "copy_index"], sort=False):
         parts = []
@@ -45,7 +46,7 @@ def _describe_copies(root: Path, provenance: str) -> dict[tuple[str, int], str]:
 
 
 def read_augmentation(
-    root: Path, episodes: list[Episode], drawn: set[str]
+    root: Path | str, episodes: list[Episode], drawn: set[str]
 ) -> tuple[dict[str, list[AugmentVariant]], dict[str, Any] | None]:
     """Variants of the ``drawn`` episodes and a summary of the run.
 
@@ -53,7 +54,7 @@ def read_augmentation(
         ``({episode_id: [variant, ...]}, summary)``; summary is None when the workspace
         has no ``augment/augment.json``, ``{"error": ...}`` when it cannot be read.
     """
-    if not (root / AUGMENT_RUN).is_file():
+    if not Location(root).exists(AUGMENT_RUN):
         return {}, None
     try:
         from ..augment import read_augmented, read_run

@@ -68,7 +68,7 @@ class EpisodeTask:
         variants: augmented versions to draw beside the original.
     """
 
-    workspace_root: Path
+    workspace_root: Path | str
     episode: Episode
     report_dir: Path
     assets_dir: Path

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from ..episodes import SPLIT_SOURCES, Episode, write_episodes
+from ..episodes import EPISODES_FILE, SPLIT_SOURCES, Episode, write_episodes
 from ..errors import ConfigError, WorkspaceError
 from ..workspace import Workspace
 from . import by_csv, by_file, hilight, imu_still, umi_plan
@@ -69,7 +69,7 @@ class SplitSummary:
         has_poses: whether ``episode_poses.parquet`` was written.
     """
 
-    path: Path
+    path: Path | str
     source: str
     episodes: tuple[Episode, ...]
     dropped: tuple[Dropped, ...]
@@ -137,14 +137,14 @@ def split_workspace(
             f"no episodes from --by {by}" + (f" ({reasons})" if reasons else ""), ws.root
         )
     summary = SplitSummary(
-        path=ws.root / "episodes.parquet",
+        path=ws.path(EPISODES_FILE),
         source=by,
         episodes=tuple(episodes),
         dropped=all_dropped,
         recordings=n_recordings,
         has_poses=bool(poses),
     )
-    path = write_episodes(ws.root, episodes, poses or None, summary.to_json())
+    path = write_episodes(ws.location, episodes, poses or None, summary.to_json())
     return SplitSummary(
         path=path,
         source=by,

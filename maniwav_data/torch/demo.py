@@ -77,12 +77,14 @@ def write_training_export(root: str | Path, spec: TrainingExportSpec | None = No
         config = AugmentConfig(esc50=esc50, robot_noise=robot, copies=spec.augmented_copies)
         augment_workspace(ws, config, workers=1)
     name = "dataset.zarr.zip" if spec.zip_store else "dataset.zarr"
-    return export_workspace(
+    out = ws / "export" / name
+    export_workspace(
         ws,
         "umi-zarr",
-        ws / "export" / name,
+        out,
         latency=spec.latency_s,
         include_augmented=spec.augmented_copies > 0,
         require_poses=True,
         force=True,
-    ).output
+    )
+    return out

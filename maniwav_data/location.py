@@ -1,0 +1,214 @@
+"""A folder on this machine or on object storage, whose files are named by relative paths.
+
+A workspace (and the report or dataset written into it) may live on object storage
+(``s3://bucket/ws``, ``gs://...``) as well as in a local folder. Stages never join paths or
+rename files themselves; they go through a :class:`Location`:
+
+* small documents (manifest, calibration, episodes tables) are read and written whole:
+  a local file is written beside the target and renamed, an object is one ``PUT``, which
+  object stores make visible at once, complete or not at all;
+* files and folders built by libraries that want a local path (zarr stores, parquet,
+  figures) are built in a local temporary under :meth:`Location.output` and committed when
+  the block ends without error: renamed into place locally, uploaded to object storage;
+* zarr stores are read in place (:meth:`Location.open_group`), chunk by chunk, through
+  fsspec on object storage.
+
+On object storage a folder cannot be swapped in one step, so every stage keeps a single
+document (the manifest, ``augmentation.json``, ``report.json``) as the commit point that
+names what is complete; a reader never follows a name before that document does.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+from .atomic import atomic_path, write_bytes_atomic
+from .remote import filesystem, is_url, join
+from .schema import parse_json
+
+CACHE_ENV = "MANIWAV_CACHE_DIR"
+"""Overrides where sources of a workspace on object storage are cached on this machine."""
+
+
+def user_cache_dir() -> Path:
+    """This machine's cache of maniwav (``$MANIWAV_CACHE_DIR``, else ``~/.cache/maniwav``)."""
+    given = os.environ.get(CACHE_ENV)
+    if given:
+        return Path(given)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "maniwav"
+
+
+class Location:
+    """A folder: a local path or an fsspec URL.
+
+    Pickles as its URL (the filesystem object is made again where it is used), so a
+    location travels to process-pool and Dask workers as plain data.
+    """
+
+    def __init__(self, root: str | Path) -> None:
+        self.remote = is_url(root)
+        text = str(root)
+        self.url = (
+            text.rstrip("/") if self.remote else str(Path(text.removeprefix("file://")).absolute())
+        )
+
+    def __reduce__(self) -> tuple[Any, tuple[str]]:
+        return (Location, (self.url,))
+
+    def __str__(self) -> str:
+        return self.url
+
+    def __repr__(self) -> str:
+        return f"Location({self.url!r})"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Location) and other.url == self.url
+
+    def __hash__(self) -> int:
+        return hash(self.url)
+
+    @cached_property
+    def _fs(self) -> tuple[Any, str]:
+        return filesystem(self.url)
+
+    @property
+    def fs(self) -> Any:
+        """The fsspec filesystem (remote locations only need it)."""
+        return self._fs[0]
+
+    @property
+    def path(self) -> Path | str:
+        """The folder as a caller names it: a :class:`Path` here, the URL otherwise."""
+        return self.url if self.remote else Path(self.url)
+
+    def child(self, rel: str) -> Path | str:
+        """The file or folder ``rel`` (``recordings/x.zarr``): a Path here, else a URL."""
+        return join(self.url, rel) if self.remote else Path(self.url) / rel
+
+    def _inner(self, rel: str) -> str:
+        return join(self._fs[1], rel) if rel else self._fs[1]
+
+    def makedirs(self) -> None:
+        """Create the folder (object stores have no folders: nothing to do there)."""
+        if not self.remote:
+            Path(self.url).mkdir(parents=True, exist_ok=True)
+
+    def exists(self, rel: str) -> bool:
+        """Whether the file (or, locally, folder) ``rel`` exists."""
+        if not self.remote:
+            return (Path(self.url) / rel).exists()
+        return bool(self.fs.exists(self._inner(rel)))
+
+    def read_bytes(self, rel: str) -> bytes:
+        """The bytes of ``rel``.
+
+        Raises:
+            FileNotFoundError: when it does not exist.
+        """
+        if not self.remote:
+            return (Path(self.url) / rel).read_bytes()
+        return bytes(self.fs.cat_file(self._inner(rel)))
+
+    def open_binary(self, rel: str) -> io.BytesIO:
+        """``rel`` as an in-memory file (for small tables that pyarrow reads)."""
+        return io.BytesIO(self.read_bytes(rel))
+
+    def read_json(self, rel: str, schema: str) -> dict[str, Any]:
+        """A JSON document we wrote, validated against ``schema``.
+
+        Raises:
+            FileNotFoundError: when it does not exist.
+            SchemaError: when it is not JSON or does not validate.
+        """
+        return parse_json(self.read_bytes(rel), schema, self.child(rel))
+
+    def write_bytes(self, rel: str, data: bytes) -> None:
+        """Write ``rel`` whole: atomically renamed here, one PUT on object storage."""
+        if not self.remote:
+            write_bytes_atomic(Path(self.url) / rel, data)
+            return
+        self.fs.pipe_file(self._inner(rel), data)
+
+    def write_json(self, rel: str, document: Any) -> None:
+        """Write ``document`` as indented JSON (see :meth:`write_bytes`)."""
+        self.write_bytes(rel, (json.dumps(document, indent=2) + "\n").encode())
+
+    @contextmanager
+    def output(self, rel: str) -> Iterator[Path]:
+        """A local path to build the file or folder ``rel`` in, committed on success.
+
+        Here: a temporary sibling renamed into place (:func:`maniwav_data.atomic.atomic_path`).
+        On object storage: a local temporary, uploaded when the block ends without error
+        (a folder replaces whatever was at ``rel``); on an error nothing is uploaded.
+        """
+        if not self.remote:
+            with atomic_path(Path(self.url) / rel) as tmp:
+                yield tmp
+            return
+        with tempfile.TemporaryDirectory(prefix="maniwav-upload-") as tmp_dir:
+            local = Path(tmp_dir) / Path(rel).name
+            yield local
+            self.upload(local, rel)
+
+    def upload(self, local: Path, rel: str) -> None:
+        """Copy the local file or folder ``local`` to ``rel`` (replacing what was there)."""
+        if not self.remote:
+            with atomic_path(Path(self.url) / rel) as tmp:
+                if local.is_dir():
+                    shutil.copytree(local, tmp)
+                else:
+                    shutil.copy2(local, tmp)
+            return
+        inner = self._inner(rel)
+        if local.is_dir():
+            if self.fs.exists(inner):
+                self.fs.rm(inner, recursive=True)
+            files = sorted(p for p in local.rglob("*") if p.is_file())
+            # one concurrent batch (s3fs) instead of a request per file in turn
+            self.fs.put(
+                [str(p) for p in files],
+                [join(inner, p.relative_to(local).as_posix()) for p in files],
+            )
+        else:
+            self.fs.put_file(str(local), inner)
+
+    def remove(self, rel: str) -> None:
+        """Delete the file or folder ``rel`` if it exists."""
+        if not self.remote:
+            target = Path(self.url) / rel
+            if target.is_dir() and not target.is_symlink():
+                shutil.rmtree(target, ignore_errors=True)
+            else:
+                target.unlink(missing_ok=True)
+            return
+        inner = self._inner(rel)
+        if self.fs.exists(inner):
+            self.fs.rm(inner, recursive=True)
+
+    def open_group(self, rel: str) -> Any:
+        """The zarr group at ``rel``, read-only; on object storage chunks are read on demand."""
+        import zarr
+
+        if not self.remote:
+            return zarr.open_group(str(Path(self.url) / rel), mode="r")
+        return zarr.open_group(join(self.url, rel), mode="r")
+
+
+def parent_and_name(path: str | Path) -> tuple[Location, str]:
+    """``(folder, file name)`` of a local path or URL, to write one file through a Location."""
+    if is_url(path):
+        text = str(path).rstrip("/")
+        head, _, name = text.rpartition("/")
+        return Location(head), name
+    local = Path(str(path).removeprefix("file://"))
+    return Location(local.parent), local.name

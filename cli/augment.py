@@ -20,6 +20,7 @@ from maniwav_data.errors import ConfigError, InputError
 from maniwav_data.executor import ExecutorConfig
 
 from .app import app
+from .paths import for_workers, location
 from .progress import console, progress_bar
 
 
@@ -40,7 +41,9 @@ def _strs(text: str | None) -> tuple[str, ...] | None:
 
 @app.command("augment")
 def augment_command(
-    workspace: Path = typer.Argument(..., help="Workspace folder (after `maniwav split`)."),
+    workspace: str = typer.Argument(
+        ..., help="Workspace folder or URL (s3://bucket/ws), after `maniwav split`."
+    ),
     esc50: Path | None = typer.Option(
         None,
         "--esc50",
@@ -204,8 +207,9 @@ def augment_command(
     )
     run_on = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
     run_on.check()
+    ws = location(workspace)
     if run_on.kind != "local":  # workers run elsewhere: hand them absolute paths
-        workspace = workspace.resolve()
+        ws = for_workers(ws)
         config = replace(
             config,
             esc50=esc50.resolve() if esc50 else None,
@@ -213,7 +217,7 @@ def augment_command(
         )
     with progress_bar("augment", quiet) as progress:
         summary = augment_workspace(
-            workspace,
+            ws,
             config,
             workers=workers or None,
             progress=progress,

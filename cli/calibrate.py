@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import typer
 
 from maniwav_data.align import ALIGNMENT_FILE, ChannelRef, align_recordings, write_alignment
@@ -11,8 +9,10 @@ from maniwav_data.calibration import calibrate_latency
 from maniwav_data.errors import ConfigError
 from maniwav_data.executor import ExecutorConfig
 from maniwav_data.latency import CHANNELS, CalibrationConfig, TapConfig, VisualConfig
+from maniwav_data.location import Location
 
 from .app import app
+from .paths import for_workers, location
 from .progress import console, progress_bar
 
 
@@ -40,11 +40,13 @@ def _channel(text: str) -> int:
 
 @app.command("calibrate-latency")
 def calibrate_command(
-    source: Path = typer.Argument(
-        Path("workspace"),
-        help="A workspace (default: ./workspace) or one MP4 recording (ingested to a temporary workspace).",
+    source_arg: str = typer.Argument(
+        "workspace",
+        metavar="SOURCE",
+        help="A workspace (default: ./workspace; or a URL, s3://bucket/ws) or one MP4 "
+        "recording (ingested to a temporary workspace).",
     ),
-    output: Path | None = typer.Option(
+    output_arg: str | None = typer.Option(
         None,
         "-o",
         "--output",
@@ -139,6 +141,8 @@ def calibrate_command(
     from there. With --reference/--target, measures the lag between two recordings' (or
     two channels') audio instead and writes alignment.json.
     """
+    source = location(source_arg)
+    output = location(output_arg) if output_arg is not None else None
     if (reference is None) != (target is None):
         raise ConfigError("--reference and --target go together")
     if reference is not None and target is not None:
@@ -153,7 +157,7 @@ def calibrate_command(
             max_lag_s=max_lag_s,
             method=method,
         )
-        path = write_alignment(output or source / ALIGNMENT_FILE, alignment)
+        path = write_alignment(output or Location(source).child(ALIGNMENT_FILE), alignment)
         res = alignment.result
         console.print(
             f"{tgt.recording_id}:{tgt.channel} lags {ref.recording_id}:{ref.channel} by "
@@ -175,7 +179,7 @@ def calibrate_command(
     run_on = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
     run_on.check()
     if run_on.kind != "local":  # workers run elsewhere: hand them absolute paths
-        source = source.resolve()
+        source = for_workers(source)
     with progress_bar("calibrate", quiet) as progress:
         result = calibrate_latency(
             source,

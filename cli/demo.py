@@ -49,4 +49,4 @@ def demo_command(
         console.print(f"  {'':<16} {summary.facts[name]}", highlight=False, style="dim")
     report = summary.outputs.get("report")
     if report is not None:
-        console.print(f"Open the report: {report.resolve().as_uri()}")
+        console.print(f"Open the report: {Path(report).resolve().as_uri()}")

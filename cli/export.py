@@ -13,6 +13,7 @@ from maniwav_data.export.sharded import export_sharded
 from maniwav_data.remote import as_path_or_url
 
 from .app import app
+from .paths import for_workers, location
 from .progress import console, progress_bar
 
 
@@ -25,13 +26,17 @@ def _episodes(values: list[str] | None) -> list[str] | None:
 
 @app.command("export")
 def export_command(
-    workspace: Path = typer.Argument(..., help="Workspace folder (ingested and split)."),
+    workspace_arg: str = typer.Argument(
+        ...,
+        metavar="WORKSPACE",
+        help="Workspace folder or URL (s3://bucket/ws), ingested and split.",
+    ),
     format: str = typer.Option(..., "--format", "-f", help=f"Output format: {', '.join(FORMATS)}."),
     output: str | None = typer.Option(
         None,
         "-o",
         "--output",
-        help="Output path, or for umi-zarr an fsspec URL (s3://bucket/x.zarr, gs://...). "
+        help="Output path or fsspec URL (s3://bucket/x.zarr, gs://...). "
         "Default: WS/export/dataset.zarr.zip (umi-zarr; a name ending in "
         ".zip writes a ZIP store, else a folder), WS/export/lerobot, WS/export/mcap, "
         "WS/export/tables.",
@@ -117,16 +122,19 @@ def export_command(
     )
     run_on = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
     run_on.check()
+    workspace = location(workspace_arg)
     out = as_path_or_url(output) if output is not None else None
-    remote_out = isinstance(out, str)
-    if run_on.kind != "local" or remote_out or workers:
+    # a URL output of umi-zarr goes through shards (uploaded as they finish); other
+    # formats are written here and uploaded when complete
+    remote_zarr = isinstance(out, str) and format == "umi-zarr"
+    if run_on.kind != "local" or remote_zarr or workers:
         # sharded: episode shards written in parallel, then assembled (docs/scale-out.md)
         if format != "umi-zarr":
             raise ConfigError(
-                f"--executor, --workers and URL outputs are for --format umi-zarr, not {format}"
+                f"--executor and --workers are for --format umi-zarr, not {format}"
             )
         if run_on.kind != "local":  # workers run elsewhere: hand them absolute paths
-            workspace = workspace.resolve()
+            workspace = for_workers(workspace)
             if latency is not None and Path(latency).is_file():
                 latency = str(Path(latency).resolve())
         if isinstance(out, Path) and run_on.kind != "local":

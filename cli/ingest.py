@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import typer
 
 from maniwav_data.errors import ManiwavError
 from maniwav_data.executor import ExecutorConfig
 from maniwav_data.ingest import ingest
-from maniwav_data.remote import as_path_or_url
 
 from .app import app
+from .paths import for_workers, location
 from .progress import console, progress_bar
 
 
@@ -22,8 +20,11 @@ def ingest_command(
         help="MP4 files or folders: plain folders, GoPro SD cards (DCIM/1xxGOPRO), UMI sessions; "
         "or object-storage URLs of MP4s or prefixes (s3://bucket/prefix, gs://...).",
     ),
-    output: Path = typer.Option(
-        Path("workspace"), "-o", "--output", help="Workspace folder to create or update."
+    output: str = typer.Option(
+        "workspace",
+        "-o",
+        "--output",
+        help="Workspace folder to create or update, or an object-storage URL (s3://bucket/ws).",
     ),
     workers: int = typer.Option(0, "--workers", "-j", help="Parallel processes; 0 = one per core."),
     force: bool = typer.Option(
@@ -52,14 +53,15 @@ def ingest_command(
     config = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
     config.check()
     # a URL stays a string; local paths are absolute for workers that run elsewhere
-    paths = [as_path_or_url(s) for s in sources]
+    paths = [location(s) for s in sources]
+    workspace = location(output)
     if config.kind != "local":
-        paths = [p.resolve() if isinstance(p, Path) else p for p in paths]
-        output = output.resolve()
+        paths = [for_workers(p) for p in paths]
+        workspace = for_workers(workspace)
     with progress_bar("ingest", quiet) as progress:
         summary = ingest(
             paths,
-            output,
+            workspace,
             workers=workers or None,
             force=force,
             progress=progress,

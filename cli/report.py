@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import json
 from enum import StrEnum
-from pathlib import Path
 
 import typer
 
 from maniwav_data.errors import QualityCheckError
+from maniwav_data.location import parent_and_name
 from maniwav_data.report import build_report
 
 from .app import app
+from .paths import location
 from .progress import console, progress_bar
 
 
@@ -27,8 +28,10 @@ class FailOn(StrEnum):
 
 @app.command("report")
 def report_command(
-    workspace: Path = typer.Argument(..., help="Workspace folder (from `maniwav ingest`)."),
-    output: Path | None = typer.Option(
+    workspace: str = typer.Argument(
+        ..., help="Workspace folder or URL (s3://bucket/ws), from `maniwav ingest`."
+    ),
+    output: str | None = typer.Option(
         None,
         "-o",
         "--output",
@@ -66,8 +69,8 @@ def report_command(
     """
     with progress_bar("report", quiet) as progress:
         summary = build_report(
-            workspace,
-            output,
+            location(workspace),
+            location(output) if output is not None else None,
             episodes=[e for value in episodes or [] for e in value.split(",") if e] or None,
             fmt=fmt.value,
             workers=workers or None,
@@ -91,7 +94,8 @@ def report_command(
         console.print(f"  [red]not drawn[/red] {problem}", soft_wrap=True, highlight=False)
     console.print(f"  {summary.html_path or summary.json_path}", highlight=False)
     if fmt is ReportFormat.json:
-        typer.echo(json.dumps(json.loads(summary.json_path.read_text()), indent=2))
+        folder, name = parent_and_name(summary.json_path)
+        typer.echo(json.dumps(json.loads(folder.read_bytes(name)), indent=2))
     if fail_on is not None:
         hits = summary.at_least(fail_on.value)
         if hits:

@@ -9,13 +9,14 @@ import typer
 from maniwav_data.split import SplitOptions, StillConfig, split_workspace
 
 from .app import app
+from .paths import location
 from .progress import console
 
 
 @app.command("split")
 def split_command(
-    workspace: Path = typer.Argument(
-        Path("workspace"), help="The workspace to split (default: ./workspace)."
+    workspace: str = typer.Argument(
+        "workspace", help="The workspace to split (default: ./workspace; or a URL, s3://bucket/ws)."
     ),
     by: str = typer.Option(
         "file",
@@ -83,7 +84,7 @@ def split_command(
         still=StillConfig(min_still_s=still_s, gyro_rad_s=gyro_rad_s, accel_m_s2=accel_m_s2),
         task=task,
     )
-    summary = split_workspace(workspace, by, options)
+    summary = split_workspace(location(workspace), by, options)
     console.print(
         f"{len(summary.episodes)} episodes from {summary.recordings} recording(s) by {by}, "
         f"{summary.total_duration_s:.1f} s in all"

@@ -1,0 +1,18 @@
+"""Command-line locations: a local path or an object-storage URL (``s3://bucket/ws``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from maniwav_data.remote import as_path_or_url
+
+
+def location(text: str) -> Path | str:
+    """A workspace, output or input as given: a URL stays a string (``Path`` would fold
+    its ``//``), anything else becomes a :class:`~pathlib.Path`."""
+    return as_path_or_url(text)
+
+
+def for_workers(where: Path | str) -> Path | str:
+    """``where`` as workers elsewhere must see it: local paths absolute, URLs as they are."""
+    return where.resolve() if isinstance(where, Path) else where

@@ -105,15 +105,22 @@ def _drop(attrs: dict[str, Any], dotted: str) -> dict[str, Any]:
     return attrs
 
 
-def assert_zarr_equal(a: Any, b: Any, volatile_root_attrs: tuple[str, ...] = ()) -> None:
+def assert_zarr_equal(
+    a: Any,
+    b: Any,
+    volatile_root_attrs: tuple[str, ...] = (),
+    volatile_node_attrs: dict[str, tuple[str, ...]] | None = None,
+) -> None:
     """Same nodes, attributes, dtypes, shapes and array contents (bit for bit).
 
     ``volatile_root_attrs``: dotted root attributes that differ between runs by design
-    (``maniwav_export.created_utc``), left out of the comparison.
+    (``maniwav_export.created_utc``), left out of the comparison; ``volatile_node_attrs``:
+    the same for other groups (``{"audio": ("offset_source",)}``).
     """
     ta, tb = zarr_tree(a), zarr_tree(b)
-    for dotted in volatile_root_attrs:
-        ta["/"], tb["/"] = _drop(ta["/"], dotted), _drop(tb["/"], dotted)
+    for node, dotted_names in {"/": volatile_root_attrs, **(volatile_node_attrs or {})}.items():
+        for dotted in dotted_names:
+            ta[node], tb[node] = _drop(ta[node], dotted), _drop(tb[node], dotted)
     assert sorted(ta) == sorted(tb)
     for key in ta:
         va, vb = ta[key], tb[key]

@@ -1,0 +1,209 @@
+"""A workspace that lives on object storage (``s3://bucket/ws``, a moto S3 server on
+loopback): every stage run through the CLI on the URL gives what the same stages give on a
+local folder (library calls), file for file, and nothing lands on local disk meanwhile."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pytest
+
+pytest.importorskip("s3fs")
+
+from _distributed import assert_zarr_equal, comparable_manifest, s3_server
+from typer.testing import CliRunner
+
+from maniwav_data.augment import AugmentConfig, augment_workspace, read_augmented
+from maniwav_data.augment.provenance import read_provenance
+from maniwav_data.calibration import calibrate_latency
+from maniwav_data.episodes import read_episodes, read_poses
+from maniwav_data.errors import WorkspaceError
+from maniwav_data.export import ExportOptions, export_workspace
+from maniwav_data.ingest import ingest
+from maniwav_data.location import CACHE_ENV, Location
+from maniwav_data.report import build_report
+from maniwav_data.split import split_workspace
+from maniwav_data.synth import RecordingSpec, Tap
+from maniwav_data.synth.noise import write_esc50_like, write_robot_noise
+from maniwav_data.synth.umi import write_umi_session
+from maniwav_data.workspace import Workspace
+
+BUCKET = "maniwav-ws"
+URL = f"s3://{BUCKET}/lab/ws"
+IMAGE_SIZE = 48
+EXPORT_VOLATILE = (  # when and where each was made (the calibration's path names its workspace)
+    "maniwav_export.created_utc",
+    "maniwav_export.latency.source",
+    "maniwav_export.source.workspace",
+    "maniwav_export.source.manifest_updated_utc",
+)
+
+
+def _cli(args: list[str]) -> Any:
+    from maniwav_cli.app import _register, app
+
+    _register()
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, (args, result.output, result.exception)
+    return result
+
+
+def _without(doc: dict[str, Any], *keys: str) -> dict[str, Any]:
+    return {k: v for k, v in doc.items() if k not in keys}
+
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    """One generated UMI session (2 demos with taps and a plan) and noise folders; the
+    whole pipeline once into a local folder (library) and once into s3://.../ws (CLI)."""
+    import fsspec
+
+    root = tmp_path_factory.mktemp("object-ws")
+    spec = RecordingSpec(
+        duration_s=3.0, audio_latency_s=0.04, taps=(Tap(0.5), Tap(1.4), Tap(2.3))
+    )
+    write_umi_session(root / "session", n_demos=2, spec=spec, with_plan=True)
+    esc50 = write_esc50_like(root / "noise" / "esc50", clips_per_class=1)
+    robot = write_robot_noise(root / "noise" / "robot", n_files=2, duration_s=1.0)
+    session = root / "session"
+    local = root / "ws-local"
+    cwd = root / "cwd"  # the CLI runs here: a workspace on S3 must write nothing locally
+    cwd.mkdir()
+    options = ExportOptions(image_size=IMAGE_SIZE)
+    augment = AugmentConfig(esc50=esc50, robot_noise=robot, copies=1, seed=7)
+    with s3_server(), pytest.MonkeyPatch.context() as mp:
+        mp.setenv(CACHE_ENV, str(root / "cache"))
+        fs = fsspec.filesystem("s3")
+        fs.mkdir(BUCKET)
+
+        assert not ingest([session], local, workers=1).failed
+        calibrate_latency(local, workers=1)
+        split_workspace(local, "umi-plan")
+        augment_workspace(local, augment, workers=1)
+        export_workspace(local, "umi-zarr", include_augmented=True, latency=None, options=options)
+        export_workspace(local, "lerobot", options=options)
+        build_report(local, fmt="json", workers=1)
+
+        mp.chdir(cwd)
+        _cli(["ingest", str(session), "-o", URL, "-j", "1", "-q"])
+        _cli(["calibrate-latency", URL, "-j", "1", "-q"])
+        _cli(["split", URL, "--by", "umi-plan"])
+        _cli(
+            ["augment", URL, "--esc50", str(esc50), "--robot-noise", str(robot)]
+            + ["--copies", "1", "--seed", "7", "-j", "1", "-q"]
+        )
+        _cli(["export", URL, "-f", "umi-zarr", "--include-augmented", "--image-size", "48", "-q"])
+        _cli(["export", URL, "-f", "lerobot", "--image-size", "48", "-q"])
+        _cli(["report", URL, "--format", "json", "-j", "1", "-q"])
+        yield {"fs": fs, "local": local, "root": root, "cwd": cwd, "session": session}
+
+
+def test_nothing_of_the_remote_workspace_is_written_locally(pipeline: Any) -> None:
+    assert list(pipeline["cwd"].iterdir()) == []
+    # the sources are local files, so none was fetched into this machine's source cache
+    # (the resampled noise clips are cached there, as for any workspace)
+    assert not (pipeline["root"] / "cache" / "sources").exists()
+    assert (pipeline["root"] / "cache" / "noise").is_dir()
+
+
+def test_manifest_and_recording_arrays_equal_the_local_ingest(pipeline: Any) -> None:
+    remote, local = Workspace.open(URL), Workspace.open(pipeline["local"])
+    assert remote.root == URL and remote.location.remote
+    assert comparable_manifest(remote.manifest) == comparable_manifest(local.manifest)
+    ids = [r.recording_id for r in local.recordings()]
+    assert len(ids) >= 3  # mapping, gripper calibration and demos
+    for rid in ids:
+        rel = local.record(rid)["arrays"]
+        assert_zarr_equal(local.root / rel, f"{URL}/{rel}")  # type: ignore[operator]
+        # the typed readers read chunks from the object store
+        np.testing.assert_array_equal(
+            remote.read_audio(rid, 100, 5000), local.read_audio(rid, 100, 5000)
+        )
+        np.testing.assert_array_equal(remote.frame_times_s(rid), local.frame_times_s(rid))
+        assert remote.imu(rid).keys() == local.imu(rid).keys()
+
+
+def test_calibration_split_and_augmentation_equal_the_local_ones(pipeline: Any) -> None:
+    loc, local = Location(URL), pipeline["local"]
+    got = loc.read_json("calibration.json", "calibration")
+    want = json.loads((local / "calibration.json").read_text())
+    assert _without(got, "created_utc") == _without(want, "created_utc")
+    assert abs(got["audio_video_offset_s"] - 0.04) < 0.0085
+    assert loc.read_bytes("calibration.png")[:8] == b"\x89PNG\r\n\x1a\n"
+
+    assert read_episodes(URL) == read_episodes(local)
+    assert len(read_episodes(URL)) == 2
+    got_poses, want_poses = read_poses(URL), read_poses(local)
+    assert got_poses.keys() == want_poses.keys() and got_poses
+    for key in want_poses:
+        np.testing.assert_array_equal(got_poses[key].pose, want_poses[key].pose)
+
+    run = loc.read_json("augment/augment.json", "augmentation")
+    want_run = json.loads((local / "augment" / "augment.json").read_text())
+    assert _without(run, "created_utc", "config") == _without(want_run, "created_utc", "config")
+    pd.testing.assert_frame_equal(
+        read_provenance(f"{URL}/augment/provenance.parquet"),
+        read_provenance(local / "augment" / "provenance.parquet"),
+    )
+    variants = {(v.episode_id, v.copy_index): v for v in read_augmented(URL)}
+    for v in read_augmented(local):
+        np.testing.assert_array_equal(variants[(v.episode_id, v.copy_index)].load(), v.load())
+
+
+def test_exports_written_into_the_remote_workspace_equal_the_local_ones(
+    pipeline: Any, tmp_path: Path
+) -> None:
+    fs, local = pipeline["fs"], pipeline["local"]
+    zipped = tmp_path / "remote.zarr.zip"
+    fs.get_file(f"{URL}/export/dataset.zarr.zip", str(zipped))
+    import zarr
+
+    with (
+        zarr.storage.ZipStore(local / "export" / "dataset.zarr.zip", mode="r") as a,
+        zarr.storage.ZipStore(zipped, mode="r") as b,
+    ):
+        # the calibration each export read is named by its own workspace's path
+        assert_zarr_equal(a, b, EXPORT_VOLATILE, {"audio": ("offset_source",)})
+        assert zarr.open_group(b, mode="r", zarr_format=2)["data/camera0_rgb"].shape[0] > 0
+
+    fs.get(f"{URL}/export/lerobot", str(tmp_path / "lerobot"), recursive=True)
+    a, b = local / "export" / "lerobot", tmp_path / "lerobot"
+    names = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    assert names == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    assert any(n.suffix == ".parquet" for n in names)
+    for name in names:
+        if name.suffix == ".parquet":
+            pd.testing.assert_frame_equal(pd.read_parquet(a / name), pd.read_parquet(b / name))
+        elif name.suffix == ".mp4":
+            assert (a / name).read_bytes() == (b / name).read_bytes(), name
+
+
+def test_report_of_the_remote_workspace_equals_the_local_one(pipeline: Any) -> None:
+    got = Location(URL).read_json("report/report.json", "report")
+    want = json.loads((pipeline["local"] / "report" / "report.json").read_text())
+    for key in ("checks", "findings", "counts", "episodes", "dataset"):
+        assert got[key] == want[key], key
+    assert _without(got["augmentation"]["summary"], "created_utc") == _without(
+        want["augmentation"]["summary"], "created_utc"
+    )
+    assert got["workspace"] == URL
+    assert got["calibration"]["audio_video_offset_s"] == want["calibration"][
+        "audio_video_offset_s"
+    ]
+
+
+def test_missing_remote_workspace_is_a_one_line_error(
+    pipeline: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from maniwav_cli.app import main
+
+    with pytest.raises(WorkspaceError, match="not a workspace"):
+        Workspace.open(f"s3://{BUCKET}/nothing-here")
+    capsys.readouterr()
+    assert main(["export", f"s3://{BUCKET}/nothing-here", "-f", "parquet"]) != 0
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"s3://{BUCKET}/nothing-here" in err, err

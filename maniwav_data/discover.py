@@ -9,13 +9,15 @@ session, ``unknown`` elsewhere. Nothing here opens a media file.
 
 from __future__ import annotations
 
-import os
+import posixpath
 import re
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePath, PurePosixPath
+from typing import TypeVar
 
 from .errors import InputError
-from .remote import is_url, list_recordings
+from .listing import ListedFile, Listing, list_folder, list_prefix
+from .remote import is_url, object_info, parent, source_name
 
 # GoPro names: G + encoding (H=AVC, X=HEVC) or GOPR/GP (HERO5-era); chapter then file number.
 _CHAPTER = re.compile(r"^G([HXLP])(\d{2})(\d{4})$", re.IGNORECASE)
@@ -67,26 +69,10 @@ def _safe_id(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "recording"
 
 
-def _is_mp4(path: Path) -> bool:
-    return path.suffix.lower() in {".mp4", ".mov"}
+P = TypeVar("P", bound=PurePath)
 
 
-def _walk_mp4s(root: Path, errors: list[InputError]) -> list[Path]:
-    found: list[Path] = []
-
-    def onerror(err: OSError) -> None:
-        errors.append(InputError(f"cannot read folder ({err.strerror})", err.filename))
-
-    for dirpath, dirnames, filenames in os.walk(root, onerror=onerror, followlinks=False):
-        dirnames.sort()
-        for name in sorted(filenames):
-            candidate = Path(dirpath) / name
-            if _is_mp4(candidate) and not name.startswith("."):
-                found.append(candidate)
-    return found
-
-
-def chapter_key(path: Path) -> tuple[str, int] | None:
+def chapter_key(path: PurePath) -> tuple[str, int] | None:
     """``(group key, chapter number)`` for a GoPro chapter file name, else None."""
     stem = path.stem
     if m := _CHAPTER.match(stem):
@@ -98,10 +84,13 @@ def chapter_key(path: Path) -> tuple[str, int] | None:
     return None
 
 
-def group_chapters(files: list[Path]) -> list[tuple[str, tuple[Path, ...]]]:
-    """Group GoPro chapters of one capture (same folder, same file number), in order."""
-    groups: dict[tuple[Path, str], list[tuple[int, Path]]] = {}
-    singles: list[tuple[str, tuple[Path, ...]]] = []
+def group_chapters(files: list[P]) -> list[tuple[str, tuple[P, ...]]]:
+    """Group GoPro chapters of one capture (same folder, same file number), in order.
+
+    Only names and parents are looked at: local paths and POSIX paths of a listing alike.
+    """
+    groups: dict[tuple[PurePath, str], list[tuple[int, P]]] = {}
+    singles: list[tuple[str, tuple[P, ...]]] = []
     for f in files:
         key = chapter_key(f)
         if key is None:
@@ -117,9 +106,10 @@ def group_chapters(files: list[Path]) -> list[tuple[str, tuple[Path, ...]]]:
     return sorted(out, key=lambda item: str(item[1][0]))
 
 
-def _umi_role(path: Path, session_root: Path) -> str:
-    rel = path.relative_to(session_root).as_posix().lower()
-    name = path.name.lower()
+def _umi_role(rel: str) -> str:
+    """A UMI session's role of the file at ``rel`` (POSIX, below the session root)."""
+    rel = rel.lower()
+    name = posixpath.basename(rel)
     if "gripper_calibration" in rel or name.startswith("gripper_cal"):
         return "gripper_calibration"
     if name.startswith("mapping") or "/mapping" in rel:
@@ -127,58 +117,73 @@ def _umi_role(path: Path, session_root: Path) -> str:
     return "demo"
 
 
-def _is_umi_session(folder: Path) -> bool:
-    return (folder / "raw_videos").is_dir() or (folder / "demos").is_dir()
+def _under(rel: str, folder: str) -> bool:
+    return not folder or rel.startswith(folder + "/")
 
 
-def _session_layout(folder: Path) -> str:
-    if _is_umi_session(folder):
+def _below(rel: str, folder: str) -> str:
+    return rel[len(folder) + 1 :] if folder else rel
+
+
+def _is_umi_session(tree: Listing, folder: str) -> bool:
+    return any(posixpath.join(folder, d) in tree.dirs for d in ("raw_videos", "demos"))
+
+
+def _session_layout(tree: Listing, folder: str) -> str:
+    if _is_umi_session(tree, folder):
         return "umi"
-    if (folder / "DCIM").is_dir() or _DCIM_FOLDER.match(folder.name):
+    name = posixpath.basename(folder) if folder else _root_name(tree.root)
+    if posixpath.join(folder, "DCIM") in tree.dirs or _DCIM_FOLDER.match(name):
         return "gopro_sd"
     return "plain"
 
 
-def _sessions_under(src: Path) -> list[Path]:
-    """Session roots: ``src`` itself, or its UMI sessions when it is a folder of sessions."""
-    if _is_umi_session(src):
-        return [src]
-    try:
-        children = sorted(p for p in src.iterdir() if p.is_dir())
-    except OSError:
-        return [src]
-    umi_children = [c for c in children if _is_umi_session(c)]
+def _root_name(root: Path | str) -> str:
+    return Path(str(root)).name
+
+
+def _sessions_under(tree: Listing) -> list[str]:
+    """Session roots below the listing's root (``""``: the root itself, or a top-level
+    child): the root, or its UMI sessions when it is a folder of sessions."""
+    if _is_umi_session(tree, ""):
+        return [""]
+    children = sorted(d for d in tree.dirs if "/" not in d)
+    umi_children = [c for c in children if _is_umi_session(tree, c)]
     if umi_children:
-        others = [c for c in children if c not in umi_children]
-        return umi_children + [c for c in others if _walk_quick_has_mp4(c)] + [src]
-    return [src]
-
-
-def _walk_quick_has_mp4(folder: Path) -> bool:
-    return any(_is_mp4(p) for p in folder.rglob("*"))
+        others = [
+            c
+            for c in children
+            if c not in umi_children and any(_under(f.rel, c) for f in tree.files)
+        ]
+        return umi_children + others + [""]
+    return [""]
 
 
 def discover(sources: list[str | Path]) -> Discovery:
-    """Find every recording under ``sources`` (files or folders).
+    """Find every recording under ``sources`` (files, folders or fsspec URLs).
 
     UMI's pipeline moves raw videos into ``demos/*/raw_video.mp4`` and leaves links behind;
-    files are de-duplicated by their resolved path so a capture is ingested once, under the
-    most descriptive role. Mapping videos unnamed by the user are the largest in
+    files are de-duplicated by their resolved path (a URL: itself) so a capture is ingested
+    once, under the most descriptive role; on object storage, where an uploaded link is a
+    second object, a ``raw_videos/`` object with the size and ETag of its session's
+    ``demos/*/raw_video.mp4`` is taken for that link (see :mod:`maniwav_data.listing`). Mapping videos unnamed by the user are the largest in
     ``raw_videos/``, as UMI assumes. A source that is an fsspec URL (``s3://bucket/prefix``)
-    is listed on object storage (:func:`maniwav_data.remote.list_recordings`).
+    is listed on object storage (:func:`maniwav_data.listing.list_prefix`) and discovered
+    by the same rules as a local copy of that tree: the same sessions, layouts, roles,
+    recording ids and chapters, with URLs for paths.
 
     Raises:
-        InputError: when a source does not exist. A source that exists but holds no
-            recordings is not an error here; the caller decides.
+        InputError: when a source does not exist (or a URL cannot be listed). A source that
+            exists but holds no recordings is not an error here; the caller decides.
     """
     sessions: list[DiscoveredSession] = []
     recordings: list[DiscoveredRecording] = []
     errors: list[InputError] = []
-    seen_files: set[Path | str] = set()
+    seen: set[Path | str] = set()
     used_ids: set[str] = set()
 
     def add_session(root: Path | str, layout: str) -> str:
-        base = _safe_id(Path(str(root)).name or "session")
+        base = _safe_id(_root_name(root) or "session")
         sid = base
         n = 2
         while any(s.session_id == sid for s in sessions):
@@ -199,65 +204,107 @@ def discover(sources: list[str | Path]) -> Discovery:
         used_ids.add(rid)
         recordings.append(DiscoveredRecording(rid, session_id, role, chapters))
 
+    def add_file(location: Path | str, session_root: Path | str, identity: Path | str) -> None:
+        """A source that is one file: a ``plain`` session of its folder, role unknown."""
+        if identity in seen:
+            return
+        seen.add(identity)
+        sid = add_session(session_root, "plain")
+        add_recording(sid, PurePosixPath(source_name(location)).stem, "unknown", (location,))
+
+    def add_tree(tree: Listing) -> None:
+        roots = _sessions_under(tree)
+        umi_children = [c for c in roots if c and _is_umi_session(tree, c)]
+        for folder in roots:
+            layout = _session_layout(tree, folder)
+            files = [
+                f
+                for f in tree.files
+                if _under(f.rel, folder)
+                and f.identity not in seen
+                and (folder or not f.via_link)  # os.walk follows a link only at its top
+            ]
+            if layout != "umi":
+                # a folder of sessions also contains the sessions themselves: skip them
+                files = [f for f in files if not any(_under(f.rel, c) for c in umi_children)]
+            if not files:
+                continue
+            sid = add_session(tree.location(folder), layout)
+            rel = {f.rel: _below(f.rel, folder) for f in files}
+            roles: dict[str, str] = {}
+            if layout == "umi":
+                kept = _prefer_processed(files, folder)
+                # an uploaded link is a name of its target: a later source skips it too
+                kept_ids = {f.identity for f in kept}
+                seen.update(f.identity for f in files if f.identity not in kept_ids)
+                files = kept
+                roles = {f.rel: _umi_role(rel[f.rel]) for f in files}
+                if "mapping" not in roles.values():
+                    raw = [
+                        f
+                        for f in files
+                        if roles[f.rel] == "demo"
+                        and "raw_videos" in PurePosixPath(rel[f.rel]).parts
+                    ]
+                    if len(raw) > 1:
+                        roles[max(raw, key=lambda f: f.size_bytes).rel] = "mapping"
+            by_rel = {f.rel: f for f in files}
+            for name, chapters in group_chapters([PurePosixPath(f.rel) for f in files]):
+                members = [by_rel[c.as_posix()] for c in chapters]
+                if any(m.identity in seen for m in members):
+                    continue
+                seen.update(m.identity for m in members)
+                role = roles[members[0].rel] if layout == "umi" else "unknown"
+                if layout == "umi" and chapters[0].name == "raw_video.mp4":
+                    name = chapters[0].parent.name
+                add_recording(sid, name, role, tuple(m.location for m in members))
+
     for src_in in sources:
-        if is_url(src_in):  # object storage: a listing instead of a walk, always "plain"
-            url_root, groups = list_recordings(str(src_in))
-            url_groups = [(n, ch) for n, ch in groups if not seen_files.intersection(ch)]
-            if url_groups:
-                sid = add_session(url_root, "plain")
-                for name, url_chapters in url_groups:
-                    seen_files.update(url_chapters)
-                    add_recording(sid, name, "unknown", url_chapters)
+        if is_url(src_in):
+            url = str(src_in)
+            info = object_info(url)
+            if info is None:
+                raise InputError("no such object or prefix", url)
+            if info.get("type") != "directory":
+                add_file(url, parent(url), url)
+                continue
+            add_tree(list_prefix(url))
             continue
         src = Path(src_in).expanduser()
         if not src.exists():
             raise InputError("no such file or folder", src)
         if src.is_file():
-            real = src.resolve()
-            if real in seen_files:
-                continue
-            seen_files.add(real)
-            sid = add_session(src.parent.resolve(), "plain")
-            add_recording(sid, src.stem, "unknown", (src,))
+            add_file(src, src.parent.resolve(), src.resolve())
             continue
-        for root in _sessions_under(src.resolve()):
-            layout = _session_layout(root)
-            files = [f for f in _walk_mp4s(root, errors) if f.resolve() not in seen_files]
-            if layout != "umi":
-                # a folder of sessions also contains the sessions themselves: skip them
-                files = [
-                    f
-                    for f in files
-                    if not any(s.layout == "umi" and f.is_relative_to(s.root) for s in sessions)
-                ]
-            if not files:
-                continue
-            sid = add_session(root, layout)
-            if layout == "umi":
-                files = _prefer_processed(files)
-                roles = {f: _umi_role(f, root) for f in files}
-                if "mapping" not in roles.values():
-                    raw = [f for f in files if roles[f] == "demo" and "raw_videos" in f.parts]
-                    if len(raw) > 1:
-                        roles[max(raw, key=lambda f: f.stat().st_size)] = "mapping"
-            for name, chapters in group_chapters(files):
-                resolved = [c.resolve() for c in chapters]
-                if any(r in seen_files for r in resolved):
-                    continue
-                seen_files.update(resolved)
-                role = roles[chapters[0]] if layout == "umi" else "unknown"
-                if layout == "umi" and chapters[0].name == "raw_video.mp4":
-                    name = chapters[0].parent.name
-                add_recording(sid, name, role, chapters)
+        add_tree(list_folder(src.resolve(), errors))
     return Discovery(tuple(sessions), tuple(recordings), tuple(errors))
 
 
-def _prefer_processed(files: list[Path]) -> list[Path]:
-    """Drop ``raw_videos`` links whose target is a processed ``demos/*/raw_video.mp4``."""
-    by_real: dict[Path, Path] = {}
+def _prefer_processed(files: list[ListedFile], folder: str) -> list[ListedFile]:
+    """Drop ``raw_videos`` names of a processed ``demos/*/raw_video.mp4``: links to it
+    (same resolved path) or, on object storage, the upload of such a link (an object in
+    ``raw_videos/`` with the same size and ETag as the processed one)."""
+    by_identity: dict[Path | str, ListedFile] = {}
     for f in files:
-        real = f.resolve()
-        keep = by_real.get(real)
-        if keep is None or (f.name == "raw_video.mp4" and keep.name != "raw_video.mp4"):
-            by_real[real] = f
-    return sorted(by_real.values())
+        keep = by_identity.get(f.identity)
+        name = posixpath.basename(f.rel)
+        if keep is None or (
+            name == "raw_video.mp4" and posixpath.basename(keep.rel) != "raw_video.mp4"
+        ):
+            by_identity[f.identity] = f
+    kept = list(by_identity.values())
+    processed = {
+        f.content
+        for f in kept
+        if f.content
+        and posixpath.basename(f.rel) == "raw_video.mp4"
+        and _below(f.rel, folder).startswith("demos/")
+    }
+    return sorted(
+        (
+            f
+            for f in kept
+            if not (f.content in processed and _below(f.rel, folder).startswith("raw_videos/"))
+        ),
+        key=lambda f: f.rel,
+    )

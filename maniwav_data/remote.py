@@ -6,9 +6,9 @@ filesystem. Credentials and endpoints come from the usual places of each backend
 ``AWS_ACCESS_KEY_ID``/``AWS_SECRET_ACCESS_KEY``, ``AWS_ENDPOINT_URL`` for an S3-compatible
 server, or ``~/.aws``), never from our options, so they are not written into any output.
 
-Sources (MP4s) may be URLs too: :func:`list_recordings` lists the MP4s under a prefix, and
-each ingest task fetches its object to a local temporary file (:func:`local_copies`) because
-PyAV needs a seekable file; the workspace records the URL, and :func:`fingerprint_url` tells
+Sources (MP4s) may be URLs too: discovery lists a prefix (:func:`maniwav_data.listing.list_prefix`)
+and finds the same sessions in it as in a local copy of the tree; each ingest task fetches
+its object to a local temporary file (:func:`local_copies`) because PyAV needs a seekable file; the workspace records the URL, and :func:`fingerprint_url` tells
 an unchanged object from its metadata and a few ranged reads, without downloading it.
 Later stages that decode frames get a local file from :func:`local_source`: the object is
 fetched once into the workspace's cache, named by that fingerprint, and reused after.
@@ -17,6 +17,7 @@ fetched once into the workspace's cache, named by that fingerprint, and reused a
 from __future__ import annotations
 
 import hashlib
+import posixpath
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -84,45 +85,82 @@ def join(root: str, *parts: str) -> str:
     return "/".join([root.rstrip("/"), *(p.strip("/") for p in parts)])
 
 
-def _url(fs: Any, inner: str) -> str:
+def url_of(fs: Any, inner: str) -> str:
     """The URL of ``inner`` on ``fs`` (``s3://bucket/key``)."""
     return str(fs.unstrip_protocol(inner))
 
 
-def list_recordings(url: str) -> tuple[str, list[tuple[str, tuple[str, ...]]]]:
-    """``(session root URL, [(name, chapter URLs in playback order)])`` under ``url``.
-
-    ``url`` is one object (its prefix is the session) or a prefix, listed recursively for
-    ``.mp4``/``.mov`` objects (names starting with ``.`` are skipped). GoPro chapters of one
-    capture are grouped as for local folders.
+def object_info(url: str) -> dict[str, Any] | None:
+    """``fs.info`` of a URL (``type`` is ``"file"`` or ``"directory"``, a prefix), or None
+    when nothing exists there.
 
     Raises:
-        InputError: nothing exists at ``url`` or it cannot be listed.
+        InputError: it cannot be asked (no access, no such bucket endpoint...).
         ConfigError: fsspec or the protocol's package is missing.
     """
-    from .discover import group_chapters  # discover imports this module
-
     fs, inner = filesystem(url)
     try:
         if fs.isfile(inner):
-            root, files = inner.rsplit("/", 1)[0], [inner]
-        elif fs.isdir(inner):
-            root = inner
-            files = sorted(
-                p
-                for p in fs.find(inner)
-                if p.lower().endswith(MP4_SUFFIXES) and not p.rsplit("/", 1)[-1].startswith(".")
-            )
-        else:
-            raise InputError("no such object or prefix", url)
+            return dict(fs.info(inner))
+        if fs.isdir(inner):
+            return {"name": inner, "type": "directory"}
     except OSError as err:
         raise InputError(f"cannot list ({err})", url) from err
-    # group_chapters looks only at names and parents, which object keys have as paths do
-    by_path = {Path(f): f for f in files}
-    groups = group_chapters(list(by_path))
-    return _url(fs, root), [
-        (name, tuple(_url(fs, by_path[c]) for c in chapters)) for name, chapters in groups
-    ]
+    return None
+
+
+# Session files (UMI's dataset plan, trajectories, tag detections) are read where the
+# session is: a local folder through pathlib, a prefix on object storage through fsspec.
+
+
+def child(location: Path | str, *parts: str) -> Path | str:
+    """``location/part/...`` for a local path or a URL (``..`` and ``.`` folded in a URL)."""
+    if not is_url(location):
+        return Path(location).joinpath(*parts)
+    scheme, _, rest = str(location).partition("://")
+    return f"{scheme}://{posixpath.normpath('/'.join([rest.rstrip('/'), *parts]))}"
+
+
+def parent(location: Path | str) -> Path | str:
+    """The folder (prefix) that holds ``location``."""
+    if not is_url(location):
+        return Path(location).parent
+    return str(location).rstrip("/").rsplit("/", 1)[0]
+
+
+def is_file(location: Path | str) -> bool:
+    """Whether a file (object) exists at ``location``; False when it cannot be asked."""
+    if not is_url(location):
+        return Path(location).is_file()
+    fs, inner = filesystem(location)
+    try:
+        return bool(fs.isfile(inner))
+    except OSError:
+        return False
+
+
+def read_bytes(location: Path | str) -> bytes:
+    """The content of a local file or an object.
+
+    Raises:
+        OSError: it cannot be read (FileNotFoundError when it does not exist).
+    """
+    if not is_url(location):
+        return Path(location).read_bytes()
+    fs, inner = filesystem(location)
+    return bytes(fs.cat_file(inner))
+
+
+def glob(location: Path | str, pattern: str) -> list[Path | str]:
+    """Files matching ``pattern`` (``*`` within one name) below ``location``, sorted."""
+    if not is_url(location):
+        return sorted(Path(location).glob(pattern))
+    fs, inner = filesystem(location)
+    try:
+        found = fs.glob(join(inner, pattern))
+    except OSError:
+        return []
+    return sorted(url_of(fs, str(p)) for p in found)
 
 
 def fingerprint_url(url: str) -> dict[str, Any]:
@@ -137,7 +175,7 @@ def fingerprint_url(url: str) -> dict[str, Any]:
     if info.get("type") == "directory":
         raise IsADirectoryError(21, "is a prefix, not an object", url)
     size = int(info.get("size") or 0)
-    etag = _etag(info)
+    etag = etag_of(info)
     try:
         modified = fs.modified(inner)
         mtime_ns = int(modified.timestamp() * 1e9) if isinstance(modified, datetime) else 0
@@ -151,7 +189,8 @@ def fingerprint_url(url: str) -> dict[str, Any]:
     }
 
 
-def _etag(info: dict[str, Any]) -> str:
+def etag_of(info: dict[str, Any]) -> str:
+    """An object's ETag (GCS: its MD5) from ``fs.info``/``fs.find`` details, ``""`` if none."""
     return str(info.get("ETag") or info.get("etag") or info.get("md5Hash") or "")
 
 
@@ -231,7 +270,7 @@ def local_source(source: str | Path, fingerprint: str, cache_dir: Path | None) -
     cache_dir.mkdir(parents=True, exist_ok=True)
     try:
         with atomic_path(cached) as tmp:
-            etag = _etag(fs.info(inner))
+            etag = etag_of(fs.info(inner))
             fs.get_file(inner, str(tmp))
             with tmp.open("rb") as fh:
 

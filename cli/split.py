@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from maniwav_data.remote import as_path_or_url
 from maniwav_data.split import SplitOptions, StillConfig, split_workspace
 
 from .app import app
@@ -38,8 +39,10 @@ def split_command(
         "--csv",
         help="--by csv: CSV with recording,start_s,end_s or recording,start_frame,stop_frame (+ optional task).",
     ),
-    plan: Path | None = typer.Option(
-        None, "--plan", help="--by umi-plan: a dataset_plan.pkl other than each session's own."
+    plan: str | None = typer.Option(
+        None,
+        "--plan",
+        help="--by umi-plan: a dataset_plan.pkl other than each session's own (a path or an s3://, gs:// URL).",
     ),
     hilight_mode: str = typer.Option(
         "cuts",
@@ -78,7 +81,7 @@ def split_command(
         min_frames=min_frames,
         recordings=tuple(recording),
         csv_path=csv_path,
-        plan_path=plan,
+        plan_path=None if plan is None else as_path_or_url(plan),
         hilight_mode=hilight_mode,
         still=StillConfig(min_still_s=still_s, gyro_rad_s=gyro_rad_s, accel_m_s2=accel_m_s2),
         task=task,

@@ -42,7 +42,8 @@ class SplitOptions:
         roles: recording roles split by default (mapping and gripper calibration videos
             are not demonstrations).
         csv_path: ``--by csv``: the boundaries file.
-        plan_path: ``--by umi-plan``: a plan other than each session's own.
+        plan_path: ``--by umi-plan``: a plan other than each session's own (a path, or a
+            URL ``str`` such as ``s3://bucket/session/dataset_plan.pkl``).
         hilight_mode: ``--by hilight``: ``cuts`` or ``pairs``.
         still: ``--by imu-still`` thresholds.
         task: a task label for every episode (``--by csv`` rows may carry their own).
@@ -52,7 +53,7 @@ class SplitOptions:
     recordings: tuple[str, ...] = ()
     roles: tuple[str, ...] = DEFAULT_ROLES
     csv_path: Path | None = None
-    plan_path: Path | None = None
+    plan_path: Path | str | None = None
     hilight_mode: str = "cuts"
     still: StillConfig = field(default_factory=StillConfig)
     task: str = ""

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError, UnsafePickleError
+from ..remote import is_url, read_bytes
 
 # (module, name) pairs a plan may reference. numpy moved its internals from numpy.core to
 # numpy._core in 2.0; pickles written by either carry the name of their own version.
@@ -63,7 +64,7 @@ ALLOWED_GLOBALS = frozenset(_NUMPY | _PLAIN)
 
 
 class _RestrictedUnpickler(pickle.Unpickler):
-    def __init__(self, file: io.BufferedIOBase, path: Path) -> None:
+    def __init__(self, file: io.BufferedIOBase, path: Path | str) -> None:
         super().__init__(file)
         self._path = path
 
@@ -81,21 +82,24 @@ class _RestrictedUnpickler(pickle.Unpickler):
 
 
 def load_pickle(path: str | Path) -> Any:
-    """Unpickle ``path`` admitting only plain containers and numpy arrays.
+    """Unpickle ``path`` (a local file, or an fsspec URL read through fsspec) admitting only
+    plain containers and numpy arrays.
 
     Raises:
         UnsafePickleError: when the pickle references anything else.
         InputError: when the file is missing, truncated or not a pickle.
     """
-    path = Path(path)
+    path = path if is_url(path) else Path(path)
     try:
-        with path.open("rb") as fh:
-            return _RestrictedUnpickler(fh, path).load()  # type: ignore[arg-type]
+        if isinstance(path, Path):
+            with path.open("rb") as fh:
+                return _RestrictedUnpickler(fh, path).load()  # type: ignore[arg-type]
+        return _RestrictedUnpickler(io.BytesIO(read_bytes(path)), path).load()
     except UnsafePickleError:
         raise
     except FileNotFoundError as err:
         raise InputError("no such file", path) from err
     except OSError as err:
-        raise InputError(f"cannot read pickle ({err.strerror})", path) from err
+        raise InputError(f"cannot read pickle ({err.strerror or err})", path) from err
     except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError) as err:
         raise InputError(f"not a readable pickle ({type(err).__name__}: {err})", path) from err

@@ -9,7 +9,7 @@ UMI's ``06_generate_dataset_plan.py`` writes a list of episodes, each::
 
 ``video_path`` is relative to the session's ``demos/`` folder and ``video_start_end`` is a
 half-open frame range of that video. A plan video is matched to a workspace recording by
-its resolved path, or, when the session has not been processed yet (videos still in
+its resolved path (its URL, for a session ingested from object storage), or, when the session has not been processed yet (videos still in
 ``raw_videos/``), by UMI's folder name ``demo_<camera serial>_<start>``, whose start is
 UMI's reading of the recording's timecode and creation date. Camera ``i`` carries gripper
 ``i`` (UMI orders the gripper cameras first); its episode gets that gripper's poses. The
@@ -22,10 +22,14 @@ poses, and tracked runs become episodes (as UMI segments a demo); gripper widths
 minus the closed width of ``gripper_range.json`` when the session has one). The camera pose
 is used as the pose: the SLAM-to-table and camera-to-TCP transforms need UMI's calibration
 files, which only UMI's own plan step applies.
+
+A session ingested from an fsspec URL (``s3://bucket/session``) keeps its files there:
+they are read through :mod:`maniwav_data.remote` (fsspec), a local session's from its folder.
 """
 
 from __future__ import annotations
 
+import io
 import itertools
 import json
 import re
@@ -39,6 +43,7 @@ import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from ..errors import InputError, WorkspaceError
+from ..remote import as_path_or_url, child, glob, is_file, parent, read_bytes
 from ..workspace import Recording, Workspace
 from .common import Candidate, Dropped, PoseTrack, Proposal
 from .safe_pickle import load_pickle
@@ -50,8 +55,9 @@ RANGE_FILE = "gripper_range.json"
 _TRAJ_COLUMNS = ("frame_idx", "is_lost", "x", "y", "z", "q_x", "q_y", "q_z", "q_w")
 
 
-def _session_roots(ws: Workspace, recordings: list[Recording]) -> dict[str, Path]:
-    roots = {s["session_id"]: Path(s["root"]) for s in ws.manifest["sessions"]}
+def _session_roots(ws: Workspace, recordings: list[Recording]) -> dict[str, Path | str]:
+    """Session roots: local folders, or URLs of prefixes for sessions ingested from storage."""
+    roots = {s["session_id"]: as_path_or_url(s["root"]) for s in ws.manifest["sessions"]}
     return {r.session_id: roots[r.session_id] for r in recordings if r.session_id in roots}
 
 
@@ -105,7 +111,7 @@ def _video_index(recordings: list[Recording]) -> dict[Path | str, Recording]:
     return out
 
 
-def _as_array(value: Any, shape_tail: tuple[int, ...], what: str, path: Path) -> np.ndarray:
+def _as_array(value: Any, shape_tail: tuple[int, ...], what: str, path: Path | str) -> np.ndarray:
     try:
         arr = np.asarray(value, np.float64)
     except (TypeError, ValueError) as err:
@@ -115,7 +121,7 @@ def _as_array(value: Any, shape_tail: tuple[int, ...], what: str, path: Path) ->
     return arr
 
 
-def _plan_episodes(plan: Any, path: Path) -> list[dict[str, Any]]:
+def _plan_episodes(plan: Any, path: Path | str) -> list[dict[str, Any]]:
     if not isinstance(plan, list) or not all(isinstance(e, dict) for e in plan):
         raise InputError("a dataset plan must be a list of episode dicts", path)
     for i, ep in enumerate(plan):
@@ -125,10 +131,18 @@ def _plan_episodes(plan: Any, path: Path) -> list[dict[str, Any]]:
     return plan
 
 
+def _plan_video(demos_dir: Path | str, rel: str) -> Path | str:
+    """The key of a plan's ``video_path`` in :func:`_video_index`: a resolved local path,
+    or the URL below a session on storage (whose recordings are keyed by URL)."""
+    located = child(demos_dir, rel)
+    return _resolve(located) if isinstance(located, Path) else located
+
+
 def propose_from_plan(
-    plan_path: Path, demos_dir: Path, by_video: dict[Path | str, Recording]
+    plan_path: Path | str, demos_dir: Path | str, by_video: dict[Path | str, Recording]
 ) -> Proposal:
-    """Candidates from one ``dataset_plan.pkl``.
+    """Candidates from one ``dataset_plan.pkl`` (a local file or a URL; ``demos_dir``
+    likewise).
 
     Raises:
         UnsafePickleError: when the plan would run code.
@@ -147,7 +161,7 @@ def propose_from_plan(
                     f"plan episode {i} camera {cam_i} is malformed ({err})", plan_path
                 ) from err
             rec = (
-                by_video.get(_resolve(demos_dir / rel))
+                by_video.get(_plan_video(demos_dir, rel))
                 or by_video.get(_resolve(Path(rel)))
                 or by_video.get(Path(rel).parts[0] if Path(rel).parts else rel)
             )
@@ -203,26 +217,26 @@ def _tracked_runs(tracked: np.ndarray) -> list[tuple[int, int]]:
     )
 
 
-def _gripper_range(demo_dir: Path) -> dict[str, Any] | None:
-    for path in sorted(demo_dir.parent.glob(f"gripper*/{RANGE_FILE}")):
+def _gripper_range(demo_dir: Path | str) -> dict[str, Any] | None:
+    for path in glob(parent(demo_dir), f"gripper*/{RANGE_FILE}"):
         try:
-            doc = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as err:
+            doc = json.loads(read_bytes(path))
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
             raise InputError(f"not a readable gripper range ({err})", path) from err
         if isinstance(doc, dict):
             return doc
     return None
 
 
-def _tag_widths(demo_dir: Path, frames: np.ndarray) -> np.ndarray:
+def _tag_widths(demo_dir: Path | str, frames: np.ndarray) -> np.ndarray:
     """``(n,)`` gripper widths (m) at ``frames`` from ``tag_detection.pkl``; NaN without it.
 
     As UMI: the x distance of the right and left finger tags (twice the |x| of the one seen
     when only one is), interpolated over frames where neither is seen, minus the closed
     width measured in the gripper calibration.
     """
-    path = demo_dir / TAGS_FILE
-    if not path.is_file():
+    path = child(demo_dir, TAGS_FILE)
+    if not is_file(path):
         return np.full(len(frames), np.nan)
     rng = _gripper_range(demo_dir) or {}
     left_id = int(rng.get("left_finger_tag_id", 0))
@@ -251,17 +265,18 @@ def _tag_widths(demo_dir: Path, frames: np.ndarray) -> np.ndarray:
     return width - float(rng.get("min_width", 0.0))
 
 
-def propose_from_trajectory(rec: Recording, demo_dir: Path) -> Proposal:
-    """Candidates of one demo from ``camera_trajectory.csv`` (+ ``tag_detection.pkl``).
+def propose_from_trajectory(rec: Recording, demo_dir: Path | str) -> Proposal:
+    """Candidates of one demo from ``camera_trajectory.csv`` (+ ``tag_detection.pkl``);
+    ``demo_dir`` is a local folder or a URL.
 
     Raises:
         InputError: when the CSV lacks UMI's columns.
     """
     out = Proposal()
-    csv_path = demo_dir / TRAJECTORY_FILE
+    csv_path = child(demo_dir, TRAJECTORY_FILE)
     try:
-        df = pd.read_csv(csv_path)
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as err:
+        df = pd.read_csv(io.BytesIO(read_bytes(csv_path)))
+    except (OSError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as err:
         raise InputError(f"not a readable camera trajectory ({err})", csv_path) from err
     missing = [c for c in _TRAJ_COLUMNS if c not in df.columns]
     if missing:
@@ -306,9 +321,13 @@ def propose_from_trajectory(rec: Recording, demo_dir: Path) -> Proposal:
 def propose(ws: Workspace, recordings: list[Recording], plan: str | Path | None = None) -> Proposal:
     """Candidates of every UMI session among ``recordings``.
 
+    A session ingested from object storage (its root a URL) has its plan, trajectories,
+    tag detections and gripper range read from there (through fsspec), as a local
+    session's are read from its folder.
+
     Args:
-        plan: an explicit ``dataset_plan.pkl`` (its ``demos/`` folder is beside it);
-            default: each session's own plan, else its demos' trajectories.
+        plan: an explicit ``dataset_plan.pkl`` (its ``demos/`` folder is beside it), a
+            path or a URL; default: each session's own plan, else its demos' trajectories.
 
     Raises:
         WorkspaceError: when no session has a plan or trajectories.
@@ -316,24 +335,25 @@ def propose(ws: Workspace, recordings: list[Recording], plan: str | Path | None 
     by_video = _video_index(recordings)
     out = Proposal()
     if plan is not None:
-        plan_path = Path(plan)
-        if not plan_path.is_file():
+        plan_path = as_path_or_url(plan) if isinstance(plan, str) else plan
+        if not is_file(plan_path):
             raise InputError("no such dataset plan", plan_path)
-        return propose_from_plan(plan_path, plan_path.parent / "demos", by_video)
+        return propose_from_plan(plan_path, child(parent(plan_path), "demos"), by_video)
     found_any = False
     for _sid, root in sorted(_session_roots(ws, recordings).items()):
-        plan_path = root / PLAN_FILE
-        if plan_path.is_file():
+        plan_path = child(root, PLAN_FILE)
+        if is_file(plan_path):
             found_any = True
-            got = propose_from_plan(plan_path, root / "demos", by_video)
+            got = propose_from_plan(plan_path, child(root, "demos"), by_video)
             out.candidates += got.candidates
             out.dropped += got.dropped
     if found_any:
         return out
     for rec in recordings:
-        first = rec.sources[0] if rec.sources else None
-        demo_dir = first.parent if isinstance(first, Path) else None  # local UMI folders only
-        if demo_dir is not None and (demo_dir / TRAJECTORY_FILE).is_file():
+        if not rec.sources:
+            continue
+        demo_dir = parent(rec.sources[0])  # a demo's files are beside its video
+        if is_file(child(demo_dir, TRAJECTORY_FILE)):
             found_any = True
             got = propose_from_trajectory(rec, demo_dir)
             out.candidates += got.candidates

@@ -138,3 +138,17 @@ def comparable_manifest(manifest: dict[str, Any]) -> list[dict[str, Any]]:
 
 def recording_stores(ws_root: Path) -> list[Path]:
     return sorted((ws_root / "recordings").glob("*.zarr"))
+
+
+def upload_tree(fs: Any, local_root: Path, prefix: str) -> list[str]:
+    """Put every file below ``local_root`` under ``prefix`` on ``fs``, following links as
+    ``aws s3 sync`` does (a linked file is stored again under the link's name). Returns
+    the keys written."""
+    keys = []
+    for dirpath, _dirnames, filenames in os.walk(local_root, followlinks=True):
+        for name in sorted(filenames):
+            path = Path(dirpath) / name
+            key = f"{prefix.rstrip('/')}/{path.relative_to(local_root).as_posix()}"
+            fs.put_file(str(path), key)
+            keys.append(key)
+    return keys

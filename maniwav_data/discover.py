@@ -5,6 +5,10 @@ capture into (``GX01xxxx.MP4``, ``GX02xxxx.MP4``, ... share the file number ``xx
 A *session* is the folder a set of recordings came from. Roles follow UMI's rules
 (ANCHORS.md section 4): ``mapping``, ``gripper_calibration``, ``demo`` inside a UMI
 session, ``unknown`` elsewhere. Nothing here opens a media file.
+
+Every rule is applied to a :class:`~maniwav_data.listing.Listing` (relative POSIX paths),
+the same for a local folder and an fsspec prefix, so a tree on object storage is
+discovered as its local copy is.
 """
 
 from __future__ import annotations
@@ -150,11 +154,8 @@ def _sessions_under(tree: Listing) -> list[str]:
     children = sorted(d for d in tree.dirs if "/" not in d)
     umi_children = [c for c in children if _is_umi_session(tree, c)]
     if umi_children:
-        others = [
-            c
-            for c in children
-            if c not in umi_children and any(_under(f.rel, c) for f in tree.files)
-        ]
+        with_videos = {f.rel.split("/", 1)[0] for f in tree.files if "/" in f.rel}
+        others = [c for c in children if c not in umi_children and c in with_videos]
         return umi_children + others + [""]
     return [""]
 
@@ -166,8 +167,8 @@ def discover(sources: list[str | Path]) -> Discovery:
     files are de-duplicated by their resolved path (a URL: itself) so a capture is ingested
     once, under the most descriptive role; on object storage, where an uploaded link is a
     second object, a ``raw_videos/`` object with the size and ETag of its session's
-    ``demos/*/raw_video.mp4`` is taken for that link (see :mod:`maniwav_data.listing`). Mapping videos unnamed by the user are the largest in
-    ``raw_videos/``, as UMI assumes. A source that is an fsspec URL (``s3://bucket/prefix``)
+    ``demos/*/raw_video.mp4`` is taken for that link (see :mod:`maniwav_data.listing`).
+    Mapping videos unnamed by the user are the largest in ``raw_videos/``, as UMI assumes. A source that is an fsspec URL (``s3://bucket/prefix``)
     is listed on object storage (:func:`maniwav_data.listing.list_prefix`) and discovered
     by the same rules as a local copy of that tree: the same sessions, layouts, roles,
     recording ids and chapters, with URLs for paths.

@@ -92,10 +92,8 @@ def pipeline(tmp_path_factory: pytest.TempPathFactory) -> Any:
         _cli(["ingest", str(session), "-o", URL, "-j", "1", "-q"])
         _cli(["calibrate-latency", URL, "-j", "1", "-q"])
         _cli(["split", URL, "--by", "umi-plan"])
-        _cli(
-            ["augment", URL, "--esc50", str(esc50), "--robot-noise", str(robot)]
-            + ["--copies", "1", "--seed", "7", "-j", "1", "-q"]
-        )
+        noise = ["--esc50", str(esc50), "--robot-noise", str(robot)]
+        _cli(["augment", URL, *noise, "--copies", "1", "--seed", "7", "-j", "1", "-q"])
         _cli(["export", URL, "-f", "umi-zarr", "--include-augmented", "--image-size", "48", "-q"])
         _cli(["export", URL, "-f", "lerobot", "--image-size", "48", "-q"])
         _cli(["report", URL, "--format", "json", "-j", "1", "-q"])

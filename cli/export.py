@@ -6,10 +6,8 @@ from pathlib import Path
 
 import typer
 
-from maniwav_data.errors import ConfigError
 from maniwav_data.executor import ExecutorConfig
-from maniwav_data.export import FORMATS, ExportOptions, export_workspace
-from maniwav_data.export.sharded import export_sharded
+from maniwav_data.export import FORMATS, SHARDED_FORMATS, ExportOptions, export_workspace
 from maniwav_data.remote import as_path_or_url
 
 from .app import app
@@ -31,7 +29,8 @@ def export_command(
         None,
         "-o",
         "--output",
-        help="Output path, or for umi-zarr an fsspec URL (s3://bucket/x.zarr, gs://...). "
+        help="Output path, or for umi-zarr and lerobot an fsspec URL (s3://bucket/x.zarr, "
+        "gs://...; a sharded export). "
         "Default: WS/export/dataset.zarr.zip (umi-zarr; a name ending in "
         ".zip writes a ZIP store, else a folder), WS/export/lerobot, WS/export/mcap, "
         "WS/export/tables.",
@@ -83,8 +82,9 @@ def export_command(
     executor: str = typer.Option(
         "local",
         "--executor",
-        help="Where episode shards are written (umi-zarr): local (process pool on this "
-        "machine) or dask. Default local (one process unless --workers or a URL output).",
+        help=f"Where episode shards are written ({', '.join(SHARDED_FORMATS)}): local "
+        "(process pool on this machine) or dask. Default local (one process unless "
+        "--workers or a URL output).",
     ),
     scheduler: str | None = typer.Option(
         None,
@@ -96,7 +96,8 @@ def export_command(
         0,
         "--workers",
         "-j",
-        help="Processes writing episode shards (umi-zarr, sharded); 0 = one per core.",
+        help=f"Processes writing episode shards ({', '.join(SHARDED_FORMATS)}; sharded); "
+        "0 = one per core.",
     ),
 ) -> None:
     """Export episodes as a UMI/ManiWAV zarr, a LeRobot v3.0 dataset, MCAP files for
@@ -117,51 +118,11 @@ def export_command(
     )
     run_on = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
     run_on.check()
-    out = as_path_or_url(output) if output is not None else None
-    remote_out = isinstance(out, str)
-    if run_on.kind != "local" or remote_out or workers:
-        # sharded: episode shards written in parallel, then assembled (docs/scale-out.md)
-        if format != "umi-zarr":
-            raise ConfigError(
-                f"--executor, --workers and URL outputs are for --format umi-zarr, not {format}"
-            )
-        if run_on.kind != "local":  # workers run elsewhere: hand them absolute paths
-            workspace = workspace.resolve()
-            if latency is not None and Path(latency).is_file():
-                latency = str(Path(latency).resolve())
-        if isinstance(out, Path) and run_on.kind != "local":
-            out = out.resolve()
-        with progress_bar("export", quiet) as progress:
-            sharded = export_sharded(
-                workspace,
-                out,
-                episodes=_episodes(episodes),
-                latency=latency,
-                include_augmented=include_augmented,
-                require_poses=require_poses,
-                force=force,
-                options=options,
-                executor=run_on if run_on.kind != "local" else None,
-                workers=workers or None,
-                progress=progress,
-            )
-        console.print(
-            f"umi-zarr: {len(sharded.episodes)} episodes, {sharded.n_frames} frames, "
-            f"{sharded.n_audio_samples} audio samples -> {sharded.output} "
-            f"({sharded.seconds:.1f} s, {sharded.frames_per_s:.0f} frames/s; "
-            f"{len(sharded.written)} shards written, {len(sharded.reused)} reused); "
-            f"offset {sharded.offset_s:+.4f} s ({sharded.offset_source})",
-            soft_wrap=True,
-            highlight=False,
-        )
-        for warning in sharded.warnings:
-            console.print(f"  warning: {warning}", soft_wrap=True, highlight=False)
-        return
     with progress_bar("export", quiet) as progress:
         summary = export_workspace(
             workspace,
             format,
-            out,
+            as_path_or_url(output) if output is not None else None,
             episodes=_episodes(episodes),
             latency=latency,
             include_augmented=include_augmented,
@@ -169,11 +130,18 @@ def export_command(
             progress=progress,
             force=force,
             options=options,
+            executor=run_on if run_on.kind != "local" else None,
+            workers=workers or None,
         )
+    shards = (
+        ""
+        if summary.shards_written is None
+        else f"; {len(summary.shards_written)} shards written, {len(summary.shards_reused)} reused"
+    )
     console.print(
         f"{summary.format}: {len(summary.episodes)} episodes, {summary.n_frames} frames, "
         f"{summary.n_audio_samples} audio samples -> {summary.output} "
-        f"({summary.seconds:.1f} s, {summary.frames_per_s:.0f} frames/s); "
+        f"({summary.seconds:.1f} s, {summary.frames_per_s:.0f} frames/s{shards}); "
         f"offset {summary.offset_s:+.4f} s ({summary.offset_source})",
         soft_wrap=True,
         highlight=False,

@@ -250,3 +250,88 @@ def local_source(source: str | Path, fingerprint: str, cache_dir: Path | None) -
 def source_name(source: str | Path) -> str:
     """The file name of a source path or URL (``clip.mp4``)."""
     return source.name if isinstance(source, Path) else str(source).rstrip("/").rsplit("/", 1)[-1]
+
+
+# ------------------------------------------------------------------ datasets on object storage
+
+REPLACING_SUFFIX = ".replacing"
+"""Sibling prefix where a dataset that replaces an existing one is built (``OUT.replacing``)."""
+
+
+def prefix_keys(fs: Any, root: str) -> list[str]:
+    """Keys under the prefix ``root``, relative to it, sorted (``a/b.json``)."""
+    if not fs.exists(root):
+        return []
+    base = root.rstrip("/") + "/"
+    return sorted(p[len(base) :] for p in fs.find(root) if p.startswith(base))
+
+
+def has_dataset(fs: Any, root: str, commit_keys: Sequence[str]) -> bool:
+    """A dataset is readable at ``root``: its commit key (the last one written) exists."""
+    return bool(fs.exists(join(root, commit_keys[-1])))
+
+
+@contextmanager
+def publishing(url: str, commit_keys: Sequence[str]) -> Iterator[tuple[Any, str]]:
+    """``(fs, prefix)`` to write a dataset under, to be published at the prefix ``url``.
+
+    The block writes the complete dataset under ``prefix``, the ``commit_keys`` last and
+    in order (the dataset's root metadata: readers open those first, so a dataset without
+    them is not one). Object stores have no rename, so:
+
+    - nothing readable at ``url`` (no last commit key): ``prefix`` is ``url`` itself, and
+      leftovers of an interrupted run there are removed first;
+    - a dataset at ``url`` (a ``--force`` replace): ``prefix`` is ``url + .replacing``, and
+      the old dataset stays untouched and readable while the new one is written. Only
+      when the block has finished does :func:`_swap` move it into place, server side.
+
+    After an exception nothing at ``url`` has changed; a ``.replacing`` leftover is removed
+    by the next run.
+    """
+    fs, root = filesystem(url)
+    staging = root.rstrip("/") + REPLACING_SUFFIX
+    if fs.exists(staging):
+        fs.rm(staging, recursive=True)
+    if not has_dataset(fs, root, commit_keys):
+        if fs.exists(root):
+            fs.rm(root, recursive=True)
+        yield fs, root
+        return
+    yield fs, staging
+    _swap(fs, staging, root, commit_keys)
+
+
+def _swap(fs: Any, staged: str, root: str, commit_keys: Sequence[str]) -> None:
+    """Replace the dataset at ``root`` by the complete one at ``staged``.
+
+    The old commit keys go first (new readers stop opening the old dataset, so none sees
+    old metadata over new data), then every other key is copied server side (no data
+    through this machine), the commit keys last, then keys only the old dataset had and
+    the staged copy are removed. Readers see the old dataset, none during the copy, then
+    the new one: never a mix.
+    """
+    new, old = prefix_keys(fs, staged), prefix_keys(fs, root)
+    for key in reversed(commit_keys):
+        if key in old:
+            fs.rm_file(join(root, key))
+    body = [k for k in new if k not in commit_keys]
+    if body:
+        fs.copy([join(staged, k) for k in body], [join(root, k) for k in body])
+    for key in commit_keys:
+        if key in new:
+            fs.copy(join(staged, key), join(root, key))
+    stale = [join(root, k) for k in sorted(set(old) - set(new))]
+    if stale:
+        fs.rm(stale)
+    fs.rm(staged, recursive=True)
+
+
+def put_tree(fs: Any, local: Path, root: str, commit_keys: Sequence[str]) -> None:
+    """Upload the folder ``local`` under the prefix ``root``, the ``commit_keys`` last."""
+    files = sorted(p.relative_to(local).as_posix() for p in local.rglob("*") if p.is_file())
+    body = [f for f in files if f not in commit_keys]
+    if body:  # one call: fsspec uploads them concurrently
+        fs.put([str(local / f) for f in body], [join(root, f) for f in body])
+    for key in commit_keys:
+        if key in files:
+            fs.put_file(str(local / key), join(root, key))

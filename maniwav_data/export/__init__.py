@@ -8,6 +8,12 @@ Python equivalent of the command::
 Every export is planned first (:func:`~maniwav_data.export.common.build_plan`: episodes,
 latency, poses, output path; every problem raised before writing), then streamed episode
 by episode into a temporary name that is renamed when complete.
+
+The same call runs a sharded export (:mod:`maniwav_data.export.sharded`: episode shards
+written by parallel tasks, then assembled) when it is given an executor, a number of
+workers, or a URL output::
+
+    export_workspace("ws", "lerobot", "s3://bucket/ds", executor=ExecutorConfig("dask"))
 """
 
 from __future__ import annotations
@@ -16,10 +22,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..errors import ConfigError
+from ..executor import Executor, ExecutorConfig
 from ..progress import ProgressCallback, no_progress
+from ..remote import is_url
 from .common import (
     BLOCK_RULE,
     FORMATS,
+    SHARDED_FORMATS,
     ExportEpisode,
     ExportOptions,
     ExportPlan,
@@ -31,6 +41,7 @@ from .common import (
 __all__ = [
     "BLOCK_RULE",
     "FORMATS",
+    "SHARDED_FORMATS",
     "ExportEpisode",
     "ExportOptions",
     "ExportPlan",
@@ -56,10 +67,13 @@ class ExportSummary:
         has_poses: whether poses (robot0_*, observation.state, action, pose topics) exist.
         warnings: what could not be exported and why.
         seconds: wall time of the export.
+        shards_written: a sharded export's episode shards written in this run (None: the
+            export ran in one process).
+        shards_reused: a sharded export's finished shards reused from an earlier run.
     """
 
     format: str
-    output: Path
+    output: Path | str
     episodes: tuple[str, ...]
     n_frames: int
     n_audio_samples: int
@@ -68,6 +82,8 @@ class ExportSummary:
     has_poses: bool
     warnings: tuple[str, ...]
     seconds: float
+    shards_written: tuple[str, ...] | None = None
+    shards_reused: tuple[str, ...] = ()
 
     @property
     def frames_per_s(self) -> float:
@@ -86,6 +102,8 @@ def export_workspace(
     *,
     force: bool = False,
     options: ExportOptions | None = None,
+    executor: ExecutorConfig | Executor | None = None,
+    workers: int | None = None,
 ) -> ExportSummary:
     """Export the workspace's episodes in ``format``.
 
@@ -103,11 +121,38 @@ def export_workspace(
         progress: receives ``ProgressEvent("export", frames done, frames total)``.
         force: replace an existing output.
         options: tuning (block length, image size, codecs); defaults match UMI/ManiWAV.
+        executor: run a sharded export on it (an :class:`ExecutorConfig`, opened and
+            closed for the call, or an open executor); a Dask cluster's workers must see
+            the workspace at the same path.
+        workers: run a sharded export on that many local processes (or, with a Dask
+            config that starts a local cluster, that many Dask workers).
+
+    Sharded when ``executor`` or ``workers`` is given or ``out`` is a URL (``s3://...``),
+    for the formats in :data:`SHARDED_FORMATS` (umi-zarr, lerobot); the dataset equals
+    the one-process export's. A failed shard leaves no output and a re-run reuses the
+    finished shards (docs/scale-out.md).
 
     Raises:
-        ConfigError, WorkspaceError, ExportError, MediaError, SchemaError: with the path.
+        ConfigError: bad options, or sharding asked for mcap or parquet.
+        WorkspaceError, ExportError, MediaError, SchemaError: with the path.
     """
     t0 = time.perf_counter()
+    remote_out = out is not None and is_url(str(out)) and not isinstance(out, Path)
+    if executor is not None or workers is not None or remote_out:
+        return _export_sharded(
+            ws_root,
+            format,
+            out,
+            episodes=episodes,
+            latency=latency,
+            include_augmented=include_augmented,
+            require_poses=require_poses,
+            progress=progress,
+            force=force,
+            options=options,
+            executor=executor,
+            workers=workers,
+        )
     plan = build_plan(
         ws_root,
         format,
@@ -139,4 +184,63 @@ def export_workspace(
         has_poses=plan.has_poses,
         warnings=plan.warnings,
         seconds=time.perf_counter() - t0,
+    )
+
+
+def _export_sharded(
+    ws_root: str | Path,
+    format: str,
+    out: str | Path | None,
+    *,
+    episodes: list[str] | None,
+    latency: float | str | Path | None,
+    include_augmented: bool,
+    require_poses: bool,
+    progress: ProgressCallback,
+    force: bool,
+    options: ExportOptions | None,
+    executor: ExecutorConfig | Executor | None,
+    workers: int | None,
+) -> ExportSummary:
+    if format not in SHARDED_FORMATS:
+        if format not in FORMATS:
+            raise ConfigError(
+                f"unknown export format {format!r}; choose one of {', '.join(FORMATS)}"
+            )
+        raise ConfigError(
+            f"{format} exports run in one process: executors, workers and URL outputs are "
+            f"for {' and '.join(SHARDED_FORMATS)}"
+        )
+    from .sharded import export_sharded
+
+    if isinstance(executor, ExecutorConfig):
+        executor.check()
+    sharded = export_sharded(
+        ws_root,
+        out,
+        episodes=episodes,
+        latency=latency,
+        include_augmented=include_augmented,
+        require_poses=require_poses,
+        force=force,
+        options=options,
+        executor=executor,
+        workers=workers,
+        progress=progress,
+        format=format,
+    )
+    output: Path | str = sharded.output if is_url(sharded.output) else Path(sharded.output)
+    return ExportSummary(
+        format=format,
+        output=output,
+        episodes=sharded.episodes,
+        n_frames=sharded.n_frames,
+        n_audio_samples=sharded.n_audio_samples,
+        offset_s=sharded.offset_s,
+        offset_source=sharded.offset_source,
+        has_poses=sharded.has_poses,
+        warnings=sharded.warnings,
+        seconds=sharded.seconds,
+        shards_written=sharded.written,
+        shards_reused=sharded.reused,
     )

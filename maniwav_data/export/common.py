@@ -39,6 +39,8 @@ from ..timebase import fraction_str
 from ..workspace import Recording, Workspace
 
 FORMATS = ("umi-zarr", "lerobot", "mcap", "parquet")
+SHARDED_FORMATS = ("umi-zarr", "lerobot")
+"""Formats that can be written as parallel episode shards (:mod:`.sharded`)."""
 EXPORT_FORMAT_VERSION = 1
 EXPORT_INFO_FILE = "export_info.json"
 BLOCK_RULE = (
@@ -205,6 +207,18 @@ class ExportPlan:
     @property
     def n_audio_samples(self) -> int:
         return sum(e.n_audio_samples for e in self.episodes)
+
+
+def shard_groups(plan: ExportPlan) -> list[tuple[str, tuple[int, ...]]]:
+    """``[(episode id, indices into plan.episodes)]``: each original with its variants
+    (which share its frames), the unit of a sharded export's tasks."""
+    groups: list[tuple[str, list[int]]] = []
+    for i, ep in enumerate(plan.episodes):
+        if ep.variant is None or not groups:
+            groups.append((ep.episode.episode_id, [i]))
+        else:
+            groups[-1][1].append(i)
+    return [(g, tuple(idx)) for g, idx in groups]
 
 
 def block_starts(

@@ -30,6 +30,8 @@ frames (decoded and encoded once) and whose audio is the variant's.
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -53,6 +55,7 @@ from .common import (
     iter_audio_segment,
     iter_frame_batches,
     prefetch,
+    shard_groups,
     square_request,
 )
 
@@ -68,6 +71,8 @@ EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
 CAMERA_KEY = "observation.images.camera0"
 STATE_NAMES = ["x", "y", "z", "rx", "ry", "rz", "gripper_width_m"]
 STATS = ("min", "max", "mean", "std", "count")
+SEGMENT_FILE = "video.mp4"
+ROWS_FILE = "data.parquet"
 
 
 def lerobot_fps(plan: ExportPlan) -> tuple[int, Fraction]:
@@ -165,6 +170,25 @@ def _video_stream(path: Path, size: int, fps: int, plan: ExportPlan) -> tuple[An
     return container, stream
 
 
+_SFC_SET_ADD_PEAK_CHUNK = 0x1050  # libsndfile's sf_command: add a PEAK chunk or not
+
+
+def float_wav(path: Path, rate_hz: int) -> sf.SoundFile:
+    """A float32 mono WAV opened for writing, without libsndfile's PEAK chunk.
+
+    libsndfile adds a PEAK chunk (each channel's peak and a write time stamp) to float
+    files by default; the time stamp would make two exports of the same audio differ.
+    soundfile has no option for it, so the libsndfile command is sent through its
+    cffi handle before any sample is written.
+    """
+    wav = sf.SoundFile(path, "w", samplerate=rate_hz, channels=1, subtype="FLOAT", format="WAV")
+    try:
+        sf._snd.sf_command(wav._file, _SFC_SET_ADD_PEAK_CHUNK, sf._ffi.NULL, 0)
+    except AttributeError:  # another soundfile build: the files are still valid WAVs
+        pass
+    return wav
+
+
 @dataclass
 class _Writer:
     """The data, video and audio file series of one export (streams, one episode at a time)."""
@@ -180,6 +204,8 @@ class _Writer:
     _data_writer: Any = None
     _container: Any = None
     _stream: Any = None
+    _extradata: bytes = b""
+    _time_base: Any = None
     _wavs: list[Any] = field(default_factory=list)
 
     def data_path(self) -> Path:
@@ -205,32 +231,56 @@ class _Writer:
             video_key=CAMERA_KEY, chunk_index=self.video.chunk, file_index=self.video.file
         )
 
-    def start_video(self) -> None:
-        if (
-            self._container is not None
-            and self.video_path().stat().st_size > self.video.limit_bytes
-        ):
-            self._close_video()
-            self.video.next_file()
-        if self._container is None:
-            size = self.plan.options.image_size
-            self._container, self._stream = _video_stream(
-                self.video_path(), size, self.fps, self.plan
-            )
+    def append_segment(self, path: Path, n_frames: int) -> int:
+        """Copy the packets of one episode's encoded segment into the current video file
+        (no re-encoding), shifted to follow what the file holds; returns its first frame.
 
-    def write_frames(self, frames: np.ndarray) -> None:
-        for rgb in frames:
-            frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
-            frame.pts = self.video.position
-            frame.time_base = Fraction(1, self.fps)
-            self.video.position += 1
-            for packet in self._stream.encode(frame):
+        A new file starts past the size limit, or when the segment's H.264 parameter sets
+        differ from the file's (a file has one ``avcC``; LeRobot v3 episodes name their
+        file, so either way the dataset stays valid).
+
+        Raises:
+            ExportError: the segment is unreadable or has another frame count.
+        """
+        try:
+            src = av.open(str(path))
+        except av.FFmpegError as err:
+            raise ExportError(f"video segment unreadable: {err}", path) from err
+        with src:
+            stream = src.streams.video[0]
+            extradata = bytes(stream.codec_context.extradata or b"")
+            if self._container is not None and (
+                self.video_path().stat().st_size > self.video.limit_bytes
+                or extradata != self._extradata
+                or stream.time_base != self._time_base
+            ):
+                self._close_video()
+                self.video.next_file()
+            if self._container is None:
+                self.video_path().parent.mkdir(parents=True, exist_ok=True)
+                self._container = av.open(str(self.video_path()), mode="w", format="mp4")
+                self._stream = self._container.add_stream_from_template(stream)
+                self._extradata, self._time_base = extradata, stream.time_base
+            first = self.video.position
+            shift = Fraction(first, self.fps) / stream.time_base
+            if shift.denominator != 1:
+                raise ExportError(f"segment time base {stream.time_base} cannot hold 1/{self.fps} s", path)
+            count = 0
+            for packet in src.demux(stream):
+                if packet.dts is None:  # the demuxer's end-of-stream packet
+                    continue
+                packet.pts += int(shift)
+                packet.dts += int(shift)
+                packet.stream = self._stream
                 self._container.mux(packet)
+                count += 1
+        if count != n_frames:
+            raise ExportError(f"video segment has {count} frames, expected {n_frames}", path)
+        self.video.position += n_frames
+        return first
 
     def _close_video(self) -> None:
         if self._container is not None:
-            for packet in self._stream.encode(None):
-                self._container.mux(packet)
             self._container.close()
             self._container = None
 
@@ -248,16 +298,7 @@ class _Writer:
             for key in keys:
                 path = self.audio_path(key)
                 path.parent.mkdir(parents=True, exist_ok=True)
-                self._wavs.append(
-                    sf.SoundFile(
-                        path,
-                        "w",
-                        samplerate=self.audio_rate,
-                        channels=1,
-                        subtype="FLOAT",
-                        format="WAV",
-                    )
-                )
+                self._wavs.append(float_wav(path, self.audio_rate))
 
     def write_audio(self, samples: np.ndarray) -> None:
         for c, wav in enumerate(self._wavs):
@@ -310,6 +351,22 @@ class _ImageStats:
             "std": (std / 255).reshape(shape).tolist(),
             "count": [self.frames],
         }
+
+    def to_doc(self) -> dict[str, Any]:
+        """The exact sums as JSON (integers below 2**53 are exact in float64 and JSON)."""
+        return {
+            "frames": self.frames,
+            "pixels": self.pixels,
+            **{k: getattr(self, k).tolist() for k in ("sum", "sq", "min", "max")},
+        }
+
+    @classmethod
+    def from_doc(cls, doc: dict[str, Any]) -> _ImageStats:
+        out = cls()
+        out.frames, out.pixels = int(doc["frames"]), int(doc["pixels"])
+        for k in ("sum", "sq", "min", "max"):
+            setattr(out, k, np.asarray(doc[k], np.float64))
+        return out
 
     def merged(self, other: _ImageStats) -> _ImageStats:
         out = _ImageStats()
@@ -392,7 +449,13 @@ def _state(ep: ExportEpisode) -> np.ndarray:
 
 
 def _episode_table(
-    ep: ExportEpisode, fps: int, index_base: int, task_index: int, audio_base: int, has_poses: bool
+    ep: ExportEpisode,
+    fps: int,
+    index_base: int,
+    task_index: int,
+    audio_base: int,
+    has_poses: bool,
+    episode_index: int,
 ) -> dict[str, np.ndarray]:
     n = ep.n_frames
     frame_index = np.arange(n, dtype=np.int64)
@@ -405,7 +468,7 @@ def _episode_table(
     cols["audio_sample_index"] = audio_base + ep.block_start_sample - ep.block_start_sample[0]
     cols["timestamp"] = (frame_index / fps).astype(np.float32)
     cols["frame_index"] = frame_index
-    cols["episode_index"] = np.full(n, ep.export_index, np.int64)
+    cols["episode_index"] = np.full(n, episode_index, np.int64)
     cols["index"] = index_base + frame_index
     cols["task_index"] = np.full(n, task_index, np.int64)
     return cols
@@ -422,95 +485,212 @@ def _arrow(cols: dict[str, np.ndarray], schema: pa.Schema) -> pa.Table:
     return pa.Table.from_arrays(arrays, schema=schema)
 
 
-def export_lerobot(plan: ExportPlan, progress: ProgressCallback = no_progress) -> dict[str, Any]:
-    """Write ``plan`` as a LeRobot v3.0 dataset folder at ``plan.output``."""
+def _columns(table: pa.Table) -> dict[str, np.ndarray]:
+    """``{column: (n,) or (n, k) numpy}`` of a table in our schema (the inverse of _arrow)."""
+    cols: dict[str, np.ndarray] = {}
+    for f in table.schema:
+        col = table.column(f.name).combine_chunks()
+        if pa.types.is_fixed_size_list(f.type):
+            flat = col.flatten().to_numpy(zero_copy_only=False)
+            cols[f.name] = flat.reshape(len(col), f.type.list_size)
+        else:
+            cols[f.name] = col.to_numpy(zero_copy_only=False)
+    return cols
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """What every shard and the assembly derive from the plan alike."""
+
+    fps: int
+    frame_rate: Fraction
+    audio_rate: int
+    features: dict[str, Any]
+    audio_features: dict[str, Any]
+    schema: pa.Schema
+
+    @property
+    def audio_keys(self) -> list[str]:
+        return list(self.audio_features)
+
+
+def _layout(plan: ExportPlan) -> _Layout:
     fps, frame_rate = lerobot_fps(plan)
     audio_rate = declared_audio_rate(plan.sample_rate_hz, fps, frame_rate)
     features, audio_features = _features(plan, fps, audio_rate)
-    audio_keys = list(audio_features)
-    details: dict[str, Any] = {
-        "fps": fps,
-        "capture_frame_rate": f"{frame_rate.numerator}/{frame_rate.denominator}",
-        "lerobot_time_per_capture_time": str(frame_rate / fps),
-        "audio_declared_sample_rate_hz": audio_rate,
-        "audio_capture_sample_rate_hz": plan.sample_rate_hz,
-        "audio_features": audio_features,
-        "audio_features_in_info_features": plan.options.lerobot_audio_in_features,
-        "camera_key": CAMERA_KEY,
-    }
-    info_doc = export_info(plan, details)
-    schema = _schema(plan.has_poses)
-    tasks: dict[str, int] = {}
-    for ep in plan.episodes:
-        tasks.setdefault(ep.episode.task, len(tasks))
+    return _Layout(fps, frame_rate, audio_rate, features, audio_features, _schema(plan.has_poses))
 
-    total, done = plan.n_frames, 0
-    progress(ProgressEvent("export", 0, total))
-    rows: list[dict[str, Any]] = []
-    totals: dict[str, RunningStats] = {}
-    image_total = _ImageStats()
-    with atomic_path(plan.output) as tmp:
-        tmp.mkdir(parents=True)
-        w = _Writer(tmp, plan, fps, audio_rate, schema)
-        index_base = 0
-        video_entry: dict[str, Any] = {}
-        image_stats = _ImageStats()
-        for ep in plan.episodes:
-            if ep.variant is None:  # decode and encode the frames once per original
-                w.start_video()
-                first = w.video.position
-                image_stats = _ImageStats()
-                batches = iter_frame_batches(
-                    plan.workspace, ep, square_request(plan.options), plan.options.batch_frames
-                )
-                for _lo, frames in prefetch(batches, depth=2):
-                    w.write_frames(frames)
-                    image_stats.add(frames)
-                    done += len(frames)
-                    progress(ProgressEvent("export", done, total, item=ep.export_id))
-                video_entry = {
-                    f"videos/{CAMERA_KEY}/chunk_index": w.video.chunk,
-                    f"videos/{CAMERA_KEY}/file_index": w.video.file,
-                    f"videos/{CAMERA_KEY}/from_timestamp": first / fps,
-                    f"videos/{CAMERA_KEY}/to_timestamp": w.video.position / fps,
-                }
-            else:
-                done += ep.n_frames
-                progress(ProgressEvent("export", done, total, item=ep.export_id))
-            image_total = image_total.merged(image_stats)
 
-            w.start_audio(audio_keys)
-            audio_first = w.audio.position
+def segment_audio_file(k: int, key: str) -> str:
+    """File of the shard holding channel ``key`` of the group's ``k``-th episode."""
+    return f"audio-{k:03d}.{key}.wav"
+
+
+def write_lerobot_shard(
+    plan: ExportPlan,
+    indices: tuple[int, ...],
+    folder: Path,
+    progress: ProgressCallback = no_progress,
+    done_base: int = 0,
+) -> dict[str, Any]:
+    """Write one shard: an original episode (``plan.episodes[indices[0]]``) and its
+    augmented variants (the rest of ``indices``), into ``folder``.
+
+    The shard holds what is expensive or position-free; :class:`LeRobotAssembler` places
+    it in the dataset:
+
+    - ``video.mp4``: the original's frames, one H.264 segment starting with a keyframe,
+      frame i at i/fps (variants share their original's frames, as in LeRobot's files);
+    - ``audio-<k>.<feature>.wav``: episode k's audio per channel, float32 mono at the
+      declared rate;
+    - ``data.parquet``: the rows of the group's episodes in the dataset's schema with
+      group-local ``episode_index`` (k), ``index`` (from 0), ``audio_sample_index`` (from
+      the start of the episode's own audio) and ``task_index`` 0.
+
+    ``progress`` gets ``ProgressEvent("export", done_base + frames, plan.n_frames)``.
+
+    Returns:
+        The original's image statistics as exact sums (the marker's ``image_stats``).
+    """
+    lay = _layout(plan)
+    folder.mkdir(parents=True, exist_ok=True)
+    total = plan.n_frames
+    done = done_base
+    original = plan.episodes[indices[0]]
+    container, stream = _video_stream(
+        folder / SEGMENT_FILE, plan.options.image_size, lay.fps, plan
+    )
+    image = _ImageStats()
+    try:
+        position = 0
+        batches = iter_frame_batches(
+            plan.workspace, original, square_request(plan.options), plan.options.batch_frames
+        )
+        for _lo, frames in prefetch(batches, depth=2):
+            for rgb in frames:
+                frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
+                frame.pts = position
+                frame.time_base = Fraction(1, lay.fps)
+                position += 1
+                for packet in stream.encode(frame):
+                    container.mux(packet)
+            image.add(frames)
+            done += len(frames)
+            progress(ProgressEvent("export", done, total, item=original.export_id))
+        for packet in stream.encode(None):
+            container.mux(packet)
+    finally:
+        container.close()
+    tables = []
+    index_base = 0
+    for k, i in enumerate(indices):
+        ep = plan.episodes[i]
+        if k:
+            done += ep.n_frames
+            progress(ProgressEvent("export", done, total, item=ep.export_id))
+        wavs = [float_wav(folder / segment_audio_file(k, key), lay.audio_rate) for key in lay.audio_keys]
+        try:
             for _offset, samples in iter_audio_segment(ep):
-                w.write_audio(samples[:, : len(audio_keys)])
+                for c, wav in enumerate(wavs):
+                    wav.write(np.ascontiguousarray(samples[:, c], np.float32))
+        finally:
+            for wav in wavs:
+                wav.close()
+        cols = _episode_table(ep, lay.fps, index_base, 0, 0, plan.has_poses, episode_index=k)
+        tables.append(_arrow(cols, lay.schema))
+        index_base += ep.n_frames
+    pq.write_table(pa.concat_tables(tables), folder / ROWS_FILE)
+    return image.to_doc()
+
+
+class LeRobotAssembler:
+    """Builds the dataset folder ``root`` from the shards of a plan, group by group in
+    export order: video segments are remuxed into the rolling video files (packets copied,
+    never re-encoded), audio appended to the rolling WAVs, rows shifted to their dataset
+    positions and written to the rolling data files; :meth:`finish` writes ``meta/``.
+
+    The one-process export and the sharded export both go through this class, so their
+    datasets are the same file for file.
+    """
+
+    def __init__(self, plan: ExportPlan, root: Path) -> None:
+        self.plan = plan
+        self.lay = _layout(plan)
+        self.root = root
+        root.mkdir(parents=True)
+        self.writer = _Writer(root, plan, self.lay.fps, self.lay.audio_rate, self.lay.schema)
+        self.tasks: dict[str, int] = {}
+        for ep in plan.episodes:
+            self.tasks.setdefault(ep.episode.task, len(self.tasks))
+        self.rows: list[dict[str, Any]] = []
+        self.totals: dict[str, RunningStats] = {}
+        self.image_total = _ImageStats()
+        self.index_base = 0
+
+    def add(self, indices: tuple[int, ...], folder: Path, image_doc: dict[str, Any]) -> None:
+        """Append the shard in ``folder`` of the episodes ``indices`` (one original and
+        its variants, the next ones in export order).
+
+        Raises:
+            ExportError: the shard does not hold what the plan says (naming the file).
+        """
+        plan, lay, w, fps = self.plan, self.lay, self.writer, self.lay.fps
+        original = plan.episodes[indices[0]]
+        first = w.append_segment(folder / SEGMENT_FILE, original.n_frames)
+        video_entry = {
+            f"videos/{CAMERA_KEY}/chunk_index": w.video.chunk,
+            f"videos/{CAMERA_KEY}/file_index": w.video.file,
+            f"videos/{CAMERA_KEY}/from_timestamp": first / fps,
+            f"videos/{CAMERA_KEY}/to_timestamp": w.video.position / fps,
+        }
+        image_stats = _ImageStats.from_doc(image_doc)
+        rows_path = folder / ROWS_FILE
+        table = pq.read_table(rows_path)
+        if not table.schema.equals(lay.schema):
+            raise ExportError("shard rows do not have the dataset's columns", rows_path)
+        local = _columns(table)
+        lo = 0
+        for k, i in enumerate(indices):
+            ep = plan.episodes[i]
+            n = ep.n_frames
+            cols = {key: values[lo : lo + n].copy() for key, values in local.items()}
+            if len(cols["frame_index"]) != n or np.any(cols["episode_index"] != k):
+                raise ExportError(f"shard rows of {ep.export_id} are not its {n} frames", rows_path)
+            self.image_total = self.image_total.merged(image_stats)
+
+            w.start_audio(lay.audio_keys)
+            audio_first = w.audio.position
+            self._append_audio(folder, k, ep)
             audio_entry: dict[str, Any] = {}
-            for key in audio_keys:
+            for key in lay.audio_keys:
                 audio_entry[f"audio/{key}/chunk_index"] = w.audio.chunk
                 audio_entry[f"audio/{key}/file_index"] = w.audio.file
-                audio_entry[f"audio/{key}/from_timestamp"] = audio_first / audio_rate
-                audio_entry[f"audio/{key}/to_timestamp"] = w.audio.position / audio_rate
+                audio_entry[f"audio/{key}/from_timestamp"] = audio_first / lay.audio_rate
+                audio_entry[f"audio/{key}/to_timestamp"] = w.audio.position / lay.audio_rate
 
+            # group-local positions become dataset positions
+            cols["audio_sample_index"] += audio_first
+            cols["episode_index"][:] = ep.export_index
+            cols["index"] += self.index_base - lo
+            cols["task_index"][:] = self.tasks[ep.episode.task]
             w.start_data()
-            cols = _episode_table(
-                ep, fps, index_base, tasks[ep.episode.task], audio_first, plan.has_poses
-            )
-            w.write_rows(_arrow(cols, schema))
+            w.write_rows(_arrow(cols, lay.schema))
             ep_stats: dict[str, Any] = {}
             for key, values in cols.items():
                 st = RunningStats(values.shape[1:] or (1,))
                 st.add(values.reshape(len(values), -1))
-                totals.setdefault(key, RunningStats(st.sum.shape)).merge(st, st.n)
-                ep_stats[key] = st.as_dict(ep.n_frames)
+                self.totals.setdefault(key, RunningStats(st.sum.shape)).merge(st, st.n)
+                ep_stats[key] = st.as_dict(n)
             ep_stats[CAMERA_KEY] = image_stats.as_dict()
-            rows.append(
+            self.rows.append(
                 {
                     "episode_index": ep.export_index,
                     "tasks": [ep.episode.task],
-                    "length": ep.n_frames,
+                    "length": n,
                     "data/chunk_index": w.data.chunk,
                     "data/file_index": w.data.file,
-                    "dataset_from_index": index_base,
-                    "dataset_to_index": index_base + ep.n_frames,
+                    "dataset_from_index": self.index_base,
+                    "dataset_to_index": self.index_base + n,
                     **video_entry,
                     **audio_entry,
                     "meta/episodes/chunk_index": 0,
@@ -525,45 +705,116 @@ def export_lerobot(plan: ExportPlan, progress: ProgressCallback = no_progress) -
                     },
                 }
             )
-            index_base += ep.n_frames
-        w.close()
+            self.index_base += n
+            lo += n
 
-        stats = {key: st.as_dict(st.n) for key, st in totals.items()}
-        stats[CAMERA_KEY] = image_total.as_dict()
+    def _append_audio(self, folder: Path, k: int, ep: ExportEpisode) -> None:
+        lay = self.lay
+        paths = [folder / segment_audio_file(k, key) for key in lay.audio_keys]
+        try:
+            wavs = [sf.SoundFile(p) for p in paths]
+        except (sf.LibsndfileError, OSError) as err:
+            raise ExportError(f"shard audio of {ep.export_id} unreadable: {err}", folder) from err
+        try:
+            for p, wav in zip(paths, wavs, strict=True):
+                if wav.frames != ep.n_audio_samples or wav.samplerate != lay.audio_rate:
+                    raise ExportError(
+                        f"shard audio holds {wav.frames} samples at {wav.samplerate} Hz, expected "
+                        f"{ep.n_audio_samples} at {lay.audio_rate} Hz",
+                        p,
+                    )
+            step = 480_000
+            for _lo in range(0, ep.n_audio_samples, step):
+                block = [wav.read(step, dtype="float32") for wav in wavs]
+                self.writer.write_audio(np.stack(block, axis=1))
+        finally:
+            for wav in wavs:
+                wav.close()
+
+    def abort(self) -> None:
+        """Close open files (after an error; the caller removes the folder)."""
+        self.writer.close()
+
+    def finish(self) -> dict[str, Any]:
+        """Close the file series and write ``meta/`` and the export info; returns the
+        format details (``export_info.format_details``)."""
+        plan, lay = self.plan, self.lay
+        self.writer.close()
+        details: dict[str, Any] = {
+            "fps": lay.fps,
+            "capture_frame_rate": f"{lay.frame_rate.numerator}/{lay.frame_rate.denominator}",
+            "lerobot_time_per_capture_time": str(lay.frame_rate / lay.fps),
+            "audio_declared_sample_rate_hz": lay.audio_rate,
+            "audio_capture_sample_rate_hz": plan.sample_rate_hz,
+            "audio_features": lay.audio_features,
+            "audio_features_in_info_features": plan.options.lerobot_audio_in_features,
+            "camera_key": CAMERA_KEY,
+        }
+        stats = {key: st.as_dict(st.n) for key, st in self.totals.items()}
+        stats[CAMERA_KEY] = self.image_total.as_dict()
         info = {
             "codebase_version": CODEBASE_VERSION,
             "robot_type": "umi_gripper",
             "total_episodes": len(plan.episodes),
-            "total_frames": total,
-            "total_tasks": len(tasks),
+            "total_frames": plan.n_frames,
+            "total_tasks": len(self.tasks),
             "chunks_size": CHUNKS_SIZE,
             "data_files_size_in_mb": DATA_FILE_MB,
             "video_files_size_in_mb": VIDEO_FILE_MB,
             "audio_files_size_in_mb": AUDIO_FILE_MB,
-            "fps": fps,
+            "fps": lay.fps,
             "splits": {"train": f"0:{len(plan.episodes)}"},
             "data_path": DATA_PATH,
             "video_path": VIDEO_PATH,
             "audio_path": AUDIO_PATH,
             "features": {
-                **features,
-                **(audio_features if plan.options.lerobot_audio_in_features else {}),
+                **lay.features,
+                **(lay.audio_features if plan.options.lerobot_audio_in_features else {}),
             },
             "maniwav": details,
         }
-        meta = tmp / "meta"
+        meta = self.root / "meta"
         (meta / "episodes/chunk-000").mkdir(parents=True)
-        write_json_atomic(meta / "info.json", info)
         write_json_atomic(meta / "stats.json", stats)
-        pd.DataFrame({"task_index": list(tasks.values())}, index=list(tasks)).to_parquet(
-            meta / "tasks.parquet"
-        )
-        episodes = pa.Table.from_pylist(rows)
+        pd.DataFrame(
+            {"task_index": list(self.tasks.values())}, index=list(self.tasks)
+        ).to_parquet(meta / "tasks.parquet")
+        episodes = pa.Table.from_pylist(self.rows)
         # a column of None would be typed null; keep the variant a string column
         column = episodes.schema.get_field_index("maniwav/variant")
         episodes = episodes.set_column(
             column, "maniwav/variant", episodes.column(column).cast(pa.string())
         )
-        pq.write_table(episodes, tmp / EPISODES_PATH)
-        write_json_atomic(tmp / EXPORT_INFO_FILE, info_doc)
+        pq.write_table(episodes, self.root / EPISODES_PATH)
+        write_json_atomic(self.root / EXPORT_INFO_FILE, export_info(plan, details))
+        write_json_atomic(meta / "info.json", info)  # last: what LeRobot opens first
+        return details
+
+
+def export_lerobot(plan: ExportPlan, progress: ProgressCallback = no_progress) -> dict[str, Any]:
+    """Write ``plan`` as a LeRobot v3.0 dataset folder at ``plan.output``, in this process.
+
+    Each original episode (with its variants) is written as a shard into a scratch folder
+    beside the output and appended by :class:`LeRobotAssembler` at once (then removed), the
+    same two steps a sharded export runs on workers, so both give the same dataset.
+    """
+    groups = shard_groups(plan)
+    total, done = plan.n_frames, 0
+    progress(ProgressEvent("export", 0, total))
+    with (
+        atomic_path(plan.output) as tmp,
+        tempfile.TemporaryDirectory(prefix=f".{plan.output.name}.shard-", dir=tmp.parent) as scratch,
+    ):
+        assembler = LeRobotAssembler(plan, tmp)
+        try:
+            for group, indices in groups:
+                folder = Path(scratch) / group
+                image = write_lerobot_shard(plan, indices, folder, progress, done)
+                done += sum(plan.episodes[i].n_frames for i in indices)
+                assembler.add(indices, folder, image)
+                shutil.rmtree(folder)  # scratch stays one episode's size
+            details = assembler.finish()
+        except BaseException:
+            assembler.abort()
+            raise
     return details

@@ -38,12 +38,20 @@ from typing import Any
 import numpy as np
 
 from ..atomic import atomic_path
-from ..errors import ExportError, ManiwavError, SchemaError
+from ..errors import ConfigError, ExportError, ManiwavError, SchemaError
 from ..executor import Executor, ExecutorConfig, run_tasks
 from ..progress import ProgressCallback, ProgressEvent, no_progress
-from ..remote import filesystem, is_url, join
+from ..remote import filesystem, has_dataset, is_url, join, publishing, put_tree
 from ..schema import validate
-from .common import DEFAULT_OUTPUTS, ExportOptions, ExportPlan, build_plan, export_info
+from .common import (
+    DEFAULT_OUTPUTS,
+    SHARDED_FORMATS,
+    ExportOptions,
+    ExportPlan,
+    build_plan,
+    export_info,
+    shard_groups,
+)
 from .umi_zarr import _AUDIO_CHUNK_SAMPLES, _CHUNK_BYTES, export_umi_zarr
 from .zarr_v2 import RowStream, V2Store, rows_per_chunk
 
@@ -51,6 +59,7 @@ SHARD_FORMAT_VERSION = 1
 SHARDS_SUFFIX = ".shards"
 MARKER_SUFFIX = ".done.json"
 _ROOT_KEYS = (".zgroup", ".zattrs", ".zmetadata")
+_ROOT_COMMIT = (".zattrs", ".zmetadata", ".zgroup")  # write order on object storage
 _PUT_BATCH = 64  # keys per concurrent write batch on object storage
 
 
@@ -64,6 +73,7 @@ class ShardRequest:
         latency: offset in seconds, a calibration.json path, or None (the workspace's).
         include_augmented, require_poses: as :func:`maniwav_data.export.export_workspace`.
         options: export tuning.
+        format: ``umi-zarr`` or ``lerobot`` (:data:`SHARDED_FORMATS`).
     """
 
     ws_root: str
@@ -72,13 +82,14 @@ class ShardRequest:
     include_augmented: bool = False
     require_poses: bool = False
     options: ExportOptions = dataclasses.field(default_factory=ExportOptions)
+    format: str = "umi-zarr"
 
     def plan(self) -> ExportPlan:
         # The output checked here is a placeholder: shards and the final store are handled
         # by this module, which checks the real output itself (it may be a URL).
         return build_plan(
             self.ws_root,
-            "umi-zarr",
+            self.format,
             None,
             episodes=list(self.episodes) if self.episodes is not None else None,
             latency=self.latency,
@@ -126,21 +137,11 @@ class ShardedExportSummary:
     offset_s: float = 0.0
     offset_source: str = "none"
     warnings: tuple[str, ...] = ()
+    has_poses: bool = False
 
     @property
     def frames_per_s(self) -> float:
         return self.n_frames / self.seconds if self.seconds > 0 else 0.0
-
-
-def shard_groups(plan: ExportPlan) -> list[tuple[str, tuple[int, ...]]]:
-    """``[(episode id, indices into plan.episodes)]``: each original with its variants."""
-    groups: list[tuple[str, list[int]]] = []
-    for i, ep in enumerate(plan.episodes):
-        if ep.variant is None or not groups:
-            groups.append((ep.episode.episode_id, [i]))
-        else:
-            groups[-1][1].append(i)
-    return [(g, tuple(idx)) for g, idx in groups]
 
 
 def group_fingerprint(plan: ExportPlan, indices: tuple[int, ...]) -> str:
@@ -154,6 +155,8 @@ def group_fingerprint(plan: ExportPlan, indices: tuple[int, ...]) -> str:
         "channel_names": list(plan.channel_names),
         "has_poses": plan.has_poses,
     }
+    if plan.format != "umi-zarr":  # umi-zarr fingerprints stay those of older markers
+        doc["format"] = plan.format
     digest.update(json.dumps(doc, sort_keys=True).encode())
     for i in indices:
         ep = plan.episodes[i]
@@ -186,15 +189,25 @@ def shards_location(output: str | Path) -> str:
     return f"{str(output).rstrip('/')}{SHARDS_SUFFIX}"
 
 
-def _marker_ok(fs: Any, marker: str, fingerprint: str) -> bool:
+def _read_marker(fs: Any, marker: str, fingerprint: str) -> dict[str, Any] | None:
+    """The marker document when the shard is finished for ``fingerprint``, else None."""
     if not fs.exists(marker):
-        return False
+        return None
     try:
         doc = json.loads(fs.cat_file(marker))
         validate(doc, "export_shard", marker)
     except (ValueError, OSError, SchemaError):  # unreadable or invalid: not finished
-        return False
-    return bool(doc.get("fingerprint") == fingerprint)
+        return None
+    return doc if doc.get("fingerprint") == fingerprint else None
+
+
+def _marker_ok(fs: Any, marker: str, fingerprint: str) -> bool:
+    return _read_marker(fs, marker, fingerprint) is not None
+
+
+def shard_store(group: str, format: str) -> str:
+    """Name of a group's shard inside the shards folder."""
+    return group + (".zarr" if format == "umi-zarr" else "")
 
 
 def export_shard(
@@ -218,18 +231,29 @@ def export_shard(
     if _marker_ok(fs, marker, fingerprint):
         return ShardResult(group, frames, reused=True)
     sub = dataclasses.replace(plan, episodes=tuple(plan.episodes[i] for i in indices))
-    store = join(root, group + ".zarr")
+    name = shard_store(group, plan.format)
+    store = join(root, name)
+    details: dict[str, Any] = {}
+
+    def write(local: Path) -> None:
+        if plan.format == "lerobot":
+            from .lerobot import write_lerobot_shard
+
+            with atomic_path(local) as tmp:
+                details["image_stats"] = write_lerobot_shard(plan, indices, tmp)
+        else:
+            export_umi_zarr(dataclasses.replace(sub, output=local))  # renamed when complete
+
     if is_url(shards):
         with tempfile.TemporaryDirectory(prefix="maniwav-shard-") as tmp:
-            local = Path(tmp) / f"{group}.zarr"
-            export_umi_zarr(dataclasses.replace(sub, output=local))
+            write(Path(tmp) / name)
             if fs.exists(store):
                 fs.rm(store, recursive=True)
-            fs.put(str(local), store, recursive=True)
+            fs.put(str(Path(tmp) / name), store, recursive=True)
     else:
         fs.makedirs(root, exist_ok=True)
-        export_umi_zarr(dataclasses.replace(sub, output=Path(store)))  # renamed when complete
-    doc = {
+        write(Path(store))
+    doc: dict[str, Any] = {
         "format_version": SHARD_FORMAT_VERSION,
         "kind": "maniwav-export-shard",
         "group": group,
@@ -238,6 +262,9 @@ def export_shard(
         "n_frames": sub.n_frames,
         "n_audio_samples": sub.n_audio_samples,
     }
+    if plan.format != "umi-zarr":  # umi-zarr markers stay as older versions wrote them
+        doc["format"] = plan.format
+        doc["lerobot"] = details
     validate(doc, "export_shard", marker)
     fs.pipe_file(marker, (json.dumps(doc, indent=2) + "\n").encode())
     return ShardResult(group, frames, reused=False)
@@ -333,7 +360,7 @@ class _RemoteV2Store(V2Store):
         super().close(consolidate)
         self._flush()
         if consolidate:
-            for key in (".zattrs", ".zmetadata", ".zgroup"):  # .zgroup last: the commit
+            for key in _ROOT_COMMIT:  # .zgroup last: the commit
                 if key in self._deferred:
                     self._fs.pipe_file(join(self._root, key), self._deferred.pop(key))
 
@@ -357,23 +384,31 @@ def _final_store(output: str) -> Iterator[V2Store]:
                 yield store
             fs.put_file(str(local), root)
         return
-    if fs.exists(root):  # leftovers of an interrupted assembly, or --force
-        fs.rm(root, recursive=True)
-    store = _RemoteV2Store(fs, root)
-    try:
-        yield store
-    except BaseException:
-        store.close(consolidate=False)
-        raise
-    store.close(consolidate=True)
+    # a replaced dataset stays readable until the new one is complete (remote.publishing)
+    with publishing(output, _ROOT_COMMIT) as (fs, target):
+        store = _RemoteV2Store(fs, target)
+        try:
+            yield store
+        except BaseException:
+            store.close(consolidate=False)
+            raise
+        store.close(consolidate=True)
 
 
-def _output_exists(output: str) -> bool:
-    """A finished dataset is at ``output`` (a leftover without root metadata is not one)."""
+def _commit_keys(format: str) -> tuple[str, ...]:
+    """Keys written last, in order, on object storage: what readers open first."""
+    return _ROOT_COMMIT if format == "umi-zarr" else ("meta/info.json",)
+
+
+def _output_exists(output: str, format: str = "umi-zarr") -> bool:
+    """A finished dataset is at ``output`` (on object storage a leftover without the
+    commit keys is not one; locally outputs are renamed into place, so any path is)."""
+    if not is_url(output):
+        return Path(output.removeprefix("file://")).exists()
     fs, root = filesystem(output)
-    if root.endswith(".zip"):
+    if format == "umi-zarr" and root.endswith(".zip"):
         return bool(fs.exists(root))
-    return bool(fs.exists(join(root, ".zgroup")) or fs.isfile(root))
+    return has_dataset(fs, root, _commit_keys(format))
 
 
 def _concat_rows(
@@ -467,12 +502,86 @@ def assemble(
         progress(ProgressEvent("assemble", total, total))
 
 
+@contextmanager
+def _lerobot_folder(output: str) -> Iterator[Path]:
+    """A local folder to build the LeRobot dataset in, committed when the block finishes.
+
+    Local output: built under a temporary sibling name and renamed. URL output: built in a
+    temporary folder, then uploaded with ``meta/info.json`` last (through
+    :func:`maniwav_data.remote.publishing`, so a replaced dataset stays readable until the
+    new one is complete).
+    """
+    if not is_url(output):
+        with atomic_path(Path(output.removeprefix("file://"))) as tmp:
+            yield tmp
+        return
+    keys = _commit_keys("lerobot")
+    with tempfile.TemporaryDirectory(prefix="maniwav-assemble-") as tmp_dir:
+        local = Path(tmp_dir) / "dataset"
+        yield local
+        with publishing(output, keys) as (fs, target):
+            put_tree(fs, local, target, keys)
+
+
+def assemble_lerobot(
+    plan: ExportPlan, shards: str, output: str, progress: ProgressCallback = no_progress
+) -> None:
+    """Build the LeRobot dataset ``output`` from the finished shards of ``plan``.
+
+    Each shard is appended in export order by
+    :class:`~maniwav_data.export.lerobot.LeRobotAssembler` (the one-process export's own
+    assembly): video segments remuxed, audio and rows appended, ``meta/`` written at the
+    end. Shards on object storage are fetched one at a time.
+
+    Raises:
+        ExportError: when a shard is missing or unfinished (nothing is written then).
+    """
+    from .lerobot import LeRobotAssembler
+
+    fs, root = filesystem(shards)
+    groups = shard_groups(plan)
+    docs = []
+    for group, indices in groups:
+        doc = _read_marker(fs, join(root, group + MARKER_SUFFIX), group_fingerprint(plan, indices))
+        if doc is None or "image_stats" not in doc.get("lerobot", {}):
+            raise ExportError(f"shard of episode {group} is missing or unfinished", shards)
+        docs.append(doc)
+    total, done = plan.n_frames, 0
+    progress(ProgressEvent("assemble", 0, total))
+    with _lerobot_folder(output) as folder:
+        assembler = LeRobotAssembler(plan, folder)
+        try:
+            for (group, indices), doc in zip(groups, docs, strict=True):
+                store = join(root, shard_store(group, plan.format))
+                with _local_shard(fs, store, remote=is_url(shards)) as local:
+                    assembler.add(indices, local, doc["lerobot"]["image_stats"])
+                done += sum(plan.episodes[i].n_frames for i in indices)
+                progress(ProgressEvent("assemble", done, total, item=group))
+            assembler.finish()
+        except BaseException:
+            assembler.abort()
+            raise
+
+
+@contextmanager
+def _local_shard(fs: Any, store: str, remote: bool) -> Iterator[Path]:
+    """The shard folder ``store`` as a local path (fetched into a temporary folder when
+    it is on object storage)."""
+    if not remote:
+        yield Path(store)
+        return
+    with tempfile.TemporaryDirectory(prefix="maniwav-shard-") as tmp:
+        local = Path(tmp) / "shard"
+        fs.get(store, str(local), recursive=True)
+        yield local
+
+
 def export_sharded(
     ws_root: str | Path,
     out: str | Path | None = None,
     *,
     episodes: list[str] | None = None,
-    latency: float | str | None = None,
+    latency: float | str | Path | None = None,
     include_augmented: bool = False,
     require_poses: bool = False,
     force: bool = False,
@@ -481,26 +590,42 @@ def export_sharded(
     workers: int | None = None,
     keep_shards: bool = False,
     progress: ProgressCallback = no_progress,
+    format: str = "umi-zarr",
 ) -> ShardedExportSummary:
-    """Export the workspace as umi-zarr at ``out`` (a path or fsspec URL) through shards.
+    """Export the workspace as umi-zarr or LeRobot v3.0 at ``out`` (a path or fsspec URL)
+    through shards.
 
     Episode shards are written by tasks on ``executor`` (local processes by default; a
-    Dask cluster's workers must see ``ws_root`` at the same path), then assembled here.
-    A re-run after a failure reuses every finished shard.
+    Dask cluster's workers must see ``ws_root`` at the same path: local paths are made
+    absolute here), then assembled here. A re-run after a failure reuses every finished
+    shard.
 
     Args:
-        out: final store; ``.zip`` for a ZIP store, anything else a folder store.
-            Default: ``WS/export/dataset.zarr.zip`` (as :func:`export_workspace`).
+        out: final dataset. umi-zarr: ``.zip`` for a ZIP store, anything else a folder
+            store; lerobot: a folder (prefix). Default: the format's
+            (``WS/export/dataset.zarr.zip``, ``WS/export/lerobot``).
+        format: one of :data:`SHARDED_FORMATS`.
         progress: ``ProgressEvent("export", frames done, total, item=episode id,
             message=one-line error)`` per finished shard, then ``"assemble"`` events.
 
     Raises:
         ExportError: the output exists without ``force``, or shards failed (the finished
             ones are kept for the next run, and no output is written).
-        ConfigError, WorkspaceError: as :func:`maniwav_data.export.export_workspace`.
+        ConfigError: a format that cannot be sharded; as
+            :func:`maniwav_data.export.export_workspace`.
+        WorkspaceError: as :func:`maniwav_data.export.export_workspace`.
     """
     t0 = time.perf_counter()
-    out_s = str(out if out is not None else Path(ws_root) / DEFAULT_OUTPUTS["umi-zarr"])
+    if format not in SHARDED_FORMATS:
+        raise ConfigError(
+            f"a sharded export (an executor, workers or a URL output) is for "
+            f"{' and '.join(SHARDED_FORMATS)}, not {format}"
+        )
+    out_s = str(out if out is not None else Path(ws_root) / DEFAULT_OUTPUTS[format])
+    if not is_url(out_s):  # the shards folder beside it must be the same on every worker
+        out_s = str(Path(out_s.removeprefix("file://")).absolute())
+    if isinstance(latency, (str, Path)) and not is_url(str(latency)) and Path(latency).is_file():
+        latency = str(Path(latency).absolute())  # a calibration.json, read on the workers
     request = ShardRequest(
         ws_root=str(Path(ws_root).absolute()),
         episodes=tuple(episodes) if episodes else None,
@@ -508,9 +633,10 @@ def export_sharded(
         include_augmented=include_augmented,
         require_poses=require_poses,
         options=options or ExportOptions(),
+        format=format,
     )
     plan = request.plan()
-    if _output_exists(out_s) and not force:
+    if _output_exists(out_s, format) and not force:
         raise ExportError("output already exists; pass --force to replace it", out_s)
     shards = shards_location(out_s)
     fs, root = filesystem(shards)
@@ -552,7 +678,10 @@ def export_sharded(
             f"{failed[0][1]}); finished shards are kept in {shards} and a re-run resumes",
             out_s,
         )
-    assemble(plan, shards, out_s, progress)
+    if format == "lerobot":
+        assemble_lerobot(plan, shards, out_s, progress)
+    else:
+        assemble(plan, shards, out_s, progress)
     if not keep_shards and fs.exists(root):
         fs.rm(root, recursive=True)
     return ShardedExportSummary(
@@ -567,4 +696,5 @@ def export_sharded(
         offset_s=plan.offset_s,
         offset_source=plan.offset_source,
         warnings=plan.warnings,
+        has_poses=plan.has_poses,
     )

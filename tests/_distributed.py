@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 import os
 import socket
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -36,6 +37,35 @@ def local_cluster(n_workers: int = 2) -> Iterator[Any]:
     finally:
         client.close()
         cluster.close()
+
+
+def crash_once(marker: str, fn: Any, *args: Any) -> Any:
+    """Kill this worker process the first time any task runs, then behave as ``fn``."""
+    try:
+        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return fn(*args)
+    os.close(fd)
+    os._exit(1)  # the worker dies mid-export, as a killed or OOM-ed process does
+
+
+class CrashingExecutor:
+    """A real Dask executor whose tasks kill their worker process on the first attempt
+    (the first task to start creates ``marker`` and exits its process)."""
+
+    name = "dask-crash-once"
+
+    def __init__(self, inner: Any, marker: Path) -> None:
+        import cloudpickle
+
+        # crash_once must reach the workers by value (they do not import tests/)
+        cloudpickle.register_pickle_by_value(sys.modules[__name__])
+        self.inner = inner
+        self.marker = str(marker)
+
+    def map_unordered(self, fn: Any, tasks: list[Any]) -> Any:
+        wrapped = [(key, (self.marker, fn, *args)) for key, args in tasks]
+        return iter(list(self.inner.map_unordered(crash_once, wrapped)))
 
 
 def free_port() -> int:

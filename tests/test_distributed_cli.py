@@ -182,12 +182,32 @@ def test_cli_export_to_s3_reads_back_identically(
 def test_cli_export_rejects_sharding_for_other_formats(
     workspace: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    code, err = _main_error(
-        ["export", str(workspace), "-f", "lerobot", "--executor", "dask"], capsys
-    )
+    code, err = _main_error(["export", str(workspace), "-f", "mcap", "--executor", "dask"], capsys)
     assert code == ConfigError.exit_code
-    assert "are for --format umi-zarr, not lerobot" in err and len(err.strip().splitlines()) == 1
-    assert not (workspace / "export" / "lerobot").exists()
+    assert "mcap exports run in one process" in err and len(err.strip().splitlines()) == 1
+    assert not (workspace / "export" / "mcap").exists()
+
+
+def test_cli_lerobot_export_on_a_dask_scheduler_equals_the_local_export(
+    env: Any, workspace: Path, tmp_path: Path
+) -> None:
+    reference = tmp_path / "reference"
+    export_workspace(
+        workspace, "lerobot", reference, latency=0.0, options=ExportOptions(image_size=IMAGE_SIZE)
+    )
+    out = tmp_path / "lerobot"
+    args = [*_export_args(workspace, str(out)), "--executor", "dask", "--scheduler", env["address"]]
+    args[args.index("umi-zarr")] = "lerobot"
+    result = _cli(args)
+    assert result.exit_code == 0, result.output
+    assert "lerobot: 2 episodes" in result.output
+    assert "2 shards written, 0 reused" in result.output
+    files = sorted(p.relative_to(reference) for p in reference.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    for name in files:
+        if name.name != "export_info.json":  # its creation time differs
+            assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+    assert not Path(f"{out}.shards").exists()
 
 
 def test_cli_calibrate_on_a_dask_scheduler_equals_local(

@@ -4,8 +4,6 @@ identical to the one-process export, resumable, safe when a worker dies, and on 
 from __future__ import annotations
 
 import json
-import os
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -15,12 +13,11 @@ import pytest
 pytest.importorskip("distributed")
 pytest.importorskip("s3fs")
 
-import cloudpickle
-from _distributed import assert_zarr_equal, local_cluster, s3_server
+from _distributed import CrashingExecutor, assert_zarr_equal, local_cluster, s3_server
 
 from maniwav_data.episodes import Episode, EpisodePoses, write_episodes
 from maniwav_data.errors import ExportError
-from maniwav_data.executor import DaskExecutor, ExecutorConfig, Task, TaskOutcome
+from maniwav_data.executor import DaskExecutor, ExecutorConfig
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.sharded import MARKER_SUFFIX, export_sharded, shards_location
 from maniwav_data.ingest import ingest
@@ -28,8 +25,6 @@ from maniwav_data.progress import ProgressEvent
 from maniwav_data.synth import RecordingSpec, write_recording
 from maniwav_data.workspace import Workspace
 
-# the crash wrapper below must reach the workers by value (they do not import tests/)
-cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
 OPTIONS = ExportOptions(image_size=64, batch_frames=16)
 VOLATILE = ("maniwav_export.created_utc",)
@@ -147,31 +142,6 @@ def _episodes(store: Path) -> list[dict[str, Any]]:
     import zarr
 
     return list(zarr.open_group(str(store), mode="r").attrs["maniwav_export"]["episodes"])
-
-
-def crash_once(marker: str, fn: Any, *args: Any) -> Any:
-    """Kill this worker process the first time any task runs, then behave as ``fn``."""
-    try:
-        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-    except FileExistsError:
-        return fn(*args)
-    os.close(fd)
-    os._exit(1)  # the worker dies mid-export, as a killed or OOM-ed process does
-
-
-class CrashingExecutor:
-    """A real Dask executor whose tasks kill their worker process on the first attempt."""
-
-    name = "dask-crash-once"
-
-    def __init__(self, inner: DaskExecutor, marker: Path) -> None:
-        self.inner = inner
-        self.marker = str(marker)
-
-    def map_unordered(self, fn: Any, tasks: list[Task]) -> Any:
-        wrapped = [(key, (self.marker, fn, *args)) for key, args in tasks]
-        outcomes: list[TaskOutcome[Any]] = list(self.inner.map_unordered(crash_once, wrapped))
-        return iter(outcomes)
 
 
 def test_killed_worker_is_retried_and_the_export_is_identical(env, workspace, reference, tmp_path):

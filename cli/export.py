@@ -55,7 +55,9 @@ def export_command(
     ),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
     samples_per_block: int = typer.Option(
-        800, "--samples-per-block", help="Samples in each per-frame audio block (umi-zarr mic_0/mic_1, parquet ranges)."
+        800,
+        "--samples-per-block",
+        help="Samples in each per-frame audio block (umi-zarr mic_0/mic_1, parquet ranges).",
     ),
     image_size: int = typer.Option(
         224,
@@ -77,7 +79,9 @@ def export_command(
         help="Declare audio as dtype 'audio' features (LeRobot's audio branch); off keeps "
         "meta/info.json loadable by lerobot 0.4.x.",
     ),
-    threads: int = typer.Option(0, "--threads", help="Image encoder threads (umi-zarr JPEG XL, mcap); 0 = one per core."),
+    threads: int = typer.Option(
+        0, "--threads", help="Image encoder threads (umi-zarr JPEG XL, mcap); 0 = one per core."
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     executor: str = typer.Option(
         "local",

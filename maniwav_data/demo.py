@@ -162,7 +162,7 @@ def run_demo(
                 ws, fmt, out, include_augmented=fmt == "umi-zarr", progress=no_progress
             )
             return (
-                s.output,
+                Path(s.output),  # a local path: only URL outputs stay strings
                 f"{len(s.episodes)} episodes, {s.n_frames} frames, offset {s.offset_s * 1000:.1f} ms",
             )
 

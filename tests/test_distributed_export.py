@@ -25,7 +25,6 @@ from maniwav_data.progress import ProgressEvent
 from maniwav_data.synth import RecordingSpec, write_recording
 from maniwav_data.workspace import Workspace
 
-
 OPTIONS = ExportOptions(image_size=64, batch_frames=16)
 VOLATILE = ("maniwav_export.created_utc",)
 

@@ -30,6 +30,7 @@ frames (decoded and encoded once) and whose audio is the variant's.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import tempfile
 from dataclasses import dataclass, field
@@ -182,10 +183,9 @@ def float_wav(path: Path, rate_hz: int) -> sf.SoundFile:
     cffi handle before any sample is written.
     """
     wav = sf.SoundFile(path, "w", samplerate=rate_hz, channels=1, subtype="FLOAT", format="WAV")
-    try:
+    # another soundfile build without the handle: the files are still valid WAVs
+    with contextlib.suppress(AttributeError):
         sf._snd.sf_command(wav._file, _SFC_SET_ADD_PEAK_CHUNK, sf._ffi.NULL, 0)
-    except AttributeError:  # another soundfile build: the files are still valid WAVs
-        pass
     return wav
 
 
@@ -262,15 +262,16 @@ class _Writer:
                 self._stream = self._container.add_stream_from_template(stream)
                 self._extradata, self._time_base = extradata, stream.time_base
             first = self.video.position
-            shift = Fraction(first, self.fps) / stream.time_base
+            base = stream.time_base
+            shift = Fraction(first, self.fps) / base if base else Fraction(1, 3)
             if shift.denominator != 1:
-                raise ExportError(f"segment time base {stream.time_base} cannot hold 1/{self.fps} s", path)
+                raise ExportError(f"segment time base {base} cannot hold 1/{self.fps} s", path)
             count = 0
             for packet in src.demux(stream):
-                if packet.dts is None:  # the demuxer's end-of-stream packet
+                if packet.dts is None or packet.pts is None:  # the end-of-stream packet
                     continue
-                packet.pts += int(shift)
-                packet.dts += int(shift)
+                packet.pts = packet.pts + int(shift)
+                packet.dts = packet.dts + int(shift)
                 packet.stream = self._stream
                 self._container.mux(packet)
                 count += 1
@@ -557,9 +558,7 @@ def write_lerobot_shard(
     total = plan.n_frames
     done = done_base
     original = plan.episodes[indices[0]]
-    container, stream = _video_stream(
-        folder / SEGMENT_FILE, plan.options.image_size, lay.fps, plan
-    )
+    container, stream = _video_stream(folder / SEGMENT_FILE, plan.options.image_size, lay.fps, plan)
     image = _ImageStats()
     try:
         position = 0
@@ -588,7 +587,9 @@ def write_lerobot_shard(
         if k:
             done += ep.n_frames
             progress(ProgressEvent("export", done, total, item=ep.export_id))
-        wavs = [float_wav(folder / segment_audio_file(k, key), lay.audio_rate) for key in lay.audio_keys]
+        wavs = [
+            float_wav(folder / segment_audio_file(k, key), lay.audio_rate) for key in lay.audio_keys
+        ]
         try:
             for _offset, samples in iter_audio_segment(ep):
                 for c, wav in enumerate(wavs):
@@ -776,9 +777,9 @@ class LeRobotAssembler:
         meta = self.root / "meta"
         (meta / "episodes/chunk-000").mkdir(parents=True)
         write_json_atomic(meta / "stats.json", stats)
-        pd.DataFrame(
-            {"task_index": list(self.tasks.values())}, index=list(self.tasks)
-        ).to_parquet(meta / "tasks.parquet")
+        pd.DataFrame({"task_index": list(self.tasks.values())}, index=list(self.tasks)).to_parquet(
+            meta / "tasks.parquet"
+        )
         episodes = pa.Table.from_pylist(self.rows)
         # a column of None would be typed null; keep the variant a string column
         column = episodes.schema.get_field_index("maniwav/variant")
@@ -803,7 +804,9 @@ def export_lerobot(plan: ExportPlan, progress: ProgressCallback = no_progress) -
     progress(ProgressEvent("export", 0, total))
     with (
         atomic_path(plan.output) as tmp,
-        tempfile.TemporaryDirectory(prefix=f".{plan.output.name}.shard-", dir=tmp.parent) as scratch,
+        tempfile.TemporaryDirectory(
+            prefix=f".{plan.output.name}.shard-", dir=tmp.parent
+        ) as scratch,
     ):
         assembler = LeRobotAssembler(plan, tmp)
         try:

@@ -77,7 +77,7 @@ def write_training_export(root: str | Path, spec: TrainingExportSpec | None = No
         config = AugmentConfig(esc50=esc50, robot_noise=robot, copies=spec.augmented_copies)
         augment_workspace(ws, config, workers=1)
     name = "dataset.zarr.zip" if spec.zip_store else "dataset.zarr"
-    return export_workspace(
+    summary = export_workspace(
         ws,
         "umi-zarr",
         ws / "export" / name,
@@ -85,4 +85,5 @@ def write_training_export(root: str | Path, spec: TrainingExportSpec | None = No
         include_augmented=spec.augmented_copies > 0,
         require_poses=True,
         force=True,
-    ).output
+    )
+    return Path(summary.output)  # a local path: only URL outputs stay strings

@@ -2,18 +2,14 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import typer
 
-from maniwav_data.errors import ConfigError
 from maniwav_data.executor import ExecutorConfig
-from maniwav_data.export import FORMATS, ExportOptions, export_workspace
-from maniwav_data.export.sharded import export_sharded
+from maniwav_data.export import FORMATS, SHARDED_FORMATS, ExportOptions, export_workspace
 from maniwav_data.remote import as_path_or_url
 
 from .app import app
-from .paths import for_workers, location
+from .paths import location
 from .progress import console, progress_bar
 
 
@@ -26,17 +22,16 @@ def _episodes(values: list[str] | None) -> list[str] | None:
 
 @app.command("export")
 def export_command(
-    workspace_arg: str = typer.Argument(
-        ...,
-        metavar="WORKSPACE",
-        help="Workspace folder or URL (s3://bucket/ws), ingested and split.",
+    workspace: str = typer.Argument(
+        ..., help="Workspace folder or URL (s3://bucket/ws), ingested and split."
     ),
     format: str = typer.Option(..., "--format", "-f", help=f"Output format: {', '.join(FORMATS)}."),
     output: str | None = typer.Option(
         None,
         "-o",
         "--output",
-        help="Output path or fsspec URL (s3://bucket/x.zarr, gs://...). "
+        help="Output path or fsspec URL (s3://bucket/x.zarr, gs://...; umi-zarr and lerobot "
+        "are then written shard by shard, the others uploaded when complete). "
         "Default: WS/export/dataset.zarr.zip (umi-zarr; a name ending in "
         ".zip writes a ZIP store, else a folder), WS/export/lerobot, WS/export/mcap, "
         "WS/export/tables.",
@@ -61,7 +56,9 @@ def export_command(
     ),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
     samples_per_block: int = typer.Option(
-        800, "--samples-per-block", help="Samples in each per-frame audio block (umi-zarr mic_0/mic_1, parquet ranges)."
+        800,
+        "--samples-per-block",
+        help="Samples in each per-frame audio block (umi-zarr mic_0/mic_1, parquet ranges).",
     ),
     image_size: int = typer.Option(
         224,
@@ -83,13 +80,16 @@ def export_command(
         help="Declare audio as dtype 'audio' features (LeRobot's audio branch); off keeps "
         "meta/info.json loadable by lerobot 0.4.x.",
     ),
-    threads: int = typer.Option(0, "--threads", help="Image encoder threads (umi-zarr JPEG XL, mcap); 0 = one per core."),
+    threads: int = typer.Option(
+        0, "--threads", help="Image encoder threads (umi-zarr JPEG XL, mcap); 0 = one per core."
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     executor: str = typer.Option(
         "local",
         "--executor",
-        help="Where episode shards are written (umi-zarr): local (process pool on this "
-        "machine) or dask. Default local (one process unless --workers or a URL output).",
+        help=f"Where episode shards are written ({', '.join(SHARDED_FORMATS)}): local "
+        "(process pool on this machine) or dask. Default local (one process unless "
+        "--workers or a URL output).",
     ),
     scheduler: str | None = typer.Option(
         None,
@@ -101,7 +101,8 @@ def export_command(
         0,
         "--workers",
         "-j",
-        help="Processes writing episode shards (umi-zarr, sharded); 0 = one per core.",
+        help=f"Processes writing episode shards ({', '.join(SHARDED_FORMATS)}; sharded); "
+        "0 = one per core.",
     ),
 ) -> None:
     """Export episodes as a UMI/ManiWAV zarr, a LeRobot v3.0 dataset, MCAP files for
@@ -122,54 +123,11 @@ def export_command(
     )
     run_on = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
     run_on.check()
-    workspace = location(workspace_arg)
-    out = as_path_or_url(output) if output is not None else None
-    # a URL output of umi-zarr goes through shards (uploaded as they finish); other
-    # formats are written here and uploaded when complete
-    remote_zarr = isinstance(out, str) and format == "umi-zarr"
-    if run_on.kind != "local" or remote_zarr or workers:
-        # sharded: episode shards written in parallel, then assembled (docs/scale-out.md)
-        if format != "umi-zarr":
-            raise ConfigError(
-                f"--executor and --workers are for --format umi-zarr, not {format}"
-            )
-        if run_on.kind != "local":  # workers run elsewhere: hand them absolute paths
-            workspace = for_workers(workspace)
-            if latency is not None and Path(latency).is_file():
-                latency = str(Path(latency).resolve())
-        if isinstance(out, Path) and run_on.kind != "local":
-            out = out.resolve()
-        with progress_bar("export", quiet) as progress:
-            sharded = export_sharded(
-                workspace,
-                out,
-                episodes=_episodes(episodes),
-                latency=latency,
-                include_augmented=include_augmented,
-                require_poses=require_poses,
-                force=force,
-                options=options,
-                executor=run_on if run_on.kind != "local" else None,
-                workers=workers or None,
-                progress=progress,
-            )
-        console.print(
-            f"umi-zarr: {len(sharded.episodes)} episodes, {sharded.n_frames} frames, "
-            f"{sharded.n_audio_samples} audio samples -> {sharded.output} "
-            f"({sharded.seconds:.1f} s, {sharded.frames_per_s:.0f} frames/s; "
-            f"{len(sharded.written)} shards written, {len(sharded.reused)} reused); "
-            f"offset {sharded.offset_s:+.4f} s ({sharded.offset_source})",
-            soft_wrap=True,
-            highlight=False,
-        )
-        for warning in sharded.warnings:
-            console.print(f"  warning: {warning}", soft_wrap=True, highlight=False)
-        return
     with progress_bar("export", quiet) as progress:
         summary = export_workspace(
-            workspace,
+            location(workspace),
             format,
-            out,
+            as_path_or_url(output) if output is not None else None,
             episodes=_episodes(episodes),
             latency=latency,
             include_augmented=include_augmented,
@@ -177,11 +135,18 @@ def export_command(
             progress=progress,
             force=force,
             options=options,
+            executor=run_on if run_on.kind != "local" else None,
+            workers=workers or None,
         )
+    shards = (
+        ""
+        if summary.shards_written is None
+        else f"; {len(summary.shards_written)} shards written, {len(summary.shards_reused)} reused"
+    )
     console.print(
         f"{summary.format}: {len(summary.episodes)} episodes, {summary.n_frames} frames, "
         f"{summary.n_audio_samples} audio samples -> {summary.output} "
-        f"({summary.seconds:.1f} s, {summary.frames_per_s:.0f} frames/s); "
+        f"({summary.seconds:.1f} s, {summary.frames_per_s:.0f} frames/s{shards}); "
         f"offset {summary.offset_s:+.4f} s ({summary.offset_source})",
         soft_wrap=True,
         highlight=False,

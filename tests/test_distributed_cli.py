@@ -401,3 +401,52 @@ def test_cli_ingest_takes_file_urls(s3_sources: dict[str, Any], tmp_path: Path) 
     result = _cli(["ingest", f"file://{s3_sources['src']}", "-o", str(ws_root), "-j", "1"])
     assert result.exit_code == 0, result.output
     _assert_same_workspace(s3_sources["local_ws"], ws_root)
+
+
+def test_everything_on_the_cluster_and_object_storage_equals_a_local_run(
+    env: Any,
+    s3_sources: dict[str, Any],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Sources, workspace and dataset all on S3, every task on the Dask workers: the
+    workers read the workspace's arrays from the bucket and fetch the sources into this
+    machine's cache (not the workspace), and the dataset equals a local one's."""
+    import os
+
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("MANIWAV_CACHE_DIR", str(cache))
+    # a lambda, not os.environ.__setitem__: cloudpickle would send a copy of the mapping
+    env["client"].run(lambda: os.environ.__setitem__("MANIWAV_CACHE_DIR", str(cache)))
+    try:
+        ws, out = "s3://rec/all-remote/ws", "s3://rec/all-remote/dataset.zarr"
+        on_cluster = ["--executor", "dask", "--scheduler", env["address"]]
+        assert _cli(["ingest", s3_sources["url"], "-o", ws, "-q", *on_cluster]).exit_code == 0
+        assert _cli(["split", ws, "--by", "file"]).exit_code == 0
+        result = _cli([*_export_args(ws, out), "-q", *on_cluster])  # type: ignore[arg-type]
+        assert result.exit_code == 0, result.output
+    finally:
+        env["client"].run(lambda: os.environ.pop("MANIWAV_CACHE_DIR", None))
+
+    local = s3_sources["local_ws"]
+    _assert_same_workspace(local, ws)  # type: ignore[arg-type]
+    split_workspace_local = tmp_path / "local-ws"
+    shutil.copytree(local, split_workspace_local)
+    from maniwav_data.split import split_workspace
+
+    split_workspace(split_workspace_local, "file")
+    want = tmp_path / "local.zarr"
+    export_workspace(
+        split_workspace_local,
+        "umi-zarr",
+        want,
+        latency=0.0,
+        options=ExportOptions(image_size=IMAGE_SIZE),
+    )
+    volatile = ("maniwav_export.source.workspace", "maniwav_export.source.manifest_updated_utc")
+    assert_zarr_equal(str(want), out, VOLATILE + volatile)
+    # the workers decoded frames from the objects, fetched once into the given cache
+    fingerprints = {
+        s["fingerprint"] for r in Workspace.open(ws).manifest["recordings"] for s in r["sources"]
+    }
+    assert {p.stem for p in (cache / "sources").iterdir()} == fingerprints

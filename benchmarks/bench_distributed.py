@@ -25,8 +25,9 @@ from _common import generated_recording
 
 
 def build_workspace(root: Path, n_recordings: int, duration_s: float) -> Path:
-    from maniwav_data.episodes import Episode, write_episodes
+    from maniwav_data.episodes import write_episodes
     from maniwav_data.ingest import ingest
+    from maniwav_data.synth.episodes import frame_range_episodes
     from maniwav_data.workspace import Workspace
 
     src = root / "src"
@@ -38,25 +39,7 @@ def build_workspace(root: Path, n_recordings: int, duration_s: float) -> Path:
     summary = ingest([src], ws_root, workers=1)
     assert not summary.failed, summary.failed
     ws = Workspace.open(ws_root)
-    episodes = []
-    for rec in ws.recordings():
-        times = ws.frame_times_s(rec.recording_id)
-        half = rec.n_frames // 2
-        for j, (a, b) in enumerate(((0, half), (half, rec.n_frames - 1))):
-            episodes.append(
-                Episode(
-                    episode_id=f"{rec.recording_id}-e{j:03d}",
-                    episode_index=len(episodes),
-                    recording_id=rec.recording_id,
-                    start_s=float(times[a]),
-                    end_s=float(times[b]),
-                    start_frame=a,
-                    stop_frame=b,
-                    audio_start_sample=ws.sample_index(rec.recording_id, float(times[a])),
-                    audio_stop_sample=ws.sample_index(rec.recording_id, float(times[b])),
-                    source="file",
-                )
-            )
+    episodes, _ = frame_range_episodes(ws, lambda n: [(0, n // 2), (n // 2, n - 1)])
     write_episodes(ws_root, episodes)
     return ws_root
 

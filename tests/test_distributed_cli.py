@@ -19,12 +19,13 @@ from _distributed import assert_zarr_equal, local_cluster, s3_server
 from typer.testing import CliRunner
 
 from maniwav_data.calibration import calibrate_latency
-from maniwav_data.episodes import Episode, write_episodes
+from maniwav_data.episodes import write_episodes
 from maniwav_data.errors import ConfigError, ExportError
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.ingest import ingest
 from maniwav_data.latency import CalibrationConfig
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
+from maniwav_data.synth.episodes import frame_range_episodes
 from maniwav_data.workspace import Workspace
 
 IMAGE_SIZE = 64
@@ -65,25 +66,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     ws_root = root / "ws"
     assert not ingest([root / "src"], ws_root, workers=1).failed
     ws = Workspace.open(ws_root)
-    rec = ws.recordings()[0]
-    times = ws.frame_times_s(rec.recording_id)
-    episodes = []
-    for j, (a, b) in enumerate(((3, 80), (90, rec.n_frames - 3))):
-        episodes.append(
-            Episode(
-                episode_id=f"{rec.recording_id}-e{j:03d}",
-                episode_index=j,
-                recording_id=rec.recording_id,
-                start_s=float(times[a]),
-                end_s=float(times[b]),
-                start_frame=a,
-                stop_frame=b,
-                audio_start_sample=ws.sample_index(rec.recording_id, float(times[a])),
-                audio_stop_sample=ws.sample_index(rec.recording_id, float(times[b])),
-                source="file",
-                has_poses=False,
-            )
-        )
+    episodes, _ = frame_range_episodes(ws, lambda n: [(3, 80), (90, n - 3)])
     write_episodes(ws_root, episodes, [])
     return ws_root
 

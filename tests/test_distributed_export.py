@@ -15,7 +15,7 @@ pytest.importorskip("s3fs")
 
 from _distributed import CrashingExecutor, assert_zarr_equal, local_cluster, s3_server
 
-from maniwav_data.episodes import Episode, EpisodePoses, write_episodes
+from maniwav_data.episodes import write_episodes
 from maniwav_data.errors import ExportError
 from maniwav_data.executor import DaskExecutor, ExecutorConfig
 from maniwav_data.export import ExportOptions, export_workspace
@@ -23,6 +23,7 @@ from maniwav_data.export.sharded import MARKER_SUFFIX, export_sharded, shards_lo
 from maniwav_data.ingest import ingest
 from maniwav_data.progress import ProgressEvent
 from maniwav_data.synth import RecordingSpec, write_recording
+from maniwav_data.synth.episodes import frame_range_episodes
 from maniwav_data.workspace import Workspace
 
 OPTIONS = ExportOptions(image_size=64, batch_frames=16)
@@ -45,38 +46,9 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     ws_root = root / "ws"
     assert not ingest([root / "src"], ws_root, workers=1).failed
     ws = Workspace.open(ws_root)
-    rng = np.random.default_rng(7)
-    episodes, poses = [], []
-    for rec in ws.recordings():
-        times = ws.frame_times_s(rec.recording_id)
-        for j, (a, b) in enumerate(((3, 41), (45, rec.n_frames - 3))):
-            eid = f"{rec.recording_id}-e{j:03d}"
-            ep = Episode(
-                episode_id=eid,
-                episode_index=len(episodes),
-                recording_id=rec.recording_id,
-                start_s=float(times[a]),
-                end_s=float(times[b - 1] + (times[b] - times[b - 1])),
-                start_frame=a,
-                stop_frame=b,
-                audio_start_sample=ws.sample_index(rec.recording_id, float(times[a])),
-                audio_stop_sample=ws.sample_index(rec.recording_id, float(times[b])),
-                source="file",
-                has_poses=True,
-            )
-            episodes.append(ep)
-            n = b - a
-            poses.append(
-                EpisodePoses(
-                    episode_id=eid,
-                    frame_index=np.arange(a, b),
-                    time_s=times[a:b],
-                    pose=rng.normal(size=(n, 6)),
-                    gripper_width_m=rng.uniform(0, 0.08, n),
-                    demo_start_pose=rng.normal(size=6),
-                    demo_end_pose=rng.normal(size=6),
-                )
-            )
+    episodes, poses = frame_range_episodes(
+        ws, lambda n: [(3, 41), (45, n - 3)], rng=np.random.default_rng(7)
+    )
     write_episodes(ws_root, episodes, poses)
     return ws_root
 

@@ -20,7 +20,7 @@ pytest.importorskip("s3fs")
 from _distributed import CrashingExecutor, assert_zarr_equal, local_cluster, s3_server
 
 from maniwav_data import remote
-from maniwav_data.episodes import Episode, EpisodePoses, write_episodes
+from maniwav_data.episodes import write_episodes
 from maniwav_data.errors import ConfigError, ExportError
 from maniwav_data.executor import DaskExecutor, ExecutorConfig
 from maniwav_data.export import ExportOptions, export_workspace
@@ -29,6 +29,7 @@ from maniwav_data.ingest import ingest
 from maniwav_data.progress import ProgressEvent
 from maniwav_data.schema import validate
 from maniwav_data.synth import RecordingSpec, read_frame_index, write_recording
+from maniwav_data.synth.episodes import frame_range_episodes
 from maniwav_data.workspace import Workspace
 
 OPTIONS = ExportOptions(image_size=64, batch_frames=16)
@@ -53,40 +54,12 @@ def workspace(tmp_path_factory: pytest.TempPathFactory, fixtures_dir: Path) -> P
     ws_root = root / "ws"
     assert not ingest([root / "src"], ws_root, workers=1).failed
     ws = Workspace.open(ws_root)
-    rng = np.random.default_rng(7)
-    episodes, poses = [], []
-    for rec in ws.recordings():
-        times = ws.frame_times_s(rec.recording_id)
-        for j, (a, b) in enumerate(((3, 33), (36, rec.n_frames - 3))):
-            eid = f"{rec.recording_id}-e{j:03d}"
-            episodes.append(
-                Episode(
-                    episode_id=eid,
-                    episode_index=len(episodes),
-                    recording_id=rec.recording_id,
-                    start_s=float(times[a]),
-                    end_s=float(times[b]),
-                    start_frame=a,
-                    stop_frame=b,
-                    audio_start_sample=ws.sample_index(rec.recording_id, float(times[a])),
-                    audio_stop_sample=ws.sample_index(rec.recording_id, float(times[b])),
-                    source="file",
-                    task=f"task {j}",
-                    has_poses=True,
-                )
-            )
-            n = b - a
-            poses.append(
-                EpisodePoses(
-                    episode_id=eid,
-                    frame_index=np.arange(a, b),
-                    time_s=times[a:b],
-                    pose=rng.normal(size=(n, 6)),
-                    gripper_width_m=rng.uniform(0, 0.08, n),
-                    demo_start_pose=rng.normal(size=6),
-                    demo_end_pose=rng.normal(size=6),
-                )
-            )
+    episodes, poses = frame_range_episodes(
+        ws,
+        lambda n: [(3, 33), (36, n - 3)],
+        rng=np.random.default_rng(7),
+        task=lambda j: f"task {j}",
+    )
     write_episodes(ws_root, episodes, poses)
     noise = fixtures_dir / "noise"
     config = AugmentConfig(

@@ -24,11 +24,13 @@ Stages call :func:`run_tasks`; the choice of backend travels as an
 from __future__ import annotations
 
 import dataclasses
+import logging
 import multiprocessing
 import os
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, Generic, Protocol, TypeVar, runtime_checkable
@@ -206,6 +208,10 @@ class DaskExecutor:
                     processes=True,
                     host="127.0.0.1",
                     dashboard_address=None,
+                    # the workers share this terminal: a task's error comes back to the
+                    # client, which reports it in one line; the workers' own "Compute
+                    # Failed" log would repeat it with a traceback per attempt
+                    silence_logs=logging.CRITICAL,
                 )
                 self._owned.append(cluster)
                 self._client = distributed.Client(cluster)
@@ -259,6 +265,33 @@ def make_executor(config: ExecutorConfig | None = None) -> LocalExecutor | DaskE
     if config.kind == "dask":
         return DaskExecutor(config)
     return LocalExecutor(config.workers)
+
+
+@contextmanager
+def open_executor(
+    executor: ExecutorConfig | Executor | None, workers: int | None = None
+) -> Iterator[Executor]:
+    """One executor kept open for several :func:`run_tasks` passes of a stage.
+
+    A stage whose second pass depends on the first (the report: recording stats, then
+    episodes) would otherwise start and stop a Dask ``LocalCluster`` per pass. A config
+    is opened here and closed on exit; an open executor is yielded as it is (its caller
+    keeps it); None is a :class:`LocalExecutor` of ``workers``.
+    """
+    if executor is None:
+        yield LocalExecutor(workers)
+        return
+    if not isinstance(executor, ExecutorConfig):
+        yield executor
+        return
+    if executor.workers is None and workers is not None:
+        executor = dataclasses.replace(executor, workers=workers)
+    opened = make_executor(executor)
+    if isinstance(opened, DaskExecutor):
+        with opened:
+            yield opened
+    else:
+        yield opened
 
 
 def run_tasks(

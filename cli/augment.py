@@ -17,9 +17,14 @@ from maniwav_data.augment import (
     build_robot_bank,
 )
 from maniwav_data.errors import ConfigError, InputError
-from maniwav_data.executor import ExecutorConfig
 
 from .app import app
+from .executor_options import (
+    executor_config,
+    executor_option,
+    scheduler_option,
+    workers_option,
+)
 from .paths import for_workers, location
 from .progress import console, progress_bar
 
@@ -148,23 +153,13 @@ def augment_command(
         "--cache-dir",
         help="Cache of decoded, resampled noise. Default $MANIWAV_CACHE_DIR or ~/.cache/maniwav-data.",
     ),
-    workers: int = typer.Option(
-        0, "--workers", "-j", help="Parallel processes; 0 = one per core. Default 0."
-    ),
+    workers: int = workers_option(),
     force: bool = typer.Option(
         False, "--force", help="Replace an existing WORKSPACE/augment/ folder."
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
-    executor: str = typer.Option(
-        "local",
-        "--executor",
-        help="Where episode tasks run: local (process pool on this machine) or dask. Default local.",
-    ),
-    scheduler: str | None = typer.Option(
-        None,
-        "--scheduler",
-        help="Dask scheduler address (tcp://host:8786); default: a local Dask cluster of --workers processes.",
-    ),
+    executor: str = executor_option("episode tasks"),
+    scheduler: str | None = scheduler_option(),
 ) -> None:
     """Overlay ESC-50 background noise and robot-motor noise on each episode's contact-mic
     audio and write K variants to WORKSPACE/augment/ (the originals are not touched), with a
@@ -205,10 +200,9 @@ def augment_command(
         cache_dir=cache_dir,
         force=force,
     )
-    run_on = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
-    run_on.check()
+    run_on = executor_config(executor, workers, scheduler)
     ws = location(workspace)
-    if run_on.kind != "local":  # workers run elsewhere: hand them absolute paths
+    if run_on is not None:  # workers run elsewhere: hand them absolute paths
         ws = for_workers(ws)
         config = replace(
             config,
@@ -221,7 +215,7 @@ def augment_command(
             config,
             workers=workers or None,
             progress=progress,
-            executor=run_on if run_on.kind != "local" else None,
+            executor=run_on,
         )
     n = summary.windows * summary.copies
     console.print(

@@ -7,11 +7,16 @@ import typer
 from maniwav_data.align import ALIGNMENT_FILE, ChannelRef, align_recordings, write_alignment
 from maniwav_data.calibration import calibrate_latency
 from maniwav_data.errors import ConfigError
-from maniwav_data.executor import ExecutorConfig
 from maniwav_data.latency import CHANNELS, CalibrationConfig, TapConfig, VisualConfig
 from maniwav_data.location import Location
 
 from .app import app
+from .executor_options import (
+    executor_config,
+    executor_option,
+    scheduler_option,
+    workers_option,
+)
 from .paths import for_workers, location
 from .progress import console, progress_bar
 
@@ -117,20 +122,10 @@ def calibrate_command(
     max_lag_s: float = typer.Option(
         5.0, "--max-lag", help="Alignment: largest |lag| searched, seconds. Default: 5."
     ),
-    workers: int = typer.Option(
-        0, "--workers", "-j", help="Parallel processes for several recordings; 0 = one per core."
-    ),
+    workers: int = workers_option("Parallel processes for several recordings"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
-    executor: str = typer.Option(
-        "local",
-        "--executor",
-        help="Where per-recording tasks run: local (process pool on this machine) or dask. Default local.",
-    ),
-    scheduler: str | None = typer.Option(
-        None,
-        "--scheduler",
-        help="Dask scheduler address (tcp://host:8786); default: a local Dask cluster of --workers processes.",
-    ),
+    executor: str = executor_option("per-recording tasks"),
+    scheduler: str | None = scheduler_option(),
 ) -> None:
     """Measure how much later the audio records an event than the video.
 
@@ -176,9 +171,8 @@ def calibrate_command(
         taps=TapConfig(threshold_db=threshold_db),
         visual=VisualConfig(roi=roi_box),  # type: ignore[arg-type]
     )
-    run_on = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
-    run_on.check()
-    if run_on.kind != "local":  # workers run elsewhere: hand them absolute paths
+    run_on = executor_config(executor, workers, scheduler)
+    if run_on is not None:  # workers run elsewhere: hand them absolute paths
         source = for_workers(source)
     with progress_bar("calibrate", quiet) as progress:
         result = calibrate_latency(
@@ -190,7 +184,7 @@ def calibrate_command(
             workers=workers or None,
             plot=not no_plot,
             progress=progress,
-            executor=run_on if run_on.kind != "local" else None,
+            executor=run_on,
         )
     e = result.estimate
     console.print(

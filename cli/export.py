@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import typer
 
-from maniwav_data.executor import ExecutorConfig
 from maniwav_data.export import FORMATS, SHARDED_FORMATS, ExportOptions, export_workspace
 from maniwav_data.remote import as_path_or_url
 
 from .app import app
+from .executor_options import (
+    executor_config,
+    executor_option,
+    scheduler_option,
+    workers_option,
+)
 from .paths import location
 from .progress import console, progress_bar
 
@@ -84,25 +89,13 @@ def export_command(
         0, "--threads", help="Image encoder threads (umi-zarr JPEG XL, mcap); 0 = one per core."
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
-    executor: str = typer.Option(
-        "local",
-        "--executor",
-        help=f"Where episode shards are written ({', '.join(SHARDED_FORMATS)}): local "
-        "(process pool on this machine) or dask. Default local (one process unless "
-        "--workers or a URL output).",
+    executor: str = executor_option(
+        f"the tasks writing episode shards ({', '.join(SHARDED_FORMATS)})",
+        " (one process unless --workers or a URL output)",
     ),
-    scheduler: str | None = typer.Option(
-        None,
-        "--scheduler",
-        help="Dask scheduler address (tcp://host:8786); default: a local Dask cluster of "
-        "--workers processes.",
-    ),
-    workers: int = typer.Option(
-        0,
-        "--workers",
-        "-j",
-        help=f"Processes writing episode shards ({', '.join(SHARDED_FORMATS)}; sharded); "
-        "0 = one per core.",
+    scheduler: str | None = scheduler_option(),
+    workers: int = workers_option(
+        f"Processes writing episode shards ({', '.join(SHARDED_FORMATS)}; sharded)"
     ),
 ) -> None:
     """Export episodes as a UMI/ManiWAV zarr, a LeRobot v3.0 dataset, MCAP files for
@@ -121,8 +114,7 @@ def export_command(
         lerobot_audio_in_features=lerobot_audio_in_features,
         encode_threads=threads,
     )
-    run_on = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
-    run_on.check()
+    run_on = executor_config(executor, workers, scheduler)
     with progress_bar("export", quiet) as progress:
         summary = export_workspace(
             location(workspace),
@@ -135,7 +127,7 @@ def export_command(
             progress=progress,
             force=force,
             options=options,
-            executor=run_on if run_on.kind != "local" else None,
+            executor=run_on,
             workers=workers or None,
         )
     shards = (

@@ -5,10 +5,15 @@ from __future__ import annotations
 import typer
 
 from maniwav_data.errors import ManiwavError
-from maniwav_data.executor import ExecutorConfig
 from maniwav_data.ingest import ingest
 
 from .app import app
+from .executor_options import (
+    executor_config,
+    executor_option,
+    scheduler_option,
+    workers_option,
+)
 from .paths import for_workers, location
 from .progress import console, progress_bar
 
@@ -26,21 +31,13 @@ def ingest_command(
         "--output",
         help="Workspace folder to create or update, or an object-storage URL (s3://bucket/ws).",
     ),
-    workers: int = typer.Option(0, "--workers", "-j", help="Parallel processes; 0 = one per core."),
+    workers: int = workers_option(),
     force: bool = typer.Option(
         False, "--force", help="Re-ingest recordings even when their sources are unchanged."
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
-    executor: str = typer.Option(
-        "local",
-        "--executor",
-        help="Where tasks run: local (process pool on this machine) or dask. Default local.",
-    ),
-    scheduler: str | None = typer.Option(
-        None,
-        "--scheduler",
-        help="Dask scheduler address (tcp://host:8786); default: start a local Dask cluster of --workers processes.",
-    ),
+    executor: str = executor_option("per-recording tasks"),
+    scheduler: str | None = scheduler_option(),
 ) -> None:
     """Build or update a workspace from GoPro/UMI recordings.
 
@@ -50,12 +47,11 @@ def ingest_command(
     Re-running skips unchanged sources. The exit code is 1 when any recording failed; the
     others are still ingested and the manifest says why each failure happened.
     """
-    config = ExecutorConfig(kind=executor, workers=workers or None, scheduler_address=scheduler)
-    config.check()
+    run_on = executor_config(executor, workers, scheduler)
     # a URL stays a string; local paths are absolute for workers that run elsewhere
     paths = [location(s) for s in sources]
     workspace = location(output)
-    if config.kind != "local":
+    if run_on is not None:
         paths = [for_workers(p) for p in paths]
         workspace = for_workers(workspace)
     with progress_bar("ingest", quiet) as progress:
@@ -65,7 +61,7 @@ def ingest_command(
             workers=workers or None,
             force=force,
             progress=progress,
-            executor=config if config.kind != "local" else None,
+            executor=run_on,
         )
     console.print(
         f"{summary.recordings} recordings in {summary.workspace} "

@@ -12,7 +12,13 @@ from maniwav_data.location import parent_and_name
 from maniwav_data.report import build_report
 
 from .app import app
-from .paths import location
+from .executor_options import (
+    executor_config,
+    executor_option,
+    scheduler_option,
+    workers_option,
+)
+from .paths import for_workers, location
 from .progress import console, progress_bar
 
 
@@ -54,26 +60,36 @@ def report_command(
         "--fail-on",
         help="Exit with code 7 when a check of this severity or worse fires (warning or error). Default: never.",
     ),
-    workers: int = typer.Option(
-        0, "--workers", "-j", help="Parallel processes; 0 = one per core. Default: 0."
+    workers: int = workers_option(
+        "Processes drawing episodes (locally fewer than 24 are drawn in-process), or the "
+        "local Dask cluster's workers"
     ),
     thumbnails: int = typer.Option(
         8, "--thumbnails", help="Frames in each episode's thumbnail strip. Default: 8."
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    executor: str = executor_option("per-recording and per-episode tasks"),
+    scheduler: str | None = scheduler_option(),
 ) -> None:
     """Spectrogram and data-quality report: dataset summary, checks with thresholds,
     latency calibration, augmentation, and per episode the waveform, the model's log-mel,
     contact onsets, IMU, thumbnails and an audio player. Self-contained HTML (open
     index.html) plus report.json for scripts and CI.
     """
+    run_on = executor_config(executor, workers, scheduler)
+    ws = location(workspace)
+    out = location(output) if output is not None else None
+    if run_on is not None:  # workers run elsewhere: hand them absolute paths
+        ws = for_workers(ws)
+        out = for_workers(out) if out is not None else None
     with progress_bar("report", quiet) as progress:
         summary = build_report(
-            location(workspace),
-            location(output) if output is not None else None,
+            ws,
+            out,
             episodes=[e for value in episodes or [] for e in value.split(",") if e] or None,
             fmt=fmt.value,
             workers=workers or None,
+            executor=run_on,
             thumbnails=thumbnails,
             progress=progress,
         )

@@ -5,7 +5,9 @@ per recording), runs the checks (:mod:`.checks`), measures and draws every episo
 (:func:`.episode.episode_task`, a pure task per episode) and writes ``report.json``
 (``schemas/report.schema.json``) and, for HTML, ``index.html`` with episode pages, all into
 one folder (default ``WORKSPACE/report``) that is built beside the target and renamed
-into place when complete.
+into place when complete. Both passes run through one executor (``executor=``: local by
+default, or a Dask cluster, see docs/scale-out.md); the checks, ``report.json`` and the
+pages are assembled here from what the tasks return, in manifest and episode order.
 
 Example::
 
@@ -19,16 +21,24 @@ from __future__ import annotations
 import itertools
 import re
 import time
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 from .. import __version__
 from ..atomic import write_json_atomic
 from ..episodes import Episode, read_episodes, select
 from ..errors import ConfigError, ManiwavError, SchemaError, WorkspaceError
-from ..executor import run_tasks
+from ..executor import (
+    Executor,
+    ExecutorConfig,
+    LocalExecutor,
+    Task,
+    TaskOutcome,
+    open_executor,
+)
 from ..location import Location, parent_and_name
 from ..progress import ProgressCallback, ProgressEvent, no_progress
 from ..schema import validate
@@ -350,6 +360,7 @@ def build_report(
     *,
     thresholds: Thresholds | None = None,
     workers: int | None = None,
+    executor: ExecutorConfig | Executor | None = None,
     thumbnails: int = 8,
     episodes_per_page: int = html_out.EPISODES_PER_PAGE,
     progress: ProgressCallback = no_progress,
@@ -366,13 +377,23 @@ def build_report(
             no figures: fast, for scripts and CI).
         thresholds: check thresholds (defaults: :class:`Thresholds`).
         workers: processes drawing episodes (None: one per core; fewer than 24 drawn
-            episodes are drawn in this process, where they are faster).
+            episodes are drawn in this process, where they are faster). With a Dask
+            ``executor`` config and no scheduler address: its local cluster's size.
+        executor: where the per-recording and per-episode tasks run: None (local, as
+            ``workers`` says), an :class:`ExecutorConfig` (opened for this call) or an
+            open :class:`Executor` the caller keeps (a Dask client shared with other
+            stages). On a cluster every task runs on the workers, which must see the
+            workspace (a shared folder or object storage) and, for HTML, the report
+            folder's parent (a shared folder) at the same paths; ``report.json`` and the
+            pages are assembled here.
         thumbnails: frames per episode in the thumbnail strip.
         episodes_per_page: episodes per HTML page (each page loads its images lazily).
 
     Raises:
         WorkspaceError: when ``ws_root`` is not a workspace, or an episode id is unknown.
-        ConfigError: for a bad ``fmt`` or an output folder that is not a report.
+        ConfigError: for a bad ``fmt``, an output folder that is not a report, an
+            executor that cannot be started (no Dask installed, no scheduler there), or
+            an HTML report on object storage with a non-local executor.
     """
     t0 = time.perf_counter()
     if fmt not in ("html", "json"):
@@ -403,93 +424,125 @@ def build_report(
     findings: list[Finding] = [f for r in records for f in check_failed(r)]
     problems: list[str] = []
     stats: dict[str, RecordingStats] = {}
-    # the recording pass reads audio once, sequentially: I/O bound, so no process pool
-    for outcome in run_tasks(recording_stats, [(i, (root, i)) for i in ok_ids], 1):
-        done += 1
-        if outcome.value is not None:
-            stats[outcome.key] = outcome.value
-            findings += run_recording_checks(outcome.value, t)
-            msg = None
-        else:
-            msg = _one_line(outcome.error)
-            findings.append(unreadable(outcome.key, msg))
-        progress(ProgressEvent("report", done, total, item=outcome.key, message=msg))
-
-    # built here and renamed into place, or uploaded to object storage, when complete
-    with out_parent.output(out_name) as tmp:
-        tmp.mkdir(parents=True)
-        variants, aug_summary = read_augmentation(root, all_episodes, drawn)
-        results: dict[str, EpisodeResult] = {}
-        errors: dict[str, str] = {}
-        tasks = []
-        for e in all_episodes:
-            s = stats.get(e.recording_id)
-            if s is None:
-                errors[e.episode_id] = f"recording {e.recording_id} could not be measured"
-                continue
-            task = EpisodeTask(
-                workspace_root=root,
-                episode=e,
-                report_dir=tmp,
-                assets_dir=tmp / "assets" / f"{e.episode_index:05d}-{_safe(e.episode_id)}",
-                floor_db=s.channels[0].floor_db if s.channels else -120.0,
-                contact_unusable=contact_unusable(s, t),
-                render=e.episode_id in drawn,
-                thumbnails=thumbnails,
-                variants=tuple(variants.get(e.episode_id, ())),
-            )
-            tasks.append((e.episode_id, (task,)))
-        # Measuring an episode only reads its audio: cheaper than starting a process.
-        # Drawing decodes video and renders PNGs: worth a pool once there are a few.
-        light = [item for item in tasks if not item[1][0].render]
-        heavy = [item for item in tasks if item[1][0].render]
-        pool = workers if len(heavy) >= _POOL_MIN_TASKS else 1
-        outcomes = itertools.chain(
-            run_tasks(episode_task, light, 1), run_tasks(episode_task, heavy, pool)
+    remote_tasks = not (
+        executor is None
+        or isinstance(executor, LocalExecutor)
+        or (isinstance(executor, ExecutorConfig) and executor.kind == "local")
+    )
+    if remote_tasks and drawn and out_parent.remote:
+        # the pages are built in a temporary folder on this machine and uploaded; workers
+        # elsewhere could not write their figures into it
+        raise ConfigError(
+            "an HTML report on object storage is built on this machine: with a Dask "
+            "executor write it to a shared folder (-o /shared/report), or use -f json",
+            out,
         )
-        for ep_outcome in outcomes:
+    with open_executor(executor, workers) as run_on:
+        local = isinstance(run_on, LocalExecutor)
+        # the recording pass reads audio once, sequentially: I/O bound, so locally no
+        # process pool; on a cluster the reading is what the workers are there for
+        failed: dict[str, str] = {}
+        stat_tasks = [(i, (root, i)) for i in ok_ids]
+        for outcome in _run(run_on, recording_stats, stat_tasks, 1):
             done += 1
             msg = None
-            if ep_outcome.value is not None:
-                results[ep_outcome.key] = ep_outcome.value
+            if outcome.value is not None:
+                stats[outcome.key] = outcome.value
             else:
-                msg = errors[ep_outcome.key] = _one_line(ep_outcome.error)
-                problems.append(f"{ep_outcome.key}: {msg}")
-            progress(ProgressEvent("report", done, total, item=ep_outcome.key, message=msg))
-        by_id = {e.episode_id: e for e in all_episodes}
-        for key in sorted(results, key=lambda k: by_id[k].episode_index):
-            s = stats[by_id[key].recording_id]
-            findings += run_episode_checks(results[key].measure(contact_unusable(s, t)), t)
+                msg = failed[outcome.key] = _one_line(outcome.error)
+            progress(ProgressEvent("report", done, total, item=outcome.key, message=msg))
+        # checks in manifest order, whatever order the tasks finished in
+        for rec_id in ok_ids:
+            if rec_id in stats:
+                findings += run_recording_checks(stats[rec_id], t)
+            else:
+                findings.append(unreadable(rec_id, failed[rec_id]))
 
-        counts: dict[str, int] = {
-            sev: sum(f.severity == sev for f in findings) for sev in SEVERITIES
-        }
-        doc: dict[str, Any] = {
-            "format_version": FORMAT_VERSION,
-            "kind": "maniwav-report",
-            "tool": {"name": "maniwav-data", "version": __version__},
-            "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
-            "workspace": str(ws.location),
-            "format": fmt,
-            "dataset": _dataset(ws, all_episodes, source, stats),
-            "thresholds": dict(t.__dict__),
-            "checks": _check_table(findings, t),
-            "findings": [f.to_json() for f in findings],
-            "counts": counts,
-            "recordings": [_recording_json(r, stats.get(r["recording_id"])) for r in records],
-            "episodes": [
-                _episode_json(e, results.get(e.episode_id), errors.get(e.episode_id))
-                for e in all_episodes
-            ],
-            "calibration": _calibration(ws, tmp, copy_plot=fmt == "html"),
-            "augmentation": aug_summary,
-            "html": "index.html" if fmt == "html" else None,
-        }
-        doc = _finite(doc)
-        validate(doc, "report", tmp / REPORT_JSON)
-        write_json_atomic(tmp / REPORT_JSON, doc)
-        if fmt == "html":
-            html_out.write_html(tmp, doc, episodes_per_page)
+        # built here and renamed into place, or uploaded to object storage, when complete
+        with out_parent.output(out_name) as tmp:
+            tmp.mkdir(parents=True)
+            variants, aug_summary = read_augmentation(root, all_episodes, drawn)
+            results: dict[str, EpisodeResult] = {}
+            errors: dict[str, str] = {}
+            tasks = []
+            for e in all_episodes:
+                s = stats.get(e.recording_id)
+                if s is None:
+                    errors[e.episode_id] = f"recording {e.recording_id} could not be measured"
+                    done += 1  # nothing to run: its recording's failure was reported above
+                    progress(ProgressEvent("report", done, total, item=e.episode_id))
+                    continue
+                task = EpisodeTask(
+                    workspace_root=root,
+                    episode=e,
+                    report_dir=tmp,
+                    assets_dir=tmp / "assets" / f"{e.episode_index:05d}-{_safe(e.episode_id)}",
+                    floor_db=s.channels[0].floor_db if s.channels else -120.0,
+                    contact_unusable=contact_unusable(s, t),
+                    render=e.episode_id in drawn,
+                    thumbnails=thumbnails,
+                    variants=tuple(variants.get(e.episode_id, ())),
+                )
+                tasks.append((e.episode_id, (task,)))
+            # Locally: measuring an episode only reads its audio, cheaper than starting a
+            # process; drawing decodes video and renders PNGs, worth a pool once there are
+            # a few. A cluster's workers are running already: every task goes there.
+            light = [item for item in tasks if not item[1][0].render]
+            heavy = [item for item in tasks if item[1][0].render]
+            pool = None if len(heavy) >= _POOL_MIN_TASKS else 1
+            if local:
+                outcomes: Iterator[TaskOutcome[EpisodeResult]] = itertools.chain(
+                    _run(run_on, episode_task, light, 1), _run(run_on, episode_task, heavy, pool)
+                )
+            else:
+                outcomes = run_on.map_unordered(episode_task, tasks)
+            for ep_outcome in outcomes:
+                done += 1
+                msg = None
+                if ep_outcome.value is not None:
+                    results[ep_outcome.key] = ep_outcome.value
+                else:
+                    msg = errors[ep_outcome.key] = _one_line(ep_outcome.error)
+                progress(ProgressEvent("report", done, total, item=ep_outcome.key, message=msg))
+            # results, problems and checks in episode order, not completion order
+            by_id = {e.episode_id: e for e in all_episodes}
+            results = dict(sorted(results.items(), key=lambda kv: by_id[kv[0]].episode_index))
+            for e in all_episodes:
+                if e.episode_id in errors and stats.get(e.recording_id) is not None:
+                    problems.append(f"{e.episode_id}: {errors[e.episode_id]}")
+            for key, result in results.items():
+                s = stats[by_id[key].recording_id]
+                findings += run_episode_checks(result.measure(contact_unusable(s, t)), t)
+
+            counts: dict[str, int] = {
+                sev: sum(f.severity == sev for f in findings) for sev in SEVERITIES
+            }
+            doc: dict[str, Any] = {
+                "format_version": FORMAT_VERSION,
+                "kind": "maniwav-report",
+                "tool": {"name": "maniwav-data", "version": __version__},
+                "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+                "workspace": str(ws.location),
+                "format": fmt,
+                "dataset": _dataset(ws, all_episodes, source, stats),
+                "thresholds": dict(t.__dict__),
+                "checks": _check_table(findings, t),
+                "findings": [f.to_json() for f in findings],
+                "counts": counts,
+                "recordings": [_recording_json(r, stats.get(r["recording_id"])) for r in records],
+                "episodes": [
+                    _episode_json(e, results.get(e.episode_id), errors.get(e.episode_id))
+                    for e in all_episodes
+                ],
+                "calibration": _calibration(ws, tmp, copy_plot=fmt == "html"),
+                "augmentation": aug_summary,
+                "html": "index.html" if fmt == "html" else None,
+            }
+            doc = _finite(doc)
+            validate(doc, "report", tmp / REPORT_JSON)
+            write_json_atomic(tmp / REPORT_JSON, doc)
+            if fmt == "html":
+                html_out.write_html(tmp, doc, episodes_per_page)
     return ReportSummary(
         out_dir=out,
         json_path=out_parent.child(f"{out_name}/{REPORT_JSON}"),
@@ -502,6 +555,19 @@ def build_report(
         seconds=time.perf_counter() - t0,
         problems=tuple(problems),
     )
+
+
+T = TypeVar("T")
+
+
+def _run(
+    run_on: Executor, fn: Callable[..., T], tasks: Sequence[Task], local_workers: int | None
+) -> Iterator[TaskOutcome[T]]:
+    """``tasks`` on ``run_on``; on a local executor with ``local_workers`` processes
+    (1: in this process; None: the executor's own count)."""
+    if isinstance(run_on, LocalExecutor):
+        return LocalExecutor(local_workers or run_on.workers).map_unordered(fn, tasks)
+    return run_on.map_unordered(fn, tasks)
 
 
 def _one_line(err: BaseException | None) -> str:

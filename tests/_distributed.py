@@ -16,6 +16,8 @@ import numpy as np
 import pytest
 import zarr
 
+from maniwav_data.schema import read_json
+
 VOLATILE_RECORD_KEYS = ("probe_seconds",)
 VOLATILE_SOURCE_KEYS: tuple[str, ...] = ()
 
@@ -189,3 +191,24 @@ def upload_tree(fs: Any, local_root: Path, prefix: str) -> list[str]:
             fs.put_file(str(path), key)
             keys.append(key)
     return keys
+
+
+def _files(report: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(report)): p.read_bytes() for p in report.rglob("*") if p.is_file()}
+
+
+def assert_same_report(a: Path, b: Path) -> dict[str, Any]:
+    """The same files, byte for byte, except the creation time; returns ``a``'s document."""
+    doc_a, doc_b = read_json(a / "report.json", "report"), read_json(b / "report.json", "report")
+    files_a, files_b = _files(a), _files(b)
+    assert sorted(files_a) == sorted(files_b)
+    stamp_a, stamp_b = doc_a.pop("created_utc"), doc_b.pop("created_utc")
+    assert doc_a == doc_b
+    for name in files_a:
+        if name == "report.json":
+            continue
+        # the dataset page names the creation time in its header
+        assert files_a[name].replace(stamp_a.encode(), b"T") == files_b[name].replace(
+            stamp_b.encode(), b"T"
+        ), name
+    return doc_a

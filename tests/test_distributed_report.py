@@ -14,13 +14,12 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from _distributed import local_cluster
+from _distributed import assert_same_report, local_cluster
 
 from maniwav_data import Workspace, ingest
 from maniwav_data.episodes import Episode, write_episodes
 from maniwav_data.errors import QualityCheckError
 from maniwav_data.report import build_report
-from maniwav_data.schema import read_json
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
 
 TAPS = (Tap(0.4, 0.5), Tap(1.4, 0.5))
@@ -88,27 +87,6 @@ def _main(args: list[str], capfd: pytest.CaptureFixture[str]) -> tuple[int, list
     capfd.readouterr()
     code = main(args)
     return code, capfd.readouterr().err.splitlines()
-
-
-def _files(report: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(report)): p.read_bytes() for p in report.rglob("*") if p.is_file()}
-
-
-def assert_same_report(a: Path, b: Path) -> dict[str, Any]:
-    """The same files, byte for byte, except the creation time; returns ``a``'s document."""
-    doc_a, doc_b = read_json(a / "report.json", "report"), read_json(b / "report.json", "report")
-    files_a, files_b = _files(a), _files(b)
-    assert sorted(files_a) == sorted(files_b)
-    stamp_a, stamp_b = doc_a.pop("created_utc"), doc_b.pop("created_utc")
-    assert doc_a == doc_b
-    for name in files_a:
-        if name == "report.json":
-            continue
-        # the dataset page names the creation time in its header
-        assert files_a[name].replace(stamp_a.encode(), b"T") == files_b[name].replace(
-            stamp_b.encode(), b"T"
-        ), name
-    return doc_a
 
 
 def test_report_on_a_dask_scheduler_equals_the_local_report(

@@ -8,13 +8,17 @@ the recording that has it, and nothing at all may fire on the clean one.
 
 from __future__ import annotations
 
+import dataclasses
 import html
 import json
+import pickle
 import re
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import Any
 from urllib.parse import unquote
 
 import matplotlib.image
@@ -24,6 +28,7 @@ import pytest
 from maniwav_data import Workspace, ingest
 from maniwav_data.episodes import Episode, write_episodes
 from maniwav_data.errors import ConfigError, WorkspaceError
+from maniwav_data.executor import LocalExecutor, Task
 from maniwav_data.report import build_report
 from maniwav_data.schema import read_json
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
@@ -259,6 +264,55 @@ def test_json_only_and_episode_selection(synth_ws: Path, tmp_path: Path) -> None
     assert drawn == ["src-offset-e000"]
     with pytest.raises(WorkspaceError, match="no-such"):
         build_report(synth_ws, tmp_path / "bad", episodes=["no-such"], workers=1)
+
+
+class _PicklingExecutor:
+    """Runs each task in this process on a pickled copy of its arguments, as a cluster's
+    worker would receive them, and keeps those arguments."""
+
+    name = "pickling"
+
+    def __init__(self) -> None:
+        self.args: list[tuple[str, tuple[object, ...]]] = []
+
+    def map_unordered(self, fn: Callable[..., Any], tasks: Sequence[Task]) -> Iterator[Any]:
+        for key, args in tasks:
+            self.args.append((fn.__name__, args))
+            yield from LocalExecutor(1).map_unordered(fn, [(key, pickle.loads(pickle.dumps(args)))])
+
+
+def _paths(value: object) -> list[Path]:
+    """Every Path inside ``value`` (through tuples and dataclasses)."""
+    if isinstance(value, Path):
+        return [value]
+    if isinstance(value, tuple | list):
+        return [p for v in value for p in _paths(v)]
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return [p for f in dataclasses.fields(value) for p in _paths(getattr(value, f.name))]
+    return []
+
+
+def test_tasks_travel_pickled_with_absolute_paths(
+    synth_ws: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """What a remote executor receives: picklable arguments, absolute paths (its workers
+    run in other folders) even for a relative workspace and output, and the same report."""
+    from _distributed import assert_same_report
+
+    one = ["src-clean-e000"]  # the episode with augmented copies: their sources travel too
+    local = build_report(synth_ws, tmp_path / "local", episodes=one, workers=1)
+    monkeypatch.chdir(synth_ws.parent)
+    executor = _PicklingExecutor()
+    summary = build_report(Path(synth_ws.name), Path("remote"), episodes=one, executor=executor)
+    assert summary.out_dir == synth_ws.parent / "remote"
+    assert_same_report(local.out_dir, synth_ws.parent / "remote")
+    names = [name for name, _ in executor.args]
+    assert names.count("recording_stats") == 6 and names.count("episode_task") == 7
+    paths = [p for _, args in executor.args for p in _paths(args)]
+    assert paths and all(p.is_absolute() for p in paths), [p for p in paths if not p.is_absolute()]
+    (drawn,) = [a[0] for n, a in executor.args if n == "episode_task" and a[0].render]
+    assert len(drawn.variants) == 2 and drawn.variants[0].source.store.is_absolute()
+    shutil.rmtree(synth_ws.parent / "remote")
 
 
 def test_refuses_to_replace_a_folder_that_is_not_a_report(synth_ws: Path, tmp_path: Path) -> None:

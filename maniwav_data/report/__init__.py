@@ -406,6 +406,19 @@ def build_report(
     target = out_dir if out_dir is not None else ws.path(REPORT_DIR)
     out_parent, out_name = parent_and_name(target)
     out = out_parent.child(out_name)
+    remote_tasks = not (
+        executor is None
+        or isinstance(executor, LocalExecutor)
+        or (isinstance(executor, ExecutorConfig) and executor.kind == "local")
+    )
+    if remote_tasks and fmt == "html" and out_parent.remote:
+        # the pages are built in a temporary folder on this machine and uploaded; workers
+        # elsewhere could not write their figures into it
+        raise ConfigError(
+            "an HTML report on object storage is built on this machine: with a Dask "
+            "executor write it to a shared folder (-o /shared/report), or use -f json",
+            out,
+        )
     _prepare_out_dir(out_parent, out_name)
     try:
         all_episodes = read_episodes(root)
@@ -424,19 +437,6 @@ def build_report(
     findings: list[Finding] = [f for r in records for f in check_failed(r)]
     problems: list[str] = []
     stats: dict[str, RecordingStats] = {}
-    remote_tasks = not (
-        executor is None
-        or isinstance(executor, LocalExecutor)
-        or (isinstance(executor, ExecutorConfig) and executor.kind == "local")
-    )
-    if remote_tasks and drawn and out_parent.remote:
-        # the pages are built in a temporary folder on this machine and uploaded; workers
-        # elsewhere could not write their figures into it
-        raise ConfigError(
-            "an HTML report on object storage is built on this machine: with a Dask "
-            "executor write it to a shared folder (-o /shared/report), or use -f json",
-            out,
-        )
     with open_executor(executor, workers) as run_on:
         local = isinstance(run_on, LocalExecutor)
         # the recording pass reads audio once, sequentially: I/O bound, so locally no

@@ -14,7 +14,7 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from _distributed import assert_same_report, local_cluster
+from _distributed import assert_same_report, local_cluster, s3_server
 
 from maniwav_data import Workspace, ingest
 from maniwav_data.episodes import Episode, write_episodes
@@ -116,6 +116,29 @@ def test_report_on_a_dask_scheduler_equals_the_local_report(
     assert (dask_out / variant["figure"]).is_file() and (dask_out / variant["audio"]).is_file()
     assert (dask_out / clean["files"]["original"]).is_file()
     assert not any(p.name.startswith(".") for p in dask_out.parent.iterdir())  # no temporaries
+
+
+def test_html_report_to_object_storage_from_dask_workers_equals_the_local_report(
+    client: Any, workspace: Path, tmp_path: Path
+) -> None:
+    """The report is uploaded from this machine; the workers, which cannot reach its
+    temporary folder, send each episode's figures and audio back."""
+    pytest.importorskip("s3fs")
+    import fsspec
+
+    from maniwav_data.executor import DaskExecutor
+
+    local = build_report(workspace, tmp_path / "local", workers=1)
+    with s3_server():
+        fs = fsspec.filesystem("s3")
+        fs.mkdir("reports")
+        summary = build_report(
+            workspace, "s3://reports/lab/report", executor=DaskExecutor(client=client)
+        )
+        assert summary.html_path == "s3://reports/lab/report/index.html"
+        fs.get("reports/lab/report", str(tmp_path / "fetched"), recursive=True)
+    doc = assert_same_report(local.out_dir, tmp_path / "fetched")
+    assert sum(1 for e in doc["episodes"] if e["files"]) == 4
 
 
 def test_a_recording_failing_on_a_worker_is_one_line_and_the_rest_is_reported(

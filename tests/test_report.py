@@ -315,16 +315,6 @@ def test_tasks_travel_pickled_with_absolute_paths(
     shutil.rmtree(synth_ws.parent / "remote")
 
 
-def test_html_report_on_object_storage_with_dask_is_refused_before_any_work(
-    synth_ws: Path,
-) -> None:
-    from maniwav_data.executor import ExecutorConfig
-
-    # workers elsewhere could not draw into the local folder the upload is built in
-    with pytest.raises(ConfigError, match="HTML report on object storage"):
-        build_report(synth_ws, "s3://nowhere/report", executor=ExecutorConfig(kind="dask"))
-
-
 def test_refuses_to_replace_a_folder_that_is_not_a_report(synth_ws: Path, tmp_path: Path) -> None:
     keep = tmp_path / "notes"
     keep.mkdir()

@@ -22,7 +22,7 @@ import itertools
 import re
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal, TypeVar
@@ -384,16 +384,16 @@ def build_report(
             open :class:`Executor` the caller keeps (a Dask client shared with other
             stages). On a cluster every task runs on the workers, which must see the
             workspace (a shared folder or object storage) and, for HTML, the report
-            folder's parent (a shared folder) at the same paths; ``report.json`` and the
-            pages are assembled here.
+            folder's parent (a shared folder) at the same paths, except for a report on
+            object storage, whose episode files the workers send back; ``report.json``
+            and the pages are assembled here.
         thumbnails: frames per episode in the thumbnail strip.
         episodes_per_page: episodes per HTML page (each page loads its images lazily).
 
     Raises:
         WorkspaceError: when ``ws_root`` is not a workspace, or an episode id is unknown.
-        ConfigError: for a bad ``fmt``, an output folder that is not a report, an
-            executor that cannot be started (no Dask installed, no scheduler there), or
-            an HTML report on object storage with a non-local executor.
+        ConfigError: for a bad ``fmt``, an output folder that is not a report, or an
+            executor that cannot be started (no Dask installed, no scheduler there).
     """
     t0 = time.perf_counter()
     if fmt not in ("html", "json"):
@@ -411,14 +411,9 @@ def build_report(
         or isinstance(executor, LocalExecutor)
         or (isinstance(executor, ExecutorConfig) and executor.kind == "local")
     )
-    if remote_tasks and fmt == "html" and out_parent.remote:
-        # the pages are built in a temporary folder on this machine and uploaded; workers
-        # elsewhere could not write their figures into it
-        raise ConfigError(
-            "an HTML report on object storage is built on this machine: with a Dask "
-            "executor write it to a shared folder (-o /shared/report), or use -f json",
-            out,
-        )
+    # A report on object storage is built in a temporary folder here and uploaded; workers
+    # elsewhere cannot write into it, so they send each episode's files back instead.
+    return_files = remote_tasks and out_parent.remote
     _prepare_out_dir(out_parent, out_name)
     try:
         all_episodes = read_episodes(root)
@@ -482,6 +477,7 @@ def build_report(
                     render=e.episode_id in drawn,
                     thumbnails=thumbnails,
                     variants=tuple(variants.get(e.episode_id, ())),
+                    return_files=return_files,
                 )
                 tasks.append((e.episode_id, (task,)))
             # Locally: measuring an episode only reads its audio, cheaper than starting a
@@ -500,7 +496,10 @@ def build_report(
                 done += 1
                 msg = None
                 if ep_outcome.value is not None:
-                    results[ep_outcome.key] = ep_outcome.value
+                    for rel, data in ep_outcome.value.files:  # sent back by a worker
+                        (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+                        (tmp / rel).write_bytes(data)
+                    results[ep_outcome.key] = replace(ep_outcome.value, files=())
                 else:
                     msg = errors[ep_outcome.key] = _one_line(ep_outcome.error)
                 progress(ProgressEvent("report", done, total, item=ep_outcome.key, message=msg))

@@ -9,6 +9,7 @@ it writes only inside ``task.assets_dir``. The log-mel image is computed by
 from __future__ import annotations
 
 import os
+import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Protocol
@@ -66,6 +67,10 @@ class EpisodeTask:
         thumbnails: frames in the thumbnail strip.
         thumb_width: thumbnail width in pixels (height keeps the aspect ratio).
         variants: augmented versions to draw beside the original.
+        return_files: write the files in a temporary folder of the worker and return their
+            bytes in :attr:`EpisodeResult.files` instead of leaving them in ``assets_dir``
+            (for workers that cannot reach ``report_dir``: a report uploaded to object
+            storage from this machine).
     """
 
     workspace_root: Path | str
@@ -79,6 +84,7 @@ class EpisodeTask:
     thumb_width: int = 160
     params: LogMelParams = DEFAULT_PARAMS
     variants: tuple[AugmentVariant, ...] = ()
+    return_files: bool = False
 
 
 @dataclass(frozen=True)
@@ -103,6 +109,8 @@ class EpisodeResult:
             original's, when augment ran.
         thumbnail_times_s: episode-relative time of each thumbnail.
         problems: things that could not be drawn (e.g. a video that does not decode).
+        files: ``(path relative to the report folder, bytes)`` of every file written, when
+            the task was asked to return them (``EpisodeTask.return_files``).
     """
 
     episode_id: str
@@ -121,6 +129,7 @@ class EpisodeResult:
     original: str | None = None
     variants: tuple[VariantFiles, ...] = ()
     problems: tuple[str, ...] = field(default=())
+    files: tuple[tuple[str, bytes], ...] = field(default=(), repr=False)
 
     def measure(self, contact_unusable: bool) -> EpisodeMeasure:
         return EpisodeMeasure(
@@ -228,6 +237,20 @@ def episode_task(task: EpisodeTask) -> EpisodeResult:
     Raises:
         WorkspaceError: when the episode's recording is missing from the workspace.
     """
+    if task.return_files and task.render:
+        with tempfile.TemporaryDirectory(prefix="maniwav-report-") as tmp:
+            here = Path(tmp)
+            result = episode_task(
+                replace(
+                    task,
+                    report_dir=here,
+                    assets_dir=here / task.assets_dir.relative_to(task.report_dir),
+                    return_files=False,
+                )
+            )
+            written = sorted(p for p in here.rglob("*") if p.is_file())
+            files = tuple((p.relative_to(here).as_posix(), p.read_bytes()) for p in written)
+        return replace(result, files=files)
     ws = Workspace.open(task.workspace_root)
     ep = task.episode
     rec = ws.recording(ep.recording_id)

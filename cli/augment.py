@@ -25,7 +25,7 @@ from .executor_options import (
     scheduler_option,
     workers_option,
 )
-from .paths import for_workers, location
+from .paths import for_workers, local_path, location
 from .progress import console, progress_bar
 
 
@@ -49,7 +49,7 @@ def augment_command(
     workspace: str = typer.Argument(
         ..., help="Workspace folder or URL (s3://bucket/ws), after `maniwav split`."
     ),
-    esc50: Path | None = typer.Option(
+    esc50_arg: str | None = typer.Option(
         None,
         "--esc50",
         help="ESC-50 folder (audio/*.wav + meta/esc50.csv) for background noise. Default: none.",
@@ -72,7 +72,7 @@ def augment_command(
         "--esc10/--no-esc10",
         help="Only the ESC-10 subset / only clips outside it. Default: both.",
     ),
-    robot_noise: Path | None = typer.Option(
+    robot_noise_arg: str | None = typer.Option(
         None,
         "--robot-noise",
         help="Folder of robot-motor noise (wav/flac/ogg/mp3, searched recursively). Default: none.",
@@ -148,7 +148,7 @@ def augment_command(
     episodes: str | None = typer.Option(
         None, "--episodes", help="Comma-separated episode ids or indices. Default: all."
     ),
-    cache_dir: Path | None = typer.Option(
+    cache_dir_arg: str | None = typer.Option(
         None,
         "--cache-dir",
         help="Cache of decoded, resampled noise. Default $MANIWAV_CACHE_DIR or ~/.cache/maniwav-data.",
@@ -166,6 +166,9 @@ def augment_command(
     provenance table that rebuilds every sample exactly. The paper's baselines (noise
     masking, noise reduction) can be applied instead of or after the noise.
     """
+    esc50 = local_path(esc50_arg, "--esc50")
+    robot_noise = local_path(robot_noise_arg, "--robot-noise")
+    cache_dir = local_path(cache_dir_arg, "--cache-dir")
     config = AugmentConfig(
         esc50=esc50,
         esc50_filter=Esc50Filter(

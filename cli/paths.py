@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from maniwav_data.remote import as_path_or_url
+from maniwav_data.errors import ConfigError
+from maniwav_data.remote import as_path_or_url, is_url
 
 
 def location(text: str) -> Path | str:
@@ -16,3 +17,13 @@ def location(text: str) -> Path | str:
 def for_workers(where: Path | str) -> Path | str:
     """``where`` as workers elsewhere must see it: local paths absolute, URLs as they are."""
     return where.resolve() if isinstance(where, Path) else where
+
+
+def local_path(text: str | None, option: str) -> Path | None:
+    """An option that must name a local file or folder (``--esc50``): a URL is refused
+    with a clear message instead of being folded into a path that does not exist."""
+    if text is None:
+        return None
+    if is_url(text):
+        raise ConfigError(f"{option} takes a local folder, not a URL; copy it here first", text)
+    return Path(text.removeprefix("file://"))

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import typer
 
 from maniwav_data.remote import as_path_or_url
@@ -35,10 +33,11 @@ def split_command(
         "-r",
         help="Split only this recording id (repeatable). Default: every demo (and unknown-role) recording.",
     ),
-    csv_path: Path | None = typer.Option(
+    csv_path: str | None = typer.Option(
         None,
         "--csv",
-        help="--by csv: CSV with recording,start_s,end_s or recording,start_frame,stop_frame (+ optional task).",
+        help="--by csv: CSV with recording,start_s,end_s or recording,start_frame,stop_frame "
+        "(+ optional task); a path or an s3://, gs:// URL.",
     ),
     plan: str | None = typer.Option(
         None,
@@ -81,7 +80,7 @@ def split_command(
     options = SplitOptions(
         min_frames=min_frames,
         recordings=tuple(recording),
-        csv_path=csv_path,
+        csv_path=location(csv_path) if csv_path is not None else None,
         plan_path=None if plan is None else as_path_or_url(plan),
         hilight_mode=hilight_mode,
         still=StillConfig(min_still_s=still_s, gyro_rad_s=gyro_rad_s, accel_m_s2=accel_m_s2),

@@ -40,7 +40,7 @@ from .latency import (
 from .location import Location, parent_and_name
 from .offset import CALIBRATION_FILE
 from .progress import ProgressCallback, ProgressEvent, no_progress
-from .remote import is_url
+from .remote import is_url, object_info
 from .schema import validate
 from .workspace import MANIFEST, Workspace
 
@@ -407,13 +407,18 @@ def open_source(
         yield Workspace.open(location)
         return
     path: Path | str = source if is_url(source) else Path(source)
-    if isinstance(path, Path) and path.is_dir():
+    if isinstance(path, Path):
+        kind = "directory" if path.is_dir() else "file" if path.exists() else None
+    else:
+        info = object_info(path)
+        kind = None if info is None else str(info.get("type"))
+    if kind is None:
+        raise InputError("no such recording or workspace", path)
+    if kind == "directory":  # a folder (or prefix) that is not a workspace
         raise WorkspaceError(
             "neither a workspace nor a recording; give an MP4 or run `maniwav ingest` first",
             path,
         )
-    if isinstance(path, Path) and not path.exists():
-        raise InputError("no such recording or workspace", path)
     with tempfile.TemporaryDirectory(prefix="maniwav-calibrate-") as tmp:
         summary = ingest([path], Path(tmp) / "ws", workers=1, progress=progress)
         ws = Workspace.open(summary.workspace)

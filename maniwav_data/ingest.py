@@ -295,7 +295,7 @@ def ingest_recording(
             containers = [stack.enter_context(open_media(path)) for path in local]
             probes = [probe(path, c) for path, c in zip(local, containers, strict=True)]
             _check_chapters(probes)
-            with Location(workspace_root).output(rel) as tmp:
+            with Location(workspace_root).output(rel, commit_keys=("zarr.json",)) as tmp:
                 audio, imu, chapter_start_s, pts_offsets = _write_arrays(
                     tmp, rec, probes, containers, config
                 )

@@ -25,15 +25,18 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 from .atomic import atomic_path, write_bytes_atomic
-from .remote import filesystem, is_url, join
+from .errors import ConfigError, InputError
+from .remote import filesystem, is_url, join, publishing, put_tree
 from .schema import parse_json
+
+_MISSING = (FileNotFoundError, IsADirectoryError, NotADirectoryError)
 
 CACHE_ENV = "MANIWAV_CACHE_DIR"
 """Overrides where sources of a workspace on object storage are cached on this machine."""
@@ -104,20 +107,33 @@ class Location:
             Path(self.url).mkdir(parents=True, exist_ok=True)
 
     def exists(self, rel: str) -> bool:
-        """Whether the file (or, locally, folder) ``rel`` exists."""
+        """Whether the file (or, locally, folder) ``rel`` exists.
+
+        Raises:
+            InputError: object storage refused the request (credentials, permissions).
+        """
         if not self.remote:
             return (Path(self.url) / rel).exists()
-        return bool(self.fs.exists(self._inner(rel)))
+        try:
+            return bool(self.fs.exists(self._inner(rel)))
+        except OSError as err:
+            raise InputError(f"cannot read ({err})", self.child(rel)) from err
 
     def read_bytes(self, rel: str) -> bytes:
         """The bytes of ``rel``.
 
         Raises:
             FileNotFoundError: when it does not exist.
+            InputError: object storage refused the request (credentials, permissions).
         """
         if not self.remote:
             return (Path(self.url) / rel).read_bytes()
-        return bytes(self.fs.cat_file(self._inner(rel)))
+        try:
+            return bytes(self.fs.cat_file(self._inner(rel)))
+        except _MISSING:
+            raise
+        except OSError as err:
+            raise InputError(f"cannot read ({err})", self.child(rel)) from err
 
     def open_binary(self, rel: str) -> io.BytesIO:
         """``rel`` as an in-memory file (for small tables that pyarrow reads)."""
@@ -144,12 +160,13 @@ class Location:
         self.write_bytes(rel, (json.dumps(document, indent=2) + "\n").encode())
 
     @contextmanager
-    def output(self, rel: str) -> Iterator[Path]:
+    def output(self, rel: str, commit_keys: Sequence[str] = ()) -> Iterator[Path]:
         """A local path to build the file or folder ``rel`` in, committed on success.
 
         Here: a temporary sibling renamed into place (:func:`maniwav_data.atomic.atomic_path`).
         On object storage: a local temporary, uploaded when the block ends without error
-        (a folder replaces whatever was at ``rel``); on an error nothing is uploaded.
+        (see :meth:`upload` for folders and ``commit_keys``); on an error nothing is
+        uploaded.
         """
         if not self.remote:
             with atomic_path(Path(self.url) / rel) as tmp:
@@ -158,10 +175,19 @@ class Location:
         with tempfile.TemporaryDirectory(prefix="maniwav-upload-") as tmp_dir:
             local = Path(tmp_dir) / Path(rel).name
             yield local
-            self.upload(local, rel)
+            self.upload(local, rel, commit_keys)
 
-    def upload(self, local: Path, rel: str) -> None:
-        """Copy the local file or folder ``local`` to ``rel`` (replacing what was there)."""
+    def upload(self, local: Path, rel: str, commit_keys: Sequence[str] = ()) -> None:
+        """Copy the local file or folder ``local`` to ``rel``, replacing what was there.
+
+        A file is one PUT. A folder on object storage is published with
+        :func:`maniwav_data.remote.publishing`: its ``commit_keys`` (the files a reader
+        opens first: ``zarr.json``, ``report.json``, ``meta/info.json``) are written last,
+        and an existing folder stays whole and readable until the new one is complete.
+
+        Raises:
+            ConfigError: a folder on object storage without ``commit_keys``.
+        """
         if not self.remote:
             with atomic_path(Path(self.url) / rel) as tmp:
                 if local.is_dir():
@@ -169,18 +195,13 @@ class Location:
                 else:
                     shutil.copy2(local, tmp)
             return
-        inner = self._inner(rel)
-        if local.is_dir():
-            if self.fs.exists(inner):
-                self.fs.rm(inner, recursive=True)
-            files = sorted(p for p in local.rglob("*") if p.is_file())
-            # one concurrent batch (s3fs) instead of a request per file in turn
-            self.fs.put(
-                [str(p) for p in files],
-                [join(inner, p.relative_to(local).as_posix()) for p in files],
-            )
-        else:
-            self.fs.put_file(str(local), inner)
+        if not local.is_dir():
+            self.fs.put_file(str(local), self._inner(rel))
+            return
+        if not commit_keys:
+            raise ConfigError(f"uploading the folder {rel} needs its commit keys", self.url)
+        with publishing(join(self.url, rel), commit_keys) as (fs, prefix):
+            put_tree(fs, local, prefix, commit_keys)
 
     def remove(self, rel: str) -> None:
         """Delete the file or folder ``rel`` if it exists."""
@@ -205,10 +226,17 @@ class Location:
 
 
 def parent_and_name(path: str | Path) -> tuple[Location, str]:
-    """``(folder, file name)`` of a local path or URL, to write one file through a Location."""
+    """``(folder, file name)`` of a local path or URL, to write one file through a Location.
+
+    Raises:
+        ConfigError: a URL that names a bucket, not a key in it (``s3://bucket``).
+    """
     if is_url(path):
         text = str(path).rstrip("/")
-        head, _, name = text.rpartition("/")
-        return Location(head), name
+        scheme, _, rest = text.partition("://")
+        if "/" not in rest.strip("/"):
+            raise ConfigError("name a key under the bucket (s3://bucket/name), not the bucket", text)
+        head, _, name = rest.rpartition("/")
+        return Location(f"{scheme}://{head}"), name
     local = Path(str(path).removeprefix("file://"))
     return Location(local.parent), local.name

@@ -63,9 +63,7 @@ def pipeline(tmp_path_factory: pytest.TempPathFactory) -> Any:
     import fsspec
 
     root = tmp_path_factory.mktemp("object-ws")
-    spec = RecordingSpec(
-        duration_s=3.0, audio_latency_s=0.04, taps=(Tap(0.5), Tap(1.4), Tap(2.3))
-    )
+    spec = RecordingSpec(duration_s=3.0, audio_latency_s=0.04, taps=(Tap(0.5), Tap(1.4), Tap(2.3)))
     write_umi_session(root / "session", n_demos=2, spec=spec, with_plan=True)
     esc50 = write_esc50_like(root / "noise" / "esc50", clips_per_class=1)
     robot = write_robot_noise(root / "noise" / "robot", n_files=2, duration_s=1.0)
@@ -189,9 +187,7 @@ def test_report_of_the_remote_workspace_equals_the_local_one(pipeline: Any) -> N
         want["augmentation"]["summary"], "created_utc"
     )
     assert got["workspace"] == URL
-    assert got["calibration"]["audio_video_offset_s"] == want["calibration"][
-        "audio_video_offset_s"
-    ]
+    assert got["calibration"]["audio_video_offset_s"] == want["calibration"]["audio_video_offset_s"]
 
 
 def test_missing_remote_workspace_is_a_one_line_error(
@@ -205,3 +201,79 @@ def test_missing_remote_workspace_is_a_one_line_error(
     assert main(["export", f"s3://{BUCKET}/nothing-here", "-f", "parquet"]) != 0
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and f"s3://{BUCKET}/nothing-here" in err, err
+
+
+def test_a_report_replaced_on_object_storage_is_published_whole(pipeline: Any) -> None:
+    fs = pipeline["fs"]
+    before = Location(URL).read_json("report/report.json", "report")
+    build_report(URL, fmt="json", workers=1)  # replaces WS/report
+    after = Location(URL).read_json("report/report.json", "report")
+    assert after["created_utc"] >= before["created_utc"]
+    assert after["findings"] == before["findings"] and after["episodes"] == before["episodes"]
+    # no staging prefix is left beside it, and nothing but the report is inside
+    listing = fs.ls(f"{BUCKET}/lab/ws")
+    assert not [p for p in listing if p.endswith(".replacing")], listing
+    assert sorted(p.rsplit("/", 1)[-1] for p in fs.find(f"{BUCKET}/lab/ws/report")) == [
+        "report.json"
+    ]
+
+
+def _error(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    from maniwav_cli.app import main
+
+    capsys.readouterr()
+    code = main(args)
+    return code, capsys.readouterr().err.strip()
+
+
+def test_paths_given_on_object_storage_are_read_from_it_or_refused_in_one_line(
+    pipeline: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    fs = pipeline["fs"]
+    # a bucket is not a file name: refused, nothing written locally
+    code, err = _error(["report", URL, "-o", f"s3://{BUCKET}", "-f", "json", "-q"], capsys)
+    assert code != 0 and err.count("\n") == 0 and "name a key under the bucket" in err, err
+    assert list(pipeline["cwd"].iterdir()) == []
+    # a prefix that is not a workspace is not ingested as one (as a local folder is not)
+    code, err = _error(["calibrate-latency", f"s3://{BUCKET}/lab"], capsys)
+    assert code != 0 and "neither a workspace nor a recording" in err and "\n" not in err, err
+    # noise folders are read from this machine: a URL is a clear error, not a folded path
+    code, err = _error(["augment", URL, "--esc50", f"s3://{BUCKET}/esc50", "--force"], capsys)
+    assert code != 0 and "--esc50 takes a local folder, not a URL" in err, err
+    assert Location(URL).exists("augment/augment.json")  # the earlier run is untouched
+
+    # split --by csv with the CSV on the bucket equals the same CSV read locally (this
+    # re-splits the remote workspace: keep this test last in the module)
+    ws = Workspace.open(URL)
+    demo = next(r for r in ws.recordings() if r.role == "demo")
+    csv = f"recording,start_frame,stop_frame\n{demo.recording_id},10,90\n"
+    fs.pipe_file(f"{BUCKET}/lab/cut.csv", csv.encode())
+    (tmp_path / "cut.csv").write_text(csv)
+    local_copy = tmp_path / "ws"
+    import shutil
+
+    shutil.copytree(pipeline["local"], local_copy)
+    split_workspace_local = split_workspace(
+        local_copy, "csv", options=_csv_options(tmp_path / "cut.csv")
+    )
+    _cli(["split", URL, "--by", "csv", "--csv", f"s3://{BUCKET}/lab/cut.csv"])
+    assert read_episodes(URL) == list(split_workspace_local.episodes)
+    assert [(e.start_frame, e.stop_frame) for e in read_episodes(URL)] == [(10, 90)]
+
+    # an MCAP export names the calibration it used, read from the bucket
+    out = tmp_path / "mcap"
+    export_workspace(URL, "mcap", out, options=ExportOptions(mcap_image_height=48))
+    from mcap.reader import make_reader
+
+    (first,) = sorted(out.glob("*.mcap"))[:1]
+    with first.open("rb") as fh:
+        meta = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}
+    got = json.loads(meta["maniwav.calibration"]["calibration_json"])
+    assert got == Location(URL).read_json("calibration.json", "calibration")
+    assert meta["maniwav.calibration"]["source"] == f"{URL}/calibration.json"
+
+
+def _csv_options(path: Path) -> Any:
+    from maniwav_data.split import SplitOptions
+
+    return SplitOptions(csv_path=path)

@@ -227,7 +227,8 @@ def augment_episode(task: EpisodeTask) -> list[dict[str, Any]]:
     for row in rows:
         row.update(episode_id=ep.episode_id, recording_id=ep.recording_id)
     folder, name = parent_and_name(task.store)
-    with folder.output(name) as tmp:  # renamed into place, or uploaded, when complete
+    # renamed into place, or uploaded with the root zarr.json last, when complete
+    with folder.output(name, commit_keys=("zarr.json",)) as tmp:
         group = zarr.open_group(str(tmp), mode="w", zarr_format=3)
         group.attrs.update(
             {

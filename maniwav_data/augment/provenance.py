@@ -109,7 +109,7 @@ def _read(path: str | Path) -> tuple[dict[str, Any], pa.Table]:
     folder, name = parent_and_name(path)
     try:
         data = folder.read_bytes(name)
-    except (FileNotFoundError, IsADirectoryError):
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
         raise WorkspaceError(
             "no augmentation provenance; run `maniwav augment` first", path
         ) from None

@@ -30,6 +30,7 @@ from ..progress import ProgressCallback, no_progress
 from ..remote import is_url
 from .common import (
     BLOCK_RULE,
+    COMMIT_KEYS,
     FORMATS,
     SHARDED_FORMATS,
     ExportEpisode,
@@ -182,7 +183,7 @@ def export_workspace(
         writer(plan, progress)
     else:  # object storage: built here, uploaded when complete (no half dataset appears)
         folder, name = parent_and_name(plan.destination)
-        with folder.output(name) as tmp:
+        with folder.output(name, commit_keys=COMMIT_KEYS[format]) as tmp:
             writer(dataclasses.replace(plan, output=tmp), progress)
     return ExportSummary(
         format=format,

@@ -45,6 +45,14 @@ SHARDED_FORMATS = ("umi-zarr", "lerobot")
 """Formats that can be written as parallel episode shards (:mod:`.sharded`)."""
 EXPORT_FORMAT_VERSION = 1
 EXPORT_INFO_FILE = "export_info.json"
+COMMIT_KEYS: dict[str, tuple[str, ...]] = {
+    "umi-zarr": (".zattrs", ".zmetadata", ".zgroup"),
+    "lerobot": ("meta/info.json",),
+    "mcap": (EXPORT_INFO_FILE,),
+    "parquet": (EXPORT_INFO_FILE,),
+}
+"""Per format, the files readers open first, written last (in order) on object storage:
+until they are there, no dataset is."""
 BLOCK_RULE = (
     "block k starts at recording sample round((t_k + audio_video_offset_s - audio_start_s)"
     " * sample_rate_hz) and holds samples_per_block samples, zero-filled outside the audio"

@@ -35,7 +35,6 @@ from concurrent.futures import ThreadPoolExecutor
 from datetime import UTC, datetime
 from fractions import Fraction
 from functools import partial
-from pathlib import Path
 from typing import Any
 
 import av
@@ -57,6 +56,7 @@ from ..atomic import atomic_path, write_json_atomic
 from ..errors import ExportError
 from ..executor import default_workers
 from ..frames import FrameRequest
+from ..location import parent_and_name
 from ..offset import CALIBRATION_FILE
 from ..progress import ProgressCallback, ProgressEvent, no_progress
 from .common import (
@@ -424,9 +424,9 @@ def _metadata(
     rec = ep.recording
     writer.add_metadata("maniwav.export", {"export_info": json.dumps(info)})
     calibration = {"audio_video_offset_s": repr(plan.offset_s), "source": plan.offset_source}
-    source = Path(plan.offset_source)
-    if plan.offset_source not in ("given", "none") and source.is_file():
-        calibration["calibration_json"] = source.read_text()
+    if plan.offset_source not in ("given", "none"):  # the file (or object) the offset came from
+        folder, name = parent_and_name(plan.offset_source)
+        calibration["calibration_json"] = folder.read_bytes(name).decode()
     elif plan.workspace.location.exists(CALIBRATION_FILE):
         calibration["workspace_calibration_json"] = plan.workspace.location.read_bytes(
             CALIBRATION_FILE

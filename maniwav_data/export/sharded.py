@@ -45,6 +45,7 @@ from ..progress import ProgressCallback, ProgressEvent, no_progress
 from ..remote import filesystem, has_dataset, is_url, join, publishing, put_tree
 from ..schema import validate
 from .common import (
+    COMMIT_KEYS,
     DEFAULT_OUTPUTS,
     SHARDED_FORMATS,
     ExportOptions,
@@ -60,7 +61,7 @@ SHARD_FORMAT_VERSION = 1
 SHARDS_SUFFIX = ".shards"
 MARKER_SUFFIX = ".done.json"
 _ROOT_KEYS = (".zgroup", ".zattrs", ".zmetadata")
-_ROOT_COMMIT = (".zattrs", ".zmetadata", ".zgroup")  # write order on object storage
+_ROOT_COMMIT = COMMIT_KEYS["umi-zarr"]  # write order on object storage: .zgroup last
 _PUT_BATCH = 64  # keys per concurrent write batch on object storage
 
 
@@ -398,7 +399,7 @@ def _final_store(output: str) -> Iterator[V2Store]:
 
 def _commit_keys(format: str) -> tuple[str, ...]:
     """Keys written last, in order, on object storage: what readers open first."""
-    return _ROOT_COMMIT if format == "umi-zarr" else ("meta/info.json",)
+    return COMMIT_KEYS[format]
 
 
 def _output_exists(output: str, format: str = "umi-zarr") -> bool:

@@ -454,7 +454,7 @@ def build_report(
                 findings.append(unreadable(rec_id, failed[rec_id]))
 
         # built here and renamed into place, or uploaded to object storage, when complete
-        with out_parent.output(out_name) as tmp:
+        with out_parent.output(out_name, commit_keys=("index.html", REPORT_JSON)) as tmp:
             tmp.mkdir(parents=True)
             variants, aug_summary = read_augmentation(root, all_episodes, drawn)
             results: dict[str, EpisodeResult] = {}

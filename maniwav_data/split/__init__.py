@@ -52,7 +52,7 @@ class SplitOptions:
     min_frames: int = 24
     recordings: tuple[str, ...] = ()
     roles: tuple[str, ...] = DEFAULT_ROLES
-    csv_path: Path | None = None
+    csv_path: Path | str | None = None
     plan_path: Path | str | None = None
     hilight_mode: str = "cuts"
     still: StillConfig = field(default_factory=StillConfig)

@@ -11,13 +11,14 @@ chapter. A row may use either pair of columns; empty cells fall back to the othe
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 
 import pandas as pd
 
 from ..errors import ConfigError, InputError
-from ..remote import source_name
+from ..remote import is_file, is_url, read_bytes, source_name
 from ..workspace import Recording, Workspace
 from .common import Candidate, Dropped, Proposal, frames_for_times
 
@@ -54,11 +55,11 @@ def propose(ws: Workspace, recordings: list[Recording], csv_path: str | Path) ->
         ConfigError: when it lacks the columns, names an unknown recording, or has a row
             with neither times nor frames.
     """
-    path = Path(csv_path)
-    if not path.is_file():
+    path = csv_path if isinstance(csv_path, str) and is_url(csv_path) else Path(csv_path)
+    if not is_file(path):
         raise InputError("no such CSV file", path)
     try:
-        df = pd.read_csv(path, dtype={"recording": str, "task": str})
+        df = pd.read_csv(io.BytesIO(read_bytes(path)), dtype={"recording": str, "task": str})
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
         raise InputError(f"not a readable CSV ({err})", path) from err
     df.columns = [str(c).strip() for c in df.columns]

@@ -1,11 +1,12 @@
-"""Sharded umi-zarr export throughput on a Dask LocalCluster of 1 vs 2 worker processes.
+"""Sharded export throughput (umi-zarr or LeRobot) on a Dask LocalCluster of 1 vs 2 worker
+processes.
 
 Baseline (same run, same machine): the 1-worker cluster. Each worker gets one decode and
 one encode thread (``decode_threads=1, encode_threads=1``), so the ratio measures scaling
 across processes, not FFmpeg's or the JPEG XL encoder's own threads. The one-process
 export (``export_workspace``) is timed too, to show what sharding plus assembly costs.
 
-    python benchmarks/bench_distributed.py [--recordings 4] [--duration-s 4]
+    python benchmarks/bench_distributed.py [--recordings 4] [--duration-s 4] [--format lerobot]
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--recordings", type=int, default=4)
     parser.add_argument("--duration-s", type=float, default=4.0)
+    parser.add_argument("--format", choices=("umi-zarr", "lerobot"), default="umi-zarr")
     args = parser.parse_args()
 
     import distributed
@@ -61,10 +63,13 @@ def main() -> None:
     try:
         ws = build_workspace(root, args.recordings, args.duration_s)
         t0 = time.perf_counter()
-        ref = export_workspace(ws, "umi-zarr", root / "ref.zarr", options=options)
+        fmt = args.format
+        ref = export_workspace(ws, fmt, root / "ref.out", options=options)
         one_process_s = time.perf_counter() - t0
         frames = ref.n_frames
-        print(f"{frames} frames in {len(ref.episodes)} episodes, {args.recordings} recordings")
+        print(
+            f"{fmt}: {frames} frames in {len(ref.episodes)} episodes, {args.recordings} recordings"
+        )
         print(
             f"one-process export_workspace: {one_process_s:6.2f} s {frames / one_process_s:7.1f} frames/s"
         )
@@ -81,13 +86,14 @@ def main() -> None:
                 distributed.Client(cluster) as client,
             ):
                 # warm the workers (imports) so start-up is not counted
-                client.run(lambda: __import__("maniwav_data.export.umi_zarr"))
+                client.run(lambda: __import__("maniwav_data.export.sharded"))
                 t0 = time.perf_counter()
                 summary = export_sharded(
                     ws,
-                    root / f"dask{n_workers}.zarr",
+                    root / f"dask{n_workers}.out",
                     options=options,
                     executor=DaskExecutor(client=client),
+                    format=fmt,
                 )
                 seconds = time.perf_counter() - t0
             rates[n_workers] = summary.n_frames / seconds

@@ -218,6 +218,41 @@ def test_a_report_replaced_on_object_storage_is_published_whole(pipeline: Any) -
     ]
 
 
+def test_a_forced_augment_on_object_storage_keeps_the_old_run_until_the_new_is_whole(
+    pipeline: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import maniwav_data.augment.offline as offline
+
+    loc, fs = Location(URL), pipeline["fs"]
+    old = loc.read_json("augment/augment.json", "augmentation")
+    old_audio = {(v.episode_id, v.copy_index): v.load_mixed() for v in read_augmented(URL)}
+    noise = pipeline["root"] / "noise"
+    config = AugmentConfig(
+        esc50=noise / "esc50", robot_noise=noise / "robot", copies=1, seed=8, force=True
+    )
+
+    def fail(task: Any) -> Any:
+        raise WorkspaceError("disk full (injected)")
+
+    with monkeypatch.context() as mp:
+        mp.setattr(offline, "augment_episode", fail)
+        with pytest.raises(WorkspaceError, match="every episode failed"):
+            augment_workspace(URL, config, workers=1)
+    assert loc.read_json("augment/augment.json", "augmentation") == old
+    for v in read_augmented(URL):  # the old variants are all still there
+        np.testing.assert_array_equal(v.load_mixed(), old_audio[(v.episode_id, v.copy_index)])
+
+    augment_workspace(URL, config, workers=1)
+    new = loc.read_json("augment/augment.json", "augmentation")
+    assert new["config"]["seed"] == 8 and old["config"]["seed"] == 7
+    changed = [
+        not np.array_equal(v.load_mixed(), old_audio[(v.episode_id, v.copy_index)])
+        for v in read_augmented(URL)
+    ]
+    assert changed and all(changed)
+    assert not [p for p in fs.ls(f"{BUCKET}/lab/ws") if p.endswith(".replacing")]
+
+
 def _error(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
     from maniwav_cli.app import main
 

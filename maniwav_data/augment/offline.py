@@ -44,6 +44,7 @@ from ..errors import ConfigError, InputError, WorkspaceError
 from ..executor import Executor, ExecutorConfig, run_tasks
 from ..location import Location, parent_and_name
 from ..progress import ProgressCallback, ProgressEvent, no_progress
+from ..remote import publishing, url_of
 from ..workspace import Workspace
 from .baselines import BaselineConfig
 from .mixer import MixConfig, MixKey, NoiseMixer, rms
@@ -272,17 +273,17 @@ def _dataset_rms(ws: Workspace, episodes: list[Episode], channels: tuple[int, ..
 @contextmanager
 def _staging(loc: Location) -> Iterator[Path | str]:
     """Where this run builds ``augment/``: a local workspace's temporary sibling, renamed
-    into place when complete; on object storage (no rename) ``augment/`` itself, after the
-    old run's ``augment.json`` and stores are removed, with the new ``augment.json``
-    written last, so readers (who start from it) never see half a run or a mix of two."""
+    into place when complete. On object storage (no rename) ``augment/`` is published with
+    :func:`maniwav_data.remote.publishing`: written in place when there is no run yet,
+    else under ``augment.replacing/`` while the old run stays readable, and moved into
+    place with ``augment.json`` (what readers start from) last once the block ends."""
     if not loc.remote:
         with atomic_path(loc.child(AUGMENT_DIR)) as tmp:
             (tmp / EPISODES_DIR).mkdir(parents=True)
             yield tmp
         return
-    loc.remove(f"{AUGMENT_DIR}/{RUN_FILE}")
-    loc.remove(AUGMENT_DIR)
-    yield loc.child(AUGMENT_DIR)
+    with publishing(str(loc.child(AUGMENT_DIR)), (RUN_FILE,)) as (fs, prefix):
+        yield url_of(fs, prefix)
 
 
 def augment_workspace(

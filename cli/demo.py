@@ -45,8 +45,17 @@ def demo_command(
         )
     console.print(f"[bold]maniwav demo[/bold] wrote {summary.root}/")
     for name, path in summary.outputs.items():
-        console.print(f"  {name:<16} {path}", highlight=False)
+        console.print(f"  {name:<16} {_shown(path)}", highlight=False)
         console.print(f"  {'':<16} {summary.facts[name]}", highlight=False, style="dim")
     report = summary.outputs.get("report")
     if report is not None:
         console.print(f"Open the report: {Path(report).resolve().as_uri()}")
+
+
+def _shown(path: Path | str) -> str:
+    """``path`` relative to the working directory when it is inside it (stages report
+    absolute paths), so the listing reads as one tree."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)

@@ -25,6 +25,7 @@ from datetime import datetime
 from pathlib import Path, PurePosixPath
 from typing import Any
 
+from . import source_cache
 from .atomic import atomic_path
 from .errors import ConfigError, InputError, MediaError
 
@@ -251,6 +252,8 @@ def local_source(source: str | Path, fingerprint: str, cache_dir: Path | None) -
     content-addressed), written under a temporary name and renamed, so concurrent tasks and
     later runs reuse it and an interrupted fetch leaves nothing. A fetched object whose
     fingerprint is not ``fingerprint`` (changed since ingest) is rejected, not cached.
+    With ``$MANIWAV_SOURCE_CACHE_GB`` set, least recently used copies are removed after a
+    fetch until the cache fits (:mod:`maniwav_data.source_cache`).
 
     Raises:
         InputError: no ``cache_dir``/``fingerprint`` for a URL, or the object cannot be fetched.
@@ -265,7 +268,9 @@ def local_source(source: str | Path, fingerprint: str, cache_dir: Path | None) -
     suffix = PurePosixPath(url.rsplit("/", 1)[-1]).suffix.lower()
     cached = cache_dir / f"{fingerprint}{suffix}"
     if cached.is_file():
+        source_cache.touch(cached)
         return cached
+    limit = source_cache.limit_bytes()  # a bad limit fails before any download
     fs, inner = filesystem(url)
     cache_dir.mkdir(parents=True, exist_ok=True)
     try:
@@ -283,6 +288,9 @@ def local_source(source: str | Path, fingerprint: str, cache_dir: Path | None) -
                 raise MediaError("changed since ingest (fingerprint differs); re-run ingest", url)
     except OSError as err:
         raise InputError(f"cannot fetch ({err})", url) from err
+    source_cache.touch(cached)
+    if limit is not None:
+        source_cache.prune(cache_dir, limit, keep=cached)
     return cached
 
 

@@ -13,9 +13,11 @@ rename files themselves; they go through a :class:`Location`:
 * zarr stores are read in place (:meth:`Location.open_group`), chunk by chunk, through
   fsspec on object storage.
 
-On object storage a folder cannot be swapped in one step, so every stage keeps a single
-document (the manifest, ``augmentation.json``, ``report.json``) as the commit point that
-names what is complete; a reader never follows a name before that document does.
+On object storage a folder cannot be swapped in one step: a folder is uploaded with its
+commit keys (the files a reader opens first: ``zarr.json``, ``augment.json``,
+``report.json``) last, beside the old one when there is one, and moved into place only
+when complete (:func:`maniwav_data.remote.publishing`); and the manifest, written after
+the recording stores it names, is the workspace's own commit point.
 """
 
 from __future__ import annotations

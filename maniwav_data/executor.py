@@ -244,7 +244,9 @@ class DaskExecutor:
         }
         try:
             for future in distributed.as_completed(futures):
-                key = futures[future]
+                # drop our reference as each one is collected, so the cluster can release
+                # its result (report tasks return their figures' bytes) before the run ends
+                key = futures.pop(future)
                 if future.status == "finished":
                     yield TaskOutcome(key, future.result(), None)
                 else:  # "error" (the task raised on every attempt) or "cancelled"

@@ -151,11 +151,18 @@ class Location:
         return parse_json(self.read_bytes(rel), schema, self.child(rel))
 
     def write_bytes(self, rel: str, data: bytes) -> None:
-        """Write ``rel`` whole: atomically renamed here, one PUT on object storage."""
+        """Write ``rel`` whole: atomically renamed here, one PUT on object storage.
+
+        Raises:
+            InputError: object storage refused the write (no bucket, no permission).
+        """
         if not self.remote:
             write_bytes_atomic(Path(self.url) / rel, data)
             return
-        self.fs.pipe_file(self._inner(rel), data)
+        try:
+            self.fs.pipe_file(self._inner(rel), data)
+        except OSError as err:
+            raise InputError(f"cannot write ({err})", self.child(rel)) from err
 
     def write_json(self, rel: str, document: Any) -> None:
         """Write ``document`` as indented JSON (see :meth:`write_bytes`)."""
@@ -189,6 +196,7 @@ class Location:
 
         Raises:
             ConfigError: a folder on object storage without ``commit_keys``.
+            InputError: object storage refused the upload (no bucket, no permission).
         """
         if not self.remote:
             with atomic_path(Path(self.url) / rel) as tmp:
@@ -197,13 +205,16 @@ class Location:
                 else:
                     shutil.copy2(local, tmp)
             return
-        if not local.is_dir():
-            self.fs.put_file(str(local), self._inner(rel))
-            return
-        if not commit_keys:
+        if local.is_dir() and not commit_keys:
             raise ConfigError(f"uploading the folder {rel} needs its commit keys", self.url)
-        with publishing(join(self.url, rel), commit_keys) as (fs, prefix):
-            put_tree(fs, local, prefix, commit_keys)
+        try:
+            if not local.is_dir():
+                self.fs.put_file(str(local), self._inner(rel))
+                return
+            with publishing(join(self.url, rel), commit_keys) as (fs, prefix):
+                put_tree(fs, local, prefix, commit_keys)
+        except OSError as err:  # no bucket, no permission, expired credentials...
+            raise InputError(f"cannot write ({err})", self.child(rel)) from err
 
     def remove(self, rel: str) -> None:
         """Delete the file or folder ``rel`` if it exists."""

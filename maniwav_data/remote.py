@@ -267,10 +267,15 @@ def local_source(source: str | Path, fingerprint: str, cache_dir: Path | None) -
         raise InputError("a remote source needs a workspace cache and its fingerprint", url)
     suffix = PurePosixPath(url.rsplit("/", 1)[-1]).suffix.lower()
     cached = cache_dir / f"{fingerprint}{suffix}"
-    if cached.is_file():
-        source_cache.touch(cached)
-        return cached
     limit = source_cache.limit_bytes()  # a bad limit fails before any download
+    if cached.is_file():
+        if limit is None:
+            return cached
+        try:
+            source_cache.touch(cached)
+            return cached
+        except FileNotFoundError:  # pruned by another process just now: fetch it again
+            pass
     fs, inner = filesystem(url)
     cache_dir.mkdir(parents=True, exist_ok=True)
     try:
@@ -288,8 +293,8 @@ def local_source(source: str | Path, fingerprint: str, cache_dir: Path | None) -
                 raise MediaError("changed since ingest (fingerprint differs); re-run ingest", url)
     except OSError as err:
         raise InputError(f"cannot fetch ({err})", url) from err
-    source_cache.touch(cached)
     if limit is not None:
+        source_cache.touch(cached)
         source_cache.prune(cache_dir, limit, keep=cached)
     return cached
 

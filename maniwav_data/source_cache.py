@@ -21,6 +21,8 @@ from .errors import ConfigError
 
 LIMIT_ENV = "MANIWAV_SOURCE_CACHE_GB"
 RECENT_S = 600.0
+STALE_TEMPORARY_S = 6 * 3600.0
+"""A fetch temporary older than this belongs to a fetch that was killed."""
 
 
 def limit_bytes() -> int | None:
@@ -42,9 +44,21 @@ def limit_bytes() -> int | None:
 
 
 def touch(path: Path) -> None:
-    """Record a use of ``path`` (its access time; the modification time is kept)."""
+    """Record a use of ``path`` (its access time; the modification time is kept).
+
+    Best effort: a copy this user may not retime (another user's, a read-only mount) is
+    used as it is.
+
+    Raises:
+        FileNotFoundError: ``path`` is gone (removed by a prune in another process).
+    """
     st = path.stat()
-    os.utime(path, ns=(time.time_ns(), st.st_mtime_ns))
+    try:
+        os.utime(path, ns=(time.time_ns(), st.st_mtime_ns))
+    except FileNotFoundError:
+        raise
+    except OSError:  # not ours to retime: it is only a hint for pruning
+        pass
 
 
 def prune(
@@ -56,27 +70,41 @@ def prune(
     """Remove least recently used copies until ``cache_dir`` holds at most ``max_bytes``.
 
     Copies used in the last ``recent_s`` seconds, ``keep``, and temporaries of fetches in
-    progress (names starting with ``.``) are left. Returns the removed paths (oldest use
-    first); the cache may stay above the limit when only such copies remain.
+    progress (names starting with ``.``) are left; temporaries older than
+    :data:`STALE_TEMPORARY_S` (a fetch that was killed) are removed and not counted.
+    Returns the removed paths (oldest use first); the cache may stay above the limit when
+    only such copies remain.
     """
     if not cache_dir.is_dir():
         return []
     now = time.time()
     entries = []
+    removed: list[Path] = []
     for p in cache_dir.iterdir():
-        if p.name.startswith(".") or not p.is_file():
-            continue
         try:
             st = p.stat()
         except FileNotFoundError:  # removed by a concurrent prune
             continue
+        if not p.is_file():
+            continue
+        if p.name.startswith("."):
+            if now - st.st_mtime > STALE_TEMPORARY_S:
+                p.unlink(missing_ok=True)
+                removed.append(p)
+            continue
         entries.append((st.st_atime, st.st_size, p))
     total = sum(size for _, size, _ in entries)
-    removed: list[Path] = []
-    for used, size, p in sorted(entries, key=lambda e: e[0]):
+    for _, size, p in sorted(entries, key=lambda e: e[0]):
         if total <= max_bytes:
             break
-        if p == keep or now - used < recent_s:
+        if p == keep:
+            continue
+        try:  # again: another process may have used it since the listing
+            used = p.stat().st_atime
+        except FileNotFoundError:
+            total -= size
+            continue
+        if now - used < recent_s:
             continue
         p.unlink(missing_ok=True)
         total -= size

@@ -21,7 +21,7 @@ from maniwav_data.augment import AugmentConfig, augment_workspace, read_augmente
 from maniwav_data.augment.provenance import read_provenance
 from maniwav_data.calibration import calibrate_latency
 from maniwav_data.episodes import read_episodes, read_poses
-from maniwav_data.errors import WorkspaceError
+from maniwav_data.errors import ConfigError, InputError, WorkspaceError
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.ingest import ingest
 from maniwav_data.location import CACHE_ENV, Location
@@ -216,6 +216,17 @@ def test_a_report_replaced_on_object_storage_is_published_whole(pipeline: Any) -
     assert sorted(p.rsplit("/", 1)[-1] for p in fs.find(f"{BUCKET}/lab/ws/report")) == [
         "report.json"
     ]
+    # a replacement cut off during its swap leaves a report's files without report.json:
+    # still a report, rebuilt by the next run; anything else there is refused
+    fs.pipe_file(f"{BUCKET}/lab/cut-off/index.html", b"<html></html>")
+    build_report(URL, f"s3://{BUCKET}/lab/cut-off", fmt="json", workers=1)
+    assert Location(f"s3://{BUCKET}/lab").exists("cut-off/report.json")
+    fs.pipe_file(f"{BUCKET}/lab/notes/todo.txt", b"mine")
+    with pytest.raises(ConfigError, match="not a maniwav report"):
+        build_report(URL, f"s3://{BUCKET}/lab/notes", fmt="json", workers=1)
+    # a bucket that does not exist is a one-line error after the work, not a traceback
+    with pytest.raises(InputError, match="cannot write"):
+        build_report(URL, "s3://no-such-bucket/report", fmt="json", workers=1)
 
 
 def test_a_forced_augment_on_object_storage_keeps_the_old_run_until_the_new_is_whole(

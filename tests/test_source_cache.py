@@ -27,12 +27,18 @@ def test_prune_removes_least_recently_used_first_and_keeps_copies_in_use(tmp_pat
     for name, size in sizes.items():
         (tmp_path / name).write_bytes(b"x" * size)
     (tmp_path / ".e.mp4.tmp-1").write_bytes(b"x" * 999)  # a fetch in progress
+    killed = tmp_path / ".f.mp4.tmp-2"  # a fetch killed hours ago
+    killed.write_bytes(b"x" * 999)
+    old_ns = int((time.time() - 7 * HOUR_S) * 1e9)
+    os.utime(killed, ns=(old_ns, old_ns))
     _aged(tmp_path / "a.mp4", 1)
     _aged(tmp_path / "b.mp4", 3)  # used longest ago
     _aged(tmp_path / "c.mp4", 2)
     # d.mp4: just used
     removed = source_cache.prune(tmp_path, max_bytes=500)
-    assert [p.name for p in removed] == ["b.mp4", "c.mp4"]  # oldest use first, until it fits
+    # the killed fetch's leftover, then the oldest use first until it fits (temporaries
+    # do not count towards the size)
+    assert [p.name for p in removed] == [".f.mp4.tmp-2", "b.mp4", "c.mp4"]
     assert sorted(p.name for p in tmp_path.iterdir()) == [".e.mp4.tmp-1", "a.mp4", "d.mp4"]
     # nothing old enough to remove: the cache stays above the limit rather than losing d
     _aged(tmp_path / "a.mp4", 0)
@@ -70,3 +76,19 @@ def test_fetches_keep_the_cache_under_the_limit(
     fs.pipe_file("memory://cache-test/clip9.mp4", b"y" * 10)
     with pytest.raises(ConfigError, match="MANIWAV_SOURCE_CACHE_GB must be a size in GB"):
         local_source("memory://cache-test/clip9.mp4", "f" * 64, cache)
+
+
+def test_a_copy_this_user_may_not_retime_is_used_as_it_is(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    copy = tmp_path / "a.mp4"
+    copy.write_bytes(b"x")
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "utime", refuse)
+    source_cache.touch(copy)  # another user's copy on a shared cache: not an error
+    copy.unlink()
+    with pytest.raises(FileNotFoundError):  # gone is gone: the caller fetches it again
+        source_cache.touch(copy)

@@ -418,11 +418,9 @@ def _write_group(
     return topics
 
 
-def _metadata(
-    writer: Writer, plan: ExportPlan, info: dict[str, Any], ep: ExportEpisode, clock: _Clock
-) -> None:
-    rec = ep.recording
-    writer.add_metadata("maniwav.export", {"export_info": json.dumps(info)})
+def _calibration(plan: ExportPlan) -> dict[str, str]:
+    """The ``maniwav.calibration`` metadata: the offset, where it came from, and that
+    calibration file's text (read once per export; it may be an object on storage)."""
     calibration = {"audio_video_offset_s": repr(plan.offset_s), "source": plan.offset_source}
     if plan.offset_source not in ("given", "none"):  # the file (or object) the offset came from
         folder, name = parent_and_name(plan.offset_source)
@@ -431,6 +429,18 @@ def _metadata(
         calibration["workspace_calibration_json"] = plan.workspace.location.read_bytes(
             CALIBRATION_FILE
         ).decode()
+    return calibration
+
+
+def _metadata(
+    writer: Writer,
+    info: dict[str, Any],
+    calibration: dict[str, str],
+    ep: ExportEpisode,
+    clock: _Clock,
+) -> None:
+    rec = ep.recording
+    writer.add_metadata("maniwav.export", {"export_info": json.dumps(info)})
     writer.add_metadata("maniwav.calibration", calibration)
     # The export info also travels as an attachment (Foxglove lists attachments), which
     # keeps the attachment index group non-empty: mcap's Python writer otherwise points a
@@ -485,6 +495,7 @@ def export_mcap(plan: ExportPlan, progress: ProgressCallback = no_progress) -> d
         "log_time": "recording start_time_utc (UNIX ns, 0 when unknown) + video-clock time",
     }
     info = export_info(plan, details)
+    calibration = _calibration(plan)
     total, done = plan.n_frames, 0
     progress(ProgressEvent("export", 0, total))
     workers = plan.options.encode_threads or default_workers()
@@ -504,7 +515,7 @@ def export_mcap(plan: ExportPlan, progress: ProgressCallback = no_progress) -> d
             path = tmp / f"{rec_id}.mcap"
             with path.open("wb") as fh:
                 writer = Writer(fh, compression=CompressionType.ZSTD, profile="")
-                _metadata(writer, plan, info, first, clock)
+                _metadata(writer, info, calibration, first, clock)
                 sequences: dict[str, int] = {}
                 for group in groups:
 

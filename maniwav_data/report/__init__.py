@@ -41,6 +41,7 @@ from ..executor import (
 )
 from ..location import Location, parent_and_name
 from ..progress import ProgressCallback, ProgressEvent, no_progress
+from ..remote import REPLACING_SUFFIX
 from ..schema import validate
 from ..workspace import Workspace
 from . import html as html_out
@@ -344,7 +345,13 @@ def _prepare_out_dir(parent: Location, name: str) -> None:
             or (any(out_dir.iterdir()) and not (out_dir / REPORT_JSON).exists())
         )
     else:
-        is_other = parent.exists(name) and not parent.exists(f"{name}/{REPORT_JSON}")
+        # an upload or replacement cut off half-way leaves a report's own files (or a
+        # complete one beside it, under .replacing) without report.json: still ours
+        ours = (f"{name}/{REPORT_JSON}", f"{name}/index.html", f"{name}/assets")
+        is_other = parent.exists(name) and not (
+            any(parent.exists(key) for key in ours)
+            or parent.exists(f"{name}{REPLACING_SUFFIX}/{REPORT_JSON}")
+        )
     if is_other:
         raise ConfigError(
             "output exists and is not a maniwav report (no report.json); choose another folder",

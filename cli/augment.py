@@ -17,6 +17,7 @@ from maniwav_data.augment import (
     build_robot_bank,
 )
 from maniwav_data.errors import ConfigError, InputError
+from maniwav_data.remote import as_path_or_url
 
 from .app import app
 from .executor_options import (
@@ -25,7 +26,7 @@ from .executor_options import (
     scheduler_option,
     workers_option,
 )
-from .paths import for_workers, local_path, location
+from .paths import for_workers, local_path
 from .progress import console, progress_bar
 
 
@@ -204,7 +205,7 @@ def augment_command(
         force=force,
     )
     run_on = executor_config(executor, workers, scheduler)
-    ws = location(workspace)
+    ws = as_path_or_url(workspace)
     if run_on is not None:  # workers run elsewhere: hand them absolute paths
         ws = for_workers(ws)
         config = replace(

@@ -9,6 +9,7 @@ from maniwav_data.calibration import calibrate_latency
 from maniwav_data.errors import ConfigError
 from maniwav_data.latency import CHANNELS, CalibrationConfig, TapConfig, VisualConfig
 from maniwav_data.location import Location
+from maniwav_data.remote import as_path_or_url
 
 from .app import app
 from .executor_options import (
@@ -17,7 +18,7 @@ from .executor_options import (
     scheduler_option,
     workers_option,
 )
-from .paths import for_workers, location
+from .paths import for_workers
 from .progress import console, progress_bar
 
 
@@ -136,8 +137,8 @@ def calibrate_command(
     from there. With --reference/--target, measures the lag between two recordings' (or
     two channels') audio instead and writes alignment.json.
     """
-    source = location(source_arg)
-    output = location(output_arg) if output_arg is not None else None
+    source = as_path_or_url(source_arg)
+    output = as_path_or_url(output_arg) if output_arg is not None else None
     if (reference is None) != (target is None):
         raise ConfigError("--reference and --target go together")
     if reference is not None and target is not None:

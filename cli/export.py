@@ -14,7 +14,6 @@ from .executor_options import (
     scheduler_option,
     workers_option,
 )
-from .paths import location
 from .progress import console, progress_bar
 
 
@@ -117,7 +116,7 @@ def export_command(
     run_on = executor_config(executor, workers, scheduler)
     with progress_bar("export", quiet) as progress:
         summary = export_workspace(
-            location(workspace),
+            as_path_or_url(workspace),
             format,
             as_path_or_url(output) if output is not None else None,
             episodes=_episodes(episodes),

@@ -6,6 +6,7 @@ import typer
 
 from maniwav_data.errors import ManiwavError
 from maniwav_data.ingest import ingest
+from maniwav_data.remote import as_path_or_url
 
 from .app import app
 from .executor_options import (
@@ -14,7 +15,7 @@ from .executor_options import (
     scheduler_option,
     workers_option,
 )
-from .paths import for_workers, location
+from .paths import for_workers
 from .progress import console, progress_bar
 
 
@@ -49,8 +50,8 @@ def ingest_command(
     """
     run_on = executor_config(executor, workers, scheduler)
     # a URL stays a string; local paths are absolute for workers that run elsewhere
-    paths = [location(s) for s in sources]
-    workspace = location(output)
+    paths = [as_path_or_url(s) for s in sources]
+    workspace = as_path_or_url(output)
     if run_on is not None:
         paths = [for_workers(p) for p in paths]
         workspace = for_workers(workspace)

@@ -5,13 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from maniwav_data.errors import ConfigError
-from maniwav_data.remote import as_path_or_url, is_url
-
-
-def location(text: str) -> Path | str:
-    """A workspace, output or input as given: a URL stays a string (``Path`` would fold
-    its ``//``), anything else becomes a :class:`~pathlib.Path`."""
-    return as_path_or_url(text)
+from maniwav_data.remote import is_url
 
 
 def for_workers(where: Path | str) -> Path | str:

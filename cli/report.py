@@ -9,6 +9,7 @@ import typer
 
 from maniwav_data.errors import QualityCheckError
 from maniwav_data.location import parent_and_name
+from maniwav_data.remote import as_path_or_url
 from maniwav_data.report import build_report
 
 from .app import app
@@ -18,7 +19,7 @@ from .executor_options import (
     scheduler_option,
     workers_option,
 )
-from .paths import for_workers, location
+from .paths import for_workers
 from .progress import console, progress_bar
 
 
@@ -77,8 +78,8 @@ def report_command(
     index.html) plus report.json for scripts and CI.
     """
     run_on = executor_config(executor, workers, scheduler)
-    ws = location(workspace)
-    out = location(output) if output is not None else None
+    ws = as_path_or_url(workspace)
+    out = as_path_or_url(output) if output is not None else None
     if run_on is not None:  # workers run elsewhere: hand them absolute paths
         ws = for_workers(ws)
         out = for_workers(out) if out is not None else None

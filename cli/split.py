@@ -8,7 +8,6 @@ from maniwav_data.remote import as_path_or_url
 from maniwav_data.split import SplitOptions, StillConfig, split_workspace
 
 from .app import app
-from .paths import location
 from .progress import console
 
 
@@ -80,13 +79,13 @@ def split_command(
     options = SplitOptions(
         min_frames=min_frames,
         recordings=tuple(recording),
-        csv_path=location(csv_path) if csv_path is not None else None,
+        csv_path=as_path_or_url(csv_path) if csv_path is not None else None,
         plan_path=None if plan is None else as_path_or_url(plan),
         hilight_mode=hilight_mode,
         still=StillConfig(min_still_s=still_s, gyro_rad_s=gyro_rad_s, accel_m_s2=accel_m_s2),
         task=task,
     )
-    summary = split_workspace(location(workspace), by, options)
+    summary = split_workspace(as_path_or_url(workspace), by, options)
     console.print(
         f"{len(summary.episodes)} episodes from {summary.recordings} recording(s) by {by}, "
         f"{summary.total_duration_s:.1f} s in all"

@@ -463,8 +463,9 @@ def calibrate_latency(
         raise ConfigError(f"--min-taps must be at least 1, got {cfg.min_taps}")
     if cfg.max_abs_offset_s <= 0:
         raise ConfigError(f"--max-offset must be positive, got {cfg.max_abs_offset_s}")
-    given_workspace = Location(source).exists(MANIFEST)
     with open_source(source, progress) as ws:
+        # a workspace was given (not an MP4 ingested into a temporary one)
+        given_workspace = ws.location == Location(source)
         ids = recordings or [r.recording_id for r in ws.recordings()]
         for rid in ids:
             ws.recording(rid)  # unknown or failed ids are errors, before any work

@@ -22,7 +22,6 @@ the recording stores it names, is the workspace's own commit point.
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import shutil
@@ -35,7 +34,7 @@ from typing import Any
 
 from .atomic import atomic_path, write_bytes_atomic
 from .errors import ConfigError, InputError
-from .remote import filesystem, is_url, join, publishing, put_tree
+from .remote import filesystem, is_url, join, publishing, put_tree, read_bytes
 from .schema import parse_json
 
 _MISSING = (FileNotFoundError, IsADirectoryError, NotADirectoryError)
@@ -128,18 +127,15 @@ class Location:
             FileNotFoundError: when it does not exist.
             InputError: object storage refused the request (credentials, permissions).
         """
-        if not self.remote:
-            return (Path(self.url) / rel).read_bytes()
+        path = self.child(rel)
         try:
-            return bytes(self.fs.cat_file(self._inner(rel)))
+            return read_bytes(path)
         except _MISSING:
             raise
         except OSError as err:
-            raise InputError(f"cannot read ({err})", self.child(rel)) from err
-
-    def open_binary(self, rel: str) -> io.BytesIO:
-        """``rel`` as an in-memory file (for small tables that pyarrow reads)."""
-        return io.BytesIO(self.read_bytes(rel))
+            if not self.remote:
+                raise
+            raise InputError(f"cannot read ({err})", path) from err
 
     def read_json(self, rel: str, schema: str) -> dict[str, Any]:
         """A JSON document we wrote, validated against ``schema``.

@@ -161,9 +161,13 @@ def run_demo(
             s = export_workspace(
                 ws, fmt, out, include_augmented=fmt == "umi-zarr", progress=no_progress
             )
+            variants = sum("+" in e for e in s.episodes)  # export ids <episode>+<variant>
+            counted = f"{len(s.episodes) - variants} episodes" + (
+                f" + {variants} augmented variants" if variants else ""
+            )
             return (
                 Path(s.output),  # a local path: only URL outputs stay strings
-                f"{len(s.episodes)} episodes, {s.n_frames} frames, offset {s.offset_s * 1000:.1f} ms",
+                f"{counted}, {s.n_frames} frames, offset {s.offset_s * 1000:.1f} ms",
             )
 
         step(f"export {fmt}", run_export)

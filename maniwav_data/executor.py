@@ -158,8 +158,8 @@ class DaskExecutor:
 
     Use as a context manager. Give ``client`` to run on a cluster the caller owns (it is
     not closed here); otherwise the executor connects to ``config.scheduler_address`` or
-    starts a ``LocalCluster`` (worker processes, one thread each, loopback only, no
-    dashboard) and closes what it opened on exit.
+    starts a ``LocalCluster`` (worker processes, one thread each, loopback only, its
+    dashboard on a free port) and closes what it opened on exit.
 
     The task function must be importable on the workers (a function of an installed
     module, as every stage's task is); arguments travel pickled, so they are plain
@@ -207,7 +207,9 @@ class DaskExecutor:
                     threads_per_worker=1,
                     processes=True,
                     host="127.0.0.1",
-                    dashboard_address=None,
+                    # None would mean the default port 8787, and a warning on the user's
+                    # terminal whenever another cluster holds it
+                    dashboard_address=":0",
                     # the workers share this terminal: a task's error comes back to the
                     # client, which reports it in one line; the workers' own "Compute
                     # Failed" log would repeat it with a traceback per attempt

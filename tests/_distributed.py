@@ -31,7 +31,7 @@ def local_cluster(n_workers: int = 2) -> Iterator[Any]:
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
-        dashboard_address=None,
+        dashboard_address=":0",  # a free port: 8787 may be taken (no warning)
     )
     client = distributed.Client(cluster)
     try:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import typer
 
 from maniwav_data.align import ALIGNMENT_FILE, ChannelRef, align_recordings, write_alignment
-from maniwav_data.calibration import calibrate_latency
+from maniwav_data.calibration import calibrate_latency, summary_line
 from maniwav_data.errors import ConfigError
 from maniwav_data.latency import CHANNELS, CalibrationConfig, TapConfig, VisualConfig
 from maniwav_data.location import Location
@@ -36,12 +36,16 @@ def _ints(text: str | None, what: str, count: int | None = None) -> tuple[int, .
     return values
 
 
-def _channel(text: str) -> int:
+def _channel(text: str) -> int | None:
+    if text.lower() == "auto":
+        return None
     if text.isdigit():
         return int(text)
     if text.lower() in CHANNELS:
         return CHANNELS[text.lower()]
-    raise ConfigError(f"--channel must be contact, environment or a channel number, got {text!r}")
+    raise ConfigError(
+        f"--channel must be auto, contact, environment or a channel number, got {text!r}"
+    )
 
 
 @app.command("calibrate-latency")
@@ -60,9 +64,10 @@ def calibrate_command(
         "./calibration.json for an MP4. The PNG goes beside it.",
     ),
     channel: str = typer.Option(
-        "contact",
+        "auto",
         "--channel",
-        help="Audio channel with the taps: contact (0), environment (1) or a number. Default: contact.",
+        help="Audio channel with the taps: auto (try contact and environment, keep the one "
+        "that pairs with the video), contact (0), environment (1) or a number. Default: auto.",
     ),
     roi: str | None = typer.Option(
         None,
@@ -92,9 +97,9 @@ def calibrate_command(
         3, "--min-taps", help="Fewest paired taps for an estimate. Default: 3."
     ),
     threshold_db: float = typer.Option(
-        20.0,
+        TapConfig.threshold_db,
         "--threshold-db",
-        help="Tap detection threshold above the noise floor, dB. Default: 20.",
+        help=f"Event detection threshold above the noise floor, dB. Default: {TapConfig.threshold_db:g}.",
     ),
     no_plot: bool = typer.Option(False, "--no-plot", help="Do not draw the PNG."),
     reference: str | None = typer.Option(
@@ -195,6 +200,10 @@ def calibrate_command(
         f"{1e3 * result.image_latency_s:.1f} ms + offset",
         highlight=False,
     )
+    for r in result.recordings:
+        if r.estimate is not None:
+            choice = f" ({r.channel_note})" if r.channel_note else f" (channel {r.channel})"
+            console.print(f"  {r.recording_id}{choice}: {summary_line(r)}", highlight=False)
     for o in result.document["outliers"]:
         console.print(
             f"  dropped tap {o['tap_index']} of {o['recording_id']}: {o['reason']}", highlight=False

@@ -14,7 +14,7 @@ from __future__ import annotations
 import contextlib
 import tempfile
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -25,16 +25,17 @@ from .errors import CalibrationError, ConfigError, InputError, ManiwavError, Wor
 from .executor import Executor, ExecutorConfig, run_tasks
 from .frames import FrameRequest, iter_frames
 from .latency import (
+    CHANNELS,
     CalibrationConfig,
     OffsetEstimate,
+    RejectedHit,
     TapPair,
     VisualConfig,
-    detect_taps,
+    detect_events,
     estimate_offset,
     motion_energy,
     motion_stops,
     pair_events,
-    rms_envelope,
     robust_estimate,
 )
 from .location import Location, parent_and_name
@@ -77,6 +78,24 @@ class RecordingCalibration:
     envelope_db: np.ndarray
     error: str | None = None
     runner_up_offset_s: float | None = None
+    channel: int = 0
+    channel_note: str = ""
+    rejected: tuple[RejectedHit, ...] = ()
+    threshold_db: np.ndarray | None = None
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        """Why events were dropped: ``{reason: count}`` over the events that are not used
+        and the hits that were not events (sustained sounds)."""
+        out: dict[str, int] = {}
+        for p in self.pairs:
+            if not p.used:
+                key = p.reason.split(":")[0] or "not used"
+                out[key] = out.get(key, 0) + 1
+        for h in self.rejected:
+            key = h.reason.split(":")[0]
+            out[key] = out.get(key, 0) + 1
+        return out
 
 
 def _frame_windows(
@@ -155,40 +174,104 @@ def calibrate_recording(
     config: CalibrationConfig,
     contact_frames: tuple[int, ...] | None = None,
 ) -> RecordingCalibration:
-    """Calibrate one recording: taps, contact frames, pairing, robust offset.
+    """Calibrate one recording: events, contact frames, pairing, robust offset.
 
     A pure task: reads the workspace, returns the result (errors are returned in
-    ``error``, not raised, so a batch goes on).
+    ``error``, not raised, so a batch goes on). With ``config.channel`` None (auto), the
+    contact and the environment channel are both tried and the one whose events pair with
+    the video is kept: the one with more used events, contact on a tie.
 
     Args:
         contact_frames: the contact frames given by hand (``--contact-frames``); no video is
             decoded then.
+
+    Raises:
+        ConfigError: when the channel does not exist or the contact frames are outside the
+            recording.
     """
     ws = Workspace.open(workspace_root)
     rec = ws.recording(recording_id)
-    if not 0 <= config.channel < rec.channels:
-        raise ConfigError(
-            f"recording {recording_id} has {rec.channels} audio channel(s); "
-            f"channel {config.channel} does not exist"
-        )
+    if config.channel is not None:
+        if not 0 <= config.channel < rec.channels:
+            raise ConfigError(
+                f"recording {recording_id} has {rec.channels} audio channel(s); "
+                f"channel {config.channel} does not exist"
+            )
+        return _calibrate_channel(ws, recording_id, config.channel, config, contact_frames)
+    names = {v: k for k, v in CHANNELS.items()}
+    tried = [
+        _calibrate_channel(ws, recording_id, c, config, contact_frames)
+        for c in sorted(CHANNELS.values())
+        if c < rec.channels
+    ]
+
+    def rank(r: RecordingCalibration) -> tuple[int, int, int]:
+        # the contact mic unless the other pairs more events: both hear a tap on the
+        # gripper, the contact mic first and loudest
+        return (r.estimate is not None, r.estimate.n_used if r.estimate else 0, -r.channel)
+
+    best = max(tried, key=rank)
+    others = "; ".join(
+        f"{names[r.channel]}: "
+        + (r.error if r.error else f"{r.estimate.n_used if r.estimate else 0} events used")
+        for r in tried
+        if r is not best
+    )
+    note = f"auto: {names[best.channel]}" + (f" (tried {others})" if others else "")
+    return replace(best, channel_note=note)
+
+
+def _calibrate_channel(
+    ws: Workspace,
+    recording_id: str,
+    channel: int,
+    config: CalibrationConfig,
+    contact_frames: tuple[int, ...] | None,
+) -> RecordingCalibration:
+    rec = ws.recording(recording_id)
     frame_times = ws.frame_times_s(recording_id)
-    period = float(np.median(np.diff(frame_times))) if len(frame_times) > 1 else 1 / float(rec.frame_rate)
-    audio = np.asarray(ws.audio(recording_id)[:, config.channel], np.float64)
+    period = (
+        float(np.median(np.diff(frame_times)))
+        if len(frame_times) > 1
+        else 1 / float(rec.frame_rate)
+    )
+    audio = np.asarray(ws.audio(recording_id)[:, channel], np.float64)
     rate = rec.sample_rate_hz
-    taps = detect_taps(audio, rate, config.taps)
-    hop = max(1, round(0.005 * rate))
-    env = rms_envelope(audio - audio.mean(), hop)
-    env_t = rec.audio_start_s + (np.arange(len(env)) + 0.5) * hop / rate
-    env_db = 20 * np.log10(np.maximum(env, 1e-7))
+    detection = detect_events(audio, rate, config.taps)
+    taps = list(detection.taps)
+    # the plot's envelope: the detector's own, every 5th value (5 ms) is plenty to draw
+    step = 5
+    env_t = rec.audio_start_s + (np.arange(0, len(detection.envelope_db), step) + 0.5) * (
+        detection.hop / rate
+    )
+    env_db = detection.envelope_db[::step]
+    thr_db = detection.threshold_db[::step]
     tap_t = np.array([rec.audio_start_s + t.sample / rate for t in taps], np.float64)
     method = "manual-contact-frames" if contact_frames else "tap-onset+motion-stop"
     empty = MotionTrace(np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
 
-    def failed(
-        message: str, pairs: list[TapPair], motion: MotionTrace = empty
+    def result(
+        pairs: list[TapPair],
+        motion: MotionTrace = empty,
+        estimate: OffsetEstimate | None = None,
+        error: str | None = None,
+        runner_up: float | None = None,
     ) -> RecordingCalibration:
         return RecordingCalibration(
-            recording_id, rate, period, tuple(pairs), None, method, motion, env_t, env_db, message
+            recording_id,
+            rate,
+            period,
+            tuple(pairs),
+            estimate,
+            method,
+            motion,
+            env_t,
+            env_db,
+            error,
+            runner_up,
+            channel=channel,
+            rejected=detection.rejected,
+            threshold_db=thr_db,
         )
 
     unpaired = [
@@ -196,9 +279,14 @@ def calibrate_recording(
         for i, t in enumerate(taps)
     ]
     if not taps:
-        return failed("no taps found in the audio", [])
+        why = (
+            f" ({len(detection.rejected)} sustained sounds rejected)" if detection.rejected else ""
+        )
+        return result([], error=f"no taps found in the audio{why}")
     if len(taps) < config.min_taps:
-        return failed(f"only {len(taps)} tap(s) in the audio (need {config.min_taps})", unpaired)
+        return result(
+            unpaired, error=f"only {len(taps)} tap(s) in the audio (need {config.min_taps})"
+        )
     windows = _frame_windows(tap_t, frame_times, config)
     if contact_frames:
         bad = [f for f in contact_frames if not 0 <= f < len(frame_times)]
@@ -228,11 +316,11 @@ def calibrate_recording(
         )
         cands.append(near)
     try:
-        offset, choice, runner_up = pair_events(
+        _offset, choice, runner_up = pair_events(
             tap_t, [frame_times[c] for c in cands], period, config
         )
     except CalibrationError as err:
-        return failed(err.message, unpaired, motion)
+        return result(unpaired, motion, error=err.message)
     pairs = []
     for i, (t, c, j) in enumerate(zip(taps, cands, choice, strict=True)):
         if j is None:
@@ -241,24 +329,11 @@ def calibrate_recording(
         f = int(c[j])
         v = float(frame_times[f])
         pairs.append(TapPair(i, t, float(tap_t[i]), f, v, float(tap_t[i] - v), False))
-    del offset
     try:
         estimate, pairs = estimate_offset(pairs, period, config)
     except CalibrationError as err:
-        return failed(err.message, pairs, motion)
-    return RecordingCalibration(
-        recording_id,
-        rate,
-        period,
-        tuple(pairs),
-        estimate,
-        method,
-        motion,
-        env_t,
-        env_db,
-        None,
-        runner_up,
-    )
+        return result(pairs, motion, error=err.message)
+    return result(pairs, motion, estimate, runner_up=runner_up)
 
 
 # ----------------------------------------------------------------------------- a run
@@ -322,6 +397,26 @@ def _estimate_json(e: OffsetEstimate) -> dict[str, Any]:
     }
 
 
+def _summary(r: RecordingCalibration) -> dict[str, Any]:
+    """Events found, paired and used, and the dropped ones by reason."""
+    return {
+        "found": len(r.pairs),
+        "paired": sum(p.offset_s is not None for p in r.pairs),
+        "used": sum(p.used for p in r.pairs),
+        "rejected_hits": len(r.rejected),
+        "dropped": r.dropped,
+    }
+
+
+def summary_line(r: RecordingCalibration) -> str:
+    """``"N events found, P paired, U used; dropped: ..."`` for one recording."""
+    s = _summary(r)
+    dropped = ", ".join(f"{n} {why}" for why, n in s["dropped"].items())
+    return f"{s['found']} events found, {s['paired']} paired, {s['used']} used" + (
+        f"; dropped: {dropped}" if dropped else ""
+    )
+
+
 def calibration_document(
     results: list[RecordingCalibration], config: CalibrationConfig, plot_name: str | None
 ) -> tuple[dict[str, Any], OffsetEstimate]:
@@ -358,6 +453,9 @@ def calibration_document(
                 "status": "used" if r.estimate is not None else "skipped",
                 "reason": r.error or "",
                 "n_taps": len(r.pairs),
+                "channel": r.channel,
+                "channel_choice": r.channel_note,
+                "summary": _summary(r),
                 "estimate": None if r.estimate is None else _estimate_json(r.estimate),
                 "runner_up_offset_s": r.runner_up_offset_s,
             }
@@ -374,7 +472,7 @@ def calibration_document(
             for row in taps
             if not row["used"] and any(r.recording_id == row["recording_id"] for r in ok)
         ],
-        "channel": config.channel,
+        "channel": ok[0].channel,
         "config": {
             "max_abs_offset_s": config.max_abs_offset_s,
             "min_taps": config.min_taps,
@@ -497,14 +595,22 @@ def calibrate_latency(
             progress(ProgressEvent("calibrate", done, len(tasks), item=outcome.key))
         ordered = [results[rid] for rid in ids]
         plot_name = str(Path(out_name).with_suffix(PLOT_SUFFIX)) if plot else None
-        doc, pooled = calibration_document(ordered, cfg, plot_name)
+        try:
+            doc, pooled = calibration_document(ordered, cfg, plot_name)
+        except CalibrationError as err:
+            if plot_name is None:
+                raise
+            # no calibration is written, but the picture of what was heard and seen is
+            _draw(out_dir, plot_name, ordered, None)
+            raise CalibrationError(
+                f"{err.message}; diagnostic plot (envelope with the threshold, events, motion) "
+                f"at {out_dir.child(plot_name)}: try a lower --threshold-db, a --roi around "
+                "the microphone, or --contact-frames",
+                err.path,
+            ) from None
         plot_path = None
         if plot_name is not None:
-            from .latency_plot import write_plot  # matplotlib only when drawing
-
-            with out_dir.output(plot_name) as tmp:
-                write_plot(tmp, ordered, pooled)
-            plot_path = out_dir.child(plot_name)
+            plot_path = _draw(out_dir, plot_name, ordered, pooled)
         out_dir.write_json(out_name, doc)
     return CalibrationResult(
         path=out_path,
@@ -515,6 +621,19 @@ def calibrate_latency(
         recordings=tuple(ordered),
         document=doc,
     )
+
+
+def _draw(
+    out_dir: Location,
+    plot_name: str,
+    results: list[RecordingCalibration],
+    pooled: OffsetEstimate | None,
+) -> Path | str:
+    from .latency_plot import write_plot  # matplotlib only when drawing
+
+    with out_dir.output(plot_name) as tmp:
+        write_plot(tmp, results, pooled)
+    return out_dir.child(plot_name)
 
 
 def _failed_result(recording_id: str, message: str) -> RecordingCalibration:

@@ -25,7 +25,6 @@ Running these over recordings of a workspace, and writing ``calibration.json``, 
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -38,43 +37,64 @@ CHANNELS = {"contact": 0, "environment": 1}
 
 @dataclass(frozen=True)
 class TapConfig:
-    """How taps are found in audio.
+    """How impulsive events (taps, claps, knocks, snaps) are found in audio.
+
+    The detector works on signal statistics, not on the shape of one sound: a 1 ms RMS
+    envelope (after a causal high-pass) is compared with a running noise floor (its median
+    over ``floor_window_s``); a *hit* is where it rises ``threshold_db`` above it. A hit is
+    an event when its energy is concentrated (its peak stands ``min_crest_db`` above the
+    median envelope of the ``crest_window_s`` around it): friction and rubbing are
+    sustained and are not. The onset is that of the event's dominant hit, refined to the
+    sample.
 
     Attributes:
-        threshold_db: a hit is where the 2 ms RMS envelope rises this far above the noise
-            floor (the median envelope).
+        threshold_db: a hit is where the envelope rises this far above the noise floor.
         min_level_dbfs: the threshold never goes below this level (digital silence).
-        min_gap_s: hits starting within this time of a tap's onset belong to that tap
-            (double hits, bounces).
+        min_gap_s: hits starting within this time of an event's onset belong to that event
+            (double hits, bounces, the reflections of a clap). Short, so that a sound of the
+            background just before an event does not swallow it; a later second hit is an
+            event of its own that pairing leaves unpaired.
         highpass_hz: rumble and DC below this are removed before detection. The filter is
             causal on purpose: a zero-phase filter rings *before* a loud onset and would
             pull it early.
-        refine_window_s: the onset is searched this far before the first loud envelope
-            frame.
-        clip_level: a tap whose peak reaches this fraction of full scale is flagged clipped.
+        floor_window_s: the noise floor is the running median envelope over this long, so
+            a slowly changing background (a motor speeding up) moves the floor with it.
+        min_crest_db: an event's peak stands at least this far above the median envelope
+            of the ``crest_window_s`` centred on it (a crest factor of the envelope).
+            Impulsive sounds decay within tens of milliseconds (claps, knocks: 13 dB or
+            more); friction and rubbing stay near their peak (3-6 dB).
+        crest_window_s: the window of that median.
+        max_duration_s: an event's effective duration (its energy above the floor within
+            ``crest_window_s`` either side of its peak, over the peak's) is at most this.
+            Claps, knocks, snaps and taps last 2-10 ms; friction and rubbing 15-70 ms.
+        sustained_tail_s: a hit starting within this time after a sustained sound that is
+            ``dominant_db`` louder is part of it (the stick-slip clicks as rubbing fades).
+        dominant_db: an event's onset is that of its first hit within this many dB of its
+            strongest one. A weaker precursor (the slide of a finger snap, AAC pre-echo)
+            is lost in the noise at low SNR, so starting there would make the onset depend
+            on the noise level.
+        refine_window_s: the onset is looked for at most this far before the dominant hit.
         onset_fraction: constant-fraction timing: the onset is the first sample reaching
-            this fraction of the tap's early peak (within ``peak_window_s`` of the
-            change point). An AAC encoder smears a transient's noise up to one frame
-            (1024 samples, 21 ms) ahead of it (pre-echo) at well below half its peak, so
-            this removes that bias; 0 keeps the change point itself.
-        peak_window_s: the early peak is looked for this long after the change point
-            (longer than an AAC frame).
-        max_rise_s: a tap is impulsive: within this time of its onset the envelope reaches
-            80 % of its peak over four times as long, it has fallen 10 dB from that peak
-            by three to four times as long, and it is ``threshold_db`` above the level
-            25-50 ms before. Friction and rubbing swell and last for tens of milliseconds
-            and are not taps.
+            this fraction of the dominant hit's early peak. AAC smears a transient's noise
+            up to one frame (1024 samples) ahead of it (pre-echo) at well below half its
+            peak, so this keeps the onset on the transient; 0 keeps the change point.
+        clip_level: an event whose peak reaches this fraction of full scale is flagged
+            clipped (its onset is unaffected).
     """
 
-    threshold_db: float = 20.0
+    threshold_db: float = 12.0
     min_level_dbfs: float = -70.0
-    min_gap_s: float = 0.25
+    min_gap_s: float = 0.1
     highpass_hz: float = 40.0
+    floor_window_s: float = 1.0
+    min_crest_db: float = 12.0
+    crest_window_s: float = 0.1
+    max_duration_s: float = 0.012
+    sustained_tail_s: float = 0.3
+    dominant_db: float = 10.0
     refine_window_s: float = 0.02
+    onset_fraction: float = 0.3
     clip_level: float = 0.98
-    onset_fraction: float = 0.5
-    peak_window_s: float = 0.03
-    max_rise_s: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -116,7 +136,8 @@ class CalibrationConfig:
     """Everything a calibration run needs besides its inputs.
 
     Attributes:
-        channel: audio channel with the taps (0 = contact mic).
+        channel: audio channel with the taps (0 = contact mic, 1 = environment mic), or
+            None (auto): try both, keep the one whose events pair with the video.
         max_abs_offset_s: the visual event of a tap is searched within this distance of its
             audio event; the offset must lie in ``[-max, +max]``.
         min_taps: fewer paired taps than this is an error.
@@ -127,7 +148,7 @@ class CalibrationConfig:
             to give the total audio latency).
     """
 
-    channel: int = 0
+    channel: int | None = None
     max_abs_offset_s: float = 0.4
     min_taps: int = 3
     outlier_frames: float = 1.0
@@ -147,6 +168,8 @@ class Tap:
         snr_db: peak envelope over the noise floor.
         hits: hits merged into this tap (2 or more: a double hit).
         clipped: the peak reached the clip level.
+        duration_s, crest_db: its effective duration and envelope crest (see
+            :class:`TapConfig`), the statistics that made it an event.
     """
 
     sample: int
@@ -154,6 +177,9 @@ class Tap:
     snr_db: float
     hits: int
     clipped: bool
+    duration_s: float = 0.0
+    crest_db: float = 0.0
+    rise_db: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -228,8 +254,63 @@ def aic_onset(x: np.ndarray) -> int:
     return int(k[int(np.argmin(aic))])
 
 
-def detect_taps(x: np.ndarray, sample_rate_hz: int, config: TapConfig | None = None) -> list[Tap]:
-    """Taps in a ``(n_samples,)`` signal, in time order.
+@dataclass(frozen=True)
+class RejectedHit:
+    """A hit above the threshold that is not an event, and why (for the summary)."""
+
+    sample: int
+    level_db: float
+    reason: str
+
+
+@dataclass(frozen=True)
+class Detection:
+    """What :func:`detect_events` found in one signal.
+
+    Attributes:
+        taps: the events, in time order.
+        rejected: hits that were not events (sustained sounds), in time order.
+        hop: samples per envelope value.
+        envelope_db: ``(n,)`` the 1 ms RMS envelope (dBFS) the detector worked on.
+        floor_db, threshold_db: ``(n,)`` its running noise floor and the threshold.
+    """
+
+    taps: tuple[Tap, ...]
+    rejected: tuple[RejectedHit, ...]
+    hop: int
+    envelope_db: np.ndarray
+    floor_db: np.ndarray
+    threshold_db: np.ndarray
+
+
+def _runs(mask: np.ndarray, max_gap: int) -> list[tuple[int, int]]:
+    """``[start, stop)`` of the True runs of ``mask``, joining runs closer than ``max_gap``."""
+    idx = np.flatnonzero(mask)
+    if len(idx) == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(idx) > max_gap)
+    starts = np.concatenate([[idx[0]], idx[breaks + 1]])
+    stops = np.concatenate([idx[breaks], [idx[-1]]]) + 1
+    return [(int(a), int(b)) for a, b in zip(starts, stops, strict=True)]
+
+
+def _running_floor_db(env_db: np.ndarray, window: int) -> np.ndarray:
+    """The running median of ``env_db`` over ``window`` values (whole-signal median when
+    the signal is shorter), so events, which are short, do not raise it."""
+    import scipy.ndimage
+
+    if len(env_db) <= window:
+        return np.full(len(env_db), float(np.median(env_db)))
+    # the median of a decimated envelope is as good a floor and 8x cheaper
+    step = max(1, window // 64)
+    coarse = scipy.ndimage.median_filter(
+        env_db[::step], size=max(3, window // step), mode="nearest"
+    )
+    return np.interp(np.arange(len(env_db)), np.arange(len(coarse)) * step, coarse)
+
+
+def detect_events(x: np.ndarray, sample_rate_hz: int, config: TapConfig | None = None) -> Detection:
+    """Impulsive events in a ``(n_samples,)`` signal (see :class:`TapConfig`).
 
     Raises:
         ConfigError: when the signal is empty.
@@ -238,73 +319,124 @@ def detect_taps(x: np.ndarray, sample_rate_hz: int, config: TapConfig | None = N
     x = np.asarray(x, np.float64).ravel()
     if len(x) == 0:
         raise ConfigError("no audio samples to search for taps")
-    raw_peak = np.abs(x)
     if cfg.highpass_hz > 0 and len(x) > 64:
         sos = scipy.signal.butter(2, cfg.highpass_hz, "highpass", fs=sample_rate_hz, output="sos")
         y = scipy.signal.sosfilt(sos, x - x[: min(len(x), 256)].mean())
     else:
         y = x - np.median(x)
-    hop = max(1, round(0.002 * sample_rate_hz))
+    hop = max(1, round(0.001 * sample_rate_hz))
     env = rms_envelope(y, hop)
+    env_db = 20 * np.log10(np.maximum(env, 1e-10))
+    per_s = sample_rate_hz / hop
+    floor_db = _running_floor_db(env_db, max(3, round(cfg.floor_window_s * per_s)))
+    thr_db = np.maximum(floor_db + cfg.threshold_db, cfg.min_level_dbfs)
+    empty = Detection((), (), hop, env_db, floor_db, thr_db)
     if len(env) == 0:
-        return []
-    floor = float(np.median(env))
-    threshold = max(floor * 10 ** (cfg.threshold_db / 20), 10 ** (cfg.min_level_dbfs / 20))
-    loud = np.flatnonzero(env >= threshold)
-    if len(loud) == 0:
-        return []
-    quiet_frames = max(1, round(0.03 * sample_rate_hz / hop))
-    starts = [int(loud[0])] + [int(b) for a, b in itertools.pairwise(loud) if b - a > quiet_frames]
-    gap = round(cfg.min_gap_s * sample_rate_hz)
-    refine = round(cfg.refine_window_s * sample_rate_hz)
-    pre_echo = max(1, round(0.025 * sample_rate_hz / hop))  # one AAC frame and a bit
-    jump = 10 ** (cfg.threshold_db / 20)
+        return empty
+    # hits: runs above the threshold, gaps under 30 ms joined (one sound's reflections)
+    runs = _runs(env_db >= thr_db, max(1, round(0.03 * per_s)))
+    gap = max(1, round(cfg.min_gap_s * per_s))
+    half = max(1, round(cfg.crest_window_s * per_s / 2))
+    refine = max(1, round(cfg.refine_window_s * per_s))
     taps: list[Tap] = []
-    onsets: list[int] = []
-    hits: list[int] = []
-    for start in starts:
-        lo = max(0, start * hop - refine)
-        hi = min(len(y), (start + 1) * hop + hop)
-        onset = lo + aic_onset(y[lo:hi])
+    rejected: list[RejectedHit] = []
+    last_top = -np.inf
+    # each hit is judged on its own first, so that a sustained sound of the background
+    # just before an event does not take the event down with it
+    hits: list[tuple[int, int, float, float]] = []  # (first block, peak block, crest, duration)
+    sustained: list[tuple[int, float]] = []  # (last block, peak level) of sustained sounds
+    tail = max(1, round(cfg.sustained_tail_s * per_s))
+    for a, b in runs:
+        p = a + int(np.argmax(env_db[a:b]))
+        crest = float(env_db[p] - np.median(env_db[max(0, p - half) : p + half + 1]))
+        # effective duration: the energy above the floor around the peak, in units of the
+        # peak's (a decaying impulse lasts a few ms, friction tens)
+        wide = slice(max(0, p - 2 * half), p + 2 * half + 1)
+        excess = np.maximum(10 ** (env_db[wide] / 10) - 10 ** (floor_db[wide] / 10), 0.0)
+        peak_excess = max(10 ** (env_db[p] / 10) - 10 ** (floor_db[p] / 10), 1e-30)
+        duration_s = float(excess.sum() / peak_excess) / per_s
+        if duration_s > cfg.max_duration_s:
+            why = (
+                f"effective duration {1e3 * duration_s:.0f} ms "
+                f"(impulses: under {1e3 * cfg.max_duration_s:.0f})"
+            )
+        elif crest < cfg.min_crest_db:
+            why = (
+                f"peak {crest:.1f} dB over the {1e3 * cfg.crest_window_s:.0f} ms around it "
+                f"(need {cfg.min_crest_db:g})"
+            )
+        elif any(
+            a - end <= tail and level >= env_db[p] + cfg.dominant_db for end, level in sustained
+        ):
+            why = "a click in the tail of a much louder sustained sound"
+        else:
+            hits.append((a, p, crest, duration_s))
+            continue
+        if not why.startswith("a click"):
+            sustained.append((b, float(env_db[p])))
+        rejected.append(
+            RejectedHit(a * hop, float(env_db[p]), f"sustained sound (friction or rubbing): {why}")
+        )
+    # events: hits grouped while they start within min_gap of the group's first hit
+    groups: list[list[tuple[int, int, float, float]]] = []
+    for hit in hits:
+        if groups and hit[0] - groups[-1][0][0] < gap:
+            groups[-1].append(hit)
+        else:
+            groups.append([hit])
+    for group in groups:
+        top = max(float(env_db[h[1]]) for h in group)
+        # the dominant hit: the first within dominant_db of the strongest
+        a, p, crest, duration_s = next(h for h in group if env_db[h[1]] >= top - cfg.dominant_db)
+        # the dominant hit's leading edge: its first block within dominant_db of its peak,
+        # then back down the rise while the envelope keeps falling and is above the floor
+        loud = a + int(np.argmax(env_db[a : p + 1] >= env_db[p] - cfg.dominant_db))
+        k = loud
+        lo_limit = max(0, k - refine)
+        while k > lo_limit and env_db[k - 1] < env_db[k] and env_db[k - 1] > floor_db[k - 1] + 3.0:
+            k -= 1
+        # the change point in the leading edge, then constant-fraction timing against the
+        # peak of that edge (not of a later, louder reflection or second transient)
+        lo = max(0, (k - 2) * hop)
+        hi = min(len(y), (loud + 2) * hop)
+        onset = lo + aic_onset(y[lo:hi]) if hi - lo >= 8 else lo
         if cfg.onset_fraction > 0:
-            seg = np.abs(y[onset : onset + max(1, round(cfg.peak_window_s * sample_rate_hz))])
+            seg = np.abs(y[onset:hi])
             if len(seg):
                 onset += int(np.argmax(seg >= cfg.onset_fraction * seg.max()))
-        b0 = onset // hop
-        early = env[b0 : b0 + max(1, round(cfg.max_rise_s * sample_rate_hz / hop))]
-        later = env[b0 : b0 + max(1, round(4 * cfg.max_rise_s * sample_rate_hz / hop))]
-        if len(early) and early.max() < 0.8 * later.max():
-            continue  # swells for longer than a hit: friction, not a tap
-        tail = later[3 * len(later) // 4 :]
-        if len(tail) and len(early) and float(np.median(tail)) > 10 ** (-10 / 20) * early.max():
-            continue  # still as loud 30-40 ms on: a sustained rub, not a hit
-        # ... and rises out of quiet: the level before it (past any AAC pre-echo) is at
-        # least threshold_db lower, as it is for a hit and is not inside a rubbing sound
-        quiet = env[max(0, b0 - 2 * pre_echo) : max(0, b0 - pre_echo)]
-        if len(quiet) and len(early) and early.max() < jump * float(np.median(quiet)):
-            continue
-        if onsets and onset - onsets[-1] < gap:
-            hits[-1] += 1  # a bounce or second finger: the first hit is the contact
-            continue
-        onsets.append(onset)
-        hits.append(1)
-    for i, onset in enumerate(onsets):
-        end = min(len(x), onset + gap, onsets[i + 1] if i + 1 < len(onsets) else len(x))
-        seg_raw = raw_peak[onset:end]
-        peak = float(seg_raw.max()) if len(seg_raw) else 0.0
-        e_lo, e_hi = onset // hop, max(onset // hop + 1, end // hop)
-        env_peak = float(env[e_lo:e_hi].max()) if e_hi <= len(env) and e_hi > e_lo else peak
-        snr = 20 * np.log10(max(env_peak, 1e-12) / max(floor, 1e-12))
+        end = min(len(x), onset + gap * hop)
+        peak = float(np.max(np.abs(x[onset:end])))
+        if taps and onset - taps[-1].sample < gap * hop:
+            # a later hit within min_gap of the event's onset (the group began earlier, at
+            # a weaker precursor): a bounce or a second finger of the same event, unless
+            # it is much the stronger, when the earlier one was the precursor
+            if top - last_top < cfg.dominant_db:
+                taps[-1] = replace(taps[-1], hits=taps[-1].hits + len(group))
+                continue
+            taps.pop()
+        last_top = top
         taps.append(
             Tap(
                 sample=int(onset),
                 peak=peak,
-                snr_db=float(snr),
-                hits=hits[i],
+                snr_db=float(top - floor_db[p]),
+                hits=len(group),
                 clipped=bool(peak >= cfg.clip_level),
+                duration_s=duration_s,
+                crest_db=crest,
+                rise_db=float(env_db[p] - np.median(env_db[max(0, k - 60) : max(1, k - 10)])),
             )
         )
-    return taps
+    return Detection(tuple(taps), tuple(rejected), hop, env_db, floor_db, thr_db)
+
+
+def detect_taps(x: np.ndarray, sample_rate_hz: int, config: TapConfig | None = None) -> list[Tap]:
+    """The events of :func:`detect_events`, in time order.
+
+    Raises:
+        ConfigError: when the signal is empty.
+    """
+    return list(detect_events(x, sample_rate_hz, config).taps)
 
 
 # ----------------------------------------------------------------------------- video

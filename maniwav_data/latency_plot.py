@@ -1,7 +1,8 @@
 """The calibration PNG: audio envelope, motion curve and matched events, per recording.
 
-One row of three panels per calibrated recording: the contact-channel envelope (dB) with
-tap onsets, the motion curve of the decoded windows with the paired contact frames, and
+One row of three panels per calibrated recording (or per failed one, when none gave a
+calibration): the envelope (dB) of the channel used with the detector's threshold, the
+events and the rejected sustained sounds, the motion curve of the decoded windows with the paired contact frames, and
 the per-tap offsets (ms) against the pooled estimate, outliers marked. Drawn with
 a bare matplotlib Figure (Agg, no display, no pyplot state) and written atomically.
 """
@@ -24,22 +25,41 @@ MAX_ROWS = 6  # more recordings than this: the first ones are drawn, the JSON ha
 
 
 def write_plot(
-    path: str | Path, results: list[RecordingCalibration], pooled: OffsetEstimate
+    path: str | Path, results: list[RecordingCalibration], pooled: OffsetEstimate | None
 ) -> Path:
-    """Draw the calibration figure to ``path`` (PNG)."""
+    """Draw the calibration figure to ``path`` (PNG).
+
+    ``pooled`` None: no calibration came out; the failed recordings are drawn, to show why
+    (the envelope against the threshold, the events found and rejected, the motion).
+    """
     # A bare Figure renders with Agg without touching pyplot's global backend state.
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator, ScalarFormatter
 
-    shown = [r for r in results if r.estimate is not None][:MAX_ROWS] or results[:1]
-    fig = Figure(figsize=(13, 3.2 * len(shown)), dpi=100, layout="constrained")
-    axes = fig.subplots(len(shown), 3, squeeze=False)
-    for row, r in zip(axes, shown, strict=True):
+    shown = [r for r in results if r.estimate is not None][:MAX_ROWS] or results[:MAX_ROWS]
+    fig = Figure(figsize=(13, 3.2 * max(1, len(shown))), dpi=100, layout="constrained")
+    axes = fig.subplots(max(1, len(shown)), 3, squeeze=False)
+    for row, r in zip(axes, shown, strict=False):
         ax_a, ax_v, ax_o = row
-        ax_a.plot(r.envelope_time_s, r.envelope_db, lw=0.6, color="0.3")
+        ax_a.plot(r.envelope_time_s, r.envelope_db, lw=0.6, color="0.3", label="envelope")
+        if r.threshold_db is not None and len(r.threshold_db) == len(r.envelope_time_s):
+            ax_a.plot(
+                r.envelope_time_s, r.threshold_db, lw=0.8, ls="--", color="tab:orange",
+                label="threshold",
+            )  # fmt: skip
         for p in r.pairs:
             color = "tab:green" if p.used else "tab:red"
             ax_a.axvline(p.audio_time_s, color=color, lw=1)
-        ax_a.set_title(f"{r.recording_id}: contact envelope and tap onsets", fontsize=9)
+        start = float(r.envelope_time_s[0]) if len(r.envelope_time_s) else 0.0
+        for h in r.rejected:  # sustained sounds: hits that are not events
+            t = start + h.sample / max(r.sample_rate_hz, 1)
+            ax_a.axvline(t, color="0.6", lw=0.8, ls=":")
+        channel = {0: "contact", 1: "environment"}.get(r.channel, f"channel {r.channel}")
+        ax_a.set_title(
+            f"{r.recording_id}: {channel} envelope, events (green used, red dropped, "
+            "grey: sustained)",
+            fontsize=9,
+        )
         ax_a.set_xlabel("video clock (s)")
         ax_a.set_ylabel("dBFS")
 
@@ -56,18 +76,26 @@ def write_plot(
             idx, off, used = zip(*offsets, strict=True)
             colors = ["tab:green" if u else "tab:red" for u in used]
             ax_o.scatter(idx, 1e3 * np.asarray(off), c=colors, s=20, zorder=3)
-        ax_o.axhline(1e3 * pooled.offset_s, color="tab:blue", lw=1)
-        ax_o.axhspan(
-            1e3 * (pooled.offset_s - pooled.spread_s),
-            1e3 * (pooled.offset_s + pooled.spread_s),
-            color="tab:blue",
-            alpha=0.15,
-        )
-        ax_o.set_title(
-            f"offset per tap: median {1e3 * pooled.offset_s:+.1f} ms "
-            f"(spread {1e3 * pooled.spread_s:.1f} ms, {pooled.n_used} taps)",
-            fontsize=9,
-        )
+        if pooled is not None:
+            ax_o.axhline(1e3 * pooled.offset_s, color="tab:blue", lw=1)
+            ax_o.axhspan(
+                1e3 * (pooled.offset_s - pooled.spread_s),
+                1e3 * (pooled.offset_s + pooled.spread_s),
+                color="tab:blue",
+                alpha=0.15,
+            )
+            ax_o.set_title(
+                f"offset per tap: median {1e3 * pooled.offset_s:+.1f} ms "
+                f"(spread {1e3 * pooled.spread_s:.1f} ms, {pooled.n_used} taps)",
+                fontsize=9,
+            )
+        else:
+            ax_o.set_title(f"no calibration: {r.error}", fontsize=8, color="tab:red", wrap=True)
+        # offsets in plain milliseconds (no "+6e1" axis offset), taps on whole numbers
+        formatter = ScalarFormatter(useOffset=False)
+        formatter.set_scientific(False)
+        ax_o.yaxis.set_major_formatter(formatter)
+        ax_o.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax_o.set_xlabel("tap")
         ax_o.set_ylabel("audio - video (ms)")
     buf = io.BytesIO()

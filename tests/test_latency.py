@@ -18,6 +18,7 @@ from maniwav_data.latency import (
     TapPair,
     VisualConfig,
     aic_onset,
+    detect_events,
     detect_taps,
     estimate_offset,
     motion_stops,
@@ -27,6 +28,7 @@ from maniwav_data.offset import resolve_offset_s
 from maniwav_data.schema import read_json
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
 from maniwav_data.synth.audio import tap_waveform
+from maniwav_data.synth.impulses import load_mono, true_onset
 
 RATE = 48000
 HALF_FRAME_S = 0.5 * 1001 / 60000  # 8.3 ms at 59.94 fps
@@ -91,7 +93,9 @@ def test_a_real_tap_is_located_consistently_to_the_sample(fixtures_dir: Path):
     found = []
     for at in (30000, 91234):
         taps = detect_taps(_in_bed(tap, at, rng), RATE)
-        assert len(taps) == 1
+        # the tap (its weaker second hit 0.23 s later may be an event of its own, which
+        # pairing leaves unpaired)
+        assert 1 <= len(taps) <= 2 and taps[0].sample - at < 6000
         found.append(taps[0].sample - at)
     # the same recorded tap, wherever it lands, has the same onset within it: after its
     # quiet lead-in, not after its peak
@@ -103,9 +107,30 @@ def test_a_real_tap_is_located_consistently_to_the_sample(fixtures_dir: Path):
 def test_real_taps_are_taps_and_real_friction_and_rubbing_are_not(fixtures_dir: Path):
     rng = np.random.default_rng(6)
     for path in sorted((fixtures_dir / "noise" / "contact").glob("*.wav")):
-        taps = detect_taps(_in_bed(path, RATE, rng), RATE)
-        expected = 1 if "tap" in path.name else 0  # tap.wav, *_tap_*; friction*, *_rub_*
-        assert len(taps) == expected, (path.name, taps)
+        detection = detect_events(_in_bed(path, RATE, rng), RATE)
+        if "tap" not in path.name:  # friction*, *_rub_*: hits, but no events
+            assert detection.taps == () and detection.rejected, (path.name, detection.taps)
+            assert all("sustained" in h.reason for h in detection.rejected)
+            continue
+        # each tap recording's loudest tap is an event, its onset where the clean file's is
+        truth = RATE + true_onset(load_mono(path, RATE), RATE)
+        assert min(abs(t.sample - truth) for t in detection.taps) <= RATE // 1000, path.name
+        assert all(t.duration_s < 0.012 and t.crest_db >= 12 for t in detection.taps)
+
+
+def test_an_event_keeps_its_onset_next_to_a_sustained_sound_and_a_weak_precursor():
+    rng = np.random.default_rng(8)
+    x = rng.normal(0, 1e-3, 2 * RATE)
+    onset = RATE
+    # rubbing (band noise swelling over 200 ms) ending 20 ms before the tap ...
+    rub = rng.normal(0, 1, RATE // 5) * np.hanning(RATE // 5) * 0.05
+    x[onset - RATE // 5 - RATE // 50 : onset - RATE // 50] += rub
+    # ... a precursor click 20 dB under the tap, 8 ms before it
+    w = tap_waveform(RATE, 0.5)
+    x[onset - 384 : onset - 384 + len(w)] += 0.1 * w
+    x[onset : onset + len(w)] += w
+    taps = detect_taps(x, RATE)
+    assert [t.sample for t in taps] == [onset]
 
 
 # ----------------------------------------------------------------------------- video and pairing
@@ -285,7 +310,9 @@ def test_manual_contact_frames_and_a_roi_give_the_same_answer(tapped, tmp_path: 
     assert not (tmp_path / "bad.json").exists()
 
 
-def test_the_cli_calibrates_an_mp4_and_fails_cleanly_without_taps(tapped, tmp_path: Path):
+def test_the_cli_calibrates_an_mp4_and_fails_cleanly_without_taps(
+    tapped, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+):
     _ws, _rid, truth = tapped
     out = tmp_path / "out" / "cal.json"
     runner = CliRunner()
@@ -300,9 +327,16 @@ def test_the_cli_calibrates_an_mp4_and_fails_cleanly_without_taps(tapped, tmp_pa
     plain = write_recording(tmp_path / "plain.mp4", RecordingSpec(duration_s=1.5, taps=()))
     from maniwav_cli.app import main
 
+    capsys.readouterr()
     code = main(["calibrate-latency", str(plain.path), "-o", str(tmp_path / "none.json")])
     assert code == CalibrationError.exit_code
-    assert not (tmp_path / "none.json").exists() and not (tmp_path / "none.png").exists()
+    # no calibration, but the diagnostic plot, and a message saying where it is and what to try
+    assert not (tmp_path / "none.json").exists()
+    assert (tmp_path / "none.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    message = capsys.readouterr().err
+    assert len(message.strip().splitlines()) == 1 and str(tmp_path / "none.png") in message
+    for option in ("--threshold-db", "--roi", "--contact-frames"):
+        assert option in message
 
 
 def test_too_few_taps_skip_a_recording_and_the_rest_still_calibrate(tmp_path: Path):

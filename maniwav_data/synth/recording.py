@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from fractions import Fraction
@@ -554,3 +554,25 @@ def write_gopro_sd_card(
         }
         (misc / "version.txt").write_text(json.dumps(info, indent=1) + "\n")
     return truths
+
+
+def write_recording_with_audio(
+    path: Path, spec: RecordingSpec, make_audio: Callable[[tuple[int, ...]], np.ndarray]
+) -> RecordingTruth:
+    """Write one MP4 like :func:`write_recording`, with PCM of the caller's making.
+
+    ``make_audio(tap_onsets)`` gets the decoded-audio sample of each tap's onset (the
+    spec's taps in time order, ``audio_latency_s`` after their contact frames) and returns
+    ``(spec.n_audio_samples, spec.audio_channels)`` float PCM: real sounds placed there
+    (:mod:`maniwav_data.synth.impulses`). Video, telemetry and timing are the spec's.
+
+    Raises:
+        ConfigError: when the PCM has the wrong shape.
+    """
+    plan = _make_plan(spec)
+    audio = np.asarray(make_audio(plan.tap_onsets), np.float32)
+    want = (spec.n_audio_samples, spec.audio_channels)
+    if audio.shape != want:
+        raise ConfigError(f"make_audio returned PCM of shape {audio.shape}, need {want}")
+    plan = dataclasses.replace(plan, audio=np.clip(audio, -1.0, 1.0))
+    return _write_parts(plan, [Path(path)])[0]

@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
-from maniwav_data.align import ALIGNMENT_FILE, ChannelRef, align_recordings, write_alignment
+from maniwav_data.align import (
+    ALIGNMENT_FILE,
+    ChannelRef,
+    align_files,
+    align_recordings,
+    parse_file_ref,
+    write_alignment,
+)
 from maniwav_data.calibration import calibrate_latency, summary_line
 from maniwav_data.errors import ConfigError
 from maniwav_data.latency import CHANNELS, CalibrationConfig, TapConfig, VisualConfig
@@ -105,12 +114,12 @@ def calibrate_command(
     reference: str | None = typer.Option(
         None,
         "--reference",
-        help="Audio-to-audio alignment: reference REC[:CHANNEL] (channel: contact, environment or a number; default contact).",
+        help="Audio-to-audio alignment: reference REC[:CHANNEL] (channel: contact, environment or a number; default contact), or an audio file FILE[:CHANNEL] (WAV, FLAC, M4A, ...; any rate) with --target a file too.",
     ),
     target: str | None = typer.Option(
         None,
         "--target",
-        help="Audio-to-audio alignment: target REC[:CHANNEL], whose lag behind the reference is measured.",
+        help="Audio-to-audio alignment: target REC[:CHANNEL] or FILE[:CHANNEL], whose lag behind the reference is measured.",
     ),
     method: str = typer.Option(
         "gcc-phat",
@@ -147,18 +156,18 @@ def calibrate_command(
     if (reference is None) != (target is None):
         raise ConfigError("--reference and --target go together")
     if reference is not None and target is not None:
-        ref = ChannelRef.parse(reference)
-        tgt = ChannelRef.parse(target)
-        alignment = align_recordings(
-            source,
-            ref,
-            tgt,
-            start_s=start_s,
-            duration_s=duration_s,
-            max_lag_s=max_lag_s,
-            method=method,
-        )
-        path = write_alignment(output or Location(source).child(ALIGNMENT_FILE), alignment)
+        ref_file, tgt_file = parse_file_ref(reference), parse_file_ref(target)
+        window = {"start_s": start_s, "duration_s": duration_s, "max_lag_s": max_lag_s}
+        if ref_file is not None and tgt_file is not None:  # two plain audio files
+            ref, tgt = ref_file, tgt_file
+            alignment = align_files(ref, tgt, method=method, **window)
+            default_out: str | Path = Path(ALIGNMENT_FILE)
+        else:
+            ref = ChannelRef.parse(reference)
+            tgt = ChannelRef.parse(target)
+            alignment = align_recordings(source, ref, tgt, method=method, **window)
+            default_out = Location(source).child(ALIGNMENT_FILE)
+        path = write_alignment(output or default_out, alignment)
         res = alignment.result
         console.print(
             f"{tgt.recording_id}:{tgt.channel} lags {ref.recording_id}:{ref.channel} by "

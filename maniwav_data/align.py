@@ -18,6 +18,7 @@ reference: target sample ``i + lag`` holds reference sample ``i``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,7 @@ import scipy.fft
 import scipy.optimize
 
 from . import __version__
-from .errors import CalibrationError, ConfigError
+from .errors import CalibrationError, ConfigError, InputError
 from .location import parent_and_name
 from .schema import validate
 from .workspace import Workspace
@@ -193,7 +194,9 @@ class RecordingAlignment:
     Attributes:
         result: the raw lag (in samples of the reference).
         clock_offset_s: target video-clock time minus reference video-clock time of the
-            same sound: ``lag_s + target.audio_start_s - reference.audio_start_s``.
+            same sound: ``lag_s + target.audio_start_s - reference.audio_start_s``; for two
+            audio files (``files``), time from the target's first sample minus time from the
+            reference's, which is ``lag_s``.
     """
 
     reference: ChannelRef
@@ -202,6 +205,11 @@ class RecordingAlignment:
     clock_offset_s: float
     reference_start_s: float
     duration_s: float
+    files: bool = False  # reference/target name audio files (recording_id is the path)
+
+    def _source(self, ref: ChannelRef) -> dict[str, Any]:
+        key = "path" if self.files else "recording_id"
+        return {key: ref.recording_id, "channel": ref.channel}
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -209,11 +217,8 @@ class RecordingAlignment:
             "kind": "maniwav-alignment",
             "tool": {"name": "maniwav-data", "version": __version__},
             "method": self.result.method,
-            "reference": {
-                "recording_id": self.reference.recording_id,
-                "channel": self.reference.channel,
-            },
-            "target": {"recording_id": self.target.recording_id, "channel": self.target.channel},
+            "reference": self._source(self.reference),
+            "target": self._source(self.target),
             "sample_rate_hz": self.result.sample_rate_hz,
             "lag_samples": self.result.lag_samples,
             "lag_int_samples": self.result.lag_int_samples,
@@ -233,6 +238,63 @@ def _channel(ws: Workspace, ref: ChannelRef) -> tuple[int, int, float]:
             f"channel {ref.channel} does not exist"
         )
     return rec.sample_rate_hz, rec.n_samples, rec.audio_start_s
+
+
+def _windowed_lag(
+    read_ref: Callable[[int, int], np.ndarray],
+    read_tgt: Callable[[int, int], np.ndarray],
+    rates: tuple[int, int, int],
+    window: tuple[float, float, float],
+    method: str,
+    min_peak_ratio: float,
+    names: tuple[str, str],
+    where: str | Path | None,
+) -> tuple[AlignResult, int, int]:
+    """The lag of a window of the reference in the target (see :func:`align_recordings`).
+
+    Args:
+        read_ref, read_tgt: ``(start, stop) -> (n,)`` samples, zero outside the signal.
+        rates: ``(reference rate, reference length, target rate)``.
+        window: ``(start_s, duration_s, max_lag_s)``.
+
+    Returns:
+        ``(result at the reference rate, window start, window stop)``.
+    """
+    rate, n_ref, t_rate = rates
+    start_s, duration_s, max_lag_s = window
+    lo = max(0, round(start_s * rate))
+    hi = min(n_ref, lo + round(duration_s * rate))
+    if hi - lo < 2:
+        raise ConfigError(f"the reference window starting at {start_s} s is empty")
+    max_lag = round(max_lag_s * rate)
+    ref_sig = np.asarray(read_ref(lo, hi), np.float64)
+    t_lo = round((lo - max_lag) * t_rate / rate)
+    t_hi = round((hi + max_lag) * t_rate / rate)
+    tgt_sig = np.asarray(read_tgt(t_lo, t_hi), np.float64)
+    if t_rate != rate:
+        import soxr
+
+        tgt_sig = soxr.resample(tgt_sig, t_rate, rate, quality="VHQ")
+    # The target window starts max_lag samples before the reference window, so a lag of
+    # 0 between the signals is a lag of max_lag between the windows.
+    result = gcc_phat(
+        ref_sig, tgt_sig, rate, max_lag_samples=2 * max_lag, min_lag_samples=0, method=method
+    )
+    shifted = AlignResult(
+        lag_samples=result.lag_samples - max_lag,
+        lag_int_samples=result.lag_int_samples - max_lag,
+        peak=result.peak,
+        peak_ratio=result.peak_ratio,
+        method=result.method,
+        sample_rate_hz=rate,
+    )
+    if shifted.peak_ratio < min_peak_ratio:
+        raise CalibrationError(
+            f"no clear correlation peak between {names[0]} and {names[1]} (peak ratio "
+            f"{shifted.peak_ratio:.2f} < {min_peak_ratio}); choose a window with distinct sounds",
+            where,
+        )
+    return shifted, lo, hi
 
 
 def align_recordings(
@@ -259,39 +321,19 @@ def align_recordings(
     ws = Workspace.open(workspace_root)
     rate, n_ref, ref_audio_start = _channel(ws, reference)
     t_rate, _n_tgt, tgt_audio_start = _channel(ws, target)
-    lo = max(0, round(start_s * rate))
-    hi = min(n_ref, lo + round(duration_s * rate))
-    if hi - lo < 2:
-        raise ConfigError(f"the reference window starting at {start_s} s is empty")
-    max_lag = round(max_lag_s * rate)
-    ref_sig = ws.read_audio(reference.recording_id, lo, hi)[:, reference.channel]
-    t_lo = round((lo - max_lag) * t_rate / rate)
-    t_hi = round((hi + max_lag) * t_rate / rate)
-    tgt_sig = ws.read_audio(target.recording_id, t_lo, t_hi)[:, target.channel]
-    if t_rate != rate:
-        import soxr
-
-        tgt_sig = soxr.resample(tgt_sig, t_rate, rate, quality="VHQ")
-    # The target window starts max_lag samples before the reference window, so a lag of
-    # 0 between the recordings is a lag of max_lag between the windows.
-    result = gcc_phat(
-        ref_sig, tgt_sig, rate, max_lag_samples=2 * max_lag, min_lag_samples=0, method=method
+    shifted, lo, hi = _windowed_lag(
+        lambda a, b: ws.read_audio(reference.recording_id, a, b)[:, reference.channel],
+        lambda a, b: ws.read_audio(target.recording_id, a, b)[:, target.channel],
+        (rate, n_ref, t_rate),
+        (start_s, duration_s, max_lag_s),
+        method,
+        min_peak_ratio,
+        (
+            f"{reference.recording_id}:{reference.channel}",
+            f"{target.recording_id}:{target.channel}",
+        ),
+        ws.root,
     )
-    shifted = AlignResult(
-        lag_samples=result.lag_samples - max_lag,
-        lag_int_samples=result.lag_int_samples - max_lag,
-        peak=result.peak,
-        peak_ratio=result.peak_ratio,
-        method=result.method,
-        sample_rate_hz=rate,
-    )
-    if shifted.peak_ratio < min_peak_ratio:
-        raise CalibrationError(
-            f"no clear correlation peak between {reference.recording_id}:{reference.channel} "
-            f"and {target.recording_id}:{target.channel} (peak ratio "
-            f"{shifted.peak_ratio:.2f} < {min_peak_ratio}); choose a window with distinct sounds",
-            ws.root,
-        )
     clock = shifted.lag_s + tgt_audio_start - ref_audio_start
     return RecordingAlignment(
         reference=reference,
@@ -300,6 +342,114 @@ def align_recordings(
         clock_offset_s=clock,
         reference_start_s=lo / rate,
         duration_s=(hi - lo) / rate,
+    )
+
+
+def read_audio_file(path: str | Path) -> tuple[np.ndarray, int]:
+    """``((n, channels) float64, sample rate)`` of an audio file: anything soundfile reads
+    (WAV, FLAC, OGG, ...) or, failing that, the first audio stream PyAV decodes (M4A, MP3,
+    an MP4's sound).
+
+    Raises:
+        InputError: when neither can read it.
+    """
+    import soundfile as sf
+
+    try:
+        x, rate = sf.read(str(path), dtype="float64", always_2d=True)
+        return np.asarray(x), int(rate)
+    except (sf.LibsndfileError, RuntimeError, TypeError):
+        pass
+    import av
+
+    try:
+        with av.open(str(path)) as container:
+            if not container.streams.audio:
+                raise InputError("no audio stream", path)
+            stream = container.streams.audio[0]
+            resampler = av.AudioResampler(format="fltp")
+            parts = [
+                f.to_ndarray()
+                for frame in container.decode(stream)
+                for f in resampler.resample(frame)
+            ]
+            rate = int(stream.rate or 0)
+    except av.FFmpegError as err:
+        raise InputError(f"cannot read audio: {err}", path) from err
+    if not parts or rate <= 0:
+        raise InputError("no audio samples", path)
+    return np.concatenate(parts, axis=1).T.astype(np.float64), rate
+
+
+def parse_file_ref(text: str) -> ChannelRef | None:
+    """``"a.wav"`` or ``"a.wav:1"`` / ``"a.wav:environment"`` naming an existing file, as a
+    :class:`ChannelRef` whose ``recording_id`` is the path; None when it names no file."""
+    if Path(text).is_file():
+        return ChannelRef(text, 0)
+    ref = ChannelRef.parse(text)
+    return ref if ref.recording_id != text and Path(ref.recording_id).is_file() else None
+
+
+def align_files(
+    reference: ChannelRef,
+    target: ChannelRef,
+    start_s: float = 0.0,
+    duration_s: float = 60.0,
+    max_lag_s: float = 5.0,
+    method: str = "gcc-phat",
+    min_peak_ratio: float = 1.2,
+) -> RecordingAlignment:
+    """Align a channel of one audio file to a channel of another (an external recorder to
+    a camera's sound, say); ``recording_id`` of each reference is the file's path. As
+    :func:`align_recordings`, at the reference's rate, the target resampled to it.
+
+    Raises:
+        InputError: when a file cannot be read.
+        ConfigError: when a channel does not exist.
+        CalibrationError: when the correlation peak is not clear.
+    """
+    signals = []
+    for ref in (reference, target):
+        x, rate = read_audio_file(ref.recording_id)
+        if not 0 <= ref.channel < x.shape[1]:
+            raise ConfigError(
+                f"{ref.recording_id} has {x.shape[1]} audio channel(s); "
+                f"channel {ref.channel} does not exist"
+            )
+        signals.append((x[:, ref.channel], rate))
+    (ref_x, rate), (tgt_x, t_rate) = signals
+
+    def window(x: np.ndarray) -> Callable[[int, int], np.ndarray]:
+        def read(a: int, b: int) -> np.ndarray:
+            out = np.zeros(max(0, b - a))
+            lo, hi = max(0, a), min(len(x), b)
+            if hi > lo:
+                out[lo - a : hi - a] = x[lo:hi]
+            return out
+
+        return read
+
+    shifted, lo, hi = _windowed_lag(
+        window(ref_x),
+        window(tgt_x),
+        (rate, len(ref_x), t_rate),
+        (start_s, duration_s, max_lag_s),
+        method,
+        min_peak_ratio,
+        (
+            f"{reference.recording_id}:{reference.channel}",
+            f"{target.recording_id}:{target.channel}",
+        ),
+        reference.recording_id,
+    )
+    return RecordingAlignment(
+        reference=reference,
+        target=target,
+        result=shifted,
+        clock_offset_s=shifted.lag_s,
+        reference_start_s=lo / rate,
+        duration_s=(hi - lo) / rate,
+        files=True,
     )
 
 

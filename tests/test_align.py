@@ -11,7 +11,14 @@ import soundfile as sf
 from typer.testing import CliRunner
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.align import ChannelRef, align_recordings, gcc_phat, write_alignment
+from maniwav_data.align import (
+    ChannelRef,
+    align_files,
+    align_recordings,
+    gcc_phat,
+    parse_file_ref,
+    write_alignment,
+)
 from maniwav_data.errors import CalibrationError, ConfigError
 from maniwav_data.schema import validate
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
@@ -143,3 +150,60 @@ def test_the_cli_aligns_two_channels_and_rejects_a_half_pair(workspace: Path):
     result = CliRunner().invoke(app, ["calibrate-latency", str(workspace), "--target", rid])
     assert result.exit_code != 0
     assert isinstance(result.exception, ConfigError)
+
+
+def _tap_files(tmp: Path, tap: np.ndarray, rate: int, shift: int) -> tuple[Path, Path]:
+    """A real tap in two independent noise beds, the target's ``shift`` samples later."""
+    import soxr
+
+    x = soxr.resample(tap, RATE, rate) if rate != RATE else tap
+    rng = np.random.default_rng(rate + shift)
+    ref = _bed(rng, x, rate, 3 * rate)
+    tgt = _bed(rng, x, rate + shift, 3 * rate)
+    a, b = tmp / f"ref{rate}.wav", tmp / f"tgt{rate}_{shift}.wav"
+    sf.write(a, ref, rate, subtype="PCM_16")
+    sf.write(b, tgt, rate, subtype="PCM_16")
+    return a, b
+
+
+@pytest.mark.parametrize("rate", [16000, 48000])
+@pytest.mark.parametrize("shift", [0, 7, -1234, 20011])
+def test_two_plain_wav_files_shifted_by_a_known_number_of_samples_align_to_one_sample(
+    tmp_path: Path, tap: np.ndarray, rate: int, shift: int
+):
+    ref, tgt = _tap_files(tmp_path, tap, rate, shift)
+    al = align_files(ChannelRef(str(ref), 0), ChannelRef(str(tgt), 0), max_lag_s=1.5)
+    assert al.result.sample_rate_hz == rate
+    assert abs(al.result.lag_samples - shift) <= 1
+    assert al.clock_offset_s == pytest.approx(al.result.lag_s)
+    doc = json.loads(Path(write_alignment(tmp_path / "al.json", al)).read_text())
+    validate(doc, "alignment")
+    assert doc["reference"] == {"path": str(ref), "channel": 0}
+
+
+def test_a_file_at_another_rate_is_resampled_to_the_reference_and_the_cli_aligns_files(
+    tmp_path: Path, tap: np.ndarray
+):
+    import soxr
+
+    ref, tgt = _tap_files(tmp_path, tap, RATE, 4801)
+    x, _ = sf.read(tgt)
+    flac = tmp_path / "recorder.flac"  # an external recorder at 44.1 kHz
+    sf.write(flac, soxr.resample(x, RATE, 44100), 44100)
+    al = align_files(ChannelRef(str(ref), 0), ChannelRef(str(flac), 0), max_lag_s=0.5)
+    assert al.result.sample_rate_hz == RATE
+    assert abs(al.result.lag_samples - 4801) <= 1
+
+    from maniwav_cli.app import _register, app
+
+    _register()
+    out = tmp_path / "cli.json"
+    result = CliRunner().invoke(
+        app,
+        ["calibrate-latency", "--reference", str(ref), "--target", f"{flac}:0",
+         "--max-lag", "0.5", "-o", str(out)],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    doc = json.loads(out.read_text())
+    assert abs(doc["lag_samples"] - 4801) <= 1 and doc["target"]["path"] == str(flac)
+    assert parse_file_ref(str(tmp_path / "missing.wav")) is None

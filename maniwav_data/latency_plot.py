@@ -18,6 +18,8 @@ import numpy as np
 from .atomic import write_bytes_atomic
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
     from .calibration import RecordingCalibration
     from .latency import OffsetEstimate
 
@@ -27,7 +29,17 @@ MAX_ROWS = 6  # more recordings than this: the first ones are drawn, the JSON ha
 def write_plot(
     path: str | Path, results: list[RecordingCalibration], pooled: OffsetEstimate | None
 ) -> Path:
-    """Draw the calibration figure to ``path`` (PNG).
+    """Draw the calibration figure (:func:`calibration_figure`) to ``path`` (PNG)."""
+    buf = io.BytesIO()
+    calibration_figure(results, pooled).savefig(buf, format="png")
+    write_bytes_atomic(path, buf.getvalue())
+    return Path(path)
+
+
+def calibration_figure(
+    results: list[RecordingCalibration], pooled: OffsetEstimate | None
+) -> Figure:
+    """The calibration figure: one row of three panels per recording.
 
     ``pooled`` None: no calibration came out; the failed recordings are drawn, to show why
     (the envelope against the threshold, the events found and rejected, the motion).
@@ -98,7 +110,4 @@ def write_plot(
         ax_o.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax_o.set_xlabel("tap")
         ax_o.set_ylabel("audio - video (ms)")
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    write_bytes_atomic(path, buf.getvalue())
-    return Path(path)
+    return fig

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -350,3 +351,33 @@ def test_too_few_taps_skip_a_recording_and_the_rest_still_calibrate(tmp_path: Pa
     assert status == {rid_two: "skipped", rid_ok: "used"}
     assert result.document["recording_ids"] == [rid_ok]
     assert abs(result.audio_video_offset_s - 0.1) < HALF_FRAME_S
+
+
+def test_the_plot_gives_offsets_in_plain_milliseconds_and_taps_on_whole_ticks(tapped):
+    from maniwav_data.latency_plot import calibration_figure
+
+    ws, rid, _truth = tapped
+    result = calibrate_recording(ws, rid, CalibrationConfig())
+    assert result.estimate is not None
+    fig = calibration_figure([result], result.estimate)
+    fig.canvas.draw()  # tick labels exist once drawn
+    ax = fig.axes[2]
+    labels = [t.get_text() for t in ax.get_yticklabels() if t.get_text()]
+    assert labels and ax.yaxis.get_offset_text().get_text() == ""  # no "+6e1"
+    values = [float(v.replace("\N{MINUS SIGN}", "-")) for v in labels]
+    assert min(values) <= 1e3 * result.estimate.offset_s <= max(values)  # milliseconds
+    ticks = ax.get_xticks()
+    assert np.allclose(ticks, np.round(ticks))
+    # and a failed recording is drawn too: the threshold over the envelope, no estimate
+    failed = calibration_figure([replace(result, estimate=None, error="no taps")], None)
+    assert any(line.get_label() == "threshold" for line in failed.axes[0].get_lines())
+
+
+def test_the_report_shows_the_calibration_spread_in_milliseconds():
+    from maniwav_data.report import _calibration_extra
+
+    extra = _calibration_extra(
+        {"spread_s": 0.0012, "std_s": 0.002, "n_used": 5, "method": "tap-onset+motion-stop"}
+    )
+    assert extra["spread_ms"] == pytest.approx(1.2) and extra["std_ms"] == pytest.approx(2.0)
+    assert "spread_s" not in extra and extra["n_used"] == 5

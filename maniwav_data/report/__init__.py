@@ -179,7 +179,9 @@ def _calibration_extra(doc: dict[str, Any]) -> dict[str, Any]:
     for key, value in doc.items():
         if key in skip:
             continue
-        if isinstance(value, str | int | float | bool):
+        if key in ("spread_s", "std_s") and isinstance(value, int | float):
+            out[f"{key[:-2]}_ms"] = 1e3 * value  # a spread reads in milliseconds
+        elif isinstance(value, str | int | float | bool):
             out[key] = value
         elif isinstance(value, list) and value and all(isinstance(v, str) for v in value):
             out[key] = ", ".join(value)

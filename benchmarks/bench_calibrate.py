@@ -4,13 +4,14 @@ A generated 59.94 fps H.264 recording (2704x2028, 20 s, 4 taps; ``--quick``: 960
 12 s, 3 taps) is ingested. Timed, in the same run:
 
 1. ``calibrate_recording``: tap onsets in the audio, frames decoded only within
-   ``--max-offset`` of each tap at 160 px wide, pairing and estimate;
+   ``--max-offset`` of each tap at 160 px wide, pairing and estimate; with the default
+   ``--channel auto`` (both channels tried) and with ``--channel contact``;
 2. baseline: what a motion-energy search over the whole video must at least do, decode
    every frame at the same 160 px width (PyAV through the same FFmpeg scale graph).
 
-Printed: both wall times, the ratio calibration / baseline (below 1: calibrating costs
-less than one look at every frame), and the estimate's error against the generated
-latency.
+Printed: the wall times, the ratios calibration / baseline (below 1: calibrating costs
+less than one look at every frame), the event detector's speed in seconds of audio per
+second, and the estimate's error against the generated latency.
 
 Run: ``python benchmarks/bench_calibrate.py [--quick]``.
 """
@@ -22,6 +23,7 @@ import shutil
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -37,7 +39,7 @@ def main() -> None:
     from maniwav_data import Workspace, ingest
     from maniwav_data.calibration import calibrate_recording
     from maniwav_data.frames import FrameRequest, iter_frames
-    from maniwav_data.latency import CalibrationConfig
+    from maniwav_data.latency import CalibrationConfig, detect_events
     from maniwav_data.synth import Tap
 
     if args.quick:
@@ -58,6 +60,13 @@ def main() -> None:
         t0 = time.perf_counter()
         result = calibrate_recording(tmp / "ws", rec.recording_id, config)
         t_cal = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        calibrate_recording(tmp / "ws", rec.recording_id, replace(config, channel=0))
+        t_contact = time.perf_counter() - t0
+        audio = ws.audio(rec.recording_id)[:, 0]
+        t0 = time.perf_counter()
+        detect_events(audio, rec.sample_rate_hz)
+        t_detect = time.perf_counter() - t0
 
         pts, _ = ws.frame_pts(rec.recording_id)
         size = (config.visual.width, round(config.visual.width * rec.height / rec.width / 2) * 2)
@@ -70,9 +79,13 @@ def main() -> None:
         raise SystemExit(f"calibration failed: {result.error}")
     err_ms = 1e3 * (result.estimate.offset_s - LATENCY_S)
     print(f"recording: {w}x{h}, {dur:g} s, {rec.n_frames} frames, {len(taps)} taps")
-    print(f"calibrate_recording:          {t_cal:6.2f} s  (offset error {err_ms:+.3f} ms)")
+    print(f"calibrate_recording, auto:    {t_cal:6.2f} s  (offset error {err_ms:+.3f} ms)")
+    print(f"calibrate_recording, contact: {t_contact:6.2f} s")
     print(f"baseline, decode all {n} frames: {t_base:6.2f} s")
-    print(f"ratio calibration / baseline: {t_cal / t_base:.2f}")
+    print(
+        f"ratio calibration / baseline: auto {t_cal / t_base:.2f}, contact {t_contact / t_base:.2f}"
+    )
+    print(f"event detector: {dur / t_detect:.0f} s of audio per second")
 
 
 if __name__ == "__main__":

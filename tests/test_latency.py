@@ -324,6 +324,12 @@ def test_the_cli_calibrates_an_mp4_and_fails_cleanly_without_taps(
     doc = json.loads(out.read_text())
     assert doc["audio_latency_s"] == pytest.approx(0.17 + doc["audio_video_offset_s"])
     assert (tmp_path / "out" / "cal.png").is_file()
+    # the summary: which channel --channel auto kept, events found, paired and used
+    (rec,) = doc["recordings"]
+    assert rec["channel"] == 0 and rec["channel_choice"].startswith("auto: contact")
+    assert rec["summary"]["found"] >= rec["summary"]["paired"] >= rec["summary"]["used"] == 3
+    text = " ".join(result.output.split())
+    assert "auto: contact" in text and "3 used" in text and "events found" in text
 
     plain = write_recording(tmp_path / "plain.mp4", RecordingSpec(duration_s=1.5, taps=()))
     from maniwav_cli.app import main

@@ -376,6 +376,8 @@ def _tap_rows(result: RecordingCalibration) -> list[dict[str, Any]]:
                 "snr_db": p.tap.snr_db,
                 "hits": p.tap.hits,
                 "clipped": p.tap.clipped,
+                "duration_s": p.tap.duration_s,
+                "crest_db": p.tap.crest_db,
                 "contact_frame": p.contact_frame,
                 "video_time_s": p.video_time_s,
                 "offset_s": p.offset_s,

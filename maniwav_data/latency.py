@@ -179,7 +179,6 @@ class Tap:
     clipped: bool
     duration_s: float = 0.0
     crest_db: float = 0.0
-    rise_db: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -369,11 +368,12 @@ def detect_events(x: np.ndarray, sample_rate_hz: int, config: TapConfig | None =
             a - end <= tail and level >= env_db[p] + cfg.dominant_db for end, level in sustained
         ):
             why = "a click in the tail of a much louder sustained sound"
+            rejected.append(RejectedHit(a * hop, float(env_db[p]), f"sustained sound: {why}"))
+            continue
         else:
             hits.append((a, p, crest, duration_s))
             continue
-        if not why.startswith("a click"):
-            sustained.append((b, float(env_db[p])))
+        sustained.append((b, float(env_db[p])))
         rejected.append(
             RejectedHit(a * hop, float(env_db[p]), f"sustained sound (friction or rubbing): {why}")
         )
@@ -424,7 +424,6 @@ def detect_events(x: np.ndarray, sample_rate_hz: int, config: TapConfig | None =
                 clipped=bool(peak >= cfg.clip_level),
                 duration_s=duration_s,
                 crest_db=crest,
-                rise_db=float(env_db[p] - np.median(env_db[max(0, k - 60) : max(1, k - 10)])),
             )
         )
     return Detection(tuple(taps), tuple(rejected), hop, env_db, floor_db, thr_db)

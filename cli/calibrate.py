@@ -213,6 +213,8 @@ def calibrate_command(
         if r.estimate is not None:
             choice = f" ({r.channel_note})" if r.channel_note else f" (channel {r.channel})"
             console.print(f"  {r.recording_id}{choice}: {summary_line(r)}", highlight=False)
+            if r.warning:
+                console.print(f"  warning, {r.recording_id}: {r.warning}", highlight=False)
     for o in result.document["outliers"]:
         console.print(
             f"  dropped tap {o['tap_index']} of {o['recording_id']}: {o['reason']}", highlight=False

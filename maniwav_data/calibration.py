@@ -82,6 +82,7 @@ class RecordingCalibration:
     channel_note: str = ""
     rejected: tuple[RejectedHit, ...] = ()
     threshold_db: np.ndarray | None = None
+    warning: str = ""
 
     @property
     def dropped(self) -> dict[str, int]:
@@ -333,7 +334,25 @@ def _calibrate_channel(
         estimate, pairs = estimate_offset(pairs, period, config)
     except CalibrationError as err:
         return result(pairs, motion, error=err.message)
-    return result(pairs, motion, estimate, runner_up=runner_up)
+    out = result(pairs, motion, estimate, runner_up=runner_up)
+    if runner_up is not None and estimate is not None:
+        # a second offset explained as many taps: the earlier stop was taken as the contact
+        # (the other is then a retracting finger's stop), which a steady rhythm can fool
+        backing = sum(
+            1
+            for t, c in zip(tap_t, cands, strict=True)
+            if len(c)
+            and np.min(np.abs(t - frame_times[c] - runner_up))
+            <= config.pair_tolerance_frames * period
+        )
+        if backing >= estimate.n_used:
+            out = replace(
+                out,
+                warning=f"offset {1e3 * runner_up:+.1f} ms explains as many taps; the earlier "
+                "stop of motion was taken as the contact (check the plot; tap at irregular "
+                "intervals, or give --roi / --contact-frames)",
+            )
+    return out
 
 
 # ----------------------------------------------------------------------------- a run
@@ -460,6 +479,7 @@ def calibration_document(
                 "summary": _summary(r),
                 "estimate": None if r.estimate is None else _estimate_json(r.estimate),
                 "runner_up_offset_s": r.runner_up_offset_s,
+                "warning": r.warning,
             }
             for r in results
         ],

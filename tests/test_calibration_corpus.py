@@ -97,9 +97,11 @@ def corpus(
     return build_corpus(tmp_path_factory.mktemp("corpus"), fixtures_dir)
 
 
-def build_corpus(root: Path, fixtures_dir: Path) -> list[tuple[Case, RecordingCalibration]]:
+def build_corpus(
+    root: Path, fixtures_dir: Path, seed: int = 12
+) -> list[tuple[Case, RecordingCalibration]]:
     """Write, ingest and calibrate the corpus under ``root``."""
-    rng = np.random.default_rng(12)
+    rng = np.random.default_rng(seed)
     impulses = sorted((fixtures_dir / "impulses").glob("*.wav"))
     contact = sorted((fixtures_dir / "noise" / "contact").glob("*.wav"))
     taps = [p for p in contact if "tap" in p.name]

@@ -387,3 +387,20 @@ def test_the_report_shows_the_calibration_spread_in_milliseconds():
     )
     assert extra["spread_ms"] == pytest.approx(1.2) and extra["std_ms"] == pytest.approx(2.0)
     assert "spread_s" not in extra and extra["n_used"] == 5
+
+
+def test_a_steady_rhythm_that_two_offsets_explain_is_flagged_not_silently_chosen(tmp_path: Path):
+    # taps exactly 1 s apart with the camera still: the previous tap's retracting finger
+    # stops 0.5 s before each contact, so +0.263 s explains every tap as well as -0.237 s
+    # (a first touch too soft to hear gives the first heard tap a previous retract too)
+    latency = -0.237
+    taps = (Tap(1.0, 0.001), Tap(2.0), Tap(3.0), Tap(4.0))  # the first one unheard
+    spec = RecordingSpec(duration_s=5.0, audio_latency_s=latency, taps=taps)
+    write_recording(tmp_path / "src" / "steady.mp4", spec)
+    summary = ingest([tmp_path / "src"], tmp_path / "ws", workers=1)
+    result = calibrate_recording(tmp_path / "ws", summary.ingested[0], CalibrationConfig())
+    assert result.estimate is not None
+    right = abs(result.estimate.offset_s - latency) < HALF_FRAME_S
+    # whichever stop was taken, the tie is said, in the result and the JSON
+    assert result.runner_up_offset_s is not None
+    assert "explains as many taps" in result.warning, (right, result.estimate)

@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
-from maniwav_data.align import ALIGNMENT_FILE, ChannelRef, align_recordings, write_alignment
-from maniwav_data.calibration import calibrate_latency
+from maniwav_data.align import (
+    ALIGNMENT_FILE,
+    ChannelRef,
+    align_files,
+    align_recordings,
+    parse_file_ref,
+    write_alignment,
+)
+from maniwav_data.calibration import calibrate_latency, summary_line
 from maniwav_data.errors import ConfigError
 from maniwav_data.latency import CHANNELS, CalibrationConfig, TapConfig, VisualConfig
 from maniwav_data.location import Location
@@ -36,12 +45,16 @@ def _ints(text: str | None, what: str, count: int | None = None) -> tuple[int, .
     return values
 
 
-def _channel(text: str) -> int:
+def _channel(text: str) -> int | None:
+    if text.lower() == "auto":
+        return None
     if text.isdigit():
         return int(text)
     if text.lower() in CHANNELS:
         return CHANNELS[text.lower()]
-    raise ConfigError(f"--channel must be contact, environment or a channel number, got {text!r}")
+    raise ConfigError(
+        f"--channel must be auto, contact, environment or a channel number, got {text!r}"
+    )
 
 
 @app.command("calibrate-latency")
@@ -60,9 +73,10 @@ def calibrate_command(
         "./calibration.json for an MP4. The PNG goes beside it.",
     ),
     channel: str = typer.Option(
-        "contact",
+        "auto",
         "--channel",
-        help="Audio channel with the taps: contact (0), environment (1) or a number. Default: contact.",
+        help="Audio channel with the taps: auto (try contact and environment, keep the one "
+        "that pairs with the video), contact (0), environment (1) or a number. Default: auto.",
     ),
     roi: str | None = typer.Option(
         None,
@@ -92,20 +106,20 @@ def calibrate_command(
         3, "--min-taps", help="Fewest paired taps for an estimate. Default: 3."
     ),
     threshold_db: float = typer.Option(
-        20.0,
+        TapConfig.threshold_db,
         "--threshold-db",
-        help="Tap detection threshold above the noise floor, dB. Default: 20.",
+        help=f"Event detection threshold above the noise floor, dB. Default: {TapConfig.threshold_db:g}.",
     ),
     no_plot: bool = typer.Option(False, "--no-plot", help="Do not draw the PNG."),
     reference: str | None = typer.Option(
         None,
         "--reference",
-        help="Audio-to-audio alignment: reference REC[:CHANNEL] (channel: contact, environment or a number; default contact).",
+        help="Audio-to-audio alignment: reference REC[:CHANNEL] (channel: contact, environment or a number; default contact), or an audio file FILE[:CHANNEL] (WAV, FLAC, M4A, ...; any rate) with --target a file too.",
     ),
     target: str | None = typer.Option(
         None,
         "--target",
-        help="Audio-to-audio alignment: target REC[:CHANNEL], whose lag behind the reference is measured.",
+        help="Audio-to-audio alignment: target REC[:CHANNEL] or FILE[:CHANNEL], whose lag behind the reference is measured.",
     ),
     method: str = typer.Option(
         "gcc-phat",
@@ -142,18 +156,18 @@ def calibrate_command(
     if (reference is None) != (target is None):
         raise ConfigError("--reference and --target go together")
     if reference is not None and target is not None:
-        ref = ChannelRef.parse(reference)
-        tgt = ChannelRef.parse(target)
-        alignment = align_recordings(
-            source,
-            ref,
-            tgt,
-            start_s=start_s,
-            duration_s=duration_s,
-            max_lag_s=max_lag_s,
-            method=method,
-        )
-        path = write_alignment(output or Location(source).child(ALIGNMENT_FILE), alignment)
+        ref_file, tgt_file = parse_file_ref(reference), parse_file_ref(target)
+        window = {"start_s": start_s, "duration_s": duration_s, "max_lag_s": max_lag_s}
+        if ref_file is not None and tgt_file is not None:  # two plain audio files
+            ref, tgt = ref_file, tgt_file
+            alignment = align_files(ref, tgt, method=method, **window)
+            default_out: str | Path = Path(ALIGNMENT_FILE)
+        else:
+            ref = ChannelRef.parse(reference)
+            tgt = ChannelRef.parse(target)
+            alignment = align_recordings(source, ref, tgt, method=method, **window)
+            default_out = Location(source).child(ALIGNMENT_FILE)
+        path = write_alignment(output or default_out, alignment)
         res = alignment.result
         console.print(
             f"{tgt.recording_id}:{tgt.channel} lags {ref.recording_id}:{ref.channel} by "
@@ -195,6 +209,12 @@ def calibrate_command(
         f"{1e3 * result.image_latency_s:.1f} ms + offset",
         highlight=False,
     )
+    for r in result.recordings:
+        if r.estimate is not None:
+            choice = f" ({r.channel_note})" if r.channel_note else f" (channel {r.channel})"
+            console.print(f"  {r.recording_id}{choice}: {summary_line(r)}", highlight=False)
+            if r.warning:
+                console.print(f"  warning, {r.recording_id}: {r.warning}", highlight=False)
     for o in result.document["outliers"]:
         console.print(
             f"  dropped tap {o['tap_index']} of {o['recording_id']}: {o['reason']}", highlight=False

@@ -111,6 +111,12 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(err, typer.TyperException) and hasattr(err, "show"):
             err.show()
             return int(getattr(err, "exit_code", 2))
+        if isinstance(err, OSError) and err.filename and err.strerror:
+            # the system refused a file (disk full, permissions) where no stage named it
+            if debug:
+                traceback.print_exc()
+            typer.secho(f"ERROR: {err.filename}: {err.strerror}", err=True, fg=typer.colors.RED)
+            return 1
         if debug:
             traceback.print_exc()
         typer.secho(

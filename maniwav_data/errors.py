@@ -82,3 +82,13 @@ class QualityCheckError(ManiwavError):
     """A report check of at least the requested severity fired (``--fail-on``)."""
 
     exit_code = 7
+
+
+class StoredDataError(WorkspaceError):
+    """Data a stage stored (a zarr chunk, an array's metadata) is missing or cannot be
+    decoded: damage, never zeros. ``path`` is the store, the message names the key."""
+
+
+class StorageError(ManiwavError):
+    """A file or folder cannot be written: the disk is full, the folder is read-only or
+    not ours. ``path`` is where the write failed."""

@@ -31,6 +31,7 @@ frames (decoded and encoded once) and whose audio is the variant's.
 from __future__ import annotations
 
 import contextlib
+import os
 import shutil
 import tempfile
 from dataclasses import dataclass, field
@@ -804,8 +805,9 @@ def export_lerobot(plan: ExportPlan, progress: ProgressCallback = no_progress) -
     progress(ProgressEvent("export", 0, total))
     with (
         atomic_path(plan.output) as tmp,
+        # named with our pid, so a later export removes it if this one is killed
         tempfile.TemporaryDirectory(
-            prefix=f".{plan.output.name}.shard-", dir=tmp.parent
+            prefix=f".{plan.output.name}.shard-{os.getpid()}-", dir=tmp.parent
         ) as scratch,
     ):
         assembler = LeRobotAssembler(plan, tmp)

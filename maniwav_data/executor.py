@@ -27,6 +27,8 @@ import dataclasses
 import logging
 import multiprocessing
 import os
+import threading
+import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -133,7 +135,12 @@ class LocalExecutor:
                     yield TaskOutcome(key, None, err)
             return
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(self.workers, len(tasks)), mp_context=ctx) as pool:
+        with ProcessPoolExecutor(
+            max_workers=min(self.workers, len(tasks)),
+            mp_context=ctx,
+            initializer=watch_parent,
+            initargs=(os.getpid(),),
+        ) as pool:
             futures = {pool.submit(fn, *args): key for key, args in tasks}
             for future in as_completed(futures):
                 key = futures[future]
@@ -141,6 +148,27 @@ class LocalExecutor:
                     yield TaskOutcome(key, future.result(), None)
                 except Exception as err:
                     yield TaskOutcome(key, None, err)
+
+
+PARENT_POLL_S = 0.5
+
+
+def watch_parent(parent_pid: int) -> None:
+    """Pool worker initializer: exit as soon as ``parent_pid`` is gone.
+
+    A parent killed with SIGKILL cannot stop its pool, and a worker busy on an hour of
+    video would run on, orphaned, writing into folders nobody will commit. A daemon thread
+    polls the parent id (portable, unlike ``PR_SET_PDEATHSIG``, which also fires when the
+    thread that started the worker ends) and ends the process; its temporaries are
+    removed by the next run (:func:`maniwav_data.atomic.remove_stale_temporaries`).
+    """
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="maniwav-watch-parent", daemon=True).start()
 
 
 def _import_distributed() -> Any:

@@ -24,9 +24,10 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .errors import SchemaError, WorkspaceError
+from .errors import SchemaError, StoredDataError, WorkspaceError
 from .location import Location
 from .schema import read_parquet_meta, validate
+from .writer_lock import workspace_lock
 
 EPISODES_FILE = "episodes.parquet"
 POSES_FILE = "episode_poses.parquet"
@@ -124,6 +125,17 @@ def write_episodes(
         the path (or URL) of ``episodes.parquet``.
     """
     loc = _location(workspace_root)
+    # the two tables of two splits at once must not mix: one writer at a time
+    with workspace_lock(loc, "split"):
+        return _write_episodes(loc, episodes, poses, summary)
+
+
+def _write_episodes(
+    loc: Location,
+    episodes: list[Episode],
+    poses: list[EpisodePoses] | None,
+    summary: dict[str, Any] | None,
+) -> Path | str:
     ids = [e.episode_id for e in episodes]
     if len(set(ids)) != len(ids):
         raise SchemaError("episode ids are not unique", loc.child(EPISODES_FILE))
@@ -179,7 +191,13 @@ def _read_table(loc: Location, name: str, kind: str) -> tuple[dict[str, Any], pa
     doc = read_parquet_meta(
         loc.child(name), "episodes", kind, "`maniwav split`", pa.BufferReader(data)
     )
-    return doc, pq.read_table(pa.BufferReader(data))
+    try:
+        return doc, pq.read_table(pa.BufferReader(data))
+    except (pa.ArrowException, OSError, ValueError) as err:  # garbled pages, bad snappy
+        raise StoredDataError(
+            f"the table cannot be decoded ({err}); the file is damaged, re-run `maniwav split`",
+            loc.child(name),
+        ) from err
 
 
 def read_episodes(workspace_root: str | Path | Location) -> list[Episode]:

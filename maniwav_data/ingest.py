@@ -25,17 +25,21 @@ from zarr.codecs import BloscCodec
 from . import __version__
 from .audio_extract import AudioDecoder
 from .discover import DiscoveredRecording, discover
-from .errors import InputError, ManiwavError, MediaError
+from .errors import InputError, ManiwavError, MediaError, StoredDataError
 from .executor import Executor, ExecutorConfig, run_tasks
 from .location import Location
 from .probe import ProbeResult, open_media, probe
 from .progress import ProgressCallback, ProgressEvent, no_progress
 from .remote import fingerprint_url, is_url, local_copies, source_names
+from .stored import WRITE_ALL_CHUNKS, check_store, checksummed, open_group_checked
 from .timebase import fraction_str, parse_fraction
-from .workspace import MANIFEST, RECORDINGS_DIR, Workspace, new_manifest
+from .workspace import MANIFEST, RECORDINGS_DIR, REPAIR, Workspace, new_manifest
+from .writer_lock import workspace_lock
 
 _FINGERPRINT_BYTES = 1 << 20
 CHANNEL_NAMES = ("contact", "environment")
+# every chunk stored (a missing one is damage, not silence), each with a crc32c
+_WHOLE: dict[str, Any] = {"compressors": checksummed(), "config": WRITE_ALL_CHUNKS}
 
 
 @dataclass(frozen=True)
@@ -62,6 +66,8 @@ class IngestSummary:
         skipped: recordings whose sources were unchanged since the last run.
         failed: ``(recording id, one-line reason)`` per failed recording.
         hours: total duration of the workspace's ok recordings, in hours.
+        rebuilt: recordings whose store was damaged (a chunk missing) and was rebuilt.
+        kept: recordings whose re-ingest failed and whose earlier, whole store was kept.
     """
 
     workspace: Path | str
@@ -70,6 +76,8 @@ class IngestSummary:
     failed: tuple[tuple[str, str], ...]
     hours: float
     recordings: int
+    rebuilt: tuple[str, ...] = ()
+    kept: tuple[str, ...] = ()
 
 
 def fingerprint(path: Path | str) -> dict[str, Any]:
@@ -144,9 +152,11 @@ def _write_arrays(
     chapter_start_s = [float(t * v_tb) for t in chapter_start_ticks[:-1]]
     frame_pts = np.concatenate(pts_parts).astype(np.int64)
     frame_time_s = frame_pts.astype(np.float64) * float(v_tb)
-    group.create_array("frame_pts", data=frame_pts, chunks=(max(1, len(frame_pts)),))
+    group.create_array("frame_pts", data=frame_pts, chunks=(max(1, len(frame_pts)),), **_WHOLE)
     group["frame_pts"].attrs["time_base"] = fraction_str(v_tb)
-    group.create_array("frame_time_s", data=frame_time_s, chunks=(max(1, len(frame_pts)),))
+    group.create_array(
+        "frame_time_s", data=frame_time_s, chunks=(max(1, len(frame_pts)),), **_WHOLE
+    )
 
     rate = probes[0].audio.sample_rate_hz
     channels = probes[0].audio.channels
@@ -157,7 +167,8 @@ def _write_arrays(
         dtype="float32",
         # lz4 with byte shuffle: lossless, a few times faster than zstd on audio, which
         # compresses little anyway
-        compressors=BloscCodec(cname="lz4", clevel=5, shuffle="shuffle"),
+        compressors=checksummed(BloscCodec(cname="lz4", clevel=5, shuffle="shuffle")),
+        config=WRITE_ALL_CHUNKS,
     )
     written = 0
     start_s = 0.0
@@ -237,8 +248,10 @@ def _write_arrays(
             if values.ndim == 1:
                 values = values[:, None]
             sub = imu.create_group(fourcc)
-            sub.create_array("time_s", data=times, chunks=(max(1, len(times)),))
-            sub.create_array("values", data=values, chunks=(max(1, len(values)), values.shape[1]))
+            sub.create_array("time_s", data=times, chunks=(max(1, len(times)),), **_WHOLE)
+            sub.create_array(
+                "values", data=values, chunks=(max(1, len(values)), values.shape[1]), **_WHOLE
+            )
             units, name, rate_hz = meta[fourcc]
             sub.attrs.update({"units": units, "name": name, "rate_hz": rate_hz})
             imu_record[fourcc] = {
@@ -368,7 +381,6 @@ def ingest(
     """
     config = config or IngestConfig()
     loc = Location(workspace)
-    root = loc.path
     discovery = discover(list(sources))
     if not discovery.recordings:
         where = ", ".join(str(s) for s in sources)
@@ -376,13 +388,42 @@ def ingest(
             raise discovery.errors[0]
         raise InputError("no recordings (.mp4) found", where)
     loc.makedirs()
+    with workspace_lock(loc, "ingest"):
+        return _ingest_locked(discovery, loc, workers, force, config, progress, executor)
+
+
+def _read_manifest(loc: Location, force: bool) -> dict[str, Any] | None:
     try:
-        manifest = Workspace.open(loc).manifest if loc.exists(MANIFEST) else None
+        return Workspace.open(loc).manifest if loc.exists(MANIFEST) else None
     except ManiwavError:
         if not force:
             raise
-        manifest = None
-    manifest = manifest or new_manifest()
+        return None
+
+
+def _store_whole(loc: Location, rel: str) -> bool:
+    """Whether the store ``rel`` is there with every chunk of every array."""
+    if not loc.exists(f"{rel}/zarr.json"):
+        return False
+    try:
+        group = open_group_checked(lambda: loc.open_group(rel), loc.child(rel), REPAIR)
+        check_store(group, loc.child(rel), REPAIR)
+    except StoredDataError:
+        return False
+    return True
+
+
+def _ingest_locked(
+    discovery: Any,
+    loc: Location,
+    workers: int | None,
+    force: bool,
+    config: IngestConfig,
+    progress: ProgressCallback,
+    executor: ExecutorConfig | Executor | None,
+) -> IngestSummary:
+    root = loc.path
+    manifest = _read_manifest(loc, force) or new_manifest()
     old = {r["recording_id"]: r for r in manifest["recordings"]}
 
     tasks = []
@@ -390,6 +431,9 @@ def ingest(
     sources_of: dict[str, list[dict[str, Any]]] = {}
     records: dict[str, dict[str, Any]] = dict(old)
     skipped: list[str] = []
+    rebuilt: list[str] = []
+    kept: list[str] = []
+    failures: dict[str, str] = {}  # failed re-ingests whose earlier store was kept
     attempted: list[str] = []  # ingested or failed in this run
     for rec in discovery.recordings:
         try:
@@ -411,10 +455,11 @@ def ingest(
             and prev["status"] == "ok"
             and prev["sources"] == fps
             and prev.get("arrays")
-            and loc.exists(f"{prev['arrays']}/zarr.json")
         ):
-            skipped.append(rec.recording_id)
-            continue
+            if _store_whole(loc, prev["arrays"]):
+                skipped.append(rec.recording_id)
+                continue
+            rebuilt.append(rec.recording_id)  # damaged: a chunk would read as zeros
         sources_of[rec.recording_id] = fps
         tasks.append((rec.recording_id, (rec, root, config, fps)))
 
@@ -432,6 +477,21 @@ def ingest(
                 sources_of[outcome.key],
                 f"{rec.chapters[0]}: worker failed ({outcome.error})",
             )
+        prev = old.get(outcome.key)
+        if (
+            record["status"] != "ok"
+            and prev is not None
+            and prev["status"] == "ok"
+            and prev["sources"] == sources_of[outcome.key]
+            and outcome.key not in rebuilt
+            and prev.get("arrays")
+            and _store_whole(loc, prev["arrays"])
+        ):
+            # --force of an unchanged source failed (disk full...): the new store was
+            # never committed, so the earlier one is whole and still matches its source
+            kept.append(outcome.key)
+            failures[outcome.key] = f"{record['error']} (kept the earlier ingest)"
+            record = prev
         records[record["recording_id"]] = record
         attempted.append(record["recording_id"])
         msg = None if record["status"] == "ok" else record["error"]
@@ -444,6 +504,15 @@ def ingest(
             "root": str(s.root),
             "layout": s.layout,
         }
+    # merged into the manifest as it is now: on object storage (no lock) another ingest
+    # may have written since this one started
+    current = _read_manifest(loc, force) or manifest
+    for s in current["sessions"]:
+        sessions.setdefault(s["session_id"], s)
+    mine = set(attempted) | set(skipped)
+    records = {r["recording_id"]: r for r in current["recordings"]} | {
+        k: v for k, v in records.items() if k in mine
+    }
     manifest["sessions"] = sorted(sessions.values(), key=lambda s: s["session_id"])
     manifest["recordings"] = sorted(records.values(), key=lambda r: r["recording_id"])
     manifest["errors"] = [e.one_line() for e in discovery.errors]
@@ -456,7 +525,7 @@ def ingest(
         (r["recording_id"], r["error"])
         for r in manifest["recordings"]
         if r["status"] != "ok" and r["recording_id"] in attempted
-    )
+    ) + tuple(sorted(failures.items()))
     hours = (
         sum(r["container"]["duration_s"] for r in ws.manifest["recordings"] if r["status"] == "ok")
         / 3600
@@ -468,4 +537,6 @@ def ingest(
         failed=failed + tuple((e.path or "", e.one_line()) for e in discovery.errors),
         hours=hours,
         recordings=len(manifest["recordings"]),
+        rebuilt=tuple(rebuilt),
+        kept=tuple(kept),
     )

@@ -41,12 +41,14 @@ from .errors import WorkspaceError
 from .location import Location, user_cache_dir
 from .remote import is_url
 from .schema import validate
+from .stored import CheckedArray, open_checked, open_group_checked
 from .timebase import parse_fraction
 
 MANIFEST = "manifest.json"
 RECORDINGS_DIR = "recordings"
 SOURCE_CACHE_DIR = ".cache/sources"
 FORMAT_VERSION = 1
+REPAIR = "re-run `maniwav ingest`, which rebuilds it"
 
 
 def new_manifest() -> dict[str, Any]:
@@ -134,6 +136,11 @@ class Workspace:
         self.root: Path | str = self.location.path
         self.manifest = manifest
         self._by_id = {r["recording_id"]: r for r in manifest["recordings"]}
+        # arrays checked complete once (one listing each), then read chunk by chunk
+        self._checked: dict[tuple[str, str], CheckedArray] = {}
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {**self.__dict__, "_checked": {}}  # open arrays stay in their process
 
     @classmethod
     def open(cls, root: str | Path | Location) -> Workspace:
@@ -211,33 +218,43 @@ class Workspace:
         return [r for r in self.manifest["recordings"] if r["status"] != "ok"]
 
     def arrays(self, recording_id: str) -> zarr.Group:
-        """The recording's zarr group, opened read-only."""
+        """The recording's zarr group, opened read-only (read its arrays through
+        :meth:`array`, which checks them whole)."""
         rel = self.record(recording_id).get("arrays")
         if not rel or not self.location.exists(f"{rel}/zarr.json"):
             raise WorkspaceError(
                 f"arrays of {recording_id} are missing; re-run `maniwav ingest`", self.root
             )
-        group: zarr.Group = self.location.open_group(rel)
-        return group
+        return open_group_checked(
+            lambda: self.location.open_group(rel), self.location.child(rel), REPAIR
+        )
 
-    def _array(self, recording_id: str, name: str) -> zarr.Array:
-        arr = self.arrays(recording_id)[name]
-        if not isinstance(arr, zarr.Array):
-            raise WorkspaceError(f"{name} of {recording_id} is not an array", self.root)
-        return arr
+    def array(self, recording_id: str, name: str) -> CheckedArray:
+        """The array ``name`` (``audio``, ``imu/ACCL/values``) of a recording's store.
+
+        Raises:
+            StoredDataError: the array or one of its chunks is missing (zarr would read it
+                as zeros), or, when read, a chunk cannot be decoded.
+        """
+        key = (recording_id, name)
+        if key not in self._checked:
+            rel = self.record(recording_id)["arrays"]
+            group = self.arrays(recording_id)
+            self._checked[key] = open_checked(group, name, self.location.child(rel), REPAIR)
+        return self._checked[key]
 
     def frame_times_s(self, recording_id: str) -> np.ndarray:
         """``(n_frames,) float64`` presentation time of every frame on the video clock."""
-        return np.asarray(self._array(recording_id, "frame_time_s")[:])
+        return self.array(recording_id, "frame_time_s")[:]
 
     def frame_pts(self, recording_id: str) -> tuple[np.ndarray, Fraction]:
         """``(n_frames,) int64`` frame timestamps and their time base."""
-        arr = self._array(recording_id, "frame_pts")
-        return np.asarray(arr[:]), parse_fraction(str(arr.attrs["time_base"]))
+        arr = self.array(recording_id, "frame_pts")
+        return arr[:], parse_fraction(str(arr.attrs["time_base"]))
 
-    def audio(self, recording_id: str) -> zarr.Array:
-        """The ``(n_samples, n_channels) float32`` audio array (lazy)."""
-        return self._array(recording_id, "audio")
+    def audio(self, recording_id: str) -> CheckedArray:
+        """The ``(n_samples, n_channels) float32`` audio array (lazy, checked)."""
+        return self.array(recording_id, "audio")
 
     def read_audio(
         self, recording_id: str, start_sample: int = 0, stop_sample: int | None = None
@@ -268,8 +285,9 @@ class Workspace:
         imu = group["imu"]
         assert isinstance(imu, zarr.Group)
         out = {}
-        for fourcc, sub in sorted(imu.groups(), key=lambda item: item[0]):  # listing order varies
-            times, values = sub["time_s"], sub["values"]
-            assert isinstance(times, zarr.Array) and isinstance(values, zarr.Array)
-            out[fourcc] = (np.asarray(times[:]), np.asarray(values[:]))
+        for fourcc, _ in sorted(imu.groups(), key=lambda item: item[0]):  # listing order varies
+            out[fourcc] = (
+                self.array(recording_id, f"imu/{fourcc}/time_s")[:],
+                self.array(recording_id, f"imu/{fourcc}/values")[:],
+            )
         return out

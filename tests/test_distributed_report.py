@@ -156,14 +156,17 @@ def test_a_recording_failing_on_a_worker_is_one_line_and_the_rest_is_reported(
     code, err = _main([*common, "-o", str(out), "--executor", "dask", "-j", "2"], capfd)
     assert code == code_local == QualityCheckError.exit_code
     failed = [line for line in err if line.startswith("failed")]
-    assert failed == ["failed src-other: KeyError: 'audio'"]
+    # a store without its audio array is damaged: named with the store, not a KeyError
+    assert len(failed) == 1 and failed[0].startswith("failed src-other: ")
+    assert "src-other.zarr: array audio is missing" in failed[0]
     assert failed == [line for line in err_local if line.startswith("failed")]
     assert not any("Traceback" in line or "Compute Failed" in line for line in err)
-    assert err[-1].startswith("ERROR: ") and "arrays_unreadable on src-other" in err[-1]
+    assert err[-1].startswith("ERROR: ") and "store_damaged on src-other" in err[-1]
     # everything else is measured, checked and drawn
     doc = assert_same_report(tmp_path / "local", out)
-    (finding,) = [f for f in doc["findings"] if f["check"] == "arrays_unreadable"]
-    assert finding["recording_id"] == "src-other" and "KeyError" in finding["message"]
+    (finding,) = [f for f in doc["findings"] if f["check"] == "store_damaged"]
+    assert finding["recording_id"] == "src-other"
+    assert "array audio is missing" in finding["message"]
     measured = {e["episode_id"]: e for e in doc["episodes"]}
     assert [k for k, e in measured.items() if e["rms_db"] is not None] == [
         "src-clean-e000", "src-clip-e000"

@@ -45,7 +45,9 @@ from ..executor import Executor, ExecutorConfig, run_tasks
 from ..location import Location, parent_and_name
 from ..progress import ProgressCallback, ProgressEvent, no_progress
 from ..remote import publishing, url_of
+from ..stored import WRITE_ALL_CHUNKS, checksummed
 from ..workspace import Workspace
+from ..writer_lock import workspace_lock
 from .baselines import BaselineConfig
 from .mixer import MixConfig, MixKey, NoiseMixer, rms
 from .noise_bank import (
@@ -242,7 +244,14 @@ def augment_episode(task: EpisodeTask) -> list[dict[str, Any]]:
             }
         )
         chunks = (1, min(len(clean), _CHUNK_SAMPLES), clean.shape[1])
-        group.create_array("audio", data=variants, chunks=chunks)
+        # every chunk stored with its crc32c: a missing or garbled one is damage, not zeros
+        group.create_array(
+            "audio",
+            data=variants,
+            chunks=chunks,
+            compressors=checksummed(),
+            config=WRITE_ALL_CHUNKS,
+        )
     return rows
 
 
@@ -331,7 +340,8 @@ def augment_workspace(
     entries: list[dict[str, Any]] = []
     failed: list[tuple[str, str]] = []
     by_id = {e.episode_id: e for e in episodes}
-    with _staging(loc) as tmp:
+    # one writer at a time: a second augment (or an ingest) is refused, not interleaved
+    with workspace_lock(loc, "augment"), _staging(loc) as tmp:
         tasks = []
         for ep in episodes:
             rate = recordings[ep.recording_id].sample_rate_hz

@@ -18,12 +18,15 @@ import zarr
 
 from ..errors import InputError, SchemaError, WorkspaceError
 from ..location import Location
+from ..stored import CheckedArray, open_checked
 from ..workspace import Workspace
 from .baselines import BaselineConfig
 from .mixer import MixConfig, MixRecord, NoiseMixer
 from .noise_bank import Esc50Filter, NoiseBank, load_esc50, load_folder_bank
 from .offline import AUGMENT_DIR, FORMAT_VERSION, RUN_FILE
 from .provenance import PROVENANCE_FILE, read_provenance
+
+_REPAIR = "re-run `maniwav augment --force`"
 
 
 @dataclass(frozen=True)
@@ -54,17 +57,19 @@ class AugmentedVariant:
     def n_samples(self) -> int:
         return self.audio_stop_sample - self.audio_start_sample
 
-    def audio_array(self) -> zarr.Array:
+    def audio_array(self) -> CheckedArray:
         """The episode's ``(copies, n_samples, len(mix_channels))`` array (lazy; the store
-        may be on object storage).
+        may be on object storage), checked whole.
 
         Raises:
             WorkspaceError: when the store is missing.
+            StoredDataError: when a chunk is missing or, when read, cannot be decoded.
         """
         try:
-            return zarr.open_array(f"{str(self.store).rstrip('/')}/audio", mode="r")
+            group = zarr.open_group(str(self.store).rstrip("/"), mode="r")
         except (FileNotFoundError, zarr.errors.BaseZarrError) as err:
             raise WorkspaceError(f"augmented audio is missing ({err})", self.store) from err
+        return open_checked(group, "audio", self.store, _REPAIR)
 
     def load_mixed(self) -> np.ndarray:
         """``(n_samples, len(mix_channels)) float32``: only the augmented channels."""
@@ -75,7 +80,7 @@ class AugmentedVariant:
                 f"(copies, {self.n_samples}, {len(self.mix_channels)})",
                 self.store,
             )
-        return np.asarray(arr[self.copy_index])
+        return arr[self.copy_index]
 
     def load(self) -> np.ndarray:
         """``(n_samples, channels) float32``: the episode's audio with the mixed channels

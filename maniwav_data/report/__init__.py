@@ -30,7 +30,7 @@ from typing import Any, Literal, TypeVar
 from .. import __version__
 from ..atomic import write_json_atomic
 from ..episodes import Episode, read_episodes, select
-from ..errors import ConfigError, ManiwavError, SchemaError, WorkspaceError
+from ..errors import ConfigError, ManiwavError, SchemaError, StoredDataError, WorkspaceError
 from ..executor import (
     Executor,
     ExecutorConfig,
@@ -54,6 +54,7 @@ from .checks import (
     Thresholds,
     check_failed,
     contact_unusable,
+    damaged,
     run_episode_checks,
     run_recording_checks,
     severity_rank,
@@ -444,6 +445,7 @@ def build_report(
         # the recording pass reads audio once, sequentially: I/O bound, so locally no
         # process pool; on a cluster the reading is what the workers are there for
         failed: dict[str, str] = {}
+        damaged_ids: set[str] = set()
         stat_tasks = [(i, (root, i)) for i in ok_ids]
         for outcome in _run(run_on, recording_stats, stat_tasks, 1):
             done += 1
@@ -452,11 +454,15 @@ def build_report(
                 stats[outcome.key] = outcome.value
             else:
                 msg = failed[outcome.key] = _one_line(outcome.error)
+                if isinstance(outcome.error, StoredDataError):
+                    damaged_ids.add(outcome.key)
             progress(ProgressEvent("report", done, total, item=outcome.key, message=msg))
         # checks in manifest order, whatever order the tasks finished in
         for rec_id in ok_ids:
             if rec_id in stats:
                 findings += run_recording_checks(stats[rec_id], t)
+            elif rec_id in damaged_ids:
+                findings.append(damaged(rec_id, failed[rec_id]))
             else:
                 findings.append(unreadable(rec_id, failed[rec_id]))
 

@@ -705,6 +705,22 @@ def unreadable(recording_id: str, reason: str) -> Finding:
     return _f(UNREADABLE, recording_id, None, None, f"arrays could not be read: {reason}")
 
 
+DAMAGED = CheckSpec(
+    "store_damaged",
+    "error",
+    "ingest",
+    "",
+    None,
+    "recording whose stored arrays are damaged: a chunk missing or undecodable (re-run ingest)",
+)
+
+
+def damaged(recording_id: str, reason: str) -> Finding:
+    """The finding for a recording whose store has a missing or corrupt chunk (which zarr
+    would read as zeros): the reason names the store and the key."""
+    return _f(DAMAGED, recording_id, None, None, f"store is damaged: {reason}")
+
+
 RECORDING_CHECKS: tuple[tuple[CheckSpec, RecordingCheck], ...] = (
     (CLIPPING, check_clipping),
     (DEAD_MIC, check_dead_mic),
@@ -730,6 +746,7 @@ EPISODE_CHECKS: tuple[tuple[CheckSpec, EpisodeCheck], ...] = (
 CHECKS: tuple[CheckSpec, ...] = (
     FAILED,
     UNREADABLE,
+    DAMAGED,
     *(s for s, _ in RECORDING_CHECKS),
     *(s for s, _ in EPISODE_CHECKS),
 )

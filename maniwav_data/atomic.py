@@ -74,18 +74,30 @@ def remove_stale_temporaries(path: str | Path) -> list[Path]:
     cannot be removed is left.
     """
     path = Path(path)
+    return _sweep(path.parent, path.name)
+
+
+def sweep_folder(folder: str | Path) -> list[Path]:
+    """:func:`remove_stale_temporaries` for every target in ``folder`` (a stage's output
+    folder at its start: a target it will not write again keeps no leftovers either)."""
+    return _sweep(Path(folder), None)
+
+
+def _sweep(folder: Path, name: str | None) -> list[Path]:
     removed: list[Path] = []
+    prefix = f".{name}." if name is not None else "."
     try:
-        entries = [p for p in path.parent.iterdir() if p.name.startswith(f".{path.name}.")]
+        entries = [p for p in folder.iterdir() if p.name.startswith(prefix)]
     except OSError:
         return removed
     for entry in entries:
         match = _TEMPORARY.match(entry.name)
-        if not match or match["name"] != path.name or pid_alive(int(match["pid"])):
+        if not match or name not in (None, match["name"]) or pid_alive(int(match["pid"])):
             continue
+        target = folder / match["name"]
         try:
-            if match["kind"] == "old" and not os.path.lexists(path):
-                entry.rename(path)
+            if match["kind"] == "old" and not os.path.lexists(target):
+                entry.rename(target)
                 continue
             _remove(entry)
         except OSError:

@@ -23,6 +23,7 @@ import zarr
 from zarr.codecs import BloscCodec
 
 from . import __version__
+from .atomic import sweep_folder
 from .audio_extract import AudioDecoder
 from .discover import DiscoveredRecording, discover
 from .errors import InputError, ManiwavError, MediaError, StoredDataError
@@ -423,6 +424,9 @@ def _ingest_locked(
     executor: ExecutorConfig | Executor | None,
 ) -> IngestSummary:
     root = loc.path
+    if not loc.remote:  # leftovers of killed ingests, whether or not a store is redone
+        for folder in (Path(loc.url), Path(loc.url) / RECORDINGS_DIR):
+            sweep_folder(folder)
     manifest = _read_manifest(loc, force) or new_manifest()
     old = {r["recording_id"]: r for r in manifest["recordings"]}
 

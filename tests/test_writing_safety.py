@@ -380,3 +380,20 @@ def _alive(pid: int) -> bool:
             return fh.read().split(") ")[1][0] != "Z"
     except OSError:
         return False
+
+
+def test_a_rerun_of_ingest_removes_leftovers_of_a_killed_one(
+    ws_copy: Path, generated: Generated
+) -> None:
+    dead = _dead_pid()
+    leftovers = [
+        ws_copy / "recordings" / f".{generated.recording_id}.zarr.tmp-{dead}-0123abcd",
+        ws_copy / "recordings" / f".src-other.zarr.tmp-{dead}-0123abcd",  # not in this run
+        ws_copy / f".manifest.json.tmp-{dead}-0123abcd",
+    ]
+    for p in leftovers:
+        p.mkdir()
+        (p / "chunk").write_bytes(bytes(1000))
+    summary = ingest([generated.root.parent / "src"], ws_copy, workers=1)
+    assert summary.skipped == (generated.recording_id,)  # nothing redone, still swept
+    assert _hidden(ws_copy) == []

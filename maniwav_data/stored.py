@@ -83,7 +83,7 @@ class CheckedArray:
     def __getitem__(self, selection: Any) -> np.ndarray:
         try:
             return np.asarray(self.array[selection])
-        except ManiwavError:
+        except (ManiwavError, IndexError, TypeError):  # ours, or a bad selection: not damage
             raise
         except Exception as err:
             key = self._failing_key()

@@ -173,11 +173,13 @@ def _write_episodes(
         )
         with loc.output(POSES_FILE) as tmp:
             pq.write_table(ptable, tmp)
-    else:
-        loc.remove(POSES_FILE)  # poses of an earlier split must not outlive it
     # the episodes table last: it is what readers look for, so with it come its poses
     with loc.output(EPISODES_FILE) as tmp:
         pq.write_table(table, tmp)
+    if not poses:
+        # poses of an earlier split must not outlive it, but are removed only once the
+        # new table is written: a split that fails (a full disk) keeps the old one whole
+        loc.remove(POSES_FILE)
     return loc.child(EPISODES_FILE)
 
 

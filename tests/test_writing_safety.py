@@ -397,3 +397,16 @@ def test_a_rerun_of_ingest_removes_leftovers_of_a_killed_one(
     summary = ingest([generated.root.parent / "src"], ws_copy, workers=1)
     assert summary.skipped == (generated.recording_id,)  # nothing redone, still swept
     assert _hidden(ws_copy) == []
+
+
+def test_a_split_on_a_full_disk_keeps_the_old_episodes_and_poses(
+    ws_copy: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    before = {p.name: p.read_bytes() for p in ws_copy.glob("episode*.parquet")}
+    assert set(before) == {"episodes.parquet", "episode_poses.parquet"}
+    with file_size_limit(512):  # the new table does not fit
+        code = main(["split", str(ws_copy), "--by", "file"])  # a split without poses
+    assert code == StorageError.exit_code
+    assert "episodes.parquet" in _error_line(capfd)
+    assert {p.name: p.read_bytes() for p in ws_copy.glob("episode*.parquet")} == before
+    assert _hidden(ws_copy) == []

@@ -195,3 +195,20 @@ def test_a_garbled_episodes_table_is_one_line_naming_it(
     line = _one_error(capfd)
     assert f"{table}: the table cannot be decoded" in line, line
     assert not (tmp_path / "out").exists()
+
+
+def test_augment_of_a_damaged_store_names_the_chunk_and_writes_nothing(
+    damaged_copy: Callable[[str, str], Path], tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    from maniwav_data.synth.noise import write_robot_noise
+
+    ws = damaged_copy("audio/c/0/0", "delete")
+    noise = write_robot_noise(tmp_path / "noise", n_files=1, duration_s=0.5)
+    code = main(
+        ["augment", str(ws), "--robot-noise", str(noise), "--cache-dir", str(tmp_path / "c"),
+         "-q"]
+    )  # fmt: skip
+    assert code != 0
+    err = capfd.readouterr().err
+    assert "chunk audio/c/0/0 is missing" in err and "Traceback" not in err, err
+    assert not (ws / "augment").exists()

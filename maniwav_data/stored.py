@@ -24,7 +24,7 @@ import zarr
 from zarr.codecs import Crc32cCodec, ZstdCodec
 from zarr.core.array_spec import ArrayConfigParams
 
-from .errors import ManiwavError, StoredDataError
+from .errors import InputError, ManiwavError, StoredDataError
 
 WRITE_ALL_CHUNKS: ArrayConfigParams = {"write_empty_chunks": True}
 """``config`` of every array we create: store a chunk even when it is all fill value, so a
@@ -85,6 +85,10 @@ class CheckedArray:
             return np.asarray(self.array[selection])
         except (ManiwavError, IndexError, TypeError):  # ours, or a bad selection: not damage
             raise
+        except FileNotFoundError as err:  # removed since the check
+            raise self._error(f"a chunk of {self.name} is missing ({err})") from err
+        except OSError as err:  # permissions, the network of object storage: not damage
+            raise InputError(f"cannot read {self.name} ({err})", self.store) from err
         except Exception as err:
             key = self._failing_key()
             what = f"chunk {self.name}/{key}" if key else f"array {self.name}"

@@ -3,7 +3,10 @@
 Frames are identified by their presentation timestamp, never by counting decoder output,
 so B-frames, dropped frames and chapter joins cannot shift an index. Decoding uses
 FFmpeg's frame threads; an optional centre square crop and area-averaging resize run in an
-FFmpeg filter graph (as UMI's ``INTER_AREA`` on a 2028x2028 crop), before conversion to RGB.
+FFmpeg filter graph (as UMI's ``INTER_AREA`` on a 2028x2028 crop). The crop only moves plane
+pointers and libswscale scales the Y, U and V planes at their native 4:2:0 subsampling and
+converts to RGB at the output size, so no full-size RGB frame is ever made (1.35 ms a frame
+for 2028x2028 to 224x224, against 2.6 ms for a full-size RGB conversion alone).
 Remote (URL) sources are decoded from the workspace's cached copy (:func:`chapter_file`).
 """
 
@@ -31,11 +34,18 @@ class FrameRequest:
         center_crop_square: crop the centre ``min(w, h)`` square first (UMI: 2028x2028 of
             2704x2028) so that the resize keeps the aspect ratio.
         threads: decoder threads; 0 lets FFmpeg choose.
+        skip_loop_filter: skip H.264/HEVC in-loop deblocking (FFmpeg's
+            ``skip_loop_filter=all``). Decoding costs about 12 % less on a deblocked 2.7K
+            stream, but every frame differs slightly from the exact decode and the
+            difference drifts until the next keyframe (worst frame 49.5 dB PSNR at 224x224
+            on a 30-frame GOP; invisible after a 9x area reduction, visible at full size).
+            Off here; the 224 px exports turn it on (``ExportOptions.decode_skip_loop_filter``).
     """
 
     size: tuple[int, int] | None = None
     center_crop_square: bool = False
     threads: int = 0
+    skip_loop_filter: bool = False
 
 
 def chapter_file(rec: Recording, chapter: int) -> Path:
@@ -143,6 +153,8 @@ def _decode_range(
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
         stream.codec_context.thread_count = request.threads
+        if request.skip_loop_filter:
+            stream.codec_context.options = {"skip_loop_filter": "all"}
         graph = _graph(stream, request)
         target = int(local_pts[lo])
         last = int(local_pts[hi - 1])

@@ -83,6 +83,10 @@ class ExportOptions:
             (3-4: about 6 ms for ~0.4 dB more), so encoding does not bound the export.
         encode_threads: image encoder threads; 0 means one per core.
         decode_threads: FFmpeg decoder threads; 0 lets FFmpeg choose.
+        decode_skip_loop_filter: skip the in-loop deblocking filter when decoding the
+            224 px frames of umi-zarr and lerobot (:attr:`FrameRequest.skip_loop_filter`):
+            about 12 % less decoding on a deblocked 2.7K stream for a worst-frame PSNR of
+            49.5 dB against the exact decode. False decodes exactly.
         batch_frames: frames decoded and written per step (bounds memory).
         mcap_video: ``"jpeg"`` (foxglove.CompressedImage) or ``"h264"``
             (foxglove.CompressedVideo, Annex B, no B-frames).
@@ -102,6 +106,7 @@ class ExportOptions:
     jpegxl_effort: int = 2
     encode_threads: int = 0
     decode_threads: int = 0
+    decode_skip_loop_filter: bool = True
     batch_frames: int = 32
     mcap_video: str = "jpeg"
     mcap_image_height: int = 480
@@ -393,7 +398,12 @@ def iter_frame_batches(
 def square_request(options: ExportOptions) -> FrameRequest:
     """UMI's frames: centre square crop, area-averaging resize to ``image_size``."""
     size = options.image_size
-    return FrameRequest(size=(size, size), center_crop_square=True, threads=options.decode_threads)
+    return FrameRequest(
+        size=(size, size),
+        center_crop_square=True,
+        threads=options.decode_threads,
+        skip_loop_filter=options.decode_skip_loop_filter,
+    )
 
 
 def _aligned_poses(

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import tempfile
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -176,11 +176,24 @@ class _Spool:
 def _encoded_frames(
     plan: ExportPlan, ep: ExportEpisode, codec: JpegXl, pool: ThreadPoolExecutor
 ) -> Iterator[list[bytes]]:
-    """Decode the episode's frames once (threaded) and encode them in ``pool``."""
+    """Decode the episode's frames once (threaded) and encode them in ``pool``.
+
+    Three stages overlap: a prefetch thread decodes and resizes (FFmpeg releases the GIL),
+    ``pool`` encodes (libjxl releases the GIL), and the caller writes. One batch is
+    submitted to the pool before the previous one is handed to the caller, so the encoders
+    keep working while the caller writes; at most two decoded and two encoded batches are
+    held (memory is bounded by ``batch_frames``, not by the episode).
+    """
     options = plan.options
     batches = iter_frame_batches(plan.workspace, ep, square_request(options), options.batch_frames)
+    pending: list[Future[bytes]] = []
     for _lo, frames in prefetch(batches, depth=2):
-        yield list(pool.map(codec.encode, frames))
+        submitted = [pool.submit(codec.encode, frame) for frame in frames]
+        if pending:
+            yield [f.result() for f in pending]
+        pending = submitted
+    if pending:
+        yield [f.result() for f in pending]
 
 
 class _Arrays:

@@ -290,3 +290,29 @@ def test_a_source_that_became_unreadable_fails_with_its_path_and_leaves_no_outpu
         export_workspace(small.root, "umi-zarr", out)
     assert err.value.path == str(source)
     assert not out.exists() and not list(tmp_path.glob(".broken*"))
+
+
+def test_skipping_the_loop_filter_changes_frames_only_below_visibility(tmp_path: Path):
+    """The exports' default ``decode_skip_loop_filter``: on a deblocked stream (x265 keeps
+    deblocking and SAO even at ``ultrafast``, unlike x264) the 224 px frames differ from the
+    exact decode, stay >= 40 dB from it, and keep their frame numbers."""
+    from maniwav_data.export.common import iter_frame_batches, square_request
+    from maniwav_data.synth import RecordingSpec, read_frame_index
+
+    spec = RecordingSpec(duration_s=1.5, width=640, height=480, video_codec="hevc", seed=4)
+    gen = make_workspace(tmp_path, spec, frames=((0, 90),), with_poses=False)
+    plan = build_plan(gen.root, "umi-zarr", tmp_path / "unused.zarr.zip")
+    assert plan.options.decode_skip_loop_filter
+    ep = plan.episodes[0]
+
+    def frames(options: ExportOptions) -> np.ndarray:
+        batches = iter_frame_batches(plan.workspace, ep, square_request(options), 32)
+        return np.concatenate([b for _, b in batches])
+
+    fast = frames(ExportOptions())
+    exact = frames(ExportOptions(decode_skip_loop_filter=False))
+    assert fast.shape == exact.shape == (90, 224, 224, 3)
+    mse = np.mean((fast.astype(np.float64) - exact.astype(np.float64)) ** 2, axis=(1, 2, 3))
+    assert mse.max() > 0  # the option reached the decoder
+    assert 10 * np.log10(255.0**2 / mse.max()) >= 40.0
+    assert [read_frame_index(f) for f in fast] == list(gen.truth.frame_numbers[:90])

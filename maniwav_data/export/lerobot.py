@@ -319,6 +319,10 @@ class _Writer:
         self._close_audio()
 
 
+_VALUES = np.arange(256, dtype=np.float64)
+_SQUARES = _VALUES**2
+
+
 class _ImageStats:
     """Per-channel stats of uint8 RGB frames in LeRobot's convention (values in [0, 1],
     shape (3, 1, 1)), from exact integer sums."""
@@ -332,13 +336,22 @@ class _ImageStats:
         self.max = np.zeros(3)
 
     def add(self, frames: np.ndarray) -> None:
+        """Add ``(b, H, W, 3) uint8`` frames.
+
+        Sums come from a 256-bin histogram per channel (exact, as the direct sums): axis-0
+        reductions over ``(n, 3)`` pixels cost 5 ms a 224x224 frame, more than its H.264
+        encoding; ``bincount`` costs 0.5 ms.
+        """
         flat = frames.reshape(-1, 3)
         self.frames += len(frames)
         self.pixels += len(flat)
-        self.sum += flat.sum(axis=0, dtype=np.uint64)
-        self.sq += np.square(flat, dtype=np.uint32).sum(axis=0, dtype=np.uint64)
-        self.min = np.minimum(self.min, flat.min(axis=0))
-        self.max = np.maximum(self.max, flat.max(axis=0))
+        for c in range(3):
+            counts = np.bincount(flat[:, c], minlength=256).astype(np.float64)
+            seen = np.flatnonzero(counts)
+            self.sum[c] += counts @ _VALUES
+            self.sq[c] += counts @ _SQUARES
+            self.min[c] = min(self.min[c], float(seen[0]))
+            self.max[c] = max(self.max[c], float(seen[-1]))
 
     def as_dict(self) -> dict[str, Any]:
         n = max(1, self.pixels)

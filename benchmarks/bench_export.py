@@ -1,19 +1,33 @@
-"""Benchmark of ``maniwav export --format umi-zarr`` on a generated 2.7K 59.94 fps recording.
+"""Benchmark of the 224 px exports (umi-zarr, lerobot) against decoding alone.
 
-Speed: export frames per second (decode, centre crop, area resize to 224, JPEG XL, audio
-blocks, write) against ``ffmpeg -i FILE -vf scale=224:224 -f null -`` on the same file in
-the same run (target: at least 0.8x). The ffmpeg CLI is installed with
-``apt-get install -y ffmpeg`` when missing; if that is impossible the baseline is PyAV
-decode + scale to 224x224, and the output says so. Runs alternate (baseline, export, ...)
-and the best of each is kept, so a busy machine penalises both alike; CPU time per frame is
-printed as well, which load affects less.
+Speed: on a generated 2704x2028 59.94 fps H.264 recording, in one run and alternating
+(decode-only, decode+scale, umi-zarr, lerobot, then again; the best of each is kept, so a
+busy machine penalises all alike):
+
+- decode-only: PyAV decodes every frame with ``--threads`` frame threads, default decoder
+  settings (the floor, as ``ffmpeg -threads N -i FILE -f null -``);
+- decode+scale: the exports' frame path (:func:`maniwav_data.frames.iter_frames` with
+  :func:`~maniwav_data.export.common.square_request`): centre crop, area resize to 224,
+  RGB;
+- each export with ``decode_threads = encode_threads = --threads``.
+
+It prints frames/s and CPU ms per frame of each and the ratios export / decode-only
+(target >= 0.9) and export / decode+scale. The CPU-time ratio is what a machine whose cores
+are all busy can reach, and load affects it less than the wall-time ratio.
+
+Quality: PSNR of the exports' frame path against the exact path (no decoder shortcuts), on
+the benchmark clip and on a deblocked camera-like re-encode of its first 3 s (libx264
+``veryfast``: CABAC, deblocking, B-frames; the generator's ``ultrafast`` stream has no
+deblocking, so the decoder option changes nothing there), with the decode CPU time each
+costs; the JPEG XL round trip of what umi-zarr stores; JPEG XL encode and decode (what the
+training loader pays per frame) for efforts 1-3 and decoding speeds 0 and 4.
 
 Memory: peak resident memory of exports of 1 and of 4 episodes of ``--memory-episode-s``
-seconds (default 60) each, every export in its own process (target: below 1.5 GB and not
-growing with the number of episodes).
+seconds each, every export in its own process (target: flat in the number of episodes).
 
-    python benchmarks/bench_export.py [--seconds 10] [--repeat 2] [--memory-episode-s 60]
-                                      [--skip-memory] [--workdir /tmp/maniwav-bench-export]
+    python benchmarks/bench_export.py [--seconds 30] [--repeat 2] [--threads 2]
+        [--formats umi-zarr,lerobot] [--memory-episode-s 60] [--skip-memory] [--skip-quality]
+        [--workdir /tmp/maniwav-bench-export]
 """
 
 from __future__ import annotations
@@ -22,20 +36,28 @@ import argparse
 import json
 import os
 import resource
-import shutil
-import subprocess
-import sys
 import time
+from collections.abc import Callable
+from dataclasses import replace
+from fractions import Fraction
+from functools import partial
 from pathlib import Path
 
 import av
+import imagecodecs
+import numpy as np
+from _common import run_child
 
 from maniwav_data import Workspace, ingest
 from maniwav_data.episodes import Episode, write_episodes
 from maniwav_data.export import ExportOptions, export_workspace
+from maniwav_data.export.common import square_request
+from maniwav_data.frames import FrameRequest, iter_frames
 from maniwav_data.synth import RecordingSpec, write_recording
 
 WIDTH, HEIGHT = 2704, 2028
+TARGET = 0.9
+OUTPUTS = {"umi-zarr": "speed.zarr.zip", "lerobot": "speed-lerobot"}
 
 
 def _recording(folder: Path, seconds: float) -> Path:
@@ -79,126 +101,280 @@ def _workspace(folder: Path, source: Path, n_episodes: int) -> Path:
     return root
 
 
-def _ensure_ffmpeg() -> str | None:
-    exe = shutil.which("ffmpeg")
-    if exe is None and shutil.which("apt-get") and os.geteuid() == 0:
-        print("ffmpeg CLI missing: apt-get install -y ffmpeg")
-        subprocess.run(["apt-get", "install", "-y", "ffmpeg"], capture_output=True, check=False)
-        exe = shutil.which("ffmpeg")
-    return exe
-
-
-def _children_cpu_s() -> float:
-    r = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return r.ru_utime + r.ru_stime
-
-
-def _self_cpu_s() -> float:
+def _cpu_s() -> float:
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
 
 
-def _baseline(source: Path, n_frames: int, ffmpeg: str | None) -> tuple[float, float]:
-    """``(frames/s, CPU ms/frame)`` of the baseline decode + scale to 224x224."""
-    t0, c0 = time.perf_counter(), (_children_cpu_s() if ffmpeg else _self_cpu_s())
-    if ffmpeg:
-        cmd = [ffmpeg, "-v", "error", "-i", str(source), "-vf", "scale=224:224", "-f", "null", "-"]
-        subprocess.run(cmd, check=True)
-        cpu = _children_cpu_s() - c0
-    else:
-        with av.open(str(source)) as container:
-            stream = container.streams.video[0]
-            stream.thread_type = "AUTO"
-            for frame in container.decode(stream):
-                frame.to_ndarray(width=224, height=224, format="rgb24")
-        cpu = _self_cpu_s() - c0
-    return n_frames / (time.perf_counter() - t0), cpu / n_frames * 1000
+def _timed(run: Callable[[], int]) -> tuple[float, float]:
+    """``(frames/s, CPU ms/frame)`` of ``run`` (which returns its frame count)."""
+    t0, c0 = time.perf_counter(), _cpu_s()
+    n = run()
+    return n / (time.perf_counter() - t0), (_cpu_s() - c0) / n * 1000
 
 
-def _export(root: Path, out: Path, effort: int) -> tuple[float, float, int]:
-    c0 = _self_cpu_s()
-    options = ExportOptions(jpegxl_effort=effort)
-    summary = export_workspace(root, "umi-zarr", out, force=True, options=options)
-    return summary.frames_per_s, (_self_cpu_s() - c0) / summary.n_frames * 1000, summary.n_frames
+def _decode_only(source: Path, threads: int) -> int:
+    with av.open(str(source)) as container:
+        stream = container.streams.video[0]
+        stream.thread_type = "AUTO"
+        stream.codec_context.thread_count = threads
+        return sum(1 for _ in container.decode(stream))
 
 
-def _peak_rss_mb(root: Path, out: Path) -> tuple[float, float]:
-    """``(peak RSS MB, seconds)`` of one export in a fresh process.
+def _frames(root: Path, request: FrameRequest, stop: int | None = None) -> list[np.ndarray]:
+    ws = Workspace.open(root)
+    rec = ws.recordings()[0]
+    pts, _ = ws.frame_pts(rec.recording_id)
+    end = rec.n_frames if stop is None else min(stop, rec.n_frames)
+    return [rgb for _, rgb in iter_frames(rec, pts, 0, end, request)]
 
-    The child reports its own ``VmHWM``: the ``ru_maxrss`` of a child includes the parent's
-    resident size at fork, which Linux keeps across ``exec``.
-    """
-    code = (
-        "import sys; from maniwav_data.export import ExportOptions, export_workspace; "
-        "export_workspace(sys.argv[1], 'umi-zarr', sys.argv[2], force=True); "
-        "print([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1])"
+
+def _decode_scale(root: Path, options: ExportOptions) -> int:
+    ws = Workspace.open(root)
+    rec = ws.recordings()[0]
+    pts, _ = ws.frame_pts(rec.recording_id)
+    return sum(1 for _ in iter_frames(rec, pts, 0, rec.n_frames, square_request(options)))
+
+
+def _export(root: Path, fmt: str, out: Path, options: ExportOptions) -> int:
+    return export_workspace(root, fmt, out, force=True, options=options).n_frames
+
+
+def _psnr_db(a: list[np.ndarray], b: list[np.ndarray]) -> tuple[float, float]:
+    """``(worst frame, mean over frames)`` PSNR in dB of equally long frame lists."""
+    mse = np.array(
+        [
+            np.mean((x.astype(np.float64) - y.astype(np.float64)) ** 2)
+            for x, y in zip(a, b, strict=True)
+        ]
     )
-    t0 = time.perf_counter()
-    done = subprocess.run(
-        [sys.executable, "-c", code, str(root), str(out)], capture_output=True, text=True
+    db = 10 * np.log10(255.0**2 / np.maximum(mse, 1e-12))
+    return float(db.min()), float(10 * np.log10(255.0**2 / max(float(mse.mean()), 1e-12)))
+
+
+def _db(x: float) -> str:
+    return "identical" if x > 110 else f"{x:.1f} dB"
+
+
+def _speed(args: argparse.Namespace, work: Path, source: Path, root: Path) -> None:
+    n_frames = Workspace.open(root).recordings()[0].n_frames
+    t = args.threads
+    options = ExportOptions(decode_threads=t, encode_threads=t)
+    sides: dict[str, Callable[[], int]] = {
+        "decode-only": lambda: _decode_only(source, t),
+        "decode+scale": lambda: _decode_scale(root, options),
+    }
+    for fmt in args.formats:
+        sides[fmt] = partial(_export, root, fmt, work / OUTPUTS[fmt], options)
+    runs: dict[str, list[tuple[float, float]]] = {k: [] for k in sides}
+    for _ in range(max(1, args.repeat)):
+        for name, run in sides.items():
+            runs[name].append(_timed(run))
+    best = {k: (max(r[0] for r in v), min(r[1] for r in v)) for k, v in runs.items()}
+    print(
+        f"{WIDTH}x{HEIGHT} 59.94 fps H.264, {n_frames} frames, {t} decoder/encoder threads, "
+        f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}, best of {max(1, args.repeat)}"
     )
-    if done.returncode != 0:
-        raise SystemExit(f"export subprocess failed: {done.stderr.strip()[-500:]}")
-    return int(done.stdout.strip().splitlines()[-1]) / 1024, time.perf_counter() - t0
+    for name, (fps, cpu) in best.items():
+        print(f"  {name:13s} {fps:7.1f} frames/s  {cpu:6.2f} CPU ms/frame")
+    dec_fps, dec_cpu = best["decode-only"]
+    scale_fps, scale_cpu = best["decode+scale"]
+    for fmt in args.formats:
+        fps, cpu = best[fmt]
+        wall, cpu_ratio = fps / dec_fps, dec_cpu / cpu
+        print(
+            f"{fmt}: export/decode-only {wall:.2f} wall ({_verdict(wall)}), {cpu_ratio:.2f} "
+            f"CPU time ({_verdict(cpu_ratio)}); export/decode+scale {fps / scale_fps:.2f} "
+            f"wall, {scale_cpu / cpu:.2f} CPU time"
+        )
+    print(
+        "  (on a busy machine the export's extra threads win it a larger share of the CPUs, "
+        "so the wall ratio flatters it; with every core busy the CPU-time ratio decides)"
+    )
+
+
+def _verdict(ratio: float) -> str:
+    return f"target >= {TARGET}: {'met' if ratio >= TARGET else 'NOT met'}"
+
+
+def _deblocked_clip(source: Path, work: Path, n_frames: int = 180) -> Path:
+    """The first ``n_frames`` of ``source`` re-encoded as a camera would (kept)."""
+    path = work / f"deblocked-{source.parent.name}.mp4"
+    if path.exists():
+        return path
+    with av.open(str(source)) as src, av.open(str(path), "w") as dst:
+        stream = dst.add_stream("libx264", rate=Fraction(60000, 1001))
+        stream.width, stream.height, stream.pix_fmt = WIDTH, HEIGHT, "yuv420p"
+        stream.options = {"preset": "veryfast", "crf": "20", "x264-params": "keyint=30:bframes=2"}
+        for k, frame in enumerate(src.decode(video=0)):
+            if k == n_frames:
+                break
+            frame.pict_type = av.video.frame.PictureType.NONE
+            for packet in stream.encode(frame):
+                dst.mux(packet)
+        for packet in stream.encode(None):
+            dst.mux(packet)
+    return path
+
+
+def _open_clip(container: av.container.InputContainer, threads: int, skip: bool) -> av.VideoStream:
+    stream = container.streams.video[0]
+    stream.thread_type = "AUTO"
+    stream.codec_context.thread_count = threads
+    if skip:
+        stream.codec_context.options = {"skip_loop_filter": "all"}
+    return stream
+
+
+def _clip_decode_cpu_ms(path: Path, threads: int, skip: bool) -> float:
+    """Decode CPU ms/frame of a plain MP4, with or without the in-loop filter."""
+    with av.open(str(path)) as container:
+        stream = _open_clip(container, threads, skip)
+        c0 = _cpu_s()
+        n = sum(1 for _ in container.decode(stream))
+        return (_cpu_s() - c0) / n * 1000
+
+
+def _clip_frames(path: Path, threads: int, skip: bool) -> list[np.ndarray]:
+    """224 px frames of a plain MP4 through the exports' own crop + area filter graph."""
+    from maniwav_data.frames import _graph
+
+    out: list[np.ndarray] = []
+    with av.open(str(path)) as container:
+        stream = _open_clip(container, threads, skip)
+        graph = _graph(stream, FrameRequest((224, 224), center_crop_square=True))
+        assert graph is not None
+        for frame in container.decode(stream):
+            graph.push(frame)
+            out.append(graph.pull().to_ndarray())
+    return out
+
+
+def _quality(args: argparse.Namespace, work: Path, source: Path, root: Path) -> None:
+    options = ExportOptions(decode_threads=args.threads)
+    exact = replace(square_request(options), skip_loop_filter=False)
+    n = 300
+    new = _frames(root, square_request(options), n)
+    old = _frames(root, exact, n)
+    worst, mean = _psnr_db(new, old)
+    print(
+        f"quality, first {len(new)} frames at 224 px: export path vs exact path "
+        f"worst {_db(worst)}, mean {_db(mean)} (the generator's stream has no deblocking)"
+    )
+    clip = _deblocked_clip(source, work)
+    times: dict[bool, list[float]] = {False: [], True: []}
+    for _ in range(4):
+        for skip in (False, True):
+            times[skip].append(_clip_decode_cpu_ms(clip, args.threads, skip))
+    frames = {skip: _clip_frames(clip, args.threads, skip) for skip in (False, True)}
+    worst, mean = _psnr_db(frames[True], frames[False])
+    print(
+        f"deblocked re-encode ({len(frames[True])} frames, GOP 30, 2 B-frames): decode "
+        f"{min(times[False]):.2f} CPU ms/frame exact, {min(times[True]):.2f} with "
+        f"skip_loop_filter; 224 px PSNR worst {_db(worst)}, mean {_db(mean)}"
+    )
+    if "umi-zarr" in args.formats:
+        import zarr
+
+        out = work / OUTPUTS["umi-zarr"]
+        if not out.exists():
+            _export(root, "umi-zarr", out, options)
+        group = zarr.open_group(zarr.storage.ZipStore(out, mode="r"), mode="r")
+        cam = group["data/camera0_rgb"]
+        assert isinstance(cam, zarr.Array)
+        stored = list(np.asarray(cam[: len(new)]))
+        worst, mean = _psnr_db(stored, old)
+        print(f"umi-zarr camera0_rgb (JPEG XL) vs exact path: worst {_db(worst)}, mean {_db(mean)}")
+    _jpegxl(new[:: max(1, len(new) // 40)], ExportOptions())
+
+
+def _jpegxl(images: list[np.ndarray], defaults: ExportOptions) -> None:
+    """Encode and decode times of one 224 px frame (one thread each, as export and loader)."""
+    print(f"JPEG XL level {defaults.jpegxl_level}, {len(images)} frames, one thread:")
+    for effort in (1, 2, 3):
+        for speed in (0, 4):
+
+            def enc(effort: int = effort, speed: int = speed) -> list[bytes]:
+                return [
+                    bytes(
+                        imagecodecs.jpegxl_encode(
+                            im,
+                            level=defaults.jpegxl_level,
+                            effort=effort,
+                            decodingspeed=speed,
+                            numthreads=1,
+                        )
+                    )
+                    for im in images
+                ]
+
+            enc_ms = dec_ms = float("inf")
+            for _ in range(3):
+                c0 = time.thread_time()
+                blobs = enc()
+                enc_ms = min(enc_ms, (time.thread_time() - c0) / len(images) * 1000)
+                c0 = time.thread_time()
+                back = [imagecodecs.jpegxl_decode(b, numthreads=1) for b in blobs]
+                dec_ms = min(dec_ms, (time.thread_time() - c0) / len(images) * 1000)
+            worst, _ = _psnr_db(back, images)
+            mark = " (default)" if effort == defaults.jpegxl_effort and speed == 0 else ""
+            print(
+                f"  effort {effort} decodingspeed {speed}: encode {enc_ms:5.2f} ms, decode "
+                f"{dec_ms:5.2f} ms, {np.mean([len(b) for b in blobs]) / 1024:5.1f} KiB, "
+                f"worst {worst:.1f} dB{mark}"
+            )
+
+
+def _memory(args: argparse.Namespace, work: Path) -> None:
+    long_source = _recording(work, args.memory_episode_s)
+    for fmt in args.formats:
+        peaks = []
+        for n in (1, 4):
+            ws_root = _workspace(work, long_source, n)
+            out = work / f"memory-{n}-{OUTPUTS[fmt]}"
+            code = (
+                "from maniwav_data.export import export_workspace\n"
+                f"s = export_workspace({str(ws_root)!r}, {fmt!r}, {str(out)!r}, force=True)\n"
+                "RESULT = {'frames': s.n_frames}\n"
+            )
+            seconds, peak, result = run_child(code)
+            peaks.append(peak)
+            print(
+                f"{fmt} peak RSS, {n} episode(s) of {args.memory_episode_s:g} s "
+                f"({result['frames']} frames): {peak:.0f} MB ({result['frames'] / seconds:.1f} frames/s)"
+            )
+        growth = peaks[1] - peaks[0]
+        flat = max(peaks) < 1536 and growth < 100
+        print(
+            f"{fmt} memory (< 1536 MB, flat): {'met' if flat else 'NOT met'} "
+            f"(4 vs 1 episode: {growth:+.0f} MB)"
+        )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seconds", type=float, default=10.0, help="speed clip length (s)")
+    parser.add_argument("--seconds", type=float, default=30.0, help="speed clip length (s)")
     parser.add_argument("--repeat", type=int, default=2, help="runs of each side (best kept)")
+    parser.add_argument("--threads", type=int, default=2, help="decoder and encoder threads")
+    parser.add_argument("--formats", default="umi-zarr,lerobot", help="comma-separated")
     parser.add_argument("--memory-episode-s", type=float, default=60.0, help="episode length (s)")
-    parser.add_argument(
-        "--jpegxl-effort", type=int, default=ExportOptions().jpegxl_effort, help="JPEG XL effort"
-    )
-    parser.add_argument("--skip-memory", action="store_true", help="only the speed benchmark")
+    parser.add_argument("--skip-memory", action="store_true", help="no memory benchmark")
+    parser.add_argument("--skip-quality", action="store_true", help="no PSNR / JPEG XL figures")
     parser.add_argument("--workdir", type=Path, default=Path("/tmp/maniwav-bench-export"))
     args = parser.parse_args()
+    args.formats = [f for f in args.formats.split(",") if f]
+    unknown = set(args.formats) - set(OUTPUTS)
+    if unknown:
+        raise SystemExit(f"--formats: unknown {sorted(unknown)}; choose from {sorted(OUTPUTS)}")
     work = args.workdir
     work.mkdir(parents=True, exist_ok=True)
-
     source = _recording(work, args.seconds)
     root = _workspace(work, source, 1)
-    n_frames = Workspace.open(root).recordings()[0].n_frames
-    ffmpeg = _ensure_ffmpeg()
-    label = "ffmpeg -vf scale=224:224 -f null" if ffmpeg else "PyAV decode + scale (no ffmpeg CLI)"
-    base, ours = [], []
-    for _ in range(max(1, args.repeat)):
-        base.append(_baseline(source, n_frames, ffmpeg))
-        ours.append(_export(root, work / "speed.zarr.zip", args.jpegxl_effort)[:2])
-    best_base = max(base)
-    best_ours = max(ours)
-    print(
-        f"{WIDTH}x{HEIGHT} 59.94 fps H.264, {n_frames} frames, {os.cpu_count()} CPUs, "
-        f"load {os.getloadavg()[0]:.1f}"
-    )
-    print(f"baseline ({label}): {best_base[0]:.1f} frames/s, {best_base[1]:.1f} CPU ms/frame")
-    print(
-        f"umi-zarr export (JPEG XL effort {args.jpegxl_effort}): {best_ours[0]:.1f} frames/s, {best_ours[1]:.1f} CPU ms/frame"
-    )
-    ratio = best_ours[0] / best_base[0]
-    print(
-        f"ratio export/baseline: {ratio:.2f} (target >= 0.80: {'met' if ratio >= 0.8 else 'NOT met'}); "
-        f"CPU-time ratio {best_base[1] / best_ours[1]:.2f}"
-    )
-
-    if args.skip_memory:
-        return
-    long_source = _recording(work, args.memory_episode_s)
-    peaks = []
-    for n in (1, 4):
-        ws_root = _workspace(work, long_source, n)
-        peak, seconds = _peak_rss_mb(ws_root, work / f"memory-{n}.zarr.zip")
-        frames = n * Workspace.open(ws_root).recordings()[0].n_frames
-        peaks.append(peak)
-        print(
-            f"peak RSS, {n} episode(s) of {args.memory_episode_s:g} s ({frames} frames): "
-            f"{peak:.0f} MB ({frames / seconds:.1f} frames/s)"
-        )
-    growth = peaks[1] - peaks[0]
-    print(
-        f"memory target (< 1536 MB, not growing): {'met' if max(peaks) < 1536 and growth < 100 else 'NOT met'}"
-        f" (4 vs 1 episode: {growth:+.0f} MB)"
-    )
+    _speed(args, work, source, root)
+    if not args.skip_quality:
+        _quality(args, work, source, root)
+    if not args.skip_memory:
+        _memory(args, work)
 
 
 if __name__ == "__main__":

@@ -35,10 +35,10 @@ class FrameRequest:
             2704x2028) so that the resize keeps the aspect ratio.
         threads: decoder threads; 0 lets FFmpeg choose.
         skip_loop_filter: skip H.264/HEVC in-loop deblocking (FFmpeg's
-            ``skip_loop_filter=all``). Decoding costs about 12 % less on a deblocked 2.7K
+            ``skip_loop_filter=all``). Decoding costs about 20 % less on a deblocked 2.7K
             stream, but every frame differs slightly from the exact decode and the
-            difference drifts until the next keyframe (worst frame 49.5 dB PSNR at 224x224
-            on a 30-frame GOP; invisible after a 9x area reduction, visible at full size).
+            difference drifts until the next keyframe (worst frame 49.0 dB PSNR at 224x224
+            on a 30-frame GOP; invisible after a 9x area reduction, not meant for full size).
             Off here; the 224 px exports turn it on (``ExportOptions.decode_skip_loop_filter``).
     """
 

@@ -85,8 +85,8 @@ class ExportOptions:
         decode_threads: FFmpeg decoder threads; 0 lets FFmpeg choose.
         decode_skip_loop_filter: skip the in-loop deblocking filter when decoding the
             224 px frames of umi-zarr and lerobot (:attr:`FrameRequest.skip_loop_filter`):
-            about 12 % less decoding on a deblocked 2.7K stream for a worst-frame PSNR of
-            49.5 dB against the exact decode. False decodes exactly.
+            about 20 % less decoding on a deblocked 2.7K stream for a worst-frame PSNR of
+            49.0 dB against the exact decode (docs/export.md). False decodes exactly.
         batch_frames: frames decoded and written per step (bounds memory).
         mcap_video: ``"jpeg"`` (foxglove.CompressedImage) or ``"h264"``
             (foxglove.CompressedVideo, Annex B, no B-frames).

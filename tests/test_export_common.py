@@ -293,8 +293,8 @@ def test_a_source_that_became_unreadable_fails_with_its_path_and_leaves_no_outpu
 
 
 def test_skipping_the_loop_filter_changes_frames_only_below_visibility(tmp_path: Path):
-    """The exports' default ``decode_skip_loop_filter``: on a deblocked stream (x265 keeps
-    deblocking and SAO even at ``ultrafast``, unlike x264) the 224 px frames differ from the
+    """The exports' default ``decode_skip_loop_filter``: on a deblocked stream (the generator's
+    x265 keeps its in-loop deblocking at ``ultrafast``; its x264 turns it off) the 224 px frames differ from the
     exact decode, stay >= 40 dB from it, and keep their frame numbers."""
     from maniwav_data.export.common import iter_frame_batches, square_request
     from maniwav_data.synth import RecordingSpec, read_frame_index

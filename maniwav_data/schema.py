@@ -25,6 +25,8 @@ SCHEMA_NAMES = (
     "report",
     "noise_bank",
     "export",
+    "tags",
+    "gripper_range",
 )
 
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from fractions import Fraction
 from pathlib import Path
+from typing import Protocol
 
 import av
 import numpy as np
@@ -46,6 +47,12 @@ from maniwav_data.synth.video import FrameRenderer, expected_frame
 
 AUDIO_FRAME_SAMPLES = 1024
 _HANDLER_VIDEO = {"h264": "GoPro AVC", "hevc": "GoPro H.265"}
+
+
+class PictureSource(Protocol):
+    """What :func:`write_recording` encodes: a yuv420p frame per nominal frame number."""
+
+    def video_frame(self, number: int) -> av.VideoFrame: ...
 
 
 @dataclass(frozen=True, eq=False)
@@ -300,7 +307,7 @@ def _iso(dt: datetime) -> str:
     return dt.astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 
 
-def _encode(path: Path, plan: _Plan, part: _Part, renderer: FrameRenderer) -> None:
+def _encode(path: Path, plan: _Plan, part: _Part, renderer: PictureSource) -> None:
     spec, timing = plan.spec, plan.timing
     options = {"movie_timescale": str(timing.movie_timescale), "movflags": "use_metadata_tags"}
     try:
@@ -443,8 +450,10 @@ def _tmp_path(path: Path) -> Path:
     return path.with_name(f".{path.name}.partial")
 
 
-def _write_parts(plan: _Plan, paths: Sequence[Path]) -> list[RecordingTruth]:
-    renderer = FrameRenderer(plan.spec)
+def _write_parts(
+    plan: _Plan, paths: Sequence[Path], renderer: PictureSource | None = None
+) -> list[RecordingTruth]:
+    renderer = renderer or FrameRenderer(plan.spec)
     truths = []
     for part, path in zip(_parts(plan), paths, strict=True):
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -459,10 +468,15 @@ def _write_parts(plan: _Plan, paths: Sequence[Path]) -> list[RecordingTruth]:
     return truths
 
 
-def write_recording(path: Path, spec: RecordingSpec) -> RecordingTruth:
-    """Write one MP4 recording; returns what it contains."""
+def write_recording(
+    path: Path, spec: RecordingSpec, renderer: PictureSource | None = None
+) -> RecordingTruth:
+    """Write one MP4 recording; returns what it contains.
+
+    ``renderer`` gives other pictures (e.g. :class:`~maniwav_data.synth.tags.TagRenderer`)
+    than the default :class:`~maniwav_data.synth.video.FrameRenderer`."""
     plan = _make_plan(spec)
-    return _write_parts(plan, [Path(path)])[0]
+    return _write_parts(plan, [Path(path)], renderer)[0]
 
 
 def gopro_name(chapter: int, file_number: int, prefix: str = "GX", ext: str = "MP4") -> str:

@@ -1,0 +1,140 @@
+"""Tag detections in the workspace: ``WORKSPACE/tags/<recording_id>.npz``.
+
+One ``.npz`` per recording (no pickles: read with ``allow_pickle=False``), written whole
+and atomically. Its ``meta`` entry is a JSON document (``schemas/tags.schema.json``,
+validated on read) that also says what the arrays mean; the arrays are checked against it
+(shapes, sizes bounded by the dictionary and the frame count), so a damaged file is an
+error, never zeros.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from typing import Any
+
+import numpy as np
+
+from .. import __version__
+from ..errors import SchemaError, WorkspaceError
+from ..schema import validate
+from ..workspace import Workspace
+from .config import DICTIONARY_SIZE, TagConfig
+from .detect import TagDetections
+from .fisheye import FisheyeIntrinsics
+
+TAGS_DIR = "tags"
+FORMAT_VERSION = 1
+_ARRAYS = ("frame_index", "time_s", "tag_ids", "detected", "rvec", "tvec", "corners")
+MAX_FRAMES = 50_000_000  # far beyond any recording; bounds what a damaged file can claim
+
+
+def tags_rel(recording_id: str) -> str:
+    """The workspace-relative path of a recording's detections."""
+    return f"{TAGS_DIR}/{recording_id}.npz"
+
+
+def encode(det: TagDetections, meta: dict[str, Any]) -> bytes:
+    """The ``.npz`` bytes of ``det`` with its (already complete) ``meta`` document."""
+    validate(meta, "tags")
+    buf = io.BytesIO()
+    np.savez_compressed(
+        buf,
+        meta=np.frombuffer(json.dumps(meta).encode(), np.uint8),
+        **{name: getattr(det, name) for name in _ARRAYS},
+    )
+    return buf.getvalue()
+
+
+def base_meta(det: TagDetections, recording_id: str) -> dict[str, Any]:
+    """The parts of the ``meta`` document that come from the detections alone."""
+    cfg = det.config
+    return {
+        "format_version": FORMAT_VERSION,
+        "kind": "maniwav-tags",
+        "tool": {"name": "maniwav-data", "version": __version__},
+        "recording_id": recording_id,
+        "n_frames": det.n_frames,
+        "dictionary": cfg.dictionary,
+        "marker_size_m": {str(k): v for k, v in cfg.marker_size_m.items()},
+        "refine_subpix": cfg.refine_subpix,
+        "intrinsics": det.intrinsics.to_json(),
+        "tag_ids": det.tag_ids.tolist(),
+        "detection_rate": {str(t): det.detection_rate(int(t)) for t in det.tag_ids.tolist()},
+    }
+
+
+def decode(data: bytes, where: str) -> tuple[TagDetections, dict[str, Any]]:
+    """Parse ``.npz`` bytes written by :func:`encode`.
+
+    Raises:
+        SchemaError: when it is damaged or does not match its meta document.
+    """
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            arrays = {name: z[name] for name in (*_ARRAYS, "meta")}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as err:
+        raise SchemaError(f"not a readable tag detections file ({err})", where) from err
+    try:
+        meta = json.loads(arrays.pop("meta").tobytes())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise SchemaError(f"tag detections meta is not JSON ({err})", where) from err
+    validate(meta, "tags", where)
+    n, ids = int(meta["n_frames"]), np.asarray(arrays["tag_ids"])
+    k = len(meta["tag_ids"])
+    expected = {
+        "frame_index": (n,), "time_s": (n,), "tag_ids": (k,), "detected": (n, k),
+        "rvec": (n, k, 3), "tvec": (n, k, 3), "corners": (n, k, 4, 2),
+    }  # fmt: skip
+    if n > MAX_FRAMES or k > DICTIONARY_SIZE * 20:
+        raise SchemaError(f"tag detections claim {n} frames and {k} tags", where)
+    for name, shape in expected.items():
+        if arrays[name].shape != shape:
+            raise SchemaError(
+                f"tag detections array {name} has shape {arrays[name].shape}, expected {shape}",
+                where,
+            )
+    if ids.tolist() != meta["tag_ids"]:
+        raise SchemaError("tag detections tag_ids differ from their meta document", where)
+    intr = meta["intrinsics"]
+    det = TagDetections(
+        frame_index=arrays["frame_index"].astype(np.int64),
+        time_s=arrays["time_s"].astype(np.float64),
+        tag_ids=ids.astype(np.int64),
+        detected=arrays["detected"].astype(bool),
+        rvec=arrays["rvec"].astype(np.float64),
+        tvec=arrays["tvec"].astype(np.float64),
+        corners=arrays["corners"].astype(np.float32),
+        intrinsics=FisheyeIntrinsics(
+            int(intr["width"]), int(intr["height"]),
+            np.asarray(intr["K"], np.float64), np.asarray(intr["D"], np.float64).reshape(4, 1),
+        ),
+        config=TagConfig(
+            dictionary=meta["dictionary"],
+            marker_size_m={int(t): float(s) for t, s in meta["marker_size_m"].items()},
+            refine_subpix=bool(meta.get("refine_subpix", True)),
+        ),
+    )  # fmt: skip
+    return det, meta
+
+
+def has_tags(ws: Workspace, recording_id: str) -> bool:
+    """Whether ``detect-tags`` has been run on this recording."""
+    return ws.location.exists(tags_rel(recording_id))
+
+
+def read_tags(ws: Workspace, recording_id: str) -> tuple[TagDetections, dict[str, Any]]:
+    """A recording's detections and meta document.
+
+    Raises:
+        WorkspaceError: when none were written; SchemaError: when damaged.
+    """
+    rel = tags_rel(recording_id)
+    try:
+        data = ws.location.read_bytes(rel)
+    except FileNotFoundError:
+        raise WorkspaceError(
+            f"no tag detections of {recording_id}; run `maniwav detect-tags` first", ws.root
+        ) from None
+    return decode(data, str(ws.path(rel)))

@@ -1,0 +1,321 @@
+"""Finger-tag detection, UMI's fisheye model and the gripper width (issue 17).
+
+The acceptance clip is a GoPro-like recording whose two finger tags are rendered through
+UMI's fisheye model at known 3D positions (the gripper opens and closes; some frames have
+motion blur, some a partly covered tag); it goes through ingest and ``detect_tags`` like
+any recording. A small resolution keeps it fast; ``benchmarks/bench_tags.py`` runs 2.7K.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from maniwav_data.errors import CalibrationError, SchemaError
+from maniwav_data.ingest import ingest
+from maniwav_data.synth.spec import RecordingSpec
+from maniwav_data.synth.tags import TagRenderer, write_tag_recording
+from maniwav_data.tags.config import TagConfig, marker_sizes
+from maniwav_data.tags.detect import TagDetector, TagPose, from_poses
+from maniwav_data.tags.fisheye import parse_umi_intrinsics, umi_gopro_intrinsics
+from maniwav_data.tags.gripper_range import calibrate_gripper_range
+from maniwav_data.tags.run import DetectOptions, detect_tags
+from maniwav_data.tags.store import base_meta, decode, encode, read_tags, tags_rel
+from maniwav_data.tags.width import calibrated_widths, gripper_width_m, identify_gripper
+from maniwav_data.workspace import Workspace
+
+UMI_REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "umi"
+W, H = 1352, 1014  # half of UMI's 2704x2028: the tags are ~80-110 px wide
+BLURRED = (8, 9, 40, 41)
+OCCLUDED = {20: (0,), 21: (1,), 30: (0, 1), 31: (0, 1)}
+
+
+# ---- UMI's code path, transcribed (umi/common/cv_util.py, interpolation_util.py,
+# scripts/calibrate_gripper_range.py, scripts_slam_pipeline/06_generate_dataset_plan.py)
+def umi_get_gripper_width(tag_dict, left_id, right_id, nominal_z=0.072, z_tolerance=0.008):
+    zmax = nominal_z + z_tolerance
+    zmin = nominal_z - z_tolerance
+
+    left_x = None
+    if left_id in tag_dict:
+        tvec = tag_dict[left_id]["tvec"]
+        # check if depth is reasonable (to filter outliers)
+        if zmin < tvec[-1] < zmax:
+            left_x = tvec[0]
+
+    right_x = None
+    if right_id in tag_dict:
+        tvec = tag_dict[right_id]["tvec"]
+        if zmin < tvec[-1] < zmax:
+            right_x = tvec[0]
+
+    width = None
+    if (left_x is not None) and (right_x is not None):
+        width = right_x - left_x
+    elif left_x is not None:
+        width = abs(left_x) * 2
+    elif right_x is not None:
+        width = abs(right_x) * 2
+    return width
+
+
+def umi_get_interp1d(t, x):
+    import scipy.interpolate as si
+
+    return si.interp1d(t, x, axis=0, bounds_error=False, fill_value=(x[0], x[-1]))
+
+
+def umi_get_gripper_calibration_interpolator(aruco_measured_width, aruco_actual_width):
+    aruco_measured_width = np.array(aruco_measured_width)
+    aruco_actual_width = np.array(aruco_actual_width)
+    assert len(aruco_measured_width) == len(aruco_actual_width)
+    assert len(aruco_actual_width) >= 2
+    aruco_min_width = np.min(aruco_actual_width)
+    gripper_actual_width = aruco_actual_width - aruco_min_width
+    return umi_get_interp1d(aruco_measured_width, gripper_actual_width)
+
+
+def umi_calibrate_gripper_range(tag_detection_results, tag_det_threshold=0.8, nominal_z=0.072):
+    import collections
+
+    n_frames = len(tag_detection_results)
+    tag_counts = collections.defaultdict(lambda: 0)
+    for frame in tag_detection_results:
+        for key in frame["tag_dict"]:
+            tag_counts[key] += 1
+    tag_stats = collections.defaultdict(lambda: 0.0)
+    for k, v in tag_counts.items():
+        tag_stats[k] = v / n_frames
+    max_tag_id = np.max(list(tag_stats.keys()))
+    tag_per_gripper = 6
+    max_gripper_id = max_tag_id // tag_per_gripper
+    gripper_prob_map = {}
+    for gripper_id in range(max_gripper_id + 1):
+        left_id = gripper_id * tag_per_gripper
+        right_id = left_id + 1
+        gripper_prob = min(tag_stats[left_id], tag_stats[right_id])
+        if gripper_prob <= 0:
+            continue
+        gripper_prob_map[gripper_id] = gripper_prob
+    gripper_probs = sorted(gripper_prob_map.items(), key=lambda x: x[1])
+    gripper_id, gripper_prob = gripper_probs[-1]
+    assert gripper_prob >= tag_det_threshold
+    left_id = gripper_id * tag_per_gripper
+    right_id = left_id + 1
+    gripper_widths = []
+    for dt in tag_detection_results:
+        width = umi_get_gripper_width(dt["tag_dict"], left_id, right_id, nominal_z=nominal_z)
+        if width is None:
+            width = float("Nan")
+        gripper_widths.append(width)
+    gripper_widths = np.array(gripper_widths)
+    return {
+        "gripper_id": gripper_id,
+        "left_finger_tag_id": left_id,
+        "right_finger_tag_id": right_id,
+        "max_width": np.nanmax(gripper_widths),
+        "min_width": np.nanmin(gripper_widths),
+    }
+
+
+def umi_plan_widths(tag_detection_results, left_id, right_id, cal, nominal_z=0.072):
+    gripper_cal_interp = umi_get_gripper_calibration_interpolator(
+        [cal["min_width"], cal["max_width"]], [cal["min_width"], cal["max_width"]]
+    )
+    video_timestamps = np.array([x["time"] for x in tag_detection_results])
+    gripper_timestamps, gripper_widths = [], []
+    for td in tag_detection_results:
+        width = umi_get_gripper_width(
+            td["tag_dict"], left_id=left_id, right_id=right_id, nominal_z=nominal_z
+        )
+        if width is not None:
+            gripper_timestamps.append(td["time"])
+            gripper_widths.append(gripper_cal_interp(width))
+    gripper_interp = umi_get_interp1d(gripper_timestamps, gripper_widths)
+    return gripper_interp(video_timestamps)
+
+
+# ---- the acceptance clip, ingested and detected once
+@pytest.fixture(scope="module")
+def tag_ws(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
+    root = tmp_path_factory.mktemp("tags")
+    spec = RecordingSpec(duration_s=0.8, width=W, height=H, taps=(), video_crf=14, seed=3)
+    truth = write_tag_recording(
+        root / "src" / "GX010001.MP4", spec, BLURRED, OCCLUDED, period_s=0.8
+    )
+    ws = root / "ws"
+    ingest([root / "src"], ws, workers=1)
+    return ws, truth
+
+
+def _only(ws_root: Path) -> str:
+    return Workspace.open(ws_root).recordings()[0].recording_id
+
+
+def test_bundled_camera_and_tags_are_umis() -> None:
+    if not UMI_REF.is_dir():
+        pytest.skip("UMI reference files not found")
+    ref = parse_umi_intrinsics(json.loads((UMI_REF / "gopro_intrinsics_2_7k.json").read_text()))
+    ours = umi_gopro_intrinsics()
+    assert (ours.width, ours.height) == (2704, 2028)
+    np.testing.assert_array_equal(ours.K, ref.K)
+    np.testing.assert_array_equal(ours.D, ref.D)
+    yaml = pytest.importorskip("yaml")
+    cfg = yaml.safe_load((UMI_REF / "aruco_config.yaml").read_text())
+    assert cfg["aruco_dict"]["predefined"] == TagConfig().dictionary
+    sizes = cfg["marker_size_map"]
+    expected = {i: float(sizes.get(i, sizes["default"])) for i in range(50)}
+    assert marker_sizes() == expected
+
+
+def test_intrinsics_at_another_resolution_is_umis_conversion() -> None:
+    intr = umi_gopro_intrinsics()
+    half = intr.at_resolution(1352, 1014)
+    # UMI: f and the principal point scale with the height, centred in width
+    assert half.K[0, 0] == pytest.approx(intr.K[0, 0] / 2)
+    assert half.K[0, 2] == pytest.approx((intr.K[0, 2] - 1352) / 2 + 676)
+    # a point projects where the full-size projection lands, halved
+    pt = np.array([[0.03, 0.04, 0.0]])
+    full = intr.project(pt, np.zeros(3), np.array([0.0, 0.0, 0.072]))
+    small = half.project(pt, np.zeros(3), np.array([0.0, 0.0, 0.072]))
+    np.testing.assert_allclose(small, full / 2, atol=0.5)
+    # rays invert the projection
+    ray = intr.rays(full)
+    np.testing.assert_allclose(ray[0], [0.03 / 0.072, 0.04 / 0.072], atol=1e-6)
+
+
+def test_widths_within_1mm_where_both_tags_are_seen(tag_ws) -> None:
+    ws_root, truth = tag_ws
+    rid = _only(ws_root)
+    [summary] = detect_tags(ws_root, options=DetectOptions(), workers=1)
+    assert summary.error == "" and summary.gripper_id == 0
+    det, meta = read_tags(Workspace.open(ws_root), rid)
+    track = gripper_width_m(det, 0, 1)
+    both = track.n_tags == 2
+    err_mm = np.abs(track.width_m[both] - truth.width_m[both]) * 1000
+    print(
+        f"width error over {both.sum()} frames: max {err_mm.max():.3f} mm, mean {err_mm.mean():.3f} mm"
+    )
+    assert err_mm.max() <= 1.0
+    # the gripper really opens and closes over the clip
+    assert np.ptp(truth.width_m[both]) > 0.05
+    # blurred frames are still measured, within the same bound
+    assert both[list(BLURRED)].all()
+    # a partly covered tag is not detected: its frame is reported, not invented
+    assert track.n_tags[20] == 1 and track.n_tags[21] == 1
+    assert np.isnan(track.width_m[[30, 31]]).all()
+    assert (~both).sum() == 4
+    assert meta["gripper"]["frames_without_width"] == 2
+    assert meta["gripper"]["frames_with_both_tags"] == det.n_frames - 4
+    # every other frame has both tags
+    clean = np.ones(det.n_frames, bool)
+    clean[[20, 21, 30, 31]] = False
+    assert both[clean].all()
+    # timestamps are the container's
+    np.testing.assert_array_equal(det.time_s, Workspace.open(ws_root).frame_times_s(rid))
+
+
+def test_half_scale_detection_trades_accuracy_for_speed(tag_ws, tmp_path: Path) -> None:
+    ws_root, truth = tag_ws
+    import shutil
+
+    ws2 = tmp_path / "ws"
+    shutil.copytree(ws_root, ws2, symlinks=True)
+    [summary] = detect_tags(ws2, options=DetectOptions(scale=0.5, force=True), workers=1)
+    det, _ = read_tags(Workspace.open(ws2), summary.recording_id)
+    assert (det.intrinsics.width, det.intrinsics.height) == (676, 508)  # even sizes
+    track = gripper_width_m(det, 0, 1)
+    both = track.n_tags == 2
+    assert both.sum() >= det.n_frames - 10
+    assert np.abs(track.width_m[both] - truth.width_m[both]).max() <= 0.003
+
+
+def test_same_widths_as_umis_code_from_the_same_detections(tag_ws) -> None:
+    ws_root, _truth = tag_ws
+    rid = _only(ws_root)
+    detect_tags(ws_root, workers=1)  # unchanged source: reuses the file
+    det, _ = read_tags(Workspace.open(ws_root), rid)
+    umi = det.to_umi()
+    ours = gripper_width_m(det, 0, 1).width_m
+    theirs = np.array([umi_get_gripper_width(d["tag_dict"], 0, 1) or np.nan for d in umi], float)
+    np.testing.assert_array_equal(ours, theirs)
+    # gripper range: UMI's calibrate_gripper_range.py on the same detections
+    cal = umi_calibrate_gripper_range(umi)
+    rng = calibrate_gripper_range(det)
+    assert (rng.gripper_id, rng.left_finger_tag_id, rng.right_finger_tag_id) == (0, 0, 1)
+    assert rng.min_width == cal["min_width"] and rng.max_width == cal["max_width"]
+    # the plan step's widths (calibrated, interpolated over frames without one)
+    plan = umi_plan_widths(umi, 0, 1, cal)
+    mine = calibrated_widths(det.time_s, ours, rng.min_width, rng.max_width, det.time_s)
+    np.testing.assert_allclose(mine, plan, rtol=0, atol=1e-12)
+
+
+def test_misdetections_off_the_nominal_depth_are_dropped_as_umi_does() -> None:
+    intr = umi_gopro_intrinsics()
+    z = np.zeros(3)
+    poses = {
+        0: {0: TagPose(z, np.array([-0.02, 0.04, 0.072]), np.zeros((4, 2))),
+            1: TagPose(z, np.array([0.03, 0.04, 0.09]), np.zeros((4, 2)))},  # too deep
+        1: {1: TagPose(z, np.array([0.025, 0.04, 0.07]), np.zeros((4, 2)))},
+        2: {},
+    }  # fmt: skip
+    det = from_poses(poses, np.array([0.0, 0.1, 0.2]), intr, TagConfig())
+    track = gripper_width_m(det, 0, 1)
+    np.testing.assert_allclose(track.width_m[:2], [0.04, 0.05])
+    assert np.isnan(track.width_m[2])
+    umi = det.to_umi()
+    theirs = [umi_get_gripper_width(d["tag_dict"], 0, 1) for d in umi]
+    assert theirs[:2] == pytest.approx([0.04, 0.05]) and theirs[2] is None
+    who, why = identify_gripper(det)
+    assert who is None and "gripper 0" in why  # tag 0 in 1 of 3 frames < 80%
+    with pytest.raises(CalibrationError, match="gripper 0"):
+        calibrate_gripper_range(det)
+
+
+def test_detections_roundtrip_and_damage_is_an_error(tag_ws) -> None:
+    ws_root, _ = tag_ws
+    ws = Workspace.open(ws_root)
+    rid = _only(ws_root)
+    if not ws.location.exists(tags_rel(rid)):
+        detect_tags(ws_root, workers=1)
+    det, meta = read_tags(ws, rid)
+    again, meta2 = decode(encode(det, meta), "x.npz")
+    assert meta2 == meta
+    np.testing.assert_array_equal(again.tvec, det.tvec)
+    np.testing.assert_array_equal(again.detected, det.detected)
+    data = (Path(ws_root) / tags_rel(rid)).read_bytes()
+    with pytest.raises(SchemaError, match=r"x\.npz"):
+        decode(data[: len(data) // 2], "x.npz")
+    bad = dict(
+        base_meta(det, rid), gripper={"gripper_id": None, "reason": ""}, n_frames=det.n_frames + 1
+    )
+    with pytest.raises(SchemaError):
+        decode(encode(det, bad), "y.npz")
+
+
+def test_mirrors_are_masked_like_umi() -> None:
+    """A tag inside UMI's mirror polygon is a reflection: not detected unless unmasked."""
+    spec = RecordingSpec(duration_s=0.1, width=W, height=H, taps=())
+    renderer = TagRenderer(spec)
+    img = renderer.render(0)
+    intr = renderer.intrinsics
+    from maniwav_data.tags.detect import mirror_polygons
+
+    poly = mirror_polygons(W, H)[0]
+    # paste the frame's right tag into the left mirror region
+    import cv2
+
+    tags = TagDetector(TagConfig(), intr, mask_mirrors=False).detect(img)
+    x0, y0 = np.floor(tags[1].corners.min(axis=0)).astype(int) - 6
+    x1, y1 = np.ceil(tags[1].corners.max(axis=0)).astype(int) + 6
+    patch = img[y0:y1, x0:x1].copy()
+    cx, cy = poly.mean(axis=0).astype(int)
+    mirrored = img.copy()
+    mirrored[cy : cy + patch.shape[0], cx : cx + patch.shape[1]] = patch
+    mirrored[y0:y1, x0:x1] = 128
+    assert cv2.pointPolygonTest(poly.astype(np.float32), (float(cx + 5), float(cy + 5)), False) > 0
+    assert 1 in TagDetector(TagConfig(), intr, mask_mirrors=False).detect(mirrored)
+    assert 1 not in TagDetector(TagConfig(), intr).detect(mirrored)

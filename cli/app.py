@@ -35,6 +35,7 @@ COMMAND_MODULES = (
     "augment",
     "export",
     "report",
+    "tags",
 )
 
 _DEBUG_ENV = "MANIWAV_DEBUG"

@@ -14,14 +14,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from maniwav_data.errors import CalibrationError, SchemaError
+from maniwav_data.errors import CalibrationError, SchemaError, WorkspaceError
 from maniwav_data.ingest import ingest
+from maniwav_data.split import SplitOptions
 from maniwav_data.synth.spec import RecordingSpec
 from maniwav_data.synth.tags import TagRenderer, write_tag_recording
+from maniwav_data.synth.umi import write_umi_session
 from maniwav_data.tags.config import TagConfig, marker_sizes
 from maniwav_data.tags.detect import TagDetector, TagPose, from_poses
 from maniwav_data.tags.fisheye import parse_umi_intrinsics, umi_gopro_intrinsics
-from maniwav_data.tags.gripper_range import calibrate_gripper_range
+from maniwav_data.tags.gripper_range import calibrate_gripper_range, range_rel
 from maniwav_data.tags.run import DetectOptions, detect_tags
 from maniwav_data.tags.store import base_meta, decode, encode, read_tags, tags_rel
 from maniwav_data.tags.width import calibrated_widths, gripper_width_m, identify_gripper
@@ -138,21 +140,41 @@ def umi_plan_widths(tag_detection_results, left_id, right_id, cal, nominal_z=0.0
     return gripper_interp(video_timestamps)
 
 
-# ---- the acceptance clip, ingested and detected once
+# ---- the acceptance clips: a processed UMI session whose demo and gripper calibration
+# videos show rendered finger tags (UMI's tag_detection.pkl and gripper_range.json removed),
+# ingested and detected once
 @pytest.fixture(scope="module")
-def tag_ws(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
+def tag_ws(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object, object]:
     root = tmp_path_factory.mktemp("tags")
     spec = RecordingSpec(duration_s=0.8, width=W, height=H, taps=(), video_crf=14, seed=3)
-    truth = write_tag_recording(
-        root / "src" / "GX010001.MP4", spec, BLURRED, OCCLUDED, period_s=0.8
+    session = write_umi_session(
+        root / "session", n_demos=1, spec=spec, with_plan=False, processed=True
     )
+    demo, cal = session.demos[0], session.gripper_calibration
+    truth = write_tag_recording(demo.path, demo.spec, BLURRED, OCCLUDED, period_s=0.8)
+    cal_truth = write_tag_recording(cal.path, cal.spec, period_s=0.8)
+    for path in (
+        demo.path.parent / "tag_detection.pkl",
+        cal.path.parent / "tag_detection.pkl",
+        cal.path.parent / "gripper_range.json",
+    ):
+        path.unlink()
     ws = root / "ws"
-    ingest([root / "src"], ws, workers=1)
-    return ws, truth
+    ingest([root / "session"], ws, workers=1)
+    results = detect_tags(
+        ws, recordings=[_rid(ws, "demo"), _rid(ws, "gripper_calibration")], workers=1
+    )
+    assert [r.error for r in results] == ["", ""]
+    return ws, truth, cal_truth
+
+
+def _rid(ws_root: Path, role: str) -> str:
+    [rec] = Workspace.open(ws_root).recordings(role)
+    return rec.recording_id
 
 
 def _only(ws_root: Path) -> str:
-    return Workspace.open(ws_root).recordings()[0].recording_id
+    return _rid(ws_root, "demo")
 
 
 def test_bundled_camera_and_tags_are_umis() -> None:
@@ -188,10 +210,10 @@ def test_intrinsics_at_another_resolution_is_umis_conversion() -> None:
 
 
 def test_widths_within_1mm_where_both_tags_are_seen(tag_ws) -> None:
-    ws_root, truth = tag_ws
+    ws_root, truth, _ = tag_ws
     rid = _only(ws_root)
-    [summary] = detect_tags(ws_root, options=DetectOptions(), workers=1)
-    assert summary.error == "" and summary.gripper_id == 0
+    [summary] = detect_tags(ws_root, recordings=[rid], workers=1)
+    assert summary.skipped and summary.error == "" and summary.gripper_id == 0
     det, meta = read_tags(Workspace.open(ws_root), rid)
     track = gripper_width_m(det, 0, 1)
     both = track.n_tags == 2
@@ -219,12 +241,13 @@ def test_widths_within_1mm_where_both_tags_are_seen(tag_ws) -> None:
 
 
 def test_half_scale_detection_trades_accuracy_for_speed(tag_ws, tmp_path: Path) -> None:
-    ws_root, truth = tag_ws
+    ws_root, truth, _ = tag_ws
     import shutil
 
     ws2 = tmp_path / "ws"
     shutil.copytree(ws_root, ws2, symlinks=True)
-    [summary] = detect_tags(ws2, options=DetectOptions(scale=0.5, force=True), workers=1)
+    opts = DetectOptions(scale=0.5, force=True)
+    [summary] = detect_tags(ws2, recordings=[_only(ws2)], options=opts, workers=1)
     det, _ = read_tags(Workspace.open(ws2), summary.recording_id)
     assert (det.intrinsics.width, det.intrinsics.height) == (676, 508)  # even sizes
     track = gripper_width_m(det, 0, 1)
@@ -234,9 +257,8 @@ def test_half_scale_detection_trades_accuracy_for_speed(tag_ws, tmp_path: Path) 
 
 
 def test_same_widths_as_umis_code_from_the_same_detections(tag_ws) -> None:
-    ws_root, _truth = tag_ws
+    ws_root, _truth, _ = tag_ws
     rid = _only(ws_root)
-    detect_tags(ws_root, workers=1)  # unchanged source: reuses the file
     det, _ = read_tags(Workspace.open(ws_root), rid)
     umi = det.to_umi()
     ours = gripper_width_m(det, 0, 1).width_m
@@ -276,11 +298,9 @@ def test_misdetections_off_the_nominal_depth_are_dropped_as_umi_does() -> None:
 
 
 def test_detections_roundtrip_and_damage_is_an_error(tag_ws) -> None:
-    ws_root, _ = tag_ws
+    ws_root, _, _ = tag_ws
     ws = Workspace.open(ws_root)
     rid = _only(ws_root)
-    if not ws.location.exists(tags_rel(rid)):
-        detect_tags(ws_root, workers=1)
     det, meta = read_tags(ws, rid)
     again, meta2 = decode(encode(det, meta), "x.npz")
     assert meta2 == meta
@@ -319,3 +339,80 @@ def test_mirrors_are_masked_like_umi() -> None:
     assert cv2.pointPolygonTest(poly.astype(np.float32), (float(cx + 5), float(cy + 5)), False) > 0
     assert 1 in TagDetector(TagConfig(), intr, mask_mirrors=False).detect(mirrored)
     assert 1 not in TagDetector(TagConfig(), intr).detect(mirrored)
+
+
+def test_gripper_range_of_the_calibration_recording(tag_ws) -> None:
+    ws_root, _, cal_truth = tag_ws
+    ws = Workspace.open(ws_root)
+    cal_id = _rid(ws_root, "gripper_calibration")
+    doc = ws.location.read_json(range_rel(cal_id), "gripper_range")
+    assert (doc["gripper_id"], doc["left_finger_tag_id"], doc["right_finger_tag_id"]) == (0, 0, 1)
+    assert doc["session_id"] == ws.recording(cal_id).session_id
+    # the true range of the clip: closed at its ends, fully open in its middle
+    assert doc["min_width"] == pytest.approx(cal_truth.width_m.min(), abs=1e-3)
+    assert doc["max_width"] == pytest.approx(cal_truth.width_m.max(), abs=1e-3)
+    det, _ = read_tags(ws, cal_id)
+    assert doc == {**doc, **_umi_range_fields(umi_calibrate_gripper_range(det.to_umi()))}
+
+
+def _umi_range_fields(cal: dict) -> dict:
+    return {k: (float(v) if "width" in k else int(v)) for k, v in cal.items()}
+
+
+def test_split_umi_plan_uses_our_detections_when_the_demo_has_none(tag_ws, tmp_path: Path) -> None:
+    import shutil
+
+    from maniwav_data.episodes import read_poses
+    from maniwav_data.split import split_workspace
+
+    ws_root, truth, _ = tag_ws
+    ws2 = tmp_path / "ws"
+    shutil.copytree(ws_root, ws2, symlinks=True)
+    summary = split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10))
+    assert summary.episodes and summary.has_poses
+    [diag] = summary.gripper
+    assert diag["width_source"] == "maniwav detect-tags"
+    assert diag["gripper_id"] == 0 and diag["frames_without_width"] == 2
+    assert diag["detection_rate"]["0"] == pytest.approx(1 - 3 / 48)
+    rng = diag["gripper_range"]
+    poses = read_poses(Workspace.open(ws2).location)
+    for ep in summary.episodes:
+        p = poses[ep.episode_id]
+        frames = np.asarray(p.frame_index)
+        expected = (
+            np.clip(truth.width_m[frames], rng["min_width"], rng["max_width"]) - rng["min_width"]
+        )
+        # detected frames within 1 mm; the 2 frames without a width are interpolated
+        assert np.abs(np.asarray(p.gripper_width_m) - expected).max() <= 1.5e-3
+
+
+def test_split_drops_a_demo_whose_gripper_is_not_identified(tag_ws, tmp_path: Path) -> None:
+    import shutil
+
+    from maniwav_data.split import split_workspace
+
+    ws_root, _, _ = tag_ws
+    ws2 = tmp_path / "ws"
+    shutil.copytree(ws_root, ws2, symlinks=True)
+    ws = Workspace.open(ws2)
+    rid = _only(ws2)
+    det, meta = read_tags(ws, rid)
+    det.detected[:30, det.column(1)] = False  # right tag in only 18 of 48 frames
+    det.tvec[:30, det.column(1)] = np.nan
+    ws.location.write_bytes(tags_rel(rid), encode(det, meta))
+    with pytest.raises(WorkspaceError, match="gripper not identified"):
+        split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10))
+
+
+def test_cli_detect_tags_json(tag_ws, capsys: pytest.CaptureFixture[str]) -> None:
+    from maniwav_cli.app import main
+
+    ws_root, _, _ = tag_ws
+    assert (
+        main(["detect-tags", str(ws_root), "-r", _only(ws_root), "--json", "-q", "--workers", "1"])
+        == 0
+    )
+    [row] = json.loads(capsys.readouterr().out)
+    assert row["skipped"] and row["gripper_id"] == 0 and row["frames_without_width"] == 2
+    assert main(["detect-tags", str(ws_root), "--scale", "3"]) == 2
+    assert "--scale" in capsys.readouterr().err

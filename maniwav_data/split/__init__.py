@@ -68,6 +68,7 @@ class SplitSummary:
         episodes: the episodes written.
         dropped: candidates that did not become episodes, with reasons.
         has_poses: whether ``episode_poses.parquet`` was written.
+        gripper: per-demo gripper-width diagnostics (``umi-plan`` from trajectories).
     """
 
     path: Path | str
@@ -76,18 +77,22 @@ class SplitSummary:
     dropped: tuple[Dropped, ...]
     recordings: int
     has_poses: bool
+    gripper: tuple[dict[str, Any], ...] = ()
 
     @property
     def total_duration_s(self) -> float:
         return float(sum(e.duration_s for e in self.episodes))
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "episodes": len(self.episodes),
             "total_duration_s": self.total_duration_s,
             "recordings": self.recordings,
             "dropped": [d.to_json() for d in self.dropped],
         }
+        if self.gripper:
+            out["gripper"] = list(self.gripper)
+        return out
 
 
 def _propose(ws: Workspace, by: str, options: SplitOptions) -> tuple[Proposal, int]:
@@ -144,6 +149,7 @@ def split_workspace(
         dropped=all_dropped,
         recordings=n_recordings,
         has_poses=bool(poses),
+        gripper=tuple(proposal.diagnostics),
     )
     path = write_episodes(ws.location, episodes, poses or None, summary.to_json())
     return SplitSummary(
@@ -153,4 +159,5 @@ def split_workspace(
         dropped=summary.dropped,
         recordings=n_recordings,
         has_poses=bool(poses),
+        gripper=summary.gripper,
     )

@@ -73,6 +73,8 @@ class Proposal:
 
     candidates: list[Candidate] = field(default_factory=list)
     dropped: list[Dropped] = field(default_factory=list)
+    # per-recording notes for the summary (umi-plan: where gripper widths came from)
+    diagnostics: list[dict[str, Any]] = field(default_factory=list)
 
 
 def frame_duration_s(rec: Recording) -> float:

@@ -19,7 +19,10 @@ Without a plan, the plan's inputs are used per demo: ``camera_trajectory.csv``
 (``frame_idx, timestamp, state, is_lost, is_keyframe, x, y, z, q_x, q_y, q_z, q_w``) gives
 poses, and tracked runs become episodes (as UMI segments a demo); gripper widths come from
 ``tag_detection.pkl`` as UMI computes them (the x distance between the two finger tags,
-minus the closed width of ``gripper_range.json`` when the session has one). The camera pose
+minus the closed width of ``gripper_range.json`` when the session has one), or, for a demo
+without one, from ``maniwav detect-tags`` (:mod:`maniwav_data.tags.plan`). The summary
+lists per demo where its widths came from, the tags' detection rates, the frames without a
+width and why a demo was dropped. The camera pose
 is used as the pose: the SLAM-to-table and camera-to-TCP transforms need UMI's calibration
 files, which only UMI's own plan step applies.
 
@@ -44,6 +47,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import InputError, WorkspaceError
 from ..remote import as_path_or_url, child, glob, is_file, parent, read_bytes
+from ..tags.plan import demo_widths
 from ..workspace import Recording, Workspace
 from .common import Candidate, Dropped, PoseTrack, Proposal
 from .safe_pickle import load_pickle
@@ -265,9 +269,33 @@ def _tag_widths(demo_dir: Path | str, frames: np.ndarray) -> np.ndarray:
     return width - float(rng.get("min_width", 0.0))
 
 
-def propose_from_trajectory(rec: Recording, demo_dir: Path | str) -> Proposal:
-    """Candidates of one demo from ``camera_trajectory.csv`` (+ ``tag_detection.pkl``);
-    ``demo_dir`` is a local folder or a URL.
+def _widths(
+    rec: Recording, demo_dir: Path | str, frames: np.ndarray, ws: Workspace | None
+) -> tuple[np.ndarray | None, dict[str, Any], str]:
+    """Widths at ``frames``, the demo's diagnostics, and why it is dropped (width None)."""
+    diag: dict[str, Any] = {"recording_id": rec.recording_id}
+    if is_file(child(demo_dir, TAGS_FILE)) or ws is None:
+        width = _tag_widths(demo_dir, frames)
+        source = f"UMI {TAGS_FILE}" if is_file(child(demo_dir, TAGS_FILE)) else "none"
+        diag.update(width_source=source, frames_without_width=int(np.isnan(width).sum()))
+        return width, diag, ""
+    ours = demo_widths(ws, rec, frames, _gripper_range(demo_dir))
+    if ours is None:
+        diag.update(
+            width_source="none",
+            frames_without_width=len(frames),
+            reason=f"no {TAGS_FILE} and `maniwav detect-tags` has not run on it",
+        )
+        return np.full(len(frames), np.nan), diag, ""
+    return ours.width_m, ours.diagnostics, ours.dropped_reason
+
+
+def propose_from_trajectory(
+    rec: Recording, demo_dir: Path | str, ws: Workspace | None = None
+) -> Proposal:
+    """Candidates of one demo from ``camera_trajectory.csv`` (+ ``tag_detection.pkl``, or
+    our detections in ``ws`` when the demo has none); ``demo_dir`` is a local folder or a
+    URL. A demo whose gripper our detections cannot identify is dropped (as UMI drops it).
 
     Raises:
         InputError: when the CSV lacks UMI's columns.
@@ -289,7 +317,11 @@ def propose_from_trajectory(rec: Recording, demo_dir: Path | str) -> Proposal:
     quat[~tracked] = (0.0, 0.0, 0.0, 1.0)  # lost frames carry no rotation (UMI does the same)
     rotvec = Rotation.from_quat(quat).as_rotvec()
     pose = np.hstack([pos, rotvec])
-    width = _tag_widths(demo_dir, frames)
+    width, diag, why = _widths(rec, demo_dir, frames, ws)
+    out.diagnostics.append(diag)
+    if width is None:
+        out.dropped.append(Dropped(rec.recording_id, None, None, why))
+        return out
     # A run is consecutive tracked frames; a gap in frame_idx also ends it.
     contiguous = np.concatenate([[True], np.diff(frames) == 1])
     runs = []
@@ -355,9 +387,10 @@ def propose(ws: Workspace, recordings: list[Recording], plan: str | Path | None 
         demo_dir = parent(rec.sources[0])  # a demo's files are beside its video
         if is_file(child(demo_dir, TRAJECTORY_FILE)):
             found_any = True
-            got = propose_from_trajectory(rec, demo_dir)
+            got = propose_from_trajectory(rec, demo_dir, ws)
             out.candidates += got.candidates
             out.dropped += got.dropped
+            out.diagnostics += got.diagnostics
     if not found_any:
         raise WorkspaceError(
             f"no {PLAN_FILE} in any session and no demo has a {TRAJECTORY_FILE}; run UMI's "

@@ -1,0 +1,116 @@
+"""``maniwav detect-tags``: finger-tag poses and gripper width of the recordings."""
+
+from __future__ import annotations
+
+import json
+from typing import TYPE_CHECKING, Any
+
+import typer
+
+from maniwav_data.errors import ConfigError, ManiwavError
+from maniwav_data.remote import as_path_or_url
+
+from .app import app
+from .executor_options import executor_config, executor_option, scheduler_option, workers_option
+from .progress import progress_bar
+
+if TYPE_CHECKING:
+    from maniwav_data.tags.run import RecordingTags
+
+
+@app.command("detect-tags")
+def detect_tags_command(
+    workspace: str = typer.Argument(
+        "workspace", help="The workspace (default: ./workspace; or a URL, s3://bucket/ws)."
+    ),
+    recording: list[str] = typer.Option(
+        [], "--recording", "-r", help="Only this recording id (repeatable). Default: all."
+    ),
+    scale: float = typer.Option(
+        1.0,
+        "--scale",
+        help="Decode at this fraction of the video size (0.1..1). 1 = UMI's full resolution; "
+        "0.5 is faster and less exact (see docs/tags.md). Default: 1.",
+    ),
+    intrinsics: str | None = typer.Option(
+        None,
+        "--intrinsics",
+        help="UMI camera intrinsics JSON (gopro_intrinsics_2_7k.json format). Default: UMI's GoPro.",
+    ),
+    no_mirror_mask: bool = typer.Option(
+        False, "--no-mirror-mask", help="Do not black out UMI's mirror regions before detecting."
+    ),
+    force: bool = typer.Option(False, "--force", help="Detect again even when up to date."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    workers: int = workers_option(),
+    executor: str = executor_option("per-recording tasks"),
+    scheduler: str | None = scheduler_option(),
+) -> None:
+    """Detect UMI's finger tags in every frame and write WORKSPACE/tags/.
+
+    Per recording: tag poses per frame (tags/<id>.npz), the detection rate of each tag, the
+    gripper identified as UMI does and the frames without a width; for a
+    gripper_calibration recording also its gripper range (tags/gripper_range/<id>.json).
+    The exit code is 1 when a recording failed; the others are still done.
+    """
+    try:
+        import cv2  # noqa: F401  (the detector's one heavy dependency)
+    except ModuleNotFoundError:
+        raise ConfigError("detect-tags needs OpenCV: pip install opencv-python-headless") from None
+    from maniwav_data.tags.run import DetectOptions, detect_tags
+
+    opts = DetectOptions(
+        scale=scale, intrinsics=intrinsics, mask_mirrors=not no_mirror_mask, force=force
+    )
+    with progress_bar("detect-tags", quiet) as progress:
+        results = detect_tags(
+            as_path_or_url(workspace),
+            recordings=recording or None,
+            options=opts,
+            workers=workers or None,
+            progress=progress,
+            executor=executor_config(executor, workers, scheduler),
+        )
+    if as_json:
+        typer.echo(json.dumps([_row(r) for r in results], indent=2))
+    else:
+        for r in results:
+            typer.echo(_line(r))
+    failed = [r for r in results if r.error]
+    if failed:
+        raise ManiwavError(f"{len(failed)} recording(s) failed (see above)", workspace)
+
+
+def _row(r: RecordingTags) -> dict[str, Any]:
+    return {
+        "recording_id": r.recording_id,
+        "role": r.role,
+        "n_frames": r.n_frames,
+        "skipped": r.skipped,
+        "detection_rate": {str(k): v for k, v in (r.detection_rate or {}).items()},
+        "gripper_id": r.gripper_id,
+        "reason": r.reason,
+        "frames_without_width": r.frames_without_width,
+        "gripper_range_m": list(r.gripper_range) if r.gripper_range else None,
+        "error": r.error,
+    }
+
+
+def _line(r: RecordingTags) -> str:
+    if r.n_frames == 0:
+        return f"{r.recording_id}: failed: {r.error}"
+    rates = ", ".join(f"tag {k} {v:.0%}" for k, v in sorted((r.detection_rate or {}).items()))
+    who = (
+        f"gripper {r.gripper_id}, {r.frames_without_width} of {r.n_frames} frames without width"
+        if r.gripper_id is not None
+        else f"no gripper ({r.reason})"
+    )
+    line = f"{r.recording_id}: {r.n_frames} frames, {rates or 'no tags'}; {who}"
+    if r.gripper_range:
+        line += (
+            f"; gripper range {r.gripper_range[0] * 1000:.1f}..{r.gripper_range[1] * 1000:.1f} mm"
+        )
+    if r.error:
+        line += f"; {r.error}"
+    return line + (" (unchanged)" if r.skipped else "")

@@ -1,0 +1,107 @@
+"""Gripper width of a demo for ``split --by umi-plan`` from our own tag detections.
+
+Used when a demo folder has no UMI ``tag_detection.pkl`` but ``maniwav detect-tags`` ran
+on the recording. As UMI's ``06_generate_dataset_plan.py``: the demo's gripper is
+identified by its finger tags (both seen in >= 80% of frames, else the demo is dropped:
+UMI's "invalid gripper hardware id"), the gripper range is the session's (UMI's
+``gripper_range.json`` when the session has one, else ours from its gripper_calibration
+recording; matched by gripper id, else by camera serial, else the only one), and widths
+are calibrated and interpolated over frames without one (:func:`~.width.calibrated_widths`).
+Without any gripper range the raw tag distance is used (UMI stops there with "Gripper
+calibration not found"); the diagnostics say so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..workspace import Recording, Workspace
+from .gripper_range import range_rel
+from .store import has_tags, read_tags
+from .width import calibrated_widths, gripper_width_m, identify_gripper
+
+
+@dataclass(frozen=True)
+class DemoWidths:
+    """Widths of one demo at the requested frames, or why there are none.
+
+    Attributes:
+        width_m: ``(m,) float64``, None when the demo is dropped (``dropped_reason``).
+        diagnostics: what the split summary reports for the demo.
+    """
+
+    width_m: np.ndarray | None
+    diagnostics: dict[str, Any]
+    dropped_reason: str = ""
+
+
+def session_ranges(ws: Workspace, session_id: str) -> list[dict[str, Any]]:
+    """Our gripper ranges of a session's calibration recordings."""
+    out = []
+    for rec in ws.recordings("gripper_calibration"):
+        rel = range_rel(rec.recording_id)
+        if rec.session_id == session_id and ws.location.exists(rel):
+            out.append(ws.location.read_json(rel, "gripper_range"))
+    return out
+
+
+def _pick_range(
+    ranges: list[dict[str, Any]], gripper_id: int, serial: str | None
+) -> dict[str, Any] | None:
+    by_id = [r for r in ranges if r.get("gripper_id") == gripper_id]
+    if by_id:
+        return by_id[0]
+    by_serial = [r for r in ranges if serial and r.get("camera_serial") == serial]
+    if by_serial:
+        return by_serial[0]
+    return ranges[0] if len(ranges) == 1 else None
+
+
+def demo_widths(
+    ws: Workspace, rec: Recording, frames: np.ndarray, umi_range: dict[str, Any] | None
+) -> DemoWidths | None:
+    """Widths at ``frames`` from our detections; None when detect-tags has not run on it."""
+    if not has_tags(ws, rec.recording_id):
+        return None
+    det, _meta = read_tags(ws, rec.recording_id)
+    diag: dict[str, Any] = {
+        "recording_id": rec.recording_id,
+        "width_source": "maniwav detect-tags",
+        "n_frames": det.n_frames,
+        "detection_rate": {str(t): det.detection_rate(int(t)) for t in det.tag_ids.tolist()},
+    }
+    who, why = identify_gripper(det)
+    if who is None:
+        diag.update(gripper_id=None, reason=why)
+        return DemoWidths(None, diag, f"gripper not identified: {why}")
+    track = gripper_width_m(det, who.left_finger_tag_id, who.right_finger_tag_id)
+    has = ~np.isnan(track.width_m)
+    serial = (rec.raw.get("camera") or {}).get("serial")
+    rng = umi_range or _pick_range(session_ranges(ws, rec.session_id), who.gripper_id, serial)
+    diag.update(
+        gripper_id=who.gripper_id,
+        frames_with_both_tags=int((track.n_tags == 2).sum()),
+        frames_with_one_tag=int((track.n_tags == 1).sum()),
+        frames_without_width=int((~has).sum()),
+        gripper_range=None
+        if rng is None
+        else {"min_width": float(rng["min_width"]), "max_width": float(rng["max_width"])},
+        reason="" if rng is not None else "no gripper range in the session: raw tag distance",
+    )
+    frames = np.clip(np.asarray(frames, np.int64), 0, det.n_frames - 1)
+    lo, hi = (0.0, 0.0) if rng is None else (float(rng["min_width"]), float(rng["max_width"]))
+    if rng is None:
+        width = _interp_raw(det.time_s, track.width_m, det.time_s[frames])
+    else:
+        width = calibrated_widths(det.time_s, track.width_m, lo, hi, det.time_s[frames])
+    return DemoWidths(width, diag)
+
+
+def _interp_raw(time_s: np.ndarray, width: np.ndarray, at: np.ndarray) -> np.ndarray:
+    ok = ~np.isnan(width)
+    if not ok.any():
+        return np.full(len(at), np.nan)
+    return np.interp(at, time_s[ok], width[ok])

@@ -416,3 +416,29 @@ def test_cli_detect_tags_json(tag_ws, capsys: pytest.CaptureFixture[str]) -> Non
     assert row["skipped"] and row["gripper_id"] == 0 and row["frames_without_width"] == 2
     assert main(["detect-tags", str(ws_root), "--scale", "3"]) == 2
     assert "--scale" in capsys.readouterr().err
+
+
+def test_export_carries_gripper_width_without_slam_poses(tag_ws, tmp_path: Path) -> None:
+    import shutil
+
+    import zarr
+
+    from maniwav_data.export import export_workspace
+    from maniwav_data.split import split_workspace
+
+    ws_root, truth, _ = tag_ws
+    ws2 = tmp_path / "ws"
+    shutil.copytree(ws_root, ws2, symlinks=True)
+    split_workspace(ws2, "file", SplitOptions(recordings=(_only(ws2),), min_frames=10))
+    out = tmp_path / "dataset.zarr"
+    summary = export_workspace(ws2, "umi-zarr", out, latency=0.0, workers=1)
+    assert any("finger tags" in w for w in summary.warnings)
+    data = zarr.open_group(out, mode="r")["data"]
+    assert "robot0_eef_pos" not in data  # no SLAM poses
+    width = data["robot0_gripper_width"][:, 0]
+    assert width.shape == (truth.width_m.shape[0],)
+    rng = Workspace.open(ws2).location.read_json(
+        range_rel(_rid(ws2, "gripper_calibration")), "gripper_range"
+    )
+    expected = np.clip(truth.width_m, rng["min_width"], rng["max_width"]) - rng["min_width"]
+    assert np.abs(width - expected).max() <= 1.5e-3

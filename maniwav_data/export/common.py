@@ -147,6 +147,8 @@ class ExportEpisode:
             episode, ``[block_start_sample[0], max(end, last block end))`` in recording
             samples, so every block is a slice of it.
         poses: per-frame poses aligned with the frames, or None.
+        gripper_width_m: ``(n_frames,) float64`` width per frame: the poses' own, else
+            from the recording's finger-tag detections (``maniwav detect-tags``), else None.
         read_audio: reads ``(n, n_channels) float32`` recording samples (the variant's
             audio for a variant).
     """
@@ -161,6 +163,7 @@ class ExportEpisode:
     audio_stop_sample: int
     poses: EpisodePoses | None
     read_audio: AudioReader = field(repr=False, compare=False)
+    gripper_width_m: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def export_id(self) -> str:
@@ -196,6 +199,9 @@ class ExportPlan:
         sample_rate_hz: the audio rate shared by all exported recordings.
         channel_names: audio channels exported (``contact``, then ``environment``).
         has_poses: every exported episode has poses for every frame.
+        has_gripper_width: every exported episode has a gripper width per frame (from its
+            poses or its finger tags), so ``robot0_gripper_width`` is exported even
+            without poses.
         warnings: what the export could not include and why (one line each).
         options: the tuning in effect.
     """
@@ -212,6 +218,7 @@ class ExportPlan:
     warnings: tuple[str, ...]
     options: ExportOptions
     destination: str | None = None
+    has_gripper_width: bool = False
 
     @property
     def n_frames(self) -> int:
@@ -468,6 +475,20 @@ def resolve_output(ws: Workspace, fmt: str, out: str | Path | None, force: bool)
     return target if is_url(target) else Path(target)
 
 
+def _gripper_width(
+    ws: Workspace, rec: Recording, ep: Episode, poses: EpisodePoses | None
+) -> np.ndarray | None:
+    """The episode's width per frame: its poses', else its recording's finger tags'."""
+    if poses is not None:
+        return np.asarray(poses.gripper_width_m, np.float64)
+    from ..tags.plan import demo_widths
+
+    got = demo_widths(ws, rec, np.arange(ep.start_frame, ep.stop_frame), None)
+    if got is None or got.width_m is None or np.isnan(got.width_m).any():
+        return None
+    return got.width_m
+
+
 def build_plan(
     ws_root: str | Path,
     fmt: str,
@@ -556,6 +577,7 @@ def build_plan(
         end = int(np.round((ep.end_s + offset_s - rec.audio_start_s) * rate))
         stop = max(end, int(starts[-1]) + spb)
         aligned = _aligned_poses(ep, poses.get(ep.episode_id), ws.path(POSES_FILE))
+        width = _gripper_width(ws, rec, ep, aligned)
         rec_id = rec.recording_id
 
         def base_reader(a: int, b: int, rec_id: str = rec_id) -> np.ndarray:
@@ -578,6 +600,7 @@ def build_plan(
                     audio_stop_sample=stop,
                     poses=aligned,
                     read_audio=reader,
+                    gripper_width_m=width,
                 )
             )
     if any(edge_samples):
@@ -585,6 +608,12 @@ def build_plan(
             f"{sum(1 for n in edge_samples if n)} augmented variant(s) cover their episode's "
             f"audio but not all of the offset-shifted export window (up to {max(edge_samples)} "
             "samples at the edges come from the original audio)"
+        )
+    from_tags = sum(1 for e in planned if e.poses is None and e.gripper_width_m is not None)
+    if from_tags:
+        warnings.append(
+            f"{from_tags} episode(s) without poses carry robot0_gripper_width from their "
+            "finger tags (maniwav detect-tags)"
         )
     return ExportPlan(
         workspace=ws,
@@ -597,6 +626,7 @@ def build_plan(
         sample_rate_hz=rate,
         channel_names=names,
         has_poses=not missing,
+        has_gripper_width=all(e.gripper_width_m is not None for e in planned),
         warnings=tuple(warnings),
         options=options,
     )
@@ -626,6 +656,7 @@ def export_info(plan: ExportPlan, extra: dict[str, Any] | None = None) -> dict[s
             "block_rule": BLOCK_RULE,
         },
         "has_poses": plan.has_poses,
+        "has_gripper_width": plan.has_gripper_width,
         "n_frames": plan.n_frames,
         "n_audio_samples": plan.n_audio_samples,
         "episodes": [
@@ -646,6 +677,7 @@ def export_info(plan: ExportPlan, extra: dict[str, Any] | None = None) -> dict[s
                 "audio_start_sample": e.audio_start_sample,
                 "audio_stop_sample": e.audio_stop_sample,
                 "has_poses": e.poses is not None,
+                "has_gripper_width": e.gripper_width_m is not None,
             }
             for e in plan.episodes
         ],

@@ -155,7 +155,7 @@ def _frame_batch(
     for j, c in enumerate(POSE_COLUMNS):
         cols[c] = ep.poses.pose[lo:hi, j] if ep.poses is not None else pa.nulls(n, pa.float64())
     cols["gripper_width_m"] = (
-        ep.poses.gripper_width_m[lo:hi] if ep.poses is not None else pa.nulls(n, pa.float64())
+        ep.gripper_width_m[lo:hi] if ep.gripper_width_m is not None else pa.nulls(n, pa.float64())
     )
     return cols
 

@@ -10,6 +10,8 @@ Layout (zarr format 2; a folder, or a ``.zarr.zip`` when the output name ends in
     data/robot0_gripper_width     (N, 1) float32        }
     data/robot0_demo_start_pose   (N, 6) float32        }
     data/robot0_demo_end_pose     (N, 6) float32        }
+                                  (robot0_gripper_width alone when no episode has poses
+                                  but all have finger-tag widths: ``maniwav detect-tags``)
     data/mic_0, data/mic_1        (N, samples_per_block) float32: block k of the block rule
     data/audio_frame_index        (N,) int64: sample of audio/<channel> where block k starts
     data/frame_time_s             (N,) float64: frame k's time on its recording's video clock
@@ -222,6 +224,9 @@ class _Arrays:
             self.streams["robot0_gripper_width"] = rows("robot0_gripper_width", (1,), "float32")
             self.streams["robot0_demo_start_pose"] = rows("robot0_demo_start_pose", (6,), "float32")
             self.streams["robot0_demo_end_pose"] = rows("robot0_demo_end_pose", (6,), "float32")
+        elif plan.has_gripper_width:
+            # no SLAM poses, but widths from the finger tags
+            self.streams["robot0_gripper_width"] = rows("robot0_gripper_width", (1,), "float32")
         for c, name in enumerate(plan.channel_names):
             self.streams[f"mic_{c}"] = rows(
                 f"mic_{c}", (spb,), "float32", {**block_attrs, "channel": name}
@@ -294,6 +299,9 @@ def _write_episode(
                 np.tile(ep.poses.demo_start_pose, (n, 1))
             )
             arrays.streams["robot0_demo_end_pose"].append(np.tile(ep.poses.demo_end_pose, (n, 1)))
+        elif plan.has_gripper_width:
+            assert ep.gripper_width_m is not None
+            arrays.streams["robot0_gripper_width"].append(ep.gripper_width_m[lo:hi])
         on_batch(hi - lo)
         lo = hi
     if lo != ep.n_frames:
@@ -323,6 +331,8 @@ def export_umi_zarr(plan: ExportPlan, progress: ProgressCallback = no_progress) 
                 "robot0_demo_end_pose",
             ]
             if plan.has_poses
+            else ["robot0_gripper_width"]
+            if plan.has_gripper_width
             else []
         )
         + [f"mic_{c}" for c in range(len(plan.channel_names))]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import typer
 
@@ -73,28 +73,13 @@ def detect_tags_command(
             executor=executor_config(executor, workers, scheduler),
         )
     if as_json:
-        typer.echo(json.dumps([_row(r) for r in results], indent=2))
+        typer.echo(json.dumps([r.to_json() for r in results], indent=2))
     else:
         for r in results:
             typer.echo(_line(r))
     failed = [r for r in results if r.error]
     if failed:
         raise ManiwavError(f"{len(failed)} recording(s) failed (see above)", workspace)
-
-
-def _row(r: RecordingTags) -> dict[str, Any]:
-    return {
-        "recording_id": r.recording_id,
-        "role": r.role,
-        "n_frames": r.n_frames,
-        "skipped": r.skipped,
-        "detection_rate": {str(k): v for k, v in (r.detection_rate or {}).items()},
-        "gripper_id": r.gripper_id,
-        "reason": r.reason,
-        "frames_without_width": r.frames_without_width,
-        "gripper_range_m": list(r.gripper_range) if r.gripper_range else None,
-        "error": r.error,
-    }
 
 
 def _line(r: RecordingTags) -> str:

@@ -442,3 +442,45 @@ def test_export_carries_gripper_width_without_slam_poses(tag_ws, tmp_path: Path)
     )
     expected = np.clip(truth.width_m, rng["min_width"], rng["max_width"]) - rng["min_width"]
     assert np.abs(width - expected).max() <= 1.5e-3
+
+
+def test_report_shows_width_per_episode_and_flags_rare_tags(tag_ws, tmp_path: Path) -> None:
+    import shutil
+
+    from maniwav_data.report import build_report
+    from maniwav_data.split import split_workspace
+
+    ws_root, truth, _ = tag_ws
+    ws2 = tmp_path / "ws"
+    shutil.copytree(ws_root, ws2, symlinks=True)
+    demo = _only(ws2)
+    split_workspace(ws2, "file", SplitOptions(recordings=(demo,), min_frames=10))
+    # the calibration recording's right tag is hidden in most frames: it must be flagged
+    ws = Workspace.open(ws2)
+    cal = _rid(ws2, "gripper_calibration")
+    det, meta = read_tags(ws, cal)
+    det.detected[:30, det.column(1)] = False
+    meta = {
+        **meta,
+        "gripper": {
+            "gripper_id": None,
+            "reason": "finger tags of gripper 0 detected in only 38% of frames (UMI needs 80%)",
+        },
+    }
+    ws.location.write_bytes(tags_rel(cal), encode(det, meta))
+    summary = build_report(ws2, tmp_path / "report", fmt="html", workers=1, thumbnails=1)
+    doc = json.loads((tmp_path / "report" / "report.json").read_text())
+    rows = {r["recording_id"]: r for r in doc["tags"]}
+    assert rows[demo]["gripper_id"] == 0 and rows[demo]["frames_without_width"] == 2
+    assert rows[demo]["detection_rate"]["1"] == pytest.approx(1 - 3 / 48)
+    flagged = [f for f in summary.findings if f.check == "tag_detection"]
+    assert [f.recording_id for f in flagged] == [cal]
+    assert flagged[0].value == pytest.approx(18 / 48)
+    [ep] = doc["episodes"]
+    g = ep["gripper_width"]
+    assert g["source"] == "finger tags" and g["frames_without_width"] == 2
+    # calibrated with the session's range: ~0 closed, ~(max - min) open (within 1 mm)
+    assert g["min_m"] == pytest.approx(0.0, abs=1e-3)
+    assert g["max_m"] == pytest.approx(np.ptp(truth.width_m), abs=1.5e-3)
+    html = (tmp_path / "report" / "index.html").read_text()
+    assert "Finger tags" in html and "gripper width (mm)" in html

@@ -29,7 +29,7 @@ from typing import Any, Literal, TypeVar
 
 from .. import __version__
 from ..atomic import write_json_atomic
-from ..episodes import Episode, read_episodes, select
+from ..episodes import Episode, read_episodes, read_poses, select
 from ..errors import ConfigError, ManiwavError, SchemaError, WorkspaceError
 from ..executor import (
     Executor,
@@ -62,6 +62,7 @@ from .checks import (
 )
 from .episode import EpisodeResult, EpisodeTask, episode_task
 from .stats import RecordingStats, recording_stats
+from .tags import episode_gripper, tag_section
 
 __all__ = [
     "CHECKS",
@@ -520,6 +521,9 @@ def build_report(
                 s = stats[by_id[key].recording_id]
                 findings += run_episode_checks(result.measure(contact_unusable(s, t)), t)
 
+            tag_rows, tag_findings = tag_section(ws, ok_ids)
+            findings += tag_findings
+            all_poses = read_poses(ws.location) if tag_rows else {}
             counts: dict[str, int] = {
                 sev: sum(f.severity == sev for f in findings) for sev in SEVERITIES
             }
@@ -537,9 +541,15 @@ def build_report(
                 "counts": counts,
                 "recordings": [_recording_json(r, stats.get(r["recording_id"])) for r in records],
                 "episodes": [
-                    _episode_json(e, results.get(e.episode_id), errors.get(e.episode_id))
+                    {
+                        **_episode_json(e, results.get(e.episode_id), errors.get(e.episode_id)),
+                        "gripper_width": episode_gripper(ws, e, all_poses.get(e.episode_id))
+                        if tag_rows
+                        else None,
+                    }
                     for e in all_episodes
                 ],
+                "tags": tag_rows,
                 "calibration": _calibration(ws, tmp, copy_plot=fmt == "html"),
                 "augmentation": aug_summary,
                 "html": "index.html" if fmt == "html" else None,

@@ -705,6 +705,17 @@ def unreadable(recording_id: str, reason: str) -> Finding:
     return _f(UNREADABLE, recording_id, None, None, f"arrays could not be read: {reason}")
 
 
+TAG_DETECTION = CheckSpec(
+    "tag_detection",
+    "warning",
+    "recording",
+    "fraction",
+    None,
+    "gripper finger tags detected in fewer than 80% of frames, or no gripper identified "
+    "(UMI drops such demos; from `maniwav detect-tags`, 80% is UMI's threshold)",
+)
+
+
 RECORDING_CHECKS: tuple[tuple[CheckSpec, RecordingCheck], ...] = (
     (CLIPPING, check_clipping),
     (DEAD_MIC, check_dead_mic),
@@ -732,6 +743,7 @@ CHECKS: tuple[CheckSpec, ...] = (
     UNREADABLE,
     *(s for s, _ in RECORDING_CHECKS),
     *(s for s, _ in EPISODE_CHECKS),
+    TAG_DETECTION,
 )
 
 

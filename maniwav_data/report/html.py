@@ -309,13 +309,69 @@ def _episode_index(doc: dict[str, Any], page_of: dict[str, str]) -> str:
                 esc(fmt(e["duration_s"], 2)),
                 esc(f"{100 * e['contact_share']:.1f}%"),
                 esc(len(e["onsets_s"])),
+                esc(_width_mm(e)),
                 esc(by_ep.get(e["episode_id"], 0) + rec_findings.get(e["recording_id"], 0)),
             ]
         )
     return table(
-        ["#", "episode", "recording", "start (s)", "duration (s)", "contact", "onsets", "findings"],
+        [
+            "#",
+            "episode",
+            "recording",
+            "start (s)",
+            "duration (s)",
+            "contact",
+            "onsets",
+            "gripper width (mm)",
+            "findings",
+        ],
         rows,
-        numeric=(0, 3, 4, 5, 6, 7),
+        numeric=(0, 3, 4, 5, 6, 7, 8),
+    )
+
+
+def _width_mm(e: dict[str, Any]) -> str:
+    """``min–max`` gripper width of an episode in mm, or a dash."""
+    g = e.get("gripper_width")
+    if not g or g.get("min_m") is None:
+        return "–"
+    return f"{1000 * g['min_m']:.1f}–{1000 * g['max_m']:.1f}"
+
+
+def _tags(doc: dict[str, Any]) -> str:
+    """The finger-tag table: detection rates and gripper per recording."""
+    rows = []
+    for r in doc.get("tags") or []:
+        rates = ", ".join(
+            f"{k}: {100 * v:.0f}%"
+            for k, v in sorted(r["detection_rate"].items(), key=lambda kv: int(kv[0]))
+        )
+        gripper = (
+            esc(r["gripper_id"]) if r["gripper_id"] is not None else esc(f"none ({r['reason']})")
+        )
+        rows.append(
+            [
+                esc(r["recording_id"]),
+                esc(r["role"]),
+                gripper,
+                esc(f"{100 * r['finger_tag_rate']:.0f}%"),
+                esc(rates or "no tags"),
+                esc(f"{r['frames_without_width']} of {r['n_frames']}"),
+            ]
+        )
+    if not rows:
+        return "<p>No finger-tag detections (run <code>maniwav detect-tags</code>).</p>"
+    return table(
+        [
+            "recording",
+            "role",
+            "gripper",
+            "finger tags seen",
+            "detection rate per tag",
+            "frames without width",
+        ],
+        rows,
+        numeric=(3,),
     )
 
 
@@ -343,6 +399,8 @@ def render_index(doc: dict[str, Any], pages: int, page_of: dict[str, str]) -> by
         _calibration(doc),
         "<h2>Augmentation</h2>",
         _augmentation(doc),
+        "<h2>Finger tags</h2>",
+        _tags(doc),
         "<h2>Episodes</h2>",
         _pager(0, pages, True) if pages else "<p>No episode pages (JSON only or no episodes).</p>",
         _episode_index(doc, page_of),
@@ -364,6 +422,12 @@ def _episode_card(e: dict[str, Any], findings: list[dict[str, Any]]) -> str:
     )
     if e.get("task"):
         meta += f" · task <i>{esc(e['task'])}</i>"
+    if e.get("gripper_width") and e["gripper_width"].get("min_m") is not None:
+        g = e["gripper_width"]
+        meta += (
+            f" · gripper width {esc(_width_mm(e))} mm ({esc(g['source'])}, "
+            f"{g['frames_without_width']} frame(s) without)"
+        )
     parts = [
         f'<section class="card" id="{esc(e["episode_id"])}">',
         f"<h3>{esc(e['episode_id'])}</h3>",

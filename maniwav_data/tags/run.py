@@ -67,6 +67,21 @@ class RecordingTags:
     gripper_range: tuple[float, float] | None = None
     error: str = ""
 
+    def to_json(self) -> dict[str, Any]:
+        """The summary as the CLI's ``--json`` prints it."""
+        return {
+            "recording_id": self.recording_id,
+            "role": self.role,
+            "n_frames": self.n_frames,
+            "skipped": self.skipped,
+            "detection_rate": {str(k): v for k, v in (self.detection_rate or {}).items()},
+            "gripper_id": self.gripper_id,
+            "reason": self.reason,
+            "frames_without_width": self.frames_without_width,
+            "gripper_range_m": list(self.gripper_range) if self.gripper_range else None,
+            "error": self.error,
+        }
+
 
 def _even(x: float) -> int:
     return max(2, round(x / 2) * 2)

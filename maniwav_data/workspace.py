@@ -14,6 +14,8 @@ Layout (see docs/workspace.md)::
       episodes.parquet           from ``split``
       calibration.json           from ``calibrate-latency``
       augment/                   from ``augment``
+      tags/<id>.npz              from ``detect-tags``: finger-tag poses per frame
+      tags/gripper_range/<id>.json   gripper range of a calibration recording
       .cache/sources/            remote (URL) sources fetched for decoding, by fingerprint
 
 The folder may be an fsspec URL (``s3://bucket/ws``): files are then read and written

@@ -296,9 +296,14 @@ def test_without_a_plan_the_camera_trajectories_and_tag_widths_are_used(tmp_path
     np.testing.assert_allclose(p.pose[:, :3], pos, atol=1e-8)
     np.testing.assert_allclose(p.pose[:, 3:], rv, atol=1e-6)
     # UMI's width: the finger tags' x distance (width + 2 x 12 mm tag offset in this
-    # generator) minus the closed width of gripper_range.json (10 mm)
+    # generator) through gripper_range.json (min 10 mm -> 0, held at max 80 mm beyond it:
+    # get_gripper_calibration_interpolator)
     width = gripper_width(demo.frame_time_s[ep.start_frame :], demo.spec.seed)
-    np.testing.assert_allclose(p.gripper_width_m, width + 0.024 - 0.01, atol=1e-9)
+    np.testing.assert_allclose(
+        p.gripper_width_m, np.clip(width + 0.024, 0.01, 0.08) - 0.01, atol=1e-9
+    )
+    [diag] = summary.gripper
+    assert diag["width_source"] == "UMI tag_detection.pkl" and diag["frames_without_width"] == 0
 
 
 def test_the_cli_splits_and_reports_and_bad_requests_fail(umi):

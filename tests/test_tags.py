@@ -484,3 +484,19 @@ def test_report_shows_width_per_episode_and_flags_rare_tags(tag_ws, tmp_path: Pa
     assert g["max_m"] == pytest.approx(np.ptp(truth.width_m), abs=1.5e-3)
     html = (tmp_path / "report" / "index.html").read_text()
     assert "Finger tags" in html and "gripper width (mm)" in html
+
+
+def test_a_malformed_umi_tag_pickle_is_a_one_line_error() -> None:
+    from maniwav_data.errors import InputError
+    from maniwav_data.tags.plan import detections_from_umi
+
+    good = [{"frame_idx": 0, "time": 0.0, "tag_dict": {0: {"tvec": [0.0, 0.0, 0.072]}}}]
+    assert detections_from_umi(good, "t.pkl").detected.tolist() == [[True]]
+    for bad, why in (
+        ({"frame_idx": 0}, "list"),
+        ([{"tag_dict": {0: {"tvec": [1.0, 2.0]}}}], "tvec has 2 values"),
+        ([{"tag_dict": {"x": {"tvec": [1.0, 2.0, 3.0]}}}], "malformed"),
+        ([{"time": "soon", "tag_dict": {}}], "bad time"),
+    ):
+        with pytest.raises(InputError, match=why):
+            detections_from_umi(bad, "t.pkl")

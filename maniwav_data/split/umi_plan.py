@@ -18,9 +18,10 @@ pickle is loaded with :func:`~.safe_pickle.load_pickle`.
 Without a plan, the plan's inputs are used per demo: ``camera_trajectory.csv``
 (``frame_idx, timestamp, state, is_lost, is_keyframe, x, y, z, q_x, q_y, q_z, q_w``) gives
 poses, and tracked runs become episodes (as UMI segments a demo); gripper widths come from
-``tag_detection.pkl`` as UMI computes them (the x distance between the two finger tags,
-minus the closed width of ``gripper_range.json`` when the session has one), or, for a demo
-without one, from ``maniwav detect-tags`` (:mod:`maniwav_data.tags.plan`). The summary
+``tag_detection.pkl`` or, for a demo without one, from ``maniwav detect-tags``, as UMI's
+plan step computes them (:mod:`maniwav_data.tags.plan`: the x distance of the two finger
+tags at the nominal depth, mapped through the session's gripper range so that its
+``min_width`` is 0, interpolated over frames without one). The summary
 lists per demo where its widths came from, the tags' detection rates, the frames without a
 width and why a demo was dropped. The camera pose
 is used as the pose: the SLAM-to-table and camera-to-TCP transforms need UMI's calibration
@@ -47,7 +48,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import InputError, WorkspaceError
 from ..remote import as_path_or_url, child, glob, is_file, parent, read_bytes
-from ..tags.plan import demo_widths
+from ..tags.plan import demo_widths, detections_from_umi
 from ..workspace import Recording, Workspace
 from .common import Candidate, Dropped, PoseTrack, Proposal
 from .safe_pickle import load_pickle
@@ -232,54 +233,18 @@ def _gripper_range(demo_dir: Path | str) -> dict[str, Any] | None:
     return None
 
 
-def _tag_widths(demo_dir: Path | str, frames: np.ndarray) -> np.ndarray:
-    """``(n,)`` gripper widths (m) at ``frames`` from ``tag_detection.pkl``; NaN without it.
-
-    As UMI: the x distance of the right and left finger tags (twice the |x| of the one seen
-    when only one is), interpolated over frames where neither is seen, minus the closed
-    width measured in the gripper calibration.
-    """
-    path = child(demo_dir, TAGS_FILE)
-    if not is_file(path):
-        return np.full(len(frames), np.nan)
-    rng = _gripper_range(demo_dir) or {}
-    left_id = int(rng.get("left_finger_tag_id", 0))
-    right_id = int(rng.get("right_finger_tag_id", 1))
-    detections = load_pickle(path)
-    if not isinstance(detections, list):
-        raise InputError("tag detections must be a list of per-frame dicts", path)
-    seen_f, seen_w = [], []
-    for i, det in enumerate(detections):
-        tags = det.get("tag_dict", {}) if isinstance(det, dict) else {}
-        xs = {}
-        for tag_id in (left_id, right_id):
-            if tag_id in tags and "tvec" in tags[tag_id]:
-                xs[tag_id] = float(np.asarray(tags[tag_id]["tvec"], np.float64).reshape(-1)[0])
-        if len(xs) == 2:
-            w = xs[right_id] - xs[left_id]
-        elif xs:
-            w = 2 * abs(next(iter(xs.values())))
-        else:
-            continue
-        seen_f.append(int(det.get("frame_idx", i)))
-        seen_w.append(w)
-    if not seen_f:
-        return np.full(len(frames), np.nan)
-    width = np.interp(frames, np.asarray(seen_f, np.float64), np.asarray(seen_w, np.float64))
-    return width - float(rng.get("min_width", 0.0))
-
-
 def _widths(
-    rec: Recording, demo_dir: Path | str, frames: np.ndarray, ws: Workspace | None
+    rec: Recording, demo_dir: Path | str, frames: np.ndarray, ws: Workspace
 ) -> tuple[np.ndarray | None, dict[str, Any], str]:
     """Widths at ``frames``, the demo's diagnostics, and why it is dropped (width None)."""
     diag: dict[str, Any] = {"recording_id": rec.recording_id}
-    if is_file(child(demo_dir, TAGS_FILE)) or ws is None:
-        width = _tag_widths(demo_dir, frames)
-        source = f"UMI {TAGS_FILE}" if is_file(child(demo_dir, TAGS_FILE)) else "none"
-        diag.update(width_source=source, frames_without_width=int(np.isnan(width).sum()))
-        return width, diag, ""
-    ours = demo_widths(ws, rec, frames, _gripper_range(demo_dir))
+    umi_tags = child(demo_dir, TAGS_FILE)
+    umi_range = _gripper_range(demo_dir)
+    if is_file(umi_tags):
+        det = detections_from_umi(load_pickle(umi_tags), str(umi_tags))
+        ours = demo_widths(ws, rec, frames, umi_range, det, f"UMI {TAGS_FILE}")
+    else:
+        ours = demo_widths(ws, rec, frames, umi_range)
     if ours is None:
         diag.update(
             width_source="none",
@@ -290,9 +255,7 @@ def _widths(
     return ours.width_m, ours.diagnostics, ours.dropped_reason
 
 
-def propose_from_trajectory(
-    rec: Recording, demo_dir: Path | str, ws: Workspace | None = None
-) -> Proposal:
+def propose_from_trajectory(rec: Recording, demo_dir: Path | str, ws: Workspace) -> Proposal:
     """Candidates of one demo from ``camera_trajectory.csv`` (+ ``tag_detection.pkl``, or
     our detections in ``ws`` when the demo has none); ``demo_dir`` is a local folder or a
     URL. A demo whose gripper our detections cannot identify is dropped (as UMI drops it).

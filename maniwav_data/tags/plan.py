@@ -1,7 +1,7 @@
-"""Gripper width of a demo for ``split --by umi-plan`` from our own tag detections.
+"""Gripper width of a demo for ``split --by umi-plan``, export and report.
 
-Used when a demo folder has no UMI ``tag_detection.pkl`` but ``maniwav detect-tags`` ran
-on the recording. As UMI's ``06_generate_dataset_plan.py``: the demo's gripper is
+From UMI's ``tag_detection.pkl`` (:func:`detections_from_umi`) or, for a demo without one,
+from ``maniwav detect-tags``; both go the same way, UMI's ``06_generate_dataset_plan.py``: the demo's gripper is
 identified by its finger tags (both seen in >= 80% of frames, else the demo is dropped:
 UMI's "invalid gripper hardware id"), the gripper range is the session's (UMI's
 ``gripper_range.json`` when the session has one, else ours from its gripper_calibration
@@ -18,7 +18,11 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
 from ..workspace import Recording, Workspace
+from .config import TagConfig
+from .detect import TagDetections, TagPose, from_poses
+from .fisheye import umi_gopro_intrinsics
 from .gripper_range import range_rel
 from .store import has_tags, read_tags
 from .width import calibrated_widths, gripper_width_m, identify_gripper
@@ -60,16 +64,70 @@ def _pick_range(
     return ranges[0] if len(ranges) == 1 else None
 
 
+def _vec(value: Any, n: int, what: str, path: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, np.float64).reshape(-1)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{what} is not numeric ({err})", path) from err
+    if arr.shape != (n,):
+        raise InputError(f"{what} has {arr.size} values, expected {n}", path)
+    return arr
+
+
+def detections_from_umi(doc: Any, path: str) -> TagDetections:
+    """UMI's ``tag_detection.pkl`` content (per frame ``{frame_idx, time, tag_dict}``, one
+    entry per video frame in order) as :class:`~.detect.TagDetections`.
+
+    Raises:
+        InputError: when it is not that structure.
+    """
+    if not isinstance(doc, list):
+        raise InputError("tag detections must be a list of per-frame dicts", path)
+    per_frame: dict[int, dict[int, TagPose]] = {}
+    times = np.zeros(len(doc))
+    for i, frame in enumerate(doc):
+        if not isinstance(frame, dict) or not isinstance(frame.get("tag_dict", {}), dict):
+            raise InputError(f"tag detections frame {i} is not {{frame_idx, time, tag_dict}}", path)
+        try:
+            times[i] = float(frame.get("time", np.nan))
+        except (TypeError, ValueError) as err:
+            raise InputError(f"tag detections frame {i} has a bad time ({err})", path) from err
+        tags: dict[int, TagPose] = {}
+        for tag_id, tag in frame.get("tag_dict", {}).items():
+            ok_id = isinstance(tag_id, int | np.integer) and 0 <= int(tag_id) < 1000
+            if not ok_id or not isinstance(tag, dict) or "tvec" not in tag:
+                raise InputError(f"tag detections frame {i} tag {tag_id!r} is malformed", path)
+            tvec = _vec(tag["tvec"], 3, f"frame {i} tag {tag_id} tvec", path)
+            rvec = _vec(tag.get("rvec", np.zeros(3)), 3, f"frame {i} tag {tag_id} rvec", path)
+            corners = np.full((4, 2), np.nan)
+            if "corners" in tag:
+                corners = _vec(tag["corners"], 8, f"frame {i} tag {tag_id} corners", path)
+            tags[int(tag_id)] = TagPose(rvec, tvec, corners.reshape(4, 2))
+        per_frame[i] = tags
+    if np.isnan(times).any():  # UMI always writes times; without them, frames stand in
+        times = np.arange(len(doc), dtype=np.float64)
+    return from_poses(per_frame, times, umi_gopro_intrinsics(), TagConfig())
+
+
 def demo_widths(
-    ws: Workspace, rec: Recording, frames: np.ndarray, umi_range: dict[str, Any] | None
+    ws: Workspace,
+    rec: Recording,
+    frames: np.ndarray,
+    umi_range: dict[str, Any] | None,
+    det: TagDetections | None = None,
+    source: str = "maniwav detect-tags",
 ) -> DemoWidths | None:
-    """Widths at ``frames`` from our detections; None when detect-tags has not run on it."""
-    if not has_tags(ws, rec.recording_id):
+    """Widths at ``frames`` from ``det`` (default: our detections of the recording); None
+    when there are none (detect-tags has not run on it)."""
+    if det is None:
+        if not has_tags(ws, rec.recording_id):
+            return None
+        det, _meta = read_tags(ws, rec.recording_id)
+    if det.n_frames == 0:
         return None
-    det, _meta = read_tags(ws, rec.recording_id)
     diag: dict[str, Any] = {
         "recording_id": rec.recording_id,
-        "width_source": "maniwav detect-tags",
+        "width_source": source,
         "n_frames": det.n_frames,
         "detection_rate": {str(t): det.detection_rate(int(t)) for t in det.tag_ids.tolist()},
     }

@@ -500,3 +500,32 @@ def test_a_malformed_umi_tag_pickle_is_a_one_line_error() -> None:
     ):
         with pytest.raises(InputError, match=why):
             detections_from_umi(bad, "t.pkl")
+
+
+def test_real_gopro_footage_without_finger_tags_gets_no_width(
+    gopro_dir: Path, tmp_path: Path
+) -> None:
+    """Real HERO7 video (no gripper in view): no gripper, every frame reported without a
+    width, and the reason said, not a width made up."""
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "hero7.mp4").symlink_to(gopro_dir / "hero7.mp4")
+    ingest([src], tmp_path / "ws", workers=1)
+    [r] = detect_tags(tmp_path / "ws", workers=1)
+    assert r.error == "" and r.n_frames == 352
+    assert r.gripper_id is None and "no gripper finger tag pair" in r.reason
+    assert r.frames_without_width == 352
+    det, _ = read_tags(Workspace.open(tmp_path / "ws"), r.recording_id)
+    assert np.isnan(gripper_width_m(det, 0, 1).width_m).all()
+    # frame times are the real file's (29.97 fps), not assumed
+    assert np.diff(det.time_s).mean() == pytest.approx(1001 / 30000, rel=1e-3)
+
+
+def test_cli_bad_intrinsics_is_a_one_line_error(tmp_path: Path, capsys) -> None:
+    from maniwav_cli.app import main
+
+    bad = tmp_path / "intr.json"
+    bad.write_text('{"intrinsic_type": "PINHOLE"}')
+    assert main(["detect-tags", str(tmp_path), "--intrinsics", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "intr.json" in err[0] and "FISHEYE" in err[0]

@@ -98,3 +98,11 @@ def split_command(
         console.print(
             f"  dropped {d.recording_id}{where}: {d.reason}", highlight=False, soft_wrap=True
         )
+    for g in summary.gripper:  # umi-plan: where each demo's gripper widths came from
+        note = f"; {g['reason']}" if g.get("reason") else ""
+        console.print(
+            f"  gripper width of {g['recording_id']}: {g['width_source']}, "
+            f"{g.get('frames_without_width', 0)} frame(s) without{note}",
+            highlight=False,
+            soft_wrap=True,
+        )

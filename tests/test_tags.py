@@ -442,6 +442,26 @@ def test_export_carries_gripper_width_without_slam_poses(tag_ws, tmp_path: Path)
     )
     expected = np.clip(truth.width_m, rng["min_width"], rng["max_width"]) - rng["min_width"]
     assert np.abs(width - expected).max() <= 1.5e-3
+    # MCAP: /gripper/width without /tf or /pose; parquet: gripper_width_m filled
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    export_workspace(ws2, "mcap", tmp_path / "mcap", latency=0.0)
+    [mcap_file] = (tmp_path / "mcap").glob("*.mcap")
+    topics: dict[str, list[float]] = {}
+    with mcap_file.open("rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _s, channel, _m, msg in reader.iter_decoded_messages():
+            if channel.topic in ("/gripper/width", "/tf", "/pose"):
+                topics.setdefault(channel.topic, []).append(msg.width_m)
+    assert set(topics) == {"/gripper/width"}
+    np.testing.assert_allclose(topics["/gripper/width"], width, atol=1e-6)
+    import pyarrow.parquet as pq
+
+    export_workspace(ws2, "parquet", tmp_path / "tables", latency=0.0)
+    frames = [p for p in (tmp_path / "tables").rglob("*.parquet") if "frame" in p.name]
+    col = pq.read_table(frames[0], columns=["gripper_width_m"]).column(0).to_numpy()
+    np.testing.assert_allclose(col, width, atol=1e-6)
 
 
 def test_report_shows_width_per_episode_and_flags_rare_tags(tag_ws, tmp_path: Path) -> None:

@@ -247,11 +247,25 @@ class _AudioMessages:
             self._pos = stop
 
 
+def _width_message(ns: int, width_m: float) -> tuple[int, str, Any]:
+    return (
+        ns,
+        "/gripper/width",
+        MESSAGES["GripperWidth"](timestamp=_stamp(ns), width_m=float(width_m)),
+    )
+
+
 def _pose_messages(
     ep: ExportEpisode, clock: _Clock, lo: int, hi: int
 ) -> list[tuple[int, str, Any]]:
     if ep.poses is None:
-        return []
+        # without SLAM poses the finger tags may still give the width (detect-tags)
+        if ep.gripper_width_m is None:
+            return []
+        return [
+            _width_message(clock.ns(float(ep.frame_time_s[lo + j])), ep.gripper_width_m[lo + j])
+            for j in range(hi - lo)
+        ]
     out: list[tuple[int, str, Any]] = []
     pose = ep.poses.pose[lo:hi]
     quats = rotvec_to_quaternion(pose[:, 3:6])
@@ -286,16 +300,7 @@ def _pose_messages(
                 ),
             )
         )
-        out.append(
-            (
-                ns,
-                "/gripper/width",
-                MESSAGES["GripperWidth"](
-                    timestamp=_stamp(ns),
-                    width_m=float(ep.poses.gripper_width_m[lo + j]),
-                ),
-            )
-        )
+        out.append(_width_message(ns, ep.poses.gripper_width_m[lo + j]))
     return out
 
 

@@ -442,6 +442,11 @@ def test_export_carries_gripper_width_without_slam_poses(tag_ws, tmp_path: Path)
     )
     expected = np.clip(truth.width_m, rng["min_width"], rng["max_width"]) - rng["min_width"]
     assert np.abs(width - expected).max() <= 1.5e-3
+    # the sharded (parallel) umi-zarr export writes the same widths
+    sharded = tmp_path / "sharded.zarr"
+    export_workspace(ws2, "umi-zarr", sharded, latency=0.0, workers=2)
+    got = zarr.open_group(sharded, mode="r")["data/robot0_gripper_width"][:, 0]
+    np.testing.assert_array_equal(got, width)
     # MCAP: /gripper/width without /tf or /pose; parquet: gripper_width_m filled
     from mcap.reader import make_reader
     from mcap_protobuf.decoder import DecoderFactory

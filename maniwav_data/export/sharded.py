@@ -159,6 +159,8 @@ def group_fingerprint(plan: ExportPlan, indices: tuple[int, ...]) -> str:
     }
     if plan.format != "umi-zarr":  # umi-zarr fingerprints stay those of older markers
         doc["format"] = plan.format
+    if plan.has_gripper_width and not plan.has_poses:  # widths from the finger tags
+        doc["has_gripper_width"] = True
     digest.update(json.dumps(doc, sort_keys=True).encode())
     for i in indices:
         ep = plan.episodes[i]
@@ -183,6 +185,8 @@ def group_fingerprint(plan: ExportPlan, indices: tuple[int, ...]) -> str:
                 digest.update(np.ascontiguousarray(arr, np.float64).tobytes())
             for arr in (ep.poses.demo_start_pose, ep.poses.demo_end_pose):
                 digest.update(np.ascontiguousarray(arr, np.float64).tobytes())
+        elif ep.gripper_width_m is not None:
+            digest.update(np.ascontiguousarray(ep.gripper_width_m, np.float64).tobytes())
     return digest.hexdigest()
 
 

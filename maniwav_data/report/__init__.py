@@ -523,7 +523,7 @@ def build_report(
 
             tag_rows, tag_findings = tag_section(ws, ok_ids)
             findings += tag_findings
-            all_poses = read_poses(ws.location) if tag_rows else {}
+            all_poses = read_poses(ws.location)  # widths of umi-plan episodes
             counts: dict[str, int] = {
                 sev: sum(f.severity == sev for f in findings) for sev in SEVERITIES
             }
@@ -543,9 +543,7 @@ def build_report(
                 "episodes": [
                     {
                         **_episode_json(e, results.get(e.episode_id), errors.get(e.episode_id)),
-                        "gripper_width": episode_gripper(ws, e, all_poses.get(e.episode_id))
-                        if tag_rows
-                        else None,
+                        "gripper_width": episode_gripper(ws, e, all_poses.get(e.episode_id)),
                     }
                     for e in all_episodes
                 ],

@@ -721,6 +721,17 @@ def damaged(recording_id: str, reason: str) -> Finding:
     return _f(DAMAGED, recording_id, None, None, f"store is damaged: {reason}")
 
 
+TAG_DETECTION = CheckSpec(
+    "tag_detection",
+    "warning",
+    "recording",
+    "fraction",
+    None,
+    "gripper finger tags detected in fewer than 80% of frames, or no gripper identified "
+    "(UMI drops such demos; from `maniwav detect-tags`, 80% is UMI's threshold)",
+)
+
+
 RECORDING_CHECKS: tuple[tuple[CheckSpec, RecordingCheck], ...] = (
     (CLIPPING, check_clipping),
     (DEAD_MIC, check_dead_mic),
@@ -749,6 +760,7 @@ CHECKS: tuple[CheckSpec, ...] = (
     DAMAGED,
     *(s for s, _ in RECORDING_CHECKS),
     *(s for s, _ in EPISODE_CHECKS),
+    TAG_DETECTION,
 )
 
 

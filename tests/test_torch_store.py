@@ -15,7 +15,7 @@ import zarr
 
 from maniwav_data.errors import ExportError
 from maniwav_data.torch.demo import TrainingExportSpec, write_training_export
-from maniwav_data.torch.store import ExportReader, _Array, _Keys
+from maniwav_data.torch.store import DamagedExportError, ExportReader, _Array, _Keys
 
 
 @pytest.fixture(scope="module")
@@ -82,8 +82,8 @@ def test_every_array_reads_as_zarr_reads_it(folder_export: Path, store: str, tmp
 
 @pytest.mark.parametrize("compressor", [None, "zstd"])
 def test_rows_across_chunks_match_zarr(tmp_path: Path, compressor: str | None) -> None:
-    """A zarr-written v2 array with small chunks: partial first/last chunks, a missing chunk
-    (fill value), compressed and not."""
+    """A zarr-written v2 array with small chunks: partial first/last chunks, compressed and
+    not; a chunk deleted afterwards is an error naming it, never zarr's fill value."""
     from numcodecs import Zstd
 
     g = zarr.open_group(tmp_path / "s.zarr", mode="w", zarr_format=2)
@@ -96,8 +96,7 @@ def test_rows_across_chunks_match_zarr(tmp_path: Path, compressor: str | None) -
         fill_value=-7.0,
         compressors=None if compressor is None else Zstd(level=3),
     )
-    arr[:40] = rows[:40]
-    arr[50:] = rows[50:]  # chunk 4 (rows 40..49) is never written: fill value
+    arr[:] = rows
     keys = _Keys(tmp_path / "s.zarr")
     meta = keys.json("x/.zarray")
     assert meta is not None
@@ -108,6 +107,12 @@ def test_rows_across_chunks_match_zarr(tmp_path: Path, compressor: str | None) -
     np.testing.assert_array_equal(ours.take(idx), arr[:][idx])
     with pytest.raises(IndexError):
         ours.rows(100, 104)
+    (tmp_path / "s.zarr" / "x" / "4.0").unlink()  # rows 40..49
+    np.testing.assert_array_equal(ours.rows(0, 40), rows[:40])
+    with pytest.raises(DamagedExportError, match=r"s\.zarr: x/4\.0: chunk is missing"):
+        ours.rows(38, 52)
+    with pytest.raises(DamagedExportError, match="x/4.0"):
+        ours.take(np.array([45]))
     keys.close()
 
 

@@ -26,6 +26,7 @@ import os
 import struct
 import threading
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,12 +40,44 @@ from ..schema import validate
 
 EXPORT_ATTR = "maniwav_export"
 _LOCAL_HEADER = struct.Struct("<4sHHHHHIIIHH")  # ZIP local file header (30 bytes)
+_CRC_BLOCK_BYTES = 1 << 20
 
 
-def _register_codecs() -> None:
-    # camera0_rgb names "imagecodecs_jpegxl"; the export module registers its UMI-compatible
-    # codec under that id when imported.
-    from ..export import umi_zarr  # noqa: F401
+class DamagedExportError(ExportError):
+    """Stored data of an export is missing or corrupt (a missing chunk, a wrong CRC, a chunk
+    that does not decode to its shape, non-finite values): one line naming the store and
+    the key. The loader never turns such damage into zeros or NaN."""
+
+    def __init__(self, path: str | Path, key: str, problem: str) -> None:
+        self.key = key
+        super().__init__(f"{key}: {problem}", path)
+
+
+class _JpegXlDecoder:
+    """Decoder of the ``imagecodecs_jpegxl`` codec camera frames name (UMI's codec id).
+
+    Decoding is one ``imagecodecs.jpegxl_decode`` call with the codec's stored settings;
+    registering the export's numcodecs class instead would import the export stage
+    (pandas, pyarrow: 70 MiB and a second or two) into every training process.
+    """
+
+    def __init__(self, config: dict[str, Any]) -> None:
+        self.index = config.get("index")
+        self.keeporientation = config.get("keeporientation")
+        self.numthreads = config.get("numthreads")
+
+    def decode(self, buf: Any) -> Any:
+        import imagecodecs
+
+        return imagecodecs.jpegxl_decode(
+            buf, index=self.index, keeporientation=self.keeporientation, numthreads=self.numthreads
+        )
+
+
+def _get_codec(config: dict[str, Any]) -> Any:
+    if config.get("id") == "imagecodecs_jpegxl":
+        return _JpegXlDecoder(config)
+    return numcodecs.get_codec(config)
 
 
 class _Keys:
@@ -55,6 +88,7 @@ class _Keys:
         self._zip: zipfile.ZipFile | None = None
         self._fd: int | None = None
         self._data_offset: dict[str, int] = {}
+        self._verified: set[str] = set()
         self._lock = threading.Lock()
         if path.is_file():
             try:
@@ -71,38 +105,98 @@ class _Keys:
             header = os.pread(self._fd, _LOCAL_HEADER.size, info.header_offset)
             fields = _LOCAL_HEADER.unpack(header)
             if fields[0] != b"PK\x03\x04":
-                raise InputError(f"corrupt ZIP entry {info.filename}", self.path)
+                raise DamagedExportError(self.path, info.filename, "corrupt ZIP local header")
             offset = info.header_offset + _LOCAL_HEADER.size + fields[9] + fields[10]
             self._data_offset[info.filename] = offset
         return offset
 
     def get(self, key: str, start: int = 0, length: int | None = None) -> bytes | None:
         """Bytes ``[start, start + length)`` of ``key`` (all when ``length`` is None), or
-        None when the key does not exist (a missing chunk is all fill value in zarr v2)."""
+        None when the key does not exist.
+
+        A ZIP entry is checked against its CRC-32: a whole read directly, a partial read
+        by reading the whole entry once per process (in blocks, so memory stays flat), as
+        ``zipfile`` would on a full read; a mismatch or a short entry is a
+        :class:`DamagedExportError`. A folder store has no checksums.
+        """
         if self._zip is None:
             try:
                 with open(self.path / key, "rb") as fh:
                     if length is None:
                         fh.seek(start)
                         return fh.read()
-                    return os.pread(fh.fileno(), length, start)
+                    data = os.pread(fh.fileno(), length, start)
             except FileNotFoundError:
                 return None
+            except OSError as err:
+                raise DamagedExportError(self.path, key, f"cannot be read ({err})") from err
+            if len(data) != length:
+                raise DamagedExportError(
+                    self.path, key, f"truncated: {len(data)} of {length} bytes at {start}"
+                )
+            return data
         try:
             info = self._zip.getinfo(key)
         except KeyError:
             return None
         if info.compress_type != zipfile.ZIP_STORED:
-            with self._lock:  # ZipFile reads share one file position
-                data = self._zip.read(key)
+            try:
+                with self._lock:  # ZipFile reads share one file position
+                    data = self._zip.read(key)  # zipfile checks the CRC of a whole read
+            except (zipfile.BadZipFile, zlib.error, OSError, EOFError) as err:
+                raise DamagedExportError(self.path, key, f"corrupt ZIP entry ({err})") from err
             return data[start : None if length is None else start + length]
         assert self._fd is not None
+        base = self._entry_offset(info)
+        if length is None and start == 0:
+            data = os.pread(self._fd, info.file_size, base)
+            self._check_crc(info, zlib.crc32(data), len(data))
+            return data
+        if info.filename not in self._verified:
+            self._verify_entry(info, base)
         n = info.file_size - start if length is None else length
-        return os.pread(self._fd, n, self._entry_offset(info) + start)
+        if start < 0 or start + n > info.file_size:
+            raise DamagedExportError(
+                self.path, key, f"bytes [{start}, {start + n}) outside its {info.file_size} bytes"
+            )
+        return os.pread(self._fd, n, base + start)
+
+    def _check_crc(self, info: zipfile.ZipInfo, crc: int, size: int) -> None:
+        if size != info.file_size:
+            raise DamagedExportError(
+                self.path, info.filename, f"truncated: {size} of {info.file_size} bytes"
+            )
+        if crc != info.CRC:
+            raise DamagedExportError(
+                self.path,
+                info.filename,
+                f"CRC-32 {crc:08x} does not match the ZIP entry's {info.CRC:08x}: the data "
+                "was modified or damaged",
+            )
+
+    def _verify_entry(self, info: zipfile.ZipInfo, base: int) -> None:
+        assert self._fd is not None
+        crc, done = 0, 0
+        while done < info.file_size:
+            block = os.pread(self._fd, min(_CRC_BLOCK_BYTES, info.file_size - done), base + done)
+            if not block:
+                break
+            crc = zlib.crc32(block, crc)
+            done += len(block)
+        self._check_crc(info, crc, done)
+        self._verified.add(info.filename)
 
     def json(self, key: str) -> dict[str, Any] | None:
         data = self.get(key)
-        return None if data is None else json.loads(data)
+        if data is None:
+            return None
+        try:
+            doc = json.loads(data)
+        except (ValueError, UnicodeDecodeError) as err:
+            raise DamagedExportError(self.path, key, f"is not valid JSON ({err})") from err
+        if not isinstance(doc, dict):
+            raise DamagedExportError(self.path, key, "is not a JSON object")
+        return doc
 
     def close(self) -> None:
         if self._zip is not None:
@@ -124,7 +218,6 @@ class _Array:
     dtype: np.dtype
     codec: Any
     filters: tuple[Any, ...]
-    fill_value: Any
     separator: str
 
     @classmethod
@@ -138,7 +231,7 @@ class _Array:
                 keys.path,
             )
         try:
-            codec = numcodecs.get_codec(meta["compressor"]) if meta.get("compressor") else None
+            codec = _get_codec(meta["compressor"]) if meta.get("compressor") else None
             filters = tuple(numcodecs.get_codec(f) for f in meta.get("filters") or ())
         except (ValueError, KeyError, TypeError) as err:
             raise ExportError(f"array {name}: unsupported codec ({err})", keys.path) from err
@@ -150,7 +243,6 @@ class _Array:
             np.dtype(meta["dtype"]),
             codec,
             filters,
-            meta.get("fill_value") or 0,
             meta.get("dimension_separator") or ".",
         )
 
@@ -164,18 +256,49 @@ class _Array:
     def _row_bytes(self) -> int:
         return int(np.prod(self.row_shape, dtype=np.int64)) * self.dtype.itemsize
 
-    def chunk(self, c: int) -> np.ndarray:
-        """Chunk ``c`` decoded: ``(rows_per_chunk, *row_shape)`` (a missing one is fill)."""
-        full = (self.rows_per_chunk, *self.row_shape)
-        data = self.keys.get(self._chunk_key(c))
+    def _damaged(self, key: str, problem: str) -> DamagedExportError:
+        return DamagedExportError(self.keys.path, key, problem)
+
+    def _n_chunks(self) -> int:
+        return -(-self.shape[0] // self.rows_per_chunk) if self.shape else 1
+
+    def _raw(self, c: int, start: int = 0, length: int | None = None) -> bytes:
+        """Stored bytes of chunk ``c``; a missing chunk is damage: the export writes every
+        chunk, so zarr's "missing means fill value" would only hide a lost file."""
+        key = self._chunk_key(c)
+        if not 0 <= c < self._n_chunks():
+            raise IndexError(f"chunk {c} outside {self.name}")
+        data = self.keys.get(key, start, length)
         if data is None:
-            return np.full(full, self.fill_value, self.dtype)
-        buf: Any = data
-        if self.codec is not None:
-            buf = self.codec.decode(buf)
-        for f in reversed(self.filters):
-            buf = f.decode(buf)
-        return ensure_contiguous_ndarray(buf).view(self.dtype).reshape(full)
+            raise self._damaged(key, "chunk is missing")
+        return data
+
+    def chunk(self, c: int) -> np.ndarray:
+        """Chunk ``c`` decoded: ``(rows_per_chunk, *row_shape)``.
+
+        Raises:
+            DamagedExportError: the chunk is missing, fails its CRC, does not decode, or
+                decodes to another size than its ``.zarray`` says.
+        """
+        full = (self.rows_per_chunk, *self.row_shape)
+        key = self._chunk_key(c)
+        buf: Any = self._raw(c)
+        try:
+            if self.codec is not None:
+                buf = self.codec.decode(buf)
+            for f in reversed(self.filters):
+                buf = f.decode(buf)
+            arr = ensure_contiguous_ndarray(buf).view(self.dtype)
+        except Exception as err:  # any codec's failure on damaged bytes
+            raise self._damaged(
+                key, f"cannot be decoded ({type(err).__name__}: {err})"
+            ) from err
+        n_expected = int(np.prod(full, dtype=np.int64))
+        if arr.size != n_expected:
+            raise self._damaged(
+                key, f"decodes to {arr.size} values, its .zarray says {n_expected} {full}"
+            )
+        return arr.reshape(full)
 
     def rows(self, lo: int, hi: int) -> np.ndarray:
         """Rows ``[lo, hi)`` (inside the array), ``(hi - lo, *row_shape)``."""
@@ -191,13 +314,10 @@ class _Array:
             if self.codec is None and not self.filters:
                 # uncompressed: read just the rows' bytes, not the whole chunk
                 rb = self._row_bytes()
-                data = self.keys.get(self._chunk_key(c), (pos - c_lo) * rb, take * rb)
-                if data is None:
-                    out[pos - lo : pos - lo + take] = self.fill_value
-                else:
-                    out[pos - lo : pos - lo + take] = np.frombuffer(data, self.dtype).reshape(
-                        (take, *self.row_shape)
-                    )
+                data = self._raw(c, (pos - c_lo) * rb, take * rb)
+                out[pos - lo : pos - lo + take] = np.frombuffer(data, self.dtype).reshape(
+                    (take, *self.row_shape)
+                )
             else:
                 out[pos - lo : pos - lo + take] = self.chunk(c)[pos - c_lo : pos - c_lo + take]
             pos += take
@@ -220,6 +340,12 @@ class _Array:
         return self.rows(0, self.shape[0])
 
 
+def _check_finite(path: Path, key: str, values: np.ndarray) -> None:
+    if values.dtype.kind == "f" and not np.isfinite(values).all():
+        bad = int(np.flatnonzero(~np.isfinite(values.reshape(-1)))[0])
+        raise DamagedExportError(path, key, f"holds NaN or infinite values (first at {bad})")
+
+
 class ExportReader:
     """Read-only access to a umi-zarr export (folder or ``.zarr.zip``).
 
@@ -239,7 +365,6 @@ class ExportReader:
     """
 
     def __init__(self, path: str | Path) -> None:
-        _register_codecs()
         self.path = Path(path)
         if not self.path.exists():
             raise InputError("export does not exist", self.path)
@@ -276,11 +401,26 @@ class ExportReader:
                 )
             self._camera = self.array("data/camera0_rgb")
             self._audio = {name: self.array(f"audio/{name}") for name in self.channel_names}
+            self._check_ends("meta/episode_ends", self.episode_ends, self._camera.shape[0])
+            for arr in self._audio.values():
+                self._check_ends("audio/episode_ends", self.audio_episode_ends, arr.shape[0])
         except BaseException:
             self._keys.close()
             raise
         self._rows: dict[str, np.ndarray] = {}
         self._lock = threading.Lock()
+
+    def _check_ends(self, key: str, ends: np.ndarray, n_rows: int) -> None:
+        """Cumulative ends must rise from 0 to the arrays' length: anything else is a
+        damaged or mismatched store, never data to index with."""
+        steps = np.diff(np.concatenate([[0], ends]))
+        if len(ends) and (np.any(steps < 0) or int(ends[-1]) != n_rows):
+            raise DamagedExportError(
+                self.path,
+                key,
+                f"cumulative ends {ends[:4].tolist()}... do not rise to the {n_rows} rows "
+                "the arrays hold",
+            )
 
     def _read_metadata(self) -> dict[str, Any]:
         """``{key: JSON}`` of every ``.zattrs``/``.zarray``/``.zgroup`` (consolidated when
@@ -330,7 +470,9 @@ class ExportReader:
             with self._lock:
                 cached = self._rows.get(name)
                 if cached is None:
-                    cached = self._rows[name] = self.array(f"data/{name}").read_all()
+                    cached = self.array(f"data/{name}").read_all()
+                    _check_finite(self.path, f"data/{name}", cached)
+                    self._rows[name] = cached
         return cached
 
     def frames(self, indices: np.ndarray) -> np.ndarray:
@@ -339,7 +481,10 @@ class ExportReader:
 
     def audio(self, channel: str, lo: int, hi: int) -> np.ndarray:
         """``(hi - lo,) float32`` samples ``[lo, hi)`` of ``audio/<channel>`` (inside it)."""
-        return np.asarray(self._audio[channel].rows(lo, hi), np.float32)
+        out = np.asarray(self._audio[channel].rows(lo, hi), np.float32)
+        # a folder store has no CRC: bytes flipped in a float's exponent show up here
+        _check_finite(self.path, f"audio/{channel}[{lo}:{hi}]", out)
+        return out
 
     def close(self) -> None:
         """Release the file handles."""

@@ -21,11 +21,13 @@ digital silence lands (it maps to exactly -1).
 
 from __future__ import annotations
 
-import warnings
+import functools
+import math
 from dataclasses import dataclass
 
 import librosa
 import numpy as np
+import scipy.fft
 import soxr
 
 from .errors import ConfigError
@@ -114,29 +116,43 @@ def mel_power_db(
     y = resample_to_model_rate(audio, sample_rate_hz, params)
     if len(y) == 0:
         return np.full((params.n_mels, 1), 10.0 * np.log10(params.amin), np.float32)
-    with warnings.catch_warnings():
-        # librosa warns when a clip is shorter than n_fft; centred zero padding is exactly
-        # what a short window should get, so the warning says nothing here
-        warnings.simplefilter("ignore", UserWarning)
-        power = _mel_power(y, params)
+    power = _mel_power(y, params)
     return (10.0 * np.log10(np.maximum(power, params.amin))).astype(np.float32)
 
 
-def _mel_power(y: np.ndarray, params: LogMelParams) -> np.ndarray:
-    return librosa.feature.melspectrogram(  # type: ignore[no-any-return]
-        y=y,
+@functools.lru_cache(maxsize=8)
+def _stft_setup(params: LogMelParams) -> tuple[np.ndarray, np.ndarray]:
+    """``(n_fft,) float32`` window and ``(n_mels, 1 + n_fft // 2) float32`` Slaney
+    filterbank of ``params``, built once per process (rebuilding the filterbank on every
+    call cost 8 ms, more than the transform itself)."""
+    window = librosa.filters.get_window("hann", params.win_length, fftbins=True)
+    window = librosa.util.pad_center(window, size=params.n_fft).astype(np.float32)
+    fb = librosa.filters.mel(
         sr=params.sample_rate_hz,
         n_fft=params.n_fft,
-        win_length=params.win_length,
-        hop_length=params.hop_length,
-        window="hann",
-        center=True,
-        pad_mode="constant",
-        power=2.0,
         n_mels=params.n_mels,
         fmin=params.f_min_hz,
         fmax=params.f_max_hz,
-    )
+    ).astype(np.float32)
+    window.setflags(write=False)
+    fb.setflags(write=False)
+    return window, fb
+
+
+def _mel_power(y: np.ndarray, params: LogMelParams) -> np.ndarray:
+    """``(n_mels, 1 + len(y) // hop) float32`` power mel spectrogram: what
+    ``librosa.feature.melspectrogram(center=True, pad_mode="constant", window="hann")``
+    computes, with the frames cut as a strided view and one batched ``rfft`` (librosa's
+    per-call setup was most of its 20 ms on a 2 s window)."""
+    window, fb = _stft_setup(params)
+    half = params.n_fft // 2
+    padded = np.pad(y, (half, half))
+    frames = np.lib.stride_tricks.sliding_window_view(padded, params.n_fft)[:: params.hop_length]
+    # scipy's pocketfft, not numpy's: on a freshly allocated (201, 400) block numpy's rfft
+    # took 1.8 ms against scipy's 0.3 ms here
+    spectrum = scipy.fft.rfft(frames * window, axis=1, overwrite_x=True)
+    power = (spectrum.real**2 + spectrum.imag**2).astype(np.float32)
+    return fb @ power.T
 
 
 def scale_db(db: np.ndarray, params: LogMelParams = DEFAULT_PARAMS) -> np.ndarray:
@@ -182,3 +198,209 @@ def mel_band_edges_hz(params: LogMelParams = DEFAULT_PARAMS) -> np.ndarray:
     """``(n_mels + 2,) float64`` mel filter corner frequencies, for axis labels."""
     f_max = params.f_max_hz if params.f_max_hz is not None else params.sample_rate_hz / 2
     return np.asarray(librosa.mel_frequencies(params.n_mels + 2, fmin=params.f_min_hz, fmax=f_max))
+
+
+# ---- ManiWAV's model input: the AST chain ---------------------------------------------------
+
+
+@dataclass(frozen=True)
+class AstParams:
+    """ManiWAV's audio input to its AST encoder (``train_diffusion_unet_maniwav_workspace.yaml``,
+    ``maniwav_obs_encoder.py`` in real-stanford/maniwav).
+
+    The chain: ``torchaudio.transforms.Resample(48000, 16000)`` (windowed sinc, Hann,
+    ``lowpass_filter_width = 6``, ``rolloff = 0.99``), then
+    ``transformers.ASTFeatureExtractor(num_mel_bins=64, max_length=200, do_normalize=False)``
+    (Kaldi fbank: per-frame DC removal, pre-emphasis 0.97, symmetric 400-sample Hann window
+    in a 512-point FFT, hop 160, snip-edges framing, Kaldi mel scale 20 Hz to Nyquist,
+    natural log floored at float32 epsilon, zero-padded or cut to ``max_length`` frames),
+    then min-max scaling to ``[-1, 1]`` with the training set's spectrogram minimum and
+    maximum (``spec_stats.pkl``; the config's defaults are ``-16.0`` and ``10.6``).
+
+    Attributes:
+        sample_rate_hz: rate of the fbank (the input is resampled to it).
+        num_mel_bins: mel bands (ManiWAV: 64).
+        max_length: frames the fbank is padded or cut to (ManiWAV: 200, 2 s).
+        frame_length, hop_length, fft_length: Kaldi framing in samples at ``sample_rate_hz``.
+        preemphasis: Kaldi's pre-emphasis coefficient.
+        low_freq_hz: lowest mel band edge (Kaldi's default 20 Hz).
+        spec_min, spec_max: the log-fbank range mapped to ``[-1, 1]`` (ManiWAV's defaults;
+            ``ManiwavDataset.get_normalizer`` measures the training split's).
+        lowpass_filter_width, rolloff: the resampler's (torchaudio's defaults).
+    """
+
+    sample_rate_hz: int = 16_000
+    num_mel_bins: int = 64
+    max_length: int = 200
+    frame_length: int = 400
+    hop_length: int = 160
+    fft_length: int = 512
+    preemphasis: float = 0.97
+    low_freq_hz: float = 20.0
+    spec_min: float = -16.0
+    spec_max: float = 10.6
+    lowpass_filter_width: int = 6
+    rolloff: float = 0.99
+
+    def __post_init__(self) -> None:
+        if (
+            self.frame_length > self.fft_length
+            or self.hop_length <= 0
+            or self.num_mel_bins <= 0
+            or self.max_length <= 0
+        ):
+            raise ConfigError(
+                f"invalid AST parameters: frame_length={self.frame_length} "
+                f"fft_length={self.fft_length} hop_length={self.hop_length} "
+                f"num_mel_bins={self.num_mel_bins} max_length={self.max_length}"
+            )
+        if not (math.isfinite(self.spec_min) and math.isfinite(self.spec_max)):
+            raise ConfigError(f"spectrogram range must be finite: {self.spec_min}, {self.spec_max}")
+        if not self.spec_max > self.spec_min:
+            raise ConfigError(f"spec_max ({self.spec_max}) must exceed spec_min ({self.spec_min})")
+
+
+DEFAULT_AST = AstParams()
+# the log floor of Kaldi's fbank and of ASTFeatureExtractor: float32 epsilon
+_KALDI_LOG_FLOOR = float(np.finfo(np.float32).eps)
+
+
+@functools.lru_cache(maxsize=8)
+def sinc_resample_kernel(
+    orig_hz: int, new_hz: int, lowpass_filter_width: int = 6, rolloff: float = 0.99
+) -> tuple[np.ndarray, int]:
+    """The polyphase kernel of ``torchaudio.transforms.Resample`` (``sinc_interp_hann``).
+
+    A transcription of torchaudio's ``_get_sinc_resample_kernel``, computed in float64 and
+    stored as float32 as torchaudio's transform does; built once per rate pair.
+
+    Returns:
+        ``((new, 2 * width + orig) float32, width)`` with ``orig``/``new`` the rates divided
+        by their gcd: row ``p`` is the filter of output phase ``p``.
+    """
+    g = math.gcd(int(orig_hz), int(new_hz))
+    orig, new = int(orig_hz) // g, int(new_hz) // g
+    base = min(orig, new) * rolloff
+    width = math.ceil(lowpass_filter_width * orig / base)
+    idx = np.arange(-width, width + orig, dtype=np.float64) / orig
+    t = (np.arange(0, -new, -1, dtype=np.float64)[:, None] / new + idx[None, :]) * base
+    t = np.clip(t, -lowpass_filter_width, lowpass_filter_width)
+    window = np.cos(t * math.pi / lowpass_filter_width / 2) ** 2
+    t *= math.pi
+    with np.errstate(invalid="ignore", divide="ignore"):
+        kernel = np.where(t == 0, 1.0, np.sin(t) / np.where(t == 0, 1.0, t))
+    kernel *= window * (base / orig)
+    out = kernel.astype(np.float32)
+    out.setflags(write=False)
+    return out, width
+
+
+def sinc_resample(
+    audio: np.ndarray, orig_hz: int, new_hz: int, params: AstParams = DEFAULT_AST
+) -> np.ndarray:
+    """``(n,) float32`` at ``orig_hz`` -> ``(ceil(n * new / orig),) float32`` at ``new_hz``,
+    as ``torchaudio.transforms.Resample(orig_hz, new_hz)`` computes it: zero-pad ``width``
+    before and ``width + orig`` after, correlate each output phase's kernel at stride
+    ``orig``, interleave the phases, keep ``ceil(new * n / orig)`` samples."""
+    audio = _check_mono(audio)
+    if orig_hz <= 0 or new_hz <= 0:
+        raise ConfigError(f"invalid sample rates {orig_hz} -> {new_hz} Hz")
+    if orig_hz == new_hz:
+        return audio
+    kernel, width = sinc_resample_kernel(
+        orig_hz, new_hz, params.lowpass_filter_width, params.rolloff
+    )
+    g = math.gcd(int(orig_hz), int(new_hz))
+    orig, new = int(orig_hz) // g, int(new_hz) // g
+    padded = np.pad(audio.astype(np.float64), (width, width + orig))
+    taps = kernel.shape[1]
+    # torchaudio's strided conv1d as one matrix product of a strided view (no copy):
+    # row j holds padded[orig * j : orig * j + taps], column p is output phase p
+    blocks = np.lib.stride_tricks.sliding_window_view(padded, taps)[::orig]
+    out = (blocks @ kernel.T.astype(np.float64)).reshape(-1)  # phases interleaved
+    return np.ascontiguousarray(out[: math.ceil(new * len(audio) / orig)], np.float32)
+
+
+@functools.lru_cache(maxsize=8)
+def kaldi_mel_filters(params: AstParams = DEFAULT_AST) -> np.ndarray:
+    """``(fft_length // 2 + 1, num_mel_bins) float64`` Kaldi mel filterbank, triangles in
+    mel space (``1127 ln(1 + f / 700)``), ``low_freq_hz`` to Nyquist, the Nyquist bin zero:
+    ``ASTFeatureExtractor``'s ``mel_filter_bank(..., mel_scale="kaldi",
+    triangularize_in_mel_space=True)`` padded by one row, as it builds it."""
+    n_bins = params.fft_length // 2
+
+    def mel(f: np.ndarray | float) -> np.ndarray:
+        return 1127.0 * np.log(1.0 + np.asarray(f, np.float64) / 700.0)
+
+    edges = np.linspace(
+        mel(params.low_freq_hz), mel(params.sample_rate_hz // 2), params.num_mel_bins + 2
+    )
+    bins = mel(params.sample_rate_hz / params.fft_length * np.arange(n_bins))
+    slopes = edges[None, :] - bins[:, None]
+    diff = np.diff(edges)
+    down = -slopes[:, :-2] / diff[:-1]
+    up = slopes[:, 2:] / diff[1:]
+    filters = np.pad(np.maximum(0.0, np.minimum(down, up)), ((0, 1), (0, 0)))
+    filters.setflags(write=False)
+    return filters
+
+
+@functools.lru_cache(maxsize=8)
+def _symmetric_hann(n: int) -> np.ndarray:
+    window = np.hanning(n)
+    window.setflags(write=False)
+    return window
+
+
+def kaldi_fbank(audio_16k: np.ndarray, params: AstParams = DEFAULT_AST) -> np.ndarray:
+    """``(n,) float32`` audio at ``params.sample_rate_hz`` -> ``(max_length, num_mel_bins)
+    float32`` log mel filterbank: what ``ASTFeatureExtractor(num_mel_bins, max_length,
+    do_normalize=False)`` returns for it (frames ``1 + (n - 400) // 160``, snip edges,
+    zero rows appended up to ``max_length``, later frames cut)."""
+    y = _check_mono(audio_16k).astype(np.float64)
+    out = np.zeros((params.max_length, params.num_mel_bins), np.float32)
+    if len(y) < params.frame_length:
+        return out
+    frames = np.lib.stride_tricks.sliding_window_view(y, params.frame_length)[:: params.hop_length][
+        : params.max_length
+    ]
+    frames = frames - frames.mean(axis=1, keepdims=True)
+    emphasised = np.empty_like(frames)
+    emphasised[:, 1:] = frames[:, 1:] - params.preemphasis * frames[:, :-1]
+    emphasised[:, 0] = frames[:, 0] * (1.0 - params.preemphasis)
+    emphasised *= _symmetric_hann(params.frame_length)
+    spectrum = scipy.fft.rfft(emphasised, n=params.fft_length, axis=1, overwrite_x=True)
+    power = spectrum.real**2 + spectrum.imag**2
+    mel = np.maximum(_KALDI_LOG_FLOOR, power @ kaldi_mel_filters(params))
+    out[: len(mel)] = np.log(mel)
+    return out
+
+
+def scale_spec(fbank: np.ndarray, params: AstParams = DEFAULT_AST) -> np.ndarray:
+    """ManiWAV's min-max scaling: ``(x - spec_min) / (spec_max - spec_min) * 2 - 1``
+    (not clipped, as theirs is not)."""
+    span = params.spec_max - params.spec_min
+    return ((np.asarray(fbank, np.float32) - params.spec_min) / span * 2.0 - 1.0).astype(np.float32)
+
+
+def ast_features(
+    audio: np.ndarray, sample_rate_hz: int, params: AstParams = DEFAULT_AST, *, scale: bool = True
+) -> np.ndarray:
+    """ManiWAV's model input for one window.
+
+    Args:
+        audio: ``(n,) float32`` mono samples (the contact mic; 96000 at 48 kHz for 2 s).
+        sample_rate_hz: rate of ``audio`` (resampled to 16 kHz as torchaudio's Resample).
+        params: the chain's parameters (:class:`AstParams`, ManiWAV's defaults).
+        scale: apply the ``[-1, 1]`` min-max scaling (False: the raw log fbank, what
+            ``spec_stats.pkl``'s minimum and maximum are taken over).
+
+    Returns:
+        ``(max_length, num_mel_bins) float32`` (``(200, 64)``), time first as AST takes it.
+
+    Raises:
+        ConfigError: when ``audio`` is not 1-D, holds NaN/inf, or a rate is not positive.
+    """
+    y = sinc_resample(audio, sample_rate_hz, params.sample_rate_hz, params)
+    fbank = kaldi_fbank(y, params)
+    return scale_spec(fbank, params) if scale else fbank

@@ -9,13 +9,18 @@ import soundfile as sf
 from maniwav_data.errors import ConfigError
 from maniwav_data.features import (
     DEFAULT_PARAMS,
+    AstParams,
     LogMelParams,
+    ast_features,
     frame_times_s,
+    kaldi_fbank,
     log_mel,
     mel_band_edges_hz,
     mel_power_db,
     resample_to_model_rate,
     scale_db,
+    sinc_resample,
+    sinc_resample_kernel,
     unscale_db,
 )
 
@@ -138,3 +143,138 @@ def test_bad_input_is_refused() -> None:
         LogMelParams(win_length=500)
     with pytest.raises(ConfigError):
         LogMelParams(min_db=0.0, max_db=-10.0)
+
+
+# ---- ManiWAV's AST chain ---------------------------------------------------------------------
+
+
+def _windows_16k() -> list[np.ndarray]:
+    rng = np.random.default_rng(3)
+    return [
+        rng.normal(0, 0.1, 32_000).astype(np.float32),  # 2 s: 198 frames, padded to 200
+        rng.normal(0, 1e-3, 20_000).astype(np.float32),  # short: 123 frames
+        rng.normal(0, 0.5, 40_000).astype(np.float32),  # long: cut to 200 frames
+        np.zeros(32_000, np.float32),  # silence: every band at the log floor
+        _tone(1_000.0, 2.0, 16_000),
+    ]
+
+
+def test_kaldi_fbank_equals_ast_feature_extractor() -> None:
+    """The fbank equals transformers' ASTFeatureExtractor (ManiWAV's settings) on the same
+    16 kHz input, within 1e-5."""
+    transformers = pytest.importorskip("transformers")
+    extractor = transformers.ASTFeatureExtractor(
+        num_mel_bins=64, max_length=200, do_normalize=False
+    )
+    for y in _windows_16k():
+        expected = extractor(y, sampling_rate=16_000, return_tensors="np")["input_values"][0]
+        got = kaldi_fbank(y)
+        assert got.shape == expected.shape == (200, 64)
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-5)
+    # a batch through the extractor, as ManiWAV's encoder calls it
+    batch = np.stack([_windows_16k()[0], _windows_16k()[4]])
+    expected = extractor(batch, sampling_rate=16_000, return_tensors="np")["input_values"]
+    np.testing.assert_allclose(np.stack([kaldi_fbank(y) for y in batch]), expected, atol=1e-5)
+
+
+def test_ast_features_scale_with_the_spectrogram_range() -> None:
+    """ManiWAV's min-max scaling (its config defaults -16.0 and 10.6) on the fbank of the
+    resampled window; the zero rows padding 198 frames to 200 are scaled too, as theirs."""
+    y48 = np.random.default_rng(4).normal(0, 0.1, 96_000).astype(np.float32)
+    fbank = kaldi_fbank(sinc_resample(y48, 48_000, 16_000))
+    feats = ast_features(y48, 48_000)
+    assert feats.shape == (200, 64) and feats.dtype == np.float32
+    np.testing.assert_allclose(feats, (fbank + 16.0) / 26.6 * 2 - 1, atol=1e-6)
+    np.testing.assert_allclose(feats[198:], 16.0 / 26.6 * 2 - 1, atol=1e-6)
+    own = AstParams(spec_min=float(fbank.min()), spec_max=float(fbank.max()))
+    scaled = ast_features(y48, 48_000, own)
+    assert scaled.min() == pytest.approx(-1.0) and scaled.max() == pytest.approx(1.0)
+    np.testing.assert_array_equal(ast_features(y48, 48_000, scale=False), fbank)
+    with pytest.raises(ConfigError):
+        AstParams(spec_min=1.0, spec_max=1.0)
+
+
+def test_sinc_resampler_passes_the_band_and_keeps_torchaudio_lengths() -> None:
+    """Resample(48000, 16000)'s length rule (ceil(n / 3)) and a 1 kHz tone through the
+    windowed-sinc filter: the same tone at 16 kHz, away from the zero-padded edges."""
+    tone = _tone(1_000.0, 1.0, 48_000)
+    out = sinc_resample(tone, 48_000, 16_000)
+    assert len(out) == 16_000 and out.dtype == np.float32
+    np.testing.assert_allclose(out[100:-100], tone[::3][100:-100], atol=2e-3)
+    assert [len(sinc_resample(np.ones(n, np.float32), 48_000, 16_000)) for n in (1, 2, 3, 4)] == [
+        1,
+        1,
+        1,
+        2,
+    ]
+    # a tone above the new Nyquist is removed, not aliased
+    assert (
+        np.abs(sinc_resample(_tone(10_000.0, 1.0, 48_000), 48_000, 16_000)[100:-100]).max() < 0.01
+    )
+    kernel, width = sinc_resample_kernel(48_000, 16_000)
+    assert kernel.shape == (1, 2 * width + 3) and width == 19
+
+
+MANIWAV_CHAIN = r"""
+import sys
+import numpy as np, torch, torchaudio
+from transformers import ASTFeatureExtractor
+windows = np.load(sys.argv[1])  # (B, 96000) float32 at 48 kHz
+# maniwav_obs_encoder.py, audio_encoder_cfg.model_name == 'ast', norm_spec defaults
+resample = torchaudio.transforms.Resample(orig_freq=48000, new_freq=16000)
+extractor = ASTFeatureExtractor(num_mel_bins=64, max_length=200, do_normalize=False)
+audio = resample(torch.from_numpy(windows))
+resampled = audio.cpu().numpy()
+audio = extractor(resampled, sampling_rate=16000)["input_values"]
+audio = (np.array(audio) - (-16.0)) / (10.6 - (-16.0))
+audio = audio * 2 - 1
+np.savez(sys.argv[2], resampled=resampled, features=np.array(audio, np.float32))
+"""
+
+
+def _real_48k_windows(fixtures_dir) -> np.ndarray:
+    """``(3, 96000)`` 2 s windows of the real 48 kHz contact recordings in the fixtures (taps,
+    rubbing), laid end to end; one starts with 0.5 s of silence, as an episode start does."""
+    clips = []
+    for f in sorted((fixtures_dir / "noise" / "contact").glob("*.wav")):
+        data, rate = sf.read(f, dtype="float32", always_2d=True)
+        if rate == 48_000:
+            clips.append(data[:, 0])
+    stream = np.concatenate(clips)
+    assert len(stream) >= 96_000, "the fixtures hold less than 2 s of 48 kHz contact audio"
+    silent_start = np.concatenate([np.zeros(24_000, np.float32), stream[:72_000]])
+    return np.stack([stream[:96_000], stream[-96_000:], silent_start]).astype(np.float32)
+
+
+def test_ast_chain_equals_maniwavs_torchaudio_chain(fixtures_dir, tmp_path) -> None:
+    """The whole chain (resampler included) against ManiWAV's own, run with its stack:
+    torch 2.9.1 + torchaudio 2.9.1 + transformers 4.37.2 (torchaudio present, so the
+    extractor takes its torchaudio Kaldi path) in the venv named by MANIWAV_MANIWAV_PYTHON.
+    """
+    import os
+    import subprocess
+
+    python = os.environ.get("MANIWAV_MANIWAV_PYTHON")
+    if not python:
+        pytest.skip(
+            "set MANIWAV_MANIWAV_PYTHON to a venv with torch/torchaudio 2.9.1 and "
+            "transformers 4.37.2 (docs/torch.md)"
+        )
+    windows = _real_48k_windows(fixtures_dir)
+    np.save(tmp_path / "w.npy", windows)
+    script = tmp_path / "chain.py"
+    script.write_text(MANIWAV_CHAIN)
+    subprocess.run(
+        [python, str(script), str(tmp_path / "w.npy"), str(tmp_path / "out.npz")],
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
+    ref = np.load(tmp_path / "out.npz")
+    for k, w in enumerate(windows):
+        np.testing.assert_allclose(
+            sinc_resample(w, 48_000, 16_000), ref["resampled"][k], rtol=0, atol=1e-6
+        )
+        got = ast_features(w, 48_000)
+        assert got.shape == ref["features"][k].shape == (200, 64)
+        np.testing.assert_allclose(got, ref["features"][k], rtol=0, atol=1e-4)

@@ -534,3 +534,107 @@ def test_the_training_example_runs(export: Path) -> None:
     ]
     assert len(losses) == 2 and all(np.isfinite(losses))
     assert "validation loss" in out.stdout
+
+
+def _maniwav_audio(mic_0: np.ndarray, cur: int, start: int, horizon: int = 120) -> np.ndarray:
+    """ManiWAV's SequenceSampler for an audio key (down_sample_steps 1, latency 0): the
+    blocks ``mic_0[c - 119 : c + 1]``, zero blocks in front near the episode start."""
+    num_valid = min(horizon, (cur - start) // 1 + 1)
+    slice_start = cur - (num_valid - 1) * 1
+    output = mic_0[slice_start : cur + 1 : 1]
+    if output.shape[0] < horizon:
+        padding = np.zeros((horizon - output.shape[0], output.shape[1]))
+        output = np.concatenate([padding, output], axis=0)
+    return output
+
+
+def test_window_end_option_reproduces_maniwavs_window_end(export: Path) -> None:
+    """``audio_end_after_frame_s=1/60`` ends the window where ManiWAV's 120 blocks end (the
+    end of the current frame's 800-sample block); one frame period (1001/60000 s) does
+    not; the default ends it at the frame's audio sample."""
+    with ExportReader(export) as reader:
+        mic_0 = reader.array("data/mic_0").read_all()
+        afi = reader.array("data/audio_frame_index").read_all()
+    ours = ManiwavDataset(
+        export,
+        DatasetConfig(audio_features="raw", sampler=SamplerConfig(audio_end_after_frame_s=1 / 60)),
+    )
+    period = ManiwavDataset(
+        export,
+        DatasetConfig(
+            audio_features="raw", sampler=SamplerConfig(audio_end_after_frame_s=1001 / 60000)
+        ),
+    )
+    default = ManiwavDataset(export, DatasetConfig(audio_features="raw"))
+    assert ours.end_after_frame_samples == 800 and period.end_after_frame_samples == 801
+    checked = 0
+    full = np.flatnonzero(ours.index[:, 0] - ours.index[:, 1] >= 119)  # 120 whole blocks
+    for i in full[::4].tolist():
+        info = ours.describe(i)
+        start = int(ours.index[i, 1])
+        theirs = _maniwav_audio(mic_0, info.current_frame, start).reshape(-1)
+        window = ours[i]["obs"]["mic_0"].numpy()
+        assert window.shape == (96_000,)
+        np.testing.assert_array_equal(window[-800:], theirs[-800:])  # the same last block
+        assert info.audio_window[1] == default.describe(i).audio_window[1] + 800
+        assert not np.array_equal(period[i]["obs"]["mic_0"].numpy()[-800:], theirs[-800:])
+        # ManiWAV's 120 blocks sit 800 or 801 samples apart (59.94 fps): each block inside
+        # our contiguous window is found at its own place in it, and between them lie
+        # about 95 samples that ManiWAV's window skips
+        cur = info.current_frame
+        blocks = np.arange(cur - 119, cur + 1)
+        offsets = afi[blocks] - (afi[cur] + 800 - 96_000)
+        for b, o in zip(blocks, offsets, strict=True):
+            if o >= 0:
+                np.testing.assert_array_equal(window[o : o + 800], mic_0[b])
+        assert 94 <= int(np.sum(np.diff(afi[blocks]) - 800)) <= 96
+        checked += 1
+    assert checked >= 3
+    with pytest.raises(ConfigError):
+        SamplerConfig(audio_end_after_frame_s=float("nan"))
+
+
+def test_ast_features_are_maniwavs_model_input(export: Path) -> None:
+    """``audio_features="ast"``: (B, 200, 64) batches, equal to the AST chain on the raw
+    window, scaled with the spectrogram range in the config."""
+    from maniwav_data.features import AstParams, ast_features
+
+    ast = ManiwavDataset(export, DatasetConfig(audio_features="ast"))
+    raw = ManiwavDataset(export, DatasetConfig(audio_features="raw"))
+    batch = next(iter(DataLoader(Subset(ast, [0, 60, 120, 200]), batch_size=4)))
+    assert batch["obs"]["mic_0"].shape == (4, 200, 64)
+    assert batch["obs"]["mic_0"].dtype == torch.float32
+    for j, i in enumerate([0, 60, 120, 200]):
+        expected = ast_features(raw[i]["obs"]["mic_0"].numpy(), RATE)
+        np.testing.assert_array_equal(batch["obs"]["mic_0"][j].numpy(), expected)
+    own = ManiwavDataset(
+        export, DatasetConfig(audio_features="ast", ast=AstParams(spec_min=-20.0, spec_max=5.0))
+    )
+    fbank = ast_features(raw[60]["obs"]["mic_0"].numpy(), RATE, scale=False)
+    np.testing.assert_allclose(
+        own[60]["obs"]["mic_0"].numpy(), (fbank + 20) / 25 * 2 - 1, atol=1e-6
+    )
+
+
+def test_spec_stats_are_maniwavs_over_the_training_split(export: Path) -> None:
+    """``get_normalizer().spec_stats`` is what ManiWAV's ``spec_to_stats`` gives over the
+    fbank of every training sample (here: all samples gathered, then reduced at once)."""
+    from maniwav_data.features import ast_features
+
+    ds = ManiwavDataset(export, DatasetConfig(audio_features="ast", val_ratio=0.3))
+    raw = ManiwavDataset(export, DatasetConfig(audio_features="raw", val_ratio=0.3))
+    stats = ds.get_normalizer().spec_stats
+    assert list(stats) == ["mic_0"]
+    cache = np.stack(
+        [ast_features(raw[i]["obs"]["mic_0"].numpy(), RATE, scale=False) for i in range(len(raw))]
+    )
+    assert len(cache) == len(ds) < len(ManiwavDataset(export))
+    expected = {
+        "min": np.min(cache),
+        "max": np.max(cache),
+        "mean": np.mean(cache),
+        "std": np.std(cache),
+    }
+    for k, v in expected.items():
+        assert stats["mic_0"][k] == pytest.approx(float(v), rel=1e-5, abs=1e-5), k
+    assert ManiwavDataset(export).get_normalizer().spec_stats == {}

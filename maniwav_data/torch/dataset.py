@@ -6,17 +6,20 @@ A sample (defaults: ManiWAV's policy inputs, ANCHORS section 2)::
              "robot0_eef_pos": (To, 3) float32,             relative to the current pose
              "robot0_eef_rot_axis_angle": (To, 6) float32,  rotation 6D, relative
              "robot0_gripper_width": (To, 1) float32,       metres
-             "mic_0": (n_mels, n_frames) float32 log-mel in [-1, 1]   or (n,) raw samples},
+             "mic_0": (200, 64) float32 AST fbank (ManiWAV's model input), or
+                      (n_mels, n_frames) float32 log-mel in [-1, 1], or (n,) raw samples},
      "action": (Ta, 10) float32}                            pos (3) | rot 6D (6) | gripper (1)
 
 with ``To = 2`` at stride 3, ``Ta = 16`` at stride 3 and 2 s of audio ending at the current
 frame. Which frames and samples are read is :mod:`maniwav_data.torch.sampler`; the pose
-math is :mod:`maniwav_data.torch.poses`; the log-mel is :func:`maniwav_data.features.log_mel`.
+math is :mod:`maniwav_data.torch.poses`; the features are
+:func:`maniwav_data.features.ast_features` and :func:`maniwav_data.features.log_mel`.
 
 Audio timing. The export stores the contact mic as one continuous array per channel and,
 per frame, the sample where that frame's audio starts (``data/audio_frame_index``, with the
 export's audio-video offset applied). The window of the current frame ``c`` is the
-``n`` samples before that index. Passing ``audio_video_offset_s`` (seconds or a
+``n`` samples ending ``audio_end_after_frame_s`` after that index (0 by default; ``1/60``
+s ends it where ManiWAV's ends). Passing ``audio_video_offset_s`` (seconds or a
 ``calibration.json``) re-applies another offset at load time, recomputing each frame's
 sample from its own timestamp with the export's block rule, so no re-export is needed.
 
@@ -44,7 +47,7 @@ import torch
 from torch.utils.data import Dataset, get_worker_info
 
 from ..errors import ConfigError, ExportError
-from ..features import DEFAULT_PARAMS, LogMelParams, log_mel
+from ..features import DEFAULT_AST, DEFAULT_PARAMS, AstParams, LogMelParams, ast_features, log_mel
 from ..offset import resolve_offset_s
 from . import normalizer as norm
 from .poses import assemble
@@ -62,7 +65,7 @@ from .store import ExportReader
 if TYPE_CHECKING:
     from ..augment.mixer import MixRecord, NoiseMixer
 
-AUDIO_FEATURES = ("log_mel", "raw")
+AUDIO_FEATURES = ("log_mel", "ast", "raw")
 IMAGE_KEY = "camera0_rgb"
 POS_KEY, ROT_KEY, GRIPPER_KEY = (
     "robot0_eef_pos",
@@ -77,11 +80,16 @@ class DatasetConfig:
 
     Attributes:
         sampler: horizons, strides, audio window, padding, pose representation.
-        audio_features: ``log_mel`` (the paper's features, ``log_mel`` params) or ``raw``
-            (the window itself at the export's rate, ``(n,) float32``).
+        audio_features: ``log_mel`` (the paper's text: Slaney log-mel, ``log_mel``
+            params), ``ast`` (ManiWAV's code: its AST encoder's input, ``(200, 64)``,
+            ``ast`` params) or ``raw`` (the window itself at the export's rate,
+            ``(n,) float32``).
         audio_channels: export channels to load, by name; channel ``contact`` is ``mic_0``
             and ``environment`` is ``mic_1`` (the key is ``mic_<index in the export>``).
-        log_mel: feature parameters (defaults: the paper's).
+        log_mel: log-mel parameters (defaults: the paper's).
+        ast: AST chain parameters (defaults: ManiWAV's, with its config's spectrogram
+            range -16.0 to 10.6; put the training split's, from
+            :meth:`ManiwavDataset.get_normalizer`, in ``spec_min``/``spec_max``).
         audio_video_offset_s: ``None`` keeps the offset the export applied; seconds or a
             ``calibration.json`` path re-applies that offset instead.
         blas_threads: BLAS threads (numpy's OpenBLAS) of each process that builds samples,
@@ -101,6 +109,7 @@ class DatasetConfig:
     audio_features: str = "log_mel"
     audio_channels: tuple[str, ...] = ("contact",)
     log_mel: LogMelParams = DEFAULT_PARAMS
+    ast: AstParams = DEFAULT_AST
     audio_video_offset_s: float | str | Path | None = None
     blas_threads: int | None = 1
     overlap_decode: bool = True
@@ -212,6 +221,7 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
                 f"{self.sample_rate_hz} Hz; load the banks at {self.sample_rate_hz} Hz"
             )
         self.window_samples = self.config.sampler.audio_window_samples(self.sample_rate_hz)
+        self.end_after_frame_samples = self.config.sampler.audio_end_samples(self.sample_rate_hz)
         self.episode_ids = [
             str(e["episode_id"]) + (f"+{e['variant']}" if e["variant"] else "")
             for e in reader.info["episodes"]
@@ -352,7 +362,7 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
     def _audio_window(self, i: int) -> tuple[np.ndarray, tuple[int, int], tuple[int, int]]:
         """``(n, n_channels) float32`` clean window of sample ``i`` and its ranges."""
         cur, e = int(self.index[i, 0]), int(self.index[i, 3])
-        hi = int(self.audio_start_index[cur])
+        hi = int(self.audio_start_index[cur]) + self.end_after_frame_samples
         lo = hi - self.window_samples
         valid = (int(self.audio_bounds[e, 0]), int(self.audio_bounds[e, 1]))
         (r_lo, r_hi), (o_lo, o_hi) = cut_window(lo, hi, *valid)
@@ -372,9 +382,13 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
         return self.mixer(window, key, sample_rate_hz=self.sample_rate_hz)
 
     def audio_features(self, window: np.ndarray) -> np.ndarray:
-        """Features of a ``(n,)`` mono window: ``(n_mels, n_frames)`` log-mel or ``(n,)``."""
-        if self.config.audio_features == "raw":
+        """Features of a ``(n,)`` mono window: ``(200, 64)`` AST fbank, ``(n_mels,
+        n_frames)`` log-mel, or ``(n,)`` raw."""
+        kind = self.config.audio_features
+        if kind == "raw":
             return np.asarray(window, np.float32)
+        if kind == "ast":
+            return ast_features(window, self.sample_rate_hz, self.config.ast)
         return log_mel(window, self.sample_rate_hz, self.config.log_mel)
 
     def describe(self, i: int) -> SampleInfo:
@@ -446,9 +460,19 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
 
     # ---- normalization ----------------------------------------------------------------------
 
-    def get_normalizer(self, batch_samples: int = 4096) -> norm.Normalizer:
-        """Normalizer statistics over this split's samples (low-dim data only, no images or
-        audio are read; see :mod:`maniwav_data.torch.normalizer` for the choices)."""
+    def get_normalizer(
+        self, batch_samples: int = 4096, spec_stats: bool | None = None
+    ) -> norm.Normalizer:
+        """Normalizer statistics over this split's samples (see
+        :mod:`maniwav_data.torch.normalizer` for the choices).
+
+        Args:
+            batch_samples: samples per vectorised step of the low-dim pass.
+            spec_stats: compute ``Normalizer.spec_stats`` (ManiWAV's ``spec_stats.pkl``:
+                min, max, mean, std of the unscaled AST fbank of every sample's clean
+                window); ``None``: only with ``audio_features="ast"``. This pass reads every
+                sample's audio (no images); the low-dim pass reads neither.
+        """
         if not len(self.index):
             raise ConfigError("the dataset has no samples to compute statistics of")
         acc = {
@@ -483,4 +507,22 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
         }
         for key in self.audio_keys.values():
             fields[key] = norm.identity_field(norm.nominal_stats(-1.0, 1.0))
-        return norm.Normalizer(fields)
+        if spec_stats is None:
+            spec_stats = self.config.audio_features == "ast"
+        return norm.Normalizer(fields, self.spec_stats() if spec_stats else {})
+
+    def spec_stats(self) -> dict[str, dict[str, float]]:
+        """``{audio key: {"min", "max", "mean", "std"}}`` of the unscaled AST log fbank
+        (``(200, 64)`` per window, its zero padding rows included as in ManiWAV) over every
+        sample of this split, from the clean windows (ManiWAV's pass runs through its
+        training ``__getitem__``, so its statistics also see random noise mixes; ours are
+        the same for every run)."""
+        acc = {key: norm.ScalarStats() for key in self.audio_keys.values()}
+        self._limit_blas()
+        for i in range(len(self.index)):
+            window, _, _ = self._audio_window(i)
+            for c, key in enumerate(self.audio_keys.values()):
+                acc[key].add(
+                    ast_features(window[:, c], self.sample_rate_hz, self.config.ast, scale=False)
+                )
+        return {key: a.stats() for key, a in acc.items()}

@@ -10,7 +10,9 @@ the reference's (ManiWAV ``UmiManiWAVDataset.get_normalizer``):
   ``1e-7`` is only shifted so its constant value maps to 0;
 - rotations (6D) and images: *identity* (already in ``[-1, 1]`` / ``[0, 1]``);
 - audio: identity; the log-mel features are scaled to ``[-1, 1]`` by fixed constants
-  (:mod:`maniwav_data.features`) and raw audio is in ``[-1, 1]``.
+  (:mod:`maniwav_data.features`), the AST features by the spectrogram range in their
+  parameters (``spec_stats`` holds the split's, as ManiWAV's ``spec_stats.pkl``), and raw
+  audio is in ``[-1, 1]``.
 
 To build diffusion_policy's normalizer::
 
@@ -25,12 +27,42 @@ To build diffusion_policy's normalizer::
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
 RANGE_EPS = 1e-7
+
+
+class ScalarStats:
+    """Streaming ``min, max, mean, std`` of every value of arrays of any shape (float64
+    sums), as ManiWAV's ``spec_to_stats`` computes them over its whole cache at once."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.min, self.max, self.sum, self.sumsq = np.inf, -np.inf, 0.0, 0.0
+
+    def add(self, x: np.ndarray) -> None:
+        v = np.asarray(x, np.float64).reshape(-1)
+        if not len(v):
+            return
+        self.n += len(v)
+        self.min = min(self.min, float(v.min()))
+        self.max = max(self.max, float(v.max()))
+        self.sum += float(v.sum())
+        self.sumsq += float(np.dot(v, v))
+
+    def stats(self) -> dict[str, float]:
+        if self.n == 0:
+            raise ValueError("no values to compute statistics of")
+        mean = self.sum / self.n
+        return {
+            "min": self.min,
+            "max": self.max,
+            "mean": mean,
+            "std": float(np.sqrt(max(self.sumsq / self.n - mean * mean, 0.0))),
+        }
 
 
 class RunningStats:
@@ -125,9 +157,18 @@ def concat_fields(parts: list[FieldNormalizer]) -> FieldNormalizer:
 
 @dataclass(frozen=True)
 class Normalizer:
-    """Per-key normalizers: ``obs`` keys and ``action``."""
+    """Per-key normalizers: ``obs`` keys and ``action``.
+
+    Attributes:
+        fields: ``{key: FieldNormalizer}``.
+        spec_stats: with ``audio_features="ast"``, ``{audio key: {"min", "max", "mean",
+            "std"}}`` (floats) of the unscaled AST log fbank over the split's samples: the
+            layout and content of ManiWAV's ``spec_stats.pkl`` (``pickle.dump`` it there;
+            its encoder scales with ``min`` and ``max``). Empty otherwise.
+    """
 
     fields: dict[str, FieldNormalizer]
+    spec_stats: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def __getitem__(self, key: str) -> FieldNormalizer:
         return self.fields[key]

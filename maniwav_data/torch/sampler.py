@@ -17,9 +17,13 @@ loader sees what it would see through theirs:
   reference does;
 - action steps are ``c, c + stride, ...`` up to the episode end, the missing trailing
   steps repeating the last one;
-- the audio window is the ``n`` samples *before* the current frame's audio sample
-  (``[a_c - n, a_c)``), zero-filled where it reaches outside the episode's audio (the
-  reference zero-pads missing audio blocks the same way).
+- the audio window is the ``n`` samples ending ``d = audio_end_after_frame_s`` after the
+  current frame's audio sample ``a_c`` (``[a_c + d - n, a_c + d)``; ``d = 0`` by default),
+  zero-filled where it reaches outside the episode's audio (the reference zero-pads
+  missing audio blocks the same way). ManiWAV's window of 120 per-frame blocks
+  ``mic_0[c - 119 : c + 1]`` ends at the end of frame ``c``'s block, 800 samples after
+  ``a_c`` at 48 kHz: ``d = 1/60`` s reproduces its end (``1001/60000`` s, one frame
+  period, does not: that is 800.8 samples, rounded to 801).
 """
 
 from __future__ import annotations
@@ -42,7 +46,11 @@ class SamplerConfig:
         obs_stride: frames between observation steps (3: about 20 Hz from 59.94 fps).
         action_horizon: action steps.
         action_stride: frames between action steps.
-        audio_window_s: seconds of audio ending at the current frame.
+        audio_window_s: seconds of audio in the window.
+        audio_end_after_frame_s: where the window ends, in seconds after the current
+            frame's audio sample (rounded to samples). 0: the window is the audio before
+            the frame; ``1 / 60`` (800 samples at 48 kHz): it ends where ManiWAV's
+            ends, at the end of the frame's 800-sample block.
         action_padding: keep anchors whose action horizon runs past the episode end
             (padded by repeating the last step); off (the reference) drops them.
         pose_repr: ``relative`` (poses in the frame of the current pose,
@@ -54,6 +62,7 @@ class SamplerConfig:
     action_horizon: int = 16
     action_stride: int = 3
     audio_window_s: float = 2.0
+    audio_end_after_frame_s: float = 0.0
     action_padding: bool = False
     pose_repr: str = "relative"
 
@@ -64,12 +73,24 @@ class SamplerConfig:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
         if not self.audio_window_s > 0:
             raise ConfigError(f"audio_window_s must be positive, got {self.audio_window_s}")
+        if not np.isfinite(self.audio_end_after_frame_s) or not (
+            -self.audio_window_s <= self.audio_end_after_frame_s <= 60.0
+        ):
+            raise ConfigError(
+                "audio_end_after_frame_s must be finite, at most 60 s and not before the "
+                f"window's start, got {self.audio_end_after_frame_s}"
+            )
         if self.pose_repr not in POSE_REPRS:
             raise ConfigError(f"pose_repr must be one of {POSE_REPRS}, got {self.pose_repr!r}")
 
     def audio_window_samples(self, sample_rate_hz: int) -> int:
         """Length of the audio window in samples at ``sample_rate_hz`` (96000 at 48 kHz)."""
         return round(self.audio_window_s * sample_rate_hz)
+
+    def audio_end_samples(self, sample_rate_hz: int) -> int:
+        """Samples from the current frame's audio sample to the window's end (800 for
+        ``1 / 60`` s at 48 kHz)."""
+        return round(self.audio_end_after_frame_s * sample_rate_hz)
 
 
 def episode_bounds(episode_ends: np.ndarray) -> np.ndarray:

@@ -29,3 +29,30 @@ def test_the_adapter_names_the_extra_to_install() -> None:
     out = _run("import maniwav_data.torch")
     assert out.returncode != 0
     assert "pip install 'maniwav-data[torch]'" in out.stderr
+
+
+def test_training_processes_do_not_load_the_export_stage(tmp_path) -> None:
+    """Importing the adapter and reading samples (every feature kind) loads neither the
+    export stage nor pandas/pyarrow: training processes and DataLoader workers stay small
+    and start fast."""
+    import pytest
+
+    pytest.importorskip("torch")
+    from maniwav_data.torch.demo import TrainingExportSpec, write_training_export
+
+    export = write_training_export(tmp_path, TrainingExportSpec(n_demos=1, duration_s=2.0))
+    code = (
+        "import sys\n"
+        "import maniwav_data.torch as mt\n"
+        "before = {m for m in ('pandas', 'pyarrow', 'maniwav_data.export') if m in sys.modules}\n"
+        f"path = {str(export)!r}\n"
+        "for kind in ('ast', 'log_mel', 'raw'):\n"
+        "    ds = mt.ManiwavDataset(path, mt.DatasetConfig(audio_features=kind))\n"
+        "    ds[len(ds) - 1]\n"
+        "    ds.get_normalizer()\n"
+        "after = {m for m in ('pandas', 'pyarrow', 'maniwav_data.export') if m in sys.modules}\n"
+        "print(sorted(before), sorted(after))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[] []"

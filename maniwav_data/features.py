@@ -312,12 +312,22 @@ def sinc_resample(
     )
     g = math.gcd(int(orig_hz), int(new_hz))
     orig, new = int(orig_hz) // g, int(new_hz) // g
-    padded = np.pad(audio.astype(np.float64), (width, width + orig))
     taps = kernel.shape[1]
-    # torchaudio's strided conv1d as one matrix product of a strided view (no copy):
-    # row j holds padded[orig * j : orig * j + taps], column p is output phase p
-    blocks = np.lib.stride_tricks.sliding_window_view(padded, taps)[::orig]
-    out = (blocks @ kernel.T.astype(np.float64)).reshape(-1)  # phases interleaved
+    n_taps_blocks = -(-taps // orig)
+    padded = np.pad(audio.astype(np.float64), (width, width + orig))
+    n_blocks = (len(padded) - taps) // orig + 1
+    # torchaudio's strided conv1d, polyphase: output j of phase p is
+    # sum_k kernel[p, k] * padded[orig * j + k]; with padded viewed as rows of ``orig``
+    # samples that is sum_m rows[j + m] @ kernel[p, orig * m : orig * (m + 1)], a few
+    # contiguous (n_blocks, orig) @ (orig, new) products (a strided-view product was 2x slower)
+    extra = (n_blocks + n_taps_blocks) * orig - len(padded)
+    rows = np.pad(padded, (0, max(0, extra)))[: (n_blocks + n_taps_blocks) * orig]
+    rows = rows.reshape(-1, orig)
+    k64 = np.pad(kernel.astype(np.float64), ((0, 0), (0, n_taps_blocks * orig - taps)))
+    out = np.zeros((n_blocks, new), np.float64)
+    for m in range(n_taps_blocks):
+        out += rows[m : m + n_blocks] @ k64[:, orig * m : orig * (m + 1)].T
+    out = out.reshape(-1)  # phases interleaved, as torchaudio's transpose + reshape
     return np.ascontiguousarray(out[: math.ceil(new * len(audio) / orig)], np.float32)
 
 

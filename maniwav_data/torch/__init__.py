@@ -6,7 +6,9 @@ imports it, so the core package works without torch. Usage::
     from torch.utils.data import DataLoader
     from maniwav_data.torch import DatasetConfig, ManiwavDataset
 
-    train = ManiwavDataset("export/dataset.zarr.zip", DatasetConfig(val_ratio=0.1))
+    train = ManiwavDataset(
+        "export/dataset.zarr.zip", DatasetConfig(audio_features="ast", val_ratio=0.1)
+    )
     val = train.get_validation_dataset()
     normalizer = train.get_normalizer()
     loader = DataLoader(train, batch_size=32, shuffle=True, num_workers=2)
@@ -31,10 +33,11 @@ from .dataset import AUDIO_FEATURES, DatasetConfig, ManiwavDataset, SampleInfo
 from .normalizer import FieldNormalizer, Normalizer
 from .poses import assemble, mat_to_rot6d, pose_to_mat, relative_to, rot6d_to_mat
 from .sampler import SamplerConfig, build_sample_index, val_mask
-from .store import ExportReader
+from .store import DamagedExportError, ExportReader
 
 __all__ = [
     "AUDIO_FEATURES",
+    "DamagedExportError",
     "DatasetConfig",
     "ExportReader",
     "FieldNormalizer",

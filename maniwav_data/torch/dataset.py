@@ -97,9 +97,13 @@ class DatasetConfig:
             (``threadpool_limits(1)``): parallelism comes from DataLoader workers, and
             competing BLAS threads make the log-mel's matrix product 3x slower on 2 cores.
             ``None`` leaves the process's setting alone.
-        overlap_decode: outside DataLoader workers (``num_workers=0``), decode a sample's
-            images in a background thread while its audio features are computed; workers
-            never start threads (they already keep the cores busy).
+        overlap_decode: outside DataLoader workers (``num_workers=0``), use threads: a
+            single sample decodes its images in a pool thread while its audio features are
+            computed, and a batch (DataLoader's ``__getitems__``) is built ``threads``
+            samples at a time (JPEG XL decoding, FFTs and matrix products release the
+            GIL). Workers never start threads (they already keep the cores busy).
+        threads: size of that pool; ``None``: the CPUs this process may run on (at most
+            8).
         val_ratio: share of episodes held out by :meth:`ManiwavDataset.get_validation_dataset`.
         seed: seed of the episode split (the reference's ``get_val_mask``) and of the noise
             mixing keys.
@@ -113,6 +117,7 @@ class DatasetConfig:
     audio_video_offset_s: float | str | Path | None = None
     blas_threads: int | None = 1
     overlap_decode: bool = True
+    threads: int | None = None
     val_ratio: float = 0.0
     seed: int = 42
 
@@ -125,6 +130,8 @@ class DatasetConfig:
             raise ConfigError("audio_channels must name at least one channel")
         if not 0.0 <= self.val_ratio < 1.0:
             raise ConfigError(f"val_ratio must be in [0, 1), got {self.val_ratio}")
+        if self.threads is not None and self.threads < 1:
+            raise ConfigError(f"threads must be >= 1 or None, got {self.threads}")
         if self.blas_threads is not None and self.blas_threads < 1:
             raise ConfigError(f"blas_threads must be >= 1 or None, got {self.blas_threads}")
 
@@ -425,23 +432,35 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
         rgb *= np.float32(1.0 / 255.0)
         return rgb
 
-    def _image_pool(self) -> ThreadPoolExecutor | None:
-        """A thread to decode images in while this thread computes audio features, in a
-        process that is not a DataLoader worker (workers already use every core)."""
+    def _thread_pool(self) -> ThreadPoolExecutor | None:
+        """This process's sample-building threads, in a process that is not a DataLoader
+        worker (workers already use every core); None when threads are off."""
         if not self.config.overlap_decode or get_worker_info() is not None:
             return None
         pid = os.getpid()
         if self._pool is None or self._pool_pid != pid:
-            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="maniwav-jxl")
+            n = self.config.threads or min(8, len(os.sched_getaffinity(0)))
+            self._pool = ThreadPoolExecutor(max_workers=max(1, n), thread_name_prefix="maniwav")
             self._pool_pid = pid
         return self._pool
 
     def __getitem__(self, i: int) -> dict[str, Any]:
-        i = self._check_index(i)
+        return self._build(self._check_index(i), self._thread_pool())
+
+    def __getitems__(self, indices: list[int]) -> list[dict[str, Any]]:
+        """The samples of a batch (DataLoader fetches a batch with one call): built in this
+        process's pool, one sample per thread, outside DataLoader workers."""
+        checked = [self._check_index(i) for i in indices]
+        pool = self._thread_pool()
+        if pool is None or len(checked) < 2:
+            return [self._build(i, pool) for i in checked]
+        # no nested submits from pool threads: each builds its sample alone
+        return list(pool.map(self._build, checked))
+
+    def _build(self, i: int, pool: ThreadPoolExecutor | None = None) -> dict[str, Any]:
         self._limit_blas()
         image, lowdim, action = self._steps(self.index[i])
         # JPEG XL decoding releases the GIL: it overlaps with the audio work below
-        pool = self._image_pool()
         pending = pool.submit(self._images, image) if pool is not None else None
         eef_pos, eef_rot, grip, act = self._lowdim(lowdim, action)
         window, _, _ = self._audio_window(i)

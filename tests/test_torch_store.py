@@ -111,7 +111,7 @@ def test_rows_across_chunks_match_zarr(tmp_path: Path, compressor: str | None) -
     np.testing.assert_array_equal(ours.rows(0, 40), rows[:40])
     with pytest.raises(DamagedExportError, match=r"s\.zarr: x/4\.0: chunk is missing"):
         ours.rows(38, 52)
-    with pytest.raises(DamagedExportError, match="x/4.0"):
+    with pytest.raises(DamagedExportError, match=r"x/4\.0"):
         ours.take(np.array([45]))
     keys.close()
 

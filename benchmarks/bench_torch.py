@@ -11,6 +11,10 @@ the previous version of ours, on the same export, the same random samples, one p
   row does *less* work per sample than ours with features on. Chunks are read from the
   in-memory dict the way zarr 2 reads them, without zarr 3's per-call event-loop round
   trip, which would slow their loader down below what it runs at with its zarr 2.
+- ``maniwav+ast`` (only with ``MANIWAV_MANIWAV_PYTHON``, a venv with ManiWAV's stack:
+  torch 2.9.1, torchaudio 2.9.1, transformers 4.37.2, imagecodecs, scipy): the same loader
+  plus, per batch, the AST chain its encoder runs in ``forward`` (torchaudio's Resample,
+  ``ASTFeatureExtractor``, min-max): ManiWAV's cost of a batch with features on.
 - ``previous``: our ``maniwav_data`` package at the merge base with ``main`` (``git
   archive`` into ``benchmarks/.cache/torch/previous-<rev>``), its default ``log_mel``.
 - ``ours <features>``: this tree, ``audio_features`` ``ast`` (ManiWAV's model input),
@@ -30,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -289,18 +294,37 @@ class UmiManiWAVDataset(torch.utils.data.Dataset):
                 "action": torch.from_numpy(data["action"].astype(np.float32))}
 '''
 
+MANIWAV_FORWARD = r"""
+import torchaudio
+from transformers import ASTFeatureExtractor
+_resample = torchaudio.transforms.Resample(orig_freq=48000, new_freq=16000)
+_extractor = ASTFeatureExtractor(num_mel_bins=64, max_length=200, do_normalize=False)
+
+
+def maniwav_audio_forward(audio):
+    # ManiWAVObsEncoder.forward, audio_encoder_cfg.model_name == 'ast', norm_spec defaults
+    B, T = audio.shape[:2]
+    audio = audio.reshape(B, audio.shape[-1] * T)
+    audio = _resample(audio)
+    audio = _extractor(audio.cpu().numpy(), sampling_rate=16000)["input_values"]
+    audio = (np.array(audio) - (-16.0)) / (10.6 - (-16.0))
+    audio = audio * 2 - 1
+    return torch.tensor(np.array(audio))
+"""
+
 RUN = r"""
 import resource, time
 import numpy as np, torch
 from torch.utils.data import DataLoader, Subset
 if BASELINE:
     sys.path.insert(0, BASELINE)  # the previous maniwav_data, ahead of this tree
-from maniwav_data.torch import DatasetConfig, ManiwavDataset, SamplerConfig
-torch.set_num_threads(1)
+if KIND != "maniwav+ast":
+    from maniwav_data.torch import DatasetConfig, ManiwavDataset, SamplerConfig
+    torch.set_num_threads(1)
 def rss_mib():
     return int([l for l in open("/proc/self/status") if l.startswith("VmRSS")][0].split()[1]) / 1024
 t_open = time.perf_counter()
-if KIND == "maniwav":
+if KIND.startswith("maniwav"):
     ds_all = UmiManiWAVDataset(PATH)
     n_all = len(ds_all)
 elif KIND == "previous":
@@ -332,6 +356,8 @@ for _ in range(ROUNDS):
     t0 = time.perf_counter()
     n = 0
     for b in loader:
+        if KIND == "maniwav+ast":  # the features ManiWAV computes in its model's forward
+            b["obs"]["mic_0"] = maniwav_audio_forward(b["obs"]["mic_0"])
         n += len(b["action"])
         shape = tuple(b["obs"]["mic_0"].shape)
     walls.append(time.perf_counter() - t0)
@@ -405,15 +431,26 @@ def main() -> None:
         ("ours", "log_mel", None),
         ("ours", "raw", None),
     ]
+    maniwav_python = os.environ.get("MANIWAV_MANIWAV_PYTHON")
+    if maniwav_python:  # ManiWAV's loader with its own feature chain, on its own stack
+        rows.insert(1, ("maniwav+ast", "its forward's AST chain", None))
     rates: dict[str, float] = {}
     for kind, features, baseline in rows:
         code = "import sys\n" + MANIWAV + f"PATH = {str(path)!r}\nN = {args.samples}\n"
+        if kind == "maniwav+ast":
+            code += MANIWAV_FORWARD
         code += f"BATCH = {args.batch}\nKIND = {kind!r}\nFEATURES = {features!r}\n"
         code += f"BASELINE = {baseline!r}\nCHECK = {kind == 'maniwav'}\nROUNDS = {args.rounds}\n"
+        own = sys.executable
+        if kind == "maniwav+ast":
+            # needs torch 2.9.1 + torchaudio + transformers 4.37.2 + imagecodecs + scipy
+            sys.executable = str(maniwav_python)
         try:
             _, peak_mib, res = run_child(code + RUN)
         except subprocess.CalledProcessError as err:
             sys.exit(f"{kind} {features}: the child failed:\n{err.stderr}")
+        finally:
+            sys.executable = own
         rate = res["samples"] / res["wall_s"]
         name = kind if kind != "ours" else f"ours {features}"
         rates[name] = rate
@@ -427,6 +464,11 @@ def main() -> None:
     m = rates["maniwav"]
     for feats in ("ast", "log_mel"):
         print(f"ours {feats} / maniwav = {rates[f'ours {feats}'] / m:.2f}x (target >= 2x)")
+    if "maniwav+ast" in rates:
+        print(
+            f"ours ast / maniwav with its forward's AST chain = "
+            f"{rates['ours ast'] / rates['maniwav+ast']:.2f}x"
+        )
     print(f"ours log_mel / previous log_mel = {rates['ours log_mel'] / rates['previous']:.2f}x")
     print(json.dumps({k: round(v, 1) for k, v in rates.items()}))
 

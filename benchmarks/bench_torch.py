@@ -24,7 +24,8 @@ Before timing, ours and ManiWAV's are checked to build the same images, poses an
 for a few samples, and ManiWAV's last audio block to equal the end of our window with
 ``audio_end_after_frame_s=1/60``. Each row runs in a fresh process (``_common.run_child``):
 ``num_workers=0``, batch 8, the best of ``--rounds`` passes over ``--samples`` random
-samples (seed 0). RSS is the process's after warm-up and its peak (``VmHWM``); ManiWAV's
+samples (seed 0); the rounds are interleaved (each loader once per round), so a drifting
+load on a shared machine touches every loader alike. RSS is the process's after warm-up and its peak (``VmHWM``); ManiWAV's
 grows with the export (it holds all of it), ours does not.
 
     python benchmarks/bench_torch.py [--export PATH] [--samples 200] [--rounds 2]
@@ -435,32 +436,38 @@ def main() -> None:
     if maniwav_python:  # ManiWAV's loader with its own feature chain, on its own stack
         rows.insert(1, ("maniwav+ast", "its forward's AST chain", None))
     rates: dict[str, float] = {}
-    for kind, features, baseline in rows:
-        code = "import sys\n" + MANIWAV + f"PATH = {str(path)!r}\nN = {args.samples}\n"
-        if kind == "maniwav+ast":
-            code += MANIWAV_FORWARD
-        code += f"BATCH = {args.batch}\nKIND = {kind!r}\nFEATURES = {features!r}\n"
-        code += f"BASELINE = {baseline!r}\nCHECK = {kind == 'maniwav'}\nROUNDS = {args.rounds}\n"
-        own = sys.executable
-        if kind == "maniwav+ast":
-            # needs torch 2.9.1 + torchaudio + transformers 4.37.2 + imagecodecs + scipy
-            sys.executable = str(maniwav_python)
-        try:
-            _, peak_mib, res = run_child(code + RUN)
-        except subprocess.CalledProcessError as err:
-            sys.exit(f"{kind} {features}: the child failed:\n{err.stderr}")
-        finally:
-            sys.executable = own
-        rate = res["samples"] / res["wall_s"]
-        name = kind if kind != "ours" else f"ours {features}"
-        rates[name] = rate
-        print(
-            f"{name:>14}: {rate:6.1f} samples/s (best of {args.rounds} x {res['samples']}: "
-            f"{res['wall_s']:.2f} s; audio {tuple(res['audio_shape'])}; opened in "
-            f"{res['open_s']:.2f} s)  RSS {res['base_mib']:.0f} MiB after warm-up, peak "
-            f"{peak_mib:.0f} MiB",
-            flush=True,
-        )
+    # rounds outside, loaders inside: on a shared machine the load drifts over minutes, so
+    # every loader gets a pass in each stretch of time and keeps its best
+    for _ in range(args.rounds):
+        for kind, features, baseline in rows:
+            name = kind if kind != "ours" else f"ours {features}"
+            code = "import sys\n" + MANIWAV + f"PATH = {str(path)!r}\nN = {args.samples}\n"
+            if kind == "maniwav+ast":
+                code += MANIWAV_FORWARD
+            code += f"BATCH = {args.batch}\nKIND = {kind!r}\nFEATURES = {features!r}\n"
+            code += f"BASELINE = {baseline!r}\nCHECK = {kind == 'maniwav' and not rates}\n"
+            code += "ROUNDS = 1\n"
+            own = sys.executable
+            if kind == "maniwav+ast":
+                # needs torch 2.9.1 + torchaudio + transformers 4.37.2 + imagecodecs + scipy
+                sys.executable = str(maniwav_python)
+            try:
+                _, peak_mib, res = run_child(code + RUN)
+            except subprocess.CalledProcessError as err:
+                sys.exit(f"{kind} {features}: the child failed:\n{err.stderr}")
+            finally:
+                sys.executable = own
+            rate = res["samples"] / res["wall_s"]
+            print(
+                f"{name:>14}: {rate:6.1f} samples/s ({res['samples']} in {res['wall_s']:.2f} s; "
+                f"audio {tuple(res['audio_shape'])}; opened in {res['open_s']:.2f} s)  RSS "
+                f"{res['base_mib']:.0f} MiB after warm-up, peak {peak_mib:.0f} MiB",
+                flush=True,
+            )
+            rates[name] = max(rate, rates.get(name, 0.0))
+    print(f"best of {args.rounds} rounds:")
+    for name, rate in rates.items():
+        print(f"{name:>14}: {rate:6.1f} samples/s")
     m = rates["maniwav"]
     for feats in ("ast", "log_mel"):
         print(f"ours {feats} / maniwav = {rates[f'ours {feats}'] / m:.2f}x (target >= 2x)")

@@ -437,6 +437,7 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
         worker (workers already use every core); None when threads are off."""
         if not self.config.overlap_decode or get_worker_info() is not None:
             return None
+        self._reader()  # opened here, before any pool thread could race to open its own
         pid = os.getpid()
         if self._pool is None or self._pool_pid != pid:
             n = self.config.threads or min(8, len(os.sched_getaffinity(0)))

@@ -6,6 +6,9 @@ first decoded sample comes from the first decoded frame's timestamp, so encoder 
 an audio stream that starts after (or before) the first video frame are accounted for.
 Gaps in the audio timestamps are filled with silence so that sample ``i`` is always at
 ``start_s + i / sample_rate_hz``; overlaps are trimmed. Both are counted and reported.
+A jump longer than ``max_gap_s`` (a lost stretch or a corrupt timestamp, which would shift
+all later audio against the video) and audio that would run past ``max_span_s`` are
+errors: silence is only inserted for short dropouts, so its size is bounded by the file.
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ from .errors import MediaError
 
 # Timestamp jitter below this is rounding in the container, not a real gap.
 _GAP_TOLERANCE_SAMPLES = 1
+# A dropped AAC packet is 21 ms; a jump of more than this is lost audio or a corrupt stamp.
+MAX_GAP_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -56,6 +61,8 @@ class AudioDecoder:
         video_first_pts_s: float,
         block_samples: int = 480_000,
         container: av.container.InputContainer | None = None,
+        max_gap_s: float = MAX_GAP_S,
+        max_span_s: float | None = None,
     ):
         """Args:
         path: the media file.
@@ -64,12 +71,18 @@ class AudioDecoder:
         container: the file already opened and not yet read (left open on exit). It is
             not rewound: seeking to 0 lands on the first video keyframe, which skips audio
             that starts before the first frame.
+        max_gap_s: the longest timestamp jump filled with silence; a longer one fails.
+        max_span_s: when given, audio (gaps included) may not end later than this on the
+            video clock (ingest passes the video's duration plus a margin).
         """
         self.path = Path(path)
         self.video_first_pts_s = video_first_pts_s
         self.block_samples = block_samples
+        self.max_gap_s = max_gap_s
+        self.max_span_s = max_span_s
         self._timing: AudioTiming | None = None
         self.start_s: float | None = None  # known once the first block has been yielded
+        self._first_pts_samples = 0
         self._owned = container is None
         if container is not None:
             self._container = container
@@ -112,6 +125,7 @@ class AudioDecoder:
         start_s: float | None = None
         next_pts: int | None = None  # expected pts (in samples) of the next frame
         gaps = overlaps = 0
+        decoded_packets = 0
         # Integer pts -> sample arithmetic: Fraction per frame costs more than decoding.
         tb = stream.time_base
         if tb is None:
@@ -136,10 +150,11 @@ class AudioDecoder:
                     if start_s is None:
                         start_s = pts_samples / rate - self.video_first_pts_s
                         self.start_s = start_s
-                        next_pts = pts_samples
+                        next_pts = self._first_pts_samples = pts_samples
                     assert next_pts is not None
                     delta = pts_samples - next_pts
                     if delta > _GAP_TOLERANCE_SAMPLES:
+                        self._check_gap(delta, next_pts, start_s, rate)
                         drain()
                         pending.append(np.zeros((delta, channels), np.float32))
                         pending_n += delta
@@ -159,6 +174,7 @@ class AudioDecoder:
                     next_pts = 0
                 assert next_pts is not None
                 next_pts += frame.samples
+                decoded_packets += 1
                 frame.pts = None  # the FIFO checks continuity itself; ours is done above
                 fifo.write(frame)
                 if fifo.samples + pending_n >= self.block_samples:
@@ -178,6 +194,13 @@ class AudioDecoder:
             yield block
         if n_out == 0 or start_s is None:
             raise MediaError("audio track decodes to no samples", self.path)
+        entries = stream.index_entries  # the packets the container's index lists
+        listed = len(entries) if entries is not None else 0
+        if decoded_packets < listed - 1:  # the decoder may hold back the last one
+            raise MediaError(
+                f"audio: only {decoded_packets} of {listed} packets decode (lost audio)",
+                self.path,
+            )
         self._timing = AudioTiming(
             start_s=start_s,
             sample_rate_hz=rate,
@@ -186,6 +209,23 @@ class AudioDecoder:
             gaps_filled_samples=gaps,
             overlap_trimmed_samples=overlaps,
         )
+
+    def _check_gap(self, delta: int, at_samples: int, start_s: float, rate: int) -> None:
+        """Refuse a jump of ``delta`` samples at ``at_samples`` (pts in samples) that is too
+        long to be a dropout, or that would run past ``max_span_s``."""
+        at_s = start_s + (at_samples - self._first_pts_samples) / rate
+        if delta > self.max_gap_s * rate:
+            raise MediaError(
+                f"audio timestamps jump {delta / rate:.3f} s at {at_s:.3f} s (more than "
+                f"{self.max_gap_s} s: lost audio or a corrupt timestamp)",
+                self.path,
+            )
+        if self.max_span_s is not None and at_s + delta / rate > self.max_span_s:
+            raise MediaError(
+                f"audio timestamps run to {at_s + delta / rate:.3f} s, past the video's end "
+                f"({self.max_span_s:.3f} s with margin): corrupt timestamps",
+                self.path,
+            )
 
 
 def _frame_to_array(frame: av.AudioFrame, channels: int) -> np.ndarray:

@@ -526,9 +526,11 @@ def read_telemetry_from_file(
     starts: list[float] = []
     ends: list[float] = []
     try:
-        with nullcontext(container) if container is not None else av.open(
-            str(path), mode="r"
-        ) as container:
+        with (
+            nullcontext(container)
+            if container is not None
+            else av.open(str(path), mode="r") as container
+        ):
             gpmd = next((s for s in container.streams if s.type == "data" and _is_gpmd(s)), None)
             if gpmd is None:
                 return {}

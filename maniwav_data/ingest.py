@@ -36,6 +36,7 @@ from .workspace import MANIFEST, RECORDINGS_DIR, Workspace, new_manifest
 
 _FINGERPRINT_BYTES = 1 << 20
 CHANNEL_NAMES = ("contact", "environment")
+_AUDIO_SPAN_MARGIN_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -165,7 +166,12 @@ def _write_arrays(
     for k, p in enumerate(probes):
         video_first_s = float(p.video.first_pts * v_tb)
         with AudioDecoder(
-            p.path, video_first_s, config.audio_chunk_samples, container=containers[k]
+            p.path,
+            video_first_s,
+            config.audio_chunk_samples,
+            container=containers[k],
+            # silence is never inserted past the chapter's video (plus a second of slack)
+            max_span_s=p.video.duration_s + _AUDIO_SPAN_MARGIN_S,
         ) as decoder:
             first = True
             for block in decoder.blocks():

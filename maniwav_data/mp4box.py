@@ -5,8 +5,11 @@ reading the video bytes, but not the composition offsets (``ctts``) that turn de
 into presentation time when a stream has B-frames. Reading ``moov`` (a few hundred KB even
 for long GoPro files) and skipping ``mdat`` keeps ingest far from decoding cost.
 
-Only what ingest needs is parsed: per-track ``tkhd`` track id, ``ctts``, ``stsz`` sample
-count, and the GoPro ``udta/GPMF`` box that holds the camera serial and model.
+Only what ingest needs is parsed: per-track ``tkhd`` track id, ``mdhd`` timescale,
+``ctts``, ``stsz`` sample count, and the GoPro ``udta/GPMF`` box that holds the camera
+serial and model. Every count read from a box is bounded by the bytes the box really has
+(and ``ctts`` by the track's sample count) before anything is allocated from it, so a
+corrupt count is an error, never a 2 TiB allocation.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ class TrackBoxes:
     Attributes:
         track_id: ``tkhd`` track id (PyAV's ``stream.id`` for MP4/MOV).
         sample_count: samples in ``stsz`` (None when absent).
+        timescale: ``mdhd`` ticks per second (None when absent).
         ctts: composition offsets per sample in decode order, ``(n_samples,) int64``,
             or None when the track has no ``ctts`` (presentation = decode time).
     """
@@ -37,6 +41,7 @@ class TrackBoxes:
     track_id: int
     sample_count: int | None
     ctts: np.ndarray | None
+    timescale: int | None = None
 
 
 @dataclass(frozen=True)
@@ -93,19 +98,39 @@ def _find_moov(fh: BinaryIO, path: Path) -> bytes:
     raise MediaError("no moov box: not an MP4, or truncated before its index was written", path)
 
 
-def _parse_ctts(payload: memoryview) -> np.ndarray:
-    version = payload[0]
-    (count,) = struct.unpack_from(">I", payload, 4)
+def _counted(payload: memoryview, header: int, entry_bytes: int, box: str, path: Path) -> int:
+    """The entry count at byte ``header - 4``, checked against the bytes that follow it."""
+    if len(payload) < header:
+        raise MediaError(f"MP4 {box} box is truncated ({len(payload)} bytes)", path)
+    (count,) = struct.unpack_from(">I", payload, header - 4)
+    room = (len(payload) - header) // entry_bytes if entry_bytes else count
+    if count > room:
+        raise MediaError(
+            f"MP4 {box} box claims {count} entries but holds {room} (corrupt index)", path
+        )
+    return int(count)
+
+
+def _parse_ctts(payload: memoryview, sample_count: int | None, path: Path) -> np.ndarray:
     # FFmpeg reads version-0 offsets as signed too, since some muxers write negative ones.
-    del version
+    count = _counted(payload, 8, 8, "ctts", path)
     pairs = np.frombuffer(payload, dtype=">i4", count=2 * count, offset=8).reshape(count, 2)
-    return np.repeat(pairs[:, 1].astype(np.int64), pairs[:, 0].astype(np.int64))
+    runs = pairs[:, 0].astype(np.uint32).astype(np.int64)  # sample counts are unsigned
+    total = int(runs.sum())
+    # the expansion below allocates 8 bytes per sample: never more samples than the track has
+    if sample_count is None or total > sample_count:
+        raise MediaError(
+            f"MP4 ctts box lists {total} samples but the track has {sample_count} (corrupt index)",
+            path,
+        )
+    return np.repeat(pairs[:, 1].astype(np.int64), runs)
 
 
 def _parse_trak(payload: memoryview, path: Path) -> TrackBoxes | None:
     track_id = None
     sample_count = None
-    ctts = None
+    timescale = None
+    ctts_box = None
     stack = list(_iter_boxes(payload, path))
     while stack:
         kind, body = stack.pop()
@@ -114,13 +139,18 @@ def _parse_trak(payload: memoryview, path: Path) -> TrackBoxes | None:
             (track_id,) = struct.unpack_from(">I", body, offset)
         elif kind in _CONTAINERS:
             stack.extend(_iter_boxes(body, path))
+        elif kind == b"mdhd":
+            (timescale,) = struct.unpack_from(">I", body, 20 if body[0] == 1 else 12)
         elif kind == b"ctts":
-            ctts = _parse_ctts(body)
+            ctts_box = body
         elif kind == b"stsz":
-            (sample_count,) = struct.unpack_from(">I", body, 8)
+            (constant_size,) = struct.unpack_from(">I", body, 4)
+            # one 4-byte size per sample unless all samples share one size
+            sample_count = _counted(body, 12, 0 if constant_size else 4, "stsz", path)
     if track_id is None:
         return None
-    return TrackBoxes(track_id=track_id, sample_count=sample_count, ctts=ctts)
+    ctts = None if ctts_box is None else _parse_ctts(ctts_box, sample_count, path)
+    return TrackBoxes(track_id=track_id, sample_count=sample_count, ctts=ctts, timescale=timescale)
 
 
 def read_movie_boxes(path: str | Path) -> MovieBoxes:

@@ -116,6 +116,42 @@ def _frame_pts(
     return np.sort(np.asarray(pts, dtype=np.int64))
 
 
+def _past_end(stream: av.stream.Stream, file_size: int) -> tuple[int, int]:
+    """(index entries whose bytes lie past ``file_size``, index entries) of a stream."""
+    entries = stream.index_entries
+    if entries is None or len(entries) == 0:
+        return 0, 0
+    ends = np.fromiter((e.pos + e.size for e in entries), dtype=np.int64, count=len(entries))
+    return int(np.count_nonzero(ends > file_size)), len(entries)
+
+
+def _check_present(
+    container: av.container.InputContainer, boxes: MovieBoxes | None, path: Path, size: int
+) -> None:
+    """Fail a file whose index lists media the file does not hold.
+
+    A copy cut short after a front ``moov`` (``faststart``) keeps a whole index: FFmpeg
+    then serves the frames and samples still there and stops, which would pass for a
+    short recording. Each sample's byte range from the index is compared with the file.
+    """
+    lost = []
+    for kind, stream in (
+        ("video", container.streams.video[0]),
+        ("audio", container.streams.audio[0]),
+    ):
+        track = boxes.tracks.get(stream.id) if boxes is not None else None
+        if track is not None and track.timescale == 0:
+            raise MediaError(f"{kind} track's mdhd timescale is 0 (corrupt header)", path)
+        missing, listed = _past_end(stream, size)
+        if missing:
+            unit = "frames" if kind == "video" else "packets"
+            lost.append(f"{missing} of {listed} {kind} {unit}")
+    if lost:
+        raise MediaError(
+            f"truncated: {' and '.join(lost)} lie past the end of the file ({size} bytes)", path
+        )
+
+
 def _camera(container: av.container.InputContainer, boxes: MovieBoxes | None) -> CameraInfo:
     meta = dict(container.metadata)
     firmware = meta.get("firmware")
@@ -195,6 +231,7 @@ def _probe(container: av.container.InputContainer, path: Path) -> ProbeResult:
         raise MediaError("no video track", path)
     if not container.streams.audio:
         raise MediaError("no audio track", path)
+    _check_present(container, boxes, path, size)
     vs = container.streams.video[0]
     as_ = container.streams.audio[0]
     if vs.time_base is None or as_.time_base is None:

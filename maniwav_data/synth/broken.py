@@ -1,4 +1,4 @@
-"""Broken recordings for ingest's bad-input tests: MP4s that lack a track.
+"""Broken recordings for ingest's bad-input tests: MP4s that lack a track, damaged copies.
 
 The other bad inputs (zero bytes, truncated, not media) are made from any file by the tests
 themselves; a file without audio or video needs an encoder, so it is generated here.
@@ -6,11 +6,15 @@ themselves; a file without audio or video needs an encoder, so it is generated h
 
 from __future__ import annotations
 
+import struct
+from collections.abc import Callable
 from fractions import Fraction
 from pathlib import Path
 
 import av
 import numpy as np
+
+from .mp4edit import Box, parse_boxes
 
 BROKEN_KINDS = ("no_audio", "no_video")
 
@@ -48,3 +52,134 @@ def write_broken(path: Path, kind: str, duration_s: float = 0.5) -> Path:
                 out.mux(audio.encode(silence))
             out.mux(audio.encode(None))
     return path
+
+
+# --- damaged copies of real MP4s ------------------------------------------------------
+# Ingest's hostile-input tests and the fuzz test damage the real fixtures in the ways
+# files really break (a copy cut short, a corrupt index entry); the edits work on the
+# parsed ``moov`` and write a copy, so the source is never touched.
+
+
+def _moov_and_mdat(data: bytes, path: Path) -> tuple[list[Box], bytes, bytes, int]:
+    """(moov children, ftyp + other leading boxes, mdat box bytes, old mdat offset)."""
+    tops = parse_boxes(data, path)  # moov is parsed into children, mdat kept as bytes
+    moov = next(b for b in tops if b.type == b"moov")
+    head = b"".join(b.to_bytes() for b in tops if b.type not in (b"moov", b"mdat"))
+    pos = 0
+    mdat_at = 0
+    for b in tops:
+        if b.type == b"mdat":
+            mdat_at = pos
+        pos += len(b.to_bytes())
+    mdat = next(b for b in tops if b.type == b"mdat").to_bytes()
+    assert moov.children is not None
+    return moov.children, head, mdat, mdat_at
+
+
+def _shift_chunk_offsets(boxes: list[Box], delta: int) -> None:
+    for box in boxes:
+        if box.children is not None:
+            _shift_chunk_offsets(box.children, delta)
+        elif box.type in (b"stco", b"co64"):
+            fmt = ">I" if box.type == b"stco" else ">Q"
+            (count,) = struct.unpack_from(">I", box.payload, 4)
+            values = struct.unpack_from(f">{count}{fmt[1]}", box.payload, 8)
+            box.payload = box.payload[:8] + struct.pack(
+                f">{count}{fmt[1]}", *(v + delta for v in values)
+            )
+
+
+def track_box(moov: list[Box], handler: bytes, path: tuple[bytes, ...]) -> Box:
+    """The box at ``path`` (e.g. ``(b"mdia", b"mdhd")``) of the first track of ``handler``."""
+    for trak in moov:
+        if trak.type != b"trak":
+            continue
+        mdia = trak.find(b"mdia")
+        hdlr = mdia.find(b"hdlr") if mdia else None
+        if hdlr is None or hdlr.payload[8:12] != handler:
+            continue
+        box: Box | None = trak
+        for kind in path:
+            box = box.find(kind) if box else None
+        if box is None:
+            raise ValueError(f"track {handler!r} has no {b'/'.join(path)!r}")
+        return box
+    raise ValueError(f"no {handler!r} track")
+
+
+def rewrite_moov(
+    src: Path, dst: Path, edit: Callable[[list[Box]], None] | None = None, faststart: bool = False
+) -> Path:
+    """Copy ``src`` to ``dst`` with ``edit`` applied to the parsed ``moov`` children.
+
+    ``faststart`` puts ``moov`` before ``mdat`` (as ``-movflags faststart`` does); chunk
+    offsets are moved with the media data, so the copy plays exactly as the source.
+    """
+    data = src.read_bytes()
+    moov, head, mdat, mdat_at = _moov_and_mdat(data, src)
+    if edit is not None:
+        edit(moov)
+    for _ in range(2):  # the moov's own size moves the mdat in a faststart file
+        body = Box(b"moov", children=moov).to_bytes()
+        new_at = len(head) + (len(body) if faststart else 0)
+        _shift_chunk_offsets(moov, new_at - mdat_at)
+        mdat_at = new_at
+    body = Box(b"moov", children=moov).to_bytes()
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    dst.write_bytes(head + (body + mdat if faststart else mdat + body))
+    return dst
+
+
+def truncated_mdat(src: Path, dst: Path, keep_fraction: float) -> Path:
+    """A faststart copy of ``src`` cut to ``keep_fraction`` of its media data: the index
+    is whole and lists every sample, but most of them are not in the file."""
+    rewrite_moov(src, dst, faststart=True)
+    data = dst.read_bytes()
+    moov_end = data.index(b"mdat") - 4
+    keep = moov_end + int((len(data) - moov_end) * keep_fraction)
+    dst.write_bytes(data[:keep])
+    return dst
+
+
+def audio_timestamp_jump(src: Path, dst: Path, jump_s: float, at_packet: int = 10) -> Path:
+    """A copy whose audio packet ``at_packet`` is stamped ``jump_s`` late (``stts``)."""
+
+    def edit(moov: list[Box]) -> None:
+        mdhd = track_box(moov, b"soun", (b"mdia", b"mdhd")).payload
+        timescale = struct.unpack_from(">I", mdhd, 12 if mdhd[0] == 0 else 20)[0]
+        stts = track_box(moov, b"soun", (b"mdia", b"minf", b"stbl", b"stts"))
+        (count,) = struct.unpack_from(">I", stts.payload, 4)
+        pairs = struct.unpack_from(f">{2 * count}I", stts.payload, 8)
+        deltas = [d for n, d in zip(pairs[::2], pairs[1::2], strict=True) for _ in range(n)]
+        deltas[at_packet - 1] += round(jump_s * timescale)
+        out = [(1, deltas[0])]
+        for d in deltas[1:]:
+            out[-1:] = [(out[-1][0] + 1, d)] if out[-1][1] == d else [out[-1], (1, d)]
+        stts.payload = stts.payload[:4] + struct.pack(
+            f">I{2 * len(out)}I", len(out), *(v for p in out for v in p)
+        )
+
+    return rewrite_moov(src, dst, edit)
+
+
+def patch_track_box(
+    src: Path, dst: Path, handler: bytes, path: tuple[bytes, ...], offset: int, value: bytes
+) -> Path:
+    """A copy with ``value`` written at byte ``offset`` of a track box's payload."""
+
+    def edit(moov: list[Box]) -> None:
+        box = track_box(moov, handler, path)
+        box.payload = box.payload[:offset] + value + box.payload[offset + len(value) :]
+
+    return rewrite_moov(src, dst, edit)
+
+
+def add_track_box(src: Path, dst: Path, handler: bytes, box: Box) -> Path:
+    """A copy with ``box`` added to the ``stbl`` of the track of ``handler``."""
+
+    def edit(moov: list[Box]) -> None:
+        stbl = track_box(moov, handler, (b"mdia", b"minf", b"stbl"))
+        assert stbl.children is not None
+        stbl.children.append(box)
+
+    return rewrite_moov(src, dst, edit)

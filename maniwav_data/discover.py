@@ -20,7 +20,7 @@ from pathlib import Path, PurePath, PurePosixPath
 from typing import TypeVar
 
 from .errors import InputError
-from .listing import ListedFile, Listing, list_folder, list_prefix
+from .listing import NOT_REGULAR, ListedFile, Listing, list_folder, list_prefix
 from .remote import is_url, object_info, parent, source_name
 
 # GoPro names: G + encoding (H=AVC, X=HEVC) or GOPR/GP (HERO5-era); chapter then file number.
@@ -276,6 +276,9 @@ def discover(sources: list[str | Path]) -> Discovery:
             raise InputError("no such file or folder", src)
         if src.is_file():
             add_file(src, src.parent.resolve(), src.resolve())
+            continue
+        if not src.is_dir():
+            errors.append(InputError(NOT_REGULAR, src))
             continue
         add_tree(list_folder(src.resolve(), errors))
     return Discovery(tuple(sessions), tuple(recordings), tuple(errors))

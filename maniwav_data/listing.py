@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import posixpath
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,6 +74,9 @@ class Listing:
         return f"{self.root.rstrip('/')}/{rel}"
 
 
+NOT_REGULAR = "not a regular file (a FIFO, socket or device): skipped"
+
+
 def _is_recording_name(name: str) -> bool:
     return name.lower().endswith(MP4_SUFFIXES) and not name.startswith(".")
 
@@ -107,9 +111,14 @@ def list_folder(root: Path, errors: list[InputError]) -> Listing:
                 path = here / name
                 try:
                     real = path.resolve()
-                    size = path.stat().st_size
+                    st = path.stat()
+                    size = st.st_size
                 except (OSError, RuntimeError):  # a dangling link or a loop: ingest reports it
                     real, size = path.absolute(), 0
+                else:
+                    if not stat.S_ISREG(st.st_mode):  # opening a FIFO would block forever
+                        errors.append(InputError(NOT_REGULAR, path))
+                        continue
                 rel = posixpath.join(rel_dir, name) if rel_dir else name
                 files.append(ListedFile(rel, path, size, real, via_link=via_link))
         return linked

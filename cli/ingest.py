@@ -69,6 +69,8 @@ def ingest_command(
         f"({summary.hours:.3f} h): {len(summary.ingested) - len(summary.failed)} ingested, "
         f"{len(summary.skipped)} unchanged, {len(summary.failed)} failed"
     )
+    for rec_id, note in summary.warnings:
+        console.print(f"  warning {rec_id}: {note}", soft_wrap=True, highlight=False)
     for rec_id, reason in summary.failed:
         console.print(f"  failed {rec_id}: {reason}", soft_wrap=True, highlight=False)
     if summary.failed:

@@ -428,21 +428,28 @@ def read_telemetry(
     payload_start_s: Sequence[float],
     payload_end_s: Sequence[float],
     video_start_s: float = 0.0,
+    dropped: list[str] | None = None,
 ) -> dict[str, ImuSeries]:
     """Concatenate the streams of a recording's payloads and time them on the video clock.
+
+    With ``dropped`` given, a malformed payload is left out (its samples are missing, the
+    later ones keep their times) and a one-line note is appended to ``dropped``;
+    without, it raises.
 
     Args:
         payloads: the ``gpmd`` packets' bytes, in order.
         payload_start_s: each packet's pts in seconds (container clock).
         payload_end_s: each packet's pts + duration in seconds (container clock).
         video_start_s: container time of the first video frame, subtracted from all times.
+        dropped: collects a note per malformed payload left out (see above).
 
     Returns:
         ``{fourcc: ImuSeries}`` for every stream with samples: ``values`` ``(n, k)
         float32``, ``time_s`` ``(n,) float64`` seconds on the video clock.
 
     Raises:
-        TelemetryError: when a payload is malformed or a stream changes its element count.
+        TelemetryError: when a payload is malformed (and ``dropped`` is None) or a stream
+            changes its element count.
         ConfigError: when the three sequences differ in length.
     """
     if not len(payloads) == len(payload_start_s) == len(payload_end_s):
@@ -455,7 +462,12 @@ def read_telemetry(
         try:
             per_payload.append({k: _merge(k, c) for k, c in _payload_chunks(buf).items()})
         except TelemetryError as err:
-            raise TelemetryError(f"gpmd payload {i}: {err.message}") from err
+            if dropped is None:
+                raise TelemetryError(f"gpmd payload {i}: {err.message}") from err
+            # one damaged payload loses its second of telemetry, not the recording
+            dropped.append(f"gpmd payload {i} at {start_s[i]:.3f} s dropped: {err.message}")
+            per_payload.append({})
+    lost = {i for i, chunks in enumerate(per_payload) if not chunks and payloads[i]}
     out: dict[str, ImuSeries] = {}
     for key in dict.fromkeys(k for chunks in per_payload for k in chunks):
         idx = [i for i, chunks in enumerate(per_payload) if key in chunks]
@@ -470,15 +482,28 @@ def read_telemetry(
         stamps = [c.stmp_us for c in per_payload[first].values() if c.stmp_us]
         base_us = shut.stmp_us if shut and shut.stmp_us else min(stamps, default=None)
         span_s = end_s[last] - start_s[first]
+        # dropped payloads: their samples are counted where they were, so that the rate
+        # and the later samples' times are those of the undamaged recording
+        missing = _missing_before(stream, idx, lost, start_s, end_s)
         all_counts = np.zeros(len(per_payload), dtype=np.int64)
-        all_counts[idx] = counts
+        all_counts[idx] = counts + missing
         timing = _stmp_timing(all_counts[first : last + 1], stream[0], stream[-1], base_us, span_s)
         if timing is not None:
             # The reference adds the track's edit-list offset here; our payload times carry
             # it (and any start of the stream after the first payload).
             timing = (timing[0], timing[1] + start_s[first])
         else:
-            timing = _fit_timing(counts, end_s[idx], stream[-1].timo_s)
+            # a dropped payload stays a point of the line, with the samples it lost
+            ends = [end_s[i] for i in idx]
+            gaps = [
+                (j, max(i for i in lost if idx[j - 1] < i < idx[j]))
+                for j in np.flatnonzero(missing)
+            ]
+            fit_counts = np.insert(counts, [j for j, _ in gaps], missing[missing > 0])
+            fit_ends = np.insert(
+                np.asarray(ends), [j for j, _ in gaps], [end_s[i] for _, i in gaps]
+            )
+            timing = _fit_timing(fit_counts, fit_ends, stream[-1].timo_s)
         if timing is None:  # a single payload: its samples spread over its duration
             if span_s <= 0:
                 continue
@@ -489,10 +514,37 @@ def read_telemetry(
             name=stream[0].name,
             units=stream[0].units,
             values=_concat(key, stream).astype(np.float32),
-            time_s=(first_s - video_start_s) + np.arange(total, dtype=np.float64) / rate_hz,
+            time_s=(first_s - video_start_s) + _sample_index(counts, missing) / rate_hz,
             rate_hz=float(rate_hz),
         )
     return out
+
+
+def _missing_before(
+    stream: list[_Chunk], idx: list[int], lost: set[int], start_s: np.ndarray, end_s: np.ndarray
+) -> np.ndarray:
+    """``(len(stream),) int64`` samples of the stream lost in dropped payloads just before
+    each kept chunk: counted by TSMP where both neighbours have it, else estimated from
+    the dropped payloads' time at the kept payloads' mean rate."""
+    missing = np.zeros(len(stream), dtype=np.int64)
+    kept_s = float(sum(end_s[i] - start_s[i] for i in idx))
+    mean_rate = sum(c.values.shape[0] for c in stream) / kept_s if kept_s > 0 else 0.0
+    for j in range(1, len(stream)):
+        gone = [i for i in range(idx[j - 1] + 1, idx[j]) if i in lost]
+        if not gone:
+            continue
+        c, prev, n = stream[j], stream[j - 1], stream[j].values.shape[0]
+        if c.tsmp is not None and prev.tsmp is not None and c.tsmp - n >= prev.tsmp:
+            missing[j] = c.tsmp - n - prev.tsmp
+        else:
+            missing[j] = round(mean_rate * sum(end_s[i] - start_s[i] for i in gone))
+    return missing
+
+
+def _sample_index(counts: np.ndarray, missing: np.ndarray) -> np.ndarray:
+    """``(n,) float64`` index of each kept sample in the stream as recorded."""
+    skipped = np.repeat(np.cumsum(missing), counts)  # samples lost before each kept one
+    return (np.arange(int(counts.sum())) + skipped).astype(np.float64)
 
 
 def _is_gpmd(stream: object) -> bool:
@@ -502,7 +554,10 @@ def _is_gpmd(stream: object) -> bool:
 
 
 def read_telemetry_from_file(
-    path: str | Path, video_start_s: float | None = None, container: Any = None
+    path: str | Path,
+    video_start_s: float | None = None,
+    container: Any = None,
+    dropped: list[str] | None = None,
 ) -> dict[str, ImuSeries]:
     """Read all GPMF streams of a GoPro MP4, timed on its video clock.
 
@@ -511,6 +566,7 @@ def read_telemetry_from_file(
         video_start_s: container time of the first video frame when the caller knows it
             (ingest's probe does); otherwise it is read from the first video packets.
         container: the file already opened with PyAV and not yet read (left open).
+        dropped: as for :func:`read_telemetry`: collects malformed payloads left out.
 
     Returns:
         As :func:`read_telemetry`; ``{}`` when the file has no ``gpmd`` track.
@@ -544,7 +600,7 @@ def read_telemetry_from_file(
                 starts.append(float(packet.pts * tb))
                 ends.append(float((packet.pts + (packet.duration or 0)) * tb))
         if video_start_s is not None:
-            return _read_telemetry_named(payloads, starts, ends, video_start_s, path)
+            return _read_telemetry_named(payloads, starts, ends, video_start_s, path, dropped)
         # The first frame shown has the least pts; B-frame reordering is shallow, so the
         # first 32 packets hold it. A second container: the gpmd demux never seeks back.
         with av.open(str(path), mode="r") as container:
@@ -557,14 +613,19 @@ def read_telemetry_from_file(
         video_start_s = min(pts, default=0.0)
     except (av.FFmpegError, OSError) as err:
         raise MediaError(f"cannot demux telemetry: {err}", path) from err
-    return _read_telemetry_named(payloads, starts, ends, video_start_s, path)
+    return _read_telemetry_named(payloads, starts, ends, video_start_s, path, dropped)
 
 
 def _read_telemetry_named(
-    payloads: list[bytes], starts: list[float], ends: list[float], video_start_s: float, path: Path
+    payloads: list[bytes],
+    starts: list[float],
+    ends: list[float],
+    video_start_s: float,
+    path: Path,
+    dropped: list[str] | None,
 ) -> dict[str, ImuSeries]:
     try:
-        return read_telemetry(payloads, starts, ends, video_start_s)
+        return read_telemetry(payloads, starts, ends, video_start_s, dropped)
     except TelemetryError as err:
         raise TelemetryError(err.message, path) from err
 

@@ -63,6 +63,8 @@ class IngestSummary:
         skipped: recordings whose sources were unchanged since the last run.
         failed: ``(recording id, one-line reason)`` per failed recording.
         hours: total duration of the workspace's ok recordings, in hours.
+        warnings: ``(recording id, one line)`` per part of an ingested recording left out
+            as damaged in this run (the recording is ok; the manifest keeps the notes).
     """
 
     workspace: Path | str
@@ -71,6 +73,7 @@ class IngestSummary:
     failed: tuple[tuple[str, str], ...]
     hours: float
     recordings: int
+    warnings: tuple[tuple[str, str], ...] = ()
 
 
 def fingerprint(path: Path | str) -> dict[str, Any]:
@@ -128,8 +131,9 @@ def _write_arrays(
     probes: list[ProbeResult],
     containers: list[av.container.InputContainer],
     config: IngestConfig,
-) -> tuple[dict[str, Any], dict[str, Any], list[float], list[int]]:
-    """Write frame times, audio and IMU of all chapters into one zarr store."""
+) -> tuple[dict[str, Any], dict[str, Any], list[float], list[int], list[str]]:
+    """Write frame times, audio and IMU of all chapters into one zarr store; the last
+    item is a note per part of the data left out as damaged (a GPMF payload)."""
     v_tb = parse_fraction(probes[0].video.time_base)
     group = zarr.open_group(str(store_path), mode="w", zarr_format=3)
     group.attrs.update({"format_version": 1, "recording_id": rec.recording_id})
@@ -221,6 +225,7 @@ def _write_arrays(
     }
 
     imu_record: dict[str, Any] = {}
+    warnings: list[str] = []  # damage that lost part of the data, kept in the manifest
     if config.read_imu and any(p.gpmd_stream_index is not None for p in probes):
         from .gpmf import read_telemetry_from_file
 
@@ -230,9 +235,11 @@ def _write_arrays(
             if p.gpmd_stream_index is None:
                 continue
             # a fresh open: rewinding the audio's container could skip early payloads
+            dropped: list[str] = []
             telemetry = read_telemetry_from_file(
-                p.path, video_start_s=float(p.video.first_pts * v_tb)
+                p.path, video_start_s=float(p.video.first_pts * v_tb), dropped=dropped
             )
+            warnings.extend(f"{p.path.name}: {note}" for note in dropped)
             for fourcc, s in telemetry.items():
                 series.setdefault(fourcc, []).append((s.time_s + chapter_start_s[k], s.values))
                 meta[fourcc] = (s.units, s.name, s.rate_hz)
@@ -256,7 +263,7 @@ def _write_arrays(
                 "columns": int(values.shape[1]),
             }
     pts_offsets = [chapter_start_ticks[k] - p.video.first_pts for k, p in enumerate(probes)]
-    return audio_record, imu_record, chapter_start_s, pts_offsets
+    return audio_record, imu_record, chapter_start_s, pts_offsets, warnings
 
 
 def _record(
@@ -302,7 +309,7 @@ def ingest_recording(
             probes = [probe(path, c) for path, c in zip(local, containers, strict=True)]
             _check_chapters(probes)
             with Location(workspace_root).output(rel, commit_keys=("zarr.json",)) as tmp:
-                audio, imu, chapter_start_s, pts_offsets = _write_arrays(
+                audio, imu, chapter_start_s, pts_offsets, warnings = _write_arrays(
                     tmp, rec, probes, containers, config
                 )
         first = probes[0]
@@ -340,6 +347,8 @@ def ingest_recording(
             ),
             imu=imu,
         )
+        if warnings:
+            record["warnings"] = warnings
     except ManiwavError as err:
         record["error"] = err.one_line()
     except Exception as err:
@@ -474,4 +483,10 @@ def ingest(
         failed=failed + tuple((e.path or "", e.one_line()) for e in discovery.errors),
         hours=hours,
         recordings=len(manifest["recordings"]),
+        warnings=tuple(
+            (r["recording_id"], w)
+            for r in manifest["recordings"]
+            if r["recording_id"] in attempted
+            for w in r.get("warnings", ())
+        ),
     )

@@ -404,3 +404,30 @@ def test_malformed_klv_raises(buf: bytes, words: tuple[str, ...]) -> None:
     with pytest.raises(TelemetryError) as err:
         gpmf.parse_klv(buf)
     assert_one_line(err, *words)
+
+
+def test_one_flipped_bit_drops_that_payload_only_and_keeps_the_others_times(
+    tmp_path: Path,
+) -> None:
+    from maniwav_data.synth.broken import flip_packet_bit
+
+    src = fixture("gopro", "hero7.mp4")
+    bad = flip_packet_bit(src, tmp_path / "flip.mp4", "GoPro MET", 5, 0, 7)
+    with pytest.raises(TelemetryError, match="gpmd payload 5"):
+        gpmf.read_telemetry_from_file(bad)  # strict reading still refuses it
+    dropped: list[str] = []
+    got = gpmf.read_telemetry_from_file(bad, dropped=dropped)
+    assert len(dropped) == 1 and dropped[0].startswith("gpmd payload 5 at 5.005 s dropped: ")
+    assert "invalid GPMF key" in dropped[0]
+    base = gpmf.read_telemetry_from_file(src)
+    with av.open(str(src)) as container:
+        stream = next(s for s in container.streams if gpmf._is_gpmd(s))
+        payloads = [bytes(p) for p in container.demux(stream) if p.size]
+    for key in ("ACCL", "GYRO", "SHUT"):
+        counts = [gpmf.streams_from_payload(p)[key].values.shape[0] for p in payloads]
+        lo = sum(counts[:5])
+        keep = np.r_[0:lo, lo + counts[5] : sum(counts)]
+        # exactly the undamaged recording's samples and times, less payload 5's
+        assert got[key].rate_hz == base[key].rate_hz
+        np.testing.assert_array_equal(got[key].values, base[key].values[keep])
+        np.testing.assert_allclose(got[key].time_s, base[key].time_s[keep], rtol=0, atol=1e-9)

@@ -98,3 +98,21 @@ def test_short_audio_dropouts_are_still_filled_and_counted(gopro_dir: Path, tmp_
     assert not summary.failed
     audio = Workspace.open(tmp_path / "ws").manifest["recordings"][0]["audio"]
     assert audio["gaps_filled_samples"] == 4800  # 0.1 s at 48 kHz, reported, not hidden
+
+
+def test_a_flipped_bit_in_one_gpmf_payload_keeps_the_recording_and_says_so(
+    gopro_dir: Path, tmp_path: Path
+):
+    from maniwav_data import Workspace, ingest
+
+    src = tmp_path / "src"
+    broken.flip_packet_bit(gopro_dir / "hero7.mp4", src / "flip.mp4", "GoPro MET", 5, 0, 7)
+    summary = ingest([src], tmp_path / "ws", workers=1)
+    assert not summary.failed
+    ((rec_id, note),) = summary.warnings
+    assert rec_id == "src-flip"
+    assert note.startswith("flip.mp4: gpmd payload 5 at 5.005 s dropped: invalid GPMF key")
+    record = Workspace.open(tmp_path / "ws").manifest["recordings"][0]
+    assert record["status"] == "ok" and record["warnings"] == [note]
+    assert record["audio"]["n_samples"] == 563_200 and record["video"]["frame_count"] == 352
+    assert record["imu"]["ACCL"]["count"] == 2175 - 201  # payload 5 held 201 of 2175

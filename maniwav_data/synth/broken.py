@@ -183,3 +183,19 @@ def add_track_box(src: Path, dst: Path, handler: bytes, box: Box) -> Path:
         stbl.children.append(box)
 
     return rewrite_moov(src, dst, edit)
+
+
+def flip_packet_bit(src: Path, dst: Path, handler: str, packet: int, byte: int, bit: int) -> Path:
+    """A copy with one bit flipped in byte ``byte`` of packet ``packet`` of the first
+    stream whose handler name contains ``handler`` (``"GoPro MET"``: the telemetry)."""
+    with av.open(str(src)) as container:
+        stream = next(
+            s for s in container.streams if handler in (s.metadata.get("handler_name") or "")
+        )
+        packets = (p for p in container.demux(stream) if p.size)
+        pos = next(p.pos for i, p in enumerate(packets) if i == packet)
+    data = bytearray(src.read_bytes())
+    data[pos + byte] ^= 1 << bit
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    dst.write_bytes(bytes(data))
+    return dst

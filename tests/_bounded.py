@@ -23,6 +23,10 @@ def _limit() -> None:
 
 def run_cli(*args: str, timeout_s: float = TIME_LIMIT_S) -> subprocess.CompletedProcess[str]:
     """``maniwav ARGS`` under a 1 GB address-space limit; raises TimeoutExpired on a hang."""
+    return _run([sys.executable, "-m", "maniwav_cli", *args], timeout_s)
+
+
+def _run(argv: list[str], timeout_s: float) -> subprocess.CompletedProcess[str]:
     env = {
         **os.environ,
         # glibc reserves 64 MB of address space per thread arena: with the decoder's
@@ -31,10 +35,10 @@ def run_cli(*args: str, timeout_s: float = TIME_LIMIT_S) -> subprocess.Completed
         "OMP_NUM_THREADS": "1",
     }
     return subprocess.run(
-        [sys.executable, "-m", "maniwav_cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout_s,
-        preexec_fn=_limit,
-        env=env,
+        argv, capture_output=True, text=True, timeout=timeout_s, preexec_fn=_limit, env=env
     )
+
+
+def run_python(code: str, timeout_s: float = TIME_LIMIT_S) -> subprocess.CompletedProcess[str]:
+    """``python -c CODE`` under the same limits as :func:`run_cli`."""
+    return _run([sys.executable, "-c", code], timeout_s)

@@ -4,6 +4,12 @@ A pickle is a program: ``GLOBAL``/``STACK_GLOBAL`` opcodes import any callable a
 ``REDUCE`` calls it, so ``pickle.load`` on a file from elsewhere can run anything. This
 unpickler admits only the globals that plain containers and numpy arrays need and refuses
 everything else before it is imported, naming what the file asked for.
+
+Plain containers can still be hostile: shared references make a 500-byte pickle a
+"billion laughs" tree (a list of ten references to a list of ten references to ...) that
+whatever walks it afterwards expands, and ``range``/``bytearray`` calls allocate what they
+are asked for. So the file's size, every length a call asks for, and the items and depth
+of the loaded tree (counting a shared object each time it is reached) are bounded.
 """
 
 from __future__ import annotations
@@ -12,6 +18,8 @@ import io
 import pickle
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from ..errors import InputError, UnsafePickleError
 from ..remote import is_url, read_bytes
@@ -62,6 +70,62 @@ _PLAIN = {
 }
 ALLOWED_GLOBALS = frozenset(_NUMPY | _PLAIN)
 
+# UMI's plans and tag detections are a few MB; these limits are far above any real one.
+MAX_PICKLE_BYTES = 1 << 30
+MAX_ITEMS = 50_000_000  # values reached walking the loaded tree (array elements included)
+MAX_NODES = 2_000_000  # Python objects visited (each costs a loop step)
+MAX_DEPTH = 64  # containers inside containers
+
+
+def _bounded(make: Any, limit: int, what: str, path: Path | str) -> Any:
+    """``make`` refusing an int or range argument longer than ``limit``."""
+
+    def call(*args: Any) -> Any:
+        for arg in args:
+            n = len(arg) if isinstance(arg, range) else arg if isinstance(arg, int) else 0
+            if n > limit:
+                raise UnsafePickleError(f"pickle asks for a {what} of {n} items", path)
+        return make(*args)
+
+    return call
+
+
+def check_tree(value: Any, path: Path | str, max_items: int = MAX_ITEMS) -> None:
+    """Refuse a loaded pickle whose tree (shared objects counted where reached) has more
+    than ``max_items`` values or ``MAX_NODES`` objects, or is nested deeper than
+    ``MAX_DEPTH``.
+
+    Raises:
+        InputError: naming the limit exceeded.
+    """
+    stack: list[tuple[Any, int]] = [(value, 0)]
+    seen = nodes = 0
+    while stack:
+        item, depth = stack.pop()
+        nodes += 1
+        if depth > MAX_DEPTH:
+            raise InputError(f"pickle is nested deeper than {MAX_DEPTH} levels", path)
+        if isinstance(item, np.ndarray):
+            seen += item.size
+            children: Any = item.flat if item.dtype == object else ()
+        elif isinstance(item, dict):
+            seen += len(item)
+            children = [*item.keys(), *item.values()]
+        elif isinstance(item, list | tuple | set | frozenset):
+            seen += len(item)
+            children = item
+        else:
+            seen += 1
+            children = ()
+        if seen > max_items or nodes > MAX_NODES:
+            raise InputError(
+                f"pickle expands to more than {max_items} values or {MAX_NODES} objects "
+                "(shared references nested "
+                "to blow up, a 'billion laughs' pickle?)",
+                path,
+            )
+        stack.extend((child, depth + 1) for child in children)
+
 
 class _RestrictedUnpickler(pickle.Unpickler):
     def __init__(self, file: io.BufferedIOBase, path: Path | str) -> None:
@@ -75,7 +139,12 @@ class _RestrictedUnpickler(pickle.Unpickler):
                 "and numpy arrays (this pickle would import and run other code)",
                 self._path,
             )
-        return super().find_class(module, name)
+        found = super().find_class(module, name)
+        if name in ("range", "bytearray", "bytes"):  # bytearray(10**12) allocates 1 TB
+            return _bounded(
+                found, MAX_ITEMS if name == "range" else MAX_PICKLE_BYTES, name, self._path
+            )
+        return found
 
     def persistent_load(self, pid: Any) -> Any:
         raise UnsafePickleError("refused a persistent reference in the pickle", self._path)
@@ -86,17 +155,27 @@ def load_pickle(path: str | Path) -> Any:
     plain containers and numpy arrays.
 
     Raises:
-        UnsafePickleError: when the pickle references anything else.
-        InputError: when the file is missing, truncated or not a pickle.
+        UnsafePickleError: when the pickle references anything else or asks for more than
+            the limits allow.
+        InputError: when the file is missing, truncated, not a pickle, or its tree is over
+            the limits (:func:`check_tree`).
     """
     path = path if is_url(path) else Path(path)
     try:
         if isinstance(path, Path):
+            size = path.stat().st_size
+            if size > MAX_PICKLE_BYTES:
+                raise InputError(f"pickle of {size} bytes is over {MAX_PICKLE_BYTES}", path)
             with path.open("rb") as fh:
-                return _RestrictedUnpickler(fh, path).load()  # type: ignore[arg-type]
-        return _RestrictedUnpickler(io.BytesIO(read_bytes(path)), path).load()
-    except UnsafePickleError:
+                value = _RestrictedUnpickler(fh, path).load()  # type: ignore[arg-type]
+        else:
+            value = _RestrictedUnpickler(io.BytesIO(read_bytes(path)), path).load()
+        check_tree(value, path)
+        return value
+    except InputError:
         raise
+    except (MemoryError, RecursionError) as err:
+        raise InputError(f"pickle too large or deep to load ({type(err).__name__})", path) from err
     except FileNotFoundError as err:
         raise InputError("no such file", path) from err
     except OSError as err:

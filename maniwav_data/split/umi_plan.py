@@ -150,63 +150,90 @@ def propose_from_plan(
     """
     out = Proposal()
     for i, ep in enumerate(_plan_episodes(load_pickle(plan_path), plan_path)):
-        n = len(np.asarray(ep["episode_timestamps"]))
-        grippers = ep["grippers"] or []
-        for cam_i, cam in enumerate(ep["cameras"] or []):
-            try:
-                rel = str(cam["video_path"])
-                start, stop = (int(v) for v in cam["video_start_end"])
-            except (KeyError, TypeError, ValueError) as err:
-                raise InputError(
-                    f"plan episode {i} camera {cam_i} is malformed ({err})", plan_path
-                ) from err
-            rec = (
-                by_video.get(_plan_video(demos_dir, rel))
-                or by_video.get(_resolve(Path(rel)))
-                or by_video.get(Path(rel).parts[0] if Path(rel).parts else rel)
-            )
-            if rec is None:
-                out.dropped.append(
-                    Dropped(
-                        rel, None, None, f"plan episode {i}: video {rel} is not in the workspace"
-                    )
-                )
-                continue
-            poses = None
-            if cam_i < len(grippers):
-                g = grippers[cam_i]
-                pose = _as_array(g["tcp_pose"], (6,), f"plan episode {i} tcp_pose", plan_path)
-                width = np.asarray(g["gripper_width"], np.float64).reshape(-1)
-                poses = PoseTrack(
-                    pose=pose,
-                    gripper_width_m=width,
-                    demo_start_pose=np.asarray(
-                        g.get("demo_start_pose", pose[0]), np.float64
-                    ).reshape(6),
-                    demo_end_pose=np.asarray(g.get("demo_end_pose", pose[-1]), np.float64).reshape(
-                        6
-                    ),
-                )
-                if len(width) != len(pose):
-                    raise InputError(
-                        f"plan episode {i}: {len(pose)} poses but {len(width)} gripper widths",
-                        plan_path,
-                    )
-            if stop - start != n:
-                out.dropped.append(
-                    Dropped(
-                        rec.recording_id,
-                        None,
-                        None,
-                        f"plan episode {i}: video range {start}..{stop} does not match its "
-                        f"{n} timestamps",
-                    )
-                )
-                continue
-            out.candidates.append(
-                Candidate(rec.recording_id, start, stop, poses=poses, label=f"plan episode {i}")
-            )
+        try:
+            _episode_candidates(i, ep, plan_path, demos_dir, by_video, out)
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError) as err:
+            # a pickle can hold anything: a wrong type anywhere is this file's fault
+            raise InputError(
+                f"plan episode {i} is malformed ({type(err).__name__}: {err})", plan_path
+            ) from err
     return out
+
+
+def _finite(arr: np.ndarray, what: str, path: Path | str) -> np.ndarray:
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{what} has non-finite values (inf or NaN)", path)
+    return arr
+
+
+def _episode_candidates(
+    i: int,
+    ep: dict[str, Any],
+    plan_path: Path | str,
+    demos_dir: Path | str,
+    by_video: dict[Path | str, Recording],
+    out: Proposal,
+) -> None:
+    """Append the candidates (or drops) of plan episode ``i`` to ``out``."""
+    timestamps = np.asarray(ep["episode_timestamps"], np.float64).reshape(-1)
+    n = len(_finite(timestamps, f"plan episode {i} episode_timestamps", plan_path))
+    grippers = ep["grippers"] or []
+    for cam_i, cam in enumerate(ep["cameras"] or []):
+        try:
+            rel = str(cam["video_path"])
+            if "\0" in rel:
+                raise ValueError("video_path holds a null byte")
+            start, stop = (int(v) for v in cam["video_start_end"])
+        except (KeyError, TypeError, ValueError) as err:
+            raise InputError(
+                f"plan episode {i} camera {cam_i} is malformed ({err})", plan_path
+            ) from err
+        rec = (
+            by_video.get(_plan_video(demos_dir, rel))
+            or by_video.get(_resolve(Path(rel)))
+            or by_video.get(Path(rel).parts[0] if Path(rel).parts else rel)
+        )
+        if rec is None:
+            out.dropped.append(
+                Dropped(rel, None, None, f"plan episode {i}: video {rel} is not in the workspace")
+            )
+            continue
+        poses = None
+        if cam_i < len(grippers):
+            g = grippers[cam_i]
+            pose = _as_array(g["tcp_pose"], (6,), f"plan episode {i} tcp_pose", plan_path)
+            _finite(pose, f"plan episode {i} tcp_pose", plan_path)
+            width = np.asarray(g["gripper_width"], np.float64).reshape(-1)
+            ends = [
+                _finite(
+                    np.asarray(g.get(key, pose[row]), np.float64).reshape(6),
+                    f"plan episode {i} {key}",
+                    plan_path,
+                )
+                for key, row in (("demo_start_pose", 0), ("demo_end_pose", -1))
+            ]
+            poses = PoseTrack(
+                pose=pose, gripper_width_m=width, demo_start_pose=ends[0], demo_end_pose=ends[1]
+            )
+            if len(width) != len(pose):
+                raise InputError(
+                    f"plan episode {i}: {len(pose)} poses but {len(width)} gripper widths",
+                    plan_path,
+                )
+        if stop - start != n:
+            out.dropped.append(
+                Dropped(
+                    rec.recording_id,
+                    None,
+                    None,
+                    f"plan episode {i}: video range {start}..{stop} does not match its "
+                    f"{n} timestamps",
+                )
+            )
+            continue
+        out.candidates.append(
+            Candidate(rec.recording_id, start, stop, poses=poses, label=f"plan episode {i}")
+        )
 
 
 def _tracked_runs(tracked: np.ndarray) -> list[tuple[int, int]]:
@@ -289,6 +316,13 @@ def propose_from_trajectory(rec: Recording, demo_dir: Path | str) -> Proposal:
     quat[~tracked] = (0.0, 0.0, 0.0, 1.0)  # lost frames carry no rotation (UMI does the same)
     rotvec = Rotation.from_quat(quat).as_rotvec()
     pose = np.hstack([pos, rotvec])
+    bad = tracked & ~np.isfinite(pose).all(axis=1)
+    if bad.any():  # a lost frame may hold anything, a tracked one must be a pose
+        raise InputError(
+            f"camera trajectory has non-finite poses in {int(bad.sum())} tracked frames "
+            f"(first: frame_idx {int(frames[np.argmax(bad)])})",
+            csv_path,
+        )
     width = _tag_widths(demo_dir, frames)
     # A run is consecutive tracked frames; a gap in frame_idx also ends it.
     contiguous = np.concatenate([[True], np.diff(frames) == 1])

@@ -1,0 +1,153 @@
+"""Hostile split inputs: plans and pickles that are malformed or built to blow up.
+
+Each is a one-line InputError naming the file; the ones built to exhaust memory or time
+are loaded in a memory-capped subprocess.
+"""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+from _bounded import run_python
+
+from maniwav_data.errors import InputError, UnsafePickleError
+from maniwav_data.split.safe_pickle import MAX_DEPTH, load_pickle
+from maniwav_data.split.umi_plan import propose_from_plan
+
+
+def _laughs(levels: int = 20, fanout: int = 10) -> bytes:
+    """A protocol-2 pickle of ``levels`` nested lists, each ``fanout`` references to the
+    one below it: a few hundred bytes that stand for ``fanout ** levels`` values."""
+    out = bytearray(b"\x80\x02K\x00")  # PROTO 2, the int 0
+    for level in range(levels):
+        out += b"q" + bytes([level % 256])  # BINPUT: memoize the value below
+        out += b"("  # MARK
+        out += (b"h" + bytes([level % 256])) * fanout  # BINGET x fanout
+        out += b"l"  # LIST
+    out += b"."
+    return bytes(out)
+
+
+def test_billion_laughs_pickle_is_refused_in_bounded_memory_and_time(tmp_path: Path):
+    path = tmp_path / "dataset_plan.pkl"
+    path.write_bytes(_laughs())
+    assert len(path.read_bytes()) < 600
+    result = run_python(
+        "import sys\n"
+        "from maniwav_data.split.safe_pickle import load_pickle\n"
+        "from maniwav_data.errors import InputError\n"
+        f"try:\n    load_pickle({str(path)!r})\n"
+        "except InputError as err:\n    print(err.one_line()); sys.exit(2)\n",
+        timeout_s=60,
+    )
+    assert result.returncode == 2, result.stderr
+    assert result.stdout.strip().startswith(f"{path}: pickle expands to more than")
+
+
+@pytest.mark.parametrize(
+    ("payload", "reason"),
+    [
+        (b"\x80\x02c__builtin__\nbytearray\nJ\x00\x00\x00\x7f\x85R.", "bytearray of 2130706432"),
+        (b"\x80\x02c__builtin__\nrange\n\x8a\x06\x00\x00\x00\x00\x00\x01\x85R.", "range of"),
+    ],
+)
+def test_pickle_calls_asking_for_huge_allocations_are_refused(
+    tmp_path: Path, payload: bytes, reason: str
+):
+    path = tmp_path / "p.pkl"
+    path.write_bytes(payload)
+    with pytest.raises(UnsafePickleError, match=reason) as err:
+        load_pickle(path)
+    assert err.value.path == str(path)
+
+
+def test_deeply_nested_pickle_is_refused(tmp_path: Path):
+    value: Any = 0
+    for _ in range(MAX_DEPTH + 5):
+        value = [value]
+    path = tmp_path / "deep.pkl"
+    path.write_bytes(pickle.dumps(value))
+    with pytest.raises(InputError, match=f"nested deeper than {MAX_DEPTH} levels"):
+        load_pickle(path)
+    # a pickle far too deep for Python's recursion is refused as well, not a crash
+    deep = b"\x80\x02" + b"](" * 200_000 + b"e" * 200_000 + b"."
+    path.write_bytes(deep)
+    with pytest.raises(InputError, match=r"nested deeper|not a readable|too large or deep"):
+        load_pickle(path)
+
+
+def _episode(**over: Any) -> dict[str, Any]:
+    n = 5
+    ep = {
+        "episode_timestamps": np.arange(n) / 60.0,
+        "grippers": [
+            {
+                "tcp_pose": np.zeros((n, 6)),
+                "gripper_width": np.full(n, 0.05),
+                "demo_start_pose": np.zeros(6),
+                "demo_end_pose": np.zeros(6),
+            }
+        ],
+        "cameras": [{"video_path": "demo_a/raw_video.mp4", "video_start_end": (10, 10 + n)}],
+    }
+    ep.update(over)
+    return ep
+
+
+def _plan(tmp_path: Path, plan: Any) -> tuple[Path, Path, dict]:
+    demos = tmp_path / "demos"
+    (demos / "demo_a").mkdir(parents=True, exist_ok=True)
+    path = tmp_path / "dataset_plan.pkl"
+    path.write_bytes(pickle.dumps(plan))
+    video = (demos / "demo_a" / "raw_video.mp4").resolve()
+    return path, demos, {video: SimpleNamespace(recording_id="s-demo_a")}
+
+
+def test_a_well_formed_plan_gives_its_episode(tmp_path: Path):
+    path, demos, by_video = _plan(tmp_path, [_episode()])
+    (got,) = propose_from_plan(path, demos, by_video).candidates
+    assert (got.recording_id, got.start_frame, got.stop_frame) == ("s-demo_a", 10, 15)
+
+
+BAD_POSE = np.zeros((5, 6))
+BAD_POSE[2, 3] = np.nan
+
+
+@pytest.mark.parametrize(
+    ("plan", "reason"),
+    [
+        ([{"grippers": [], "cameras": []}], "plan episode 0 lacks episode_timestamps"),
+        ([_episode(cameras=7)], "plan episode 0 is malformed (TypeError"),
+        ([_episode(grippers=[{"tcp_pose": "x"}])], "plan episode 0 tcp_pose is not numeric"),
+        ([_episode(episode_timestamps={"a": 1})], "plan episode 0 is malformed"),
+        ([_episode(episode_timestamps=[0.0, float("inf")])], "non-finite values"),
+        (
+            [_episode(cameras=[{"video_path": "demo_a", "video_start_end": (0, float("inf"))}])],
+            "plan episode 0 is malformed (OverflowError",
+        ),
+        (
+            [_episode(cameras=[{"video_path": "de\0mo", "video_start_end": (0, 5)}])],
+            "video_path holds a null byte",
+        ),
+        ([_episode(grippers=[{**_episode()["grippers"][0], "tcp_pose": BAD_POSE}])], "tcp_pose"),
+        (
+            [_episode(grippers=[{**_episode()["grippers"][0], "demo_end_pose": [np.inf] * 6}])],
+            "demo_end_pose has non-finite values",
+        ),
+        ({"not": "a list"}, "a dataset plan must be a list of episode dicts"),
+    ],
+)
+def test_malformed_plans_are_one_line_errors_naming_the_plan(
+    tmp_path: Path, plan: Any, reason: str
+):
+    path, demos, by_video = _plan(tmp_path, plan)
+    with pytest.raises(InputError) as err:
+        propose_from_plan(path, demos, by_video)
+    assert reason in err.value.message
+    assert err.value.path == str(path)
+    assert "\n" not in err.value.one_line()

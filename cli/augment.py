@@ -195,7 +195,7 @@ def augment_command(
         ),
         copies=copies,
         seed=seed,
-        window_s=window_s if window_s > 0 else None,
+        window_s=None if window_s == 0 else window_s,  # the library refuses < 0 and NaN
         mix_channels=_ints(mix_channels, "--mix-channels") or (0,),
         level_reference=level_reference,  # type: ignore[arg-type]
         channel_mode=noise_channels,  # type: ignore[arg-type]

@@ -10,6 +10,8 @@ from maniwav_data.split import SplitOptions, StillConfig, split_workspace
 from .app import app
 from .progress import console
 
+_DROPPED_SHOWN = 50
+
 
 @app.command("split")
 def split_command(
@@ -93,8 +95,11 @@ def split_command(
         + f"; {len(summary.dropped)} dropped -> {summary.path}",
         highlight=False,
     )
-    for d in summary.dropped:
+    for d in summary.dropped[:_DROPPED_SHOWN]:
         where = "" if d.start_s is None else f" at {d.start_s:.3f} s"
         console.print(
             f"  dropped {d.recording_id}{where}: {d.reason}", highlight=False, soft_wrap=True
         )
+    if len(summary.dropped) > _DROPPED_SHOWN:  # 200k lines would take minutes to print
+        more = len(summary.dropped) - _DROPPED_SHOWN
+        console.print(f"  ... and {more} more (the first 1000 are in the episodes table's summary)")

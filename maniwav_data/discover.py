@@ -13,6 +13,7 @@ discovered as its local copy is.
 
 from __future__ import annotations
 
+import hashlib
 import posixpath
 import re
 from dataclasses import dataclass, field
@@ -69,8 +70,18 @@ class Discovery:
     errors: tuple[InputError, ...] = field(default_factory=tuple)
 
 
+# File systems allow 255 bytes per name; stages add suffixes to ids (".zarr", "-e000",
+# variant and shard names), so an id stays well below that.
+MAX_ID_CHARS = 150
+
+
 def _safe_id(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "recording"
+    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "recording"
+    if len(safe) <= MAX_ID_CHARS:
+        return safe
+    # a long name keeps its start and a hash of the whole, so ids stay unique and stable
+    digest = hashlib.sha256(safe.encode()).hexdigest()[:8]
+    return f"{safe[: MAX_ID_CHARS - 9]}-{digest}"
 
 
 P = TypeVar("P", bound=PurePath)

@@ -37,7 +37,7 @@ import numpy as np
 import zarr
 
 from . import __version__
-from .errors import WorkspaceError
+from .errors import SchemaError, WorkspaceError
 from .location import Location, user_cache_dir
 from .remote import is_url
 from .schema import validate
@@ -118,6 +118,51 @@ class Recording:
         )
 
 
+def _positive_fraction(value: Any) -> bool:
+    try:
+        rate = parse_fraction(value)
+    except (ValueError, ZeroDivisionError, TypeError, OverflowError):
+        return False
+    return rate > 0
+
+
+def check_manifest(manifest: dict[str, Any], path: Path | str) -> None:
+    """What the schema cannot say: every ``ok`` record has the parts later stages divide
+    by and index with (a rate of ``"0/1"`` or ``"30000/0"`` passes a string pattern).
+
+    Raises:
+        SchemaError: naming the manifest, the recording and the field.
+    """
+    for r in manifest["recordings"]:
+        if r.get("status") != "ok":
+            continue
+        rid = r.get("recording_id")
+
+        def bad(what: str, rid: Any = rid) -> SchemaError:
+            return SchemaError(f"recording {rid!r}: {what}", path)
+
+        for part in ("video", "audio", "container"):
+            if not isinstance(r.get(part), dict):
+                raise bad(f"is ok but has no {part} record")
+        video, audio, container = r["video"], r["audio"], r["container"]
+        for key in ("frame_rate", "time_base"):
+            if not _positive_fraction(video.get(key)):
+                raise bad(f"video {key} {video.get(key)!r} is not a positive fraction")
+        rate = audio.get("sample_rate_hz")
+        if not isinstance(rate, int) or rate <= 0:
+            raise bad(f"audio sample_rate_hz {rate!r} is not a positive integer")
+        counts = container.get("chapter_frame_counts") or [video.get("frame_count")]
+        if not all(isinstance(c, int) for c in counts) or sum(counts) != video.get("frame_count"):
+            raise bad(f"chapter frame counts {counts} do not add up to the frame count")
+        for key in ("chapter_start_s", "chapter_frame_counts", "chapter_pts_offsets"):
+            if key in container and len(container[key]) != len(r.get("sources") or []):
+                raise bad(
+                    f"{key} has {len(container[key])} entries for {len(r['sources'])} sources"
+                )
+        if not r.get("arrays"):
+            raise bad("is ok but names no arrays store")
+
+
 class Workspace:
     """A validated workspace: a local folder or a prefix on object storage.
 
@@ -150,6 +195,7 @@ class Workspace:
             raise WorkspaceError(
                 "not a workspace (no manifest.json); run `maniwav ingest` first", location.path
             ) from None
+        check_manifest(manifest, location.child(MANIFEST))
         return cls(location, manifest)
 
     @classmethod

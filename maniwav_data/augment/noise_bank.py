@@ -391,17 +391,24 @@ def read_esc50_meta(root: str | Path) -> list[dict[str, Any]]:
     if not meta.is_file():
         raise InputError("not an ESC-50 folder: meta/esc50.csv is missing", meta)
     try:
-        with meta.open(newline="") as fh:
+        # utf-8-sig: a spreadsheet's BOM would otherwise become part of the first column name
+        with meta.open(newline="", encoding="utf-8-sig") as fh:
             reader = csv.DictReader(fh)
             missing = [c for c in ESC50_COLUMNS if c not in (reader.fieldnames or [])]
             if missing:
                 raise InputError(f"ESC-50 meta file lacks columns {missing}", meta)
             rows = []
             for line, row in enumerate(reader, start=2):
+                name = (row["filename"] or "").strip()
+                if name in ("", ".", "..") or any(c in name for c in "/\\\0"):
+                    # an absolute or relative path would read a file outside audio/
+                    raise InputError(
+                        f"line {line}: filename {name!r} is not a file name inside audio/", meta
+                    )
                 try:
                     rows.append(
                         {
-                            "filename": row["filename"].strip(),
+                            "filename": name,
                             "fold": int(row["fold"]),
                             "target": int(row["target"]),
                             "category": row["category"].strip(),

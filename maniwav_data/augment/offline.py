@@ -27,6 +27,7 @@ episode's audio, the channels that were not mixed taken from the workspace uncha
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
@@ -64,6 +65,10 @@ EPISODES_DIR = "episodes"
 FORMAT_VERSION = 1
 LevelReference = Literal["window", "episode", "dataset"]
 _CHUNK_SAMPLES = 1 << 18
+
+
+# 10 ms: shorter windows are no audio horizon, and their count would grow past all use
+MIN_WINDOW_S = 0.01
 
 
 @dataclass(frozen=True)
@@ -110,8 +115,13 @@ class AugmentConfig:
             raise ConfigError(f"copies must be at least 1, got {self.copies}")
         if self.seed < 0:
             raise ConfigError(f"seed must be non-negative, got {self.seed}")
-        if self.window_s is not None and not self.window_s > 0:
-            raise ConfigError(f"window length must be positive, got {self.window_s} s")
+        if self.window_s is not None and not (
+            self.window_s >= MIN_WINDOW_S and math.isfinite(self.window_s)
+        ):  # NaN fails both comparisons; a 1 ns window would make a window per sample
+            raise ConfigError(
+                f"window length must be a finite number of seconds, at least {MIN_WINDOW_S} s"
+                f" (0 for whole episodes), got {self.window_s}"
+            )
         if not self.mix_channels or min(self.mix_channels) < 0:
             raise ConfigError(f"mix channels must be non-negative indices, got {self.mix_channels}")
         if len(set(self.mix_channels)) != len(self.mix_channels):

@@ -59,6 +59,9 @@ class SplitOptions:
     task: str = ""
 
 
+MAX_DROPPED_LISTED = 1000
+
+
 @dataclass(frozen=True)
 class SplitSummary:
     """What a split wrote.
@@ -86,7 +89,10 @@ class SplitSummary:
             "episodes": len(self.episodes),
             "total_duration_s": self.total_duration_s,
             "recordings": self.recordings,
-            "dropped": [d.to_json() for d in self.dropped],
+            # the first ones only: a 200k-row CSV of overlapping rows would otherwise write
+            # (and schema-check) 200k reasons, minutes and most of a GB
+            "dropped": [d.to_json() for d in self.dropped[:MAX_DROPPED_LISTED]],
+            "dropped_count": len(self.dropped),
         }
 
 

@@ -141,7 +141,11 @@ def finalize(
             def t(i: int, times: np.ndarray = times) -> float | None:
                 return float(times[i]) if 0 <= i < len(times) else None
 
-            if c.start_frame < 0 or c.stop_frame > n or c.start_frame >= c.stop_frame:
+            if c.start_frame >= c.stop_frame:  # reversed or empty: say so, not "outside"
+                why = f"frame range {c.start_frame}..{c.stop_frame} is empty or reversed"
+                dropped.append(Dropped(rec_id, None, None, f"{why}{label}"))
+                continue
+            if c.start_frame < 0 or c.stop_frame > n:
                 dropped.append(
                     Dropped(
                         rec_id,

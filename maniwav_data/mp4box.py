@@ -98,13 +98,16 @@ def _find_moov(fh: BinaryIO, path: Path) -> bytes:
     raise MediaError("no moov box: not an MP4, or truncated before its index was written", path)
 
 
-def _counted(payload: memoryview, header: int, entry_bytes: int, box: str, path: Path) -> int:
-    """The entry count at byte ``header - 4``, checked against the bytes that follow it."""
+def _counted(
+    payload: memoryview, header: int, entry_bytes: int, box: str, path: Path, exact: bool = False
+) -> int:
+    """The entry count at byte ``header - 4``, checked against the bytes that follow it
+    (``exact``: they hold that many entries and no more)."""
     if len(payload) < header:
         raise MediaError(f"MP4 {box} box is truncated ({len(payload)} bytes)", path)
     (count,) = struct.unpack_from(">I", payload, header - 4)
     room = (len(payload) - header) // entry_bytes if entry_bytes else count
-    if count > room:
+    if count > room or (exact and count != room):
         raise MediaError(
             f"MP4 {box} box claims {count} entries but holds {room} (corrupt index)", path
         )
@@ -146,7 +149,8 @@ def _parse_trak(payload: memoryview, path: Path) -> TrackBoxes | None:
         elif kind == b"stsz":
             (constant_size,) = struct.unpack_from(">I", body, 4)
             # one 4-byte size per sample unless all samples share one size
-            sample_count = _counted(body, 12, 0 if constant_size else 4, "stsz", path)
+            # exact: a count lowered by a bit error would hide the samples it no longer lists
+            sample_count = _counted(body, 12, 0 if constant_size else 4, "stsz", path, exact=True)
     if track_id is None:
         return None
     ctts = None if ctts_box is None else _parse_ctts(ctts_box, sample_count, path)

@@ -143,9 +143,16 @@ def _check_present(
         if track is not None and track.timescale == 0:
             raise MediaError(f"{kind} track's mdhd timescale is 0 (corrupt header)", path)
         missing, listed = _past_end(stream, size)
+        unit = "frames" if kind == "video" else "packets"
         if missing:
-            unit = "frames" if kind == "video" else "packets"
             lost.append(f"{missing} of {listed} {kind} {unit}")
+        if track is not None and track.sample_count is not None and listed < track.sample_count:
+            # a corrupt stsc/stco drops samples from FFmpeg's index; an edit list only adds
+            raise MediaError(
+                f"corrupt {kind} index: it places {listed} of the {track.sample_count} "
+                f"{unit} its stsz lists",
+                path,
+            )
     if lost:
         raise MediaError(
             f"truncated: {' and '.join(lost)} lie past the end of the file ({size} bytes)", path

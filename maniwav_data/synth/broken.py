@@ -194,8 +194,103 @@ def flip_packet_bit(src: Path, dst: Path, handler: str, packet: int, byte: int, 
         )
         packets = (p for p in container.demux(stream) if p.size)
         pos = next(p.pos for i, p in enumerate(packets) if i == packet)
+    if pos is None:
+        raise ValueError(f"packet {packet} of {src} has no file position")
     data = bytearray(src.read_bytes())
     data[pos + byte] ^= 1 << bit
     dst.parent.mkdir(parents=True, exist_ok=True)
     dst.write_bytes(bytes(data))
     return dst
+
+
+# --- fuzzing ----------------------------------------------------------------------------
+
+FUZZ_KINDS = ("truncate", "flip_moov", "flip_mdat", "faststart_truncate", "zero_run")
+
+
+def mutate(data: bytes, rng: np.random.Generator) -> tuple[bytes, str]:
+    """One damaged copy of an MP4 (``data``, moov last) and the kind of damage: a cut, bit
+    flips in the index or in the media data, a faststart copy cut short, or a run of zeros
+    (a bad sector). Only ``rng`` decides, so a seed replays a case."""
+    kind = FUZZ_KINDS[int(rng.integers(len(FUZZ_KINDS)))]
+    moov_at = data.rindex(b"moov") - 4
+    buf = bytearray(data)
+    if kind == "truncate":
+        return bytes(buf[: int(rng.integers(8, len(buf)))]), kind
+    if kind in ("flip_moov", "flip_mdat"):
+        lo, hi = (moov_at + 8, len(buf)) if kind == "flip_moov" else (0, moov_at)
+        for _ in range(int(rng.integers(1, 9))):
+            buf[int(rng.integers(lo, hi))] ^= 1 << int(rng.integers(8))
+        return bytes(buf), kind
+    if kind == "zero_run":
+        at = int(rng.integers(0, len(buf)))
+        n = int(rng.integers(1, 4096))
+        buf[at : at + n] = bytes(len(buf[at : at + n]))
+        return bytes(buf), kind
+    tops = parse_boxes(data, Path("fuzz"))
+    moov = next(b for b in tops if b.type == b"moov")
+    assert moov.children is not None
+    head = b"".join(b.to_bytes() for b in tops if b.type not in (b"moov", b"mdat"))
+    mdat = next(b for b in tops if b.type == b"mdat").to_bytes()
+    _shift_chunk_offsets(moov.children, len(moov.to_bytes()))
+    whole = head + moov.to_bytes() + mdat
+    keep = len(head) + len(moov.to_bytes()) + int(rng.integers(0, len(mdat)))
+    return whole[:keep], kind
+
+
+def media_present(path: Path) -> tuple[int, int] | None:
+    """``(whole video packets, decoded audio samples)`` of a file as FFmpeg reads it
+    packet by packet, or None when it cannot be opened or its audio does not decode: the
+    fuzz test's independent view of what a damaged file still holds."""
+    size = path.stat().st_size
+    try:
+        with av.open(str(path)) as container:
+            video, audio = container.streams.video[0], container.streams.audio[0]
+            frames = samples = 0
+            for packet in container.demux(video, audio):
+                if not packet.size:
+                    continue
+                if packet.stream is video:
+                    whole = packet.pos is not None and 0 <= packet.pos <= size - packet.size
+                    frames += int(whole)
+                else:
+                    samples += sum(getattr(f, "samples", 0) for f in packet.decode())
+            samples += sum(f.samples for f in audio.codec_context.decode(None))
+            return frames, samples
+    except (av.error.FFmpegError, IndexError, OSError, ValueError):
+        return None
+
+
+def fuzz_case(data: bytes, frames: int, samples: int, folder: Path, name: str) -> tuple[str, str]:
+    """Ingest one damaged copy with the per-recording task; ``(outcome, problem)``.
+
+    ``outcome`` is ``failed``, ``flagged`` (ok, with filled gaps, trimmed overlaps or
+    warnings) or ``ok``; ``problem`` is empty, or says how the result breaks the contract:
+    an internal error, an error not naming the file, or an ``ok`` record short of the
+    original's ``frames``/``samples`` or of what the file holds (:func:`media_present`).
+    """
+    from maniwav_data.discover import DiscoveredRecording
+    from maniwav_data.ingest import IngestConfig, fingerprint, ingest_recording
+
+    path = folder / f"{name}.mp4"
+    path.write_bytes(data)
+    rec = DiscoveredRecording(name, "fuzz", "unknown", (path,))
+    record = ingest_recording(rec, folder / "ws", IngestConfig(), [fingerprint(path)])
+    if record["status"] != "ok":
+        error = str(record["error"])
+        if "unexpected" in error or "\n" in error or not error.startswith(f"{path}: "):
+            return "failed", f"{name}: not a one-line error naming the file: {error}"
+        return "failed", ""
+    present = media_present(path)
+    audio, video = record["audio"], record["video"]
+    kept = audio["n_samples"] - audio["gaps_filled_samples"] + audio["overlap_trimmed_samples"]
+    if present is None:
+        return "ok", f"{name}: ok, but its audio does not decode"
+    if not video["frame_count"] == frames == present[0]:
+        return "ok", f"{name}: ok with {video['frame_count']} frames, {present[0]} in the file"
+    if not kept == samples == present[1]:
+        return "ok", f"{name}: ok with {kept} of {samples} samples, {present[1]} decodable"
+    flagged = (
+        audio["gaps_filled_samples"] or audio["overlap_trimmed_samples"] or record.get("warnings")
+    )
+    return ("flagged" if flagged else "ok"), ""

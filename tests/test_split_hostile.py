@@ -151,3 +151,24 @@ def test_malformed_plans_are_one_line_errors_naming_the_plan(
     assert reason in err.value.message
     assert err.value.path == str(path)
     assert "\n" not in err.value.one_line()
+
+
+def test_nan_poses_in_tracked_trajectory_frames_are_refused(tmp_path: Path):
+    from maniwav_data.split.umi_plan import propose_from_trajectory
+
+    header = "frame_idx,timestamp,state,is_lost,is_keyframe,x,y,z,q_x,q_y,q_z,q_w\n"
+    rows = [f"{i},{i / 60},2,False,False,0.1,0.2,0.3,0,0,0,1\n" for i in range(40)]
+    rows[7] = "7,0.1166,2,False,False,nan,0.2,0.3,0,0,0,1\n"
+    rows[30] = "30,0.5,2,True,False,nan,nan,nan,nan,nan,nan,nan\n"  # lost: may be anything
+    (tmp_path / "camera_trajectory.csv").write_text(header + "".join(rows))
+    rec = SimpleNamespace(recording_id="s-demo")
+    with pytest.raises(InputError) as err:
+        propose_from_trajectory(rec, tmp_path)  # type: ignore[arg-type]
+    assert err.value.path == str(tmp_path / "camera_trajectory.csv")
+    assert err.value.message == (
+        "camera trajectory has non-finite poses in 1 tracked frames (first: frame_idx 7)"
+    )
+    rows[7] = "7,0.1166,2,False,False,0.1,0.2,0.3,0,0,0,1\n"
+    (tmp_path / "camera_trajectory.csv").write_text(header + "".join(rows))
+    got = propose_from_trajectory(rec, tmp_path)  # type: ignore[arg-type]
+    assert [(c.start_frame, c.stop_frame) for c in got.candidates] == [(0, 30), (31, 40)]

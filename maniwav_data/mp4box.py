@@ -34,6 +34,8 @@ class TrackBoxes:
         track_id: ``tkhd`` track id (PyAV's ``stream.id`` for MP4/MOV).
         sample_count: samples in ``stsz`` (None when absent).
         timescale: ``mdhd`` ticks per second (None when absent).
+        sized_samples: ``stsz`` lists a size per sample (False for constant-size samples,
+            such as PCM, which FFmpeg groups into one packet per chunk).
         ctts: composition offsets per sample in decode order, ``(n_samples,) int64``,
             or None when the track has no ``ctts`` (presentation = decode time).
     """
@@ -42,6 +44,7 @@ class TrackBoxes:
     sample_count: int | None
     ctts: np.ndarray | None
     timescale: int | None = None
+    sized_samples: bool = True
 
 
 @dataclass(frozen=True)
@@ -133,6 +136,7 @@ def _parse_trak(payload: memoryview, path: Path) -> TrackBoxes | None:
     track_id = None
     sample_count = None
     timescale = None
+    sized_samples = True
     ctts_box = None
     stack = list(_iter_boxes(payload, path))
     while stack:
@@ -148,13 +152,20 @@ def _parse_trak(payload: memoryview, path: Path) -> TrackBoxes | None:
             ctts_box = body
         elif kind == b"stsz":
             (constant_size,) = struct.unpack_from(">I", body, 4)
+            sized_samples = constant_size == 0
             # one 4-byte size per sample unless all samples share one size
             # exact: a count lowered by a bit error would hide the samples it no longer lists
             sample_count = _counted(body, 12, 0 if constant_size else 4, "stsz", path, exact=True)
     if track_id is None:
         return None
     ctts = None if ctts_box is None else _parse_ctts(ctts_box, sample_count, path)
-    return TrackBoxes(track_id=track_id, sample_count=sample_count, ctts=ctts, timescale=timescale)
+    return TrackBoxes(
+        track_id=track_id,
+        sample_count=sample_count,
+        ctts=ctts,
+        timescale=timescale,
+        sized_samples=sized_samples,
+    )
 
 
 def read_movie_boxes(path: str | Path) -> MovieBoxes:

@@ -146,7 +146,12 @@ def _check_present(
         unit = "frames" if kind == "video" else "packets"
         if missing:
             lost.append(f"{missing} of {listed} {kind} {unit}")
-        if track is not None and track.sample_count is not None and listed < track.sample_count:
+        if (
+            track is not None
+            and track.sized_samples
+            and track.sample_count is not None
+            and listed < track.sample_count
+        ):
             # a corrupt stsc/stco drops samples from FFmpeg's index; an edit list only adds
             raise MediaError(
                 f"corrupt {kind} index: it places {listed} of the {track.sample_count} "

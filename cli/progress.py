@@ -38,8 +38,6 @@ def progress_bar(description: str, quiet: bool = False) -> Iterator[ProgressCall
         def update(event: ProgressEvent) -> None:
             bar.update(task, completed=event.done, total=event.total, item=event.item or "")
             if event.message:
-                bar.console.print(
-                    f"[red]failed[/red] {event.item}: {event.message}", soft_wrap=True
-                )
+                bar.console.print(f"[red]failed[/red] {event.item}: {event.message}", soft_wrap=True)
 
         yield update

@@ -5,7 +5,7 @@ from __future__ import annotations
 import typer
 
 from maniwav_data.remote import as_path_or_url
-from maniwav_data.split import SplitOptions, StillConfig, split_workspace
+from maniwav_data.split import MAX_DROPPED_LISTED, SplitOptions, StillConfig, split_workspace
 
 from .app import app
 from .progress import console
@@ -102,4 +102,7 @@ def split_command(
         )
     if len(summary.dropped) > _DROPPED_SHOWN:  # 200k lines would take minutes to print
         more = len(summary.dropped) - _DROPPED_SHOWN
-        console.print(f"  ... and {more} more (the first 1000 are in the episodes table's summary)")
+        console.print(
+            f"  ... and {more} more (the first {MAX_DROPPED_LISTED} are in the episodes"
+            " table's summary)"
+        )

@@ -172,11 +172,7 @@ def calibrate_recording(
             f"channel {config.channel} does not exist"
         )
     frame_times = ws.frame_times_s(recording_id)
-    period = (
-        float(np.median(np.diff(frame_times)))
-        if len(frame_times) > 1
-        else 1 / float(rec.frame_rate)
-    )
+    period = float(np.median(np.diff(frame_times))) if len(frame_times) > 1 else 1 / float(rec.frame_rate)
     audio = np.asarray(ws.audio(recording_id)[:, config.channel], np.float64)
     rate = rec.sample_rate_hz
     taps = detect_taps(audio, rate, config.taps)

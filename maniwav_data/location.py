@@ -244,9 +244,7 @@ def parent_and_name(path: str | Path) -> tuple[Location, str]:
         text = str(path).rstrip("/")
         scheme, _, rest = text.partition("://")
         if "/" not in rest.strip("/"):
-            raise ConfigError(
-                "name a key under the bucket (s3://bucket/name), not the bucket", text
-            )
+            raise ConfigError("name a key under the bucket (s3://bucket/name), not the bucket", text)
         head, _, name = rest.rpartition("/")
         return Location(f"{scheme}://{head}"), name
     local = Path(str(path).removeprefix("file://"))

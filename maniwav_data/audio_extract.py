@@ -88,7 +88,7 @@ class AudioDecoder:
             self._container = container
             return
         try:
-            self._container = av.open(str(self.path), mode="r")
+            self._container = av.open(str(self.path), mode="r", metadata_errors="replace")
         except (av.error.FFmpegError, OSError) as err:
             raise MediaError(f"cannot open for audio ({err})", self.path) from err
 

@@ -136,7 +136,7 @@ def _decode_range(
     request: FrameRequest,
 ) -> Iterator[tuple[int, np.ndarray]]:
     try:
-        container = av.open(str(path), mode="r")
+        container = av.open(str(path), mode="r", metadata_errors="replace")
     except (av.error.FFmpegError, OSError) as err:
         raise MediaError(f"cannot open video ({err})", name) from err
     with container:

@@ -585,7 +585,7 @@ def read_telemetry_from_file(
         with (
             nullcontext(container)
             if container is not None
-            else av.open(str(path), mode="r") as container
+            else av.open(str(path), mode="r", metadata_errors="replace") as container
         ):
             gpmd = next((s for s in container.streams if s.type == "data" and _is_gpmd(s)), None)
             if gpmd is None:
@@ -603,7 +603,7 @@ def read_telemetry_from_file(
             return _read_telemetry_named(payloads, starts, ends, video_start_s, path, dropped)
         # The first frame shown has the least pts; B-frame reordering is shallow, so the
         # first 32 packets hold it. A second container: the gpmd demux never seeks back.
-        with av.open(str(path), mode="r") as container:
+        with av.open(str(path), mode="r", metadata_errors="replace") as container:
             video = container.streams.video[0] if container.streams.video else None
             pts = []
             if video is not None and video.time_base is not None:

@@ -111,7 +111,7 @@ def _frame_pts(
     # Fallback: demux the video packets (reads the bytes, still decodes nothing), in a
     # container of its own: the caller's must stay unread, since seeking back to 0 lands on
     # the first video keyframe and would skip audio that starts before it.
-    with av.open(container.name, mode="r") as own:
+    with av.open(container.name, mode="r", metadata_errors="replace") as own:
         pts = [p.pts for p in own.demux(own.streams.video[stream.index]) if p.pts is not None]
     return np.sort(np.asarray(pts, dtype=np.int64))
 
@@ -206,7 +206,8 @@ def open_media(path: str | Path) -> av.container.InputContainer:
     if size == 0:
         raise MediaError("file is empty (0 bytes)", path)
     try:
-        return av.open(str(path), mode="r")
+        # a bit error in a tag must not make the file unreadable: tags are not media
+        return av.open(str(path), mode="r", metadata_errors="replace")
     except (av.error.FFmpegError, OSError) as err:
         raise MediaError(f"not a readable media file ({err})", path) from err
 

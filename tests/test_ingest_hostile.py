@@ -116,3 +116,15 @@ def test_a_flipped_bit_in_one_gpmf_payload_keeps_the_recording_and_says_so(
     assert record["status"] == "ok" and record["warnings"] == [note]
     assert record["audio"]["n_samples"] == 563_200 and record["video"]["frame_count"] == 352
     assert record["imu"]["ACCL"]["count"] == 2175 - 201  # payload 5 held 201 of 2175
+
+
+def test_a_tag_that_is_not_utf8_does_not_make_the_file_unreadable(gopro_dir: Path, tmp_path: Path):
+    from maniwav_data import ingest
+
+    # the video track's handler name (hdlr after 24 bytes) with a bit error: not UTF-8
+    src = tmp_path / "src"
+    broken.patch_track_box(
+        gopro_dir / "hero7.mp4", src / "tag.mp4", b"vide", (b"mdia", b"hdlr"), 24, b"\xe1\x28"
+    )
+    summary = ingest([src], tmp_path / "ws", workers=1)
+    assert not summary.failed and summary.ingested == ("src-tag",)

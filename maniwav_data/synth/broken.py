@@ -244,7 +244,7 @@ def media_present(path: Path) -> tuple[int, int] | None:
     fuzz test's independent view of what a damaged file still holds."""
     size = path.stat().st_size
     try:
-        with av.open(str(path)) as container:
+        with av.open(str(path), metadata_errors="replace") as container:
             video, audio = container.streams.video[0], container.streams.audio[0]
             frames = samples = 0
             for packet in container.demux(video, audio):

@@ -276,6 +276,10 @@ def _probe(container: av.container.InputContainer, path: Path) -> ProbeResult:
         if s.type == "data" and GPMD_HANDLER in (s.metadata.get("handler_name") or ""):
             gpmd = s.index
     ctx = vs.codec_context
+    # a corrupt sample description (stsd) leaves FFmpeg without a decoder for the track
+    for kind, codec in (("video", ctx), ("audio", as_.codec_context)):
+        if codec is None or not getattr(codec, "name", None):
+            raise MediaError(f"{kind} track has no known codec (corrupt sample description)", path)
     return ProbeResult(
         path=path,
         size_bytes=size,

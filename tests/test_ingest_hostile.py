@@ -27,6 +27,7 @@ EXPECTED = {
     "ctts_huge_run": "ctts box lists 2147483647 samples but the track has 352",
     "ctts_huge_count": "not a readable media file",  # FFmpeg refuses it before we look
     "stsz_huge_count": "not a readable media file",
+    "unknown_codec": "video track has no known codec (corrupt sample description)",
 }
 
 
@@ -47,6 +48,8 @@ def _make(src: Path, folder: Path) -> None:
     broken.patch_track_box(
         src, at("stsz_huge_count"), b"vide", (*_STBL, b"stsz"), 8, b"\xff\xff\xff\xf0"
     )
+    stsd = (*_STBL, b"stsd")  # the sample entry's format: avc1 -> zzzz
+    broken.patch_track_box(src, at("unknown_codec"), b"vide", stsd, 12, b"zzzz")
     # a faststart copy whose data is all there is a good file
     broken.rewrite_moov(src, at("faststart_whole"), faststart=True)
 

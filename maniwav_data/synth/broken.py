@@ -267,7 +267,8 @@ def fuzz_case(data: bytes, frames: int, samples: int, folder: Path, name: str) -
     ``outcome`` is ``failed``, ``flagged`` (ok, with filled gaps, trimmed overlaps or
     warnings) or ``ok``; ``problem`` is empty, or says how the result breaks the contract:
     an internal error, an error not naming the file, or an ``ok`` record short of the
-    original's ``frames``/``samples`` or of what the file holds (:func:`media_present`).
+    original's ``frames``/``samples`` or differing from what the file holds
+    (:func:`media_present`).
     """
     from maniwav_data.discover import DiscoveredRecording
     from maniwav_data.ingest import IngestConfig, fingerprint, ingest_recording
@@ -288,7 +289,8 @@ def fuzz_case(data: bytes, frames: int, samples: int, folder: Path, name: str) -
         return "ok", f"{name}: ok, but its audio does not decode"
     if not video["frame_count"] == frames == present[0]:
         return "ok", f"{name}: ok with {video['frame_count']} frames, {present[0]} in the file"
-    if not kept == samples == present[1]:
+    # more samples than the original is no loss (a flipped edit list can keep the priming)
+    if not kept == present[1] >= samples:
         return "ok", f"{name}: ok with {kept} of {samples} samples, {present[1]} decodable"
     flagged = (
         audio["gaps_filled_samples"] or audio["overlap_trimmed_samples"] or record.get("warnings")

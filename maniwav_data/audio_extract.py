@@ -145,6 +145,7 @@ class AudioDecoder:
 
         try:
             for frame in self._container.decode(stream):
+                decoded_packets += 1  # one frame per packet, overlapping ones included
                 if frame.pts is not None:
                     pts_samples = (2 * frame.pts * tb_num + tb_den) // (2 * tb_den)
                     if start_s is None:
@@ -174,7 +175,6 @@ class AudioDecoder:
                     next_pts = 0
                 assert next_pts is not None
                 next_pts += frame.samples
-                decoded_packets += 1
                 frame.pts = None  # the FIFO checks continuity itself; ours is done above
                 fifo.write(frame)
                 if fifo.samples + pending_n >= self.block_samples:

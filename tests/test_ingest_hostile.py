@@ -131,3 +131,14 @@ def test_a_tag_that_is_not_utf8_does_not_make_the_file_unreadable(gopro_dir: Pat
     )
     summary = ingest([src], tmp_path / "ws", workers=1)
     assert not summary.failed and summary.ingested == ("src-tag",)
+
+
+def test_audio_stamped_early_is_trimmed_and_counted(gopro_dir: Path, tmp_path: Path):
+    from maniwav_data import Workspace, ingest
+
+    src = tmp_path / "src"
+    broken.audio_timestamp_jump(gopro_dir / "hero7.mp4", src / "early.mp4", -0.01)
+    assert not ingest([src], tmp_path / "ws", workers=1).failed
+    audio = Workspace.open(tmp_path / "ws").manifest["recordings"][0]["audio"]
+    assert audio["overlap_trimmed_samples"] == 480  # 10 ms at 48 kHz
+    assert audio["n_samples"] == 563_200 - 480

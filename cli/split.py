@@ -5,10 +5,12 @@ from __future__ import annotations
 import typer
 
 from maniwav_data.remote import as_path_or_url
-from maniwav_data.split import SplitOptions, StillConfig, split_workspace
+from maniwav_data.split import MAX_DROPPED_LISTED, SplitOptions, StillConfig, split_workspace
 
 from .app import app
 from .progress import console
+
+_DROPPED_SHOWN = 50
 
 
 @app.command("split")
@@ -93,10 +95,16 @@ def split_command(
         + f"; {len(summary.dropped)} dropped -> {summary.path}",
         highlight=False,
     )
-    for d in summary.dropped:
+    for d in summary.dropped[:_DROPPED_SHOWN]:
         where = "" if d.start_s is None else f" at {d.start_s:.3f} s"
         console.print(
             f"  dropped {d.recording_id}{where}: {d.reason}", highlight=False, soft_wrap=True
+        )
+    if len(summary.dropped) > _DROPPED_SHOWN:  # 200k lines would take minutes to print
+        more = len(summary.dropped) - _DROPPED_SHOWN
+        console.print(
+            f"  ... and {more} more (the first {MAX_DROPPED_LISTED} are in the episodes"
+            " table's summary)"
         )
     for g in summary.gripper:  # umi-plan: where each demo's gripper widths came from
         note = f"; {g['reason']}" if g.get("reason") else ""

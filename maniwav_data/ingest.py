@@ -41,6 +41,7 @@ _FINGERPRINT_BYTES = 1 << 20
 CHANNEL_NAMES = ("contact", "environment")
 # every chunk stored (a missing one is damage, not silence), each with a crc32c
 _WHOLE: dict[str, Any] = {"compressors": checksummed(), "config": WRITE_ALL_CHUNKS}
+_AUDIO_SPAN_MARGIN_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -69,6 +70,8 @@ class IngestSummary:
         hours: total duration of the workspace's ok recordings, in hours.
         rebuilt: recordings whose store was damaged (a chunk missing) and was rebuilt.
         kept: recordings whose re-ingest failed and whose earlier, whole store was kept.
+        warnings: ``(recording id, one line)`` per part of an ingested recording left out
+            as damaged in this run (the recording is ok; the manifest keeps the notes).
     """
 
     workspace: Path | str
@@ -79,6 +82,7 @@ class IngestSummary:
     recordings: int
     rebuilt: tuple[str, ...] = ()
     kept: tuple[str, ...] = ()
+    warnings: tuple[tuple[str, str], ...] = ()
 
 
 def fingerprint(path: Path | str) -> dict[str, Any]:
@@ -136,8 +140,9 @@ def _write_arrays(
     probes: list[ProbeResult],
     containers: list[av.container.InputContainer],
     config: IngestConfig,
-) -> tuple[dict[str, Any], dict[str, Any], list[float], list[int]]:
-    """Write frame times, audio and IMU of all chapters into one zarr store."""
+) -> tuple[dict[str, Any], dict[str, Any], list[float], list[int], list[str]]:
+    """Write frame times, audio and IMU of all chapters into one zarr store; the last
+    item is a note per part of the data left out as damaged (a GPMF payload)."""
     v_tb = parse_fraction(probes[0].video.time_base)
     group = zarr.open_group(str(store_path), mode="w", zarr_format=3)
     group.attrs.update({"format_version": 1, "recording_id": rec.recording_id})
@@ -177,7 +182,12 @@ def _write_arrays(
     for k, p in enumerate(probes):
         video_first_s = float(p.video.first_pts * v_tb)
         with AudioDecoder(
-            p.path, video_first_s, config.audio_chunk_samples, container=containers[k]
+            p.path,
+            video_first_s,
+            config.audio_chunk_samples,
+            container=containers[k],
+            # silence is never inserted past the chapter's video (plus a second of slack)
+            max_span_s=p.video.duration_s + _AUDIO_SPAN_MARGIN_S,
         ) as decoder:
             first = True
             for block in decoder.blocks():
@@ -227,6 +237,7 @@ def _write_arrays(
     }
 
     imu_record: dict[str, Any] = {}
+    warnings: list[str] = []  # damage that lost part of the data, kept in the manifest
     if config.read_imu and any(p.gpmd_stream_index is not None for p in probes):
         from .gpmf import read_telemetry_from_file
 
@@ -236,9 +247,11 @@ def _write_arrays(
             if p.gpmd_stream_index is None:
                 continue
             # a fresh open: rewinding the audio's container could skip early payloads
+            dropped: list[str] = []
             telemetry = read_telemetry_from_file(
-                p.path, video_start_s=float(p.video.first_pts * v_tb)
+                p.path, video_start_s=float(p.video.first_pts * v_tb), dropped=dropped
             )
+            warnings.extend(f"{p.path.name}: {note}" for note in dropped)
             for fourcc, s in telemetry.items():
                 series.setdefault(fourcc, []).append((s.time_s + chapter_start_s[k], s.values))
                 meta[fourcc] = (s.units, s.name, s.rate_hz)
@@ -264,7 +277,7 @@ def _write_arrays(
                 "columns": int(values.shape[1]),
             }
     pts_offsets = [chapter_start_ticks[k] - p.video.first_pts for k, p in enumerate(probes)]
-    return audio_record, imu_record, chapter_start_s, pts_offsets
+    return audio_record, imu_record, chapter_start_s, pts_offsets, warnings
 
 
 def _record(
@@ -310,7 +323,7 @@ def ingest_recording(
             probes = [probe(path, c) for path, c in zip(local, containers, strict=True)]
             _check_chapters(probes)
             with Location(workspace_root).output(rel, commit_keys=("zarr.json",)) as tmp:
-                audio, imu, chapter_start_s, pts_offsets = _write_arrays(
+                audio, imu, chapter_start_s, pts_offsets, warnings = _write_arrays(
                     tmp, rec, probes, containers, config
                 )
         first = probes[0]
@@ -348,6 +361,8 @@ def ingest_recording(
             ),
             imu=imu,
         )
+        if warnings:
+            record["warnings"] = warnings
     except ManiwavError as err:
         record["error"] = err.one_line()
     except Exception as err:
@@ -543,4 +558,10 @@ def _ingest_locked(
         recordings=len(manifest["recordings"]),
         rebuilt=tuple(rebuilt),
         kept=tuple(kept),
+        warnings=tuple(
+            (r["recording_id"], w)
+            for r in manifest["recordings"]
+            if r["recording_id"] in attempted
+            for w in r.get("warnings", ())
+        ),
     )

@@ -111,9 +111,57 @@ def _frame_pts(
     # Fallback: demux the video packets (reads the bytes, still decodes nothing), in a
     # container of its own: the caller's must stay unread, since seeking back to 0 lands on
     # the first video keyframe and would skip audio that starts before it.
-    with av.open(container.name, mode="r") as own:
+    with av.open(container.name, mode="r", metadata_errors="replace") as own:
         pts = [p.pts for p in own.demux(own.streams.video[stream.index]) if p.pts is not None]
     return np.sort(np.asarray(pts, dtype=np.int64))
+
+
+def _past_end(stream: av.stream.Stream, file_size: int) -> tuple[int, int]:
+    """(index entries whose bytes lie past ``file_size``, index entries) of a stream."""
+    entries = stream.index_entries
+    if entries is None or len(entries) == 0:
+        return 0, 0
+    ends = np.fromiter((e.pos + e.size for e in entries), dtype=np.int64, count=len(entries))
+    return int(np.count_nonzero(ends > file_size)), len(entries)
+
+
+def _check_present(
+    container: av.container.InputContainer, boxes: MovieBoxes | None, path: Path, size: int
+) -> None:
+    """Fail a file whose index lists media the file does not hold.
+
+    A copy cut short after a front ``moov`` (``faststart``) keeps a whole index: FFmpeg
+    then serves the frames and samples still there and stops, which would pass for a
+    short recording. Each sample's byte range from the index is compared with the file.
+    """
+    lost = []
+    for kind, stream in (
+        ("video", container.streams.video[0]),
+        ("audio", container.streams.audio[0]),
+    ):
+        track = boxes.tracks.get(stream.id) if boxes is not None else None
+        if track is not None and track.timescale == 0:
+            raise MediaError(f"{kind} track's mdhd timescale is 0 (corrupt header)", path)
+        missing, listed = _past_end(stream, size)
+        unit = "frames" if kind == "video" else "packets"
+        if missing:
+            lost.append(f"{missing} of {listed} {kind} {unit}")
+        if (
+            track is not None
+            and track.sized_samples
+            and track.sample_count is not None
+            and listed < track.sample_count
+        ):
+            # a corrupt stsc/stco drops samples from FFmpeg's index; an edit list only adds
+            raise MediaError(
+                f"corrupt {kind} index: it places {listed} of the {track.sample_count} "
+                f"{unit} its stsz lists",
+                path,
+            )
+    if lost:
+        raise MediaError(
+            f"truncated: {' and '.join(lost)} lie past the end of the file ({size} bytes)", path
+        )
 
 
 def _camera(container: av.container.InputContainer, boxes: MovieBoxes | None) -> CameraInfo:
@@ -158,7 +206,8 @@ def open_media(path: str | Path) -> av.container.InputContainer:
     if size == 0:
         raise MediaError("file is empty (0 bytes)", path)
     try:
-        return av.open(str(path), mode="r")
+        # a bit error in a tag must not make the file unreadable: tags are not media
+        return av.open(str(path), mode="r", metadata_errors="replace")
     except (av.error.FFmpegError, OSError) as err:
         raise MediaError(f"not a readable media file ({err})", path) from err
 
@@ -195,6 +244,7 @@ def _probe(container: av.container.InputContainer, path: Path) -> ProbeResult:
         raise MediaError("no video track", path)
     if not container.streams.audio:
         raise MediaError("no audio track", path)
+    _check_present(container, boxes, path, size)
     vs = container.streams.video[0]
     as_ = container.streams.audio[0]
     if vs.time_base is None or as_.time_base is None:
@@ -226,6 +276,10 @@ def _probe(container: av.container.InputContainer, path: Path) -> ProbeResult:
         if s.type == "data" and GPMD_HANDLER in (s.metadata.get("handler_name") or ""):
             gpmd = s.index
     ctx = vs.codec_context
+    # a corrupt sample description (stsd) leaves FFmpeg without a decoder for the track
+    for kind, codec in (("video", ctx), ("audio", as_.codec_context)):
+        if codec is None or not getattr(codec, "name", None):
+            raise MediaError(f"{kind} track has no known codec (corrupt sample description)", path)
     return ProbeResult(
         path=path,
         size_bytes=size,

@@ -3,27 +3,42 @@
 Each command parses its options, calls one library function and prints a summary. Errors
 from the library (``ManiwavError``) are mapped to a one-line message and an exit code in
 :func:`main`, the one place that does so; ``--debug`` shows the traceback instead.
+
+Start-up is kept short (``maniwav --help`` is well under a second): the command modules
+import only Typer and this package's light modules at the top; the library stages (scipy,
+librosa, zarr, pandas, matplotlib) are imported inside the command that runs.
 """
 
 from __future__ import annotations
 
+import functools
 import importlib
+import inspect
 import os
 import sys
 import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 import typer
+from typer.models import ArgumentInfo, OptionInfo
 
 from maniwav_data import __version__
 from maniwav_data.errors import ManiwavError
+
+from . import output
+from .output import MODE
 
 app = typer.Typer(
     name="maniwav",
     help="Turn GoPro/UMI gripper recordings into training-ready audio-visual datasets.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
-    context_settings={"help_option_names": ["-h", "--help"]},
+    # plain Click help: no `<bool>` type column, no box drawing, and no rich import
+    rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
 )
 
 # Command modules register themselves on `app`; each is one file in cli/.
@@ -38,6 +53,57 @@ COMMAND_MODULES = (
 )
 
 _DEBUG_ENV = "MANIWAV_DEBUG"
+WORKSPACE_DEFAULT = "workspace"
+"""The workspace argument's default in every command that takes one (``./workspace``,
+where ``maniwav ingest`` writes by default)."""
+
+EXIT_INTERRUPTED = 130
+
+
+def workspace_argument(after: str) -> Any:
+    """The WORKSPACE argument, the same in every command; ``after`` says what it must
+    have been through (``"after maniwav split"``)."""
+    return typer.Argument(
+        WORKSPACE_DEFAULT,
+        metavar="WORKSPACE",
+        help=f"Workspace folder or URL (s3://bucket/ws), {after}. Default: ./workspace.",
+        show_default=False,
+    )
+
+
+def episodes_option(what: str = "to process") -> Any:
+    """``-e/--episodes``, repeatable and comma-separated, the same in every command."""
+    return typer.Option(
+        None,
+        "--episodes",
+        "-e",
+        metavar="ID[,ID...]",
+        help=f"Episode ids or indices {what} (repeat or comma-separate). Default: all.",
+    )
+
+
+def split_list(values: Sequence[str] | str | None) -> list[str] | None:
+    """``-e a,b -e c`` as ``[a, b, c]``; None when nothing was given."""
+    if not values:
+        return None
+    if isinstance(values, str):
+        values = [values]
+    items = [v.strip() for value in values for v in value.split(",") if v.strip()]
+    return items or None
+
+
+@dataclass(frozen=True)
+class Done:
+    """What a command returns: its ``--json`` result and, when part of the work failed
+    (some recordings, a quality gate), the error to exit with after reporting."""
+
+    data: dict[str, Any] = field(default_factory=dict)
+    failure: Exception | None = None
+
+
+class InterruptError(Exception):
+    """Ctrl-C inside a command (Typer would turn the KeyboardInterrupt into exit 130 and
+    swallow it; this carries it to :func:`main`)."""
 
 
 def _version_callback(value: bool) -> None:
@@ -54,14 +120,85 @@ def _root(
     version: bool = typer.Option(
         False,
         "--version",
+        "-V",
         callback=_version_callback,
         is_eager=True,
         help="Print the version and exit.",
     ),
 ) -> None:
-    """maniwav: ingest, calibrate, split, augment, export and report on gripper recordings."""
+    """maniwav: ingest, calibrate, split, augment, export and report on gripper recordings.
+
+    Results go to stdout, progress and logs to stderr; every command takes -q (errors
+    only), --json (one JSON summary object on stdout) and --debug.
+    """
     if debug:
-        os.environ[_DEBUG_ENV] = "1"
+        MODE.debug = True
+
+
+_COMMON = (
+    (
+        "quiet",
+        typer.Option(False, "--quiet", "-q", help="Print errors only: no progress, no summary."),
+    ),
+    (
+        "json_summary",
+        typer.Option(
+            False,
+            "--json",
+            help="Write one JSON summary object to stdout instead of the text summary "
+            "(schema: schemas/cli_summary.schema.json).",
+        ),
+    ),
+    (
+        "debug",
+        typer.Option(
+            False, "--debug", help="Show full tracebacks on errors (also MANIWAV_DEBUG=1)."
+        ),
+    ),
+)
+
+
+def command(name: str, examples: Sequence[str]) -> Callable[[Callable[..., Done]], Any]:
+    """Register ``fn`` as ``maniwav NAME`` with the options every command shares (``-q``,
+    ``--json``, ``--debug``), ``examples`` at the end of its ``--help``, and its result
+    reported (text or JSON) before a partial failure is raised."""
+
+    def register(fn: Callable[..., Done]) -> Callable[..., Done]:
+        signature = inspect.signature(fn)
+        params = list(signature.parameters.values())
+        for param in params:
+            # the help texts say their defaults in words; Click's "[default: x]" repeated them
+            if isinstance(param.default, OptionInfo | ArgumentInfo):
+                param.default.show_default = False
+        params += [
+            inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY, default=o, annotation=bool)
+            for n, o in _COMMON
+        ]
+
+        @functools.wraps(fn)
+        def run(*args: Any, quiet: bool, json_summary: bool, debug: bool, **kwargs: Any) -> None:
+            MODE.command = name
+            MODE.quiet = quiet
+            MODE.json = json_summary
+            MODE.debug = MODE.debug or debug
+            try:
+                done = fn(*args, **kwargs)
+            except KeyboardInterrupt as err:
+                raise InterruptError() from err
+            failure = done.failure
+            if MODE.json:
+                code = getattr(failure, "exit_code", 1) if failure else 0
+                message = _one_line(failure) if failure else None
+                output.emit_json("failed" if failure else "ok", code, done.data, message)
+            if failure is not None:
+                raise failure
+
+        run.__signature__ = signature.replace(parameters=params)  # type: ignore[attr-defined]
+        epilog = "\b\nExamples:\n" + "\n".join(f"  {e}" for e in examples)
+        app.command(name, epilog=epilog)(run)
+        return fn
+
+    return register
 
 
 def _first_sentence(doc: str) -> str:
@@ -79,44 +216,63 @@ def _register() -> None:
                 raise
     # `maniwav --help` lists each command by the first sentence of its docstring; the
     # full text stays for `maniwav COMMAND --help`.
-    for command in app.registered_commands:
-        doc = command.help or (command.callback.__doc__ if command.callback else None)
-        if doc and not command.short_help:
-            command.short_help = _first_sentence(doc)
+    for command_info in app.registered_commands:
+        doc = command_info.help or (
+            command_info.callback.__doc__ if command_info.callback else None
+        )
+        if doc and not command_info.short_help:
+            command_info.short_help = _first_sentence(doc)
+
+
+def _one_line(err: BaseException) -> str:
+    one_line = getattr(err, "one_line", None)
+    return one_line() if callable(one_line) else f"{type(err).__name__}: {err}"
+
+
+def _before_separator(args: list[str]) -> list[str]:
+    return args[: args.index("--")] if "--" in args else args
+
+
+def _fail(code: int, message: str, status: str = "error") -> int:
+    """Report a failed run: the ERROR line on stderr, and the JSON object if asked."""
+    output.error(message)
+    if MODE.json:
+        output.emit_json(status, code, None, message)
+    return code
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``maniwav`` console script; returns the exit code."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    options = _before_separator(args)
+    output.reset()  # a fresh run (tests call main repeatedly)
+    # known before parsing, so a usage error is also reported as asked
+    MODE.debug = "--debug" in options or os.environ.get(_DEBUG_ENV) == "1"
+    MODE.json = "--json" in options
     _register()
-    debug = (
-        "--debug" in (argv if argv is not None else sys.argv[1:])
-        or os.environ.get(_DEBUG_ENV) == "1"
-    )
     try:
-        app(args=argv, standalone_mode=False)
+        code = app(args=args, prog_name="maniwav", standalone_mode=False)
     except ManiwavError as err:
-        if debug:
+        if MODE.debug:
             traceback.print_exc()
-        typer.secho(f"ERROR: {err.one_line()}", err=True, fg=typer.colors.RED)
-        return err.exit_code
+        return _fail(err.exit_code, f"ERROR: {err.one_line()}")
     except typer.Exit as exc:
         return int(exc.exit_code or 0)
-    except typer.Abort:
-        typer.echo("Aborted.", err=True)
-        return 130
-    except KeyboardInterrupt:
-        typer.echo("Interrupted.", err=True)
-        return 130
+    except (InterruptError, KeyboardInterrupt, typer.Abort):
+        return _fail(EXIT_INTERRUPTED, "Interrupted.", status="interrupted")
     except Exception as err:  # usage errors (Typer's vendored Click) and library bugs
         if isinstance(err, typer.TyperException) and hasattr(err, "show"):
             err.show()
-            return int(getattr(err, "exit_code", 2))
-        if debug:
+            usage_code = int(getattr(err, "exit_code", 2))
+            if MODE.json:
+                output.emit_json("error", usage_code, None, str(err))
+            return usage_code
+        if MODE.debug:
             traceback.print_exc()
-        typer.secho(
+        return _fail(
+            70,
             f"ERROR: internal error: {type(err).__name__}: {err} (run with --debug for the traceback)",
-            err=True,
-            fg=typer.colors.RED,
         )
-        return 70
-    return 0
+    if code == EXIT_INTERRUPTED:  # Ctrl-C while Typer itself ran (parsing, callbacks)
+        return _fail(EXIT_INTERRUPTED, "Interrupted.", status="interrupted")
+    return int(code or 0)

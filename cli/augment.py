@@ -7,27 +7,18 @@ from pathlib import Path
 
 import typer
 
-from maniwav_data.augment import (
-    AugmentConfig,
-    BaselineConfig,
-    Esc50Filter,
-    MixConfig,
-    NoiseReduceConfig,
-    augment_workspace,
-    build_robot_bank,
-)
 from maniwav_data.errors import ConfigError, InputError
-from maniwav_data.remote import as_path_or_url
 
-from .app import app
+from .app import Done, command, episodes_option, split_list, workspace_argument
 from .executor_options import (
     executor_config,
     executor_option,
     scheduler_option,
     workers_option,
 )
+from .output import error, log, plural, result
 from .paths import for_workers, local_path
-from .progress import console, progress_bar
+from .progress import progress_bar
 
 
 def _ints(text: str | None, option: str) -> tuple[int, ...] | None:
@@ -39,17 +30,22 @@ def _ints(text: str | None, option: str) -> tuple[int, ...] | None:
         raise ConfigError(f"{option} takes comma-separated integers, got {text!r}") from None
 
 
-def _strs(text: str | None) -> tuple[str, ...] | None:
-    if not text:
-        return None
-    return tuple(t.strip() for t in text.split(",") if t.strip()) or None
+def _strs(values: list[str] | str | None) -> tuple[str, ...] | None:
+    items = split_list(values)
+    return tuple(items) if items else None
 
 
-@app.command("augment")
+@command(
+    "augment",
+    examples=[
+        "maniwav augment --esc50 ESC-50-master     # ./workspace, background noise",
+        "maniwav augment ws --esc50 ESC-50-master --esc50-folds 1,2,3,4 -k 3 --seed 7",
+        "maniwav augment ws --robot-noise bank/ --level snr --snr-db-min 5 -e 0 -e 2",
+        "maniwav augment ws --mask-below-hz 500 --p-background 0 --p-robot 0",
+    ],
+)
 def augment_command(
-    workspace: str = typer.Argument(
-        ..., help="Workspace folder or URL (s3://bucket/ws), after `maniwav split`."
-    ),
+    workspace: str = workspace_argument("after maniwav split"),
     esc50_arg: str | None = typer.Option(
         None,
         "--esc50",
@@ -146,9 +142,7 @@ def augment_command(
         "--noise-reduce-prop",
         help="Proportion (0-1) of the noise removed by --noise-reduce. Default 1.0.",
     ),
-    episodes: str | None = typer.Option(
-        None, "--episodes", help="Comma-separated episode ids or indices. Default: all."
-    ),
+    episodes: list[str] | None = episodes_option("to augment"),
     cache_dir_arg: str | None = typer.Option(
         None,
         "--cache-dir",
@@ -158,15 +152,24 @@ def augment_command(
     force: bool = typer.Option(
         False, "--force", help="Replace an existing WORKSPACE/augment/ folder."
     ),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     executor: str = executor_option("episode tasks"),
     scheduler: str | None = scheduler_option(),
-) -> None:
+) -> Done:
     """Overlay ESC-50 background noise and robot-motor noise on each episode's contact-mic
     audio and write K variants to WORKSPACE/augment/ (the originals are not touched), with a
     provenance table that rebuilds every sample exactly. The paper's baselines (noise
     masking, noise reduction) can be applied instead of or after the noise.
     """
+    from maniwav_data.augment import (
+        AugmentConfig,
+        BaselineConfig,
+        Esc50Filter,
+        MixConfig,
+        NoiseReduceConfig,
+        augment_workspace,
+    )
+    from maniwav_data.remote import as_path_or_url
+
     esc50 = local_path(esc50_arg, "--esc50")
     robot_noise = local_path(robot_noise_arg, "--robot-noise")
     cache_dir = local_path(cache_dir_arg, "--cache-dir")
@@ -213,7 +216,8 @@ def augment_command(
             esc50=esc50.resolve() if esc50 else None,
             robot_noise=robot_noise.resolve() if robot_noise else None,
         )
-    with progress_bar("augment", quiet) as progress:
+    # the summary lists the failures, so the bar does not print them as well
+    with progress_bar("augment", show_messages=False) as progress:
         summary = augment_workspace(
             ws,
             config,
@@ -222,21 +226,42 @@ def augment_command(
             executor=run_on,
         )
     n = summary.windows * summary.copies
-    console.print(
-        f"{summary.episodes} episodes x {summary.copies} copies ({summary.audio_s:.1f} s of audio, "
-        f"{n} windows) in {summary.out_dir}: background noise in {summary.background_applied}, "
-        f"robot noise in {summary.robot_applied}; {len(summary.failed)} failed",
-        highlight=False,
+    result(
+        f"{plural(summary.episodes, 'episode')} x {plural(summary.copies, 'copy')} "
+        f"({summary.audio_s:.1f} s of audio, {plural(n, 'window')}) in {summary.out_dir}: "
+        f"background noise in {summary.background_applied}, "
+        f"robot noise in {summary.robot_applied}; {len(summary.failed)} failed"
     )
     for episode_id, reason in summary.failed:
-        console.print(f"  failed {episode_id}: {reason}", soft_wrap=True, highlight=False)
+        error(f"failed {episode_id}: {reason}")
+    failure = None
     if summary.failed:
-        raise InputError(
-            f"{len(summary.failed)} episode(s) failed to augment (see above)", workspace
+        failure = InputError(
+            f"{plural(len(summary.failed), 'episode')} failed to augment (see above)", workspace
         )
+    return Done(
+        {
+            "workspace": str(summary.workspace),
+            "out_dir": str(summary.out_dir),
+            "episodes": summary.episodes,
+            "copies": summary.copies,
+            "windows": summary.windows,
+            "background_applied": summary.background_applied,
+            "robot_applied": summary.robot_applied,
+            "audio_s": summary.audio_s,
+            "failed": [{"episode_id": e, "reason": why} for e, why in summary.failed],
+        },
+        failure,
+    )
 
 
-@app.command("build-noise-bank")
+@command(
+    "build-noise-bank",
+    examples=[
+        "maniwav build-noise-bank robot-moving.mp4 -o bank/",
+        "maniwav build-noise-bank runs/ -o bank/ --segment-s 4 --sample-rate-hz 48000",
+    ],
+)
 def build_noise_bank_command(
     sources: list[Path] = typer.Argument(
         ..., help="Recordings of the robot moving: MP4/MOV, wav/flac/ogg/mp3, or folders of them."
@@ -263,10 +288,11 @@ def build_noise_bank_command(
         0.5, "--min-segment-s", help="Drop clips shorter than this (seconds). Default 0.5 s."
     ),
     force: bool = typer.Option(False, "--force", help="Replace an existing output folder."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
-) -> None:
+) -> Done:
     """Build a robot-noise bank for `maniwav augment --robot-noise` from recordings of the
     robot moving with the contact mic where it sits at deployment."""
+    from maniwav_data.augment import build_robot_bank
+
     if channel.strip().lower() == "mean":
         ch: int | None = None
     else:
@@ -274,7 +300,7 @@ def build_noise_bank_command(
         if not parsed or len(parsed) != 1:
             raise ConfigError(f"--channel takes one index or 'mean', got {channel!r}")
         ch = parsed[0]
-    with progress_bar("noise bank", quiet) as progress:
+    with progress_bar("noise bank") as progress:
         summary = build_robot_bank(
             list(sources),
             output,
@@ -285,10 +311,17 @@ def build_noise_bank_command(
             force=force,
             progress=progress,
         )
-    console.print(
-        f"{summary.clips} clips ({summary.duration_s:.1f} s) in {summary.out_dir}; "
-        f"{len(summary.failed)} recording(s) skipped",
-        highlight=False,
+    result(
+        f"{plural(summary.clips, 'clip')} ({summary.duration_s:.1f} s) in {summary.out_dir}; "
+        f"{plural(len(summary.failed), 'recording')} skipped"
     )
     for source, reason in summary.failed:
-        console.print(f"  skipped {source}: {reason}", soft_wrap=True, highlight=False)
+        log(f"  skipped {source}: {reason}")
+    return Done(
+        {
+            "out_dir": str(summary.out_dir),
+            "clips": summary.clips,
+            "duration_s": summary.duration_s,
+            "skipped": [{"source": str(src), "reason": why} for src, why in summary.failed],
+        }
+    )

@@ -4,22 +4,18 @@ from __future__ import annotations
 
 import typer
 
-from maniwav_data.align import ALIGNMENT_FILE, ChannelRef, align_recordings, write_alignment
-from maniwav_data.calibration import calibrate_latency
 from maniwav_data.errors import ConfigError
-from maniwav_data.latency import CHANNELS, CalibrationConfig, TapConfig, VisualConfig
-from maniwav_data.location import Location
-from maniwav_data.remote import as_path_or_url
 
-from .app import app
+from .app import WORKSPACE_DEFAULT, Done, command
 from .executor_options import (
     executor_config,
     executor_option,
     scheduler_option,
     workers_option,
 )
+from .output import log, result
 from .paths import for_workers
-from .progress import console, progress_bar
+from .progress import progress_bar
 
 
 def _ints(text: str | None, what: str, count: int | None = None) -> tuple[int, ...] | None:
@@ -37,6 +33,8 @@ def _ints(text: str | None, what: str, count: int | None = None) -> tuple[int, .
 
 
 def _channel(text: str) -> int:
+    from maniwav_data.latency import CHANNELS
+
     if text.isdigit():
         return int(text)
     if text.lower() in CHANNELS:
@@ -44,13 +42,21 @@ def _channel(text: str) -> int:
     raise ConfigError(f"--channel must be contact, environment or a channel number, got {text!r}")
 
 
-@app.command("calibrate-latency")
+@command(
+    "calibrate-latency",
+    examples=[
+        "maniwav calibrate-latency                    # ./workspace -> workspace/calibration.json",
+        "maniwav calibrate-latency taps.MP4 --roi 800,400,600,600",
+        "maniwav calibrate-latency ws -r GX010042 --image-latency 0.17",
+        "maniwav calibrate-latency ws --reference camA --target camB:environment",
+    ],
+)
 def calibrate_command(
     source_arg: str = typer.Argument(
-        "workspace",
+        WORKSPACE_DEFAULT,
         metavar="SOURCE",
-        help="A workspace (default: ./workspace; or a URL, s3://bucket/ws) or one MP4 "
-        "recording (ingested to a temporary workspace).",
+        help="A workspace folder or URL (s3://bucket/ws), or one MP4 recording (ingested "
+        "to a temporary workspace). Default: ./workspace.",
     ),
     output_arg: str | None = typer.Option(
         None,
@@ -124,10 +130,9 @@ def calibrate_command(
         5.0, "--max-lag", help="Alignment: largest |lag| searched, seconds. Default: 5."
     ),
     workers: int = workers_option("Parallel processes for several recordings"),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     executor: str = executor_option("per-recording tasks"),
     scheduler: str | None = scheduler_option(),
-) -> None:
+) -> Done:
     """Measure how much later the audio records an event than the video.
 
     Tap the contact microphone on camera a few times (like a clapperboard). Each tap's
@@ -137,6 +142,12 @@ def calibrate_command(
     from there. With --reference/--target, measures the lag between two recordings' (or
     two channels') audio instead and writes alignment.json.
     """
+    from maniwav_data.align import ALIGNMENT_FILE, ChannelRef, align_recordings, write_alignment
+    from maniwav_data.calibration import calibrate_latency
+    from maniwav_data.latency import CalibrationConfig, TapConfig, VisualConfig
+    from maniwav_data.location import Location
+    from maniwav_data.remote import as_path_or_url
+
     source = as_path_or_url(source_arg)
     output = as_path_or_url(output_arg) if output_arg is not None else None
     if (reference is None) != (target is None):
@@ -155,14 +166,25 @@ def calibrate_command(
         )
         path = write_alignment(output or Location(source).child(ALIGNMENT_FILE), alignment)
         res = alignment.result
-        console.print(
+        result(
             f"{tgt.recording_id}:{tgt.channel} lags {ref.recording_id}:{ref.channel} by "
             f"{res.lag_samples:+.2f} samples ({1e3 * res.lag_s:+.3f} ms at {res.sample_rate_hz} Hz); "
             f"video clocks differ by {1e3 * alignment.clock_offset_s:+.3f} ms; "
-            f"peak ratio {res.peak_ratio:.2f} -> {path}",
-            highlight=False,
+            f"peak ratio {res.peak_ratio:.2f} -> {path}"
         )
-        return
+        return Done(
+            {
+                "mode": "alignment",
+                "path": str(path),
+                "reference": f"{ref.recording_id}:{ref.channel}",
+                "target": f"{tgt.recording_id}:{tgt.channel}",
+                "lag_samples": res.lag_samples,
+                "lag_s": res.lag_s,
+                "sample_rate_hz": res.sample_rate_hz,
+                "clock_offset_s": alignment.clock_offset_s,
+                "peak_ratio": res.peak_ratio,
+            }
+        )
     roi_box = _ints(roi, "--roi", 4)
     config = CalibrationConfig(
         channel=_channel(channel),
@@ -175,8 +197,8 @@ def calibrate_command(
     run_on = executor_config(executor, workers, scheduler)
     if run_on is not None:  # workers run elsewhere: hand them absolute paths
         source = for_workers(source)
-    with progress_bar("calibrate", quiet) as progress:
-        result = calibrate_latency(
+    with progress_bar("calibrate") as progress:
+        run = calibrate_latency(
             source,
             output,
             config,
@@ -187,22 +209,37 @@ def calibrate_command(
             progress=progress,
             executor=run_on,
         )
-    e = result.estimate
-    console.print(
+    e = run.estimate
+    result(
         f"audio-video offset {1e3 * e.offset_s:+.1f} ms (audio later when positive), spread "
-        f"{1e3 * e.spread_s:.1f} ms, {e.n_used} of {result.document['n_taps']} taps used; "
-        f"audio latency {1e3 * result.audio_latency_s:.1f} ms = image "
-        f"{1e3 * result.image_latency_s:.1f} ms + offset",
-        highlight=False,
+        f"{1e3 * e.spread_s:.1f} ms, {e.n_used} of {run.document['n_taps']} taps used; "
+        f"audio latency {1e3 * run.audio_latency_s:.1f} ms = image "
+        f"{1e3 * run.image_latency_s:.1f} ms + offset"
     )
-    for o in result.document["outliers"]:
-        console.print(
-            f"  dropped tap {o['tap_index']} of {o['recording_id']}: {o['reason']}", highlight=False
-        )
-    for r in result.document["recordings"]:
+    for o in run.document["outliers"]:
+        log(f"  dropped tap {o['tap_index']} of {o['recording_id']}: {o['reason']}")
+    for r in run.document["recordings"]:
         if r["status"] != "used":
-            console.print(f"  skipped {r['recording_id']}: {r['reason']}", highlight=False)
-    console.print(
-        f"wrote {result.path}" + (f" and {result.plot_path}" if result.plot_path else ""),
-        highlight=False,
+            log(f"  skipped {r['recording_id']}: {r['reason']}")
+    result(f"wrote {run.path}" + (f" and {run.plot_path}" if run.plot_path else ""))
+    return Done(
+        {
+            "mode": "taps",
+            "path": str(run.path),
+            "plot_path": None if run.plot_path is None else str(run.plot_path),
+            "offset_s": e.offset_s,
+            "spread_s": e.spread_s,
+            "taps_used": e.n_used,
+            "taps": run.document["n_taps"],
+            "audio_latency_s": run.audio_latency_s,
+            "image_latency_s": run.image_latency_s,
+            "recordings": [
+                {
+                    "recording_id": r["recording_id"],
+                    "status": r["status"],
+                    "reason": r.get("reason"),
+                }
+                for r in run.document["recordings"]
+            ],
+        }
     )

@@ -6,34 +6,45 @@ from pathlib import Path
 
 import typer
 
-from maniwav_data.demo import run_demo
+from .app import Done, command
+from .output import result
+from .progress import progress_bar
 
-from .app import app
-from .progress import console, progress_bar
 
-
-@app.command("demo")
+@command(
+    "demo",
+    examples=[
+        "maniwav demo                   # into ./maniwav-demo",
+        "maniwav demo -o /tmp/demo --demos 3 --force",
+    ],
+)
 def demo_command(
     output: Path = typer.Option(
-        Path("maniwav-demo"), "-o", "--output", help="Folder to write the demo into."
+        Path("maniwav-demo"),
+        "-o",
+        "--output",
+        metavar="FOLDER",
+        help="Folder to write the demo into. Default: ./maniwav-demo.",
     ),
-    demos: int = typer.Option(2, "--demos", min=1, help="Generated demonstrations."),
+    demos: int = typer.Option(2, "--demos", min=1, help="Generated demonstrations. Default: 2."),
     duration: float = typer.Option(
-        6.0, "--duration", min=2.0, help="Length of each demonstration, seconds."
+        6.0, "--duration", min=2.0, help="Length of each demonstration, seconds. Default: 6."
     ),
     workers: int = typer.Option(
-        0, "--workers", "-j", help="Processes per stage; 0 = one per core."
+        0, "--workers", "-j", help="Processes per stage; 0 = one per core. Default: 0."
     ),
     force: bool = typer.Option(
         False, "--force", help="Replace the output folder if it holds an earlier demo."
     ),
-) -> None:
+) -> Done:
     """Run every stage on a generated sample session and print where the results are.
 
     Generates a UMI session (mapping, gripper calibration and demos with taps on the
     contact mic), then runs ingest, calibrate-latency, split, augment, export to every
     format, and report.
     """
+    from maniwav_data.demo import run_demo
+
     with progress_bar("demo") as progress:
         summary = run_demo(
             output,
@@ -43,13 +54,20 @@ def demo_command(
             workers=workers or None,
             progress=progress,
         )
-    console.print(f"[bold]maniwav demo[/bold] wrote {summary.root}/")
+    result(f"maniwav demo wrote {summary.root}/")
     for name, path in summary.outputs.items():
-        console.print(f"  {name:<16} {_shown(path)}", highlight=False)
-        console.print(f"  {'':<16} {summary.facts[name]}", highlight=False, style="dim")
+        result(f"  {name:<16} {_shown(path)}")
+        result(f"  {'':<16} {summary.facts[name]}")
     report = summary.outputs.get("report")
     if report is not None:
-        console.print(f"Open the report: {Path(report).resolve().as_uri()}")
+        result(f"Open the report: {Path(report).resolve().as_uri()}")
+    return Done(
+        {
+            "root": str(summary.root),
+            "outputs": {name: str(path) for name, path in summary.outputs.items()},
+            "facts": dict(summary.facts),
+        }
+    )
 
 
 def _shown(path: Path | str) -> str:

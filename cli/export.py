@@ -2,50 +2,66 @@
 
 from __future__ import annotations
 
+from enum import StrEnum
+
 import typer
 
-from maniwav_data.export import FORMATS, SHARDED_FORMATS, ExportOptions, export_workspace
-from maniwav_data.remote import as_path_or_url
-
-from .app import app
+from .app import Done, command, episodes_option, split_list, workspace_argument
 from .executor_options import (
     executor_config,
     executor_option,
     scheduler_option,
     workers_option,
 )
-from .progress import console, progress_bar
+from .output import log, plural, result
+from .progress import progress_bar
 
 
-def _episodes(values: list[str] | None) -> list[str] | None:
-    """``--episodes a,b --episodes c`` as ``[a, b, c]``."""
-    if not values:
-        return None
-    return [v.strip() for value in values for v in value.split(",") if v.strip()]
+class ExportFormat(StrEnum):
+    """The library's ``maniwav_data.export.FORMATS`` (a test keeps the two equal; the
+    library module is not imported to print ``--help``)."""
+
+    umi_zarr = "umi-zarr"
+    lerobot = "lerobot"
+    mcap = "mcap"
+    parquet = "parquet"
 
 
-@app.command("export")
+SHARDED = "umi-zarr, lerobot"  # maniwav_data.export.SHARDED_FORMATS
+
+
+@command(
+    "export",
+    examples=[
+        "maniwav export -f umi-zarr                      # ./workspace -> workspace/export/",
+        "maniwav export ws -f lerobot -o ds --include-augmented",
+        "maniwav export ws -f mcap -o demo.mcap          # one MCAP file for Foxglove",
+        "maniwav export ws -f mcap -o mcap/ -e 0,1       # one MCAP file per episode",
+        "maniwav export ws -f umi-zarr -o s3://bucket/ds.zarr --executor dask",
+    ],
+)
 def export_command(
-    workspace: str = typer.Argument(
-        ..., help="Workspace folder or URL (s3://bucket/ws), ingested and split."
+    workspace: str = workspace_argument("ingested and split"),
+    format: ExportFormat = typer.Option(
+        ...,
+        "--format",
+        "-f",
+        case_sensitive=False,
+        help="Output format: umi-zarr, lerobot, mcap or parquet.",
     ),
-    format: str = typer.Option(..., "--format", "-f", help=f"Output format: {', '.join(FORMATS)}."),
     output: str | None = typer.Option(
         None,
         "-o",
         "--output",
         help="Output path or fsspec URL (s3://bucket/x.zarr, gs://...; umi-zarr and lerobot "
         "are then written shard by shard, the others uploaded when complete). "
-        "Default: WS/export/dataset.zarr.zip (umi-zarr; a name ending in "
-        ".zip writes a ZIP store, else a folder), WS/export/lerobot, WS/export/mcap, "
-        "WS/export/tables.",
+        "mcap: a name ending in .mcap writes one MCAP file with every episode, any other "
+        "name a folder of one file per episode. "
+        "Default: WORKSPACE/export/dataset.zarr.zip (umi-zarr; a name ending in "
+        ".zip writes a ZIP store, else a folder), WORKSPACE/export/lerobot, "
+        "WORKSPACE/export/mcap, WORKSPACE/export/tables.",
     ),
-    episodes: list[str] | None = typer.Option(
-        None,
-        "--episodes",
-        "-e",
-        help="Episode ids or indices to export (repeat or comma-separate). Default: all.",
-    ),
+    episodes: list[str] | None = episodes_option("to export"),
     latency: str | None = typer.Option(
         None,
         "--latency",
@@ -87,16 +103,13 @@ def export_command(
     threads: int = typer.Option(
         0, "--threads", help="Image encoder threads (umi-zarr JPEG XL, mcap); 0 = one per core."
     ),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     executor: str = executor_option(
-        f"the tasks writing episode shards ({', '.join(SHARDED_FORMATS)})",
+        f"the tasks writing episode shards ({SHARDED})",
         " (one process unless --workers or a URL output)",
     ),
     scheduler: str | None = scheduler_option(),
-    workers: int = workers_option(
-        f"Processes writing episode shards ({', '.join(SHARDED_FORMATS)}; sharded)"
-    ),
-) -> None:
+    workers: int = workers_option(f"Processes writing episode shards ({SHARDED}; sharded)"),
+) -> Done:
     """Export episodes as a UMI/ManiWAV zarr, a LeRobot v3.0 dataset, MCAP files for
     Foxglove, or parquet tables.
 
@@ -104,6 +117,9 @@ def export_command(
     44.1 kHz, no 60.00 fps drift). Frames are decoded once; the output appears under its
     final name only when complete.
     """
+    from maniwav_data.export import ExportOptions, export_workspace
+    from maniwav_data.remote import as_path_or_url
+
     options = ExportOptions(
         samples_per_block=samples_per_block,
         image_size=image_size,
@@ -114,12 +130,12 @@ def export_command(
         encode_threads=threads,
     )
     run_on = executor_config(executor, workers, scheduler)
-    with progress_bar("export", quiet) as progress:
+    with progress_bar("export") as progress:
         summary = export_workspace(
             as_path_or_url(workspace),
-            format,
+            format.value,
             as_path_or_url(output) if output is not None else None,
-            episodes=_episodes(episodes),
+            episodes=split_list(episodes),
             latency=latency,
             include_augmented=include_augmented,
             require_poses=require_poses,
@@ -132,15 +148,33 @@ def export_command(
     shards = (
         ""
         if summary.shards_written is None
-        else f"; {len(summary.shards_written)} shards written, {len(summary.shards_reused)} reused"
+        else f"; {plural(len(summary.shards_written), 'shard')} written, "
+        f"{len(summary.shards_reused)} reused"
     )
-    console.print(
-        f"{summary.format}: {len(summary.episodes)} episodes, {summary.n_frames} frames, "
-        f"{summary.n_audio_samples} audio samples -> {summary.output} "
+    result(
+        f"{summary.format}: {plural(len(summary.episodes), 'episode')}, "
+        f"{plural(summary.n_frames, 'frame')}, "
+        f"{plural(summary.n_audio_samples, 'audio sample')} -> {summary.output} "
         f"({summary.seconds:.1f} s, {summary.frames_per_s:.0f} frames/s{shards}); "
-        f"offset {summary.offset_s:+.4f} s ({summary.offset_source})",
-        soft_wrap=True,
-        highlight=False,
+        f"offset {summary.offset_s:+.4f} s ({summary.offset_source})"
     )
     for warning in summary.warnings:
-        console.print(f"  warning: {warning}", soft_wrap=True, highlight=False)
+        log(f"  warning: {warning}")
+    return Done(
+        {
+            "format": summary.format,
+            "output": str(summary.output),
+            "episodes": list(summary.episodes),
+            "n_frames": summary.n_frames,
+            "n_audio_samples": summary.n_audio_samples,
+            "offset_s": summary.offset_s,
+            "offset_source": summary.offset_source,
+            "has_poses": summary.has_poses,
+            "warnings": list(summary.warnings),
+            "seconds": summary.seconds,
+            "shards_written": None
+            if summary.shards_written is None
+            else list(summary.shards_written),
+            "shards_reused": list(summary.shards_reused),
+        }
+    )

@@ -4,42 +4,49 @@ from __future__ import annotations
 
 import typer
 
-from maniwav_data.errors import ManiwavError
-from maniwav_data.ingest import ingest
-from maniwav_data.remote import as_path_or_url
-
-from .app import app
+from .app import WORKSPACE_DEFAULT, Done, command
 from .executor_options import (
     executor_config,
     executor_option,
     scheduler_option,
     workers_option,
 )
+from .output import error, plural, result
 from .paths import for_workers
-from .progress import console, progress_bar
+from .progress import progress_bar
 
 
-@app.command("ingest")
+@command(
+    "ingest",
+    examples=[
+        "maniwav ingest /media/GOPRO              # an SD card, into ./workspace",
+        "maniwav ingest session1/ session2/ -o ws  # UMI sessions into ws/",
+        "maniwav ingest s3://bucket/raw -o s3://bucket/ws --executor dask",
+        "maniwav ingest gopro/ --json | jq .result.failed",
+    ],
+)
 def ingest_command(
     sources: list[str] = typer.Argument(
         ...,
+        metavar="SOURCE...",
         help="MP4 files or folders: plain folders, GoPro SD cards (DCIM/1xxGOPRO), UMI sessions; "
         "or object-storage URLs of MP4s or prefixes (s3://bucket/prefix, gs://...).",
     ),
     output: str = typer.Option(
-        "workspace",
+        WORKSPACE_DEFAULT,
         "-o",
         "--output",
-        help="Workspace folder to create or update, or an object-storage URL (s3://bucket/ws).",
+        metavar="WORKSPACE",
+        help="Workspace folder to create or update, or an object-storage URL (s3://bucket/ws). "
+        "Default: ./workspace.",
     ),
     workers: int = workers_option(),
     force: bool = typer.Option(
         False, "--force", help="Re-ingest recordings even when their sources are unchanged."
     ),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     executor: str = executor_option("per-recording tasks"),
     scheduler: str | None = scheduler_option(),
-) -> None:
+) -> Done:
     """Build or update a workspace from GoPro/UMI recordings.
 
     Discovers recordings, probes every MP4 (video, audio, GPMF IMU, timecode) without
@@ -48,6 +55,10 @@ def ingest_command(
     Re-running skips unchanged sources. The exit code is 1 when any recording failed; the
     others are still ingested and the manifest says why each failure happened.
     """
+    from maniwav_data.errors import ManiwavError
+    from maniwav_data.ingest import ingest
+    from maniwav_data.remote import as_path_or_url
+
     run_on = executor_config(executor, workers, scheduler)
     # a URL stays a string; local paths are absolute for workers that run elsewhere
     paths = [as_path_or_url(s) for s in sources]
@@ -55,7 +66,8 @@ def ingest_command(
     if run_on is not None:
         paths = [for_workers(p) for p in paths]
         workspace = for_workers(workspace)
-    with progress_bar("ingest", quiet) as progress:
+    # the summary lists the failures, so the bar does not print them as well
+    with progress_bar("ingest", show_messages=False) as progress:
         summary = ingest(
             paths,
             workspace,
@@ -64,14 +76,26 @@ def ingest_command(
             progress=progress,
             executor=run_on,
         )
-    console.print(
-        f"{summary.recordings} recordings in {summary.workspace} "
-        f"({summary.hours:.3f} h): {len(summary.ingested) - len(summary.failed)} ingested, "
+    ok = list(summary.ingested)
+    result(
+        f"{plural(summary.recordings, 'recording')} in {summary.workspace} "
+        f"({summary.hours:.3f} h): {len(ok)} ingested, "
         f"{len(summary.skipped)} unchanged, {len(summary.failed)} failed"
     )
     for rec_id, reason in summary.failed:
-        console.print(f"  failed {rec_id}: {reason}", soft_wrap=True, highlight=False)
+        error(f"failed {rec_id}: {reason}")
+    data = {
+        "workspace": str(summary.workspace),
+        "recordings": summary.recordings,
+        "hours": summary.hours,
+        "ingested": ok,
+        "skipped": list(summary.skipped),
+        "failed": [{"recording_id": r, "reason": why} for r, why in summary.failed],
+    }
+    failure = None
     if summary.failed:
-        raise ManiwavError(
-            f"{len(summary.failed)} recording(s) failed to ingest (see above)", summary.workspace
+        failure = ManiwavError(
+            f"{plural(len(summary.failed), 'recording')} failed to ingest (see above)",
+            summary.workspace,
         )
+    return Done(data, failure)

@@ -5,25 +5,35 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
 from maniwav_data.progress import ProgressCallback, ProgressEvent
 
-console = Console(stderr=True)
+from .output import MODE, log, stderr_console
 
 
 @contextmanager
-def progress_bar(description: str, quiet: bool = False) -> Iterator[ProgressCallback]:
-    """A progress callback that draws a bar and prints one line per failed item."""
-    if quiet or not console.is_terminal:
+def progress_bar(description: str, show_messages: bool = True) -> Iterator[ProgressCallback]:
+    """A progress callback that draws a bar on a terminal (not with ``-q``).
 
-        def plain(event: ProgressEvent) -> None:
-            if event.message and not quiet:
-                console.print(f"[red]failed[/red] {event.item}: {event.message}", soft_wrap=True)
+    ``show_messages``: print each event's message (a failed item) as it happens; off for
+    commands whose summary lists the failures, so that each is printed once.
+    """
 
-        yield plain
+    def message(event: ProgressEvent) -> None:
+        if show_messages and event.message:
+            log(f"failed {event.item}: {event.message}")
+
+    console = stderr_console()
+    if MODE.quiet or not console.is_terminal:
+        yield message
         return
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+    )
+
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -37,7 +47,7 @@ def progress_bar(description: str, quiet: bool = False) -> Iterator[ProgressCall
 
         def update(event: ProgressEvent) -> None:
             bar.update(task, completed=event.done, total=event.total, item=event.item or "")
-            if event.message:
-                bar.console.print(f"[red]failed[/red] {event.item}: {event.message}", soft_wrap=True)
+            if show_messages and event.message:
+                bar.console.print(f"failed {event.item}: {event.message}", markup=False)
 
         yield update

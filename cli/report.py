@@ -3,24 +3,21 @@
 from __future__ import annotations
 
 import json
+import sys
 from enum import StrEnum
 
 import typer
 
-from maniwav_data.errors import QualityCheckError
-from maniwav_data.location import parent_and_name
-from maniwav_data.remote import as_path_or_url
-from maniwav_data.report import build_report
-
-from .app import app
+from .app import Done, command, episodes_option, split_list, workspace_argument
 from .executor_options import (
     executor_config,
     executor_option,
     scheduler_option,
     workers_option,
 )
+from .output import MODE, error, log, plural, result
 from .paths import for_workers
-from .progress import console, progress_bar
+from .progress import progress_bar
 
 
 class ReportFormat(StrEnum):
@@ -33,28 +30,34 @@ class FailOn(StrEnum):
     error = "error"
 
 
-@app.command("report")
+@command(
+    "report",
+    examples=[
+        "maniwav report                        # ./workspace -> workspace/report/index.html",
+        "maniwav report ws -e 0,3 -o /tmp/report",
+        "maniwav report ws -f json -q | jq .counts",
+        "maniwav report ws -f json --fail-on error   # exit 7 in CI when a check fails",
+    ],
+)
 def report_command(
-    workspace: str = typer.Argument(
-        ..., help="Workspace folder or URL (s3://bucket/ws), from `maniwav ingest`."
-    ),
+    workspace: str = workspace_argument("after maniwav ingest"),
     output: str | None = typer.Option(
         None,
         "-o",
         "--output",
-        help="Report folder. Default: WORKSPACE/report. Replaced as a whole.",
+        metavar="FOLDER",
+        help="Report folder. Default: WORKSPACE/report. Replaced as a whole (-f json: only "
+        "its report.json, an HTML report there is kept).",
     ),
-    episodes: list[str] | None = typer.Option(
-        None,
-        "--episodes",
-        "-e",
-        help="Episode ids or indices to draw (comma-separated or repeated). Default: all. Checks always cover the whole workspace.",
+    episodes: list[str] | None = episodes_option(
+        "to draw (checks always cover the whole workspace)"
     ),
     fmt: ReportFormat = typer.Option(
         ReportFormat.html,
         "--format",
         "-f",
-        help="html: pages, figures, audio and report.json; json: report.json only (no figures), also printed to stdout. Default: html.",
+        help="html: pages, figures, audio and report.json; json: report.json only (no "
+        "figures), also printed to stdout unless --json. Default: html.",
     ),
     fail_on: FailOn | None = typer.Option(
         None,
@@ -68,26 +71,30 @@ def report_command(
     thumbnails: int = typer.Option(
         8, "--thumbnails", help="Frames in each episode's thumbnail strip. Default: 8."
     ),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     executor: str = executor_option("per-recording and per-episode tasks"),
     scheduler: str | None = scheduler_option(),
-) -> None:
+) -> Done:
     """Spectrogram and data-quality report: dataset summary, checks with thresholds,
     latency calibration, augmentation, and per episode the waveform, the model's log-mel,
     contact onsets, IMU, thumbnails and an audio player. Self-contained HTML (open
     index.html) plus report.json for scripts and CI.
     """
+    from maniwav_data.errors import QualityCheckError
+    from maniwav_data.location import parent_and_name
+    from maniwav_data.remote import as_path_or_url
+    from maniwav_data.report import build_report
+
     run_on = executor_config(executor, workers, scheduler)
     ws = as_path_or_url(workspace)
     out = as_path_or_url(output) if output is not None else None
     if run_on is not None:  # workers run elsewhere: hand them absolute paths
         ws = for_workers(ws)
         out = for_workers(out) if out is not None else None
-    with progress_bar("report", quiet) as progress:
+    with progress_bar("report") as progress:
         summary = build_report(
             ws,
             out,
-            episodes=[e for value in episodes or [] for e in value.split(",") if e] or None,
+            episodes=split_list(episodes),
             fmt=fmt.value,
             workers=workers or None,
             executor=run_on,
@@ -95,29 +102,43 @@ def report_command(
             progress=progress,
         )
     c = summary.counts
-    console.print(
-        f"report of {summary.recordings} recording(s), {summary.episodes} episode(s) in "
-        f"{summary.seconds:.1f} s: {c['error']} error(s), {c['warning']} warning(s), "
-        f"{c['info']} info",
-        highlight=False,
+    # with -f json the report itself is the result on stdout, so the summary is a log line
+    say = log if fmt is ReportFormat.json else result
+    say(
+        f"report of {plural(summary.recordings, 'recording')}, "
+        f"{plural(summary.episodes, 'episode')} in {summary.seconds:.1f} s: "
+        f"{plural(c['error'], 'error')}, {plural(c['warning'], 'warning')}, {c['info']} info"
     )
     for f in summary.findings:
         if f.severity != "info":
-            where = f.episode_id or f.recording_id
-            console.print(
-                f"  {f.severity} {f.check} {where}: {f.message}", soft_wrap=True, highlight=False
-            )
+            log(f"  {f.severity} {f.check} {f.episode_id or f.recording_id}: {f.message}")
     for problem in summary.problems:
-        console.print(f"  [red]not drawn[/red] {problem}", soft_wrap=True, highlight=False)
-    console.print(f"  {summary.html_path or summary.json_path}", highlight=False)
-    if fmt is ReportFormat.json:
+        error(f"  not drawn {problem}")
+    say(f"  {summary.html_path or summary.json_path}")
+    if fmt is ReportFormat.json and not MODE.json:
         folder, name = parent_and_name(summary.json_path)
-        typer.echo(json.dumps(json.loads(folder.read_bytes(name)), indent=2))
+        sys.stdout.write(json.dumps(json.loads(folder.read_bytes(name)), indent=2) + "\n")
+    failure = None
     if fail_on is not None:
         hits = summary.at_least(fail_on.value)
         if hits:
-            raise QualityCheckError(
-                f"{len(hits)} finding(s) of severity {fail_on.value} or worse "
+            failure = QualityCheckError(
+                f"{plural(len(hits), 'finding')} of severity {fail_on.value} or worse "
                 f"(first: {hits[0].check} on {hits[0].episode_id or hits[0].recording_id})",
                 summary.json_path,
             )
+    return Done(
+        {
+            "out_dir": str(summary.out_dir),
+            "json_path": str(summary.json_path),
+            "html_path": None if summary.html_path is None else str(summary.html_path),
+            "format": fmt.value,
+            "recordings": summary.recordings,
+            "episodes": summary.episodes,
+            "counts": dict(c),
+            "findings": [f.to_json() for f in summary.findings if f.severity != "info"],
+            "problems": list(summary.problems),
+            "seconds": summary.seconds,
+        },
+        failure,
+    )

@@ -4,18 +4,21 @@ from __future__ import annotations
 
 import typer
 
-from maniwav_data.remote import as_path_or_url
-from maniwav_data.split import SplitOptions, StillConfig, split_workspace
-
-from .app import app
-from .progress import console
+from .app import Done, command, workspace_argument
+from .output import log, plural, result
 
 
-@app.command("split")
+@command(
+    "split",
+    examples=[
+        "maniwav split                           # ./workspace, one episode per recording",
+        "maniwav split ws --by umi-plan",
+        "maniwav split ws --by csv --csv cuts.csv --task pick",
+        "maniwav split ws --by imu-still --still-s 0.8",
+    ],
+)
 def split_command(
-    workspace: str = typer.Argument(
-        "workspace", help="The workspace to split (default: ./workspace; or a URL, s3://bucket/ws)."
-    ),
+    workspace: str = workspace_argument("after maniwav ingest"),
     by: str = typer.Option(
         "file",
         "--by",
@@ -68,7 +71,7 @@ def split_command(
         "--task",
         help="Task label for every episode (CSV rows may carry their own). Default: none.",
     ),
-) -> None:
+) -> Done:
     """Split recordings into episodes and write WORKSPACE/episodes.parquet.
 
     Every source's candidates are checked the same way: inside the recording, at least
@@ -76,6 +79,9 @@ def split_command(
     total duration, and what was dropped and why. UMI plans are loaded with a restricted
     unpickler: a pickle that would run code is refused.
     """
+    from maniwav_data.remote import as_path_or_url
+    from maniwav_data.split import SplitOptions, StillConfig, split_workspace
+
     options = SplitOptions(
         min_frames=min_frames,
         recordings=tuple(recording),
@@ -86,15 +92,24 @@ def split_command(
         task=task,
     )
     summary = split_workspace(as_path_or_url(workspace), by, options)
-    console.print(
-        f"{len(summary.episodes)} episodes from {summary.recordings} recording(s) by {by}, "
+    result(
+        f"{plural(len(summary.episodes), 'episode')} from "
+        f"{plural(summary.recordings, 'recording')} by {by}, "
         f"{summary.total_duration_s:.1f} s in all"
         + (", with poses" if summary.has_poses else "")
-        + f"; {len(summary.dropped)} dropped -> {summary.path}",
-        highlight=False,
+        + f"; {len(summary.dropped)} dropped -> {summary.path}"
     )
     for d in summary.dropped:
         where = "" if d.start_s is None else f" at {d.start_s:.3f} s"
-        console.print(
-            f"  dropped {d.recording_id}{where}: {d.reason}", highlight=False, soft_wrap=True
-        )
+        log(f"  dropped {d.recording_id}{where}: {d.reason}")
+    return Done(
+        {
+            "path": str(summary.path),
+            "by": by,
+            "episodes": [e.episode_id for e in summary.episodes],
+            "recordings": summary.recordings,
+            "total_duration_s": summary.total_duration_s,
+            "has_poses": summary.has_poses,
+            "dropped": [d.to_json() for d in summary.dropped],
+        }
+    )

@@ -8,8 +8,9 @@ task's result so a failed file never aborts a batch.
 
 Two backends implement :class:`Executor`:
 
-* :class:`LocalExecutor` (the default): in-process for one worker, else a ``spawn``
-  process pool on this machine.
+* :class:`LocalExecutor` (the default): in-process for one worker, else a loky process
+  pool on this machine (joblib's; it does not re-import ``__main__``, so plain scripts
+  and notebooks without an ``if __name__ == "__main__":`` guard work).
 * :class:`DaskExecutor`: Dask ``distributed``, either a cluster given by its scheduler
   address or a ``LocalCluster`` of worker processes started here. Outcomes are collected
   with ``as_completed`` in the client, so the caller's progress callback (and so the
@@ -25,12 +26,12 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import multiprocessing
 import os
+import signal
 import uuid
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import contextmanager
+from concurrent.futures import Future, as_completed, wait
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, Generic, Protocol, TypeVar, runtime_checkable
@@ -109,11 +110,27 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-class LocalExecutor:
-    """In-process for one worker or one task, else a ``spawn`` process pool.
+# Idle pool workers exit after this long; the pool is reused by the next stage of a run
+# (a worker's start-up, imports included, costs seconds) but not kept by a notebook forever.
+_IDLE_WORKER_TIMEOUT_S = 60
+# After Ctrl-C, how long interrupted workers get to remove their temporaries before they
+# are killed.
+_INTERRUPT_GRACE_S = 10.0
 
-    ``spawn``, not ``fork``: FFmpeg and zarr hold threads and locks that ``fork`` would
-    copy in an undefined state.
+
+class LocalExecutor:
+    """In-process for one worker or one task, else a process pool on this machine.
+
+    The pool is loky's (vendored in joblib): its workers are fresh interpreters (not
+    ``fork``: FFmpeg and zarr hold threads and locks that ``fork`` would copy in an
+    undefined state), and unlike ``multiprocessing``'s ``spawn`` they do not re-run the
+    caller's ``__main__`` module. A script or notebook cell that calls ``ingest(...,
+    workers=2)`` at top level, without a ``__main__`` guard, therefore works; with
+    ``spawn`` every worker re-ran the script and the pool broke.
+
+    On an interrupt (Ctrl-C) pending tasks are cancelled, the workers are interrupted
+    too, given :data:`_INTERRUPT_GRACE_S` to clean up their temporaries, and then killed;
+    the interrupt is re-raised to the caller.
     """
 
     name = "local"
@@ -132,15 +149,37 @@ class LocalExecutor:
                 except Exception as err:
                     yield TaskOutcome(key, None, err)
             return
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(self.workers, len(tasks)), mp_context=ctx) as pool:
-            futures = {pool.submit(fn, *args): key for key, args in tasks}
+        from joblib.externals.loky import get_reusable_executor
+
+        pool = get_reusable_executor(
+            max_workers=min(self.workers, len(tasks)), timeout=_IDLE_WORKER_TIMEOUT_S
+        )
+        futures = {pool.submit(fn, *args): key for key, args in tasks}
+        try:
             for future in as_completed(futures):
                 key = futures[future]
                 try:
                     yield TaskOutcome(key, future.result(), None)
                 except Exception as err:
                     yield TaskOutcome(key, None, err)
+        except BaseException:  # KeyboardInterrupt, or the caller closing the generator
+            _stop(pool, list(futures))
+            raise
+
+
+def _stop(pool: Any, futures: list[Future[Any]]) -> None:
+    """Cancel what has not started, interrupt the workers, give them a grace period to
+    clean up, then kill them (the pool is not reused afterwards)."""
+    for future in futures:
+        future.cancel()
+    running = [f for f in futures if not f.done()]
+    if running:
+        for process in list(getattr(pool, "_processes", {}).values()):
+            with suppress(OSError, AttributeError):
+                os.kill(process.pid, signal.SIGINT)
+        with suppress(BaseException):  # a second Ctrl-C stops the wait
+            wait(running, timeout=_INTERRUPT_GRACE_S)
+    pool.shutdown(wait=False, kill_workers=True)
 
 
 def _import_distributed() -> Any:

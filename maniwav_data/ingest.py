@@ -58,7 +58,7 @@ class IngestSummary:
 
     Attributes:
         workspace: the workspace folder.
-        ingested: recordings attempted in this run (ok or failed).
+        ingested: recordings ingested ok in this run (failed ones are in ``failed``).
         skipped: recordings whose sources were unchanged since the last run.
         failed: ``(recording id, one-line reason)`` per failed recording.
         hours: total duration of the workspace's ok recordings, in hours.
@@ -461,9 +461,10 @@ def ingest(
         sum(r["container"]["duration_s"] for r in ws.manifest["recordings"] if r["status"] == "ok")
         / 3600
     )
+    failed_ids = {rec_id for rec_id, _ in failed}
     return IngestSummary(
         workspace=root,
-        ingested=tuple(attempted),
+        ingested=tuple(r for r in attempted if r not in failed_ids),
         skipped=tuple(skipped),
         failed=failed + tuple((e.path or "", e.one_line()) for e in discovery.errors),
         hours=hours,

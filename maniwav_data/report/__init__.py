@@ -20,8 +20,11 @@ from __future__ import annotations
 
 import itertools
 import re
+import shutil
+import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -336,6 +339,18 @@ def _check_table(findings: list[Finding], t: Thresholds) -> list[dict[str, Any]]
     return out
 
 
+@contextmanager
+def _json_only(parent: Location, name: str) -> Iterator[Path]:
+    """A temporary folder to build a ``fmt="json"`` report in; only its report.json is
+    published, into the report folder, so an HTML report already there is kept (its pages
+    show the run that drew them; replacing the folder as a whole deleted them)."""
+    with tempfile.TemporaryDirectory(prefix="maniwav-report-") as tmp_dir:
+        tmp = Path(tmp_dir) / name
+        yield tmp
+        with parent.output(f"{name}/{REPORT_JSON}") as target:
+            shutil.copyfile(tmp / REPORT_JSON, target)
+
+
 def _prepare_out_dir(parent: Location, name: str) -> None:
     """Refuse to replace a folder that is not an earlier report."""
     out_dir = parent.child(name)
@@ -377,7 +392,8 @@ def build_report(
     Args:
         ws_root: the workspace folder.
         out_dir: the report folder (default ``WORKSPACE/report``); replaced as a whole
-            when complete. An existing folder that is not a report is refused.
+            when complete (``fmt="json"``: only its report.json is replaced, an HTML
+            report there is kept). An existing folder that is not a report is refused.
         episodes: episode ids or indices to draw (default all); the checks always cover
             the whole workspace.
         fmt: ``"html"`` (figures, pages and report.json) or ``"json"`` (report.json only,
@@ -461,7 +477,12 @@ def build_report(
                 findings.append(unreadable(rec_id, failed[rec_id]))
 
         # built here and renamed into place, or uploaded to object storage, when complete
-        with out_parent.output(out_name, commit_keys=("index.html", REPORT_JSON)) as tmp:
+        commit = (
+            out_parent.output(out_name, commit_keys=("index.html", REPORT_JSON))
+            if fmt == "html"
+            else _json_only(out_parent, out_name)
+        )
+        with commit as tmp:
             tmp.mkdir(parents=True)
             variants, aug_summary = read_augmentation(root, all_episodes, drawn)
             results: dict[str, EpisodeResult] = {}

@@ -25,6 +25,7 @@ SCHEMA_NAMES = (
     "report",
     "noise_bank",
     "export",
+    "cli_summary",
 )
 
 

@@ -26,6 +26,7 @@ from _export_support import (
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from maniwav_data.errors import ExportError
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.mcap_export import recording_epoch_ns, rotvec_to_quaternion
 from maniwav_data.schema import validate
@@ -68,9 +69,11 @@ def _doctor(path: Path) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def jpeg_export(gen: Generated) -> Path:
-    out = gen.root.parent / "mcap"
+    """A ``.mcap`` output name: one MCAP file with every episode."""
+    out = gen.root.parent / "all.mcap"
     export_workspace(gen.root, "mcap", out, latency=LATENCY_S)
-    return out / f"{gen.recording_id}.mcap"
+    assert out.is_file()
+    return out
 
 
 def test_doctor_finds_no_errors_and_no_warnings(jpeg_export: Path):
@@ -151,8 +154,8 @@ def test_audio_is_pcm_of_the_recording_shifted_by_the_latency(gen: Generated, jp
 
 def test_imu_and_poses(gen: Generated, jpeg_export: Path):
     by_topic, *_ = _read(jpeg_export)
-    accl = by_topic["/imu/ACCL"]
-    gyro = by_topic["/imu/GYRO"]
+    accl = by_topic["/gpmf/ACCL"]
+    gyro = by_topic["/gpmf/GYRO"]
     assert accl and gyro
     in_episodes = [
         i
@@ -166,7 +169,7 @@ def test_imu_and_poses(gen: Generated, jpeg_export: Path):
         rtol=1e-5,
         atol=1e-4,
     )
-    assert accl[0][1].units
+    assert accl[0][1].units == "m/s²" and gyro[0][1].units == "rad/s"
     poses = np.concatenate([gen.poses[ep.episode_id].pose for ep in gen.episodes])
     tf = [m for _, m in by_topic["/tf"]]
     assert len(tf) == len(poses)
@@ -200,7 +203,7 @@ def test_h264_video_is_annex_b_without_b_frames_and_decodes(gen: Generated, tmp_
         latency=LATENCY_S,
         options=ExportOptions(mcap_video="h264"),
     )
-    path = out / f"{gen.recording_id}.mcap"
+    path = out / f"{gen.episodes[0].episode_id}.mcap"  # a folder: one file per episode
     assert _doctor(path)["errors"] == 0
     by_topic, *_ = _read(path)
     packets = [m for _, m in by_topic["/camera/h264"]]
@@ -225,3 +228,101 @@ def test_h264_video_is_annex_b_without_b_frames_and_decodes(gen: Generated, tmp_
     for j in (0, len(decoded) - 1):
         assert read_frame_index(decoded[j]) == ep.start_frame + j
         assert psnr_db(decoded[j], reference_resized(SPEC, ep.start_frame + j, 320, 240)) > 30
+
+
+def _info(path: Path) -> str:
+    """``pymcap-cli info``: what a user runs to see what the file holds."""
+    exe = shutil.which("pymcap-cli")
+    if exe is None:
+        pytest.skip("pymcap-cli is not installed")
+    proc = subprocess.run([exe, "info", str(path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return proc.stdout
+
+
+def test_a_mcap_name_is_one_file_that_pymcap_cli_reads(gen: Generated, jpeg_export: Path):
+    text = _info(jpeg_export)
+    total = sum(ep.n_frames for ep in gen.episodes)
+    row = next(line for line in text.splitlines() if " /camera " in line)
+    assert f"{total:,}" in row  # every episode's frames in the one file
+    by_topic, _, metadata, attachments = _read(jpeg_export)
+    starts = [m.episode_id for _, m in by_topic["/episode"] if m.event == "start"]
+    assert starts == [ep.episode_id for ep in gen.episodes]
+    assert [a.name for a in attachments] == ["export_info.json"]
+    assert json.loads(metadata["maniwav.export"]["export_info"])["format_details"]["files"] == [
+        "all.mcap"
+    ]
+
+
+def test_a_folder_name_gets_one_file_per_episode(gen: Generated, tmp_path: Path):
+    out = tmp_path / "per-episode"
+    export_workspace(gen.root, "mcap", out, latency=LATENCY_S)
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted([*(f"{ep.episode_id}.mcap" for ep in gen.episodes), "export_info.json"])
+    for ep in gen.episodes:
+        by_topic, *_ = _read(out / f"{ep.episode_id}.mcap")
+        assert len(by_topic["/camera"]) == ep.n_frames
+        assert {m.episode_id for _, m in by_topic["/episode"]} == {ep.episode_id}
+    info = json.loads((out / "export_info.json").read_text())
+    assert info["format_details"]["layout"] == "one file per episode"
+
+
+def test_telemetry_is_under_gpmf_with_the_cameras_units_or_none(fixtures_dir: Path, tmp_path: Path):
+    """A real GoPro file: GPS5, WBAL, ISOE... are not IMU; unitless streams carry no unit
+    (not the text "None")."""
+    from maniwav_data import ingest
+    from maniwav_data.split import split_workspace
+
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "hero7.mp4").symlink_to(fixtures_dir / "gopro" / "hero7.mp4")
+    ingest([src], tmp_path / "ws", workers=1)
+    split_workspace(tmp_path / "ws", "file")
+    out = tmp_path / "hero7.mcap"
+    export_workspace(tmp_path / "ws", "mcap", out, options=ExportOptions(mcap_image_height=64))
+    by_topic, *_ = _read(out)
+    telemetry = {t for t in by_topic if not t.startswith(("/camera", "/audio", "/episode"))}
+    assert telemetry and all(t.startswith("/gpmf/") for t in telemetry), telemetry
+    assert {"/gpmf/GPS5", "/gpmf/WBAL", "/gpmf/ISOE"} <= telemetry
+    units = {t: by_topic[t][0][1].units for t in telemetry}
+    assert units["/gpmf/ACCL"] == "m/s²" and units["/gpmf/GPS5"] == "deg,deg,m,m/s,m/s"
+    assert units["/gpmf/WBAL"] == "" and "None" not in units.values()
+
+
+def test_include_augmented_exports_every_variant_and_fails_before_publishing(
+    gen: Generated, tmp_path: Path, fixtures_dir: Path, monkeypatch: pytest.MonkeyPatch
+):
+    """Issue 13 item 6: variants share their original's frames; the frame count checks
+    out, and a short count is an error that leaves no output."""
+    augment = pytest.importorskip("maniwav_data.augment")
+    noise = fixtures_dir / "noise" / "contact"
+    augment.augment_workspace(
+        gen.root,
+        augment.AugmentConfig(
+            robot_noise=noise,
+            copies=1,
+            mix=augment.MixConfig(p_background=0.0, p_robot=1.0),
+            cache_dir=tmp_path / "cache",
+            force=True,
+        ),
+        workers=1,
+    )
+    out = tmp_path / "aug.mcap"
+    summary = export_workspace(gen.root, "mcap", out, latency=LATENCY_S, include_augmented=True)
+    assert summary.n_frames == 2 * sum(ep.n_frames for ep in gen.episodes)
+    by_topic, *_ = _read(out)
+    assert len(by_topic["/camera"]) == sum(ep.n_frames for ep in gen.episodes)
+    assert by_topic["/augmented/aug00/audio/contact"]
+
+    from maniwav_data.export import mcap_export
+
+    real = mcap_export._write_group
+
+    def drops_a_batch(writer, plan, group, clock, imu, pool, on_batch, sequences):
+        return real(writer, plan, group, clock, imu, pool, lambda n: on_batch(n - 1), sequences)
+
+    monkeypatch.setattr(mcap_export, "_write_group", drops_a_batch)
+    short = tmp_path / "short.mcap"
+    with pytest.raises(ExportError, match="wrote"):
+        export_workspace(gen.root, "mcap", short, latency=LATENCY_S, include_augmented=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["aug.mcap", "cache"]

@@ -1,8 +1,11 @@
-"""``--format mcap``: one MCAP file per recording, for Foxglove.
+"""``--format mcap``: MCAP files for Foxglove.
 
-Output folder: ``<recording_id>.mcap`` (the recording's exported episodes) and
-``export_info.json``. All messages are protobuf; Foxglove's panels read the ``foxglove.*``
-schemas, the ``maniwav.*`` ones are small messages defined here.
+An output name ending in ``.mcap`` is one MCAP file holding every exported episode (what
+Foxglove opens in one go); any other name is a folder of ``<episode_id>.mcap`` files, one
+per episode (with its augmented variants' audio), plus ``export_info.json``. The export
+info is also in every file (metadata ``maniwav.export`` and an attachment). All messages
+are protobuf; Foxglove's panels read the ``foxglove.*`` schemas, the ``maniwav.*`` ones are
+small messages defined here.
 
 ======================  ==========================================================
 topic                   schema
@@ -12,7 +15,11 @@ topic                   schema
                         frame per message, SPS/PPS on keyframes, no B-frames)
 /audio/contact          foxglove.RawAudio, pcm-s16 mono blocks (the Audio panel plays it)
 /audio/environment      foxglove.RawAudio, the camera's other channel
-/imu/<FOURCC>           maniwav.TelemetrySample (ACCL m/s^2, GYRO rad/s, ...)
+/augmented/<variant>/audio/...  the same for each augmented variant (--include-augmented)
+/gpmf/<FOURCC>          maniwav.TelemetrySample, every GPMF stream of the recording
+                        (ACCL, GYRO, GPS5, WBAL, ISOE, ...) with its units as the camera
+                        wrote them (SIUN/UNIT: ACCL "m/s²", GYRO "rad/s", GPS5
+                        "deg,deg,m,m/s,m/s"), empty for unitless streams
 /tf                     foxglove.FrameTransform world -> gripper (when poses exist)
 /pose                   foxglove.PoseInFrame in ``world`` (when poses exist)
 /gripper/width          maniwav.GripperWidth (m, when poses exist)
@@ -20,21 +27,25 @@ topic                   schema
 ======================  ==========================================================
 
 Log times are the recording's clock: ``start_time_utc`` of the recording (UNIX ns, 0 when
-unknown) plus the video-clock time. Audio is shifted by the applied offset (sample ``i``
+unknown) plus the video-clock time; one file of several recordings holds their episodes
+in order of that time (recordings without a start time all start at 0 and overlap). Audio is shifted by the applied offset (sample ``i``
 is logged at ``audio_start_s + i / rate - audio_video_offset_s``) so a tap is heard when it
 is seen. Metadata records ``maniwav.export``, ``maniwav.calibration`` and
 ``maniwav.recording`` hold the export info, the offset and its source, and the recording's
-manifest record. Messages are written in log-time order, one frame batch at a time.
+manifest record (one per recording in the file). Messages are written in log-time order,
+one frame batch at a time.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from datetime import UTC, datetime
 from fractions import Fraction
 from functools import partial
+from pathlib import Path
 from typing import Any
 
 import av
@@ -310,7 +321,7 @@ def _imu_messages(
             out.append(
                 (
                     ns,
-                    f"/imu/{fourcc}",
+                    f"/gpmf/{fourcc}",
                     MESSAGES["TelemetrySample"](
                         timestamp=_stamp(ns),
                         fourcc=fourcc,
@@ -432,14 +443,10 @@ def _calibration(plan: ExportPlan) -> dict[str, str]:
     return calibration
 
 
-def _metadata(
-    writer: Writer,
-    info: dict[str, Any],
-    calibration: dict[str, str],
-    ep: ExportEpisode,
-    clock: _Clock,
+def _file_metadata(
+    writer: Writer, info: dict[str, Any], calibration: dict[str, str], log_time_ns: int
 ) -> None:
-    rec = ep.recording
+    """The export's own records, once per file."""
     writer.add_metadata("maniwav.export", {"export_info": json.dumps(info)})
     writer.add_metadata("maniwav.calibration", calibration)
     # The export info also travels as an attachment (Foxglove lists attachments), which
@@ -447,11 +454,16 @@ def _metadata(
     # SummaryOffset at an empty group, which `pymcap-cli doctor` reports as an error.
     writer.add_attachment(
         create_time=0,
-        log_time=clock.ns(ep.episode.start_s),
+        log_time=log_time_ns,
         name=EXPORT_INFO_FILE,
         media_type="application/json",
         data=json.dumps(info, indent=2).encode(),
     )
+
+
+def _recording_metadata(writer: Writer, ep: ExportEpisode) -> None:
+    """``maniwav.recording``: one record per recording in the file."""
+    rec = ep.recording
     writer.add_metadata(
         "maniwav.recording",
         {
@@ -482,13 +494,56 @@ def _groups(plan: ExportPlan) -> dict[str, list[list[ExportEpisode]]]:
     return out
 
 
+def single_file(output: Path) -> bool:
+    """Whether an MCAP export to ``output`` is one file (a ``.mcap`` name) or a folder."""
+    return output.suffix.lower() == ".mcap"
+
+
+def _file_name(export_id: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._+-]", "_", export_id) + ".mcap"
+
+
+def _files(plan: ExportPlan) -> dict[str, list[list[ExportEpisode]]]:
+    """``{file name: [[episode, variants...], ...]}``: every group in one file named as
+    the output, or one file per episode; groups in log-time order within a file."""
+    groups = [g for per_recording in _groups(plan).values() for g in per_recording]
+    if single_file(plan.output):
+
+        def start_ns(group: list[ExportEpisode]) -> int:
+            ep = group[0]
+            return _Clock(recording_epoch_ns(ep.recording.raw)).ns(ep.episode.start_s)
+
+        return {plan.output.name: sorted(groups, key=start_ns)}
+    return {_file_name(g[0].export_id): [g] for g in groups}
+
+
+def _telemetry(
+    plan: ExportPlan, ep: ExportEpisode
+) -> dict[str, tuple[np.ndarray, np.ndarray, str]]:
+    """The recording's GPMF streams: ``{fourcc: (times_s, values, units)}``; units as the
+    camera wrote them, ``""`` when it wrote none."""
+    units_of = ep.recording.raw.get("imu", {})
+    return {
+        fourcc: (t, v, str(units_of.get(fourcc, {}).get("units") or ""))
+        for fourcc, (t, v) in plan.workspace.imu(ep.recording.recording_id).items()
+    }
+
+
 def export_mcap(plan: ExportPlan, progress: ProgressCallback = no_progress) -> dict[str, Any]:
-    """Write one ``<recording_id>.mcap`` per recording plus ``export_info.json``."""
-    by_recording = _groups(plan)
+    """Write the MCAP file ``plan.output`` (a ``.mcap`` name) with every episode, or the
+    folder ``plan.output`` of one file per episode plus ``export_info.json``.
+
+    Raises:
+        ExportError: fewer frames written than planned (nothing is published then).
+    """
+    files = _files(plan)
+    single = single_file(plan.output)
     camera_topic = "/camera/h264" if plan.options.mcap_video == "h264" else "/camera"
     details: dict[str, Any] = {
-        "files": [f"{rec_id}.mcap" for rec_id in by_recording],
+        "layout": "one file" if single else "one file per episode",
+        "files": list(files),
         "camera_topic": camera_topic,
+        "telemetry_topics": "/gpmf/<FOURCC>",
         "camera_format": plan.options.mcap_video,
         "image_height": plan.options.mcap_image_height,
         "audio_block_samples": plan.options.mcap_audio_block_samples,
@@ -499,34 +554,47 @@ def export_mcap(plan: ExportPlan, progress: ProgressCallback = no_progress) -> d
     total, done = plan.n_frames, 0
     progress(ProgressEvent("export", 0, total))
     workers = plan.options.encode_threads or default_workers()
+    telemetry: dict[str, dict[str, tuple[np.ndarray, np.ndarray, str]]] = {}
     with atomic_path(plan.output) as tmp, ThreadPoolExecutor(max_workers=workers) as pool:
-        tmp.mkdir(parents=True)
-        for rec_id, groups in by_recording.items():
-            first = groups[0][0]
-            imu = {
-                fourcc: (
-                    t,
-                    v,
-                    str(first.recording.raw.get("imu", {}).get(fourcc, {}).get("units", "")),
-                )
-                for fourcc, (t, v) in plan.workspace.imu(rec_id).items()
-            }
-            clock = _Clock(recording_epoch_ns(first.recording.raw))
-            path = tmp / f"{rec_id}.mcap"
+        if not single:
+            tmp.mkdir(parents=True)
+        for name, groups in files.items():
+            path = tmp if single else tmp / name
             with path.open("wb") as fh:
                 writer = Writer(fh, compression=CompressionType.ZSTD, profile="")
-                _metadata(writer, info, calibration, first, clock)
+                first = groups[0][0]
+                _file_metadata(
+                    writer,
+                    info,
+                    calibration,
+                    _Clock(recording_epoch_ns(first.recording.raw)).ns(first.episode.start_s),
+                )
                 sequences: dict[str, int] = {}
+                described: set[str] = set()
                 for group in groups:
+                    ep = group[0]
+                    rec_id = ep.recording.recording_id
+                    if rec_id not in described:
+                        _recording_metadata(writer, ep)
+                        described.add(rec_id)
+                    if rec_id not in telemetry:
+                        telemetry[rec_id] = _telemetry(plan, ep)
+                    clock = _Clock(recording_epoch_ns(ep.recording.raw))
 
-                    def on_batch(n: int, item: str = group[0].export_id) -> None:
+                    # the variants' frames are the original's (decoded once), each
+                    # exported with its own audio: a batch counts once per episode
+                    def on_batch(n: int, item: str = ep.export_id, k: int = len(group)) -> None:
                         nonlocal done
-                        done += n
+                        done += n * k
                         progress(ProgressEvent("export", done, total, item=item))
 
-                    _write_group(writer, plan, group, clock, imu, pool, on_batch, sequences)
+                    _write_group(
+                        writer, plan, group, clock, telemetry[rec_id], pool, on_batch, sequences
+                    )
                 writer.finish()
-        write_json_atomic(tmp / EXPORT_INFO_FILE, info)
-    if done != total:
-        raise ExportError(f"wrote {done} of {total} frames", plan.output)
+        # checked before the output is published: a short export never appears as done
+        if done != total:
+            raise ExportError(f"wrote {done} of {total} frames", plan.output)
+        if not single:
+            write_json_atomic(tmp / EXPORT_INFO_FILE, info)
     return details

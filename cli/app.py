@@ -15,6 +15,7 @@ import functools
 import importlib
 import inspect
 import os
+import re
 import sys
 import traceback
 from collections.abc import Callable, Sequence
@@ -22,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import typer
+from typer.core import TyperArgument
 from typer.models import ArgumentInfo, OptionInfo
 
 from maniwav_data import __version__
@@ -40,6 +42,19 @@ app = typer.Typer(
     rich_markup_mode=None,
     context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
 )
+
+
+def _usage_name(self: TyperArgument) -> str:
+    """An argument in the usage line as Click and man pages write it (``SOURCE...``,
+    ``[WORKSPACE]``); Typer writes a required one as ``{source}``, which reads as a
+    placeholder to fill in with braces."""
+    name = self.display_name_raw if self.metavar else self.name.upper()
+    if not self.required:
+        name = f"[{name}]"
+    return name + ("..." if self.nargs != 1 else "")
+
+
+TyperArgument._usage_display_name = _usage_name  # type: ignore[method-assign]
 
 # Command modules register themselves on `app`; each is one file in cli/.
 COMMAND_MODULES = (
@@ -158,14 +173,42 @@ _COMMON = (
 )
 
 
-def command(name: str, examples: Sequence[str]) -> Callable[[Callable[..., Done]], Any]:
+def _option_names(params: Sequence[inspect.Parameter], aliases: dict[str, str]) -> dict[str, str]:
+    """``{python_name: "--cli-name"}`` for the identifiers a library message may name
+    (only names with an underscore: plain words in a message are left alone)."""
+    names = dict(aliases)
+    for param in params:
+        info = param.default
+        if isinstance(info, OptionInfo) and "_" in param.name:
+            long = [d for d in info.param_decls or () if d.startswith("--")]
+            if long:
+                names.setdefault(param.name, long[0].split("/")[0])
+    return names
+
+
+def _in_option_names(err: ManiwavError, names: dict[str, str]) -> None:
+    """Say ``--image-size must be even``, not ``image_size must be even``: the library
+    checks its config objects, whose fields are named as in Python."""
+    if names:
+        pattern = re.compile(r"(?<![\w-])(" + "|".join(map(re.escape, names)) + r")(?!\w)")
+        err.message = pattern.sub(lambda m: names[m.group(1)], err.message)
+
+
+def command(
+    name: str, examples: Sequence[str], aliases: dict[str, str] | None = None
+) -> Callable[[Callable[..., Done]], Any]:
     """Register ``fn`` as ``maniwav NAME`` with the options every command shares (``-q``,
     ``--json``, ``--debug``), ``examples`` at the end of its ``--help``, and its result
-    reported (text or JSON) before a partial failure is raised."""
+    reported (text or JSON) before a partial failure is raised.
+
+    ``aliases``: library field names whose option is named otherwise
+    (``{"encode_threads": "--threads"}``); same-named ones are found by themselves.
+    """
 
     def register(fn: Callable[..., Done]) -> Callable[..., Done]:
         signature = inspect.signature(fn)
         params = list(signature.parameters.values())
+        names = _option_names(params, aliases or {})
         for param in params:
             # the help texts say their defaults in words; Click's "[default: x]" repeated them
             if isinstance(param.default, OptionInfo | ArgumentInfo):
@@ -185,6 +228,9 @@ def command(name: str, examples: Sequence[str]) -> Callable[[Callable[..., Done]
                 done = fn(*args, **kwargs)
             except KeyboardInterrupt as err:
                 raise InterruptError() from err
+            except ManiwavError as err:
+                _in_option_names(err, names)
+                raise
             failure = done.failure
             if MODE.json:
                 code = getattr(failure, "exit_code", 1) if failure else 0

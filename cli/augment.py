@@ -37,6 +37,7 @@ def _strs(values: list[str] | str | None) -> tuple[str, ...] | None:
 
 @command(
     "augment",
+    aliases={"prop_decrease": "--noise-reduce-prop", "channel_mode": "--noise-channels"},
     examples=[
         "maniwav augment --esc50 ESC-50-master     # ./workspace, background noise",
         "maniwav augment ws --esc50 ESC-50-master --esc50-folds 1,2,3,4 -k 3 --seed 7",
@@ -264,7 +265,9 @@ def augment_command(
 )
 def build_noise_bank_command(
     sources: list[Path] = typer.Argument(
-        ..., help="Recordings of the robot moving: MP4/MOV, wav/flac/ogg/mp3, or folders of them."
+        ...,
+        metavar="SOURCE",
+        help="Recordings of the robot moving: MP4/MOV, wav/flac/ogg/mp3, or folders of them.",
     ),
     output: Path = typer.Option(
         ..., "-o", "--output", help="Noise-bank folder to create (WAVs + bank.json)."

@@ -44,6 +44,13 @@ def _channel(text: str) -> int:
 
 @command(
     "calibrate-latency",
+    aliases={
+        "max_abs_offset_s": "--max-offset",
+        "image_latency_s": "--image-latency",
+        "max_lag_s": "--max-lag",
+        "duration_s": "--duration",
+        "start_s": "--start",
+    },
     examples=[
         "maniwav calibrate-latency                    # ./workspace -> workspace/calibration.json",
         "maniwav calibrate-latency taps.MP4 --roi 800,400,600,600",

@@ -13,6 +13,7 @@ from .progress import progress_bar
 
 @command(
     "demo",
+    aliases={"n_demos": "--demos", "duration_s": "--duration"},
     examples=[
         "maniwav demo                   # into ./maniwav-demo",
         "maniwav demo -o /tmp/demo --demos 3 --force",

@@ -32,6 +32,10 @@ SHARDED = "umi-zarr, lerobot"  # maniwav_data.export.SHARDED_FORMATS
 
 @command(
     "export",
+    aliases={
+        "encode_threads": "--threads",
+        "lerobot_audio_in_features": "--lerobot-audio-features",
+    },
     examples=[
         "maniwav export -f umi-zarr                      # ./workspace -> workspace/export/",
         "maniwav export ws -f lerobot -o ds --include-augmented",

@@ -28,7 +28,7 @@ from .progress import progress_bar
 def ingest_command(
     sources: list[str] = typer.Argument(
         ...,
-        metavar="SOURCE...",
+        metavar="SOURCE",
         help="MP4 files or folders: plain folders, GoPro SD cards (DCIM/1xxGOPRO), UMI sessions; "
         "or object-storage URLs of MP4s or prefixes (s3://bucket/prefix, gs://...).",
     ),

@@ -10,6 +10,7 @@ from .output import log, plural, result
 
 @command(
     "split",
+    aliases={"min_still_s": "--still-s", "gyro_rad_s": "--gyro-max", "accel_m_s2": "--accel-max"},
     examples=[
         "maniwav split                           # ./workspace, one episode per recording",
         "maniwav split ws --by umi-plan",

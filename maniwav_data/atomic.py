@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 import tempfile
+import time
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -61,8 +62,20 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     except BaseException:
         if old.exists() and not path.exists():  # the swap failed half-way: put it back
             old.rename(path)
-        if tmp.is_dir():
+        _remove_temporary(tmp)
+        raise
+
+
+def _remove_temporary(tmp: Path, attempts: int = 10, settle_s: float = 0.05) -> None:
+    """Remove a temporary file or folder so that it stays removed: on Ctrl-C the writer
+    interrupted is the caller's thread, and zarr's I/O thread may still store a chunk into
+    the folder while it is being removed (seen as a hidden ``.X.tmp-PID-*`` holding one
+    array after an interrupted ingest)."""
+    for _ in range(attempts):
+        if tmp.is_dir() and not tmp.is_symlink():
             shutil.rmtree(tmp, ignore_errors=True)
         else:
             tmp.unlink(missing_ok=True)
-        raise
+        time.sleep(settle_s)
+        if not tmp.exists():
+            return

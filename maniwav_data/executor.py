@@ -30,7 +30,7 @@ import os
 import signal
 import uuid
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import Future, as_completed, wait
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from types import TracebackType
@@ -151,35 +151,83 @@ class LocalExecutor:
             return
         from joblib.externals.loky import get_reusable_executor
 
+        workers = min(self.workers, len(tasks))
         pool = get_reusable_executor(
-            max_workers=min(self.workers, len(tasks)), timeout=_IDLE_WORKER_TIMEOUT_S
+            max_workers=workers, timeout=_IDLE_WORKER_TIMEOUT_S, initializer=_worker_init
         )
-        futures = {pool.submit(fn, *args): key for key, args in tasks}
+        # At most one task per worker is handed out: the pool would otherwise queue more
+        # in each worker, where they cannot be cancelled and would start after Ctrl-C.
+        queue = list(reversed(tasks))
+        in_flight: dict[Future[Any], str] = {}
+
+        def submit() -> None:
+            key, args = queue.pop()
+            in_flight[pool.submit(_run_task, fn, *args)] = key
+
         try:
-            for future in as_completed(futures):
-                key = futures[future]
-                try:
-                    yield TaskOutcome(key, future.result(), None)
-                except Exception as err:
-                    yield TaskOutcome(key, None, err)
+            for _ in range(workers):
+                submit()
+            while in_flight:
+                done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+                for future in done:
+                    key = in_flight.pop(future)
+                    if queue:
+                        submit()
+                    try:
+                        yield TaskOutcome(key, future.result(), None)
+                    except Exception as err:
+                        yield TaskOutcome(key, None, err)
         except BaseException:  # KeyboardInterrupt, or the caller closing the generator
-            _stop(pool, list(futures))
+            _stop(pool, list(in_flight))
             raise
 
 
+_in_task = False  # in a pool worker: whether a task is running
+
+
+def _worker_init() -> None:
+    """In each pool worker: Ctrl-C interrupts a running task (which then removes its
+    temporaries), never the worker's own loop between tasks."""
+    signal.signal(signal.SIGINT, _worker_sigint)
+
+
+def _worker_sigint(_signum: int, _frame: Any) -> None:
+    if _in_task:
+        raise KeyboardInterrupt
+
+
+def _run_task(fn: Callable[..., T], *args: Any) -> T:
+    global _in_task
+    _in_task = True
+    try:
+        return fn(*args)
+    finally:
+        _in_task = False
+
+
 def _stop(pool: Any, futures: list[Future[Any]]) -> None:
-    """Cancel what has not started, interrupt the workers, give them a grace period to
-    clean up, then kill them (the pool is not reused afterwards)."""
+    """Interrupt the running tasks, give them :data:`_INTERRUPT_GRACE_S` to clean up
+    their temporaries and return, then stop the workers (killed if still busy)."""
     for future in futures:
         future.cancel()
     running = [f for f in futures if not f.done()]
-    if running:
-        for process in list(getattr(pool, "_processes", {}).values()):
+    processes = list(getattr(pool, "_processes", {}).values())
+    # Ctrl-C on a terminal reaches the workers as well (one process group); a signal to
+    # this process alone (kill -INT, a supervisor) is passed on here
+    for process in processes if running else ():
+        with suppress(OSError, AttributeError):
+            os.kill(process.pid, signal.SIGINT)
+    finished = True
+    with suppress(BaseException):  # a second Ctrl-C stops the wait
+        finished = not wait(running, timeout=_INTERRUPT_GRACE_S).not_done
+    if not finished:
+        for process in processes:
             with suppress(OSError, AttributeError):
-                os.kill(process.pid, signal.SIGINT)
-        with suppress(BaseException):  # a second Ctrl-C stops the wait
-            wait(running, timeout=_INTERRUPT_GRACE_S)
-    pool.shutdown(wait=False, kill_workers=True)
+                process.kill()
+    # a clean shutdown when every task returned: killed workers leave their semaphores to
+    # the resource tracker, which warns about them on the terminal
+    with suppress(BaseException):
+        pool.shutdown(wait=True, kill_workers=not finished)
 
 
 def _import_distributed() -> Any:

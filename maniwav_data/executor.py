@@ -235,7 +235,7 @@ def _import_distributed() -> Any:
         import distributed  # optional extra, imported only when asked
     except ImportError as err:
         raise ConfigError(
-            "--executor dask needs Dask distributed: pip install 'maniwav-data[distributed]'"
+            "--executor dask needs Dask distributed: pip install -e '.[distributed]' in the maniwav-data folder"
         ) from err
     return distributed
 

@@ -57,7 +57,7 @@ def _fsspec() -> Any:
         import fsspec  # optional extra `remote`; dask brings it too
     except ImportError as err:
         raise ConfigError(
-            "object-storage paths need fsspec (and s3fs/gcsfs): pip install 'maniwav-data[remote]'"
+            "object-storage paths need fsspec (and s3fs/gcsfs): pip install -e '.[remote]' in the maniwav-data folder"
         ) from err
     return fsspec
 

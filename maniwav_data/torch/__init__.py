@@ -1,6 +1,6 @@
 """Training adapter: a torch ``Dataset`` over a umi-zarr export for ManiWAV-style policies.
 
-An optional extra (``pip install maniwav-data[torch]``); nothing else in ``maniwav_data``
+An optional extra (``pip install -e '.[torch]'`` in the project folder); nothing else in ``maniwav_data``
 imports it, so the core package works without torch. Usage::
 
     from torch.utils.data import DataLoader
@@ -24,7 +24,7 @@ try:
     import torch as _torch  # noqa: F401
 except ImportError as err:  # pragma: no cover - exercised only without the extra
     raise ImportError(
-        "maniwav_data.torch needs PyTorch: pip install 'maniwav-data[torch]'"
+        "maniwav_data.torch needs PyTorch: pip install -e '.[torch]' in the maniwav-data folder"
     ) from err
 
 from .dataset import AUDIO_FEATURES, DatasetConfig, ManiwavDataset, SampleInfo

@@ -220,10 +220,12 @@ def command(
 
         @functools.wraps(fn)
         def run(*args: Any, quiet: bool, json_summary: bool, debug: bool, **kwargs: Any) -> None:
+            debug = MODE.debug or debug  # `maniwav --debug CMD` set it already
+            output.reset()  # a run of its own, also when called in-process (CliRunner)
             MODE.command = name
             MODE.quiet = quiet
             MODE.json = json_summary
-            MODE.debug = MODE.debug or debug
+            MODE.debug = debug
             try:
                 done = fn(*args, **kwargs)
             except KeyboardInterrupt as err:

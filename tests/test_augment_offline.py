@@ -255,7 +255,7 @@ def test_the_cli_augments_with_filters_and_reports_bad_noise_folders(ws, noise, 
         ]
     )  # fmt: skip
     assert code == 0, capsys.readouterr().err
-    assert "3 episodes x 2 copies" in capsys.readouterr().err
+    assert "3 episodes x 2 copies" in capsys.readouterr().out  # the result, on stdout
     assert len(read_augmented(ws)) == 6
     prov = read_provenance(ws / "augment" / "provenance.parquet")
     used = set(prov.background_clip_id.dropna())

@@ -109,7 +109,7 @@ def test_the_cli_builds_a_bank(tmp_path: Path, fixtures_dir: Path, capsys):
         ]
     )
     assert code == 0
-    assert "clips" in capsys.readouterr().err
+    assert "clips" in capsys.readouterr().out  # the result, on stdout
     doc = read_json(out / "bank.json", "noise_bank")
     assert len(doc["clips"]) == len(list(out.glob("*.wav"))) >= 6
     code = main(["build-noise-bank", str(tmp_path / "none"), "-o", str(tmp_path / "x")])

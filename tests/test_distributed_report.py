@@ -100,7 +100,7 @@ def test_report_on_a_dask_scheduler_equals_the_local_report(
         capfd,
     )  # fmt: skip
     assert code == 0, err
-    assert any(line.strip() == str(dask_out / "index.html") for line in err)
+    assert (dask_out / "index.html").is_file()  # (-q: the summary naming it is not printed)
     doc = assert_same_report(local.out_dir, dask_out)
     # the comparison covers what the tasks made: flagged checks, pages, figures, variants
     fired = {c["check"]: (c["recordings"], c["episodes"]) for c in doc["checks"] if c["fired"]}

@@ -152,6 +152,7 @@ def test_every_python_example_in_the_docs_runs_as_a_plain_script(folder: Path):
         assert (folder / "ws" / made).exists(), made
     assert (folder / "bank" / "robot-noise" / "bank.json").is_file()
     assert ("ingest.md", 0) in ran and ("augment.md", 0) in ran  # the pooled ones
+    assert not (folder / "~").exists()  # cache_dir="~/.cache/..." means the home folder
     assert all(why for *_, why in skipped) and len(ran) >= 10, (ran, skipped)
 
 

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from _export_support import (
@@ -50,7 +51,6 @@ def tables(gen: Generated) -> Path:
             str(out),
             "--latency",
             str(LATENCY_S),
-            "-q",
         ],
     )
     assert result.exit_code == 0, result.output
@@ -99,8 +99,10 @@ def test_metadata_and_export_info(tables: Path):
     info = json.loads((tables / "export_info.json").read_text())
     validate(info, "export")
     for name in ("frames.parquet", "episodes.parquet"):
-        meta = pq.read_schema(tables / name).metadata
-        assert json.loads(meta[b"maniwav"])["format"] == "parquet"
+        schema = pq.read_schema(tables / name)
+        assert json.loads(schema.metadata[b"maniwav"])["format"] == "parquet"
+        # a nullable string in both tables, also when every row is an original (None)
+        assert schema.field("variant").type == pa.string(), name
 
 
 def test_frame_gaps_flag_missing_frames():
@@ -121,7 +123,8 @@ def test_cli_refuses_an_unknown_format_and_an_existing_output(gen: Generated, ta
     from maniwav_cli.app import main
 
     assert main(["export", str(gen.root), "--format", "hdf5", "-q"]) == 2
-    assert "unknown export format" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "'hdf5' is not one of" in err and "umi-zarr" in err
     assert main(["export", str(gen.root), "--format", "parquet", "-o", str(tables), "-q"]) == 6
     assert "--force" in capsys.readouterr().err
 

@@ -28,4 +28,4 @@ def test_core_modules_import_without_torch() -> None:
 def test_the_adapter_names_the_extra_to_install() -> None:
     out = _run("import maniwav_data.torch")
     assert out.returncode != 0
-    assert "pip install 'maniwav-data[torch]'" in out.stderr
+    assert "pip install -e '.[torch]'" in out.stderr  # the form that works (no index has it)

@@ -333,7 +333,8 @@ def _build(
         raise ConfigError(f"sample rate must be positive, got {sample_rate_hz} Hz")
     if channel_mode not in ("mono", "keep"):
         raise ConfigError(f"channel mode must be 'mono' or 'keep', got {channel_mode!r}")
-    cache = None if cache_dir is None else Path(cache_dir)
+    # "~/.cache/..." as the docs write it: expanded, not a folder named "~" here
+    cache = None if cache_dir is None else Path(cache_dir).expanduser()
     clips, arrays, cache_files = [], [], []
     for path, labels in entries:
         sha, src_rate, src_ch, arr, cache_file = _load_clip(

@@ -191,7 +191,13 @@ def export_parquet(plan: ExportPlan, progress: ProgressCallback = no_progress) -
                     done += hi - lo
                     progress(ProgressEvent("export", done, total, item=ep.export_id))
                 episode_rows.append(_episode_row(plan, ep, gaps, stats))
-        table = pa.Table.from_pylist(episode_rows).replace_schema_metadata({b"maniwav": meta})
+        table = pa.Table.from_pylist(episode_rows)
+        # `variant` is a nullable string, as in frames.parquet: inferred from rows that are
+        # all originals (None) it would be typed null
+        at = table.schema.get_field_index("variant")
+        table = table.set_column(
+            at, pa.field("variant", pa.string()), table.column(at).cast(pa.string())
+        ).replace_schema_metadata({b"maniwav": meta})
         pq.write_table(table, tmp / "episodes.parquet")
         write_json_atomic(tmp / EXPORT_INFO_FILE, info)
     return details

@@ -3,7 +3,8 @@
 1. ``maniwav ingest`` of a generated 30 s 2704x2028 59.94 fps H.264 recording, end to end
    (process start, imports, ingest, summary), as a ratio of a full decode of the same file
    with ``ffmpeg -i FILE -f null -`` (PyAV's bundled FFmpeg when the CLI cannot be
-   installed), in the same run. Target <= 0.05.
+   installed), in the same run: wall time and CPU time (user + system; on a shared machine
+   the wall time follows the load). Target <= 0.05.
 2. CPU time (user + system) of ``maniwav --help`` against ``python -c "import typer, rich"``,
    the floor any Typer CLI pays, medians of interleaved runs. Target <= 3.
 
@@ -23,7 +24,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import ensure_ffmpeg, generated_recording, time_command
+from _common import ensure_ffmpeg, generated_recording
 
 
 def maniwav_command() -> list[str]:
@@ -40,19 +41,26 @@ def cpu_s(cmd: list[str]) -> float:
     return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-def full_decode_s(path: Path) -> tuple[float, str]:
+def timed(cmd: list[str]) -> tuple[float, float]:
+    """(wall s, CPU s) of one run of ``cmd``."""
+    t0 = time.perf_counter()
+    cpu = cpu_s(cmd)
+    return time.perf_counter() - t0, cpu
+
+
+def full_decode(path: Path) -> tuple[float, float, str]:
+    """(wall s, CPU s, what) of a full decode of ``path``."""
     ffmpeg = ensure_ffmpeg()
     if ffmpeg:
         cmd = [ffmpeg, "-v", "error", "-threads", "0", "-i", str(path), "-f", "null", "-"]
-        return time_command(cmd), "ffmpeg -i FILE -f null - (full decode)"
-    import av
-
-    t0 = time.perf_counter()
-    with av.open(str(path)) as container:
-        container.streams.video[0].thread_type = "AUTO"
-        for _ in container.decode(video=0):
-            pass
-    return time.perf_counter() - t0, "PyAV full decode (ffmpeg CLI unavailable)"
+        return (*timed(cmd), "ffmpeg -i FILE -f null - (full decode)")
+    code = (
+        "import av, sys\n"
+        "with av.open(sys.argv[1]) as c:\n"
+        "    c.streams.video[0].thread_type = 'AUTO'\n"
+        "    for _ in c.decode(video=0): pass\n"
+    )
+    return (*timed([sys.executable, "-c", code, str(path)]), "PyAV full decode (no ffmpeg CLI)")
 
 
 def main() -> None:
@@ -68,15 +76,19 @@ def main() -> None:
     ws = Path(tempfile.mkdtemp(prefix="bench-cli-"))
     try:
         cmd = [*maniwav, "ingest", str(clip), "-o", str(ws / "ws"), "-q", "--force"]
-        cli_s = min(time_command(cmd) for _ in range(2))  # the first run also warms the cache
-        decode_s, baseline = full_decode_s(clip)
+        runs = [timed(cmd) for _ in range(2)]  # the first run also warms the page cache
+        cli_wall, cli_cpu = min(r[0] for r in runs), min(r[1] for r in runs)
+        decode_wall, decode_cpu, baseline = full_decode(clip)
     finally:
         shutil.rmtree(ws, ignore_errors=True)
+    what = f"maniwav ingest of {duration_s:.0f} s 2704x2028 59.94 fps H.264, end to end"
+    print(f"{what}: {cli_wall:.3f} s wall, {cli_cpu:.3f} s CPU")
+    print(f"baseline, {baseline}: {decode_wall:.3f} s wall, {decode_cpu:.3f} s CPU")
+    # CPU time is the fairer measure on a shared machine (wall time follows the load)
     print(
-        f"maniwav ingest of {duration_s:.0f} s 2704x2028 59.94 fps H.264, end to end: {cli_s:.3f} s"
+        f"ratio CLI ingest / full decode: wall {cli_wall / decode_wall:.4f}, "
+        f"CPU {cli_cpu / decode_cpu:.4f}  (target <= 0.05)"
     )
-    print(f"baseline, {baseline}: {decode_s:.3f} s")
-    print(f"ratio CLI ingest / full decode: {cli_s / decode_s:.4f}  (target <= 0.05)")
 
     help_cpu, floor_cpu = [], []
     for _ in range(rounds):  # interleaved, so load on the machine hits both alike

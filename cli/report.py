@@ -110,8 +110,9 @@ def report_command(
         f"{plural(c['error'], 'error')}, {plural(c['warning'], 'warning')}, {c['info']} info"
     )
     for f in summary.findings:
-        if f.severity != "info":
-            log(f"  {f.severity} {f.check} {f.episode_id or f.recording_id}: {f.message}")
+        if f.severity != "info":  # errors in the data are printed even with -q
+            say_finding = error if f.severity == "error" else log
+            say_finding(f"  {f.severity} {f.check} {f.episode_id or f.recording_id}: {f.message}")
     for problem in summary.problems:
         error(f"  not drawn {problem}")
     say(f"  {summary.html_path or summary.json_path}")

@@ -251,7 +251,7 @@ def test_the_cli_augments_with_filters_and_reports_bad_noise_folders(ws, noise, 
             "--robot-noise", str(noise["robot"]),
             "--copies", "2", "--seed", "3", "--window-s", "1.0",
             "--level", "snr", "--snr-db-min", "0", "--snr-db-max", "10",
-            "--cache-dir", str(tmp_path / "cache"), "-j", "1", "-q",
+            "--cache-dir", str(tmp_path / "cache"), "-j", "1",
         ]
     )  # fmt: skip
     assert code == 0, capsys.readouterr().err

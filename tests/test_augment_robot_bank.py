@@ -105,11 +105,10 @@ def test_the_cli_builds_a_bank(tmp_path: Path, fixtures_dir: Path, capsys):
             str(out),
             "--segment-s",
             "0.5",
-            "-q",
         ]
     )
     assert code == 0
-    assert "clips" in capsys.readouterr().out  # the result, on stdout
+    assert "clips" in capsys.readouterr().out  # the result, on stdout (-q: errors only)
     doc = read_json(out / "bank.json", "noise_bank")
     assert len(doc["clips"]) == len(list(out.glob("*.wav"))) >= 6
     code = main(["build-noise-bank", str(tmp_path / "none"), "-o", str(tmp_path / "x")])

@@ -211,7 +211,7 @@ def test_report_json_to_a_pipe_and_the_html_report_is_kept(workspace: Path, tmp_
     out = tmp_path / "report"
     html = maniwav("report", str(workspace), "-o", str(out), "--thumbnails", "1", "-j", "1")
     assert html.returncode == 0, html.stderr
-    assert "0 errors" in html.stdout or "1 error," in html.stdout  # plural forms
+    assert "0 errors, 1 warning, " in html.stdout  # plural forms (the fixtures: one warning)
     assert (out / "index.html").is_file()
     page = (out / "index.html").read_bytes()
     # `| jq` gets the report and nothing else
@@ -376,3 +376,11 @@ def _alive(pid: int) -> bool:
     except (FileNotFoundError, IndexError):
         return False
     return state != "Z"
+
+
+def test_counts_read_as_english():
+    from maniwav_cli.output import plural
+
+    assert [plural(n, "copy") for n in (0, 1, 2)] == ["0 copies", "1 copy", "2 copies"]
+    assert [plural(n, "error") for n in (0, 1)] == ["0 errors", "1 error"]
+    assert plural(1, "episode") == "1 episode" and plural(3, "episode") == "3 episodes"

@@ -140,7 +140,8 @@ def run_demo(
             esc50=root / "noise" / "esc50", robot_noise=root / "noise" / "robot", copies=1, seed=0
         )
         s = augment_workspace(ws, config, workers=workers)
-        return s.out_dir, f"{s.episodes} episodes x {s.copies} copy, {s.windows} windows mixed"
+        copies = "1 copy" if s.copies == 1 else f"{s.copies} copies"
+        return s.out_dir, f"{s.episodes} episodes x {copies}, {s.windows} windows mixed"
 
     step("session", make_session)
     step("noise", make_noise)
@@ -174,7 +175,14 @@ def run_demo(
 
     def run_report() -> tuple[Path | str, str]:
         r = build_report(ws, root / "report", workers=workers)
-        counts = ", ".join(f"{v} {k}" for k, v in sorted(r.counts.items())) or "no findings"
+        counts = (
+            ", ".join(  # "0 errors, 1 warning, 3 info"
+                f"{r.counts[k]} {k}" + ("" if r.counts[k] == 1 or k == "info" else "s")
+                for k in ("error", "warning", "info")
+                if k in r.counts
+            )
+            or "no findings"
+        )
         return r.html_path or r.json_path, counts
 
     step("report", run_report)

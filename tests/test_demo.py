@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -44,6 +45,10 @@ def test_demo_runs_every_stage_and_says_where_results_are(tmp_path: Path):
     assert len(read_episodes(out / "workspace")) == 1
     for name in ("dataset.zarr.zip", "lerobot/meta/info.json", "dataset.mcap", "tables"):
         assert (out / "exports" / name).exists(), name
+    assert (out / "exports" / "dataset.mcap").is_file()  # one MCAP file, as its name says
+    # the listing is the result: on stdout, in English counts
+    assert "export mcap" in result.stdout and " x 1 copy," in result.stdout
+    assert re.search(r"\b(0|[2-9]) (error|warning)\b|\b1 copies\b", result.stdout) is None
     assert (out / "report" / "index.html").is_file()
     assert str(out / "report" / "index.html") in text.replace("\n", "")
 

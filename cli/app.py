@@ -298,6 +298,9 @@ def main(argv: list[str] | None = None) -> int:
     MODE.debug = "--debug" in options or os.environ.get(_DEBUG_ENV) == "1"
     MODE.json = "--json" in options
     _register()
+    # the command, for the JSON object of a usage error (the wrapper sets it otherwise)
+    names = {c.name for c in app.registered_commands}
+    MODE.command = next((a for a in options if a in names), None)
     try:
         code = app(args=args, prog_name="maniwav", standalone_mode=False)
     except ManiwavError as err:
@@ -313,7 +316,8 @@ def main(argv: list[str] | None = None) -> int:
             err.show()
             usage_code = int(getattr(err, "exit_code", 2))
             if MODE.json:
-                output.emit_json("error", usage_code, None, str(err))
+                message = err.format_message() if hasattr(err, "format_message") else str(err)
+                output.emit_json("error", usage_code, None, " ".join(message.split()))
             return usage_code
         if MODE.debug:
             traceback.print_exc()

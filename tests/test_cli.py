@@ -241,6 +241,7 @@ def test_every_command_has_json_and_a_failure_is_one_object(workspace: Path, tmp
     assert error.stderr.startswith("ERROR: ")  # the human line stays on stderr
     usage = summary_of(maniwav("export", str(workspace), "--json"))  # no --format
     assert usage["status"] == "error" and usage["exit_code"] == 2
+    assert usage["command"] == "export" and "--format" in usage["error"]
 
 
 def test_ingest_failures_are_printed_once_and_not_counted_as_ingested(

@@ -4,20 +4,24 @@ from __future__ import annotations
 
 import typer
 
-from maniwav_data.remote import as_path_or_url
-from maniwav_data.split import MAX_DROPPED_LISTED, SplitOptions, StillConfig, split_workspace
-
-from .app import app
-from .progress import console
+from .app import Done, command, workspace_argument
+from .output import log, plural, result
 
 _DROPPED_SHOWN = 50
 
 
-@app.command("split")
+@command(
+    "split",
+    aliases={"min_still_s": "--still-s", "gyro_rad_s": "--gyro-max", "accel_m_s2": "--accel-max"},
+    examples=[
+        "maniwav split                           # ./workspace, one episode per recording",
+        "maniwav split ws --by umi-plan",
+        "maniwav split ws --by csv --csv cuts.csv --task pick",
+        "maniwav split ws --by imu-still --still-s 0.8",
+    ],
+)
 def split_command(
-    workspace: str = typer.Argument(
-        "workspace", help="The workspace to split (default: ./workspace; or a URL, s3://bucket/ws)."
-    ),
+    workspace: str = workspace_argument("after maniwav ingest"),
     by: str = typer.Option(
         "file",
         "--by",
@@ -70,7 +74,7 @@ def split_command(
         "--task",
         help="Task label for every episode (CSV rows may carry their own). Default: none.",
     ),
-) -> None:
+) -> Done:
     """Split recordings into episodes and write WORKSPACE/episodes.parquet.
 
     Every source's candidates are checked the same way: inside the recording, at least
@@ -78,6 +82,9 @@ def split_command(
     total duration, and what was dropped and why. UMI plans are loaded with a restricted
     unpickler: a pickle that would run code is refused.
     """
+    from maniwav_data.remote import as_path_or_url
+    from maniwav_data.split import MAX_DROPPED_LISTED, SplitOptions, StillConfig, split_workspace
+
     options = SplitOptions(
         min_frames=min_frames,
         recordings=tuple(recording),
@@ -88,29 +95,36 @@ def split_command(
         task=task,
     )
     summary = split_workspace(as_path_or_url(workspace), by, options)
-    console.print(
-        f"{len(summary.episodes)} episodes from {summary.recordings} recording(s) by {by}, "
+    result(
+        f"{plural(len(summary.episodes), 'episode')} from "
+        f"{plural(summary.recordings, 'recording')} by {by}, "
         f"{summary.total_duration_s:.1f} s in all"
         + (", with poses" if summary.has_poses else "")
-        + f"; {len(summary.dropped)} dropped -> {summary.path}",
-        highlight=False,
+        + f"; {len(summary.dropped)} dropped -> {summary.path}"
     )
     for d in summary.dropped[:_DROPPED_SHOWN]:
         where = "" if d.start_s is None else f" at {d.start_s:.3f} s"
-        console.print(
-            f"  dropped {d.recording_id}{where}: {d.reason}", highlight=False, soft_wrap=True
-        )
+        log(f"  dropped {d.recording_id}{where}: {d.reason}")
     if len(summary.dropped) > _DROPPED_SHOWN:  # 200k lines would take minutes to print
         more = len(summary.dropped) - _DROPPED_SHOWN
-        console.print(
+        log(
             f"  ... and {more} more (the first {MAX_DROPPED_LISTED} are in the episodes"
             " table's summary)"
         )
     for g in summary.gripper:  # umi-plan: where each demo's gripper widths came from
         note = f"; {g['reason']}" if g.get("reason") else ""
-        console.print(
+        log(
             f"  gripper width of {g['recording_id']}: {g['width_source']}, "
-            f"{g.get('frames_without_width', 0)} frame(s) without{note}",
-            highlight=False,
-            soft_wrap=True,
+            f"{g.get('frames_without_width', 0)} frame(s) without{note}"
         )
+    return Done(
+        {
+            "path": str(summary.path),
+            "by": by,
+            "episodes": [e.episode_id for e in summary.episodes],
+            "recordings": summary.recordings,
+            "total_duration_s": summary.total_duration_s,
+            "has_poses": summary.has_poses,
+            "dropped": [d.to_json() for d in summary.dropped],
+        }
+    )

@@ -2,27 +2,30 @@
 
 from __future__ import annotations
 
-import json
 from typing import TYPE_CHECKING
 
 import typer
 
 from maniwav_data.errors import ConfigError, ManiwavError
-from maniwav_data.remote import as_path_or_url
 
-from .app import app
+from .app import Done, command, workspace_argument
 from .executor_options import executor_config, executor_option, scheduler_option, workers_option
+from .output import plural, result
 from .progress import progress_bar
 
 if TYPE_CHECKING:
     from maniwav_data.tags.run import RecordingTags
 
 
-@app.command("detect-tags")
+@command(
+    "detect-tags",
+    examples=[
+        "maniwav detect-tags                  # ./workspace, every recording",
+        "maniwav detect-tags ws -r GX010042 --scale 0.5",
+    ],
+)
 def detect_tags_command(
-    workspace: str = typer.Argument(
-        "workspace", help="The workspace (default: ./workspace; or a URL, s3://bucket/ws)."
-    ),
+    workspace: str = workspace_argument("after maniwav ingest"),
     recording: list[str] = typer.Option(
         [], "--recording", "-r", help="Only this recording id (repeatable). Default: all."
     ),
@@ -41,12 +44,10 @@ def detect_tags_command(
         False, "--no-mirror-mask", help="Do not black out UMI's mirror regions before detecting."
     ),
     force: bool = typer.Option(False, "--force", help="Detect again even when up to date."),
-    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     workers: int = workers_option(),
     executor: str = executor_option("per-recording tasks"),
     scheduler: str | None = scheduler_option(),
-) -> None:
+) -> Done:
     """Detect UMI's finger tags in every frame and write WORKSPACE/tags/.
 
     Per recording: tag poses per frame (tags/<id>.npz), the detection rate of each tag, the
@@ -58,12 +59,13 @@ def detect_tags_command(
         import cv2  # noqa: F401  (the detector's one heavy dependency)
     except ModuleNotFoundError:
         raise ConfigError("detect-tags needs OpenCV: pip install opencv-python-headless") from None
+    from maniwav_data.remote import as_path_or_url
     from maniwav_data.tags.run import DetectOptions, detect_tags
 
     opts = DetectOptions(
         scale=scale, intrinsics=intrinsics, mask_mirrors=not no_mirror_mask, force=force
     )
-    with progress_bar("detect-tags", quiet) as progress:
+    with progress_bar("detect-tags") as progress:
         results = detect_tags(
             as_path_or_url(workspace),
             recordings=recording or None,
@@ -72,14 +74,15 @@ def detect_tags_command(
             progress=progress,
             executor=executor_config(executor, workers, scheduler),
         )
-    if as_json:
-        typer.echo(json.dumps([r.to_json() for r in results], indent=2))
-    else:
-        for r in results:
-            typer.echo(_line(r))
+    for r in results:
+        result(_line(r))
     failed = [r for r in results if r.error]
+    failure = None
     if failed:
-        raise ManiwavError(f"{len(failed)} recording(s) failed (see above)", workspace)
+        failure = ManiwavError(
+            f"{plural(len(failed), 'recording')} failed (see above)", workspace
+        )
+    return Done({"recordings": [r.to_json() for r in results]}, failure)
 
 
 def _line(r: RecordingTags) -> str:

@@ -8,8 +8,9 @@ task's result so a failed file never aborts a batch.
 
 Two backends implement :class:`Executor`:
 
-* :class:`LocalExecutor` (the default): in-process for one worker, else a ``spawn``
-  process pool on this machine.
+* :class:`LocalExecutor` (the default): in-process for one worker, else a loky process
+  pool on this machine (joblib's; it does not re-import ``__main__``, so plain scripts
+  and notebooks without an ``if __name__ == "__main__":`` guard work).
 * :class:`DaskExecutor`: Dask ``distributed``, either a cluster given by its scheduler
   address or a ``LocalCluster`` of worker processes started here. Outcomes are collected
   with ``as_completed`` in the client, so the caller's progress callback (and so the
@@ -25,14 +26,14 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import multiprocessing
 import os
+import signal
 import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import contextmanager
+from concurrent.futures import FIRST_COMPLETED, Future, wait
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, Generic, Protocol, TypeVar, runtime_checkable
@@ -111,11 +112,27 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-class LocalExecutor:
-    """In-process for one worker or one task, else a ``spawn`` process pool.
+# Idle pool workers exit after this long; the pool is reused by the next stage of a run
+# (a worker's start-up, imports included, costs seconds) but not kept by a notebook forever.
+_IDLE_WORKER_TIMEOUT_S = 60
+# After Ctrl-C, how long interrupted workers get to remove their temporaries before they
+# are killed.
+_INTERRUPT_GRACE_S = 10.0
 
-    ``spawn``, not ``fork``: FFmpeg and zarr hold threads and locks that ``fork`` would
-    copy in an undefined state.
+
+class LocalExecutor:
+    """In-process for one worker or one task, else a process pool on this machine.
+
+    The pool is loky's (vendored in joblib): its workers are fresh interpreters (not
+    ``fork``: FFmpeg and zarr hold threads and locks that ``fork`` would copy in an
+    undefined state), and unlike ``multiprocessing``'s ``spawn`` they do not re-run the
+    caller's ``__main__`` module. A script or notebook cell that calls ``ingest(...,
+    workers=2)`` at top level, without a ``__main__`` guard, therefore works; with
+    ``spawn`` every worker re-ran the script and the pool broke.
+
+    On an interrupt (Ctrl-C) pending tasks are cancelled, the workers are interrupted
+    too, given :data:`_INTERRUPT_GRACE_S` to clean up their temporaries, and then killed;
+    the interrupt is re-raised to the caller.
     """
 
     name = "local"
@@ -134,20 +151,90 @@ class LocalExecutor:
                 except Exception as err:
                     yield TaskOutcome(key, None, err)
             return
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(
-            max_workers=min(self.workers, len(tasks)),
-            mp_context=ctx,
-            initializer=watch_parent,
+        from joblib.externals.loky import get_reusable_executor
+
+        workers = min(self.workers, len(tasks))
+        pool = get_reusable_executor(
+            max_workers=workers,
+            timeout=_IDLE_WORKER_TIMEOUT_S,
+            initializer=_worker_init,
             initargs=(os.getpid(),),
-        ) as pool:
-            futures = {pool.submit(fn, *args): key for key, args in tasks}
-            for future in as_completed(futures):
-                key = futures[future]
-                try:
-                    yield TaskOutcome(key, future.result(), None)
-                except Exception as err:
-                    yield TaskOutcome(key, None, err)
+        )
+        # At most one task per worker is handed out: the pool would otherwise queue more
+        # in each worker, where they cannot be cancelled and would start after Ctrl-C.
+        queue = list(reversed(tasks))
+        in_flight: dict[Future[Any], str] = {}
+
+        def submit() -> None:
+            key, args = queue.pop()
+            in_flight[pool.submit(_run_task, fn, *args)] = key
+
+        try:
+            for _ in range(workers):
+                submit()
+            while in_flight:
+                done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+                for future in done:
+                    key = in_flight.pop(future)
+                    if queue:
+                        submit()
+                    try:
+                        yield TaskOutcome(key, future.result(), None)
+                    except Exception as err:
+                        yield TaskOutcome(key, None, err)
+        except BaseException:  # KeyboardInterrupt, or the caller closing the generator
+            _stop(pool, list(in_flight))
+            raise
+
+
+_in_task = False  # in a pool worker: whether a task is running
+
+
+def _worker_init(parent_pid: int) -> None:
+    """In each pool worker: Ctrl-C interrupts a running task (which then removes its
+    temporaries), never the worker's own loop between tasks; the worker exits when its
+    parent is gone (killed -9)."""
+    signal.signal(signal.SIGINT, _worker_sigint)
+    watch_parent(parent_pid)
+
+
+def _worker_sigint(_signum: int, _frame: Any) -> None:
+    if _in_task:
+        raise KeyboardInterrupt
+
+
+def _run_task(fn: Callable[..., T], *args: Any) -> T:
+    global _in_task
+    _in_task = True
+    try:
+        return fn(*args)
+    finally:
+        _in_task = False
+
+
+def _stop(pool: Any, futures: list[Future[Any]]) -> None:
+    """Interrupt the running tasks, give them :data:`_INTERRUPT_GRACE_S` to clean up
+    their temporaries and return, then stop the workers (killed if still busy)."""
+    for future in futures:
+        future.cancel()
+    running = [f for f in futures if not f.done()]
+    processes = list(getattr(pool, "_processes", {}).values())
+    # Ctrl-C on a terminal reaches the workers as well (one process group); a signal to
+    # this process alone (kill -INT, a supervisor) is passed on here
+    for process in processes if running else ():
+        with suppress(OSError, AttributeError):
+            os.kill(process.pid, signal.SIGINT)
+    finished = True
+    with suppress(BaseException):  # a second Ctrl-C stops the wait
+        finished = not wait(running, timeout=_INTERRUPT_GRACE_S).not_done
+    if not finished:
+        for process in processes:
+            with suppress(OSError, AttributeError):
+                process.kill()
+    # a clean shutdown when every task returned: killed workers leave their semaphores to
+    # the resource tracker, which warns about them on the terminal
+    with suppress(BaseException):
+        pool.shutdown(wait=True, kill_workers=not finished)
 
 
 PARENT_POLL_S = 0.5
@@ -176,7 +263,7 @@ def _import_distributed() -> Any:
         import distributed  # optional extra, imported only when asked
     except ImportError as err:
         raise ConfigError(
-            "--executor dask needs Dask distributed: pip install 'maniwav-data[distributed]'"
+            "--executor dask needs Dask distributed: pip install -e '.[distributed]' in the maniwav-data folder"
         ) from err
     return distributed
 

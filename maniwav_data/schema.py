@@ -27,6 +27,7 @@ SCHEMA_NAMES = (
     "export",
     "tags",
     "gripper_range",
+    "cli_summary",
 )
 
 

@@ -251,11 +251,11 @@ def test_the_cli_augments_with_filters_and_reports_bad_noise_folders(ws, noise, 
             "--robot-noise", str(noise["robot"]),
             "--copies", "2", "--seed", "3", "--window-s", "1.0",
             "--level", "snr", "--snr-db-min", "0", "--snr-db-max", "10",
-            "--cache-dir", str(tmp_path / "cache"), "-j", "1", "-q",
+            "--cache-dir", str(tmp_path / "cache"), "-j", "1",
         ]
     )  # fmt: skip
     assert code == 0, capsys.readouterr().err
-    assert "3 episodes x 2 copies" in capsys.readouterr().err
+    assert "3 episodes x 2 copies" in capsys.readouterr().out  # the result, on stdout
     assert len(read_augmented(ws)) == 6
     prov = read_provenance(ws / "augment" / "provenance.parquet")
     used = set(prov.background_clip_id.dropna())

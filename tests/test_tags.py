@@ -412,7 +412,9 @@ def test_cli_detect_tags_json(tag_ws, capsys: pytest.CaptureFixture[str]) -> Non
         main(["detect-tags", str(ws_root), "-r", _only(ws_root), "--json", "-q", "--workers", "1"])
         == 0
     )
-    [row] = json.loads(capsys.readouterr().out)
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["command"] == "detect-tags" and summary["status"] == "ok"
+    [row] = summary["result"]["recordings"]
     assert row["skipped"] and row["gripper_id"] == 0 and row["frames_without_width"] == 2
     assert main(["detect-tags", str(ws_root), "--scale", "3"]) == 2
     assert "--scale" in capsys.readouterr().err

@@ -20,6 +20,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from maniwav_data import Workspace, ingest
@@ -104,6 +105,17 @@ def folder(tmp_path_factory: pytest.TempPathFactory, fixtures_dir: Path) -> Path
         write_recording(root / "cam" / "raw_videos" / name, SPEC)
     write_recording(root / "cam" / "raw_videos" / "mapping.MP4", RecordingSpec(duration_s=2.0))
     assert not ingest([root / "cam"], root / "ws", workers=1).failed
+    # calibrate-latency.md's plain-file alignment: a real clip, and the same sound 0.25 s
+    # later on an external recorder
+    import soundfile as sf
+
+    clip, rate = sf.read(fixtures_dir / "impulses" / "HandClap-Med.wav", dtype="float32")
+    clip = clip if clip.ndim == 1 else clip[:, 0]
+    ambient = np.random.default_rng(3).standard_normal(3 * rate).astype(np.float32) * 1e-3
+    camera = ambient.copy()
+    camera[rate // 2 : rate // 2 + len(clip)] += clip
+    sf.write(root / "camera.wav", camera, rate)
+    sf.write(root / "recorder.flac", np.concatenate([ambient[: rate // 4], camera]), rate)
     (root / "ESC-50-master").symlink_to(fixtures_dir / "noise" / "esc50-mini")
     (root / "robot-noise").symlink_to(fixtures_dir / "noise" / "contact")
     # build_robot_bank's example writes robot-noise/: it runs in a folder of its own

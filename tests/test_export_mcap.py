@@ -325,4 +325,6 @@ def test_include_augmented_exports_every_variant_and_fails_before_publishing(
     short = tmp_path / "short.mcap"
     with pytest.raises(ExportError, match="wrote"):
         export_workspace(gen.root, "mcap", short, latency=LATENCY_S, include_augmented=True)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["aug.mcap", "cache"]
+    # nothing of the failed export is left (the noise cache may or may not have been
+    # written: clips already decoded by this process are served from memory)
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name != "cache") == ["aug.mcap"]

@@ -153,7 +153,10 @@ def test_malformed_plans_are_one_line_errors_naming_the_plan(
     assert "\n" not in err.value.one_line()
 
 
-def test_nan_poses_in_tracked_trajectory_frames_are_refused(tmp_path: Path):
+def test_nan_poses_in_tracked_trajectory_frames_are_refused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    from maniwav_data.split import umi_plan
     from maniwav_data.split.umi_plan import propose_from_trajectory
 
     header = "frame_idx,timestamp,state,is_lost,is_keyframe,x,y,z,q_x,q_y,q_z,q_w\n"
@@ -163,12 +166,16 @@ def test_nan_poses_in_tracked_trajectory_frames_are_refused(tmp_path: Path):
     (tmp_path / "camera_trajectory.csv").write_text(header + "".join(rows))
     rec = SimpleNamespace(recording_id="s-demo")
     with pytest.raises(InputError) as err:
-        propose_from_trajectory(rec, tmp_path)  # type: ignore[arg-type]
+        propose_from_trajectory(rec, tmp_path, None)  # type: ignore[arg-type]
     assert err.value.path == str(tmp_path / "camera_trajectory.csv")
     assert err.value.message == (
         "camera trajectory has non-finite poses in 1 tracked frames (first: frame_idx 7)"
     )
     rows[7] = "7,0.1166,2,False,False,0.1,0.2,0.3,0,0,0,1\n"
     (tmp_path / "camera_trajectory.csv").write_text(header + "".join(rows))
-    got = propose_from_trajectory(rec, tmp_path)  # type: ignore[arg-type]
+    # no finger tags here: the demo has no widths (NaN), which is not what this tests
+    monkeypatch.setattr(
+        umi_plan, "_widths", lambda rec, demo_dir, frames, ws: (frames * np.nan, {}, "")
+    )
+    got = propose_from_trajectory(rec, tmp_path, None)  # type: ignore[arg-type]
     assert [(c.start_frame, c.stop_frame) for c in got.candidates] == [(0, 30), (31, 40)]

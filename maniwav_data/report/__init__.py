@@ -33,7 +33,14 @@ from typing import Any, Literal, TypeVar
 from .. import __version__
 from ..atomic import write_json_atomic
 from ..episodes import Episode, read_episodes, read_poses, select
-from ..errors import ConfigError, ManiwavError, SchemaError, StoredDataError, WorkspaceError
+from ..errors import (
+    ConfigError,
+    ManiwavError,
+    SchemaError,
+    StorageError,
+    StoredDataError,
+    WorkspaceError,
+)
 from ..executor import (
     Executor,
     ExecutorConfig,
@@ -350,7 +357,13 @@ def _json_only(parent: Location, name: str) -> Iterator[Path]:
     show the run that drew them; replacing the folder as a whole deleted them)."""
     with tempfile.TemporaryDirectory(prefix="maniwav-report-") as tmp_dir:
         tmp = Path(tmp_dir) / name
-        yield tmp
+        try:
+            yield tmp
+        except StorageError as err:  # name the report as the user will find it
+            if not (err.path or "").startswith(str(tmp)):
+                raise
+            assert err.path is not None
+            raise StorageError(err.message, f"{parent.child(name)}{err.path[len(str(tmp)) :]}") from err
         with parent.output(f"{name}/{REPORT_JSON}") as target:
             shutil.copyfile(tmp / REPORT_JSON, target)
 

@@ -195,6 +195,11 @@ def test_a_garbled_episodes_table_is_one_line_naming_it(
     line = _one_error(capfd)
     assert f"{table}: the table cannot be decoded" in line, line
     assert not (tmp_path / "out").exists()
+    # the report must not take a damaged table for "no split yet" and report recordings
+    code = main(["report", str(ws), "-f", "json", "-o", str(tmp_path / "rep"), "-q"])
+    assert code == StoredDataError.exit_code
+    assert f"{table}: the table cannot be decoded" in _one_error(capfd)
+    assert not (tmp_path / "rep").exists()
 
 
 def test_augment_of_a_damaged_store_names_the_chunk_and_writes_nothing(

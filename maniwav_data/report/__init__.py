@@ -458,6 +458,8 @@ def build_report(
     try:
         all_episodes = read_episodes(root)
         source = "episodes.parquet"
+    except StoredDataError:
+        raise  # a damaged table is not "no split yet"
     except WorkspaceError:
         all_episodes = _pseudo_episodes(ws)
         source = "recordings"

@@ -262,9 +262,16 @@ def calibrate_command(
             "image_latency_s": run.image_latency_s,
             "recordings": [
                 {
-                    "recording_id": r["recording_id"],
-                    "status": r["status"],
-                    "reason": r.get("reason"),
+                    key: r.get(key)
+                    for key in (
+                        "recording_id",
+                        "status",
+                        "reason",
+                        "channel",
+                        "channel_choice",
+                        "summary",  # events found, paired, used, dropped and why
+                        "warning",
+                    )
                 }
                 for r in run.document["recordings"]
             ],

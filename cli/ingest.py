@@ -82,6 +82,10 @@ def ingest_command(
         f"({summary.hours:.3f} h): {len(ok)} ingested, "
         f"{len(summary.skipped)} unchanged, {len(summary.failed)} failed"
     )
+    for rec_id in summary.rebuilt:
+        log(f"  rebuilt {rec_id}: its store was damaged")
+    for rec_id in summary.kept:
+        log(f"  kept the earlier ingest of {rec_id}: re-ingesting it failed")
     for rec_id, note in summary.warnings:
         log(f"  warning {rec_id}: {note}")
     for rec_id, reason in summary.failed:

@@ -125,6 +125,9 @@ def split_command(
             "recordings": summary.recordings,
             "total_duration_s": summary.total_duration_s,
             "has_poses": summary.has_poses,
-            "dropped": [d.to_json() for d in summary.dropped],
+            # the first MAX_DROPPED_LISTED, as the stored summary (a 200k-row CSV)
+            "dropped": [d.to_json() for d in summary.dropped[:MAX_DROPPED_LISTED]],
+            "dropped_count": len(summary.dropped),
+            "gripper": list(summary.gripper),
         }
     )

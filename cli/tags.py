@@ -10,7 +10,7 @@ from maniwav_data.errors import ConfigError, ManiwavError
 
 from .app import Done, command, workspace_argument
 from .executor_options import executor_config, executor_option, scheduler_option, workers_option
-from .output import plural, result
+from .output import error, plural, result
 from .progress import progress_bar
 
 if TYPE_CHECKING:
@@ -75,7 +75,7 @@ def detect_tags_command(
             executor=executor_config(executor, workers, scheduler),
         )
     for r in results:
-        result(_line(r))
+        (error if r.error else result)(_line(r))
     failed = [r for r in results if r.error]
     failure = None
     if failed:

@@ -47,6 +47,7 @@ from .workspace import MANIFEST, Workspace
 
 FORMAT_VERSION = 1
 PLOT_SUFFIX = ".png"
+FAILED_PLOT_SUFFIX = ".failed.png"
 
 
 @dataclass(frozen=True)
@@ -622,11 +623,13 @@ def calibrate_latency(
         except CalibrationError as err:
             if plot_name is None:
                 raise
-            # no calibration is written, but the picture of what was heard and seen is
-            _draw(out_dir, plot_name, ordered, None)
+            # no calibration is written, but the picture of what was heard and seen is, under
+            # a name of its own: a calibration kept from an earlier run names its own plot
+            failed_name = str(Path(out_name).with_suffix(FAILED_PLOT_SUFFIX))
+            _draw(out_dir, failed_name, ordered, None)
             raise CalibrationError(
                 f"{err.message}; diagnostic plot (envelope with the threshold, events, motion) "
-                f"at {out_dir.child(plot_name)}: try a lower --threshold-db, a --roi around "
+                f"at {out_dir.child(failed_name)}: try a lower --threshold-db, a --roi around "
                 "the microphone, or --contact-frames",
                 err.path,
             ) from None

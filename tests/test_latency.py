@@ -335,13 +335,17 @@ def test_the_cli_calibrates_an_mp4_and_fails_cleanly_without_taps(
     from maniwav_cli.app import main
 
     capsys.readouterr()
+    (tmp_path / "none.png").write_bytes(b"an earlier calibration's plot")
     code = main(["calibrate-latency", str(plain.path), "-o", str(tmp_path / "none.json")])
     assert code == CalibrationError.exit_code
     # no calibration, but the diagnostic plot, and a message saying where it is and what to try
     assert not (tmp_path / "none.json").exists()
-    assert (tmp_path / "none.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    diagnostic = tmp_path / "none.failed.png"
+    assert diagnostic.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # a calibration kept from an earlier run keeps its own plot
+    assert (tmp_path / "none.png").read_bytes() == b"an earlier calibration's plot"
     message = capsys.readouterr().err
-    assert len(message.strip().splitlines()) == 1 and str(tmp_path / "none.png") in message
+    assert len(message.strip().splitlines()) == 1 and str(diagnostic) in message
     for option in ("--threshold-db", "--roi", "--contact-frames"):
         assert option in message
 

@@ -362,8 +362,10 @@ def read_audio_file(path: str | Path) -> tuple[np.ndarray, int]:
         pass
     import av
 
+    from .probe import open_media  # read-only, and a bad tag is not a bad file
+
     try:
-        with av.open(str(path)) as container:
+        with open_media(path) as container:
             if not container.streams.audio:
                 raise InputError("no audio stream", path)
             stream = container.streams.audio[0]

@@ -22,8 +22,11 @@ def progress_bar(description: str, show_messages: bool = True) -> Iterator[Progr
         if show_messages and event.message:
             log(f"failed {event.item}: {event.message}")
 
+    if MODE.quiet:  # before the console: with -q a run need not import rich at all
+        yield message
+        return
     console = stderr_console()
-    if MODE.quiet or not console.is_terminal:
+    if not console.is_terminal:
         yield message
         return
     from rich.progress import (

@@ -547,6 +547,12 @@ def _sample_index(counts: np.ndarray, missing: np.ndarray) -> np.ndarray:
     return (np.arange(int(counts.sum())) + skipped).astype(np.float64)
 
 
+# Packets only, never decoded: FFmpeg's stream probing (which decodes a video frame, ~0.04 s
+# on a 2.7K file) is cut to the minimum. Packets, time bases and track metadata all come
+# from the MP4's header, which is read in full either way.
+_DEMUX_ONLY = {"probesize": "32"}
+
+
 def _is_gpmd(stream: object) -> bool:
     tag = getattr(stream, "codec_tag", None)  # PyAV does not expose it for data streams
     handler = getattr(stream, "metadata", {}).get("handler_name", "")
@@ -585,7 +591,9 @@ def read_telemetry_from_file(
         with (
             nullcontext(container)
             if container is not None
-            else av.open(str(path), mode="r", metadata_errors="replace") as container
+            else av.open(
+                str(path), mode="r", metadata_errors="replace", options=_DEMUX_ONLY
+            ) as container
         ):
             gpmd = next((s for s in container.streams if s.type == "data" and _is_gpmd(s)), None)
             if gpmd is None:
@@ -603,7 +611,9 @@ def read_telemetry_from_file(
             return _read_telemetry_named(payloads, starts, ends, video_start_s, path, dropped)
         # The first frame shown has the least pts; B-frame reordering is shallow, so the
         # first 32 packets hold it. A second container: the gpmd demux never seeks back.
-        with av.open(str(path), mode="r", metadata_errors="replace") as container:
+        with av.open(
+            str(path), mode="r", metadata_errors="replace", options=_DEMUX_ONLY
+        ) as container:
             video = container.streams.video[0] if container.streams.video else None
             pts = []
             if video is not None and video.time_base is not None:

@@ -96,6 +96,28 @@ def test_help_and_version_import_no_stage_libraries(args: list[str]):
         assert proc.stdout.strip() == "maniwav-data 0.1.0"
 
 
+def test_a_quiet_ingest_imports_only_what_ingest_uses(tmp_path: Path, gopro_dir: Path):
+    # ingest of one file is mostly start-up: stage libraries, and rich with -q, are not loaded
+    unused = ("scipy", "matplotlib", "librosa", "pandas", "pyarrow", "rich", "joblib", "soundfile")
+    ws = tmp_path / "ws"
+    probe = (
+        "import sys\n"
+        "from maniwav_cli.app import main\n"
+        f"code = main(['ingest', {str(gopro_dir / 'hero7.mp4')!r}, '-o', {str(ws)!r}, '-q'])\n"
+        "loaded = sorted({m.split('.')[0] for m in sys.modules} & set(%r))\n"
+        "sys.stderr.write('LOADED=' + ','.join(loaded))\n"
+        "sys.exit(code)\n" % (unused,)
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.endswith("LOADED="), proc.stderr
+    assert proc.stdout == ""
+    manifest = json.loads((ws / "manifest.json").read_text())
+    assert [r["status"] for r in manifest["recordings"]] == ["ok"]
+
+
 def test_every_help_has_examples_one_default_and_no_type_noise():
     for name in COMMANDS:
         proc = maniwav(name, "--help")

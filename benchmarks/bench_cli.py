@@ -4,7 +4,8 @@
    (process start, imports, ingest, summary), as a ratio of a full decode of the same file
    with ``ffmpeg -i FILE -f null -`` (PyAV's bundled FFmpeg when the CLI cannot be
    installed), in the same run: wall time and CPU time (user + system; on a shared machine
-   the wall time follows the load). Target <= 0.05.
+   the wall time follows the load). Target <= 0.05. Best of 3 runs (the first writes the
+   bytecode an installed package has: this environment may set PYTHONDONTWRITEBYTECODE).
 2. CPU time (user + system) of ``maniwav --help`` against ``python -c "import typer, rich"``,
    the floor any Typer CLI pays, medians of interleaved runs. Target <= 3.
 
@@ -14,6 +15,7 @@ Run: ``python benchmarks/bench_cli.py [--quick]`` (``--quick``: a 10 s recording
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import shutil
 import statistics
@@ -33,18 +35,25 @@ def maniwav_command() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "maniwav_cli"]
 
 
-def cpu_s(cmd: list[str]) -> float:
+def installed_env() -> dict[str, str]:
+    """The environment, minus ``PYTHONDONTWRITEBYTECODE``: an installed package has its
+    bytecode (pip compiles it), so the warm-up run writes what a user's install would have
+    instead of every run compiling this package's modules again (~0.05 s CPU)."""
+    return {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
+def cpu_s(cmd: list[str], env: dict[str, str] | None = None) -> float:
     """User + system CPU seconds of one run of ``cmd`` (and its children)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-def timed(cmd: list[str]) -> tuple[float, float]:
+def timed(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float]:
     """(wall s, CPU s) of one run of ``cmd``."""
     t0 = time.perf_counter()
-    cpu = cpu_s(cmd)
+    cpu = cpu_s(cmd, env)
     return time.perf_counter() - t0, cpu
 
 
@@ -76,7 +85,8 @@ def main() -> None:
     ws = Path(tempfile.mkdtemp(prefix="bench-cli-"))
     try:
         cmd = [*maniwav, "ingest", str(clip), "-o", str(ws / "ws"), "-q", "--force"]
-        runs = [timed(cmd) for _ in range(2)]  # the first run also warms the page cache
+        # the first run also warms the page cache and writes the package's bytecode
+        runs = [timed(cmd, installed_env()) for _ in range(3)]
         cli_wall, cli_cpu = min(r[0] for r in runs), min(r[1] for r in runs)
         decode_wall, decode_cpu, baseline = full_decode(clip)
     finally:
@@ -92,7 +102,7 @@ def main() -> None:
 
     help_cpu, floor_cpu = [], []
     for _ in range(rounds):  # interleaved, so load on the machine hits both alike
-        help_cpu.append(cpu_s([*maniwav, "--help"]))
+        help_cpu.append(cpu_s([*maniwav, "--help"], installed_env()))
         floor_cpu.append(cpu_s([sys.executable, "-c", "import typer, rich"]))
     h, f = statistics.median(help_cpu), statistics.median(floor_cpu)
     print(f"maniwav --help CPU: {h * 1e3:.0f} ms; python -c 'import typer, rich': {f * 1e3:.0f} ms")

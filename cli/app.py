@@ -67,6 +67,20 @@ COMMAND_MODULES = (
     "report",
     "tags",
 )
+# Each command, in `maniwav --help` order, and the module that registers it: a run of one
+# command imports and builds only that one (the others cost ~0.04 s of every run); help,
+# completion and unknown names get them all. tests/test_cli.py checks this table.
+COMMANDS = {
+    "ingest": "ingest",
+    "demo": "demo",
+    "calibrate-latency": "calibrate",
+    "split": "split",
+    "augment": "augment",
+    "build-noise-bank": "augment",
+    "export": "export",
+    "report": "report",
+    "detect-tags": "tags",
+}
 
 _DEBUG_ENV = "MANIWAV_DEBUG"
 WORKSPACE_DEFAULT = "workspace"
@@ -256,13 +270,19 @@ def _first_sentence(doc: str) -> str:
     return head + ("." if dot else "")
 
 
-def _register() -> None:
-    for name in COMMAND_MODULES:
+def _register(command: str | None = None) -> None:
+    """Register ``command`` (a name in :data:`COMMANDS`), or every command."""
+    for name in COMMAND_MODULES if command is None else (COMMANDS[command],):
         try:
             importlib.import_module(f"maniwav_cli.{name}")
         except ModuleNotFoundError as err:
             if err.name != f"maniwav_cli.{name}":
                 raise
+    # in one process (tests) a single command may have been registered before the rest
+    order = list(COMMANDS)
+    app.registered_commands.sort(
+        key=lambda c: order.index(c.name) if c.name in order else len(order)
+    )
     # `maniwav --help` lists each command by the first sentence of its docstring; the
     # full text stays for `maniwav COMMAND --help`.
     for command_info in app.registered_commands:
@@ -298,10 +318,9 @@ def main(argv: list[str] | None = None) -> int:
     # known before parsing, so a usage error is also reported as asked
     MODE.debug = "--debug" in options or os.environ.get(_DEBUG_ENV) == "1"
     MODE.json = "--json" in options
-    _register()
     # the command, for the JSON object of a usage error (the wrapper sets it otherwise)
-    names = {c.name for c in app.registered_commands}
-    MODE.command = next((a for a in options if a in names), None)
+    MODE.command = next((a for a in options if a in COMMANDS), None)
+    _register(MODE.command)
     try:
         code = app(args=args, prog_name="maniwav", standalone_mode=False)
     except ManiwavError as err:

@@ -118,6 +118,34 @@ def test_a_quiet_ingest_imports_only_what_ingest_uses(tmp_path: Path, gopro_dir:
     assert [r["status"] for r in manifest["recordings"]] == ["ok"]
 
 
+def test_the_command_table_names_each_command_and_its_module():
+    # a run of one command registers only its module (cli/app.py COMMANDS): the table must
+    # hold every command, in help order, each with the module that defines it
+    probe = (
+        "import json, sys\n"
+        "from maniwav_cli.app import COMMANDS, _register, app\n"
+        "_register('report')\n"  # one first, as a run of `maniwav report` does
+        "one = [c.name for c in app.registered_commands]\n"
+        "_register()\n"
+        "every = [(c.name, c.callback.__module__) for c in app.registered_commands]\n"
+        "print(json.dumps({'one': one, 'every': every, 'table': COMMANDS}))\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr
+    found = json.loads(proc.stdout)
+    assert found["one"] == ["report"]
+    assert found["every"] == [[n, f"maniwav_cli.{m}"] for n, m in found["table"].items()]
+    assert set(found["table"]) >= set(COMMANDS)
+    help_text = maniwav("--help").stdout
+    listed = [n for n in found["table"] if f"  {n} " in help_text]
+    assert listed == list(found["table"])
+    assert [help_text.index(f"  {n} ") for n in listed] == sorted(
+        help_text.index(f"  {n} ") for n in listed
+    )
+
+
 def test_every_help_has_examples_one_default_and_no_type_noise():
     for name in COMMANDS:
         proc = maniwav(name, "--help")

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from maniwav_data.errors import CalibrationError, SchemaError, WorkspaceError
+from maniwav_data.errors import CalibrationError, InputError, SchemaError, WorkspaceError
 from maniwav_data.ingest import ingest
 from maniwav_data.split import SplitOptions
 from maniwav_data.synth.spec import RecordingSpec
@@ -556,3 +556,53 @@ def test_cli_bad_intrinsics_is_a_one_line_error(tmp_path: Path, capsys) -> None:
     assert main(["detect-tags", str(tmp_path), "--intrinsics", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "intr.json" in err[0] and "FISHEYE" in err[0]
+
+
+def _copy_ws(tag_ws, tmp_path: Path) -> Path:
+    import shutil
+
+    ws2 = tmp_path / "ws"
+    shutil.copytree(tag_ws[0], ws2, symlinks=True)
+    return ws2
+
+
+def test_detections_of_an_older_ingest_are_refused(tag_ws, tmp_path: Path) -> None:
+    """A source re-ingested since detect-tags ran (another fingerprint or frame count):
+    its detections are refused with one line, never used for another video's widths."""
+    from dataclasses import replace
+
+    from maniwav_data.split import split_workspace
+    from maniwav_data.tags.plan import demo_widths
+
+    ws2 = _copy_ws(tag_ws, tmp_path)
+    rid = _only(ws2)
+    manifest_path = ws2 / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    [record] = [r for r in manifest["recordings"] if r["recording_id"] == rid]
+    record["sources"][0]["fingerprint"] = "changed-since-detection"
+    manifest_path.write_text(json.dumps(manifest))
+    with pytest.raises(
+        WorkspaceError,
+        match=r"older ingest \(its source changed since\); run maniwav detect-tags",
+    ) as info:
+        read_tags(Workspace.open(ws2), rid)
+    assert "\n" not in info.value.one_line()
+    with pytest.raises(WorkspaceError, match="older ingest"):
+        split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10))
+    # detect-tags sees it is stale and detects again; then it is current
+    [summary] = detect_tags(ws2, recordings=[rid], workers=1)
+    assert not summary.skipped and summary.error == ""
+    det, meta = read_tags(Workspace.open(ws2), rid)
+    assert meta["source_fingerprint"] == "changed-since-detection"
+    # fewer stored frames than the recording has: an error, not the last width repeated
+    ws = Workspace.open(ws2)
+    n = det.n_frames
+    short = replace(
+        det, **{name: getattr(det, name)[: n - 5] for name in
+                ("frame_index", "time_s", "detected", "rvec", "tvec", "corners")},
+    )  # fmt: skip
+    ws.location.write_bytes(tags_rel(rid), encode(short, {**meta, "n_frames": n - 5}))
+    with pytest.raises(WorkspaceError, match=f"{n - 5} frames, the recording has {n}"):
+        read_tags(ws, rid)
+    with pytest.raises(InputError, match=f"has {n - 5} frames, but frames 0..{n - 1}"):
+        demo_widths(ws, ws.recording(rid), np.arange(n), None, short, "UMI tag_detection.pkl")

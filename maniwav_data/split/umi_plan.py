@@ -269,7 +269,7 @@ def _widths(
     umi_range = _gripper_range(demo_dir)
     if is_file(umi_tags):
         det = detections_from_umi(load_pickle(umi_tags), str(umi_tags))
-        ours = demo_widths(ws, rec, frames, umi_range, det, f"UMI {TAGS_FILE}")
+        ours = demo_widths(ws, rec, frames, umi_range, det, f"UMI {TAGS_FILE}", str(umi_tags))
     else:
         ours = demo_widths(ws, rec, frames, umi_range)
     if ours is None:

@@ -24,7 +24,7 @@ from .config import TagConfig
 from .detect import TagDetections, TagPose, from_poses
 from .fisheye import umi_gopro_intrinsics
 from .gripper_range import range_rel
-from .store import has_tags, read_tags
+from .store import has_tags, read_tags, tags_rel
 from .width import calibrated_widths, gripper_width_m, identify_gripper
 
 
@@ -116,15 +116,31 @@ def demo_widths(
     umi_range: dict[str, Any] | None,
     det: TagDetections | None = None,
     source: str = "maniwav detect-tags",
+    where: str | None = None,
 ) -> DemoWidths | None:
-    """Widths at ``frames`` from ``det`` (default: our detections of the recording); None
-    when there are none (detect-tags has not run on it)."""
+    """Widths at ``frames`` from ``det`` (default: our detections of the recording, which
+    must be current: :func:`~.store.read_tags`); None when there are none (detect-tags has
+    not run on it). ``where`` names ``det``'s file in errors.
+
+    Raises:
+        WorkspaceError: our detections are of an older ingest; InputError: ``frames``
+            reach past the detections' frames (the detections are of another video).
+    """
     if det is None:
         if not has_tags(ws, rec.recording_id):
             return None
         det, _meta = read_tags(ws, rec.recording_id)
+        where = str(ws.path(tags_rel(rec.recording_id)))
     if det.n_frames == 0:
         return None
+    frames = np.asarray(frames, np.int64)
+    if frames.size and (frames.min() < 0 or frames.max() >= det.n_frames):
+        # clipping would repeat the last frame's width over the frames the detections lack
+        raise InputError(
+            f"{source} has {det.n_frames} frames, but frames "
+            f"{int(frames.min())}..{int(frames.max())} of {rec.recording_id} are asked for",
+            where or source,
+        )
     diag: dict[str, Any] = {
         "recording_id": rec.recording_id,
         "width_source": source,
@@ -149,7 +165,6 @@ def demo_widths(
         else {"min_width": float(rng["min_width"]), "max_width": float(rng["max_width"])},
         reason="" if rng is not None else "no gripper range in the session: raw tag distance",
     )
-    frames = np.clip(np.asarray(frames, np.int64), 0, det.n_frames - 1)
     lo, hi = (0.0, 0.0) if rng is None else (float(rng["min_width"]), float(rng["max_width"]))
     if rng is None:
         width = _interp_raw(det.time_s, track.width_m, det.time_s[frames])

@@ -28,7 +28,7 @@ from .config import TagConfig
 from .detect import TagDetections, TagDetector, collect
 from .fisheye import FisheyeIntrinsics, read_umi_intrinsics, umi_gopro_intrinsics
 from .gripper_range import calibrate_gripper_range, range_rel
-from .store import base_meta, encode, read_tags, tags_rel
+from .store import base_meta, encode, read_tags, source_fingerprint, tags_rel
 from .width import gripper_width_m, identify_gripper
 
 
@@ -95,7 +95,7 @@ def detect_recording(root: str, recording_id: str, opts: DetectOptions) -> Recor
     """Detect the tags of one recording and write its files (the per-recording task)."""
     ws = Workspace.open(root)
     rec = ws.recording(recording_id)
-    fingerprint = str((rec.raw.get("sources") or [{}])[0].get("fingerprint", ""))
+    fingerprint = source_fingerprint(rec.raw)
     size = (
         None if opts.scale == 1 else (_even(rec.width * opts.scale), _even(rec.height * opts.scale))
     )
@@ -104,7 +104,7 @@ def detect_recording(root: str, recording_id: str, opts: DetectOptions) -> Recor
     rel = tags_rel(recording_id)
     if not opts.force and ws.location.exists(rel):
         try:
-            det, meta = read_tags(ws, recording_id)
+            det, meta = read_tags(ws, recording_id, current=False)
         except ManiwavError:
             meta = None  # damaged: detect again
         if (
@@ -112,6 +112,7 @@ def detect_recording(root: str, recording_id: str, opts: DetectOptions) -> Recor
             and meta.get("source_fingerprint") == fingerprint
             and meta["intrinsics"] == intr.to_json()
             and meta.get("mask_mirrors") == opts.mask_mirrors
+            and det.n_frames == rec.n_frames
         ):
             return _summary(ws, rec.role, meta, skipped=True)
     detector = TagDetector(TagConfig(), intr, mask_mirrors=opts.mask_mirrors)

@@ -119,16 +119,30 @@ def decode(data: bytes, where: str) -> tuple[TagDetections, dict[str, Any]]:
     return det, meta
 
 
+def source_fingerprint(record: dict[str, Any]) -> str:
+    """The fingerprint of a recording's sources (its manifest record) that its detections
+    are stamped with: the chapters' fingerprints joined, so a changed chapter shows."""
+    return "+".join(str(s.get("fingerprint", "")) for s in record.get("sources") or [{}])
+
+
 def has_tags(ws: Workspace, recording_id: str) -> bool:
-    """Whether ``detect-tags`` has been run on this recording."""
+    """Whether ``detect-tags`` has been run on this recording (current or not: see
+    :func:`read_tags`)."""
     return ws.location.exists(tags_rel(recording_id))
 
 
-def read_tags(ws: Workspace, recording_id: str) -> tuple[TagDetections, dict[str, Any]]:
+def read_tags(
+    ws: Workspace, recording_id: str, current: bool = True
+) -> tuple[TagDetections, dict[str, Any]]:
     """A recording's detections and meta document.
 
+    With ``current`` (the default) they must be of the recording as the manifest has it
+    now: the same source fingerprint and frame count. Detections of an older ingest would
+    give another video's widths, frame by frame.
+
     Raises:
-        WorkspaceError: when none were written; SchemaError: when damaged.
+        WorkspaceError: when none were written, or (``current``) they are of an older
+            ingest; SchemaError: when damaged.
     """
     rel = tags_rel(recording_id)
     try:
@@ -137,4 +151,19 @@ def read_tags(ws: Workspace, recording_id: str) -> tuple[TagDetections, dict[str
         raise WorkspaceError(
             f"no tag detections of {recording_id}; run `maniwav detect-tags` first", ws.root
         ) from None
-    return decode(data, str(ws.path(rel)))
+    det, meta = decode(data, str(ws.path(rel)))
+    if current:
+        record = ws.record(recording_id)
+        frames = int(record["video"]["frame_count"])
+        why = ""
+        if det.n_frames != frames:
+            why = f"{det.n_frames} frames, the recording has {frames}"
+        elif meta.get("source_fingerprint") != source_fingerprint(record):
+            why = "its source changed since"
+        if why:
+            raise WorkspaceError(
+                f"tag detections of {recording_id} are of an older ingest ({why}); "
+                "run maniwav detect-tags",
+                str(ws.path(rel)),
+            )
+    return det, meta

@@ -606,3 +606,27 @@ def test_detections_of_an_older_ingest_are_refused(tag_ws, tmp_path: Path) -> No
         read_tags(ws, rid)
     with pytest.raises(InputError, match=f"has {n - 5} frames, but frames 0..{n - 1}"):
         demo_widths(ws, ws.recording(rid), np.arange(n), None, short, "UMI tag_detection.pkl")
+
+
+def test_a_bad_umi_gripper_range_is_a_one_line_error(tag_ws, tmp_path: Path) -> None:
+    from maniwav_data.split import split_workspace
+
+    ws2 = _copy_ws(tag_ws, tmp_path)
+    cal_dir = Workspace.open(ws2).recording(_rid(ws2, "gripper_calibration")).sources[0].parent
+    path = cal_dir / "gripper_range.json"
+    good = {"gripper_id": 0, "left_finger_tag_id": 0, "right_finger_tag_id": 1}
+    try:
+        for doc, why in (
+            ({**good, "min_width": 0.01}, "max_width must be a finite number, got None"),
+            ({**good, "min_width": "0.01", "max_width": 0.09}, "min_width must be a finite"),
+            ({**good, "min_width": 0.01, "max_width": float("nan")}, "got nan"),
+            ({**good, "gripper_id": "0", "min_width": 0.0, "max_width": 0.1}, "gripper_id"),
+            ({**good, "min_width": 0.1, "max_width": 0.01}, "min_width 0.1 > max_width"),
+            ([0.0, 0.1], "JSON object"),
+        ):
+            path.write_text(json.dumps(doc))
+            with pytest.raises(InputError, match=why) as info:
+                split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10))
+            assert str(path) in info.value.one_line() and "\n" not in info.value.one_line()
+    finally:
+        path.unlink(missing_ok=True)  # the session is the module's fixture

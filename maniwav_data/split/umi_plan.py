@@ -48,6 +48,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import InputError, WorkspaceError
 from ..remote import as_path_or_url, child, glob, is_file, parent, read_bytes
+from ..tags.gripper_range import checked_range
 from ..tags.plan import demo_widths, detections_from_umi
 from ..workspace import Recording, Workspace
 from .common import Candidate, Dropped, PoseTrack, Proposal
@@ -255,8 +256,7 @@ def _gripper_range(demo_dir: Path | str) -> dict[str, Any] | None:
             doc = json.loads(read_bytes(path))
         except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
             raise InputError(f"not a readable gripper range ({err})", path) from err
-        if isinstance(doc, dict):
-            return doc
+        return checked_range(doc, str(path))
     return None
 
 

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from ..errors import CalibrationError
+from ..errors import CalibrationError, InputError
 from .config import GRIPPER_DETECTION_THRESHOLD, NOMINAL_Z_M
 from .detect import TagDetections
 from .width import gripper_width_m, identify_gripper
@@ -59,6 +59,32 @@ class GripperRange:
             "detection_rate": self.detection_rate,
             "frames_with_width": self.frames_with_width,
         }
+
+
+def checked_range(doc: Any, where: str) -> dict[str, Any]:
+    """A gripper range document (UMI's ``gripper_range.json`` or ours) whose fields the plan
+    step uses are checked: an int ``gripper_id`` and finite ``min_width <= max_width``.
+
+    Raises:
+        InputError: naming ``where``, when it is not that.
+    """
+    if not isinstance(doc, dict):
+        raise InputError("a gripper range must be a JSON object", where)
+    gid = doc.get("gripper_id")
+    if not isinstance(gid, int) or isinstance(gid, bool) or gid < 0:
+        raise InputError(f"gripper range gripper_id must be an int >= 0, got {gid!r}", where)
+    widths = {}
+    for key in ("min_width", "max_width"):
+        value = doc.get(key)
+        if not isinstance(value, int | float) or isinstance(value, bool) or not np.isfinite(value):
+            raise InputError(f"gripper range {key} must be a finite number, got {value!r}", where)
+        widths[key] = float(value)
+    if widths["min_width"] > widths["max_width"]:
+        raise InputError(
+            f"gripper range min_width {widths['min_width']} > max_width {widths['max_width']}",
+            where,
+        )
+    return {**doc, **widths}
 
 
 def calibrate_gripper_range(

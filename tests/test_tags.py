@@ -630,3 +630,49 @@ def test_a_bad_umi_gripper_range_is_a_one_line_error(tag_ws, tmp_path: Path) -> 
             assert str(path) in info.value.one_line() and "\n" not in info.value.one_line()
     finally:
         path.unlink(missing_ok=True)  # the session is the module's fixture
+
+
+def test_bimanual_session_uses_each_grippers_own_umi_range(tag_ws, tmp_path: Path) -> None:
+    """Gripper 1's UMI range is not the demo's (gripper 0): it is not used, and the
+    diagnostics say so; gripper 0's is used even when found second."""
+    from maniwav_data.split import split_workspace
+
+    ws2 = _copy_ws(tag_ws, tmp_path)
+    cal_dir = Workspace.open(ws2).recording(_rid(ws2, "gripper_calibration")).sources[0].parent
+    session_demos = cal_dir.parent
+    first = cal_dir / "gripper_range.json"  # sorts before gripper_z
+    second = session_demos / "gripper_z" / "gripper_range.json"
+    ours = Workspace.open(ws2).location.read_json(
+        range_rel(_rid(ws2, "gripper_calibration")), "gripper_range"
+    )
+    g1 = {"gripper_id": 1, "left_finger_tag_id": 6, "right_finger_tag_id": 7,
+          "min_width": 0.005, "max_width": 0.2}  # fmt: skip
+    try:
+        first.write_text(json.dumps(g1))
+        [diag] = split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10)).gripper
+        assert diag["gripper_id"] == 0
+        assert diag["gripper_range"] == {
+            "min_width": ours["min_width"],
+            "max_width": ours["max_width"],
+        }
+        assert diag["gripper_range_source"] == "maniwav detect-tags"
+        assert "no UMI gripper_range.json of gripper 0 (only of gripper 1)" in diag["reason"]
+        # without our range either: raw distance, and both reasons said
+        (ws2 / range_rel(_rid(ws2, "gripper_calibration"))).unlink()
+        [diag] = split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10)).gripper
+        assert diag["gripper_range"] is None and diag["gripper_range_source"] is None
+        assert diag["reason"].startswith("no UMI gripper_range.json of gripper 0")
+        assert diag["reason"].endswith("raw tag distance")
+        # gripper 0's own UMI range, found after gripper 1's, is the one used
+        second.parent.mkdir()
+        g0 = {**g1, "gripper_id": 0, "left_finger_tag_id": 0, "right_finger_tag_id": 1,
+              "min_width": 0.011, "max_width": 0.088}  # fmt: skip
+        second.write_text(json.dumps(g0))
+        [diag] = split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10)).gripper
+        assert diag["gripper_range"] == {"min_width": 0.011, "max_width": 0.088}
+        assert diag["gripper_range_source"] == "UMI" and diag["reason"] == ""
+    finally:
+        first.unlink(missing_ok=True)
+        second.unlink(missing_ok=True)
+        if second.parent.exists():
+            second.parent.rmdir()

@@ -250,14 +250,17 @@ def _tracked_runs(tracked: np.ndarray) -> list[tuple[int, int]]:
     )
 
 
-def _gripper_range(demo_dir: Path | str) -> dict[str, Any] | None:
-    for path in glob(parent(demo_dir), f"gripper*/{RANGE_FILE}"):
+def _gripper_ranges(demo_dir: Path | str) -> list[dict[str, Any]]:
+    """Every UMI gripper range of the demo's session (one per gripper of a bimanual
+    session), in path order; the demo's is picked by its gripper id."""
+    out = []
+    for path in sorted(glob(parent(demo_dir), f"gripper*/{RANGE_FILE}"), key=str):
         try:
             doc = json.loads(read_bytes(path))
         except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
             raise InputError(f"not a readable gripper range ({err})", path) from err
-        return checked_range(doc, str(path))
-    return None
+        out.append(checked_range(doc, str(path)))
+    return out
 
 
 def _widths(
@@ -266,12 +269,12 @@ def _widths(
     """Widths at ``frames``, the demo's diagnostics, and why it is dropped (width None)."""
     diag: dict[str, Any] = {"recording_id": rec.recording_id}
     umi_tags = child(demo_dir, TAGS_FILE)
-    umi_range = _gripper_range(demo_dir)
+    umi_ranges = _gripper_ranges(demo_dir)
     if is_file(umi_tags):
         det = detections_from_umi(load_pickle(umi_tags), str(umi_tags))
-        ours = demo_widths(ws, rec, frames, umi_range, det, f"UMI {TAGS_FILE}", str(umi_tags))
+        ours = demo_widths(ws, rec, frames, umi_ranges, det, f"UMI {TAGS_FILE}", str(umi_tags))
     else:
-        ours = demo_widths(ws, rec, frames, umi_range)
+        ours = demo_widths(ws, rec, frames, umi_ranges)
     if ours is None:
         diag.update(
             width_source="none",

@@ -113,14 +113,16 @@ def demo_widths(
     ws: Workspace,
     rec: Recording,
     frames: np.ndarray,
-    umi_range: dict[str, Any] | None,
+    umi_ranges: list[dict[str, Any]] | None,
     det: TagDetections | None = None,
     source: str = "maniwav detect-tags",
     where: str | None = None,
 ) -> DemoWidths | None:
     """Widths at ``frames`` from ``det`` (default: our detections of the recording, which
     must be current: :func:`~.store.read_tags`); None when there are none (detect-tags has
-    not run on it). ``where`` names ``det``'s file in errors.
+    not run on it). ``where`` names ``det``'s file in errors. ``umi_ranges``: the session's
+    UMI gripper ranges (checked: :func:`~.gripper_range.checked_range`); the one of the
+    demo's gripper id is used, else ours of the session (:func:`session_ranges`).
 
     Raises:
         WorkspaceError: our detections are of an older ingest; InputError: ``frames``
@@ -154,7 +156,22 @@ def demo_widths(
     track = gripper_width_m(det, who.left_finger_tag_id, who.right_finger_tag_id)
     has = ~np.isnan(track.width_m)
     serial = (rec.raw.get("camera") or {}).get("serial")
-    rng = umi_range or _pick_range(session_ranges(ws, rec.session_id), who.gripper_id, serial)
+    # by gripper id only: in a bimanual session the other gripper's range is not this one's
+    umi = [r for r in umi_ranges or [] if r.get("gripper_id") == who.gripper_id]
+    rng = umi[0] if umi else None
+    note = ""
+    if umi_ranges and rng is None:
+        others = sorted({int(r["gripper_id"]) for r in umi_ranges})
+        note = (
+            f"no UMI gripper_range.json of gripper {who.gripper_id} "
+            f"(only of gripper {', '.join(map(str, others))})"
+        )
+    if rng is None:
+        rng = _pick_range(session_ranges(ws, rec.session_id), who.gripper_id, serial)
+        if rng is not None and note:
+            note += ": maniwav's range of the session's gripper_calibration recording is used"
+    if rng is None:
+        note = "; ".join(filter(None, [note, "no gripper range in the session: raw tag distance"]))
     diag.update(
         gripper_id=who.gripper_id,
         frames_with_both_tags=int((track.n_tags == 2).sum()),
@@ -163,7 +180,8 @@ def demo_widths(
         gripper_range=None
         if rng is None
         else {"min_width": float(rng["min_width"]), "max_width": float(rng["max_width"])},
-        reason="" if rng is not None else "no gripper range in the session: raw tag distance",
+        gripper_range_source=None if rng is None else ("UMI" if umi else "maniwav detect-tags"),
+        reason=note,
     )
     lo, hi = (0.0, 0.0) if rng is None else (float(rng["min_width"]), float(rng["max_width"]))
     if rng is None:

@@ -676,3 +676,29 @@ def test_bimanual_session_uses_each_grippers_own_umi_range(tag_ws, tmp_path: Pat
         second.unlink(missing_ok=True)
         if second.parent.exists():
             second.parent.rmdir()
+
+
+def test_a_calibration_without_its_range_is_calibrated_again_not_skipped(
+    tag_ws, tmp_path: Path
+) -> None:
+    ws2 = _copy_ws(tag_ws, tmp_path)
+    ws = Workspace.open(ws2)
+    cal = _rid(ws2, "gripper_calibration")
+    doc = ws.location.read_json(range_rel(cal), "gripper_range")
+    (ws2 / range_rel(cal)).unlink()
+    [r] = detect_tags(ws2, recordings=[cal], workers=1)
+    assert r.skipped and r.error == ""
+    assert r.gripper_range == (doc["min_width"], doc["max_width"])
+    assert ws.location.read_json(range_rel(cal), "gripper_range") == doc
+    # detections from which no range can be computed: the failure is the recording's error,
+    # every time, not a success without a range
+    det, meta = read_tags(ws, cal)
+    det.detected[:30, det.column(1)] = False
+    det.tvec[:30, det.column(1)] = np.nan
+    ws.location.write_bytes(tags_rel(cal), encode(det, meta))
+    (ws2 / range_rel(cal)).unlink()
+    for _ in range(2):
+        [r] = detect_tags(ws2, recordings=[cal], workers=1)
+        assert r.skipped and r.gripper_range is None
+        assert r.error.startswith("gripper range:") and "gripper 0" in r.error
+        assert not (ws2 / range_rel(cal)).exists()

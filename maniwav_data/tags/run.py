@@ -114,7 +114,14 @@ def detect_recording(root: str, recording_id: str, opts: DetectOptions) -> Recor
             and meta.get("mask_mirrors") == opts.mask_mirrors
             and det.n_frames == rec.n_frames
         ):
-            return _summary(ws, rec.role, meta, skipped=True)
+            summary = _summary(ws, rec.role, meta, skipped=True)
+            if rec.role == "gripper_calibration" and not ws.location.exists(
+                range_rel(recording_id)
+            ):
+                # an earlier calibration failed (or its file was lost): the detections are
+                # current, so compute it from them again rather than report success without one
+                summary = _write_range(ws, rec.recording_id, rec.session_id, det, summary)
+            return summary
     detector = TagDetector(TagConfig(), intr, mask_mirrors=opts.mask_mirrors)
     pts, _tb = ws.frame_pts(recording_id)
     time_s = ws.frame_times_s(recording_id)

@@ -702,3 +702,26 @@ def test_a_calibration_without_its_range_is_calibrated_again_not_skipped(
         assert r.skipped and r.gripper_range is None
         assert r.error.startswith("gripper range:") and "gripper 0" in r.error
         assert not (ws2 / range_rel(cal)).exists()
+
+
+def test_an_unexpected_error_is_that_recordings_not_the_batchs(
+    tag_ws, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import maniwav_data.tags.run as run
+
+    ws2 = _copy_ws(tag_ws, tmp_path)
+    demo, cal = _only(ws2), _rid(ws2, "gripper_calibration")
+    real = run.detect_recording
+
+    def flaky(root: str, recording_id: str, opts: DetectOptions):
+        if recording_id == demo:
+            raise RuntimeError("cv2.error: (-215:Assertion failed) in function 'detectMarkers'")
+        return real(root, recording_id, opts)
+
+    monkeypatch.setattr(run, "detect_recording", flaky)
+    by_id = {r.recording_id: r for r in detect_tags(ws2, recordings=[demo, cal], workers=1)}
+    assert by_id[demo].error == (
+        "RuntimeError: cv2.error: (-215:Assertion failed) in function 'detectMarkers'"
+    )
+    assert by_id[demo].n_frames == 0
+    assert by_id[cal].error == "" and by_id[cal].gripper_range is not None

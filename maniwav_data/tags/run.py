@@ -230,11 +230,15 @@ def detect_tags(
         run_tasks(detect_recording, tasks, workers, executor=executor), 1
     ):
         if outcome.error is not None:
-            if not isinstance(outcome.error, ManiwavError):
-                raise outcome.error
-            results[outcome.key] = RecordingTags(
-                outcome.key, roles[outcome.key], error=outcome.error.one_line()
+            err = outcome.error
+            if isinstance(err, KeyboardInterrupt):
+                raise err
+            # any other failure (a dead worker, an unexpected decoder or OpenCV error) is
+            # this recording's, as ingest records it: the batch goes on
+            why = (
+                err.one_line() if isinstance(err, ManiwavError) else f"{type(err).__name__}: {err}"
             )
+            results[outcome.key] = RecordingTags(outcome.key, roles[outcome.key], error=why)
         else:
             assert outcome.value is not None
             results[outcome.key] = outcome.value

@@ -10,7 +10,7 @@ from maniwav_data.errors import ConfigError, ManiwavError
 
 from .app import Done, command, workspace_argument
 from .executor_options import executor_config, executor_option, scheduler_option, workers_option
-from .output import plural, result
+from .output import error, plural, result
 from .progress import progress_bar
 
 if TYPE_CHECKING:
@@ -74,8 +74,8 @@ def detect_tags_command(
             progress=progress,
             executor=executor_config(executor, workers, scheduler),
         )
-    for r in results:
-        result(_line(r))
+    for r in results:  # a failure is an error line (stderr, shown with -q), not a result
+        (error if r.error else result)(_line(r))
     failed = [r for r in results if r.error]
     failure = None
     if failed:

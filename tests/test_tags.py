@@ -725,3 +725,35 @@ def test_an_unexpected_error_is_that_recordings_not_the_batchs(
     )
     assert by_id[demo].n_frames == 0
     assert by_id[cal].error == "" and by_id[cal].gripper_range is not None
+
+
+def test_cli_failures_are_error_lines_and_detect_tags_takes_the_writer_lock(
+    tag_ws, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import maniwav_data.tags.run as run
+    from maniwav_cli.app import main
+    from maniwav_data.writer_lock import workspace_lock
+
+    ws2 = _copy_ws(tag_ws, tmp_path)
+    demo = _only(ws2)
+    real = run.detect_recording
+
+    def flaky(root: str, recording_id: str, opts: DetectOptions):
+        if recording_id == demo:
+            raise RuntimeError("decoder gave up")
+        return real(root, recording_id, opts)
+
+    monkeypatch.setattr(run, "detect_recording", flaky)
+    args = ["detect-tags", str(ws2), "-r", demo, "--workers", "1"]
+    assert main([*args, "-q"]) == 1
+    out, err = capsys.readouterr()
+    assert out == ""  # -q: no results, but the failure is still said
+    assert f"{demo}: failed: RuntimeError: decoder gave up" in err
+    monkeypatch.setattr(run, "detect_recording", real)
+    # another stage writing the workspace: refused before anything is written
+    before = (ws2 / tags_rel(demo)).read_bytes()
+    with workspace_lock(ws2, "ingest"):
+        assert main([*args, "--force", "-q"]) == WorkspaceError.exit_code
+        assert "another maniwav stage is writing this workspace" in capsys.readouterr().err
+    assert (ws2 / tags_rel(demo)).read_bytes() == before
+    assert main([*args, "-q"]) == 0  # released

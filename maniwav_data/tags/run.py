@@ -18,12 +18,13 @@ from typing import Any
 import numpy as np
 
 from ..errors import CalibrationError, ConfigError, ManiwavError
-from ..executor import Executor, ExecutorConfig, run_tasks
+from ..executor import Executor, ExecutorConfig, TaskOutcome, run_tasks
 from ..frames import FrameRequest, iter_frames
 from ..location import Location
 from ..progress import ProgressCallback, ProgressEvent, no_progress
 from ..schema import parse_json, validate
 from ..workspace import Workspace
+from ..writer_lock import workspace_lock
 from .config import TagConfig
 from .detect import TagDetections, TagDetector, collect
 from .fisheye import FisheyeIntrinsics, read_umi_intrinsics, umi_gopro_intrinsics
@@ -226,21 +227,27 @@ def detect_tags(
     roles = {rid: ws.recording(rid).role for rid in ids}
     tasks = [(rid, (str(ws.root), rid, opts)) for rid in ids]
     results: dict[str, RecordingTags] = {}
-    for done, outcome in enumerate(
-        run_tasks(detect_recording, tasks, workers, executor=executor), 1
-    ):
-        if outcome.error is not None:
-            err = outcome.error
-            if isinstance(err, KeyboardInterrupt):
-                raise err
-            # any other failure (a dead worker, an unexpected decoder or OpenCV error) is
-            # this recording's, as ingest records it: the batch goes on
-            why = (
-                err.one_line() if isinstance(err, ManiwavError) else f"{type(err).__name__}: {err}"
-            )
-            results[outcome.key] = RecordingTags(outcome.key, roles[outcome.key], error=why)
-        else:
-            assert outcome.value is not None
-            results[outcome.key] = outcome.value
-        progress(ProgressEvent("detect-tags", done, len(tasks), item=outcome.key))
+    with workspace_lock(ws.location, "detect-tags"):  # it writes tags/, as ingest its arrays
+        for done, outcome in enumerate(
+            run_tasks(detect_recording, tasks, workers, executor=executor), 1
+        ):
+            _collect(outcome, roles, results)
+            progress(ProgressEvent("detect-tags", done, len(tasks), item=outcome.key))
     return [results[rid] for rid in ids]
+
+
+def _collect(
+    outcome: TaskOutcome[RecordingTags], roles: dict[str, str], results: dict[str, RecordingTags]
+) -> None:
+    """Record one task's outcome in ``results``."""
+    if outcome.error is not None:
+        err = outcome.error
+        if isinstance(err, KeyboardInterrupt):
+            raise err
+        # any other failure (a dead worker, an unexpected decoder or OpenCV error) is
+        # this recording's, as ingest records it: the batch goes on
+        why = err.one_line() if isinstance(err, ManiwavError) else f"{type(err).__name__}: {err}"
+        results[outcome.key] = RecordingTags(outcome.key, roles[outcome.key], error=why)
+    else:
+        assert outcome.value is not None
+        results[outcome.key] = outcome.value

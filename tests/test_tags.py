@@ -730,8 +730,9 @@ def test_an_unexpected_error_is_that_recordings_not_the_batchs(
 def test_cli_failures_are_error_lines_and_detect_tags_takes_the_writer_lock(
     tag_ws, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import maniwav_data.tags.run as run
     from maniwav_cli.app import main
+
+    import maniwav_data.tags.run as run
     from maniwav_data.writer_lock import workspace_lock
 
     ws2 = _copy_ws(tag_ws, tmp_path)

@@ -758,3 +758,75 @@ def test_cli_failures_are_error_lines_and_detect_tags_takes_the_writer_lock(
         assert "another maniwav stage is writing this workspace" in capsys.readouterr().err
     assert (ws2 / tags_rel(demo)).read_bytes() == before
     assert main([*args, "-q"]) == 0  # released
+
+
+def test_export_and_report_decode_each_recordings_tags_once(
+    tag_ws, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import maniwav_data.tags.store as store
+    from maniwav_data.export import export_workspace
+    from maniwav_data.export.common import build_plan
+    from maniwav_data.report import build_report
+    from maniwav_data.split import split_workspace
+
+    ws2 = _copy_ws(tag_ws, tmp_path)
+    demo = _only(ws2)
+    csv = tmp_path / "cuts.csv"
+    csv.write_text(f"recording,start_frame,stop_frame\n{demo},0,16\n{demo},16,32\n{demo},32,48\n")
+    split_workspace(ws2, "csv", SplitOptions(csv_path=csv, min_frames=10))
+    decoded: list[str] = []
+    real = store.decode
+
+    def counting(data: bytes, where: str):
+        decoded.append(Path(where).stem)
+        return real(data, where)
+
+    monkeypatch.setattr(store, "decode", counting)
+    plan = build_plan(ws2, "umi-zarr", tmp_path / "d.zarr", latency=0.0)
+    assert decoded == [demo]  # three episodes, one decode
+    assert [e.gripper_width_m is not None for e in plan.episodes] == [True] * 3
+    decoded.clear()
+    export_workspace(ws2, "parquet", tmp_path / "tables", latency=0.0)
+    assert decoded == [demo]
+    decoded.clear()
+    build_report(ws2, tmp_path / "report", fmt="html", workers=1, thumbnails=1)
+    assert sorted(decoded) == sorted([demo, _rid(ws2, "gripper_calibration")])
+    doc = json.loads((tmp_path / "report" / "report.json").read_text())
+    assert [e["gripper_width"]["source"] for e in doc["episodes"]] == ["finger tags"] * 3
+
+
+def test_a_tags_file_claiming_huge_arrays_is_refused_before_they_are_read(tag_ws) -> None:
+    """The .npy headers are bounded before np.load allocates what they claim."""
+    import io
+    import zipfile
+
+    from maniwav_data.tags.store import MAX_CELLS
+
+    ws = Workspace.open(tag_ws[0])
+    data = ws.location.read_bytes(tags_rel(_only(tag_ws[0])))
+
+    def with_header(name: str, shape: tuple[int, ...], dtype: str = "<f8") -> bytes:
+        out = io.BytesIO()
+        with zipfile.ZipFile(io.BytesIO(data)) as src, zipfile.ZipFile(out, "w") as dst:
+            for item in src.namelist():
+                body = src.read(item)
+                if item == f"{name}.npy":
+                    buf = io.BytesIO()
+                    np.lib.format.write_array_header_1_0(
+                        buf, {"descr": dtype, "fortran_order": False, "shape": shape}
+                    )
+                    body = buf.getvalue()  # the header alone: the data is never reached
+                dst.writestr(item, body)
+        return out.getvalue()
+
+    for name, shape, why in (
+        ("frame_index", (10**12,), "claim shapes"),
+        ("tag_ids", (1 << 20,), "claim shapes"),
+        ("frame_index", (MAX_CELLS,), "claim shapes"),  # with k tags: over the cell bound
+        ("rvec", (48, 2, 10**9), r"rvec has shape \(48, 2, 1000000000\)"),
+        ("meta", (1 << 40,), "meta claims shape"),
+    ):
+        with pytest.raises(SchemaError, match=why):
+            decode(with_header(name, shape), "big.npz")
+    with pytest.raises(SchemaError, match="holds objects"):
+        decode(with_header("time_s", (48,), "|O"), "obj.npz")

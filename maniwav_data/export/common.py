@@ -37,6 +37,7 @@ from ..location import parent_and_name
 from ..offset import resolve_offset_s
 from ..remote import is_url
 from ..schema import validate
+from ..tags.store import TagReader
 from ..timebase import fraction_str
 from ..workspace import Recording, Workspace
 
@@ -486,14 +487,14 @@ def resolve_output(ws: Workspace, fmt: str, out: str | Path | None, force: bool)
 
 
 def _gripper_width(
-    ws: Workspace, rec: Recording, ep: Episode, poses: EpisodePoses | None
+    ws: Workspace, rec: Recording, ep: Episode, poses: EpisodePoses | None, tags: TagReader
 ) -> np.ndarray | None:
     """The episode's width per frame: its poses', else its recording's finger tags'."""
     if poses is not None:
         return np.asarray(poses.gripper_width_m, np.float64)
     from ..tags.plan import demo_widths
 
-    got = demo_widths(ws, rec, np.arange(ep.start_frame, ep.stop_frame), None)
+    got = demo_widths(ws, rec, np.arange(ep.start_frame, ep.stop_frame), None, tags=tags)
     if got is None or got.width_m is None or np.isnan(got.width_m).any():
         return None
     return got.width_m
@@ -579,6 +580,7 @@ def build_plan(
 
     spb = options.samples_per_block
     planned: list[ExportEpisode] = []
+    tags = TagReader(ws)  # a recording's detections are decoded once, not per episode
     edge_samples: list[int] = []  # per variant: samples outside its augmented range
     for ep in chosen:
         rec = recordings[ep.recording_id]
@@ -587,7 +589,7 @@ def build_plan(
         end = int(np.round((ep.end_s + offset_s - rec.audio_start_s) * rate))
         stop = max(end, int(starts[-1]) + spb)
         aligned = _aligned_poses(ep, poses.get(ep.episode_id), ws.path(POSES_FILE))
-        width = _gripper_width(ws, rec, ep, aligned)
+        width = _gripper_width(ws, rec, ep, aligned, tags)
         rec_id = rec.recording_id
 
         def base_reader(a: int, b: int, rec_id: str = rec_id) -> np.ndarray:

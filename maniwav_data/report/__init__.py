@@ -53,6 +53,7 @@ from ..location import Location, parent_and_name
 from ..progress import ProgressCallback, ProgressEvent, no_progress
 from ..remote import REPLACING_SUFFIX
 from ..schema import validate
+from ..tags.store import TagReader
 from ..workspace import Workspace
 from . import html as html_out
 from .augmentation import read_augmentation
@@ -563,7 +564,8 @@ def build_report(
                 s = stats[by_id[key].recording_id]
                 findings += run_episode_checks(result.measure(contact_unusable(s, t)), t)
 
-            tag_rows, tag_findings = tag_section(ws, ok_ids)
+            tags = TagReader(ws)  # each recording's detections decoded once for the report
+            tag_rows, tag_findings = tag_section(ws, ok_ids, tags)
             findings += tag_findings
             all_poses = read_poses(ws.location)  # widths of umi-plan episodes
             counts: dict[str, int] = {
@@ -585,7 +587,7 @@ def build_report(
                 "episodes": [
                     {
                         **_episode_json(e, results.get(e.episode_id), errors.get(e.episode_id)),
-                        "gripper_width": episode_gripper(ws, e, all_poses.get(e.episode_id)),
+                        "gripper_width": episode_gripper(ws, e, all_poses.get(e.episode_id), tags),
                     }
                     for e in all_episodes
                 ],

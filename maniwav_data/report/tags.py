@@ -11,7 +11,7 @@ import numpy as np
 from ..episodes import Episode, EpisodePoses
 from ..tags.config import GRIPPER_DETECTION_THRESHOLD
 from ..tags.plan import demo_widths
-from ..tags.store import has_tags, read_tags
+from ..tags.store import TagReader
 from ..tags.width import gripper_probabilities, gripper_width_m
 from ..workspace import Workspace
 from .checks import TAG_DETECTION, Finding
@@ -19,14 +19,19 @@ from .checks import TAG_DETECTION, Finding
 _FLAGGED_ROLES = ("demo", "gripper_calibration", "unknown")  # the mapping video needs no gripper
 
 
-def tag_section(ws: Workspace, ok_ids: list[str]) -> tuple[list[dict[str, Any]], list[Finding]]:
-    """Per recording with detections: its tags' detection rates and gripper; findings."""
+def tag_section(
+    ws: Workspace, ok_ids: list[str], tags: TagReader | None = None
+) -> tuple[list[dict[str, Any]], list[Finding]]:
+    """Per recording with detections: its tags' detection rates and gripper; findings.
+    ``tags``: the report's reader, shared with :func:`episode_gripper` (one decode each)."""
+    tags = tags or TagReader(ws)
     rows: list[dict[str, Any]] = []
     findings: list[Finding] = []
     for rid in ok_ids:
-        if not has_tags(ws, rid):
+        got = tags.get(rid)
+        if got is None:
             continue
-        det, meta = read_tags(ws, rid)
+        det, meta = got
         g = meta["gripper"]
         role = ws.record(rid)["role"]
         probs = gripper_probabilities(det)
@@ -60,24 +65,28 @@ def tag_section(ws: Workspace, ok_ids: list[str]) -> tuple[list[dict[str, Any]],
     return rows, findings
 
 
-def episode_gripper(ws: Workspace, e: Episode, poses: EpisodePoses | None) -> dict[str, Any] | None:
-    """Gripper width over an episode (m): from its poses, else its recording's tags."""
+def episode_gripper(
+    ws: Workspace, e: Episode, poses: EpisodePoses | None, tags: TagReader | None = None
+) -> dict[str, Any] | None:
+    """Gripper width over an episode (m): from its poses, else its recording's tags
+    (``tags``: the report's reader, so a recording is decoded once for all its episodes)."""
+    tags = tags or TagReader(ws)
     if poses is not None:
         width = np.asarray(poses.gripper_width_m, np.float64)
         source = "poses"
         missing = int(np.isnan(width).sum())
-    elif has_tags(ws, e.recording_id):
+    elif (found := tags.get(e.recording_id)) is not None:
+        det = found[0]
         rec = ws.recording(e.recording_id)
         frames = np.arange(e.start_frame, e.stop_frame)
-        got = demo_widths(ws, rec, frames, None)
+        got = demo_widths(ws, rec, frames, None, tags=tags)
         if got is None or got.width_m is None:
             return None
         width = got.width_m
         source = "finger tags"
-        det, _ = read_tags(ws, e.recording_id)
         gid = got.diagnostics["gripper_id"]
         raw = gripper_width_m(det, 6 * gid, 6 * gid + 1).width_m
-        missing = int(np.isnan(raw[np.clip(frames, 0, det.n_frames - 1)]).sum())
+        missing = int(np.isnan(raw[frames]).sum())  # demo_widths checked the frames
     else:
         return None
     ok = ~np.isnan(width)

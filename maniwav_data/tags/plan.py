@@ -24,7 +24,7 @@ from .config import TagConfig
 from .detect import TagDetections, TagPose, from_poses
 from .fisheye import umi_gopro_intrinsics
 from .gripper_range import range_rel
-from .store import has_tags, read_tags, tags_rel
+from .store import TagReader, tags_rel
 from .width import calibrated_widths, gripper_width_m, identify_gripper
 
 
@@ -117,10 +117,12 @@ def demo_widths(
     det: TagDetections | None = None,
     source: str = "maniwav detect-tags",
     where: str | None = None,
+    tags: TagReader | None = None,
 ) -> DemoWidths | None:
     """Widths at ``frames`` from ``det`` (default: our detections of the recording, which
     must be current: :func:`~.store.read_tags`); None when there are none (detect-tags has
-    not run on it). ``where`` names ``det``'s file in errors. ``umi_ranges``: the session's
+    not run on it; ``tags`` decodes each recording once over many calls). ``where`` names
+    ``det``'s file in errors. ``umi_ranges``: the session's
     UMI gripper ranges (checked: :func:`~.gripper_range.checked_range`); the one of the
     demo's gripper id is used, else ours of the session (:func:`session_ranges`).
 
@@ -129,9 +131,10 @@ def demo_widths(
             reach past the detections' frames (the detections are of another video).
     """
     if det is None:
-        if not has_tags(ws, rec.recording_id):
+        got = (tags or TagReader(ws)).get(rec.recording_id)
+        if got is None:
             return None
-        det, _meta = read_tags(ws, rec.recording_id)
+        det = got[0]
         where = str(ws.path(tags_rel(rec.recording_id)))
     if det.n_frames == 0:
         return None

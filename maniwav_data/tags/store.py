@@ -65,6 +65,55 @@ def base_meta(det: TagDetections, recording_id: str) -> dict[str, Any]:
     }
 
 
+MAX_TAGS = DICTIONARY_SIZE * 20
+# frames x tags: an hour at 60 fps with 150 tag ids; corners are then 1 GiB, no more
+MAX_CELLS = 1 << 25
+_MAX_META_BYTES = 16 << 20  # the meta document is a few kB
+_TAIL = {"frame_index": (), "time_s": (), "detected": (), "rvec": (3,), "tvec": (3,),
+         "corners": (4, 2)}  # fmt: skip
+
+
+def _header_shapes(data: bytes, where: str) -> dict[str, tuple[int, ...]]:
+    shapes = {}
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        for name in (*_ARRAYS, "meta"):
+            with zf.open(f"{name}.npy") as fh:
+                version = np.lib.format.read_magic(fh)
+                if version == (1, 0):
+                    shape, _fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+                elif version == (2, 0):
+                    shape, _fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+                else:
+                    raise SchemaError(f"tag detections array {name} is npy {version}", where)
+            if dtype.hasobject:
+                raise SchemaError(f"tag detections array {name} holds objects", where)
+            shapes[name] = tuple(int(d) for d in shape)
+    return shapes
+
+
+def _check_headers(data: bytes, where: str) -> None:
+    """Bound every member's shape from its ``.npy`` header, before any array is read: a
+    damaged file's claimed size must not be allocated (np.load would, then fail)."""
+    shapes = _header_shapes(data, where)
+    n = shapes["frame_index"][0] if len(shapes["frame_index"]) == 1 else -1
+    k = shapes["tag_ids"][0] if len(shapes["tag_ids"]) == 1 else -1
+    if not (0 <= n <= MAX_FRAMES and 0 <= k <= MAX_TAGS and n * k <= MAX_CELLS):
+        raise SchemaError(
+            f"tag detections claim shapes {shapes['frame_index']} frames x "
+            f"{shapes['tag_ids']} tags (at most {MAX_FRAMES} x {MAX_TAGS}, {MAX_CELLS} cells)",
+            where,
+        )
+    if len(shapes["meta"]) != 1 or shapes["meta"][0] > _MAX_META_BYTES:
+        raise SchemaError(f"tag detections meta claims shape {shapes['meta']}", where)
+    for name, tail in _TAIL.items():
+        expected = (n,) if name in ("frame_index", "time_s") else (n, k, *tail)
+        if shapes[name] != expected:
+            raise SchemaError(
+                f"tag detections array {name} has shape {shapes[name]}, expected {expected}",
+                where,
+            )
+
+
 def decode(data: bytes, where: str) -> tuple[TagDetections, dict[str, Any]]:
     """Parse ``.npz`` bytes written by :func:`encode`.
 
@@ -72,6 +121,7 @@ def decode(data: bytes, where: str) -> tuple[TagDetections, dict[str, Any]]:
         SchemaError: when it is damaged or does not match its meta document.
     """
     try:
+        _check_headers(data, where)
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
             arrays = {name: z[name] for name in (*_ARRAYS, "meta")}
     except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as err:
@@ -87,7 +137,7 @@ def decode(data: bytes, where: str) -> tuple[TagDetections, dict[str, Any]]:
         "frame_index": (n,), "time_s": (n,), "tag_ids": (k,), "detected": (n, k),
         "rvec": (n, k, 3), "tvec": (n, k, 3), "corners": (n, k, 4, 2),
     }  # fmt: skip
-    if n > MAX_FRAMES or k > DICTIONARY_SIZE * 20:
+    if n > MAX_FRAMES or k > MAX_TAGS:
         raise SchemaError(f"tag detections claim {n} frames and {k} tags", where)
     for name, shape in expected.items():
         if arrays[name].shape != shape:
@@ -123,6 +173,27 @@ def source_fingerprint(record: dict[str, Any]) -> str:
     """The fingerprint of a recording's sources (its manifest record) that its detections
     are stamped with: the chapters' fingerprints joined, so a changed chapter shows."""
     return "+".join(str(s.get("fingerprint", "")) for s in record.get("sources") or [{}])
+
+
+class TagReader:
+    """Each recording's current detections (:func:`read_tags`), decoded once: one export,
+    report or split asks for a recording's widths once per episode."""
+
+    def __init__(self, ws: Workspace) -> None:
+        self.ws = ws
+        self._got: dict[str, tuple[TagDetections, dict[str, Any]] | None] = {}
+
+    def get(self, recording_id: str) -> tuple[TagDetections, dict[str, Any]] | None:
+        """The recording's ``(detections, meta)``; None when detect-tags has not run on it.
+
+        Raises:
+            WorkspaceError: of an older ingest; SchemaError: damaged.
+        """
+        if recording_id not in self._got:
+            self._got[recording_id] = (
+                read_tags(self.ws, recording_id) if has_tags(self.ws, recording_id) else None
+            )
+        return self._got[recording_id]
 
 
 def has_tags(ws: Workspace, recording_id: str) -> bool:

@@ -74,7 +74,7 @@ def detect_tags_command(
             progress=progress,
             executor=executor_config(executor, workers, scheduler),
         )
-    for r in results:
+    for r in results:  # a failure is an error line (stderr, shown with -q), not a result
         (error if r.error else result)(_line(r))
     failed = [r for r in results if r.error]
     failure = None

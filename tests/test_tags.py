@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from maniwav_data.errors import CalibrationError, SchemaError, WorkspaceError
+from maniwav_data.errors import CalibrationError, InputError, SchemaError, WorkspaceError
 from maniwav_data.ingest import ingest
 from maniwav_data.split import SplitOptions
 from maniwav_data.synth.spec import RecordingSpec
@@ -556,3 +556,277 @@ def test_cli_bad_intrinsics_is_a_one_line_error(tmp_path: Path, capsys) -> None:
     assert main(["detect-tags", str(tmp_path), "--intrinsics", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "intr.json" in err[0] and "FISHEYE" in err[0]
+
+
+def _copy_ws(tag_ws, tmp_path: Path) -> Path:
+    import shutil
+
+    ws2 = tmp_path / "ws"
+    shutil.copytree(tag_ws[0], ws2, symlinks=True)
+    return ws2
+
+
+def test_detections_of_an_older_ingest_are_refused(tag_ws, tmp_path: Path) -> None:
+    """A source re-ingested since detect-tags ran (another fingerprint or frame count):
+    its detections are refused with one line, never used for another video's widths."""
+    from dataclasses import replace
+
+    from maniwav_data.split import split_workspace
+    from maniwav_data.tags.plan import demo_widths
+
+    ws2 = _copy_ws(tag_ws, tmp_path)
+    rid = _only(ws2)
+    manifest_path = ws2 / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    [record] = [r for r in manifest["recordings"] if r["recording_id"] == rid]
+    record["sources"][0]["fingerprint"] = "changed-since-detection"
+    manifest_path.write_text(json.dumps(manifest))
+    with pytest.raises(
+        WorkspaceError,
+        match=r"older ingest \(its source changed since\); run maniwav detect-tags",
+    ) as info:
+        read_tags(Workspace.open(ws2), rid)
+    assert "\n" not in info.value.one_line()
+    with pytest.raises(WorkspaceError, match="older ingest"):
+        split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10))
+    # detect-tags sees it is stale and detects again; then it is current
+    [summary] = detect_tags(ws2, recordings=[rid], workers=1)
+    assert not summary.skipped and summary.error == ""
+    det, meta = read_tags(Workspace.open(ws2), rid)
+    assert meta["source_fingerprint"] == "changed-since-detection"
+    # fewer stored frames than the recording has: an error, not the last width repeated
+    ws = Workspace.open(ws2)
+    n = det.n_frames
+    short = replace(
+        det, **{name: getattr(det, name)[: n - 5] for name in
+                ("frame_index", "time_s", "detected", "rvec", "tvec", "corners")},
+    )  # fmt: skip
+    ws.location.write_bytes(tags_rel(rid), encode(short, {**meta, "n_frames": n - 5}))
+    with pytest.raises(WorkspaceError, match=f"{n - 5} frames, the recording has {n}"):
+        read_tags(ws, rid)
+    with pytest.raises(InputError, match=f"has {n - 5} frames, but frames 0..{n - 1}"):
+        demo_widths(ws, ws.recording(rid), np.arange(n), None, short, "UMI tag_detection.pkl")
+
+
+def test_a_bad_umi_gripper_range_is_a_one_line_error(tag_ws, tmp_path: Path) -> None:
+    from maniwav_data.split import split_workspace
+
+    ws2 = _copy_ws(tag_ws, tmp_path)
+    cal_dir = Workspace.open(ws2).recording(_rid(ws2, "gripper_calibration")).sources[0].parent
+    path = cal_dir / "gripper_range.json"
+    good = {"gripper_id": 0, "left_finger_tag_id": 0, "right_finger_tag_id": 1}
+    try:
+        for doc, why in (
+            ({**good, "min_width": 0.01}, "max_width must be a finite number, got None"),
+            ({**good, "min_width": "0.01", "max_width": 0.09}, "min_width must be a finite"),
+            ({**good, "min_width": 0.01, "max_width": float("nan")}, "got nan"),
+            ({**good, "gripper_id": "0", "min_width": 0.0, "max_width": 0.1}, "gripper_id"),
+            ({**good, "min_width": 0.1, "max_width": 0.01}, "min_width 0.1 > max_width"),
+            ([0.0, 0.1], "JSON object"),
+        ):
+            path.write_text(json.dumps(doc))
+            with pytest.raises(InputError, match=why) as info:
+                split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10))
+            assert str(path) in info.value.one_line() and "\n" not in info.value.one_line()
+    finally:
+        path.unlink(missing_ok=True)  # the session is the module's fixture
+
+
+def test_bimanual_session_uses_each_grippers_own_umi_range(tag_ws, tmp_path: Path) -> None:
+    """Gripper 1's UMI range is not the demo's (gripper 0): it is not used, and the
+    diagnostics say so; gripper 0's is used even when found second."""
+    from maniwav_data.split import split_workspace
+
+    ws2 = _copy_ws(tag_ws, tmp_path)
+    cal_dir = Workspace.open(ws2).recording(_rid(ws2, "gripper_calibration")).sources[0].parent
+    session_demos = cal_dir.parent
+    first = cal_dir / "gripper_range.json"  # sorts before gripper_z
+    second = session_demos / "gripper_z" / "gripper_range.json"
+    ours = Workspace.open(ws2).location.read_json(
+        range_rel(_rid(ws2, "gripper_calibration")), "gripper_range"
+    )
+    g1 = {"gripper_id": 1, "left_finger_tag_id": 6, "right_finger_tag_id": 7,
+          "min_width": 0.005, "max_width": 0.2}  # fmt: skip
+    try:
+        first.write_text(json.dumps(g1))
+        [diag] = split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10)).gripper
+        assert diag["gripper_id"] == 0
+        assert diag["gripper_range"] == {
+            "min_width": ours["min_width"],
+            "max_width": ours["max_width"],
+        }
+        assert diag["gripper_range_source"] == "maniwav detect-tags"
+        assert "no UMI gripper_range.json of gripper 0 (only of gripper 1)" in diag["reason"]
+        # without our range either: raw distance, and both reasons said
+        (ws2 / range_rel(_rid(ws2, "gripper_calibration"))).unlink()
+        [diag] = split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10)).gripper
+        assert diag["gripper_range"] is None and diag["gripper_range_source"] is None
+        assert diag["reason"].startswith("no UMI gripper_range.json of gripper 0")
+        assert diag["reason"].endswith("raw tag distance")
+        # gripper 0's own UMI range, found after gripper 1's, is the one used
+        second.parent.mkdir()
+        g0 = {**g1, "gripper_id": 0, "left_finger_tag_id": 0, "right_finger_tag_id": 1,
+              "min_width": 0.011, "max_width": 0.088}  # fmt: skip
+        second.write_text(json.dumps(g0))
+        [diag] = split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10)).gripper
+        assert diag["gripper_range"] == {"min_width": 0.011, "max_width": 0.088}
+        assert diag["gripper_range_source"] == "UMI" and diag["reason"] == ""
+    finally:
+        first.unlink(missing_ok=True)
+        second.unlink(missing_ok=True)
+        if second.parent.exists():
+            second.parent.rmdir()
+
+
+def test_a_calibration_without_its_range_is_calibrated_again_not_skipped(
+    tag_ws, tmp_path: Path
+) -> None:
+    ws2 = _copy_ws(tag_ws, tmp_path)
+    ws = Workspace.open(ws2)
+    cal = _rid(ws2, "gripper_calibration")
+    doc = ws.location.read_json(range_rel(cal), "gripper_range")
+    (ws2 / range_rel(cal)).unlink()
+    [r] = detect_tags(ws2, recordings=[cal], workers=1)
+    assert r.skipped and r.error == ""
+    assert r.gripper_range == (doc["min_width"], doc["max_width"])
+    assert ws.location.read_json(range_rel(cal), "gripper_range") == doc
+    # detections from which no range can be computed: the failure is the recording's error,
+    # every time, not a success without a range
+    det, meta = read_tags(ws, cal)
+    det.detected[:30, det.column(1)] = False
+    det.tvec[:30, det.column(1)] = np.nan
+    ws.location.write_bytes(tags_rel(cal), encode(det, meta))
+    (ws2 / range_rel(cal)).unlink()
+    for _ in range(2):
+        [r] = detect_tags(ws2, recordings=[cal], workers=1)
+        assert r.skipped and r.gripper_range is None
+        assert r.error.startswith("gripper range:") and "gripper 0" in r.error
+        assert not (ws2 / range_rel(cal)).exists()
+
+
+def test_an_unexpected_error_is_that_recordings_not_the_batchs(
+    tag_ws, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import maniwav_data.tags.run as run
+
+    ws2 = _copy_ws(tag_ws, tmp_path)
+    demo, cal = _only(ws2), _rid(ws2, "gripper_calibration")
+    real = run.detect_recording
+
+    def flaky(root: str, recording_id: str, opts: DetectOptions):
+        if recording_id == demo:
+            raise RuntimeError("cv2.error: (-215:Assertion failed) in function 'detectMarkers'")
+        return real(root, recording_id, opts)
+
+    monkeypatch.setattr(run, "detect_recording", flaky)
+    by_id = {r.recording_id: r for r in detect_tags(ws2, recordings=[demo, cal], workers=1)}
+    assert by_id[demo].error == (
+        "RuntimeError: cv2.error: (-215:Assertion failed) in function 'detectMarkers'"
+    )
+    assert by_id[demo].n_frames == 0
+    assert by_id[cal].error == "" and by_id[cal].gripper_range is not None
+
+
+def test_cli_failures_are_error_lines_and_detect_tags_takes_the_writer_lock(
+    tag_ws, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from maniwav_cli.app import main
+
+    import maniwav_data.tags.run as run
+    from maniwav_data.writer_lock import workspace_lock
+
+    ws2 = _copy_ws(tag_ws, tmp_path)
+    demo = _only(ws2)
+    real = run.detect_recording
+
+    def flaky(root: str, recording_id: str, opts: DetectOptions):
+        if recording_id == demo:
+            raise RuntimeError("decoder gave up")
+        return real(root, recording_id, opts)
+
+    monkeypatch.setattr(run, "detect_recording", flaky)
+    args = ["detect-tags", str(ws2), "-r", demo, "--workers", "1"]
+    assert main([*args, "-q"]) == 1
+    out, err = capsys.readouterr()
+    assert out == ""  # -q: no results, but the failure is still said
+    assert f"{demo}: failed: RuntimeError: decoder gave up" in err
+    monkeypatch.setattr(run, "detect_recording", real)
+    # another stage writing the workspace: refused before anything is written
+    before = (ws2 / tags_rel(demo)).read_bytes()
+    with workspace_lock(ws2, "ingest"):
+        assert main([*args, "--force", "-q"]) == WorkspaceError.exit_code
+        assert "another maniwav stage is writing this workspace" in capsys.readouterr().err
+    assert (ws2 / tags_rel(demo)).read_bytes() == before
+    assert main([*args, "-q"]) == 0  # released
+
+
+def test_export_and_report_decode_each_recordings_tags_once(
+    tag_ws, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import maniwav_data.tags.store as store
+    from maniwav_data.export import export_workspace
+    from maniwav_data.export.common import build_plan
+    from maniwav_data.report import build_report
+    from maniwav_data.split import split_workspace
+
+    ws2 = _copy_ws(tag_ws, tmp_path)
+    demo = _only(ws2)
+    csv = tmp_path / "cuts.csv"
+    csv.write_text(f"recording,start_frame,stop_frame\n{demo},0,16\n{demo},16,32\n{demo},32,48\n")
+    split_workspace(ws2, "csv", SplitOptions(csv_path=csv, min_frames=10))
+    decoded: list[str] = []
+    real = store.decode
+
+    def counting(data: bytes, where: str):
+        decoded.append(Path(where).stem)
+        return real(data, where)
+
+    monkeypatch.setattr(store, "decode", counting)
+    plan = build_plan(ws2, "umi-zarr", tmp_path / "d.zarr", latency=0.0)
+    assert decoded == [demo]  # three episodes, one decode
+    assert [e.gripper_width_m is not None for e in plan.episodes] == [True] * 3
+    decoded.clear()
+    export_workspace(ws2, "parquet", tmp_path / "tables", latency=0.0)
+    assert decoded == [demo]
+    decoded.clear()
+    build_report(ws2, tmp_path / "report", fmt="html", workers=1, thumbnails=1)
+    assert sorted(decoded) == sorted([demo, _rid(ws2, "gripper_calibration")])
+    doc = json.loads((tmp_path / "report" / "report.json").read_text())
+    assert [e["gripper_width"]["source"] for e in doc["episodes"]] == ["finger tags"] * 3
+
+
+def test_a_tags_file_claiming_huge_arrays_is_refused_before_they_are_read(tag_ws) -> None:
+    """The .npy headers are bounded before np.load allocates what they claim."""
+    import io
+    import zipfile
+
+    from maniwav_data.tags.store import MAX_CELLS
+
+    ws = Workspace.open(tag_ws[0])
+    data = ws.location.read_bytes(tags_rel(_only(tag_ws[0])))
+
+    def with_header(name: str, shape: tuple[int, ...], dtype: str = "<f8") -> bytes:
+        out = io.BytesIO()
+        with zipfile.ZipFile(io.BytesIO(data)) as src, zipfile.ZipFile(out, "w") as dst:
+            for item in src.namelist():
+                body = src.read(item)
+                if item == f"{name}.npy":
+                    buf = io.BytesIO()
+                    np.lib.format.write_array_header_1_0(
+                        buf, {"descr": dtype, "fortran_order": False, "shape": shape}
+                    )
+                    body = buf.getvalue()  # the header alone: the data is never reached
+                dst.writestr(item, body)
+        return out.getvalue()
+
+    for name, shape, why in (
+        ("frame_index", (10**12,), "claim shapes"),
+        ("tag_ids", (1 << 20,), "claim shapes"),
+        ("frame_index", (MAX_CELLS,), "claim shapes"),  # with k tags: over the cell bound
+        ("rvec", (48, 2, 10**9), r"rvec has shape \(48, 2, 1000000000\)"),
+        ("meta", (1 << 40,), "meta claims shape"),
+    ):
+        with pytest.raises(SchemaError, match=why):
+            decode(with_header(name, shape), "big.npz")
+    with pytest.raises(SchemaError, match="holds objects"):
+        decode(with_header("time_s", (48,), "|O"), "obj.npz")

@@ -18,17 +18,18 @@ from typing import Any
 import numpy as np
 
 from ..errors import CalibrationError, ConfigError, ManiwavError
-from ..executor import Executor, ExecutorConfig, run_tasks
+from ..executor import Executor, ExecutorConfig, TaskOutcome, run_tasks
 from ..frames import FrameRequest, iter_frames
 from ..location import Location
 from ..progress import ProgressCallback, ProgressEvent, no_progress
 from ..schema import parse_json, validate
 from ..workspace import Workspace
+from ..writer_lock import workspace_lock
 from .config import TagConfig
 from .detect import TagDetections, TagDetector, collect
 from .fisheye import FisheyeIntrinsics, read_umi_intrinsics, umi_gopro_intrinsics
 from .gripper_range import calibrate_gripper_range, range_rel
-from .store import base_meta, encode, read_tags, tags_rel
+from .store import base_meta, encode, read_tags, source_fingerprint, tags_rel
 from .width import gripper_width_m, identify_gripper
 
 
@@ -95,7 +96,7 @@ def detect_recording(root: str, recording_id: str, opts: DetectOptions) -> Recor
     """Detect the tags of one recording and write its files (the per-recording task)."""
     ws = Workspace.open(root)
     rec = ws.recording(recording_id)
-    fingerprint = str((rec.raw.get("sources") or [{}])[0].get("fingerprint", ""))
+    fingerprint = source_fingerprint(rec.raw)
     size = (
         None if opts.scale == 1 else (_even(rec.width * opts.scale), _even(rec.height * opts.scale))
     )
@@ -104,7 +105,7 @@ def detect_recording(root: str, recording_id: str, opts: DetectOptions) -> Recor
     rel = tags_rel(recording_id)
     if not opts.force and ws.location.exists(rel):
         try:
-            det, meta = read_tags(ws, recording_id)
+            det, meta = read_tags(ws, recording_id, current=False)
         except ManiwavError:
             meta = None  # damaged: detect again
         if (
@@ -112,8 +113,16 @@ def detect_recording(root: str, recording_id: str, opts: DetectOptions) -> Recor
             and meta.get("source_fingerprint") == fingerprint
             and meta["intrinsics"] == intr.to_json()
             and meta.get("mask_mirrors") == opts.mask_mirrors
+            and det.n_frames == rec.n_frames
         ):
-            return _summary(ws, rec.role, meta, skipped=True)
+            summary = _summary(ws, rec.role, meta, skipped=True)
+            if rec.role == "gripper_calibration" and not ws.location.exists(
+                range_rel(recording_id)
+            ):
+                # an earlier calibration failed (or its file was lost): the detections are
+                # current, so compute it from them again rather than report success without one
+                summary = _write_range(ws, rec.recording_id, rec.session_id, det, summary)
+            return summary
     detector = TagDetector(TagConfig(), intr, mask_mirrors=opts.mask_mirrors)
     pts, _tb = ws.frame_pts(recording_id)
     time_s = ws.frame_times_s(recording_id)
@@ -218,17 +227,27 @@ def detect_tags(
     roles = {rid: ws.recording(rid).role for rid in ids}
     tasks = [(rid, (str(ws.root), rid, opts)) for rid in ids]
     results: dict[str, RecordingTags] = {}
-    for done, outcome in enumerate(
-        run_tasks(detect_recording, tasks, workers, executor=executor), 1
-    ):
-        if outcome.error is not None:
-            if not isinstance(outcome.error, ManiwavError):
-                raise outcome.error
-            results[outcome.key] = RecordingTags(
-                outcome.key, roles[outcome.key], error=outcome.error.one_line()
-            )
-        else:
-            assert outcome.value is not None
-            results[outcome.key] = outcome.value
-        progress(ProgressEvent("detect-tags", done, len(tasks), item=outcome.key))
+    with workspace_lock(ws.location, "detect-tags"):  # it writes tags/, as ingest its arrays
+        for done, outcome in enumerate(
+            run_tasks(detect_recording, tasks, workers, executor=executor), 1
+        ):
+            _collect(outcome, roles, results)
+            progress(ProgressEvent("detect-tags", done, len(tasks), item=outcome.key))
     return [results[rid] for rid in ids]
+
+
+def _collect(
+    outcome: TaskOutcome[RecordingTags], roles: dict[str, str], results: dict[str, RecordingTags]
+) -> None:
+    """Record one task's outcome in ``results``."""
+    if outcome.error is not None:
+        err = outcome.error
+        if isinstance(err, KeyboardInterrupt):
+            raise err
+        # any other failure (a dead worker, an unexpected decoder or OpenCV error) is
+        # this recording's, as ingest records it: the batch goes on
+        why = err.one_line() if isinstance(err, ManiwavError) else f"{type(err).__name__}: {err}"
+        results[outcome.key] = RecordingTags(outcome.key, roles[outcome.key], error=why)
+    else:
+        assert outcome.value is not None
+        results[outcome.key] = outcome.value

@@ -37,9 +37,9 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="960x720, 12 s, 3 taps")
     args = parser.parse_args()
     from maniwav_data import Workspace, ingest
-    from maniwav_data.calibration import calibrate_recording
-    from maniwav_data.frames import FrameRequest, iter_frames
-    from maniwav_data.latency import CalibrationConfig, detect_events
+    from maniwav_data.calibrate.latency import CalibrationConfig, detect_events
+    from maniwav_data.calibrate.run import calibrate_recording
+    from maniwav_data.media.frames import FrameRequest, iter_frames
     from maniwav_data.synth import Tap
 
     if args.quick:

@@ -26,10 +26,10 @@ from _common import generated_recording
 
 
 def build_workspace(root: Path, n_recordings: int, duration_s: float) -> Path:
-    from maniwav_data.episodes import write_episodes
-    from maniwav_data.ingest import ingest
+    from maniwav_data.ingest.run import ingest
+    from maniwav_data.store.episodes import write_episodes
+    from maniwav_data.store.workspace import Workspace
     from maniwav_data.synth.episodes import frame_range_episodes
-    from maniwav_data.workspace import Workspace
 
     src = root / "src"
     src.mkdir(parents=True)
@@ -54,7 +54,7 @@ def main() -> None:
 
     import distributed
 
-    from maniwav_data.executor import DaskExecutor
+    from maniwav_data.execution.executor import DaskExecutor
     from maniwav_data.export import ExportOptions, export_workspace
     from maniwav_data.export.sharded import export_sharded
 

@@ -6,7 +6,7 @@ busy machine penalises all alike):
 
 - decode-only: PyAV decodes every frame with ``--threads`` frame threads, default decoder
   settings (the floor, as ``ffmpeg -threads N -i FILE -f null -``);
-- decode+scale: the exports' frame path (:func:`maniwav_data.frames.iter_frames` with
+- decode+scale: the exports' frame path (:func:`maniwav_data.media.frames.iter_frames` with
   :func:`~maniwav_data.export.common.square_request`): centre crop, area resize to 224,
   RGB;
 - each export with ``decode_threads = encode_threads = --threads``.
@@ -49,10 +49,10 @@ import numpy as np
 from _common import run_child
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.episodes import Episode, write_episodes
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.common import square_request
-from maniwav_data.frames import FrameRequest, iter_frames
+from maniwav_data.media.frames import FrameRequest, iter_frames
+from maniwav_data.store.episodes import Episode, write_episodes
 from maniwav_data.synth import RecordingSpec, write_recording
 
 WIDTH, HEIGHT = 2704, 2028
@@ -237,7 +237,7 @@ def _clip_decode_cpu_ms(path: Path, threads: int, skip: bool) -> float:
 
 def _clip_frames(path: Path, threads: int, skip: bool) -> list[np.ndarray]:
     """224 px frames of a plain MP4 through the exports' own crop + area filter graph."""
-    from maniwav_data.frames import _graph
+    from maniwav_data.media.frames import _graph
 
     out: list[np.ndarray] = []
     with av.open(str(path)) as container:

@@ -39,11 +39,15 @@ def main() -> None:
     args = parser.parse_args()
     short_s, long_s = (20.0, 80.0) if args.quick else (60.0, 240.0)
 
-    big = generated_recording(f"h264-2704x2028-{short_s:.0f}s", duration_s=short_s, width=2704, height=2028)
+    big = generated_recording(
+        f"h264-2704x2028-{short_s:.0f}s", duration_s=short_s, width=2704, height=2028
+    )
     ffmpeg = ensure_ffmpeg()
     _, ingest_s, rss_short = ingest_in_child(big)
     if ffmpeg:
-        baseline_s = time_command([ffmpeg, "-v", "error", "-threads", "0", "-i", str(big), "-f", "null", "-"])
+        baseline_s = time_command(
+            [ffmpeg, "-v", "error", "-threads", "0", "-i", str(big), "-f", "null", "-"]
+        )
         baseline = "ffmpeg -f null (full decode)"
     else:  # the same full decode through PyAV's bundled FFmpeg
         import av
@@ -61,12 +65,18 @@ def main() -> None:
 
     # Memory: the same content at a size that keeps generation quick; ingest never decodes
     # video, so its memory depends on length (audio, index), not on resolution.
-    small = generated_recording(f"h264-640x480-{short_s:.0f}s", duration_s=short_s, width=640, height=480)
-    long = generated_recording(f"h264-640x480-{long_s:.0f}s", duration_s=long_s, width=640, height=480)
+    small = generated_recording(
+        f"h264-640x480-{short_s:.0f}s", duration_s=short_s, width=640, height=480
+    )
+    long = generated_recording(
+        f"h264-640x480-{long_s:.0f}s", duration_s=long_s, width=640, height=480
+    )
     _, _, rss_small = ingest_in_child(small)
     _, _, rss_long = ingest_in_child(long)
-    print(f"peak RSS ingest {short_s:.0f} s: {rss_small:.0f} MiB; {long_s:.0f} s: {rss_long:.0f} MiB; "
-          f"ratio {rss_long / rss_small:.2f} (target ~1.0: no growth with length)")
+    print(
+        f"peak RSS ingest {short_s:.0f} s: {rss_small:.0f} MiB; {long_s:.0f} s: {rss_long:.0f} MiB; "
+        f"ratio {rss_long / rss_small:.2f} (target ~1.0: no growth with length)"
+    )
     print(f"peak RSS ingest of the 2.7K {short_s:.0f} s file: {rss_short:.0f} MiB")
 
 

@@ -35,7 +35,7 @@ from _common import generated_recording
 def _episodes(ws_root: Path, episode_s: float) -> float:
     """Write episodes of ``episode_s`` covering the recording; return their audio seconds."""
     from maniwav_data import Workspace
-    from maniwav_data.episodes import Episode, write_episodes
+    from maniwav_data.store.episodes import Episode, write_episodes
 
     ws = Workspace.open(ws_root)
     episodes = []
@@ -57,9 +57,9 @@ def _episodes(ws_root: Path, episode_s: float) -> float:
 def _baseline(ws_root: Path) -> float:
     """Decode every frame of every episode and compute its log-mel; wall seconds."""
     from maniwav_data import Workspace
-    from maniwav_data.episodes import read_episodes
-    from maniwav_data.features import log_mel
-    from maniwav_data.frames import FrameRequest, iter_frames
+    from maniwav_data.media.features import log_mel
+    from maniwav_data.media.frames import FrameRequest, iter_frames
+    from maniwav_data.store.episodes import read_episodes
 
     ws = Workspace.open(ws_root)
     t0 = time.perf_counter()
@@ -83,7 +83,7 @@ def main() -> None:
     else:
         w, h, dur, ep_s = 2704, 2028, 30.0, 5.0
     from maniwav_data import ingest
-    from maniwav_data.features import log_mel
+    from maniwav_data.media.features import log_mel
     from maniwav_data.report import build_report
     from maniwav_data.synth import Tap
 

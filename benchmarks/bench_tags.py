@@ -36,7 +36,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="1352x1014, 2 s")
     args = parser.parse_args()
     from maniwav_data import Workspace, ingest
-    from maniwav_data.frames import FrameRequest, iter_frames
+    from maniwav_data.media.frames import FrameRequest, iter_frames
     from maniwav_data.synth import RecordingSpec
     from maniwav_data.synth.tags import TagRenderer, write_tag_recording
     from maniwav_data.tags.run import DetectOptions, detect_recording

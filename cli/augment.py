@@ -169,7 +169,7 @@ def augment_command(
         NoiseReduceConfig,
         augment_workspace,
     )
-    from maniwav_data.remote import as_path_or_url
+    from maniwav_data.store.remote import as_path_or_url
 
     esc50 = local_path(esc50_arg, "--esc50")
     robot_noise = local_path(robot_noise_arg, "--robot-noise")

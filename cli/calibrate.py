@@ -37,7 +37,7 @@ def _ints(text: str | None, what: str, count: int | None = None) -> tuple[int, .
 def _channel(text: str) -> int | None:
     if text.lower() == "auto":
         return None
-    from maniwav_data.latency import CHANNELS
+    from maniwav_data.calibrate.latency import CHANNELS
 
     if text.isdigit():
         return int(text)
@@ -156,7 +156,7 @@ def calibrate_command(
     from there. With --reference/--target, measures the lag between two recordings' (or
     two channels') audio instead and writes alignment.json.
     """
-    from maniwav_data.align import (
+    from maniwav_data.calibrate.align import (
         ALIGNMENT_FILE,
         ChannelRef,
         align_files,
@@ -164,10 +164,10 @@ def calibrate_command(
         parse_file_ref,
         write_alignment,
     )
-    from maniwav_data.calibration import calibrate_latency, summary_line
-    from maniwav_data.latency import CalibrationConfig, TapConfig, VisualConfig
-    from maniwav_data.location import Location
-    from maniwav_data.remote import as_path_or_url
+    from maniwav_data.calibrate.latency import CalibrationConfig, TapConfig, VisualConfig
+    from maniwav_data.calibrate.run import calibrate_latency, summary_line
+    from maniwav_data.store.location import Location
+    from maniwav_data.store.remote import as_path_or_url
 
     source = as_path_or_url(source_arg)
     output = as_path_or_url(output_arg) if output_arg is not None else None

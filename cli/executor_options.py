@@ -7,7 +7,7 @@ from typing import Any
 
 import typer
 
-from maniwav_data.executor import ExecutorConfig
+from maniwav_data.execution.executor import ExecutorConfig
 
 
 def executor_option(tasks: str = "tasks", default_note: str = "") -> Any:

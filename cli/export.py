@@ -122,7 +122,7 @@ def export_command(
     final name only when complete.
     """
     from maniwav_data.export import ExportOptions, export_workspace
-    from maniwav_data.remote import as_path_or_url
+    from maniwav_data.store.remote import as_path_or_url
 
     options = ExportOptions(
         samples_per_block=samples_per_block,

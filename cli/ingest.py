@@ -56,8 +56,8 @@ def ingest_command(
     others are still ingested and the manifest says why each failure happened.
     """
     from maniwav_data.errors import ManiwavError
-    from maniwav_data.ingest import ingest
-    from maniwav_data.remote import as_path_or_url
+    from maniwav_data.ingest.run import ingest
+    from maniwav_data.store.remote import as_path_or_url
 
     run_on = executor_config(executor, workers, scheduler)
     # a URL stays a string; local paths are absolute for workers that run elsewhere

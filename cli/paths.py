@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from maniwav_data.errors import ConfigError
-from maniwav_data.remote import is_url
+from maniwav_data.store.remote import is_url
 
 
 def for_workers(where: Path | str) -> Path | str:

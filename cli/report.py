@@ -80,9 +80,9 @@ def report_command(
     index.html) plus report.json for scripts and CI.
     """
     from maniwav_data.errors import QualityCheckError
-    from maniwav_data.location import parent_and_name
-    from maniwav_data.remote import as_path_or_url
     from maniwav_data.report import build_report
+    from maniwav_data.store.location import parent_and_name
+    from maniwav_data.store.remote import as_path_or_url
 
     run_on = executor_config(executor, workers, scheduler)
     ws = as_path_or_url(workspace)

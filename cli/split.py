@@ -82,8 +82,8 @@ def split_command(
     total duration, and what was dropped and why. UMI plans are loaded with a restricted
     unpickler: a pickle that would run code is refused.
     """
-    from maniwav_data.remote import as_path_or_url
     from maniwav_data.split import MAX_DROPPED_LISTED, SplitOptions, StillConfig, split_workspace
+    from maniwav_data.store.remote import as_path_or_url
 
     options = SplitOptions(
         min_frames=min_frames,

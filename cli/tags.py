@@ -59,7 +59,7 @@ def detect_tags_command(
         import cv2  # noqa: F401  (the detector's one heavy dependency)
     except ModuleNotFoundError:
         raise ConfigError("detect-tags needs OpenCV: pip install opencv-python-headless") from None
-    from maniwav_data.remote import as_path_or_url
+    from maniwav_data.store.remote import as_path_or_url
     from maniwav_data.tags.run import DetectOptions, detect_tags
 
     opts = DetectOptions(
@@ -79,9 +79,7 @@ def detect_tags_command(
     failed = [r for r in results if r.error]
     failure = None
     if failed:
-        failure = ManiwavError(
-            f"{plural(len(failed), 'recording')} failed (see above)", workspace
-        )
+        failure = ManiwavError(f"{plural(len(failed), 'recording')} failed (see above)", workspace)
     return Done({"recordings": [r.to_json() for r in results]}, failure)
 
 

@@ -26,9 +26,9 @@ _PUBLIC = {
     "IngestConfig": ".ingest",
     "IngestSummary": ".ingest",
     "ingest": ".ingest",
-    "Recording": ".workspace",
-    "Workspace": ".workspace",
-    "calibrate_latency": ".calibration",
+    "Recording": ".store.workspace",
+    "Workspace": ".store.workspace",
+    "calibrate_latency": ".calibrate",
     "split_workspace": ".split",
     "augment_workspace": ".augment",
     "export_workspace": ".export",
@@ -54,14 +54,14 @@ __all__ = [
 
 if TYPE_CHECKING:
     from .augment import augment_workspace
-    from .calibration import calibrate_latency
+    from .calibrate import calibrate_latency
     from .demo import run_demo
     from .errors import ManiwavError
     from .export import export_workspace
     from .ingest import IngestConfig, IngestSummary, ingest
     from .report import build_report
     from .split import split_workspace
-    from .workspace import Recording, Workspace
+    from .store.workspace import Recording, Workspace
 
 
 def __getattr__(name: str) -> Any:
@@ -96,7 +96,7 @@ class _Package(types.ModuleType):
     @ingest.setter
     def ingest(self, _module: Any) -> None:
         # the import system binding the submodule; it stays in sys.modules, where
-        # `from maniwav_data.ingest import ...` finds it
+        # `from maniwav_data.ingest.run import ...` finds it
         pass
 
 

@@ -58,11 +58,12 @@ def run_demo(
     Raises:
         ConfigError: when ``root`` exists and ``force`` is not set.
     """
+    from maniwav_data.calibrate.run import calibrate_latency
+    from maniwav_data.ingest.run import ingest
+
     from . import synth
     from .augment import AugmentConfig, augment_workspace
-    from .calibration import calibrate_latency
     from .export import FORMATS, export_workspace
-    from .ingest import ingest
     from .report import build_report
     from .split import split_workspace
     from .synth.noise import write_esc50_like, write_robot_noise

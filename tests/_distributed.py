@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import zarr
 
-from maniwav_data.schema import read_json
+from maniwav_data.store.schema import read_json
 
 VOLATILE_RECORD_KEYS = ("probe_seconds",)
 VOLATILE_SOURCE_KEYS: tuple[str, ...] = ()

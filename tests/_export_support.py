@@ -16,7 +16,7 @@ import av
 import numpy as np
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.episodes import Episode, EpisodePoses, write_episodes
+from maniwav_data.store.episodes import Episode, EpisodePoses, write_episodes
 from maniwav_data.synth import RecordingSpec, RecordingTruth, Tap, expected_frame, write_recording
 
 LATENCY_S = 0.05

@@ -11,7 +11,7 @@ import soundfile as sf
 from typer.testing import CliRunner
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.align import (
+from maniwav_data.calibrate.align import (
     ChannelRef,
     align_files,
     align_recordings,
@@ -20,7 +20,7 @@ from maniwav_data.align import (
     write_alignment,
 )
 from maniwav_data.errors import CalibrationError, ConfigError
-from maniwav_data.schema import validate
+from maniwav_data.store.schema import validate
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
 from maniwav_data.synth.audio import ENV_TAP_DELAY_SAMPLES
 

@@ -28,8 +28,8 @@ from maniwav_data.augment import (
     rebuild_variant,
     rms,
 )
-from maniwav_data.episodes import Episode, read_episodes, write_episodes
 from maniwav_data.errors import ConfigError, WorkspaceError
+from maniwav_data.store.episodes import Episode, read_episodes, write_episodes
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
 
 

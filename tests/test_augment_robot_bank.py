@@ -13,7 +13,7 @@ from maniwav_cli.app import main
 
 from maniwav_data.augment import MixConfig, NoiseMixer, build_robot_bank, load_folder_bank
 from maniwav_data.errors import InputError, MediaError, SchemaError
-from maniwav_data.schema import read_json
+from maniwav_data.store.schema import read_json
 
 
 def _mp4_audio(path: Path) -> tuple[np.ndarray, int]:

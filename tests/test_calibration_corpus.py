@@ -24,8 +24,8 @@ import numpy as np
 import pytest
 
 from maniwav_data import ingest
-from maniwav_data.calibration import RecordingCalibration, calibrate_recording
-from maniwav_data.latency import CalibrationConfig
+from maniwav_data.calibrate.latency import CalibrationConfig
+from maniwav_data.calibrate.run import RecordingCalibration, calibrate_recording
 from maniwav_data.synth import RecordingSpec, Tap
 from maniwav_data.synth.impulses import (
     event_excerpt,
@@ -85,7 +85,7 @@ def _bed(kind: str, ambient: np.ndarray, n: int, rng: np.random.Generator) -> np
 
 
 def _onsets_in(bed: np.ndarray) -> tuple[int, ...]:
-    from maniwav_data.latency import detect_taps
+    from maniwav_data.calibrate.latency import detect_taps
 
     return tuple(t.sample for t in detect_taps(bed, RATE))
 

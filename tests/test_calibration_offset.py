@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from maniwav_data.errors import ConfigError
-from maniwav_data.offset import resolve_offset_s
+from maniwav_data.store.offset import resolve_offset_s
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf", float("nan"), True])

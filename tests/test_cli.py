@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from maniwav_data.schema import validate
+from maniwav_data.store.schema import validate
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("scipy", "matplotlib", "librosa", "zarr", "pandas")
@@ -444,7 +444,7 @@ def test_calibrate_threshold_default_is_the_detectors():
 
     from maniwav_cli.calibrate import calibrate_command
 
-    from maniwav_data.latency import TapConfig
+    from maniwav_data.calibrate.latency import TapConfig
 
     option = inspect.signature(calibrate_command).parameters["threshold_db"].default
     assert option.default == TapConfig.threshold_db

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from maniwav_data import Workspace
-from maniwav_data.episodes import read_episodes
-from maniwav_data.schema import read_json
+from maniwav_data.store.episodes import read_episodes
+from maniwav_data.store.schema import read_json
 
 
 def test_demo_runs_every_stage_and_says_where_results_are(tmp_path: Path):

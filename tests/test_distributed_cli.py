@@ -18,15 +18,15 @@ pytest.importorskip("s3fs")
 from _distributed import assert_zarr_equal, local_cluster, s3_server
 from typer.testing import CliRunner
 
-from maniwav_data.calibration import calibrate_latency
-from maniwav_data.episodes import write_episodes
+from maniwav_data.calibrate.latency import CalibrationConfig
+from maniwav_data.calibrate.run import calibrate_latency
 from maniwav_data.errors import ConfigError, ExportError
 from maniwav_data.export import ExportOptions, export_workspace
-from maniwav_data.ingest import ingest
-from maniwav_data.latency import CalibrationConfig
+from maniwav_data.ingest.run import ingest
+from maniwav_data.store.episodes import write_episodes
+from maniwav_data.store.workspace import Workspace
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
 from maniwav_data.synth.episodes import frame_range_episodes
-from maniwav_data.workspace import Workspace
 
 IMAGE_SIZE = 64
 VOLATILE = ("maniwav_export.created_utc",)
@@ -314,7 +314,7 @@ def _assert_same_workspace(a_root: Path, b_root: Path) -> None:
 def test_ingest_from_s3_on_dask_equals_a_local_ingest(
     env: Any, s3_sources: dict[str, Any], tmp_path: Path
 ) -> None:
-    from maniwav_data.executor import DaskExecutor
+    from maniwav_data.execution.executor import DaskExecutor
     from maniwav_data.progress import ProgressEvent
 
     ws_root = tmp_path / "ws"

@@ -15,16 +15,16 @@ pytest.importorskip("s3fs")
 
 from _distributed import CrashingExecutor, assert_zarr_equal, local_cluster, s3_server
 
-from maniwav_data.episodes import write_episodes
 from maniwav_data.errors import ExportError
-from maniwav_data.executor import DaskExecutor, ExecutorConfig
+from maniwav_data.execution.executor import DaskExecutor, ExecutorConfig
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.sharded import MARKER_SUFFIX, export_sharded, shards_location
-from maniwav_data.ingest import ingest
+from maniwav_data.ingest.run import ingest
 from maniwav_data.progress import ProgressEvent
+from maniwav_data.store.episodes import write_episodes
+from maniwav_data.store.workspace import Workspace
 from maniwav_data.synth import RecordingSpec, write_recording
 from maniwav_data.synth.episodes import frame_range_episodes
-from maniwav_data.workspace import Workspace
 
 OPTIONS = ExportOptions(image_size=64, batch_frames=16)
 VOLATILE = ("maniwav_export.created_utc",)

@@ -19,16 +19,16 @@ from _distributed import (
 from typer.testing import CliRunner
 
 from maniwav_data.errors import ConfigError
-from maniwav_data.executor import (
+from maniwav_data.execution.executor import (
     DaskExecutor,
     ExecutorConfig,
     LocalExecutor,
     make_executor,
     run_tasks,
 )
-from maniwav_data.ingest import ingest
+from maniwav_data.ingest.run import ingest
 from maniwav_data.progress import ProgressEvent
-from maniwav_data.workspace import Workspace
+from maniwav_data.store.workspace import Workspace
 
 
 @pytest.fixture(scope="module")

@@ -19,18 +19,18 @@ pytest.importorskip("s3fs")
 
 from _distributed import CrashingExecutor, assert_zarr_equal, local_cluster, s3_server
 
-from maniwav_data import remote
-from maniwav_data.episodes import write_episodes
+from maniwav_data.store import remote
 from maniwav_data.errors import ConfigError, ExportError
-from maniwav_data.executor import DaskExecutor, ExecutorConfig
+from maniwav_data.execution.executor import DaskExecutor, ExecutorConfig
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.sharded import MARKER_SUFFIX, shards_location
-from maniwav_data.ingest import ingest
+from maniwav_data.ingest.run import ingest
 from maniwav_data.progress import ProgressEvent
-from maniwav_data.schema import validate
+from maniwav_data.store.episodes import write_episodes
+from maniwav_data.store.schema import validate
+from maniwav_data.store.workspace import Workspace
 from maniwav_data.synth import RecordingSpec, read_frame_index, write_recording
 from maniwav_data.synth.episodes import frame_range_episodes
-from maniwav_data.workspace import Workspace
 
 OPTIONS = ExportOptions(image_size=64, batch_frames=16)
 VIDEO = "videos/observation.images.camera0/chunk-000/file-000.mp4"

@@ -17,9 +17,9 @@ pytest.importorskip("distributed")
 from _distributed import assert_same_report, local_cluster, s3_server
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.episodes import Episode, write_episodes
 from maniwav_data.errors import QualityCheckError
 from maniwav_data.report import build_report
+from maniwav_data.store.episodes import Episode, write_episodes
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
 
 TAPS = (Tap(0.4, 0.5), Tap(1.4, 0.5))
@@ -126,7 +126,7 @@ def test_html_report_to_object_storage_from_dask_workers_equals_the_local_report
     pytest.importorskip("s3fs")
     import fsspec
 
-    from maniwav_data.executor import DaskExecutor
+    from maniwav_data.execution.executor import DaskExecutor
 
     local = build_report(workspace, tmp_path / "local", workers=1)
     with s3_server():

@@ -209,8 +209,8 @@ def test_frames_are_decoded_once_and_augmented_variants_carry_their_own_audio(
 def test_chapters_b_frames_dropped_frames_and_mono_audio(tmp_path: Path):
     """An episode across a GoPro chapter join, with B-frames, dropped frames and a mono mic."""
     from maniwav_data import Workspace, ingest
-    from maniwav_data.episodes import Episode, write_episodes
     from maniwav_data.export.parquet_tables import read_tables
+    from maniwav_data.store.episodes import Episode, write_episodes
     from maniwav_data.synth import RecordingSpec, read_frame_index, write_chaptered_recording
 
     spec = RecordingSpec(

@@ -27,7 +27,7 @@ from _export_support import (
 
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.lerobot import CAMERA_KEY, declared_audio_rate
-from maniwav_data.schema import validate
+from maniwav_data.store.schema import validate
 from maniwav_data.synth import read_frame_index
 
 DEFAULT_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")

@@ -29,9 +29,9 @@ from mcap_protobuf.decoder import DecoderFactory
 from maniwav_data.errors import ExportError
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.mcap_export import recording_epoch_ns, rotvec_to_quaternion
-from maniwav_data.schema import validate
+from maniwav_data.store.schema import validate
+from maniwav_data.store.workspace import Workspace
 from maniwav_data.synth import read_frame_index
-from maniwav_data.workspace import Workspace
 
 
 @pytest.fixture(scope="module")

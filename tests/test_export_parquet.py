@@ -18,15 +18,15 @@ from _export_support import (
 )
 from typer.testing import CliRunner
 
-from maniwav_data.episodes import POSE_COLUMNS
 from maniwav_data.export.parquet_tables import (
     EPISODE_COLUMNS,
     FRAME_COLUMNS,
     frame_gaps,
     read_tables,
 )
-from maniwav_data.schema import validate
-from maniwav_data.workspace import Workspace
+from maniwav_data.store.episodes import POSE_COLUMNS
+from maniwav_data.store.schema import validate
+from maniwav_data.store.workspace import Workspace
 
 
 @pytest.fixture(scope="module")

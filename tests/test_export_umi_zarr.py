@@ -24,7 +24,7 @@ from _export_support import (
 from maniwav_data.errors import ExportError
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.umi_zarr import UMI_JPEGXL_KEYS, JpegXl
-from maniwav_data.schema import validate
+from maniwav_data.store.schema import validate
 from maniwav_data.synth import read_frame_index
 
 

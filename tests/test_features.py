@@ -7,7 +7,7 @@ import pytest
 import soundfile as sf
 
 from maniwav_data.errors import ConfigError
-from maniwav_data.features import (
+from maniwav_data.media.features import (
     DEFAULT_PARAMS,
     AstParams,
     LogMelParams,

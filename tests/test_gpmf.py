@@ -1,4 +1,4 @@
-"""Tests for maniwav_data.gpmf against GoPro's reference parser (py-gpmf-parser).
+"""Tests for maniwav_data.media.gpmf against GoPro's reference parser (py-gpmf-parser).
 
 The real recordings live outside the repository (``../shared/fixtures``, or the folder in
 ``MANIWAV_FIXTURES``); the tests skip only when that folder is absent.
@@ -16,7 +16,7 @@ import numpy as np
 import py_gpmf_parser as pgfp
 import pytest
 
-from maniwav_data import gpmf
+from maniwav_data.media import gpmf
 from maniwav_data.errors import ConfigError, MediaError, TelemetryError
 
 FIXTURES = Path(

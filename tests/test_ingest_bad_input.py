@@ -10,7 +10,7 @@ import pytest
 
 from maniwav_data import Workspace, ingest
 from maniwav_data.errors import InputError, MediaError
-from maniwav_data.probe import probe
+from maniwav_data.media.probe import probe
 
 
 @pytest.fixture()

@@ -79,7 +79,7 @@ def test_damaged_index_files_fail_alone_with_their_reason_in_bounded_memory(
 
 
 def broken_fifo_message() -> str:
-    from maniwav_data.listing import NOT_REGULAR
+    from maniwav_data.store.listing import NOT_REGULAR
 
     return NOT_REGULAR
 

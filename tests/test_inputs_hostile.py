@@ -13,9 +13,9 @@ from _bounded import run_cli
 from maniwav_data import Workspace, ingest
 from maniwav_data.augment.noise_bank import read_esc50_meta
 from maniwav_data.augment.offline import AugmentConfig
-from maniwav_data.episodes import read_episodes, read_split_summary
 from maniwav_data.errors import ConfigError, InputError
 from maniwav_data.split import by_csv
+from maniwav_data.store.episodes import read_episodes, read_split_summary
 
 
 @pytest.fixture(scope="module")

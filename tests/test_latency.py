@@ -12,9 +12,7 @@ import soundfile as sf
 from typer.testing import CliRunner
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.calibration import calibrate_latency, calibrate_recording
-from maniwav_data.errors import CalibrationError, ConfigError
-from maniwav_data.latency import (
+from maniwav_data.calibrate.latency import (
     CalibrationConfig,
     TapPair,
     VisualConfig,
@@ -25,8 +23,10 @@ from maniwav_data.latency import (
     motion_stops,
     pair_events,
 )
-from maniwav_data.offset import resolve_offset_s
-from maniwav_data.schema import read_json
+from maniwav_data.calibrate.run import calibrate_latency, calibrate_recording
+from maniwav_data.errors import CalibrationError, ConfigError
+from maniwav_data.store.offset import resolve_offset_s
+from maniwav_data.store.schema import read_json
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
 from maniwav_data.synth.audio import tap_waveform
 from maniwav_data.synth.impulses import load_mono, true_onset
@@ -180,7 +180,7 @@ def test_too_few_agreeing_taps_is_an_error():
 
 
 def test_an_outlier_tap_is_dropped_and_reported():
-    from maniwav_data.latency import Tap as AudioTap
+    from maniwav_data.calibrate.latency import Tap as AudioTap
 
     period = 1001 / 60000
     offsets = [0.100, 0.101, 0.099, 0.100, 0.160]
@@ -364,7 +364,7 @@ def test_too_few_taps_skip_a_recording_and_the_rest_still_calibrate(tmp_path: Pa
 
 
 def test_the_plot_gives_offsets_in_plain_milliseconds_and_taps_on_whole_ticks(tapped):
-    from maniwav_data.latency_plot import calibration_figure
+    from maniwav_data.calibrate.plot import calibration_figure
 
     ws, rid, _truth = tapped
     result = calibrate_recording(ws, rid, CalibrationConfig())

@@ -13,8 +13,8 @@ from typing import Any
 import pytest
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.discover import MAX_ID_CHARS
 from maniwav_data.errors import SchemaError
+from maniwav_data.ingest.discover import MAX_ID_CHARS
 
 
 @pytest.fixture(scope="module")

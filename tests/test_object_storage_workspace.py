@@ -19,18 +19,18 @@ from typer.testing import CliRunner
 
 from maniwav_data.augment import AugmentConfig, augment_workspace, read_augmented
 from maniwav_data.augment.provenance import read_provenance
-from maniwav_data.calibration import calibrate_latency
-from maniwav_data.episodes import read_episodes, read_poses
+from maniwav_data.calibrate.run import calibrate_latency
 from maniwav_data.errors import ConfigError, InputError, WorkspaceError
 from maniwav_data.export import ExportOptions, export_workspace
-from maniwav_data.ingest import ingest
-from maniwav_data.location import CACHE_ENV, Location
+from maniwav_data.ingest.run import ingest
 from maniwav_data.report import build_report
 from maniwav_data.split import split_workspace
+from maniwav_data.store.episodes import read_episodes, read_poses
+from maniwav_data.store.location import CACHE_ENV, Location
+from maniwav_data.store.workspace import Workspace
 from maniwav_data.synth import RecordingSpec, Tap
 from maniwav_data.synth.noise import write_esc50_like, write_robot_noise
 from maniwav_data.synth.umi import write_umi_session
-from maniwav_data.workspace import Workspace
 
 BUCKET = "maniwav-ws"
 URL = f"s3://{BUCKET}/lab/ws"

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.probe import probe
+from maniwav_data.media.probe import probe
 
 EXPECTED = {
     "hero7.mp4": {

@@ -16,10 +16,10 @@ import pytest
 from _distributed import s3_server, upload_tree
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.discover import Discovery, discover
-from maniwav_data.episodes import read_episodes, read_poses
 from maniwav_data.errors import InputError
+from maniwav_data.ingest.discover import Discovery, discover
 from maniwav_data.split import SplitOptions, split_workspace
+from maniwav_data.store.episodes import read_episodes, read_poses
 from maniwav_data.synth import (
     RecordingSpec,
     write_chaptered_recording,

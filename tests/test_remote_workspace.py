@@ -21,18 +21,18 @@ pytest.importorskip("s3fs")
 from _distributed import assert_zarr_equal, s3_server
 from matplotlib.image import imread
 
-from maniwav_data.calibration import calibrate_latency
+from maniwav_data.calibrate.latency import CalibrationConfig
+from maniwav_data.calibrate.run import calibrate_latency
 from maniwav_data.errors import MediaError
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.sharded import export_sharded
-from maniwav_data.ingest import ingest
-from maniwav_data.latency import CalibrationConfig
-from maniwav_data.remote import local_source
+from maniwav_data.ingest.run import ingest
 from maniwav_data.report import build_report
 from maniwav_data.split import split_workspace
+from maniwav_data.store.remote import local_source
+from maniwav_data.store.workspace import SOURCE_CACHE_DIR, Workspace
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
 from maniwav_data.synth.mp4edit import Box, patch_moov
-from maniwav_data.workspace import SOURCE_CACHE_DIR, Workspace
 
 IMAGE_SIZE = 64
 # differ between the two workspaces by design: when and where each was built

@@ -26,11 +26,11 @@ import numpy as np
 import pytest
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.episodes import Episode, write_episodes
 from maniwav_data.errors import ConfigError, WorkspaceError
-from maniwav_data.executor import LocalExecutor, Task
+from maniwav_data.execution.executor import LocalExecutor, Task
 from maniwav_data.report import build_report
-from maniwav_data.schema import read_json
+from maniwav_data.store.episodes import Episode, write_episodes
+from maniwav_data.store.schema import read_json
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
 
 CHROMIUM = Path("/usr/bin/chromium")

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.episodes import Episode, write_episodes
 from maniwav_data.report import build_report
 from maniwav_data.report.html import EPISODES_PER_PAGE, esc, page_name, write_html
-from maniwav_data.schema import read_json, validate
+from maniwav_data.store.episodes import Episode, write_episodes
+from maniwav_data.store.schema import read_json, validate
 
 NASTY = 'e<script>alert("x")</script>&\'1'
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import jsonschema
 import pytest
 
-from maniwav_data.schema import SCHEMA_NAMES, load_schema
+from maniwav_data.store.schema import SCHEMA_NAMES, load_schema
 
 SCHEMAS = Path(__file__).resolve().parent.parent / "schemas"
 FILES = sorted(SCHEMAS.glob("*.schema.json"))

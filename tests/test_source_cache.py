@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from maniwav_data import source_cache
+from maniwav_data.store import source_cache
 from maniwav_data.errors import ConfigError
-from maniwav_data.remote import fingerprint_url, local_source
+from maniwav_data.store.remote import fingerprint_url, local_source
 
 HOUR_S = 3600.0
 

@@ -11,11 +11,11 @@ import pytest
 from typer.testing import CliRunner
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.episodes import read_episodes, read_poses, read_split_summary
 from maniwav_data.errors import ConfigError, UnsafePickleError, WorkspaceError
 from maniwav_data.split import SplitOptions, StillConfig, split_workspace
 from maniwav_data.split.hilight import read_hilights_s
 from maniwav_data.split.safe_pickle import load_pickle
+from maniwav_data.store.episodes import read_episodes, read_poses, read_split_summary
 from maniwav_data.synth import (
     RecordingSpec,
     hostile_pickle_marker,

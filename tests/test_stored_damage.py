@@ -170,7 +170,7 @@ def test_stores_hold_every_chunk_even_when_it_is_all_zeros(tmp_path: Path) -> No
     # would then be indistinguishable from a deleted chunk
     import zarr
 
-    from maniwav_data.stored import WRITE_ALL_CHUNKS, checksummed, open_checked
+    from maniwav_data.store.checked import WRITE_ALL_CHUNKS, checksummed, open_checked
 
     group = zarr.open_group(str(tmp_path / "s.zarr"), mode="w", zarr_format=3)
     group.create_array(

@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 from maniwav_data.errors import CalibrationError, InputError, SchemaError, WorkspaceError
-from maniwav_data.ingest import ingest
+from maniwav_data.ingest.run import ingest
 from maniwav_data.split import SplitOptions
+from maniwav_data.store.workspace import Workspace
 from maniwav_data.synth.spec import RecordingSpec
 from maniwav_data.synth.tags import TagRenderer, write_tag_recording
 from maniwav_data.synth.umi import write_umi_session
@@ -27,7 +28,6 @@ from maniwav_data.tags.gripper_range import calibrate_gripper_range, range_rel
 from maniwav_data.tags.run import DetectOptions, detect_tags
 from maniwav_data.tags.store import base_meta, decode, encode, read_tags, tags_rel
 from maniwav_data.tags.width import calibrated_widths, gripper_width_m, identify_gripper
-from maniwav_data.workspace import Workspace
 
 UMI_REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "umi"
 W, H = 1352, 1014  # half of UMI's 2704x2028: the tags are ~80-110 px wide
@@ -362,8 +362,8 @@ def _umi_range_fields(cal: dict) -> dict:
 def test_split_umi_plan_uses_our_detections_when_the_demo_has_none(tag_ws, tmp_path: Path) -> None:
     import shutil
 
-    from maniwav_data.episodes import read_poses
     from maniwav_data.split import split_workspace
+    from maniwav_data.store.episodes import read_poses
 
     ws_root, truth, _ = tag_ws
     ws2 = tmp_path / "ws"
@@ -733,7 +733,7 @@ def test_cli_failures_are_error_lines_and_detect_tags_takes_the_writer_lock(
     from maniwav_cli.app import main
 
     import maniwav_data.tags.run as run
-    from maniwav_data.writer_lock import workspace_lock
+    from maniwav_data.store.writer_lock import workspace_lock
 
     ws2 = _copy_ws(tag_ws, tmp_path)
     demo = _only(ws2)

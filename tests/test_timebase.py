@@ -3,7 +3,7 @@ from fractions import Fraction
 import pytest
 
 from maniwav_data.errors import InputError
-from maniwav_data.timebase import parse_fraction, parse_timecode
+from maniwav_data.media.timebase import parse_fraction, parse_timecode
 
 NTSC30 = Fraction(30000, 1001)
 NTSC60 = Fraction(60000, 1001)

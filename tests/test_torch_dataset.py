@@ -20,14 +20,14 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 from torch.utils.data import DataLoader, Subset  # noqa: E402
 
 from maniwav_data.augment import read_augmented  # noqa: E402
-from maniwav_data.episodes import read_episodes, read_poses, write_episodes  # noqa: E402
 from maniwav_data.errors import ConfigError, ExportError, InputError, SchemaError  # noqa: E402
 from maniwav_data.export import export_workspace  # noqa: E402
+from maniwav_data.store.episodes import read_episodes, read_poses, write_episodes  # noqa: E402
+from maniwav_data.store.workspace import Workspace  # noqa: E402
 from maniwav_data.synth import read_frame_index  # noqa: E402
 from maniwav_data.torch import DatasetConfig, ManiwavDataset, SamplerConfig  # noqa: E402
 from maniwav_data.torch.demo import TrainingExportSpec, write_training_export  # noqa: E402
 from maniwav_data.torch.store import ExportReader  # noqa: E402
-from maniwav_data.workspace import Workspace  # noqa: E402
 
 LATENCY_S = 0.05
 RATE = 48_000
@@ -597,7 +597,7 @@ def test_window_end_option_reproduces_maniwavs_window_end(export: Path) -> None:
 def test_ast_features_are_maniwavs_model_input(export: Path) -> None:
     """``audio_features="ast"``: (B, 200, 64) batches, equal to the AST chain on the raw
     window, scaled with the spectrogram range in the config."""
-    from maniwav_data.features import AstParams, ast_features
+    from maniwav_data.media.features import AstParams, ast_features
 
     ast = ManiwavDataset(export, DatasetConfig(audio_features="ast"))
     raw = ManiwavDataset(export, DatasetConfig(audio_features="raw"))
@@ -619,7 +619,7 @@ def test_ast_features_are_maniwavs_model_input(export: Path) -> None:
 def test_spec_stats_are_maniwavs_over_the_training_split(export: Path) -> None:
     """``get_normalizer().spec_stats`` is what ManiWAV's ``spec_to_stats`` gives over the
     fbank of every training sample (here: all samples gathered, then reduced at once)."""
-    from maniwav_data.features import ast_features
+    from maniwav_data.media.features import ast_features
 
     ds = ManiwavDataset(export, DatasetConfig(audio_features="ast", val_ratio=0.3))
     raw = ManiwavDataset(export, DatasetConfig(audio_features="raw", val_ratio=0.3))

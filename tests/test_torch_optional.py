@@ -16,7 +16,7 @@ def _run(code: str) -> subprocess.CompletedProcess[str]:
 
 def test_core_modules_import_without_torch() -> None:
     out = _run(
-        "import maniwav_data, maniwav_data.export, maniwav_data.augment, maniwav_data.features\n"
+        "import maniwav_data, maniwav_data.export, maniwav_data.augment, maniwav_data.media.features\n"
         "import maniwav_cli.app\n"
         "assert sys.modules['torch'] is None\n"
         "print('ok')"

@@ -32,15 +32,15 @@ from _export_support import SPEC, Generated, make_workspace
 from maniwav_cli.app import main
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.atomic import (
+from maniwav_data.errors import StorageError, WorkspaceError
+from maniwav_data.store.atomic import (
     atomic_path,
     remove_stale_temporaries,
     temporary_name,
     write_json_atomic,
 )
-from maniwav_data.errors import StorageError, WorkspaceError
+from maniwav_data.store.writer_lock import workspace_lock
 from maniwav_data.synth import write_recording
-from maniwav_data.writer_lock import workspace_lock
 
 
 @pytest.fixture(scope="module")
@@ -345,7 +345,7 @@ def test_pool_workers_exit_when_their_parent_is_killed(tmp_path: Path) -> None:
         import sys
         sys.path.insert(0, {str(Path(__file__).parent)!r})
         from _pool_tasks import record_pid_and_sleep
-        from maniwav_data.executor import LocalExecutor
+        from maniwav_data.execution.executor import LocalExecutor
         tasks = [(str(i), ({str(pids)!r},)) for i in range(2)]
         for _ in LocalExecutor(2).map_unordered(record_pid_and_sleep, tasks):
             pass

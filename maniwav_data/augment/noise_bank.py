@@ -30,9 +30,10 @@ import numpy as np
 import soundfile as sf
 import soxr
 
-from ..atomic import write_bytes_atomic
+from maniwav_data.store.atomic import write_bytes_atomic
+from maniwav_data.store.schema import read_json
+
 from ..errors import ConfigError, InputError, MediaError
-from ..schema import read_json
 
 ChannelMode = Literal["mono", "keep"]
 BankKind = Literal["esc50", "folder"]

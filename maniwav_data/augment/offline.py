@@ -38,17 +38,18 @@ from typing import Any, Literal
 import numpy as np
 import zarr
 
+from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
+from maniwav_data.store.atomic import atomic_path
+from maniwav_data.store.checked import WRITE_ALL_CHUNKS, checksummed
+from maniwav_data.store.episodes import Episode, read_episodes, select
+from maniwav_data.store.location import Location, parent_and_name
+from maniwav_data.store.remote import publishing, url_of
+from maniwav_data.store.workspace import Workspace
+from maniwav_data.store.writer_lock import workspace_lock
+
 from .. import __version__
-from ..atomic import atomic_path
-from ..episodes import Episode, read_episodes, select
 from ..errors import ConfigError, InputError, WorkspaceError
-from ..executor import Executor, ExecutorConfig, run_tasks
-from ..location import Location, parent_and_name
 from ..progress import ProgressCallback, ProgressEvent, no_progress
-from ..remote import publishing, url_of
-from ..stored import WRITE_ALL_CHUNKS, checksummed
-from ..workspace import Workspace
-from ..writer_lock import workspace_lock
 from .baselines import BaselineConfig
 from .mixer import MixConfig, MixKey, NoiseMixer, rms
 from .noise_bank import (
@@ -293,7 +294,7 @@ def _dataset_rms(ws: Workspace, episodes: list[Episode], channels: tuple[int, ..
 def _staging(loc: Location) -> Iterator[Path | str]:
     """Where this run builds ``augment/``: a local workspace's temporary sibling, renamed
     into place when complete. On object storage (no rename) ``augment/`` is published with
-    :func:`maniwav_data.remote.publishing`: written in place when there is no run yet,
+    :func:`maniwav_data.store.remote.publishing`: written in place when there is no run yet,
     else under ``augment.replacing/`` while the old run stays readable, and moved into
     place with ``augment.json`` (what readers start from) last once the block ends."""
     if not loc.remote:

@@ -17,9 +17,10 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from maniwav_data.store.location import parent_and_name
+from maniwav_data.store.schema import read_parquet_meta, validate
+
 from ..errors import SchemaError, WorkspaceError
-from ..location import parent_and_name
-from ..schema import read_parquet_meta, validate
 from .mixer import SOURCES
 
 PROVENANCE_FILE = "provenance.parquet"

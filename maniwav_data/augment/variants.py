@@ -16,10 +16,11 @@ from typing import Any
 import numpy as np
 import zarr
 
+from maniwav_data.store.checked import CheckedArray, open_checked
+from maniwav_data.store.location import Location
+from maniwav_data.store.workspace import Workspace
+
 from ..errors import InputError, SchemaError, WorkspaceError
-from ..location import Location
-from ..stored import CheckedArray, open_checked
-from ..workspace import Workspace
 from .baselines import BaselineConfig
 from .mixer import MixConfig, MixRecord, NoiseMixer
 from .noise_bank import Esc50Filter, NoiseBank, load_esc50, load_folder_bank

@@ -23,11 +23,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from maniwav_data.execution.executor import Executor, ExecutorConfig
+from maniwav_data.store.location import parent_and_name
+from maniwav_data.store.remote import is_url
+
 from ..errors import ConfigError
-from ..executor import Executor, ExecutorConfig
-from ..location import parent_and_name
 from ..progress import ProgressCallback, no_progress
-from ..remote import is_url
 from .common import (
     BLOCK_RULE,
     COMMIT_KEYS,

@@ -1,7 +1,7 @@
 """What every export format shares: the plan, episodes as exported, audio blocks, frames.
 
 An export is planned before anything is written (:func:`build_plan`): episodes are read and
-selected, the audio-video offset is resolved once (:func:`maniwav_data.offset.resolve_offset_s`),
+selected, the audio-video offset is resolved once (:func:`maniwav_data.store.offset.resolve_offset_s`),
 poses are checked against the episodes' frames, and every problem that would make the
 output wrong is raised here, naming the file. The format writers then stream episode by
 episode and batch by batch, so memory depends on the batch size, never on the dataset.
@@ -14,7 +14,7 @@ The audio block rule (the same in every format)::
 
 ``t_k`` is frame k's own presentation time on the video clock, so neither 59.94 fps nor the
 audio stream's start offset can make blocks drift. ``round`` is numpy's (half to even),
-the same as :meth:`maniwav_data.workspace.Workspace.sample_index`.
+the same as :meth:`maniwav_data.store.workspace.Workspace.sample_index`.
 """
 
 from __future__ import annotations
@@ -29,17 +29,25 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from maniwav_data.media.frames import FrameRequest, iter_frames
+from maniwav_data.media.timebase import fraction_str
+from maniwav_data.store.episodes import (
+    POSES_FILE,
+    Episode,
+    EpisodePoses,
+    read_episodes,
+    read_poses,
+    select,
+)
+from maniwav_data.store.location import parent_and_name
+from maniwav_data.store.offset import resolve_offset_s
+from maniwav_data.store.remote import is_url
+from maniwav_data.store.schema import validate
+from maniwav_data.store.workspace import Recording, Workspace
+
 from .. import __version__
-from ..episodes import POSES_FILE, Episode, EpisodePoses, read_episodes, read_poses, select
 from ..errors import ConfigError, ExportError, MediaError, WorkspaceError
-from ..frames import FrameRequest, iter_frames
-from ..location import parent_and_name
-from ..offset import resolve_offset_s
-from ..remote import is_url
-from ..schema import validate
 from ..tags.store import TagReader
-from ..timebase import fraction_str
-from ..workspace import Recording, Workspace
 
 FORMATS = ("umi-zarr", "lerobot", "mcap", "parquet")
 SHARDED_FORMATS = ("umi-zarr", "lerobot")

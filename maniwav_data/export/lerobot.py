@@ -46,7 +46,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import soundfile as sf
 
-from ..atomic import atomic_path, write_json_atomic
+from maniwav_data.store.atomic import atomic_path, write_json_atomic
+
 from ..errors import ExportError
 from ..progress import ProgressCallback, ProgressEvent, no_progress
 from .common import (

@@ -23,8 +23,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..atomic import atomic_path, write_json_atomic
-from ..episodes import POSE_COLUMNS
+from maniwav_data.store.atomic import atomic_path, write_json_atomic
+from maniwav_data.store.episodes import POSE_COLUMNS
+
 from ..progress import ProgressCallback, ProgressEvent, no_progress
 from .common import (
     EXPORT_INFO_FILE,

@@ -7,7 +7,7 @@ frames) is a pure task: :func:`export_shard` rebuilds the export plan from the w
 and the options, writes that episode with the ordinary writer
 (:func:`maniwav_data.export.umi_zarr.export_umi_zarr`) into ``OUT.shards/<episode>.zarr``,
 and marks it complete by writing ``<episode>.done.json`` last (schemas/export_shard). Tasks
-run through :func:`maniwav_data.executor.run_tasks`, so on a process pool or a Dask cluster.
+run through :func:`maniwav_data.execution.executor.run_tasks`, so on a process pool or a Dask cluster.
 
 :func:`assemble` then concatenates the shards into the final store: encoded frame chunks
 are copied byte for byte (no re-encoding), frame-axis and audio arrays are re-chunked as
@@ -37,13 +37,14 @@ from typing import Any
 
 import numpy as np
 
-from ..atomic import atomic_path
+from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
+from maniwav_data.store.atomic import atomic_path
+from maniwav_data.store.location import Location
+from maniwav_data.store.remote import filesystem, has_dataset, is_url, join, publishing, put_tree
+from maniwav_data.store.schema import validate
+
 from ..errors import ConfigError, ExportError, ManiwavError, SchemaError
-from ..executor import Executor, ExecutorConfig, run_tasks
-from ..location import Location
 from ..progress import ProgressCallback, ProgressEvent, no_progress
-from ..remote import filesystem, has_dataset, is_url, join, publishing, put_tree
-from ..schema import validate
 from .common import (
     COMMIT_KEYS,
     DEFAULT_OUTPUTS,
@@ -514,7 +515,7 @@ def _lerobot_folder(output: str) -> Iterator[Path]:
 
     Local output: built under a temporary sibling name and renamed. URL output: built in a
     temporary folder, then uploaded with ``meta/info.json`` last (through
-    :func:`maniwav_data.remote.publishing`, so a replaced dataset stays readable until the
+    :func:`maniwav_data.store.remote.publishing`, so a replaced dataset stays readable until the
     new one is complete).
     """
     if not is_url(output):

@@ -36,8 +36,9 @@ import numcodecs
 import numpy as np
 from numcodecs.abc import Codec
 
-from ..atomic import atomic_path
-from ..executor import default_workers
+from maniwav_data.execution.executor import default_workers
+from maniwav_data.store.atomic import atomic_path
+
 from ..progress import ProgressCallback, ProgressEvent, no_progress
 from .common import (
     BLOCK_RULE,

@@ -30,9 +30,22 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
+from maniwav_data.execution.executor import (
+    Executor,
+    ExecutorConfig,
+    LocalExecutor,
+    Task,
+    TaskOutcome,
+    open_executor,
+)
+from maniwav_data.store.atomic import write_json_atomic
+from maniwav_data.store.episodes import Episode, read_episodes, read_poses, select
+from maniwav_data.store.location import Location, parent_and_name
+from maniwav_data.store.remote import REPLACING_SUFFIX
+from maniwav_data.store.schema import validate
+from maniwav_data.store.workspace import Workspace
+
 from .. import __version__
-from ..atomic import write_json_atomic
-from ..episodes import Episode, read_episodes, read_poses, select
 from ..errors import (
     ConfigError,
     ManiwavError,
@@ -41,20 +54,8 @@ from ..errors import (
     StoredDataError,
     WorkspaceError,
 )
-from ..executor import (
-    Executor,
-    ExecutorConfig,
-    LocalExecutor,
-    Task,
-    TaskOutcome,
-    open_executor,
-)
-from ..location import Location, parent_and_name
 from ..progress import ProgressCallback, ProgressEvent, no_progress
-from ..remote import REPLACING_SUFFIX
-from ..schema import validate
 from ..tags.store import TagReader
-from ..workspace import Workspace
 from . import html as html_out
 from .augmentation import read_augmentation
 from .checks import (
@@ -364,7 +365,9 @@ def _json_only(parent: Location, name: str) -> Iterator[Path]:
             if not (err.path or "").startswith(str(tmp)):
                 raise
             assert err.path is not None
-            raise StorageError(err.message, f"{parent.child(name)}{err.path[len(str(tmp)) :]}") from err
+            raise StorageError(
+                err.message, f"{parent.child(name)}{err.path[len(str(tmp)) :]}"
+            ) from err
         with parent.output(f"{name}/{REPORT_JSON}") as target:
             shutil.copyfile(tmp / REPORT_JSON, target)
 

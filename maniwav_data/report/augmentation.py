@@ -12,9 +12,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..episodes import Episode
+from maniwav_data.store.episodes import Episode
+from maniwav_data.store.location import Location
+
 from ..errors import ManiwavError
-from ..location import Location
 from .episode import AugmentVariant
 
 AUGMENT_RUN = "augment/augment.json"

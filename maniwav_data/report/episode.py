@@ -3,7 +3,7 @@
 :func:`episode_task` takes an :class:`EpisodeTask` (workspace folder, the episode, where
 its files go, what the recording pass measured) and returns an :class:`EpisodeResult`;
 it writes only inside ``task.assets_dir``. The log-mel image is computed by
-:func:`maniwav_data.features.log_mel`, the training features themselves.
+:func:`maniwav_data.media.features.log_mel`, the training features themselves.
 """
 
 from __future__ import annotations
@@ -18,12 +18,13 @@ import av
 import numpy as np
 import soundfile as sf
 
-from ..atomic import atomic_path
-from ..episodes import Episode
+from maniwav_data.media.features import DEFAULT_PARAMS, LogMelParams, log_mel
+from maniwav_data.media.frames import FrameRequest, iter_frames
+from maniwav_data.store.atomic import atomic_path
+from maniwav_data.store.episodes import Episode
+from maniwav_data.store.workspace import Recording, Workspace
+
 from ..errors import ManiwavError, MediaError
-from ..features import DEFAULT_PARAMS, LogMelParams, log_mel
-from ..frames import FrameRequest, chapter_file, iter_frames
-from ..workspace import Recording, Workspace
 from . import figures
 from .checks import EpisodeMeasure
 from .stats import ENVELOPE_HOP_S, contact_activity, window_rms_db
@@ -179,7 +180,7 @@ def _keyframe_at_or_before(
     the report's time).
     """
     chapter, offset = _chapter_of(rec, index)
-    path = chapter_file(rec, chapter)
+    path = rec.chapter_file(chapter)
     try:
         with av.open(str(path)) as container:
             stream = container.streams.video[0]

@@ -14,8 +14,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from ..atomic import atomic_path
-from ..features import DEFAULT_PARAMS, LogMelParams, mel_band_edges_hz, unscale_db
+from maniwav_data.media.features import DEFAULT_PARAMS, LogMelParams, mel_band_edges_hz, unscale_db
+from maniwav_data.store.atomic import atomic_path
 
 DPI = 100
 _WAVE_COLUMNS = 2000  # min/max pairs drawn for the waveform, whatever the length
@@ -68,7 +68,7 @@ def episode_figure(
 
     Args:
         contact: ``(n,) float32`` contact-mic samples of the episode.
-        features: ``(n_mels, n_frames)`` in [-1, 1] from :func:`maniwav_data.features.log_mel`
+        features: ``(n_mels, n_frames)`` in [-1, 1] from :func:`maniwav_data.media.features.log_mel`
             of the same samples (the model's input, drawn as it is).
         onsets_s: contact onsets, seconds from the episode start (drawn as red lines).
         imu: ``{"ACCL": (time_s (n,), |a| (n,)), "GYRO": ...}`` with times from the

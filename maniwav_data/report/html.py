@@ -23,7 +23,7 @@ from string import Template
 from typing import Any
 from urllib.parse import quote
 
-from ..atomic import write_bytes_atomic
+from maniwav_data.store.atomic import write_bytes_atomic
 
 EPISODES_PER_PAGE = 20
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..workspace import Recording, Workspace
+from maniwav_data.store.workspace import Recording, Workspace
 
 ENVELOPE_HOP_S = 0.01  # 10 ms: one envelope value per feature frame of the model
 # |x| at or above this counts as full scale: a lossy codec (AAC) turns a flat clipped top

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from ..workspace import Recording, Workspace
+from maniwav_data.store.workspace import Recording, Workspace
+
 from .common import Candidate, Proposal
 
 

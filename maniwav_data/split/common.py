@@ -13,9 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from ..episodes import Episode, EpisodePoses
+from maniwav_data.store.episodes import Episode, EpisodePoses
+from maniwav_data.store.workspace import Recording, Workspace
+
 from ..errors import ConfigError
-from ..workspace import Recording, Workspace
 
 TIME_TOLERANCE_S = 1e-4  # a frame "at" a boundary time within this counts as on it (LeRobot)
 

@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
+from maniwav_data.media.gpmf import KlvItem, parse_klv
+from maniwav_data.media.mp4box import _find_moov, _iter_boxes
+from maniwav_data.store.workspace import Recording, Workspace
+
 from ..errors import ConfigError, MediaError, TelemetryError
-from ..frames import chapter_file
-from ..gpmf import KlvItem, parse_klv
-from ..mp4box import _find_moov, _iter_boxes
-from ..workspace import Recording, Workspace
 from .common import Candidate, Dropped, Proposal, frames_for_times
 
 MODES = ("cuts", "pairs")
@@ -107,7 +107,7 @@ def recording_hilights_s(rec: Recording) -> list[float]:
     for i, src in enumerate(rec.sources):
         offset = starts[i] if i < len(starts) else 0.0
         try:
-            tags = read_hilights_s(chapter_file(rec, i))
+            tags = read_hilights_s(rec.chapter_file(i))
         except MediaError as err:  # name the source, not its cached copy
             raise MediaError(err.message, src) from err
         out += [offset + t for t in tags]

@@ -28,7 +28,7 @@ is used as the pose: the SLAM-to-table and camera-to-TCP transforms need UMI's c
 files, which only UMI's own plan step applies.
 
 A session ingested from an fsspec URL (``s3://bucket/session``) keeps its files there:
-they are read through :mod:`maniwav_data.remote` (fsspec), a local session's from its folder.
+they are read through :mod:`maniwav_data.store.remote` (fsspec), a local session's from its folder.
 """
 
 from __future__ import annotations
@@ -46,11 +46,12 @@ import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation
 
+from maniwav_data.store.remote import as_path_or_url, child, glob, is_file, parent, read_bytes
+from maniwav_data.store.workspace import Recording, Workspace
+
 from ..errors import InputError, WorkspaceError
-from ..remote import as_path_or_url, child, glob, is_file, parent, read_bytes
 from ..tags.gripper_range import checked_range
 from ..tags.plan import demo_widths, detections_from_umi
-from ..workspace import Recording, Workspace
 from .common import Candidate, Dropped, PoseTrack, Proposal
 from .safe_pickle import load_pickle
 

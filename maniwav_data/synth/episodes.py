@@ -7,8 +7,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from ..episodes import Episode, EpisodePoses
-from ..workspace import Workspace
+from maniwav_data.store.episodes import Episode, EpisodePoses
+from maniwav_data.store.workspace import Workspace
 
 Ranges = Callable[[int], Sequence[tuple[int, int]]]
 """``ranges(n_frames) -> [(start_frame, stop_frame), ...]`` (half-open) per recording."""
@@ -29,7 +29,7 @@ def frame_range_episodes(
         task: ``task(j)`` names episode ``j`` of a recording (None: no task).
 
     Returns:
-        ``(episodes, poses)``, ready for :func:`maniwav_data.episodes.write_episodes`.
+        ``(episodes, poses)``, ready for :func:`maniwav_data.store.episodes.write_episodes`.
     """
     episodes: list[Episode] = []
     poses: list[EpisodePoses] = []

@@ -13,7 +13,7 @@ A sample (defaults: ManiWAV's policy inputs, ANCHORS section 2)::
 with ``To = 2`` at stride 3, ``Ta = 16`` at stride 3 and 2 s of audio ending at the current
 frame. Which frames and samples are read is :mod:`maniwav_data.torch.sampler`; the pose
 math is :mod:`maniwav_data.torch.poses`; the features are
-:func:`maniwav_data.features.ast_features` and :func:`maniwav_data.features.log_mel`.
+:func:`maniwav_data.media.features.ast_features` and :func:`maniwav_data.media.features.log_mel`.
 
 Audio timing. The export stores the contact mic as one continuous array per channel and,
 per frame, the sample where that frame's audio starts (``data/audio_frame_index``, with the
@@ -46,9 +46,17 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, get_worker_info
 
+from maniwav_data.media.features import (
+    DEFAULT_AST,
+    DEFAULT_PARAMS,
+    AstParams,
+    LogMelParams,
+    ast_features,
+    log_mel,
+)
+from maniwav_data.store.offset import resolve_offset_s
+
 from ..errors import ConfigError, ExportError
-from ..features import DEFAULT_AST, DEFAULT_PARAMS, AstParams, LogMelParams, ast_features, log_mel
-from ..offset import resolve_offset_s
 from . import normalizer as norm
 from .poses import assemble
 from .sampler import (

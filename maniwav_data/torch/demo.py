@@ -49,9 +49,10 @@ def write_training_export(root: str | Path, spec: TrainingExportSpec | None = No
     Layout: ``session/`` (the UMI session), ``noise/`` (when augmenting), ``ws/`` (the
     workspace) and ``ws/export/dataset.zarr.zip`` (or ``dataset.zarr``).
     """
+    from maniwav_data.ingest.run import ingest
+
     from .. import synth
     from ..export import export_workspace
-    from ..ingest import ingest
     from ..split import split_workspace
 
     spec = spec or TrainingExportSpec()

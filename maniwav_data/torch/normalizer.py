@@ -10,7 +10,7 @@ the reference's (ManiWAV ``UmiManiWAVDataset.get_normalizer``):
   ``1e-7`` is only shifted so its constant value maps to 0;
 - rotations (6D) and images: *identity* (already in ``[-1, 1]`` / ``[0, 1]``);
 - audio: identity; the log-mel features are scaled to ``[-1, 1]`` by fixed constants
-  (:mod:`maniwav_data.features`), the AST features by the spectrogram range in their
+  (:mod:`maniwav_data.media.features`), the AST features by the spectrogram range in their
   parameters (``spec_stats`` holds the split's, as ManiWAV's ``spec_stats.pkl``), and raw
   audio is in ``[-1, 1]``.
 

@@ -35,8 +35,9 @@ import numcodecs
 import numpy as np
 from numcodecs.compat import ensure_contiguous_ndarray
 
+from maniwav_data.store.schema import validate
+
 from ..errors import ExportError, InputError, SchemaError
-from ..schema import validate
 
 EXPORT_ATTR = "maniwav_export"
 _LOCAL_HEADER = struct.Struct("<4sHHHHHIIIHH")  # ZIP local file header (30 bytes)
@@ -290,9 +291,7 @@ class _Array:
                 buf = f.decode(buf)
             arr = ensure_contiguous_ndarray(buf).view(self.dtype)
         except Exception as err:  # any codec's failure on damaged bytes
-            raise self._damaged(
-                key, f"cannot be decoded ({type(err).__name__}: {err})"
-            ) from err
+            raise self._damaged(key, f"cannot be decoded ({type(err).__name__}: {err})") from err
         n_expected = int(np.prod(full, dtype=np.int64))
         if arr.size != n_expected:
             raise self._damaged(

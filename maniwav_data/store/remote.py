@@ -6,7 +6,7 @@ filesystem. Credentials and endpoints come from the usual places of each backend
 ``AWS_ACCESS_KEY_ID``/``AWS_SECRET_ACCESS_KEY``, ``AWS_ENDPOINT_URL`` for an S3-compatible
 server, or ``~/.aws``), never from our options, so they are not written into any output.
 
-Sources (MP4s) may be URLs too: discovery lists a prefix (:func:`maniwav_data.listing.list_prefix`)
+Sources (MP4s) may be URLs too: discovery lists a prefix (:func:`maniwav_data.store.listing.list_prefix`)
 and finds the same sessions in it as in a local copy of the tree; each ingest task fetches
 its object to a local temporary file (:func:`local_copies`) because PyAV needs a seekable file; the workspace records the URL, and :func:`fingerprint_url` tells
 an unchanged object from its metadata and a few ranged reads, without downloading it.
@@ -25,9 +25,10 @@ from datetime import datetime
 from pathlib import Path, PurePosixPath
 from typing import Any
 
+from maniwav_data.errors import ConfigError, InputError, MediaError
+
 from . import source_cache
 from .atomic import atomic_path
-from .errors import ConfigError, InputError, MediaError
 
 FINGERPRINT_BYTES = 1 << 20
 """Bytes hashed at each end of a source (the same rule as local sources)."""
@@ -253,7 +254,7 @@ def local_source(source: str | Path, fingerprint: str, cache_dir: Path | None) -
     later runs reuse it and an interrupted fetch leaves nothing. A fetched object whose
     fingerprint is not ``fingerprint`` (changed since ingest) is rejected, not cached.
     With ``$MANIWAV_SOURCE_CACHE_GB`` set, least recently used copies are removed after a
-    fetch until the cache fits (:mod:`maniwav_data.source_cache`).
+    fetch until the cache fits (:mod:`maniwav_data.store.source_cache`).
 
     Raises:
         InputError: no ``cache_dir``/``fingerprint`` for a URL, or the object cannot be fetched.

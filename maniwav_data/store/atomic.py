@@ -28,7 +28,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from .errors import StorageError
+from maniwav_data.errors import StorageError
 
 TEMPORARY_KINDS = ("tmp", "old", "shard")
 """What a leftover beside a target can be: a file or folder being built, the old folder

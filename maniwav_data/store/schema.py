@@ -15,7 +15,7 @@ from typing import Any
 
 import jsonschema
 
-from .errors import SchemaError
+from maniwav_data.errors import SchemaError
 
 SCHEMA_NAMES = (
     "manifest",

@@ -1,7 +1,7 @@
 """Size limit of the cache of remote sources fetched for decoding.
 
 PyAV needs a local, seekable file, so a remote MP4 that a stage decodes is fetched once into
-a cache (:func:`maniwav_data.remote.local_source`). GoPro files are gigabytes each; with
+a cache (:func:`maniwav_data.store.remote.local_source`). GoPro files are gigabytes each; with
 ``MANIWAV_SOURCE_CACHE_GB`` set, each fetch is followed by :func:`prune`, which removes the
 least recently used copies until the cache fits. Use is recorded in the file's access
 time (set explicitly, so ``noatime`` mounts do not matter); the modification time stays
@@ -17,7 +17,7 @@ import os
 import time
 from pathlib import Path
 
-from .errors import ConfigError
+from maniwav_data.errors import ConfigError
 
 LIMIT_ENV = "MANIWAV_SOURCE_CACHE_GB"
 RECENT_S = 600.0

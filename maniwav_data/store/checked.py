@@ -24,7 +24,7 @@ import zarr
 from zarr.codecs import Crc32cCodec, ZstdCodec
 from zarr.core.array_spec import ArrayConfigParams
 
-from .errors import InputError, ManiwavError, StoredDataError
+from maniwav_data.errors import InputError, ManiwavError, StoredDataError
 
 WRITE_ALL_CHUNKS: ArrayConfigParams = {"write_empty_chunks": True}
 """``config`` of every array we create: store a chunk even when it is all fill value, so a

@@ -4,7 +4,7 @@ The demonstrator taps the contact mic on camera. Each tap is an *audio event* (t
 of the impulse, located to the sample) and a *visual event* (the frame where the finger
 reaches the mic: the approaching motion stops). Per tap, ``offset = audio time - visual
 time`` on the recording's video clock; the calibration is their median, with its spread,
-the taps used and the taps dropped and why. Sign convention: :mod:`maniwav_data.offset`.
+the taps used and the taps dropped and why. Sign convention: :mod:`maniwav_data.store.offset`.
 
 Stages, each a pure function of arrays:
 
@@ -20,7 +20,7 @@ Stages, each a pure function of arrays:
   outliers (:func:`estimate_offset`).
 
 Running these over recordings of a workspace, and writing ``calibration.json``, is
-:mod:`maniwav_data.calibration`.
+:mod:`maniwav_data.calibrate.run`.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.signal
 
-from .errors import CalibrationError, ConfigError
+from maniwav_data.errors import CalibrationError, ConfigError
 
 CHANNELS = {"contact": 0, "environment": 1}
 

@@ -6,7 +6,7 @@ A *session* is the folder a set of recordings came from. Roles follow UMI's rule
 (ANCHORS.md section 4): ``mapping``, ``gripper_calibration``, ``demo`` inside a UMI
 session, ``unknown`` elsewhere. Nothing here opens a media file.
 
-Every rule is applied to a :class:`~maniwav_data.listing.Listing` (relative POSIX paths),
+Every rule is applied to a :class:`~maniwav_data.store.listing.Listing` (relative POSIX paths),
 the same for a local folder and an fsspec prefix, so a tree on object storage is
 discovered as its local copy is.
 """
@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePath, PurePosixPath
 from typing import TypeVar
 
-from .errors import InputError
-from .listing import NOT_REGULAR, ListedFile, Listing, list_folder, list_prefix
-from .remote import is_url, object_info, parent, source_name
+from maniwav_data.errors import InputError
+from maniwav_data.store.listing import NOT_REGULAR, ListedFile, Listing, list_folder, list_prefix
+from maniwav_data.store.remote import is_url, object_info, parent, source_name
 
 # GoPro names: G + encoding (H=AVC, X=HEVC) or GOPR/GP (HERO5-era); chapter then file number.
 _CHAPTER = re.compile(r"^G([HXLP])(\d{2})(\d{4})$", re.IGNORECASE)
@@ -178,9 +178,9 @@ def discover(sources: list[str | Path]) -> Discovery:
     files are de-duplicated by their resolved path (a URL: itself) so a capture is ingested
     once, under the most descriptive role; on object storage, where an uploaded link is a
     second object, a ``raw_videos/`` object with the size and ETag of its session's
-    ``demos/*/raw_video.mp4`` is taken for that link (see :mod:`maniwav_data.listing`).
+    ``demos/*/raw_video.mp4`` is taken for that link (see :mod:`maniwav_data.store.listing`).
     Mapping videos unnamed by the user are the largest in ``raw_videos/``, as UMI assumes. A source that is an fsspec URL (``s3://bucket/prefix``)
-    is listed on object storage (:func:`maniwav_data.listing.list_prefix`) and discovered
+    is listed on object storage (:func:`maniwav_data.store.listing.list_prefix`) and discovered
     by the same rules as a local copy of that tree: the same sessions, layouts, roles,
     recording ids and chapters, with URLs for paths.
 

@@ -19,12 +19,12 @@ Layout (see docs/workspace.md)::
       .cache/sources/            remote (URL) sources fetched for decoding, by fingerprint
 
 The folder may be an fsspec URL (``s3://bucket/ws``): files are then read and written
-through :class:`maniwav_data.location.Location`, arrays are read chunk by chunk from the
+through :class:`maniwav_data.store.location.Location`, arrays are read chunk by chunk from the
 object store, and sources fetched for decoding are cached on this machine instead
-(:func:`maniwav_data.location.user_cache_dir`, shared by workspaces: it is keyed by content).
+(:func:`maniwav_data.store.location.user_cache_dir`, shared by workspaces: it is keyed by content).
 
 Later stages read arrays through :class:`Workspace`, never the MP4s, except to decode
-frames (:mod:`maniwav_data.frames`).
+frames (:mod:`maniwav_data.media.frames`).
 """
 
 from __future__ import annotations
@@ -38,13 +38,15 @@ from typing import Any
 import numpy as np
 import zarr
 
-from . import __version__
-from .errors import SchemaError, WorkspaceError
+from maniwav_data import __version__
+from maniwav_data.errors import SchemaError, WorkspaceError
+from maniwav_data.media.frames import VideoChapter
+from maniwav_data.media.timebase import parse_fraction
+
+from .checked import CheckedArray, open_checked, open_group_checked
 from .location import Location, user_cache_dir
-from .remote import is_url
+from .remote import is_url, local_source
 from .schema import validate
-from .stored import CheckedArray, open_checked, open_group_checked
-from .timebase import parse_fraction
 
 MANIFEST = "manifest.json"
 RECORDINGS_DIR = "recordings"
@@ -75,7 +77,7 @@ class Recording:
             own timestamps, use :meth:`Workspace.frame_times_s` for time.
         audio_start_s: video-clock time of audio sample 0.
         sources: the MP4 chapters in order: local ``Path``s, or ``str`` URLs (``s3://...``)
-            for remote sources; decode through :func:`maniwav_data.frames.chapter_file`.
+            for remote sources; decode through :meth:`chapter_file`.
         raw: the manifest record itself.
         source_cache_dir: where remote sources are fetched to (the workspace's cache).
     """
@@ -120,6 +122,31 @@ class Recording:
             raw=record,
             source_cache_dir=source_cache_dir,
         )
+
+    def video_chapters(self) -> list[VideoChapter]:
+        """The chapters with their first global frame, frame count and pts offset (what
+        :func:`maniwav_data.media.frames.iter_frames` decodes by)."""
+        container = self.raw["container"]
+        counts = container.get("chapter_frame_counts") or [self.n_frames]
+        offsets = container.get("chapter_pts_offsets") or [0]
+        out = []
+        first = 0
+        for path, count, offset in zip(self.sources, counts, offsets, strict=True):
+            out.append(VideoChapter(path, first, int(count), int(offset)))
+            first += int(count)
+        return out
+
+    def chapter_file(self, chapter: int) -> Path:
+        """A local file of chapter ``chapter`` to decode: the path itself for a local
+        source, the workspace's cached copy (fetched on first use) for a URL.
+
+        Raises:
+            InputError: a remote source cannot be fetched; MediaError: it changed since
+            ingest.
+        """
+        records = self.raw.get("sources") or []
+        fingerprint = str(records[chapter].get("fingerprint", "")) if chapter < len(records) else ""
+        return local_source(self.sources[chapter], fingerprint, self.source_cache_dir)
 
 
 def _positive_fraction(value: Any) -> bool:

@@ -14,7 +14,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from .errors import ConfigError
+from maniwav_data.errors import ConfigError
+
 from .location import Location, parent_and_name
 
 CALIBRATION_FILE = "calibration.json"

@@ -22,20 +22,26 @@ import numpy as np
 import zarr
 from zarr.codecs import BloscCodec
 
-from . import __version__
-from .atomic import sweep_folder
-from .audio_extract import AudioDecoder
+from maniwav_data import __version__
+from maniwav_data.errors import InputError, ManiwavError, MediaError, StoredDataError
+from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
+from maniwav_data.media.audio import AudioDecoder
+from maniwav_data.media.probe import ProbeResult, open_media, probe
+from maniwav_data.media.timebase import fraction_str, parse_fraction
+from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
+from maniwav_data.store.atomic import sweep_folder
+from maniwav_data.store.checked import (
+    WRITE_ALL_CHUNKS,
+    check_store,
+    checksummed,
+    open_group_checked,
+)
+from maniwav_data.store.location import Location
+from maniwav_data.store.remote import fingerprint_url, is_url, local_copies, source_names
+from maniwav_data.store.workspace import MANIFEST, RECORDINGS_DIR, REPAIR, Workspace, new_manifest
+from maniwav_data.store.writer_lock import workspace_lock
+
 from .discover import DiscoveredRecording, discover
-from .errors import InputError, ManiwavError, MediaError, StoredDataError
-from .executor import Executor, ExecutorConfig, run_tasks
-from .location import Location
-from .probe import ProbeResult, open_media, probe
-from .progress import ProgressCallback, ProgressEvent, no_progress
-from .remote import fingerprint_url, is_url, local_copies, source_names
-from .stored import WRITE_ALL_CHUNKS, check_store, checksummed, open_group_checked
-from .timebase import fraction_str, parse_fraction
-from .workspace import MANIFEST, RECORDINGS_DIR, REPAIR, Workspace, new_manifest
-from .writer_lock import workspace_lock
 
 _FINGERPRINT_BYTES = 1 << 20
 CHANNEL_NAMES = ("contact", "environment")
@@ -239,7 +245,7 @@ def _write_arrays(
     imu_record: dict[str, Any] = {}
     warnings: list[str] = []  # damage that lost part of the data, kept in the manifest
     if config.read_imu and any(p.gpmd_stream_index is not None for p in probes):
-        from .gpmf import read_telemetry_from_file
+        from maniwav_data.media.gpmf import read_telemetry_from_file
 
         series: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
         meta: dict[str, Any] = {}

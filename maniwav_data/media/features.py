@@ -30,7 +30,7 @@ import numpy as np
 import scipy.fft
 import soxr
 
-from .errors import ConfigError
+from maniwav_data.errors import ConfigError
 
 
 @dataclass(frozen=True)

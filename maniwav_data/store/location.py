@@ -16,7 +16,7 @@ rename files themselves; they go through a :class:`Location`:
 On object storage a folder cannot be swapped in one step: a folder is uploaded with its
 commit keys (the files a reader opens first: ``zarr.json``, ``augment.json``,
 ``report.json``) last, beside the old one when there is one, and moved into place only
-when complete (:func:`maniwav_data.remote.publishing`); and the manifest, written after
+when complete (:func:`maniwav_data.store.remote.publishing`); and the manifest, written after
 the recording stores it names, is the workspace's own commit point.
 """
 
@@ -32,8 +32,9 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
+from maniwav_data.errors import ConfigError, InputError
+
 from .atomic import atomic_path, write_bytes_atomic
-from .errors import ConfigError, InputError
 from .remote import filesystem, is_url, join, publishing, put_tree, read_bytes
 from .schema import parse_json
 
@@ -168,7 +169,7 @@ class Location:
     def output(self, rel: str, commit_keys: Sequence[str] = ()) -> Iterator[Path]:
         """A local path to build the file or folder ``rel`` in, committed on success.
 
-        Here: a temporary sibling renamed into place (:func:`maniwav_data.atomic.atomic_path`).
+        Here: a temporary sibling renamed into place (:func:`maniwav_data.store.atomic.atomic_path`).
         On object storage: a local temporary, uploaded when the block ends without error
         (see :meth:`upload` for folders and ``commit_keys``); on an error nothing is
         uploaded.
@@ -186,7 +187,7 @@ class Location:
         """Copy the local file or folder ``local`` to ``rel``, replacing what was there.
 
         A file is one PUT. A folder on object storage is published with
-        :func:`maniwav_data.remote.publishing`: its ``commit_keys`` (the files a reader
+        :func:`maniwav_data.store.remote.publishing`: its ``commit_keys`` (the files a reader
         opens first: ``zarr.json``, ``report.json``, ``meta/info.json``) are written last,
         and an existing folder stays whole and readable until the new one is complete.
 
@@ -244,7 +245,9 @@ def parent_and_name(path: str | Path) -> tuple[Location, str]:
         text = str(path).rstrip("/")
         scheme, _, rest = text.partition("://")
         if "/" not in rest.strip("/"):
-            raise ConfigError("name a key under the bucket (s3://bucket/name), not the bucket", text)
+            raise ConfigError(
+                "name a key under the bucket (s3://bucket/name), not the bucket", text
+            )
         head, _, name = rest.rpartition("/")
         return Location(f"{scheme}://{head}"), name
     local = Path(str(path).removeprefix("file://"))

@@ -24,7 +24,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .errors import SchemaError, StoredDataError, WorkspaceError
+from maniwav_data.errors import SchemaError, StoredDataError, WorkspaceError
+
 from .location import Location
 from .schema import read_parquet_meta, validate
 from .writer_lock import workspace_lock

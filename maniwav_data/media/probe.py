@@ -2,7 +2,7 @@
 
 Frame presentation times come from the container's sample index (``stream.index_entries``,
 decode timestamps after FFmpeg applied the edit list) plus the ``ctts`` composition offsets
-read by :mod:`maniwav_data.mp4box`. That reads no video bytes, so probing a 60 s 2.7K
+read by :mod:`maniwav_data.media.mp4box`. That reads no video bytes, so probing a 60 s 2.7K
 file costs milliseconds. Where the index cannot be trusted (not MP4, or FFmpeg changed the
 sample count while applying an edit list) the video packets are demuxed instead: slower but
 still no decoding.
@@ -17,7 +17,8 @@ from pathlib import Path
 import av
 import numpy as np
 
-from .errors import InputError, MediaError
+from maniwav_data.errors import InputError, MediaError
+
 from .mp4box import MovieBoxes, read_movie_boxes
 from .timebase import Timecode, fraction_str, parse_timecode
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import av
 import numpy as np
 
-from .errors import MediaError
+from maniwav_data.errors import MediaError
 
 # Timestamp jitter below this is rounding in the container, not a real gap.
 _GAP_TOLERANCE_SAMPLES = 1

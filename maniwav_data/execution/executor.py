@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, Generic, Protocol, TypeVar, runtime_checkable
 
-from .errors import ConfigError
+from maniwav_data.errors import ConfigError
 
 T = TypeVar("T")
 Task = tuple[str, tuple[Any, ...]]
@@ -247,7 +247,7 @@ def watch_parent(parent_pid: int) -> None:
     video would run on, orphaned, writing into folders nobody will commit. A daemon thread
     polls the parent id (portable, unlike ``PR_SET_PDEATHSIG``, which also fires when the
     thread that started the worker ends) and ends the process; its temporaries are
-    removed by the next run (:func:`maniwav_data.atomic.remove_stale_temporaries`).
+    removed by the next run (:func:`maniwav_data.store.atomic.remove_stale_temporaries`).
     """
 
     def watch() -> None:

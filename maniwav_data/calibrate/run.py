@@ -1,6 +1,6 @@
 """Latency calibration runs: one pure task per recording, combined into ``calibration.json``.
 
-:func:`calibrate_recording` applies the stages of :mod:`maniwav_data.latency` to one
+:func:`calibrate_recording` applies the stages of :mod:`maniwav_data.calibrate.latency` to one
 recording of a workspace: taps in its audio, motion decoded only around them, pairing and
 a robust offset. :func:`calibrate_latency` runs it over the chosen recordings (a workspace,
 or one MP4 that is ingested into a temporary workspace first), pools the used taps of the
@@ -20,15 +20,27 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from .errors import CalibrationError, ConfigError, InputError, ManiwavError, WorkspaceError
-from .executor import Executor, ExecutorConfig, run_tasks
-from .frames import FrameRequest, iter_frames
+from maniwav_data import __version__
+from maniwav_data.errors import (
+    CalibrationError,
+    ConfigError,
+    InputError,
+    ManiwavError,
+    WorkspaceError,
+)
+from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
+from maniwav_data.media.frames import FrameRequest, iter_frames
+from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
+from maniwav_data.store.location import Location, parent_and_name
+from maniwav_data.store.offset import CALIBRATION_FILE
+from maniwav_data.store.remote import is_url, object_info
+from maniwav_data.store.schema import validate
+from maniwav_data.store.workspace import MANIFEST, Workspace
+
 from .latency import (
     CHANNELS,
     CalibrationConfig,
     OffsetEstimate,
-    RejectedHit,
     TapPair,
     VisualConfig,
     detect_events,
@@ -38,66 +50,11 @@ from .latency import (
     pair_events,
     robust_estimate,
 )
-from .location import Location, parent_and_name
-from .offset import CALIBRATION_FILE
-from .progress import ProgressCallback, ProgressEvent, no_progress
-from .remote import is_url, object_info
-from .schema import validate
-from .workspace import MANIFEST, Workspace
+from .result import MotionTrace, RecordingCalibration
 
 FORMAT_VERSION = 1
 PLOT_SUFFIX = ".png"
 FAILED_PLOT_SUFFIX = ".failed.png"
-
-
-@dataclass(frozen=True)
-class MotionTrace:
-    """The motion curve over the decoded frames (for the plot)."""
-
-    frame_index: np.ndarray  # (n,) int64
-    time_s: np.ndarray  # (n,) float64
-    motion: np.ndarray  # (n,) float64, NaN where the previous frame was not decoded
-
-
-@dataclass(frozen=True)
-class RecordingCalibration:
-    """What one recording's taps say.
-
-    Attributes:
-        estimate: the recording's offset, or None when it failed (``error`` says why).
-        envelope_time_s, envelope_db: the audio envelope (for the plot), ``(n,)``.
-    """
-
-    recording_id: str
-    sample_rate_hz: int
-    frame_period_s: float
-    pairs: tuple[TapPair, ...]
-    estimate: OffsetEstimate | None
-    method: str
-    motion: MotionTrace
-    envelope_time_s: np.ndarray
-    envelope_db: np.ndarray
-    error: str | None = None
-    runner_up_offset_s: float | None = None
-    channel: int = 0
-    channel_note: str = ""
-    rejected: tuple[RejectedHit, ...] = ()
-    threshold_db: np.ndarray | None = None
-    warning: str = ""
-
-    @property
-    def dropped(self) -> dict[str, int]:
-        """Why events were dropped: ``{reason: count}`` over the events that are not used
-        and the hits that were not events (sustained sounds)."""
-        out: dict[str, int] = {}
-        for p in self.pairs:
-            if not p.used:
-                key = p.reason.split(":")[0] or "not used"
-                out[key] = out.get(key, 0) + 1
-        for h in self.rejected:
-            key = h.reason.split(":")[0]
-            out[key] = out.get(key, 0) + 1
-        return out
 
 
 def _frame_windows(
@@ -521,7 +478,9 @@ def open_source(
         WorkspaceError: when ``source`` is a folder that is not a workspace.
         InputError / MediaError: when the MP4 cannot be ingested.
     """
-    from .ingest import ingest  # ingest pulls in probing; not needed for a workspace
+    from maniwav_data.ingest.run import (
+        ingest,  # ingest pulls in probing; not needed for a workspace
+    )
 
     location = Location(source)
     if location.exists(MANIFEST):
@@ -572,7 +531,7 @@ def calibrate_latency(
         contact_frames: contact frames given by hand, for a single recording.
         workers: processes for several recordings (default one per core).
         executor: run the per-recording tasks on another backend (a Dask cluster), as
-            :func:`maniwav_data.executor.run_tasks` takes it.
+            :func:`maniwav_data.execution.executor.run_tasks` takes it.
 
     Raises:
         CalibrationError: when no recording gives a trustworthy estimate (no taps, too
@@ -654,7 +613,7 @@ def _draw(
     results: list[RecordingCalibration],
     pooled: OffsetEstimate | None,
 ) -> Path | str:
-    from .latency_plot import write_plot  # matplotlib only when drawing
+    from .plot import write_plot  # matplotlib only when drawing
 
     with out_dir.output(plot_name) as tmp:
         write_plot(tmp, results, pooled)

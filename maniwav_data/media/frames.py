@@ -7,22 +7,22 @@ FFmpeg filter graph (as UMI's ``INTER_AREA`` on a 2028x2028 crop). The crop only
 pointers and libswscale scales the Y, U and V planes at their native 4:2:0 subsampling and
 converts to RGB at the output size, so no full-size RGB frame is ever made (1.35 ms a frame
 for 2028x2028 to 224x224, against 2.6 ms for a full-size RGB conversion alone).
-Remote (URL) sources are decoded from the workspace's cached copy (:func:`chapter_file`).
+What to decode comes as a :class:`ChapteredVideo` (the store's ``Recording`` is one): its
+chapters in the recording's global frame numbering, and a local file for each (for a
+remote source, the workspace's cached copy), so this layer reads files, not workspaces.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from fractions import Fraction
 from pathlib import Path
+from typing import Protocol
 
 import av
 import numpy as np
 
-from .errors import MediaError
-from .remote import local_source
-from .workspace import Recording
+from maniwav_data.errors import MediaError
 
 
 @dataclass(frozen=True)
@@ -48,29 +48,33 @@ class FrameRequest:
     skip_loop_filter: bool = False
 
 
-def chapter_file(rec: Recording, chapter: int) -> Path:
-    """A local file of chapter ``chapter`` to decode: the path itself for a local source,
-    the workspace's cached copy (fetched on first use) for a URL.
+@dataclass(frozen=True)
+class VideoChapter:
+    """One chapter file of a recording's video.
 
-    Raises:
-        InputError: a remote source cannot be fetched; MediaError: it changed since ingest.
+    Attributes:
+        source: the chapter as recorded (a path, or a URL string), named in errors.
+        first_frame: its first frame in the recording's global frame numbering.
+        n_frames: its frame count.
+        pts_offset: what its own pts start at in the recording's global pts.
     """
-    records = rec.raw.get("sources") or []
-    fingerprint = str(records[chapter].get("fingerprint", "")) if chapter < len(records) else ""
-    return local_source(rec.sources[chapter], fingerprint, rec.source_cache_dir)
+
+    source: Path | str
+    first_frame: int
+    n_frames: int
+    pts_offset: int
 
 
-def _chapters(rec: Recording) -> list[tuple[Path | str, int, int, int]]:
-    """``(source, first global frame index, frame count, pts offset)`` per chapter."""
-    container = rec.raw["container"]
-    counts = container.get("chapter_frame_counts") or [rec.n_frames]
-    offsets = container.get("chapter_pts_offsets") or [0]
-    out = []
-    first = 0
-    for path, count, offset in zip(rec.sources, counts, offsets, strict=True):
-        out.append((path, first, int(count), int(offset)))
-        first += int(count)
-    return out
+class ChapteredVideo(Protocol):
+    """A recording's video as chapters (``maniwav_data.store.workspace.Recording`` is one)."""
+
+    def video_chapters(self) -> Sequence[VideoChapter]:
+        """The chapters in order."""
+        ...
+
+    def chapter_file(self, chapter: int) -> Path:
+        """A local file of chapter ``chapter`` to decode (fetched on first use)."""
+        ...
 
 
 def _graph(stream: av.VideoStream, request: FrameRequest) -> av.filter.Graph | None:
@@ -101,7 +105,7 @@ def _graph(stream: av.VideoStream, request: FrameRequest) -> av.filter.Graph | N
 
 
 def iter_frames(
-    rec: Recording,
+    rec: ChapteredVideo,
     frame_pts: np.ndarray,
     start: int,
     stop: int,
@@ -110,7 +114,7 @@ def iter_frames(
     """Yield ``(frame index, (H, W, 3) uint8 RGB)`` for frames ``start <= i < stop``.
 
     Args:
-        rec: the recording (its chapters and their pts offsets come from the manifest).
+        rec: the recording's video (its chapters and their pts offsets).
         frame_pts: ``(n_frames,)`` global frame pts from :meth:`Workspace.frame_pts`.
         start, stop: global frame index range.
         request: output size and crop.
@@ -120,14 +124,15 @@ def iter_frames(
     """
     request = request or FrameRequest()
     start, stop = max(0, start), min(stop, len(frame_pts))
-    for k, (source, first, count, offset) in enumerate(_chapters(rec)):
+    for k, chapter in enumerate(rec.video_chapters()):
+        first, count = chapter.first_frame, chapter.n_frames
         lo, hi = max(start, first), min(stop, first + count)
         if lo >= hi:
             continue
-        local_pts = frame_pts[first : first + count] - offset
+        local_pts = frame_pts[first : first + count] - chapter.pts_offset
         yield from _decode_range(
-            chapter_file(rec, k),
-            source,
+            rec.chapter_file(k),
+            chapter.source,
             local_pts,
             lo - first,
             hi - first,
@@ -181,8 +186,3 @@ def _decode_range(
                 yield index_base + i, rgb
         except av.error.FFmpegError as err:
             raise MediaError(f"video decode failed ({err})", name) from err
-
-
-def frame_time_base(rec: Recording) -> Fraction:
-    """The video time base of a recording."""
-    return Fraction(rec.raw["video"]["time_base"])

@@ -27,11 +27,11 @@ import numpy as np
 import scipy.fft
 import scipy.optimize
 
-from . import __version__
-from .errors import CalibrationError, ConfigError, InputError
-from .location import parent_and_name
-from .schema import validate
-from .workspace import Workspace
+from maniwav_data import __version__
+from maniwav_data.errors import CalibrationError, ConfigError, InputError
+from maniwav_data.store.location import parent_and_name
+from maniwav_data.store.schema import validate
+from maniwav_data.store.workspace import Workspace
 
 ALIGNMENT_FILE = "alignment.json"
 FORMAT_VERSION = 1
@@ -362,7 +362,7 @@ def read_audio_file(path: str | Path) -> tuple[np.ndarray, int]:
         pass
     import av
 
-    from .probe import open_media  # read-only, and a bad tag is not a bad file
+    from maniwav_data.media.probe import open_media  # read-only, and a bad tag is not a bad file
 
     try:
         with open_media(path) as container:

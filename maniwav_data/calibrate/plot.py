@@ -15,13 +15,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .atomic import write_bytes_atomic
+from maniwav_data.store.atomic import write_bytes_atomic
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from .calibration import RecordingCalibration
     from .latency import OffsetEstimate
+    from .result import RecordingCalibration
 
 MAX_ROWS = 6  # more recordings than this: the first ones are drawn, the JSON has all
 

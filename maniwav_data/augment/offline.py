@@ -40,6 +40,7 @@ import zarr
 
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.store.atomic import atomic_path
+from maniwav_data.store.augmented import AUGMENT_DIR, FORMAT_VERSION, RUN_FILE
 from maniwav_data.store.checked import WRITE_ALL_CHUNKS, checksummed
 from maniwav_data.store.episodes import Episode, read_episodes, select
 from maniwav_data.store.location import Location, parent_and_name
@@ -62,10 +63,7 @@ from .noise_bank import (
 )
 from .provenance import PROVENANCE_FILE, write_provenance
 
-AUGMENT_DIR = "augment"
-RUN_FILE = "augment.json"
 EPISODES_DIR = "episodes"
-FORMAT_VERSION = 1
 LevelReference = Literal["window", "episode", "dataset"]
 _CHUNK_SAMPLES = 1 << 18
 

@@ -112,7 +112,7 @@ def _meta(kind: str, source: str, columns: list[str], extra: dict[str, Any] | No
 
 
 def write_episodes(
-    workspace_root: str | Path | Location,
+    loc: Location,
     episodes: list[Episode],
     poses: list[EpisodePoses] | None = None,
     summary: dict[str, Any] | None = None,
@@ -125,7 +125,6 @@ def write_episodes(
     Returns:
         the path (or URL) of ``episodes.parquet``.
     """
-    loc = _location(workspace_root)
     # the two tables of two splits at once must not mix: one writer at a time
     with workspace_lock(loc, "split"):
         return _write_episodes(loc, episodes, poses, summary)
@@ -184,10 +183,6 @@ def _write_episodes(
     return loc.child(EPISODES_FILE)
 
 
-def _location(workspace_root: str | Path | Location) -> Location:
-    return workspace_root if isinstance(workspace_root, Location) else Location(workspace_root)
-
-
 def _read_table(loc: Location, name: str, kind: str) -> tuple[dict[str, Any], pa.Table]:
     """The validated maniwav document and the table of ``name`` (read once)."""
     data = loc.read_bytes(name)
@@ -203,14 +198,13 @@ def _read_table(loc: Location, name: str, kind: str) -> tuple[dict[str, Any], pa
         ) from err
 
 
-def read_episodes(workspace_root: str | Path | Location) -> list[Episode]:
+def read_episodes(loc: Location) -> list[Episode]:
     """Read and validate ``episodes.parquet``.
 
     Raises:
         WorkspaceError: when the workspace has not been split yet.
         SchemaError: when the table is not ours or lacks columns.
     """
-    loc = _location(workspace_root)
     try:
         _, table = _read_table(loc, EPISODES_FILE, "episodes")
     except FileNotFoundError:
@@ -230,9 +224,8 @@ def read_episodes(workspace_root: str | Path | Location) -> list[Episode]:
     return out
 
 
-def read_split_summary(workspace_root: str | Path | Location) -> dict[str, Any]:
+def read_split_summary(loc: Location) -> dict[str, Any]:
     """The summary the split stored in the episodes table's metadata (may be empty)."""
-    loc = _location(workspace_root)
     data = loc.read_bytes(EPISODES_FILE)
     doc = read_parquet_meta(
         loc.child(EPISODES_FILE), "episodes", "episodes", "`maniwav split`", pa.BufferReader(data)
@@ -240,10 +233,10 @@ def read_split_summary(workspace_root: str | Path | Location) -> dict[str, Any]:
     return dict(doc.get("summary") or {})
 
 
-def read_poses(workspace_root: str | Path | Location) -> dict[str, EpisodePoses]:
+def read_poses(loc: Location) -> dict[str, EpisodePoses]:
     """Per-episode poses, ``{}`` when the split source had none."""
     try:
-        _, table = _read_table(_location(workspace_root), POSES_FILE, "episode_poses")
+        _, table = _read_table(loc, POSES_FILE, "episode_poses")
     except FileNotFoundError:
         return {}
     df = table.to_pandas()

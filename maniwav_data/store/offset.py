@@ -22,7 +22,7 @@ CALIBRATION_FILE = "calibration.json"
 
 
 def resolve_offset_s(
-    latency: float | str | Path | None, workspace_root: str | Path | Location | None = None
+    latency: float | str | Path | None, workspace: Location | None = None
 ) -> tuple[float, str]:
     """The offset to apply and where it came from.
 
@@ -40,9 +40,9 @@ def resolve_offset_s(
         SchemaError: when the calibration file does not validate.
     """
     if latency is None:
-        if workspace_root is None:
+        if workspace is None:
             return 0.0, "none"
-        ws = workspace_root if isinstance(workspace_root, Location) else Location(workspace_root)
+        ws = workspace
         if not ws.exists(CALIBRATION_FILE):
             return 0.0, "none"
         latency = ws.child(CALIBRATION_FILE)

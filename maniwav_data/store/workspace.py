@@ -29,11 +29,12 @@ frames (:mod:`maniwav_data.media.frames`).
 
 from __future__ import annotations
 
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import zarr
@@ -51,6 +52,10 @@ from .schema import validate
 MANIFEST = "manifest.json"
 RECORDINGS_DIR = "recordings"
 SOURCE_CACHE_DIR = ".cache/sources"
+if TYPE_CHECKING:
+    from .augmented import AugmentedVariant
+    from .episodes import Episode, EpisodePoses
+
 FORMAT_VERSION = 1
 REPAIR = "re-run `maniwav ingest`, which rebuilds it"
 
@@ -344,6 +349,64 @@ class Workspace:
         if hi > lo:
             out[lo - start_sample : hi - start_sample] = arr[lo:hi]
         return out
+
+    # What later stages wrote, read through the one opened workspace. The readers live in
+    # their own modules and are imported on use (pyarrow and pandas for the tables), so
+    # opening a workspace stays cheap.
+
+    def episodes(self) -> list[Episode]:
+        """The episodes of ``episodes.parquet``.
+
+        Raises:
+            WorkspaceError: the workspace has not been split yet.
+            SchemaError, StoredDataError: the table is not ours, or damaged.
+        """
+        from .episodes import read_episodes
+
+        return read_episodes(self.location)
+
+    def split_summary(self) -> dict[str, Any]:
+        """What the split stored with the episodes (counts, dropped episodes and why)."""
+        from .episodes import read_split_summary
+
+        return read_split_summary(self.location)
+
+    def poses(self) -> dict[str, EpisodePoses]:
+        """Per-episode poses of ``episode_poses.parquet``, ``{}`` when the split had none."""
+        from .episodes import read_poses
+
+        return read_poses(self.location)
+
+    def latency_offset(self, latency: float | str | Path | None = None) -> tuple[float, str]:
+        """``(audio_video_offset_s, source)``: ``latency`` when given (seconds, or a
+        calibration file), else this workspace's ``calibration.json``, else 0
+        (:func:`maniwav_data.store.offset.resolve_offset_s`)."""
+        from .offset import resolve_offset_s
+
+        return resolve_offset_s(latency, self.location)
+
+    def augment_run(self) -> dict[str, Any]:
+        """The validated ``augment/augment.json``.
+
+        Raises:
+            WorkspaceError: the workspace has not been augmented.
+        """
+        from .augmented import read_run
+
+        return read_run(self.location)
+
+    def augmented(self) -> list[AugmentedVariant]:
+        """Every augmented variant, by episode index then copy index (``[]`` before
+        ``maniwav augment``)."""
+        from .augmented import read_augmented
+
+        return read_augmented(self)
+
+    def lock(self, stage: str) -> AbstractContextManager[None]:
+        """The workspace's writer lock for ``stage`` (:mod:`.writer_lock`)."""
+        from .writer_lock import workspace_lock
+
+        return workspace_lock(self.location, stage)
 
     def sample_index(self, recording_id: str, time_s: np.ndarray | float) -> np.ndarray:
         """Audio sample index (rounded) at video-clock ``time_s``."""

@@ -33,13 +33,12 @@ except ImportError:  # not POSIX: no locking, as on object storage
 
 
 @contextmanager
-def workspace_lock(root: str | Path | Location, stage: str) -> Iterator[None]:
+def workspace_lock(loc: Location, stage: str) -> Iterator[None]:
     """Hold the workspace's writer lock for ``stage`` (``ingest``, ``split``...).
 
     Raises:
         WorkspaceError: another process holds it.
     """
-    loc = root if isinstance(root, Location) else Location(root)
     if loc.remote or fcntl is None:
         yield
         return

@@ -41,7 +41,7 @@ def build_workspace(root: Path, n_recordings: int, duration_s: float) -> Path:
     assert not summary.failed, summary.failed
     ws = Workspace.open(ws_root)
     episodes, _ = frame_range_episodes(ws, lambda n: [(0, n // 2), (n // 2, n - 1)])
-    write_episodes(ws_root, episodes)
+    write_episodes(ws.location, episodes)
     return ws_root
 
 

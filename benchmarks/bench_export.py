@@ -97,7 +97,7 @@ def _workspace(folder: Path, source: Path, n_episodes: int) -> Path:
             )
             for i in range(n_episodes)
         ]
-        write_episodes(root, episodes)
+        write_episodes(ws.location, episodes)
     return root
 
 

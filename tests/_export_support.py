@@ -16,6 +16,7 @@ import av
 import numpy as np
 
 from maniwav_data import Workspace, ingest
+from maniwav_data.export import ExportOptions, ExportPlan, ExportRequest, build_plan
 from maniwav_data.store.episodes import Episode, EpisodePoses, write_episodes
 from maniwav_data.synth import RecordingSpec, RecordingTruth, Tap, expected_frame, write_recording
 
@@ -97,13 +98,33 @@ def make_workspace(
                 demo_end_pose=pose[-1],
             )
         )
-    write_episodes(folder / "ws", episodes, poses if with_poses else None)
+    write_episodes(ws.location, episodes, poses if with_poses else None)
     return Generated(
         folder / "ws",
         truth,
         tuple(episodes),
         {p.episode_id: p for p in poses} if with_poses else {},
     )
+
+
+def plan_of(
+    root: Path,
+    fmt: str,
+    out: Path | None = None,
+    *,
+    episodes: list[str] | None = None,
+    latency: float | str | Path | None = None,
+    options: ExportOptions | None = None,
+) -> ExportPlan:
+    """The export plan of the workspace at ``root``, opened here as a stage entry would."""
+    request = ExportRequest(
+        fmt,
+        out,
+        episodes=tuple(episodes) if episodes else None,
+        latency=latency,
+        options=options or ExportOptions(),
+    )
+    return build_plan(Workspace.open(root), request)
 
 
 def expected_starts(gen: Generated, episode: Episode, latency_s: float = LATENCY_S) -> np.ndarray:

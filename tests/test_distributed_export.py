@@ -49,7 +49,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     episodes, poses = frame_range_episodes(
         ws, lambda n: [(3, 41), (45, n - 3)], rng=np.random.default_rng(7)
     )
-    write_episodes(ws_root, episodes, poses)
+    write_episodes(ws.location, episodes, poses)
     return ws_root
 
 

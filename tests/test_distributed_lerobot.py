@@ -19,13 +19,13 @@ pytest.importorskip("s3fs")
 
 from _distributed import CrashingExecutor, assert_zarr_equal, local_cluster, s3_server
 
-from maniwav_data.store import remote
 from maniwav_data.errors import ConfigError, ExportError
 from maniwav_data.execution.executor import DaskExecutor, ExecutorConfig
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.sharded import MARKER_SUFFIX, shards_location
 from maniwav_data.ingest.run import ingest
 from maniwav_data.progress import ProgressEvent
+from maniwav_data.store import remote
 from maniwav_data.store.episodes import write_episodes
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
@@ -60,7 +60,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory, fixtures_dir: Path) -> P
         rng=np.random.default_rng(7),
         task=lambda j: f"task {j}",
     )
-    write_episodes(ws_root, episodes, poses)
+    write_episodes(ws.location, episodes, poses)
     noise = fixtures_dir / "noise"
     config = AugmentConfig(
         esc50=noise / "esc50-mini", robot_noise=noise / "contact", copies=1, seed=1, window_s=0.5

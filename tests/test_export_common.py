@@ -9,14 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zarr
-from _export_support import Generated, expected_starts, make_workspace, truth_audio
+from _export_support import Generated, expected_starts, make_workspace, plan_of, truth_audio
 
 import maniwav_data.export.common as common
 from maniwav_data.errors import ConfigError, ExportError, WorkspaceError
 from maniwav_data.export import (
     ExportOptions,
     block_starts,
-    build_plan,
     cut_blocks,
     export_workspace,
 )
@@ -89,7 +88,7 @@ def test_plan_applies_the_workspace_calibration_and_selects_episodes(gen: Genera
     path = gen.root / "calibration.json"
     path.write_text(json.dumps(calibration))
     try:
-        plan = build_plan(gen.root, "parquet", gen.root.parent / "x", episodes=["1"])
+        plan = plan_of(gen.root, "parquet", gen.root.parent / "x", episodes=["1"])
     finally:
         path.unlink()
     assert plan.offset_s == 0.05 and plan.offset_source == str(path)
@@ -97,28 +96,28 @@ def test_plan_applies_the_workspace_calibration_and_selects_episodes(gen: Genera
     np.testing.assert_array_equal(
         plan.episodes[0].block_start_sample, expected_starts(gen, gen.episodes[1], 0.05)
     )
-    assert build_plan(gen.root, "parquet", gen.root.parent / "x").offset_source == "none"
+    assert plan_of(gen.root, "parquet", gen.root.parent / "x").offset_source == "none"
 
 
 def test_plan_errors_name_the_problem(gen: Generated, tmp_path: Path):
     with pytest.raises(ConfigError, match="unknown export format"):
-        build_plan(gen.root, "hdf5")
+        plan_of(gen.root, "hdf5")
     with pytest.raises(WorkspaceError, match="no such episode"):
-        build_plan(gen.root, "parquet", tmp_path / "x", episodes=["nope"])
+        plan_of(gen.root, "parquet", tmp_path / "x", episodes=["nope"])
     with pytest.raises(ConfigError, match="neither seconds nor a calibration file"):
-        build_plan(gen.root, "parquet", tmp_path / "x", latency="missing.json")
+        plan_of(gen.root, "parquet", tmp_path / "x", latency="missing.json")
     with pytest.raises(ConfigError, match="samples_per_block"):
-        build_plan(gen.root, "parquet", tmp_path / "x", options=ExportOptions(samples_per_block=0))
+        plan_of(gen.root, "parquet", tmp_path / "x", options=ExportOptions(samples_per_block=0))
     with pytest.raises(ConfigError, match="even"):
-        build_plan(gen.root, "lerobot", tmp_path / "x", options=ExportOptions(image_size=225))
+        plan_of(gen.root, "lerobot", tmp_path / "x", options=ExportOptions(image_size=225))
     with pytest.raises(ConfigError, match="mcap_video"):
-        build_plan(gen.root, "mcap", tmp_path / "x", options=ExportOptions(mcap_video="av1"))
+        plan_of(gen.root, "mcap", tmp_path / "x", options=ExportOptions(mcap_video="av1"))
     (tmp_path / "exists").mkdir()
     with pytest.raises(ExportError, match="--force") as err:
-        build_plan(gen.root, "parquet", tmp_path / "exists")
+        plan_of(gen.root, "parquet", tmp_path / "exists")
     assert err.value.path == str(tmp_path / "exists")
     with pytest.raises(WorkspaceError, match="not a workspace"):
-        build_plan(tmp_path, "parquet")
+        plan_of(tmp_path, "parquet")
 
 
 @pytest.mark.parametrize("fmt", ["umi-zarr", "lerobot", "mcap", "parquet"])
@@ -231,7 +230,7 @@ def test_chapters_b_frames_dropped_frames_and_mono_audio(tmp_path: Path):
     assert a < truth.chapters[0].n_frames < b
     t = ws.frame_times_s(rec.recording_id)
     write_episodes(
-        tmp_path / "ws",
+        ws.location,
         [
             Episode(
                 f"{rec.recording_id}-e000",
@@ -301,7 +300,7 @@ def test_skipping_the_loop_filter_changes_frames_only_below_visibility(tmp_path:
 
     spec = RecordingSpec(duration_s=1.5, width=640, height=480, video_codec="hevc", seed=4)
     gen = make_workspace(tmp_path, spec, frames=((0, 90),), with_poses=False)
-    plan = build_plan(gen.root, "umi-zarr", tmp_path / "unused.zarr.zip")
+    plan = plan_of(gen.root, "umi-zarr", tmp_path / "unused.zarr.zip")
     assert plan.options.decode_skip_loop_filter
     ep = plan.episodes[0]
 

@@ -765,7 +765,7 @@ def test_export_and_report_decode_each_recordings_tags_once(
 ) -> None:
     import maniwav_data.tags.store as store
     from maniwav_data.export import export_workspace
-    from maniwav_data.export.common import build_plan
+    from maniwav_data.export.common import ExportRequest, build_plan
     from maniwav_data.report import build_report
     from maniwav_data.split import split_workspace
 
@@ -782,7 +782,9 @@ def test_export_and_report_decode_each_recordings_tags_once(
         return real(data, where)
 
     monkeypatch.setattr(store, "decode", counting)
-    plan = build_plan(ws2, "umi-zarr", tmp_path / "d.zarr", latency=0.0)
+    plan = build_plan(
+        Workspace.open(ws2), ExportRequest("umi-zarr", tmp_path / "d.zarr", latency=0.0)
+    )
     assert decoded == [demo]  # three episodes, one decode
     assert [e.gripper_width_m is not None for e in plan.episodes] == [True] * 3
     decoded.clear()

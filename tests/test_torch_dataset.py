@@ -19,10 +19,9 @@ torch = pytest.importorskip("torch")
 from scipy.spatial.transform import Rotation  # noqa: E402
 from torch.utils.data import DataLoader, Subset  # noqa: E402
 
-from maniwav_data.augment import read_augmented  # noqa: E402
 from maniwav_data.errors import ConfigError, ExportError, InputError, SchemaError  # noqa: E402
 from maniwav_data.export import export_workspace  # noqa: E402
-from maniwav_data.store.episodes import read_episodes, read_poses, write_episodes  # noqa: E402
+from maniwav_data.store.episodes import write_episodes  # noqa: E402
 from maniwav_data.store.workspace import Workspace  # noqa: E402
 from maniwav_data.synth import read_frame_index  # noqa: E402
 from maniwav_data.torch import DatasetConfig, ManiwavDataset, SamplerConfig  # noqa: E402
@@ -58,11 +57,9 @@ class Truth:
 
     def __init__(self, ws: Workspace, export: Path) -> None:
         self.ws = ws
-        by_id = {ep.episode_id: ep for ep in read_episodes(ws.root)}
-        self.poses = read_poses(ws.root)
-        self.variants = {
-            (v.episode_id, f"aug{v.copy_index:02d}"): v for v in read_augmented(ws.root)
-        }
+        by_id = {ep.episode_id: ep for ep in ws.episodes()}
+        self.poses = ws.poses()
+        self.variants = {(v.episode_id, f"aug{v.copy_index:02d}"): v for v in ws.augmented()}
         with ExportReader(export) as reader:
             listed = reader.info["episodes"]
         self.episodes = [by_id[e["episode_id"]] for e in listed]
@@ -508,7 +505,8 @@ def test_bad_inputs_are_refused(export: Path, tmp_path: Path) -> None:
 def test_an_export_without_poses_is_refused(export: Path, tmp_path: Path) -> None:
     ws_copy = tmp_path / "ws"
     shutil.copytree(export.parents[1], ws_copy, ignore=shutil.ignore_patterns("export"))
-    write_episodes(ws_copy, read_episodes(ws_copy), None)
+    copied = Workspace.open(ws_copy)
+    write_episodes(copied.location, copied.episodes(), None)
     out = export_workspace(ws_copy, "umi-zarr", tmp_path / "noposes.zarr").output
     with pytest.raises(ExportError, match="no poses"):
         ManiwavDataset(out)

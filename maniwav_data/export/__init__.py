@@ -26,6 +26,7 @@ from pathlib import Path
 from maniwav_data.execution.executor import Executor, ExecutorConfig
 from maniwav_data.store.location import parent_and_name
 from maniwav_data.store.remote import is_url
+from maniwav_data.store.workspace import Workspace
 
 from ..errors import ConfigError
 from ..progress import ProgressCallback, no_progress
@@ -37,6 +38,7 @@ from .common import (
     ExportEpisode,
     ExportOptions,
     ExportPlan,
+    ExportRequest,
     block_starts,
     build_plan,
     cut_blocks,
@@ -49,6 +51,7 @@ __all__ = [
     "ExportEpisode",
     "ExportOptions",
     "ExportPlan",
+    "ExportRequest",
     "ExportSummary",
     "block_starts",
     "build_plan",
@@ -95,7 +98,7 @@ class ExportSummary:
 
 
 def export_workspace(
-    ws_root: str | Path,
+    ws_root: str | Path | Workspace,
     format: str,
     out: str | Path | None = None,
     episodes: list[str] | None = None,
@@ -112,7 +115,8 @@ def export_workspace(
     """Export the workspace's episodes in ``format``.
 
     Args:
-        ws_root: the workspace (ingested and split).
+        ws_root: the workspace (ingested and split): its folder or URL, or an opened
+            :class:`~maniwav_data.store.workspace.Workspace`.
         format: ``umi-zarr``, ``lerobot``, ``mcap`` or ``parquet``.
         out: output path; default ``WS/export/dataset.zarr.zip``, ``WS/export/lerobot``,
             ``WS/export/mcap`` or ``WS/export/tables``. For umi-zarr a name ending in
@@ -142,36 +146,27 @@ def export_workspace(
         WorkspaceError, ExportError, MediaError, SchemaError: with the path.
     """
     t0 = time.perf_counter()
-    # a URL output of a sharded format is written shard by shard (resumable); other
-    # formats, and the default output of a workspace on object storage, are written here
-    # and uploaded when complete
-    remote_out = out is not None and is_url(str(out)) and not isinstance(out, Path)
-    if executor is not None or workers is not None or (remote_out and format in SHARDED_FORMATS):
-        return _export_sharded(
-            ws_root,
-            format,
-            out,
-            episodes=episodes,
-            latency=latency,
-            include_augmented=include_augmented,
-            require_poses=require_poses,
-            progress=progress,
-            force=force,
-            options=options,
-            executor=executor,
-            workers=workers,
-        )
-    plan = build_plan(
-        ws_root,
-        format,
-        out,
-        episodes=episodes,
+    request = ExportRequest(
+        format=format,
+        out=out,
+        episodes=tuple(episodes) if episodes else None,
         latency=latency,
         include_augmented=include_augmented,
         require_poses=require_poses,
         force=force,
-        options=options,
+        options=options or ExportOptions(),
     )
+    # a URL output of a sharded format is written shard by shard (resumable); other
+    # formats, and the default output of a workspace on object storage, are written here
+    # and uploaded when complete
+    remote_out = out is not None and is_url(str(out)) and not isinstance(out, Path)
+    sharded = executor is not None or workers is not None
+    if sharded or (remote_out and format in SHARDED_FORMATS):
+        _check_shardable(format, executor)
+    ws = ws_root if isinstance(ws_root, Workspace) else Workspace.open(ws_root)
+    if sharded or (remote_out and format in SHARDED_FORMATS):
+        return _export_sharded(ws, request, progress, executor, workers)
+    plan = build_plan(ws, request)
     if format == "umi-zarr":
         from .umi_zarr import export_umi_zarr as writer
     elif format == "lerobot":
@@ -200,21 +195,7 @@ def export_workspace(
     )
 
 
-def _export_sharded(
-    ws_root: str | Path,
-    format: str,
-    out: str | Path | None,
-    *,
-    episodes: list[str] | None,
-    latency: float | str | Path | None,
-    include_augmented: bool,
-    require_poses: bool,
-    progress: ProgressCallback,
-    force: bool,
-    options: ExportOptions | None,
-    executor: ExecutorConfig | Executor | None,
-    workers: int | None,
-) -> ExportSummary:
+def _check_shardable(format: str, executor: ExecutorConfig | Executor | None) -> None:
     if format not in SHARDED_FORMATS:
         if format not in FORMATS:
             raise ConfigError(
@@ -224,27 +205,23 @@ def _export_sharded(
             f"{format} exports run in one process: executors, workers and URL outputs are "
             f"for {' and '.join(SHARDED_FORMATS)}"
         )
-    from .sharded import export_sharded
-
     if isinstance(executor, ExecutorConfig):
         executor.check()
-    sharded = export_sharded(
-        ws_root,
-        out,
-        episodes=episodes,
-        latency=latency,
-        include_augmented=include_augmented,
-        require_poses=require_poses,
-        force=force,
-        options=options,
-        executor=executor,
-        workers=workers,
-        progress=progress,
-        format=format,
-    )
+
+
+def _export_sharded(
+    ws: Workspace,
+    request: ExportRequest,
+    progress: ProgressCallback,
+    executor: ExecutorConfig | Executor | None,
+    workers: int | None,
+) -> ExportSummary:
+    from .sharded import run_sharded
+
+    sharded = run_sharded(ws, request, executor=executor, workers=workers, progress=progress)
     output: Path | str = sharded.output if is_url(sharded.output) else Path(sharded.output)
     return ExportSummary(
-        format=format,
+        format=request.format,
         output=output,
         episodes=sharded.episodes,
         n_frames=sharded.n_frames,

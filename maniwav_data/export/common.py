@@ -35,12 +35,9 @@ from maniwav_data.store.episodes import (
     POSES_FILE,
     Episode,
     EpisodePoses,
-    read_episodes,
-    read_poses,
     select,
 )
 from maniwav_data.store.location import parent_and_name
-from maniwav_data.store.offset import resolve_offset_s
 from maniwav_data.store.remote import is_url
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Recording, Workspace
@@ -144,6 +141,34 @@ class ExportOptions:
             raise ConfigError("batch_frames and mcap_audio_block_samples must be >= 1")
         if self.lerobot_fps is not None and self.lerobot_fps < 1:
             raise ConfigError(f"lerobot_fps must be >= 1, got {self.lerobot_fps}")
+
+
+@dataclass(frozen=True)
+class ExportRequest:
+    """What to export, as one object: :func:`maniwav_data.export.export_workspace` builds it
+    once and hands it to the plan (:func:`build_plan`) and, for a sharded export, to every
+    shard task (it is plain and picklable).
+
+    Attributes:
+        format: one of :data:`FORMATS`.
+        out: output path or URL; None for the format's default inside the workspace.
+        episodes: episode ids or indices; None or empty exports all.
+        latency: audio-video offset in seconds, a calibration.json, or None for the
+            workspace's calibration.json (0 when there is none).
+        include_augmented: also export the augmented variants.
+        require_poses: fail when an episode has no poses instead of exporting without.
+        force: replace an existing output.
+        options: tuning (block length, image size, codecs).
+    """
+
+    format: str = "umi-zarr"
+    out: str | Path | None = None
+    episodes: tuple[str, ...] | None = None
+    latency: float | str | Path | None = None
+    include_augmented: bool = False
+    require_poses: bool = False
+    force: bool = False
+    options: ExportOptions = field(default_factory=ExportOptions)
 
 
 @dataclass(frozen=True)
@@ -439,16 +464,10 @@ def _aligned_poses(
 
 
 def _augmented_variants(ws: Workspace) -> dict[str, list[tuple[str, AudioReader, tuple[int, int]]]]:
-    """``{episode_id: [(variant id, audio reader, augmented sample range)]}`` from
-    ``maniwav_data.augment`` (imported only when asked for)."""
-    try:
-        from ..augment import read_augmented
-    except ImportError as err:
-        raise ExportError(
-            "--include-augmented needs the augment stage (maniwav_data.augment)", ws.root
-        ) from err
+    """``{episode_id: [(variant id, audio reader, augmented sample range)]}`` of what
+    ``maniwav augment`` wrote."""
     out: dict[str, list[tuple[str, AudioReader, tuple[int, int]]]] = {}
-    for variant in read_augmented(ws.location.path):
+    for variant in ws.augmented():
         span = (int(variant.audio_start_sample), int(variant.audio_stop_sample))
         out.setdefault(str(variant.episode_id), []).append(
             (f"aug{variant.copy_index:02d}", _variant_reader(ws, variant), span)
@@ -508,18 +527,7 @@ def _gripper_width(
     return got.width_m
 
 
-def build_plan(
-    ws_root: str | Path,
-    fmt: str,
-    out: str | Path | None = None,
-    *,
-    episodes: list[str] | None = None,
-    latency: float | str | Path | None = None,
-    include_augmented: bool = False,
-    require_poses: bool = False,
-    force: bool = False,
-    options: ExportOptions | None = None,
-) -> ExportPlan:
+def build_plan(ws: Workspace, request: ExportRequest) -> ExportPlan:
     """Decide everything an export writes; raise every problem before writing.
 
     Raises:
@@ -528,20 +536,20 @@ def build_plan(
         ExportError: output exists, mixed sample rates, missing poses with
             ``require_poses``, augmented variants requested but unavailable.
     """
-    options = options or ExportOptions()
+    options = request.options
     options.check()
+    fmt, include_augmented = request.format, request.include_augmented
     if fmt not in FORMATS:
         raise ConfigError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
-    ws = Workspace.open(ws_root)
     root = ws.root
-    chosen = select(read_episodes(ws.location), episodes)
+    chosen = select(ws.episodes(), list(request.episodes) if request.episodes else None)
     if not chosen:
         raise WorkspaceError("the episodes table is empty; nothing to export", root)
-    target = resolve_output(ws, fmt, out, force)
+    target = resolve_output(ws, fmt, request.out, request.force)
     # an output on object storage is written locally and uploaded when complete
     output = Path(parent_and_name(target)[1]) if isinstance(target, str) else target
-    offset_s, offset_source = resolve_offset_s(latency, ws.location)
-    poses = read_poses(ws.location)
+    offset_s, offset_source = ws.latency_offset(request.latency)
+    poses = ws.poses()
     variants = _augmented_variants(ws) if include_augmented else {}
 
     warnings: list[str] = []
@@ -571,7 +579,7 @@ def build_plan(
         warnings.append("mono audio: only the contact channel (mic_0) is exported")
 
     missing = [e.episode_id for e in chosen if e.episode_id not in poses]
-    if missing and require_poses:
+    if missing and request.require_poses:
         raise ExportError(
             f"{len(missing)} episode(s) have no poses: {', '.join(missing[:5])}"
             + (" ..." if len(missing) > 5 else ""),

@@ -39,9 +39,9 @@ import numpy as np
 
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.store.atomic import atomic_path
-from maniwav_data.store.location import Location
 from maniwav_data.store.remote import filesystem, has_dataset, is_url, join, publishing, put_tree
 from maniwav_data.store.schema import validate
+from maniwav_data.store.workspace import Workspace
 
 from ..errors import ConfigError, ExportError, ManiwavError, SchemaError
 from ..progress import ProgressCallback, ProgressEvent, no_progress
@@ -51,6 +51,7 @@ from .common import (
     SHARDED_FORMATS,
     ExportOptions,
     ExportPlan,
+    ExportRequest,
     build_plan,
     export_info,
     shard_groups,
@@ -66,41 +67,10 @@ _ROOT_COMMIT = COMMIT_KEYS["umi-zarr"]  # write order on object storage: .zgroup
 _PUT_BATCH = 64  # keys per concurrent write batch on object storage
 
 
-@dataclass(frozen=True)
-class ShardRequest:
-    """Everything a worker needs to rebuild the export plan (plain, picklable values).
-
-    Attributes:
-        ws_root: the workspace folder, as the workers see it (a shared folder).
-        episodes: episode ids or indices to export; None exports all.
-        latency: offset in seconds, a calibration.json path, or None (the workspace's).
-        include_augmented, require_poses: as :func:`maniwav_data.export.export_workspace`.
-        options: export tuning.
-        format: ``umi-zarr`` or ``lerobot`` (:data:`SHARDED_FORMATS`).
-    """
-
-    ws_root: str
-    episodes: tuple[str, ...] | None = None
-    latency: float | str | None = None
-    include_augmented: bool = False
-    require_poses: bool = False
-    options: ExportOptions = dataclasses.field(default_factory=ExportOptions)
-    format: str = "umi-zarr"
-
-    def plan(self) -> ExportPlan:
-        # The output checked here is a placeholder: shards and the final store are handled
-        # by this module, which checks the real output itself (it may be a URL).
-        return build_plan(
-            self.ws_root,
-            self.format,
-            None,
-            episodes=list(self.episodes) if self.episodes is not None else None,
-            latency=self.latency,
-            include_augmented=self.include_augmented,
-            require_poses=self.require_poses,
-            force=True,
-            options=self.options,
-        )
+def _shard_plan(ws: Workspace, request: ExportRequest) -> ExportPlan:
+    # The output checked here is a placeholder: shards and the final store are handled by
+    # this module, which checks the real output itself (it may be a URL).
+    return build_plan(ws, dataclasses.replace(request, out=None, force=True))
 
 
 @dataclass(frozen=True)
@@ -218,19 +188,23 @@ def shard_store(group: str, format: str) -> str:
 
 
 def export_shard(
-    request: ShardRequest, group_index: int, shards: str, fingerprint: str
+    ws: Workspace, request: ExportRequest, group_index: int, shards: str, fingerprint: str
 ) -> ShardResult:
     """Write the shard of group ``group_index`` of the plan into ``shards`` (the task).
+
+    ``ws`` is the workspace the export opened (sent to the worker with its manifest); the
+    plan is decided again here from the episodes table as it is now, so a re-split since
+    the export began is caught by the fingerprint.
 
     The shard store is complete before its marker is written, so a worker killed at any
     point leaves either a finished shard or one that the next run rewrites.
     """
-    plan = request.plan()
+    plan = _shard_plan(ws, request)
     group, indices = shard_groups(plan)[group_index]
     if group_fingerprint(plan, indices) != fingerprint:
         raise ExportError(
             f"episode {group} changed while exporting (workspace re-split or re-ingested)",
-            request.ws_root,
+            ws.root,
         )
     fs, root = filesystem(shards)
     marker = join(root, group + MARKER_SUFFIX)
@@ -584,7 +558,7 @@ def _local_shard(fs: Any, store: str, remote: bool) -> Iterator[Path]:
 
 
 def export_sharded(
-    ws_root: str | Path,
+    ws_root: str | Path | Workspace,
     out: str | Path | None = None,
     *,
     episodes: list[str] | None = None,
@@ -603,11 +577,12 @@ def export_sharded(
     through shards.
 
     Episode shards are written by tasks on ``executor`` (local processes by default; a
-    Dask cluster's workers must see ``ws_root`` at the same path: local paths are made
-    absolute here), then assembled here. A re-run after a failure reuses every finished
-    shard.
+    Dask cluster's workers must see the workspace at the same path: local paths are made
+    absolute when it is opened), then assembled here. A re-run after a failure reuses every
+    finished shard.
 
     Args:
+        ws_root: the workspace's folder or URL, or an opened ``Workspace``.
         out: final dataset. umi-zarr: ``.zip`` for a ZIP store, anything else a folder
             store; lerobot: a folder (prefix). Default: the format's
             (``WS/export/dataset.zarr.zip``, ``WS/export/lerobot``).
@@ -622,28 +597,48 @@ def export_sharded(
             :func:`maniwav_data.export.export_workspace`.
         WorkspaceError: as :func:`maniwav_data.export.export_workspace`.
     """
-    t0 = time.perf_counter()
     if format not in SHARDED_FORMATS:
         raise ConfigError(
             f"a sharded export (an executor, workers or a URL output) is for "
             f"{' and '.join(SHARDED_FORMATS)}, not {format}"
         )
-    ws_location = Location(ws_root)  # absolute: the same on every worker
-    out_s = str(out if out is not None else ws_location.child(DEFAULT_OUTPUTS[format]))
+    request = ExportRequest(
+        format=format,
+        out=out,
+        episodes=tuple(episodes) if episodes else None,
+        latency=latency,
+        include_augmented=include_augmented,
+        require_poses=require_poses,
+        force=force,
+        options=options or ExportOptions(),
+    )
+    ws = ws_root if isinstance(ws_root, Workspace) else Workspace.open(ws_root)
+    return run_sharded(
+        ws, request, executor=executor, workers=workers, keep_shards=keep_shards, progress=progress
+    )
+
+
+def run_sharded(
+    ws: Workspace,
+    request: ExportRequest,
+    *,
+    executor: ExecutorConfig | Executor | None = None,
+    workers: int | None = None,
+    keep_shards: bool = False,
+    progress: ProgressCallback = no_progress,
+) -> ShardedExportSummary:
+    """:func:`export_sharded` on an opened workspace and one :class:`ExportRequest`."""
+    t0 = time.perf_counter()
+    format, out, force, latency = request.format, request.out, request.force, request.latency
+    out_s = str(out if out is not None else ws.path(DEFAULT_OUTPUTS[format]))
     if not is_url(out_s):  # the shards folder beside it must be the same on every worker
         out_s = str(Path(out_s.removeprefix("file://")).absolute())
     if isinstance(latency, (str, Path)) and not is_url(str(latency)) and Path(latency).is_file():
         latency = str(Path(latency).absolute())  # a calibration.json, read on the workers
-    request = ShardRequest(
-        ws_root=ws_location.url,
-        episodes=tuple(episodes) if episodes else None,
-        latency=str(latency) if isinstance(latency, Path) else latency,
-        include_augmented=include_augmented,
-        require_poses=require_poses,
-        options=options or ExportOptions(),
-        format=format,
+    request = dataclasses.replace(
+        request, latency=str(latency) if isinstance(latency, Path) else latency
     )
-    plan = request.plan()
+    plan = _shard_plan(ws, request)
     if _output_exists(out_s, format) and not force:
         raise ExportError("output already exists; pass --force to replace it", out_s)
     shards = shards_location(out_s)
@@ -661,7 +656,9 @@ def export_sharded(
     done = sum(frames[g] for g in reused)
     progress(ProgressEvent("export", done, total))
     tasks = [
-        (g, (request, k, shards, prints[k])) for k, (g, _) in enumerate(groups) if g not in reused
+        (g, (ws, request, k, shards, prints[k]))
+        for k, (g, _) in enumerate(groups)
+        if g not in reused
     ]
     written: list[str] = []
     failed: list[tuple[str, str]] = []

@@ -29,7 +29,7 @@ from maniwav_data.augment import (
     rms,
 )
 from maniwav_data.errors import ConfigError, WorkspaceError
-from maniwav_data.store.episodes import Episode, read_episodes, write_episodes
+from maniwav_data.store.episodes import Episode, write_episodes
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
 
 
@@ -70,7 +70,7 @@ def base_ws(tmp_path_factory) -> Path:
                 source="file",
             )
         )
-    write_episodes(root / "ws", episodes)
+    write_episodes(ws.location, episodes)
     return root / "ws"
 
 
@@ -107,7 +107,7 @@ def test_variants_are_written_beside_the_originals_and_aligned_with_them(ws, noi
     assert _tree_digest(ws / "recordings") == recordings_before  # originals untouched
     doc = read_run(ws)  # validates against schemas/augmentation.schema.json
     assert doc["banks"]["background"]["n_clips"] == 10 and doc["banks"]["robot"]["n_clips"] == 6
-    episodes = read_episodes(ws)
+    episodes = Workspace.open(ws).episodes()
     variants = read_augmented(ws)
     assert [(v.episode_id, v.copy_index) for v in variants] == [
         (e.episode_id, k) for e in episodes for k in range(2)
@@ -199,7 +199,7 @@ def test_baselines_apply_to_whole_episodes_and_rebuild_exactly(ws, noise, tmp_pa
 
 def test_level_reference_can_be_the_episode_or_the_whole_dataset(ws, noise, tmp_path):
     w = Workspace.open(ws)
-    episodes = read_episodes(ws)
+    episodes = Workspace.open(ws).episodes()
     contact = {
         e.episode_id: w.read_audio(e.recording_id, e.audio_start_sample, e.audio_stop_sample)[:, 0]
         for e in episodes
@@ -225,9 +225,9 @@ def test_existing_output_needs_force_and_a_failed_episode_does_not_stop_the_rest
     with pytest.raises(WorkspaceError, match="--force"):
         augment_workspace(ws, _config(noise, cache, copies=3), workers=1)
     assert _tree_digest(ws / "augment") == before  # nothing lost
-    episodes = read_episodes(ws)
+    episodes = Workspace.open(ws).episodes()
     empty = replace(episodes[1], audio_stop_sample=episodes[1].audio_start_sample)
-    write_episodes(ws, [episodes[0], empty, episodes[2]])
+    write_episodes(Workspace.open(ws).location, [episodes[0], empty, episodes[2]])
     summary = augment_workspace(ws, _config(noise, cache, copies=3, force=True), workers=1)
     assert summary.episodes == 2 and [f[0] for f in summary.failed] == [empty.episode_id]
     assert "no audio samples" in summary.failed[0][1]

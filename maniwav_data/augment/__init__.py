@@ -23,7 +23,7 @@ from .noise_bank import (
     load_folder_bank,
 )
 from .offline import AugmentConfig, AugmentSummary, augment_episode, augment_workspace
-from .provenance import PROVENANCE_COLUMNS, read_provenance
+from .provenance import PROVENANCE_COLUMNS, read_provenance, run_provenance
 from .robot_bank import RobotBankSummary, build_robot_bank
 from .variants import AugmentedVariant, read_augmented, read_run, rebuild_variant
 
@@ -57,4 +57,5 @@ __all__ = [
     "rebuild_variant",
     "reduce_noise",
     "rms",
+    "run_provenance",
 ]

@@ -20,7 +20,7 @@ index ``e`` is mixed with key ``(seed, e, w, k)``; the baselines (if any) are th
 to the whole mixed episode. Each episode is a pure task, so results are the same for any
 number of workers or executor.
 
-:func:`~maniwav_data.augment.variants.read_augmented` lists the variants for export and
+:func:`~maniwav_data.store.augmented.read_augmented` (``Workspace.augmented()``) lists the variants for export and
 training; each loads as ``(n_samples, channels) float32`` aligned sample for sample with the
 episode's audio, the channels that were not mixed taken from the workspace unchanged.
 """
@@ -42,11 +42,10 @@ from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.store.atomic import atomic_path
 from maniwav_data.store.augmented import AUGMENT_DIR, FORMAT_VERSION, RUN_FILE
 from maniwav_data.store.checked import WRITE_ALL_CHUNKS, checksummed
-from maniwav_data.store.episodes import Episode, read_episodes, select
-from maniwav_data.store.location import Location, parent_and_name
+from maniwav_data.store.episodes import Episode, select
+from maniwav_data.store.location import Location
 from maniwav_data.store.remote import publishing, url_of
 from maniwav_data.store.workspace import Workspace
-from maniwav_data.store.writer_lock import workspace_lock
 
 from .. import __version__
 from ..errors import ConfigError, InputError, WorkspaceError
@@ -169,16 +168,24 @@ class AugmentSummary:
 
 @dataclass(frozen=True)
 class EpisodeTask:
-    """Inputs of one episode's pure task (picklable; banks memory-map their cache)."""
+    """Inputs of one episode's pure task (picklable: the workspace travels without its
+    open arrays, a location as its URL; banks memory-map their cache).
 
-    workspace_root: Path | str
+    Attributes:
+        workspace: the opened workspace the episode's audio is read from.
+        out: the ``augment/`` folder being built; the task writes only ``store`` in it.
+        store: the episode's zarr store, relative to ``out``.
+    """
+
+    workspace: Workspace
     episode: Episode
     sample_rate_hz: int
     config: AugmentConfig
     background: NoiseBank | None
     robot: NoiseBank | None
     dataset_reference_rms: float | None
-    store: Path | str
+    out: Location
+    store: str
 
 
 def window_bounds(n_samples: int, window_samples: int | None) -> list[tuple[int, int]]:
@@ -227,10 +234,10 @@ def render_episode(
 def augment_episode(task: EpisodeTask) -> list[dict[str, Any]]:
     """The pure task: read one episode's audio, write its variants' store, return rows."""
     ep = task.episode
-    ws = Workspace.open(task.workspace_root)
+    ws = task.workspace
     audio = ws.read_audio(ep.recording_id, ep.audio_start_sample, ep.audio_stop_sample)
     if audio.shape[0] == 0:
-        raise InputError(f"episode {ep.episode_id} has no audio samples", task.workspace_root)
+        raise InputError(f"episode {ep.episode_id} has no audio samples", ws.root)
     clean = np.ascontiguousarray(audio[:, list(task.config.mix_channels)])
     mixer = NoiseMixer(task.config.mix, task.background, task.robot, task.sample_rate_hz)
     variants, rows = render_episode(
@@ -238,9 +245,8 @@ def augment_episode(task: EpisodeTask) -> list[dict[str, Any]]:
     )
     for row in rows:
         row.update(episode_id=ep.episode_id, recording_id=ep.recording_id)
-    folder, name = parent_and_name(task.store)
     # renamed into place, or uploaded with the root zarr.json last, when complete
-    with folder.output(name, commit_keys=("zarr.json",)) as tmp:
+    with task.out.output(task.store, commit_keys=("zarr.json",)) as tmp:
         group = zarr.open_group(str(tmp), mode="w", zarr_format=3)
         group.attrs.update(
             {
@@ -289,29 +295,33 @@ def _dataset_rms(ws: Workspace, episodes: list[Episode], channels: tuple[int, ..
 
 
 @contextmanager
-def _staging(loc: Location) -> Iterator[Path | str]:
+def _staging(loc: Location) -> Iterator[Location]:
     """Where this run builds ``augment/``: a local workspace's temporary sibling, renamed
     into place when complete. On object storage (no rename) ``augment/`` is published with
     :func:`maniwav_data.store.remote.publishing`: written in place when there is no run yet,
     else under ``augment.replacing/`` while the old run stays readable, and moved into
     place with ``augment.json`` (what readers start from) last once the block ends."""
+    # the one Location made here: of the output being built, never of the workspace
     if not loc.remote:
         with atomic_path(loc.child(AUGMENT_DIR)) as tmp:
             (tmp / EPISODES_DIR).mkdir(parents=True)
-            yield tmp
+            yield Location(tmp)
         return
     with publishing(str(loc.child(AUGMENT_DIR)), (RUN_FILE,)) as (fs, prefix):
-        yield url_of(fs, prefix)
+        yield Location(url_of(fs, prefix))
 
 
 def augment_workspace(
-    workspace_root: str | Path,
+    workspace_root: str | Path | Workspace,
     config: AugmentConfig,
     workers: int | None = None,
     progress: ProgressCallback = no_progress,
     executor: ExecutorConfig | Executor | None = None,
 ) -> AugmentSummary:
     """Write ``config.copies`` augmented variants of each episode into ``WORKSPACE/augment/``.
+
+    ``workspace_root`` is the workspace folder or URL, or an opened :class:`Workspace`;
+    it is opened once here and handed to every episode task.
 
     The folder is built under a temporary name and renamed when complete; an existing one
     is replaced only with ``config.force``. An episode that fails is listed in the summary
@@ -323,9 +333,9 @@ def augment_workspace(
             or every episode failed.
         InputError, MediaError, ConfigError: bad noise folders or options.
     """
-    ws = Workspace.open(workspace_root)
+    ws = workspace_root if isinstance(workspace_root, Workspace) else Workspace.open(workspace_root)
     loc, root = ws.location, ws.root
-    episodes = select(read_episodes(loc), list(config.episodes) if config.episodes else None)
+    episodes = select(ws.episodes(), list(config.episodes) if config.episodes else None)
     if not episodes:
         raise WorkspaceError("the episodes table is empty; nothing to augment", root)
     out_dir = loc.child(AUGMENT_DIR)
@@ -350,18 +360,19 @@ def augment_workspace(
     failed: list[tuple[str, str]] = []
     by_id = {e.episode_id: e for e in episodes}
     # one writer at a time: a second augment (or an ingest) is refused, not interleaved
-    with workspace_lock(loc, "augment"), _staging(loc) as tmp:
+    with ws.lock("augment"), _staging(loc) as staged:
         tasks = []
         for ep in episodes:
             rate = recordings[ep.recording_id].sample_rate_hz
             task = EpisodeTask(
-                root,
+                ws,
                 ep,
                 rate,
                 config,
                 *banks[rate],
                 dataset_ref,
-                Location(tmp).child(f"{EPISODES_DIR}/{ep.episode_id}.zarr"),
+                staged,
+                f"{EPISODES_DIR}/{ep.episode_id}.zarr",
             )
             tasks.append((ep.episode_id, (task,)))
         progress(ProgressEvent("augment", 0, len(tasks)))
@@ -402,10 +413,8 @@ def augment_workspace(
             bank = banks[rates[0]][0 if name == "background" else 1]
             bank_docs[name] = bank.describe() if bank is not None else None
         described["dataset_reference_rms"] = dataset_ref
-        write_provenance(
-            Location(tmp).child(PROVENANCE_FILE), rows, described | {"banks": bank_docs}
-        )
-        Location(tmp).write_json(  # last: on object storage, the run's commit point
+        write_provenance(staged, rows, described | {"banks": bank_docs}, PROVENANCE_FILE)
+        staged.write_json(  # last: on object storage, the run's commit point
             RUN_FILE,
             {
                 "format_version": FORMAT_VERSION,

@@ -17,8 +17,10 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from maniwav_data.store.location import parent_and_name
+from maniwav_data.store.augmented import AUGMENT_DIR
+from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.schema import read_parquet_meta, validate
+from maniwav_data.store.workspace import Workspace
 
 from ..errors import SchemaError, WorkspaceError
 from .mixer import SOURCES
@@ -83,10 +85,14 @@ def _meta(config: dict[str, Any]) -> bytes:
 
 
 def write_provenance(
-    path: str | Path, rows: list[dict[str, Any]], config: dict[str, Any]
+    folder: Location,
+    rows: list[dict[str, Any]],
+    config: dict[str, Any],
+    name: str = PROVENANCE_FILE,
 ) -> str | Path:
-    """Write the rows (any order; sorted here) atomically with the run's config, to a
-    path or URL."""
+    """Write the rows (any order; sorted here) atomically with the run's config, as
+    ``name`` in ``folder`` (the run's ``augment/`` being built); returns its path or URL."""
+    path = folder.child(name)
     missing = [c for c in PROVENANCE_COLUMNS if rows and c not in rows[0]]
     if missing:
         raise SchemaError(f"provenance rows lack columns {missing}", path)
@@ -95,7 +101,6 @@ def write_provenance(
         [{c: r[c] for c in PROVENANCE_COLUMNS} for r in ordered], schema=PROVENANCE_SCHEMA
     )
     table = table.replace_schema_metadata({b"maniwav": _meta(config)})
-    folder, name = parent_and_name(path)
     with folder.output(name) as tmp:
         pq.write_table(table, tmp)
     return path
@@ -103,11 +108,11 @@ def write_provenance(
 
 def read_provenance_meta(path: str | Path) -> dict[str, Any]:
     """The validated ``maniwav`` metadata document of a provenance table (path or URL)."""
-    return _read(path)[0]
+    return _read(*parent_and_name(path))[0]
 
 
-def _read(path: str | Path) -> tuple[dict[str, Any], pa.Table]:
-    folder, name = parent_and_name(path)
+def _read(folder: Location, name: str) -> tuple[dict[str, Any], pa.Table]:
+    path = folder.child(name)
     try:
         data = folder.read_bytes(name)
     except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
@@ -120,10 +125,25 @@ def _read(path: str | Path) -> tuple[dict[str, Any], pa.Table]:
     return doc, pq.read_table(pa.BufferReader(data))
 
 
-def read_provenance(path: str | Path) -> pd.DataFrame:
-    """The provenance table (path or URL) as a DataFrame (validated metadata and columns)."""
-    df = _read(path)[1].to_pandas()
+def _frame(folder: Location, name: str) -> pd.DataFrame:
+    df = _read(folder, name)[1].to_pandas()
     missing = [c for c in PROVENANCE_COLUMNS if c not in df.columns]
     if missing:
-        raise SchemaError(f"provenance table lacks columns {missing}", path)
+        raise SchemaError(f"provenance table lacks columns {missing}", folder.child(name))
     return df
+
+
+def read_provenance(path: str | Path) -> pd.DataFrame:
+    """The provenance table (path or URL) as a DataFrame (validated metadata and columns)."""
+    return _frame(*parent_and_name(path))
+
+
+def run_provenance(workspace: Workspace, name: str = PROVENANCE_FILE) -> pd.DataFrame:
+    """The provenance table of an opened workspace's augment run (``augment/<name>``; the
+    run names it in ``augment.json``), read through the workspace's location.
+
+    Raises:
+        WorkspaceError: the workspace has no provenance table.
+        SchemaError: it is not ours, or lacks columns.
+    """
+    return _frame(workspace.location, f"{AUGMENT_DIR}/{name}")

@@ -21,7 +21,7 @@ from ..errors import InputError, SchemaError, WorkspaceError
 from .baselines import BaselineConfig
 from .mixer import MixConfig, MixRecord, NoiseMixer
 from .noise_bank import Esc50Filter, NoiseBank, load_esc50, load_folder_bank
-from .provenance import PROVENANCE_FILE, read_provenance
+from .provenance import PROVENANCE_FILE, run_provenance
 
 
 def _opened(workspace: Workspace | str | Path) -> Workspace:
@@ -112,7 +112,7 @@ def rebuild_variant(
     entry = next((e for e in doc["episodes"] if e["episode_id"] == episode_id), None)
     if entry is None or not 0 <= copy_index < int(entry["copies"]):
         raise WorkspaceError(f"no augmented copy {copy_index} of episode {episode_id}", root)
-    df = read_provenance(loc.child(f"{AUGMENT_DIR}/{PROVENANCE_FILE}"))
+    df = run_provenance(ws)
     rows = df[(df["episode_id"] == episode_id) & (df["copy_index"] == copy_index)]
     rows = rows.sort_values("window_index")
     rate = int(entry["sample_rate_hz"])

@@ -63,7 +63,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory, fixtures_dir: Path) -> P
             episodes.append(_episode(ws, rec.recording_id, len(episodes), 1, 0.5, 2.0))
         else:
             episodes.append(_episode(ws, rec.recording_id, len(episodes), 0, 0.0, 2.0))
-    write_episodes(ws_root, episodes)
+    write_episodes(ws.location, episodes)
     from maniwav_data.augment import AugmentConfig, augment_workspace
 
     augment_workspace(

@@ -91,7 +91,7 @@ def synth_ws(tmp_path_factory: pytest.TempPathFactory, fixtures_dir: Path) -> Pa
             episodes.append(_episode(ws, rec.recording_id, len(episodes), 1, 1.2, 3.0))
         else:
             episodes.append(_episode(ws, rec.recording_id, len(episodes), 0, 0.0, 3.0))
-    write_episodes(ws_root, episodes)
+    write_episodes(ws.location, episodes)
     (ws_root / "calibration.json").write_text(json.dumps(CALIBRATION))
     plot = np.zeros((60, 120, 3), np.uint8)
     plot[:, :60] = (200, 40, 40)

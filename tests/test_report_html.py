@@ -37,7 +37,7 @@ def hero7_report(tmp_path_factory: pytest.TempPathFactory, gopro_dir: Path) -> P
         episodes.append(
             Episode(ep_id, k, rec.recording_id, float(times[a]), end_s, a, b, int(s0), int(s1), "file", task="<b>pick</b>")
         )  # fmt: skip
-    write_episodes(ws_root, episodes)
+    write_episodes(ws.location, episodes)
     return build_report(ws_root, workers=1, thumbnails=3).out_dir
 
 

@@ -39,7 +39,7 @@ from maniwav_data.execution.executor import (
     open_executor,
 )
 from maniwav_data.store.atomic import write_json_atomic
-from maniwav_data.store.episodes import Episode, read_episodes, read_poses, select
+from maniwav_data.store.episodes import Episode, select
 from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.remote import REPLACING_SUFFIX
 from maniwav_data.store.schema import validate
@@ -396,7 +396,7 @@ def _prepare_out_dir(parent: Location, name: str) -> None:
 
 
 def build_report(
-    ws_root: str | Path,
+    ws_root: str | Path | Workspace,
     out_dir: str | Path | None = None,
     episodes: list[str] | None = None,
     fmt: Literal["html", "json"] = "html",
@@ -411,7 +411,8 @@ def build_report(
     """Build the report of a workspace.
 
     Args:
-        ws_root: the workspace folder.
+        ws_root: the workspace folder or URL, or an opened :class:`Workspace`; it is
+            opened once here and handed to every task.
         out_dir: the report folder (default ``WORKSPACE/report``); replaced as a whole
             when complete (``fmt="json"``: only its report.json is replaced, an HTML
             report there is kept). An existing folder that is not a report is refused.
@@ -444,11 +445,11 @@ def build_report(
         raise ConfigError(f"unknown report format {fmt!r}; use 'html' or 'json'")
     if thumbnails < 1 or episodes_per_page < 1:
         raise ConfigError("thumbnails and episodes_per_page must be at least 1")
-    ws = Workspace.open(ws_root)
-    root = ws.root
+    ws = ws_root if isinstance(ws_root, Workspace) else Workspace.open(ws_root)
     t = thresholds or Thresholds()
-    target = out_dir if out_dir is not None else ws.path(REPORT_DIR)
-    out_parent, out_name = parent_and_name(target)
+    out_parent, out_name = (
+        (ws.location, REPORT_DIR) if out_dir is None else parent_and_name(out_dir)
+    )
     out = out_parent.child(out_name)
     remote_tasks = not (
         executor is None
@@ -460,7 +461,7 @@ def build_report(
     return_files = remote_tasks and out_parent.remote
     _prepare_out_dir(out_parent, out_name)
     try:
-        all_episodes = read_episodes(root)
+        all_episodes = ws.episodes()
         source = "episodes.parquet"
     except StoredDataError:
         raise  # a damaged table is not "no split yet"
@@ -484,7 +485,7 @@ def build_report(
         # process pool; on a cluster the reading is what the workers are there for
         failed: dict[str, str] = {}
         damaged_ids: set[str] = set()
-        stat_tasks = [(i, (root, i)) for i in ok_ids]
+        stat_tasks = [(i, (ws, i)) for i in ok_ids]
         for outcome in _run(run_on, recording_stats, stat_tasks, 1):
             done += 1
             msg = None
@@ -512,7 +513,7 @@ def build_report(
         )
         with commit as tmp:
             tmp.mkdir(parents=True)
-            variants, aug_summary = read_augmentation(root, all_episodes, drawn)
+            variants, aug_summary = read_augmentation(ws, all_episodes, drawn)
             results: dict[str, EpisodeResult] = {}
             errors: dict[str, str] = {}
             tasks = []
@@ -524,7 +525,7 @@ def build_report(
                     progress(ProgressEvent("report", done, total, item=e.episode_id))
                     continue
                 task = EpisodeTask(
-                    workspace_root=root,
+                    workspace=ws,
                     episode=e,
                     report_dir=tmp,
                     assets_dir=tmp / "assets" / f"{e.episode_index:05d}-{_safe(e.episode_id)}",
@@ -572,7 +573,7 @@ def build_report(
             tags = TagReader(ws)  # each recording's detections decoded once for the report
             tag_rows, tag_findings = tag_section(ws, ok_ids, tags)
             findings += tag_findings
-            all_poses = read_poses(ws.location)  # widths of umi-plan episodes
+            all_poses = ws.poses()  # widths of umi-plan episodes
             counts: dict[str, int] = {
                 sev: sum(f.severity == sev for f in findings) for sev in SEVERITIES
             }

@@ -1,31 +1,29 @@
 """What ``augment`` wrote, as the report shows it: a summary and variants per episode.
 
-Read lazily through :mod:`maniwav_data.augment` (its ``augment.json`` and provenance
-table); a workspace without ``augment/`` gives no summary, and an unreadable one gives a
-summary that carries the error instead of failing the report. Variant *audio* is never
-loaded here: each :class:`~.episode.AugmentVariant` holds a reference that the episode
-task loads in its own process.
+Read through the opened workspace (its ``augment/augment.json`` and variants) and the
+augment stage's provenance reader; a workspace without ``augment/`` gives no summary, and
+an unreadable one gives a summary that carries the error instead of failing the report.
+Variant *audio* is never loaded here: each :class:`~.episode.AugmentVariant` holds a
+reference that the episode task loads in its own process.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
+from maniwav_data.store.augmented import AUGMENT_DIR, RUN_FILE
 from maniwav_data.store.episodes import Episode
-from maniwav_data.store.location import Location
+from maniwav_data.store.workspace import Workspace
 
 from ..errors import ManiwavError
 from .episode import AugmentVariant
 
-AUGMENT_RUN = "augment/augment.json"
 
-
-def _describe_copies(root: Path | str, provenance: str) -> dict[tuple[str, int], str]:
+def _describe_copies(ws: Workspace, provenance: str) -> dict[tuple[str, int], str]:
     """``{(episode_id, copy): "background 3/5 windows @ 12.1 dB SNR; robot 1/5 ..."}``."""
-    from ..augment import read_provenance
+    from ..augment import run_provenance
 
-    df = read_provenance(Location(root).child(f"augment/{provenance}"))
+    df = run_provenance(ws, provenance)
     out: dict[tuple[str, int], str] = {}
     for (episode_id, copy), g in df.groupby(["episode_id", "copy_index"], sort=False):
         parts = []
@@ -47,7 +45,7 @@ def _describe_copies(root: Path | str, provenance: str) -> dict[tuple[str, int],
 
 
 def read_augmentation(
-    root: Path | str, episodes: list[Episode], drawn: set[str]
+    ws: Workspace, episodes: list[Episode], drawn: set[str]
 ) -> tuple[dict[str, list[AugmentVariant]], dict[str, Any] | None]:
     """Variants of the ``drawn`` episodes and a summary of the run.
 
@@ -55,15 +53,13 @@ def read_augmentation(
         ``({episode_id: [variant, ...]}, summary)``; summary is None when the workspace
         has no ``augment/augment.json``, ``{"error": ...}`` when it cannot be read.
     """
-    if not Location(root).exists(AUGMENT_RUN):
+    if not ws.location.exists(f"{AUGMENT_DIR}/{RUN_FILE}"):
         return {}, None
     try:
-        from ..augment import read_augmented, read_run
-
-        run = read_run(root)
-        variants = read_augmented(root)
+        run = ws.augment_run()
+        variants = ws.augmented()
         try:
-            described = _describe_copies(root, run["provenance"])
+            described = _describe_copies(ws, run["provenance"])
         except (ManiwavError, KeyError, OSError):
             described = {}
     except (ManiwavError, KeyError, OSError, ImportError) as err:

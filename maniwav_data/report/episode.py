@@ -1,6 +1,6 @@
 """The report's pure task per episode: measure it and, for HTML, draw it.
 
-:func:`episode_task` takes an :class:`EpisodeTask` (workspace folder, the episode, where
+:func:`episode_task` takes an :class:`EpisodeTask` (opened workspace, the episode, where
 its files go, what the recording pass measured) and returns an :class:`EpisodeResult`;
 it writes only inside ``task.assets_dir``. The log-mel image is computed by
 :func:`maniwav_data.media.features.log_mel`, the training features themselves.
@@ -60,6 +60,7 @@ class EpisodeTask:
     """Inputs of one episode's report work.
 
     Attributes:
+        workspace: the opened workspace (it travels to a worker without its open arrays).
         report_dir: the report folder; file paths in the result are relative to it.
         assets_dir: where this episode's PNG/FLAC files go (inside ``report_dir``).
         floor_db: the recording's contact-channel noise floor (10 ms RMS, dBFS).
@@ -74,7 +75,7 @@ class EpisodeTask:
             storage from this machine).
     """
 
-    workspace_root: Path | str
+    workspace: Workspace
     episode: Episode
     report_dir: Path
     assets_dir: Path
@@ -252,7 +253,7 @@ def episode_task(task: EpisodeTask) -> EpisodeResult:
             written = sorted(p for p in here.rglob("*") if p.is_file())
             files = tuple((p.relative_to(here).as_posix(), p.read_bytes()) for p in written)
         return replace(result, files=files)
-    ws = Workspace.open(task.workspace_root)
+    ws = task.workspace
     ep = task.episode
     rec = ws.recording(ep.recording_id)
     audio = ws.read_audio(ep.recording_id, ep.audio_start_sample, ep.audio_stop_sample)

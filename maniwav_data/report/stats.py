@@ -1,6 +1,6 @@
 """Measurements the report's checks judge: one pass over a recording's arrays.
 
-:func:`recording_stats` is a pure task per recording (workspace folder and id in, a frozen
+:func:`recording_stats` is a pure task per recording (opened workspace and id in, a frozen
 :class:`RecordingStats` out). It reads the audio in blocks, so hours of audio never sit in
 memory, and keeps a 10 ms RMS envelope per channel that the episode checks and figures
 slice. The checks themselves (:mod:`.checks`) only compare these numbers to thresholds.
@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from fractions import Fraction
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -271,13 +270,13 @@ def imu_stats(imu: dict[str, tuple[np.ndarray, np.ndarray]]) -> tuple[ImuStats, 
     return tuple(out)
 
 
-def recording_stats(workspace_root: str | Path, recording_id: str) -> RecordingStats:
-    """Measure one recording (a pure task: reads the workspace, writes nothing).
+def recording_stats(ws: Workspace, recording_id: str) -> RecordingStats:
+    """Measure one recording of the opened workspace ``ws`` (a pure task: reads the
+    workspace, writes nothing; ``ws`` travels to a worker without its open arrays).
 
     Raises:
         WorkspaceError: when the recording or its arrays are missing.
     """
-    ws = Workspace.open(workspace_root)
     rec: Recording = ws.recording(recording_id)
     channels, corr, envelope, window = audio_stats(ws.audio(recording_id), rec.sample_rate_hz)
     video_duration_s = float(rec.raw["video"].get("duration_s", rec.duration_s))

@@ -50,7 +50,7 @@ def _episodes(ws_root: Path, episode_s: float) -> float:
                 Episode(f"{rec.recording_id}-e{k:03d}", len(episodes), rec.recording_id,
                         t0, t1, start, stop, int(a0), int(a1), "file")
             )  # fmt: skip
-    write_episodes(ws_root, episodes)
+    write_episodes(ws.location, episodes)
     return sum(e.duration_s for e in episodes)
 
 
@@ -59,11 +59,10 @@ def _baseline(ws_root: Path) -> float:
     from maniwav_data import Workspace
     from maniwav_data.media.features import log_mel
     from maniwav_data.media.frames import FrameRequest, iter_frames
-    from maniwav_data.store.episodes import read_episodes
 
     ws = Workspace.open(ws_root)
     t0 = time.perf_counter()
-    for e in read_episodes(ws_root):
+    for e in ws.episodes():
         rec = ws.recording(e.recording_id)
         pts, _ = ws.frame_pts(e.recording_id)
         for _ in iter_frames(rec, pts, e.start_frame, e.stop_frame, FrameRequest()):

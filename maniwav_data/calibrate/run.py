@@ -478,9 +478,7 @@ def open_source(
         WorkspaceError: when ``source`` is a folder that is not a workspace.
         InputError / MediaError: when the MP4 cannot be ingested.
     """
-    from maniwav_data.ingest.run import (
-        ingest,  # ingest pulls in probing; not needed for a workspace
-    )
+    from maniwav_data.ingest import ingest  # ingest pulls in probing; not needed for a workspace
 
     location = Location(source)
     if location.exists(MANIFEST):

@@ -47,7 +47,7 @@ from maniwav_data.store.workspace import Recording, Workspace
 
 from .. import __version__
 from ..errors import ConfigError, ExportError, MediaError, WorkspaceError
-from ..tags.store import TagReader
+from ..tags import TagReader
 
 FORMATS = ("umi-zarr", "lerobot", "mcap", "parquet")
 SHARDED_FORMATS = ("umi-zarr", "lerobot")
@@ -500,7 +500,7 @@ def _gripper_width(
     """The episode's width per frame: its poses', else its recording's finger tags'."""
     if poses is not None:
         return np.asarray(poses.gripper_width_m, np.float64)
-    from ..tags.plan import demo_widths
+    from ..tags import demo_widths
 
     got = demo_widths(ws, rec, np.arange(ep.start_frame, ep.stop_frame), None, tags=tags)
     if got is None or got.width_m is None or np.isnan(got.width_m).any():

@@ -55,7 +55,7 @@ from ..errors import (
     WorkspaceError,
 )
 from ..progress import ProgressCallback, ProgressEvent, no_progress
-from ..tags.store import TagReader
+from ..tags import TagReader
 from . import html as html_out
 from .augmentation import read_augmentation
 from .checks import (

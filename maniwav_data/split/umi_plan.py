@@ -50,8 +50,7 @@ from maniwav_data.store.remote import as_path_or_url, child, glob, is_file, pare
 from maniwav_data.store.workspace import Recording, Workspace
 
 from ..errors import InputError, WorkspaceError
-from ..tags.gripper_range import checked_range
-from ..tags.plan import demo_widths, detections_from_umi
+from ..tags import checked_range, demo_widths, detections_from_umi
 from .common import Candidate, Dropped, PoseTrack, Proposal
 from .safe_pickle import load_pickle
 

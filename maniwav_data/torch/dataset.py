@@ -71,7 +71,7 @@ from .sampler import (
 from .store import ExportReader
 
 if TYPE_CHECKING:
-    from ..augment.mixer import MixRecord, NoiseMixer
+    from ..augment import MixRecord, NoiseMixer
 
 AUDIO_FEATURES = ("log_mel", "ast", "raw")
 IMAGE_KEY = "camera0_rgb"
@@ -390,7 +390,7 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
     def _mix(self, i: int, window: np.ndarray) -> tuple[np.ndarray, MixRecord | None]:
         if self.mixer is None or self.split != "train":
             return window, None
-        from ..augment.mixer import MixKey  # the augment stage is only needed when mixing
+        from ..augment import MixKey  # the augment stage is only needed when mixing
 
         cur, e = int(self.index[i, 0]), int(self.index[i, 3])
         key = MixKey(self.config.seed, e, cur, self.epoch)

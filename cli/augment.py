@@ -17,7 +17,7 @@ from .executor_options import (
     workers_option,
 )
 from .output import error, log, plural, result
-from .paths import for_workers, local_path
+from .paths import local_path
 from .progress import progress_bar
 
 
@@ -210,8 +210,9 @@ def augment_command(
     )
     run_on = executor_config(executor, workers, scheduler)
     ws = as_path_or_url(workspace)
-    if run_on is not None:  # workers run elsewhere: hand them absolute paths
-        ws = for_workers(ws)
+    # the banks resolve their own folders for workers; this keeps the noise folders that
+    # augment/ records absolute for a run on workers, as they were
+    if run_on is not None:
         config = replace(
             config,
             esc50=esc50.resolve() if esc50 else None,

@@ -16,7 +16,6 @@ from .executor_options import (
     workers_option,
 )
 from .output import log, result
-from .paths import for_workers
 from .progress import progress_bar
 
 
@@ -216,8 +215,6 @@ def calibrate_command(
         visual=VisualConfig(roi=roi_box),  # type: ignore[arg-type]
     )
     run_on = executor_config(executor, workers, scheduler)
-    if run_on is not None:  # workers run elsewhere: hand them absolute paths
-        source = for_workers(source)
     with progress_bar("calibrate") as progress:
         run = calibrate_latency(
             source,

@@ -12,7 +12,6 @@ from .executor_options import (
     workers_option,
 )
 from .output import error, log, plural, result
-from .paths import for_workers
 from .progress import progress_bar
 
 
@@ -60,12 +59,9 @@ def ingest_command(
     from maniwav_data.store.remote import as_path_or_url
 
     run_on = executor_config(executor, workers, scheduler)
-    # a URL stays a string; local paths are absolute for workers that run elsewhere
+    # a URL stays a string; the library hands workers absolute local paths
     paths = [as_path_or_url(s) for s in sources]
     workspace = as_path_or_url(output)
-    if run_on is not None:
-        paths = [for_workers(p) for p in paths]
-        workspace = for_workers(workspace)
     # the summary lists the failures, so the bar does not print them as well
     with progress_bar("ingest", show_messages=False) as progress:
         summary = ingest(

@@ -8,11 +8,6 @@ from maniwav_data.errors import ConfigError
 from maniwav_data.store.remote import is_url
 
 
-def for_workers(where: Path | str) -> Path | str:
-    """``where`` as workers elsewhere must see it: local paths absolute, URLs as they are."""
-    return where.resolve() if isinstance(where, Path) else where
-
-
 def local_path(text: str | None, option: str) -> Path | None:
     """An option that must name a local file or folder (``--esc50``): a URL is refused
     with a clear message instead of being folded into a path that does not exist."""

@@ -16,7 +16,6 @@ from .executor_options import (
     workers_option,
 )
 from .output import MODE, error, log, plural, result
-from .paths import for_workers
 from .progress import progress_bar
 
 
@@ -87,9 +86,6 @@ def report_command(
     run_on = executor_config(executor, workers, scheduler)
     ws = as_path_or_url(workspace)
     out = as_path_or_url(output) if output is not None else None
-    if run_on is not None:  # workers run elsewhere: hand them absolute paths
-        ws = for_workers(ws)
-        out = for_workers(out) if out is not None else None
     with progress_bar("report") as progress:
         summary = build_report(
             ws,

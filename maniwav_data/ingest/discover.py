@@ -285,8 +285,8 @@ def discover(sources: list[str | Path]) -> Discovery:
         src = Path(src_in).expanduser()
         if not src.exists():
             raise InputError("no such file or folder", src)
-        if src.is_file():
-            add_file(src, src.parent.resolve(), src.resolve())
+        if src.is_file():  # absolute, for workers in another folder; a link keeps its name
+            add_file(src.absolute(), src.parent.resolve(), src.resolve())
             continue
         if not src.is_dir():
             errors.append(InputError(NOT_REGULAR, src))

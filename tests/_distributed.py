@@ -7,8 +7,9 @@ import logging
 import os
 import socket
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +69,87 @@ class CrashingExecutor:
     def map_unordered(self, fn: Any, tasks: list[Any]) -> Any:
         wrapped = [(key, (self.marker, fn, *args)) for key, args in tasks]
         return iter(list(self.inner.map_unordered(crash_once, wrapped)))
+
+
+@dataclass(frozen=True)
+class KilledWorkerRun:
+    """What :func:`run_killing_a_worker` saw: the stage's result and the cluster's workers
+    before and after (a nanny replaces a killed worker under a new address)."""
+
+    result: Any
+    workers_before: frozenset[str]
+    workers_after: frozenset[str]
+
+
+def run_killing_a_worker(
+    client: Any, tmp_path: Path, run: Callable[[Any], Any], n_workers: int = 2
+) -> KilledWorkerRun:
+    """``run(executor)`` on a real Dask executor whose first task kills its worker process.
+
+    Asserts that a worker really died, then waits until the cluster has ``n_workers`` again.
+    """
+    from maniwav_data.execution.executor import DaskExecutor
+
+    marker = tmp_path / "crashed"
+    before = frozenset(client.scheduler_info()["workers"])
+    result = run(CrashingExecutor(DaskExecutor(client=client), marker))
+    assert marker.exists()  # a worker really died
+    client.wait_for_workers(n_workers, timeout=30)
+    return KilledWorkerRun(result, before, frozenset(client.scheduler_info()["workers"]))
+
+
+@contextmanager
+def source_hidden(source: Path) -> Iterator[None]:
+    """``source`` renamed away for the block (its frames cannot be decoded), then back."""
+    hidden = source.with_suffix(".hidden")
+    source.rename(hidden)
+    try:
+        yield
+    finally:
+        hidden.rename(source)
+
+
+@dataclass(frozen=True)
+class FailedShards:
+    """What :func:`export_with_a_recording_unreadable` left: the first recording's finished
+    shards (``kept``) in ``shards``, the two error events, and the executor it used."""
+
+    victim: str
+    kept: list[str]
+    shards: Path
+    errors: list[Any]
+    executor: Any
+
+
+def export_with_a_recording_unreadable(
+    client: Any, workspace: Path, out: Path, export: Callable[[Any, Any], Any]
+) -> FailedShards:
+    """``export(executor, progress)`` of 2 recordings x 2 episodes with the second
+    recording's source hidden (its frames cannot be decoded), on Dask without retries.
+
+    Asserts that the export fails on that recording's 2 of 4 shards, leaves no dataset,
+    keeps exactly the first recording's shards, and reports one error event per failed
+    shard naming the recording.
+    """
+    from maniwav_data.errors import ExportError
+    from maniwav_data.execution.executor import DaskExecutor, ExecutorConfig
+    from maniwav_data.export.sharded import MARKER_SUFFIX, shards_location
+    from maniwav_data.store.workspace import Workspace
+
+    ws = Workspace.open(workspace)
+    victim = ws.recordings()[1]
+    events: list[Any] = []
+    executor = DaskExecutor(ExecutorConfig("dask", retries=0), client=client)
+    with source_hidden(victim.sources[0]), pytest.raises(ExportError, match="2 of 4 episode shard"):
+        export(executor, events.append)
+    assert not out.exists()  # no half dataset
+    shards = Path(shards_location(out))
+    kept = [f"{ws.recordings()[0].recording_id}-e00{j}" for j in (0, 1)]
+    done = sorted(p.name for p in shards.glob(f"*{MARKER_SUFFIX}"))
+    assert done == [k + MARKER_SUFFIX for k in kept]
+    errors = [e for e in events if e.message]
+    assert len(errors) == 2 and all(victim.recording_id in e.item for e in errors)
+    return FailedShards(victim.recording_id, kept, shards, errors, executor)
 
 
 def free_port() -> int:

@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("distributed")
 pytest.importorskip("s3fs")
 
-from _distributed import assert_zarr_equal, local_cluster, s3_server
+from _distributed import assert_zarr_equal, local_cluster, s3_server, source_hidden
 from typer.testing import CliRunner
 
 from maniwav_data.calibrate.latency import CalibrationConfig
@@ -126,12 +126,8 @@ def test_cli_export_failures_on_workers_are_one_line_each_and_the_rerun_resumes(
     out = tmp_path / "dataset.zarr"
     args = [*_export_args(workspace, str(out)), "--executor", "dask", "--scheduler", env["address"]]
     source = Workspace.open(workspace).recordings()[0].sources[0]
-    hidden = source.with_suffix(".hidden")
-    source.rename(hidden)  # no frames can be decoded now, on any worker
-    try:
+    with source_hidden(source):  # no frames can be decoded now, on any worker
         code, err = _main_error(args, capsys)
-    finally:
-        hidden.rename(source)
     lines = err.strip().splitlines()
     assert code == ExportError.exit_code
     assert sorted(line.split(":")[0] for line in lines[:2]) == [

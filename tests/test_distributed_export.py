@@ -13,12 +13,18 @@ import pytest
 pytest.importorskip("distributed")
 pytest.importorskip("s3fs")
 
-from _distributed import CrashingExecutor, assert_zarr_equal, local_cluster, s3_server
+from _distributed import (
+    assert_zarr_equal,
+    export_with_a_recording_unreadable,
+    local_cluster,
+    run_killing_a_worker,
+    s3_server,
+)
 
 from maniwav_data.errors import ExportError
-from maniwav_data.execution.executor import DaskExecutor, ExecutorConfig
+from maniwav_data.execution.executor import DaskExecutor
 from maniwav_data.export import ExportOptions, export_workspace
-from maniwav_data.export.sharded import MARKER_SUFFIX, export_sharded, shards_location
+from maniwav_data.export.sharded import export_sharded, shards_location
 from maniwav_data.ingest.run import ingest
 from maniwav_data.progress import ProgressEvent
 from maniwav_data.store.episodes import write_episodes
@@ -117,49 +123,34 @@ def _episodes(store: Path) -> list[dict[str, Any]]:
 
 def test_killed_worker_is_retried_and_the_export_is_identical(env, workspace, reference, tmp_path):
     out = tmp_path / "dataset.zarr"
-    marker = tmp_path / "crashed"
-    before = set(env["client"].scheduler_info()["workers"])
-    executor = CrashingExecutor(DaskExecutor(client=env["client"]), marker)
-    summary = export_sharded(workspace, out, options=OPTIONS, executor=executor)
-    assert marker.exists()  # a worker really died
-    assert len(summary.written) == 4
+    run = run_killing_a_worker(
+        env["client"],
+        tmp_path,
+        lambda executor: export_sharded(workspace, out, options=OPTIONS, executor=executor),
+    )
+    assert len(run.result.written) == 4
     assert_same_export(reference, str(out))
-    env["client"].wait_for_workers(2, timeout=30)
-    assert set(env["client"].scheduler_info()["workers"]) != before  # the nanny replaced it
+    assert run.workers_after != run.workers_before  # the nanny replaced it
 
 
 def test_failed_shard_leaves_no_dataset_and_rerun_resumes(env, workspace, reference, tmp_path):
     out = tmp_path / "dataset.zarr"
-    ws = Workspace.open(workspace)
-    victim = ws.recordings()[1]
-    source = victim.sources[0]
-    hidden = source.with_suffix(".hidden")
-    source.rename(hidden)  # frames of this recording cannot be decoded now
-    events: list[ProgressEvent] = []
-    executor = DaskExecutor(ExecutorConfig("dask", retries=0), client=env["client"])
-    try:
-        with pytest.raises(ExportError, match="2 of 4 episode shard"):
-            export_sharded(
-                workspace, out, options=OPTIONS, executor=executor, progress=events.append
-            )
-    finally:
-        hidden.rename(source)
-    assert not out.exists()  # no half dataset
-    shards = Path(shards_location(out))
-    done = sorted(p.name for p in shards.glob(f"*{MARKER_SUFFIX}"))
-    assert done == sorted(
-        f"{r.recording_id}-e00{j}{MARKER_SUFFIX}" for r in ws.recordings()[:1] for j in (0, 1)
+    failed = export_with_a_recording_unreadable(
+        env["client"],
+        workspace,
+        out,
+        lambda executor, progress: export_sharded(
+            workspace, out, options=OPTIONS, executor=executor, progress=progress
+        ),
     )
-    errors = [e for e in events if e.message]
-    assert len(errors) == 2 and all(victim.recording_id in e.item for e in errors)
-    assert all("\n" not in e.message for e in errors)
+    assert all("\n" not in e.message for e in failed.errors)
 
-    summary = export_sharded(workspace, out, options=OPTIONS, executor=executor)
-    assert sorted(summary.reused) == [f"{ws.recordings()[0].recording_id}-e00{j}" for j in (0, 1)]
-    assert sorted(summary.written) == [f"{victim.recording_id}-e00{j}" for j in (0, 1)]
+    summary = export_sharded(workspace, out, options=OPTIONS, executor=failed.executor)
+    assert sorted(summary.reused) == failed.kept
+    assert sorted(summary.written) == [f"{failed.victim}-e00{j}" for j in (0, 1)]
     assert_same_export(reference, str(out))
     with pytest.raises(ExportError, match="already exists"):
-        export_sharded(workspace, out, options=OPTIONS, executor=executor)
+        export_sharded(workspace, out, options=OPTIONS, executor=failed.executor)
 
 
 @pytest.mark.parametrize("name", ["dataset.zarr", "dataset.zarr.zip"])

@@ -17,15 +17,22 @@ import pytest
 pytest.importorskip("distributed")
 pytest.importorskip("s3fs")
 
-from _distributed import CrashingExecutor, assert_zarr_equal, local_cluster, s3_server
+from _distributed import (
+    assert_zarr_equal,
+    export_with_a_recording_unreadable,
+    local_cluster,
+    run_killing_a_worker,
+    s3_server,
+    source_hidden,
+)
 
-from maniwav_data.store import remote
 from maniwav_data.errors import ConfigError, ExportError
-from maniwav_data.execution.executor import DaskExecutor, ExecutorConfig
+from maniwav_data.execution.executor import DaskExecutor
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.sharded import MARKER_SUFFIX, shards_location
 from maniwav_data.ingest.run import ingest
 from maniwav_data.progress import ProgressEvent
+from maniwav_data.store import remote
 from maniwav_data.store.episodes import write_episodes
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
@@ -157,36 +164,23 @@ def test_sharded_lerobot_on_dask_equals_the_one_process_export(env, workspace, r
 
 def test_killed_worker_is_retried_and_the_dataset_is_identical(env, workspace, reference, tmp_path):
     out = tmp_path / "lerobot"
-    marker = tmp_path / "crashed"
-    executor = CrashingExecutor(DaskExecutor(client=env["client"]), marker)
-    summary = _export(workspace, out, executor=executor)
-    assert marker.exists()  # a worker really died
-    assert len(summary.shards_written or ()) == 4
+    run = run_killing_a_worker(
+        env["client"], tmp_path, lambda executor: _export(workspace, out, executor=executor)
+    )
+    assert len(run.result.shards_written or ()) == 4
     assert_same_dataset(reference, out)
-    env["client"].wait_for_workers(2, timeout=30)
 
 
 def test_failed_shard_leaves_no_dataset_and_rerun_resumes(env, workspace, reference, tmp_path):
     out = tmp_path / "lerobot"
-    ws = Workspace.open(workspace)
-    victim = ws.recordings()[1]
-    source = victim.sources[0]
-    hidden = source.with_suffix(".hidden")
-    source.rename(hidden)  # frames of this recording cannot be decoded now
-    events: list[ProgressEvent] = []
-    executor = DaskExecutor(ExecutorConfig("dask", retries=0), client=env["client"])
-    try:
-        with pytest.raises(ExportError, match="2 of 4 episode shard"):
-            _export(workspace, out, executor=executor, progress=events.append)
-    finally:
-        hidden.rename(source)
-    assert not out.exists()  # no half dataset
-    shards = Path(shards_location(out))
-    keep = [f"{ws.recordings()[0].recording_id}-e00{j}" for j in (0, 1)]
-    assert sorted(p.name for p in shards.glob(f"*{MARKER_SUFFIX}")) == [
-        k + MARKER_SUFFIX for k in keep
-    ]
-    for k in keep:  # a finished shard: its segment, its rows, the WAVs of both episodes
+    failed = export_with_a_recording_unreadable(
+        env["client"],
+        workspace,
+        out,
+        lambda executor, progress: _export(workspace, out, executor=executor, progress=progress),
+    )
+    shards = failed.shards
+    for k in failed.kept:  # a finished shard: its segment, its rows, the WAVs of both episodes
         marker = json.loads((shards / f"{k}{MARKER_SUFFIX}").read_text())
         validate(marker, "export_shard")
         assert marker["format"] == "lerobot" and marker["episodes"] == [k, f"{k}+aug00"]
@@ -194,12 +188,10 @@ def test_failed_shard_leaves_no_dataset_and_rerun_resumes(env, workspace, refere
         assert names[:2] == ["audio-000.observation.audio.contact.wav",
                              "audio-000.observation.audio.environment.wav"]  # fmt: skip
         assert names[-2:] == ["data.parquet", "video.mp4"] and len(names) == 6
-    errors = [e for e in events if e.message]
-    assert len(errors) == 2 and all(victim.recording_id in e.item for e in errors)
 
     summary = _export(workspace, out, workers=2)  # the re-run may use another executor
-    assert sorted(summary.shards_reused) == keep
-    assert sorted(summary.shards_written or ()) == [f"{victim.recording_id}-e00{j}" for j in (0, 1)]
+    assert sorted(summary.shards_reused) == failed.kept
+    assert sorted(summary.shards_written or ()) == [f"{failed.victim}-e00{j}" for j in (0, 1)]
     assert_same_dataset(reference, out)
     with pytest.raises(ExportError, match="already exists"):
         _export(workspace, out, workers=2)
@@ -267,13 +259,8 @@ def test_lerobot_to_s3_and_a_forced_replace_keeps_the_old_dataset_until_the_new_
 
     # a failed forced replace leaves the old dataset as it was
     source = Workspace.open(workspace).recordings()[0].sources[0]
-    hidden = source.with_suffix(".hidden")
-    source.rename(hidden)
-    try:
-        with pytest.raises(ExportError, match="shard"):
-            _export(workspace, url, force=True, workers=1)
-    finally:
-        hidden.rename(source)
+    with source_hidden(source), pytest.raises(ExportError, match="shard"):
+        _export(workspace, url, force=True, workers=1)
     assert {k: fs.cat_file(f"lerobot-out/datasets/run1/{k}") for k in old} == old
 
     # a smaller dataset replaces it: while the new one is written the old one is intact

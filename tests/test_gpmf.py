@@ -16,8 +16,8 @@ import numpy as np
 import py_gpmf_parser as pgfp
 import pytest
 
-from maniwav_data.media import gpmf
 from maniwav_data.errors import ConfigError, MediaError, TelemetryError
+from maniwav_data.media import gpmf
 
 FIXTURES = Path(
     os.environ.get(

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from maniwav_data.store import source_cache
 from maniwav_data.errors import ConfigError
+from maniwav_data.store import source_cache
 from maniwav_data.store.remote import fingerprint_url, local_source
 
 HOUR_S = 3600.0

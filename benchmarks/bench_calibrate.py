@@ -58,10 +58,10 @@ def main() -> None:
         config = CalibrationConfig()
 
         t0 = time.perf_counter()
-        result = calibrate_recording(tmp / "ws", rec.recording_id, config)
+        result = calibrate_recording(ws, rec.recording_id, config)
         t_cal = time.perf_counter() - t0
         t0 = time.perf_counter()
-        calibrate_recording(tmp / "ws", rec.recording_id, replace(config, channel=0))
+        calibrate_recording(ws, rec.recording_id, replace(config, channel=0))
         t_contact = time.perf_counter() - t0
         audio = ws.audio(rec.recording_id)[:, 0]
         t0 = time.perf_counter()

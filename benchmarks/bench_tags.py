@@ -70,7 +70,7 @@ def main() -> None:
         rows = []
         for scale in (1.0, 0.5):
             t0 = time.perf_counter()
-            detect_recording(str(ws_root), rec.recording_id, DetectOptions(scale=scale, force=True))
+            detect_recording(ws, rec.recording_id, DetectOptions(scale=scale, force=True))
             t_det = time.perf_counter() - t0
             det, _ = read_tags(ws, rec.recording_id)
             track = gripper_width_m(det, 0, 1)

@@ -23,7 +23,7 @@ import av
 import numpy as np
 import pytest
 
-from maniwav_data import ingest
+from maniwav_data import Workspace, ingest
 from maniwav_data.calibrate.latency import CalibrationConfig
 from maniwav_data.calibrate.run import RecordingCalibration, calibrate_recording
 from maniwav_data.synth import RecordingSpec, Tap
@@ -180,9 +180,10 @@ def build_corpus(
     summary = ingest([root / "src"], root / "ws", workers=1)
     assert not summary.failed
     out = []
+    ws = Workspace.open(root / "ws")
     for case in cases:
         rid = next(r for r in summary.ingested if r.endswith(case.name))
-        out.append((case, calibrate_recording(root / "ws", rid, CalibrationConfig())))
+        out.append((case, calibrate_recording(ws, rid, CalibrationConfig())))
     return out
 
 

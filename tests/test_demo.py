@@ -10,7 +10,6 @@ from pathlib import Path
 import pytest
 
 from maniwav_data import Workspace
-from maniwav_data.store.episodes import read_episodes
 from maniwav_data.store.schema import read_json
 
 
@@ -42,7 +41,7 @@ def test_demo_runs_every_stage_and_says_where_results_are(tmp_path: Path):
     assert not ws.failed()
     calibration = read_json(out / "workspace" / "calibration.json", "calibration")
     assert calibration["audio_video_offset_s"] == pytest.approx(0.06, abs=0.5 / 59.94)
-    assert len(read_episodes(out / "workspace")) == 1
+    assert len(Workspace.open(out / "workspace").episodes()) == 1
     for name in ("dataset.zarr.zip", "lerobot/meta/info.json", "dataset.mcap", "tables"):
         assert (out / "exports" / name).exists(), name
     assert (out / "exports" / "dataset.mcap").is_file()  # one MCAP file, as its name says

@@ -15,7 +15,6 @@ from maniwav_data.augment.noise_bank import read_esc50_meta
 from maniwav_data.augment.offline import AugmentConfig
 from maniwav_data.errors import ConfigError, InputError
 from maniwav_data.split import by_csv
-from maniwav_data.store.episodes import read_episodes, read_split_summary
 
 
 @pytest.fixture(scope="module")
@@ -91,10 +90,10 @@ def test_a_200k_row_csv_is_read_in_bounded_memory_and_time(ws: Workspace, tmp_pa
     result = run_cli("split", str(ws.root), "--by", "csv", "--csv", str(path))
     assert result.returncode == 0, result.stderr
     # frames 0..30 is the first of the 200k rows; every later row overlaps it or another
-    episodes = {(e.start_frame, e.stop_frame) for e in read_episodes(ws.root)}
+    episodes = {(e.start_frame, e.stop_frame) for e in Workspace.open(ws.root).episodes()}
     assert (0, 30) in episodes
     assert "... and 199940 more" in result.stderr  # not 200k lines on the terminal
-    summary = read_split_summary(ws.root)
+    summary = Workspace.open(ws.root).split_summary()
     assert summary["dropped_count"] == 199_990 and len(summary["dropped"]) == 1000
 
 

@@ -233,7 +233,7 @@ def test_the_offset_of_generated_59_94_fps_taps_is_within_half_a_frame(
     tmp_path: Path, latency_s: float, seed: int, extra: dict
 ):
     ws, rid, truth = _recording(tmp_path, latency_s, seed, **extra)
-    result = calibrate_recording(ws, rid, CalibrationConfig())
+    result = calibrate_recording(Workspace.open(ws), rid, CalibrationConfig())
     assert result.error is None, result.error
     assert result.estimate is not None
     assert abs(result.estimate.offset_s - latency_s) < HALF_FRAME_S
@@ -274,7 +274,7 @@ def test_the_workspace_calibration_is_written_validated_and_read_back_with_its_s
     assert result.plot_path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # the resolver export and training use returns it, and reading the audio at
     # t_frame + offset lands on each tap's onset: positive = audio later
-    offset, source = resolve_offset_s(None, ws)
+    offset, source = Workspace.open(ws).latency_offset(None)
     assert offset == doc["audio_video_offset_s"] and source == str(result.path)
     w = Workspace.open(ws)
     times = w.frame_times_s(rid)
@@ -367,7 +367,7 @@ def test_the_plot_gives_offsets_in_plain_milliseconds_and_taps_on_whole_ticks(ta
     from maniwav_data.calibrate.plot import calibration_figure
 
     ws, rid, _truth = tapped
-    result = calibrate_recording(ws, rid, CalibrationConfig())
+    result = calibrate_recording(Workspace.open(ws), rid, CalibrationConfig())
     assert result.estimate is not None
     fig = calibration_figure([result], result.estimate)
     fig.canvas.draw()  # tick labels exist once drawn
@@ -402,7 +402,9 @@ def test_a_steady_rhythm_that_two_offsets_explain_is_flagged_not_silently_chosen
     spec = RecordingSpec(duration_s=5.0, audio_latency_s=latency, taps=taps)
     write_recording(tmp_path / "src" / "steady.mp4", spec)
     summary = ingest([tmp_path / "src"], tmp_path / "ws", workers=1)
-    result = calibrate_recording(tmp_path / "ws", summary.ingested[0], CalibrationConfig())
+    result = calibrate_recording(
+        Workspace.open(tmp_path / "ws"), summary.ingested[0], CalibrationConfig()
+    )
     assert result.estimate is not None
     right = abs(result.estimate.offset_s - latency) < HALF_FRAME_S
     # whichever stop was taken, the tie is said, in the result and the JSON

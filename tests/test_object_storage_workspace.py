@@ -25,7 +25,6 @@ from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.ingest.run import ingest
 from maniwav_data.report import build_report
 from maniwav_data.split import split_workspace
-from maniwav_data.store.episodes import read_episodes, read_poses
 from maniwav_data.store.location import CACHE_ENV, Location
 from maniwav_data.store.workspace import Workspace
 from maniwav_data.synth import RecordingSpec, Tap
@@ -131,9 +130,9 @@ def test_calibration_split_and_augmentation_equal_the_local_ones(pipeline: Any) 
     assert abs(got["audio_video_offset_s"] - 0.04) < 0.0085
     assert loc.read_bytes("calibration.png")[:8] == b"\x89PNG\r\n\x1a\n"
 
-    assert read_episodes(URL) == read_episodes(local)
-    assert len(read_episodes(URL)) == 2
-    got_poses, want_poses = read_poses(URL), read_poses(local)
+    assert Workspace.open(URL).episodes() == Workspace.open(local).episodes()
+    assert len(Workspace.open(URL).episodes()) == 2
+    got_poses, want_poses = Workspace.open(URL).poses(), Workspace.open(local).poses()
     assert got_poses.keys() == want_poses.keys() and got_poses
     for key in want_poses:
         np.testing.assert_array_equal(got_poses[key].pose, want_poses[key].pose)
@@ -303,8 +302,8 @@ def test_paths_given_on_object_storage_are_read_from_it_or_refused_in_one_line(
         local_copy, "csv", options=_csv_options(tmp_path / "cut.csv")
     )
     _cli(["split", URL, "--by", "csv", "--csv", f"s3://{BUCKET}/lab/cut.csv"])
-    assert read_episodes(URL) == list(split_workspace_local.episodes)
-    assert [(e.start_frame, e.stop_frame) for e in read_episodes(URL)] == [(10, 90)]
+    assert Workspace.open(URL).episodes() == list(split_workspace_local.episodes)
+    assert [(e.start_frame, e.stop_frame) for e in Workspace.open(URL).episodes()] == [(10, 90)]
 
     # an MCAP export names the calibration it used, read from the bucket
     out = tmp_path / "mcap"

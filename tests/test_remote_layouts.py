@@ -19,7 +19,6 @@ from maniwav_data import Workspace, ingest
 from maniwav_data.errors import InputError
 from maniwav_data.ingest.discover import Discovery, discover
 from maniwav_data.split import SplitOptions, split_workspace
-from maniwav_data.store.episodes import read_episodes, read_poses
 from maniwav_data.synth import (
     RecordingSpec,
     write_chaptered_recording,
@@ -223,9 +222,9 @@ def test_ingest_from_a_url_equals_the_local_ingest(generated: dict[str, Any]) ->
 
 
 def _same_split(a: Path, b: Path) -> list[Any]:
-    episodes = read_episodes(a)
-    assert episodes == read_episodes(b) and episodes
-    pa, pb = read_poses(a), read_poses(b)
+    episodes = Workspace.open(a).episodes()
+    assert episodes == Workspace.open(b).episodes() and episodes
+    pa, pb = Workspace.open(a).poses(), Workspace.open(b).poses()
     assert sorted(pa) == sorted(pb) == sorted(e.episode_id for e in episodes)
     for key in pa:
         for field in ("frame_index", "time_s", "pose", "gripper_width_m", "demo_start_pose"):
@@ -264,6 +263,6 @@ def test_umi_trajectories_and_tags_are_read_from_storage(generated: dict[str, An
         summary = split_workspace(ws, "umi-plan", SplitOptions(recordings=(demo,)))
         assert summary.has_poses and summary.episodes
     episodes = _same_split(generated["ws_local"], generated["ws_url"])
-    poses = read_poses(generated["ws_url"])[episodes[0].episode_id]
+    poses = Workspace.open(generated["ws_url"]).poses()[episodes[0].episode_id]
     # widths come from tag_detection.pkl and gripper_range.json, not NaN
     assert np.isfinite(poses.gripper_width_m).all()

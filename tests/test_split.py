@@ -15,7 +15,6 @@ from maniwav_data.errors import ConfigError, UnsafePickleError, WorkspaceError
 from maniwav_data.split import SplitOptions, StillConfig, split_workspace
 from maniwav_data.split.hilight import read_hilights_s
 from maniwav_data.split.safe_pickle import load_pickle
-from maniwav_data.store.episodes import read_episodes, read_poses, read_split_summary
 from maniwav_data.synth import (
     RecordingSpec,
     hostile_pickle_marker,
@@ -89,7 +88,7 @@ def plain(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, int
 def test_by_file_gives_one_episode_per_recording_with_chapters_joined(plain):
     ws, frames = plain
     summary = split_workspace(ws, "file")
-    episodes = read_episodes(ws)
+    episodes = Workspace.open(ws).episodes()
     assert {e.recording_id: (e.start_frame, e.stop_frame) for e in episodes} == {
         rid: (0, n) for rid, n in frames.items()
     }
@@ -100,7 +99,7 @@ def test_by_file_gives_one_episode_per_recording_with_chapters_joined(plain):
         assert e.end_s == pytest.approx(times[-1] + 1001 / 60000)
         assert e.audio_start_sample == w.sample_index(e.recording_id, e.start_s)
         assert e.source == "file" and not e.has_poses
-    assert read_split_summary(ws)["episodes"] == len(frames) == len(summary.episodes)
+    assert Workspace.open(ws).split_summary()["episodes"] == len(frames) == len(summary.episodes)
     assert summary.total_duration_s == pytest.approx(sum(e.duration_s for e in episodes))
 
 
@@ -127,12 +126,12 @@ def test_by_csv_recovers_times_and_frames_exactly_and_drops_what_breaks_the_rule
     assert sorted(got) == sorted(
         [(long_id, 10, 70, "wipe"), (long_id, 100, 160, ""), (short_id, 20, 60, "pour")]
     )
-    reasons = sorted(d["reason"] for d in read_split_summary(ws)["dropped"])
+    reasons = sorted(d["reason"] for d in Workspace.open(ws).split_summary()["dropped"])
     assert len(reasons) == 3
     assert any("overlaps" in r for r in reasons)
     assert any("shorter than the minimum 24" in r for r in reasons)
     assert any("not inside" in r for r in reasons)
-    ids = [e.episode_id for e in read_episodes(ws)]
+    ids = [e.episode_id for e in Workspace.open(ws).episodes()]
     assert len(set(ids)) == len(ids)
 
     bad = tmp_path / "bad.csv"
@@ -245,7 +244,7 @@ def test_a_umi_session_splits_into_the_plan_episodes_with_its_poses(umi):
     assert summary.has_poses and len(summary.episodes) == len(truth.plan_episodes)
     ws = Workspace.open(root / "ws")
     by_path = {Path(r.sources[0]).resolve(): r.recording_id for r in ws.recordings()}
-    poses = read_poses(root / "ws")
+    poses = Workspace.open(root / "ws").poses()
     for plan_ep, demo in zip(truth.plan_episodes, truth.demos, strict=True):
         start, stop = plan_ep["cameras"][0]["video_start_end"]
         rid = by_path[demo.path.resolve()]
@@ -291,7 +290,7 @@ def test_without_a_plan_the_camera_trajectories_and_tag_widths_are_used(tmp_path
     from maniwav_data.synth.umi import SLAM_LOST_FRAMES, camera_trajectory, gripper_width
 
     assert (ep.start_frame, ep.stop_frame) == (SLAM_LOST_FRAMES, demo.n_frames)
-    p = read_poses(tmp_path / "ws")[ep.episode_id]
+    p = Workspace.open(tmp_path / "ws").poses()[ep.episode_id]
     pos, rv = camera_trajectory(demo.frame_time_s[ep.start_frame :], demo.spec.seed)
     np.testing.assert_allclose(p.pose[:, :3], pos, atol=1e-8)
     np.testing.assert_allclose(p.pose[:, 3:], rv, atol=1e-6)
@@ -313,7 +312,7 @@ def test_the_cli_splits_and_reports_and_bad_requests_fail(umi):
         _app(), ["split", str(root / "ws"), "--by", "umi-plan", "--min-frames", "24"]
     )
     assert result.exit_code == 0, result.output
-    assert len(read_episodes(root / "ws")) == len(truth.plan_episodes)
+    assert len(Workspace.open(root / "ws").episodes()) == len(truth.plan_episodes)
     result = runner.invoke(_app(), ["split", str(root / "ws"), "--by", "frames"])
     assert isinstance(result.exception, ConfigError)
     with pytest.raises(WorkspaceError, match="no episodes"):

@@ -713,10 +713,10 @@ def test_an_unexpected_error_is_that_recordings_not_the_batchs(
     demo, cal = _only(ws2), _rid(ws2, "gripper_calibration")
     real = run.detect_recording
 
-    def flaky(root: str, recording_id: str, opts: DetectOptions):
+    def flaky(ws: Workspace, recording_id: str, opts: DetectOptions):
         if recording_id == demo:
             raise RuntimeError("cv2.error: (-215:Assertion failed) in function 'detectMarkers'")
-        return real(root, recording_id, opts)
+        return real(ws, recording_id, opts)
 
     monkeypatch.setattr(run, "detect_recording", flaky)
     by_id = {r.recording_id: r for r in detect_tags(ws2, recordings=[demo, cal], workers=1)}
@@ -733,16 +733,15 @@ def test_cli_failures_are_error_lines_and_detect_tags_takes_the_writer_lock(
     from maniwav_cli.app import main
 
     import maniwav_data.tags.run as run
-    from maniwav_data.store.writer_lock import workspace_lock
 
     ws2 = _copy_ws(tag_ws, tmp_path)
     demo = _only(ws2)
     real = run.detect_recording
 
-    def flaky(root: str, recording_id: str, opts: DetectOptions):
+    def flaky(ws: Workspace, recording_id: str, opts: DetectOptions):
         if recording_id == demo:
             raise RuntimeError("decoder gave up")
-        return real(root, recording_id, opts)
+        return real(ws, recording_id, opts)
 
     monkeypatch.setattr(run, "detect_recording", flaky)
     args = ["detect-tags", str(ws2), "-r", demo, "--workers", "1"]
@@ -753,7 +752,7 @@ def test_cli_failures_are_error_lines_and_detect_tags_takes_the_writer_lock(
     monkeypatch.setattr(run, "detect_recording", real)
     # another stage writing the workspace: refused before anything is written
     before = (ws2 / tags_rel(demo)).read_bytes()
-    with workspace_lock(ws2, "ingest"):
+    with Workspace.open(ws2).lock("ingest"):
         assert main([*args, "--force", "-q"]) == WorkspaceError.exit_code
         assert "another maniwav stage is writing this workspace" in capsys.readouterr().err
     assert (ws2 / tags_rel(demo)).read_bytes() == before

@@ -39,7 +39,6 @@ from maniwav_data.store.atomic import (
     temporary_name,
     write_json_atomic,
 )
-from maniwav_data.store.writer_lock import workspace_lock
 from maniwav_data.synth import write_recording
 
 
@@ -225,7 +224,7 @@ def test_a_second_writer_is_refused_with_a_clear_message(
     ws_copy: Path, generated: Generated, capfd: pytest.CaptureFixture[str]
 ) -> None:
     before = (ws_copy / "manifest.json").read_bytes()
-    with workspace_lock(ws_copy, "ingest"):
+    with Workspace.open(ws_copy).lock("ingest"):
         code = main(["ingest", str(generated.root.parent / "src"), "-o", str(ws_copy), "-q"])
         assert code == WorkspaceError.exit_code
         line = _error_line(capfd)

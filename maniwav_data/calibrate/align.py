@@ -298,7 +298,7 @@ def _windowed_lag(
 
 
 def align_recordings(
-    workspace_root: str | Path,
+    workspace: str | Path | Workspace,
     reference: ChannelRef,
     target: ChannelRef,
     start_s: float = 0.0,
@@ -311,14 +311,15 @@ def align_recordings(
 
     A window of the reference (``start_s`` .. ``start_s + duration_s`` seconds from its
     first sample) is searched for in the target within ``max_lag_s``. The target is
-    resampled to the reference rate when they differ.
+    resampled to the reference rate when they differ. ``workspace`` is a folder, a URL or
+    an opened :class:`Workspace`.
 
     Raises:
         WorkspaceError: when a recording does not exist.
         CalibrationError: when the correlation peak is not clearly above the rest
             (``peak_ratio < min_peak_ratio``): the lag would be a guess.
     """
-    ws = Workspace.open(workspace_root)
+    ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
     rate, n_ref, ref_audio_start = _channel(ws, reference)
     t_rate, _n_tgt, tgt_audio_start = _channel(ws, target)
     shifted, lo, hi = _windowed_lag(

@@ -128,15 +128,16 @@ def decode_motion(
 
 
 def calibrate_recording(
-    workspace_root: str | Path,
+    ws: Workspace,
     recording_id: str,
     config: CalibrationConfig,
     contact_frames: tuple[int, ...] | None = None,
 ) -> RecordingCalibration:
     """Calibrate one recording: events, contact frames, pairing, robust offset.
 
-    A pure task: reads the workspace, returns the result (errors are returned in
-    ``error``, not raised, so a batch goes on). With ``config.channel`` None (auto), the
+    A pure task: reads the opened workspace (it pickles to a worker without its open
+    arrays), returns the result (errors are returned in ``error``, not raised, so a batch
+    goes on). With ``config.channel`` None (auto), the
     contact and the environment channel are both tried and the one whose events pair with
     the video is kept: the one with more used events, contact on a tie.
 
@@ -148,7 +149,6 @@ def calibrate_recording(
         ConfigError: when the channel does not exist or the contact frames are outside the
             recording.
     """
-    ws = Workspace.open(workspace_root)
     rec = ws.recording(recording_id)
     if config.channel is not None:
         if not 0 <= config.channel < rec.channels:
@@ -470,9 +470,10 @@ def calibration_document(
 
 @contextlib.contextmanager
 def open_source(
-    source: str | Path, progress: ProgressCallback = no_progress
-) -> Iterator[Workspace]:
-    """A workspace for ``source``: itself, or a temporary one ingested from an MP4.
+    source: str | Path | Workspace, progress: ProgressCallback = no_progress
+) -> Iterator[tuple[Workspace, bool]]:
+    """``(workspace, given)`` for ``source``: the workspace itself (``given``), or a
+    temporary one ingested from an MP4.
 
     Raises:
         WorkspaceError: when ``source`` is a folder that is not a workspace.
@@ -482,9 +483,12 @@ def open_source(
         ingest,  # ingest pulls in probing; not needed for a workspace
     )
 
+    if isinstance(source, Workspace):
+        yield source, True
+        return
     location = Location(source)
     if location.exists(MANIFEST):
-        yield Workspace.open(location)
+        yield Workspace.open(location), True
         return
     path: Path | str = source if is_url(source) else Path(source)
     if isinstance(path, Path):
@@ -500,17 +504,18 @@ def open_source(
             path,
         )
     with tempfile.TemporaryDirectory(prefix="maniwav-calibrate-") as tmp:
-        summary = ingest([path], Path(tmp) / "ws", workers=1, progress=progress)
-        ws = Workspace.open(summary.workspace)
+        built = Location(Path(tmp) / "ws")
+        ingest([path], built, workers=1, progress=progress)
+        ws = Workspace.open(built)
         if not ws.recordings():
             failed = ws.failed()
             reason = failed[0].get("error") if failed else "no recording found"
             raise CalibrationError(f"cannot read the recording ({reason})", path)
-        yield ws
+        yield ws, False
 
 
 def calibrate_latency(
-    source: str | Path,
+    source: str | Path | Workspace,
     output: str | Path | None = None,
     config: CalibrationConfig | None = None,
     recordings: list[str] | None = None,
@@ -523,7 +528,8 @@ def calibrate_latency(
     """Calibrate the audio-video offset from taps and write ``calibration.json`` (+ PNG).
 
     Args:
-        source: a workspace, or one MP4 recording (ingested into a temporary workspace).
+        source: a workspace (a folder, a URL or an opened :class:`Workspace`), or one MP4
+            recording (ingested into a temporary workspace).
         output: the JSON to write; default ``WORKSPACE/calibration.json`` for a workspace,
             ``./calibration.json`` for a recording. The PNG goes beside it.
         recordings: the recordings to calibrate (default: every ok recording; those
@@ -543,9 +549,8 @@ def calibrate_latency(
         raise ConfigError(f"--min-taps must be at least 1, got {cfg.min_taps}")
     if cfg.max_abs_offset_s <= 0:
         raise ConfigError(f"--max-offset must be positive, got {cfg.max_abs_offset_s}")
-    with open_source(source, progress) as ws:
-        # a workspace was given (not an MP4 ingested into a temporary one)
-        given_workspace = ws.location == Location(source)
+    # given_workspace: a workspace was given (not an MP4 ingested into a temporary one)
+    with open_source(source, progress) as (ws, given_workspace):
         ids = recordings or [r.recording_id for r in ws.recordings()]
         for rid in ids:
             ws.recording(rid)  # unknown or failed ids are errors, before any work
@@ -555,11 +560,12 @@ def calibrate_latency(
             raise ConfigError(
                 "--contact-frames applies to one recording; choose it with --recording"
             )
-        if output is None:
-            output = ws.path(CALIBRATION_FILE) if given_workspace else Path(CALIBRATION_FILE)
-        out_dir, out_name = parent_and_name(output)
+        if output is None and given_workspace:  # written through the opened workspace
+            out_dir, out_name = ws.location, CALIBRATION_FILE
+        else:
+            out_dir, out_name = parent_and_name(output or Path(CALIBRATION_FILE))
         out_path = out_dir.child(out_name)
-        tasks = [(rid, (str(ws.root), rid, cfg, contact_frames)) for rid in ids]
+        tasks = [(rid, (ws, rid, cfg, contact_frames)) for rid in ids]
         results: dict[str, RecordingCalibration] = {}
         for done, outcome in enumerate(
             run_tasks(calibrate_recording, tasks, workers, executor=executor), 1

@@ -1,7 +1,7 @@
 """``maniwav ingest``: discover recordings, probe them, extract audio and telemetry.
 
 The work per recording is :func:`ingest_recording`, a pure task of (discovered recording,
-workspace folder, config) that writes one zarr store and returns the manifest record; it
+workspace location, config) that writes one zarr store and returns the manifest record; it
 never raises for a bad file, it returns a ``failed`` record that says why. :func:`ingest`
 schedules those tasks, skips unchanged sources, and writes the manifest atomically.
 """
@@ -303,7 +303,7 @@ def _record(
 
 def ingest_recording(
     rec: DiscoveredRecording,
-    workspace_root: Path | str,
+    workspace: Location,
     config: IngestConfig,
     sources: list[dict],
 ) -> dict[str, Any]:
@@ -311,8 +311,9 @@ def ingest_recording(
 
     Args:
         rec: what discovery found.
-        workspace_root: the workspace folder or URL; arrays go to ``recordings/<id>.zarr``
-            (built locally, then renamed into place or uploaded).
+        workspace: where the workspace is being built (it has no manifest yet on a first
+            ingest, so there is no opened workspace to hand over); arrays go to
+            ``recordings/<id>.zarr`` (built locally, then renamed into place or uploaded).
         config: ingest options.
         sources: fingerprints of ``rec.chapters`` (computed by the caller).
     """
@@ -328,7 +329,7 @@ def ingest_recording(
             containers = [stack.enter_context(open_media(path)) for path in local]
             probes = [probe(path, c) for path, c in zip(local, containers, strict=True)]
             _check_chapters(probes)
-            with Location(workspace_root).output(rel, commit_keys=("zarr.json",)) as tmp:
+            with workspace.output(rel, commit_keys=("zarr.json",)) as tmp:
                 audio, imu, chapter_start_s, pts_offsets, warnings = _write_arrays(
                     tmp, rec, probes, containers, config
                 )
@@ -381,7 +382,7 @@ def ingest_recording(
 
 def ingest(
     sources: list[str | Path],
-    workspace: str | Path,
+    workspace: str | Path | Location,
     *,
     workers: int | None = None,
     force: bool = False,
@@ -402,7 +403,7 @@ def ingest(
         InputError: when a source does not exist or no recording is found at all.
     """
     config = config or IngestConfig()
-    loc = Location(workspace)
+    loc = workspace if isinstance(workspace, Location) else Location(workspace)
     discovery = discover(list(sources))
     if not discovery.recordings:
         where = ", ".join(str(s) for s in sources)
@@ -486,7 +487,7 @@ def _ingest_locked(
                 continue
             rebuilt.append(rec.recording_id)  # damaged: a chunk would read as zeros
         sources_of[rec.recording_id] = fps
-        tasks.append((rec.recording_id, (rec, root, config, fps)))
+        tasks.append((rec.recording_id, (rec, loc, config, fps)))
 
     total = len(tasks)
     progress(ProgressEvent("ingest", 0, total))

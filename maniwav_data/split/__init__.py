@@ -127,9 +127,10 @@ def _propose(ws: Workspace, by: str, options: SplitOptions) -> tuple[Proposal, i
 
 
 def split_workspace(
-    workspace_root: str | Path, by: str = "file", options: SplitOptions | None = None
+    workspace: str | Path | Workspace, by: str = "file", options: SplitOptions | None = None
 ) -> SplitSummary:
-    """Split the workspace into episodes and write the episodes table.
+    """Split the workspace (a folder, a URL or an opened :class:`Workspace`) into episodes
+    and write the episodes table.
 
     Raises:
         ConfigError: on an unknown source or missing source option.
@@ -137,7 +138,7 @@ def split_workspace(
         UnsafePickleError: when a UMI plan would run code.
     """
     opts = options or SplitOptions()
-    ws = Workspace.open(workspace_root)
+    ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
     proposal, n_recordings = _propose(ws, by, opts)
     candidates = proposal.candidates
     if opts.task:

@@ -272,11 +272,12 @@ def fuzz_case(data: bytes, frames: int, samples: int, folder: Path, name: str) -
     """
     from maniwav_data.ingest.discover import DiscoveredRecording
     from maniwav_data.ingest.run import IngestConfig, fingerprint, ingest_recording
+    from maniwav_data.store.location import Location
 
     path = folder / f"{name}.mp4"
     path.write_bytes(data)
     rec = DiscoveredRecording(name, "fuzz", "unknown", (path,))
-    record = ingest_recording(rec, folder / "ws", IngestConfig(), [fingerprint(path)])
+    record = ingest_recording(rec, Location(folder / "ws"), IngestConfig(), [fingerprint(path)])
     if record["status"] != "ok":
         error = str(record["error"])
         if "unexpected" in error or "\n" in error or not error.startswith(f"{path}: "):

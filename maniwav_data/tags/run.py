@@ -22,7 +22,6 @@ from maniwav_data.media.frames import FrameRequest, iter_frames
 from maniwav_data.store.location import Location
 from maniwav_data.store.schema import parse_json, validate
 from maniwav_data.store.workspace import Workspace
-from maniwav_data.store.writer_lock import workspace_lock
 
 from ..errors import CalibrationError, ConfigError, ManiwavError
 from ..progress import ProgressCallback, ProgressEvent, no_progress
@@ -93,9 +92,9 @@ def _intrinsics(opts: DetectOptions) -> FisheyeIntrinsics:
     return read_umi_intrinsics(opts.intrinsics) if opts.intrinsics else umi_gopro_intrinsics()
 
 
-def detect_recording(root: str, recording_id: str, opts: DetectOptions) -> RecordingTags:
-    """Detect the tags of one recording and write its files (the per-recording task)."""
-    ws = Workspace.open(root)
+def detect_recording(ws: Workspace, recording_id: str, opts: DetectOptions) -> RecordingTags:
+    """Detect the tags of one recording and write its files (the per-recording task; the
+    opened workspace pickles to a worker without its open arrays)."""
     rec = ws.recording(recording_id)
     fingerprint = source_fingerprint(rec.raw)
     size = (
@@ -204,7 +203,7 @@ def _write_range(
 
 
 def detect_tags(
-    workspace: str | Path | Location,
+    workspace: str | Path | Location | Workspace,
     recordings: Sequence[str] | None = None,
     options: DetectOptions | None = None,
     workers: int | None = None,
@@ -223,12 +222,12 @@ def detect_tags(
     if not 0.1 <= opts.scale <= 1:
         raise ConfigError(f"--scale must be within 0.1..1, got {opts.scale}")
     _intrinsics(opts)  # a bad intrinsics file is an error before any work
-    ws = Workspace.open(workspace)
+    ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
     ids = list(recordings) if recordings else [r.recording_id for r in ws.recordings()]
     roles = {rid: ws.recording(rid).role for rid in ids}
-    tasks = [(rid, (str(ws.root), rid, opts)) for rid in ids]
+    tasks = [(rid, (ws, rid, opts)) for rid in ids]
     results: dict[str, RecordingTags] = {}
-    with workspace_lock(ws.location, "detect-tags"):  # it writes tags/, as ingest its arrays
+    with ws.lock("detect-tags"):  # it writes tags/, as ingest its arrays
         for done, outcome in enumerate(
             run_tasks(detect_recording, tasks, workers, executor=executor), 1
         ):

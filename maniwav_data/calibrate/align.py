@@ -240,13 +240,25 @@ def _channel(ws: Workspace, ref: ChannelRef) -> tuple[int, int, float]:
     return rec.sample_rate_hz, rec.n_samples, rec.audio_start_s
 
 
+@dataclass(frozen=True)
+class AlignOptions:
+    """How :func:`align_recordings` and :func:`align_files` search: the reference window
+    (``start_s`` .. ``start_s + duration_s`` from its first sample), the lags searched
+    (``max_lag_s`` either way), the correlation ``method`` and the clearness required of
+    its peak (``min_peak_ratio``)."""
+
+    start_s: float = 0.0
+    duration_s: float = 60.0
+    max_lag_s: float = 5.0
+    method: str = "gcc-phat"
+    min_peak_ratio: float = 1.2
+
+
 def _windowed_lag(
     read_ref: Callable[[int, int], np.ndarray],
     read_tgt: Callable[[int, int], np.ndarray],
     rates: tuple[int, int, int],
-    window: tuple[float, float, float],
-    method: str,
-    min_peak_ratio: float,
+    options: AlignOptions,
     names: tuple[str, str],
     where: str | Path | None,
 ) -> tuple[AlignResult, int, int]:
@@ -255,18 +267,17 @@ def _windowed_lag(
     Args:
         read_ref, read_tgt: ``(start, stop) -> (n,)`` samples, zero outside the signal.
         rates: ``(reference rate, reference length, target rate)``.
-        window: ``(start_s, duration_s, max_lag_s)``.
 
     Returns:
         ``(result at the reference rate, window start, window stop)``.
     """
     rate, n_ref, t_rate = rates
-    start_s, duration_s, max_lag_s = window
-    lo = max(0, round(start_s * rate))
-    hi = min(n_ref, lo + round(duration_s * rate))
+    method, min_peak_ratio = options.method, options.min_peak_ratio
+    lo = max(0, round(options.start_s * rate))
+    hi = min(n_ref, lo + round(options.duration_s * rate))
     if hi - lo < 2:
-        raise ConfigError(f"the reference window starting at {start_s} s is empty")
-    max_lag = round(max_lag_s * rate)
+        raise ConfigError(f"the reference window starting at {options.start_s} s is empty")
+    max_lag = round(options.max_lag_s * rate)
     ref_sig = np.asarray(read_ref(lo, hi), np.float64)
     t_lo = round((lo - max_lag) * t_rate / rate)
     t_hi = round((hi + max_lag) * t_rate / rate)
@@ -326,9 +337,7 @@ def align_recordings(
         lambda a, b: ws.read_audio(reference.recording_id, a, b)[:, reference.channel],
         lambda a, b: ws.read_audio(target.recording_id, a, b)[:, target.channel],
         (rate, n_ref, t_rate),
-        (start_s, duration_s, max_lag_s),
-        method,
-        min_peak_ratio,
+        AlignOptions(start_s, duration_s, max_lag_s, method, min_peak_ratio),
         (
             f"{reference.recording_id}:{reference.channel}",
             f"{target.recording_id}:{target.channel}",
@@ -436,9 +445,7 @@ def align_files(
         window(ref_x),
         window(tgt_x),
         (rate, len(ref_x), t_rate),
-        (start_s, duration_s, max_lag_s),
-        method,
-        min_peak_ratio,
+        AlignOptions(start_s, duration_s, max_lag_s, method, min_peak_ratio),
         (
             f"{reference.recording_id}:{reference.channel}",
             f"{target.recording_id}:{target.channel}",

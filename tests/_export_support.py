@@ -97,7 +97,7 @@ def make_workspace(
                 demo_end_pose=pose[-1],
             )
         )
-    write_episodes(folder / "ws", episodes, poses if with_poses else None)
+    write_episodes(ws.location, episodes, poses if with_poses else None)
     return Generated(
         folder / "ws",
         truth,

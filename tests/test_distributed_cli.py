@@ -67,7 +67,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     assert not ingest([root / "src"], ws_root, workers=1).failed
     ws = Workspace.open(ws_root)
     episodes, _ = frame_range_episodes(ws, lambda n: [(3, 80), (90, n - 3)])
-    write_episodes(ws_root, episodes, [])
+    write_episodes(ws.location, episodes, [])
     return ws_root
 
 

@@ -137,9 +137,9 @@ def calibrate_recording(
 
     A pure task: reads the opened workspace (it pickles to a worker without its open
     arrays), returns the result (errors are returned in ``error``, not raised, so a batch
-    goes on). With ``config.channel`` None (auto), the
-    contact and the environment channel are both tried and the one whose events pair with
-    the video is kept: the one with more used events, contact on a tie.
+    goes on). With ``config.channel`` None (auto), the contact and the environment channel
+    are both tried and the one whose events pair with the video is kept: the one with more
+    used events, contact on a tie.
 
     Args:
         contact_frames: the contact frames given by hand (``--contact-frames``); no video is

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, InputError
+from maniwav_data.errors import ConfigError, InputError
+
 from .mixer import as_2d_float
 
 

@@ -33,7 +33,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..errors import ConfigError, InputError, SchemaError
+from maniwav_data.errors import ConfigError, InputError, SchemaError
+
 from .noise_bank import NoiseBank
 
 LevelMode = Literal["same-scale", "snr"]

@@ -30,10 +30,9 @@ import numpy as np
 import soundfile as sf
 import soxr
 
+from maniwav_data.errors import ConfigError, InputError, MediaError
 from maniwav_data.store.atomic import write_bytes_atomic
 from maniwav_data.store.schema import read_json
-
-from ..errors import ConfigError, InputError, MediaError
 
 ChannelMode = Literal["mono", "keep"]
 BankKind = Literal["esc50", "folder"]

@@ -38,7 +38,10 @@ from typing import Any, Literal
 import numpy as np
 import zarr
 
+from maniwav_data import __version__
+from maniwav_data.errors import ConfigError, InputError, WorkspaceError
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
+from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path
 from maniwav_data.store.augmented import AUGMENT_DIR, FORMAT_VERSION, RUN_FILE
 from maniwav_data.store.checked import WRITE_ALL_CHUNKS, checksummed
@@ -47,9 +50,6 @@ from maniwav_data.store.location import Location
 from maniwav_data.store.remote import publishing, url_of
 from maniwav_data.store.workspace import Workspace
 
-from .. import __version__
-from ..errors import ConfigError, InputError, WorkspaceError
-from ..progress import ProgressCallback, ProgressEvent, no_progress
 from .baselines import BaselineConfig
 from .mixer import MixConfig, MixKey, NoiseMixer, rms
 from .noise_bank import (

@@ -17,12 +17,12 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from maniwav_data.errors import SchemaError, WorkspaceError
 from maniwav_data.store.augmented import AUGMENT_DIR
 from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.schema import read_parquet_meta, validate
 from maniwav_data.store.workspace import Workspace
 
-from ..errors import SchemaError, WorkspaceError
 from .mixer import SOURCES
 
 PROVENANCE_FILE = "provenance.parquet"

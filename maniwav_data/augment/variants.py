@@ -14,10 +14,10 @@ from typing import Any
 
 import numpy as np
 
+from maniwav_data.errors import InputError, SchemaError, WorkspaceError
 from maniwav_data.store.augmented import AUGMENT_DIR, AugmentedVariant
 from maniwav_data.store.workspace import Workspace
 
-from ..errors import InputError, SchemaError, WorkspaceError
 from .baselines import BaselineConfig
 from .mixer import MixConfig, MixRecord, NoiseMixer
 from .noise_bank import Esc50Filter, NoiseBank, load_esc50, load_folder_bank

@@ -23,13 +23,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from maniwav_data.errors import ConfigError
 from maniwav_data.execution.executor import Executor, ExecutorConfig
+from maniwav_data.progress import ProgressCallback, no_progress
 from maniwav_data.store.location import parent_and_name
 from maniwav_data.store.remote import is_url
 from maniwav_data.store.workspace import Workspace
 
-from ..errors import ConfigError
-from ..progress import ProgressCallback, no_progress
 from .common import (
     BLOCK_RULE,
     COMMIT_KEYS,

@@ -29,6 +29,8 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from maniwav_data import __version__
+from maniwav_data.errors import ConfigError, ExportError, MediaError, WorkspaceError
 from maniwav_data.media.frames import FrameRequest, iter_frames
 from maniwav_data.media.timebase import fraction_str
 from maniwav_data.store.episodes import (
@@ -41,10 +43,7 @@ from maniwav_data.store.location import parent_and_name
 from maniwav_data.store.remote import is_url
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Recording, Workspace
-
-from .. import __version__
-from ..errors import ConfigError, ExportError, MediaError, WorkspaceError
-from ..tags import TagReader
+from maniwav_data.tags import TagReader
 
 FORMATS = ("umi-zarr", "lerobot", "mcap", "parquet")
 SHARDED_FORMATS = ("umi-zarr", "lerobot")
@@ -519,7 +518,7 @@ def _gripper_width(
     """The episode's width per frame: its poses', else its recording's finger tags'."""
     if poses is not None:
         return np.asarray(poses.gripper_width_m, np.float64)
-    from ..tags import demo_widths
+    from maniwav_data.tags import demo_widths
 
     got = demo_widths(ws, rec, np.arange(ep.start_frame, ep.stop_frame), None, tags=tags)
     if got is None or got.width_m is None or np.isnan(got.width_m).any():

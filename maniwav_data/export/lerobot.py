@@ -46,10 +46,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import soundfile as sf
 
+from maniwav_data.errors import ExportError
+from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path, write_json_atomic
 
-from ..errors import ExportError
-from ..progress import ProgressCallback, ProgressEvent, no_progress
 from .common import (
     EXPORT_INFO_FILE,
     ExportEpisode,

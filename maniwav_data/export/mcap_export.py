@@ -63,14 +63,14 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, ti
 from mcap.writer import CompressionType
 from mcap_protobuf.writer import Writer
 
+from maniwav_data.errors import ExportError
 from maniwav_data.execution.executor import default_workers
 from maniwav_data.media.frames import FrameRequest
+from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path, write_json_atomic
 from maniwav_data.store.location import parent_and_name
 from maniwav_data.store.offset import CALIBRATION_FILE
 
-from ..errors import ExportError
-from ..progress import ProgressCallback, ProgressEvent, no_progress
 from .common import (
     EXPORT_INFO_FILE,
     AudioCursor,

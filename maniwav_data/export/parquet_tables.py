@@ -23,10 +23,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path, write_json_atomic
 from maniwav_data.store.episodes import POSE_COLUMNS
 
-from ..progress import ProgressCallback, ProgressEvent, no_progress
 from .common import (
     EXPORT_INFO_FILE,
     AudioCursor,

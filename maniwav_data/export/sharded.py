@@ -37,14 +37,14 @@ from typing import Any
 
 import numpy as np
 
+from maniwav_data.errors import ConfigError, ExportError, ManiwavError, SchemaError
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
+from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path
 from maniwav_data.store.remote import filesystem, has_dataset, is_url, join, publishing, put_tree
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
 
-from ..errors import ConfigError, ExportError, ManiwavError, SchemaError
-from ..progress import ProgressCallback, ProgressEvent, no_progress
 from .common import (
     COMMIT_KEYS,
     DEFAULT_OUTPUTS,

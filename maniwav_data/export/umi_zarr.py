@@ -37,9 +37,9 @@ import numpy as np
 from numcodecs.abc import Codec
 
 from maniwav_data.execution.executor import default_workers
+from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path
 
-from ..progress import ProgressCallback, ProgressEvent, no_progress
 from .common import (
     BLOCK_RULE,
     AudioCursor,

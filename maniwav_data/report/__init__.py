@@ -30,6 +30,15 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
+from maniwav_data import __version__
+from maniwav_data.errors import (
+    ConfigError,
+    ManiwavError,
+    SchemaError,
+    StorageError,
+    StoredDataError,
+    WorkspaceError,
+)
 from maniwav_data.execution.executor import (
     Executor,
     ExecutorConfig,
@@ -38,24 +47,15 @@ from maniwav_data.execution.executor import (
     TaskOutcome,
     open_executor,
 )
+from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import write_json_atomic
 from maniwav_data.store.episodes import Episode, select
 from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.remote import REPLACING_SUFFIX
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
+from maniwav_data.tags import TagReader
 
-from .. import __version__
-from ..errors import (
-    ConfigError,
-    ManiwavError,
-    SchemaError,
-    StorageError,
-    StoredDataError,
-    WorkspaceError,
-)
-from ..progress import ProgressCallback, ProgressEvent, no_progress
-from ..tags import TagReader
 from . import html as html_out
 from .augmentation import read_augmentation
 from .checks import (

@@ -11,17 +11,17 @@ from __future__ import annotations
 
 from typing import Any
 
+from maniwav_data.errors import ManiwavError
 from maniwav_data.store.augmented import AUGMENT_DIR, RUN_FILE
 from maniwav_data.store.episodes import Episode
 from maniwav_data.store.workspace import Workspace
 
-from ..errors import ManiwavError
 from .episode import AugmentVariant
 
 
 def _describe_copies(ws: Workspace, provenance: str) -> dict[tuple[str, int], str]:
     """``{(episode_id, copy): "background 3/5 windows @ 12.1 dB SNR; robot 1/5 ..."}``."""
-    from ..augment import run_provenance
+    from maniwav_data.augment import run_provenance
 
     df = run_provenance(ws, provenance)
     out: dict[tuple[str, int], str] = {}

@@ -18,13 +18,13 @@ import av
 import numpy as np
 import soundfile as sf
 
+from maniwav_data.errors import ManiwavError, MediaError
 from maniwav_data.media.features import DEFAULT_PARAMS, LogMelParams, log_mel
 from maniwav_data.media.frames import FrameRequest, iter_frames
 from maniwav_data.store.atomic import atomic_path
 from maniwav_data.store.episodes import Episode
 from maniwav_data.store.workspace import Recording, Workspace
 
-from ..errors import ManiwavError, MediaError
 from . import figures
 from .checks import EpisodeMeasure
 from .stats import ENVELOPE_HOP_S, contact_activity, window_rms_db

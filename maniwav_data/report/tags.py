@@ -10,14 +10,14 @@ import numpy as np
 
 from maniwav_data.store.episodes import Episode, EpisodePoses
 from maniwav_data.store.workspace import Workspace
-
-from ..tags import (
+from maniwav_data.tags import (
     GRIPPER_DETECTION_THRESHOLD,
     TagReader,
     demo_widths,
     gripper_probabilities,
     gripper_width_m,
 )
+
 from .checks import TAG_DETECTION, Finding
 
 _FLAGGED_ROLES = ("demo", "gripper_calibration", "unknown")  # the mapping video needs no gripper

@@ -19,10 +19,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from maniwav_data.errors import ConfigError, WorkspaceError
 from maniwav_data.store.episodes import EPISODES_FILE, SPLIT_SOURCES, Episode, write_episodes
 from maniwav_data.store.workspace import Workspace
 
-from ..errors import ConfigError, WorkspaceError
 from . import by_csv, by_file, hilight, imu_still, umi_plan
 from .common import Dropped, Proposal, finalize, select_recordings
 from .imu_still import StillConfig

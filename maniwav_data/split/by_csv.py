@@ -17,10 +17,10 @@ import math
 from pathlib import Path
 from typing import Any
 
+from maniwav_data.errors import ConfigError, InputError
 from maniwav_data.store.remote import is_file, is_url, read_bytes, source_name
 from maniwav_data.store.workspace import Recording, Workspace
 
-from ..errors import ConfigError, InputError
 from .common import Candidate, Dropped, Proposal, frames_for_times
 
 _TIME = ("start_s", "end_s")

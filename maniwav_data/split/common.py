@@ -13,10 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from maniwav_data.errors import ConfigError
 from maniwav_data.store.episodes import Episode, EpisodePoses
 from maniwav_data.store.workspace import Recording, Workspace
-
-from ..errors import ConfigError
 
 TIME_TOLERANCE_S = 1e-4  # a frame "at" a boundary time within this counts as on it (LeRobot)
 

@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
+from maniwav_data.errors import ConfigError, MediaError, TelemetryError
 from maniwav_data.media.gpmf import KlvItem, parse_klv
 from maniwav_data.media.mp4box import _find_moov, _iter_boxes
 from maniwav_data.store.workspace import Recording, Workspace
 
-from ..errors import ConfigError, MediaError, TelemetryError
 from .common import Candidate, Dropped, Proposal, frames_for_times
 
 MODES = ("cuts", "pairs")

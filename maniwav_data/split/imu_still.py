@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
+from maniwav_data.errors import ConfigError
 from maniwav_data.store.workspace import Recording, Workspace
 
-from ..errors import ConfigError
 from .common import Candidate, Dropped, Proposal, frames_for_times
 
 

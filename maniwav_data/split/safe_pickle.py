@@ -21,9 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from maniwav_data.errors import InputError, UnsafePickleError
 from maniwav_data.store.remote import is_url, read_bytes
-
-from ..errors import InputError, UnsafePickleError
 
 # (module, name) pairs a plan may reference. numpy moved its internals from numpy.core to
 # numpy._core in 2.0; pickles written by either carry the name of their own version.

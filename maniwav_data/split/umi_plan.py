@@ -46,11 +46,11 @@ import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation
 
+from maniwav_data.errors import InputError, WorkspaceError
 from maniwav_data.store.remote import as_path_or_url, child, glob, is_file, parent, read_bytes
 from maniwav_data.store.workspace import Recording, Workspace
+from maniwav_data.tags import checked_range, demo_widths, detections_from_umi
 
-from ..errors import InputError, WorkspaceError
-from ..tags import checked_range, demo_widths, detections_from_umi
 from .common import Candidate, Dropped, PoseTrack, Proposal
 from .safe_pickle import load_pickle
 

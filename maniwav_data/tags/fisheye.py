@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
+from maniwav_data.errors import InputError
 
 UMI_INTRINSICS_FILE = "gopro_intrinsics_2_7k.json"
 

@@ -16,8 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import __version__
-from ..errors import CalibrationError, InputError
+from maniwav_data import __version__
+from maniwav_data.errors import CalibrationError, InputError
+
 from .config import GRIPPER_DETECTION_THRESHOLD, NOMINAL_Z_M
 from .detect import TagDetections
 from .width import gripper_width_m, identify_gripper

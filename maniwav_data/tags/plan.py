@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
+from maniwav_data.errors import InputError
 from maniwav_data.store.workspace import Recording, Workspace
 
-from ..errors import InputError
 from .config import TagConfig
 from .detect import TagDetections, TagPose, from_poses
 from .fisheye import umi_gopro_intrinsics

@@ -17,14 +17,14 @@ from typing import Any
 
 import numpy as np
 
+from maniwav_data.errors import CalibrationError, ConfigError, ManiwavError
 from maniwav_data.execution.executor import Executor, ExecutorConfig, TaskOutcome, run_tasks
 from maniwav_data.media.frames import FrameRequest, iter_frames
+from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.location import Location
 from maniwav_data.store.schema import parse_json, validate
 from maniwav_data.store.workspace import Workspace
 
-from ..errors import CalibrationError, ConfigError, ManiwavError
-from ..progress import ProgressCallback, ProgressEvent, no_progress
 from .config import TagConfig
 from .detect import TagDetections, TagDetector, collect
 from .fisheye import FisheyeIntrinsics, read_umi_intrinsics, umi_gopro_intrinsics

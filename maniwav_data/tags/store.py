@@ -16,11 +16,11 @@ from typing import Any
 
 import numpy as np
 
+from maniwav_data import __version__
+from maniwav_data.errors import SchemaError, WorkspaceError
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
 
-from .. import __version__
-from ..errors import SchemaError, WorkspaceError
 from .config import DICTIONARY_SIZE, TagConfig
 from .detect import TagDetections
 from .fisheye import FisheyeIntrinsics

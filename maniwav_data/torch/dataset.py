@@ -46,6 +46,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, get_worker_info
 
+from maniwav_data.errors import ConfigError, ExportError
 from maniwav_data.media.features import (
     DEFAULT_AST,
     DEFAULT_PARAMS,
@@ -56,7 +57,6 @@ from maniwav_data.media.features import (
 )
 from maniwav_data.store.offset import resolve_offset_s
 
-from ..errors import ConfigError, ExportError
 from . import normalizer as norm
 from .poses import assemble
 from .sampler import (
@@ -71,7 +71,7 @@ from .sampler import (
 from .store import ExportReader
 
 if TYPE_CHECKING:
-    from ..augment import MixRecord, NoiseMixer
+    from maniwav_data.augment import MixRecord, NoiseMixer
 
 AUDIO_FEATURES = ("log_mel", "ast", "raw")
 IMAGE_KEY = "camera0_rgb"
@@ -390,7 +390,7 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
     def _mix(self, i: int, window: np.ndarray) -> tuple[np.ndarray, MixRecord | None]:
         if self.mixer is None or self.split != "train":
             return window, None
-        from ..augment import MixKey  # the augment stage is only needed when mixing
+        from maniwav_data.augment import MixKey  # the augment stage is only needed when mixing
 
         cur, e = int(self.index[i, 0]), int(self.index[i, 3])
         key = MixKey(self.config.seed, e, cur, self.epoch)

@@ -49,11 +49,10 @@ def write_training_export(root: str | Path, spec: TrainingExportSpec | None = No
     Layout: ``session/`` (the UMI session), ``noise/`` (when augmenting), ``ws/`` (the
     workspace) and ``ws/export/dataset.zarr.zip`` (or ``dataset.zarr``).
     """
+    from maniwav_data import synth
+    from maniwav_data.export import export_workspace
     from maniwav_data.ingest.run import ingest
-
-    from .. import synth
-    from ..export import export_workspace
-    from ..split import split_workspace
+    from maniwav_data.split import split_workspace
 
     spec = spec or TrainingExportSpec()
     root = Path(root)
@@ -70,8 +69,8 @@ def write_training_export(root: str | Path, spec: TrainingExportSpec | None = No
     ingest([root / "session"], ws, workers=1)
     split_workspace(ws, by="umi-plan")
     if spec.augmented_copies:
-        from ..augment import AugmentConfig, augment_workspace
-        from ..synth.noise import write_esc50_like, write_robot_noise
+        from maniwav_data.augment import AugmentConfig, augment_workspace
+        from maniwav_data.synth.noise import write_esc50_like, write_robot_noise
 
         esc50 = write_esc50_like(root / "noise" / "esc50", clips_per_class=1)
         robot = write_robot_noise(root / "noise" / "robot", n_files=2)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import ConfigError
+from maniwav_data.errors import ConfigError
 
 
 def pose_to_mat(pose: np.ndarray) -> np.ndarray:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError, InputError
+from maniwav_data.errors import ConfigError, InputError
 
 POSE_REPRS = ("relative", "abs")
 

@@ -35,9 +35,8 @@ import numcodecs
 import numpy as np
 from numcodecs.compat import ensure_contiguous_ndarray
 
+from maniwav_data.errors import ExportError, InputError, SchemaError
 from maniwav_data.store.schema import validate
-
-from ..errors import ExportError, InputError, SchemaError
 
 EXPORT_ATTR = "maniwav_export"
 _LOCAL_HEADER = struct.Struct("<4sHHHHHIIIHH")  # ZIP local file header (30 bytes)

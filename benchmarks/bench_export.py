@@ -133,7 +133,8 @@ def _decode_scale(root: Path, options: ExportOptions) -> int:
     ws = Workspace.open(root)
     rec = ws.recordings()[0]
     pts, _ = ws.frame_pts(rec.recording_id)
-    return sum(1 for _ in iter_frames(rec, pts, 0, rec.n_frames, square_request(options)))
+    request = square_request(options, rec)
+    return sum(1 for _ in iter_frames(rec, pts, 0, rec.n_frames, request))
 
 
 def _export(root: Path, fmt: str, out: Path, options: ExportOptions) -> int:
@@ -252,9 +253,10 @@ def _clip_frames(path: Path, threads: int, skip: bool) -> list[np.ndarray]:
 
 def _quality(args: argparse.Namespace, work: Path, source: Path, root: Path) -> None:
     options = ExportOptions(decode_threads=args.threads)
-    exact = replace(square_request(options), skip_loop_filter=False)
+    rec = Workspace.open(root).recordings()[0]
+    exact = replace(square_request(options, rec), skip_loop_filter=False)
     n = 300
-    new = _frames(root, square_request(options), n)
+    new = _frames(root, square_request(options, rec), n)
     old = _frames(root, exact, n)
     worst, mean = _psnr_db(new, old)
     print(

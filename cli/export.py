@@ -27,6 +27,14 @@ class ExportFormat(StrEnum):
     parquet = "parquet"
 
 
+class DecodeMode(StrEnum):
+    """``ExportOptions.decode_skip_loop_filter``: None, True, False."""
+
+    auto = "auto"
+    fast = "fast"
+    exact = "exact"
+
+
 SHARDED = "umi-zarr, lerobot"  # maniwav_data.export.SHARDED_FORMATS
 
 
@@ -107,6 +115,14 @@ def export_command(
     threads: int = typer.Option(
         0, "--threads", help="Image encoder threads (umi-zarr JPEG XL, mcap); 0 = one per core."
     ),
+    decode: DecodeMode = typer.Option(
+        DecodeMode.auto,
+        "--decode",
+        help="Frame decoding of umi-zarr and lerobot: 'exact'; 'fast' skips FFmpeg's in-loop "
+        "deblocking (about 20 % less decoding of a camera's stream); 'auto' skips it only "
+        "when the source's centre square is >= 4x the image size (2.7K to 224 px: 49 dB from "
+        "exact; 848x480 to 224 px would be 38 dB, so it is decoded exactly).",
+    ),
     executor: str = executor_option(
         f"the tasks writing episode shards ({SHARDED})",
         " (one process unless --workers or a URL output)",
@@ -132,6 +148,7 @@ def export_command(
         mcap_image_height=mcap_image_height,
         lerobot_audio_in_features=lerobot_audio_in_features,
         encode_threads=threads,
+        decode_skip_loop_filter={"auto": None, "fast": True, "exact": False}[decode.value],
     )
     run_on = executor_config(executor, workers, scheduler)
     with progress_bar("export") as progress:

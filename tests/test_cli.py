@@ -19,7 +19,9 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+import zarr
 
 from maniwav_data.store.schema import validate
 
@@ -207,6 +209,36 @@ def test_messages_name_the_cli_options(workspace: Path):
     assert "--p-background must be in [0, 1]" in proc.stderr and "p_background" not in proc.stderr
     proc = maniwav("export", str(workspace), "-f", "umi-zarr", "--image-size", "223")
     assert proc.returncode == 2 and "--image-size must be even" in proc.stderr, proc.stderr
+
+
+def test_decode_mode_reaches_the_decoder_and_is_recorded(workspace: Path, tmp_path: Path):
+    """``--decode``: on the real GoPro streams (deblocked H.264, 848x480, a 2.1x reduction to
+    224 px) ``auto`` decodes exactly, where skipping the deblocking would show; ``fast``
+    skips it (the frames differ, drifting until the next keyframe); the export says which."""
+    import maniwav_data.export.umi_zarr  # noqa: F401  (registers UMI's JPEG XL codec)
+
+    arrays = {}
+    for mode, recorded in (("auto", None), ("exact", False), ("fast", True)):
+        out = tmp_path / f"{mode}.zarr"
+        proc = maniwav(
+            "export", str(workspace), "-f", "umi-zarr", "-o", str(out), "-e", "0", "-q",
+            "--decode", mode,
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        root = zarr.open_group(out, mode="r")
+        info = dict(root.attrs)["maniwav_export"]
+        validate(info, "export")
+        assert info["images"] == {
+            "size_px": 224,
+            "decode_skip_loop_filter": recorded,
+            "min_reduction_to_skip": 4,
+        }
+        arrays[mode] = root["data/camera0_rgb"][:].astype(np.float64)
+    assert len(arrays["auto"]) > 30
+    np.testing.assert_array_equal(arrays["auto"], arrays["exact"])
+    mse = np.mean((arrays["fast"] - arrays["exact"]) ** 2, axis=(1, 2, 3))
+    assert mse.max() > 0  # the mode reached the decoder
+    assert 10 * np.log10(255.0**2 / mse.max()) < 40.0  # why auto does not skip here
 
 
 def _on_a_terminal(args: list[str], env: dict[str, str]) -> str:

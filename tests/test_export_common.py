@@ -292,24 +292,30 @@ def test_a_source_that_became_unreadable_fails_with_its_path_and_leaves_no_outpu
 
 
 def test_skipping_the_loop_filter_changes_frames_only_below_visibility(tmp_path: Path):
-    """The exports' default ``decode_skip_loop_filter``: on a deblocked stream (the generator's
-    x265 keeps its in-loop deblocking at ``ultrafast``; its x264 turns it off) the 224 px frames differ from the
-    exact decode, stay >= 40 dB from it, and keep their frame numbers."""
+    """``decode_skip_loop_filter``: on a deblocked stream (the generator's x265 keeps its
+    in-loop deblocking at ``ultrafast``; its x264 turns it off) skipping it changes the
+    224 px frames, stays >= 40 dB from the exact decode and keeps the frame numbers; the
+    automatic default decodes this 640x480 source exactly (its centre square is 2.1x the
+    image size, below the 4x at which skipping is chosen), and would skip it for 2.7K."""
     from maniwav_data.export.common import iter_frame_batches, square_request
     from maniwav_data.synth import RecordingSpec, read_frame_index
 
     spec = RecordingSpec(duration_s=1.5, width=640, height=480, video_codec="hevc", seed=4)
     gen = make_workspace(tmp_path, spec, frames=((0, 90),), with_poses=False)
     plan = plan_of(gen.root, "umi-zarr", tmp_path / "unused.zarr.zip")
-    assert plan.options.decode_skip_loop_filter
+    assert plan.options.decode_skip_loop_filter is None
     ep = plan.episodes[0]
+    assert not plan.options.skips_loop_filter(ep.recording.width, ep.recording.height)
+    assert ExportOptions().skips_loop_filter(2704, 2028)  # a GoPro 2.7K frame to 224 px
 
     def frames(options: ExportOptions) -> np.ndarray:
-        batches = iter_frame_batches(plan.workspace, ep, square_request(options), 32)
+        request = square_request(options, ep.recording)
+        batches = iter_frame_batches(plan.workspace, ep, request, 32)
         return np.concatenate([b for _, b in batches])
 
-    fast = frames(ExportOptions())
+    fast = frames(ExportOptions(decode_skip_loop_filter=True))
     exact = frames(ExportOptions(decode_skip_loop_filter=False))
+    np.testing.assert_array_equal(frames(ExportOptions()), exact)
     assert fast.shape == exact.shape == (90, 224, 224, 3)
     mse = np.mean((fast.astype(np.float64) - exact.astype(np.float64)) ** 2, axis=(1, 2, 3))
     assert mse.max() > 0  # the option reached the decoder

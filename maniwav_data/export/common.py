@@ -75,6 +75,12 @@ AudioReader = Callable[[int, int], np.ndarray]
 outside the recorded range."""
 
 
+SKIP_LOOP_FILTER_MIN_REDUCTION = 4
+"""The smallest centre-square-to-image-size ratio at which the automatic default skips the
+decoder's deblocking: its error drifts until the next keyframe and only a strong area
+reduction averages it away (measured: 49.0 dB worst frame at 9.05x, 38.4 dB at 2.1x)."""
+
+
 @dataclass(frozen=True)
 class ExportOptions:
     """Tuning of an export; the defaults are what UMI/ManiWAV training code expects.
@@ -89,9 +95,13 @@ class ExportOptions:
         encode_threads: image encoder threads; 0 means one per core.
         decode_threads: FFmpeg decoder threads; 0 lets FFmpeg choose.
         decode_skip_loop_filter: skip the in-loop deblocking filter when decoding the
-            224 px frames of umi-zarr and lerobot (:attr:`FrameRequest.skip_loop_filter`):
-            about 20 % less decoding on a deblocked 2.7K stream for a worst-frame PSNR of
-            49.0 dB against the exact decode (docs/export.md). False decodes exactly.
+            square frames of umi-zarr and lerobot (:attr:`FrameRequest.skip_loop_filter`).
+            None (auto): skip it only where the area resize hides the difference, when the
+            source's centre square is at least :data:`SKIP_LOOP_FILTER_MIN_REDUCTION` times
+            the image size (a 2.7K GoPro frame to 224 px: about 20 % less decoding, worst
+            frame 49.0 dB from the exact decode; a 848x480 GoPro stream to 224 px, a 2.1x
+            reduction, would drift to 38.4 dB, so it is decoded exactly). True always skips
+            it, False always decodes exactly (docs/export.md).
         batch_frames: frames decoded and written per step (bounds memory).
         mcap_video: ``"jpeg"`` (foxglove.CompressedImage) or ``"h264"``
             (foxglove.CompressedVideo, Annex B, no B-frames).
@@ -111,7 +121,7 @@ class ExportOptions:
     jpegxl_effort: int = 2
     encode_threads: int = 0
     decode_threads: int = 0
-    decode_skip_loop_filter: bool = True
+    decode_skip_loop_filter: bool | None = None
     batch_frames: int = 32
     mcap_video: str = "jpeg"
     mcap_image_height: int = 480
@@ -140,6 +150,13 @@ class ExportOptions:
             raise ConfigError("batch_frames and mcap_audio_block_samples must be >= 1")
         if self.lerobot_fps is not None and self.lerobot_fps < 1:
             raise ConfigError(f"lerobot_fps must be >= 1, got {self.lerobot_fps}")
+
+    def skips_loop_filter(self, width: int, height: int) -> bool:
+        """Whether the square frames of a ``width`` x ``height`` source are decoded
+        without in-loop deblocking (:attr:`decode_skip_loop_filter`)."""
+        if self.decode_skip_loop_filter is not None:
+            return self.decode_skip_loop_filter
+        return min(width, height) >= SKIP_LOOP_FILTER_MIN_REDUCTION * self.image_size
 
 
 @dataclass(frozen=True)
@@ -435,14 +452,14 @@ def iter_frame_batches(
         )
 
 
-def square_request(options: ExportOptions) -> FrameRequest:
-    """UMI's frames: centre square crop, area-averaging resize to ``image_size``."""
+def square_request(options: ExportOptions, rec: Recording) -> FrameRequest:
+    """UMI's frames of ``rec``: centre square crop, area-averaging resize to ``image_size``."""
     size = options.image_size
     return FrameRequest(
         size=(size, size),
         center_crop_square=True,
         threads=options.decode_threads,
-        skip_loop_filter=options.decode_skip_loop_filter,
+        skip_loop_filter=options.skips_loop_filter(rec.width, rec.height),
     )
 
 
@@ -681,6 +698,11 @@ def export_info(plan: ExportPlan, extra: dict[str, Any] | None = None) -> dict[s
             "channel_names": list(plan.channel_names),
             "samples_per_block": plan.options.samples_per_block,
             "block_rule": BLOCK_RULE,
+        },
+        "images": {
+            "size_px": plan.options.image_size,
+            "decode_skip_loop_filter": plan.options.decode_skip_loop_filter,
+            "min_reduction_to_skip": SKIP_LOOP_FILTER_MIN_REDUCTION,
         },
         "has_poses": plan.has_poses,
         "has_gripper_width": plan.has_gripper_width,

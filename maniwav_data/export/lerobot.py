@@ -578,7 +578,10 @@ def write_lerobot_shard(
     try:
         position = 0
         batches = iter_frame_batches(
-            plan.workspace, original, square_request(plan.options), plan.options.batch_frames
+            plan.workspace,
+            original,
+            square_request(plan.options, original.recording),
+            plan.options.batch_frames,
         )
         for _lo, frames in prefetch(batches, depth=2):
             for rgb in frames:

@@ -188,7 +188,8 @@ def _encoded_frames(
     held (memory is bounded by ``batch_frames``, not by the episode).
     """
     options = plan.options
-    batches = iter_frame_batches(plan.workspace, ep, square_request(options), options.batch_frames)
+    request = square_request(options, ep.recording)
+    batches = iter_frame_batches(plan.workspace, ep, request, options.batch_frames)
     pending: list[Future[bytes]] = []
     for _lo, frames in prefetch(batches, depth=2):
         submitted = [pool.submit(codec.encode, frame) for frame in frames]

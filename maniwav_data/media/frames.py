@@ -39,7 +39,8 @@ class FrameRequest:
             stream, but every frame differs slightly from the exact decode and the
             difference drifts until the next keyframe (worst frame 49.0 dB PSNR at 224x224
             on a 30-frame GOP; invisible after a 9x area reduction, not meant for full size).
-            Off here; the 224 px exports turn it on (``ExportOptions.decode_skip_loop_filter``).
+            Off here; the 224 px exports turn it on for sources at least 4x their image size
+            (``ExportOptions.decode_skip_loop_filter``).
     """
 
     size: tuple[int, int] | None = None

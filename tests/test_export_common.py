@@ -118,6 +118,54 @@ def test_plan_errors_name_the_problem(gen: Generated, tmp_path: Path):
     assert err.value.path == str(tmp_path / "exists")
     with pytest.raises(WorkspaceError, match="not a workspace"):
         plan_of(tmp_path, "parquet")
+    # bad options are reported before the workspace is looked at (a usage error, exit 2)
+    with pytest.raises(ConfigError, match="unknown export format"):
+        export_workspace(tmp_path / "nowhere", "hdf5")
+    with pytest.raises(ConfigError, match="samples_per_block"):
+        export_workspace(
+            tmp_path / "nowhere", "umi-zarr", workers=2, options=ExportOptions(samples_per_block=0)
+        )
+
+
+def test_the_stores_readers_and_the_plan_take_a_folder_or_the_opened_workspace(gen: Generated):
+    """The stages hand the opened workspace (or its Location) down; a script may still
+    call the readers with the folder, as the docs of earlier versions did."""
+    from maniwav_data import Workspace
+    from maniwav_data.export import ExportRequest, build_plan
+    from maniwav_data.store.episodes import read_episodes, read_poses
+    from maniwav_data.store.offset import resolve_offset_s
+
+    ws = Workspace.open(gen.root)
+    assert read_episodes(gen.root) == read_episodes(str(gen.root)) == ws.episodes()
+    assert read_poses(gen.root).keys() == ws.poses().keys()
+    assert resolve_offset_s(None, gen.root) == ws.latency_offset() == (0.0, "none")
+    request = ExportRequest("parquet", gen.root.parent / "x")
+    assert build_plan(gen.root, request).n_frames == build_plan(ws, request).n_frames
+
+
+def test_a_shard_task_refuses_a_workspace_re_ingested_since_the_export_began(
+    gen: Generated, tmp_path: Path
+):
+    """The shard task gets the manifest the export began with; an ingest since then (the
+    manifest rewritten) fails it instead of pairing that manifest with rebuilt arrays."""
+    import shutil
+
+    from maniwav_data import Workspace
+    from maniwav_data.export import ExportRequest
+    from maniwav_data.export.common import shard_groups
+    from maniwav_data.export.sharded import _shard_plan, export_shard, group_fingerprint
+
+    root = tmp_path / "ws"
+    shutil.copytree(gen.root, root)
+    ws = Workspace.open(root)
+    request = ExportRequest("umi-zarr", tmp_path / "out.zarr")
+    plan = _shard_plan(ws, request)
+    _, indices = shard_groups(plan)[0]
+    printed = group_fingerprint(plan, indices)
+    Workspace.write_manifest(root, {**ws.manifest, "updated_utc": "2027-01-01T00:00:00+00:00"})
+    with pytest.raises(ExportError, match="re-ingested while exporting"):
+        export_shard(ws, request, 0, str(tmp_path / "out.zarr.shards"), printed)
+    assert not (tmp_path / "out.zarr.shards").exists()
 
 
 @pytest.mark.parametrize("fmt", ["umi-zarr", "lerobot", "mcap", "parquet"])

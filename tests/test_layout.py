@@ -25,9 +25,12 @@ The layers, bottom up (a module may import its own layer and those listed for it
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+import pytest
 from conftest import PROJECT_ROOT
 
 PACKAGE = "maniwav_data"
@@ -266,3 +269,19 @@ def test_the_graph_is_read_from_the_real_tree() -> None:
     assert f"{PACKAGE}.split.by_csv" in {imp.target for imp in GRAPH[f"{PACKAGE}.split"]}
     # imports inside functions count
     assert f"{PACKAGE}.export.sharded" in {imp.target for imp in GRAPH[f"{PACKAGE}.export"]}
+
+
+@pytest.mark.parametrize(
+    ("module", "not_loaded"),
+    [
+        # other stages import the tags package for widths; its names load on first use
+        ("maniwav_data.tags", ("zarr", "av", "cv2", "maniwav_data.store.workspace")),
+        ("maniwav_data.tags.config", ("zarr", "av", "cv2", "numpy")),
+        # opening a workspace needs the chapter layout of the media layer, not FFmpeg
+        ("maniwav_data.store.workspace", ("av", "scipy", "pandas", "matplotlib")),
+    ],
+)
+def test_importing_a_light_module_loads_no_heavy_one(module: str, not_loaded: tuple[str, ...]):
+    code = f"import sys, {module}; print(','.join(m for m in {not_loaded!r} if m in sys.modules))"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "", f"importing {module} loaded {done.stdout.strip()}"

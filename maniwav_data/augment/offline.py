@@ -333,7 +333,7 @@ def augment_workspace(
             or every episode failed.
         InputError, MediaError, ConfigError: bad noise folders or options.
     """
-    ws = workspace_root if isinstance(workspace_root, Workspace) else Workspace.open(workspace_root)
+    ws = Workspace.of(workspace_root)
     loc, root = ws.location, ws.root
     episodes = select(ws.episodes(), list(config.episodes) if config.episodes else None)
     if not episodes:

@@ -27,7 +27,7 @@ from .provenance import PROVENANCE_FILE, run_provenance
 def _opened(workspace: Workspace | str | Path) -> Workspace:
     # the public readers take a folder or URL, as documented, or an opened workspace;
     # the stages hand theirs down, so it is opened once per run
-    return workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
+    return Workspace.of(workspace)
 
 
 def read_run(workspace: Workspace | str | Path) -> dict[str, Any]:

@@ -330,7 +330,7 @@ def align_recordings(
         CalibrationError: when the correlation peak is not clearly above the rest
             (``peak_ratio < min_peak_ratio``): the lag would be a guess.
     """
-    ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
+    ws = Workspace.of(workspace)
     rate, n_ref, ref_audio_start = _channel(ws, reference)
     t_rate, _n_tgt, tgt_audio_start = _channel(ws, target)
     shifted, lo, hi = _windowed_lag(

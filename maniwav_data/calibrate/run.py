@@ -128,7 +128,7 @@ def decode_motion(
 
 
 def calibrate_recording(
-    ws: Workspace,
+    workspace: Workspace | str | Path,
     recording_id: str,
     config: CalibrationConfig,
     contact_frames: tuple[int, ...] | None = None,
@@ -149,6 +149,7 @@ def calibrate_recording(
         ConfigError: when the channel does not exist or the contact frames are outside the
             recording.
     """
+    ws = Workspace.of(workspace)
     rec = ws.recording(recording_id)
     if config.channel is not None:
         if not 0 <= config.channel < rec.channels:

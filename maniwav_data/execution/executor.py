@@ -278,8 +278,9 @@ class DaskExecutor:
 
     The task function must be importable on the workers (a function of an installed
     module, as every stage's task is); arguments travel pickled, so they are plain
-    values and paths, and every path must be reachable from the workers (a shared
-    folder or an fsspec URL of object storage).
+    values, paths and opened workspaces (which pickle with their manifest and location),
+    and every path must be reachable from the workers (a shared folder or an fsspec URL
+    of object storage).
     """
 
     name = "dask"

@@ -163,7 +163,8 @@ def export_workspace(
     sharded = executor is not None or workers is not None
     if sharded or (remote_out and format in SHARDED_FORMATS):
         _check_shardable(format, executor)
-    ws = ws_root if isinstance(ws_root, Workspace) else Workspace.open(ws_root)
+    request.check()  # bad options are reported before the workspace is looked at
+    ws = Workspace.of(ws_root)
     if sharded or (remote_out and format in SHARDED_FORMATS):
         return _export_sharded(ws, request, progress, executor, workers)
     plan = build_plan(ws, request)

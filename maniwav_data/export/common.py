@@ -186,6 +186,15 @@ class ExportRequest:
     force: bool = False
     options: ExportOptions = field(default_factory=ExportOptions)
 
+    def check(self) -> None:
+        """Raise :class:`ConfigError` for an unknown format or options out of range
+        (before any workspace is opened)."""
+        self.options.check()
+        if self.format not in FORMATS:
+            raise ConfigError(
+                f"unknown export format {self.format!r}; choose one of {', '.join(FORMATS)}"
+            )
+
 
 @dataclass(frozen=True)
 class ExportEpisode:
@@ -543,7 +552,7 @@ def _gripper_width(
     return got.width_m
 
 
-def build_plan(ws: Workspace, request: ExportRequest) -> ExportPlan:
+def build_plan(workspace: Workspace | str | Path, request: ExportRequest) -> ExportPlan:
     """Decide everything an export writes; raise every problem before writing.
 
     Raises:
@@ -552,11 +561,10 @@ def build_plan(ws: Workspace, request: ExportRequest) -> ExportPlan:
         ExportError: output exists, mixed sample rates, missing poses with
             ``require_poses``, augmented variants requested but unavailable.
     """
+    request.check()
     options = request.options
-    options.check()
     fmt, include_augmented = request.format, request.include_augmented
-    if fmt not in FORMATS:
-        raise ConfigError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    ws = Workspace.of(workspace)
     root = ws.root
     chosen = select(ws.episodes(), list(request.episodes) if request.episodes else None)
     if not chosen:

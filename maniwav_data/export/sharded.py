@@ -43,7 +43,7 @@ from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path
 from maniwav_data.store.remote import filesystem, has_dataset, is_url, join, publishing, put_tree
 from maniwav_data.store.schema import validate
-from maniwav_data.store.workspace import Workspace
+from maniwav_data.store.workspace import MANIFEST, Workspace
 
 from .common import (
     COMMIT_KEYS,
@@ -187,6 +187,20 @@ def shard_store(group: str, format: str) -> str:
     return group + (".zarr" if format == "umi-zarr" else "")
 
 
+def _check_not_reingested(ws: Workspace) -> None:
+    """The task's copy of the manifest is the one the export began with: an ingest since
+    then (a re-ingested recording's arrays rebuilt) fails the shard instead of pairing the
+    old manifest with the new arrays."""
+    try:
+        now = json.loads(ws.location.read_bytes(MANIFEST))
+    except (OSError, ValueError) as err:
+        raise ExportError(f"the manifest cannot be read again ({err})", ws.path(MANIFEST)) from err
+    if not isinstance(now, dict) or now.get("updated_utc") != ws.manifest.get("updated_utc"):
+        raise ExportError(
+            "the workspace was re-ingested while exporting; run the export again", ws.root
+        )
+
+
 def export_shard(
     ws: Workspace, request: ExportRequest, group_index: int, shards: str, fingerprint: str
 ) -> ShardResult:
@@ -194,11 +208,13 @@ def export_shard(
 
     ``ws`` is the workspace the export opened (sent to the worker with its manifest); the
     plan is decided again here from the episodes table as it is now, so a re-split since
-    the export began is caught by the fingerprint.
+    the export began is caught by the fingerprint, and a re-ingest by the manifest's
+    ``updated_utc``, read again here.
 
     The shard store is complete before its marker is written, so a worker killed at any
     point leaves either a finished shard or one that the next run rewrites.
     """
+    _check_not_reingested(ws)
     plan = _shard_plan(ws, request)
     group, indices = shard_groups(plan)[group_index]
     if group_fingerprint(plan, indices) != fingerprint:
@@ -612,7 +628,8 @@ def export_sharded(
         force=force,
         options=options or ExportOptions(),
     )
-    ws = ws_root if isinstance(ws_root, Workspace) else Workspace.open(ws_root)
+    request.check()
+    ws = Workspace.of(ws_root)
     return run_sharded(
         ws, request, executor=executor, workers=workers, keep_shards=keep_shards, progress=progress
     )

@@ -303,7 +303,7 @@ def _record(
 
 def ingest_recording(
     rec: DiscoveredRecording,
-    workspace: Location,
+    workspace: Location | str | Path,
     config: IngestConfig,
     sources: list[dict],
 ) -> dict[str, Any]:
@@ -329,7 +329,7 @@ def ingest_recording(
             containers = [stack.enter_context(open_media(path)) for path in local]
             probes = [probe(path, c) for path, c in zip(local, containers, strict=True)]
             _check_chapters(probes)
-            with workspace.output(rel, commit_keys=("zarr.json",)) as tmp:
+            with Location.of(workspace).output(rel, commit_keys=("zarr.json",)) as tmp:
                 audio, imu, chapter_start_s, pts_offsets, warnings = _write_arrays(
                     tmp, rec, probes, containers, config
                 )
@@ -403,7 +403,7 @@ def ingest(
         InputError: when a source does not exist or no recording is found at all.
     """
     config = config or IngestConfig()
-    loc = workspace if isinstance(workspace, Location) else Location(workspace)
+    loc = Location.of(workspace)
     discovery = discover(list(sources))
     if not discovery.recordings:
         where = ", ".join(str(s) for s in sources)

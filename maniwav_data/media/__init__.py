@@ -3,6 +3,7 @@
 Modules: :mod:`.mp4box` (bounded ISO-BMFF box reading), :mod:`.probe` (streams, timecode,
 chapters, edit lists), :mod:`.gpmf` (GoPro telemetry), :mod:`.timebase` (exact frame and
 sample times), :mod:`.audio` (lossless audio extraction at the native rate),
+:mod:`.chapters` (a recording's video as chapter files, the layout :mod:`.frames` reads by),
 :mod:`.frames` (decoding frame ranges, cropped and scaled in FFmpeg's filter graph) and
 :mod:`.features` (audio features: log-mel and ManiWAV's AST fbank).
 

@@ -14,15 +14,16 @@ remote source, the workspace's cached copy), so this layer reads files, not work
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
 
 import av
 import numpy as np
 
 from maniwav_data.errors import MediaError
+
+from .chapters import ChapteredVideo
 
 
 @dataclass(frozen=True)
@@ -47,35 +48,6 @@ class FrameRequest:
     center_crop_square: bool = False
     threads: int = 0
     skip_loop_filter: bool = False
-
-
-@dataclass(frozen=True)
-class VideoChapter:
-    """One chapter file of a recording's video.
-
-    Attributes:
-        source: the chapter as recorded (a path, or a URL string), named in errors.
-        first_frame: its first frame in the recording's global frame numbering.
-        n_frames: its frame count.
-        pts_offset: what its own pts start at in the recording's global pts.
-    """
-
-    source: Path | str
-    first_frame: int
-    n_frames: int
-    pts_offset: int
-
-
-class ChapteredVideo(Protocol):
-    """A recording's video as chapters (``maniwav_data.store.workspace.Recording`` is one)."""
-
-    def video_chapters(self) -> Sequence[VideoChapter]:
-        """The chapters in order."""
-        ...
-
-    def chapter_file(self, chapter: int) -> Path:
-        """A local file of chapter ``chapter`` to decode (fetched on first use)."""
-        ...
 
 
 def _graph(stream: av.VideoStream, request: FrameRequest) -> av.filter.Graph | None:

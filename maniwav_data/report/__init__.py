@@ -445,7 +445,7 @@ def build_report(
         raise ConfigError(f"unknown report format {fmt!r}; use 'html' or 'json'")
     if thumbnails < 1 or episodes_per_page < 1:
         raise ConfigError("thumbnails and episodes_per_page must be at least 1")
-    ws = ws_root if isinstance(ws_root, Workspace) else Workspace.open(ws_root)
+    ws = Workspace.of(ws_root)
     t = thresholds or Thresholds()
     out_parent, out_name = (
         (ws.location, REPORT_DIR) if out_dir is None else parent_and_name(out_dir)

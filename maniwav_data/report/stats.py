@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from fractions import Fraction
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -270,13 +271,15 @@ def imu_stats(imu: dict[str, tuple[np.ndarray, np.ndarray]]) -> tuple[ImuStats, 
     return tuple(out)
 
 
-def recording_stats(ws: Workspace, recording_id: str) -> RecordingStats:
-    """Measure one recording of the opened workspace ``ws`` (a pure task: reads the
-    workspace, writes nothing; ``ws`` travels to a worker without its open arrays).
+def recording_stats(workspace: Workspace | str | Path, recording_id: str) -> RecordingStats:
+    """Measure one recording (a pure task: reads the workspace, writes nothing). The
+    report hands it the opened workspace, which travels to a worker without its open
+    arrays; a folder or URL is opened here.
 
     Raises:
         WorkspaceError: when the recording or its arrays are missing.
     """
+    ws = Workspace.of(workspace)
     rec: Recording = ws.recording(recording_id)
     channels, corr, envelope, window = audio_stats(ws.audio(recording_id), rec.sample_rate_hz)
     video_duration_s = float(rec.raw["video"].get("duration_s", rec.duration_s))

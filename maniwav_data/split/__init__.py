@@ -138,7 +138,7 @@ def split_workspace(
         UnsafePickleError: when a UMI plan would run code.
     """
     opts = options or SplitOptions()
-    ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
+    ws = Workspace.of(workspace)
     proposal, n_recordings = _propose(ws, by, opts)
     candidates = proposal.candidates
     if opts.task:

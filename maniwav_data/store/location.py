@@ -67,6 +67,12 @@ class Location:
             text.rstrip("/") if self.remote else str(Path(text.removeprefix("file://")).absolute())
         )
 
+    @classmethod
+    def of(cls, where: Location | str | Path) -> Location:
+        """``where`` itself when it is a location already (what the stages hand down),
+        else the location of a folder or URL a caller gave (a public call's argument)."""
+        return where if isinstance(where, Location) else cls(where)
+
     def __reduce__(self) -> tuple[Any, tuple[str]]:
         return (Location, (self.url,))
 

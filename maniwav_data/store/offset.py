@@ -22,7 +22,7 @@ CALIBRATION_FILE = "calibration.json"
 
 
 def resolve_offset_s(
-    latency: float | str | Path | None, workspace: Location | None = None
+    latency: float | str | Path | None, workspace: Location | str | Path | None = None
 ) -> tuple[float, str]:
     """The offset to apply and where it came from.
 
@@ -42,7 +42,7 @@ def resolve_offset_s(
     if latency is None:
         if workspace is None:
             return 0.0, "none"
-        ws = workspace
+        ws = Location.of(workspace)
         if not ws.exists(CALIBRATION_FILE):
             return 0.0, "none"
         latency = ws.child(CALIBRATION_FILE)

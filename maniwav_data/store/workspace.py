@@ -41,7 +41,7 @@ import zarr
 
 from maniwav_data import __version__
 from maniwav_data.errors import SchemaError, WorkspaceError
-from maniwav_data.media.frames import VideoChapter
+from maniwav_data.media.chapters import VideoChapter
 from maniwav_data.media.timebase import parse_fraction
 
 from .checked import CheckedArray, open_checked, open_group_checked
@@ -220,6 +220,12 @@ class Workspace:
 
     def __getstate__(self) -> dict[str, Any]:
         return {**self.__dict__, "_checked": {}}  # open arrays stay in their process
+
+    @classmethod
+    def of(cls, workspace: Workspace | str | Path | Location) -> Workspace:
+        """``workspace`` itself when it is opened already (what a stage hands down), else
+        :meth:`open` of the folder or URL a caller gave (a public call's argument)."""
+        return workspace if isinstance(workspace, Workspace) else cls.open(workspace)
 
     @classmethod
     def open(cls, root: str | Path | Location) -> Workspace:

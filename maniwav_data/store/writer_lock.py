@@ -33,12 +33,13 @@ except ImportError:  # not POSIX: no locking, as on object storage
 
 
 @contextmanager
-def workspace_lock(loc: Location, stage: str) -> Iterator[None]:
+def workspace_lock(where: Location | str | Path, stage: str) -> Iterator[None]:
     """Hold the workspace's writer lock for ``stage`` (``ingest``, ``split``...).
 
     Raises:
         WorkspaceError: another process holds it.
     """
+    loc = Location.of(where)
     if loc.remote or fcntl is None:
         yield
         return

@@ -92,9 +92,12 @@ def _intrinsics(opts: DetectOptions) -> FisheyeIntrinsics:
     return read_umi_intrinsics(opts.intrinsics) if opts.intrinsics else umi_gopro_intrinsics()
 
 
-def detect_recording(ws: Workspace, recording_id: str, opts: DetectOptions) -> RecordingTags:
+def detect_recording(
+    workspace: Workspace | str | Path, recording_id: str, opts: DetectOptions
+) -> RecordingTags:
     """Detect the tags of one recording and write its files (the per-recording task; the
-    opened workspace pickles to a worker without its open arrays)."""
+    opened workspace pickles to a worker without its open arrays; a folder is opened)."""
+    ws = Workspace.of(workspace)
     rec = ws.recording(recording_id)
     fingerprint = source_fingerprint(rec.raw)
     size = (
@@ -222,7 +225,7 @@ def detect_tags(
     if not 0.1 <= opts.scale <= 1:
         raise ConfigError(f"--scale must be within 0.1..1, got {opts.scale}")
     _intrinsics(opts)  # a bad intrinsics file is an error before any work
-    ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
+    ws = Workspace.of(workspace)
     ids = list(recordings) if recordings else [r.recording_id for r in ws.recordings()]
     roles = {rid: ws.recording(rid).role for rid in ids}
     tasks = [(rid, (ws, rid, opts)) for rid in ids]

@@ -1,6 +1,7 @@
 """Command-line start-up and end-to-end ingest through the CLI.
 
-1. ``maniwav ingest`` of a generated 30 s 2704x2028 59.94 fps H.264 recording, end to end
+1. ``maniwav ingest`` of a generated 30 s 2704x2028 59.94 fps H.264 recording (x264
+   ``veryfast``, 2 B-frames: CABAC and deblocking, as cameras encode), end to end
    (process start, imports, ingest, summary), as a ratio of a full decode of the same file
    with ``ffmpeg -i FILE -f null -`` (PyAV's bundled FFmpeg when the CLI cannot be
    installed), in the same run: wall time and CPU time (user + system; on a shared machine
@@ -79,8 +80,15 @@ def main() -> None:
     duration_s, rounds = (10.0, 3) if args.quick else (30.0, 7)
     maniwav = maniwav_command()
 
+    # encoded as cameras encode (CABAC, deblocking, B-frames): the generator's default
+    # ultrafast stream decodes about 2.5x faster, which would make the baseline too cheap
     clip = generated_recording(
-        f"h264-2704x2028-{duration_s:.0f}s", duration_s=duration_s, width=2704, height=2028
+        f"h264-2704x2028-{duration_s:.0f}s-veryfast",
+        duration_s=duration_s,
+        width=2704,
+        height=2028,
+        video_preset="veryfast",
+        b_frames=2,
     )
     ws = Path(tempfile.mkdtemp(prefix="bench-cli-"))
     try:

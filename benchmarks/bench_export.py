@@ -1,6 +1,8 @@
 """Benchmark of the 224 px exports (umi-zarr, lerobot) against decoding alone.
 
-Speed: on a generated 2704x2028 59.94 fps H.264 recording, in one run and alternating
+Speed: on a generated 2704x2028 59.94 fps H.264 recording (``--preset veryfast``, 2
+B-frames: CABAC and in-loop deblocking as cameras encode, so the exports' skipped
+deblocking counts; ``--preset ultrafast`` for the old clip), in one run and alternating
 (decode-only, decode+scale, umi-zarr, lerobot, then again; the best of each is kept, so a
 busy machine penalises all alike):
 
@@ -25,7 +27,7 @@ training loader pays per frame) for efforts 1-3 and decoding speeds 0 and 4.
 Memory: peak resident memory of exports of 1 and of 4 episodes of ``--memory-episode-s``
 seconds each, every export in its own process (target: flat in the number of episodes).
 
-    python benchmarks/bench_export.py [--seconds 30] [--repeat 2] [--threads 2]
+    python benchmarks/bench_export.py [--seconds 30] [--preset veryfast] [--repeat 2] [--threads 2]
         [--formats umi-zarr,lerobot] [--memory-episode-s 60] [--skip-memory] [--skip-quality]
         [--workdir /tmp/maniwav-bench-export]
 """
@@ -60,15 +62,27 @@ TARGET = 0.9
 OUTPUTS = {"umi-zarr": "speed.zarr.zip", "lerobot": "speed-lerobot"}
 
 
-def _recording(folder: Path, seconds: float) -> Path:
-    """A generated 2.7K 59.94 fps H.264 recording (kept between runs)."""
-    path = folder / f"src-{seconds:g}s" / "GX010001.MP4"
+def _recording(folder: Path, seconds: float, preset: str = "veryfast") -> Path:
+    """A generated 2.7K 59.94 fps H.264 recording (kept between runs). ``veryfast`` with 2
+    B-frames encodes as cameras do (CABAC, in-loop deblocking); ``ultrafast`` has neither
+    and decodes about 2.5x faster, which flatters everything measured against decoding."""
+    path = folder / f"src-{seconds:g}s-{preset}" / "GX010001.MP4"
     marker = path.with_suffix(".json")
-    spec = RecordingSpec(duration_s=seconds, width=WIDTH, height=HEIGHT, seed=1)
+    b_frames = 0 if preset == "ultrafast" else 2
+    spec = RecordingSpec(
+        duration_s=seconds,
+        width=WIDTH,
+        height=HEIGHT,
+        seed=1,
+        video_preset=preset,
+        b_frames=b_frames,
+    )
     if not (path.exists() and marker.exists()):
         t0 = time.perf_counter()
         write_recording(path, spec)
-        marker.write_text(json.dumps({"seconds": seconds, "width": WIDTH, "height": HEIGHT}))
+        marker.write_text(
+            json.dumps({"seconds": seconds, "width": WIDTH, "height": HEIGHT, "preset": preset})
+        )
         print(f"generated {path} ({spec.n_frames} frames) in {time.perf_counter() - t0:.0f} s")
     return path
 
@@ -356,6 +370,11 @@ def _memory(args: argparse.Namespace, work: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=30.0, help="speed clip length (s)")
+    parser.add_argument(
+        "--preset",
+        default="veryfast",
+        help="x264 preset of the generated clip: veryfast (camera-like, the default) or ultrafast",
+    )
     parser.add_argument("--repeat", type=int, default=2, help="runs of each side (best kept)")
     parser.add_argument("--threads", type=int, default=2, help="decoder and encoder threads")
     parser.add_argument("--formats", default="umi-zarr,lerobot", help="comma-separated")
@@ -370,7 +389,7 @@ def main() -> None:
         raise SystemExit(f"--formats: unknown {sorted(unknown)}; choose from {sorted(OUTPUTS)}")
     work = args.workdir
     work.mkdir(parents=True, exist_ok=True)
-    source = _recording(work, args.seconds)
+    source = _recording(work, args.seconds, args.preset)
     root = _workspace(work, source, 1)
     _speed(args, work, source, root)
     if not args.skip_quality:

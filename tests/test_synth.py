@@ -667,3 +667,27 @@ def test_2p7k_recording_barcode_survives_the_224_export(tmp_path: Path):
                 assert read_frame_index(crop_resize_224(rgb)) == i
                 if i == 24:
                     assert psnr(rgb, expected_frame(spec, i)) > 35
+
+
+def _decoded(path: Path, skip_loop_filter: bool) -> np.ndarray:
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        if skip_loop_filter:
+            stream.codec_context.options = {"skip_loop_filter": "all"}
+        return np.stack([f.to_ndarray(format="rgb24") for f in container.decode(stream)])
+
+
+def test_a_camera_like_preset_keeps_the_deblocking_that_ultrafast_drops(tmp_path: Path):
+    """``video_preset="veryfast"`` writes what cameras write (CABAC, in-loop deblocking), so
+    skipping the deblocking changes its frames; ``ultrafast`` H.264 has none to skip."""
+    for preset, deblocked in (("ultrafast", False), ("veryfast", True)):
+        path = tmp_path / f"{preset}.mp4"
+        spec = RecordingSpec(duration_s=0.5, width=320, height=240, seed=2, video_preset=preset)
+        write_recording(path, spec)
+        with av.open(str(path)) as container:
+            assert container.streams.video[0].codec_context.name == "h264"
+        exact, fast = _decoded(path, False), _decoded(path, True)
+        assert exact.shape == fast.shape == (spec.n_frames, 240, 320, 3)
+        assert (not np.array_equal(exact, fast)) == deblocked, preset
+    with pytest.raises(ConfigError, match="video_preset"):
+        RecordingSpec(video_preset="placebo-ish")

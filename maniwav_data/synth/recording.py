@@ -325,14 +325,14 @@ def _encode(path: Path, plan: _Plan, part: _Part, renderer: PictureSource) -> No
         if spec.video_codec == "h264":
             vs = out.add_stream("libx264", rate=spec.frame_rate)
             vs.options = {
-                "preset": "ultrafast",
+                "preset": spec.video_preset,
                 "crf": str(crf),
                 "x264-params": f"keyint={gop}:min-keyint={gop}:scenecut=0:bframes={bf}",
             }
         else:
             vs = out.add_stream("libx265", rate=spec.frame_rate)
             vs.options = {
-                "preset": "ultrafast",
+                "preset": spec.video_preset,
                 "crf": str(crf),
                 "x265-params": (
                     f"log-level=error:keyint={gop}:min-keyint={gop}:scenecut=0:"

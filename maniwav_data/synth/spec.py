@@ -68,6 +68,10 @@ class Tap:
     amplitude: float = 0.5
 
 
+VIDEO_PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium")
+"""x264/x265 presets the generator accepts (both encoders name them alike)."""
+
+
 @dataclass(frozen=True)
 class RecordingSpec:
     """What a synthetic GoPro recording contains.
@@ -82,8 +86,11 @@ class RecordingSpec:
     every tap), moving elsewhere; ``defects`` from :data:`KNOWN_DEFECTS`. Extras:
     ``imu_offset_s`` is the time of the first IMU sample (snapped to 1 us, within
     +-0.5 s; GoPro fixtures show +85 ms and -5 ms), ``video_crf`` the x264/x265 quality
-    (20 keeps decoded frames > 35 dB PSNR from :func:`~maniwav_data.synth.expected_frame`).
-    Encoding uses the ``ultrafast`` preset.
+    (20 keeps decoded frames > 35 dB PSNR from :func:`~maniwav_data.synth.expected_frame`),
+    ``video_preset`` the x264/x265 preset: ``ultrafast`` (the default: fast to write, but
+    x264 then turns off CABAC and the in-loop deblocking, so it decodes about 2.5x faster
+    than a camera's stream) or ``veryfast`` and slower, which keep both as cameras encode
+    (what the decode-bound benchmarks use).
     """
 
     duration_s: float = 4.0
@@ -110,6 +117,7 @@ class RecordingSpec:
     seed: int = 0
     imu_offset_s: float = 0.0
     video_crf: int = 20
+    video_preset: str = "ultrafast"
 
     def __post_init__(self) -> None:
         # Normalise container types so specs stay hashable and comparable.
@@ -159,6 +167,10 @@ def _validate(spec: RecordingSpec) -> None:
         raise bad(f"gop must be >= 1, got {spec.gop}")
     if not 0 <= spec.video_crf <= 51:
         raise bad(f"video_crf must be in [0, 51], got {spec.video_crf}")
+    if spec.video_preset not in VIDEO_PRESETS:
+        raise bad(
+            f"video_preset must be one of {', '.join(VIDEO_PRESETS)}, got {spec.video_preset!r}"
+        )
     if spec.audio_rate_hz < 8000 or spec.audio_rate_hz > 192000:
         raise bad(f"audio_rate_hz must be in [8000, 192000], got {spec.audio_rate_hz}")
     if spec.audio_channels not in (1, 2):

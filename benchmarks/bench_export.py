@@ -275,7 +275,12 @@ def _quality(args: argparse.Namespace, work: Path, source: Path, root: Path) -> 
     worst, mean = _psnr_db(new, old)
     print(
         f"quality, first {len(new)} frames at 224 px: export path vs exact path "
-        f"worst {_db(worst)}, mean {_db(mean)} (the generator's stream has no deblocking)"
+        f"worst {_db(worst)}, mean {_db(mean)} ("
+        + (
+            "the ultrafast stream has no deblocking to skip)"
+            if args.preset == "ultrafast"
+            else f"{args.preset}: deblocked, as a camera's stream)"
+        )
     )
     clip = _deblocked_clip(source, work)
     times: dict[bool, list[float]] = {False: [], True: []}

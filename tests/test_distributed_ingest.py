@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -108,6 +109,50 @@ def test_run_tasks_same_outcomes_on_every_backend(dask_client) -> None:
     assert {k: o.value for k, o in outcomes.items() if k != "k3"} == {
         f"k{i}": i for i in range(6) if i != 3
     }
+
+
+def _weigh_shared(shared: Any, key: str) -> int:
+    return sum(shared.table[key])
+
+
+def test_an_argument_every_task_shares_is_sent_once_to_the_cluster(dask_client) -> None:
+    """The stages hand each task the same opened workspace (with its manifest): on Dask it
+    is scattered once to every worker instead of pickled into each task; plain values and
+    containers stay in the task. The results are those of a local run."""
+    from maniwav_data.execution.executor import _scatter_shared
+
+    class Shared:  # stands for the opened workspace (any object that is not plain data)
+        def __init__(self, table: dict[str, list[int]]) -> None:
+            self.table = table
+
+    shared = Shared({f"k{i}": list(range(i * 1000)) for i in range(8)})
+    tasks = [(f"k{i}", (shared, f"k{i}")) for i in range(8)]
+    futures = _scatter_shared(dask_client, tasks)
+    assert list(futures) == [id(shared)]  # not the per-task strings
+    assert len(dask_client.who_has(list(futures.values()))) == 1
+    assert _scatter_shared(dask_client, tasks[:1]) == {}  # one task: nothing to share
+    expected = {f"k{i}": sum(range(i * 1000)) for i in range(8)}
+    got = {
+        o.key: o.value
+        for o in run_tasks(_weigh_shared, tasks, executor=DaskExecutor(client=dask_client))
+    }
+    assert got == expected
+
+
+def _env_of(name: str) -> str | None:
+    import os
+
+    return os.environ.get(name)
+
+
+def test_local_pool_workers_see_the_environment_as_it_is_now(monkeypatch) -> None:
+    """The reused process pool is replaced when the environment changed since it started
+    (an object-storage endpoint set anew in a notebook), so no worker runs with the old."""
+    tasks = [(f"k{i}", ("MANIWAV_TEST_ENDPOINT",)) for i in range(4)]
+    for value in ("http://127.0.0.1:1", "http://127.0.0.1:2"):
+        monkeypatch.setenv("MANIWAV_TEST_ENDPOINT", value)
+        got = {o.value for o in run_tasks(_env_of, tasks, executor=LocalExecutor(2))}
+        assert got == {value}
 
 
 def test_executor_config_errors() -> None:

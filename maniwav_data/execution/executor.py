@@ -35,6 +35,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass
+from pathlib import PurePath
 from types import TracebackType
 from typing import Any, Generic, Protocol, TypeVar, runtime_checkable
 
@@ -159,6 +160,10 @@ class LocalExecutor:
             timeout=_IDLE_WORKER_TIMEOUT_S,
             initializer=_worker_init,
             initargs=(os.getpid(),),
+            # the environment as it is now: loky reuses a pool only when its arguments are
+            # unchanged, so workers started under an earlier environment (another object-
+            # storage endpoint or credentials, set since in a notebook) are replaced
+            env=dict(os.environ),
         )
         # At most one task per worker is handed out: the pool would otherwise queue more
         # in each worker, where they cannot be cancelled and would start after Ctrl-C.
@@ -352,11 +357,16 @@ class DaskExecutor:
         client = self.client
         run = uuid.uuid4().hex[:8]
         name = getattr(fn, "__name__", "task")
+        shared = _scatter_shared(client, tasks)
         futures = {
             # pure=False: a task writes files, so an identical resubmission must run again;
             # the key names the item, which makes the dashboard and worker logs readable
             client.submit(
-                fn, *args, key=f"{name}-{key}-{run}", pure=False, retries=self.config.retries
+                fn,
+                *(shared.get(id(a), a) for a in args),
+                key=f"{name}-{key}-{run}",
+                pure=False,
+                retries=self.config.retries,
             ): key
             for key, args in tasks
         }
@@ -376,6 +386,22 @@ class DaskExecutor:
         finally:
             # a caller that stops early (or is interrupted) must not leave work running
             client.cancel(list(futures))
+
+
+def _scatter_shared(client: Any, tasks: Sequence[Task]) -> dict[int, Any]:
+    """``{id(argument): its future}`` for the arguments every task shares by identity (the
+    opened workspace with its manifest, the export request): sent to the cluster once and
+    copied to every worker, instead of pickled into each of thousands of tasks. Plain
+    values (strings, numbers, paths) stay in the tasks. Broadcast, so a killed worker's
+    copy is not the only one and its tasks still run elsewhere."""
+    if len(tasks) < 2:
+        return {}
+    plain = (str, bytes, int, float, bool, type(None), PurePath, list, tuple, dict, set, frozenset)
+    first = {id(a): a for a in tasks[0][1] if not isinstance(a, plain)}
+    common = [
+        a for i, a in first.items() if all(any(id(b) == i for b in args) for _, args in tasks[1:])
+    ]
+    return {id(a): client.scatter(a, broadcast=True, hash=False) for a in common}
 
 
 def make_executor(config: ExecutorConfig | None = None) -> LocalExecutor | DaskExecutor:

@@ -157,6 +157,7 @@ def calibrate_command(
     """
     from maniwav_data.calibrate.align import (
         ALIGNMENT_FILE,
+        AlignOptions,
         ChannelRef,
         align_files,
         align_recordings,
@@ -174,15 +175,17 @@ def calibrate_command(
         raise ConfigError("--reference and --target go together")
     if reference is not None and target is not None:
         ref_file, tgt_file = parse_file_ref(reference), parse_file_ref(target)
-        window = {"start_s": start_s, "duration_s": duration_s, "max_lag_s": max_lag_s}
+        options = AlignOptions(
+            start_s=start_s, duration_s=duration_s, max_lag_s=max_lag_s, method=method
+        )
         if ref_file is not None and tgt_file is not None:  # two plain audio files
             ref, tgt = ref_file, tgt_file
-            alignment = align_files(ref, tgt, method=method, **window)
+            alignment = align_files(ref, tgt, options)
             default_out: str | Path = Path(ALIGNMENT_FILE)
         else:
             ref = ChannelRef.parse(reference)
             tgt = ChannelRef.parse(target)
-            alignment = align_recordings(source, ref, tgt, method=method, **window)
+            alignment = align_recordings(source, ref, tgt, options)
             default_out = Location(source).child(ALIGNMENT_FILE)
         path = write_alignment(output or default_out, alignment)
         res = alignment.result

@@ -312,23 +312,19 @@ def align_recordings(
     workspace: str | Path | Workspace,
     reference: ChannelRef,
     target: ChannelRef,
-    start_s: float = 0.0,
-    duration_s: float = 60.0,
-    max_lag_s: float = 5.0,
-    method: str = "gcc-phat",
-    min_peak_ratio: float = 1.2,
+    options: AlignOptions | None = None,
 ) -> RecordingAlignment:
     """Align a channel of one recording to a channel of another (or the same) recording.
 
-    A window of the reference (``start_s`` .. ``start_s + duration_s`` seconds from its
-    first sample) is searched for in the target within ``max_lag_s``. The target is
+    A window of the reference (``options.start_s`` .. ``+ options.duration_s`` seconds from
+    its first sample) is searched for in the target within ``options.max_lag_s``. The target is
     resampled to the reference rate when they differ. ``workspace`` is a folder, a URL or
     an opened :class:`Workspace`.
 
     Raises:
         WorkspaceError: when a recording does not exist.
         CalibrationError: when the correlation peak is not clearly above the rest
-            (``peak_ratio < min_peak_ratio``): the lag would be a guess.
+            (``peak_ratio < options.min_peak_ratio``): the lag would be a guess.
     """
     ws = Workspace.of(workspace)
     rate, n_ref, ref_audio_start = _channel(ws, reference)
@@ -337,7 +333,7 @@ def align_recordings(
         lambda a, b: ws.read_audio(reference.recording_id, a, b)[:, reference.channel],
         lambda a, b: ws.read_audio(target.recording_id, a, b)[:, target.channel],
         (rate, n_ref, t_rate),
-        AlignOptions(start_s, duration_s, max_lag_s, method, min_peak_ratio),
+        options or AlignOptions(),
         (
             f"{reference.recording_id}:{reference.channel}",
             f"{target.recording_id}:{target.channel}",
@@ -403,13 +399,7 @@ def parse_file_ref(text: str) -> ChannelRef | None:
 
 
 def align_files(
-    reference: ChannelRef,
-    target: ChannelRef,
-    start_s: float = 0.0,
-    duration_s: float = 60.0,
-    max_lag_s: float = 5.0,
-    method: str = "gcc-phat",
-    min_peak_ratio: float = 1.2,
+    reference: ChannelRef, target: ChannelRef, options: AlignOptions | None = None
 ) -> RecordingAlignment:
     """Align a channel of one audio file to a channel of another (an external recorder to
     a camera's sound, say); ``recording_id`` of each reference is the file's path. As
@@ -445,7 +435,7 @@ def align_files(
         window(ref_x),
         window(tgt_x),
         (rate, len(ref_x), t_rate),
-        AlignOptions(start_s, duration_s, max_lag_s, method, min_peak_ratio),
+        options or AlignOptions(),
         (
             f"{reference.recording_id}:{reference.channel}",
             f"{target.recording_id}:{target.channel}",

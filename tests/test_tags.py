@@ -558,6 +558,20 @@ def test_cli_bad_intrinsics_is_a_one_line_error(tmp_path: Path, capsys) -> None:
     assert len(err) == 1 and "intr.json" in err[0] and "FISHEYE" in err[0]
 
 
+def _fail_detection_of(monkeypatch: pytest.MonkeyPatch, recording_id: str, message: str) -> None:
+    """Detection of ``recording_id`` raises ``RuntimeError(message)``; the others run."""
+    import maniwav_data.tags.run as run
+
+    real = run.detect_recording
+
+    def flaky(ws: Workspace, rid: str, opts: DetectOptions):
+        if rid == recording_id:
+            raise RuntimeError(message)
+        return real(ws, rid, opts)
+
+    monkeypatch.setattr(run, "detect_recording", flaky)
+
+
 def _copy_ws(tag_ws, tmp_path: Path) -> Path:
     import shutil
 
@@ -707,18 +721,11 @@ def test_a_calibration_without_its_range_is_calibrated_again_not_skipped(
 def test_an_unexpected_error_is_that_recordings_not_the_batchs(
     tag_ws, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import maniwav_data.tags.run as run
-
     ws2 = _copy_ws(tag_ws, tmp_path)
     demo, cal = _only(ws2), _rid(ws2, "gripper_calibration")
-    real = run.detect_recording
-
-    def flaky(ws: Workspace, recording_id: str, opts: DetectOptions):
-        if recording_id == demo:
-            raise RuntimeError("cv2.error: (-215:Assertion failed) in function 'detectMarkers'")
-        return real(ws, recording_id, opts)
-
-    monkeypatch.setattr(run, "detect_recording", flaky)
+    _fail_detection_of(
+        monkeypatch, demo, "cv2.error: (-215:Assertion failed) in function 'detectMarkers'"
+    )
     by_id = {r.recording_id: r for r in detect_tags(ws2, recordings=[demo, cal], workers=1)}
     assert by_id[demo].error == (
         "RuntimeError: cv2.error: (-215:Assertion failed) in function 'detectMarkers'"
@@ -732,24 +739,15 @@ def test_cli_failures_are_error_lines_and_detect_tags_takes_the_writer_lock(
 ) -> None:
     from maniwav_cli.app import main
 
-    import maniwav_data.tags.run as run
-
     ws2 = _copy_ws(tag_ws, tmp_path)
     demo = _only(ws2)
-    real = run.detect_recording
-
-    def flaky(ws: Workspace, recording_id: str, opts: DetectOptions):
-        if recording_id == demo:
-            raise RuntimeError("decoder gave up")
-        return real(ws, recording_id, opts)
-
-    monkeypatch.setattr(run, "detect_recording", flaky)
+    _fail_detection_of(monkeypatch, demo, "decoder gave up")
     args = ["detect-tags", str(ws2), "-r", demo, "--workers", "1"]
     assert main([*args, "-q"]) == 1
     out, err = capsys.readouterr()
     assert out == ""  # -q: no results, but the failure is still said
     assert f"{demo}: failed: RuntimeError: decoder gave up" in err
-    monkeypatch.setattr(run, "detect_recording", real)
+    monkeypatch.undo()  # the real detection again
     # another stage writing the workspace: refused before anything is written
     before = (ws2 / tags_rel(demo)).read_bytes()
     with Workspace.open(ws2).lock("ingest"):

@@ -547,10 +547,12 @@ def _sample_index(counts: np.ndarray, missing: np.ndarray) -> np.ndarray:
     return (np.arange(int(counts.sum())) + skipped).astype(np.float64)
 
 
-# Packets only, never decoded: FFmpeg's stream probing (which decodes a video frame, ~0.04 s
-# on a 2.7K file) is cut to the minimum. Packets, time bases and track metadata all come
-# from the MP4's header, which is read in full either way.
-_DEMUX_ONLY = {"probesize": "32"}
+# Packets only, never decoded. FFmpeg's stream probing (avformat_find_stream_info) decodes
+# H.264 frames until it has guessed the decode delay, ~0.05 s of CPU on a 2.7K file whatever
+# the probesize; no decoder on the whitelist means it opens none and decodes nothing.
+# Packets, time bases and track metadata all come from the MP4's header, read in full
+# either way (the telemetry read is the same, tests/test_gpmf.py).
+_DEMUX_ONLY = {"probesize": "32", "codec_whitelist": "none"}
 
 
 def _is_gpmd(stream: object) -> bool:

@@ -44,17 +44,18 @@ app = typer.Typer(
 )
 
 
-def _usage_name(self: TyperArgument) -> str:
+def _usage_pieces(self: TyperArgument, ctx: Any) -> list[str]:
     """An argument in the usage line as Click and man pages write it (``SOURCE...``,
     ``[WORKSPACE]``); Typer writes a required one as ``{source}``, which reads as a
-    placeholder to fill in with braces."""
-    name = self.display_name_raw if self.metavar else self.name.upper()
+    placeholder to fill in with braces. ``get_usage_pieces`` is Click's hook for the usage
+    line, the same in every Typer that vendors Click (0.26 on)."""
+    name = self.metavar or (self.name or "").upper()
     if not self.required:
         name = f"[{name}]"
-    return name + ("..." if self.nargs != 1 else "")
+    return [name + ("..." if self.nargs != 1 else "")]
 
 
-TyperArgument._usage_display_name = _usage_name  # type: ignore[method-assign]
+TyperArgument.get_usage_pieces = _usage_pieces  # type: ignore[method-assign]
 
 # Command modules register themselves on `app`; each is one file in cli/.
 COMMAND_MODULES = (

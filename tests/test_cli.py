@@ -99,8 +99,19 @@ def test_help_and_version_import_no_stage_libraries(args: list[str]):
 
 
 def test_a_quiet_ingest_imports_only_what_ingest_uses(tmp_path: Path, gopro_dir: Path):
-    # ingest of one file is mostly start-up: stage libraries, and rich with -q, are not loaded
-    unused = ("scipy", "matplotlib", "librosa", "pandas", "pyarrow", "rich", "joblib", "soundfile")
+    # ingest of one file is mostly start-up: stage libraries, and rich with -q, are not loaded;
+    # nor is pydantic (Typer 0.29's option coercion; pyproject.toml pins Typer below it)
+    unused = (
+        "scipy",
+        "matplotlib",
+        "librosa",
+        "pandas",
+        "pyarrow",
+        "rich",
+        "joblib",
+        "soundfile",
+        "pydantic",
+    )
     ws = tmp_path / "ws"
     probe = (
         "import sys\n"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import typer
 
 from .app import WORKSPACE_DEFAULT, Done, command
@@ -54,6 +56,11 @@ def ingest_command(
     Re-running skips unchanged sources. The exit code is 1 when any recording failed; the
     others are still ingested and the manifest says why each failure happened.
     """
+    # Ingest does no linear algebra, but numpy's OpenBLAS starts a thread per core when
+    # numpy is imported, and they spin before they sleep: ~0.1 s of CPU on 2 cores, more
+    # on bigger machines. One thread is enough here (and in the workers, which inherit
+    # it); a value the user set is kept.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from maniwav_data.errors import ManiwavError
     from maniwav_data.ingest.run import ingest
     from maniwav_data.store.remote import as_path_or_url

@@ -131,6 +131,36 @@ def test_a_quiet_ingest_imports_only_what_ingest_uses(tmp_path: Path, gopro_dir:
     assert [r["status"] for r in manifest["recordings"]] == ["ok"]
 
 
+@pytest.mark.parametrize("user_threads", [None, "2"])
+def test_ingest_runs_openblas_on_one_thread_unless_told(
+    tmp_path: Path, gopro_dir: Path, user_threads: str | None
+):
+    # ingest does no linear algebra: cli/ingest.py asks for one OpenBLAS thread before numpy
+    # is imported (a thread per core spins at import); a user's OPENBLAS_NUM_THREADS wins
+    pytest.importorskip("threadpoolctl")
+    probe = (
+        "import sys, threadpoolctl\n"
+        "from maniwav_cli.app import main\n"
+        f"code = main(['ingest', {str(gopro_dir / 'hero7.mp4')!r}, '-o', "
+        f"{str(tmp_path / 'ws')!r}, '-q'])\n"
+        "blas = [p['num_threads'] for p in threadpoolctl.threadpool_info() "
+        "if p['internal_api'] == 'openblas']\n"
+        "sys.stderr.write('THREADS=%s' % blas)\n"
+        "sys.exit(code)\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if user_threads:
+        env["OPENBLAS_NUM_THREADS"] = user_threads
+    proc = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=300, env=env
+    )
+    assert proc.returncode == 0, proc.stderr
+    threads = proc.stderr.rpartition("THREADS=")[2]
+    if threads == "[]":
+        pytest.skip("numpy here is not built on OpenBLAS")
+    assert threads == f"[{user_threads or 1}]"
+
+
 def test_the_command_table_names_each_command_and_its_module():
     # a run of one command registers only its module (cli/app.py COMMANDS): the table must
     # hold every command, in help order, each with the module that defines it

@@ -150,8 +150,15 @@ def _write_arrays(
     """Write frame times, audio and IMU of all chapters into one zarr store; the last
     item is a note per part of the data left out as damaged (a GPMF payload)."""
     v_tb = parse_fraction(probes[0].video.time_base)
-    group = zarr.open_group(str(store_path), mode="w", zarr_format=3)
-    group.attrs.update({"format_version": 1, "recording_id": rec.recording_id})
+    # attributes are given when a node is created, or set in one update: zarr rewrites a
+    # node's zarr.json for every key set through ``.attrs`` (``attrs.update`` is a loop of
+    # them), three writes per telemetry stream
+    group = zarr.open_group(
+        str(store_path),
+        mode="w",
+        zarr_format=3,
+        attributes={"format_version": 1, "recording_id": rec.recording_id},
+    )
 
     # Video clock: chapter k starts where chapter k-1's last frame ends.
     pts_parts = []
@@ -164,8 +171,13 @@ def _write_arrays(
     chapter_start_s = [float(t * v_tb) for t in chapter_start_ticks[:-1]]
     frame_pts = np.concatenate(pts_parts).astype(np.int64)
     frame_time_s = frame_pts.astype(np.float64) * float(v_tb)
-    group.create_array("frame_pts", data=frame_pts, chunks=(max(1, len(frame_pts)),), **_WHOLE)
-    group["frame_pts"].attrs["time_base"] = fraction_str(v_tb)
+    group.create_array(
+        "frame_pts",
+        data=frame_pts,
+        chunks=(max(1, len(frame_pts)),),
+        attributes={"time_base": fraction_str(v_tb)},
+        **_WHOLE,
+    )
     group.create_array(
         "frame_time_s", data=frame_time_s, chunks=(max(1, len(frame_pts)),), **_WHOLE
     )
@@ -221,20 +233,16 @@ def _write_arrays(
             timing = decoder.timing
         gaps += timing.gaps_filled_samples
         overlaps += timing.overlap_trimmed_samples
-    audio.attrs.update(
-        {
-            "sample_rate_hz": rate,
-            "start_s": start_s,
-            "channel_names": list(CHANNEL_NAMES[:channels])
-            + [f"ch{i}" for i in range(2, channels)],
-        }
+    channel_names = list(CHANNEL_NAMES[:channels]) + [f"ch{i}" for i in range(2, channels)]
+    audio.update_attributes(
+        {"sample_rate_hz": rate, "start_s": start_s, "channel_names": channel_names}
     )
     audio_record = {
         "codec": probes[0].audio.codec,
         "sample_rate_hz": rate,
         "channels": channels,
         "layout": probes[0].audio.layout,
-        "channel_names": audio.attrs["channel_names"],
+        "channel_names": channel_names,
         "n_samples": written,
         "duration_s": written / rate,
         "start_offset_s": start_s,
@@ -267,13 +275,14 @@ def _write_arrays(
             values = np.concatenate([v for _, v in parts]).astype(np.float32)
             if values.ndim == 1:
                 values = values[:, None]
-            sub = imu.create_group(fourcc)
+            units, name, rate_hz = meta[fourcc]
+            sub = imu.create_group(
+                fourcc, attributes={"units": units, "name": name, "rate_hz": rate_hz}
+            )
             sub.create_array("time_s", data=times, chunks=(max(1, len(times)),), **_WHOLE)
             sub.create_array(
                 "values", data=values, chunks=(max(1, len(values)), values.shape[1]), **_WHOLE
             )
-            units, name, rate_hz = meta[fourcc]
-            sub.attrs.update({"units": units, "name": name, "rate_hz": rate_hz})
             imu_record[fourcc] = {
                 "count": len(times),
                 "rate_hz": float(rate_hz),

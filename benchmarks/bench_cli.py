@@ -5,8 +5,9 @@
    (process start, imports, ingest, summary), as a ratio of a full decode of the same file
    with ``ffmpeg -i FILE -f null -`` (PyAV's bundled FFmpeg when the CLI cannot be
    installed), in the same run: wall time and CPU time (user + system; on a shared machine
-   the wall time follows the load). Target <= 0.05. Best of 3 runs (the first writes the
-   bytecode an installed package has: this environment may set PYTHONDONTWRITEBYTECODE).
+   the wall time follows the load). Target <= 0.05. Best of 3 runs of each, interleaved
+   (the first ingest writes the bytecode an installed package has: this environment may
+   set PYTHONDONTWRITEBYTECODE).
 2. CPU time (user + system) of ``maniwav --help`` against ``python -c "import typer, rich"``,
    the floor any Typer CLI pays, medians of interleaved runs. Target <= 3.
 
@@ -93,10 +94,17 @@ def main() -> None:
     ws = Path(tempfile.mkdtemp(prefix="bench-cli-"))
     try:
         cmd = [*maniwav, "ingest", str(clip), "-o", str(ws / "ws"), "-q", "--force"]
-        # the first run also warms the page cache and writes the package's bytecode
-        runs = [timed(cmd, installed_env()) for _ in range(3)]
+        # the first run also warms the page cache and writes the package's bytecode; the
+        # decode is timed as often, interleaved, and its best is the baseline too: on a
+        # shared machine one decode varied from 13.7 to 20.6 s wall (ffmpeg's threads
+        # share the cores with the load), which moved the ratio more than any change did
+        runs, decodes = [], []
+        for _ in range(3):
+            runs.append(timed(cmd, installed_env()))
+            decodes.append(full_decode(clip))
         cli_wall, cli_cpu = min(r[0] for r in runs), min(r[1] for r in runs)
-        decode_wall, decode_cpu, baseline = full_decode(clip)
+        decode_wall, decode_cpu = min(d[0] for d in decodes), min(d[1] for d in decodes)
+        baseline = decodes[0][2]
     finally:
         shutil.rmtree(ws, ignore_errors=True)
     what = f"maniwav ingest of {duration_s:.0f} s 2704x2028 59.94 fps H.264, end to end"

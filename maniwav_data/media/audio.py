@@ -22,6 +22,8 @@ import numpy as np
 
 from maniwav_data.errors import MediaError
 
+from .demux import reading_only
+
 # Timestamp jitter below this is rounding in the container, not a real gap.
 _GAP_TOLERANCE_SAMPLES = 1
 # A dropped AAC packet is 21 ms; a jump of more than this is lost audio or a corrupt stamp.
@@ -143,50 +145,52 @@ class AudioDecoder:
                 pending.append(data)
                 pending_n += len(data)
 
-        try:
-            for frame in self._container.decode(stream):
-                decoded_packets += 1  # one frame per packet, overlapping ones included
-                if frame.pts is not None:
-                    pts_samples = (2 * frame.pts * tb_num + tb_den) // (2 * tb_den)
+        # the other tracks' bytes (the video's: nearly all of the file) are not read
+        with reading_only(self._container, stream):
+            try:
+                for frame in self._container.decode(stream):
+                    decoded_packets += 1  # one frame per packet, overlapping ones included
+                    if frame.pts is not None:
+                        pts_samples = (2 * frame.pts * tb_num + tb_den) // (2 * tb_den)
+                        if start_s is None:
+                            start_s = pts_samples / rate - self.video_first_pts_s
+                            self.start_s = start_s
+                            next_pts = self._first_pts_samples = pts_samples
+                        assert next_pts is not None
+                        delta = pts_samples - next_pts
+                        if delta > _GAP_TOLERANCE_SAMPLES:
+                            self._check_gap(delta, next_pts, start_s, rate)
+                            drain()
+                            pending.append(np.zeros((delta, channels), np.float32))
+                            pending_n += delta
+                            gaps += delta
+                            next_pts += delta
+                        elif delta < -_GAP_TOLERANCE_SAMPLES:
+                            drain()
+                            data = _frame_to_array(frame, channels)
+                            cut = min(-delta, len(data))
+                            overlaps += cut  # the kept tail starts at next_pts
+                            pending.append(data[cut:])
+                            pending_n += len(data) - cut
+                            next_pts += len(data) - cut
+                            continue
                     if start_s is None:
-                        start_s = pts_samples / rate - self.video_first_pts_s
-                        self.start_s = start_s
-                        next_pts = self._first_pts_samples = pts_samples
+                        start_s = self.start_s = -self.video_first_pts_s
+                        next_pts = 0
                     assert next_pts is not None
-                    delta = pts_samples - next_pts
-                    if delta > _GAP_TOLERANCE_SAMPLES:
-                        self._check_gap(delta, next_pts, start_s, rate)
+                    next_pts += frame.samples
+                    frame.pts = None  # the FIFO checks continuity itself; ours is done above
+                    fifo.write(frame)
+                    if fifo.samples + pending_n >= self.block_samples:
                         drain()
-                        pending.append(np.zeros((delta, channels), np.float32))
-                        pending_n += delta
-                        gaps += delta
-                        next_pts += delta
-                    elif delta < -_GAP_TOLERANCE_SAMPLES:
-                        drain()
-                        data = _frame_to_array(frame, channels)
-                        cut = min(-delta, len(data))
-                        overlaps += cut  # the kept tail starts at next_pts
-                        pending.append(data[cut:])
-                        pending_n += len(data) - cut
-                        next_pts += len(data) - cut
-                        continue
-                if start_s is None:
-                    start_s = self.start_s = -self.video_first_pts_s
-                    next_pts = 0
-                assert next_pts is not None
-                next_pts += frame.samples
-                frame.pts = None  # the FIFO checks continuity itself; ours is done above
-                fifo.write(frame)
-                if fifo.samples + pending_n >= self.block_samples:
-                    drain()
-                    # exactly block_samples, so a chunked writer only writes whole chunks
-                    whole = np.concatenate(pending) if len(pending) > 1 else pending[0]
-                    block, rest = whole[: self.block_samples], whole[self.block_samples :]
-                    pending, pending_n = ([rest], len(rest)) if len(rest) else ([], 0)
-                    n_out += len(block)
-                    yield block
-        except av.error.FFmpegError as err:
-            raise MediaError(f"audio decode failed ({err})", self.path) from err
+                        # exactly block_samples, so a chunked writer only writes whole chunks
+                        whole = np.concatenate(pending) if len(pending) > 1 else pending[0]
+                        block, rest = whole[: self.block_samples], whole[self.block_samples :]
+                        pending, pending_n = ([rest], len(rest)) if len(rest) else ([], 0)
+                        n_out += len(block)
+                        yield block
+            except av.error.FFmpegError as err:
+                raise MediaError(f"audio decode failed ({err})", self.path) from err
         drain()
         if pending:
             block = np.concatenate(pending)

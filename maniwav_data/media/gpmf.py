@@ -585,6 +585,8 @@ def read_telemetry_from_file(
     """
     import av  # imported here: parsing buffers needs no FFmpeg
 
+    from .demux import reading_only
+
     path = Path(path)
     payloads: list[bytes] = []
     starts: list[float] = []
@@ -603,12 +605,13 @@ def read_telemetry_from_file(
             tb = gpmd.time_base
             if tb is None:
                 raise MediaError("gpmd track has no time base", path)
-            for packet in container.demux(gpmd):
-                if packet.pts is None or packet.size == 0:
-                    continue  # the demuxer's final flush packet
-                payloads.append(bytes(packet))
-                starts.append(float(packet.pts * tb))
-                ends.append(float((packet.pts + (packet.duration or 0)) * tb))
+            with reading_only(container, gpmd):  # not the video's bytes
+                for packet in container.demux(gpmd):
+                    if packet.pts is None or packet.size == 0:
+                        continue  # the demuxer's final flush packet
+                    payloads.append(bytes(packet))
+                    starts.append(float(packet.pts * tb))
+                    ends.append(float((packet.pts + (packet.duration or 0)) * tb))
         if video_start_s is not None:
             return _read_telemetry_named(payloads, starts, ends, video_start_s, path, dropped)
         # The first frame shown has the least pts; B-frame reordering is shallow, so the
@@ -619,9 +622,10 @@ def read_telemetry_from_file(
             video = container.streams.video[0] if container.streams.video else None
             pts = []
             if video is not None and video.time_base is not None:
-                for vpacket in islice(container.demux(video), 32):
-                    if vpacket.pts is not None and vpacket.size and not vpacket.is_discard:
-                        pts.append(float(vpacket.pts * video.time_base))
+                with reading_only(container, video):
+                    for vpacket in islice(container.demux(video), 32):
+                        if vpacket.pts is not None and vpacket.size and not vpacket.is_discard:
+                            pts.append(float(vpacket.pts * video.time_base))
         video_start_s = min(pts, default=0.0)
     except (av.FFmpegError, OSError) as err:
         raise MediaError(f"cannot demux telemetry: {err}", path) from err

@@ -19,13 +19,11 @@ the same as :meth:`maniwav_data.store.workspace.Workspace.sample_index`.
 
 from __future__ import annotations
 
-import queue
-import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 
@@ -69,7 +67,6 @@ DEFAULT_OUTPUTS = {
     "parquet": "export/tables",
 }
 
-T = TypeVar("T")
 AudioReader = Callable[[int, int], np.ndarray]
 """``read(start_sample, stop_sample) -> (stop - start, n_channels) float32``, zero-filled
 outside the recorded range."""
@@ -376,49 +373,6 @@ def iter_audio_segment(
         stop = min(pos + step_samples, ep.audio_stop_sample)
         yield pos - ep.audio_start_sample, ep.read_audio(pos, stop)
         pos = stop
-
-
-def prefetch(items: Iterator[T], depth: int = 2) -> Iterator[T]:
-    """Run ``items`` in a background thread, ``depth`` items ahead (bounded memory).
-
-    FFmpeg decoding releases the GIL, so decoding the next batch overlaps with encoding
-    and writing the current one.
-    """
-    q: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize=max(1, depth))
-    stop = threading.Event()
-
-    def run() -> None:
-        try:
-            for item in items:
-                while not stop.is_set():
-                    try:
-                        q.put(("item", item), timeout=0.1)
-                        break
-                    except queue.Full:
-                        continue
-                if stop.is_set():
-                    return
-            q.put(("done", None))
-        except BaseException as err:  # handed to the consumer, re-raised there
-            q.put(("error", err))
-
-    thread = threading.Thread(target=run, name="maniwav-prefetch", daemon=True)
-    thread.start()
-    try:
-        while True:
-            kind, value = q.get()
-            if kind == "done":
-                return
-            if kind == "error":
-                raise value
-            yield value
-    finally:
-        stop.set()
-        while thread.is_alive():
-            try:
-                q.get_nowait()
-            except queue.Empty:
-                thread.join(timeout=0.05)
 
 
 def iter_frame_batches(

@@ -47,6 +47,7 @@ import pyarrow.parquet as pq
 import soundfile as sf
 
 from maniwav_data.errors import ExportError
+from maniwav_data.media.prefetch import prefetch
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path, write_json_atomic
 
@@ -57,7 +58,6 @@ from .common import (
     export_info,
     iter_audio_segment,
     iter_frame_batches,
-    prefetch,
     shard_groups,
     square_request,
 )

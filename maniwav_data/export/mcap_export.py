@@ -66,6 +66,7 @@ from mcap_protobuf.writer import Writer
 from maniwav_data.errors import ExportError
 from maniwav_data.execution.executor import default_workers
 from maniwav_data.media.frames import FrameRequest
+from maniwav_data.media.prefetch import prefetch
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path, write_json_atomic
 from maniwav_data.store.location import parent_and_name
@@ -78,7 +79,6 @@ from .common import (
     ExportPlan,
     export_info,
     iter_frame_batches,
-    prefetch,
 )
 
 _PROTO_FILE = "maniwav/export.proto"

@@ -37,6 +37,7 @@ import numpy as np
 from numcodecs.abc import Codec
 
 from maniwav_data.execution.executor import default_workers
+from maniwav_data.media.prefetch import prefetch
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path
 
@@ -48,7 +49,6 @@ from .common import (
     cut_blocks,
     export_info,
     iter_frame_batches,
-    prefetch,
     square_request,
 )
 from .zarr_v2 import RowStream, V2Array, V2Store, rows_per_chunk
@@ -181,7 +181,8 @@ def _encoded_frames(
 ) -> Iterator[list[bytes]]:
     """Decode the episode's frames once (threaded) and encode them in ``pool``.
 
-    Three stages overlap: a prefetch thread decodes and resizes (FFmpeg releases the GIL),
+    Four stages overlap: a thread decodes (:func:`~maniwav_data.media.frames.iter_frames`), a
+    prefetch thread resizes (FFmpeg releases the GIL),
     ``pool`` encodes (libjxl releases the GIL), and the caller writes. One batch is
     submitted to the pool before the previous one is handed to the caller, so the encoders
     keep working while the caller writes; at most two decoded and two encoded batches are

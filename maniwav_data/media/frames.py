@@ -5,8 +5,9 @@ so B-frames, dropped frames and chapter joins cannot shift an index. Decoding us
 FFmpeg's frame threads; an optional centre square crop and area-averaging resize run in an
 FFmpeg filter graph (as UMI's ``INTER_AREA`` on a 2028x2028 crop). The crop only moves plane
 pointers and libswscale scales the Y, U and V planes at their native 4:2:0 subsampling and
-converts to RGB at the output size, so no full-size RGB frame is ever made (1.35 ms a frame
-for 2028x2028 to 224x224, against 2.6 ms for a full-size RGB conversion alone).
+converts to RGB at the output size, so no full-size RGB frame is ever made. Decoding runs in
+its own thread a few frames ahead of the scaling (:func:`~.prefetch.prefetch`), so the
+decoder's frame threads are fed while the previous frame is scaled.
 What to decode comes as a :class:`ChapteredVideo` (the store's ``Recording`` is one): its
 chapters in the recording's global frame numbering, and a local file for each (for a
 remote source, the workspace's cached copy), so this layer reads files, not workspaces.
@@ -24,6 +25,7 @@ import numpy as np
 from maniwav_data.errors import MediaError
 
 from .chapters import ChapteredVideo
+from .prefetch import prefetch
 
 
 @dataclass(frozen=True)
@@ -134,28 +136,43 @@ def _decode_range(
         if request.skip_loop_filter:
             stream.codec_context.options = {"skip_loop_filter": "all"}
         graph = _graph(stream, request)
-        target = int(local_pts[lo])
-        last = int(local_pts[hi - 1])
-        if lo > 0:
-            container.seek(target, stream=stream, backward=True, any_frame=False)
-        try:
-            for frame in container.decode(stream):
-                if frame.pts is None:
-                    continue
-                pts = int(frame.pts)
-                if pts < target:
-                    continue
-                if pts > last:
-                    break
-                i = int(np.searchsorted(local_pts, pts))
-                if i >= len(local_pts) or local_pts[i] != pts:
-                    continue  # a frame the index does not list (should not happen in MP4)
-                if graph is not None:
-                    graph.push(frame)
-                    out = graph.pull()
-                    rgb = out.to_ndarray()
-                else:
-                    rgb = frame.to_ndarray(format="rgb24")
-                yield index_base + i, rgb
-        except av.error.FFmpegError as err:
-            raise MediaError(f"video decode failed ({err})", name) from err
+        # decoding runs in its own thread, a few frames ahead, while this one scales and
+        # converts the previous frame (both release the GIL): the decoder's frame threads
+        # are fed without waiting for the filter graph
+        for i, frame in prefetch(_decoded(container, stream, local_pts, lo, hi, name), 4):
+            if graph is not None:
+                graph.push(frame)
+                rgb = graph.pull().to_ndarray()
+            else:
+                rgb = frame.to_ndarray(format="rgb24")
+            yield index_base + i, rgb
+
+
+def _decoded(
+    container: av.container.InputContainer,
+    stream: av.VideoStream,
+    local_pts: np.ndarray,
+    lo: int,
+    hi: int,
+    name: Path | str,
+) -> Iterator[tuple[int, av.VideoFrame]]:
+    """Yield ``(local frame index, decoded frame)`` for local frames ``lo <= i < hi``, by pts."""
+    target = int(local_pts[lo])
+    last = int(local_pts[hi - 1])
+    if lo > 0:
+        container.seek(target, stream=stream, backward=True, any_frame=False)
+    try:
+        for frame in container.decode(stream):
+            if frame.pts is None:
+                continue
+            pts = int(frame.pts)
+            if pts < target:
+                continue
+            if pts > last:
+                break
+            i = int(np.searchsorted(local_pts, pts))
+            if i >= len(local_pts) or local_pts[i] != pts:
+                continue  # a frame the index does not list (should not happen in MP4)
+            yield i, frame
+    except av.error.FFmpegError as err:
+        raise MediaError(f"video decode failed ({err})", name) from err

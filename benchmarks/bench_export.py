@@ -44,6 +44,7 @@ from dataclasses import replace
 from fractions import Fraction
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import av
 import imagecodecs
@@ -305,45 +306,77 @@ def _quality(args: argparse.Namespace, work: Path, source: Path, root: Path) -> 
         assert isinstance(cam, zarr.Array)
         stored = list(np.asarray(cam[: len(new)]))
         worst, mean = _psnr_db(stored, old)
-        print(f"umi-zarr camera0_rgb (JPEG XL) vs exact path: worst {_db(worst)}, mean {_db(mean)}")
-    _jpegxl(new[:: max(1, len(new) // 40)], ExportOptions())
+        codec = cam.metadata.to_dict().get("compressor") or {}
+        print(
+            f"umi-zarr camera0_rgb ({codec.get('id')}) vs exact path: worst {_db(worst)}, "
+            f"mean {_db(mean)}"
+        )
+    _image_codecs(new[:: max(1, len(new) // 40)], "the benchmark clip", ExportOptions())
+    for label, frames in _fixture_frames():
+        _image_codecs(frames, label, ExportOptions())
 
 
-def _jpegxl(images: list[np.ndarray], defaults: ExportOptions) -> None:
-    """Encode and decode times of one 224 px frame (one thread each, as export and loader)."""
-    print(f"JPEG XL level {defaults.jpegxl_level}, {len(images)} frames, one thread:")
+def _image_codecs(images: list[np.ndarray], label: str, defaults: ExportOptions) -> None:
+    """Encode and decode CPU time of one 224 px frame (one thread each, as the export's
+    encoder pool and the training loader), size and worst PSNR, of JPEG XL and JPEG."""
+    print(f"camera0_rgb codecs on {len(images)} frames of {label}, one thread:")
+
+    def row(
+        name: str, encode: Callable[[np.ndarray], bytes], decode: Callable[[bytes], Any], mark: str
+    ) -> None:
+        enc_ms = dec_ms = float("inf")
+        for _ in range(3):
+            c0 = time.thread_time()
+            blobs = [bytes(encode(im)) for im in images]
+            enc_ms = min(enc_ms, (time.thread_time() - c0) / len(images) * 1000)
+            c0 = time.thread_time()
+            back = [decode(b) for b in blobs]
+            dec_ms = min(dec_ms, (time.thread_time() - c0) / len(images) * 1000)
+        worst, _ = _psnr_db(back, images)
+        print(
+            f"  {name:32s} encode {enc_ms:5.2f} ms, decode {dec_ms:5.2f} ms, "
+            f"{np.mean([len(b) for b in blobs]) / 1024:5.1f} KiB, worst {worst:.1f} dB{mark}"
+        )
+
+    jxl_default = defaults.camera_codec == "jpegxl"
     for effort in (1, 2, 3):
         for speed in (0, 4):
-
-            def enc(effort: int = effort, speed: int = speed) -> list[bytes]:
-                return [
-                    bytes(
-                        imagecodecs.jpegxl_encode(
-                            im,
-                            level=defaults.jpegxl_level,
-                            effort=effort,
-                            decodingspeed=speed,
-                            numthreads=1,
-                        )
-                    )
-                    for im in images
-                ]
-
-            enc_ms = dec_ms = float("inf")
-            for _ in range(3):
-                c0 = time.thread_time()
-                blobs = enc()
-                enc_ms = min(enc_ms, (time.thread_time() - c0) / len(images) * 1000)
-                c0 = time.thread_time()
-                back = [imagecodecs.jpegxl_decode(b, numthreads=1) for b in blobs]
-                dec_ms = min(dec_ms, (time.thread_time() - c0) / len(images) * 1000)
-            worst, _ = _psnr_db(back, images)
-            mark = " (default)" if effort == defaults.jpegxl_effort and speed == 0 else ""
-            print(
-                f"  effort {effort} decodingspeed {speed}: encode {enc_ms:5.2f} ms, decode "
-                f"{dec_ms:5.2f} ms, {np.mean([len(b) for b in blobs]) / 1024:5.1f} KiB, "
-                f"worst {worst:.1f} dB{mark}"
+            row(
+                f"JPEG XL level {defaults.jpegxl_level} effort {effort} speed {speed}",
+                partial(
+                    imagecodecs.jpegxl_encode,
+                    level=defaults.jpegxl_level,
+                    effort=effort,
+                    decodingspeed=speed,
+                    numthreads=1,
+                ),
+                partial(imagecodecs.jpegxl_decode, numthreads=1),
+                " (--camera-codec jpegxl)"
+                if effort == defaults.jpegxl_effort and speed == 0
+                else "",
             )
+    for quality in (90, 95, 97):
+        for sub in ("420", "444"):
+            default = quality == defaults.camera_jpeg_quality and sub == "444" and not jxl_default
+            row(
+                f"JPEG quality {quality} {sub}",
+                partial(imagecodecs.jpeg8_encode, level=quality, subsampling=sub),
+                imagecodecs.jpeg8_decode,
+                " (default)" if default else "",
+            )
+
+
+def _fixture_frames(per_file: int = 20) -> list[tuple[str, list[np.ndarray]]]:
+    """Square frames of the real GoPro recordings in ../shared/fixtures/gopro, if present."""
+    folder = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures" / "gopro"
+    out = []
+    for path in sorted(folder.glob("*.mp4")):
+        with av.open(str(path)) as c:
+            stream = c.streams.video[0]
+            w, h = stream.codec_context.width, stream.codec_context.height
+        frames = _clip_frames(path, 2, False)
+        out.append((f"{path.name} ({w}x{h}, real)", frames[:: max(1, len(frames) // per_file)]))
+    return out
 
 
 def _memory(args: argparse.Namespace, work: Path) -> None:

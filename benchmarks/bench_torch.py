@@ -54,7 +54,7 @@ from threadpoolctl import threadpool_limits
 
 class MemArray:
     """A zarr v2 array in a dict of stored chunks, read as zarr 2 reads one: a slice decodes
-    every chunk holding a selected row (JPEG XL through imagecodecs, as UMI's codec) and
+    every chunk holding a selected row (JPEG or JPEG XL through imagecodecs, as UMI's codecs) and
     copies the rows out. zarr 2 itself is not used: zarr 3's per-call event-loop round trip
     (1-5 ms) would slow ManiWAV's loader down below what it runs at with its zarr 2."""
 
@@ -65,7 +65,8 @@ class MemArray:
         self.dtype = np.dtype(meta["dtype"])
         comp = meta.get("compressor")
         self.jxl = bool(comp) and comp["id"] == "imagecodecs_jpegxl"
-        if comp and not self.jxl:
+        self.jpeg = bool(comp) and comp["id"] == "imagecodecs_jpeg"
+        if comp and not (self.jxl or self.jpeg):
             import numcodecs
             self.codec = numcodecs.get_codec(comp)
         else:
@@ -79,6 +80,9 @@ class MemArray:
         if self.jxl:
             import imagecodecs
             arr = imagecodecs.jpegxl_decode(raw, numthreads=1)
+        elif self.jpeg:  # UMI's Jpeg class: one jpeg_decode call, no tables or header
+            import imagecodecs
+            arr = imagecodecs.jpeg_decode(raw)
         elif self.codec is not None:
             arr = np.frombuffer(self.codec.decode(raw), self.dtype)
         else:

@@ -35,6 +35,13 @@ class DecodeMode(StrEnum):
     exact = "exact"
 
 
+class CameraCodec(StrEnum):
+    """``ExportOptions.camera_codec`` (``maniwav_data.export.common.CAMERA_CODECS``)."""
+
+    jpeg = "jpeg"
+    jpegxl = "jpegxl"
+
+
 SHARDED = "umi-zarr, lerobot"  # maniwav_data.export.SHARDED_FORMATS
 
 
@@ -97,8 +104,18 @@ def export_command(
         "--image-size",
         help="Side of the square centre-crop frames, pixels (umi-zarr, lerobot).",
     ),
+    camera_codec: CameraCodec = typer.Option(
+        CameraCodec.jpeg,
+        "--camera-codec",
+        help="Image codec of umi-zarr's camera0_rgb: 'jpeg' (4:4:4; ~10x cheaper to encode "
+        "and ~4x to decode in training than JPEG XL, ~1 dB lower PSNR) or 'jpegxl' (level 99, "
+        "UMI's own codec). UMI's and ManiWAV's readers open both.",
+    ),
+    camera_jpeg_quality: int = typer.Option(
+        97, "--camera-jpeg-quality", help="JPEG quality 1-100 of camera0_rgb (umi-zarr, jpeg)."
+    ),
     jpegxl_effort: int = typer.Option(
-        2, "--jpegxl-effort", help="JPEG XL encoder effort 1-9 of camera0_rgb (umi-zarr, level 99)."
+        2, "--jpegxl-effort", help="JPEG XL encoder effort 1-9 of camera0_rgb (umi-zarr, jpegxl)."
     ),
     mcap_video: str = typer.Option(
         "jpeg", "--mcap-video", help="MCAP camera encoding: jpeg (CompressedImage) or h264."
@@ -113,7 +130,7 @@ def export_command(
         "meta/info.json loadable by lerobot 0.4.x.",
     ),
     threads: int = typer.Option(
-        0, "--threads", help="Image encoder threads (umi-zarr JPEG XL, mcap); 0 = one per core."
+        0, "--threads", help="Image encoder threads (umi-zarr camera0_rgb, mcap); 0 = one per core."
     ),
     decode: DecodeMode = typer.Option(
         DecodeMode.auto,
@@ -143,6 +160,8 @@ def export_command(
     options = ExportOptions(
         samples_per_block=samples_per_block,
         image_size=image_size,
+        camera_codec=camera_codec.value,
+        camera_jpeg_quality=camera_jpeg_quality,
         jpegxl_effort=jpegxl_effort,
         mcap_video=mcap_video,
         mcap_image_height=mcap_image_height,

@@ -1,7 +1,7 @@
 """Run by tests/test_export_umi_zarr.py under UMI's pinned stack (zarr 2.16, numcodecs 0.11,
 imagecodecs 2023.9.18): read a umi-zarr export as UMI's ``ReplayBuffer.copy_from_store``
-does, with a JpegXl class whose constructor takes only UMI's keys (an unknown key in the
-codec config would raise TypeError here). Prints a JSON report; saves camera0_rgb as .npy.
+does, with JpegXl and Jpeg classes whose constructors take only UMI's keys (an unknown key
+in the codec config would raise TypeError here) and decode as UMI's do. Prints a JSON report; saves camera0_rgb as .npy.
 
     python _umi_zarr2_reader.py EXPORT.zarr.zip FRAMES.npy
 """
@@ -55,8 +55,64 @@ class JpegXl(Codec):
         )
 
 
+def protective_squeeze(x):
+    """UMI's helper: squeeze leading dims of one image, keep (-1, H, W, C) for several."""
+    img_shape = x.shape[-3:]
+    if len(x.shape) > 3:
+        n_imgs = np.prod(x.shape[:-3])
+        if n_imgs > 1:
+            img_shape = (-1, *img_shape)
+    return x.reshape(img_shape)
+
+
+class Jpeg(Codec):
+    """UMI's vendored ``Jpeg`` class: its constructor keys and its decode call."""
+
+    codec_id = "imagecodecs_jpeg"
+
+    def __init__(
+        self,
+        bitspersample=None,
+        tables=None,
+        header=None,
+        colorspace_data=None,
+        colorspace_jpeg=None,
+        level=None,
+        subsampling=None,
+        optimize=None,
+        smoothing=None,
+    ):
+        self.tables, self.header, self.bitspersample = tables, header, bitspersample
+        self.colorspace_data, self.colorspace_jpeg = colorspace_data, colorspace_jpeg
+        self.level, self.subsampling = level, subsampling
+        self.optimize, self.smoothing = optimize, smoothing
+
+    def encode(self, buf):
+        buf = protective_squeeze(np.asarray(buf))
+        return imagecodecs.jpeg_encode(buf, level=self.level, subsampling=self.subsampling)
+
+    def decode(self, buf, out=None):
+        out_shape = None
+        if out is not None:
+            out_shape = out.shape
+            out = protective_squeeze(out)
+        img = imagecodecs.jpeg_decode(
+            buf,
+            bitspersample=self.bitspersample,
+            tables=self.tables,
+            header=self.header,
+            colorspace=self.colorspace_jpeg,
+            outcolorspace=self.colorspace_data,
+            out=out,
+        )
+        if out_shape is not None:
+            img = img.reshape(out_shape)
+        return img
+
+
 def main():
     numcodecs.register_codec(JpegXl)
+    numcodecs.register_codec(Jpeg)
     path, frames_out = sys.argv[1], sys.argv[2]
     src = zarr.ZipStore(path, mode="r") if path.endswith(".zip") else zarr.DirectoryStore(path)
     root = zarr.group(src)

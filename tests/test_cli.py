@@ -382,6 +382,8 @@ def test_ctrl_c_exits_130_and_leaves_nothing_partial(workspace: Path, tmp_path: 
             "umi-zarr",
             "-o",
             str(out),
+            "--camera-codec",
+            "jpegxl",
             "--jpegxl-effort",
             "9",
         ],

@@ -23,7 +23,7 @@ from _export_support import (
 
 from maniwav_data.errors import ExportError
 from maniwav_data.export import ExportOptions, export_workspace
-from maniwav_data.export.umi_zarr import UMI_JPEGXL_KEYS, JpegXl
+from maniwav_data.export.umi_zarr import UMI_JPEG_KEYS, UMI_JPEGXL_KEYS, Jpeg, JpegXl
 from maniwav_data.store.schema import validate
 from maniwav_data.synth import read_frame_index
 
@@ -33,10 +33,17 @@ def gen(tmp_path_factory: pytest.TempPathFactory) -> Generated:
     return make_workspace(tmp_path_factory.mktemp("umi"))
 
 
-@pytest.fixture(scope="module", params=["dataset.zarr.zip", "dataset.zarr"])
+# the zip with the default camera codec (JPEG), the folder with UMI's own (JPEG XL): every
+# test below runs on both codecs and both stores
+CODEC_OF = {"dataset.zarr.zip": "jpeg", "dataset.zarr": "jpegxl"}
+UMI_KEYS = {"imagecodecs_jpeg": UMI_JPEG_KEYS, "imagecodecs_jpegxl": UMI_JPEGXL_KEYS}
+
+
+@pytest.fixture(scope="module", params=list(CODEC_OF))
 def exported(request: pytest.FixtureRequest, gen: Generated) -> tuple[Path, zarr.Group]:
     out = gen.root.parent / request.param
-    summary = export_workspace(gen.root, "umi-zarr", out, latency=LATENCY_S)
+    options = ExportOptions(camera_codec=CODEC_OF[request.param])
+    summary = export_workspace(gen.root, "umi-zarr", out, latency=LATENCY_S, options=options)
     assert summary.output == out and summary.warnings == ()
     store = zarr.storage.ZipStore(out, mode="r") if out.name.endswith(".zip") else out
     return out, zarr.open_group(store, mode="r")
@@ -173,7 +180,7 @@ def test_poses_equal_the_plan(gen: Generated, exported):
 
 
 def test_the_zip_is_stored_and_its_codec_config_has_only_umis_keys(gen: Generated, exported):
-    out, _ = exported
+    out, root = exported
     if out.is_dir():
         meta = json.loads((out / "data/camera0_rgb/.zarray").read_text())
     else:
@@ -182,9 +189,48 @@ def test_the_zip_is_stored_and_its_codec_config_has_only_umis_keys(gen: Generate
             meta = json.loads(zf.read("data/camera0_rgb/.zarray"))
     assert meta["zarr_format"] == 2
     compressor = meta["compressor"]
-    assert set(compressor) == {"id", *UMI_JPEGXL_KEYS}
-    assert compressor["id"] == "imagecodecs_jpegxl"
-    assert compressor["level"] == 99 and compressor["lossless"] is False
+    assert set(compressor) == {"id", *UMI_KEYS[compressor["id"]]}
+    if CODEC_OF[out.name] == "jpeg":
+        assert compressor["id"] == "imagecodecs_jpeg"
+        assert compressor["level"] == 97 and compressor["subsampling"] == "444"
+        assert compressor["tables"] is None and compressor["header"] is None
+    else:
+        assert compressor["id"] == "imagecodecs_jpegxl"
+        assert compressor["level"] == 99 and compressor["lossless"] is False
+    details = dict(root.attrs)["maniwav_export"]["format_details"]
+    assert details["camera_codec"] == compressor
+
+
+def test_the_default_camera_codec_is_jpeg_444_at_quality_97():
+    assert ExportOptions().camera_codec == "jpeg"
+    assert ExportOptions().camera_jpeg_quality == 97
+    with pytest.raises(Exception, match="camera_codec must be one of jpeg, jpegxl"):
+        ExportOptions(camera_codec="png").check()
+    with pytest.raises(Exception, match="camera_jpeg_quality"):
+        ExportOptions(camera_jpeg_quality=0).check()
+
+
+def test_jpeg_codec_round_trip_and_config_compatibility():
+    codec = Jpeg(level=97, subsampling="444")
+    config = codec.get_config()
+    assert list(config) == ["id", *UMI_JPEG_KEYS]
+    rebuilt = numcodecs.get_codec(dict(config))
+    assert isinstance(rebuilt, Jpeg) and rebuilt.get_config() == config
+    # a config written by today's imagecodecs class (extra keys, unset) still opens
+    newer = {**config, "lossless": None, "predictor": None, "squeeze": None}
+    assert isinstance(numcodecs.get_codec(newer), Jpeg)
+    with pytest.raises(TypeError):
+        Jpeg(level=97, bogus=1)
+    with pytest.raises(TypeError):
+        Jpeg(lossless=True)
+    img = reference_square(SPEC, 10)
+    blob = codec.encode(img[None])
+    decoded = codec.decode(blob)
+    assert decoded.shape == (224, 224, 3)
+    assert 35 < psnr_db(decoded, img) < 80  # lossy
+    out = np.zeros((1, 224, 224, 3), np.uint8)  # zarr 2 decodes a whole chunk into ``out``
+    codec.decode(blob, out=out)
+    np.testing.assert_array_equal(out[0], decoded)
 
 
 def test_codec_round_trip_and_config_compatibility():
@@ -245,11 +291,15 @@ def test_umis_pinned_zarr_2_16_stack_reads_the_zip(gen: Generated, exported, tmp
     report = json.loads(proc.stdout)
     assert report["episode_ends"] == list(root["meta/episode_ends"][:])
     assert report["arrays"]["camera0_rgb"] == [[len(frames_of(gen)), 224, 224, 3], "uint8"]
-    assert set(report["compressor"]) == {"id", *UMI_JPEGXL_KEYS}
+    compressor = report["compressor"]
+    assert compressor["id"] == f"imagecodecs_{CODEC_OF[out.name]}"
+    assert set(compressor) == {"id", *UMI_KEYS[compressor["id"]]}
     images = np.load(frames)
+    ours = root["data/camera0_rgb"]
     for k, index in enumerate(frames_of(gen)):
-        if k % 37 == 0:  # another libjxl decodes a little differently; still the same picture
+        if k % 37 == 0:  # another libjxl/libjpeg decodes a little differently
             assert psnr_db(images[k], reference_square(SPEC, index)) > 35
+            assert psnr_db(images[k], ours[k]) > 45
 
 
 def frames_of(gen: Generated) -> list[int]:

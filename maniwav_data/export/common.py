@@ -78,6 +78,9 @@ decoder's deblocking: its error drifts until the next keyframe and only a strong
 reduction averages it away (measured: 49.0 dB worst frame at 9.05x, 38.4 dB at 2.1x)."""
 
 
+CAMERA_CODECS = ("jpeg", "jpegxl")
+
+
 @dataclass(frozen=True)
 class ExportOptions:
     """Tuning of an export; the defaults are what UMI/ManiWAV training code expects.
@@ -86,9 +89,20 @@ class ExportOptions:
         samples_per_block: length of the per-frame audio blocks ``mic_0``/``mic_1`` (800
             for ManiWAV compatibility).
         image_size: side of the square centre-crop frames of umi-zarr and lerobot (pixels).
-        jpegxl_level: JPEG XL level of ``camera0_rgb`` (99 as UMI, lossy).
+        camera_codec: image codec of umi-zarr's ``camera0_rgb``: ``"jpeg"``
+            (``imagecodecs_jpeg``, 4:4:4) or ``"jpegxl"`` (``imagecodecs_jpegxl``, UMI's own
+            choice). Both open in UMI's and ManiWAV's readers (their ``register_codecs``
+            registers both ids). At 224 px JPEG costs ~0.35 ms a frame to encode and ~0.5 ms
+            to decode against ~4.3 ms and ~1.9 ms for JPEG XL level 99, at 0.6-1.6 dB lower
+            PSNR and ~17 % more bytes (measured on the real GoPro fixtures, docs/export.md):
+            the export keeps pace with decoding, and every training epoch decodes each
+            frame again.
+        camera_jpeg_quality: JPEG quality of ``camera0_rgb`` (1-100); 97 is ~45 dB on real
+            GoPro frames, within ~1 dB of JPEG XL level 99.
+        jpegxl_level: JPEG XL level of ``camera0_rgb`` with ``camera_codec="jpegxl"`` (99 as
+            UMI, lossy).
         jpegxl_effort: JPEG XL encoder effort 1-9. 2 encodes a 224x224 frame in about 4 ms
-            (3-4: about 6 ms for ~0.4 dB more), so encoding does not bound the export.
+            (3-4: about 6 ms for ~0.4 dB more).
         encode_threads: image encoder threads; 0 means one per core.
         decode_threads: FFmpeg decoder threads; 0 lets FFmpeg choose.
         decode_skip_loop_filter: skip the in-loop deblocking filter when decoding the
@@ -114,6 +128,8 @@ class ExportOptions:
 
     samples_per_block: int = 800
     image_size: int = 224
+    camera_codec: str = "jpeg"
+    camera_jpeg_quality: int = 97
     jpegxl_level: int = 99
     jpegxl_effort: int = 2
     encode_threads: int = 0
@@ -136,6 +152,14 @@ class ExportOptions:
         if not 16 <= self.image_size <= 4096 or self.image_size % 2:
             raise ConfigError(
                 f"image_size must be even and in 16..4096 pixels (H.264 4:2:0), got {self.image_size}"
+            )
+        if self.camera_codec not in CAMERA_CODECS:
+            raise ConfigError(
+                f"camera_codec must be one of {', '.join(CAMERA_CODECS)}, got {self.camera_codec!r}"
+            )
+        if not 1 <= self.camera_jpeg_quality <= 100:
+            raise ConfigError(
+                f"camera_jpeg_quality must be in 1..100, got {self.camera_jpeg_quality}"
             )
         if not 1 <= self.jpegxl_effort <= 9:
             raise ConfigError(f"jpegxl_effort must be in 1..9, got {self.jpegxl_effort}")

@@ -4,7 +4,8 @@ Layout (zarr format 2; a folder, or a ``.zarr.zip`` when the output name ends in
 
     .zattrs                       {"maniwav_export": export info (schemas/export)}
     meta/episode_ends             (E,) int64 cumulative frame counts, uncompressed
-    data/camera0_rgb              (N, S, S, 3) uint8, chunks (1, S, S, 3), imagecodecs_jpegxl
+    data/camera0_rgb              (N, S, S, 3) uint8, chunks (1, S, S, 3), imagecodecs_jpeg
+                                  (4:4:4) or, with camera_codec="jpegxl", imagecodecs_jpegxl
     data/robot0_eef_pos           (N, 3) float32        } only when every episode has poses
     data/robot0_eef_rot_axis_angle (N, 3) float32       }
     data/robot0_gripper_width     (N, 1) float32        }
@@ -21,6 +22,10 @@ Layout (zarr format 2; a folder, or a ``.zarr.zip`` when the output name ends in
 ``audio/<channel>[audio_frame_index[k] : audio_frame_index[k] + samples_per_block]`` equals
 ``mic_<c>[k]`` for every frame. Low-dim arrays are uncompressed, as UMI's. Frames are decoded
 once, encoded in a thread pool (imagecodecs releases the GIL) and written chunk by chunk.
+
+Both camera codecs are numcodecs classes whose config holds exactly the keys of UMI's
+vendored classes (``diffusion_policy/codecs/imagecodecs_numcodecs.py``), whose constructors
+reject any other key: a config written by today's imagecodecs classes would not open there.
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ from .common import (
     BLOCK_RULE,
     AudioCursor,
     ExportEpisode,
+    ExportOptions,
     ExportPlan,
     cut_blocks,
     export_info,
@@ -65,6 +71,17 @@ UMI_JPEGXL_KEYS = (
     "index",
     "keeporientation",
     "numthreads",
+)
+UMI_JPEG_KEYS = (
+    "bitspersample",
+    "tables",
+    "header",
+    "colorspace_data",
+    "colorspace_jpeg",
+    "level",
+    "subsampling",
+    "optimize",
+    "smoothing",
 )
 _CHUNK_BYTES = 1 << 20
 _AUDIO_CHUNK_SAMPLES = 1 << 19
@@ -143,9 +160,89 @@ class JpegXl(Codec):  # type: ignore[misc]
         )
 
 
+class Jpeg(Codec):  # type: ignore[misc]
+    """JPEG numcodecs codec compatible with UMI's vendored ``Jpeg`` class.
+
+    UMI's class takes only the keys in :data:`UMI_JPEG_KEYS`; today's imagecodecs class adds
+    ``lossless``, ``predictor`` and ``squeeze``, which UMI's constructor rejects. This class
+    writes only UMI's keys and tolerates (ignores, when unset) the newer keys when reading.
+    ``tables``/``header`` (abbreviated JPEG streams) are never written, so only ``None`` is
+    accepted for them.
+    """
+
+    codec_id = "imagecodecs_jpeg"
+
+    def __init__(
+        self,
+        bitspersample: int | None = None,
+        tables: Any = None,
+        header: Any = None,
+        colorspace_data: int | str | None = None,
+        colorspace_jpeg: int | str | None = None,
+        level: int | None = None,
+        subsampling: str | None = None,
+        optimize: bool | None = None,
+        smoothing: bool | None = None,
+        **newer_keys: Any,
+    ) -> None:
+        unknown = set(newer_keys) - {"lossless", "predictor", "squeeze"}
+        if unknown:
+            raise TypeError(f"unexpected Jpeg config keys {sorted(unknown)}")
+        if newer_keys.get("lossless") or tables is not None or header is not None:
+            raise TypeError("Jpeg: lossless, tables and header streams are not supported")
+        self.bitspersample = bitspersample
+        self.tables = tables
+        self.header = header
+        self.colorspace_data = colorspace_data
+        self.colorspace_jpeg = colorspace_jpeg
+        self.level = level
+        self.subsampling = subsampling
+        self.optimize = optimize
+        self.smoothing = smoothing
+
+    def get_config(self) -> dict[str, Any]:
+        return {"id": self.codec_id, **{k: getattr(self, k) for k in UMI_JPEG_KEYS}}
+
+    def encode(self, buf: Any) -> bytes:
+        image = np.asarray(buf)
+        if image.ndim > 3 and np.prod(image.shape[:-3]) == 1:  # a (1, H, W, C) chunk
+            image = image.reshape(image.shape[-3:])
+        return bytes(
+            imagecodecs.jpeg8_encode(
+                image,
+                level=self.level,
+                colorspace=self.colorspace_data,
+                outcolorspace=self.colorspace_jpeg,
+                subsampling=self.subsampling,
+                optimize=self.optimize,
+                smoothing=self.smoothing,
+            )
+        )
+
+    def decode(self, buf: Any, out: Any = None) -> Any:
+        image = imagecodecs.jpeg8_decode(
+            buf, colorspace=self.colorspace_jpeg, outcolorspace=self.colorspace_data
+        )
+        if out is None:
+            return image
+        target = np.asarray(out)
+        target.reshape(image.shape)[...] = image
+        return out
+
+
+def camera_codec(options: ExportOptions) -> Codec:
+    """The numcodecs codec of ``camera0_rgb`` that ``options`` ask for (one encoder thread:
+    frames are encoded in parallel by the export's pool)."""
+    if options.camera_codec == "jpeg":
+        return Jpeg(level=options.camera_jpeg_quality, subsampling="444")
+    return JpegXl(level=options.jpegxl_level, effort=options.jpegxl_effort, numthreads=1)
+
+
 def register_codec() -> None:
-    """Register :class:`JpegXl` under ``imagecodecs_jpegxl`` (replacing any other)."""
+    """Register :class:`JpegXl` and :class:`Jpeg` under ``imagecodecs_jpegxl`` and
+    ``imagecodecs_jpeg`` (replacing any other)."""
     numcodecs.register_codec(JpegXl, codec_id=JpegXl.codec_id)
+    numcodecs.register_codec(Jpeg, codec_id=Jpeg.codec_id)
 
 
 register_codec()
@@ -177,15 +274,15 @@ class _Spool:
 
 
 def _encoded_frames(
-    plan: ExportPlan, ep: ExportEpisode, codec: JpegXl, pool: ThreadPoolExecutor
+    plan: ExportPlan, ep: ExportEpisode, codec: Codec, pool: ThreadPoolExecutor
 ) -> Iterator[list[bytes]]:
     """Decode the episode's frames once (threaded) and encode them in ``pool``.
 
     Four stages overlap: a thread decodes (:func:`~maniwav_data.media.frames.iter_frames`), a
-    prefetch thread resizes (FFmpeg releases the GIL),
-    ``pool`` encodes (libjxl releases the GIL), and the caller writes. One batch is
-    submitted to the pool before the previous one is handed to the caller, so the encoders
-    keep working while the caller writes; at most two decoded and two encoded batches are
+    prefetch thread resizes (FFmpeg releases the GIL), ``pool`` encodes (libjpeg-turbo and
+    libjxl release it too), and the caller writes. One batch is submitted to the pool before
+    the previous one is handed to the caller, so the encoders keep working while the caller
+    writes; at most two decoded and two encoded batches are
     held (memory is bounded by ``batch_frames``, not by the episode).
     """
     options = plan.options
@@ -227,9 +324,7 @@ class _Arrays:
             (n, size, size, 3),
             (1, size, size, 3),
             "uint8",
-            JpegXl(
-                level=plan.options.jpegxl_level, effort=plan.options.jpegxl_effort, numthreads=1
-            ).get_config(),
+            camera_codec(plan.options).get_config(),
         )
         self.streams: dict[str, RowStream] = {}
         if plan.has_poses:
@@ -336,7 +431,7 @@ def export_umi_zarr(plan: ExportPlan, progress: ProgressCallback = no_progress) 
         "store": "zip" if as_zip else "directory",
         "zarr_format": 2,
         "image_size": options.image_size,
-        "jpegxl": {"level": options.jpegxl_level, "effort": options.jpegxl_effort},
+        "camera_codec": camera_codec(options).get_config(),
         "frame_arrays": ["camera0_rgb"]
         + (
             [
@@ -358,7 +453,7 @@ def export_umi_zarr(plan: ExportPlan, progress: ProgressCallback = no_progress) 
     info = export_info(plan, details)
     frame_ends = np.cumsum([e.n_frames for e in plan.episodes]).astype(np.int64)
     audio_ends = np.cumsum([e.n_audio_samples for e in plan.episodes]).astype(np.int64)
-    codec = JpegXl(level=options.jpegxl_level, effort=options.jpegxl_effort, numthreads=1)
+    codec = camera_codec(options)
     workers = options.encode_threads or default_workers()
     total = plan.n_frames
     done = 0
@@ -386,7 +481,7 @@ def export_umi_zarr(plan: ExportPlan, progress: ProgressCallback = no_progress) 
         arrays = _Arrays(store, plan)
         progress(ProgressEvent("export", 0, total))
         spool: _Spool | None = None
-        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="jxl") as pool:
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="camera-codec") as pool:
             for k, ep in enumerate(plan.episodes):
                 nxt = plan.episodes[k + 1] if k + 1 < len(plan.episodes) else None
                 has_variants = (

@@ -74,9 +74,29 @@ class _JpegXlDecoder:
         )
 
 
+class _JpegDecoder:
+    """Decoder of the ``imagecodecs_jpeg`` codec (the export's default camera codec), one
+    ``imagecodecs.jpeg8_decode`` call, for the same reason as :class:`_JpegXlDecoder`."""
+
+    def __init__(self, config: dict[str, Any]) -> None:
+        if config.get("tables") is not None or config.get("header") is not None:
+            raise ValueError("abbreviated JPEG streams (tables, header) are not supported")
+        self.colorspace = config.get("colorspace_jpeg")
+        self.outcolorspace = config.get("colorspace_data")
+
+    def decode(self, buf: Any) -> Any:
+        import imagecodecs
+
+        return imagecodecs.jpeg8_decode(
+            buf, colorspace=self.colorspace, outcolorspace=self.outcolorspace
+        )
+
+
 def _get_codec(config: dict[str, Any]) -> Any:
     if config.get("id") == "imagecodecs_jpegxl":
         return _JpegXlDecoder(config)
+    if config.get("id") == "imagecodecs_jpeg":
+        return _JpegDecoder(config)
     return numcodecs.get_codec(config)
 
 

@@ -215,7 +215,7 @@ def test_decode_mode_reaches_the_decoder_and_is_recorded(workspace: Path, tmp_pa
     """``--decode``: on the real GoPro streams (deblocked H.264, 848x480, a 2.1x reduction to
     224 px) ``auto`` decodes exactly, where skipping the deblocking would show; ``fast``
     skips it (the frames differ, drifting until the next keyframe); the export says which."""
-    import maniwav_data.export.umi_zarr  # noqa: F401  (registers UMI's JPEG XL codec)
+    import maniwav_data.export.umi_zarr  # noqa: F401  (registers UMI's JPEG and JPEG XL codecs)
 
     arrays = {}
     for mode, recorded in (("auto", None), ("exact", False), ("fast", True)):

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import librosa
 import numpy as np
 import scipy.fft
+import scipy.sparse
 import soxr
 
 from maniwav_data.errors import ConfigError
@@ -121,8 +122,8 @@ def mel_power_db(
 
 
 @functools.lru_cache(maxsize=8)
-def _stft_setup(params: LogMelParams) -> tuple[np.ndarray, np.ndarray]:
-    """``(n_fft,) float32`` window and ``(n_mels, 1 + n_fft // 2) float32`` Slaney
+def _stft_setup(params: LogMelParams) -> tuple[np.ndarray, scipy.sparse.csr_matrix]:
+    """``(n_fft,) float32`` window and ``(n_mels, 1 + n_fft // 2) float32`` sparse Slaney
     filterbank of ``params``, built once per process (rebuilding the filterbank on every
     call cost 8 ms, more than the transform itself)."""
     window = librosa.filters.get_window("hann", params.win_length, fftbins=True)
@@ -135,8 +136,9 @@ def _stft_setup(params: LogMelParams) -> tuple[np.ndarray, np.ndarray]:
         fmax=params.f_max_hz,
     ).astype(np.float32)
     window.setflags(write=False)
-    fb.setflags(write=False)
-    return window, fb
+    # sparse: each bin lies in at most two triangles, and the dense product was a fifth
+    # of the log-mel's time
+    return window, scipy.sparse.csr_matrix(fb)
 
 
 def _mel_power(y: np.ndarray, params: LogMelParams) -> np.ndarray:
@@ -295,40 +297,71 @@ def sinc_resample_kernel(
     return out, width
 
 
+@dataclass(frozen=True)
+class _SincPlan:
+    """``sinc_resample``'s kernel laid out for two matrix products per window.
+
+    Torchaudio's strided conv1d computes output block ``j`` (``new`` samples, one per
+    phase) from ``padded[orig * j : orig * j + taps]``. Viewing ``padded`` as rows of
+    ``S = orig * group`` samples, the ``group`` blocks of row ``r`` read row ``r`` and the
+    first ``taps - orig`` samples of row ``r + 1``: ``rows[:-1] @ top + rows[1:, :L] @
+    bottom`` with banded matrices ``top (S, group * new)`` and ``bottom (L, group * new)``.
+    Two contiguous products (0.36 ms for a 2 s window at 48 kHz) instead of the 14 narrow
+    ones of a per-row-of-``orig`` loop (1 ms); the result equals it to float64 rounding.
+    """
+
+    orig: int
+    new: int
+    width: int
+    group: int
+    top: np.ndarray
+    bottom: np.ndarray
+
+
+@functools.lru_cache(maxsize=8)
+def _sinc_plan(orig_hz: int, new_hz: int, lowpass_filter_width: int, rolloff: float) -> _SincPlan:
+    kernel, width = sinc_resample_kernel(orig_hz, new_hz, lowpass_filter_width, rolloff)
+    g = math.gcd(int(orig_hz), int(new_hz))
+    orig, new = int(orig_hz) // g, int(new_hz) // g
+    taps = kernel.shape[1]
+    spill = taps - orig  # samples a block reads past its own ``orig``: 2 * width
+    group = max(1, -(-spill // orig))  # so that the spill stays within the next row
+    row = orig * group
+    band = np.zeros((row + spill, group * new), np.float64)
+    k64 = kernel.astype(np.float64).T  # (taps, new)
+    for b in range(group):
+        band[orig * b : orig * b + taps, new * b : new * (b + 1)] = k64
+    top, bottom = band[:row].copy(), band[row:].copy()
+    top.setflags(write=False)
+    bottom.setflags(write=False)
+    return _SincPlan(orig, new, width, group, top, bottom)
+
+
 def sinc_resample(
     audio: np.ndarray, orig_hz: int, new_hz: int, params: AstParams = DEFAULT_AST
 ) -> np.ndarray:
     """``(n,) float32`` at ``orig_hz`` -> ``(ceil(n * new / orig),) float32`` at ``new_hz``,
     as ``torchaudio.transforms.Resample(orig_hz, new_hz)`` computes it: zero-pad ``width``
     before and ``width + orig`` after, correlate each output phase's kernel at stride
-    ``orig``, interleave the phases, keep ``ceil(new * n / orig)`` samples."""
+    ``orig``, interleave the phases, keep ``ceil(new * n / orig)`` samples (in float64;
+    see :class:`_SincPlan` for how)."""
     audio = _check_mono(audio)
     if orig_hz <= 0 or new_hz <= 0:
         raise ConfigError(f"invalid sample rates {orig_hz} -> {new_hz} Hz")
     if orig_hz == new_hz:
         return audio
-    kernel, width = sinc_resample_kernel(
-        orig_hz, new_hz, params.lowpass_filter_width, params.rolloff
-    )
-    g = math.gcd(int(orig_hz), int(new_hz))
-    orig, new = int(orig_hz) // g, int(new_hz) // g
-    taps = kernel.shape[1]
-    n_taps_blocks = -(-taps // orig)
-    padded = np.pad(audio.astype(np.float64), (width, width + orig))
-    n_blocks = (len(padded) - taps) // orig + 1
-    # torchaudio's strided conv1d, polyphase: output j of phase p is
-    # sum_k kernel[p, k] * padded[orig * j + k]; with padded viewed as rows of ``orig``
-    # samples that is sum_m rows[j + m] @ kernel[p, orig * m : orig * (m + 1)], a few
-    # contiguous (n_blocks, orig) @ (orig, new) products (a strided-view product was 2x slower)
-    extra = (n_blocks + n_taps_blocks) * orig - len(padded)
-    rows = np.pad(padded, (0, max(0, extra)))[: (n_blocks + n_taps_blocks) * orig]
-    rows = rows.reshape(-1, orig)
-    k64 = np.pad(kernel.astype(np.float64), ((0, 0), (0, n_taps_blocks * orig - taps)))
-    out = np.zeros((n_blocks, new), np.float64)
-    for m in range(n_taps_blocks):
-        out += rows[m : m + n_blocks] @ k64[:, orig * m : orig * (m + 1)].T
-    out = out.reshape(-1)  # phases interleaved, as torchaudio's transpose + reshape
-    return np.ascontiguousarray(out[: math.ceil(new * len(audio) / orig)], np.float32)
+    plan = _sinc_plan(int(orig_hz), int(new_hz), params.lowpass_filter_width, params.rolloff)
+    n = len(audio)
+    n_blocks = n // plan.orig + 1  # torchaudio's (n + 2 width + orig - taps) // orig + 1
+    row = plan.orig * plan.group
+    n_rows = -(-n_blocks // plan.group)
+    padded = np.zeros((n_rows + 1) * row, np.float64)  # + 1 row: the last row's spill
+    padded[plan.width : plan.width + n] = audio
+    rows = padded.reshape(n_rows + 1, row)
+    out = rows[:-1] @ plan.top
+    out += rows[1:, : len(plan.bottom)] @ plan.bottom
+    # each row of ``out`` is ``group`` blocks of ``new`` phases: torchaudio's interleaving
+    return out.reshape(-1)[: math.ceil(plan.new * n / plan.orig)].astype(np.float32)
 
 
 @functools.lru_cache(maxsize=8)
@@ -362,6 +395,14 @@ def _symmetric_hann(n: int) -> np.ndarray:
     return window
 
 
+@functools.lru_cache(maxsize=8)
+def _kaldi_mel_sparse(params: AstParams = DEFAULT_AST) -> scipy.sparse.csr_matrix:
+    """:func:`kaldi_mel_filters` transposed, sparse: ``(num_mel_bins, fft_length // 2 + 1)``.
+    Each FFT bin lies in at most two triangles, so the product reads about 2 of every 64
+    weights the dense one multiplies (0.26 ms of a 2 s window's 1.1 ms went to zeros)."""
+    return scipy.sparse.csr_matrix(kaldi_mel_filters(params).T)
+
+
 def kaldi_fbank(audio_16k: np.ndarray, params: AstParams = DEFAULT_AST) -> np.ndarray:
     """``(n,) float32`` audio at ``params.sample_rate_hz`` -> ``(max_length, num_mel_bins)
     float32`` log mel filterbank: what ``ASTFeatureExtractor(num_mel_bins, max_length,
@@ -371,18 +412,32 @@ def kaldi_fbank(audio_16k: np.ndarray, params: AstParams = DEFAULT_AST) -> np.nd
     out = np.zeros((params.max_length, params.num_mel_bins), np.float32)
     if len(y) < params.frame_length:
         return out
+    n_frames = min(1 + (len(y) - params.frame_length) // params.hop_length, params.max_length)
     frames = np.lib.stride_tricks.sliding_window_view(y, params.frame_length)[:: params.hop_length][
-        : params.max_length
+        :n_frames
     ]
-    frames = frames - frames.mean(axis=1, keepdims=True)
-    emphasised = np.empty_like(frames)
-    emphasised[:, 1:] = frames[:, 1:] - params.preemphasis * frames[:, :-1]
-    emphasised[:, 0] = frames[:, 0] * (1.0 - params.preemphasis)
+    mean = frames.mean(axis=1, keepdims=True)  # (n_frames, 1): Kaldi's DC removal
+    # Pre-emphasis after DC removal, (x[k] - m) - c (x[k - 1] - m) = (x[k] - c x[k - 1])
+    # - (1 - c) m, taken once over the whole signal rather than per overlapping frame, and
+    # written, windowed, straight into the zero-padded FFT input: three passes over the
+    # frames instead of six (the per-frame form took longer than the FFT itself)
+    c = params.preemphasis
+    diff = np.empty_like(y)
+    diff[0] = 0.0
+    np.multiply(y[:-1], -c, out=diff[1:])
+    diff[1:] += y[1:]
+    shifted = np.lib.stride_tricks.sliding_window_view(diff, params.frame_length)[
+        :: params.hop_length
+    ][:n_frames]
+    padded = np.zeros((n_frames, params.fft_length), np.float64)
+    emphasised = padded[:, : params.frame_length]
+    np.subtract(shifted[:, 1:], (1.0 - c) * mean, out=emphasised[:, 1:])
+    emphasised[:, 0] = (frames[:, 0] - mean[:, 0]) * (1.0 - c)
     emphasised *= _symmetric_hann(params.frame_length)
-    spectrum = scipy.fft.rfft(emphasised, n=params.fft_length, axis=1, overwrite_x=True)
-    power = spectrum.real**2 + spectrum.imag**2
-    mel = np.maximum(_KALDI_LOG_FLOOR, power @ kaldi_mel_filters(params))
-    out[: len(mel)] = np.log(mel)
+    spectrum = scipy.fft.rfft(padded, axis=1, overwrite_x=True)
+    power = spectrum.real**2 + spectrum.imag**2  # (n_frames, fft_length // 2 + 1)
+    mel = _kaldi_mel_sparse(params) @ power.T  # (num_mel_bins, n_frames)
+    np.log(np.maximum(_KALDI_LOG_FLOOR, mel.T), out=out[:n_frames], casting="same_kind")
     return out
 
 

@@ -436,9 +436,17 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
     def _images(self, frames_idx: np.ndarray) -> np.ndarray:
         """``(To, 3, S, S) float32`` in ``[0, 1]`` of the given frames."""
         frames = self._reader().frames(frames_idx)  # (To, S, S, 3) uint8
-        rgb = np.ascontiguousarray(frames.transpose(0, 3, 1, 2), dtype=np.float32)
-        rgb *= np.float32(1.0 / 255.0)
+        rgb = np.empty((frames.shape[0], frames.shape[3], *frames.shape[1:3]), np.float32)
+        # one pass: cast, scale and transpose together (the same float32 products as a
+        # cast followed by ``*=``)
+        np.multiply(frames.transpose(0, 3, 1, 2), np.float32(1.0 / 255.0), out=rgb)
         return rgb
+
+    def _sample_audio(self, i: int) -> list[np.ndarray]:
+        """The features of sample ``i``'s window, one array per audio channel."""
+        window, _, _ = self._audio_window(i)
+        window, _ = self._mix(i, window)
+        return [self.audio_features(window[:, c]) for c in range(len(self.audio_keys))]
 
     def _thread_pool(self) -> ThreadPoolExecutor | None:
         """This process's sample-building threads, in a process that is not a DataLoader
@@ -454,37 +462,49 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
         return self._pool
 
     def __getitem__(self, i: int) -> dict[str, Any]:
-        return self._build(self._check_index(i), self._thread_pool())
+        return self.__getitems__([i])[0]
 
     def __getitems__(self, indices: list[int]) -> list[dict[str, Any]]:
-        """The samples of a batch (DataLoader fetches a batch with one call): built in this
-        process's pool, one sample per thread, outside DataLoader workers."""
-        checked = [self._check_index(i) for i in indices]
-        pool = self._thread_pool()
-        if pool is None or len(checked) < 2:
-            return [self._build(i, pool) for i in checked]
-        # no nested submits from pool threads: each builds its sample alone
-        return list(pool.map(self._build, checked))
+        """The samples of a batch (DataLoader fetches a batch with one call).
 
-    def _build(self, i: int, pool: ThreadPoolExecutor | None = None) -> dict[str, Any]:
+        The index math and the pose math run once for the whole batch (numpy over a
+        leading batch axis: per sample, scipy's rotations and the small matrix products
+        cost more in call overhead than in arithmetic). Image decoding and the audio
+        features are per sample; outside DataLoader workers they run in this process's
+        pool (JPEG XL decoding, FFTs and matrix products release the GIL) while this
+        thread does the poses and the first sample's audio. Each sample's arrays are
+        computed by the same calls whatever the batch, so ``ds[i]`` equals
+        ``ds.__getitems__([..., i, ...])`` at ``i``'s place exactly.
+        """
+        ids = [self._check_index(i) for i in indices]
+        if not ids:
+            return []
+        pool = self._thread_pool()
         self._limit_blas()
-        image, lowdim, action = self._steps(self.index[i])
-        # JPEG XL decoding releases the GIL: it overlaps with the audio work below
-        pending = pool.submit(self._images, image) if pool is not None else None
+        image, lowdim, action = self._steps(self.index[ids])
+        if pool is not None:
+            rgb_jobs = [pool.submit(self._images, frames) for frames in image]
+            audio_jobs = [pool.submit(self._sample_audio, i) for i in ids[1:]]
         eef_pos, eef_rot, grip, act = self._lowdim(lowdim, action)
-        window, _, _ = self._audio_window(i)
-        window, _ = self._mix(i, window)
-        audio = [self.audio_features(window[:, c]) for c in range(len(self.audio_keys))]
-        rgb = pending.result() if pending is not None else self._images(image)
-        obs: dict[str, torch.Tensor] = {
-            IMAGE_KEY: torch.from_numpy(rgb),
-            POS_KEY: torch.from_numpy(eef_pos),
-            ROT_KEY: torch.from_numpy(eef_rot),
-            GRIPPER_KEY: torch.from_numpy(grip),
-        }
-        for key, features in zip(self.audio_keys.values(), audio, strict=True):
-            obs[key] = torch.from_numpy(features)
-        return {"obs": obs, "action": torch.from_numpy(act)}
+        audio = [self._sample_audio(ids[0])]
+        if pool is not None:
+            audio += [job.result() for job in audio_jobs]
+            rgb = [job.result() for job in rgb_jobs]
+        else:
+            audio += [self._sample_audio(i) for i in ids[1:]]
+            rgb = [self._images(frames) for frames in image]
+        samples = []
+        for b in range(len(ids)):
+            obs: dict[str, torch.Tensor] = {
+                IMAGE_KEY: torch.from_numpy(rgb[b]),
+                POS_KEY: torch.from_numpy(eef_pos[b]),
+                ROT_KEY: torch.from_numpy(eef_rot[b]),
+                GRIPPER_KEY: torch.from_numpy(grip[b]),
+            }
+            for key, features in zip(self.audio_keys.values(), audio[b], strict=True):
+                obs[key] = torch.from_numpy(features)
+            samples.append({"obs": obs, "action": torch.from_numpy(act[b])})
+        return samples
 
     # ---- normalization ----------------------------------------------------------------------
 

@@ -24,7 +24,8 @@ Before timing, ours and ManiWAV's are checked to build the same images, poses an
 for a few samples, and ManiWAV's last audio block to equal the end of our window with
 ``audio_end_after_frame_s=1/60``. Each row runs in a fresh process (``_common.run_child``):
 ``num_workers=0``, batch 8, the best of ``--rounds`` passes over ``--samples`` random
-samples (seed 0); the rounds are interleaved (each loader once per round), so a drifting
+samples (seed 0), wall time and the process's CPU time (all its threads) per sample; the
+rounds are interleaved (each loader once per round), so a drifting
 load on a shared machine touches every loader alike. RSS is the process's after warm-up and its peak (``VmHWM``); ManiWAV's
 grows with the export (it holds all of it), ours does not.
 
@@ -351,9 +352,10 @@ if CHECK:  # ManiWAV's and our loader build the same sample
             torch.testing.assert_close(a["obs"]["mic_0"][-800:], b["obs"]["mic_0"][-1], rtol=0, atol=0)
 ds[len(ds) - 1]  # warm up (lazy imports, first-call setup)
 base_mib = rss_mib()
-walls = []
+walls, cpus = [], []
 for _ in range(ROUNDS):
     loader = DataLoader(ds, batch_size=BATCH, num_workers=0)
+    c0 = time.process_time()
     t0 = time.perf_counter()
     n = 0
     for b in loader:
@@ -362,8 +364,9 @@ for _ in range(ROUNDS):
         n += len(b["action"])
         shape = tuple(b["obs"]["mic_0"].shape)
     walls.append(time.perf_counter() - t0)
-RESULT = {"samples": n, "wall_s": min(walls), "base_mib": base_mib, "open_s": open_s,
-          "audio_shape": shape}
+    cpus.append(time.process_time() - c0)  # every thread of the process: our pool's too
+RESULT = {"samples": n, "wall_s": min(walls), "cpu_s": min(cpus), "base_mib": base_mib,
+          "open_s": open_s, "audio_shape": shape}
 """
 
 
@@ -436,6 +439,7 @@ def main() -> None:
     if maniwav_python:  # ManiWAV's loader with its own feature chain, on its own stack
         rows.insert(1, ("maniwav+ast", "its forward's AST chain", None))
     rates: dict[str, float] = {}
+    cpu_per_sample_ms: dict[str, float] = {}
     # rounds outside, loaders inside: on a shared machine the load drifts over minutes, so
     # every loader gets a pass in each stretch of time and keeps its best
     for _ in range(args.rounds):
@@ -458,16 +462,19 @@ def main() -> None:
             finally:
                 sys.executable = own
             rate = res["samples"] / res["wall_s"]
+            cpu_ms = res["cpu_s"] / res["samples"] * 1e3
             print(
-                f"{name:>14}: {rate:6.1f} samples/s ({res['samples']} in {res['wall_s']:.2f} s; "
+                f"{name:>14}: {rate:6.1f} samples/s, CPU {cpu_ms:5.2f} ms/sample "
+                f"({res['samples']} in {res['wall_s']:.2f} s; "
                 f"audio {tuple(res['audio_shape'])}; opened in {res['open_s']:.2f} s)  RSS "
                 f"{res['base_mib']:.0f} MiB after warm-up, peak {peak_mib:.0f} MiB",
                 flush=True,
             )
             rates[name] = max(rate, rates.get(name, 0.0))
+            cpu_per_sample_ms[name] = min(cpu_ms, cpu_per_sample_ms.get(name, float("inf")))
     print(f"best of {args.rounds} rounds:")
     for name, rate in rates.items():
-        print(f"{name:>14}: {rate:6.1f} samples/s")
+        print(f"{name:>14}: {rate:6.1f} samples/s, CPU {cpu_per_sample_ms[name]:5.2f} ms/sample")
     m = rates["maniwav"]
     for feats in ("ast", "log_mel"):
         print(f"ours {feats} / maniwav = {rates[f'ours {feats}'] / m:.2f}x (target >= 2x)")

@@ -479,6 +479,33 @@ def test_noise_mixing_does_not_depend_on_workers(export: Path, mixer) -> None:
     assert (epoch3 - epoch4).abs().amax() > 1e-3
 
 
+def test_a_batch_holds_exactly_the_single_samples(export: Path, mixer) -> None:
+    """``__getitems__`` (what DataLoader calls) computes the poses over the whole batch and
+    the images and audio in threads: each sample equals ``ds[i]`` bit for bit, with the
+    threads on or off, features on and noise mixed in, in any order and with repeats."""
+    indices = [0, 91, 5, 120, 5, 48, len(ManiwavDataset(export)) - 1]
+    for features in ("ast", "log_mel"):
+        threaded = ManiwavDataset(export, DatasetConfig(audio_features=features), mixer)
+        serial = ManiwavDataset(
+            export, DatasetConfig(audio_features=features, overlap_decode=False), mixer
+        )
+        threaded.set_epoch(1)
+        serial.set_epoch(1)
+        batch = threaded.__getitems__(indices)
+        assert len(batch) == len(indices)
+        for got, i in zip(batch, indices, strict=True):
+            for ds in (threaded, serial):
+                one = ds[i]
+                assert torch.equal(got["action"], one["action"])
+                assert got["obs"].keys() == one["obs"].keys()
+                for key, value in one["obs"].items():
+                    assert got["obs"][key].dtype == value.dtype == torch.float32
+                    assert torch.equal(got["obs"][key], value), (features, i, key)
+        assert threaded.__getitems__([]) == []
+        with pytest.raises(IndexError):
+            threaded.__getitems__([0, len(threaded)])
+
+
 def test_bad_inputs_are_refused(export: Path, tmp_path: Path) -> None:
     with pytest.raises(InputError):
         ManiwavDataset(tmp_path / "missing.zarr.zip")

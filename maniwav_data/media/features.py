@@ -265,9 +265,6 @@ class AstParams:
 DEFAULT_AST = AstParams()
 # the log floor of Kaldi's fbank and of ASTFeatureExtractor: float32 epsilon
 _KALDI_LOG_FLOOR = float(np.finfo(np.float32).eps)
-# frames of the Kaldi fbank computed together: 50 frames' float64 intermediates (about
-# 0.5 MB) stay in cache; a whole 2 s window's (198 frames, 2 MB) do not
-_FBANK_CHUNK_FRAMES = 50
 
 
 @functools.lru_cache(maxsize=8)
@@ -419,8 +416,11 @@ def kaldi_fbank(audio_16k: np.ndarray, params: AstParams = DEFAULT_AST) -> np.nd
     frames = np.lib.stride_tricks.sliding_window_view(y, params.frame_length)[:: params.hop_length][
         :n_frames
     ]
+    mean = frames.mean(axis=1, keepdims=True)  # (n_frames, 1): Kaldi's DC removal
     # Pre-emphasis after DC removal, (x[k] - m) - c (x[k - 1] - m) = (x[k] - c x[k - 1])
-    # - (1 - c) m, is taken once over the whole signal rather than per overlapping frame
+    # - (1 - c) m, taken once over the whole signal rather than per overlapping frame, and
+    # written, windowed, straight into the zero-padded FFT input: three passes over the
+    # frames instead of six (the per-frame form took longer than the FFT itself)
     c = params.preemphasis
     diff = np.empty_like(y)
     diff[0] = 0.0
@@ -429,25 +429,15 @@ def kaldi_fbank(audio_16k: np.ndarray, params: AstParams = DEFAULT_AST) -> np.nd
     shifted = np.lib.stride_tricks.sliding_window_view(diff, params.frame_length)[
         :: params.hop_length
     ][:n_frames]
-    hann = _symmetric_hann(params.frame_length)
-    mel_fb = _kaldi_mel_sparse(params)
-    # _FBANK_CHUNK_FRAMES frames at a time, written windowed straight into one reused
-    # zero-padded FFT input: the chunk's arrays stay in the CPU's cache (the whole window's
-    # 2 MB of float64 intermediates did not, and took 30% longer); every frame is computed
-    # by the same operations as in one pass, so the result does not depend on the chunking
-    padded = np.zeros((min(_FBANK_CHUNK_FRAMES, n_frames), params.fft_length), np.float64)
-    for lo in range(0, n_frames, _FBANK_CHUNK_FRAMES):
-        hi = min(lo + _FBANK_CHUNK_FRAMES, n_frames)
-        part = padded[: hi - lo]
-        emphasised = part[:, : params.frame_length]
-        mean = frames[lo:hi].mean(axis=1, keepdims=True)  # Kaldi's per-frame DC removal
-        np.subtract(shifted[lo:hi, 1:], (1.0 - c) * mean, out=emphasised[:, 1:])
-        emphasised[:, 0] = (frames[lo:hi, 0] - mean[:, 0]) * (1.0 - c)
-        emphasised *= hann
-        spectrum = scipy.fft.rfft(part, axis=1)  # not overwrite_x: the zero tail is reused
-        power = spectrum.real**2 + spectrum.imag**2  # (frames, fft_length // 2 + 1)
-        mel = mel_fb @ power.T  # (num_mel_bins, frames)
-        np.log(np.maximum(_KALDI_LOG_FLOOR, mel.T), out=out[lo:hi], casting="same_kind")
+    padded = np.zeros((n_frames, params.fft_length), np.float64)
+    emphasised = padded[:, : params.frame_length]
+    np.subtract(shifted[:, 1:], (1.0 - c) * mean, out=emphasised[:, 1:])
+    emphasised[:, 0] = (frames[:, 0] - mean[:, 0]) * (1.0 - c)
+    emphasised *= _symmetric_hann(params.frame_length)
+    spectrum = scipy.fft.rfft(padded, axis=1, overwrite_x=True)
+    power = spectrum.real**2 + spectrum.imag**2  # (n_frames, fft_length // 2 + 1)
+    mel = _kaldi_mel_sparse(params) @ power.T  # (num_mel_bins, n_frames)
+    np.log(np.maximum(_KALDI_LOG_FLOOR, mel.T), out=out[:n_frames], casting="same_kind")
     return out
 
 

@@ -355,8 +355,10 @@ def sinc_resample(
     n_blocks = n // plan.orig + 1  # torchaudio's (n + 2 width + orig - taps) // orig + 1
     row = plan.orig * plan.group
     n_rows = -(-n_blocks // plan.group)
-    padded = np.zeros((n_rows + 1) * row, np.float64)  # + 1 row: the last row's spill
+    padded = np.empty((n_rows + 1) * row, np.float64)  # + 1 row: the last row's spill
+    padded[: plan.width] = 0.0  # only the margins are zeroed: the audio overwrites the rest
     padded[plan.width : plan.width + n] = audio
+    padded[plan.width + n :] = 0.0
     rows = padded.reshape(n_rows + 1, row)
     out = rows[:-1] @ plan.top
     out += rows[1:, : len(plan.bottom)] @ plan.bottom
@@ -429,13 +431,18 @@ def kaldi_fbank(audio_16k: np.ndarray, params: AstParams = DEFAULT_AST) -> np.nd
     shifted = np.lib.stride_tricks.sliding_window_view(diff, params.frame_length)[
         :: params.hop_length
     ][:n_frames]
-    padded = np.zeros((n_frames, params.fft_length), np.float64)
+    padded = np.empty((n_frames, params.fft_length), np.float64)
+    padded[:, params.frame_length :] = 0.0  # the FFT's zero padding; the frames fill the rest
     emphasised = padded[:, : params.frame_length]
     np.subtract(shifted[:, 1:], (1.0 - c) * mean, out=emphasised[:, 1:])
     emphasised[:, 0] = (frames[:, 0] - mean[:, 0]) * (1.0 - c)
     emphasised *= _symmetric_hann(params.frame_length)
     spectrum = scipy.fft.rfft(padded, axis=1, overwrite_x=True)
-    power = spectrum.real**2 + spectrum.imag**2  # (n_frames, fft_length // 2 + 1)
+    # |X|^2 as re * re + im * im, squared in place over the interleaved float64 view: two
+    # passes where ``real**2 + imag**2`` makes three strided ones
+    parts = spectrum.view(np.float64)
+    np.multiply(parts, parts, out=parts)
+    power = parts[:, 0::2] + parts[:, 1::2]  # (n_frames, fft_length // 2 + 1)
     mel = _kaldi_mel_sparse(params) @ power.T  # (num_mel_bins, n_frames)
     np.log(np.maximum(_KALDI_LOG_FLOOR, mel.T), out=out[:n_frames], casting="same_kind")
     return out

@@ -113,6 +113,11 @@ def test_rows_across_chunks_match_zarr(tmp_path: Path, compressor: str | None) -
         ours.rows(38, 52)
     with pytest.raises(DamagedExportError, match=r"x/4\.0"):
         ours.take(np.array([45]))
+    chunk = tmp_path / "s.zarr" / "x" / "1.0"  # rows 10..19, the last row cut short
+    chunk.write_bytes(chunk.read_bytes()[:-8])
+    match = r"x/1\.0: " + ("truncated" if compressor is None else "cannot be decoded")
+    with pytest.raises(DamagedExportError, match=match):
+        ours.rows(12, 20)
     keys.close()
 
 

@@ -26,7 +26,9 @@ from _export_support import (
 )
 
 from maniwav_data.export import ExportOptions, export_workspace
-from maniwav_data.export.lerobot import CAMERA_KEY, declared_audio_rate
+from maniwav_data.export.common import square_request
+from maniwav_data.export.lerobot import CAMERA_KEY, declared_audio_rate, stats_frame_indices
+from maniwav_data.media.frames import iter_frames
 from maniwav_data.store.schema import validate
 from maniwav_data.synth import read_frame_index
 
@@ -147,6 +149,59 @@ def test_episodes_tasks_and_stats(gen: Generated, dataset: Path):
     assert cam.shape == (3, 1, 1) and np.all((cam > 0) & (cam < 1))
     table = pq.read_table(dataset / "meta/episodes/chunk-000/file-000.parquet")
     assert np.array(table.column(f"stats/{CAMERA_KEY}/mean").to_pylist()[0]).shape == (3, 1, 1)
+
+
+def test_lerobots_sample_of_frames():
+    """LeRobot's ``sample_indices``: n ** 0.75 frames, 100 at least (all of fewer), evenly
+    spaced; its docstring's table: 1000 -> 177, 2000 -> 299, 5000 -> 594."""
+    assert [len(stats_frame_indices(n)) for n in (1, 60, 100, 500, 1000, 2000, 5000)] == [
+        1, 60, 100, 105, 177, 299, 594,
+    ]  # fmt: skip
+    idx = stats_frame_indices(1798)
+    assert len(idx) == 276 and idx[0] == 0 and idx[-1] == 1797
+    assert np.all(np.diff(idx) > 0)
+
+
+def test_image_stats_are_over_the_frames_lerobot_samples(gen: Generated, dataset: Path):
+    """Per episode, ``stats/observation.images.camera0/*`` are the per-channel statistics of
+    the frames LeRobot itself would sample (its ``count`` is their number), computed exactly
+    over the pixels of those frames as the export made them."""
+    from maniwav_data import Workspace
+
+    ws = Workspace.open(gen.root)
+    rec = ws.recordings()[0]
+    pts, _ = ws.frame_pts(rec.recording_id)
+    request = square_request(ExportOptions(), rec)
+    table = pq.read_table(dataset / "meta/episodes/chunk-000/file-000.parquet")
+    all_pixels = []
+    for k, ep in enumerate(gen.episodes):
+        picked = set((ep.start_frame + stats_frame_indices(ep.n_frames)).tolist())
+        frames = (
+            np.stack(
+                [
+                    rgb
+                    for i, rgb in iter_frames(rec, pts, ep.start_frame, ep.stop_frame, request)
+                    if i in picked
+                ]
+            ).astype(np.float64)
+            / 255
+        )
+        pixels = frames.reshape(-1, 3)
+        all_pixels.append(pixels)
+        col = f"stats/{CAMERA_KEY}/"
+        assert table.column(col + "count").to_pylist()[k] == [len(picked)]
+        for stat, want in (
+            ("mean", pixels.mean(0)),
+            ("std", pixels.std(0)),
+            ("min", pixels.min(0)),
+            ("max", pixels.max(0)),
+        ):
+            got = np.array(table.column(col + stat).to_pylist()[k]).reshape(3)
+            np.testing.assert_allclose(got, want, atol=1e-9, err_msg=stat)
+    stats = json.loads((dataset / "meta/stats.json").read_text())[CAMERA_KEY]
+    pooled = np.concatenate(all_pixels)
+    np.testing.assert_allclose(np.array(stats["mean"]).reshape(3), pooled.mean(0), atol=1e-9)
+    assert stats["count"] == [sum(len(stats_frame_indices(e.n_frames)) for e in gen.episodes)]
 
 
 def test_video_frames_sit_at_frame_index_over_fps_and_are_the_generators(

@@ -325,9 +325,24 @@ _VALUES = np.arange(256, dtype=np.float64)
 _SQUARES = _VALUES**2
 
 
+def stats_frame_indices(n_frames: int) -> np.ndarray:
+    """The frames of an ``n_frames`` episode whose pixels make its image statistics, as
+    LeRobot chooses them (``lerobot.datasets.compute_stats.sample_indices``): ``n ** 0.75``
+    frames, at least 100 (or all, when fewer), at most 10 000, evenly spaced by
+    ``round(linspace(0, n - 1, k))``. LeRobot computes its own datasets' image statistics
+    on these frames and stores their number as ``count``; a 30 s episode at 59.94 fps
+    samples 276 of 1798 frames. ``(k,) int64``, sorted, unique."""
+    if n_frames <= 0:
+        return np.zeros(0, np.int64)
+    low = min(100, n_frames)
+    k = max(low, min(int(n_frames**0.75), 10_000))
+    return np.unique(np.round(np.linspace(0, n_frames - 1, k)).astype(np.int64))
+
+
 class _ImageStats:
     """Per-channel stats of uint8 RGB frames in LeRobot's convention (values in [0, 1],
-    shape (3, 1, 1)), from exact integer sums."""
+    shape (3, 1, 1)), from exact integer sums over the frames LeRobot samples
+    (:func:`stats_frame_indices`)."""
 
     def __init__(self) -> None:
         self.frames = 0
@@ -575,6 +590,7 @@ def write_lerobot_shard(
     original = plan.episodes[indices[0]]
     container, stream = _video_stream(folder / SEGMENT_FILE, plan.options.image_size, lay.fps, plan)
     image = _ImageStats()
+    sampled = stats_frame_indices(original.n_frames)
     try:
         position = 0
         batches = iter_frame_batches(
@@ -583,7 +599,7 @@ def write_lerobot_shard(
             square_request(plan.options, original.recording),
             plan.options.batch_frames,
         )
-        for _lo, frames in prefetch(batches, depth=2):
+        for lo, frames in prefetch(batches, depth=2):
             for rgb in frames:
                 frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
                 frame.pts = position
@@ -591,7 +607,9 @@ def write_lerobot_shard(
                 position += 1
                 for packet in stream.encode(frame):
                     container.mux(packet)
-            image.add(frames)
+            picked = sampled[(sampled >= lo) & (sampled < lo + len(frames))] - lo
+            if len(picked):
+                image.add(frames[picked])
             done += len(frames)
             progress(ProgressEvent("export", done, total, item=original.export_id))
         for packet in stream.encode(None):

@@ -29,7 +29,8 @@ rounds are interleaved (each loader once per round), so a drifting
 load on a shared machine touches every loader alike. RSS is the process's after warm-up and its peak (``VmHWM``); ManiWAV's
 grows with the export (it holds all of it), ours does not.
 
-    python benchmarks/bench_torch.py [--export PATH] [--samples 200] [--rounds 2]
+    python benchmarks/bench_torch.py [--export PATH | --camera-codec jpeg|jpegxl] [--samples 200]
+        [--rounds 2] [--previous REV]
 """
 
 from __future__ import annotations
@@ -374,14 +375,27 @@ RESULT = {"samples": n, "wall_s": min(walls), "cpu_s": min(cpus), "base_mib": ba
 """
 
 
-def default_export() -> Path:
-    """A generated session split by its plan: 4 demos x 8 s (about 1900 frames)."""
+def default_export(camera_codec: str) -> Path:
+    """A generated session split by its plan: 4 demos x 8 s (about 1900 frames), exported
+    afresh with ``camera_codec`` (the workspace is generated once and kept; the export is
+    always rewritten, so it is never one an older tree wrote)."""
+    from maniwav_data.export import ExportOptions, export_workspace
     from maniwav_data.torch.demo import TrainingExportSpec, write_training_export
 
     root = CACHE / "torch"
-    path = root / "ws" / "export" / "dataset.zarr.zip"
-    if not path.exists():
-        write_training_export(root, TrainingExportSpec(n_demos=4, duration_s=8.0))
+    spec = TrainingExportSpec(n_demos=4, duration_s=8.0)
+    if not (root / "ws" / "episodes.parquet").exists():
+        write_training_export(root, spec)
+    path = root / "ws" / "export" / f"dataset-{camera_codec}.zarr.zip"
+    export_workspace(
+        root / "ws",
+        "umi-zarr",
+        path,
+        latency=spec.latency_s,
+        require_poses=True,
+        force=True,
+        options=ExportOptions(camera_codec=camera_codec),
+    )
     return path
 
 
@@ -416,6 +430,12 @@ def main() -> None:
     ap.add_argument(
         "--export", type=Path, default=None, help="umi-zarr export (default: generated)"
     )
+    ap.add_argument(
+        "--camera-codec",
+        default="jpeg",
+        choices=("jpeg", "jpegxl"),
+        help="camera0_rgb codec of the generated export (default jpeg, the export's default)",
+    )
     ap.add_argument("--samples", type=int, default=200, help="samples per pass (default 200)")
     ap.add_argument("--batch", type=int, default=8, help="batch size (default 8)")
     ap.add_argument("--rounds", type=int, default=2, help="timed passes, best kept (default 2)")
@@ -425,7 +445,7 @@ def main() -> None:
         help="git revision of 'previous' (default: merge base with main)",
     )
     args = ap.parse_args()
-    path = (args.export or default_export()).resolve()
+    path = (args.export or default_export(args.camera_codec)).resolve()
     print(
         f"export: {path} ({path.stat().st_size / 2**20:.1f} MiB)"
         if path.is_file()

@@ -122,6 +122,11 @@ class ExportOptions:
         lerobot_fps: the integer fps LeRobot declares; None rounds the recording's rate.
         lerobot_crf: x264 CRF of LeRobot videos (lower is better quality).
         lerobot_gop: keyframe interval of LeRobot videos (frames); small keeps seeks cheap.
+        lerobot_x264_threads: libx264 threads of LeRobot videos; 0 lets x264 choose (one
+            per core and lookahead threads). 1 by default: at 224 px x264's own threads cost
+            ~35 % more CPU a frame (2.4 against 1.7 ms) while the export already runs the
+            encoder beside the decoding threads, and one thread makes the same bytes on
+            machines with any number of cores.
         lerobot_audio_in_features: declare audio as ``dtype: audio`` features (LeRobot's
             audio branch); off keeps ``meta/info.json`` loadable by lerobot 0.4.x.
     """
@@ -143,6 +148,7 @@ class ExportOptions:
     lerobot_fps: int | None = None
     lerobot_crf: int = 18
     lerobot_gop: int = 4
+    lerobot_x264_threads: int = 1
     lerobot_audio_in_features: bool = False
 
     def check(self) -> None:
@@ -169,6 +175,10 @@ class ExportOptions:
             raise ConfigError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality}")
         if self.batch_frames < 1 or self.mcap_audio_block_samples < 1:
             raise ConfigError("batch_frames and mcap_audio_block_samples must be >= 1")
+        if self.lerobot_x264_threads < 0:
+            raise ConfigError(
+                f"lerobot_x264_threads must be >= 0 (0: automatic), got {self.lerobot_x264_threads}"
+            )
         if self.lerobot_fps is not None and self.lerobot_fps < 1:
             raise ConfigError(f"lerobot_fps must be >= 1, got {self.lerobot_fps}")
 

@@ -168,8 +168,12 @@ def _video_stream(path: Path, size: int, fps: int, plan: ExportPlan) -> tuple[An
         "crf": str(plan.options.lerobot_crf),
         "g": str(plan.options.lerobot_gop),
         "bf": "0",
-        "preset": "veryfast",
+        # superfast against veryfast at 224 px, CRF 18: 0.8 against 1.1 ms a frame to
+        # encode and 0.40 against 0.57 ms to decode (what every training epoch pays), the
+        # same PSNR (+0.4 dB), ~20 % more bytes (bench_export.py's clip)
+        "preset": "superfast",
     }
+    stream.codec_context.thread_count = plan.options.lerobot_x264_threads
     return container, stream
 
 

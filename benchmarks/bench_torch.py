@@ -335,6 +335,10 @@ if KIND.startswith("maniwav"):
     ds_all = UmiManiWAVDataset(PATH)
     n_all = len(ds_all)
 elif KIND == "previous":
+    # a tree from before the JPEG camera codec reads it through imagecodecs' own numcodecs
+    # class (registered under the same id; the newest tree decodes it directly)
+    import imagecodecs.numcodecs
+    imagecodecs.numcodecs.register_codecs(verbose=False)
     ds_all = ManiwavDataset(PATH)
     n_all = len(ds_all)
 else:

@@ -151,6 +151,16 @@ def test_episodes_tasks_and_stats(gen: Generated, dataset: Path):
     assert np.array(table.column(f"stats/{CAMERA_KEY}/mean").to_pylist()[0]).shape == (3, 1, 1)
 
 
+def test_x264_runs_one_thread_unless_asked():
+    """One x264 thread by default (the same bytes on any number of cores); 0 is automatic."""
+    from maniwav_data.errors import ConfigError
+
+    assert ExportOptions().lerobot_x264_threads == 1
+    ExportOptions(lerobot_x264_threads=0).check()
+    with pytest.raises(ConfigError, match="lerobot_x264_threads must be >= 0"):
+        ExportOptions(lerobot_x264_threads=-1).check()
+
+
 def test_lerobots_sample_of_frames():
     """LeRobot's ``sample_indices``: n ** 0.75 frames, 100 at least (all of fewer), evenly
     spaced; its docstring's table: 1000 -> 177, 2000 -> 299, 5000 -> 594."""

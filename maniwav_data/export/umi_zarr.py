@@ -225,8 +225,9 @@ class Jpeg(Codec):  # type: ignore[misc]
         )
         if out is None:
             return image
-        target = np.asarray(out)
-        target.reshape(image.shape)[...] = image
+        # zarr 2 decodes a whole (1, H, W, C) chunk into ``out``; copyto writes through
+        # any view (a reshape of a non-contiguous one would write into a copy)
+        np.copyto(out, image.reshape(np.shape(out)))
         return out
 
 

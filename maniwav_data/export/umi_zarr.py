@@ -87,6 +87,15 @@ _CHUNK_BYTES = 1 << 20
 _AUDIO_CHUNK_SAMPLES = 1 << 19
 
 
+def _one_image(buf: Any) -> np.ndarray:
+    """A chunk to encode as an image: a ``(1, H, W, C)`` chunk is its one ``(H, W, C)``
+    image (what UMI's ``protective_squeeze`` does); anything else is passed as it is."""
+    image = np.asarray(buf)
+    if image.ndim > 3 and np.prod(image.shape[:-3]) == 1:
+        image = image.reshape(image.shape[-3:])
+    return image
+
+
 class JpegXl(Codec):  # type: ignore[misc]
     """JPEG XL numcodecs codec compatible with UMI's vendored ``JpegXl`` class.
 
@@ -132,12 +141,9 @@ class JpegXl(Codec):  # type: ignore[misc]
         return {"id": self.codec_id, **{k: getattr(self, k) for k in UMI_JPEGXL_KEYS}}
 
     def encode(self, buf: Any) -> bytes:
-        image = np.asarray(buf)
-        if image.ndim > 3:  # a (1, H, W, C) chunk is one image
-            image = image.reshape(image.shape[-3:]) if np.prod(image.shape[:-3]) == 1 else image
         return bytes(
             imagecodecs.jpegxl_encode(
-                image,
+                _one_image(buf),
                 level=self.level,
                 effort=self.effort,
                 distance=self.distance,
@@ -204,12 +210,9 @@ class Jpeg(Codec):  # type: ignore[misc]
         return {"id": self.codec_id, **{k: getattr(self, k) for k in UMI_JPEG_KEYS}}
 
     def encode(self, buf: Any) -> bytes:
-        image = np.asarray(buf)
-        if image.ndim > 3 and np.prod(image.shape[:-3]) == 1:  # a (1, H, W, C) chunk
-            image = image.reshape(image.shape[-3:])
         return bytes(
             imagecodecs.jpeg8_encode(
-                image,
+                _one_image(buf),
                 level=self.level,
                 colorspace=self.colorspace_data,
                 outcolorspace=self.colorspace_jpeg,
@@ -283,8 +286,8 @@ def _encoded_frames(
     prefetch thread resizes (FFmpeg releases the GIL), ``pool`` encodes (libjpeg-turbo and
     libjxl release it too), and the caller writes. One batch is submitted to the pool before
     the previous one is handed to the caller, so the encoders keep working while the caller
-    writes; at most two decoded and two encoded batches are
-    held (memory is bounded by ``batch_frames``, not by the episode).
+    writes; at most a few decoded frames and two decoded and two encoded batches are held
+    (memory is bounded by ``batch_frames``, not by the episode).
     """
     options = plan.options
     request = square_request(options, ep.recording)
@@ -302,7 +305,7 @@ def _encoded_frames(
 class _Arrays:
     """The frame-axis and audio arrays of the export, written as streams."""
 
-    def __init__(self, store: V2Store, plan: ExportPlan) -> None:
+    def __init__(self, store: V2Store, plan: ExportPlan, camera_config: dict[str, Any]) -> None:
         n = plan.n_frames
         spb = plan.options.samples_per_block
         size = plan.options.image_size
@@ -325,7 +328,7 @@ class _Arrays:
             (n, size, size, 3),
             (1, size, size, 3),
             "uint8",
-            camera_codec(plan.options).get_config(),
+            camera_config,
         )
         self.streams: dict[str, RowStream] = {}
         if plan.has_poses:
@@ -428,11 +431,12 @@ def export_umi_zarr(plan: ExportPlan, progress: ProgressCallback = no_progress) 
     """
     as_zip = plan.output.name.endswith(".zip")
     options = plan.options
+    codec = camera_codec(options)
     details: dict[str, Any] = {
         "store": "zip" if as_zip else "directory",
         "zarr_format": 2,
         "image_size": options.image_size,
-        "camera_codec": camera_codec(options).get_config(),
+        "camera_codec": codec.get_config(),
         "frame_arrays": ["camera0_rgb"]
         + (
             [
@@ -454,7 +458,6 @@ def export_umi_zarr(plan: ExportPlan, progress: ProgressCallback = no_progress) 
     info = export_info(plan, details)
     frame_ends = np.cumsum([e.n_frames for e in plan.episodes]).astype(np.int64)
     audio_ends = np.cumsum([e.n_audio_samples for e in plan.episodes]).astype(np.int64)
-    codec = camera_codec(options)
     workers = options.encode_threads or default_workers()
     total = plan.n_frames
     done = 0
@@ -479,7 +482,7 @@ def export_umi_zarr(plan: ExportPlan, progress: ProgressCallback = no_progress) 
         ends.put_raw((0,), frame_ends)
         aends = store.array("audio/episode_ends", audio_ends.shape, audio_ends.shape, "int64")
         aends.put_raw((0,), audio_ends)
-        arrays = _Arrays(store, plan)
+        arrays = _Arrays(store, plan, codec.get_config())
         progress(ProgressEvent("export", 0, total))
         spool: _Spool | None = None
         with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="camera-codec") as pool:

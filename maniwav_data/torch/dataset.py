@@ -471,7 +471,7 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
         leading batch axis: per sample, scipy's rotations and the small matrix products
         cost more in call overhead than in arithmetic). Image decoding and the audio
         features are per sample; outside DataLoader workers they run in this process's
-        pool (JPEG XL decoding, FFTs and matrix products release the GIL) while this
+        pool (JPEG and JPEG XL decoding, FFTs and matrix products release the GIL) while this
         thread does the poses and the first sample's audio. Each sample's arrays are
         computed by the same calls whatever the batch, so ``ds[i]`` equals
         ``ds.__getitems__([..., i, ...])`` at ``i``'s place exactly.

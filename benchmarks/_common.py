@@ -1,8 +1,10 @@
-"""Helpers shared by the benchmarks: cached generated media, the ffmpeg baseline, peak RSS."""
+"""Helpers shared by the benchmarks: cached generated media, the real fixtures, the ffmpeg
+baseline, peak RSS."""
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -10,6 +12,12 @@ import time
 from pathlib import Path
 
 CACHE = Path(__file__).resolve().parent / ".cache"
+# the real recordings beside the project (as the tests find them), or $MANIWAV_FIXTURES
+FIXTURES = Path(
+    os.environ.get(
+        "MANIWAV_FIXTURES", Path(__file__).resolve().parents[1].parent / "shared" / "fixtures"
+    )
+)
 
 
 def generated_recording(name: str, **spec_kwargs: object) -> Path:

@@ -27,14 +27,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from _common import FIXTURES
 
 RATE = 48_000
 WINDOW_S = 2.0
-FIXTURES = Path(
-    os.environ.get(
-        "MANIWAV_FIXTURES", Path(__file__).resolve().parents[1].parent / "shared" / "fixtures"
-    )
-)
 
 
 def _rate(fn: Callable[[int], object], seconds: float, start_index: int) -> float:

@@ -49,7 +49,7 @@ from typing import Any
 import av
 import imagecodecs
 import numpy as np
-from _common import run_child
+from _common import FIXTURES, run_child
 
 from maniwav_data import Workspace, ingest
 from maniwav_data.export import ExportOptions, export_workspace
@@ -367,10 +367,9 @@ def _image_codecs(images: list[np.ndarray], label: str, defaults: ExportOptions)
 
 
 def _fixture_frames(per_file: int = 20) -> list[tuple[str, list[np.ndarray]]]:
-    """Square frames of the real GoPro recordings in ../shared/fixtures/gopro, if present."""
-    folder = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures" / "gopro"
+    """Square frames of the real GoPro recordings in the fixtures' ``gopro/``, if present."""
     out = []
-    for path in sorted(folder.glob("*.mp4")):
+    for path in sorted((FIXTURES / "gopro").glob("*.mp4")):
         with av.open(str(path)) as c:
             stream = c.streams.video[0]
             w, h = stream.codec_context.width, stream.codec_context.height

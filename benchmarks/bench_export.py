@@ -2,9 +2,8 @@
 
 Speed: on a generated 2704x2028 59.94 fps H.264 recording (``--preset veryfast``, 2
 B-frames: CABAC and in-loop deblocking as cameras encode, so the exports' skipped
-deblocking counts; ``--preset ultrafast`` for the old clip), in one run and alternating
-(decode-only, decode+scale, umi-zarr, lerobot, then again; the best of each is kept, so a
-busy machine penalises all alike):
+deblocking counts; ``--preset ultrafast`` for the old clip), in one run, in alternating
+rounds (decode-only, decode+scale, umi-zarr, lerobot, then the same in reverse, and so on):
 
 - decode-only: PyAV decodes every frame with ``--threads`` frame threads, default decoder
   settings (the floor, as ``ffmpeg -threads N -i FILE -f null -``);
@@ -13,9 +12,11 @@ busy machine penalises all alike):
   RGB;
 - each export with ``decode_threads = encode_threads = --threads``.
 
-It prints frames/s and CPU ms per frame of each and the ratios export / decode-only
-(target >= 0.9) and export / decode+scale. The CPU-time ratio is what a machine whose cores
-are all busy can reach, and load affects it less than the wall-time ratio.
+It prints frames/s and CPU ms per frame of each (best, and every round's rate) and the
+ratios export / decode-only (target >= 0.9, by wall time: throughput) and export /
+decode+scale, each the median of the rounds' ratios with their range (runs of one round
+ran next to each other, so the machine's drift cancels), and the ratio of the bests. The
+CPU-time ratio is what a machine whose cores are all busy can reach.
 
 Quality: PSNR of the exports' frame path against the exact path (no decoder shortcuts), on
 the benchmark clip and on a deblocked camera-like re-encode of its first 3 s (libx264
@@ -27,7 +28,7 @@ training loader pays per frame) for efforts 1-3 and decoding speeds 0 and 4.
 Memory: peak resident memory of exports of 1 and of 4 episodes of ``--memory-episode-s``
 seconds each, every export in its own process (target: flat in the number of episodes).
 
-    python benchmarks/bench_export.py [--seconds 30] [--preset veryfast] [--repeat 2] [--threads 2]
+    python benchmarks/bench_export.py [--seconds 30] [--preset veryfast] [--repeat 4] [--threads 2]
         [--formats umi-zarr,lerobot] [--memory-episode-s 60] [--skip-memory] [--skip-quality]
         [--workdir /tmp/maniwav-bench-export]
 """
@@ -183,34 +184,54 @@ def _speed(args: argparse.Namespace, work: Path, source: Path, root: Path) -> No
     for fmt in args.formats:
         sides[fmt] = partial(_export, root, fmt, work / OUTPUTS[fmt], options)
     runs: dict[str, list[tuple[float, float]]] = {k: [] for k in sides}
-    for _ in range(max(1, args.repeat)):
-        for name, run in sides.items():
-            runs[name].append(_timed(run))
+    rounds = max(1, args.repeat)
+    order = list(sides)
+    for r in range(rounds):
+        # every other round in reverse, so a machine that speeds up or slows down during
+        # the run favours no side
+        for name in order if r % 2 == 0 else order[::-1]:
+            runs[name].append(_timed(sides[name]))
     best = {k: (max(r[0] for r in v), min(r[1] for r in v)) for k, v in runs.items()}
     print(
         f"{WIDTH}x{HEIGHT} 59.94 fps H.264, {n_frames} frames, {t} decoder/encoder threads, "
-        f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}, best of {max(1, args.repeat)}"
+        f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}, {rounds} alternating rounds"
     )
     for name, (fps, cpu) in best.items():
-        print(f"  {name:13s} {fps:7.1f} frames/s  {cpu:6.2f} CPU ms/frame")
-    dec_fps, dec_cpu = best["decode-only"]
-    scale_fps, scale_cpu = best["decode+scale"]
+        rates = " ".join(f"{x[0]:.0f}" for x in runs[name])
+        print(f"  {name:13s} {fps:7.1f} frames/s  {cpu:6.2f} CPU ms/frame (best; rounds: {rates})")
     for fmt in args.formats:
-        fps, cpu = best[fmt]
-        wall, cpu_ratio = fps / dec_fps, dec_cpu / cpu
+        wall = _paired(runs[fmt], runs["decode-only"])
+        cpu_ratio = _paired(runs[fmt], runs["decode-only"], cpu=True)
+        scale = _paired(runs[fmt], runs["decode+scale"])
         print(
-            f"{fmt}: export/decode-only {wall:.2f} wall ({_verdict(wall)}), {cpu_ratio:.2f} "
-            f"CPU time ({_verdict(cpu_ratio)}); export/decode+scale {fps / scale_fps:.2f} "
-            f"wall, {scale_cpu / cpu:.2f} CPU time"
+            f"{fmt}: export/decode-only {_ratio(wall)} wall ({_verdict(wall)}), "
+            f"{_ratio(cpu_ratio)} CPU time; export/decode+scale {_ratio(scale)} wall; "
+            f"best/best {best[fmt][0] / best['decode-only'][0]:.2f} wall, "
+            f"{best['decode-only'][1] / best[fmt][1]:.2f} CPU time"
         )
     print(
-        "  (on a busy machine the export's extra threads win it a larger share of the CPUs, "
-        "so the wall ratio flatters it; with every core busy the CPU-time ratio decides)"
+        "  (ratios of each round's runs, which ran next to each other: median [lowest-highest]."
+        " The machine's speed drifts by up to 40 % over minutes here, so a ratio of two bests"
+        " from different rounds mixes that drift in; on a busy machine the export's extra"
+        " threads win it a larger share of the CPUs, so the wall ratio flatters it, and the"
+        " CPU-time ratio is what a machine with every core busy gets)"
     )
 
 
-def _verdict(ratio: float) -> str:
-    return f"target >= {TARGET}: {'met' if ratio >= TARGET else 'NOT met'}"
+def _paired(
+    side: list[tuple[float, float]], base: list[tuple[float, float]], cpu: bool = False
+) -> list[float]:
+    """Per-round ratios of ``side`` to ``base`` (throughput: frames/s, or CPU time)."""
+    return sorted(b[1] / s[1] if cpu else s[0] / b[0] for s, b in zip(side, base, strict=True))
+
+
+def _ratio(ratios: list[float]) -> str:
+    return f"{float(np.median(ratios)):.2f} [{ratios[0]:.2f}-{ratios[-1]:.2f}]"
+
+
+def _verdict(ratios: list[float]) -> str:
+    median = float(np.median(ratios))
+    return f"target >= {TARGET}: {'met' if median >= TARGET else 'NOT met'}"
 
 
 def _deblocked_clip(source: Path, work: Path, n_frames: int = 180) -> Path:
@@ -412,7 +433,9 @@ def main() -> None:
         default="veryfast",
         help="x264 preset of the generated clip: veryfast (camera-like, the default) or ultrafast",
     )
-    parser.add_argument("--repeat", type=int, default=2, help="runs of each side (best kept)")
+    parser.add_argument(
+        "--repeat", type=int, default=4, help="alternating rounds of every side (median ratio)"
+    )
     parser.add_argument("--threads", type=int, default=2, help="decoder and encoder threads")
     parser.add_argument("--formats", default="umi-zarr,lerobot", help="comma-separated")
     parser.add_argument("--memory-episode-s", type=float, default=60.0, help="episode length (s)")

@@ -42,6 +42,7 @@ def main() -> None:
     from maniwav_data.media.frames import FrameRequest, iter_frames
     from maniwav_data.synth import Tap
 
+    taps: tuple[Tap, ...]
     if args.quick:
         w, h, dur, taps = 960, 720, 12.0, (Tap(2.0), Tap(6.0), Tap(10.0))
     else:

@@ -38,7 +38,7 @@ def _episodes(ws_root: Path, episode_s: float) -> float:
     from maniwav_data.store.episodes import Episode, write_episodes
 
     ws = Workspace.open(ws_root)
-    episodes = []
+    episodes: list[Episode] = []
     for rec in ws.recordings():
         times = ws.frame_times_s(rec.recording_id)
         step = round(episode_s * float(rec.frame_rate))

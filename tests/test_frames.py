@@ -6,6 +6,7 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
+import av
 import numpy as np
 import pytest
 from _export_support import SPEC, make_workspace, psnr_db, reference_square
@@ -14,6 +15,7 @@ from maniwav_data import Workspace
 from maniwav_data.errors import MediaError
 from maniwav_data.media.frames import FrameRequest, iter_frames
 from maniwav_data.media.prefetch import prefetch
+from maniwav_data.synth import exact_square_rgb
 
 
 def _prefetch_threads() -> list[threading.Thread]:
@@ -65,36 +67,46 @@ def test_iter_frames_gives_every_frame_in_order_and_leaves_no_thread(tmp_path: P
     assert not _prefetch_threads()
 
 
-def _exact_square(path: Path, n: int, size: int) -> list[np.ndarray]:
-    """Frames of a BT.709 full-range 4:2:0 file by exact float arithmetic: the published
-    YCbCr -> RGB equations on every pixel (chroma repeated over its 2x2 block), centre
-    square, float area average (OpenCV's INTER_AREA, what UMI resizes with)."""
-    import av
-    import cv2
+def _flat_frame(y: int, cb: int, cr: int, fmt: str, colorspace: int) -> av.VideoFrame:
+    frame = av.VideoFrame(64, 48, fmt)
+    for plane, value in zip(frame.planes, (y, cb, cr), strict=True):
+        plane.update(bytes([value]) * plane.buffer_size)
+    frame.colorspace = colorspace
+    return frame
 
-    out = []
-    with av.open(str(path)) as container:
-        for k, frame in enumerate(container.decode(video=0)):
-            if k == n:
-                break
-            assert frame.format.name == "yuvj420p" and frame.colorspace == 1  # BT.709, full
-            h, w = frame.height, frame.width
-            y, u, v = (
-                np.frombuffer(p, np.uint8).reshape(-1, p.line_size)[: h // s, : w // s]
-                for p, s in zip(frame.planes, (1, 2, 2), strict=True)
-            )
-            luma = y.astype(np.float64) / 255
-            pb, pr = ((c.astype(np.float64) - 128) / 255 for c in (u, v))
-            pb, pr = (c.repeat(2, 0).repeat(2, 1) for c in (pb, pr))
-            kr, kb = 0.2126, 0.0722
-            r, b = luma + 2 * (1 - kr) * pr, luma + 2 * (1 - kb) * pb
-            g = (luma - kr * r - kb * b) / (1 - kr - kb)
-            rgb = np.clip(np.stack([r, g, b], -1) * 255, 0, 255).astype(np.float32)
-            side = min(h, w)
-            y0, x0 = (h - side) // 2, (w - side) // 2
-            square = np.ascontiguousarray(rgb[y0 : y0 + side, x0 : x0 + side])
-            out.append(cv2.resize(square, (size, size), interpolation=cv2.INTER_AREA))
-    return out
+
+@pytest.mark.parametrize(
+    ("fmt", "colorspace", "ycbcr", "rgb"),
+    [
+        # limited range, unspecified matrix (BT.601): 16..235 luma is black..white
+        ("yuv420p", 2, (235, 128, 128), (255, 255, 255)),
+        ("yuv420p", 2, (16, 128, 128), (0, 0, 0)),
+        # BT.601 limited: R = (60 - 16) / 219 + 1.402 * (200 - 128) / 224
+        ("yuv420p", 2, (60, 128, 200), (255 * (44 / 219 + 1.402 * 72 / 224), None, None)),
+        # BT.709 full range: Cb 200 gives B = 100 / 255 + 1.8556 * 72 / 255
+        ("yuvj420p", 1, (100, 200, 128), (None, None, 100 + 1.8556 * 72)),
+    ],
+)
+def test_exact_square_rgb_applies_the_published_matrices_and_ranges(
+    fmt: str, colorspace: int, ycbcr: tuple[int, int, int], rgb: tuple[float | None, ...]
+):
+    """The yardstick of the frame tests and bench_export.py: flat pictures come out as the
+    BT.601 / BT.709 equations give, full or limited range, and the centre square of any
+    picture is what is averaged."""
+    out = exact_square_rgb(_flat_frame(*ycbcr, fmt, colorspace), 16)
+    assert out.shape == (16, 16, 3)
+    for channel, want in enumerate(rgb):
+        if want is not None:
+            np.testing.assert_allclose(out[..., channel], want, atol=0.01)
+    # the 709 / 601 green differ: the matrix is the frame's, not a fixed one
+    g601 = exact_square_rgb(_flat_frame(100, 200, 60, "yuvj420p", 2), 4)[0, 0, 1]
+    g709 = exact_square_rgb(_flat_frame(100, 200, 60, "yuvj420p", 1), 4)[0, 0, 1]
+    assert abs(g601 - g709) > 5
+
+
+def test_exact_square_rgb_rejects_frames_that_are_not_8_bit_420():
+    with pytest.raises(MediaError, match="not an 8-bit 4:2:0 frame: yuv444p"):
+        exact_square_rgb(av.VideoFrame(16, 16, "yuv444p"), 8)
 
 
 def test_square_frames_of_a_real_gopro_file_match_exact_colour_conversion(
@@ -114,7 +126,10 @@ def test_square_frames_of_a_real_gopro_file_match_exact_colour_conversion(
     pts, _ = ws.frame_pts(rec.recording_id)
     n = 12
     got = [rgb for _, rgb in iter_frames(rec, pts, 0, n, FrameRequest((224, 224), True))]
-    exact = _exact_square(gopro_dir / "hero7.mp4", n, 224)
+    with av.open(str(gopro_dir / "hero7.mp4")) as container:
+        decoded = [f for _, f in zip(range(n), container.decode(video=0), strict=False)]
+    assert all(f.format.name == "yuvj420p" and f.colorspace == 1 for f in decoded)  # BT.709
+    exact = [exact_square_rgb(f, 224) for f in decoded]
     assert len(got) == len(exact) == n
     worst = min(psnr_db(a, b) for a, b in zip(got, exact, strict=True))
     cast = np.mean([a.astype(np.float64) - b for a, b in zip(got, exact, strict=True)], (0, 1, 2))

@@ -84,7 +84,7 @@ from maniwav_data.synth.umi import (
     write_hostile_pickle,
     write_umi_session,
 )
-from maniwav_data.synth.video import expected_frame, read_frame_index
+from maniwav_data.synth.video import exact_square_rgb, expected_frame, read_frame_index
 
 __all__ = [
     "ACCL_SCALE",
@@ -96,6 +96,7 @@ __all__ = [
     "Tap",
     "UmiSessionTruth",
     "chapter_unit_frames",
+    "exact_square_rgb",
     "expected_frame",
     "gopro_name",
     "gpmf_payloads",

@@ -281,6 +281,41 @@ def expected_frame(spec: RecordingSpec, index: int) -> np.ndarray:
     return np.asarray(frame.to_ndarray(format="rgb24"))
 
 
+def exact_square_rgb(frame: av.VideoFrame, size: int) -> np.ndarray:
+    """The ``(size, size, 3)`` float32 RGB of a decoded 8-bit 4:2:0 frame's centre square,
+    by exact arithmetic: the published YCbCr -> RGB equations on every pixel (BT.709 where
+    the frame says so, otherwise BT.601 as libswscale assumes; full or limited range),
+    chroma repeated over its 2x2 block, then a float area average (OpenCV's ``INTER_AREA``,
+    what UMI resizes with). The yardstick the exports' frame path is measured against
+    (tests/test_frames.py, benchmarks/bench_export.py).
+
+    Raises:
+        MediaError: the frame is not 8-bit 4:2:0.
+    """
+    import cv2  # only this yardstick needs OpenCV; the rest of synth must not pay for it
+
+    if frame.format.name not in ("yuv420p", "yuvj420p"):
+        raise MediaError(f"not an 8-bit 4:2:0 frame: {frame.format.name}")
+    h, w = frame.height, frame.width
+    y, u, v = (
+        np.frombuffer(memoryview(p), np.uint8).reshape(-1, p.line_size)[: -(-h // s), : -(-w // s)]
+        for p, s in zip(frame.planes, (1, 2, 2), strict=True)
+    )
+    full = frame.format.name == "yuvj420p" or frame.color_range == 2  # AVCOL_RANGE_JPEG
+    black, luma_span, chroma_span = (0.0, 255.0, 255.0) if full else (16.0, 219.0, 224.0)
+    luma = (y.astype(np.float64) - black) / luma_span
+    pb, pr = ((c.astype(np.float64) - 128) / chroma_span for c in (u, v))
+    pb, pr = (c.repeat(2, 0).repeat(2, 1)[:h, :w] for c in (pb, pr))
+    kr, kb = (0.2126, 0.0722) if frame.colorspace == 1 else (0.299, 0.114)  # 1: BT.709
+    r, b = luma + 2 * (1 - kr) * pr, luma + 2 * (1 - kb) * pb
+    g = (luma - kr * r - kb * b) / (1 - kr - kb)
+    rgb = np.clip(np.stack([r, g, b], -1) * 255, 0, 255).astype(np.float32)
+    side = min(h, w)
+    y0, x0 = (h - side) // 2, (w - side) // 2
+    square = np.ascontiguousarray(rgb[y0 : y0 + side, x0 : x0 + side])
+    return np.asarray(cv2.resize(square, (size, size), interpolation=cv2.INTER_AREA))
+
+
 def read_frame_index(rgb: np.ndarray) -> int:
     """Read the frame-number barcode of an RGB frame ``(H, W, 3)`` uint8.
 

@@ -36,11 +36,12 @@ seconds each, every export in its own process (target: flat in the number of epi
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 import resource
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import replace
 from fractions import Fraction
 from functools import partial
@@ -55,13 +56,16 @@ from _common import FIXTURES, run_child
 from maniwav_data import Workspace, ingest
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.common import square_request
+from maniwav_data.export.lerobot import x264_options
 from maniwav_data.media.frames import FrameRequest, iter_frames
 from maniwav_data.store.episodes import Episode, write_episodes
-from maniwav_data.synth import RecordingSpec, write_recording
+from maniwav_data.synth import RecordingSpec, exact_square_rgb, write_recording
 
 WIDTH, HEIGHT = 2704, 2028
 TARGET = 0.9
 OUTPUTS = {"umi-zarr": "speed.zarr.zip", "lerobot": "speed-lerobot"}
+# the exports' frame shape: centre square, area-resized to 224x224
+SQUARE_224 = FrameRequest((224, 224), center_crop_square=True)
 
 
 def _recording(folder: Path, seconds: float, preset: str = "veryfast") -> Path:
@@ -272,19 +276,76 @@ def _clip_decode_cpu_ms(path: Path, threads: int, skip: bool) -> float:
         return (_cpu_s() - c0) / n * 1000
 
 
-def _clip_frames(path: Path, threads: int, skip: bool) -> list[np.ndarray]:
-    """224 px frames of a plain MP4 through the exports' own crop + area filter graph."""
+def _clip_frames(
+    path: Path, threads: int, skip: bool, n: int | None = None, before: bool = False
+) -> list[np.ndarray]:
+    """224 px frames of a plain MP4 (its first ``n``) through the exports' own crop + area
+    filter graph, or with ``before`` the graph before issue 18 (area-scaled straight into
+    packed rgb24)."""
+    return [rgb for _, rgb in _decoded_224(path, threads, skip, n, before)]
+
+
+def _decoded_224(
+    path: Path, threads: int, skip: bool, n: int | None, before: bool = False
+) -> Iterator[tuple[av.VideoFrame, np.ndarray]]:
+    """``(decoded frame, its 224 px square)`` of the first ``n`` frames of a plain MP4."""
     from maniwav_data.media.frames import _graph
 
-    out: list[np.ndarray] = []
     with av.open(str(path)) as container:
         stream = _open_clip(container, threads, skip)
-        graph = _graph(stream, FrameRequest((224, 224), center_crop_square=True))
+        graph = _packed_graph(stream) if before else _graph(stream, SQUARE_224)
         assert graph is not None
-        for frame in container.decode(stream):
+        for k, frame in enumerate(container.decode(stream)):
+            if k == n:
+                break
             graph.push(frame)
-            out.append(graph.pull().to_ndarray())
-    return out
+            yield frame, graph.pull().to_ndarray()
+
+
+def _packed_graph(stream: av.VideoStream) -> av.filter.Graph:
+    """The frame path before issue 18: centre crop, area scale into packed rgb24."""
+    ctx = stream.codec_context
+    side = min(ctx.width, ctx.height)
+    graph = av.filter.Graph()
+    last = graph.add_buffer(template=stream)
+    for name, arg in (
+        ("crop", f"{side}:{side}:{(ctx.width - side) // 2}:{(ctx.height - side) // 2}"),
+        ("scale", "224:224:flags=area"),
+        ("format", "rgb24"),
+        ("buffersink", None),
+    ):
+        node = graph.add(name, arg)
+        last.link_to(node)
+        last = node
+    graph.configure()
+    return graph
+
+
+def _colour_accuracy(source: Path, threads: int) -> None:
+    """Both frame paths, exact decode, against exact float arithmetic (BT.601/709 equations
+    on every pixel, float area average: :func:`exact_square_rgb`)."""
+    print(
+        "colour: 224 px frames (exact decode) against exact float YCbCr->RGB + area average; "
+        "worst / mean PSNR, mean error R G B (levels):"
+    )
+    clips = [("the benchmark clip", source, 8)] + [
+        (f"{p.name} (real)", p, 12) for p in sorted((FIXTURES / "gopro").glob("*.mp4"))
+    ]
+    for label, path, n in clips:
+        for before in (False, True):
+            exact, got = [], []
+            for frame, rgb in _decoded_224(path, threads, False, n, before):
+                exact.append(exact_square_rgb(frame, 224))
+                got.append(rgb)
+            worst, mean = _psnr_db(got, exact)
+            cast = np.mean(
+                [a.astype(np.float64) - b for a, b in zip(got, exact, strict=True)], (0, 1, 2)
+            )
+            name = "before issue 18 (packed rgb24)" if before else "export path (planar RGB)"
+            print(
+                f"  {label:32s} {name:31s} worst {_db(worst)}, mean {_db(mean)}, "
+                f"error {' '.join(f'{c:+.2f}' for c in cast)}"
+            )
 
 
 def _quality(args: argparse.Namespace, work: Path, source: Path, root: Path) -> None:
@@ -304,15 +365,22 @@ def _quality(args: argparse.Namespace, work: Path, source: Path, root: Path) -> 
             else f"{args.preset}: deblocked, as a camera's stream)"
         )
     )
+    before = _clip_frames(source, args.threads, False, n, before=True)
+    worst, mean = _psnr_db(new, before)
+    print(
+        f"quality, same frames: export path vs the path before issue 18 (exact decode, area "
+        f"scale into packed rgb24) worst {_db(worst)}, mean {_db(mean)}"
+    )
+    _colour_accuracy(source, args.threads)
     clip = _deblocked_clip(source, work)
     times: dict[bool, list[float]] = {False: [], True: []}
     for _ in range(4):
         for skip in (False, True):
             times[skip].append(_clip_decode_cpu_ms(clip, args.threads, skip))
-    frames = {skip: _clip_frames(clip, args.threads, skip) for skip in (False, True)}
-    worst, mean = _psnr_db(frames[True], frames[False])
+    by_skip = {skip: _clip_frames(clip, args.threads, skip) for skip in (False, True)}
+    worst, mean = _psnr_db(by_skip[True], by_skip[False])
     print(
-        f"deblocked re-encode ({len(frames[True])} frames, GOP 30, 2 B-frames): decode "
+        f"deblocked re-encode ({len(by_skip[True])} frames, GOP 30, 2 B-frames): decode "
         f"{min(times[False]):.2f} CPU ms/frame exact, {min(times[True]):.2f} with "
         f"skip_loop_filter; 224 px PSNR worst {_db(worst)}, mean {_db(mean)}"
     )
@@ -327,12 +395,13 @@ def _quality(args: argparse.Namespace, work: Path, source: Path, root: Path) -> 
         assert isinstance(cam, zarr.Array)
         stored = list(np.asarray(cam[: len(new)]))
         worst, mean = _psnr_db(stored, old)
-        codec = cam.metadata.to_dict().get("compressor") or {}
+        codec: Any = cam.metadata.to_dict().get("compressor") or {}
         print(
             f"umi-zarr camera0_rgb ({codec.get('id')}) vs exact path: worst {_db(worst)}, "
             f"mean {_db(mean)}"
         )
     _image_codecs(new[:: max(1, len(new) // 40)], "the benchmark clip", ExportOptions())
+    _lerobot_videos(new, ExportOptions())
     for label, frames in _fixture_frames():
         _image_codecs(frames, label, ExportOptions())
 
@@ -343,7 +412,10 @@ def _image_codecs(images: list[np.ndarray], label: str, defaults: ExportOptions)
     print(f"camera0_rgb codecs on {len(images)} frames of {label}, one thread:")
 
     def row(
-        name: str, encode: Callable[[np.ndarray], bytes], decode: Callable[[bytes], Any], mark: str
+        name: str,
+        encode: Callable[[np.ndarray], bytes | bytearray],
+        decode: Callable[[bytes | bytearray], Any],
+        mark: str,
     ) -> None:
         enc_ms = dec_ms = float("inf")
         for _ in range(3):
@@ -385,6 +457,60 @@ def _image_codecs(images: list[np.ndarray], label: str, defaults: ExportOptions)
                 imagecodecs.jpeg8_decode,
                 " (default)" if default else "",
             )
+
+
+def _lerobot_videos(images: list[np.ndarray], defaults: ExportOptions) -> None:
+    """LeRobot's H.264 at 224 px with the export's x264 options and variants: encode CPU per
+    frame (from RGB, one thread, as the export), decode CPU per frame (one thread, what the
+    training loader pays every epoch), size and PSNR against the frames encoded."""
+    base = x264_options(defaults)
+    print(f"lerobot video on {len(images)} frames of the benchmark clip, CRF {base['crf']}:")
+    variants: list[tuple[str, dict[str, str]]] = [
+        ("superfast", {"preset": "superfast"}),
+        ("superfast, tune fastdecode", {"preset": "superfast", "tune": "fastdecode"}),
+        ("veryfast", {"preset": "veryfast"}),
+        ("ultrafast", {"preset": "ultrafast"}),
+    ]
+    for name, change in variants:
+        opts = {k: v for k, v in base.items() if k not in ("preset", "tune")} | change
+        enc_ms = dec_ms = float("inf")
+        for _ in range(2):
+            data, ms = _x264_encode(images, opts)
+            enc_ms = min(enc_ms, ms)
+            c0 = time.thread_time()
+            with av.open(io.BytesIO(data), mode="r") as container:
+                assert isinstance(container, av.container.InputContainer)
+                stream = container.streams.video[0]
+                stream.codec_context.thread_count = 1
+                back = [f.to_ndarray(format="rgb24") for f in container.decode(stream)]
+            dec_ms = min(dec_ms, (time.thread_time() - c0) / len(images) * 1000)
+        worst, mean = _psnr_db(back, images)
+        mark = " (the export's)" if opts == base else ""
+        print(
+            f"  {name:28s} encode {enc_ms:5.2f} ms, decode {dec_ms:5.2f} ms, "
+            f"{len(data) / len(images) / 1024:5.2f} KiB, worst {_db(worst)}, mean {_db(mean)}"
+            f"{mark}"
+        )
+
+
+def _x264_encode(images: list[np.ndarray], opts: dict[str, str]) -> tuple[bytes, float]:
+    """``(MP4 bytes, encode CPU ms per frame)`` of 224 px RGB frames, one x264 thread."""
+    buf = io.BytesIO()
+    with av.open(buf, "w", format="mp4") as container:
+        stream = container.add_stream("libx264", rate=60)
+        stream.width, stream.height, stream.pix_fmt = 224, 224, "yuv420p"
+        stream.codec_context.options = opts
+        stream.codec_context.thread_count = 1
+        c0 = time.thread_time()
+        for i, rgb in enumerate(images):
+            frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
+            frame.pts = i
+            for packet in stream.encode(frame):
+                container.mux(packet)
+        for packet in stream.encode(None):
+            container.mux(packet)
+        ms = (time.thread_time() - c0) / len(images) * 1000
+    return buf.getvalue(), ms
 
 
 def _fixture_frames(per_file: int = 20) -> list[tuple[str, list[np.ndarray]]]:

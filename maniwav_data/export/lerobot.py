@@ -54,6 +54,7 @@ from maniwav_data.store.atomic import atomic_path, write_json_atomic
 from .common import (
     EXPORT_INFO_FILE,
     ExportEpisode,
+    ExportOptions,
     ExportPlan,
     export_info,
     iter_audio_segment,
@@ -164,17 +165,25 @@ def _video_stream(path: Path, size: int, fps: int, plan: ExportPlan) -> tuple[An
     stream.width = stream.height = size
     stream.pix_fmt = "yuv420p"
     stream.time_base = Fraction(1, fps)
-    stream.codec_context.options = {
-        "crf": str(plan.options.lerobot_crf),
-        "g": str(plan.options.lerobot_gop),
-        "bf": "0",
-        # superfast against veryfast at 224 px, CRF 18: 0.8 against 1.1 ms a frame to
-        # encode and 0.40 against 0.57 ms to decode (what every training epoch pays), the
-        # same PSNR (+0.4 dB), ~20 % more bytes (bench_export.py's clip)
-        "preset": "superfast",
-    }
+    stream.codec_context.options = x264_options(plan.options)
     stream.codec_context.thread_count = plan.options.lerobot_x264_threads
     return container, stream
+
+
+def x264_options(options: ExportOptions) -> dict[str, str]:
+    """libx264 options of the LeRobot videos (also what bench_export.py measures)."""
+    return {
+        "crf": str(options.lerobot_crf),
+        "g": str(options.lerobot_gop),
+        "bf": "0",
+        # at 224 px, CRF 18 (bench_export.py's clip, one thread): superfast encodes in 0.68
+        # against veryfast's 0.90 ms a frame at +0.4 dB for ~17 % more bytes; fastdecode
+        # (CAVLC, no in-loop deblocking) takes the training loader's decode, paid every
+        # epoch, from 0.32-0.37 to 0.19-0.23 ms a frame and the encode to 0.57 ms, for
+        # ~8 % more bytes and 0.1-0.3 dB
+        "preset": "superfast",
+        "tune": "fastdecode",
+    }
 
 
 _SFC_SET_ADD_PEAK_CHUNK = 0x1050  # libsndfile's sf_command: add a PEAK chunk or not

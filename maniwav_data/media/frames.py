@@ -5,9 +5,10 @@ so B-frames, dropped frames and chapter joins cannot shift an index. Decoding us
 FFmpeg's frame threads; an optional centre square crop and area-averaging resize run in an
 FFmpeg filter graph (as UMI's ``INTER_AREA`` on a 2028x2028 crop). The crop only moves plane
 pointers and libswscale scales the Y, U and V planes at their native 4:2:0 subsampling
-straight into planar RGB at the output size, so no full-size RGB frame is ever made. Decoding runs in
-its own thread a few frames ahead of the scaling (:func:`~.prefetch.prefetch`), so the
-decoder's frame threads are fed while the previous frame is scaled.
+straight into planar RGB at the output size, so no full-size RGB frame is ever made.
+Decoding runs in its own thread a few frames ahead of the scaling
+(:func:`~.prefetch.prefetch`), so the decoder's frame threads are fed while the previous
+frame is scaled.
 What to decode comes as a :class:`ChapteredVideo` (the store's ``Recording`` is one): its
 chapters in the recording's global frame numbering, and a local file for each (for a
 remote source, the workspace's cached copy), so this layer reads files, not workspaces.
@@ -73,9 +74,9 @@ def _graph(stream: av.VideoStream, request: FrameRequest) -> av.filter.Graph | N
         # scaled straight into planar RGB, then repacked (a shuffle, no arithmetic): each
         # output pixel gets its own chroma and swscale's vectorised planar writer, where
         # scaling into packed rgb24 runs the vertical filter in C and shares one chroma
-        # sample between two pixels. 2028^2 to 224^2: 0.3 ms a frame less, and within
-        # 58 dB of an exact float conversion + area average instead of 44-49 dB
-        # (bench_export.py prints both)
+        # sample between two pixels. 2028^2 to 224^2: 0.3 ms a frame less, and a worst
+        # frame of 54.7-59.2 dB from an exact float conversion + area average instead of
+        # 42.2-43.9 dB with a colour cast (bench_export.py prints both)
         planar = graph.add("format", "gbrp")
         scale.link_to(planar)
         last = planar

@@ -67,6 +67,28 @@ def test_iter_frames_gives_every_frame_in_order_and_leaves_no_thread(tmp_path: P
     assert not _prefetch_threads()
 
 
+def test_a_filter_graph_failure_is_a_media_error_naming_the_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    """The crop/resize runs outside the decoding thread; an FFmpeg error there is still the
+    one-line MediaError naming the source, not a bare PyAV exception."""
+    import maniwav_data.media.frames as frames_module
+
+    class Failing:
+        def push(self, frame: av.VideoFrame) -> None:
+            raise av.error.InvalidDataError(-1094995529, "Invalid data found")
+
+    monkeypatch.setattr(frames_module, "_graph", lambda stream, request: Failing())
+    gen = make_workspace(tmp_path, frames=((0, 10),))
+    ws = Workspace.open(gen.root)
+    rec = ws.recordings()[0]
+    pts, _ = ws.frame_pts(rec.recording_id)
+    with pytest.raises(MediaError, match="video frame conversion failed") as err:
+        next(iter_frames(rec, pts, 0, 10, FrameRequest((224, 224), True)))
+    assert rec.sources[0].name in str(err.value)
+    assert not _prefetch_threads()
+
+
 def _flat_frame(y: int, cb: int, cr: int, fmt: str, colorspace: int) -> av.VideoFrame:
     frame = av.VideoFrame(64, 48, fmt)
     for plane, value in zip(frame.planes, (y, cb, cr), strict=True):

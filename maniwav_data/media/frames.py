@@ -149,11 +149,16 @@ def _decode_range(
         # converts the previous frame (both release the GIL): the decoder's frame threads
         # are fed without waiting for the filter graph
         for i, frame in prefetch(_decoded(container, stream, local_pts, lo, hi, name), 4):
-            if graph is not None:
-                graph.push(frame)
-                rgb = graph.pull().to_ndarray()
-            else:
-                rgb = frame.to_ndarray(format="rgb24")
+            # the filter graph runs here, outside the decoding thread's handler: its errors
+            # need their own (one line naming the file, as a decoding error)
+            try:
+                if graph is not None:
+                    graph.push(frame)
+                    rgb = graph.pull().to_ndarray()
+                else:
+                    rgb = frame.to_ndarray(format="rgb24")
+            except av.error.FFmpegError as err:
+                raise MediaError(f"video frame conversion failed ({err})", name) from err
             yield index_base + i, rgb
 
 

@@ -387,12 +387,14 @@ def test_ingest_failures_are_printed_once_and_not_counted_as_ingested(
 
 
 def test_export_formats_are_the_librarys():
-    from maniwav_cli.export import SHARDED, ExportFormat
+    from maniwav_cli.export import SHARDED, CameraCodec, ExportFormat
 
     from maniwav_data.export import FORMATS, SHARDED_FORMATS
+    from maniwav_data.export.common import CAMERA_CODECS
 
     assert tuple(f.value for f in ExportFormat) == FORMATS
     assert ", ".join(SHARDED_FORMATS) == SHARDED
+    assert tuple(c.value for c in CameraCodec) == CAMERA_CODECS
 
 
 def test_episodes_take_repeats_and_commas_in_every_command():

@@ -176,11 +176,11 @@ def x264_options(options: ExportOptions) -> dict[str, str]:
         "crf": str(options.lerobot_crf),
         "g": str(options.lerobot_gop),
         "bf": "0",
-        # at 224 px, CRF 18 (bench_export.py's clip, one thread): superfast encodes in 0.68
-        # against veryfast's 0.90 ms a frame at +0.4 dB for ~17 % more bytes; fastdecode
-        # (CAVLC, no in-loop deblocking) takes the training loader's decode, paid every
-        # epoch, from 0.32-0.37 to 0.19-0.23 ms a frame and the encode to 0.57 ms, for
-        # ~8 % more bytes and 0.1-0.3 dB
+        # at 224 px, CRF 18 (bench_export.py's x264 table, docs/export.md, one thread):
+        # superfast encodes in 0.75 against veryfast's 0.94 ms a frame at +0.3 dB for ~17 %
+        # more bytes; fastdecode (CAVLC, no in-loop deblocking) takes the training loader's
+        # decode, paid every epoch, from 0.37 to 0.18 ms a frame and the encode to 0.58 ms,
+        # for ~8 % more bytes and 0.1-0.2 dB
         "preset": "superfast",
         "tune": "fastdecode",
     }

@@ -55,6 +55,19 @@ def test_cut_blocks_zero_fills_outside_the_segment():
     np.testing.assert_array_equal(blocks[2, :, 0], [16, 18, 0, 0])
 
 
+def test_cut_blocks_matches_sample_by_sample_reads_anywhere():
+    rng = np.random.default_rng(3)
+    segment = rng.normal(size=(500, 3)).astype(np.float32)  # samples 1000..1499
+    starts = np.concatenate([rng.integers(900, 1600, 60), [880, 1500, 1000, 1436]])
+    blocks = cut_blocks(segment, 1000, starts, 64)
+    assert blocks.shape == (64, 64, 3) and blocks.dtype == np.float32
+    for block, start in zip(blocks, starts, strict=True):
+        for k in range(64):
+            j = start + k - 1000
+            want = segment[j] if 0 <= j < 500 else np.zeros(3, np.float32)
+            np.testing.assert_array_equal(block[k], want)
+
+
 def test_audio_cursor_reads_what_direct_reads_return():
     audio = np.random.default_rng(0).normal(size=(5000, 2)).astype(np.float32)
     calls = []

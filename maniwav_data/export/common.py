@@ -357,11 +357,17 @@ def cut_blocks(
     Returns:
         ``(n, samples_per_block, n_channels)`` float32; samples the segment lacks are 0.
     """
-    starts = np.asarray(starts, np.int64)
-    idx = (starts - segment_start)[:, None] + np.arange(samples_per_block, dtype=np.int64)
-    inside = (idx >= 0) & (idx < len(segment))
-    out = np.zeros((len(starts), samples_per_block, segment.shape[1]), np.float32)
-    out[inside] = segment[idx[inside]]
+    rel = np.asarray(starts, np.int64) - segment_start
+    out = np.zeros((len(rel), samples_per_block, segment.shape[1]), np.float32)
+    # one slice copy per block: a (n, samples_per_block) index array and a boolean mask
+    # over it cost the export's main thread (which shares the cores with the decoder)
+    # 0.035 ms a frame at 800 samples a block and 1.25 ms at 48 000 (a 1 s window); the
+    # copies 0.002 and 0.016 ms
+    m = len(segment)
+    for i, s in enumerate(rel.tolist()):
+        a, b = max(0, s), min(m, s + samples_per_block)
+        if b > a:
+            out[i, a - s : b - s] = segment[a:b]
     return out
 
 

@@ -5,18 +5,24 @@ B-frames: CABAC and in-loop deblocking as cameras encode, so the exports' skippe
 deblocking counts; ``--preset ultrafast`` for the old clip), in one run, in alternating
 rounds (decode-only, decode+scale, umi-zarr, lerobot, then the same in reverse, and so on):
 
-- decode-only: PyAV decodes every frame with ``--threads`` frame threads, default decoder
-  settings (the floor, as ``ffmpeg -threads N -i FILE -f null -``);
+- decode-only: PyAV decodes every frame with N frame threads, default decoder settings (the
+  floor, as ``ffmpeg -threads N -i FILE -f null -``);
 - decode+scale: the exports' frame path (:func:`maniwav_data.media.frames.iter_frames` with
   :func:`~maniwav_data.export.common.square_request`): centre crop, area resize to 224,
   RGB;
-- each export with ``decode_threads = encode_threads = --threads``.
+- each export with ``decode_threads = encode_threads = N``;
 
-It prints frames/s and CPU ms per frame of each (best, and every round's rate) and the
-ratios export / decode-only (target >= 0.9, by wall time: throughput) and export /
-decode+scale, each the median of the rounds' ratios with their range (runs of one round
-ran next to each other, so the machine's drift cancels), and the ratio of the bests. The
-CPU-time ratio is what a machine whose cores are all busy can reach.
+for each N of ``--threads`` (default ``2,0``: two threads, and 0, the automatic choice the
+exports and ``ffmpeg`` make when not told, which is cores + 1 decoder threads), all in the
+same rounds.
+
+It prints frames/s and CPU ms per frame of each (best, and every round's rate) and, for each
+N, the ratios export / decode-only at the same N (target >= 0.9, by wall time: throughput),
+export / the fastest decode-only of the round at any N (so a thread count that slows
+decoding down cannot flatter the export) and export / decode+scale, each the median of the
+rounds' ratios with their range (runs of one round ran next to each other, so the machine's
+drift cancels), and the ratio of the bests. The CPU-time ratio is what a machine whose cores
+are all busy can reach.
 
 Quality: PSNR of the exports' frame path against the exact path (no decoder shortcuts), on
 the benchmark clip and on a deblocked camera-like re-encode of its first 3 s (libx264
@@ -28,7 +34,7 @@ training loader pays per frame) for efforts 1-3 and decoding speeds 0 and 4.
 Memory: peak resident memory of exports of 1 and of 4 episodes of ``--memory-episode-s``
 seconds each, every export in its own process (target: flat in the number of episodes).
 
-    python benchmarks/bench_export.py [--seconds 30] [--preset veryfast] [--repeat 4] [--threads 2]
+    python benchmarks/bench_export.py [--seconds 30] [--preset veryfast] [--repeat 4] [--threads 2,0]
         [--formats umi-zarr,lerobot] [--memory-episode-s 60] [--skip-memory] [--skip-quality]
         [--workdir /tmp/maniwav-bench-export]
 """
@@ -177,16 +183,30 @@ def _db(x: float) -> str:
     return "identical" if x > 110 else f"{x:.1f} dB"
 
 
+def _threads_label(threads: int) -> str:
+    return "auto" if threads == 0 else str(threads)
+
+
+def _auto_decoder_threads(source: Path) -> int:
+    """The frame threads FFmpeg picks for ``thread_count=0`` on this machine (cores + 1)."""
+    with av.open(str(source)) as container:
+        stream = container.streams.video[0]
+        stream.thread_type = "AUTO"
+        stream.codec_context.thread_count = 0
+        next(container.decode(stream))
+        return int(stream.codec_context.thread_count)
+
+
 def _speed(args: argparse.Namespace, work: Path, source: Path, root: Path) -> None:
     n_frames = Workspace.open(root).recordings()[0].n_frames
-    t = args.threads
-    options = ExportOptions(decode_threads=t, encode_threads=t)
-    sides: dict[str, Callable[[], int]] = {
-        "decode-only": lambda: _decode_only(source, t),
-        "decode+scale": lambda: _decode_scale(root, options),
-    }
-    for fmt in args.formats:
-        sides[fmt] = partial(_export, root, fmt, work / OUTPUTS[fmt], options)
+    sides: dict[str, Callable[[], int]] = {}
+    for t in args.threads_list:
+        options = ExportOptions(decode_threads=t, encode_threads=t)
+        tag = f" t={_threads_label(t)}"
+        sides["decode-only" + tag] = partial(_decode_only, source, t)
+        sides["decode+scale" + tag] = partial(_decode_scale, root, options)
+        for fmt in args.formats:
+            sides[fmt + tag] = partial(_export, root, fmt, work / OUTPUTS[fmt], options)
     runs: dict[str, list[tuple[float, float]]] = {k: [] for k in sides}
     rounds = max(1, args.repeat)
     order = list(sides)
@@ -196,23 +216,42 @@ def _speed(args: argparse.Namespace, work: Path, source: Path, root: Path) -> No
         for name in order if r % 2 == 0 else order[::-1]:
             runs[name].append(_timed(sides[name]))
     best = {k: (max(r[0] for r in v), min(r[1] for r in v)) for k, v in runs.items()}
+    settings = ", ".join(_threads_label(t) for t in args.threads_list)
     print(
-        f"{WIDTH}x{HEIGHT} 59.94 fps H.264, {n_frames} frames, {t} decoder/encoder threads, "
-        f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}, {rounds} alternating rounds"
+        f"{WIDTH}x{HEIGHT} 59.94 fps H.264, {n_frames} frames, decoder/encoder threads "
+        f"{settings} (auto: FFmpeg's choice, {_auto_decoder_threads(source)} decoder threads "
+        f"here, and one encoder per core), {os.cpu_count()} CPUs, load "
+        f"{os.getloadavg()[0]:.1f}, {rounds} alternating rounds"
     )
     for name, (fps, cpu) in best.items():
         rates = " ".join(f"{x[0]:.0f}" for x in runs[name])
-        print(f"  {name:13s} {fps:7.1f} frames/s  {cpu:6.2f} CPU ms/frame (best; rounds: {rates})")
-    for fmt in args.formats:
-        wall = _paired(runs[fmt], runs["decode-only"])
-        cpu_ratio = _paired(runs[fmt], runs["decode-only"], cpu=True)
-        scale = _paired(runs[fmt], runs["decode+scale"])
-        print(
-            f"{fmt}: export/decode-only {_ratio(wall)} wall ({_verdict(wall)}), "
-            f"{_ratio(cpu_ratio)} CPU time; export/decode+scale {_ratio(scale)} wall; "
-            f"best/best {best[fmt][0] / best['decode-only'][0]:.2f} wall, "
-            f"{best['decode-only'][1] / best[fmt][1]:.2f} CPU time"
+        print(f"  {name:20s} {fps:7.1f} frames/s  {cpu:6.2f} CPU ms/frame (best; rounds: {rates})")
+    # the floor at any thread count: the fastest decode-only of each round, so a thread
+    # count that slows decoding down cannot flatter the export measured against it
+    fastest = [
+        max(
+            (runs[f"decode-only t={_threads_label(t)}"][r] for t in args.threads_list),
+            key=lambda x: x[0],
         )
+        for r in range(rounds)
+    ]
+    for t in args.threads_list:
+        tag = f" t={_threads_label(t)}"
+        base = runs["decode-only" + tag]
+        for fmt in args.formats:
+            side = runs[fmt + tag]
+            wall = _paired(side, base)
+            cpu_ratio = _paired(side, base, cpu=True)
+            scale = _paired(side, runs["decode+scale" + tag])
+            floor = _paired(side, fastest)
+            print(
+                f"{fmt}{tag}: export/decode-only (same threads) {_ratio(wall)} wall "
+                f"({_verdict(wall)}), {_ratio(cpu_ratio)} CPU time; "
+                f"export/fastest decode-only of the round {_ratio(floor)} wall; "
+                f"export/decode+scale {_ratio(scale)} wall; "
+                f"best/best {best[fmt + tag][0] / best['decode-only' + tag][0]:.2f} wall, "
+                f"{best['decode-only' + tag][1] / best[fmt + tag][1]:.2f} CPU time"
+            )
     print(
         "  (ratios of each round's runs, which ran next to each other: median [lowest-highest]."
         " The machine's speed drifts by up to 40 % over minutes here, so a ratio of two bests"
@@ -562,7 +601,12 @@ def main() -> None:
     parser.add_argument(
         "--repeat", type=int, default=4, help="alternating rounds of every side (median ratio)"
     )
-    parser.add_argument("--threads", type=int, default=2, help="decoder and encoder threads")
+    parser.add_argument(
+        "--threads",
+        default="2,0",
+        help="decoder and encoder thread counts to compare, comma-separated (0: automatic, "
+        "what the exports and ffmpeg use by default); the quality figures use the first",
+    )
     parser.add_argument("--formats", default="umi-zarr,lerobot", help="comma-separated")
     parser.add_argument("--memory-episode-s", type=float, default=60.0, help="episode length (s)")
     parser.add_argument("--skip-memory", action="store_true", help="no memory benchmark")
@@ -570,6 +614,13 @@ def main() -> None:
     parser.add_argument("--workdir", type=Path, default=Path("/tmp/maniwav-bench-export"))
     args = parser.parse_args()
     args.formats = [f for f in args.formats.split(",") if f]
+    try:
+        args.threads_list = [int(t) for t in args.threads.split(",") if t]
+    except ValueError:
+        raise SystemExit(f"--threads: comma-separated integers, got {args.threads!r}") from None
+    if not args.threads_list or min(args.threads_list) < 0:
+        raise SystemExit(f"--threads: counts >= 0 (0: automatic), got {args.threads!r}")
+    args.threads = args.threads_list[0]
     unknown = set(args.formats) - set(OUTPUTS)
     if unknown:
         raise SystemExit(f"--formats: unknown {sorted(unknown)}; choose from {sorted(OUTPUTS)}")

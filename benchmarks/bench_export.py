@@ -247,7 +247,8 @@ def _speed(args: argparse.Namespace, work: Path, source: Path, root: Path) -> No
             print(
                 f"{fmt}{tag}: export/decode-only (same threads) {_ratio(wall)} wall "
                 f"({_verdict(wall)}), {_ratio(cpu_ratio)} CPU time; "
-                f"export/fastest decode-only of the round {_ratio(floor)} wall; "
+                f"export/fastest decode-only of the round {_ratio(floor)} wall "
+                f"({_verdict(floor)}); "
                 f"export/decode+scale {_ratio(scale)} wall; "
                 f"best/best {best[fmt + tag][0] / best['decode-only' + tag][0]:.2f} wall, "
                 f"{best['decode-only' + tag][1] / best[fmt + tag][1]:.2f} CPU time"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import av
@@ -13,7 +14,7 @@ from _export_support import SPEC, make_workspace, psnr_db, reference_square
 
 from maniwav_data import Workspace
 from maniwav_data.errors import MediaError
-from maniwav_data.media.frames import FrameRequest, iter_frames
+from maniwav_data.media.frames import FrameRequest, iter_frames, keyframe_pieces
 from maniwav_data.media.prefetch import prefetch
 from maniwav_data.synth import exact_square_rgb
 
@@ -87,6 +88,108 @@ def test_a_filter_graph_failure_is_a_media_error_naming_the_file(
         next(iter_frames(rec, pts, 0, 10, FrameRequest((224, 224), True)))
     assert rec.sources[0].name in str(err.value)
     assert not _prefetch_threads()
+
+
+def _decoder_threads() -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if t.name.startswith("maniwav-decoder")]
+
+
+def _ingested(tmp_path: Path, source: Path) -> tuple[Workspace, np.ndarray]:
+    from maniwav_data import ingest
+
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / source.name).symlink_to(source)
+    ingest([src], tmp_path / "ws", workers=1)
+    ws = Workspace.open(tmp_path / "ws")
+    return ws, ws.frame_pts(ws.recordings()[0].recording_id)[0]
+
+
+@pytest.mark.parametrize("skip_loop_filter", [False, True])
+def test_decoding_in_pieces_gives_the_frames_of_one_decoder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, skip_loop_filter: bool
+):
+    """Keyframe-aligned pieces on two single-threaded decoders: the same indices and
+    bit-identical frames as one frame-threaded decoder, on a stream with B-frames (pts !=
+    dts) and a range that starts and ends between keyframes."""
+    import maniwav_data.media.frames as frames_module
+
+    monkeypatch.setattr(frames_module, "SEGMENT_FRAMES", 40)
+    spec = replace(SPEC, b_frames=2, video_preset="veryfast")
+    gen = make_workspace(tmp_path, spec=spec, frames=((0, 40),))
+    ws = Workspace.open(gen.root)
+    rec = ws.recordings()[0]
+    pts, _ = ws.frame_pts(rec.recording_id)
+    one = FrameRequest((224, 224), True, threads=2, skip_loop_filter=skip_loop_filter)
+    pieces = replace(one, segment_decoders=2)
+    with av.open(str(rec.chapter_file(0))) as container:
+        entries = container.streams.video[0].index_entries
+        dts = np.array([e.timestamp for e in entries])
+        key = np.array([e.is_keyframe for e in entries])
+    cuts = keyframe_pieces(dts[key], int(dts.min()), pts, 7, 233)
+    assert len(cuts) >= 4 and cuts[0][0] == 7 and cuts[-1][1] == 233
+    assert all(a % spec.gop == 0 for a, _ in cuts[1:])  # the generator's keyframes
+    want = list(iter_frames(rec, pts, 7, 233, one))
+    running = iter_frames(rec, pts, 7, 233, pieces)
+    first = next(running)
+    assert len(_decoder_threads()) == 2  # the pieces' decoders, not the one-decoder path
+    got = [first, *running]
+    assert [i for i, _ in got] == [i for i, _ in want] == list(range(7, 233))
+    assert all(np.array_equal(a, b) for (_, a), (_, b) in zip(got, want, strict=True))
+    assert not _decoder_threads()
+
+
+def test_pieces_of_a_real_gopro_file_start_at_its_keyframes_and_match_one_decoder(
+    tmp_path: Path, gopro_dir: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import maniwav_data.media.frames as frames_module
+
+    monkeypatch.setattr(frames_module, "SEGMENT_FRAMES", 60)
+    ws, pts = _ingested(tmp_path, gopro_dir / "hero7.mp4")
+    rec = ws.recordings()[0]
+    with av.open(str(gopro_dir / "hero7.mp4")) as container:
+        stream = container.streams.video[0]
+        entries = stream.index_entries
+        dts = np.array([e.timestamp for e in entries])
+        key = np.array([e.is_keyframe for e in entries])
+        key_pts = {f.pts for f in container.decode(stream) if f.key_frame}
+    cuts = keyframe_pieces(dts[key], int(dts.min()), pts, 0, len(pts))
+    assert len(cuts) >= 4
+    assert all(int(pts[a]) in key_pts for a, _ in cuts[1:])
+    one = FrameRequest((224, 224), True, threads=2)
+    want = list(iter_frames(rec, pts, 0, len(pts), one))
+    running = iter_frames(rec, pts, 0, len(pts), replace(one, segment_decoders=3))
+    first = next(running)
+    assert len(_decoder_threads()) == 3
+    got = [first, *running]
+    assert [i for i, _ in got] == [i for i, _ in want] == list(range(len(pts)))
+    assert all(np.array_equal(a, b) for (_, a), (_, b) in zip(got, want, strict=True))
+
+
+def test_a_piece_decoders_error_is_a_media_error_and_no_decoder_is_left(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import maniwav_data.media.frames as frames_module
+
+    class Failing:
+        def push(self, frame: av.VideoFrame) -> None:
+            raise av.error.InvalidDataError(-1094995529, "Invalid data found")
+
+    monkeypatch.setattr(frames_module, "SEGMENT_FRAMES", 40)
+    gen = make_workspace(tmp_path, frames=((0, 10),))
+    ws = Workspace.open(gen.root)
+    rec = ws.recordings()[0]
+    pts, _ = ws.frame_pts(rec.recording_id)
+    request = FrameRequest((224, 224), True, segment_decoders=2)
+    early = iter_frames(rec, pts, 0, 200, request)
+    assert next(early)[0] == 0
+    early.close()  # a consumer that stops early stops the decoders with it
+    assert not _decoder_threads()
+    monkeypatch.setattr(frames_module, "_graph", lambda stream, request, threads=None: Failing())
+    with pytest.raises(MediaError, match="video frame conversion failed") as err:
+        next(iter_frames(rec, pts, 0, 200, request))
+    assert rec.sources[0].name in str(err.value)
+    assert not _decoder_threads()
 
 
 def _flat_frame(y: int, cb: int, cr: int, fmt: str, colorspace: int) -> av.VideoFrame:

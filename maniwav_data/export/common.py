@@ -104,7 +104,15 @@ class ExportOptions:
         jpegxl_effort: JPEG XL encoder effort 1-9. 2 encodes a 224x224 frame in about 4 ms
             (3-4: about 6 ms for ~0.4 dB more).
         encode_threads: image encoder threads; 0 means one per core.
-        decode_threads: FFmpeg decoder threads; 0 lets FFmpeg choose.
+        decode_threads: decoder threads of the 224 px frames of umi-zarr and lerobot: with
+            :attr:`decode_pieces`, that many single-threaded decoders (0: one per core, at
+            most :data:`~maniwav_data.media.frames.MAX_SEGMENT_DECODERS`); without, or for
+            the other formats, one FFmpeg decoder's frame threads (0: FFmpeg chooses).
+        decode_pieces: decode each episode's 224 px frames in keyframe-aligned pieces at
+            once (:attr:`FrameRequest.segment_decoders`): the same frames, but FFmpeg's
+            frame threads keep only about 1.6 of 2 cores busy on 2.7K H.264 (each waits on
+            the reference rows of the frame before), where independent pieces keep them all
+            busy. False: one decoder with frame threads.
         decode_skip_loop_filter: skip the in-loop deblocking filter when decoding the
             square frames of umi-zarr and lerobot (:attr:`FrameRequest.skip_loop_filter`).
             None (auto): skip it only where the area resize hides the difference, when the
@@ -139,6 +147,7 @@ class ExportOptions:
     jpegxl_effort: int = 2
     encode_threads: int = 0
     decode_threads: int = 0
+    decode_pieces: bool = True
     decode_skip_loop_filter: bool | None = None
     batch_frames: int = 32
     mcap_video: str = "jpeg"
@@ -175,6 +184,10 @@ class ExportOptions:
             raise ConfigError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality}")
         if self.batch_frames < 1 or self.mcap_audio_block_samples < 1:
             raise ConfigError("batch_frames and mcap_audio_block_samples must be >= 1")
+        if self.decode_threads < 0:
+            raise ConfigError(
+                f"decode_threads must be >= 0 (0: automatic), got {self.decode_threads}"
+            )
         if self.lerobot_x264_threads < 0:
             raise ConfigError(
                 f"lerobot_x264_threads must be >= 0 (0: automatic), got {self.lerobot_x264_threads}"
@@ -463,6 +476,7 @@ def square_request(options: ExportOptions, rec: Recording) -> FrameRequest:
         center_crop_square=True,
         threads=options.decode_threads,
         skip_loop_filter=options.skips_loop_filter(rec.width, rec.height),
+        segment_decoders=options.decode_threads if options.decode_pieces else 1,
     )
 
 

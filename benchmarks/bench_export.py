@@ -9,7 +9,8 @@ rounds (decode-only, decode+scale, umi-zarr, lerobot, then the same in reverse, 
   floor, as ``ffmpeg -threads N -i FILE -f null -``);
 - decode+scale: the exports' frame path (:func:`maniwav_data.media.frames.iter_frames` with
   :func:`~maniwav_data.export.common.square_request`): centre crop, area resize to 224,
-  RGB;
+  RGB (with ``--decode-pieces``, decoded in keyframe-aligned pieces on N single-threaded
+  decoders, 0: one per core, as the exports then are);
 - each export with ``decode_threads = encode_threads = N``;
 
 for each N of ``--threads`` (default ``2,0``: two threads, and 0, the automatic choice the
@@ -35,7 +36,8 @@ Memory: peak resident memory of exports of 1 and of 4 episodes of ``--memory-epi
 seconds each, every export in its own process (target: flat in the number of episodes).
 
     python benchmarks/bench_export.py [--seconds 30] [--preset veryfast] [--repeat 4] [--threads 2,0]
-        [--formats umi-zarr,lerobot] [--memory-episode-s 60] [--skip-memory] [--skip-quality]
+        [--decode-pieces] [--formats umi-zarr,lerobot] [--memory-episode-s 60] [--skip-memory]
+        [--skip-quality]
         [--workdir /tmp/maniwav-bench-export]
 """
 
@@ -201,7 +203,9 @@ def _speed(args: argparse.Namespace, work: Path, source: Path, root: Path) -> No
     n_frames = Workspace.open(root).recordings()[0].n_frames
     sides: dict[str, Callable[[], int]] = {}
     for t in args.threads_list:
-        options = ExportOptions(decode_threads=t, encode_threads=t)
+        options = ExportOptions(
+            decode_threads=t, encode_threads=t, decode_pieces=args.decode_pieces
+        )
         tag = f" t={_threads_label(t)}"
         sides["decode-only" + tag] = partial(_decode_only, source, t)
         sides["decode+scale" + tag] = partial(_decode_scale, root, options)
@@ -573,8 +577,10 @@ def _memory(args: argparse.Namespace, work: Path) -> None:
             ws_root = _workspace(work, long_source, n)
             out = work / f"memory-{n}-{OUTPUTS[fmt]}"
             code = (
-                "from maniwav_data.export import export_workspace\n"
-                f"s = export_workspace({str(ws_root)!r}, {fmt!r}, {str(out)!r}, force=True)\n"
+                "from maniwav_data.export import ExportOptions, export_workspace\n"
+                f"options = ExportOptions(decode_pieces={args.decode_pieces!r})\n"
+                f"s = export_workspace({str(ws_root)!r}, {fmt!r}, {str(out)!r}, force=True, "
+                "options=options)\n"
                 "RESULT = {'frames': s.n_frames}\n"
             )
             seconds, peak, result = run_child(code)
@@ -609,6 +615,12 @@ def main() -> None:
         "what the exports and ffmpeg use by default); the quality figures use the first",
     )
     parser.add_argument("--formats", default="umi-zarr,lerobot", help="comma-separated")
+    parser.add_argument(
+        "--decode-pieces",
+        action="store_true",
+        help="the exports (speed and memory) and decode+scale decode in keyframe-aligned "
+        "pieces (ExportOptions.decode_pieces)",
+    )
     parser.add_argument("--memory-episode-s", type=float, default=60.0, help="episode length (s)")
     parser.add_argument("--skip-memory", action="store_true", help="no memory benchmark")
     parser.add_argument("--skip-quality", action="store_true", help="no PSNR / JPEG XL figures")

@@ -262,6 +262,8 @@ def _decode_pieces(
     """Decode ``pieces`` with ``decoders`` threads, piece ``j`` on thread ``j % decoders``,
     each with its own single-threaded decoder and filter graph; yield their frames in order."""
     decoders = min(decoders, len(pieces))
+    assert request.size is not None
+    width, height = request.size
     # one made piece waits per decoder; a decoder makes its next one meanwhile
     slots: list[queue.Queue[tuple[str, Any]]] = [queue.Queue(maxsize=1) for _ in range(decoders)]
     stop = threading.Event()
@@ -284,12 +286,17 @@ def _decode_pieces(
                 graph = _graph(stream, request, threads=1)
                 for j in range(w, len(pieces), decoders):
                     a, b = pieces[j]
-                    frames = []
+                    # one array a piece, not one a frame: many frame-sized blocks held for
+                    # a piece's life fragment the allocator's heaps, and resident memory
+                    # then grew with the number of episodes
+                    out = np.empty((b - a, height, width, 3), np.uint8)
+                    got: list[int] = []
                     for i, frame in _decoded(container, stream, local_pts, a, b, name):
                         if stop.is_set():
                             return
-                        frames.append((index_base + i, _convert(graph, frame, name)))
-                    if not put(slots[w], ("piece", frames)):
+                        out[len(got)] = _convert(graph, frame, name)
+                        got.append(index_base + i)
+                    if not put(slots[w], ("piece", (got, out))):
                         return
         except BaseException as err:  # handed to the consumer, re-raised there
             put(slots[w], ("error", err))
@@ -305,7 +312,11 @@ def _decode_pieces(
             kind, value = slots[j % decoders].get()
             if kind == "error":
                 raise value
-            yield from value
+            indices, frames = value
+            for k, index in enumerate(indices):
+                # a copy: a view would keep the whole piece alive for as long as a consumer
+                # keeps one of its frames (0.02 ms a frame)
+                yield index, frames[k].copy()
     finally:
         stop.set()
         for t, slot in zip(threads, slots, strict=True):

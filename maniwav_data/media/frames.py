@@ -282,7 +282,7 @@ def _decode_pieces(
             container, stream = _open(path, name, request, 1)
             with container:
                 # one slice thread: the decoders already fill the cores, and swscale's
-                # slice threads cost 0.3 ms a frame of hand-offs (1.6 against 1.9-2.1 ms)
+                # slice threads cost hand-offs (1.6-1.8 against 1.8-2.3 ms of CPU a frame)
                 graph = _graph(stream, request, threads=1)
                 for j in range(w, len(pieces), decoders):
                     a, b = pieces[j]

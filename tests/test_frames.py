@@ -14,7 +14,7 @@ from _export_support import SPEC, make_workspace, psnr_db, reference_square
 
 from maniwav_data import Workspace
 from maniwav_data.errors import MediaError
-from maniwav_data.media.frames import FrameRequest, iter_frames, keyframe_pieces
+from maniwav_data.media.frames import FrameRequest, iter_frames
 from maniwav_data.media.prefetch import prefetch
 from maniwav_data.synth import exact_square_rgb
 
@@ -68,6 +68,13 @@ def test_iter_frames_gives_every_frame_in_order_and_leaves_no_thread(tmp_path: P
     assert not _prefetch_threads()
 
 
+class _FailingGraph:
+    """A filter graph whose every push fails as FFmpeg does on bad data."""
+
+    def push(self, frame: av.VideoFrame) -> None:
+        raise av.error.InvalidDataError(-1094995529, "Invalid data found")
+
+
 def test_a_filter_graph_failure_is_a_media_error_naming_the_file(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ):
@@ -75,11 +82,7 @@ def test_a_filter_graph_failure_is_a_media_error_naming_the_file(
     one-line MediaError naming the source, not a bare PyAV exception."""
     import maniwav_data.media.frames as frames_module
 
-    class Failing:
-        def push(self, frame: av.VideoFrame) -> None:
-            raise av.error.InvalidDataError(-1094995529, "Invalid data found")
-
-    monkeypatch.setattr(frames_module, "_graph", lambda stream, request: Failing())
+    monkeypatch.setattr(frames_module, "_graph", lambda stream, request: _FailingGraph())
     gen = make_workspace(tmp_path, frames=((0, 10),))
     ws = Workspace.open(gen.root)
     rec = ws.recordings()[0]
@@ -122,11 +125,7 @@ def test_decoding_in_pieces_gives_the_frames_of_one_decoder(
     pts, _ = ws.frame_pts(rec.recording_id)
     one = FrameRequest((224, 224), True, threads=2, skip_loop_filter=skip_loop_filter)
     pieces = replace(one, segment_decoders=2)
-    with av.open(str(rec.chapter_file(0))) as container:
-        entries = container.streams.video[0].index_entries
-        dts = np.array([e.timestamp for e in entries])
-        key = np.array([e.is_keyframe for e in entries])
-    cuts = keyframe_pieces(dts[key], int(dts.min()), pts, 7, 233)
+    cuts = frames_module._keyframe_pieces(rec.chapter_file(0), "clip", pts, 7, 233)
     assert len(cuts) >= 4 and cuts[0][0] == 7 and cuts[-1][1] == 233
     assert all(a % spec.gop == 0 for a, _ in cuts[1:])  # the generator's keyframes
     want = list(iter_frames(rec, pts, 7, 233, one))
@@ -148,12 +147,8 @@ def test_pieces_of_a_real_gopro_file_start_at_its_keyframes_and_match_one_decode
     ws, pts = _ingested(tmp_path, gopro_dir / "hero7.mp4")
     rec = ws.recordings()[0]
     with av.open(str(gopro_dir / "hero7.mp4")) as container:
-        stream = container.streams.video[0]
-        entries = stream.index_entries
-        dts = np.array([e.timestamp for e in entries])
-        key = np.array([e.is_keyframe for e in entries])
-        key_pts = {f.pts for f in container.decode(stream) if f.key_frame}
-    cuts = keyframe_pieces(dts[key], int(dts.min()), pts, 0, len(pts))
+        key_pts = {f.pts for f in container.decode(video=0) if f.key_frame}
+    cuts = frames_module._keyframe_pieces(gopro_dir / "hero7.mp4", "hero7", pts, 0, len(pts))
     assert len(cuts) >= 4
     assert all(int(pts[a]) in key_pts for a, _ in cuts[1:])
     one = FrameRequest((224, 224), True, threads=2)
@@ -171,10 +166,6 @@ def test_a_piece_decoders_error_is_a_media_error_and_no_decoder_is_left(
 ):
     import maniwav_data.media.frames as frames_module
 
-    class Failing:
-        def push(self, frame: av.VideoFrame) -> None:
-            raise av.error.InvalidDataError(-1094995529, "Invalid data found")
-
     monkeypatch.setattr(frames_module, "SEGMENT_FRAMES", 40)
     gen = make_workspace(tmp_path, frames=((0, 10),))
     ws = Workspace.open(gen.root)
@@ -185,7 +176,9 @@ def test_a_piece_decoders_error_is_a_media_error_and_no_decoder_is_left(
     assert next(early)[0] == 0
     early.close()  # a consumer that stops early stops the decoders with it
     assert not _decoder_threads()
-    monkeypatch.setattr(frames_module, "_graph", lambda stream, request, threads=None: Failing())
+    monkeypatch.setattr(
+        frames_module, "_graph", lambda stream, request, threads=None: _FailingGraph()
+    )
     with pytest.raises(MediaError, match="video frame conversion failed") as err:
         next(iter_frames(rec, pts, 0, 200, request))
     assert rec.sources[0].name in str(err.value)
@@ -240,15 +233,8 @@ def test_square_frames_of_a_real_gopro_file_match_exact_colour_conversion(
     """The crop + area resize of a real GoPro recording (yuvj420p, BT.709) lands within
     50 dB of exact float arithmetic, without a colour cast. Scaling into packed rgb24 (the
     earlier path) reached 42 dB and had a -0.9 level cast in green."""
-    from maniwav_data import ingest
-
-    src = tmp_path / "src"
-    src.mkdir()
-    (src / "hero7.mp4").symlink_to(gopro_dir / "hero7.mp4")
-    ingest([src], tmp_path / "ws", workers=1)
-    ws = Workspace.open(tmp_path / "ws")
+    ws, pts = _ingested(tmp_path, gopro_dir / "hero7.mp4")
     rec = ws.recordings()[0]
-    pts, _ = ws.frame_pts(rec.recording_id)
     n = 12
     got = [rgb for _, rgb in iter_frames(rec, pts, 0, n, FrameRequest((224, 224), True))]
     with av.open(str(gopro_dir / "hero7.mp4")) as container:

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from maniwav_data.errors import ConfigError
 from maniwav_data.execution.executor import Executor, ExecutorConfig
+from maniwav_data.media.allocator import keep_large_blocks_mapped
 from maniwav_data.progress import ProgressCallback, no_progress
 from maniwav_data.store.location import parent_and_name
 from maniwav_data.store.remote import is_url
@@ -141,11 +142,16 @@ def export_workspace(
     finished shards (docs/scale-out.md). mcap and parquet outputs on object storage (and
     the default output of a workspace there) are written locally and uploaded whole.
 
+    On glibc, the first export fixes the process's mmap threshold at 1 MiB for the rest
+    of its life (:func:`~maniwav_data.media.allocator.keep_large_blocks_mapped`), so that
+    peak memory stays flat in the number of episodes.
+
     Raises:
         ConfigError: bad options, or sharding asked for mcap or parquet.
         WorkspaceError, ExportError, MediaError, SchemaError: with the path.
     """
     t0 = time.perf_counter()
+    keep_large_blocks_mapped()
     request = ExportRequest(
         format=format,
         out=out,

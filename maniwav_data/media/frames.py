@@ -286,9 +286,8 @@ def _decode_pieces(
                 graph = _graph(stream, request, threads=1)
                 for j in range(w, len(pieces), decoders):
                     a, b = pieces[j]
-                    # one array a piece, not one a frame: many frame-sized blocks held for
-                    # a piece's life fragment the allocator's heaps, and resident memory
-                    # then grew with the number of episodes
+                    # one array a piece, not one a frame: fewer, larger blocks, which the
+                    # exports keep out of the allocator's heaps (media/allocator.py)
                     out = np.empty((b - a, height, width, 3), np.uint8)
                     got: list[int] = []
                     for i, frame in _decoded(container, stream, local_pts, a, b, name):
@@ -313,10 +312,13 @@ def _decode_pieces(
             if kind == "error":
                 raise value
             indices, frames = value
+            del value
             for k, index in enumerate(indices):
                 # a copy: a view would keep the whole piece alive for as long as a consumer
                 # keeps one of its frames (0.02 ms a frame)
                 yield index, frames[k].copy()
+            # the piece's memory goes back now, not when the next piece has arrived
+            del frames
     finally:
         stop.set()
         for t, slot in zip(threads, slots, strict=True):

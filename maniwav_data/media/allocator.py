@@ -1,0 +1,62 @@
+"""Keep the process's large memory blocks out of glibc's heaps while video is decoded.
+
+glibc's ``malloc`` serves a block of at least its mmap threshold from a memory map of its
+own, returned to the system on ``free``, and a smaller one from a heap (one per thread,
+up to 8 per core), whose free space it keeps. The threshold starts at 128 KiB and rises to
+the size of every mapped block freed, up to 32 MiB, so after the first 2.7K frame buffer
+of a closed decoder (8.2 MB), every later frame buffer, frame batch and encoder buffer
+lives in the heaps of threads that come and go with each episode. Their free space is
+seldom where the next episode's threads allocate: measured on a lerobot export of 4
+episodes of 60 s (docs/export.md), the heaps held 170-200 MB free while 175 MB was in use,
+and the peak resident memory rose by that much after the first episode.
+
+:func:`keep_large_blocks_mapped` fixes the threshold (which also stops it rising), so
+blocks of 1 MiB and more are always mapped and go back on ``free``: the same export's peak
+stayed within 50 MB of one episode's. What it costs is a page fault per 4 KiB each time
+such a block is first written: about 0.5 ms a MB, 2.4 ms for a batch of 32 frames of 224 px
+against 0.15 ms from a heap (0.07 ms a frame, under 1 % of decoding one). What it changes
+is the whole process, for as long as it lives, which is why the exports call it (the
+tool's processes spend their life decoding) and nothing else does.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import sys
+import threading
+
+# glibc's malloc.h: the mallopt parameter of the mmap threshold
+_M_MMAP_THRESHOLD = -3
+LARGE_BLOCK_BYTES = 1 << 20
+
+_lock = threading.Lock()
+_applied: int | None = None
+
+
+def keep_large_blocks_mapped(threshold_bytes: int = LARGE_BLOCK_BYTES) -> bool:
+    """Serve blocks of ``threshold_bytes`` and more from their own memory maps, for the rest
+    of the process (glibc's ``mallopt(M_MMAP_THRESHOLD)``).
+
+    Returns:
+        True when the threshold is in force (set now or by an earlier call), False where
+        the C library is not glibc (macOS, musl: their allocators return large blocks
+        anyway) or refuses the value.
+    """
+    global _applied
+    with _lock:
+        if _applied == threshold_bytes:
+            return True
+        if not sys.platform.startswith("linux"):
+            return False
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+            mallopt = libc.mallopt
+        except (OSError, AttributeError):  # not glibc
+            return False
+        mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+        mallopt.restype = ctypes.c_int
+        if mallopt(_M_MMAP_THRESHOLD, threshold_bytes) != 1:
+            return False
+        _applied = threshold_bytes
+        return True

@@ -9,8 +9,9 @@ rounds (decode-only, decode+scale, umi-zarr, lerobot, then the same in reverse, 
   floor, as ``ffmpeg -threads N -i FILE -f null -``);
 - decode+scale: the exports' frame path (:func:`maniwav_data.media.frames.iter_frames` with
   :func:`~maniwav_data.export.common.square_request`): centre crop, area resize to 224,
-  RGB (with ``--decode-pieces``, decoded in keyframe-aligned pieces on N single-threaded
-  decoders, 0: one per core, as the exports then are);
+  RGB, decoded in keyframe-aligned pieces on N single-threaded decoders (0: one per core),
+  as the exports decode by default (``--one-decoder``: one decoder with N frame threads,
+  ``ExportOptions(decode_pieces=False)``, for exports and decode+scale alike);
 - each export with ``decode_threads = encode_threads = N``;
 
 for each N of ``--threads`` (default ``2,0``: two threads, and 0, the automatic choice the
@@ -36,7 +37,7 @@ Memory: peak resident memory of exports of 1 and of 4 episodes of ``--memory-epi
 seconds each, every export in its own process (target: flat in the number of episodes).
 
     python benchmarks/bench_export.py [--seconds 30] [--preset veryfast] [--repeat 4] [--threads 2,0]
-        [--decode-pieces] [--formats umi-zarr,lerobot] [--memory-episode-s 60] [--skip-memory]
+        [--one-decoder] [--formats umi-zarr,lerobot] [--memory-episode-s 60] [--skip-memory]
         [--skip-quality]
         [--workdir /tmp/maniwav-bench-export]
 """
@@ -616,10 +617,10 @@ def main() -> None:
     )
     parser.add_argument("--formats", default="umi-zarr,lerobot", help="comma-separated")
     parser.add_argument(
-        "--decode-pieces",
+        "--one-decoder",
         action="store_true",
-        help="the exports (speed and memory) and decode+scale decode in keyframe-aligned "
-        "pieces (ExportOptions.decode_pieces)",
+        help="the exports (speed and memory) and decode+scale decode with one frame-threaded "
+        "decoder instead of keyframe-aligned pieces (ExportOptions(decode_pieces=False))",
     )
     parser.add_argument("--memory-episode-s", type=float, default=60.0, help="episode length (s)")
     parser.add_argument("--skip-memory", action="store_true", help="no memory benchmark")
@@ -627,6 +628,7 @@ def main() -> None:
     parser.add_argument("--workdir", type=Path, default=Path("/tmp/maniwav-bench-export"))
     args = parser.parse_args()
     args.formats = [f for f in args.formats.split(",") if f]
+    args.decode_pieces = not args.one_decoder
     try:
         args.threads_list = [int(t) for t in args.threads.split(",") if t]
     except ValueError:

@@ -112,9 +112,10 @@ class ExportOptions:
             once (:attr:`FrameRequest.segment_decoders`): the same frames, but FFmpeg's
             frame threads keep only about 1.6 of 2 cores busy on 2.7K H.264 (each waits on
             the reference rows of the frame before), where independent pieces keep them all
-            busy. Off by default for now: with it, the lerobot export's peak memory grew
-            with the number of episodes (+216 MB for 4 episodes of 60 s against 1, where one
-            decoder gives +75 MB), and the cause is not found yet.
+            busy (docs/export.md: the exports then keep pace with decoding alone). Each
+            decoder holds up to two pieces of at least
+            :data:`~maniwav_data.media.frames.SEGMENT_FRAMES` frames (18 MB each at 224 px).
+            False: one frame-threaded decoder, as before.
         decode_skip_loop_filter: skip the in-loop deblocking filter when decoding the
             square frames of umi-zarr and lerobot (:attr:`FrameRequest.skip_loop_filter`).
             None (auto): skip it only where the area resize hides the difference, when the
@@ -149,7 +150,7 @@ class ExportOptions:
     jpegxl_effort: int = 2
     encode_threads: int = 0
     decode_threads: int = 0
-    decode_pieces: bool = False
+    decode_pieces: bool = True
     decode_skip_loop_filter: bool | None = None
     batch_frames: int = 32
     mcap_video: str = "jpeg"

@@ -22,18 +22,17 @@ tool's processes spend their life decoding) and nothing else does.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
+import functools
 import sys
-import threading
 
 # glibc's malloc.h: the mallopt parameter of the mmap threshold
 _M_MMAP_THRESHOLD = -3
 LARGE_BLOCK_BYTES = 1 << 20
 
-_lock = threading.Lock()
-_applied: int | None = None
 
-
+# once per process and threshold: the setting outlives the call, and calling mallopt
+# again (two exports racing here included) would only set the same value
+@functools.cache
 def keep_large_blocks_mapped(threshold_bytes: int = LARGE_BLOCK_BYTES) -> bool:
     """Serve blocks of ``threshold_bytes`` and more from their own memory maps, for the rest
     of the process (glibc's ``mallopt(M_MMAP_THRESHOLD)``).
@@ -43,20 +42,12 @@ def keep_large_blocks_mapped(threshold_bytes: int = LARGE_BLOCK_BYTES) -> bool:
         the C library is not glibc (macOS, musl: their allocators return large blocks
         anyway) or refuses the value.
     """
-    global _applied
-    with _lock:
-        if _applied == threshold_bytes:
-            return True
-        if not sys.platform.startswith("linux"):
-            return False
-        try:
-            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-            mallopt = libc.mallopt
-        except (OSError, AttributeError):  # not glibc
-            return False
-        mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
-        mallopt.restype = ctypes.c_int
-        if mallopt(_M_MMAP_THRESHOLD, threshold_bytes) != 1:
-            return False
-        _applied = threshold_bytes
-        return True
+    if not sys.platform.startswith("linux"):
+        return False
+    # the C library already loaded into this process (no search for its file)
+    mallopt = getattr(ctypes.CDLL(None), "mallopt", None)
+    if mallopt is None:  # not glibc
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
+    return bool(mallopt(_M_MMAP_THRESHOLD, threshold_bytes) == 1)

@@ -25,7 +25,6 @@ from pathlib import Path
 
 from maniwav_data.errors import ConfigError
 from maniwav_data.execution.executor import Executor, ExecutorConfig
-from maniwav_data.media.allocator import keep_large_blocks_mapped
 from maniwav_data.progress import ProgressCallback, no_progress
 from maniwav_data.store.location import parent_and_name
 from maniwav_data.store.remote import is_url
@@ -151,7 +150,6 @@ def export_workspace(
         WorkspaceError, ExportError, MediaError, SchemaError: with the path.
     """
     t0 = time.perf_counter()
-    keep_large_blocks_mapped()
     request = ExportRequest(
         format=format,
         out=out,

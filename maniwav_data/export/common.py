@@ -29,6 +29,7 @@ import numpy as np
 
 from maniwav_data import __version__
 from maniwav_data.errors import ConfigError, ExportError, MediaError, WorkspaceError
+from maniwav_data.media.allocator import keep_large_blocks_mapped
 from maniwav_data.media.frames import FrameRequest, iter_frames
 from maniwav_data.media.timebase import fraction_str
 from maniwav_data.store.episodes import (
@@ -437,11 +438,15 @@ def iter_frame_batches(
     """Yield ``(first episode frame, (b, H, W, 3) uint8 RGB)`` over the episode's frames.
 
     Every frame index is checked: a frame the decoder does not deliver raises instead of
-    shifting the rest of the episode.
+    shifting the rest of the episode. Every export decodes through here, in one process or
+    on a worker, so this is where the process's large blocks are kept out of glibc's
+    heaps (:func:`~maniwav_data.media.allocator.keep_large_blocks_mapped`), and peak
+    memory stays flat in the number of episodes.
 
     Raises:
         MediaError: naming the source file when a frame is missing or undecodable.
     """
+    keep_large_blocks_mapped()
     pts, _ = ws.frame_pts(ep.recording.recording_id)
     start, stop = ep.episode.start_frame, ep.episode.stop_frame
     expected = start

@@ -39,7 +39,6 @@ import numpy as np
 
 from maniwav_data.errors import ConfigError, ExportError, ManiwavError, SchemaError
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
-from maniwav_data.media.allocator import keep_large_blocks_mapped
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path
 from maniwav_data.store.remote import filesystem, has_dataset, is_url, join, publishing, put_tree
@@ -215,7 +214,6 @@ def export_shard(
     The shard store is complete before its marker is written, so a worker killed at any
     point leaves either a finished shard or one that the next run rewrites.
     """
-    keep_large_blocks_mapped()  # a worker's peak memory stays flat over its shards too
     _check_not_reingested(ws)
     plan = _shard_plan(ws, request)
     group, indices = shard_groups(plan)[group_index]

@@ -52,18 +52,30 @@ from maniwav_data.media.features import (
     DEFAULT_PARAMS,
     AstParams,
     LogMelParams,
-    ast_features,
-    log_mel,
 )
 from maniwav_data.store.offset import resolve_offset_s
 
 from . import normalizer as norm
+from .observation import (
+    GRIPPER_KEY,
+    IMAGE_KEY,
+    POS_KEY,
+    ROT_KEY,
+    NoiseReduction,
+    audio_features,
+    audio_keys_of,
+    fill_window,
+    frame_audio_sample,
+    images_chw,
+    obs_dict,
+    window_features,
+    window_span,
+)
 from .poses import assemble
 from .sampler import (
     SamplerConfig,
     action_steps,
     build_sample_index,
-    cut_window,
     image_steps,
     lowdim_steps,
     val_mask,
@@ -74,12 +86,6 @@ if TYPE_CHECKING:
     from maniwav_data.augment import MixRecord, NoiseMixer
 
 AUDIO_FEATURES = ("log_mel", "ast", "raw")
-IMAGE_KEY = "camera0_rgb"
-POS_KEY, ROT_KEY, GRIPPER_KEY = (
-    "robot0_eef_pos",
-    "robot0_eef_rot_axis_angle",
-    "robot0_gripper_width",
-)
 
 
 @dataclass(frozen=True)
@@ -100,6 +106,10 @@ class DatasetConfig:
             :meth:`ManiwavDataset.get_normalizer`, in ``spec_min``/``spec_max``).
         audio_video_offset_s: ``None`` keeps the offset the export applied; seconds or a
             ``calibration.json`` path re-applies that offset instead.
+        noise_reduction: test-time noise reduction of each window before its features
+            (:class:`~maniwav_data.torch.observation.NoiseReduction`, ManiWAV's deployment
+            parameters by default), applied after noise mixing; ``None``: off. Give the
+            deployment's builder the same value.
         blas_threads: BLAS threads (numpy's OpenBLAS) of each process that builds samples,
             set on its first sample with threadpoolctl, as the reference does
             (``threadpool_limits(1)``): parallelism comes from DataLoader workers, and
@@ -123,6 +133,7 @@ class DatasetConfig:
     log_mel: LogMelParams = DEFAULT_PARAMS
     ast: AstParams = DEFAULT_AST
     audio_video_offset_s: float | str | Path | None = None
+    noise_reduction: NoiseReduction | None = None
     blas_threads: int | None = 1
     overlap_decode: bool = True
     threads: int | None = None
@@ -222,13 +233,7 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
                 "poses (a UMI dataset plan) before exporting",
                 self.path,
             )
-        channels = reader.channel_names
-        for name in self.config.audio_channels:
-            if name not in channels:
-                raise ConfigError(f"export has no audio channel {name!r} (it has {channels})")
-        self.audio_keys = {
-            name: f"mic_{channels.index(name)}" for name in self.config.audio_channels
-        }
+        self.audio_keys = audio_keys_of(reader.channel_names, self.config.audio_channels)
         self.sample_rate_hz = reader.sample_rate_hz
         if mixer is not None and mixer.sample_rate_hz not in (None, self.sample_rate_hz):
             raise ConfigError(
@@ -316,10 +321,8 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
         for e, ep in enumerate(reader.info["episodes"]):
             frame_hi = int(reader.episode_ends[e])
             audio_base = int(reader.audio_episode_ends[e - 1]) if e else 0
-            rec = np.round((times[frame_lo:frame_hi] + offset_s - ep["audio_start_s"]) * rate)
-            out[frame_lo:frame_hi] = (
-                audio_base + rec.astype(np.int64) - int(ep["audio_start_sample"])
-            )
+            rec = frame_audio_sample(times[frame_lo:frame_hi], offset_s, ep["audio_start_s"], rate)
+            out[frame_lo:frame_hi] = audio_base + rec - int(ep["audio_start_sample"])
             frame_lo = frame_hi
         return out
 
@@ -377,14 +380,15 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
     def _audio_window(self, i: int) -> tuple[np.ndarray, tuple[int, int], tuple[int, int]]:
         """``(n, n_channels) float32`` clean window of sample ``i`` and its ranges."""
         cur, e = int(self.index[i, 0]), int(self.index[i, 3])
-        hi = int(self.audio_start_index[cur]) + self.end_after_frame_samples
-        lo = hi - self.window_samples
+        lo, hi = window_span(
+            int(self.audio_start_index[cur]), self.end_after_frame_samples, self.window_samples
+        )
         valid = (int(self.audio_bounds[e, 0]), int(self.audio_bounds[e, 1]))
-        (r_lo, r_hi), (o_lo, o_hi) = cut_window(lo, hi, *valid)
-        window = np.zeros((self.window_samples, len(self.audio_keys)), np.float32)
         reader = self._reader()
-        for c, name in enumerate(self.audio_keys):
-            window[o_lo:o_hi, c] = reader.audio(name, r_lo, r_hi)
+        names = list(self.audio_keys)
+        window = fill_window(
+            lo, hi, valid, len(names), lambda c, a, b: reader.audio(names[c], a, b)
+        )
         return window, (lo, hi), valid
 
     def _mix(self, i: int, window: np.ndarray) -> tuple[np.ndarray, MixRecord | None]:
@@ -399,12 +403,8 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
     def audio_features(self, window: np.ndarray) -> np.ndarray:
         """Features of a ``(n,)`` mono window: ``(200, 64)`` AST fbank, ``(n_mels,
         n_frames)`` log-mel, or ``(n,)`` raw."""
-        kind = self.config.audio_features
-        if kind == "raw":
-            return np.asarray(window, np.float32)
-        if kind == "ast":
-            return ast_features(window, self.sample_rate_hz, self.config.ast)
-        return log_mel(window, self.sample_rate_hz, self.config.log_mel)
+        c = self.config
+        return audio_features(window, self.sample_rate_hz, c.audio_features, c.ast, c.log_mel)
 
     def describe(self, i: int) -> SampleInfo:
         """Which frames and samples sample ``i`` reads, and its noise draws."""
@@ -435,18 +435,16 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
 
     def _images(self, frames_idx: np.ndarray) -> np.ndarray:
         """``(To, 3, S, S) float32`` in ``[0, 1]`` of the given frames."""
-        frames = self._reader().frames(frames_idx)  # (To, S, S, 3) uint8
-        rgb = np.empty((frames.shape[0], frames.shape[3], *frames.shape[1:3]), np.float32)
-        # one pass: cast, scale and transpose together (the same float32 products as a
-        # cast followed by ``*=``)
-        np.multiply(frames.transpose(0, 3, 1, 2), np.float32(1.0 / 255.0), out=rgb)
-        return rgb
+        return images_chw(self._reader().frames(frames_idx))  # from (To, S, S, 3) uint8
 
     def _sample_audio(self, i: int) -> list[np.ndarray]:
         """The features of sample ``i``'s window, one array per audio channel."""
         window, _, _ = self._audio_window(i)
         window, _ = self._mix(i, window)
-        return [self.audio_features(window[:, c]) for c in range(len(self.audio_keys))]
+        c = self.config
+        return window_features(
+            window, self.sample_rate_hz, c.audio_features, c.ast, c.log_mel, c.noise_reduction
+        )
 
     def _thread_pool(self) -> ThreadPoolExecutor | None:
         """This process's sample-building threads, in a process that is not a DataLoader
@@ -495,14 +493,9 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
             rgb = [self._images(frames) for frames in image]
         samples = []
         for b in range(len(ids)):
-            obs: dict[str, torch.Tensor] = {
-                IMAGE_KEY: torch.from_numpy(rgb[b]),
-                POS_KEY: torch.from_numpy(eef_pos[b]),
-                ROT_KEY: torch.from_numpy(eef_rot[b]),
-                GRIPPER_KEY: torch.from_numpy(grip[b]),
-            }
-            for key, features in zip(self.audio_keys.values(), audio[b], strict=True):
-                obs[key] = torch.from_numpy(features)
+            obs = obs_dict(
+                rgb[b], eef_pos[b], eef_rot[b], grip[b], list(self.audio_keys.values()), audio[b]
+            )
             samples.append({"obs": obs, "action": torch.from_numpy(act[b])})
         return samples
 
@@ -567,10 +560,12 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
         the same for every run)."""
         acc = {key: norm.ScalarStats() for key in self.audio_keys.values()}
         self._limit_blas()
+        c = self.config
         for i in range(len(self.index)):
             window, _, _ = self._audio_window(i)
-            for c, key in enumerate(self.audio_keys.values()):
-                acc[key].add(
-                    ast_features(window[:, c], self.sample_rate_hz, self.config.ast, scale=False)
-                )
+            fbanks = window_features(
+                window, self.sample_rate_hz, "ast", c.ast, c.log_mel, c.noise_reduction, scale=False
+            )
+            for k, key in enumerate(acc):
+                acc[key].add(fbanks[k])
         return {key: a.stats() for key, a in acc.items()}

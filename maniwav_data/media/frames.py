@@ -83,13 +83,22 @@ def _graph(
     if threads is not None:
         graph.threads = threads
     src = graph.add_buffer(template=stream)
-    last = src
     ctx = stream.codec_context
+    link_request_filters(graph, src, ctx.width, ctx.height, request)
+    graph.configure()
+    return graph
+
+
+def link_request_filters(
+    graph: av.filter.Graph, src: Any, width: int, height: int, request: FrameRequest
+) -> None:
+    """Link ``request``'s crop, resize and RGB conversion from ``src`` (a ``width`` x
+    ``height`` buffer) to a buffer sink: the chain every export's frames go through, also
+    used on live frames at deployment (:mod:`maniwav_data.deploy.images`)."""
+    last = src
     if request.center_crop_square:
-        side = min(ctx.width, ctx.height)
-        last_crop = graph.add(
-            "crop", f"{side}:{side}:{(ctx.width - side) // 2}:{(ctx.height - side) // 2}"
-        )
+        side = min(width, height)
+        last_crop = graph.add("crop", f"{side}:{side}:{(width - side) // 2}:{(height - side) // 2}")
         last.link_to(last_crop)
         last = last_crop
     if request.size is not None:
@@ -109,8 +118,6 @@ def _graph(
     last.link_to(fmt)
     sink = graph.add("buffersink")
     fmt.link_to(sink)
-    graph.configure()
-    return graph
 
 
 def iter_frames(

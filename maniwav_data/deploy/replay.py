@@ -1,0 +1,155 @@
+"""Replay a recorded episode as live streams through an :class:`ObservationBuilder`.
+
+The streams arrive as on a robot: audio in blocks of random sizes, each stamped with its
+first sample's time and delivered when its last sample has been captured; frames
+delivered a camera latency after their capture; poses and gripper widths at the frames'
+times; every delivery late by a random arrival jitter (each stream keeps its own order,
+as a queue would). Observations are taken as soon as the builder says a sampled anchor
+is ready. Used by ``maniwav check-deploy`` and the parity tests.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from maniwav_data.errors import ConfigError
+
+from .builder import ObservationBuilder
+
+
+@dataclass(frozen=True)
+class ReplayOptions:
+    """How the streams are delivered.
+
+    Attributes:
+        min_block_samples, max_block_samples: audio block sizes, drawn uniformly.
+        jitter_s: each delivery is late by up to this much (uniform in ``[0, jitter_s]``,
+            on top of its nominal time; ``-jitter`` would deliver data before it exists).
+        camera_delivery_s: frames are delivered this long after capture (the camera
+            pipeline's latency; their stamps stay capture times).
+    """
+
+    min_block_samples: int = 1
+    max_block_samples: int = 4800
+    jitter_s: float = 0.005
+    camera_delivery_s: float = 0.125
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.min_block_samples <= self.max_block_samples:
+            raise ConfigError(
+                f"block sizes must satisfy 1 <= min <= max, got {self.min_block_samples}, "
+                f"{self.max_block_samples}"
+            )
+        if self.jitter_s < 0 or self.camera_delivery_s < 0:
+            raise ConfigError("jitter_s and camera_delivery_s must be >= 0")
+
+
+@dataclass(frozen=True)
+class EpisodeStreams:
+    """One episode's streams on one clock.
+
+    Attributes:
+        frame_time_s: ``(n,)`` capture time of each frame.
+        frames: the ``n`` frames in order (arrays or PyAV frames), any iterable.
+        poses: ``(n, 6)`` end-effector pose at each frame.
+        gripper_m: ``(n,)`` gripper width at each frame.
+        audio: ``(m, C) float32`` samples; sample 0 captured at ``audio_t0_s``.
+        audio_t0_s: capture time of ``audio[0]``.
+        sample_rate_hz: audio rate.
+    """
+
+    frame_time_s: np.ndarray
+    frames: Iterable[Any]
+    poses: np.ndarray
+    gripper_m: np.ndarray
+    audio: np.ndarray
+    audio_t0_s: float
+    sample_rate_hz: int
+
+
+def _stream_events(
+    kind: int, nominal: Iterator[tuple[float, Any]], jitter_s: float, rng: np.random.Generator
+) -> Iterator[tuple[float, int, int, Any]]:
+    last = -np.inf
+    for seq, (t, payload) in enumerate(nominal):
+        last = max(last, t + float(rng.uniform(0.0, jitter_s)))
+        yield last, kind, seq, payload
+
+
+def replay(
+    builder: ObservationBuilder,
+    streams: EpisodeStreams,
+    anchors: Iterable[int],
+    rng: np.random.Generator,
+    options: ReplayOptions | None = None,
+) -> Iterator[tuple[int, dict[str, torch.Tensor]]]:
+    """Feed ``streams`` to ``builder`` (after :meth:`~ObservationBuilder.reset`) and yield
+    ``(anchor, observation)`` for each episode frame in ``anchors`` (ascending), taken
+    at that frame's capture time as soon as every stream has delivered what it needs."""
+    opts = options or ReplayOptions()
+    rate = streams.sample_rate_hz
+    times = np.asarray(streams.frame_time_s, np.float64)
+    cam = builder.latency.camera_latency_s
+
+    def frames() -> Iterator[tuple[float, Any]]:
+        for k, image in enumerate(streams.frames):
+            t = float(times[k])
+            yield t + opts.camera_delivery_s, (t + cam, image)
+
+    def blocks() -> Iterator[tuple[float, Any]]:
+        pos, n = 0, len(streams.audio)
+        while pos < n:
+            size = int(rng.integers(opts.min_block_samples, opts.max_block_samples + 1))
+            end = min(n, pos + size)
+            t_first = streams.audio_t0_s + pos / rate
+            yield streams.audio_t0_s + end / rate, (t_first, streams.audio[pos:end])
+            pos = end
+
+    def poses() -> Iterator[tuple[float, Any]]:
+        for k, t in enumerate(times.tolist()):
+            yield t, (t, streams.poses[k], float(streams.gripper_m[k]))
+
+    builder.reset()
+    pending = sorted(set(int(a) for a in anchors))
+    events = heapq.merge(
+        _stream_events(0, frames(), opts.jitter_s, rng),
+        _stream_events(1, blocks(), opts.jitter_s, rng),
+        _stream_events(2, poses(), opts.jitter_s, rng),
+    )
+    for _, kind, _, payload in events:
+        if kind == 0:
+            builder.add_frame(*payload)
+        elif kind == 1:
+            builder.add_audio(*payload)
+        else:
+            builder.add_pose(payload[0], payload[1])
+            builder.add_gripper(payload[0], payload[2])
+            continue  # poses at a frame's time never complete an observation by themselves
+        while pending:
+            ready = builder.ready_time_s()
+            t_anchor = float(times[pending[0]])
+            if ready is None or ready < t_anchor:
+                break
+            yield pending[0], builder.observation(t_anchor)
+            pending.pop(0)
+    if pending:
+        # the episode ended before these anchors' windows were complete: say which stream
+        builder.observation(float(times[pending[0]]))
+
+
+def max_differences(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> dict[str, float]:
+    """``{key: max |a - b|}`` over the keys of ``a`` (inf where shapes differ)."""
+    out = {}
+    for key, x in a.items():
+        y = b.get(key)
+        if y is None or tuple(y.shape) != tuple(x.shape):
+            out[key] = float("inf")
+        else:
+            out[key] = float((x.double() - y.double()).abs().max()) if x.numel() else 0.0
+    return out

@@ -42,6 +42,7 @@ from maniwav_data.torch.observation import (
     obs_dict,
     window_features,
     window_span,
+    window_valid,
 )
 from maniwav_data.torch.poses import assemble
 from maniwav_data.torch.sampler import image_steps, lowdim_steps
@@ -280,10 +281,24 @@ class ObservationBuilder:
         t = float(t_capture_s) - self.latency.camera_latency_s
         self._feed(self._frames.add, t, image)
 
-    def add_audio(self, t_first_sample_s: float, samples: np.ndarray) -> None:
+    def add_audio(
+        self, t_first_sample_s: float, samples: np.ndarray, sample_rate_hz: int | None = None
+    ) -> None:
         """An audio block ``(n,)`` or ``(n, channels)`` of any length, stamped with the
         capture time of its first sample (sounddevice: ``time.inputBufferAdcTime``).
-        Channels are the device's, in the export's order (0: contact, 1: environment)."""
+        Channels are the device's, in the export's order (0: contact, 1: environment);
+        ``sample_rate_hz``, when given, is the device's rate (checked at once; otherwise
+        the stamps show a wrong rate after a quarter of a second)."""
+        if sample_rate_hz is not None and int(sample_rate_hz) != self.spec.sample_rate_hz:
+            from .streams import StreamRateError
+
+            err = StreamRateError(
+                f"audio device runs at {sample_rate_hz} Hz but the training data is at "
+                f"{self.spec.sample_rate_hz} Hz"
+            )
+            with self._lock:
+                self._failure = err
+            raise err
         block = np.asarray(samples, np.float32)
         if block.ndim == 2:
             if block.shape[1] <= max(self.channel_index):
@@ -391,10 +406,17 @@ class ObservationBuilder:
                 fed, and again here).
         """
         with self._lock:
-            _, frames, window, pose, grip = self._gather(t_s)
+            info, frames, window, pose, grip = self._gather(t_s)
         c = self.config
+        lo, hi = info.audio_window
         audio = window_features(
-            window, self.spec.sample_rate_hz, c.audio_features, c.ast, c.log_mel, c.noise_reduction
+            window,
+            self.spec.sample_rate_hz,
+            c.audio_features,
+            c.ast,
+            c.log_mel,
+            c.noise_reduction,
+            valid=window_valid(lo, hi, (info.audio_valid_from, max(hi, info.audio_valid_from))),
         )
         eef_pos, eef_rot, gripper, _ = assemble(
             pose, grip, pose[-1:], grip[-1:], c.sampler.pose_repr
@@ -407,6 +429,12 @@ class ObservationBuilder:
                 raise ConfigError("normalize=True needs the training normalizer (normalizer=)")
             obs = self.normalizer.normalize(obs)
         return obs
+
+    def newest_frame_s(self) -> float | None:
+        """Capture time of the newest frame received (None: none yet)."""
+        with self._lock:
+            f = self._frames
+            return f.time(f.newest) if f.newest >= 0 else None
 
     def ready_time_s(self) -> float | None:
         """Capture time of the newest frame whose observation every stream has delivered
@@ -422,8 +450,6 @@ class ObservationBuilder:
                     self._gather(frames.time(k))
                 except StreamLateError:
                     continue
-                except StreamError:
-                    return None
                 return frames.time(k)
             return None
 

@@ -153,3 +153,33 @@ def max_differences(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> d
         else:
             out[key] = float((x.double() - y.double()).abs().max()) if x.numel() else 0.0
     return out
+
+
+def export_streams(reader: Any, episode: int) -> EpisodeStreams:
+    """Episode ``episode`` of an export as streams: the frames, audio, poses and gripper
+    widths training reads (an :class:`~maniwav_data.torch.store.ExportReader`), on the
+    recording's clock."""
+    ends = reader.episode_ends
+    lo, hi = (int(ends[episode - 1]) if episode else 0), int(ends[episode])
+    a_ends = reader.audio_episode_ends
+    a_lo, a_hi = (int(a_ends[episode - 1]) if episode else 0), int(a_ends[episode])
+    ep = reader.info["episodes"][episode]
+    rate = reader.sample_rate_hz
+    pose = np.concatenate(
+        [reader.rows("robot0_eef_pos"), reader.rows("robot0_eef_rot_axis_angle")], axis=1
+    )
+    audio = np.stack([reader.audio(n, a_lo, a_hi) for n in reader.channel_names], axis=1)
+
+    def frames() -> Iterator[np.ndarray]:
+        for k in range(lo, hi):  # decoded one at a time: memory stays one frame
+            yield reader.frames(np.array([k]))[0]
+
+    return EpisodeStreams(
+        frame_time_s=np.asarray(reader.rows("frame_time_s"), np.float64)[lo:hi],
+        frames=frames(),
+        poses=pose[lo:hi],
+        gripper_m=reader.rows("robot0_gripper_width").reshape(-1)[lo:hi],
+        audio=audio,
+        audio_t0_s=float(ep["audio_start_s"]) + int(ep["audio_start_sample"]) / rate,
+        sample_rate_hz=rate,
+    )

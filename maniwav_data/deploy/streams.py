@@ -73,7 +73,9 @@ class FrameRing:
                     f"camera frames {1e3 * (t_s - last_t):.1f} ms apart: faster than the "
                     f"training data's {self.fps:.3f} fps"
                 )
-            self._intervals.append((t_s - last_t) / (k - self.newest))
+            # raw intervals: a dropped frame is one long interval, which the median
+            # ignores, while a camera at half the rate makes every interval long
+            self._intervals.append(t_s - last_t)
             del self._intervals[:-32]
             if len(self._intervals) >= 8:
                 measured = 1.0 / float(np.median(self._intervals))
@@ -132,7 +134,7 @@ class AudioRing:
         channels: int,
         sample_rate_hz: int,
         gap_tolerance_s: float,
-        rate_tolerance: float = 0.02,
+        rate_tolerance: float = 0.03,
     ) -> None:
         self.capacity = int(capacity)
         self.channels = int(channels)
@@ -142,6 +144,8 @@ class AudioRing:
         self.buffer = np.zeros((self.capacity, self.channels), np.float32)
         self.t0: float | None = None
         self.received = 0
+        self._drifts: list[float] = []
+        self._last: tuple[float, int] | None = None
 
     def add(self, t_first_sample_s: float, samples: np.ndarray) -> None:
         """Append a block ``(n,)`` or ``(n, channels_in)`` whose first sample was captured at
@@ -163,24 +167,34 @@ class AudioRing:
             self.t0 = float(t_first_sample_s)
         else:
             elapsed = float(t_first_sample_s) - self.t0
-            drift = elapsed - self.received / self.rate
-            if elapsed > 0.25 and abs(drift) > self.gap_tolerance_s:
-                measured = self.received / elapsed
+            # the rate the stream ran at up to the previous block (this block's own stamp
+            # left out, so that a gap before it does not read as a slow clock)
+            if self._last is not None and self._last[0] - self.t0 >= 0.25:
+                measured = self._last[1] / (self._last[0] - self.t0)
                 if abs(measured / self.rate - 1.0) > self.rate_tolerance:
                     raise StreamRateError(
                         f"audio arrives at about {measured:.0f} Hz but the training data is "
                         f"at {self.rate} Hz"
                     )
-            if drift > self.gap_tolerance_s:
+            drift = elapsed - self.received / self.rate
+            # the stamps' jitter is taken out by comparing with the recent drifts' median:
+            # lost samples make the drift jump
+            baseline = float(np.median(self._drifts)) if self._drifts else 0.0
+            if drift - baseline > self.gap_tolerance_s:
                 raise StreamGapError(
                     f"audio has a gap: the block at {t_first_sample_s:.4f} s starts "
-                    f"{1e3 * drift:.1f} ms after the previous block's end (samples lost)"
+                    f"{1e3 * (drift - baseline):.1f} ms after the previous block's end "
+                    "(samples lost)"
                 )
-            if drift < -self.gap_tolerance_s:
+            if drift - baseline < -self.gap_tolerance_s:
                 raise StreamGapError(
                     f"audio block at {t_first_sample_s:.4f} s overlaps the previous one by "
-                    f"{-1e3 * drift:.1f} ms (blocks out of order or stamped on another clock)"
+                    f"{-1e3 * (drift - baseline):.1f} ms (blocks out of order or stamped on "
+                    "another clock)"
                 )
+            self._drifts.append(drift)
+            del self._drifts[:-8]
+        self._last = (float(t_first_sample_s), self.received)
         n = len(block)
         if n > self.capacity:
             block, skipped = block[-self.capacity :], n - self.capacity

@@ -70,6 +70,7 @@ from .observation import (
     obs_dict,
     window_features,
     window_span,
+    window_valid,
 )
 from .poses import assemble
 from .sampler import (
@@ -439,11 +440,17 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
 
     def _sample_audio(self, i: int) -> list[np.ndarray]:
         """The features of sample ``i``'s window, one array per audio channel."""
-        window, _, _ = self._audio_window(i)
+        window, span, valid = self._audio_window(i)
         window, _ = self._mix(i, window)
         c = self.config
         return window_features(
-            window, self.sample_rate_hz, c.audio_features, c.ast, c.log_mel, c.noise_reduction
+            window,
+            self.sample_rate_hz,
+            c.audio_features,
+            c.ast,
+            c.log_mel,
+            c.noise_reduction,
+            valid=window_valid(*span, valid),
         )
 
     def _thread_pool(self) -> ThreadPoolExecutor | None:
@@ -562,9 +569,16 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
         self._limit_blas()
         c = self.config
         for i in range(len(self.index)):
-            window, _, _ = self._audio_window(i)
+            window, span, valid = self._audio_window(i)
             fbanks = window_features(
-                window, self.sample_rate_hz, "ast", c.ast, c.log_mel, c.noise_reduction, scale=False
+                window,
+                self.sample_rate_hz,
+                "ast",
+                c.ast,
+                c.log_mel,
+                c.noise_reduction,
+                valid=window_valid(*span, valid),
+                scale=False,
             )
             for k, key in enumerate(acc):
                 acc[key].add(fbanks[k])

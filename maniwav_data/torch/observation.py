@@ -62,6 +62,11 @@ def window_span(frame_sample: int, end_after_samples: int, window_samples: int) 
     return hi - int(window_samples), hi
 
 
+def window_valid(lo: int, hi: int, valid: tuple[int, int]) -> tuple[int, int]:
+    """``(out_lo, out_hi)``: where window ``[lo, hi)`` holds audio of ``valid``."""
+    return cut_window(lo, hi, *valid)[1]
+
+
 def fill_window(
     lo: int,
     hi: int,
@@ -128,19 +133,34 @@ class NoiseReduction:
         return asdict(self)
 
 
-def reduce_noise(window: np.ndarray, sample_rate_hz: int, params: NoiseReduction) -> np.ndarray:
-    """``(n, C) float32`` window -> the same with each channel noise-reduced."""
+def reduce_noise(
+    window: np.ndarray,
+    sample_rate_hz: int,
+    params: NoiseReduction,
+    valid: tuple[int, int] | None = None,
+) -> np.ndarray:
+    """``(n, C) float32`` window -> the same with each channel noise-reduced.
+
+    Only ``window[valid[0]:valid[1]]`` (the part with audio; None: all) is reduced: the
+    zeros training pads a window with before its episode stay zeros. noisereduce's mask
+    is 0/0 on digital silence (NaN); those samples are silence in, so they are 0 out.
+    """
     import noisereduce  # only when asked for: it is not needed to train without it
 
-    out = np.empty_like(window)
+    lo, hi = (0, len(window)) if valid is None else valid
+    out = window.copy()
+    if hi - lo < 2:
+        return out
     for c in range(window.shape[1]):
-        out[:, c] = noisereduce.reduce_noise(
-            y=window[:, c],
-            sr=sample_rate_hz,
-            n_jobs=1,
-            use_tqdm=False,
-            **params.as_dict(),
-        )
+        with np.errstate(invalid="ignore", divide="ignore"):
+            reduced = noisereduce.reduce_noise(
+                y=window[lo:hi, c],
+                sr=sample_rate_hz,
+                n_jobs=1,
+                use_tqdm=False,
+                **params.as_dict(),
+            )
+        out[lo:hi, c] = np.where(np.isfinite(reduced), reduced, 0.0)
     return out
 
 
@@ -173,12 +193,14 @@ def window_features(
     log_mel: LogMelParams,
     noise_reduction: NoiseReduction | None = None,
     *,
+    valid: tuple[int, int] | None = None,
     scale: bool = True,
 ) -> list[np.ndarray]:
     """The features of each channel of a ``(n, C)`` window (noise-reduced first when
-    ``noise_reduction`` is given): one array per channel."""
+    ``noise_reduction`` is given, over ``valid``, the window's samples that hold audio):
+    one array per channel."""
     if noise_reduction is not None:
-        window = reduce_noise(window, sample_rate_hz, noise_reduction)
+        window = reduce_noise(window, sample_rate_hz, noise_reduction, valid)
     return [
         audio_features(window[:, c], sample_rate_hz, kind, ast, log_mel, scale=scale)
         for c in range(window.shape[1])

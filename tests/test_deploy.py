@@ -1,0 +1,383 @@
+"""The deployment observation builder against the training dataset.
+
+Parity: an episode of a real export is replayed as live streams (audio in random blocks of
+1 to 4800 samples, every delivery late by up to 5 ms, frames delivered 125 ms after
+capture) and each sampled observation is compared with ``ManiwavDataset``'s sample at the
+same anchor frame. The exports are made by the real pipeline from the real GoPro fixture
+(29.97 fps) and from generated 59.94 and 30 fps recordings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from _export_support import SPEC, make_workspace  # noqa: E402
+from conftest import FIXTURES  # noqa: E402
+
+from maniwav_data.deploy import (  # noqa: E402
+    ObservationBuilder,
+    StreamGapError,
+    StreamLateError,
+    StreamRateError,
+    TrainingSpec,
+)
+from maniwav_data.deploy.replay import ReplayOptions, export_streams, replay  # noqa: E402
+from maniwav_data.synth import Tap  # noqa: E402
+from maniwav_data.torch import DatasetConfig, ManiwavDataset, SamplerConfig  # noqa: E402
+from maniwav_data.torch.observation import NoiseReduction  # noqa: E402
+from maniwav_data.torch.store import ExportReader  # noqa: E402
+
+RATE = 48_000
+
+
+def _export(ws_root: Path, latency_s: float) -> Path:
+    from maniwav_data.export import export_workspace
+
+    out = ws_root / "export" / "dataset.zarr.zip"
+    export_workspace(ws_root, "umi-zarr", out, latency=latency_s, require_poses=True, force=True)
+    return out
+
+
+@pytest.fixture(scope="module")
+def exports(tmp_path_factory) -> dict[str, Path]:
+    """umi-zarr exports with poses: the real HERO7 clip (29.97 fps), generated 59.94 fps
+    and generated 30 fps recordings."""
+    from maniwav_data import Workspace, ingest
+    from maniwav_data.store.episodes import write_episodes
+    from maniwav_data.synth.episodes import frame_range_episodes
+
+    root = tmp_path_factory.mktemp("deploy")
+    out = {}
+    real = root / "real"
+    summary = ingest([FIXTURES / "gopro" / "hero7.mp4"], real / "ws", workers=1)
+    assert not summary.failed, summary.failed
+    ws = Workspace.open(real / "ws")
+    episodes, poses = frame_range_episodes(ws, lambda n: [(20, 150)], rng=np.random.default_rng(5))
+    write_episodes(ws.location, episodes, poses)
+    out["hero7-29.97"] = _export(real / "ws", 0.04)
+    short = replace(SPEC, duration_s=2.6, taps=(Tap(1.2, 0.6),))
+    gen = make_workspace(root / "g5994", SPEC, frames=((4, 236),))
+    out["gen-59.94"] = _export(gen.root, 0.05)
+    gen30 = make_workspace(root / "g30", replace(short, frame_rate=Fraction(30)), frames=((3, 70),))
+    out["gen-30"] = _export(gen30.root, 0.05)
+    return out
+
+
+def _anchors(ds: ManiwavDataset, episode: int, n: int) -> list[int]:
+    """``n`` anchors (episode frame numbers) spread over the episode's samples, the first
+    (its windows reach before the episode) and the last included."""
+    rows = np.flatnonzero(ds.index[:, 3] == episode)
+    picks = rows[np.linspace(0, len(rows) - 1, n).round().astype(int)]
+    return [int(ds.index[i, 0] - ds.index[i, 1]) for i in picks]
+
+
+def _check_parity(
+    export: Path, config: DatasetConfig, n_anchors: int, seed: int, offset_error_s: float = 0.0
+) -> int:
+    ds = ManiwavDataset(export, config)
+    builder = ObservationBuilder.from_export(export, config, latency=ds.offset_s + offset_error_s)
+    rng = np.random.default_rng(seed)
+    checked = 0
+    with ExportReader(export) as reader:
+        start = int(ds.index[ds.index[:, 3] == 0][0, 1])
+        for anchor, obs in replay(
+            builder, export_streams(reader, 0), _anchors(ds, 0, n_anchors), rng, ReplayOptions()
+        ):
+            sample = ds[int(np.flatnonzero(ds.index[:, 0] == start + anchor)[0])]["obs"]
+            assert set(obs) == set(sample)
+            for key, value in sample.items():
+                got = obs[key]
+                assert got.dtype == value.dtype and got.shape == value.shape, key
+                if key == "camera0_rgb" or (
+                    key.startswith("mic_") and config.audio_features == "raw"
+                ):
+                    assert torch.equal(got, value), (key, anchor)  # bit for bit
+                else:
+                    np.testing.assert_allclose(got.numpy(), value.numpy(), rtol=0, atol=1e-6)
+            checked += 1
+    return checked
+
+
+@pytest.mark.parametrize("name", ["hero7-29.97", "gen-59.94", "gen-30"])
+@pytest.mark.parametrize("features", ["raw", "ast", "log_mel"])
+def test_replayed_streams_give_the_training_samples(
+    exports: dict[str, Path], name: str, features: str
+) -> None:
+    n = 4 if features == "log_mel" else 6
+    seed = ["raw", "ast", "log_mel"].index(features)
+    assert _check_parity(exports[name], DatasetConfig(audio_features=features), n, seed) == n
+
+
+def test_the_parity_check_sees_one_sample_of_offset(exports: dict[str, Path]) -> None:
+    """The comparison is not blind: a deployment offset one sample off fails it."""
+    with pytest.raises(AssertionError, match="mic_0"):
+        _check_parity(exports["gen-59.94"], DatasetConfig(audio_features="raw"), 3, 0, 1 / RATE)
+
+
+def test_parity_holds_with_both_channels_and_maniwavs_window_end(exports: dict[str, Path]) -> None:
+    config = DatasetConfig(
+        audio_features="raw",
+        audio_channels=("environment", "contact"),
+        sampler=SamplerConfig(obs_horizon=3, obs_stride=2, audio_end_after_frame_s=1 / 60),
+    )
+    assert _check_parity(exports["gen-59.94"], config, 5, 7) == 5
+
+
+def test_noise_reduction_is_applied_identically(exports: dict[str, Path]) -> None:
+    """With ``noise_reduction`` the training window and the deployed one go through the
+    same noisereduce call (ManiWAV's deployment parameters): equal, and different from
+    the window without it."""
+    import noisereduce
+
+    export = exports["gen-59.94"]
+    nr = NoiseReduction()
+    config = DatasetConfig(audio_features="raw", noise_reduction=nr)
+    assert _check_parity(export, config, 2, 3) == 2
+    plain = ManiwavDataset(export, DatasetConfig(audio_features="raw"))
+    reduced = ManiwavDataset(export, config)
+    i = int(np.flatnonzero(plain.index[:, 0] - plain.index[:, 1] >= 130)[0])  # a full window
+    clean = plain[i]["obs"]["mic_0"].numpy()
+    theirs = noisereduce.reduce_noise(
+        y=clean, sr=RATE, thresh_n_mult_nonstationary=1, stationary=False
+    )
+    np.testing.assert_array_equal(reduced[i]["obs"]["mic_0"].numpy(), theirs)
+    assert not np.array_equal(theirs, clean)
+    # a window reaching before the episode: its padding stays zeros, never NaN
+    first = reduced[0]["obs"]["mic_0"].numpy()
+    assert np.isfinite(first).all() and not first[:1000].any()
+
+
+def test_normalized_observation_is_the_training_normalizer_applied(
+    exports: dict[str, Path],
+) -> None:
+    export = exports["gen-59.94"]
+    config = DatasetConfig(audio_features="ast")
+    ds = ManiwavDataset(export, config)
+    normalizer = ds.get_normalizer()
+    builder = ObservationBuilder.from_export(
+        export, config, latency=ds.offset_s, normalizer=normalizer
+    )
+    with ExportReader(export) as reader:
+        streams = export_streams(reader, 0)
+        times = streams.frame_time_s
+        anchor, _ = next(replay(builder, streams, [40], np.random.default_rng(1)))
+        normed = builder.observation(float(times[anchor]), normalize=True)
+    # the builder took the AST spectrogram range from the normalizer's spec_stats
+    assert builder.config.ast.spec_min == normalizer.spec_stats["mic_0"]["min"]
+    tuned = ManiwavDataset(export, replace(config, ast=builder.config.ast))
+    i = int(np.flatnonzero(ds.index[:, 0] == int(ds.index[0, 1]) + anchor)[0])
+    expected = normalizer.normalize(tuned[i]["obs"])
+    for key, value in expected.items():
+        np.testing.assert_allclose(normed[key].numpy(), value.numpy(), rtol=0, atol=1e-6)
+
+
+def _maniwav_window(
+    audio: np.ndarray, t0: float, t_call: float, block: int = 800
+) -> tuple[int, np.ndarray]:
+    """ManiWAV's deployment rule (``umi_env.get_obs``): the last 120 blocks of 800 samples
+    received by the time of the call; a block arrives when its last sample is captured.
+    Returns the window's end sample and the window."""
+    received = int(np.floor((t_call - t0) * RATE / block))  # whole blocks delivered
+    end = received * block
+    lo = end - 120 * block
+    out = np.zeros(120 * block, np.float32)
+    out[max(0, -lo) :] = audio[max(0, lo) : end]
+    return end, out
+
+
+def test_maniwavs_rule_is_off_by_the_camera_latency_and_ours_is_not(
+    exports: dict[str, Path],
+) -> None:
+    """Frames reach the policy 125 ms after capture (ManiWAV's ``camera_obs_latency``). The
+    last 120 received blocks then end 125 ms after the frame's capture, not where the
+    training window ends (ManiWAV's end rule: the end of the frame's block); the builder's
+    window is the training window."""
+    export = exports["gen-59.94"]
+    latency_s = 0.125
+    config = DatasetConfig(
+        audio_features="raw", sampler=SamplerConfig(audio_end_after_frame_s=1 / 60)
+    )
+    ds = ManiwavDataset(export, config)
+    builder = ObservationBuilder.from_export(export, config, latency=ds.offset_s)
+    opts = ReplayOptions(camera_delivery_s=latency_s, jitter_s=0.0)
+    start = int(ds.index[0, 1])
+    with ExportReader(export) as reader:
+        streams = export_streams(reader, 0)
+        times = streams.frame_time_s
+        checked = 0
+        for anchor, obs in replay(
+            builder, streams, [125, 150, 175], np.random.default_rng(2), opts
+        ):
+            i = int(np.flatnonzero(ds.index[:, 0] == start + anchor)[0])
+            training = ds[i]["obs"]["mic_0"].numpy()
+            assert torch.equal(obs["mic_0"], ds[i]["obs"]["mic_0"])
+            _, hi = ds.describe(i).audio_window
+            # the frame is handed to the policy when it arrives, 125 ms after capture
+            end, theirs = _maniwav_window(
+                streams.audio[:, 0], streams.audio_t0_s, float(times[anchor]) + latency_s
+            )
+            # theirs ends when the frame arrived; the training window ends the audio-video
+            # offset after the frame's capture, plus one block (the end rule): the shift is
+            # the camera latency less those, to within the block their window snaps to
+            shift_s = (end - hi) / RATE
+            assert abs(shift_s - (latency_s - ds.offset_s - 1 / 60)) <= 800 / RATE
+            assert not np.array_equal(theirs, training)
+            # their window is the training window moved by the shift, where both have audio
+            k = end - hi
+            np.testing.assert_array_equal(
+                theirs[: len(theirs) - k][-40_000:], training[k:][-40_000:]
+            )
+            checked += 1
+    assert checked == 3
+
+
+# ---- errors ---------------------------------------------------------------------------------
+
+FPS = Fraction(60000, 1001)
+SPEC16 = TrainingSpec(RATE, ("contact",), 16, FPS)
+RAW = DatasetConfig(audio_features="raw", sampler=SamplerConfig(audio_window_s=0.5))
+
+
+def _image(k: int) -> np.ndarray:
+    return np.full((16, 16, 3), k % 256, np.uint8)
+
+
+def _feed(
+    builder: ObservationBuilder,
+    seconds: float,
+    audio_rate: float = RATE,
+    fps: float = float(FPS),
+    block: int = 800,
+    skip_blocks: tuple[int, ...] = (),
+    skip_frames: tuple[int, ...] = (),
+) -> np.ndarray:
+    """Synthetic streams on one clock from t = 10 s: a ramp signal, numbered frames,
+    poses and widths at 100 Hz. Returns the signal."""
+    n = int(seconds * RATE)
+    signal = (np.arange(n) % 1000).astype(np.float32) / 1000
+    t0 = 10.0
+    for k in range(int((seconds + 1) * 100) + 1):
+        t = t0 - 0.5 + k / 100
+        builder.add_pose(t, np.array([0.1, 0.0, k * 1e-3, 0.0, 0.0, 0.1]))
+        builder.add_gripper(t, 0.05)
+    events = []
+    for j in range(n // block):
+        if j not in skip_blocks:
+            events.append((t0 + (j + 1) * block / audio_rate, 0, j))
+    for k in range(int((seconds - 0.3) * fps)):
+        if k not in skip_frames:
+            events.append((t0 + 0.3 + k / fps, 1, k))
+    for _, kind, j in sorted(events):
+        if kind == 0:
+            builder.add_audio(t0 + j * block / audio_rate, signal[j * block : (j + 1) * block])
+        else:
+            builder.add_frame(t0 + 0.3 + j / fps, _image(j))
+    return signal
+
+
+def test_late_streams_are_one_clear_error() -> None:
+    builder = ObservationBuilder(SPEC16, RAW, latency=0.05)
+    with pytest.raises(StreamLateError, match="no camera frame"):
+        builder.observation()
+    _feed(builder, 2.0)
+    newest = builder.newest_frame_s()
+    assert newest is not None
+    # the newest frame's audio (50 ms after it) has not arrived: the audio is late
+    with pytest.raises(StreamLateError, match="audio is late"):
+        builder.observation(newest)
+    ready = builder.ready_time_s()
+    # audio is received up to 12.0 s; a frame's window ends 50 ms after it
+    assert ready is not None and ready < newest and 12.0 - 0.05 - 1 / 59.94 < ready <= 11.95
+    assert builder.observation(ready)["mic_0"].shape == (24_000,)
+    with pytest.raises(StreamLateError, match="camera is late"):
+        builder.observation(newest + 0.2)
+    # poses stop before the frames' times
+    late_pose = ObservationBuilder(SPEC16, RAW)
+    late_pose.add_pose(9.0, np.zeros(6))
+    late_pose.add_gripper(9.0, 0.0)
+    late_pose.add_audio(9.0, np.zeros(48_000, np.float32))
+    late_pose.add_frame(9.5, _image(0))
+    with pytest.raises(StreamLateError, match="robot pose is late"):
+        late_pose.observation()
+
+
+def test_gaps_are_one_clear_error() -> None:
+    builder = ObservationBuilder(SPEC16, RAW)
+    with pytest.raises(StreamGapError, match="audio has a gap"):
+        _feed(builder, 2.0, skip_blocks=(40,))
+    # the error stays until the builder is reset: the control loop sees it too
+    with pytest.raises(StreamGapError, match="audio has a gap"):
+        builder.observation()
+    builder.reset()
+    _feed(builder, 2.0, skip_frames=(50,))
+    ready = builder.ready_time_s()
+    assert ready is not None
+    info = builder.describe(ready)
+    # an observation whose image steps need the dropped frame says so
+    t_53 = 10.3 + 53 / float(FPS)
+    assert info.current_frame > 53
+    with pytest.raises(StreamGapError, match=r"camera frame 50 .* was dropped"):
+        builder.observation(t_53)
+    out_of_order = ObservationBuilder(SPEC16, RAW)
+    out_of_order.add_frame(1.0, _image(0))
+    with pytest.raises(StreamGapError, match="out of order"):
+        out_of_order.add_frame(0.99, _image(1))
+
+
+def test_wrong_rates_are_one_clear_error() -> None:
+    with pytest.raises(StreamRateError, match="audio arrives at about 441"):
+        _feed(ObservationBuilder(SPEC16, RAW), 2.0, audio_rate=44_100)
+    with pytest.raises(StreamRateError, match=r"camera runs at 30\.00 fps"):
+        _feed(ObservationBuilder(SPEC16, RAW), 2.0, fps=30.0)
+    with pytest.raises(StreamRateError, match="faster than"):
+        _feed(ObservationBuilder(SPEC16, RAW), 2.0, fps=120.0)
+
+
+def test_buffers_wrap_around_and_stay_exact() -> None:
+    """Twenty seconds through buffers that hold about three: every window is still the
+    signal at the block rule's samples, with the same arrays (memory does not grow)."""
+    builder = ObservationBuilder(SPEC16, RAW, latency=0.02, history_s=0.5)
+    audio_bytes = builder._audio.buffer.nbytes
+    signal = _feed(builder, 20.0, block=333)
+    assert builder._audio.buffer.nbytes == audio_bytes
+    ready = builder.ready_time_s()
+    assert ready is not None
+    info = builder.describe(ready)
+    lo, hi = info.audio_window
+    got = builder.observation(ready)["mic_0"].numpy()
+    np.testing.assert_array_equal(got, signal[lo:hi])
+    expected_hi = int(np.round((info.frame_time_s + 0.02 - 10.0) * RATE))
+    assert hi == expected_hi
+    np.testing.assert_array_equal(
+        builder.observation(ready)["camera0_rgb"].numpy()[-1, 0],
+        np.full((16, 16), (info.current_frame % 256) / 255, np.float32),
+    )
+
+
+def test_a_video_frame_is_cropped_and_resized_as_the_export_does(tmp_path: Path) -> None:
+    """A PyAV frame in the camera's YUV goes through the export's filter chain: the same
+    pixels as the export's decoding of that frame (before its JPEG)."""
+    import av
+
+    from maniwav_data.deploy.images import square_resize
+    from maniwav_data.media.frames import FrameRequest, _graph
+
+    path = FIXTURES / "gopro" / "hero7.mp4"
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        frame = next(container.decode(stream))
+        graph = _graph(stream, FrameRequest(size=(224, 224), center_crop_square=True))
+        assert graph is not None
+        graph.push(frame)
+        exported = graph.pull().to_ndarray()
+        ours = square_resize(frame, 224)
+    np.testing.assert_array_equal(ours, exported)
+    rgb = square_resize(frame.to_ndarray(format="rgb24"), 224)
+    assert rgb.shape == (224, 224, 3) and np.abs(rgb.astype(int) - exported).mean() < 3

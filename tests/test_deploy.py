@@ -48,7 +48,7 @@ def _export(ws_root: Path, latency_s: float) -> Path:
 @pytest.fixture(scope="module")
 def exports(tmp_path_factory) -> dict[str, Path]:
     """umi-zarr exports with poses: the real HERO7 clip (29.97 fps), generated 59.94 fps
-    and generated 30 fps recordings."""
+    and generated 30 fps recordings (and the 59.94 fps recording itself)."""
     from maniwav_data import Workspace, ingest
     from maniwav_data.store.episodes import write_episodes
     from maniwav_data.synth.episodes import frame_range_episodes
@@ -65,6 +65,7 @@ def exports(tmp_path_factory) -> dict[str, Path]:
     short = replace(SPEC, duration_s=2.6, taps=(Tap(1.2, 0.6),))
     gen = make_workspace(root / "g5994", SPEC, frames=((4, 236),))
     out["gen-59.94"] = _export(gen.root, 0.05)
+    out["gen-59.94.mp4"] = root / "g5994" / "src" / "GX010001.MP4"
     gen30 = make_workspace(root / "g30", replace(short, frame_rate=Fraction(30)), frames=((3, 70),))
     out["gen-30"] = _export(gen30.root, 0.05)
     return out
@@ -381,3 +382,33 @@ def test_a_video_frame_is_cropped_and_resized_as_the_export_does(tmp_path: Path)
     np.testing.assert_array_equal(ours, exported)
     rgb = square_resize(frame.to_ndarray(format="rgb24"), 224)
     assert rgb.shape == (224, 224, 3) and np.abs(rgb.astype(int) - exported).mean() < 3
+
+
+def test_check_deploy_replays_the_recording_itself(
+    exports: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``maniwav check-deploy``: the recording decoded again and replayed as live streams
+    gives the training samples' audio, features and poses exactly; images differ by the
+    export's JPEG only (PSNR above 40 dB)."""
+    import json
+
+    from maniwav_cli.app import main
+
+    mp4, export = exports["gen-59.94.mp4"], exports["gen-59.94"]
+    argv = ["check-deploy", str(mp4), "--export", str(export), "--features", "ast"]
+    assert main([*argv, "--samples", "3", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    data = doc["result"]
+    assert len(data["times"]) == 3 and data["offset_source"] == "export"
+    worst = data["max_abs_diff"]
+    assert worst["mic_0"] == 0.0 and worst["robot0_eef_pos"] == 0.0
+    assert 0 < worst["camera0_rgb"] < 0.1 and worst["camera0_rgb_psnr_db"] > 40
+    assert data["options"]["builder"]["audio_features"] == "ast"
+    # another offset than training's shows up in the audio
+    assert main([*argv, "--samples", "2", "--latency", "0.07", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["result"]["max_abs_diff"]["mic_0"] > 0.01
+    # a recording that is not in the export: one line, non-zero exit
+    other = exports["hero7-29.97"]
+    assert main(["check-deploy", str(mp4), "--export", str(other)]) == 6
+    err = capsys.readouterr().err
+    assert "the export has no episode of" in err and err.count("\n") == 1

@@ -1,0 +1,116 @@
+"""``maniwav check-deploy``: does a deployment stack give the observations of training?"""
+
+from __future__ import annotations
+
+import math
+
+import typer
+
+from .app import Done, command
+from .output import log, result
+
+
+def _fmt(value: float) -> str:
+    return "inf" if math.isinf(value) else f"{value:.3g}"
+
+
+@command(
+    "check-deploy",
+    aliases={"jitter_ms": "--jitter-ms", "camera_delay_s": "--camera-delay"},
+    examples=[
+        "maniwav check-deploy GX010042.MP4 --export ws/export/dataset.zarr.zip",
+        "maniwav check-deploy rig.MP4 --export dataset.zarr.zip --features ast --latency rig/calibration.json",
+        "maniwav check-deploy ws --export dataset.zarr.zip --full-size --samples 20 --json",
+    ],
+)
+def check_deploy_command(
+    recording: str = typer.Argument(
+        ...,
+        metavar="RECORDING",
+        help="An MP4 recording of the export's episodes (ingested to a temporary workspace) or its workspace.",
+    ),
+    export: str = typer.Option(
+        ..., "--export", help="The umi-zarr export the policy was trained on."
+    ),
+    features: str = typer.Option(
+        "log_mel", "--features", help="Audio features: log_mel, ast or raw. Default: log_mel."
+    ),
+    latency: str | None = typer.Option(
+        None,
+        "--latency",
+        help="Audio-video offset the deployment applies, seconds or a calibration.json. "
+        "Default: the one the training samples use.",
+    ),
+    window_end_s: float = typer.Option(
+        0.0,
+        "--window-end",
+        help="Audio window end after the frame, seconds (1/60 = 0.016667 is ManiWAV's). Default: 0.",
+    ),
+    samples: int = typer.Option(
+        8, "--samples", help="Observations compared per episode. Default: 8."
+    ),
+    max_block: int = typer.Option(
+        4800,
+        "--max-block",
+        help="Largest audio block, samples (sizes are drawn from 1 up). Default: 4800.",
+    ),
+    jitter_ms: float = typer.Option(
+        5.0, "--jitter-ms", help="Arrival jitter of every delivery, milliseconds. Default: 5."
+    ),
+    camera_delay_s: float = typer.Option(
+        0.125,
+        "--camera-delay",
+        help="Frames reach the builder this long after capture, seconds. Default: 0.125 (ManiWAV's).",
+    ),
+    full_size: bool = typer.Option(
+        False,
+        "--full-size",
+        help="Feed full-size frames (the builder crops and resizes them) instead of frames "
+        "decoded through the export's crop and resize.",
+    ),
+    recording_id: str | None = typer.Option(
+        None,
+        "--recording-id",
+        help="The export's id of the recording, when its file name does not tell.",
+    ),
+    seed: int = typer.Option(0, "--seed", help="Seed of block sizes and jitter. Default: 0."),
+) -> Done:
+    """Replay a recording as live streams through the deployment observation builder and
+    report, per sampled frame, the largest difference from the training sample.
+
+    Audio arrives in random blocks with arrival jitter, frames a camera delay after
+    capture, as on a robot. Audio, features and poses should differ by 0; images differ
+    by the export's JPEG (PSNR shown), and with --full-size by resizing in RGB.
+    """
+    from maniwav_data.deploy.check import check_deploy
+    from maniwav_data.deploy.replay import ReplayOptions
+    from maniwav_data.torch import DatasetConfig, SamplerConfig
+
+    config = DatasetConfig(
+        audio_features=features, sampler=SamplerConfig(audio_end_after_frame_s=window_end_s)
+    )
+    report = check_deploy(
+        recording,
+        export,
+        config,
+        latency=latency,
+        samples=samples,
+        replay_options=ReplayOptions(
+            max_block_samples=max_block,
+            jitter_s=jitter_ms / 1000,
+            camera_delivery_s=camera_delay_s,
+        ),
+        full_size=full_size,
+        recording_id=recording_id,
+        seed=seed,
+    )
+    for row in report.times:
+        diffs = ", ".join(f"{k} {_fmt(v)}" for k, v in row.max_abs_diff.items())
+        log(f"  {row.episode_id} frame {row.frame} ({row.time_s:.3f} s): {diffs}")
+    worst = ", ".join(f"{k} {_fmt(v)}" for k, v in report.max_abs_diff.items())
+    result(
+        f"{len(report.times)} observation(s) of {len(report.episodes)} episode(s), offset "
+        f"{report.audio_video_offset_s:+.4f} s ({report.offset_source}); largest difference: "
+        f"{worst}"
+    )
+    return Done(report.as_dict())

@@ -1,0 +1,262 @@
+"""``maniwav check-deploy``: replay a recording as live streams through the deployment
+builder and compare each observation with the training sample of the same frame.
+
+The recording (an MP4, ingested to a temporary workspace, or a workspace) is matched with
+the export's episodes of it; each episode is replayed as a robot would deliver it
+(:mod:`maniwav_data.deploy.replay`: audio in random blocks, arrival jitter, the camera
+pipeline's delay) from the recording itself, decoded again: frames through the export's
+crop and resize (or at full size through the builder's own resize), audio from the
+recording's samples, poses from the export. The report is, per sampled frame, the largest
+difference of each key between the observation and ``ManiwavDataset``'s sample. Images
+differ by the export's JPEG (and, with ``full_size``, by resizing in RGB rather than in
+the camera's YUV); audio, features and poses should be equal.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from maniwav_data.errors import ConfigError, ExportError
+from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
+
+from .replay import EpisodeStreams, ReplayOptions, max_differences, replay
+
+
+@dataclass(frozen=True)
+class CheckedTime:
+    """One sampled observation: where, and the largest difference of each key."""
+
+    episode_id: str
+    frame: int
+    time_s: float
+    max_abs_diff: dict[str, float]
+
+
+@dataclass(frozen=True)
+class DeployCheck:
+    """The result of :func:`check_deploy`.
+
+    Attributes:
+        recording: what was replayed.
+        export: the training export compared with.
+        audio_video_offset_s: the offset the builder applied (and where it came from).
+        episodes: export episodes replayed.
+        times: one row per sampled observation.
+        max_abs_diff: the largest difference of each key over all rows (for
+            ``camera0_rgb_psnr_db``, the images' PSNR against the training images, the
+            lowest).
+        options: the replay's settings and the builder's record.
+    """
+
+    recording: str
+    export: str
+    audio_video_offset_s: float
+    offset_source: str
+    episodes: tuple[str, ...]
+    times: tuple[CheckedTime, ...]
+    max_abs_diff: dict[str, float]
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON data (an infinite PSNR, identical images, is ``None``)."""
+
+        def finite(d: dict[str, float]) -> dict[str, float | None]:
+            return {k: (None if math.isinf(v) else v) for k, v in d.items()}
+
+        return {
+            "recording": self.recording,
+            "export": self.export,
+            "audio_video_offset_s": self.audio_video_offset_s,
+            "offset_source": self.offset_source,
+            "episodes": list(self.episodes),
+            "max_abs_diff": finite(self.max_abs_diff),
+            "times": [
+                {
+                    "episode_id": t.episode_id,
+                    "frame": t.frame,
+                    "time_s": t.time_s,
+                    "max_abs_diff": finite(t.max_abs_diff),
+                }
+                for t in self.times
+            ],
+            "options": self.options,
+        }
+
+
+def _matching(info: dict[str, Any], ws_ids: dict[str, str], wanted: str | None) -> list[int]:
+    """Export episodes (not augmented variants) of the recording."""
+    out = []
+    for e, ep in enumerate(info["episodes"]):
+        if ep["variant"]:
+            continue
+        rid = str(ep["recording_id"])
+        if wanted is not None:
+            if rid == wanted:
+                out.append(e)
+        elif rid in ws_ids or any(rid.endswith("-" + stem) for stem in ws_ids.values()):
+            out.append(e)
+    return out
+
+
+def check_deploy(
+    recording: str | Path,
+    export: str | Path,
+    config: Any = None,
+    *,
+    latency: float | str | Path | None = None,
+    samples: int = 8,
+    replay_options: ReplayOptions | None = None,
+    full_size: bool = False,
+    recording_id: str | None = None,
+    seed: int = 0,
+    progress: ProgressCallback = no_progress,
+) -> DeployCheck:
+    """Replay ``recording`` through an :class:`~maniwav_data.deploy.ObservationBuilder`
+    built for ``export`` and compare with the training samples.
+
+    Args:
+        recording: an MP4 (ingested to a temporary workspace) or a workspace.
+        export: the umi-zarr export the policy was trained on.
+        config: the training's ``DatasetConfig`` (default: the default one).
+        latency: the offset the builder applies (seconds or a ``calibration.json``);
+            None: the one the training samples use (so the check isolates the stack).
+        samples: sampled observations per episode.
+        replay_options: block sizes, jitter and camera delay.
+        full_size: feed full-size frames (the builder crops and resizes them) instead of
+            frames decoded through the export's crop and resize.
+        recording_id: the export's id of the recording, when its file name does not tell.
+        seed: seed of the block sizes and jitter.
+
+    Raises:
+        ExportError: the export has no episode of this recording, or its frame times are
+            not this recording's.
+    """
+    from maniwav_data.calibrate.run import open_source
+    from maniwav_data.export.common import ExportOptions
+    from maniwav_data.media.frames import FrameRequest, iter_frames
+    from maniwav_data.torch import DatasetConfig, ManiwavDataset
+    from maniwav_data.torch.store import ExportReader
+
+    from .builder import ObservationBuilder
+
+    if samples < 1:
+        raise ConfigError(f"samples must be >= 1, got {samples}")
+    config = config or DatasetConfig()
+    opts = replay_options or ReplayOptions()
+    ds = ManiwavDataset(export, config)
+    builder = ObservationBuilder.from_export(
+        export, config, latency=ds.offset_s if latency is None else latency
+    )
+    rng = np.random.default_rng(seed)
+    rows: list[CheckedTime] = []
+    replayed: list[str] = []
+    with ExportReader(export) as reader, open_source(recording) as (ws, _):
+        ws_ids = {r.recording_id: Path(str(r.sources[0])).stem for r in ws.recordings()}
+        episodes = _matching(reader.info, ws_ids, recording_id)
+        if not episodes:
+            listed = sorted({str(e["recording_id"]) for e in reader.info["episodes"]})
+            raise ExportError(
+                f"the export has no episode of {', '.join(ws_ids) or 'this recording'} (it has "
+                f"{', '.join(listed[:6])}{' ...' if len(listed) > 6 else ''}); name one with "
+                "--recording-id",
+                export,
+            )
+        images = reader.info.get("images", {})
+        size = int(reader.image_shape[0])
+        times_all = np.asarray(reader.rows("frame_time_s"), np.float64)
+        pose_all = np.concatenate(
+            [reader.rows("robot0_eef_pos"), reader.rows("robot0_eef_rot_axis_angle")], axis=1
+        )
+        grip_all = reader.rows("robot0_gripper_width").reshape(-1)
+        for n_done, e in enumerate(episodes):
+            ep = reader.info["episodes"][e]
+            rec_id = next(
+                (r for r in ws_ids if r == ep["recording_id"]),
+                next(iter(ws_ids)) if len(ws_ids) == 1 else str(ep["recording_id"]),
+            )
+            rec = ws.recording(rec_id)
+            lo = int(reader.episode_ends[e - 1]) if e else 0
+            hi = int(reader.episode_ends[e])
+            start, stop = int(ep["start_frame"]), int(ep["stop_frame"])
+            times = ws.frame_times_s(rec_id)[start:stop]
+            if len(times) != hi - lo or not np.allclose(times, times_all[lo:hi], atol=1e-9):
+                raise ExportError(
+                    f"episode {ep['episode_id']}'s frame times are not those of {rec_id} "
+                    f"frames {start}-{stop}: another recording",
+                    export,
+                )
+            if full_size:
+                request = FrameRequest()
+            else:
+                skip = ExportOptions(
+                    image_size=size, decode_skip_loop_filter=images.get("decode_skip_loop_filter")
+                ).skips_loop_filter(rec.width, rec.height)
+                request = FrameRequest(
+                    size=(size, size), center_crop_square=True, skip_loop_filter=skip
+                )
+
+            def frames(
+                rec: Any = rec, start: int = start, stop: int = stop, request: Any = request
+            ) -> Iterator[np.ndarray]:
+                pts, _ = ws.frame_pts(rec.recording_id)
+                for _, image in iter_frames(rec, pts, start, stop, request):
+                    yield image
+
+            rate = rec.sample_rate_hz
+            a_lo = max(0, int(ep["audio_start_sample"]) - rate // 2)  # the mic runs before
+            a_hi = int(ep["audio_stop_sample"])
+            audio = np.asarray(ws.read_audio(rec_id, a_lo, a_hi), np.float32)
+            streams = EpisodeStreams(
+                frame_time_s=times,
+                frames=frames(),
+                poses=pose_all[lo:hi],
+                gripper_m=grip_all[lo:hi],
+                audio=audio,
+                audio_t0_s=float(rec.audio_start_s) + a_lo / rate,
+                sample_rate_hz=rate,
+            )
+            rows_e = np.flatnonzero(ds.index[:, 3] == e)
+            if not len(rows_e):
+                continue
+            picks = rows_e[
+                np.linspace(0, len(rows_e) - 1, min(samples, len(rows_e))).round().astype(int)
+            ]
+            anchors = {int(ds.index[i, 0]) - lo: int(i) for i in picks}
+            for anchor, obs in replay(builder, streams, sorted(anchors), rng, opts):
+                sample = ds[anchors[anchor]]["obs"]
+                diff = max_differences(sample, obs)
+                mse = float(((sample["camera0_rgb"] - obs["camera0_rgb"]) ** 2).mean())
+                diff["camera0_rgb_psnr_db"] = 10 * np.log10(1 / mse) if mse > 0 else float("inf")
+                rows.append(CheckedTime(str(ep["episode_id"]), anchor, float(times[anchor]), diff))
+            replayed.append(str(ep["episode_id"]))
+            progress(
+                ProgressEvent("check-deploy", n_done + 1, len(episodes), str(ep["episode_id"]))
+            )
+    keys = list(rows[0].max_abs_diff) if rows else []
+    worst = {
+        k: (min if k.endswith("_psnr_db") else max)(r.max_abs_diff[k] for r in rows) for k in keys
+    }
+    return DeployCheck(
+        recording=str(recording),
+        export=str(export),
+        audio_video_offset_s=builder.latency.audio_video_offset_s,
+        offset_source=builder.latency.source if latency is not None else "export",
+        episodes=tuple(replayed),
+        times=tuple(rows),
+        max_abs_diff=worst,
+        options={
+            "min_block_samples": opts.min_block_samples,
+            "max_block_samples": opts.max_block_samples,
+            "jitter_s": opts.jitter_s,
+            "camera_delivery_s": opts.camera_delivery_s,
+            "full_size": full_size,
+            "seed": seed,
+            "builder": builder.record(),
+        },
+    )

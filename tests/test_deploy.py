@@ -29,6 +29,7 @@ from maniwav_data.deploy import (  # noqa: E402
     TrainingSpec,
 )
 from maniwav_data.deploy.replay import ReplayOptions, export_streams, replay  # noqa: E402
+from maniwav_data.errors import ConfigError  # noqa: E402
 from maniwav_data.synth import Tap  # noqa: E402
 from maniwav_data.torch import DatasetConfig, ManiwavDataset, SamplerConfig  # noqa: E402
 from maniwav_data.torch.observation import NoiseReduction  # noqa: E402
@@ -412,3 +413,95 @@ def test_check_deploy_replays_the_recording_itself(
     assert main(["check-deploy", str(mp4), "--export", str(other)]) == 6
     err = capsys.readouterr().err
     assert "the export has no episode of" in err and err.count("\n") == 1
+
+
+class _FakeUmiEnv:
+    """What ManiWAV's ``UmiEnv`` holds after ``get_obs()`` at time ``now``, from recorded
+    streams: the last 30 frames with their capture stamps (delivered 125 ms after
+    capture), the last 120 blocks of 800 samples stamped with the callback's
+    ``time.time()`` (a block's last sample in, plus a 0.2-3 ms scheduling delay) and the
+    robot state at the frames' times."""
+
+    def __init__(self, streams, rng: np.random.Generator) -> None:
+        # the microphone runs half a second before the episode (what it heard then is
+        # outside the episode: zeros in training, and zeros here)
+        lead = np.zeros((RATE // 2, streams.audio.shape[1]), np.float32)
+        streams = replace(
+            streams,
+            audio=np.concatenate([lead, streams.audio]),
+            audio_t0_s=streams.audio_t0_s - 0.5,
+        )
+        self.s = streams
+        self.frames = list(streams.frames)
+        n_blocks = len(streams.audio) // 800
+        ends = streams.audio_t0_s + (np.arange(n_blocks) + 1) * 800 / RATE
+        self.block_stamps = ends + rng.uniform(0.0002, 0.003, n_blocks)
+
+    def get_obs(self, now: float) -> tuple[dict, dict, dict, np.ndarray]:
+        t = self.s.frame_time_s
+        arrived = np.flatnonzero(t + 0.125 <= now)[-30:]
+        camera = {"color": np.stack([self.frames[k] for k in arrived]), "timestamp": t[arrived]}
+        got = np.flatnonzero(self.block_stamps <= now)[-120:]
+        blocks = np.stack([self.s.audio[j * 800 : (j + 1) * 800] for j in got])
+        mic = {"audio_block": blocks, "timestamp": self.block_stamps[got]}
+        obs = {
+            "camera0_rgb": camera["color"][-2:],
+            "mic_0": blocks[..., 0],
+            "mic_1": blocks[..., 1],
+            "robot0_eef_pos": self.s.poses[arrived, :3],
+            "robot0_eef_rot_axis_angle": self.s.poses[arrived, 3:],
+            "robot0_gripper_width": self.s.gripper_m[arrived, None],
+            "timestamp": t[arrived[-2:]],
+        }
+        return obs, camera, mic, t[arrived]
+
+
+def test_the_maniwav_env_adapter_gives_the_training_observation(
+    exports: dict[str, Path],
+) -> None:
+    """Fed from what ``UmiEnv.get_obs()`` leaves (at 10 Hz), the observation has the
+    training sample's images and poses exactly, and its audio window within the stamps'
+    callback delay of the training window (ManiWAV's own rule is off by the 125 ms camera
+    latency, see above)."""
+    from maniwav_data.deploy.maniwav_env import UmiEnvFeeder
+
+    export = exports["gen-59.94"]
+    config = DatasetConfig(audio_features="raw", audio_channels=("contact", "environment"))
+    ds = ManiwavDataset(export, config)
+    builder = ObservationBuilder.from_export(
+        export, config, latency=ds.offset_s, audio_clock="earliest"
+    )
+    feeder = UmiEnvFeeder(builder)
+    start = int(ds.index[0, 1])
+    n_samples = int(np.sum(ds.index[:, 3] == 0))
+    with ExportReader(export) as reader:
+        env = _FakeUmiEnv(export_streams(reader, 0), np.random.default_rng(4))
+    checked = 0
+    for now in np.arange(float(env.s.frame_time_s[0]) + 0.3, float(env.s.frame_time_s[-1]), 0.1):
+        obs, camera, mic, robot_t = env.get_obs(float(now))
+        feeder.feed(obs, camera=camera, mic=mic, robot_timestamps=robot_t)
+        try:
+            got = feeder.observation()
+        except StreamLateError:
+            continue
+        c = builder.describe(builder.ready_time_s()).current_frame
+        if c >= n_samples:
+            continue  # no training sample there (the action horizon runs past the end)
+        sample = ds[int(np.flatnonzero(ds.index[:, 0] == start + c)[0])]["obs"]
+        assert torch.equal(got["camera0_rgb"], sample["camera0_rgb"])
+        for key in ("robot0_eef_pos", "robot0_eef_rot_axis_angle", "robot0_gripper_width"):
+            assert torch.equal(got[key], sample[key]), key
+        for key in ("mic_0", "mic_1"):
+            ours, theirs = got[key].numpy(), sample[key].numpy()
+            # the window is the training window moved by at most the callback delay
+            # (0.2-3 ms: 10-144 samples), which the stamps cannot tell from capture
+            shifts = [
+                s
+                for s in range(-150, 151)
+                if np.array_equal(ours[20_000 + s : 90_000 + s], theirs[20_000:90_000])
+            ]
+            assert len(shifts) == 1 and abs(shifts[0]) <= 0.003 * RATE, (key, shifts)
+        checked += 1
+    assert checked >= 5
+    with pytest.raises(ConfigError, match="last_microphone_data"):
+        feeder.feed(obs, camera=camera)

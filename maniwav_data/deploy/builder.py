@@ -180,6 +180,10 @@ class ObservationBuilder:
         frame_late_s: how long after the newest frame an observation may be asked for
             before the camera counts as late (default: three frame periods).
         pose_capacity: samples held per pose/gripper stream.
+        audio_clock: ``"first"``: the audio stream's clock starts at the first block's
+            stamp (exact stamps: sounddevice's ``inputBufferAdcTime``); ``"earliest"``: at
+            the earliest start any block's stamp implies (stamps taken a varying delay
+            after capture, as ManiWAV's ``time.time()`` in its callback).
     """
 
     def __init__(
@@ -195,6 +199,7 @@ class ObservationBuilder:
         pose_max_gap_s: float = 0.25,
         frame_late_s: float | None = None,
         pose_capacity: int = 4096,
+        audio_clock: str = "first",
     ) -> None:
         config = config or DatasetConfig()
         if normalizer is not None and config.audio_features == "ast" and normalizer.spec_stats:
@@ -225,6 +230,9 @@ class ObservationBuilder:
         self._audio_gap = audio_gap_tolerance_s
         self._pose_max_gap = pose_max_gap_s
         self._pose_capacity = pose_capacity
+        if audio_clock not in ("first", "earliest"):
+            raise ConfigError(f"audio_clock must be 'first' or 'earliest', got {audio_clock!r}")
+        self._audio_clock = audio_clock
         self._frame_late = 3.0 / self.fps if frame_late_s is None else frame_late_s
         self._lock = threading.Lock()
         self._failure: StreamError | None = None
@@ -249,6 +257,7 @@ class ObservationBuilder:
                 len(self.channel_index),
                 self.spec.sample_rate_hz,
                 self._audio_gap,
+                clock=self._audio_clock,
             )
             self._pose = SeriesRing("robot pose", self._pose_capacity, 6, self._pose_max_gap)
             self._gripper = SeriesRing("gripper width", self._pose_capacity, 1, self._pose_max_gap)

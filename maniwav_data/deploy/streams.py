@@ -123,7 +123,8 @@ class AudioRing:
     """The last ``capacity`` samples of an audio stream, by sample index since its first.
 
     Sample ``i`` of the stream is at ``t_0 + i / rate`` (``t_0``: the first block's first
-    sample). Every later block's stamp is checked against that clock: a block more than
+    sample; with ``clock="earliest"``, the earliest start any block's stamp implies, for
+    stamps taken a varying delay after capture). Every later block's stamp is checked against that clock: a block more than
     ``gap_tolerance_s`` late means samples were lost, and a clock that drifts away
     by more than ``rate_tolerance`` means another sample rate.
     """
@@ -135,7 +136,11 @@ class AudioRing:
         sample_rate_hz: int,
         gap_tolerance_s: float,
         rate_tolerance: float = 0.03,
+        clock: str = "first",
     ) -> None:
+        if clock not in ("first", "earliest"):
+            raise ValueError(f"clock must be 'first' or 'earliest', got {clock!r}")
+        self.clock = clock
         self.capacity = int(capacity)
         self.channels = int(channels)
         self.rate = int(sample_rate_hz)
@@ -192,6 +197,12 @@ class AudioRing:
                     f"{-1e3 * (drift - baseline):.1f} ms (blocks out of order or stamped on "
                     "another clock)"
                 )
+            if self.clock == "earliest" and drift < 0:
+                # stamps taken after capture (a callback's time.time()) are late by a
+                # varying delay: the earliest stamp-implied start is the best clock
+                self.t0 += drift
+                self._drifts = [d - drift for d in self._drifts]
+                drift = 0.0
             self._drifts.append(drift)
             del self._drifts[:-8]
         self._last = (float(t_first_sample_s), self.received)

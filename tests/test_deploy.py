@@ -505,3 +505,50 @@ def test_the_maniwav_env_adapter_gives_the_training_observation(
     assert checked >= 5
     with pytest.raises(ConfigError, match="last_microphone_data"):
         feeder.feed(obs, camera=camera)
+
+
+def test_a_clip_written_on_the_deployment_stamps_calibrates_the_rig(tmp_path: Path) -> None:
+    """The latency procedure end to end: frames stamped 30 ms late by the rig's camera
+    path, audio stamped right; the clip written on those stamps calibrates to the offset
+    the builder must apply (the recording's 50 ms less the camera stamps' 30 ms), and the
+    builder reads it, and the camera latency, from the calibration.json."""
+    import json
+
+    from maniwav_data import Workspace, ingest
+    from maniwav_data.calibrate.run import calibrate_latency
+    from maniwav_data.deploy import DeployLatency
+    from maniwav_data.deploy.record import write_clip
+    from maniwav_data.media.frames import FrameRequest, iter_frames
+    from maniwav_data.synth import RecordingSpec, write_recording
+
+    spec = RecordingSpec(
+        duration_s=5.0,
+        audio_latency_s=0.05,
+        taps=(Tap(1.2, 0.6), Tap(2.4, 0.6), Tap(3.6, 0.6)),
+        seed=1,
+    )
+    write_recording(tmp_path / "src" / "tap.mp4", spec)
+    assert not ingest([tmp_path / "src"], tmp_path / "ws", workers=1).failed
+    ws = Workspace.open(tmp_path / "ws")
+    rec = ws.recordings()[0]
+    times = ws.frame_times_s(rec.recording_id)
+    pts, _ = ws.frame_pts(rec.recording_id)
+    audio = ws.read_audio(rec.recording_id, 0, rec.n_samples)
+    clock = 1000.0  # the rig's monotonic clock
+    frames = (
+        (clock + float(times[k]) + 0.03, image)
+        for k, image in iter_frames(rec, pts, 0, rec.n_frames, FrameRequest())
+    )
+    clip = write_clip(
+        tmp_path / "rig.mp4", frames, audio, clock + rec.audio_start_s, rec.sample_rate_hz
+    )
+    calibration = tmp_path / "calibration.json"
+    calibrate_latency(clip, calibration)
+    doc = json.loads(calibration.read_text())
+    assert doc["audio_video_offset_s"] == pytest.approx(0.02, abs=0.5 / 59.94)
+    latency = DeployLatency.resolve(str(calibration), None)
+    assert latency.audio_video_offset_s == doc["audio_video_offset_s"]
+    assert latency.camera_latency_s == doc["image_latency_s"] == 0.0
+    assert latency.source == str(calibration)
+    with pytest.raises(ConfigError, match="start the microphone before the camera"):
+        write_clip(tmp_path / "late.mp4", [(5.0, audio[:8, :1])], audio, 5.5, RATE)

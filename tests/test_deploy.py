@@ -552,3 +552,73 @@ def test_a_clip_written_on_the_deployment_stamps_calibrates_the_rig(tmp_path: Pa
     assert latency.source == str(calibration)
     with pytest.raises(ConfigError, match="start the microphone before the camera"):
         write_clip(tmp_path / "late.mp4", [(5.0, audio[:8, :1])], audio, 5.5, RATE)
+
+
+def test_streams_fed_from_their_own_threads(exports: dict[str, Path]) -> None:
+    """Camera, microphone and robot each feed from a thread of their own (in their own
+    order, interleaved however the scheduler likes) while the main thread takes
+    observations: every observation taken equals the training sample of its frame."""
+    import threading
+    import time
+
+    export = exports["gen-59.94"]
+    config = DatasetConfig(audio_features="raw")
+    ds = ManiwavDataset(export, config)
+    builder = ObservationBuilder.from_export(export, config, latency=ds.offset_s, history_s=4.0)
+    with ExportReader(export) as reader:
+        s = export_streams(reader, 0)
+        frames = list(s.frames)
+    rng = np.random.default_rng(9)
+    cuts = np.cumsum(rng.integers(1, 4801, len(s.audio) // 2))
+    cuts = np.concatenate([[0], cuts[cuts < len(s.audio)], [len(s.audio)]])
+    errors: list[BaseException] = []
+
+    def run(fn) -> threading.Thread:
+        def guarded() -> None:
+            try:
+                fn()
+            except BaseException as err:  # surfaced in the main thread below
+                errors.append(err)
+
+        return threading.Thread(target=guarded)
+
+    def camera() -> None:
+        for k, image in enumerate(frames):
+            builder.add_frame(float(s.frame_time_s[k]), image)
+            time.sleep(0.002)  # paced, so that observations are taken along the way
+
+    def mic() -> None:
+        for a, b in zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True):
+            builder.add_audio(s.audio_t0_s + a / RATE, s.audio[a:b])
+            time.sleep(0.002)
+
+    def robot() -> None:
+        for k, t in enumerate(s.frame_time_s.tolist()):
+            builder.add_pose(t, s.poses[k])
+            builder.add_gripper(t, float(s.gripper_m[k]))
+
+    threads = [run(camera), run(mic), run(robot)]
+    for t in threads:
+        t.start()
+    taken = []
+    while any(t.is_alive() for t in threads):
+        try:
+            ready = builder.ready_time_s()
+        except StreamLateError:
+            ready = None
+        if ready is not None:
+            taken.append((builder.describe(ready).current_frame, builder.observation(ready)))
+        time.sleep(0.005)  # a 200 Hz control loop
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    start = int(ds.index[0, 1])
+    n_samples = int(np.sum(ds.index[:, 3] == 0))
+    compared = 0
+    for c, obs in taken:
+        if c < n_samples:
+            sample = ds[int(np.flatnonzero(ds.index[:, 0] == start + c)[0])]["obs"]
+            for key, value in sample.items():
+                assert torch.equal(obs[key], value), (key, c)
+            compared += 1
+    assert compared >= 3

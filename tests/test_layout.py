@@ -15,7 +15,7 @@ The layers, bottom up (a module may import its own layer and those listed for it
 * media (reading MP4s): base;
 * store (the workspace): base, media;
 * execution (the task pool): base;
-* the stages (ingest, calibrate, split, augment, export, report, tags, torch): base,
+* the stages (ingest, calibrate, split, augment, export, report, tags, torch, deploy): base,
   media, store, execution, their own modules, and another stage only through its package
   (``maniwav_data.tags``, never ``maniwav_data.tags.plan``);
 * top (``maniwav_data/__init__.py``, ``demo.py``, ``torch/demo.py``, ``synth/``): anything.
@@ -37,7 +37,7 @@ PACKAGE = "maniwav_data"
 PACKAGE_DIR = PROJECT_ROOT / PACKAGE
 
 BASE = {f"{PACKAGE}.errors", f"{PACKAGE}.progress"}
-STAGES = ("ingest", "calibrate", "split", "augment", "export", "report", "tags", "torch")
+STAGES = ("ingest", "calibrate", "split", "augment", "export", "report", "tags", "torch", "deploy")
 LAYERS = ("media", "store", "execution")
 TOP_MODULES = {PACKAGE, f"{PACKAGE}.demo", f"{PACKAGE}.torch.demo"}
 # what each layer may import besides base and itself

@@ -32,20 +32,21 @@ import numpy as np
 import torch
 
 from maniwav_data.errors import ConfigError
-from maniwav_data.torch.dataset import DatasetConfig
-from maniwav_data.torch.normalizer import Normalizer
-from maniwav_data.torch.observation import (
+from maniwav_data.torch import (
+    DatasetConfig,
+    Normalizer,
+    assemble,
     audio_keys_of,
     fill_window,
     frame_audio_sample,
+    image_steps,
     images_chw,
+    lowdim_steps,
     obs_dict,
     window_features,
     window_span,
     window_valid,
 )
-from maniwav_data.torch.poses import assemble
-from maniwav_data.torch.sampler import image_steps, lowdim_steps
 
 from .streams import AudioRing, FrameRing, SeriesRing, StreamError, StreamLateError
 
@@ -71,7 +72,7 @@ class TrainingSpec:
     @classmethod
     def from_export(cls, path: str | Path) -> TrainingSpec:
         """Read the spec of a umi-zarr export (folder or ``.zarr.zip``)."""
-        from maniwav_data.torch.store import ExportReader
+        from maniwav_data.torch import ExportReader
 
         with ExportReader(path) as reader:
             rates = {str(e["frame_rate"]) for e in reader.info["episodes"]}

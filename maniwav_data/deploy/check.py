@@ -14,7 +14,9 @@ the camera's YUV); audio, features and poses should be equal.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from maniwav_data.errors import ConfigError, ExportError
+from maniwav_data.errors import ConfigError, ExportError, InputError
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 
 from .replay import EpisodeStreams, ReplayOptions, max_differences, replay
@@ -104,6 +106,26 @@ def _matching(info: dict[str, Any], ws_ids: dict[str, str], wanted: str | None) 
     return out
 
 
+@contextlib.contextmanager
+def _open_recording(source: str | Path) -> Iterator[Any]:
+    """The workspace ``source`` is, or a temporary one an MP4 is ingested into."""
+    from maniwav_data.ingest import ingest
+    from maniwav_data.store.workspace import Workspace
+
+    path = Path(source)
+    if path.is_dir():
+        yield Workspace.open(path)
+        return
+    if not path.is_file():
+        raise InputError("no such recording or workspace", path)
+    with tempfile.TemporaryDirectory(prefix="maniwav-check-deploy-") as tmp:
+        summary = ingest([path], Path(tmp) / "ws", workers=1)
+        if summary.failed or not summary.ingested:
+            reason = summary.failed[0][1] if summary.failed else "no recording found"
+            raise InputError(f"cannot read the recording ({reason})", path)
+        yield Workspace.open(Path(tmp) / "ws")
+
+
 def check_deploy(
     recording: str | Path,
     export: str | Path,
@@ -137,11 +159,9 @@ def check_deploy(
         ExportError: the export has no episode of this recording, or its frame times are
             not this recording's.
     """
-    from maniwav_data.calibrate.run import open_source
-    from maniwav_data.export.common import ExportOptions
+    from maniwav_data.export import ExportOptions
     from maniwav_data.media.frames import FrameRequest, iter_frames
-    from maniwav_data.torch import DatasetConfig, ManiwavDataset
-    from maniwav_data.torch.store import ExportReader
+    from maniwav_data.torch import DatasetConfig, ExportReader, ManiwavDataset
 
     from .builder import ObservationBuilder
 
@@ -156,7 +176,7 @@ def check_deploy(
     rng = np.random.default_rng(seed)
     rows: list[CheckedTime] = []
     replayed: list[str] = []
-    with ExportReader(export) as reader, open_source(recording) as (ws, _):
+    with ExportReader(export) as reader, _open_recording(recording) as ws:
         ws_ids = {r.recording_id: Path(str(r.sources[0])).stem for r in ws.recordings()}
         episodes = _matching(reader.info, ws_ids, recording_id)
         if not episodes:

@@ -31,8 +31,19 @@ except ImportError as err:  # pragma: no cover - exercised only without the extr
 
 from .dataset import AUDIO_FEATURES, DatasetConfig, ManiwavDataset, SampleInfo
 from .normalizer import FieldNormalizer, Normalizer
+from .observation import (
+    NoiseReduction,
+    audio_keys_of,
+    fill_window,
+    frame_audio_sample,
+    images_chw,
+    obs_dict,
+    window_features,
+    window_span,
+    window_valid,
+)
 from .poses import assemble, mat_to_rot6d, pose_to_mat, relative_to, rot6d_to_mat
-from .sampler import SamplerConfig, build_sample_index, val_mask
+from .sampler import SamplerConfig, build_sample_index, image_steps, lowdim_steps, val_mask
 from .store import DamagedExportError, ExportReader
 
 __all__ = [
@@ -42,14 +53,25 @@ __all__ = [
     "ExportReader",
     "FieldNormalizer",
     "ManiwavDataset",
+    "NoiseReduction",
     "Normalizer",
     "SampleInfo",
     "SamplerConfig",
     "assemble",
+    "audio_keys_of",
     "build_sample_index",
+    "fill_window",
+    "frame_audio_sample",
+    "image_steps",
+    "images_chw",
+    "lowdim_steps",
     "mat_to_rot6d",
+    "obs_dict",
     "pose_to_mat",
     "relative_to",
     "rot6d_to_mat",
     "val_mask",
+    "window_features",
+    "window_span",
+    "window_valid",
 ]

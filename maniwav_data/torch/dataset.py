@@ -108,7 +108,7 @@ class DatasetConfig:
         audio_video_offset_s: ``None`` keeps the offset the export applied; seconds or a
             ``calibration.json`` path re-applies that offset instead.
         noise_reduction: test-time noise reduction of each window before its features
-            (:class:`~maniwav_data.torch.observation.NoiseReduction`, ManiWAV's deployment
+            (:class:`~maniwav_data.torch.NoiseReduction`, ManiWAV's deployment
             parameters by default), applied after noise mixing; ``None``: off. Give the
             deployment's builder the same value.
         blas_threads: BLAS threads (numpy's OpenBLAS) of each process that builds samples,

@@ -6,6 +6,7 @@ median CPU time (``time.process_time``) of ``--calls`` calls:
 
 - ``observation``: one ``observation()`` on fed streams (window cut from the ring,
   the AST chain, images to tensors, poses);
+- ``ready_time_s``: finding the newest complete frame (the control loop calls both);
 - ``ast features only``: :func:`~maniwav_data.media.features.ast_features` on the same
   window: the floor any deployment of an AST policy pays;
 - ``training sample``: ``ManiwavDataset.__getitem__`` of the same configuration (JPEG
@@ -93,6 +94,7 @@ def main() -> None:
 
     rows = {
         "observation": _cpu_ms(lambda: builder.observation(t), args.calls),
+        "ready_time_s": _cpu_ms(builder.ready_time_s, args.calls),
         "ast features only": _cpu_ms(lambda: ast_features(window, 48_000), args.calls),
         "training sample": _cpu_ms(lambda: ds[i], max(20, args.calls // 4)),
     }

@@ -452,15 +452,26 @@ class ObservationBuilder:
         the audio of the newest frame arrives ``audio_video_offset_s`` (plus the window's
         end) after it."""
         with self._lock:
-            frames = self._frames
+            frames, audio = self._frames, self._audio
+            if audio.t0 is None:
+                return None
+            rate = self.spec.sample_rate_hz
+            offset = self.latency.audio_video_offset_s
+            newest_pose = min(self._pose.newest_time(), self._gripper.newest_time())
             for k in range(frames.newest, max(-1, frames.newest - frames.capacity), -1):
                 if not frames.has(k):
                     continue
+                t = frames.time(k)
+                # the cheap part of "late" first (what arrives last: audio, poses), so that
+                # a whole observation is gathered once, not once per frame looked at
+                a_k = int(frame_audio_sample(t, offset, audio.t0, rate))
+                if a_k + self.end_after_samples > audio.received or t > newest_pose:
+                    continue
                 try:
-                    self._gather(frames.time(k))
+                    self._gather(t)
                 except StreamLateError:
                     continue
-                return frames.time(k)
+                return t
             return None
 
     def record(self) -> dict[str, Any]:

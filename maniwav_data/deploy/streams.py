@@ -276,6 +276,10 @@ class SeriesRing:
         self.values[slot] = v
         self.count += 1
 
+    def newest_time(self) -> float:
+        """Time of the newest sample (-inf: none yet)."""
+        return float(self.times[(self.count - 1) % self.capacity]) if self.count else -np.inf
+
     def ordered(self) -> tuple[np.ndarray, np.ndarray]:
         n = min(self.count, self.capacity)
         order = (np.arange(self.count - n, self.count)) % self.capacity

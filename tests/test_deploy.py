@@ -622,3 +622,32 @@ def test_streams_fed_from_their_own_threads(exports: dict[str, Path]) -> None:
                 assert torch.equal(obs[key], value), (key, c)
             compared += 1
     assert compared >= 3
+
+
+def test_clocks_some_ppm_off_keep_frames_and_audio_aligned() -> None:
+    """Two minutes of a camera 200 ppm fast and a microphone whose sample clock is 100 ppm
+    slow against the stamps' clock: frame indices stay consecutive and the window stays
+    within a millisecond of the stamps' time (without following the stamps it would be
+    12 ms off by then)."""
+    builder = ObservationBuilder(SPEC16, RAW, latency=0.02)
+    fps = float(FPS) * (1 + 200e-6)
+    stretch = 1 + 100e-6  # a sample lasts this much longer than 1 / RATE on the stamps' clock
+    n = 120 * RATE
+    t0 = 50.0
+    events = [(t0 + (j + 1) * 800 / RATE * stretch, 0, j) for j in range(n // 800)]
+    events += [(t0 + 0.3 + k / fps, 1, k) for k in range(int(119.5 * fps))]
+    for k in range(121 * 100):
+        builder.add_pose(t0 + k / 100, np.zeros(6))
+        builder.add_gripper(t0 + k / 100, 0.0)
+    block = np.zeros(800, np.float32)
+    for _, kind, j in sorted(events):
+        if kind == 0:
+            builder.add_audio(t0 + j * 800 / RATE * stretch, block)
+        else:
+            builder.add_frame(t0 + 0.3 + j / fps, _image(j))
+    ready = builder.ready_time_s()
+    assert ready is not None
+    info = builder.describe(ready)
+    assert info.current_frame == round((ready - t0 - 0.3) * fps)  # no index lost or doubled
+    true_hi = (ready + 0.02 - t0) / stretch * RATE  # the sample the stamps put there
+    assert abs(info.audio_window[1] - true_hi) <= 0.001 * RATE

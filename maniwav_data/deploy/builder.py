@@ -185,6 +185,9 @@ class ObservationBuilder:
             stamp (exact stamps: sounddevice's ``inputBufferAdcTime``); ``"earliest"``: at
             the earliest start any block's stamp implies (stamps taken a varying delay
             after capture, as ManiWAV's ``time.time()`` in its callback).
+        audio_clock_follow_s: the sample-count clock is moved to the stamps when they have
+            drifted this far from it (a microphone's sample clock some ppm off the
+            host's: 100 ppm is 6 ms a minute); exact stamps on an exact clock never move it.
     """
 
     def __init__(
@@ -201,6 +204,7 @@ class ObservationBuilder:
         frame_late_s: float | None = None,
         pose_capacity: int = 4096,
         audio_clock: str = "first",
+        audio_clock_follow_s: float = 0.001,
     ) -> None:
         config = config or DatasetConfig()
         if normalizer is not None and config.audio_features == "ast" and normalizer.spec_stats:
@@ -234,6 +238,7 @@ class ObservationBuilder:
         if audio_clock not in ("first", "earliest"):
             raise ConfigError(f"audio_clock must be 'first' or 'earliest', got {audio_clock!r}")
         self._audio_clock = audio_clock
+        self._audio_follow = audio_clock_follow_s
         self._frame_late = 3.0 / self.fps if frame_late_s is None else frame_late_s
         self._lock = threading.Lock()
         self._failure: StreamError | None = None
@@ -259,6 +264,7 @@ class ObservationBuilder:
                 self.spec.sample_rate_hz,
                 self._audio_gap,
                 clock=self._audio_clock,
+                follow_s=self._audio_follow,
             )
             self._pose = SeriesRing("robot pose", self._pose_capacity, 6, self._pose_max_gap)
             self._gripper = SeriesRing("gripper width", self._pose_capacity, 1, self._pose_max_gap)

@@ -35,8 +35,8 @@ class StreamRateError(StreamError):
 class FrameRing:
     """The last ``capacity`` frames, by frame index.
 
-    A frame's index is its time since the first frame in frame periods, rounded
-    (``round((t - t_0) * fps)``): the training sampler's steps are frame indices, so a
+    A frame's index is the previous frame's plus the frame periods between them, rounded
+    (``round((t - t_prev) * fps)``): the training sampler's steps are frame indices, so a
     dropped frame leaves its index empty rather than shifting the later ones.
     """
 
@@ -60,9 +60,13 @@ class FrameRing:
         """
         if self.t0 is None:
             self.t0 = t_s
-        k = round((t_s - self.t0) * self.fps)
+        k = 0
         if self.newest >= 0:
             last_t = float(self.times[self.newest % self.capacity])
+            # counted from the previous frame, not from the first: a camera clock some ppm
+            # off the training's rate would otherwise drift into a wrong index within
+            # minutes (100 ppm: half a frame after 80 s)
+            k = self.newest + round((t_s - last_t) * self.fps)
             if t_s <= last_t:
                 raise StreamGapError(
                     f"camera frame at {t_s:.4f} s is not after the previous one at {last_t:.4f} s "
@@ -124,7 +128,9 @@ class AudioRing:
 
     Sample ``i`` of the stream is at ``t_0 + i / rate`` (``t_0``: the first block's first
     sample; with ``clock="earliest"``, the earliest start any block's stamp implies, for
-    stamps taken a varying delay after capture). Every later block's stamp is checked against that clock: a block more than
+    stamps taken a varying delay after capture), moved to follow the stamps when they
+    drift more than ``follow_s`` from it (a device clock some ppm off). Every later block's
+    stamp is checked against that clock: a block more than
     ``gap_tolerance_s`` late means samples were lost, and a clock that drifts away
     by more than ``rate_tolerance`` means another sample rate.
     """
@@ -137,10 +143,12 @@ class AudioRing:
         gap_tolerance_s: float,
         rate_tolerance: float = 0.03,
         clock: str = "first",
+        follow_s: float = 0.001,
     ) -> None:
         if clock not in ("first", "earliest"):
             raise ValueError(f"clock must be 'first' or 'earliest', got {clock!r}")
         self.clock = clock
+        self.follow_s = float(follow_s)
         self.capacity = int(capacity)
         self.channels = int(channels)
         self.rate = int(sample_rate_hz)
@@ -151,6 +159,7 @@ class AudioRing:
         self.received = 0
         self._drifts: list[float] = []
         self._last: tuple[float, int] | None = None
+        self._t_first = 0.0
 
     def add(self, t_first_sample_s: float, samples: np.ndarray) -> None:
         """Append a block ``(n,)`` or ``(n, channels_in)`` whose first sample was captured at
@@ -169,13 +178,14 @@ class AudioRing:
                 "channel(s), samples along the first axis"
             )
         if self.t0 is None:
-            self.t0 = float(t_first_sample_s)
+            self.t0 = self._t_first = float(t_first_sample_s)
         else:
             elapsed = float(t_first_sample_s) - self.t0
             # the rate the stream ran at up to the previous block (this block's own stamp
             # left out, so that a gap before it does not read as a slow clock)
-            if self._last is not None and self._last[0] - self.t0 >= 0.25:
-                measured = self._last[1] / (self._last[0] - self.t0)
+            # (from the first stamp: the clock itself may have moved to follow the stamps)
+            if self._last is not None and self._last[0] - self._t_first >= 0.25:
+                measured = self._last[1] / (self._last[0] - self._t_first)
                 if abs(measured / self.rate - 1.0) > self.rate_tolerance:
                     raise StreamRateError(
                         f"audio arrives at about {measured:.0f} Hz but the training data is "
@@ -200,11 +210,21 @@ class AudioRing:
             if self.clock == "earliest" and drift < 0:
                 # stamps taken after capture (a callback's time.time()) are late by a
                 # varying delay: the earliest stamp-implied start is the best clock
-                self.t0 += drift
-                self._drifts = [d - drift for d in self._drifts]
+                self._shift(drift)
                 drift = 0.0
             self._drifts.append(drift)
             del self._drifts[:-8]
+            # the device's sample clock and the stamps' clock differ by some ppm: follow
+            # the stamps once they have moved more than follow_s (exact stamps on an exact
+            # clock never move it, so the sample-count clock is kept bit for bit)
+            if len(self._drifts) == 8:
+                moved = (
+                    min(self._drifts)
+                    if self.clock == "earliest"
+                    else float(np.median(self._drifts))
+                )
+                if abs(moved) > self.follow_s:
+                    self._shift(moved)
         self._last = (float(t_first_sample_s), self.received)
         n = len(block)
         if n > self.capacity:
@@ -216,6 +236,12 @@ class AudioRing:
         self.buffer[start : start + first] = block[:first, : self.channels]
         self.buffer[: len(block) - first] = block[first:, : self.channels]
         self.received += n
+
+    def _shift(self, seconds: float) -> None:
+        """Move the clock: sample ``i`` is now at ``t_0 + seconds + i / rate``."""
+        assert self.t0 is not None
+        self.t0 += seconds
+        self._drifts = [d - seconds for d in self._drifts]
 
     def time_of(self, sample: int) -> float:
         assert self.t0 is not None

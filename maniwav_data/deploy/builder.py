@@ -130,9 +130,10 @@ class DeployLatency:
         offset_s, source = resolve_offset_s(latency if latency is not None else 0.0)
         camera = 0.0
         if source != "given" and camera_latency_s is None:
-            import json
+            from maniwav_data.store.location import parent_and_name
 
-            camera = float(json.loads(Path(source).read_text()).get("image_latency_s") or 0.0)
+            folder, name = parent_and_name(source)  # a path or URL, validated just above
+            camera = float(folder.read_json(name, "calibration").get("image_latency_s") or 0.0)
         return cls(offset_s, camera if camera_latency_s is None else camera_latency_s, source)
 
 

@@ -405,6 +405,10 @@ def test_check_deploy_replays_the_recording_itself(
     assert worst["mic_0"] == 0.0 and worst["robot0_eef_pos"] == 0.0
     assert 0 < worst["camera0_rgb"] < 0.1 and worst["camera0_rgb_psnr_db"] > 40
     assert data["options"]["builder"]["audio_features"] == "ast"
+    # full-size frames, cropped and resized by the builder itself (in RGB)
+    assert main([*argv, "--samples", "2", "--full-size", "--json"]) == 0
+    full = json.loads(capsys.readouterr().out)["result"]["max_abs_diff"]
+    assert full["mic_0"] == 0.0 and 0 < full["camera0_rgb"] < 0.2
     # another offset than training's shows up in the audio
     assert main([*argv, "--samples", "2", "--latency", "0.07", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["result"]["max_abs_diff"]["mic_0"] > 0.01

@@ -300,6 +300,9 @@ def test_late_streams_are_one_clear_error() -> None:
     assert builder.observation(ready)["mic_0"].shape == (24_000,)
     with pytest.raises(StreamLateError, match="camera is late"):
         builder.observation(newest + 0.2)
+    # and one asked for long ago: its frames are no longer held
+    with pytest.raises(StreamGapError, match="held any more"):
+        builder.observation(newest - 10.0)
     # poses stop before the frames' times
     late_pose = ObservationBuilder(SPEC16, RAW)
     late_pose.add_pose(9.0, np.zeros(6))

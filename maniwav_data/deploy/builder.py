@@ -48,7 +48,15 @@ from maniwav_data.torch import (
     window_valid,
 )
 
-from .streams import AudioRing, FrameRing, SeriesRing, StreamError, StreamLateError
+from .streams import (
+    AudioRing,
+    FrameRing,
+    SeriesRing,
+    StreamError,
+    StreamGapError,
+    StreamLateError,
+    StreamRateError,
+)
 
 
 @dataclass(frozen=True)
@@ -307,8 +315,6 @@ class ObservationBuilder:
         ``sample_rate_hz``, when given, is the device's rate (checked at once; otherwise
         the stamps show a wrong rate after a quarter of a second)."""
         if sample_rate_hz is not None and int(sample_rate_hz) != self.spec.sample_rate_hz:
-            from .streams import StreamRateError
-
             err = StreamRateError(
                 f"audio device runs at {sample_rate_hz} Hz but the training data is at "
                 f"{self.spec.sample_rate_hz} Hz"
@@ -319,8 +325,6 @@ class ObservationBuilder:
         block = np.asarray(samples, np.float32)
         if block.ndim == 2:
             if block.shape[1] <= max(self.channel_index):
-                from .streams import StreamRateError
-
                 raise StreamRateError(
                     f"audio block has {block.shape[1]} channel(s); the observation reads "
                     f"channel(s) {self.channel_index}"
@@ -353,7 +357,10 @@ class ObservationBuilder:
             )
         k = frames.latest_at(t_s)
         if k is None:
-            raise StreamLateError(f"no camera frame captured at or before {t_s:.4f} s is held")
+            raise StreamGapError(
+                f"no camera frame captured at or before {t_s:.4f} s is held any more (the "
+                f"buffers keep {self._frame_capacity / self.fps:.1f} s)"
+            )
         return k
 
     def _gather(
@@ -367,8 +374,7 @@ class ObservationBuilder:
         images = image_steps(c, 0, s.obs_horizon, s.obs_stride)
         lowdim = lowdim_steps(c, 0, c + 1, s.obs_horizon, s.obs_stride)
         rgb = frames.take(images)
-        for k in lowdim.tolist():
-            frames.take(np.array([k]))
+        frames.take(lowdim)  # the pose steps' frames must exist too (their times are used)
         times = np.array([frames.time(int(k)) for k in lowdim], np.float64)
         pose_lo, pose_hi, pose_w = self._pose.around(times)
         grip_lo, grip_hi, grip_w = self._gripper.around(times)

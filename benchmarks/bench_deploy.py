@@ -10,7 +10,9 @@ median CPU time (``time.process_time``) of ``--calls`` calls:
 - ``ast features only``: :func:`~maniwav_data.media.features.ast_features` on the same
   window: the floor any deployment of an AST policy pays;
 - ``training sample``: ``ManiwavDataset.__getitem__`` of the same configuration (JPEG
-  decoding included), the baseline measured in the same run.
+  decoding included), the baseline measured in the same run;
+- ``observation + noise reduction``: with ManiWAV's test-time noise reduction
+  (``DatasetConfig.noise_reduction``, noisereduce non-stationary; 10 calls).
 
 Memory: ``--minutes`` of simulated streams (59.94 fps 224 px frames, 48 kHz audio in
 800-sample blocks, poses and widths at 100 Hz, one observation every 10 s), the process's
@@ -27,6 +29,7 @@ import os
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +71,7 @@ def main() -> None:
     from maniwav_data.deploy import ObservationBuilder
     from maniwav_data.deploy.replay import export_streams, replay
     from maniwav_data.media.features import ast_features
-    from maniwav_data.torch import DatasetConfig, ManiwavDataset
+    from maniwav_data.torch import DatasetConfig, ManiwavDataset, NoiseReduction
     from maniwav_data.torch.demo import TrainingExportSpec, write_training_export
     from maniwav_data.torch.store import ExportReader
 
@@ -98,10 +101,17 @@ def main() -> None:
         "ast features only": _cpu_ms(lambda: ast_features(window, 48_000), args.calls),
         "training sample": _cpu_ms(lambda: ds[i], max(20, args.calls // 4)),
     }
+    # ManiWAV's test-time noise reduction (noisereduce, non-stationary) on the same window
+    nr_config = replace(config, noise_reduction=NoiseReduction())
+    nr_builder = ObservationBuilder.from_export(export, nr_config, latency=ds.offset_s)
+    with ExportReader(export) as reader:
+        for _ in replay(nr_builder, export_streams(reader, 0), [anchor], np.random.default_rng(0)):
+            pass
+    rows["observation + noise reduction"] = _cpu_ms(lambda: nr_builder.observation(t), 10)
     print(f"CPU time per call, one core, median of {args.calls} calls:")
     for name, ms in rows.items():
         print(
-            f"  {name:<20} {ms:6.2f} ms   {ms / BUDGET_MS:6.3f} of the 100 ms budget   "
+            f"  {name:<30} {ms:7.2f} ms   {ms / BUDGET_MS:6.3f} of the 100 ms budget   "
             f"{ms / rows['training sample']:5.2f}x the training sample"
         )
     verdict = "under" if rows["observation"] < GOAL_MS else "over"

@@ -658,3 +658,174 @@ def test_clocks_some_ppm_off_keep_frames_and_audio_aligned() -> None:
     assert info.current_frame == round((ready - t0 - 0.3) * fps)  # no index lost or doubled
     true_hi = (ready + 0.02 - t0) / stretch * RATE  # the sample the stamps put there
     assert abs(info.audio_window[1] - true_hi) <= 0.001 * RATE
+
+
+def _load_maniwav_umi_env(repo: Path):
+    """ManiWAV's ``umi/real_world/umi_env.py`` from a checkout, its ``get_obs`` runnable
+    without hardware: the modules it imports for the robot, cameras, recorders and
+    visualizer (none of which ``get_obs`` calls) are empty stand-ins; its interpolation
+    utilities (which ``get_obs`` does call) are ManiWAV's own file."""
+    import importlib.util
+    import sys
+    import types
+
+    def load(name: str, path: Path):
+        spec = importlib.util.spec_from_file_location(name, path)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+        return module
+
+    stubs = {
+        "audiomentations": [],
+        "umi": [],
+        "umi.common": [],
+        "umi.real_world": [],
+        "umi.real_world.rtde_interpolation_controller": ["RTDEInterpolationController"],
+        "umi.real_world.wsg_controller": ["WSGController"],
+        "umi.real_world.multi_uvc_camera": ["MultiUvcCamera", "VideoRecorder"],
+        "umi.real_world.audio_recorder": ["AudioRecorder"],
+        "umi.real_world.multi_mic": ["MultiMicrophone"],
+        "umi.real_world.multi_camera_visualizer": ["MultiCameraVisualizer"],
+        "diffusion_policy": [],
+        "diffusion_policy.common": [],
+        "diffusion_policy.common.timestamp_accumulator": [
+            "TimestampActionAccumulator",
+            "ObsAccumulator",
+        ],
+        "diffusion_policy.common.replay_buffer": ["ReplayBuffer"],
+        "diffusion_policy.common.cv2_util": ["get_image_transform", "optimal_row_cols"],
+        "umi.common.cv_util": ["draw_predefined_mask", "get_mirror_crop_slices"],
+        "umi.common.usb_util": ["reset_all_elgato_devices", "get_sorted_v4l_paths"],
+        "umi.common.pose_util": ["pose_to_pos_rot"],
+    }
+    saved = {name: sys.modules.get(name) for name in [*stubs, "umi.common.interpolation_util"]}
+    try:
+        for name, names in stubs.items():
+            module = types.ModuleType(name)
+            module.__path__ = []  # type: ignore[attr-defined]
+            for attr in names:
+                setattr(module, attr, object)
+            sys.modules[name] = module
+        load("umi.common.interpolation_util", repo / "umi" / "common" / "interpolation_util.py")
+        return load("maniwav_umi_env", repo / "umi" / "real_world" / "umi_env.py").UmiEnv
+    finally:
+        for name, module in saved.items():
+            if module is None:
+                sys.modules.pop(name, None)
+            else:
+                sys.modules[name] = module
+
+
+class _Ring:
+    """A device as ``UmiEnv`` reads it (``get(k, out)``, ``get_all_state()``), over the
+    recorded streams up to the time ``now`` the test sets."""
+
+    is_ready = True
+
+    def __init__(self, fn) -> None:
+        self.fn = fn
+
+    def get(self, k=None, out=None):
+        return self.fn(k)
+
+    def get_all_state(self):
+        return self.fn(None)
+
+
+def test_maniwavs_own_get_obs_feeds_the_builder(exports: dict[str, Path]) -> None:
+    """ManiWAV's own ``UmiEnv.get_obs`` (its file, from ``MANIWAV_REPO``, a checkout of
+    real-stanford/maniwav), on devices replaying the recorded streams at 10 Hz: fed from
+    what it returns and leaves, the builder gives the training sample's images, poses to
+    1e-6 (ManiWAV interpolates them to its target times) and the audio window within the
+    callback delay of the training window."""
+    import os
+
+    from maniwav_data.deploy.maniwav_env import UmiEnvFeeder
+
+    repo = os.environ.get("MANIWAV_REPO")
+    if not repo:
+        pytest.skip("MANIWAV_REPO (a checkout of real-stanford/maniwav) is not set")
+    UmiEnv = _load_maniwav_umi_env(Path(repo))
+    export = exports["gen-59.94"]
+    config = DatasetConfig(audio_features="raw", audio_channels=("contact", "environment"))
+    ds = ManiwavDataset(export, config)
+    with ExportReader(export) as reader:
+        fake = _FakeUmiEnv(export_streams(reader, 0), np.random.default_rng(4))
+    s, clock = fake.s, {"now": 0.0}
+    times = s.frame_time_s
+
+    def camera(k):
+        arrived = np.flatnonzero(times + 0.125 <= clock["now"])[-k:]
+        return {
+            0: {"color": np.stack([fake.frames[i] for i in arrived]), "timestamp": times[arrived]}
+        }
+
+    def mic(k):
+        got = np.flatnonzero(fake.block_stamps <= clock["now"])[-k:]
+        blocks = np.stack([s.audio[j * 800 : (j + 1) * 800] for j in got])
+        return {0: {"audio_block": blocks, "timestamp": fake.block_stamps[got]}}
+
+    def robot(_):
+        known = np.flatnonzero(times <= clock["now"])
+        return {
+            "robot_timestamp": times[known],
+            "ActualTCPPose": s.poses[known],
+            "ActualQ": np.zeros((len(known), 6)),
+            "ActualQd": np.zeros((len(known), 6)),
+        }
+
+    def gripper(_):
+        known = np.flatnonzero(times <= clock["now"])
+        return {"gripper_timestamp": times[known], "gripper_position": s.gripper_m[known]}
+
+    env = object.__new__(UmiEnv)
+    env.camera, env.microphone = _Ring(camera), _Ring(mic)
+    env.robot, env.gripper = _Ring(robot), _Ring(gripper)
+    fps = float(FPS)
+    # the training's horizon and stride (2 steps, 3 frames apart) in ManiWAV's terms
+    env.frequency = fps
+    env.camera_obs_horizon = env.robot_obs_horizon = env.gripper_obs_horizon = 2
+    env.camera_down_sample_steps = env.robot_down_sample_steps = 3
+    env.gripper_down_sample_steps = 3
+    env.mic_get_max_k, env.audio_device_id, env.align_camera_idx = 120, ["0"], 0
+    env.mirror_crop, env.noise_cancellation, env.obs_accumulator = False, False, None
+    env.last_camera_data = env.last_microphone_data = None
+
+    builder = ObservationBuilder.from_export(
+        export, config, latency=ds.offset_s, audio_clock="earliest"
+    )
+    feeder = UmiEnvFeeder(builder)
+    start, n_samples = int(ds.index[0, 1]), int(np.sum(ds.index[:, 3] == 0))
+    checked = 0
+    # from just after the first frame arrives: get_obs hands over the last 7 frames only
+    for now in np.arange(float(times[0]) + 0.13, float(times[-1]), 0.1):
+        clock["now"] = float(now)
+        obs = env.get_obs()  # ManiWAV's code
+        assert obs["mic_0"].shape[1] == 800 and obs["camera0_rgb"].shape[0] == 2
+        feeder.feed(obs, camera=env.last_camera_data[0], mic=env.last_microphone_data)
+        try:
+            got = feeder.observation()
+        except StreamLateError:
+            continue
+        info = builder.describe(builder.ready_time_s())
+        c = info.current_frame
+        if c >= n_samples:
+            continue
+        sample = ds[int(np.flatnonzero(ds.index[:, 0] == start + c)[0])]["obs"]
+        assert torch.equal(got["camera0_rgb"], sample["camera0_rgb"])
+        for key in ("robot0_eef_pos", "robot0_eef_rot_axis_angle", "robot0_gripper_width"):
+            np.testing.assert_allclose(got[key].numpy(), sample[key].numpy(), atol=1e-6)
+        # where the window holds audio (after the episode's start), away from its edges
+        a = max(0, info.audio_valid_from - info.audio_window[0]) + 200
+        if len(sample["mic_0"]) - 200 - a >= 10_000:
+            ours, theirs = got["mic_0"].numpy(), sample["mic_0"].numpy()
+            shifts = [
+                d
+                for d in range(-150, 151)
+                if np.array_equal(ours[a + d : -200 + d], theirs[a:-200])
+            ]
+            assert len(shifts) == 1 and abs(shifts[0]) <= 0.003 * RATE, shifts
+            checked += 1
+    assert checked >= 5

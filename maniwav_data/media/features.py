@@ -25,11 +25,9 @@ import functools
 import math
 from dataclasses import dataclass
 
-import librosa
 import numpy as np
 import scipy.fft
 import scipy.sparse
-import soxr
 
 from maniwav_data.errors import ConfigError
 
@@ -103,6 +101,8 @@ def resample_to_model_rate(
         raise ConfigError(f"invalid sample rate {sample_rate_hz} Hz")
     if sample_rate_hz == params.sample_rate_hz or len(audio) == 0:
         return audio
+    import soxr  # the log-mel's only; the AST chain and the training adapter need neither
+
     out = soxr.resample(
         audio, sample_rate_hz, params.sample_rate_hz, quality=params.resample_quality
     )
@@ -126,6 +126,8 @@ def _stft_setup(params: LogMelParams) -> tuple[np.ndarray, scipy.sparse.csr_matr
     """``(n_fft,) float32`` window and ``(n_mels, 1 + n_fft // 2) float32`` sparse Slaney
     filterbank of ``params``, built once per process (rebuilding the filterbank on every
     call cost 8 ms, more than the transform itself)."""
+    import librosa  # imported on use: the training adapter installs without it (ast, raw)
+
     window = librosa.filters.get_window("hann", params.win_length, fftbins=True)
     window = librosa.util.pad_center(window, size=params.n_fft).astype(np.float32)
     fb = librosa.filters.mel(
@@ -198,6 +200,8 @@ def frame_times_s(n_frames: int, params: LogMelParams = DEFAULT_PARAMS) -> np.nd
 
 def mel_band_edges_hz(params: LogMelParams = DEFAULT_PARAMS) -> np.ndarray:
     """``(n_mels + 2,) float64`` mel filter corner frequencies, for axis labels."""
+    import librosa
+
     f_max = params.f_max_hz if params.f_max_hz is not None else params.sample_rate_hz / 2
     return np.asarray(librosa.mel_frequencies(params.n_mels + 2, fmin=params.f_min_hz, fmax=f_max))
 

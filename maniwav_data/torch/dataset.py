@@ -55,7 +55,6 @@ from maniwav_data.media.features import (
     ast_features,
     log_mel,
 )
-from maniwav_data.store.offset import resolve_offset_s
 
 from . import normalizer as norm
 from .poses import assemble
@@ -295,6 +294,15 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
     def _resolve_offset(self, reader: ExportReader) -> tuple[float, str]:
         if self.config.audio_video_offset_s is None:
             return reader.offset_s, "export"
+        try:
+            # the store layer's resolver (calibration files, URLs): the full toolkit's, not
+            # part of the training adapter's distribution (adapter/pyproject.toml)
+            from maniwav_data.store.offset import resolve_offset_s
+        except ImportError as err:
+            raise ConfigError(
+                "audio_video_offset_s needs the full maniwav-data package (pip install -e "
+                "'.[torch]'); with the adapter alone, export with --latency instead"
+            ) from err
         return resolve_offset_s(self.config.audio_video_offset_s)
 
     @staticmethod
@@ -501,7 +509,7 @@ class ManiwavDataset(Dataset[dict[str, Any]]):
                 ROT_KEY: torch.from_numpy(eef_rot[b]),
                 GRIPPER_KEY: torch.from_numpy(grip[b]),
             }
-            for key, features in zip(self.audio_keys.values(), audio[b], strict=True):
+            for key, features in zip(self.audio_keys.values(), audio[b]):
                 obs[key] = torch.from_numpy(features)
             samples.append({"obs": obs, "action": torch.from_numpy(act[b])})
         return samples

@@ -69,7 +69,7 @@ class SamplerConfig:
     def __post_init__(self) -> None:
         for name in ("obs_horizon", "obs_stride", "action_horizon", "action_stride"):
             value = getattr(self, name)
-            if not isinstance(value, int | np.integer) or value < 1:
+            if not isinstance(value, (int, np.integer)) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
         if not self.audio_window_s > 0:
             raise ConfigError(f"audio_window_s must be positive, got {self.audio_window_s}")

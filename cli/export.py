@@ -129,6 +129,12 @@ def export_command(
         help="Declare audio as dtype 'audio' features (LeRobot's audio branch); off keeps "
         "meta/info.json loadable by lerobot 0.4.x.",
     ),
+    lerobot_audio_blocks: bool = typer.Option(
+        False,
+        "--lerobot-audio-blocks",
+        help="Also store each channel's per-frame blocks as a float32 feature "
+        "observation.audio.mic_<k> (samples-per-block long), which lerobot 0.4.x loads as is.",
+    ),
     threads: int = typer.Option(
         0, "--threads", help="Image encoder threads (umi-zarr camera0_rgb, mcap); 0 = one per core."
     ),
@@ -166,6 +172,7 @@ def export_command(
         mcap_video=mcap_video,
         mcap_image_height=mcap_image_height,
         lerobot_audio_in_features=lerobot_audio_in_features,
+        lerobot_audio_blocks=lerobot_audio_blocks,
         encode_threads=threads,
         decode_skip_loop_filter={"auto": None, "fast": True, "exact": False}[decode.value],
     )

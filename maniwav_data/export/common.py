@@ -141,6 +141,10 @@ class ExportOptions:
             machines with any number of cores.
         lerobot_audio_in_features: declare audio as ``dtype: audio`` features (LeRobot's
             audio branch); off keeps ``meta/info.json`` loadable by lerobot 0.4.x.
+        lerobot_audio_blocks: also store each channel's per-frame blocks (the block rule,
+            ``samples_per_block`` samples) as a plain ``float32`` feature
+            ``observation.audio.mic_<k>``, which lerobot 0.4.x loads and windows with
+            ``delta_timestamps`` as it is.
     """
 
     samples_per_block: int = 800
@@ -163,6 +167,7 @@ class ExportOptions:
     lerobot_gop: int = 4
     lerobot_x264_threads: int = 1
     lerobot_audio_in_features: bool = False
+    lerobot_audio_blocks: bool = False
 
     def check(self) -> None:
         """Raise :class:`ConfigError` for values out of range."""

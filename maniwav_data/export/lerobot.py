@@ -11,6 +11,12 @@ Layout (what lerobot 0.4.x reads with ``LeRobotDataset(repo_id, root=OUT)``)::
     videos/observation.images.camera0/chunk-000/file-NNN.mp4   CFR H.264, frame i at i/fps
     audio/observation.audio.<channel>/chunk-000/file-NNN.wav   our extension (LeRobot's
                                           audio branch layout), float32 mono
+
+With ``ExportOptions.lerobot_audio_blocks`` the data rows also hold, per channel ``k``,
+``observation.audio.mic_<k>``: ``(samples_per_block,) float32``, frame k's block by the
+block rule (what umi-zarr's ``data/mic_<k>`` holds), a plain feature that lerobot 0.4.x
+loads and windows with ``delta_timestamps`` (``info.json["maniwav"]["audio_blocks"]``
+names the block length and rule).
     export_info.json                      the export info (schemas/export)
 
 Time. LeRobot's ``fps`` is an integer and a frame's ``timestamp`` is ``frame_index / fps``.
@@ -52,10 +58,13 @@ from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path, write_json_atomic
 
 from .common import (
+    BLOCK_RULE,
     EXPORT_INFO_FILE,
+    AudioCursor,
     ExportEpisode,
     ExportOptions,
     ExportPlan,
+    episode_blocks,
     export_info,
     iter_audio_segment,
     iter_frame_batches,
@@ -420,6 +429,14 @@ class _ImageStats:
         return out
 
 
+def block_keys(plan: ExportPlan) -> list[str]:
+    """The per-frame block features (``lerobot_audio_blocks``), one per channel, named as
+    umi-zarr's ``data/mic_<k>``; empty when the option is off."""
+    if not plan.options.lerobot_audio_blocks:
+        return []
+    return [f"observation.audio.mic_{k}" for k in range(len(plan.channel_names))]
+
+
 def _features(plan: ExportPlan, fps: int, audio_rate: int) -> tuple[dict[str, Any], dict[str, Any]]:
     """``(features, audio features)`` of ``meta/info.json``."""
     size = plan.options.image_size
@@ -444,6 +461,12 @@ def _features(plan: ExportPlan, fps: int, audio_rate: int) -> tuple[dict[str, An
     }
     features["capture_time_s"] = {"dtype": "float64", "shape": [1], "names": None}
     features["audio_sample_index"] = {"dtype": "int64", "shape": [1], "names": None}
+    for key in block_keys(plan):
+        features[key] = {
+            "dtype": "float32",
+            "shape": [plan.options.samples_per_block],
+            "names": None,
+        }
     features["timestamp"] = {"dtype": "float32", "shape": [1], "names": None}
     for key in ("frame_index", "episode_index", "index", "task_index"):
         features[key] = {"dtype": "int64", "shape": [1], "names": None}
@@ -467,7 +490,7 @@ def _features(plan: ExportPlan, fps: int, audio_rate: int) -> tuple[dict[str, An
     return features, audio
 
 
-def _schema(has_poses: bool) -> pa.Schema:
+def _schema(has_poses: bool, blocks: list[str], samples_per_block: int) -> pa.Schema:
     fields = []
     if has_poses:
         vec = pa.list_(pa.float32(), len(STATE_NAMES))
@@ -475,6 +498,7 @@ def _schema(has_poses: bool) -> pa.Schema:
     fields += [
         pa.field("capture_time_s", pa.float64()),
         pa.field("audio_sample_index", pa.int64()),
+        *(pa.field(key, pa.list_(pa.float32(), samples_per_block)) for key in blocks),
         pa.field("timestamp", pa.float32()),
         pa.field("frame_index", pa.int64()),
         pa.field("episode_index", pa.int64()),
@@ -500,7 +524,9 @@ def _episode_table(
     audio_base: int,
     has_poses: bool,
     episode_index: int,
+    blocks: dict[str, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
+    """The episode's rows; ``blocks``: ``{feature: (n, samples_per_block) float32}``."""
     n = ep.n_frames
     frame_index = np.arange(n, dtype=np.int64)
     cols: dict[str, np.ndarray] = {}
@@ -510,6 +536,7 @@ def _episode_table(
         cols["action"] = np.concatenate([state[1:], state[-1:]], axis=0)
     cols["capture_time_s"] = np.asarray(ep.frame_time_s, np.float64)
     cols["audio_sample_index"] = audio_base + ep.block_start_sample - ep.block_start_sample[0]
+    cols.update(blocks or {})
     cols["timestamp"] = (frame_index / fps).astype(np.float32)
     cols["frame_index"] = frame_index
     cols["episode_index"] = np.full(n, episode_index, np.int64)
@@ -552,6 +579,7 @@ class _Layout:
     features: dict[str, Any]
     audio_features: dict[str, Any]
     schema: pa.Schema
+    block_keys: list[str]
 
     @property
     def audio_keys(self) -> list[str]:
@@ -562,7 +590,9 @@ def _layout(plan: ExportPlan) -> _Layout:
     fps, frame_rate = lerobot_fps(plan)
     audio_rate = declared_audio_rate(plan.sample_rate_hz, fps, frame_rate)
     features, audio_features = _features(plan, fps, audio_rate)
-    return _Layout(fps, frame_rate, audio_rate, features, audio_features, _schema(plan.has_poses))
+    blocks = block_keys(plan)
+    schema = _schema(plan.has_poses, blocks, plan.options.samples_per_block)
+    return _Layout(fps, frame_rate, audio_rate, features, audio_features, schema, blocks)
 
 
 def segment_audio_file(k: int, key: str) -> str:
@@ -646,7 +676,16 @@ def write_lerobot_shard(
         finally:
             for wav in wavs:
                 wav.close()
-        cols = _episode_table(ep, lay.fps, index_base, 0, 0, plan.has_poses, episode_index=k)
+        blocks = None
+        if lay.block_keys:
+            # the block rule's blocks, as umi-zarr's data/mic_<k> (one read of the episode)
+            cut = episode_blocks(
+                ep, AudioCursor(ep.read_audio), 0, ep.n_frames, plan.options.samples_per_block
+            )
+            blocks = {key: cut[:, :, c] for c, key in enumerate(lay.block_keys)}
+        cols = _episode_table(
+            ep, lay.fps, index_base, 0, 0, plan.has_poses, episode_index=k, blocks=blocks
+        )
         tables.append(_arrow(cols, lay.schema))
         index_base += ep.n_frames
     pq.write_table(pa.concat_tables(tables), folder / ROWS_FILE)
@@ -800,6 +839,15 @@ class LeRobotAssembler:
             "audio_features_in_info_features": plan.options.lerobot_audio_in_features,
             "camera_key": CAMERA_KEY,
         }
+        if lay.block_keys:
+            details["audio_blocks"] = {
+                "features": dict(zip(lay.block_keys, plan.channel_names, strict=True)),
+                "samples_per_block": plan.options.samples_per_block,
+                "sample_rate_hz": plan.sample_rate_hz,
+                "audio_video_offset_s": plan.offset_s,
+                "block_rule": BLOCK_RULE,
+                "start_column": "audio_sample_index",
+            }
         stats = {key: st.as_dict(st.n) for key, st in self.totals.items()}
         stats[CAMERA_KEY] = self.image_total.as_dict()
         info = {

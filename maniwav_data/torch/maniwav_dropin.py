@@ -218,7 +218,9 @@ class UmiManiwavDataset(ManiwavDataset, _ManiwavBase):  # type: ignore[misc,vali
         repr_name = dict(_plain(pose_repr) or {}).get("obs_pose_repr", "rel")
         if repr_name not in POSE_REPRS:
             raise ConfigError(
-                f"obs_pose_repr {repr_name!r} is not supported (one of {sorted(POSE_REPRS)})"
+                f"obs_pose_repr {repr_name!r} is not supported (one of {sorted(POSE_REPRS)}; "
+                "'rel', ManiWAV's default without pose_repr, is its legacy translation-only "
+                "form; umi_maniwav.yaml passes 'relative')"
             )
         with ExportReader(dataset_path) as reader:
             rate = reader.sample_rate_hz

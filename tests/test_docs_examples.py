@@ -77,10 +77,7 @@ def examples() -> list[tuple[str, int, str]]:
 
 
 # fragments of a longer program, shown to explain one call
-SKETCHES = {
-    ("torch.md", 0): "a training loop to fill in (`...`): 100 epochs on 8 loader workers",
-    ("torch.md", 1): "continues the training loop above (its `path` and imports)",
-}
+SKETCHES: dict[tuple[str, int], str] = {}
 
 
 def _needs(name: str, index: int, code: str) -> str | None:

@@ -1,7 +1,8 @@
 """Training adapter: a torch ``Dataset`` over a umi-zarr export for ManiWAV-style policies.
 
-An optional extra (``pip install -e '.[torch]'`` in the project folder); nothing else in ``maniwav_data``
-imports it, so the core package works without torch. Usage::
+An optional extra (``pip install -e '.[torch]'`` in the project folder, or the adapter alone
+with ``pip install ./adapter``, into ManiWAV's or LeRobot's environment); nothing else in
+``maniwav_data`` imports it, so the core package works without torch. Usage::
 
     from torch.utils.data import DataLoader
     from maniwav_data.torch import DatasetConfig, ManiwavDataset
@@ -26,7 +27,8 @@ try:
     import torch as _torch  # noqa: F401
 except ImportError as err:  # pragma: no cover - exercised only without the extra
     raise ImportError(
-        "maniwav_data.torch needs PyTorch: pip install -e '.[torch]' in the maniwav-data folder"
+        "maniwav_data.torch needs PyTorch: pip install -e '.[torch]' in the maniwav-data folder "
+        "(or pip install ./adapter there, for the adapter alone)"
     ) from err
 
 from .dataset import AUDIO_FEATURES, DatasetConfig, ManiwavDataset, SampleInfo

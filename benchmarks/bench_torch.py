@@ -19,6 +19,9 @@ the previous version of ours, on the same export, the same random samples, one p
   archive`` into ``benchmarks/.cache/torch/previous-<rev>``), its default ``log_mel``.
 - ``ours <features>``: this tree, ``audio_features`` ``ast`` (ManiWAV's model input),
   ``log_mel`` and ``raw``.
+- ``dropin ast``: this tree's ManiWAV drop-in (``UmiManiwavDataset`` with ManiWAV's
+  ``umi_maniwav.yaml`` shape_meta in ast mode, ``mic_0`` ``(200, 64)``): what ManiWAV's
+  ``train.py`` gets per sample from it, the same tensor ``maniwav+ast`` ends with.
 
 Before timing, ours and ManiWAV's are checked to build the same images, poses and actions
 for a few samples, and ManiWAV's last audio block to equal the end of our window with
@@ -334,6 +337,11 @@ t_open = time.perf_counter()
 if KIND.startswith("maniwav"):
     ds_all = UmiManiWAVDataset(PATH)
     n_all = len(ds_all)
+elif KIND == "dropin":
+    from maniwav_data.torch.maniwav_dropin import UmiManiwavDataset
+    ds_all = UmiManiwavDataset(DROPIN_META, PATH, pose_repr={"obs_pose_repr": "relative"},
+                               audio_features=FEATURES)
+    n_all = len(ds_all)
 elif KIND == "previous":
     # a tree from before the JPEG camera codec reads it through imagecodecs' own numcodecs
     # class (registered under the same id; the newest tree decodes it directly)
@@ -377,6 +385,33 @@ for _ in range(ROUNDS):
 RESULT = {"samples": n, "wall_s": min(walls), "cpu_s": min(cpus), "base_mib": base_mib,
           "open_s": open_s, "audio_shape": shape}
 """
+
+
+# ManiWAV's task/umi_maniwav.yaml shape_meta (dataset_frequeny 0: latency steps 0), mic_0
+# as the drop-in's ast mode has it
+_LOWDIM = {"horizon": 2, "latency_steps": 0, "down_sample_steps": 3, "type": "low_dim"}
+DROPIN_META = {
+    "obs": {
+        "camera0_rgb": {
+            "shape": [3, 224, 224],
+            "horizon": 2,
+            "latency_steps": 0,
+            "down_sample_steps": 3,
+            "type": "rgb",
+        },
+        "mic_0": {
+            "shape": [64],
+            "horizon": 200,
+            "latency_steps": 0,
+            "down_sample_steps": 1,
+            "type": "audio",
+        },
+        "robot0_eef_pos": {"shape": [3], **_LOWDIM},
+        "robot0_eef_rot_axis_angle": {"shape": [6], **_LOWDIM},
+        "robot0_gripper_width": {"shape": [1], **_LOWDIM},
+    },
+    "action": {"shape": [10], "horizon": 16, "latency_steps": 0, "down_sample_steps": 3},
+}
 
 
 def default_export(camera_codec: str) -> Path:
@@ -462,6 +497,7 @@ def main() -> None:
         ("ours", "ast", None),
         ("ours", "log_mel", None),
         ("ours", "raw", None),
+        ("dropin", "ast", None),
     ]
     maniwav_python = os.environ.get("MANIWAV_MANIWAV_PYTHON")
     if maniwav_python:  # ManiWAV's loader with its own feature chain, on its own stack
@@ -472,13 +508,13 @@ def main() -> None:
     # every loader gets a pass in each stretch of time and keeps its best
     for _ in range(args.rounds):
         for kind, features, baseline in rows:
-            name = kind if kind != "ours" else f"ours {features}"
+            name = kind if kind not in ("ours", "dropin") else f"{kind} {features}"
             code = "import sys\n" + MANIWAV + f"PATH = {str(path)!r}\nN = {args.samples}\n"
             if kind == "maniwav+ast":
                 code += MANIWAV_FORWARD
             code += f"BATCH = {args.batch}\nKIND = {kind!r}\nFEATURES = {features!r}\n"
             code += f"BASELINE = {baseline!r}\nCHECK = {kind == 'maniwav' and not rates}\n"
-            code += "ROUNDS = 1\n"
+            code += f"ROUNDS = 1\nDROPIN_META = {DROPIN_META!r}\n"
             own = sys.executable
             if kind == "maniwav+ast":
                 # needs torch 2.9.1 + torchaudio + transformers 4.37.2 + imagecodecs + scipy
@@ -507,10 +543,11 @@ def main() -> None:
     for feats in ("ast", "log_mel"):
         print(f"ours {feats} / maniwav = {rates[f'ours {feats}'] / m:.2f}x (target >= 2x)")
     if "maniwav+ast" in rates:
-        print(
-            f"ours ast / maniwav with its forward's AST chain = "
-            f"{rates['ours ast'] / rates['maniwav+ast']:.2f}x"
-        )
+        for name in ("ours ast", "dropin ast"):
+            print(
+                f"{name} / maniwav with its forward's AST chain = "
+                f"{rates[name] / rates['maniwav+ast']:.2f}x (target >= 2x)"
+            )
     print(f"ours log_mel / previous log_mel = {rates['ours log_mel'] / rates['previous']:.2f}x")
     print(json.dumps({k: round(v, 1) for k, v in rates.items()}))
 

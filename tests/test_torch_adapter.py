@@ -364,3 +364,53 @@ def test_maniwavs_train_py_runs_on_the_drop_in(
     np.testing.assert_allclose(
         [r["train_loss"] for r in raw[:3]], [r["train_loss"] for r in feat[:3]], rtol=1e-4
     )
+
+
+def test_maniwavs_task_config_instantiates_the_drop_in_with_its_noise_modules(
+    adapter_target: tuple[str, Path], export: Path, fixtures_dir: Path, tmp_path: Path
+) -> None:
+    """hydra.utils.instantiate of ManiWAV's task/umi_maniwav.yaml ``dataset`` node, only
+    ``_target_`` and the paths changed, noise augmentation on: the drop-in gets ManiWAV's
+    NoiseAug and RobotNoiseAug (instantiated by hydra inside shape_meta), applies them to
+    training samples, none to validation samples, and pickles (DataLoader workers)."""
+    src = os.environ.get("MANIWAV_MANIWAV_SRC")
+    if not src:
+        pytest.skip("set MANIWAV_MANIWAV_SRC to a checkout of real-stanford/maniwav")
+    python, target = adapter_target
+    clips = sorted((fixtures_dir / "noise" / "esc50-mini" / "audio").glob("*.wav"))
+    code = f"""
+import pickle, sys
+import hydra, numpy as np
+from omegaconf import OmegaConf
+sys.path.insert(0, {src!r})
+OmegaConf.register_new_resolver("eval", eval, replace=True)
+task = OmegaConf.load({src!r} + "/diffusion_policy/config/task/umi_maniwav.yaml")
+task.dataset_path = {str(export)!r}
+task.dataset._target_ = "maniwav_data.torch.maniwav_dropin.UmiManiwavDataset"
+aug = task.dataset.shape_meta.obs.mic_0.aug
+aug[0].noise_folder_path, aug[0].p = {str(clips[0].parent)!r}, 1.0
+aug[1].noise_path = {str(clips[0])!r}  # 5 s, longer than the 2 s window
+cfg = OmegaConf.create({{"task": task}})
+OmegaConf.resolve(cfg)
+ds = hydra.utils.instantiate(cfg.task.dataset)
+from diffusion_policy.dataset.base_dataset import BaseDataset
+from maniwav_data.torch import DatasetConfig, ManiwavDataset, SamplerConfig
+clean = ManiwavDataset(
+    {str(export)!r},
+    DatasetConfig(audio_features="raw", sampler=SamplerConfig(audio_end_after_frame_s=1 / 60),
+                  val_ratio=0.05),
+)
+noisy = float((ds[10]["obs"]["mic_0"].reshape(-1) - clean[10]["obs"]["mic_0"]).abs().max())
+val, clean_val = ds.get_validation_dataset(), clean.get_validation_dataset()
+same = bool((val[0]["obs"]["mic_0"].reshape(-1) == clean_val[0]["obs"]["mic_0"]).all())
+pickle.loads(pickle.dumps(ds))[0]
+print(repr((isinstance(ds, BaseDataset), [type(m).__name__ for m in ds.audio_augs["mic_0"]],
+            noisy > 1e-3, same)))
+"""
+    env = {**os.environ, "PYTHONPATH": str(target)}
+    out = subprocess.run(
+        [python, "-c", code], capture_output=True, text=True, check=False, env=env, cwd=tmp_path
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    result = ast.literal_eval(out.stdout.strip().splitlines()[-1])
+    assert result == (True, ["NoiseAug", "RobotNoiseAug"], True, True)

@@ -12,7 +12,8 @@ the previous version of ours, on the same export, the same random samples, one p
   in-memory dict the way zarr 2 reads them, without zarr 3's per-call event-loop round
   trip, which would slow their loader down below what it runs at with its zarr 2.
 - ``maniwav+ast`` (only with ``MANIWAV_MANIWAV_PYTHON``, a venv with ManiWAV's stack:
-  torch 2.9.1, torchaudio 2.9.1, transformers 4.37.2, imagecodecs, scipy): the same loader
+  torch 2.9.1, torchaudio 2.9.1, transformers 4.37.2, imagecodecs, scipy; or the venv of
+  ManiWAV's own pins, docs/torch.md, with torch 2.1.2 on Python 3.9): the same loader
   plus, per batch, the AST chain its encoder runs in ``forward`` (torchaudio's Resample,
   ``ASTFeatureExtractor``, min-max): ManiWAV's cost of a batch with features on.
 - ``previous``: our ``maniwav_data`` package at the merge base with ``main`` (``git

@@ -219,12 +219,21 @@ def test_lerobot_dataset_windows_the_blocks_and_the_wrapper_runs_over_it(
         )
 
 
+# small enough for a few CPU steps; no pretrained weights (nothing to download offline)
+POLICY_ARGS = {
+    "diffusion": ["--policy.down_dims=[64,128,256]"],
+    "act": ["--policy.pretrained_backbone_weights=null", "--policy.dim_model=128"],
+}
+
+
 @pytest.mark.slow
+@pytest.mark.parametrize("policy", sorted(POLICY_ARGS))
 def test_lerobot_train_runs_on_the_export_with_audio_blocks(
-    exports: tuple[Path, Path], tmp_path: Path
+    exports: tuple[Path, Path], tmp_path: Path, policy: str
 ) -> None:
-    """lerobot-train (diffusion, 3 CPU steps) on the export with the block feature: it is
-    a plain float32 observation, which LeRobot windows and normalises like a state."""
+    """lerobot-train (diffusion and act, 3 CPU steps) on the export with the block
+    feature: it is a plain float32 observation, which LeRobot windows and normalises like
+    a state."""
     python = Path(_lerobot_python())
     train = python.with_name("lerobot-train")
     if not train.exists():
@@ -236,10 +245,10 @@ def test_lerobot_train_runs_on_the_export_with_audio_blocks(
             "--dataset.repo_id=local/maniwav",
             f"--dataset.root={lerobot}",
             "--dataset.video_backend=pyav",
-            "--policy.type=diffusion",
+            f"--policy.type={policy}",
             "--policy.device=cpu",
             "--policy.push_to_hub=false",
-            "--policy.down_dims=[64,128,256]",
+            *POLICY_ARGS[policy],
             "--steps=3",
             "--batch_size=2",
             "--num_workers=0",

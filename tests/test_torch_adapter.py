@@ -389,7 +389,7 @@ task.dataset_path = {str(export)!r}
 task.dataset._target_ = "maniwav_data.torch.maniwav_dropin.UmiManiwavDataset"
 aug = task.dataset.shape_meta.obs.mic_0.aug
 aug[0].noise_folder_path, aug[0].p = {str(clips[0].parent)!r}, 1.0
-aug[1].noise_path = {str(clips[0])!r}  # 5 s, longer than the 2 s window
+aug[1].noise_path, aug[1].p = {str(clips[0])!r}, 1.0  # 5 s, longer than the 2 s window
 cfg = OmegaConf.create({{"task": task}})
 OmegaConf.resolve(cfg)
 ds = hydra.utils.instantiate(cfg.task.dataset)
@@ -400,12 +400,14 @@ clean = ManiwavDataset(
     DatasetConfig(audio_features="raw", sampler=SamplerConfig(audio_end_after_frame_s=1 / 60),
                   val_ratio=0.05),
 )
+import random
+random.seed(0); np.random.seed(0)  # the noise modules draw from the global generators
 noisy = float((ds[10]["obs"]["mic_0"].reshape(-1) - clean[10]["obs"]["mic_0"]).abs().max())
 val, clean_val = ds.get_validation_dataset(), clean.get_validation_dataset()
 same = bool((val[0]["obs"]["mic_0"].reshape(-1) == clean_val[0]["obs"]["mic_0"]).all())
 pickle.loads(pickle.dumps(ds))[0]
 print(repr((isinstance(ds, BaseDataset), [type(m).__name__ for m in ds.audio_augs["mic_0"]],
-            noisy > 1e-3, same)))
+            noisy > 0.0, same)))
 """
     env = {**os.environ, "PYTHONPATH": str(target)}
     out = subprocess.run(

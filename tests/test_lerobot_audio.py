@@ -90,6 +90,22 @@ def test_blocks_are_the_block_rules_blocks(exports: tuple[Path, Path]) -> None:
             np.testing.assert_array_equal(ours[g], r.audio("environment", idx[g], idx[g] + 800))
 
 
+def test_the_sharded_export_writes_the_same_files(exports: tuple[Path, Path]) -> None:
+    """Shards on worker processes, then the same assembly: file for file the same."""
+    _, lerobot = exports
+    sharded = lerobot.with_name("lerobot-sharded")
+    export_workspace(
+        lerobot.parents[1],
+        "lerobot",
+        sharded,
+        latency=0.06,
+        options=ExportOptions(lerobot_audio_blocks=True),
+        workers=2,
+    )
+    for rel in ("data/chunk-000/file-000.parquet", "meta/info.json", "meta/stats.json"):
+        assert (sharded / rel).read_bytes() == (lerobot / rel).read_bytes(), rel
+
+
 @pytest.mark.parametrize("features", ["raw", "ast", "log_mel"])
 def test_the_wrapper_gives_maniwav_datasets_window(
     exports: tuple[Path, Path], features: str

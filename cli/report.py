@@ -45,8 +45,8 @@ def report_command(
         "-o",
         "--output",
         metavar="FOLDER",
-        help="Report folder. Default: WORKSPACE/report. Replaced as a whole (-f json: only "
-        "its report.json, an HTML report there is kept).",
+        help="Report folder. Default: WORKSPACE/report. Replaced as a whole (-f json: the "
+        "folder then holds report.json only; pages of an earlier run are removed, with a note).",
     ),
     episodes: list[str] | None = episodes_option(
         "to draw (checks always cover the whole workspace)"
@@ -111,6 +111,8 @@ def report_command(
             say_finding(f"  {f.severity} {f.check} {f.episode_id or f.recording_id}: {f.message}")
     for problem in summary.problems:
         error(f"  not drawn {problem}")
+    for note in summary.notes:
+        log(f"  note: {note}")
     say(f"  {summary.html_path or summary.json_path}")
     if fmt is ReportFormat.json and not MODE.json:
         folder, name = parent_and_name(summary.json_path)
@@ -135,6 +137,7 @@ def report_command(
             "counts": dict(c),
             "findings": [f.to_json() for f in summary.findings if f.severity != "info"],
             "problems": list(summary.problems),
+            "notes": list(summary.notes),
             "seconds": summary.seconds,
         },
         failure,

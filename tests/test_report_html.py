@@ -77,7 +77,10 @@ def test_hundreds_of_episodes_are_paginated(hero7_report: Path, tmp_path: Path) 
     assert len(pages) == 300 // EPISODES_PER_PAGE == 15
     index = (out / "index.html").read_text()
     assert index.count("<tr>") >= 300
-    assert "<img" not in index.split("<h2>Episodes</h2>")[1]  # the list has no images
+    # one small spectrogram per episode, loaded only when scrolled to
+    listing = index.split("<h2>Episodes</h2>")[1].split("<h2>")[0]
+    assert listing.count("<img") == listing.count('loading="lazy"') == 300
+    assert listing.count("spectrogram.png") == 300
     assert len(index.encode()) < 400_000
     for page in pages:
         text = page.read_text()

@@ -24,6 +24,24 @@ if TYPE_CHECKING:
     from .result import RecordingCalibration
 
 MAX_ROWS = 6  # more recordings than this: the first ones are drawn, the JSON has all
+# The per-tap offset axis spans at least this much either side of the estimate, so a
+# spread of microseconds looks like one (the axis grows, in these steps, for outliers);
+# 10 ms is over half a frame at 59.94 fps.
+OFFSET_HALF_RANGE_MS = 10.0
+
+
+def offset_limits_ms(offsets_ms: list[float], centre_ms: float) -> tuple[float, float]:
+    """The per-tap offset axis: ``centre_ms`` +- a multiple of
+    :data:`OFFSET_HALF_RANGE_MS` that holds every offset."""
+    worst = max((abs(o - centre_ms) for o in offsets_ms), default=0.0)
+    steps = max(1, int(np.ceil(1.1 * worst / OFFSET_HALF_RANGE_MS)))
+    half = steps * OFFSET_HALF_RANGE_MS
+    return centre_ms - half, centre_ms + half
+
+
+def _ms(value_ms: float) -> str:
+    """A spread in ms with the digits it needs (``0.006 ms``, ``1.2 ms``)."""
+    return f"{value_ms:.3f} ms" if abs(value_ms) < 0.1 else f"{value_ms:.1f} ms"
 
 
 def write_plot(
@@ -46,11 +64,36 @@ def calibration_figure(
     """
     # A bare Figure renders with Agg without touching pyplot's global backend state.
     from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator, ScalarFormatter
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+    from matplotlib.ticker import MaxNLocator, MultipleLocator, ScalarFormatter
 
     shown = [r for r in results if r.estimate is not None][:MAX_ROWS] or results[:MAX_ROWS]
-    fig = Figure(figsize=(13, 3.2 * max(1, len(shown))), dpi=100, layout="constrained")
-    axes = fig.subplots(max(1, len(shown)), 3, squeeze=False)
+    fig = Figure(figsize=(13, 0.5 + 3.0 * max(1, len(shown))), dpi=100, layout="constrained")
+    axes = fig.subplots(max(1, len(shown)), 3, squeeze=False, width_ratios=(1.25, 1.25, 1.0))
+    # every time panel covers the same span of the video clock, so rows compare by eye
+    spans = [
+        (float(t[0]), float(t[-1]))
+        for r in shown
+        for t in (r.envelope_time_s, r.motion.time_s)
+        if len(t)
+    ]
+    t_range = (min(a for a, _ in spans), max(b for _, b in spans)) if spans else None
+    # what the colours mean, once for the figure instead of in every title
+    fig.legend(
+        handles=[
+            Line2D([], [], color="tab:green", lw=1, label="tap used"),
+            Line2D([], [], color="tab:red", lw=1, label="tap dropped"),
+            Line2D([], [], color="0.6", lw=0.8, ls=":", label="sustained sound (not a tap)"),
+            Line2D([], [], color="tab:orange", lw=0.8, ls="--", label="detection threshold"),
+            Line2D([], [], color="tab:blue", lw=1, label="estimate"),
+            Patch(color="tab:blue", alpha=0.15, label="estimate +- spread"),
+        ],
+        loc="outside upper center",
+        ncols=6,
+        fontsize=9,
+        frameon=False,
+    )
     for row, r in zip(axes, shown, strict=False):
         ax_a, ax_v, ax_o = row
         ax_a.plot(r.envelope_time_s, r.envelope_db, lw=0.6, color="0.3", label="envelope")
@@ -67,47 +110,56 @@ def calibration_figure(
             t = start + h.sample / max(r.sample_rate_hz, 1)
             ax_a.axvline(t, color="0.6", lw=0.8, ls=":")
         channel = {0: "contact", 1: "environment"}.get(r.channel, f"channel {r.channel}")
-        ax_a.set_title(
-            f"{r.recording_id}: {channel} envelope, events (green used, red dropped, "
-            "grey: sustained)",
-            fontsize=9,
-        )
+        ax_a.set_title(f"{r.recording_id}: {channel} channel envelope", fontsize=9, loc="left")
         ax_a.set_xlabel("video clock (s)")
         ax_a.set_ylabel("dBFS")
+        if t_range is not None:
+            ax_a.set_xlim(*t_range)
 
         if len(r.motion.time_s):
             ax_v.plot(r.motion.time_s, 100 * r.motion.motion, ".-", ms=2, lw=0.6, color="0.3")
         for p in r.pairs:
             if p.video_time_s is not None:
                 ax_v.axvline(p.video_time_s, color="tab:green" if p.used else "tab:red", lw=1)
-        ax_v.set_title("motion (% of area) and contact frames", fontsize=9)
+        ax_v.set_title("motion (% of area) and contact frames", fontsize=9, loc="left")
         ax_v.set_xlabel("video clock (s)")
+        if t_range is not None:
+            ax_v.set_xlim(*t_range)
 
         offsets = [(p.tap_index, p.offset_s, p.used) for p in r.pairs if p.offset_s is not None]
+        offsets_ms = [1e3 * o for _, o, _ in offsets]
         if offsets:
-            idx, off, used = zip(*offsets, strict=True)
+            idx, _off, used = zip(*offsets, strict=True)
             colors = ["tab:green" if u else "tab:red" for u in used]
-            ax_o.scatter(idx, 1e3 * np.asarray(off), c=colors, s=20, zorder=3)
+            ax_o.scatter(idx, offsets_ms, c=colors, s=20, zorder=3)
         if pooled is not None:
-            ax_o.axhline(1e3 * pooled.offset_s, color="tab:blue", lw=1)
+            centre_ms = 1e3 * pooled.offset_s
+            ax_o.axhline(centre_ms, color="tab:blue", lw=1)
             ax_o.axhspan(
                 1e3 * (pooled.offset_s - pooled.spread_s),
                 1e3 * (pooled.offset_s + pooled.spread_s),
                 color="tab:blue",
                 alpha=0.15,
             )
+            ax_o.set_ylim(*offset_limits_ms(offsets_ms, centre_ms))
             ax_o.set_title(
-                f"offset per tap: median {1e3 * pooled.offset_s:+.1f} ms "
-                f"(spread {1e3 * pooled.spread_s:.1f} ms, {pooled.n_used} taps)",
+                f"{centre_ms:+.1f} ms, spread {_ms(1e3 * pooled.spread_s)}, {pooled.n_used} taps",
                 fontsize=9,
+                loc="left",
             )
         else:
+            if offsets_ms:
+                ax_o.set_ylim(*offset_limits_ms(offsets_ms, float(np.median(offsets_ms))))
             ax_o.set_title(f"no calibration: {r.error}", fontsize=8, color="tab:red", wrap=True)
         # offsets in plain milliseconds (no "+6e1" axis offset), taps on whole numbers
         formatter = ScalarFormatter(useOffset=False)
         formatter.set_scientific(False)
         ax_o.yaxis.set_major_formatter(formatter)
         ax_o.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax_o.yaxis.set_major_locator(MultipleLocator(OFFSET_HALF_RANGE_MS / 2))
+        if offsets:
+            taps = [i for i, _, _ in offsets]
+            ax_o.set_xlim(min(taps) - 0.5, max(taps) + 0.5)
         ax_o.set_xlabel("tap")
-        ax_o.set_ylabel("audio - video (ms)")
+        ax_o.set_ylabel("offset per tap,\naudio - video (ms)")
     return fig

@@ -20,11 +20,8 @@ from __future__ import annotations
 
 import itertools
 import re
-import shutil
-import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -35,7 +32,6 @@ from maniwav_data.errors import (
     ConfigError,
     ManiwavError,
     SchemaError,
-    StorageError,
     StoredDataError,
     WorkspaceError,
 )
@@ -110,6 +106,9 @@ class ReportSummary:
         counts: findings per severity.
         episode_audio_s: seconds of episode audio measured (the benchmark's unit).
         seconds: wall time of the run.
+        problems: episodes that could not be drawn, with why.
+        notes: what the run did to the folder beyond writing the report (the HTML pages
+            of an earlier run removed by a JSON report).
     """
 
     out_dir: Path | str
@@ -122,6 +121,7 @@ class ReportSummary:
     episode_audio_s: float
     seconds: float
     problems: tuple[str, ...] = field(default=())
+    notes: tuple[str, ...] = field(default=())
 
     def at_least(self, severity: Severity) -> tuple[Finding, ...]:
         """Findings of ``severity`` or worse."""
@@ -326,6 +326,8 @@ def _episode_json(e: Episode, r: EpisodeResult | None, error: str | None) -> dic
     )
     if r.figure is not None:
         files = {"figure": r.figure, "thumbnails": r.thumbnails, "audio": r.audio}
+        if r.spectrogram is not None:
+            files["spectrogram"] = r.spectrogram
         if r.original is not None:
             files["original"] = r.original
         doc["files"] = files
@@ -350,26 +352,6 @@ def _check_table(findings: list[Finding], t: Thresholds) -> list[dict[str, Any]]
             }
         )
     return out
-
-
-@contextmanager
-def _json_only(parent: Location, name: str) -> Iterator[Path]:
-    """A temporary folder to build a ``fmt="json"`` report in; only its report.json is
-    published, into the report folder, so an HTML report already there is kept (its pages
-    show the run that drew them; replacing the folder as a whole deleted them)."""
-    with tempfile.TemporaryDirectory(prefix="maniwav-report-") as tmp_dir:
-        tmp = Path(tmp_dir) / name
-        try:
-            yield tmp
-        except StorageError as err:  # name the report as the user will find it
-            if not (err.path or "").startswith(str(tmp)):
-                raise
-            assert err.path is not None
-            raise StorageError(
-                err.message, f"{parent.child(name)}{err.path[len(str(tmp)) :]}"
-            ) from err
-        with parent.output(f"{name}/{REPORT_JSON}") as target:
-            shutil.copyfile(tmp / REPORT_JSON, target)
 
 
 def _prepare_out_dir(parent: Location, name: str) -> None:
@@ -505,11 +487,17 @@ def build_report(
             else:
                 findings.append(unreadable(rec_id, failed[rec_id]))
 
-        # built here and renamed into place, or uploaded to object storage, when complete
-        commit = (
-            out_parent.output(out_name, commit_keys=("index.html", REPORT_JSON))
-            if fmt == "html"
-            else _json_only(out_parent, out_name)
+        # built here and renamed into place (or uploaded) as a whole in both formats: a
+        # JSON report next to pages of an older run would contradict them
+        notes: list[str] = []
+        if fmt == "json" and out_parent.exists(f"{out_name}/index.html"):
+            notes.append(
+                "removed the HTML pages of an earlier report from the folder (they showed "
+                "an older run than this report.json); run the report without -f json to "
+                "draw them again"
+            )
+        commit = out_parent.output(
+            out_name, commit_keys=("index.html", REPORT_JSON) if fmt == "html" else (REPORT_JSON,)
         )
         with commit as tmp:
             tmp.mkdir(parents=True)
@@ -618,6 +606,7 @@ def build_report(
         episode_audio_s=sum(r.audio_s for r in results.values()),
         seconds=time.perf_counter() - t0,
         problems=tuple(problems),
+        notes=tuple(notes),
     )
 
 

@@ -107,6 +107,7 @@ class EpisodeResult:
         onsets_s: contact onsets, seconds from the episode start.
         peak, rms_db: level of the episode's contact audio.
         figure, thumbnails, audio: paths relative to the report folder, None when not drawn.
+        spectrogram: the small log-mel image of the index page (same folder).
         original, variants: log-mel images (and audio) of augmented copies beside the
             original's, when augment ran.
         thumbnail_times_s: episode-relative time of each thumbnail.
@@ -128,6 +129,7 @@ class EpisodeResult:
     thumbnails: str | None = None
     thumbnail_times_s: tuple[float, ...] = ()
     audio: str | None = None
+    spectrogram: str | None = None
     original: str | None = None
     variants: tuple[VariantFiles, ...] = ()
     problems: tuple[str, ...] = field(default=())
@@ -295,6 +297,7 @@ def episode_task(task: EpisodeTask) -> EpisodeResult:
         task.params,
         audio_t0_s=t0_s,
     )
+    spectrogram = figures.small_spectrogram(assets / "spectrogram.png", features, task.params)
     audio_path = _write_flac(assets / "contact.flac", contact, rate)
     thumbs_rel: str | None = None
     thumb_times: tuple[float, ...] = ()
@@ -332,6 +335,7 @@ def episode_task(task: EpisodeTask) -> EpisodeResult:
         thumbnails=thumbs_rel,
         thumbnail_times_s=thumb_times,
         audio=_rel(audio_path, task.report_dir),
+        spectrogram=_rel(spectrogram, task.report_dir),
         original=original,
         variants=tuple(variants),
         problems=tuple(problems),

@@ -14,7 +14,13 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from maniwav_data.media.features import DEFAULT_PARAMS, LogMelParams, mel_band_edges_hz, unscale_db
+from maniwav_data.media.features import (
+    DEFAULT_PARAMS,
+    LogMelParams,
+    mel_band_edges_hz,
+    scale_db,
+    unscale_db,
+)
 from maniwav_data.store.atomic import atomic_path
 
 DPI = 100
@@ -51,6 +57,21 @@ def _mel_axis(ax: object, params: LogMelParams) -> None:
     ax.set_yticks(ticks)  # type: ignore[attr-defined]
     ax.set_yticklabels([f"{centres[t] / 1000:.1f}k" for t in ticks])  # type: ignore[attr-defined]
     ax.set_ylabel("mel band (Hz)")  # type: ignore[attr-defined]
+
+
+def _colour_bar(fig: Figure, image: object, cax: object, params: LogMelParams, size: int) -> None:
+    """A colour bar for a log-mel image, ticked in dB: the features are dB mapped linearly
+    to [-1, 1], so the dB each colour stands for is what a reader can use."""
+    bar = fig.colorbar(image, cax=cax)  # type: ignore[arg-type]
+    step = 50 if params.max_db - params.min_db > 100 else 20
+    ticks_db = [params.min_db, *range(int(params.min_db) + step, int(params.max_db), step)]
+    ticks_db.append(params.max_db)
+    if ticks_db[-1] - ticks_db[-2] < step / 2:  # no labels on top of each other
+        ticks_db.pop(-2)
+    bar.set_ticks([float(v) for v in scale_db(np.array(ticks_db, np.float64), params)])
+    bar.set_ticklabels([f"{v:+.0f}" if v > 0 else f"{v:.0f}" for v in ticks_db])
+    bar.ax.tick_params(labelsize=size, length=2, pad=1)
+    bar.set_label("dB", fontsize=size, labelpad=1)
 
 
 def episode_figure(
@@ -104,7 +125,7 @@ def episode_figure(
         -0.5,
         params.n_mels - 0.5,
     )
-    spec.imshow(
+    image = spec.imshow(
         features,
         origin="lower",
         aspect="auto",
@@ -115,6 +136,8 @@ def episode_figure(
         interpolation="nearest",
     )
     _mel_axis(spec, params)
+    box = spec.get_position()
+    _colour_bar(fig, image, fig.add_axes((0.935, box.y0, 0.012, box.height)), params, 7)
     low, high = unscale_db(np.array([-1.0, 1.0]), params)
     spec.set_title(
         f"log-mel as the model sees it ({params.n_mels} mels, {params.sample_rate_hz // 1000} kHz, "
@@ -147,10 +170,10 @@ def features_figure(
 ) -> Path:
     """A small log-mel image (for augmented variants beside the original)."""
     fig = Figure(figsize=(4.8, 2.2))
-    fig.subplots_adjust(left=0.16, right=0.98, top=0.87, bottom=0.2)
+    fig.subplots_adjust(left=0.16, right=0.86, top=0.87, bottom=0.2)
     ax = fig.subplots()
     n_frames = features.shape[1]
-    ax.imshow(
+    image = ax.imshow(
         features,
         origin="lower",
         aspect="auto",
@@ -163,6 +186,47 @@ def features_figure(
     _mel_axis(ax, params)
     ax.set_xlabel("s")
     ax.set_title(title, fontsize=9, loc="left")
+    _colour_bar(fig, image, fig.add_axes((0.875, 0.2, 0.02, 0.67)), params, 7)
+    return _save(fig, path)
+
+
+SPECTROGRAM_PX = (420, 120)
+"""Size of the index page's per-episode log-mel image, pixels (width, height)."""
+
+
+def small_spectrogram(
+    path: Path, features: np.ndarray, params: LogMelParams = DEFAULT_PARAMS
+) -> Path:
+    """The index page's small log-mel image of an episode, with a colour bar in dB.
+
+    Args:
+        features: ``(n_mels, n_frames)`` in [-1, 1], the model's features as drawn in the
+            episode figure.
+    """
+    w, h = SPECTROGRAM_PX
+    fig = Figure(figsize=(w / DPI, h / DPI))
+    # fixed pixel margins: room for the tick labels at this size, and nothing clipped
+    left, right, bottom, top = 34 / w, 1 - 52 / w, 20 / h, 1 - 6 / h
+    ax = fig.add_axes((left, bottom, right - left, top - bottom))
+    n_frames = features.shape[1]
+    image = ax.imshow(
+        features,
+        origin="lower",
+        aspect="auto",
+        vmin=-1.0,
+        vmax=1.0,
+        cmap="magma",
+        extent=(0.0, max(n_frames, 1) * params.hop_s, -0.5, params.n_mels - 0.5),
+        interpolation="nearest",
+    )
+    centres = mel_band_edges_hz(params)[1:-1]
+    ticks = [0, params.n_mels - 1]
+    ax.set_yticks(ticks)
+    ax.set_yticklabels([f"{centres[t] / 1000:.1f}k" for t in ticks])
+    ax.tick_params(labelsize=7, length=2, pad=1)
+    ax.set_xlabel("s", fontsize=7, labelpad=0)
+    ax.xaxis.set_label_coords(1.0, -0.08)
+    _colour_bar(fig, image, fig.add_axes((right + 8 / w, bottom, 8 / w, top - bottom)), params, 7)
     return _save(fig, path)
 
 

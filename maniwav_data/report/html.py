@@ -25,6 +25,9 @@ from urllib.parse import quote
 
 from maniwav_data.store.atomic import write_bytes_atomic
 
+from . import words
+from .figures import SPECTROGRAM_PX
+
 EPISODES_PER_PAGE = 20
 
 CSS = """
@@ -42,6 +45,10 @@ th{background:#f0f0f3}td.num{text-align:right;font-variant-numeric:tabular-nums}
 .variants figure{margin:0}.variants figcaption{font-size:12px;color:#555;max-width:480px}
 nav.pages a,nav.pages span{margin-right:8px}code{background:#eef;padding:0 3px;border-radius:3px}
 .problems{color:#a30d0d}
+.glance{display:flex;flex-wrap:wrap;gap:8px 18px;align-items:baseline}.glance .big{font-size:22px;font-weight:600}
+main img{max-width:100%;height:auto}img.spectrogram{display:block;max-width:none}
+.scroll{overflow-x:auto}.checks .sev{display:inline-block;margin:1px 2px 1px 0;white-space:nowrap}
+td{overflow-wrap:break-word}th{white-space:nowrap}code.key{font-size:11px;color:#666;background:none}
 """
 
 # Records resource and script errors, then (after load) whether all images decoded.
@@ -147,8 +154,29 @@ def page_name(number: int) -> str:
 # ---- dataset page -------------------------------------------------------------------------
 
 
+def _counted(counts: dict[str, int], unit: str = "") -> str:
+    """``{"48000": 4}`` as ``48 kHz × 4`` (``unit``: how each key reads)."""
+
+    def key(k: str) -> str:
+        if unit == "fps":
+            return words.frame_rate(k)
+        if unit:
+            try:
+                return words.quantity(float(k), unit)
+            except ValueError:
+                return k
+        return k
+
+    return ", ".join(f"{key(k)} × {v}" for k, v in counts.items())
+
+
 def _summary(doc: dict[str, Any]) -> str:
     d = doc["dataset"]
+    split = (
+        "from episodes.parquet"
+        if d["episodes_source"] == "episodes.parquet"
+        else "no split yet: one per recording"
+    )
     rows = [
         ("workspace", esc(doc["workspace"])),
         (
@@ -162,50 +190,60 @@ def _summary(doc: dict[str, Any]) -> str:
             ),
         ),
         ("recordings", esc(f"{d['recordings_ok']} ok, {d['recordings_failed']} failed")),
+        ("episodes", esc(f"{d['episodes']} ({split})")),
         (
-            "episodes",
+            "duration",
             esc(
-                f"{d['episodes']} ({'from episodes.parquet' if d['episodes_source'] == 'episodes.parquet' else 'no split yet: one per recording'})"
+                f"{words.duration(3600 * d['recording_hours'])} recorded, "
+                f"{words.duration(3600 * d['episode_hours'])} in episodes"
             ),
         ),
-        (
-            "hours",
-            esc(f"{d['recording_hours']:.3f} h recorded, {d['episode_hours']:.3f} h in episodes"),
-        ),
-        (
-            "audio rates",
-            esc(", ".join(f"{k} Hz × {v}" for k, v in d["sample_rates_hz"].items()) or "–"),
-        ),
-        ("audio channels", esc(", ".join(f"{k} × {v}" for k, v in d["channels"].items()) or "–")),
-        (
-            "frame rates",
-            esc(
-                ", ".join(
-                    f"{k} ({float(_frac(k)):.3f} fps) × {v}" for k, v in d["frame_rates"].items()
-                )
-                or "–"
-            ),
-        ),
-        ("resolutions", esc(", ".join(f"{k} × {v}" for k, v in d["resolutions"].items()) or "–")),
-        (
-            "IMU streams",
-            esc(", ".join(f"{k} × {v}" for k, v in d["imu_streams"].items()) or "none"),
-        ),
+        ("audio sample rates", esc(_counted(d["sample_rates_hz"], "Hz") or "–")),
+        ("audio channels", esc(_counted(d["channels"]) or "–")),
+        ("video frame rates", esc(_counted(d["frame_rates"], "fps") or "–")),
+        ("video resolutions", esc(_counted(d["resolutions"]) or "–")),
+        ("IMU streams", esc(_counted(d["imu_streams"]) or "none")),
     ]
-    cams = table(
-        ["camera model", "serial", "firmware", "recordings"],
-        (
-            [esc(c["model"]), esc(c["serial"]), esc(c["firmware"]), esc(c["recordings"])]
-            for c in d["cameras"]
-        ),
-        numeric=(3,),
-    )
-    return table(["", ""], ([f"<b>{esc(k)}</b>", v] for k, v in rows)) + "<h2>Cameras</h2>" + cams
+    return table(["", ""], ([f"<b>{esc(k)}</b>", v] for k, v in rows)) + _cameras(doc)
 
 
-def _frac(text: str) -> float:
-    num, _, den = text.partition("/")
-    return float(num) / float(den or 1)
+def _cameras(doc: dict[str, Any]) -> str:
+    """Cameras by model and serial; files that name no camera are listed as what they
+    are (a generated clip, an edited or converted file), not as a blank camera."""
+    cams, unnamed = [], 0
+    for c in doc["dataset"]["cameras"]:
+        if c["model"] is None and c["serial"] is None:
+            unnamed += c["recordings"]
+            continue
+        cams.append(
+            [
+                esc(c["model"] or "unknown model"),
+                esc(c["serial"] or "no serial recorded"),
+                esc(c["firmware"] or "–"),
+                esc(c["recordings"]),
+            ]
+        )
+    out = "<h2>Cameras</h2>"
+    if cams:
+        out += table(["camera model", "serial", "firmware", "recordings"], cams, numeric=(3,))
+    if unnamed:
+        ids = [
+            r["recording_id"]
+            for r in doc["recordings"]
+            if r["status"] == "ok"
+            and not (r.get("camera") or {}).get("model")
+            and not (r.get("camera") or {}).get("serial")
+        ]
+        shown = ", ".join(ids[:12]) + (f" … (+{len(ids) - 12})" if len(ids) > 12 else "")
+        out += (
+            f"<p>{esc(words.quantity(unnamed, ''))} "
+            f"{'recording does' if unnamed == 1 else 'recordings do'} not come from a camera "
+            "that names itself (no model or serial in the file: a generated, edited or "
+            f"converted clip): {esc(shown)}</p>"
+        )
+    if not cams and not unnamed:
+        out += "<p>No recordings ingested.</p>"
+    return out
 
 
 def _checks(doc: dict[str, Any]) -> str:
@@ -214,20 +252,57 @@ def _checks(doc: dict[str, Any]) -> str:
         hits = c["recordings"] + [e for e in c["episodes"]]
         shown = ", ".join(hits[:12]) + (f" … (+{len(hits) - 12})" if len(hits) > 12 else "")
         status = sev(c["severity"]) if c["fired"] else sev("ok")
-        thr = "–" if c["threshold"] is None else f"{c['threshold']:.4g} {c['unit']}"
         rows.append(
             [
-                f"<code>{esc(c['check'])}</code>",
+                f'{esc(words.check_label(c["check"]))}<br><code class="key">{esc(c["check"])}</code>',
                 status,
                 esc(c["description"]),
-                esc(thr),
+                esc(words.quantity(c["threshold"], c["unit"])),
                 esc(c["fired"]),
                 esc(shown or "–"),
             ]
         )
     return table(
-        ["check", "result", "what it looks for", "threshold", "findings", "hit"], rows, numeric=(4,)
+        ["check", "result", "what it looks for", "threshold", "findings", "where"],
+        rows,
+        numeric=(4,),
     )
+
+
+def _glance(doc: dict[str, Any], page_of: dict[str, str]) -> str:
+    """The checks' results in one line each: counts per severity, then every check that
+    fired, in words, with where."""
+    counts = doc["counts"]
+    checks = doc["checks"]
+    passed = sum(1 for c in checks if not c["fired"])
+    head = (
+        f'<div class="glance"><span class="big">{passed} of {len(checks)}</span> checks passed'
+        f" &nbsp; {sev('error')} {counts['error']} &nbsp; {sev('warning')} {counts['warning']}"
+        f" &nbsp; {sev('info')} {counts['info']}</div>"
+    )
+    fired = sorted(
+        (c for c in checks if c["fired"]),
+        key=lambda c: -["info", "warning", "error"].index(c["severity"]),
+    )
+    items = []
+    for c in fired:
+        targets = c["episodes"] + c["recordings"]
+        links = [
+            f'<a href="{esc(page_of[t])}">{esc(t)}</a>' if t in page_of else esc(t)
+            for t in targets[:6]
+        ]
+        more = f" … (+{len(targets) - 6})" if len(targets) > 6 else ""
+        items.append(
+            f"<li>{sev(c['severity'])} <b>{esc(words.check_label(c['check']))}</b>: "
+            f"{esc(c['description'])}; {c['fired']} finding{'s' if c['fired'] != 1 else ''} "
+            f"({', '.join(links)}{more})</li>"
+        )
+    body = (
+        f"<ul>{''.join(items)}</ul>"
+        if items
+        else '<p><span class="sev sev-ok">every check passed</span></p>'
+    )
+    return head + body
 
 
 def _findings(findings: list[dict[str, Any]], link: dict[str, str] | None = None) -> str:
@@ -248,7 +323,7 @@ def _findings(findings: list[dict[str, Any]], link: dict[str, str] | None = None
         if target in link:
             where = f'<a href="{esc(link[target])}">{where}</a>'
         rows.append(
-            [sev(f["severity"]), f"<code>{esc(f['check'])}</code>", where, esc(f["message"])]
+            [sev(f["severity"]), esc(words.check_label(f["check"])), where, esc(f["message"])]
         )
     return table(["severity", "check", "recording / episode", "message"], rows)
 
@@ -267,9 +342,9 @@ def _calibration(doc: dict[str, Any]) -> str:
         ("image latency", f"{1000 * cal['image_latency_s']:.1f} ms"),
         ("audio latency", f"{1000 * cal['audio_latency_s']:.1f} ms"),
     ]
-    rows += [
-        (k, f"{v:.4g}" if isinstance(v, float) else str(v)) for k, v in cal.get("extra", {}).items()
-    ]
+    for key, value in cal.get("extra", {}).items():
+        label, unit = words.field_label(key)
+        rows.append((label, words.quantity(value, unit)))
     out = table(["", ""], ([f"<b>{esc(k)}</b>", esc(v)] for k, v in rows))
     if cal.get("plot"):
         out += f'<p><img src="{esc(url(cal["plot"]))}" alt="latency calibration plot" loading="lazy" width="900"></p>'
@@ -282,52 +357,85 @@ def _augmentation(doc: dict[str, Any]) -> str:
         return "<p>No augmentation in this workspace (<code>augment/</code>); run <code>maniwav augment</code> to add background and robot noise.</p>"
     if aug.get("error"):
         return f'<p class="problems">augment output could not be read: {esc(aug["error"])}</p>'
-    rows = [(k, v if isinstance(v, str) else fmt(v)) for k, v in aug.get("summary", {}).items()]
+    rows = []
+    for key, value in aug.get("summary", {}).items():
+        label, unit = words.field_label(key)
+        rows.append((label, words.quantity(value, unit)))
     return table(["", ""], ([f"<b>{esc(k)}</b>", esc(v)] for k, v in rows))
 
 
 def _episode_index(doc: dict[str, Any], page_of: dict[str, str]) -> str:
-    by_ep: dict[str, int] = {}
-    for f in doc["findings"]:
-        key = f["episode_id"] or ""
-        by_ep[key] = by_ep.get(key, 0) + 1
-    rec_findings: dict[str, int] = {}
+    """One row per episode: its small log-mel image (lazy), facts in human units, and the
+    checks that fired on it or its recording."""
+    on_episode: dict[str, list[dict[str, Any]]] = {}
+    on_recording: dict[str, list[dict[str, Any]]] = {}
     for f in doc["findings"]:
         if f["episode_id"] is None:
-            rec_findings[f["recording_id"]] = rec_findings.get(f["recording_id"], 0) + 1
+            on_recording.setdefault(f["recording_id"], []).append(f)
+        else:
+            on_episode.setdefault(f["episode_id"], []).append(f)
+    w, h = SPECTROGRAM_PX
     rows = []
     for e in doc["episodes"]:
         name = esc(e["episode_id"])
         if e["episode_id"] in page_of:
             name = f'<a href="{esc(page_of[e["episode_id"]])}">{name}</a>'
+        spectrogram = (e.get("files") or {}).get("spectrogram")
+        image = (
+            f'<img class="spectrogram" src="{esc(url(spectrogram))}" alt="log-mel of '
+            f'{esc(e["episode_id"])}" loading="lazy" width="{w}" height="{h}">'
+            if spectrogram
+            else "not drawn"
+        )
+        own = on_episode.get(e["episode_id"], [])
+        if e["episode_id"] != e["recording_id"]:
+            own = own + on_recording.get(e["recording_id"], [])
         rows.append(
             [
                 esc(e["episode_index"]),
                 name,
+                image,
                 esc(e["recording_id"]),
-                esc(fmt(e["start_s"], 2)),
-                esc(fmt(e["duration_s"], 2)),
-                esc(f"{100 * e['contact_share']:.1f}%"),
+                esc(f"{e['start_s']:.2f} s"),
+                esc(f"{e['duration_s']:.2f} s"),
+                esc(words.percent(e["contact_share"])),
                 esc(len(e["onsets_s"])),
                 esc(_width_mm(e)),
-                esc(by_ep.get(e["episode_id"], 0) + rec_findings.get(e["recording_id"], 0)),
+                _checks_cell(own, e.get("problems") or []),
             ]
         )
     return table(
         [
             "#",
             "episode",
+            "log-mel (model input, dB)",
             "recording",
-            "start (s)",
-            "duration (s)",
+            "start",
+            "duration",
             "contact",
             "onsets",
             "gripper width (mm)",
-            "findings",
+            "checks",
         ],
         rows,
-        numeric=(0, 3, 4, 5, 6, 7, 8),
+        numeric=(0, 4, 5, 6, 7, 8),
     )
+
+
+def _checks_cell(findings: list[dict[str, Any]], problems: list[str]) -> str:
+    """An episode's findings as severity badges named in words (the message on hover)."""
+    if not findings and not problems:
+        return '<div class="checks"><span class="sev sev-ok">ok</span></div>'
+    badges = [
+        f'<span class="sev sev-{esc(f["severity"])}" title="{esc(f["message"])}">'
+        f"{esc(words.check_label(f['check']))}</span>"
+        for f in sorted(findings, key=lambda f: -["info", "warning", "error"].index(f["severity"]))
+    ]
+    if problems:
+        badges.append(
+            f'<span class="sev sev-error" title="{esc("; ".join(problems))}">not drawn</span>'
+        )
+    return f'<div class="checks">{"".join(badges)}</div>'
 
 
 def _width_mm(e: dict[str, Any]) -> str:
@@ -386,12 +494,16 @@ def _pager(number: int, pages: int, on_index: bool) -> str:
 
 
 def render_index(doc: dict[str, Any], pages: int, page_of: dict[str, str]) -> bytes:
-    counts = doc["counts"]
     body = [
+        "<h2>Checks at a glance</h2>",
+        _glance(doc, page_of),
+        "<h2>Episodes</h2>",
+        _pager(0, pages, True) if pages else "<p>No episode pages (JSON only or no episodes).</p>",
+        f'<div class="scroll">{_episode_index(doc, page_of)}</div>',
         "<h2>Dataset</h2>",
         _summary(doc),
         "<h2>Checks</h2>",
-        f'<p>{sev("error")} {counts["error"]} &nbsp; {sev("warning")} {counts["warning"]} &nbsp; {sev("info")} {counts["info"]} findings. Thresholds are documented in <code>docs/report.md</code>; the same results are in <a href="report.json">report.json</a>.</p>',
+        '<p>Thresholds are documented in <code>docs/report.md</code>; the same results are in <a href="report.json">report.json</a>.</p>',
         _checks(doc),
         "<h2>Findings</h2>",
         _findings(doc["findings"], page_of),
@@ -401,9 +513,6 @@ def render_index(doc: dict[str, Any], pages: int, page_of: dict[str, str]) -> by
         _augmentation(doc),
         "<h2>Finger tags</h2>",
         _tags(doc),
-        "<h2>Episodes</h2>",
-        _pager(0, pages, True) if pages else "<p>No episode pages (JSON only or no episodes).</p>",
-        _episode_index(doc, page_of),
     ]
     return page("maniwav report", f"{doc['workspace']} · {doc['created_utc']}", "\n".join(body))
 

@@ -1,0 +1,196 @@
+"""The demo's report as a person sees it: rendered in headless Chromium, checked through
+the layout the browser computed, and read for the words and units on its index page.
+
+The browser tests need Debian's ``chromium`` (.ci/run installs it) and are skipped
+without it. They write screenshots of the index, an episode page and the calibration
+plot into ``$MANIWAV_SCREENSHOTS`` when it is set (docs/images/ holds the ones
+docs/report.md shows: ``MANIWAV_SCREENSHOTS=docs/images pytest tests/test_report_browser.py``),
+else into the test's temporary folder.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+from html.parser import HTMLParser
+from pathlib import Path
+from typing import Any
+
+import pytest
+from _browser import Browser, chromium_path
+
+from maniwav_data.demo import run_demo
+from maniwav_data.report import build_report
+from maniwav_data.report.figures import SPECTROGRAM_PX
+from maniwav_data.store.schema import read_json
+
+# Every element whose content is wider than its box, or whose box leaves its parent's,
+# unless the parent is a scroll container (the episode table scrolls on a narrow window);
+# and the page itself wider than the window.
+LAYOUT_PROBLEMS = r"""
+(() => {
+  const out = [];
+  const scrolls = (s) => ["auto", "scroll", "hidden"].includes(s.overflowX);
+  const name = (el) => el.tagName.toLowerCase() + (el.className ? "." + el.className : "");
+  for (const el of document.body.querySelectorAll("*")) {
+    const style = getComputedStyle(el);
+    if (style.display === "none" || ["SCRIPT", "STYLE", "BR"].includes(el.tagName)) continue;
+    const text = (el.textContent || "").trim().slice(0, 60);
+    if (!scrolls(style) && el.clientWidth > 0 && el.scrollWidth > el.clientWidth + 1)
+      out.push(`${name(el)} "${text}": content ${el.scrollWidth}px wide in ${el.clientWidth}px`);
+    const parent = el.parentElement;
+    if (!parent || parent === document.body || scrolls(getComputedStyle(parent))) continue;
+    const r = el.getBoundingClientRect(), p = parent.getBoundingClientRect();
+    if (r.width > 0 && (r.left < p.left - 1 || r.right > p.right + 1))
+      out.push(`${name(el)} "${text}": x ${r.left}-${r.right} outside its parent's ${p.left}-${p.right}`);
+  }
+  const page = document.documentElement.scrollWidth;
+  if (page > window.innerWidth + 1) out.push(`page ${page}px wide in a ${window.innerWidth}px window`);
+  return out;
+})()
+"""
+
+IMAGES = r"""
+Array.from(document.images).map((i) => ({
+  src: i.getAttribute("src"), cls: i.className, ok: i.complete && i.naturalWidth > 0,
+  width: i.getBoundingClientRect().width, height: i.getBoundingClientRect().height,
+}))
+"""
+
+
+@pytest.fixture(scope="module")
+def demo_report(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The report folder of ``maniwav demo`` (2 demos: 4 recordings, 2 episodes)."""
+    root = tmp_path_factory.mktemp("demo") / "demo"
+    summary = run_demo(root, workers=1)
+    return Path(summary.outputs["report"]).parent
+
+
+@pytest.fixture(scope="module")
+def browser() -> Any:
+    exe = chromium_path()
+    if exe is None:
+        pytest.skip("chromium is not installed (.ci/run installs Debian's)")
+    with Browser(exe) as b:
+        yield b
+
+
+def _screenshots(tmp_path: Path) -> Path:
+    out = Path(os.environ.get("MANIWAV_SCREENSHOTS") or tmp_path)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+class _Text(HTMLParser):
+    """The text a reader sees (no tags, no attribute values)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.parts: list[str] = []
+
+    def handle_data(self, data: str) -> None:
+        self.parts.append(data)
+
+
+def _visible_text(path: Path) -> str:
+    body = path.read_text().split("<body>", 1)[1]
+    parser = _Text()
+    parser.feed(re.sub(r'<code class="key">.*?</code>', "", body))
+    return " ".join(" ".join(parser.parts).split())
+
+
+def test_the_index_reads_in_words_and_human_units(demo_report: Path) -> None:
+    text = _visible_text(demo_report / "index.html")
+    # thresholds, durations and summaries as a person writes them
+    for shown in ("48 kHz", "0.002 %", "50 ms", "0.5 %", "2 % of full scale", "59.94 fps"):
+        assert shown in text, shown
+    assert "26.0 s recorded" in text and "in episodes" in text
+    assert "spread of the taps (median |deviation|) 0.0" in text  # calibration in ms
+    assert "background noise probability per window 50 %" in text
+    assert "audio channel 0 (contact)" in text
+    # and not as raw keys or exponents
+    for raw in ("spread_ms", "n_used", "mix.p_", "created_utc", "fraction", " h "):
+        assert raw not in text, raw
+    assert not re.search(r"\de[+-]\d", text), re.search(r".{20}\de[+-]\d.{20}", text)
+    assert "audio/video duration mismatch" in text and "finger-tag detection" in text
+    # every check passed on the demo, and the index says so before the tables
+    assert text.index("22 of 22 checks passed") < text.index("Dataset")
+
+
+def test_a_json_report_over_an_html_one_removes_the_old_pages_with_a_note(
+    demo_report: Path, tmp_path: Path
+) -> None:
+    folder = tmp_path / "report"
+    shutil.copytree(demo_report, folder)
+    workspace = read_json(folder / "report.json", "report")["workspace"]
+    summary = build_report(workspace, folder, fmt="json", workers=1)
+    assert sorted(p.name for p in folder.iterdir()) == ["report.json"]
+    assert len(summary.notes) == 1 and "removed the HTML pages" in summary.notes[0]
+    again = build_report(workspace, folder, fmt="json", workers=1)
+    assert again.notes == ()  # nothing left to remove
+
+
+def _check_page(browser: Browser, url: str, widths: tuple[int, ...] = (1400, 1000)) -> None:
+    """The page loads without errors, every image decodes, nothing overflows its box at
+    a desktop and a narrow window width."""
+    for width in widths:
+        browser.call(
+            "Emulation.setDeviceMetricsOverride",
+            {"width": width, "height": 1000, "deviceScaleFactor": 1, "mobile": False},
+        )
+        browser.open(url + "?check-images")
+        assert browser.wait_for("document.documentElement.dataset.imagesLoaded") == "ok"
+        assert browser.evaluate("document.documentElement.dataset.errors") == "0"
+        assert browser.evaluate(LAYOUT_PROBLEMS) == [], (url, width)
+    browser.call(
+        "Emulation.setDeviceMetricsOverride",
+        {"width": 1400, "height": 1000, "deviceScaleFactor": 1, "mobile": False},
+    )
+
+
+def test_the_layout_check_finds_an_overflowing_cell(browser: Browser, tmp_path: Path) -> None:
+    """The check above can fail: a word wider than its fixed-width cell is caught."""
+    page = tmp_path / "bad.html"
+    page.write_text(
+        "<!DOCTYPE html><html><body><table style='table-layout:fixed;width:120px'><tr>"
+        "<td style='width:60px'>recording_with_a_very_long_unbroken_identifier</td>"
+        "<td>x</td></tr></table></body></html>"
+    )
+    browser.open(page.as_uri())
+    problems = browser.evaluate(LAYOUT_PROBLEMS)
+    assert any("td" in p and "recording_with" in p for p in problems), problems
+
+
+def test_the_demo_report_renders_one_spectrogram_per_episode_in_chromium(
+    browser: Browser, demo_report: Path, tmp_path: Path
+) -> None:
+    doc = read_json(demo_report / "report.json", "report")
+    index = (demo_report / "index.html").as_uri()
+    _check_page(browser, index)
+    images = browser.evaluate(IMAGES)
+    spectrograms = [i for i in images if i["cls"] == "spectrogram"]
+    assert len(spectrograms) == len(doc["episodes"]) == 2
+    expected = [e["files"]["spectrogram"] for e in doc["episodes"]]
+    assert [i["src"] for i in spectrograms] == expected
+    assert all(i["ok"] for i in images), images
+    w, h = SPECTROGRAM_PX
+    assert all((i["width"], i["height"]) == (w, h) for i in spectrograms)  # shown 1:1
+    cal = [i for i in images if i["src"] == "calibration.png"]
+    assert len(cal) == 1 and cal[0]["ok"] and cal[0]["width"] > 800
+    shots = _screenshots(tmp_path)
+    browser.open(index)
+    top = browser.screenshot(shots / "report-index.png", full_page=False)
+
+    page = demo_report / "pages" / "episodes-001.html"
+    _check_page(browser, page.as_uri())
+    assert browser.evaluate("document.querySelectorAll('section.card').length") == 2
+    browser.open(page.as_uri())
+    episode = browser.screenshot(shots / "report-episode.png", full_page=False)
+
+    browser.open((demo_report / "calibration.png").as_uri())
+    size = browser.evaluate("[document.images[0].naturalWidth, document.images[0].naturalHeight]")
+    assert size[0] >= 1000 and size[1] >= 300
+    calibration = browser.screenshot(shots / "report-calibration.png", full_page=False)
+    for shot in (top, episode, calibration):
+        assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 20_000

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import typer
+from typer._types import TyperChoice
 from typer.core import TyperArgument
 from typer.models import ArgumentInfo, OptionInfo
 
@@ -56,6 +57,28 @@ def _usage_pieces(self: TyperArgument, ctx: Any) -> list[str]:
 
 
 TyperArgument.get_usage_pieces = _usage_pieces  # type: ignore[method-assign]
+
+
+def _invalid_choice(self: TyperChoice[Any], value: Any, ctx: Any) -> str:
+    """``'fil' is not one of 'file', 'csv'. Did you mean 'file'?``: Click suggests close
+    option names but not close values; every choice (Enum, Literal or :func:`choice`) of
+    every command goes through this one hook."""
+    import difflib
+
+    names = [str(v) for v in self._normalized_mapping(ctx=ctx).values()]
+    close = difflib.get_close_matches(str(value), names, n=1, cutoff=0.6)
+    hint = f" Did you mean {close[0]!r}?" if close else ""
+    return f"{value!r} is not one of {', '.join(map(repr, names))}.{hint}"
+
+
+TyperChoice.get_invalid_choice_message = _invalid_choice  # type: ignore[method-assign]
+
+
+def choice(*values: str) -> TyperChoice[str]:
+    """An option's fixed set of string values, listed in its help (``<local|dask>``) and
+    checked while parsing: ``typer.Option(..., click_type=choice("local", "dask"))``."""
+    return TyperChoice(values)
+
 
 # Command modules register themselves on `app`; each is one file in cli/.
 COMMAND_MODULES = (
@@ -123,6 +146,16 @@ def split_list(values: Sequence[str] | str | None) -> list[str] | None:
     return items or None
 
 
+def next_step(command: str, workspace: str, *rest: str) -> str:
+    """``next: maniwav split ws``: the command to run after this one, for the text
+    summary (``--json`` and ``-q`` print no summary). The workspace is left out when it
+    is the default, and quoted for a shell when it needs it."""
+    import shlex
+
+    args = [] if workspace == WORKSPACE_DEFAULT else [shlex.quote(workspace)]
+    return "next: " + " ".join(["maniwav", command, *args, *rest])
+
+
 @dataclass(frozen=True)
 class Done:
     """What a command returns: its ``--json`` result and, when part of the work failed
@@ -143,8 +176,18 @@ def _version_callback(value: bool) -> None:
         raise typer.Exit()
 
 
+_ROOT_OPTIONS = {"quiet": False, "json": False}
+"""``-q`` and ``--json`` given before the command name (``maniwav -q split``)."""
+
+
 @app.callback()
 def _root(
+    quiet: bool = typer.Option(
+        False, "--quiet", "-q", help="Print errors only: no progress, no summary."
+    ),
+    json_summary: bool = typer.Option(
+        False, "--json", help="Write one JSON summary object to stdout (any command)."
+    ),
     debug: bool = typer.Option(
         False, "--debug", help="Show full tracebacks on errors (also MANIWAV_DEBUG=1)."
     ),
@@ -160,8 +203,10 @@ def _root(
     """maniwav: ingest, calibrate, split, augment, export and report on gripper recordings.
 
     Results go to stdout, progress and logs to stderr; every command takes -q (errors
-    only), --json (one JSON summary object on stdout) and --debug.
+    only), --json (one JSON summary object on stdout) and --debug, before or after its
+    name.
     """
+    _ROOT_OPTIONS.update(quiet=quiet, json=json_summary)
     if debug:
         MODE.debug = True
 
@@ -210,6 +255,23 @@ def _in_option_names(err: ManiwavError, names: dict[str, str]) -> None:
         err.message = pattern.sub(lambda m: names[m.group(1)], err.message)
 
 
+def with_default(info: OptionInfo) -> str | None:
+    """An option's help ending with its default, in words, where the text does not say
+    it already (``Default: 224.``); a flag that is off unless given says nothing."""
+    text = info.help or ""
+    value = info.default
+    if "Default" in text or value is ... or value is False:
+        return info.help
+    if value is None:
+        return f"{text.rstrip()} Default: none.".strip()
+    if value == "" or value == []:
+        return text  # an empty default is explained by the option's own words
+    shown = value.value if hasattr(value, "value") else value
+    if value is True:
+        shown = "on"
+    return f"{text.rstrip()} Default: {shown}.".strip()
+
+
 def command(
     name: str, examples: Sequence[str], aliases: dict[str, str] | None = None
 ) -> Callable[[Callable[..., Done]], Any]:
@@ -229,6 +291,8 @@ def command(
             # the help texts say their defaults in words; Click's "[default: x]" repeated them
             if isinstance(param.default, OptionInfo | ArgumentInfo):
                 param.default.show_default = False
+            if isinstance(param.default, OptionInfo):
+                param.default.help = with_default(param.default)
         params += [
             inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY, default=o, annotation=bool)
             for n, o in _COMMON
@@ -239,8 +303,8 @@ def command(
             debug = MODE.debug or debug  # `maniwav --debug CMD` set it already
             output.reset()  # a run of its own, also when called in-process (CliRunner)
             MODE.command = name
-            MODE.quiet = quiet
-            MODE.json = json_summary
+            MODE.quiet = quiet or _ROOT_OPTIONS["quiet"]
+            MODE.json = json_summary or _ROOT_OPTIONS["json"]
             MODE.debug = debug
             try:
                 done = fn(*args, **kwargs)
@@ -303,12 +367,26 @@ def _before_separator(args: list[str]) -> list[str]:
     return args[: args.index("--")] if "--" in args else args
 
 
-def _fail(code: int, message: str, status: str = "error") -> int:
-    """Report a failed run: the ERROR line on stderr, and the JSON object if asked."""
-    output.error(message)
+ERROR_PREFIX = "ERROR: "
+"""How every error line starts on stderr (library errors, usage errors, system errors);
+the ``--json`` object's ``error`` field carries the message without it."""
+
+
+def _fail(code: int, message: str, status: str = "error", prefix: str = ERROR_PREFIX) -> int:
+    """Report a failed run: one line on stderr, and the JSON object if asked."""
+    output.error(prefix + message)
     if MODE.json:
         output.emit_json(status, code, None, message)
     return code
+
+
+def _usage_message(err: Any) -> str:
+    """A usage error (Typer's vendored Click) as one line in our style: the problem, then
+    where the options are listed, instead of Click's usage block and ``Error:`` line."""
+    message = " ".join(err.format_message().split())
+    ctx = getattr(err, "ctx", None)
+    path = getattr(ctx, "command_path", None) or "maniwav"
+    return f"{message} (see '{path} -h')"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -322,35 +400,33 @@ def main(argv: list[str] | None = None) -> int:
     # the command, for the JSON object of a usage error (the wrapper sets it otherwise)
     MODE.command = next((a for a in options if a in COMMANDS), None)
     _register(MODE.command)
+    _ROOT_OPTIONS.update(quiet=False, json=False)
     try:
         code = app(args=args, prog_name="maniwav", standalone_mode=False)
     except ManiwavError as err:
         if MODE.debug:
             traceback.print_exc()
-        return _fail(err.exit_code, f"ERROR: {err.one_line()}")
+        return _fail(err.exit_code, err.one_line())
     except typer.Exit as exc:
         return int(exc.exit_code or 0)
     except (InterruptError, KeyboardInterrupt, typer.Abort):
-        return _fail(EXIT_INTERRUPTED, "Interrupted.", status="interrupted")
+        return _fail(EXIT_INTERRUPTED, "Interrupted.", status="interrupted", prefix="")
     except Exception as err:  # usage errors (Typer's vendored Click) and library bugs
-        if isinstance(err, typer.TyperException) and hasattr(err, "show"):
-            err.show()
-            usage_code = int(getattr(err, "exit_code", 2))
-            if MODE.json:
-                message = err.format_message() if hasattr(err, "format_message") else str(err)
-                output.emit_json("error", usage_code, None, " ".join(message.split()))
-            return usage_code
+        if isinstance(err, typer.TyperException) and hasattr(err, "format_message"):
+            if MODE.debug:
+                traceback.print_exc()
+            return _fail(int(getattr(err, "exit_code", 2)), _usage_message(err))
         if isinstance(err, OSError) and err.filename and err.strerror:
             # the system refused a file (disk full, permissions) where no stage named it
             if MODE.debug:
                 traceback.print_exc()
-            return _fail(1, f"ERROR: {err.filename}: {err.strerror}")
+            return _fail(1, f"{err.filename}: {err.strerror}")
         if MODE.debug:
             traceback.print_exc()
         return _fail(
             70,
-            f"ERROR: internal error: {type(err).__name__}: {err} (run with --debug for the traceback)",
+            f"internal error: {type(err).__name__}: {err} (run with --debug for the traceback)",
         )
     if code == EXIT_INTERRUPTED:  # Ctrl-C while Typer itself ran (parsing, callbacks)
-        return _fail(EXIT_INTERRUPTED, "Interrupted.", status="interrupted")
+        return _fail(EXIT_INTERRUPTED, "Interrupted.", status="interrupted", prefix="")
     return int(code or 0)

@@ -9,7 +9,7 @@ import typer
 
 from maniwav_data.errors import ConfigError, InputError
 
-from .app import Done, command, episodes_option, split_list, workspace_argument
+from .app import Done, choice, command, episodes_option, split_list, workspace_argument
 from .executor_options import (
     executor_config,
     executor_option,
@@ -84,6 +84,7 @@ def augment_command(
     level: str = typer.Option(
         "same-scale",
         "--level",
+        click_type=choice("same-scale", "snr"),
         help="Noise level: same-scale (RMS-matched, 0 dB SNR) or snr (drawn from the SNR range). Default same-scale.",
     ),
     snr_db_min: float = typer.Option(
@@ -95,11 +96,13 @@ def augment_command(
     level_reference: str = typer.Option(
         "window",
         "--level-reference",
+        click_type=choice("window", "episode", "dataset"),
         help="What the noise level is matched to: window, episode or dataset RMS. Default window.",
     ),
     clip: str = typer.Option(
         "scale",
         "--clip",
+        click_type=choice("scale", "clip", "none"),
         help="Sums beyond full scale: scale the window down, clip hard, or none. Default scale.",
     ),
     copies: int = typer.Option(
@@ -121,6 +124,7 @@ def augment_command(
     noise_channels: str = typer.Option(
         "mono",
         "--noise-channels",
+        click_type=choice("mono", "keep"),
         help="Noise files as mono, or keep their channels (channel j gets j mod n). Default mono.",
     ),
     trim_silence: bool = typer.Option(

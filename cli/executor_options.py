@@ -7,7 +7,9 @@ from typing import Any
 
 import typer
 
-from maniwav_data.execution.executor import ExecutorConfig
+from maniwav_data.execution.executor import EXECUTOR_KINDS, ExecutorConfig
+
+from .app import choice
 
 
 def executor_option(tasks: str = "tasks", default_note: str = "") -> Any:
@@ -15,8 +17,9 @@ def executor_option(tasks: str = "tasks", default_note: str = "") -> Any:
     return typer.Option(
         "local",
         "--executor",
+        click_type=choice(*EXECUTOR_KINDS),
         help=f"Where {tasks} run: local (processes on this machine) or dask. "
-        f"Default local{default_note}.",
+        f"Default: local{default_note}.",
     )
 
 
@@ -25,14 +28,14 @@ def scheduler_option() -> Any:
     return typer.Option(
         None,
         "--scheduler",
-        help="Dask scheduler address (tcp://host:8786); default: a local Dask cluster of "
+        help="Dask scheduler address (tcp://host:8786). Default: a local Dask cluster of "
         "--workers processes.",
     )
 
 
-def workers_option(what: str = "Parallel processes") -> Any:
-    """``-j/--workers N``, 0 meaning one per core."""
-    return typer.Option(0, "--workers", "-j", help=f"{what}; 0 = one per core. Default 0.")
+def workers_option(what: str = "Parallel processes", zero: str = "one per core") -> Any:
+    """``-j/--workers N``; ``zero`` says what the default 0 means for the command."""
+    return typer.Option(0, "--workers", "-j", metavar="N", help=f"{what}. Default: 0 = {zero}.")
 
 
 def executor_config(executor: str, workers: int, scheduler: str | None) -> ExecutorConfig | None:

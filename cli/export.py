@@ -6,7 +6,7 @@ from enum import StrEnum
 
 import typer
 
-from .app import Done, command, episodes_option, split_list, workspace_argument
+from .app import Done, choice, command, episodes_option, split_list, workspace_argument
 from .executor_options import (
     executor_config,
     executor_option,
@@ -118,7 +118,10 @@ def export_command(
         2, "--jpegxl-effort", help="JPEG XL encoder effort 1-9 of camera0_rgb (umi-zarr, jpegxl)."
     ),
     mcap_video: str = typer.Option(
-        "jpeg", "--mcap-video", help="MCAP camera encoding: jpeg (CompressedImage) or h264."
+        "jpeg",
+        "--mcap-video",
+        click_type=choice("jpeg", "h264"),
+        help="MCAP camera encoding: jpeg (CompressedImage) or h264.",
     ),
     mcap_image_height: int = typer.Option(
         480, "--mcap-image-height", help="MCAP image height, pixels (aspect ratio kept)."
@@ -145,7 +148,10 @@ def export_command(
         " (one process unless --workers or a URL output)",
     ),
     scheduler: str | None = scheduler_option(),
-    workers: int = workers_option(f"Processes writing episode shards ({SHARDED}; sharded)"),
+    workers: int = workers_option(
+        f"Processes writing episode shards ({SHARDED}; sharded)",
+        zero="one process (one per core with a URL output or --executor dask)",
+    ),
 ) -> Done:
     """Export episodes as a UMI/ManiWAV zarr, a LeRobot v3.0 dataset, MCAP files for
     Foxglove, or parquet tables.

@@ -6,14 +6,14 @@ import os
 
 import typer
 
-from .app import WORKSPACE_DEFAULT, Done, command
+from .app import WORKSPACE_DEFAULT, Done, command, next_step
 from .executor_options import (
     executor_config,
     executor_option,
     scheduler_option,
     workers_option,
 )
-from .output import error, log, plural, result
+from .output import duration, error, log, plural, result
 from .progress import progress_bar
 
 
@@ -82,7 +82,7 @@ def ingest_command(
     ok = list(summary.ingested)
     result(
         f"{plural(summary.recordings, 'recording')} in {summary.workspace} "
-        f"({summary.hours:.3f} h): {len(ok)} ingested, "
+        f"({duration(3600 * summary.hours)}): {len(ok)} ingested, "
         f"{len(summary.skipped)} unchanged, {len(summary.failed)} failed"
     )
     for rec_id in summary.rebuilt:
@@ -104,6 +104,8 @@ def ingest_command(
         "kept": list(summary.kept),
         "warnings": [{"recording_id": r, "warning": w} for r, w in summary.warnings],
     }
+    if summary.recordings > len(summary.failed):
+        result(next_step("split", output))
     failure = None
     if summary.failed:
         failure = ManiwavError(

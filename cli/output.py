@@ -96,6 +96,15 @@ def emit_json(
     _write(json.dumps(document, default=str), sys.stdout)
 
 
+def duration(seconds: float) -> str:
+    """A length of time as a person reads it: ``47.0 s``, ``12.5 min``, ``3.40 h``."""
+    if seconds < 100:
+        return f"{seconds:.1f} s"
+    if seconds < 6000:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.2f} h"
+
+
 def plural(n: int, noun: str, plural_form: str | None = None) -> str:
     """``"1 copy"``, ``"2 copies"``, ``"0 errors"``."""
     if n == 1:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from .app import Done, command, workspace_argument
+from .app import Done, choice, command, next_step, workspace_argument
 from .output import log, plural, result
 
 _DROPPED_SHOWN = 50
@@ -25,6 +25,7 @@ def split_command(
     by: str = typer.Option(
         "file",
         "--by",
+        click_type=choice("file", "umi-plan", "hilight", "imu-still", "csv"),
         help="Where boundaries come from: file (one episode per recording), umi-plan (UMI's "
         "dataset_plan.pkl or camera_trajectory.csv), hilight (GoPro HiLight tags), imu-still "
         "(gripper held still), csv (your own). Default: file.",
@@ -52,6 +53,7 @@ def split_command(
     hilight_mode: str = typer.Option(
         "cuts",
         "--hilight-mode",
+        click_type=choice("cuts", "pairs"),
         help="--by hilight: cuts (every tag splits) or pairs (tags 1-2, 3-4 ... are start and end). Default: cuts.",
     ),
     still_s: float = typer.Option(
@@ -117,6 +119,7 @@ def split_command(
             f"  gripper width of {g['recording_id']}: {g['width_source']}, "
             f"{g.get('frames_without_width', 0)} frame(s) without{note}"
         )
+    result(next_step("report", workspace) + "   (look at the episodes before exporting them)")
     return Done(
         {
             "path": str(summary.path),

@@ -6,7 +6,7 @@ normalized 16 x 10 action. It exercises everything a policy package uses: the da
 its normalizer, the validation split, online noise augmentation, DataLoader workers.
 
     maniwav demo                                  # writes maniwav-demo/
-    python examples/train_tiny.py                 # trains on maniwav-demo/exports/dataset.zarr.zip
+    python examples/train_tiny.py                 # trains on maniwav-demo/workspace/export/dataset.zarr.zip
     python examples/train_tiny.py --export my.zarr.zip --noise maniwav-demo/noise --workers 2
 
 Without ``--export`` and without a ``maniwav-demo`` folder, a small export is generated in a
@@ -26,7 +26,7 @@ from torch.utils.data import DataLoader
 
 from maniwav_data.torch import DatasetConfig, ManiwavDataset, Normalizer
 
-DEMO_EXPORT = Path("maniwav-demo/exports/dataset.zarr.zip")
+DEMO_EXPORT = Path("maniwav-demo/workspace/export/dataset.zarr.zip")
 LOWDIM = ("robot0_eef_pos", "robot0_eef_rot_axis_angle", "robot0_gripper_width")
 
 
@@ -94,8 +94,9 @@ def main() -> None:
         print("no --export and no maniwav-demo/: generating a small export ...", flush=True)
         path = write_training_export(tmp.name)
     noise = args.noise
-    if noise is None and (path.parent.parent / "noise" / "esc50").is_dir():
-        noise = path.parent.parent / "noise"  # next to maniwav demo's exports/
+    demo_root = path.parent.parent.parent  # maniwav-demo/workspace/export/dataset.zarr.zip
+    if noise is None and (demo_root / "noise" / "esc50").is_dir():
+        noise = demo_root / "noise"  # the demo's generated noise folders
 
     config = DatasetConfig(val_ratio=0.34, seed=42)
     probe = ManiwavDataset(path, config)

@@ -150,18 +150,13 @@ def run_demo(
     step("calibration", run_calibrate)
     step("episodes", run_split)
     step("augment", run_augment)
-    exports = {
-        "umi-zarr": "dataset.zarr.zip",
-        "lerobot": "lerobot",
-        "mcap": "dataset.mcap",
-        "parquet": "tables",
-    }
     for fmt in FORMATS:
 
         def run_export(fmt: str = fmt) -> tuple[Path | str, str]:
-            out = root / "exports" / exports.get(fmt, fmt)
+            # where `maniwav export WS -f FMT` writes by default (WS/export/...), so the
+            # demo's folders are the ones the docs and --help name
             s = export_workspace(
-                ws, fmt, out, include_augmented=fmt == "umi-zarr", progress=no_progress
+                ws, fmt, None, include_augmented=fmt == "umi-zarr", progress=no_progress
             )
             variants = sum("+" in e for e in s.episodes)  # export ids <episode>+<variant>
             counted = f"{len(s.episodes) - variants} episodes" + (
@@ -175,7 +170,7 @@ def run_demo(
         step(f"export {fmt}", run_export)
 
     def run_report() -> tuple[Path | str, str]:
-        r = build_report(ws, root / "report", workers=workers)
+        r = build_report(ws, None, workers=workers)  # WS/report, as `maniwav report` does
         counts = (
             ", ".join(  # "0 errors, 1 warning, 3 info"
                 f"{r.counts[k]} {k}" + ("" if r.counts[k] == 1 or k == "info" else "s")

@@ -330,21 +330,26 @@ def test_results_go_to_stdout_and_quiet_prints_nothing_else(workspace: Path):
     assert quiet.returncode == 0 and quiet.stdout == "" and quiet.stderr == ""
 
 
-def test_report_json_to_a_pipe_and_the_html_report_is_kept(workspace: Path, tmp_path: Path):
+def test_report_json_to_a_pipe_replaces_the_html_report_with_a_note(
+    workspace: Path, tmp_path: Path
+):
     out = tmp_path / "report"
     html = maniwav("report", str(workspace), "-o", str(out), "--thumbnails", "1", "-j", "1")
     assert html.returncode == 0, html.stderr
     assert "0 errors, 1 warning, " in html.stdout  # plural forms (the fixtures: one warning)
     assert (out / "index.html").is_file()
-    page = (out / "index.html").read_bytes()
     # `| jq` gets the report and nothing else
-    piped = maniwav("report", str(workspace), "-o", str(out), "-f", "json", "-q")
-    assert piped.returncode == 0 and piped.stderr == ""
+    piped = maniwav("report", str(workspace), "-o", str(out), "-f", "json")
+    assert piped.returncode == 0
     report = json.loads(piped.stdout)
     validate(report, "report")
     assert report["format"] == "json"
-    assert (out / "index.html").read_bytes() == page  # -f json kept the HTML report
+    # the pages of the older run would contradict report.json: removed, and said so
+    assert sorted(p.name for p in out.iterdir()) == ["report.json"]
+    assert "note: removed the HTML pages" in piped.stderr
     assert json.loads((out / "report.json").read_text())["format"] == "json"
+    quiet = maniwav("report", str(workspace), "-o", str(out), "-f", "json", "-q")
+    assert quiet.returncode == 0 and quiet.stderr == "" and json.loads(quiet.stdout)
     summary = summary_of(maniwav("report", str(workspace), "-o", str(out), "-f", "json", "--json"))
     assert summary["status"] == "ok" and summary["result"]["counts"] == report["counts"]
 

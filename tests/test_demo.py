@@ -42,14 +42,15 @@ def test_demo_runs_every_stage_and_says_where_results_are(tmp_path: Path):
     calibration = read_json(out / "workspace" / "calibration.json", "calibration")
     assert calibration["audio_video_offset_s"] == pytest.approx(0.06, abs=0.5 / 59.94)
     assert len(Workspace.open(out / "workspace").episodes()) == 1
-    for name in ("dataset.zarr.zip", "lerobot/meta/info.json", "dataset.mcap", "tables"):
-        assert (out / "exports" / name).exists(), name
-    assert (out / "exports" / "dataset.mcap").is_file()  # one MCAP file, as its name says
+    # the exports are where `maniwav export` writes by default
+    for name in ("dataset.zarr.zip", "lerobot/meta/info.json", "mcap", "tables"):
+        assert (out / "workspace" / "export" / name).exists(), name
+    assert list((out / "workspace" / "export" / "mcap").glob("*.mcap"))  # one per episode
     # the listing is the result: on stdout, in English counts
     assert "export mcap" in result.stdout and " x 1 copy," in result.stdout
     assert re.search(r"\b(0|[2-9]) (error|warning)\b|\b1 copies\b", result.stdout) is None
-    assert (out / "report" / "index.html").is_file()
-    assert str(out / "report" / "index.html") in text.replace("\n", "")
+    assert (out / "workspace" / "report" / "index.html").is_file()
+    assert str(out / "workspace" / "report" / "index.html") in text.replace("\n", "")
 
 
 def test_demo_refuses_to_replace_a_folder_without_force(tmp_path: Path):

@@ -314,6 +314,6 @@ def test_the_cli_splits_and_reports_and_bad_requests_fail(umi):
     assert result.exit_code == 0, result.output
     assert len(Workspace.open(root / "ws").episodes()) == len(truth.plan_episodes)
     result = runner.invoke(_app(), ["split", str(root / "ws"), "--by", "frames"])
-    assert isinstance(result.exception, ConfigError)
+    assert result.exit_code == ConfigError.exit_code == 2  # refused while parsing: a choice
     with pytest.raises(WorkspaceError, match="no episodes"):
         split_workspace(root / "ws", "umi-plan", SplitOptions(min_frames=10_000))

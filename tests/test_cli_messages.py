@@ -214,3 +214,15 @@ def test_progress_lines_off_a_terminal(workspace: Path, tmp_path: Path) -> None:
     quiet = maniwav("report", str(workspace), "-o", str(tmp_path / "q"), "-f", "json", "-q",
                     env={"MANIWAV_PROGRESS_S": "0"})  # fmt: skip
     assert quiet.returncode == 0 and quiet.stderr == ""
+
+
+def test_the_bar_on_a_terminal_shows_the_time_left(workspace: Path, tmp_path: Path) -> None:
+    from test_cli import _on_a_terminal
+
+    out = tmp_path / "r"
+    drawn = _on_a_terminal(
+        ["report", str(workspace), "-o", str(out), "-f", "json"], {"TERM": "xterm-256color"}
+    )
+    # rich's bar: items done, elapsed, then "eta" and the time left (-:--:-- until known)
+    assert re.search(r"report.*\d+/\d+.*\d:\d\d:\d\d.*eta.*(\d|-):[\d-]{2}:[\d-]{2}", drawn), drawn
+    assert "items/s" not in drawn  # no plain lines on a terminal

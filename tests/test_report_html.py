@@ -89,3 +89,41 @@ def test_hundreds_of_episodes_are_paginated(hero7_report: Path, tmp_path: Path) 
     last = pages[-1].read_text()
     assert 'href="../index.html"' in last and f'href="{page_name(1)}"' in last
     assert f"pages/{page_name(15)}#gopro-hero7-e299" in index
+
+
+def test_recordings_without_a_camera_are_listed_as_what_they_are(
+    hero7_report: Path, tmp_path: Path
+) -> None:
+    """A file that names no camera (a generated or converted clip) is not a camera row
+    with a blank model and serial."""
+    out = tmp_path / "nocam"
+    shutil.copytree(hero7_report, out)
+    doc = read_json(out / "report.json", "report")
+    assert doc["dataset"]["cameras"][0]["model"] == "HERO7 Black"  # the real fixture
+    (rec,) = doc["recordings"]
+    rec["camera"] = {"model": None, "serial": None, "firmware": None}
+    doc["dataset"]["cameras"] = [{"model": None, "serial": None, "firmware": None, "recordings": 1}]
+    write_html(out, doc)
+    index = (out / "index.html").read_text()
+    cameras = index.split("<h2>Cameras</h2>")[1].split("<h2>")[0]
+    assert "<table>" not in cameras and "None" not in cameras
+    assert "1 recording does not come from a camera" in cameras and rec["recording_id"] in cameras
+
+
+def test_values_read_in_human_units() -> None:
+    from maniwav_data.report.words import check_label, duration, field_label, quantity
+
+    assert quantity(48000.0, "Hz") == "48 kHz" and quantity(150.0, "Hz") == "150 Hz"
+    assert quantity(2e-05, "fraction") == "0.002 %" and quantity(0.005, "fraction") == "0.5 %"
+    assert quantity(0.05, "s") == "50 ms" and quantity(1.0, "s") == "1.0 s"
+    assert quantity(0.02, "full scale") == "2 % of full scale"
+    assert quantity(0.006177, "ms") == "0.0062 ms" and quantity(1.25, "ms") == "1.2 ms"
+    assert quantity(-70.0, "dBFS") == "-70 dBFS" and quantity(1, "frames") == "1 frame"
+    assert duration(0.013 * 3600) == "46.8 s" and duration(900) == "15.0 min"
+    assert duration(5 * 3600) == "5.00 h"
+    assert field_label("mix.p_background") == (
+        "background noise probability per window",
+        "probability",
+    )
+    assert field_label("mix.new_gain_db") == ("new gain", "dB")  # unknown keys in words too
+    assert check_label("av_duration_mismatch") == "audio/video duration mismatch"

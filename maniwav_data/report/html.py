@@ -36,7 +36,7 @@ header{background:#20232a;color:#fff;padding:14px 24px}header h1{margin:0;font-s
 header p{margin:4px 0 0;color:#c8c8c8}main{padding:12px 24px 40px;max-width:1400px}
 h2{font-size:17px;margin:26px 0 8px;border-bottom:1px solid #ddd;padding-bottom:4px}
 table{border-collapse:collapse;background:#fff;margin:6px 0}th,td{border:1px solid #e0e0e0;padding:3px 8px;text-align:left;vertical-align:top}
-th{background:#f0f0f3}td.num{text-align:right;font-variant-numeric:tabular-nums}
+th{background:#f0f0f3}td.num{text-align:right;font-variant-numeric:tabular-nums;white-space:nowrap}
 .sev{font-weight:600;border-radius:3px;padding:0 6px}.sev-error{background:#fde2e1;color:#a30d0d}
 .sev-warning{background:#fff1c7;color:#7a5200}.sev-info{background:#e3eefc;color:#1d4f91}.sev-ok{background:#e3f6e5;color:#1f6b2b}
 .card{background:#fff;border:1px solid #ddd;border-radius:6px;padding:10px 14px;margin:14px 0}
@@ -257,7 +257,7 @@ def _checks(doc: dict[str, Any]) -> str:
                 f'{esc(words.check_label(c["check"]))}<br><code class="key">{esc(c["check"])}</code>',
                 status,
                 esc(c["description"]),
-                esc(words.quantity(c["threshold"], c["unit"])),
+                esc(_threshold(c, doc["thresholds"])).replace(" ", "&nbsp;"),  # one line
                 esc(c["fired"]),
                 esc(shown or "–"),
             ]
@@ -267,6 +267,15 @@ def _checks(doc: dict[str, Any]) -> str:
         rows,
         numeric=(4,),
     )
+
+
+def _threshold(check: dict[str, Any], thresholds: dict[str, Any]) -> str:
+    """A check's threshold in its unit; a range where the check has two bounds."""
+    low = words.quantity(check["threshold"], check["unit"])
+    high = thresholds.get("imu_rate_max_hz") if check["check"] == "imu_rate" else None
+    if high is None or check["threshold"] is None:
+        return low
+    return f"{words.number(check['threshold'])}–{words.quantity(high, check['unit'])}"
 
 
 def _glance(doc: dict[str, Any], page_of: dict[str, str]) -> str:
@@ -526,7 +535,7 @@ def _episode_card(e: dict[str, Any], findings: list[dict[str, Any]]) -> str:
     meta = (
         f"recording <b>{esc(e['recording_id'])}</b> · {fmt(e['start_s'], 2)}–{fmt(e['end_s'], 2)} s "
         f"({fmt(e['duration_s'], 2)} s, {e['n_frames']} frames) · contact sound in "
-        f"{100 * e['contact_share']:.1f}% of the episode · {len(e['onsets_s'])} onset(s) · peak "
+        f"{words.percent(e['contact_share'])} of the episode · {len(e['onsets_s'])} onset(s) · peak "
         f"{fmt(e['peak'], 3)} · RMS {fmt(e['rms_db'], 1)} dBFS"
     )
     if e.get("task"):

@@ -140,7 +140,8 @@ def _check_page(browser: Browser, url: str, widths: tuple[int, ...] = (1400, 100
             {"width": width, "height": 1000, "deviceScaleFactor": 1, "mobile": False},
         )
         browser.open(url + "?check-images")
-        assert browser.wait_for("document.documentElement.dataset.imagesLoaded") == "ok"
+        loaded = browser.wait_for("document.documentElement.dataset.imagesLoaded")
+        assert loaded == "ok", (url, width, browser.evaluate(IMAGES))
         assert browser.evaluate("document.documentElement.dataset.errors") == "0"
         assert browser.evaluate(LAYOUT_PROBLEMS) == [], (url, width)
     browser.call(

@@ -74,7 +74,15 @@ SCRIPT = """
       root.dataset.imagesBroken=String(bad.length);
       root.dataset.imagesLoaded=bad.length?"failed":"ok";
     }
-    done();  // the load event waits for every image that was not lazy
+    // the load event waits for the images that were loading when it fired; an image
+    // made eager after that (?check-images) or revalidated on a reload may still be
+    // on its way: wait for each such image's own load or error event
+    var pending = imgs.filter(function(i){return !i.complete && i.loading !== "lazy";});
+    Promise.all(pending.map(function(i){
+      return new Promise(function(ok){
+        i.addEventListener("load", ok); i.addEventListener("error", ok);
+      });
+    })).then(done);
   });
 })();
 """

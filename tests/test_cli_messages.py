@@ -226,3 +226,11 @@ def test_the_bar_on_a_terminal_shows_the_time_left(workspace: Path, tmp_path: Pa
     # rich's bar: items done, elapsed, then "eta" and the time left (-:--:-- until known)
     assert re.search(r"report.*\d+/\d+.*\d:\d\d:\d\d.*eta.*(\d|-):[\d-]{2}:[\d-]{2}", drawn), drawn
     assert "items/s" not in drawn  # no plain lines on a terminal
+
+
+def test_a_mistyped_episode_id_gets_a_suggestion(workspace: Path) -> None:
+    assert maniwav("split", str(workspace), "-q").returncode == 0
+    proc = maniwav("report", str(workspace), "-f", "json", "-e", "gopro-hero7-e00", "-q")
+    assert proc.returncode == 4
+    [line] = proc.stderr.splitlines()
+    assert line.startswith("ERROR: ") and "did you mean 'gopro-hero7-e000'?" in line, line

@@ -270,5 +270,10 @@ def select(episodes: list[Episode], wanted: list[str] | None) -> list[Episode]:
     by_key = {e.episode_id: e for e in episodes} | {str(e.episode_index): e for e in episodes}
     missing = [w for w in wanted if w not in by_key]
     if missing:
-        raise WorkspaceError(f"no such episode(s): {', '.join(missing)}")
+        import difflib
+
+        ids = [e.episode_id for e in episodes]
+        close = difflib.get_close_matches(missing[0], ids, n=1, cutoff=0.6)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise WorkspaceError(f"no such episode(s): {', '.join(missing)}{hint}")
     return [by_key[w] for w in wanted]

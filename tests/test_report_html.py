@@ -108,6 +108,13 @@ def test_recordings_without_a_camera_are_listed_as_what_they_are(
     cameras = index.split("<h2>Cameras</h2>")[1].split("<h2>")[0]
     assert "<table>" not in cameras and "None" not in cameras
     assert "1 recording does not come from a camera" in cameras and rec["recording_id"] in cameras
+    # a camera that records its firmware only is a camera, with what it did not record said
+    doc["dataset"]["cameras"][0]["firmware"] = "HD6.01.01.51.00"
+    rec["camera"]["firmware"] = "HD6.01.01.51.00"
+    write_html(out, doc)
+    cameras = (out / "index.html").read_text().split("<h2>Cameras</h2>")[1].split("<h2>")[0]
+    assert "model not recorded" in cameras and "serial not recorded" in cameras
+    assert "HD6.01.01.51.00" in cameras and "not come from a camera" not in cameras
 
 
 def test_values_read_in_human_units() -> None:

@@ -220,13 +220,13 @@ def _cameras(doc: dict[str, Any]) -> str:
     are (a generated clip, an edited or converted file), not as a blank camera."""
     cams, unnamed = [], 0
     for c in doc["dataset"]["cameras"]:
-        if c["model"] is None and c["serial"] is None:
+        if c["model"] is None and c["serial"] is None and c["firmware"] is None:
             unnamed += c["recordings"]
             continue
-        cams.append(
+        cams.append(  # a camera that records only some of its identity says which
             [
-                esc(c["model"] or "unknown model"),
-                esc(c["serial"] or "no serial recorded"),
+                esc(c["model"] or "model not recorded"),
+                esc(c["serial"] or "serial not recorded"),
                 esc(c["firmware"] or "–"),
                 esc(c["recordings"]),
             ]
@@ -238,16 +238,14 @@ def _cameras(doc: dict[str, Any]) -> str:
         ids = [
             r["recording_id"]
             for r in doc["recordings"]
-            if r["status"] == "ok"
-            and not (r.get("camera") or {}).get("model")
-            and not (r.get("camera") or {}).get("serial")
+            if r["status"] == "ok" and not any((r.get("camera") or {}).values())
         ]
         shown = ", ".join(ids[:12]) + (f" … (+{len(ids) - 12})" if len(ids) > 12 else "")
         out += (
             f"<p>{esc(words.quantity(unnamed, ''))} "
             f"{'recording does' if unnamed == 1 else 'recordings do'} not come from a camera "
-            "that names itself (no model or serial in the file: a generated, edited or "
-            f"converted clip): {esc(shown)}</p>"
+            "(no model, serial or firmware in the file: a generated, edited or converted "
+            f"clip): {esc(shown)}</p>"
         )
     if not cams and not unnamed:
         out += "<p>No recordings ingested.</p>"

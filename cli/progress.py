@@ -77,7 +77,10 @@ class ProgressLines:
         self.last = event
         finished = event.total is not None and event.done >= event.total
         due = self.last_line is not None and now - self.last_line >= self.interval_s
-        if (due and not finished) or (finished and self.printed):
+        # the end of a step gets a line when lines were printed or the step took long
+        # (one slow item reports only its end)
+        long = self.start is not None and now - self.start >= self.interval_s
+        if (due and not finished) or (finished and (self.printed or long)):
             self.write(self.line(event, now))
             self.printed += 1
             self.last_line = now

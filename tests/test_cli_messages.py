@@ -197,6 +197,15 @@ def test_progress_lines_give_done_rate_and_time_left() -> None:
         short(ProgressEvent("ingest", done, 2))
     short.finish()
     assert quick == []
+    # one slow item: its end is said
+    slow: list[str] = []
+    one = ProgressLines("export", interval_s=5.0, write=slow.append, clock=lambda: now[0])
+    now[0] = 0.0
+    one(ProgressEvent("export", 0, 1))
+    now[0] = 65.0
+    one(ProgressEvent("export", 1, 1))
+    one.finish()
+    assert slow == ["export: 1/1 items (100 %), 0.92 items/min, done in 1:05"]
 
 
 def test_progress_lines_off_a_terminal(workspace: Path, tmp_path: Path) -> None:

@@ -93,7 +93,12 @@ def export_command(
     require_poses: bool = typer.Option(
         False, "--require-poses", help="Fail when an episode has no poses. Default: export without."
     ),
-    force: bool = typer.Option(False, "--force", help="Replace an existing output."),
+    force: bool = typer.Option(
+        False,
+        "--force",
+        help="Replace an existing output that an earlier maniwav export wrote (never a "
+        "folder or file of your own).",
+    ),
     samples_per_block: int = typer.Option(
         800,
         "--samples-per-block",

@@ -44,11 +44,12 @@ from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Recording, Workspace
 from maniwav_data.tags import TagReader
 
+from .ownership import EXPORT_INFO_FILE, check_replaceable
+
 FORMATS = ("umi-zarr", "lerobot", "mcap", "parquet")
 SHARDED_FORMATS = ("umi-zarr", "lerobot")
 """Formats that can be written as parallel episode shards (:mod:`.sharded`)."""
 EXPORT_FORMAT_VERSION = 1
-EXPORT_INFO_FILE = "export_info.json"
 COMMIT_KEYS: dict[str, tuple[str, ...]] = {
     "umi-zarr": (".zattrs", ".zmetadata", ".zgroup"),
     "lerobot": ("meta/info.json",),
@@ -545,12 +546,17 @@ def resolve_output(ws: Workspace, fmt: str, out: str | Path | None, force: bool)
     when either is on object storage).
 
     Raises:
-        ExportError: when it exists and ``force`` is not set.
+        ExportError: when it exists and ``force`` is not set, or it is not an earlier
+            maniwav export (:func:`~.ownership.check_replaceable`: ``--force`` never
+            replaces a folder or file of the user's own).
     """
     target = out if out is not None else ws.path(DEFAULT_OUTPUTS[fmt])
     folder, name = parent_and_name(target)
-    if folder.exists(name) and not force:
-        raise ExportError("output already exists; pass --force to replace it", target)
+    if is_url(target):
+        if folder.exists(name) and not force:
+            raise ExportError("output already exists; pass --force to replace it", target)
+    else:
+        check_replaceable(Path(str(target).removeprefix("file://")), force)
     return target if is_url(target) else Path(target)
 
 

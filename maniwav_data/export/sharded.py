@@ -56,6 +56,7 @@ from .common import (
     export_info,
     shard_groups,
 )
+from .ownership import check_replaceable
 from .umi_zarr import _AUDIO_CHUNK_SAMPLES, _CHUNK_BYTES, export_umi_zarr
 from .zarr_v2 import RowStream, V2Store, rows_per_chunk
 
@@ -656,7 +657,9 @@ def run_sharded(
         request, latency=str(latency) if isinstance(latency, Path) else latency
     )
     plan = _shard_plan(ws, request)
-    if _output_exists(out_s, format) and not force:
+    if not is_url(out_s):
+        check_replaceable(Path(out_s), force)
+    elif _output_exists(out_s, format) and not force:
         raise ExportError("output already exists; pass --force to replace it", out_s)
     shards = shards_location(out_s)
     fs, root = filesystem(shards)

@@ -20,12 +20,13 @@ from .progress import progress_bar
     ],
 )
 def demo_command(
-    output: Path = typer.Option(
-        Path("maniwav-demo"),
+    output: Path | None = typer.Option(
+        None,
         "-o",
         "--output",
         metavar="FOLDER",
-        help="Folder to write the demo into. Default: ./maniwav-demo.",
+        help="Folder to write the demo into. Default: ./maniwav-demo, replaced on every "
+        "run when it holds an earlier demo.",
     ),
     demos: int = typer.Option(2, "--demos", min=1, help="Generated demonstrations. Default: 2."),
     duration: float = typer.Option(
@@ -35,7 +36,9 @@ def demo_command(
         0, "--workers", "-j", help="Processes per stage; 0 = one per core. Default: 0."
     ),
     force: bool = typer.Option(
-        False, "--force", help="Replace the output folder if it holds an earlier demo."
+        False,
+        "--force",
+        help="Replace an -o folder that holds an earlier demo (never a folder of your own).",
     ),
 ) -> Done:
     """Run every stage on a generated sample session and print where the results are.

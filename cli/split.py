@@ -22,12 +22,13 @@ _DROPPED_SHOWN = 50
 )
 def split_command(
     workspace: str = workspace_argument("after maniwav ingest"),
-    by: str = typer.Option(
-        "file",
+    by: str | None = typer.Option(
+        None,
         "--by",
         help="Where boundaries come from: file (one episode per recording), umi-plan (UMI's "
         "dataset_plan.pkl or camera_trajectory.csv), hilight (GoPro HiLight tags), imu-still "
-        "(gripper held still), csv (your own). Default: file.",
+        "(gripper held still), csv (your own). Default: csv with --csv, umi-plan with "
+        "--plan, else file.",
     ),
     min_frames: int = typer.Option(
         24, "--min-frames", help="Shorter episodes are dropped, frames. Default: 24 (as UMI)."
@@ -95,6 +96,7 @@ def split_command(
         task=task,
     )
     summary = split_workspace(as_path_or_url(workspace), by, options)
+    by = summary.source
     result(
         f"{plural(len(summary.episodes), 'episode')} from "
         f"{plural(summary.recordings, 'recording')} by {by}, "

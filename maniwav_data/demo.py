@@ -21,6 +21,7 @@ from .progress import ProgressCallback, ProgressEvent, no_progress
 
 DEMO_LATENCY_S = 0.06  # the paper's measured audio-after-image offset
 DEMO_MARKER = ".maniwav-demo"
+DEFAULT_DEMO_DIR = "maniwav-demo"
 
 
 @dataclass(frozen=True)
@@ -39,7 +40,7 @@ class DemoSummary:
 
 
 def run_demo(
-    root: str | Path,
+    root: str | Path | None = None,
     *,
     n_demos: int = 2,
     duration_s: float = 6.0,
@@ -50,13 +51,16 @@ def run_demo(
     """Generate a sample session under ``root`` and run every pipeline stage on it.
 
     Args:
-        root: a new (or, with ``force``, replaced) folder.
+        root: a new (or, with ``force``, replaced) folder; None is
+            :data:`DEFAULT_DEMO_DIR`, which is replaced on every run when it holds an
+            earlier demo (as ``maniwav demo`` without ``-o``).
         n_demos: demonstrations in the generated session.
         duration_s: length of each demonstration.
         workers: processes per stage (default: one per core).
 
     Raises:
-        ConfigError: when ``root`` exists and ``force`` is not set.
+        ConfigError: when ``root`` exists and ``force`` is not set, or it is not an
+            earlier demo's folder (no :data:`DEMO_MARKER`), ``force`` or not.
     """
     from maniwav_data.calibrate.run import calibrate_latency
     from maniwav_data.ingest.run import ingest
@@ -68,6 +72,8 @@ def run_demo(
     from .split import split_workspace
     from .synth.noise import write_esc50_like, write_robot_noise
 
+    if root is None:
+        root, force = Path(DEFAULT_DEMO_DIR), True  # the user's own folders stay refused
     root = Path(root)
     if root.exists():
         if not force:

@@ -69,3 +69,22 @@ def test_demo_refuses_to_replace_a_folder_without_force(tmp_path: Path):
     )
     assert forced.returncode == 2 and "is not a demo folder" in forced.stderr
     assert (tmp_path / "mine" / "thesis.tex").read_text() == "my work"
+
+
+def test_demo_run_twice_replaces_its_default_folder(tmp_path: Path):
+    """docs/demo.md: the default folder is replaced on every run (it failed the second
+    time with "exists; pass --force"); a folder of the user's own there is still kept."""
+    command = [sys.executable, "-m", "maniwav_cli", "demo", "--demos", "1", "--duration", "4"]
+    for _ in range(2):
+        run = subprocess.run([*command, "-j", "1"], cwd=tmp_path, capture_output=True, text=True)
+        assert run.returncode == 0, run.stderr
+        assert (tmp_path / "maniwav-demo" / "report" / "index.html").is_file()
+    ws = Workspace.open(tmp_path / "maniwav-demo" / "workspace")
+    assert len(ws.episodes()) == 1
+    mine = tmp_path / "other"
+    mine.mkdir()
+    (mine / "maniwav-demo").mkdir()
+    (mine / "maniwav-demo" / "thesis.tex").write_text("my work")
+    refused = subprocess.run(command, cwd=mine, capture_output=True, text=True)
+    assert refused.returncode == 2 and "is not a demo folder" in refused.stderr
+    assert (mine / "maniwav-demo" / "thesis.tex").read_text() == "my work"

@@ -317,3 +317,20 @@ def test_the_cli_splits_and_reports_and_bad_requests_fail(umi):
     assert isinstance(result.exception, ConfigError)
     with pytest.raises(WorkspaceError, match="no episodes"):
         split_workspace(root / "ws", "umi-plan", SplitOptions(min_frames=10_000))
+
+
+def test_csv_implies_by_csv_and_another_by_is_an_error(tmp_path: Path, gopro_dir: Path):
+    """`split ws --csv cuts.csv` without --by split by file and ignored the CSV."""
+    from maniwav_cli.app import main
+
+    ws = tmp_path / "ws"
+    ingest([gopro_dir / "hero7.mp4"], ws, workers=1)
+    rec = Workspace.open(ws).recordings()[0].recording_id
+    cuts = tmp_path / "cuts.csv"
+    cuts.write_text(f"recording,start_s,end_s\n{rec},1.0,4.0\n{rec},5.0,9.0\n")
+    assert main(["split", str(ws), "--csv", str(cuts), "-q"]) == 0
+    episodes = Workspace.open(ws).episodes()
+    assert len(episodes) == 2 and {e.source for e in episodes} == {"csv"}
+    before = (ws / "episodes.parquet").read_bytes()
+    assert main(["split", str(ws), "--by", "file", "--csv", str(cuts), "-q"]) == 2
+    assert (ws / "episodes.parquet").read_bytes() == before

@@ -126,18 +126,49 @@ def _propose(ws: Workspace, by: str, options: SplitOptions) -> tuple[Proposal, i
     raise ConfigError(f"--by must be one of {', '.join(SPLIT_SOURCES)}, got {by!r}")
 
 
+def source_of(by: str | None, options: SplitOptions) -> str:
+    """The split source: ``by``, or the one a source's own option names (``csv_path``:
+    ``csv``; ``plan_path``: ``umi-plan``), else ``file``.
+
+    Raises:
+        ConfigError: ``by`` names another source than such an option (``--csv`` with
+            ``--by file`` used to be ignored, and the table split by file).
+    """
+    implied = [
+        (source, flag)
+        for source, flag, value in (
+            ("csv", "--csv", options.csv_path),
+            ("umi-plan", "--plan", options.plan_path),
+        )
+        if value is not None
+    ]
+    if len(implied) > 1:
+        raise ConfigError("--csv and --plan are for different split sources; give one")
+    if not implied:
+        return by or "file"
+    source, flag = implied[0]
+    if by is not None and by != source:
+        raise ConfigError(f"{flag} is for --by {source}, not --by {by}; drop one of them")
+    return source
+
+
 def split_workspace(
-    workspace: str | Path | Workspace, by: str = "file", options: SplitOptions | None = None
+    workspace: str | Path | Workspace, by: str | None = None, options: SplitOptions | None = None
 ) -> SplitSummary:
     """Split the workspace (a folder, a URL or an opened :class:`Workspace`) into episodes
     and write the episodes table.
 
+    ``by`` is the source of the boundaries (:data:`SPLIT_SOURCES`); None means the one
+    the options imply (``csv_path``: csv, ``plan_path``: umi-plan), else ``file``.
+
     Raises:
-        ConfigError: on an unknown source or missing source option.
+        ConfigError: on an unknown source or missing source option, or an option of
+            another source than ``by``.
         WorkspaceError: when there is nothing to split, or no candidate survives.
         UnsafePickleError: when a UMI plan would run code.
     """
     opts = options or SplitOptions()
+    by = source_of(by, opts)
     ws = Workspace.of(workspace)
     proposal, n_recordings = _propose(ws, by, opts)
     candidates = proposal.candidates

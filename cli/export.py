@@ -87,6 +87,12 @@ def export_command(
         help="Audio-video offset in seconds (audio time minus video time of one event), or "
         "a calibration.json. Default: the workspace's calibration.json, else 0 s.",
     ),
+    allow_other_camera: bool = typer.Option(
+        False,
+        "--allow-other-camera",
+        help="Apply the calibration to recordings of another camera than the one it was "
+        "measured on (with a warning). Default: such an export is refused.",
+    ),
     include_augmented: bool = typer.Option(
         False, "--include-augmented", help="Also export augmented variants (maniwav augment)."
     ),
@@ -189,6 +195,7 @@ def export_command(
             options=options,
             executor=run_on,
             workers=workers or None,
+            allow_other_camera=allow_other_camera,
         )
     shards = (
         ""
@@ -201,7 +208,8 @@ def export_command(
         f"{plural(summary.n_frames, 'frame')}, "
         f"{plural(summary.n_audio_samples, 'audio sample')} -> {summary.output} "
         f"({summary.seconds:.1f} s, {summary.frames_per_s:.0f} frames/s{shards}); "
-        f"offset {summary.offset_s:+.4f} s ({summary.offset_source})"
+        f"offset {summary.offset_s:+.4f} s "
+        f"({'no calibration' if summary.offset_source == 'none' else summary.offset_source})"
     )
     for warning in summary.warnings:
         log(f"  warning: {warning}")

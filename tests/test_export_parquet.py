@@ -141,4 +141,9 @@ def test_cli_exports_the_chosen_episodes(gen: Generated, tmp_path: Path):
     # no --latency and no calibration.json: no offset, and the export says so
     assert episodes["audio_video_offset_s"][0] == 0.0
     info = json.loads((out / "export_info.json").read_text())
-    assert info["latency"] == {"audio_video_offset_s": 0.0, "source": "none"}
+    assert info["latency"] == {
+        "audio_video_offset_s": 0.0,
+        "source": "none",
+        "calibration_cameras": None,
+        "other_camera_allowed": False,
+    }

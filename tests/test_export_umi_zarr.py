@@ -79,6 +79,8 @@ def test_layout_matches_the_umi_replay_buffer(gen: Generated, exported):
     assert root.attrs["maniwav_export"]["latency"] == {
         "audio_video_offset_s": LATENCY_S,
         "source": "given",
+        "calibration_cameras": None,
+        "other_camera_allowed": False,
     }
 
 

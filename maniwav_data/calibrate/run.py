@@ -31,6 +31,7 @@ from maniwav_data.errors import (
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.media.frames import FrameRequest, iter_frames
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
+from maniwav_data.store.camera import camera_of
 from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.offset import CALIBRATION_FILE
 from maniwav_data.store.remote import is_url, object_info
@@ -52,7 +53,7 @@ from .latency import (
 )
 from .result import MotionTrace, RecordingCalibration
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the cameras it was measured on
 PLOT_SUFFIX = ".png"
 FAILED_PLOT_SUFFIX = ".failed.png"
 
@@ -398,9 +399,15 @@ def summary_line(r: RecordingCalibration) -> str:
 
 
 def calibration_document(
-    results: list[RecordingCalibration], config: CalibrationConfig, plot_name: str | None
+    results: list[RecordingCalibration],
+    config: CalibrationConfig,
+    plot_name: str | None,
+    cameras: dict[str, dict[str, Any]] | None = None,
 ) -> tuple[dict[str, Any], OffsetEstimate]:
     """The ``calibration.json`` document of per-recording results.
+
+    ``cameras``: ``{recording_id: {"model", "serial"}}``; the document records those of
+    the recordings in the estimate, the cameras the offset holds for.
 
     Raises:
         CalibrationError: when no recording gave an estimate.
@@ -427,6 +434,9 @@ def calibration_document(
         "n_taps": len(taps),
         "n_used": pooled.n_used,
         "recording_ids": [r.recording_id for r in ok],
+        "cameras": _distinct(
+            [(cameras or {}).get(r.recording_id, {"model": None, "serial": None}) for r in ok]
+        ),
         "recordings": [
             {
                 "recording_id": r.recording_id,
@@ -467,6 +477,14 @@ def calibration_document(
     }
     validate(doc, "calibration")
     return doc, pooled
+
+
+def _distinct(cameras: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    out: list[dict[str, Any]] = []
+    for camera in cameras:
+        if camera not in out:
+            out.append(camera)
+    return out
 
 
 @contextlib.contextmanager
@@ -583,7 +601,9 @@ def calibrate_latency(
         ordered = [results[rid] for rid in ids]
         plot_name = str(Path(out_name).with_suffix(PLOT_SUFFIX)) if plot else None
         try:
-            doc, pooled = calibration_document(ordered, cfg, plot_name)
+            doc, pooled = calibration_document(
+                ordered, cfg, plot_name, {rid: camera_of(ws.record(rid)) for rid in ids}
+            )
         except CalibrationError as err:
             if plot_name is None:
                 raise

@@ -22,6 +22,7 @@ import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from maniwav_data.errors import ConfigError
 from maniwav_data.execution.executor import Executor, ExecutorConfig
@@ -42,7 +43,9 @@ from .common import (
     block_starts,
     build_plan,
     cut_blocks,
+    export_info,
 )
+from .ownership import read_export_info, remote_export_info
 
 __all__ = [
     "BLOCK_RULE",
@@ -111,6 +114,7 @@ def export_workspace(
     options: ExportOptions | None = None,
     executor: ExecutorConfig | Executor | None = None,
     workers: int | None = None,
+    allow_other_camera: bool = False,
 ) -> ExportSummary:
     """Export the workspace's episodes in ``format``.
 
@@ -134,6 +138,10 @@ def export_workspace(
             the workspace at the same path.
         workers: run a sharded export on that many local processes (or, with a Dask
             config that starts a local cluster, that many Dask workers).
+        allow_other_camera: apply the calibration to recordings of a camera other than
+            the one it was measured on (each such recording is named in a warning);
+            without it such an export is refused. The export info records, per episode,
+            the camera and whether the offset was measured on it (``calibration_match``).
 
     Sharded when ``executor`` or ``workers`` is given or ``out`` is a URL (``s3://...``),
     for the formats in :data:`SHARDED_FORMATS` (umi-zarr, lerobot); the dataset equals
@@ -159,6 +167,7 @@ def export_workspace(
         require_poses=require_poses,
         force=force,
         options=options or ExportOptions(),
+        allow_other_camera=allow_other_camera,
     )
     # a URL output of a sharded format is written shard by shard (resumable); other
     # formats, and the default output of a workspace on object storage, are written here
@@ -170,7 +179,8 @@ def export_workspace(
     request.check()  # bad options are reported before the workspace is looked at
     ws = Workspace.of(ws_root)
     if sharded or (remote_out and format in SHARDED_FORMATS):
-        return _export_sharded(ws, request, progress, executor, workers)
+        summary = _export_sharded(ws, request, progress, executor, workers)
+        return _recorded(ws, summary, None)
     plan = build_plan(ws, request)
     if format == "umi-zarr":
         from .umi_zarr import export_umi_zarr as writer
@@ -186,7 +196,7 @@ def export_workspace(
         folder, name = parent_and_name(plan.destination)
         with folder.output(name, commit_keys=COMMIT_KEYS[format]) as tmp:
             writer(dataclasses.replace(plan, output=tmp), progress)
-    return ExportSummary(
+    summary = ExportSummary(
         format=format,
         output=plan.destination or plan.output,
         episodes=tuple(e.export_id for e in plan.episodes),
@@ -198,6 +208,24 @@ def export_workspace(
         warnings=plan.warnings,
         seconds=time.perf_counter() - t0,
     )
+    return _recorded(ws, summary, export_info(plan) if plan.destination else None)
+
+
+def _recorded(ws: Workspace, summary: ExportSummary, info: dict[str, Any] | None) -> ExportSummary:
+    """Record the finished export in the workspace (:mod:`~maniwav_data.store.export_records`);
+    a record that cannot be written is a warning, the export is complete."""
+    from maniwav_data.store.export_records import record_quietly
+
+    output = summary.output
+    if isinstance(output, Path):
+        output = output.absolute()
+        info = read_export_info(output)
+    elif info is None:
+        info = remote_export_info(str(output), summary.format)
+    problem = record_quietly(ws.location, str(output), info)
+    if problem is None:
+        return summary
+    return dataclasses.replace(summary, warnings=(*summary.warnings, problem))
 
 
 def _check_shardable(format: str, executor: ExecutorConfig | Executor | None) -> None:

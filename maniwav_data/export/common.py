@@ -32,6 +32,7 @@ from maniwav_data.errors import ConfigError, ExportError, MediaError, WorkspaceE
 from maniwav_data.media.allocator import keep_large_blocks_mapped
 from maniwav_data.media.frames import FrameRequest, iter_frames
 from maniwav_data.media.timebase import fraction_str
+from maniwav_data.store.camera import camera_label, camera_of, match_any
 from maniwav_data.store.episodes import (
     POSES_FILE,
     Episode,
@@ -39,6 +40,7 @@ from maniwav_data.store.episodes import (
     select,
 )
 from maniwav_data.store.location import parent_and_name
+from maniwav_data.store.offset import AppliedOffset, resolve_offset
 from maniwav_data.store.remote import is_url
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Recording, Workspace
@@ -224,6 +226,8 @@ class ExportRequest:
         require_poses: fail when an episode has no poses instead of exporting without.
         force: replace an existing output.
         options: tuning (block length, image size, codecs).
+        allow_other_camera: apply a calibration to recordings of a camera other than
+            the one it was measured on (with a warning) instead of refusing.
     """
 
     format: str = "umi-zarr"
@@ -234,6 +238,7 @@ class ExportRequest:
     require_poses: bool = False
     force: bool = False
     options: ExportOptions = field(default_factory=ExportOptions)
+    allow_other_camera: bool = False
 
     def check(self) -> None:
         """Raise :class:`ConfigError` for an unknown format or options out of range
@@ -317,6 +322,11 @@ class ExportPlan:
             without poses.
         warnings: what the export could not include and why (one line each).
         options: the tuning in effect.
+        calibration_cameras: the cameras the applied calibration was measured on (None:
+            a given offset, no calibration, or a calibration from before it said).
+        calibration_match: ``{recording_id: same|other|unknown|none|given}``, the offset
+            against each exported recording's camera (:mod:`maniwav_data.store.camera`).
+        other_camera_allowed: ``allow_other_camera`` was asked for.
     """
 
     workspace: Workspace
@@ -332,6 +342,9 @@ class ExportPlan:
     options: ExportOptions
     destination: str | None = None
     has_gripper_width: bool = False
+    calibration_cameras: tuple[dict[str, Any], ...] | None = None
+    calibration_match: dict[str, str] = field(default_factory=dict)
+    other_camera_allowed: bool = False
 
     @property
     def n_frames(self) -> int:
@@ -560,6 +573,56 @@ def resolve_output(ws: Workspace, fmt: str, out: str | Path | None, force: bool)
     return target if is_url(target) else Path(target)
 
 
+def _calibration_match(
+    recordings: list[Recording], applied: AppliedOffset, allow_other_camera: bool
+) -> tuple[dict[str, str], list[str]]:
+    """``({recording_id: match}, warnings)`` of the offset against each recording's camera.
+
+    Raises:
+        ExportError: the calibration was measured on another camera than some of the
+            recordings and ``allow_other_camera`` is not set.
+    """
+    if applied.source in ("none", "given"):
+        warnings = (
+            [
+                "no latency calibration: audio is exported at offset 0 s, unaligned by the "
+                "camera's audio-video latency; run `maniwav calibrate-latency` on a tap "
+                "recording of each camera, or pass --latency"
+            ]
+            if applied.source == "none"
+            else []
+        )
+        return {r.recording_id: applied.source for r in recordings}, warnings
+    if applied.cameras is None:
+        return {r.recording_id: "unknown" for r in recordings}, [
+            f"{applied.source} does not say which camera it was measured on (written before "
+            "calibrations recorded it); re-run `maniwav calibrate-latency` to check it "
+            "applies to these recordings"
+        ]
+    calibrated = list(applied.cameras)
+    match: dict[str, str] = {
+        r.recording_id: match_any(camera_of(r.raw), calibrated) for r in recordings
+    }
+    others = [r for r in recordings if match[r.recording_id] == "other"]
+    if not others:
+        return match, []
+    measured = ", ".join(camera_label(c) for c in calibrated)
+    shown = ", ".join(f"{r.recording_id} ({camera_label(camera_of(r.raw))})" for r in others[:3])
+    shown += " ..." if len(others) > 3 else ""
+    if not allow_other_camera:
+        raise ExportError(
+            f"the calibration was measured on {measured}, but {len(others)} recording(s) to "
+            f"export are from another camera: {shown}; calibrate each camera (`maniwav "
+            "calibrate-latency WS -r REC -o cal.json`, then export them with --latency "
+            "cal.json), or pass --allow-other-camera to apply it anyway",
+            applied.source,
+        )
+    return match, [
+        f"calibration measured on {measured} applied to {len(others)} recording(s) of "
+        f"another camera (--allow-other-camera): {shown}"
+    ]
+
+
 def _gripper_width(
     ws: Workspace, rec: Recording, ep: Episode, poses: EpisodePoses | None, tags: TagReader
 ) -> np.ndarray | None:
@@ -594,7 +657,8 @@ def build_plan(workspace: Workspace | str | Path, request: ExportRequest) -> Exp
     target = resolve_output(ws, fmt, request.out, request.force)
     # an output on object storage is written locally and uploaded when complete
     output = Path(parent_and_name(target)[1]) if isinstance(target, str) else target
-    offset_s, offset_source = ws.latency_offset(request.latency)
+    applied = resolve_offset(request.latency, ws.location)
+    offset_s, offset_source = applied.offset_s, applied.source
     poses = ws.poses()
     variants = _augmented_variants(ws) if include_augmented else {}
 
@@ -611,6 +675,10 @@ def build_plan(workspace: Workspace | str | Path, request: ExportRequest) -> Exp
                 f"{ep.recording_id} has {recordings[ep.recording_id].n_frames}",
                 root,
             )
+    match, calibration_warnings = _calibration_match(
+        list(recordings.values()), applied, request.allow_other_camera
+    )
+    warnings += calibration_warnings
     rates = {r.sample_rate_hz for r in recordings.values()}
     if len(rates) != 1:
         raise ExportError(
@@ -703,6 +771,9 @@ def build_plan(workspace: Workspace | str | Path, request: ExportRequest) -> Exp
         has_gripper_width=all(e.gripper_width_m is not None for e in planned),
         warnings=tuple(warnings),
         options=options,
+        calibration_cameras=applied.cameras,
+        calibration_match=match,
+        other_camera_allowed=request.allow_other_camera,
     )
 
 
@@ -722,6 +793,10 @@ def export_info(plan: ExportPlan, extra: dict[str, Any] | None = None) -> dict[s
         "latency": {
             "audio_video_offset_s": plan.offset_s,
             "source": plan.offset_source,
+            "calibration_cameras": None
+            if plan.calibration_cameras is None
+            else [dict(c) for c in plan.calibration_cameras],
+            "other_camera_allowed": plan.other_camera_allowed,
         },
         "audio": {
             "sample_rate_hz": plan.sample_rate_hz,
@@ -757,6 +832,10 @@ def export_info(plan: ExportPlan, extra: dict[str, Any] | None = None) -> dict[s
                 "audio_stop_sample": e.audio_stop_sample,
                 "has_poses": e.poses is not None,
                 "has_gripper_width": e.gripper_width_m is not None,
+                "camera": camera_of(e.recording.raw),
+                "calibration_match": plan.calibration_match.get(
+                    e.recording.recording_id, "unknown"
+                ),
             }
             for e in plan.episodes
         ],

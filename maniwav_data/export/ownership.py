@@ -51,26 +51,25 @@ def _read_small(path: Path) -> bytes | None:
         return None
 
 
-def _info_format(doc: dict[str, Any] | None) -> str | None:
-    """The format an export info says it describes, or None for anything else."""
-    if doc is None or doc.get("kind") != "maniwav-export":
+def _ours(doc: Any) -> dict[str, Any] | None:
+    """``doc`` when it is an export info (kind and a known format), else None."""
+    if not isinstance(doc, dict) or doc.get("kind") != "maniwav-export":
         return None
-    fmt = doc.get("format")
-    return fmt if fmt in OWN_ENTRIES else None
+    return doc if doc.get("format") in OWN_ENTRIES else None
 
 
-def _folder_format(folder: Path) -> str | None:
+def _folder_info(folder: Path) -> dict[str, Any] | None:
     info = _read_small(folder / EXPORT_INFO_FILE)
     if info is not None:
-        return _info_format(_json_of(info))
+        return _ours(_json_of(info))
     attrs = _read_small(folder / ZARR_ATTRS)
     if attrs is not None:
         doc = _json_of(attrs)
-        return _info_format(doc.get(ZARR_ATTR) if isinstance(doc, dict) else None)
+        return _ours(doc.get(ZARR_ATTR) if isinstance(doc, dict) else None)
     return None
 
 
-def _zip_format(path: Path) -> str | None:
+def _zip_info(path: Path) -> dict[str, Any] | None:
     try:
         with zipfile.ZipFile(path) as zf:
             entry = zf.getinfo(ZARR_ATTRS)
@@ -79,20 +78,47 @@ def _zip_format(path: Path) -> str | None:
             doc = _json_of(zf.read(entry))
     except (OSError, KeyError, zipfile.BadZipFile, ValueError):
         return None
-    return _info_format(doc.get(ZARR_ATTR) if isinstance(doc, dict) else None)
+    return _ours(doc.get(ZARR_ATTR) if isinstance(doc, dict) else None)
 
 
-def _mcap_format(path: Path) -> str | None:
+def _mcap_info(path: Path) -> dict[str, Any] | None:
     from mcap.reader import make_reader
 
     try:
         with path.open("rb") as fh:
             for record in make_reader(fh).iter_metadata():
                 if record.name == MCAP_METADATA:
-                    return _info_format(_json_of(record.metadata.get("export_info", "").encode()))
-    except Exception:
+                    return _ours(_json_of(record.metadata.get("export_info", "").encode()))
+    except Exception:  # any file mcap cannot read is not our export
         return None
     return None
+
+
+def read_export_info(target: Path) -> dict[str, Any] | None:
+    """The export info of the export at ``target`` (a folder, ``.zarr.zip`` or ``.mcap``
+    file), or None when ``target`` is not a maniwav export."""
+    if target.is_symlink():
+        return None
+    if target.is_file():
+        return _zip_info(target) if zipfile.is_zipfile(target) else _mcap_info(target)
+    return _folder_info(target) if target.is_dir() else None
+
+
+def remote_export_info(url: str, fmt: str) -> dict[str, Any] | None:
+    """The export info of a finished export on object storage (``export_info.json``, or
+    the zarr root attributes of a umi-zarr folder store), or None."""
+    from maniwav_data.store.remote import filesystem, join
+
+    try:
+        fs, root = filesystem(url)
+        if fmt == "umi-zarr":
+            if root.endswith(".zip"):
+                return None  # a ZIP store is read whole; its record is the plan's
+            doc = _json_of(fs.cat_file(join(root, ZARR_ATTRS)))
+            return _ours(doc.get(ZARR_ATTR) if isinstance(doc, dict) else None)
+        return _ours(_json_of(fs.cat_file(join(root, EXPORT_INFO_FILE))))
+    except (OSError, ValueError):
+        return None
 
 
 def foreign_reason(target: Path) -> str | None:
@@ -101,16 +127,17 @@ def foreign_reason(target: Path) -> str | None:
     if target.is_symlink():
         return "it is a symbolic link"
     if target.is_file():
-        fmt = _zip_format(target) if zipfile.is_zipfile(target) else _mcap_format(target)
-        return None if fmt is not None else "a file that no maniwav export wrote"
+        ours = _zip_info(target) if zipfile.is_zipfile(target) else _mcap_info(target)
+        return None if ours is not None else "a file that no maniwav export wrote"
     if not target.is_dir():
         return "not a regular file or folder"
     entries = sorted(p.name for p in target.iterdir())
     if not entries:
         return None  # an empty folder holds nothing to lose
-    fmt = _folder_format(target)
-    if fmt is None:
+    info = _folder_info(target)
+    if info is None:
         return f"a folder without a maniwav export's {EXPORT_INFO_FILE} or zarr attributes"
+    fmt = str(info["format"])
     own = OWN_ENTRIES[fmt]
     others = [
         name

@@ -50,6 +50,7 @@ from maniwav_data.execution.executor import (
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import write_json_atomic
 from maniwav_data.store.episodes import Episode, select
+from maniwav_data.store.export_records import read_records
 from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.remote import REPLACING_SUFFIX
 from maniwav_data.store.schema import validate
@@ -64,6 +65,7 @@ from .checks import (
     Finding,
     Severity,
     Thresholds,
+    check_export_calibration,
     check_failed,
     contact_unusable,
     damaged,
@@ -477,6 +479,7 @@ def build_report(
     done = 0
     progress(ProgressEvent("report", 0, total))
     findings: list[Finding] = [f for r in records for f in check_failed(r)]
+    findings += [f for r in read_records(ws.location) for f in check_export_calibration(r)]
     problems: list[str] = []
     stats: dict[str, RecordingStats] = {}
     with open_executor(executor, workers) as run_on:

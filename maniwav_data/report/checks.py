@@ -17,6 +17,8 @@ from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any, Literal
 
+from maniwav_data.store.camera import camera_label
+
 from .stats import RecordingStats
 
 Severity = Literal["info", "warning", "error"]
@@ -732,6 +734,40 @@ TAG_DETECTION = CheckSpec(
 )
 
 
+EXPORT_CALIBRATION = CheckSpec(
+    "export_calibration",
+    "warning",
+    "episode",
+    "",
+    None,
+    "episode exported without a latency calibration (audio at offset 0 s) or with one "
+    "measured on another camera (from the workspace's export records)",
+)
+
+
+def check_export_calibration(record: dict[str, Any]) -> list[Finding]:
+    """An export record (:mod:`maniwav_data.store.export_records`) -> one finding per
+    original episode whose offset was no calibration (``none``) or another camera's."""
+    info, output = record["export"], record["output"]
+    latency = info.get("latency") or {}
+    measured = latency.get("calibration_cameras") or []
+    on = ", ".join(camera_label(c) for c in measured) or "another camera"
+    out = []
+    for e in info.get("episodes") or []:
+        match = e.get("calibration_match")
+        if e.get("variant") is not None or match not in ("none", "other"):
+            continue
+        message = (
+            f"exported to {output} without a latency calibration (audio at offset 0 s); "
+            "run `maniwav calibrate-latency` and export again"
+            if match == "none"
+            else f"exported to {output} with a calibration measured on {on}, not on its "
+            f"camera {camera_label(e.get('camera'))}; calibrate that camera and export again"
+        )
+        out.append(_f(EXPORT_CALIBRATION, e["recording_id"], None, None, message, e["episode_id"]))
+    return out
+
+
 RECORDING_CHECKS: tuple[tuple[CheckSpec, RecordingCheck], ...] = (
     (CLIPPING, check_clipping),
     (DEAD_MIC, check_dead_mic),
@@ -761,6 +797,7 @@ CHECKS: tuple[CheckSpec, ...] = (
     *(s for s, _ in RECORDING_CHECKS),
     *(s for s, _ in EPISODE_CHECKS),
     TAG_DETECTION,
+    EXPORT_CALIBRATION,
 )
 
 

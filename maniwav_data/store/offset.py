@@ -12,7 +12,9 @@ it matters at deployment, the offset matters for training data.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from maniwav_data.errors import ConfigError
 
@@ -21,9 +23,35 @@ from .location import Location, parent_and_name
 CALIBRATION_FILE = "calibration.json"
 
 
+@dataclass(frozen=True)
+class AppliedOffset:
+    """The offset to apply, where it came from and which cameras it was measured on.
+
+    Attributes:
+        offset_s: ``audio_video_offset_s``.
+        source: ``"given"`` (seconds), ``"none"`` (no calibration: 0 s) or the path of
+            the calibration file.
+        cameras: ``[{"model", "serial"}]`` the calibration was measured on; None for a
+            given offset, no calibration, or a file written before calibrations recorded
+            their camera (format 1).
+    """
+
+    offset_s: float
+    source: str
+    cameras: tuple[dict[str, Any], ...] | None = None
+
+
 def resolve_offset_s(
     latency: float | str | Path | None, workspace: Location | str | Path | None = None
 ) -> tuple[float, str]:
+    """``(offset_s, source)`` of :func:`resolve_offset`."""
+    applied = resolve_offset(latency, workspace)
+    return applied.offset_s, applied.source
+
+
+def resolve_offset(
+    latency: float | str | Path | None, workspace: Location | str | Path | None = None
+) -> AppliedOffset:
     """The offset to apply and where it came from.
 
     Args:
@@ -32,8 +60,8 @@ def resolve_offset_s(
             there is one, else 0.
 
     Returns:
-        ``(audio_video_offset_s, source)`` where source is ``"given"``, the calibration
-        file's path, or ``"none"``.
+        the :class:`AppliedOffset`: its source is ``"given"``, the calibration file's
+        path, or ``"none"``.
 
     Raises:
         ConfigError: when ``latency`` is neither a number nor an existing file.
@@ -41,10 +69,10 @@ def resolve_offset_s(
     """
     if latency is None:
         if workspace is None:
-            return 0.0, "none"
+            return AppliedOffset(0.0, "none")
         ws = Location.of(workspace)
         if not ws.exists(CALIBRATION_FILE):
-            return 0.0, "none"
+            return AppliedOffset(0.0, "none")
         latency = ws.child(CALIBRATION_FILE)
     if isinstance(latency, bool):
         raise ConfigError(f"--latency must be seconds or a calibration file, got {latency!r}")
@@ -55,7 +83,7 @@ def resolve_offset_s(
     if value is not None:
         if not math.isfinite(value):
             raise ConfigError(f"--latency must be a finite number of seconds, got {latency}")
-        return value, "given"
+        return AppliedOffset(value, "given")
     folder, name = parent_and_name(latency if isinstance(latency, Path) else str(latency))
     try:
         doc = folder.read_json(name, "calibration")
@@ -63,4 +91,9 @@ def resolve_offset_s(
         raise ConfigError(
             f"--latency is neither seconds nor a calibration file: {latency}"
         ) from None
-    return float(doc["audio_video_offset_s"]), str(folder.child(name))
+    cameras = doc.get("cameras")
+    return AppliedOffset(
+        float(doc["audio_video_offset_s"]),
+        str(folder.child(name)),
+        None if cameras is None else tuple(dict(c) for c in cameras),
+    )

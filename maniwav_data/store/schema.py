@@ -28,6 +28,7 @@ SCHEMA_NAMES = (
     "tags",
     "gripper_range",
     "cli_summary",
+    "export_record",
 )
 
 

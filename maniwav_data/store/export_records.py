@@ -1,0 +1,85 @@
+"""Which exports were made from a workspace: one small record per output, in the workspace.
+
+An export is written wherever ``-o`` says, so the workspace keeps a copy of each export's
+info (schemas/export.schema.json) under ``export_records/<key>.json`` (the key hashes the
+output's absolute path; an export to the same output again replaces its record). The
+report's calibration check and ``maniwav info`` read them: which episodes were exported
+without a calibration or with another camera's, and which exports are older than the
+episodes they were made from. One file per output, each written atomically, so two
+exports at once never lose each other's record.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from maniwav_data.errors import ManiwavError
+
+from .location import Location
+from .remote import filesystem
+from .schema import validate
+
+RECORDS_DIR = "export_records"
+RECORD_FORMAT_VERSION = 1
+MAX_RECORDS = 10_000  # a workspace's exports are counted in tens; bounded all the same
+
+
+def record_key(output: str) -> str:
+    """The record's file stem for an output path or URL."""
+    return hashlib.sha256(output.encode()).hexdigest()[:16]
+
+
+def write_record(workspace: Location, output: str, info: dict[str, Any]) -> str:
+    """Write the record of the export at ``output`` (its export info ``info``); returns
+    the record's name in the workspace."""
+    doc = {
+        "format_version": RECORD_FORMAT_VERSION,
+        "kind": "maniwav-export-record",
+        "output": output,
+        "recorded_utc": datetime.now(UTC).isoformat(),
+        "export": info,
+    }
+    validate(doc, "export_record")
+    validate(info, "export")
+    name = f"{RECORDS_DIR}/{record_key(output)}.json"
+    workspace.write_json(name, doc)
+    return name
+
+
+def read_records(workspace: Location) -> list[dict[str, Any]]:
+    """Every export record of the workspace, oldest first (``[]`` before any export).
+
+    Raises:
+        SchemaError: a record does not validate (naming the file).
+    """
+    if not workspace.exists(RECORDS_DIR):
+        return []
+    if workspace.remote:
+        fs, folder = filesystem(str(workspace.child(RECORDS_DIR)))
+        names = sorted(Path(p).name for p in fs.ls(folder, detail=False))
+    else:
+        names = sorted(p.name for p in Path(workspace.child(RECORDS_DIR)).glob("*.json"))
+    records = []
+    for name in names[:MAX_RECORDS]:
+        if not name.endswith(".json") or name.startswith("."):
+            continue
+        rel = f"{RECORDS_DIR}/{name}"
+        doc = workspace.read_json(rel, "export_record")
+        validate(doc["export"], "export", workspace.child(rel))
+        records.append(doc)
+    return sorted(records, key=lambda d: str(d["recorded_utc"]))
+
+
+def record_quietly(workspace: Location, output: str, info: dict[str, Any] | None) -> str | None:
+    """:func:`write_record`, or a warning line when it cannot be written (a read-only
+    workspace): the export itself is complete either way."""
+    if info is None:
+        return f"the export could not be recorded in the workspace: no export info at {output}"
+    try:
+        write_record(workspace, output, info)
+    except (ManiwavError, OSError) as err:
+        return f"the export could not be recorded in the workspace ({err})"
+    return None

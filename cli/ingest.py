@@ -82,9 +82,14 @@ def ingest_command(
     ok = list(summary.ingested)
     result(
         f"{plural(summary.recordings, 'recording')} in {summary.workspace} "
-        f"({summary.hours:.3f} h): {len(ok)} ingested, "
-        f"{len(summary.skipped)} unchanged, {len(summary.failed)} failed"
+        f"({summary.hours:.3f} h): {len(ok)} ingested ({len(summary.new)} new), "
+        f"{len(summary.skipped)} unchanged, {len(summary.moved)} moved, "
+        f"{len(summary.duplicated)} duplicated, {len(summary.failed)} failed"
     )
+    for rec_id, before, now in summary.moved:
+        log(f"  moved {rec_id}: {before} -> {now} (re-linked)")
+    for path, rec_id in summary.duplicated:
+        log(f"  duplicated {path}: the workspace has it already as {rec_id}; not ingested again")
     for rec_id in summary.rebuilt:
         log(f"  rebuilt {rec_id}: its store was damaged")
     for rec_id in summary.kept:
@@ -99,6 +104,9 @@ def ingest_command(
         "hours": summary.hours,
         "ingested": ok,
         "skipped": list(summary.skipped),
+        "new": list(summary.new),
+        "moved": [{"recording_id": r, "from": a, "to": b} for r, a, b in summary.moved],
+        "duplicated": [{"path": p, "recording_id": r} for p, r in summary.duplicated],
         "failed": [{"recording_id": r, "reason": why} for r, why in summary.failed],
         "rebuilt": list(summary.rebuilt),
         "kept": list(summary.kept),

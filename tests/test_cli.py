@@ -261,9 +261,10 @@ def test_decode_mode_reaches_the_decoder_and_is_recorded(workspace: Path, tmp_pa
     arrays = {}
     for mode, recorded in (("auto", None), ("exact", False), ("fast", True)):
         out = tmp_path / f"{mode}.zarr"
+        # --latency: no export_calibration finding for the report test on this workspace
         proc = maniwav(
             "export", str(workspace), "-f", "umi-zarr", "-o", str(out), "-e", "0", "-q",
-            "--decode", mode,
+            "--decode", mode, "--latency", "0",
         )  # fmt: skip
         assert proc.returncode == 0, proc.stderr
         root = zarr.open_group(out, mode="r")
@@ -453,6 +454,8 @@ def test_ctrl_c_stops_the_worker_pool_and_cleans_up(tmp_path: Path, gopro_dir: P
     src.mkdir()
     for i in range(6):  # copies: links to one file are one capture, ingested once
         shutil.copyfile(gopro_dir / "hero7.mp4", src / f"cam{i}.mp4")
+        with (src / f"cam{i}.mp4").open("ab") as fh:  # content of its own: a `free` box
+            fh.write((9 + i).to_bytes(4, "big") + b"free" + bytes(i + 1))
     ws = tmp_path / "ws"
     proc = subprocess.Popen(
         [

@@ -361,7 +361,9 @@ def test_cli_ingest_from_s3_reports_a_bad_object_by_its_url(
     fs.pipe_file("bad/cam/truncated.mp4", data)
     result = _cli(["ingest", "s3://bad/cam", "-o", str(ws_root), "-j", "1"])
     assert result.exit_code == 0, result.output
-    assert "1 ingested, 1 unchanged, 0 failed" in " ".join(result.output.split())
+    assert "1 ingested (0 new), 1 unchanged, 0 moved, 0 duplicated, 0 failed" in " ".join(
+        result.output.split()
+    )
 
 
 def test_ingest_from_a_missing_prefix_is_one_line_error(

@@ -13,11 +13,13 @@ with the reason, so a new example cannot be skipped silently.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import os
 import re
 import subprocess
 import sys
+from datetime import timedelta
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +27,7 @@ import pytest
 
 from maniwav_data import Workspace, ingest
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
+from maniwav_data.synth.spec import DEFAULT_CREATION_TIME
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 DOCS = PROJECT_ROOT / "docs"
@@ -98,11 +101,17 @@ def _needs(name: str, index: int, code: str) -> str | None:
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory: pytest.TempPathFactory, fixtures_dir: Path) -> Path:
     root = tmp_path_factory.mktemp("docs")
-    for name in ("GX010001.MP4", "GX010002.MP4"):
-        write_recording(root / "gopro" / name, SPEC)
+
+    # each file recorded a minute after the one before: the same bytes would be one
+    # recording (ingest knows recordings by content)
+    def at(k: int) -> RecordingSpec:
+        return dataclasses.replace(SPEC, creation_time=DEFAULT_CREATION_TIME + timedelta(minutes=k))
+
+    for k, name in enumerate(("GX010001.MP4", "GX010002.MP4")):
+        write_recording(root / "gopro" / name, at(k))
     # a UMI session (its recordings are role "demo", as workspace.md's example reads)
-    for name in ("a.MP4", "b.MP4"):
-        write_recording(root / "cam" / "raw_videos" / name, SPEC)
+    for k, name in enumerate(("a.MP4", "b.MP4")):
+        write_recording(root / "cam" / "raw_videos" / name, at(k + 2))
     write_recording(root / "cam" / "raw_videos" / "mapping.MP4", RecordingSpec(duration_s=2.0))
     assert not ingest([root / "cam"], root / "ws", workers=1).failed
     # calibrate-latency.md's plain-file alignment: a real clip, and the same sound 0.25 s

@@ -171,8 +171,12 @@ def generated(s3: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[str, An
     local = tmp_path_factory.mktemp("layouts") / "tree"
     spec = RecordingSpec(duration_s=1.0)
     write_umi_session(local / "sessions" / "a", n_demos=2, spec=spec, processed=True)
-    write_umi_session(
-        local / "sessions" / "b", n_demos=1, spec=spec, processed=True, with_plan=False
+    write_umi_session(  # content of its own: the same bytes would be a's recordings again
+        local / "sessions" / "b",
+        n_demos=1,
+        spec=RecordingSpec(duration_s=1.0, seed=7),
+        processed=True,
+        with_plan=False,
     )
     card = local / "sd"
     write_gopro_sd_card(card, [RecordingSpec(duration_s=0.5, seed=1)])

@@ -68,6 +68,8 @@ class Discovery:
     sessions: tuple[DiscoveredSession, ...]
     recordings: tuple[DiscoveredRecording, ...]
     errors: tuple[InputError, ...] = field(default_factory=tuple)
+    warnings: tuple[tuple[str, str], ...] = field(default_factory=tuple)
+    """``(session id, line)``: GoPro chapters missing from a capture."""
 
 
 # File systems allow 255 bytes per name; stages add suffixes to ids (".zarr", "-e000",
@@ -99,10 +101,24 @@ def chapter_key(path: PurePath) -> tuple[str, int] | None:
     return None
 
 
-def group_chapters(files: list[P]) -> list[tuple[str, tuple[P, ...]]]:
+def chapter_name(group_key: str, number: int, suffix: str) -> str:
+    """The file name of chapter ``number`` of a group (``GX020042.MP4``)."""
+    if group_key.startswith("GOPR"):
+        digits = group_key[4:]
+        return f"GOPR{digits}{suffix}" if number == 0 else f"GP{number:02d}{digits}{suffix}"
+    return f"{group_key[:2]}{number:02d}{group_key[2:]}{suffix}"
+
+
+def group_chapters(
+    files: list[P], missing: list[str] | None = None
+) -> list[tuple[str, tuple[P, ...]]]:
     """Group GoPro chapters of one capture (same folder, same file number), in order.
 
     Only names and parents are looked at: local paths and POSIX paths of a listing alike.
+    A capture with a chapter missing in the middle (GX01 and GX03 of a number, no GX02)
+    is not joined across the gap, which would put GX03 minutes early on the clock: each
+    unbroken run is a recording of its own (named by its first chapter when it is not the
+    first of the capture), and ``missing`` gets one line naming each absent chapter.
     """
     groups: dict[tuple[PurePath, str], list[tuple[int, P]]] = {}
     singles: list[tuple[str, tuple[P, ...]]] = []
@@ -113,11 +129,33 @@ def group_chapters(files: list[P]) -> list[tuple[str, tuple[P, ...]]]:
         else:
             groups.setdefault((f.parent, key[0]), []).append((key[1], f))
     out = list(singles)
-    for (_parent, group_key), members in groups.items():
+    for (parent_dir, group_key), members in groups.items():
         members.sort()
-        first = members[0][1]
-        name = first.stem if len(members) == 1 else group_key
-        out.append((name, tuple(m[1] for m in members)))
+        first_number = 0 if group_key.startswith("GOPR") else 1
+        suffix = members[0][1].suffix
+        runs: list[list[tuple[int, P]]] = []
+        expected = first_number
+        for number, f in members:
+            absent = list(range(expected, number))
+            if absent and missing is not None:
+                names = ", ".join(chapter_name(group_key, n, suffix) for n in absent)
+                where = parent_dir.as_posix()
+                missing.append(
+                    f"chapter {names} of {group_key} is missing in {where or '.'}"
+                    + (
+                        f"; {f.name} and later chapters are a recording of their own"
+                        if runs
+                        else ""
+                    )
+                )
+            if (absent and runs) or not runs:
+                runs.append([])
+            runs[-1].append((number, f))
+            expected = number + 1
+        for k, run in enumerate(runs):
+            first = run[0][1]
+            name = first.stem if len(run) == 1 or k > 0 else group_key
+            out.append((name, tuple(m[1] for m in run)))
     return sorted(out, key=lambda item: str(item[1][0]))
 
 
@@ -216,13 +254,31 @@ def discover(sources: list[str | Path]) -> Discovery:
         used_ids.add(rid)
         recordings.append(DiscoveredRecording(rid, session_id, role, chapters))
 
+    warnings: list[tuple[str, str]] = []
+
     def add_file(location: Path | str, session_root: Path | str, identity: Path | str) -> None:
-        """A source that is one file: a ``plain`` session of its folder, role unknown."""
+        """A source that is one object URL: a ``plain`` session of its prefix."""
         if identity in seen:
             return
         seen.add(identity)
         sid = add_session(session_root, "plain")
         add_recording(sid, PurePosixPath(source_name(location)).stem, "unknown", (location,))
+
+    def add_files(folder: Path, files: list[Path]) -> None:
+        """Files given one by one (``100GOPRO/*.MP4``): one session per folder, with the
+        chapters of a capture joined, as when the folder itself is given."""
+        fresh = []
+        for f in files:
+            if f.resolve() not in seen:
+                seen.add(f.resolve())
+                fresh.append(f)
+        if not fresh:
+            return
+        sid = add_session(folder, "plain")  # as a single object URL's session
+        missing: list[str] = []
+        for name, chapters in group_chapters(fresh, missing):
+            add_recording(sid, name, "unknown", chapters)
+        warnings.extend((sid, line) for line in missing)
 
     def add_tree(tree: Listing) -> None:
         roots = _sessions_under(tree)
@@ -261,7 +317,10 @@ def discover(sources: list[str | Path]) -> Discovery:
                     if len(raw) > 1:
                         roles[max(raw, key=lambda f: f.size_bytes).rel] = "mapping"
             by_rel = {f.rel: f for f in files}
-            for name, chapters in group_chapters([PurePosixPath(f.rel) for f in files]):
+            missing: list[str] = []
+            grouped = group_chapters([PurePosixPath(f.rel) for f in files], missing)
+            warnings.extend((sid, line) for line in missing)
+            for name, chapters in grouped:
                 members = [by_rel[c.as_posix()] for c in chapters]
                 if any(m.identity in seen for m in members):
                     continue
@@ -271,28 +330,40 @@ def discover(sources: list[str | Path]) -> Discovery:
                     name = chapters[0].parent.name
                 add_recording(sid, name, role, tuple(m.location for m in members))
 
+    # files given one by one are taken together per folder, where the first of them is
+    files_in: dict[Path, list[Path]] = {}
+    work: list[Path | str | tuple[Path]] = []
     for src_in in sources:
         if is_url(src_in):
-            url = str(src_in)
-            info = object_info(url)
-            if info is None:
-                raise InputError("no such object or prefix", url)
-            if info.get("type") != "directory":
-                add_file(url, parent(url), url)
-                continue
-            add_tree(list_prefix(url))
+            work.append(str(src_in))
             continue
         src = Path(src_in).expanduser()
         if not src.exists():
             raise InputError("no such file or folder", src)
         if src.is_file():  # absolute, for workers in another folder; a link keeps its name
-            add_file(src.absolute(), src.parent.resolve(), src.resolve())
+            folder = src.parent.resolve()
+            if folder not in files_in:
+                files_in[folder] = []
+                work.append((folder,))
+            files_in[folder].append(src.absolute())
             continue
-        if not src.is_dir():
-            errors.append(InputError(NOT_REGULAR, src))
-            continue
-        add_tree(list_folder(src.resolve(), errors))
-    return Discovery(tuple(sessions), tuple(recordings), tuple(errors))
+        work.append(src)
+    for item in work:
+        if isinstance(item, tuple):
+            add_files(item[0], files_in[item[0]])
+        elif isinstance(item, str):
+            info = object_info(item)
+            if info is None:
+                raise InputError("no such object or prefix", item)
+            if info.get("type") != "directory":
+                add_file(item, parent(item), item)
+                continue
+            add_tree(list_prefix(item))
+        elif not item.is_dir():
+            errors.append(InputError(NOT_REGULAR, item))
+        else:
+            add_tree(list_folder(item.resolve(), errors))
+    return Discovery(tuple(sessions), tuple(recordings), tuple(errors), tuple(warnings))
 
 
 def _prefer_processed(files: list[ListedFile], folder: str) -> list[ListedFile]:

@@ -8,6 +8,7 @@ schedules those tasks, skips unchanged sources, and writes the manifest atomical
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import time
 from contextlib import ExitStack
@@ -42,6 +43,7 @@ from maniwav_data.store.workspace import MANIFEST, RECORDINGS_DIR, REPAIR, Works
 from maniwav_data.store.writer_lock import workspace_lock
 
 from .discover import DiscoveredRecording, discover
+from .identity import Matcher, split_by_camera
 
 _FINGERPRINT_BYTES = 1 << 20
 CHANNEL_NAMES = ("contact", "environment")
@@ -77,7 +79,14 @@ class IngestSummary:
         rebuilt: recordings whose store was damaged (a chunk missing) and was rebuilt.
         kept: recordings whose re-ingest failed and whose earlier, whole store was kept.
         warnings: ``(recording id, one line)`` per part of an ingested recording left out
-            as damaged in this run (the recording is ok; the manifest keeps the notes).
+            as damaged in this run (the recording is ok; the manifest keeps the notes);
+            ``(session id, line)`` per GoPro chapter missing from a capture, and one per
+            file number whose chapters came from different cameras (split apart).
+        new: recordings the workspace did not have (by content, not path).
+        moved: ``(recording id, old path, new path)`` of recordings found at other paths
+            whose old paths are gone: re-linked under their id, not ingested again.
+        duplicated: ``(path, recording id)`` of captures the workspace already has at
+            paths that still exist (a second copy), or given twice: not ingested.
     """
 
     workspace: Path | str
@@ -89,6 +98,9 @@ class IngestSummary:
     rebuilt: tuple[str, ...] = ()
     kept: tuple[str, ...] = ()
     warnings: tuple[tuple[str, str], ...] = ()
+    new: tuple[str, ...] = ()
+    moved: tuple[tuple[str, str, str], ...] = ()
+    duplicated: tuple[tuple[str, str], ...] = ()
 
 
 def fingerprint(path: Path | str) -> dict[str, Any]:
@@ -133,6 +145,12 @@ def _check_chapters(probes: list[ProbeResult]) -> None:
                 raise MediaError(
                     f"chapter {p.path.name} differs from {first.path.name} in video {attr}", p.path
                 )
+        if p.camera.serial and first.camera.serial and p.camera.serial != first.camera.serial:
+            raise MediaError(  # discovery splits local files; this guards the rest
+                f"chapter {p.path.name} is from another camera (serial {p.camera.serial}) "
+                f"than {first.path.name} (serial {first.camera.serial})",
+                p.path,
+            )
         if (p.audio.sample_rate_hz, p.audio.channels) != (
             first.audio.sample_rate_hz,
             first.audio.channels,
@@ -462,15 +480,23 @@ def _ingest_locked(
     old = {r["recording_id"]: r for r in manifest["recordings"]}
 
     tasks = []
-    by_id = {rec.recording_id: rec for rec in discovery.recordings}
+    found, camera_notes = split_by_camera(discovery.recordings)
+    session_ids = _session_ids(discovery, manifest["sessions"])
+    matcher = Matcher(manifest["recordings"])
+    by_id: dict[str, DiscoveredRecording] = {}
     sources_of: dict[str, list[dict[str, Any]]] = {}
     records: dict[str, dict[str, Any]] = dict(old)
     skipped: list[str] = []
     rebuilt: list[str] = []
     kept: list[str] = []
+    new: list[str] = []
+    moved: list[tuple[str, str, str]] = []  # (id, old first path, new first path)
+    duplicated: list[tuple[str, str]] = []  # (path, id of the recording it repeats)
+    relinked_sessions: dict[str, str] = {}  # session id -> its new root
     failures: dict[str, str] = {}  # failed re-ingests whose earlier store was kept
     attempted: list[str] = []  # ingested or failed in this run
-    for rec in discovery.recordings:
+    for found_rec in found:
+        rec = dataclasses.replace(found_rec, session_id=session_ids[found_rec.session_id])
         try:
             fps = [fingerprint(p) for p in rec.chapters]
         except OSError as err:
@@ -478,12 +504,34 @@ def _ingest_locked(
                 {"path": str(p), "size_bytes": 0, "mtime_ns": 0, "fingerprint": ""}
                 for p in rec.chapters
             ]
-            records[rec.recording_id] = _record(
+            rid = matcher.resolve(rec, unread).recording_id
+            rec = dataclasses.replace(rec, recording_id=rid)
+            records[rid] = _record(
                 rec, unread, f"{err.filename or rec.chapters[0]}: cannot read ({err.strerror})"
             )
-            attempted.append(rec.recording_id)
+            attempted.append(rid)
             continue
-        prev = old.get(rec.recording_id)
+        match = matcher.resolve(rec, fps)
+        if match.action == "duplicate":
+            duplicated.append((str(rec.chapters[0]), match.recording_id))
+            continue
+        rec = dataclasses.replace(rec, recording_id=match.recording_id, session_id=match.session_id)
+        by_id[rec.recording_id] = rec
+        prev = match.previous
+        if match.action == "new":
+            new.append(rec.recording_id)
+        if match.action == "moved" and prev is not None:
+            moved.append((rec.recording_id, prev["sources"][0]["path"], fps[0]["path"]))
+            session = next(
+                (s for s in manifest["sessions"] if s["session_id"] == prev["session_id"]), None
+            )
+            if session is not None and not _exists_root(session["root"]):
+                relinked_sessions[session["session_id"]] = str(
+                    _discovered_root(discovery, found_rec.session_id)
+                )
+            # the same content at its new paths: re-linked, the store stays as it is
+            prev = {**prev, "sources": fps}
+            records[rec.recording_id] = prev
         if (
             not force
             and prev is not None
@@ -533,12 +581,15 @@ def _ingest_locked(
         progress(ProgressEvent("ingest", done, total, item=record["recording_id"], message=msg))
 
     sessions = {s["session_id"]: s for s in manifest["sessions"]}
+    used_sessions = {
+        records[rid]["session_id"] for rid in set(attempted) | set(skipped) if rid in records
+    }
     for s in discovery.sessions:
-        sessions[s.session_id] = {
-            "session_id": s.session_id,
-            "root": str(s.root),
-            "layout": s.layout,
-        }
+        sid = session_ids[s.session_id]
+        if sid in used_sessions and sid not in relinked_sessions:
+            sessions[sid] = {"session_id": sid, "root": str(s.root), "layout": s.layout}
+    for sid, root in relinked_sessions.items():
+        sessions[sid] = {**sessions[sid], "root": root}
     # merged into the manifest as it is now: on object storage (no lock) another ingest
     # may have written since this one started
     current = _read_manifest(loc, force) or manifest
@@ -566,10 +617,14 @@ def _ingest_locked(
         / 3600
     )
     failed_ids = {rec_id for rec_id, _ in failed}
+    moved_ids = {rid for rid, _, _ in moved}
     return IngestSummary(
         workspace=root,
         ingested=tuple(r for r in attempted if r not in failed_ids),
-        skipped=tuple(skipped),
+        skipped=tuple(r for r in skipped if r not in moved_ids),
+        new=tuple(r for r in new if r not in failed_ids),
+        moved=tuple(moved),
+        duplicated=tuple(duplicated),
         failed=failed + tuple((e.path or "", e.one_line()) for e in discovery.errors),
         hours=hours,
         recordings=len(manifest["recordings"]),
@@ -580,5 +635,35 @@ def _ingest_locked(
             for r in manifest["recordings"]
             if r["recording_id"] in attempted
             for w in r.get("warnings", ())
-        ),
+        )
+        + tuple(discovery.warnings)
+        + tuple(camera_notes),
     )
+
+
+def _session_ids(discovery: Any, existing: list[dict[str, Any]]) -> dict[str, str]:
+    """Discovered session id -> the id it is kept under: an existing session's of the same
+    folder, else its own, made unique against sessions of other folders."""
+    by_root = {str(s["root"]): s["session_id"] for s in existing}
+    taken = {s["session_id"] for s in existing}
+    out: dict[str, str] = {}
+    for s in discovery.sessions:
+        if str(s.root) in by_root:
+            out[s.session_id] = by_root[str(s.root)]
+            continue
+        sid, n = s.session_id, 2
+        while sid in taken:
+            sid, n = f"{s.session_id}-{n}", n + 1
+        taken.add(sid)
+        out[s.session_id] = sid
+    return out
+
+
+def _discovered_root(discovery: Any, session_id: str) -> Path | str:
+    return next(s.root for s in discovery.sessions if s.session_id == session_id)
+
+
+def _exists_root(root: str) -> bool:
+    if is_url(root):
+        return True  # a prefix on object storage: re-linked only locally
+    return Path(root).exists()

@@ -183,6 +183,22 @@ def _camera(container: av.container.InputContainer, boxes: MovieBoxes | None) ->
     return CameraInfo(model=model, serial=serial, firmware=firmware)
 
 
+def read_camera(path: str | Path) -> CameraInfo:
+    """The camera a file records (model, serial, firmware), from its tags and its GPMF
+    device header, without reading frames: what ingest groups chapters by.
+
+    Raises:
+        InputError, MediaError: as :func:`open_media`.
+    """
+    path = Path(path)
+    with open_media(path) as container:
+        try:
+            boxes: MovieBoxes | None = read_movie_boxes(path)
+        except MediaError:
+            boxes = None
+        return _camera(container, boxes)
+
+
 def _timecode(container: av.container.InputContainer, frame_rate: Fraction) -> Timecode | None:
     texts = [s.metadata.get("timecode") for s in container.streams]
     texts.append(container.metadata.get("timecode"))

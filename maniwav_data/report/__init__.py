@@ -479,7 +479,7 @@ def build_report(
     done = 0
     progress(ProgressEvent("report", 0, total))
     findings: list[Finding] = [f for r in records for f in check_failed(r)]
-    findings += [f for r in read_records(ws.location) for f in check_export_calibration(r)]
+    findings += check_export_calibration(read_records(ws.location))
     problems: list[str] = []
     stats: dict[str, RecordingStats] = {}
     with open_executor(executor, workers) as run_on:

@@ -745,26 +745,41 @@ EXPORT_CALIBRATION = CheckSpec(
 )
 
 
-def check_export_calibration(record: dict[str, Any]) -> list[Finding]:
-    """An export record (:mod:`maniwav_data.store.export_records`) -> one finding per
-    original episode whose offset was no calibration (``none``) or another camera's."""
-    info, output = record["export"], record["output"]
-    latency = info.get("latency") or {}
-    measured = latency.get("calibration_cameras") or []
-    on = ", ".join(camera_label(c) for c in measured) or "another camera"
+def check_export_calibration(records: list[dict[str, Any]]) -> list[Finding]:
+    """Export records (:mod:`maniwav_data.store.export_records`) -> one finding per
+    original episode exported without a calibration (``none``) or with another camera's
+    (``other``), naming the exports it concerns."""
+    seen: dict[tuple[str, str], tuple[str, list[str], str]] = {}  # (episode, match) ->
+    for record in records:
+        info, output = record["export"], str(record["output"])
+        measured = (info.get("latency") or {}).get("calibration_cameras") or []
+        on = ", ".join(camera_label(c) for c in measured) or "another camera"
+        for e in info.get("episodes") or []:
+            match = e.get("calibration_match")
+            if e.get("variant") is not None or match not in ("none", "other"):
+                continue
+            rec_id, outputs, why = seen.setdefault(
+                (e["episode_id"], match),
+                (
+                    e["recording_id"],
+                    [],
+                    "without a latency calibration (audio at offset 0 s); run "
+                    "`maniwav calibrate-latency` and export again"
+                    if match == "none"
+                    else f"with a calibration measured on {on}, not on its camera "
+                    f"{camera_label(e.get('camera'))}; calibrate that camera and export again",
+                ),
+            )
+            if output not in outputs:
+                outputs.append(output)
     out = []
-    for e in info.get("episodes") or []:
-        match = e.get("calibration_match")
-        if e.get("variant") is not None or match not in ("none", "other"):
-            continue
-        message = (
-            f"exported to {output} without a latency calibration (audio at offset 0 s); "
-            "run `maniwav calibrate-latency` and export again"
-            if match == "none"
-            else f"exported to {output} with a calibration measured on {on}, not on its "
-            f"camera {camera_label(e.get('camera'))}; calibrate that camera and export again"
+    for (episode_id, _), (rec_id, outputs, why) in seen.items():
+        where = ", ".join(outputs[:3]) + (
+            f" and {len(outputs) - 3} more" if len(outputs) > 3 else ""
         )
-        out.append(_f(EXPORT_CALIBRATION, e["recording_id"], None, None, message, e["episode_id"]))
+        out.append(
+            _f(EXPORT_CALIBRATION, rec_id, None, None, f"exported to {where} {why}", episode_id)
+        )
     return out
 
 

@@ -67,6 +67,7 @@ COMMAND_MODULES = (
     "export",
     "report",
     "tags",
+    "info",
 )
 # Each command, in `maniwav --help` order, and the module that registers it: a run of one
 # command imports and builds only that one (the others cost ~0.04 s of every run); help,
@@ -81,6 +82,7 @@ COMMANDS = {
     "export": "export",
     "report": "report",
     "detect-tags": "tags",
+    "info": "info",
 }
 
 _DEBUG_ENV = "MANIWAV_DEBUG"

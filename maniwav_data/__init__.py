@@ -34,6 +34,7 @@ _PUBLIC = {
     "export_workspace": ".export",
     "build_report": ".report",
     "run_demo": ".demo",
+    "workspace_info": ".store.inventory",
 }
 
 __all__ = [
@@ -50,6 +51,7 @@ __all__ = [
     "ingest",
     "run_demo",
     "split_workspace",
+    "workspace_info",
 ]
 
 if TYPE_CHECKING:
@@ -61,6 +63,7 @@ if TYPE_CHECKING:
     from .ingest import IngestConfig, IngestSummary, ingest
     from .report import build_report
     from .split import split_workspace
+    from .store.inventory import workspace_info
     from .store.workspace import Recording, Workspace
 
 

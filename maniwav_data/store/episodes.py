@@ -270,5 +270,14 @@ def select(episodes: list[Episode], wanted: list[str] | None) -> list[Episode]:
     by_key = {e.episode_id: e for e in episodes} | {str(e.episode_index): e for e in episodes}
     missing = [w for w in wanted if w not in by_key]
     if missing:
-        raise WorkspaceError(f"no such episode(s): {', '.join(missing)}")
+        from .known_ids import valid_ids_hint
+
+        ids = [e.episode_id for e in episodes]
+        if all(m.isdigit() for m in missing):
+            hint = (
+                f"; indices run from 0 to {len(episodes) - 1}" if episodes else "; there are none"
+            )
+        else:
+            hint = valid_ids_hint(missing[0], ids)
+        raise WorkspaceError(f"no such episode(s): {', '.join(missing)}{hint}")
     return [by_key[w] for w in wanted]

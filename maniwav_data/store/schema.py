@@ -29,6 +29,7 @@ SCHEMA_NAMES = (
     "gripper_range",
     "cli_summary",
     "export_record",
+    "info",
 )
 
 

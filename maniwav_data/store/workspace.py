@@ -274,8 +274,12 @@ class Workspace:
         try:
             return self._by_id[recording_id]
         except KeyError:
+            from .known_ids import valid_ids_hint
+
             raise WorkspaceError(
-                f"no recording {recording_id!r} in this workspace", self.root
+                f"no recording {recording_id!r} in this workspace"
+                + valid_ids_hint(recording_id, sorted(self._by_id)),
+                self.root,
             ) from None
 
     def recordings(self, role: str | None = None) -> list[Recording]:

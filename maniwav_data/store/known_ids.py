@@ -1,0 +1,27 @@
+"""What an error about an unknown id says: the valid ids, or the nearest ones.
+
+``calibrate-latency ws -r taps`` said "no recording 'taps'" and ``export -e 7`` "no such
+episode(s): 7" and left the user to find the ids; the message now names them.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Sequence
+
+MAX_LISTED = 8
+
+
+def valid_ids_hint(wanted: str, valid: Sequence[str]) -> str:
+    """``"; did you mean gopro-hero7?"``, else ``"; valid: a, b, c"`` (the first
+    :data:`MAX_LISTED`, then how many more), else ``"; there are none"``."""
+    if not valid:
+        return "; there are none"
+    near = difflib.get_close_matches(wanted, list(valid), n=3, cutoff=0.5)
+    if not near:  # a short word inside a long id (`taps` in `src-taps`)
+        near = [v for v in valid if wanted and wanted.lower() in v.lower()][:3]
+    if near:
+        return f"; did you mean {' or '.join(near)}?"
+    shown = ", ".join(valid[:MAX_LISTED])
+    more = len(valid) - MAX_LISTED
+    return f"; valid: {shown}" + (f" and {more} more (maniwav info lists them)" if more > 0 else "")

@@ -1,0 +1,105 @@
+"""``maniwav info``: what a workspace holds and what is stale (issue 27 item 3), and unknown
+ids answered with the valid ones."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+import pytest
+from maniwav_cli.app import main
+
+from maniwav_data import Workspace, ingest, workspace_info
+from maniwav_data.calibrate import calibrate_latency
+from maniwav_data.errors import WorkspaceError
+from maniwav_data.export import export_workspace
+from maniwav_data.split import split_workspace
+from maniwav_data.store.schema import validate
+from maniwav_data.synth import RecordingSpec, Tap, write_recording
+
+
+@pytest.fixture
+def ws(tmp_path: Path, gopro_dir: Path) -> Path:
+    """The two real clips and a generated tap recording, split by file."""
+    src = tmp_path / "card"
+    src.mkdir()
+    for name in ("hero7.mp4", "max-heromode.mp4"):
+        shutil.copy(gopro_dir / name, src / name)
+    spec = RecordingSpec(duration_s=5.0, taps=tuple(Tap(t, 0.6) for t in (0.9, 2.0, 3.1)))
+    write_recording(src / "taps.mp4", spec)
+    root = tmp_path / "ws"
+    ingest([src], root, workers=1)
+    split_workspace(root)
+    return root
+
+
+def test_info_json_lists_everything_and_validates(ws: Path, tmp_path: Path, capsys):
+    calibrate_latency(ws, recordings=["card-taps"], workers=1, plot=False)
+    export_workspace(ws, "parquet", tmp_path / "tables", allow_other_camera=True)
+    code = main(["info", str(ws), "--json"])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0 and summary["command"] == "info"
+    validate(summary, "cli_summary")
+    doc = summary["result"]
+    validate(doc, "info")
+    assert doc == workspace_info(ws) | {"manifest_updated_utc": doc["manifest_updated_utc"]}
+    assert [s["session_id"] for s in doc["sessions"]] == ["card"]
+    cameras = {c["serial"]: c["recordings"] for c in doc["cameras"]}
+    assert cameras == {
+        "C3281324500963": ["card-hero7"],
+        "C3353424500199": ["card-max-heromode"],
+        "C3441325134679": ["card-taps"],
+    }
+    recs = {r["recording_id"]: r for r in doc["recordings"]}
+    assert recs["card-hero7"]["n_frames"] == 352 and recs["card-hero7"]["missing_sources"] == []
+    assert doc["episodes"]["by_source"] == {"file": 3}
+    (cal,) = doc["calibrations"]
+    assert cal["measured_on"] == ["card-taps"] and cal["applies_to"] == ["card-taps"]
+    (export,) = doc["exports"]
+    assert export["format"] == "parquet" and export["episodes"] == 3 and export["exists"]
+    assert doc["stale"] == []
+
+
+def test_info_says_what_is_stale_and_which_sources_are_gone(ws: Path, tmp_path: Path, capsys):
+    calibrate_latency(ws, recordings=["card-taps"], workers=1, plot=False)
+    export_workspace(ws, "parquet", tmp_path / "tables", latency=0.0)
+    time.sleep(0.01)
+    split_workspace(ws)  # the episodes table is newer than the export now
+    # re-ingest the calibrated recording (its file rewritten in place)
+    calibration = ws / "calibration.json"
+    past = time.time() - 60
+    os.utime(calibration, (past, past))
+    write_recording(
+        tmp_path / "card" / "taps.mp4",
+        RecordingSpec(duration_s=5.0, taps=tuple(Tap(t, 0.6) for t in (1.0, 2.2, 3.3)), seed=3),
+    )
+    ingest([tmp_path / "card"], ws, workers=1)
+    (tmp_path / "card" / "hero7.mp4").unlink()
+    doc = workspace_info(ws)
+    reasons = {(s["what"], s["reason"].split(":")[0]) for s in doc["stale"]}
+    assert ("export", "older than the episodes table (split again since)") in reasons
+    assert ("calibration", "older than the re-ingest of card-taps") in reasons
+    recs = {r["recording_id"]: r for r in doc["recordings"]}
+    assert recs["card-hero7"]["missing_sources"] == [str(tmp_path / "card" / "hero7.mp4")]
+    assert doc["totals"]["with_missing_sources"] == 1
+    assert main(["info", str(ws)]) == 0
+    out = capsys.readouterr().out
+    assert "1 with missing sources" in out and "1 source(s) gone" in out
+    assert "stale export" in out and "stale calibration" in out
+
+
+def test_unknown_ids_list_the_valid_or_nearest_ones(ws: Path, capsys):
+    """The issue's messages: "no recording 'taps'" and "no such episode(s): 7"."""
+    assert main(["calibrate-latency", str(ws), "-r", "taps", "--no-plot"]) != 0
+    assert "no recording 'taps' in this workspace; did you mean card-taps?" in (
+        capsys.readouterr().err
+    )
+    assert main(["export", str(ws), "-f", "parquet", "-e", "7"]) != 0
+    assert "no such episode(s): 7; indices run from 0 to 2" in capsys.readouterr().err
+    with pytest.raises(WorkspaceError, match="valid: card-hero7, card-max-heromode, card-taps"):
+        Workspace.open(ws).recording("zz")
+    with pytest.raises(WorkspaceError, match="did you mean card-hero7-e000"):
+        export_workspace(ws, "parquet", episodes=["card-hero7-e0"])

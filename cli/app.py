@@ -68,6 +68,7 @@ COMMAND_MODULES = (
     "report",
     "tags",
     "info",
+    "edit",
 )
 # Each command, in `maniwav --help` order, and the module that registers it: a run of one
 # command imports and builds only that one (the others cost ~0.04 s of every run); help,
@@ -83,6 +84,9 @@ COMMANDS = {
     "report": "report",
     "detect-tags": "tags",
     "info": "info",
+    "remove": "edit",
+    "exclude": "edit",
+    "merge": "edit",
 }
 
 _DEBUG_ENV = "MANIWAV_DEBUG"

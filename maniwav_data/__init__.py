@@ -35,6 +35,9 @@ _PUBLIC = {
     "build_report": ".report",
     "run_demo": ".demo",
     "workspace_info": ".store.inventory",
+    "remove_recordings": ".store.editing",
+    "exclude_episodes": ".store.editing",
+    "merge_workspaces": ".store.editing",
 }
 
 __all__ = [
@@ -47,8 +50,11 @@ __all__ = [
     "augment_workspace",
     "build_report",
     "calibrate_latency",
+    "exclude_episodes",
     "export_workspace",
     "ingest",
+    "merge_workspaces",
+    "remove_recordings",
     "run_demo",
     "split_workspace",
     "workspace_info",
@@ -63,6 +69,7 @@ if TYPE_CHECKING:
     from .ingest import IngestConfig, IngestSummary, ingest
     from .report import build_report
     from .split import split_workspace
+    from .store.editing import exclude_episodes, merge_workspaces, remove_recordings
     from .store.inventory import workspace_info
     from .store.workspace import Recording, Workspace
 

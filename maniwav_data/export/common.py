@@ -652,8 +652,14 @@ def build_plan(workspace: Workspace | str | Path, request: ExportRequest) -> Exp
     ws = Workspace.of(workspace)
     root = ws.root
     chosen = select(ws.episodes(), list(request.episodes) if request.episodes else None)
+    excluded = [e for e in chosen if e.excluded]
+    chosen = [e for e in chosen if not e.excluded]
     if not chosen:
-        raise WorkspaceError("the episodes table is empty; nothing to export", root)
+        raise WorkspaceError(
+            "no episodes to export"
+            + (f" ({len(excluded)} excluded: `maniwav exclude --undo`)" if excluded else ""),
+            root,
+        )
     target = resolve_output(ws, fmt, request.out, request.force)
     # an output on object storage is written locally and uploaded when complete
     output = Path(parent_and_name(target)[1]) if isinstance(target, str) else target
@@ -663,6 +669,12 @@ def build_plan(workspace: Workspace | str | Path, request: ExportRequest) -> Exp
     variants = _augmented_variants(ws) if include_augmented else {}
 
     warnings: list[str] = []
+    if excluded:
+        warnings.append(
+            f"{len(excluded)} excluded episode(s) left out: "
+            + "; ".join(f"{e.episode_id} ({e.note})" for e in excluded[:3])
+            + (" ..." if len(excluded) > 3 else "")
+        )
     recordings: dict[str, Recording] = {}
     for ep in chosen:
         if ep.recording_id not in recordings:

@@ -65,6 +65,7 @@ from .checks import (
     Finding,
     Severity,
     Thresholds,
+    check_excluded,
     check_export_calibration,
     check_failed,
     contact_unusable,
@@ -480,6 +481,11 @@ def build_report(
     progress(ProgressEvent("report", 0, total))
     findings: list[Finding] = [f for r in records for f in check_failed(r)]
     findings += check_export_calibration(read_records(ws.location))
+    findings += [
+        f
+        for e in all_episodes
+        for f in check_excluded(e.episode_id, e.recording_id, e.excluded, e.note)
+    ]
     problems: list[str] = []
     stats: dict[str, RecordingStats] = {}
     with open_executor(executor, workers) as run_on:

@@ -783,6 +783,24 @@ def check_export_calibration(records: list[dict[str, Any]]) -> list[Finding]:
     return out
 
 
+EXCLUDED = CheckSpec(
+    "episode_excluded",
+    "info",
+    "episode",
+    "",
+    None,
+    "episode excluded from exports (`maniwav exclude`), or marked, with the reason given",
+)
+
+
+def check_excluded(episode_id: str, recording_id: str, excluded: bool, note: str) -> list[Finding]:
+    """An excluded or marked episode -> one info finding with its reason."""
+    if not excluded and not note:
+        return []
+    what = "excluded from exports" if excluded else "marked"
+    return [_f(EXCLUDED, recording_id, None, None, f"{what}: {note}", episode_id)]
+
+
 RECORDING_CHECKS: tuple[tuple[CheckSpec, RecordingCheck], ...] = (
     (CLIPPING, check_clipping),
     (DEAD_MIC, check_dead_mic),
@@ -813,6 +831,7 @@ CHECKS: tuple[CheckSpec, ...] = (
     *(s for s, _ in EPISODE_CHECKS),
     TAG_DETECTION,
     EXPORT_CALIBRATION,
+    EXCLUDED,
 )
 
 

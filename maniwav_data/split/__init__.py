@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from maniwav_data.errors import ConfigError, WorkspaceError
+from maniwav_data.errors import ConfigError, ManiwavError, WorkspaceError
 from maniwav_data.store.episodes import EPISODES_FILE, SPLIT_SOURCES, Episode, write_episodes
 from maniwav_data.store.workspace import Workspace
 
@@ -126,6 +126,27 @@ def _propose(ws: Workspace, by: str, options: SplitOptions) -> tuple[Proposal, i
     raise ConfigError(f"--by must be one of {', '.join(SPLIT_SOURCES)}, got {by!r}")
 
 
+def _keep_exclusions(ws: Workspace, episodes: list[Episode]) -> list[Episode]:
+    """An episode split again with the same id and frames keeps its exclusion and note
+    (``maniwav exclude``): a new split must not silently put a bad episode back."""
+    if not ws.location.exists(EPISODES_FILE):
+        return episodes
+    try:
+        before = {
+            (e.episode_id, e.start_frame, e.stop_frame): e
+            for e in ws.episodes()
+            if e.excluded or e.note
+        }
+    except ManiwavError:
+        return episodes  # a damaged table holds no choices to keep; it is replaced
+    return [
+        replace(e, excluded=old.excluded, note=old.note)
+        if (old := before.get((e.episode_id, e.start_frame, e.stop_frame)))
+        else e
+        for e in episodes
+    ]
+
+
 def source_of(by: str | None, options: SplitOptions) -> str:
     """The split source: ``by``, or the one a source's own option names (``csv_path``:
     ``csv``; ``plan_path``: ``umi-plan``), else ``file``.
@@ -175,6 +196,7 @@ def split_workspace(
     if opts.task:
         candidates = [c if c.task else replace(c, task=opts.task) for c in candidates]
     episodes, poses, dropped = finalize(ws, candidates, by, opts.min_frames)
+    episodes = _keep_exclusions(ws, episodes)
     all_dropped = tuple(proposal.dropped + dropped)
     if not episodes:
         reasons = "; ".join(f"{d.recording_id}: {d.reason}" for d in all_dropped[:5])

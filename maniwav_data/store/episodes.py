@@ -50,6 +50,9 @@ class Episode:
         source: how the boundary was found (one of :data:`SPLIT_SOURCES`).
         task: a free-text task label (LeRobot's task), empty when unknown.
         has_poses: whether ``episode_poses.parquet`` has this episode's frames.
+        excluded: left out of exports and training (``maniwav exclude``); it stays in
+            the table, with its ``note``, so the choice is seen and can be undone.
+        note: why it was excluded or marked, empty when it was not.
     """
 
     episode_id: str
@@ -64,6 +67,8 @@ class Episode:
     source: str
     task: str = ""
     has_poses: bool = False
+    excluded: bool = False
+    note: str = ""
 
     @property
     def n_frames(self) -> int:
@@ -75,6 +80,8 @@ class Episode:
 
 
 EPISODE_COLUMNS = tuple(f.name for f in fields(Episode))
+OPTIONAL_COLUMNS: dict[str, Any] = {"excluded": False, "note": ""}
+"""Columns tables written before them lack, read as their default."""
 
 
 @dataclass(frozen=True)
@@ -212,6 +219,9 @@ def read_episodes(where: Location | str | Path) -> list[Episode]:
     except FileNotFoundError:
         raise WorkspaceError("no episodes yet; run `maniwav split` first", loc.path) from None
     df = table.to_pandas()
+    for column, default in OPTIONAL_COLUMNS.items():
+        if column not in df.columns:
+            df[column] = default
     missing = [c for c in EPISODE_COLUMNS if c not in df.columns]
     if missing:
         raise SchemaError(f"episodes table lacks columns {missing}", loc.child(EPISODES_FILE))

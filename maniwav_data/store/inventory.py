@@ -94,6 +94,7 @@ def _episodes(ws: Workspace) -> dict[str, Any] | None:
         "per_recording": per_recording,
         "of_missing_recordings": sorted(set(per_recording) - known),
         "written_utc": _mtime_utc(ws, EPISODES_FILE),
+        "excluded": sum(e.excluded for e in episodes),
     }
 
 

@@ -90,3 +90,17 @@ def test_an_empty_folder_is_written_into(ws: Path, tmp_path: Path):
         export_workspace(ws, "parquet", out)
     export_workspace(ws, "parquet", out, force=True)
     assert (out / "export_info.json").is_file()
+
+
+def test_a_sharded_export_elsewhere_ignores_the_workspace_default_output(ws: Path, tmp_path: Path):
+    """The sharded plan is built for a placeholder output: a folder of the user's own at
+    the format's default place inside the workspace is not this export's output."""
+    default = ws / "export" / "lerobot"
+    default.mkdir(parents=True)
+    (default / "notes.txt").write_text("mine\n")
+    try:
+        summary = export_workspace(ws, "lerobot", tmp_path / "lr", workers=1)
+        assert summary.output == tmp_path / "lr" and (tmp_path / "lr" / "meta").is_dir()
+        assert (default / "notes.txt").read_text() == "mine\n"
+    finally:
+        shutil.rmtree(ws / "export")

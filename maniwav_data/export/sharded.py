@@ -71,7 +71,10 @@ _PUT_BATCH = 64  # keys per concurrent write batch on object storage
 def _shard_plan(ws: Workspace, request: ExportRequest) -> ExportPlan:
     # The output checked here is a placeholder: shards and the final store are handled by
     # this module, which checks the real output itself (it may be a URL).
-    return build_plan(ws, dataclasses.replace(request, out=None, force=True))
+    # (locally a name nothing has, so that what stands at the format's default output
+    # inside the workspace is not judged: it is not the output of this export)
+    out = None if ws.location.remote else Path(str(ws.root)) / "export" / ".maniwav-shard-plan"
+    return build_plan(ws, dataclasses.replace(request, out=out, force=True))
 
 
 @dataclass(frozen=True)

@@ -112,7 +112,7 @@ def test_a_missing_chapter_is_a_warning_naming_it(tmp_path: Path, capsys):
     code = main(["ingest", str(folder), "-o", str(tmp_path / "ws"), "-j", "1"])
     err = capsys.readouterr().err
     assert code == 0
-    assert "chapter GX020042.MP4 of GX0042 is missing" in err
+    assert f"chapter GX020042.MP4 of GX0042 is missing in {folder.resolve()}" in err
     # not joined across the gap: GX03 would sit a chapter early on the clock
     assert sorted(_shape(tmp_path / "ws").values()) == [["GX010042.MP4"], ["GX030042.MP4"]]
 

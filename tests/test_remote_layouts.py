@@ -117,6 +117,8 @@ CASES = [
     ["sd"],
     ["sd/DCIM/100GOPRO"],
     ["sd/DCIM/100GOPRO/GX020001.MP4", "sd"],
+    # files given one by one (a glob): one session, the chapters joined
+    [f"sd/DCIM/100GOPRO/GX0{k}0001.MP4" for k in (1, 2, 3)],
 ]
 
 

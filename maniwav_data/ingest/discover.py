@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import posixpath
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path, PurePath, PurePosixPath
 from typing import TypeVar
@@ -110,7 +111,9 @@ def chapter_name(group_key: str, number: int, suffix: str) -> str:
 
 
 def group_chapters(
-    files: list[P], missing: list[str] | None = None
+    files: list[P],
+    missing: list[str] | None = None,
+    where: Callable[[str], str] | None = None,
 ) -> list[tuple[str, tuple[P, ...]]]:
     """Group GoPro chapters of one capture (same folder, same file number), in order.
 
@@ -139,9 +142,10 @@ def group_chapters(
             absent = list(range(expected, number))
             if absent and missing is not None:
                 names = ", ".join(chapter_name(group_key, n, suffix) for n in absent)
-                where = parent_dir.as_posix()
+                rel = parent_dir.as_posix()
+                folder = where(rel) if where is not None else rel
                 missing.append(
-                    f"chapter {names} of {group_key} is missing in {where or '.'}"
+                    f"chapter {names} of {group_key} is missing in {folder or '.'}"
                     + (
                         f"; {f.name} and later chapters are a recording of their own"
                         if runs
@@ -256,28 +260,21 @@ def discover(sources: list[str | Path]) -> Discovery:
 
     warnings: list[tuple[str, str]] = []
 
-    def add_file(location: Path | str, session_root: Path | str, identity: Path | str) -> None:
-        """A source that is one object URL: a ``plain`` session of its prefix."""
-        if identity in seen:
-            return
-        seen.add(identity)
-        sid = add_session(session_root, "plain")
-        add_recording(sid, PurePosixPath(source_name(location)).stem, "unknown", (location,))
-
-    def add_files(folder: Path, files: list[Path]) -> None:
-        """Files given one by one (``100GOPRO/*.MP4``): one session per folder, with the
-        chapters of a capture joined, as when the folder itself is given."""
-        fresh = []
+    def add_files(folder: Path | str, files: list[Path | str]) -> None:
+        """Files (or objects) given one by one (``100GOPRO/*.MP4``): one ``plain`` session
+        per folder, with the chapters of a capture joined, as when the folder is given."""
+        fresh: dict[PurePosixPath, Path | str] = {}
         for f in files:
-            if f.resolve() not in seen:
-                seen.add(f.resolve())
-                fresh.append(f)
+            identity = f if isinstance(f, str) else f.resolve()
+            if identity not in seen:
+                seen.add(identity)
+                fresh[PurePosixPath(source_name(f))] = f
         if not fresh:
             return
-        sid = add_session(folder, "plain")  # as a single object URL's session
+        sid = add_session(folder, "plain")
         missing: list[str] = []
-        for name, chapters in group_chapters(fresh, missing):
-            add_recording(sid, name, "unknown", chapters)
+        for name, chapters in group_chapters(list(fresh), missing, lambda _: str(folder)):
+            add_recording(sid, name, "unknown", tuple(fresh[c] for c in chapters))
         warnings.extend((sid, line) for line in missing)
 
     def add_tree(tree: Listing) -> None:
@@ -318,7 +315,11 @@ def discover(sources: list[str | Path]) -> Discovery:
                         roles[max(raw, key=lambda f: f.size_bytes).rel] = "mapping"
             by_rel = {f.rel: f for f in files}
             missing: list[str] = []
-            grouped = group_chapters([PurePosixPath(f.rel) for f in files], missing)
+
+            def shown(rel: str, tree: Listing = tree) -> str:
+                return str(tree.location("" if rel == "." else rel))
+
+            grouped = group_chapters([PurePosixPath(f.rel) for f in files], missing, shown)
             warnings.extend((sid, line) for line in missing)
             for name, chapters in grouped:
                 members = [by_rel[c.as_posix()] for c in chapters]
@@ -331,33 +332,37 @@ def discover(sources: list[str | Path]) -> Discovery:
                 add_recording(sid, name, role, tuple(m.location for m in members))
 
     # files given one by one are taken together per folder, where the first of them is
-    files_in: dict[Path, list[Path]] = {}
-    work: list[Path | str | tuple[Path]] = []
+    files_in: dict[Path | str, list[Path | str]] = {}
+    work: list[Path | str | tuple[Path | str]] = []
+
+    def add_to_folder(folder: Path | str, location: Path | str) -> None:
+        if folder not in files_in:
+            files_in[folder] = []
+            work.append((folder,))
+        files_in[folder].append(location)
+
     for src_in in sources:
         if is_url(src_in):
-            work.append(str(src_in))
+            url = str(src_in)
+            info = object_info(url)
+            if info is None:
+                raise InputError("no such object or prefix", url)
+            if info.get("type") != "directory":
+                add_to_folder(parent(url), url)
+            else:
+                work.append(url)
             continue
         src = Path(src_in).expanduser()
         if not src.exists():
             raise InputError("no such file or folder", src)
         if src.is_file():  # absolute, for workers in another folder; a link keeps its name
-            folder = src.parent.resolve()
-            if folder not in files_in:
-                files_in[folder] = []
-                work.append((folder,))
-            files_in[folder].append(src.absolute())
+            add_to_folder(src.parent.resolve(), src.absolute())
             continue
         work.append(src)
     for item in work:
         if isinstance(item, tuple):
             add_files(item[0], files_in[item[0]])
         elif isinstance(item, str):
-            info = object_info(item)
-            if info is None:
-                raise InputError("no such object or prefix", item)
-            if info.get("type") != "directory":
-                add_file(item, parent(item), item)
-                continue
             add_tree(list_prefix(item))
         elif not item.is_dir():
             errors.append(InputError(NOT_REGULAR, item))

@@ -29,6 +29,7 @@ from typing import Any, Literal
 
 from maniwav_data.errors import ManiwavError
 from maniwav_data.media.probe import CameraInfo, read_camera
+from maniwav_data.store.content import content_key
 from maniwav_data.store.remote import is_url, object_info, source_name
 
 from .discover import DiscoveredRecording
@@ -56,13 +57,14 @@ def split_by_camera(
 ) -> tuple[list[DiscoveredRecording], list[tuple[str, str]]]:
     """Split chapter groups whose files come from different cameras.
 
-    Only groups of local files with more than one chapter are read (their tags and GPMF
-    header, no frames). A chapter that cannot be read stays in its group (ingest then
-    fails it with the reason). Returns the recordings and ``(recording id, line)`` per
-    split, naming the files and their cameras.
+    Only groups of local files with more than one chapter are read (the GPMF header in
+    their moov, else their tags; no frames). A chapter that cannot be read stays in its
+    group (ingest then fails it with the reason). Returns the recordings and ``(recording id, line)`` per split,
+    naming the files and their cameras.
     """
     out: list[DiscoveredRecording] = []
     notes: list[tuple[str, str]] = []
+    recordings = list(recordings)
     taken = {r.recording_id for r in recordings}
     for rec in recordings:
         if len(rec.chapters) < 2 or any(is_url(c) for c in rec.chapters):
@@ -114,13 +116,6 @@ def _unique(base: str, taken: set[str]) -> str:
     while rid in taken:
         rid, n = f"{base}-{n}", n + 1
     return rid
-
-
-def content_key(sources: list[dict[str, Any]]) -> tuple[str, ...] | None:
-    """The content identity of a recording's sources (their fingerprints), or None when
-    one is unknown (a file that could not be read)."""
-    prints = tuple(str(s.get("fingerprint") or "") for s in sources)
-    return prints if prints and all(prints) else None
 
 
 def _paths(sources: list[dict[str, Any]]) -> list[str]:

@@ -480,6 +480,8 @@ def _ingest_locked(
     old = {r["recording_id"]: r for r in manifest["recordings"]}
 
     tasks = []
+    # every run: a workspace ingested before chapters were checked may hold a joined pair
+    # of two cameras, which this splits (reading the moov's GPMF header is cheap)
     found, camera_notes = split_by_camera(discovery.recordings)
     session_ids = _session_ids(discovery, manifest["sessions"])
     matcher = Matcher(manifest["recordings"])

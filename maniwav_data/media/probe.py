@@ -191,11 +191,22 @@ def read_camera(path: str | Path) -> CameraInfo:
         InputError, MediaError: as :func:`open_media`.
     """
     path = Path(path)
-    with open_media(path) as container:
+    try:
+        boxes: MovieBoxes | None = read_movie_boxes(path)
+    except MediaError:
+        boxes = None
+    if boxes is not None and boxes.udta_gpmf:
+        # a GoPro says it in moov/udta/GPMF: no need to open the container (FFmpeg
+        # decodes a frame to open a 2.7K file, ~0.1 s)
         try:
-            boxes: MovieBoxes | None = read_movie_boxes(path)
-        except MediaError:
-            boxes = None
+            from .gpmf import device_info
+
+            info = device_info(boxes.udta_gpmf)
+        except Exception:
+            info = {}
+        if info.get("serial"):
+            return CameraInfo(info.get("model"), info["serial"], info.get("firmware"))
+    with open_media(path) as container:
         return _camera(container, boxes)
 
 

@@ -18,6 +18,7 @@ from typing import Any
 from maniwav_data.errors import ConfigError, WorkspaceError
 
 from .atomic import atomic_path
+from .content import content_key
 from .episodes import EPISODES_FILE, Episode, EpisodePoses, _write_episodes, select
 from .location import Location
 from .workspace import RECORDINGS_DIR, Workspace
@@ -202,7 +203,7 @@ def merge_workspaces(
 ) -> EditSummary:
     """Merge the recordings and episodes of ``others`` into ``workspace`` (local folders).
 
-    A recording is known by its content (:mod:`maniwav_data.ingest.identity`): one the
+    A recording is known by its content (:func:`.content.content_key`): one the
     workspace has already is left out with its episodes (listed in ``skipped``); the
     others are copied with their stores, finger tags and episodes (with poses) under ids
     and session ids the workspace does not use yet (``-2``...). Calibrations and
@@ -212,8 +213,6 @@ def merge_workspaces(
         WorkspaceError: a folder is not a workspace, or one is being written.
         ConfigError: a workspace on object storage (merge copies folders locally).
     """
-    from maniwav_data.ingest.identity import content_key
-
     ws = Workspace.of(workspace)
     if ws.location.remote:
         raise ConfigError("merge works on local workspaces; copy it here first", ws.root)

@@ -69,7 +69,8 @@ def info_command(workspace: str = workspace_argument("after maniwav ingest")) ->
         gone = "" if e["exists"] else " (gone)"
         result(
             f"  export {e['format']} -> {e['output']}{gone}: {plural(e['episodes'], 'episode')}, "
-            f"offset {e['offset_s']:+.4f} s ({e['offset_source']})"
+            f"offset {e['offset_s']:+.4f} s "
+            f"({'no calibration' if e['offset_source'] == 'none' else e['offset_source']})"
         )
     for s in doc["stale"]:
         result(f"  stale {s['what']} {s['path']}: {s['reason']}")

@@ -57,6 +57,7 @@ def test_folder_glob_and_moved_copy_are_the_same_recordings(card: Path, tmp_path
         relinked = ingest([moved], ws, workers=1)
         assert _shape(ws) == shape and relinked.new == () and relinked.ingested == ()
         assert sorted(r for r, _, _ in relinked.moved) == sorted(shape)
+        assert relinked.workspace == ws  # the summary names the workspace, not the copy
         w = Workspace.open(ws)
         assert all(Path(s).parent == moved for r in w.recordings() for s in r.sources)
         (session,) = w.manifest["sessions"]
@@ -100,7 +101,8 @@ def test_chapters_of_two_cameras_are_never_joined(gopro_dir: Path, tmp_path: Pat
         ]
         assert {r.raw["camera"]["serial"] for r in recs} == {"C3281324500963", "C3353424500199"}
         assert sorted(r.n_frames for r in recs) == [315, 352]
-        (note,) = [w for _, w in summary.warnings if "different cameras" in w]
+        ((rid, note),) = [(r, w) for r, w in summary.warnings if "different cameras" in w]
+        assert rid in {r.recording_id for r in recs}  # named by an id the workspace has
         assert "GX010042.MP4 from HERO7 Black serial C3281324500963" in note
         assert "GX020042.MP4 from GoPro Max serial C3353424500199" in note
 

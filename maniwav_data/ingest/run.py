@@ -497,6 +497,7 @@ def _ingest_locked(
     relinked_sessions: dict[str, str] = {}  # session id -> its new root
     failures: dict[str, str] = {}  # failed re-ingests whose earlier store was kept
     attempted: list[str] = []  # ingested or failed in this run
+    final_id: dict[str, str] = {}  # discovered id -> the id it is kept under
     for found_rec in found:
         rec = dataclasses.replace(found_rec, session_id=session_ids[found_rec.session_id])
         try:
@@ -514,6 +515,7 @@ def _ingest_locked(
             attempted.append(rid)
             continue
         match = matcher.resolve(rec, fps)
+        final_id[found_rec.recording_id] = match.recording_id
         if match.action == "duplicate":
             duplicated.append((str(rec.chapters[0]), match.recording_id))
             continue
@@ -529,7 +531,12 @@ def _ingest_locked(
             )
             if session is not None and not _exists_root(session["root"]):
                 relinked_sessions[session["session_id"]] = str(
-                    _discovered_root(discovery, found_rec.session_id)
+                    _moved_root(
+                        session["root"],
+                        prev["sources"][0]["path"],
+                        fps[0]["path"],
+                        _discovered_root(discovery, found_rec.session_id),
+                    )
                 )
             # the same content at its new paths: re-linked, the store stays as it is
             prev = {**prev, "sources": fps}
@@ -590,8 +597,8 @@ def _ingest_locked(
         sid = session_ids[s.session_id]
         if sid in used_sessions and sid not in relinked_sessions:
             sessions[sid] = {"session_id": sid, "root": str(s.root), "layout": s.layout}
-    for sid, root in relinked_sessions.items():
-        sessions[sid] = {**sessions[sid], "root": root}
+    for sid, new_root in relinked_sessions.items():
+        sessions[sid] = {**sessions[sid], "root": new_root}
     # merged into the manifest as it is now: on object storage (no lock) another ingest
     # may have written since this one started
     current = _read_manifest(loc, force) or manifest
@@ -639,7 +646,7 @@ def _ingest_locked(
             for w in r.get("warnings", ())
         )
         + tuple(discovery.warnings)
-        + tuple(camera_notes),
+        + tuple((final_id.get(rid, rid), note) for rid, note in camera_notes),
     )
 
 
@@ -663,6 +670,22 @@ def _session_ids(discovery: Any, existing: list[dict[str, Any]]) -> dict[str, st
 
 def _discovered_root(discovery: Any, session_id: str) -> Path | str:
     return next(s.root for s in discovery.sessions if s.session_id == session_id)
+
+
+def _moved_root(old_root: str, old_path: str, new_path: str, discovered: Path | str) -> Path | str:
+    """Where a session's folder went: its old root moved as its first recording's file
+    did (``card/100GOPRO`` -> ``backup/100GOPRO`` when ``card/100GOPRO/GX01.MP4`` is now
+    ``backup/100GOPRO/GX01.MP4``), else the folder the moved copy was found in."""
+    if is_url(old_root) or is_url(new_path):
+        return discovered
+    try:
+        rel = Path(old_path).relative_to(old_root)
+    except ValueError:
+        return discovered
+    new = Path(new_path)
+    if new.parts[-len(rel.parts) :] != rel.parts:
+        return discovered
+    return Path(*new.parts[: -len(rel.parts)])
 
 
 def _exists_root(root: str) -> bool:

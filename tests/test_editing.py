@@ -23,6 +23,7 @@ from maniwav_data.export import export_workspace
 from maniwav_data.export.ownership import read_export_info
 from maniwav_data.report import build_report
 from maniwav_data.split import split_workspace
+from maniwav_data.store.episodes import write_episodes
 
 
 def _workspace(tmp: Path, clips: dict[str, Path], folder: str = "gopro") -> Path:
@@ -136,6 +137,14 @@ def test_merge_skips_what_is_there_and_renames_taken_ids(tmp_path: Path, gopro_d
     export = export_workspace(a, "parquet", tmp_path / "t", latency=0.0)
     assert len(export.episodes) == 2
     again = merge_workspaces(a, [b])  # everything is there now
-    assert again.recordings == () and len(again.skipped) == 2
+    assert again.recordings == () and len(again.skipped) == 2 and again.episodes == ()
+    # a merge cut off after the manifest, before the episodes table, is finished by
+    # merging again: the recording is there, its episodes are added
+    w = Workspace.open(a)
+    kept = [e for e in w.episodes() if e.recording_id != "gopro-clip-2"]
+    write_episodes(w.location, kept)
+    resumed = merge_workspaces(a, [b])
+    assert resumed.recordings == () and resumed.episodes == ("gopro-clip-2-e000",)
+    assert len(Workspace.open(a).episodes()) == 2
     with pytest.raises(ConfigError, match="into itself"):
         merge_workspaces(a, [a])

@@ -195,6 +195,30 @@ def _unique(base: str, taken: set[str]) -> str:
     return name
 
 
+def _add_episodes(
+    src_table: tuple[list[Episode], dict[str, EpisodePoses], dict[str, Any]] | None,
+    rid: str,
+    new_id: str,
+    episodes: list[Episode],
+    poses: dict[str, EpisodePoses],
+    added: list[str],
+    next_index: int,
+) -> int:
+    """Append the source's episodes of recording ``rid`` as episodes of ``new_id`` (ids
+    renamed with it, the next free indices, poses along); returns the next free index."""
+    for e in src_table[0] if src_table else []:
+        if e.recording_id != rid:
+            continue
+        suffix = e.episode_id[len(rid) :] if e.episode_id.startswith(rid) else f"-{e.episode_id}"
+        eid = new_id + suffix
+        episodes.append(replace(e, episode_id=eid, episode_index=next_index, recording_id=new_id))
+        next_index += 1
+        if src_table and e.episode_id in src_table[1]:
+            poses[eid] = replace(src_table[1][e.episode_id], episode_id=eid)
+        added.append(eid)
+    return next_index
+
+
 def merge_workspaces(
     workspace: Workspace | str | Path,
     others: list[str | Path],
@@ -225,7 +249,11 @@ def merge_workspaces(
         manifest = {**ws.manifest}
         records = list(manifest["recordings"])
         sessions = list(manifest["sessions"])
-        have = {content_key(r.get("sources") or []) for r in records} - {None}
+        have = {
+            key: r["recording_id"]
+            for r in records
+            if (key := content_key(r.get("sources") or [])) is not None
+        }
         taken_ids = {r["recording_id"] for r in records}
         taken_sessions = {s["session_id"] for s in sessions}
         table = _table(ws)
@@ -244,11 +272,28 @@ def merge_workspaces(
             for record in src.manifest["recordings"]:
                 key = content_key(record.get("sources") or [])
                 rid = record["recording_id"]
+                with_episodes = {e.recording_id for e in episodes}
                 if key is not None and key in have:
-                    skipped.append((f"{src.root}:{rid}", "the workspace has this recording"))
+                    mine = have[key]
+                    if mine in with_episodes or not any(
+                        e.recording_id == rid for e in (src_table[0] if src_table else [])
+                    ):
+                        skipped.append((f"{src.root}:{rid}", "the workspace has this recording"))
+                        continue
+                    # the workspace has the recording but none of its episodes (a merge cut
+                    # off between the manifest and the episodes table, or never split there)
+                    skipped.append(
+                        (
+                            f"{src.root}:{rid}",
+                            f"the workspace has this recording as {mine}; its episodes are added",
+                        )
+                    )
+                    next_index = _add_episodes(
+                        src_table, rid, mine, episodes, poses, added_episodes, next_index
+                    )
                     continue
                 if key is not None:
-                    have.add(key)
+                    have[key] = rid
                 sid = record["session_id"]
                 if sid not in session_map:
                     session_map[sid] = _unique(sid, taken_sessions)
@@ -274,26 +319,13 @@ def merge_workspaces(
                     f"manifest.json: add recording {new_id}"
                     + ("" if new_id == rid else f" (was {rid} in {src.root})")
                 )
-                for e in src_table[0] if src_table else []:
-                    if e.recording_id != rid:
-                        continue
-                    suffix = (
-                        e.episode_id[len(rid) :]
-                        if e.episode_id.startswith(rid)
-                        else f"-{e.episode_id}"
-                    )
-                    eid = new_id + suffix
-                    episodes.append(
-                        replace(e, episode_id=eid, episode_index=next_index, recording_id=new_id)
-                    )
-                    next_index += 1
-                    if src_table and e.episode_id in src_table[1]:
-                        poses[eid] = replace(src_table[1][e.episode_id], episode_id=eid)
-                    added_episodes.append(eid)
+                next_index = _add_episodes(
+                    src_table, rid, new_id, episodes, poses, added_episodes, next_index
+                )
         if added_episodes:
             changes.append(f"episodes.parquet: add {len(added_episodes)} episode(s)")
         changes += [f"copy {path} -> {rel}" for path, rel in copies]
-        if not dry_run and added:
+        if not dry_run and (added or added_episodes):
             root = Path(ws.root)
             for path, rel in copies:  # nothing names them until the manifest does
                 with atomic_path(root / rel) as tmp:

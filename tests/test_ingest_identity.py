@@ -4,6 +4,7 @@ are joined by GoPro's naming and the camera's serial, and a missing chapter is s
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import pytest
 from maniwav_cli.app import main
 
 from maniwav_data import Workspace, ingest
+from maniwav_data.store.schema import validate
 from maniwav_data.synth import RecordingSpec, write_chaptered_recording, write_recording
 
 
@@ -82,6 +84,13 @@ def test_the_summary_says_new_unchanged_moved_duplicated(card: Path, tmp_path: P
     captured = capsys.readouterr()
     assert "0 ingested (0 new), 3 unchanged, 0 moved, 3 duplicated, 0 failed" in captured.out
     assert f"duplicated {copy / 'GX010051.MP4'}: the workspace has it already as" in captured.err
+    assert main(["ingest", str(copy), "-o", str(ws), "-j", "1", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    validate(summary, "cli_summary")
+    assert summary["result"]["new"] == [] and len(summary["result"]["duplicated"]) == 3
+    assert {d["path"] for d in summary["result"]["duplicated"]} == {
+        str(copy / n) for n in ("GX010042.MP4", "GX010051.MP4", "GX010052.MP4")
+    }
 
 
 def test_chapters_of_two_cameras_are_never_joined(gopro_dir: Path, tmp_path: Path):

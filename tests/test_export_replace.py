@@ -104,3 +104,19 @@ def test_a_sharded_export_elsewhere_ignores_the_workspace_default_output(ws: Pat
         assert (default / "notes.txt").read_text() == "mine\n"
     finally:
         shutil.rmtree(ws / "export")
+
+
+@pytest.mark.parametrize(("fmt", "name"), [("umi-zarr", "dataset.zarr"), ("mcap", "episodes")])
+def test_folder_stores_of_zarr_and_mcap_are_recognised(
+    ws: Path, tmp_path: Path, fmt: str, name: str
+):
+    """A umi-zarr folder store (its root .zattrs) and an MCAP folder of one file per
+    episode are replaced as earlier exports; a stray file inside either is kept."""
+    out = tmp_path / name
+    export_workspace(ws, fmt, out)
+    assert out.is_dir() and foreign_reason(out) is None
+    export_workspace(ws, fmt, out, force=True)
+    (out / "thesis.tex").write_text("inside\n")
+    with pytest.raises(ExportError, match=r"also holds thesis\.tex"):
+        export_workspace(ws, fmt, out, force=True)
+    assert (out / "thesis.tex").read_text() == "inside\n"

@@ -6,7 +6,7 @@ from typing import Any
 
 import typer
 
-from .app import Done, command, episodes_option, split_list, workspace_argument
+from .app import Done, command, split_list, workspace_argument
 from .output import result
 
 DRY_RUN = typer.Option(False, "--dry-run", "-n", help="Print what would change and change nothing.")
@@ -71,8 +71,16 @@ def remove_command(
 )
 def exclude_command(
     workspace: str = workspace_argument("after maniwav split"),
-    episodes: list[str] | None = episodes_option("to exclude or mark"),
-    reason: str = typer.Option("", "--reason", help="Why (kept with the episode)."),
+    episodes: list[str] = typer.Option(
+        ...,
+        "--episodes",
+        "-e",
+        metavar="ID[,ID...]",
+        help="Episode ids or indices to exclude or mark (repeat or comma-separate).",
+    ),
+    reason: str = typer.Option(
+        "", "--reason", metavar="TEXT", help="Why (kept with the episode); required but for --undo."
+    ),
     mark: bool = typer.Option(
         False, "--mark", help="Only mark the episodes with the reason; keep exporting them."
     ),

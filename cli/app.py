@@ -90,6 +90,8 @@ COMMAND_MODULES = (
     "export",
     "report",
     "tags",
+    "info",
+    "edit",
     "deploy",
 )
 # Each command, in `maniwav --help` order, and the module that registers it: a run of one
@@ -105,6 +107,10 @@ COMMANDS = {
     "export": "export",
     "report": "report",
     "detect-tags": "tags",
+    "info": "info",
+    "remove": "edit",
+    "exclude": "edit",
+    "merge": "edit",
     "check-deploy": "deploy",
 }
 

@@ -87,13 +87,24 @@ def export_command(
         help="Audio-video offset in seconds (audio time minus video time of one event), or "
         "a calibration.json. Default: the workspace's calibration.json, else 0 s.",
     ),
+    allow_other_camera: bool = typer.Option(
+        False,
+        "--allow-other-camera",
+        help="Apply the calibration to recordings of another camera than the one it was "
+        "measured on (with a warning). Default: such an export is refused.",
+    ),
     include_augmented: bool = typer.Option(
         False, "--include-augmented", help="Also export augmented variants (maniwav augment)."
     ),
     require_poses: bool = typer.Option(
         False, "--require-poses", help="Fail when an episode has no poses. Default: export without."
     ),
-    force: bool = typer.Option(False, "--force", help="Replace an existing output."),
+    force: bool = typer.Option(
+        False,
+        "--force",
+        help="Replace an existing output that an earlier maniwav export wrote (never a "
+        "folder or file of your own).",
+    ),
     samples_per_block: int = typer.Option(
         800,
         "--samples-per-block",
@@ -197,6 +208,7 @@ def export_command(
             options=options,
             executor=run_on,
             workers=workers or None,
+            allow_other_camera=allow_other_camera,
         )
     shards = (
         ""
@@ -209,7 +221,8 @@ def export_command(
         f"{plural(summary.n_frames, 'frame')}, "
         f"{plural(summary.n_audio_samples, 'audio sample')} -> {summary.output} "
         f"({summary.seconds:.1f} s, {summary.frames_per_s:.0f} frames/s{shards}); "
-        f"offset {summary.offset_s:+.4f} s ({summary.offset_source})"
+        f"offset {summary.offset_s:+.4f} s "
+        f"({'no calibration' if summary.offset_source == 'none' else summary.offset_source})"
     )
     for warning in summary.warnings:
         log(f"  warning: {warning}")

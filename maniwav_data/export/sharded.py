@@ -56,6 +56,7 @@ from .common import (
     export_info,
     shard_groups,
 )
+from .ownership import check_replaceable
 from .umi_zarr import _AUDIO_CHUNK_SAMPLES, _CHUNK_BYTES, export_umi_zarr
 from .zarr_v2 import RowStream, V2Store, rows_per_chunk
 
@@ -70,7 +71,10 @@ _PUT_BATCH = 64  # keys per concurrent write batch on object storage
 def _shard_plan(ws: Workspace, request: ExportRequest) -> ExportPlan:
     # The output checked here is a placeholder: shards and the final store are handled by
     # this module, which checks the real output itself (it may be a URL).
-    return build_plan(ws, dataclasses.replace(request, out=None, force=True))
+    # (locally a name nothing has, so that what stands at the format's default output
+    # inside the workspace is not judged: it is not the output of this export)
+    out = None if ws.location.remote else Path(str(ws.root)) / "export" / ".maniwav-shard-plan"
+    return build_plan(ws, dataclasses.replace(request, out=out, force=True))
 
 
 @dataclass(frozen=True)
@@ -656,7 +660,9 @@ def run_sharded(
         request, latency=str(latency) if isinstance(latency, Path) else latency
     )
     plan = _shard_plan(ws, request)
-    if _output_exists(out_s, format) and not force:
+    if not is_url(out_s):
+        check_replaceable(Path(out_s), force)
+    elif _output_exists(out_s, format) and not force:
         raise ExportError("output already exists; pass --force to replace it", out_s)
     shards = shards_location(out_s)
     fs, root = filesystem(shards)

@@ -183,6 +183,33 @@ def _camera(container: av.container.InputContainer, boxes: MovieBoxes | None) ->
     return CameraInfo(model=model, serial=serial, firmware=firmware)
 
 
+def read_camera(path: str | Path) -> CameraInfo:
+    """The camera a file records (model, serial, firmware), from its tags and its GPMF
+    device header, without reading frames: what ingest groups chapters by.
+
+    Raises:
+        InputError, MediaError: as :func:`open_media`.
+    """
+    path = Path(path)
+    try:
+        boxes: MovieBoxes | None = read_movie_boxes(path)
+    except MediaError:
+        boxes = None
+    if boxes is not None and boxes.udta_gpmf:
+        # a GoPro says it in moov/udta/GPMF: no need to open the container (FFmpeg
+        # decodes a frame to open a 2.7K file, ~0.1 s)
+        try:
+            from .gpmf import device_info
+
+            info = device_info(boxes.udta_gpmf)
+        except Exception:
+            info = {}
+        if info.get("serial"):
+            return CameraInfo(info.get("model"), info["serial"], info.get("firmware"))
+    with open_media(path) as container:
+        return _camera(container, boxes)
+
+
 def _timecode(container: av.container.InputContainer, frame_rate: Fraction) -> Timecode | None:
     texts = [s.metadata.get("timecode") for s in container.streams]
     texts.append(container.metadata.get("timecode"))

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any, Literal
 
+from maniwav_data.store.camera import camera_label
+
 from .stats import RecordingStats
 
 Severity = Literal["info", "warning", "error"]
@@ -732,6 +734,73 @@ TAG_DETECTION = CheckSpec(
 )
 
 
+EXPORT_CALIBRATION = CheckSpec(
+    "export_calibration",
+    "warning",
+    "episode",
+    "",
+    None,
+    "episode exported without a latency calibration (audio at offset 0 s) or with one "
+    "measured on another camera (from the workspace's export records)",
+)
+
+
+def check_export_calibration(records: list[dict[str, Any]]) -> list[Finding]:
+    """Export records (:mod:`maniwav_data.store.export_records`) -> one finding per
+    original episode exported without a calibration (``none``) or with another camera's
+    (``other``), naming the exports it concerns."""
+    seen: dict[tuple[str, str], tuple[str, list[str], str]] = {}  # (episode, match) ->
+    for record in records:
+        info, output = record["export"], str(record["output"])
+        measured = (info.get("latency") or {}).get("calibration_cameras") or []
+        on = ", ".join(camera_label(c) for c in measured) or "another camera"
+        for e in info.get("episodes") or []:
+            match = e.get("calibration_match")
+            if e.get("variant") is not None or match not in ("none", "other"):
+                continue
+            rec_id, outputs, why = seen.setdefault(
+                (e["episode_id"], match),
+                (
+                    e["recording_id"],
+                    [],
+                    "without a latency calibration (audio at offset 0 s); run "
+                    "`maniwav calibrate-latency` and export again"
+                    if match == "none"
+                    else f"with a calibration measured on {on}, not on its camera "
+                    f"{camera_label(e.get('camera'))}; calibrate that camera and export again",
+                ),
+            )
+            if output not in outputs:
+                outputs.append(output)
+    out = []
+    for (episode_id, _), (rec_id, outputs, why) in seen.items():
+        where = ", ".join(outputs[:3]) + (
+            f" and {len(outputs) - 3} more" if len(outputs) > 3 else ""
+        )
+        out.append(
+            _f(EXPORT_CALIBRATION, rec_id, None, None, f"exported to {where} {why}", episode_id)
+        )
+    return out
+
+
+EXCLUDED = CheckSpec(
+    "episode_excluded",
+    "info",
+    "episode",
+    "",
+    None,
+    "episode excluded from exports (`maniwav exclude`), or marked, with the reason given",
+)
+
+
+def check_excluded(episode_id: str, recording_id: str, excluded: bool, note: str) -> list[Finding]:
+    """An excluded or marked episode -> one info finding with its reason."""
+    if not excluded and not note:
+        return []
+    what = "excluded from exports" if excluded else "marked"
+    return [_f(EXCLUDED, recording_id, None, None, f"{what}: {note}", episode_id)]
+
+
 RECORDING_CHECKS: tuple[tuple[CheckSpec, RecordingCheck], ...] = (
     (CLIPPING, check_clipping),
     (DEAD_MIC, check_dead_mic),
@@ -761,6 +830,8 @@ CHECKS: tuple[CheckSpec, ...] = (
     *(s for s, _ in RECORDING_CHECKS),
     *(s for s, _ in EPISODE_CHECKS),
     TAG_DETECTION,
+    EXPORT_CALIBRATION,
+    EXCLUDED,
 )
 
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from maniwav_data.errors import ConfigError, WorkspaceError
+from maniwav_data.errors import ConfigError, ManiwavError, WorkspaceError
 from maniwav_data.store.episodes import EPISODES_FILE, SPLIT_SOURCES, Episode, write_episodes
 from maniwav_data.store.workspace import Workspace
 
@@ -126,24 +126,77 @@ def _propose(ws: Workspace, by: str, options: SplitOptions) -> tuple[Proposal, i
     raise ConfigError(f"--by must be one of {', '.join(SPLIT_SOURCES)}, got {by!r}")
 
 
+def _keep_exclusions(ws: Workspace, episodes: list[Episode]) -> list[Episode]:
+    """An episode split again with the same id and frames keeps its exclusion and note
+    (``maniwav exclude``): a new split must not silently put a bad episode back."""
+    if not ws.location.exists(EPISODES_FILE):
+        return episodes
+    try:
+        before = {
+            (e.episode_id, e.start_frame, e.stop_frame): e
+            for e in ws.episodes()
+            if e.excluded or e.note
+        }
+    except ManiwavError:
+        return episodes  # a damaged table holds no choices to keep; it is replaced
+    return [
+        replace(e, excluded=old.excluded, note=old.note)
+        if (old := before.get((e.episode_id, e.start_frame, e.stop_frame)))
+        else e
+        for e in episodes
+    ]
+
+
+def source_of(by: str | None, options: SplitOptions) -> str:
+    """The split source: ``by``, or the one a source's own option names (``csv_path``:
+    ``csv``; ``plan_path``: ``umi-plan``), else ``file``.
+
+    Raises:
+        ConfigError: ``by`` names another source than such an option (``--csv`` with
+            ``--by file`` used to be ignored, and the table split by file).
+    """
+    implied = [
+        (source, flag)
+        for source, flag, value in (
+            ("csv", "--csv", options.csv_path),
+            ("umi-plan", "--plan", options.plan_path),
+        )
+        if value is not None
+    ]
+    if len(implied) > 1:
+        raise ConfigError("--csv and --plan are for different split sources; give one")
+    if not implied:
+        return by or "file"
+    source, flag = implied[0]
+    if by is not None and by != source:
+        raise ConfigError(f"{flag} is for --by {source}, not --by {by}; drop one of them")
+    return source
+
+
 def split_workspace(
-    workspace: str | Path | Workspace, by: str = "file", options: SplitOptions | None = None
+    workspace: str | Path | Workspace, by: str | None = None, options: SplitOptions | None = None
 ) -> SplitSummary:
     """Split the workspace (a folder, a URL or an opened :class:`Workspace`) into episodes
     and write the episodes table.
 
+    ``by`` is the source of the boundaries (:data:`SPLIT_SOURCES`); None means the one
+    the options imply (``csv_path``: csv, ``plan_path``: umi-plan), else ``file``.
+
     Raises:
-        ConfigError: on an unknown source or missing source option.
+        ConfigError: on an unknown source or missing source option, or an option of
+            another source than ``by``.
         WorkspaceError: when there is nothing to split, or no candidate survives.
         UnsafePickleError: when a UMI plan would run code.
     """
     opts = options or SplitOptions()
+    by = source_of(by, opts)
     ws = Workspace.of(workspace)
     proposal, n_recordings = _propose(ws, by, opts)
     candidates = proposal.candidates
     if opts.task:
         candidates = [c if c.task else replace(c, task=opts.task) for c in candidates]
     episodes, poses, dropped = finalize(ws, candidates, by, opts.min_frames)
+    episodes = _keep_exclusions(ws, episodes)
     all_dropped = tuple(proposal.dropped + dropped)
     if not episodes:
         reasons = "; ".join(f"{d.recording_id}: {d.reason}" for d in all_dropped[:5])

@@ -28,6 +28,8 @@ SCHEMA_NAMES = (
     "tags",
     "gripper_range",
     "cli_summary",
+    "export_record",
+    "info",
 )
 
 

@@ -242,4 +242,4 @@ def test_a_mistyped_episode_id_gets_a_suggestion(workspace: Path) -> None:
     proc = maniwav("report", str(workspace), "-f", "json", "-e", "gopro-hero7-e00", "-q")
     assert proc.returncode == 4
     [line] = proc.stderr.splitlines()
-    assert line.startswith("ERROR: ") and "did you mean 'gopro-hero7-e000'?" in line, line
+    assert line.startswith("ERROR: ") and "did you mean 'gopro-hero7-e000'" in line, line

@@ -79,7 +79,7 @@ def test_demo_run_twice_replaces_its_default_folder(tmp_path: Path):
     for _ in range(2):
         run = subprocess.run([*command, "-j", "1"], cwd=tmp_path, capture_output=True, text=True)
         assert run.returncode == 0, run.stderr
-        assert (tmp_path / "maniwav-demo" / "report" / "index.html").is_file()
+        assert (tmp_path / "maniwav-demo" / "workspace" / "report" / "index.html").is_file()
     ws = Workspace.open(tmp_path / "maniwav-demo" / "workspace")
     assert len(ws.episodes()) == 1
     mine = tmp_path / "other"

@@ -18,7 +18,6 @@ reference: target sample ``i + lag`` holds reference sample ``i``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,8 @@ from maniwav_data.errors import CalibrationError, ConfigError, InputError
 from maniwav_data.store.location import parent_and_name
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
+
+from .streams import AudioStream, WorkspaceStream, envelope, open_file_stream
 
 ALIGNMENT_FILE = "alignment.json"
 FORMAT_VERSION = 1
@@ -65,34 +66,64 @@ class AlignResult:
         return self.lag_samples / self.sample_rate_hz
 
 
+# Signals longer than this together are correlated in float32 (complex64 spectra: half
+# the memory; the lag is still found to the sample, the sub-sample part to about 1e-3);
+# shorter ones, every short clip, in float64 as always.
+FLOAT64_MAX_SAMPLES = 1 << 21
+
+
+def _centred(x: np.ndarray, dtype: type[np.floating], energy: bool) -> tuple[np.ndarray, float]:
+    """``(x - mean as dtype, sum of x**2 if energy else 0)``; refuses a silent signal."""
+    y = np.array(x, dtype).ravel()
+    energy_sum = float(np.sum(y.astype(np.float64, copy=False) ** 2)) if energy else 0.0
+    y -= y.mean()
+    if not np.any(y):
+        raise CalibrationError("a signal to align is silent; there is nothing to correlate")
+    return y, energy_sum
+
+
 def _cross_spectrum(
     reference: np.ndarray, target: np.ndarray, method: str
 ) -> tuple[np.ndarray, int]:
-    n = len(reference) + len(target) - 1
+    """The (whitened or normalised) one-sided cross spectrum of two signals. Each is made
+    float64 and transformed only when needed and the product is formed in place, so a
+    search holds about two spectra at once."""
+    n = reference.size + target.size - 1
     nfft = scipy.fft.next_fast_len(n, real=True)
-    ref = scipy.fft.rfft(reference - reference.mean(), nfft)
-    tgt = scipy.fft.rfft(target - target.mean(), nfft)
-    cross = tgt * np.conj(ref)
+    dtype = np.float64 if n < FLOAT64_MAX_SAMPLES else np.float32
+    ref, ref_energy = _centred(reference, dtype, method != "gcc-phat")
+    spec_ref = scipy.fft.rfft(ref, nfft)
+    del ref
+    tgt, tgt_energy = _centred(target, dtype, method != "gcc-phat")
+    cross = scipy.fft.rfft(tgt, nfft)
+    del tgt
+    np.conjugate(spec_ref, out=spec_ref)
+    cross *= spec_ref
+    del spec_ref
     if method == "gcc-phat":
         mag = np.abs(cross)
         # A tiny floor keeps empty bins (digital silence) from dividing by zero without
         # letting them vote: their whitened value stays near 0.
-        cross = cross / np.maximum(mag, mag.max() * 1e-12 + 1e-30)
+        np.maximum(mag, mag.max() * 1e-12 + 1e-30, out=mag)
+        cross /= mag
     else:
-        norm = np.sqrt(np.sum(reference**2) * np.sum(target**2))
-        cross = cross / max(norm, 1e-30)
+        cross /= max(float(np.sqrt(ref_energy * tgt_energy)), 1e-30)
     return cross, nfft
 
 
-def _fractional_cc(cross: np.ndarray, nfft: int, lag: float) -> float:
-    """The correlation at a fractional lag, from the one-sided cross spectrum."""
-    k = np.arange(len(cross))
-    w = np.full(len(cross), 2.0)
-    w[0] = 1.0
-    if nfft % 2 == 0:
-        w[-1] = 1.0
-    phase = np.exp(2j * np.pi * k * lag / nfft)
-    return float(np.sum(w * (cross * phase).real) / nfft)
+_FRACTIONAL_BLOCK = 1 << 18
+
+
+def _fractional_cc(weighted: np.ndarray, nfft: int, lag: float) -> float:
+    """The correlation at a fractional lag, from the one-sided cross spectrum with its
+    bins weighted (2, or 1 for DC and Nyquist); summed in blocks to bound memory."""
+    total = 0.0
+    for k0 in range(0, len(weighted), _FRACTIONAL_BLOCK):
+        k = np.arange(k0, min(len(weighted), k0 + _FRACTIONAL_BLOCK))
+        phase = np.exp(2j * np.pi * k * lag / nfft)
+        phase *= weighted[k0 : k0 + len(k)]
+        total += float(np.sum(phase.real))
+    return total / nfft
 
 
 def gcc_phat(
@@ -121,17 +152,14 @@ def gcc_phat(
     """
     if method not in METHODS:
         raise ConfigError(f"unknown alignment method {method!r}; use one of {', '.join(METHODS)}")
-    ref = np.asarray(reference, np.float64).ravel()
-    tgt = np.asarray(target, np.float64).ravel()
-    if len(ref) < 2 or len(tgt) < 2:
+    reference, target = np.asarray(reference), np.asarray(target)
+    if reference.size < 2 or target.size < 2:
         raise ConfigError("alignment needs at least two samples in each signal")
-    if not np.any(ref - ref.mean()) or not np.any(tgt - tgt.mean()):
-        raise CalibrationError("a signal to align is silent; there is nothing to correlate")
-    cross, nfft = _cross_spectrum(ref, tgt, method)
-    cc = scipy.fft.irfft(cross, nfft)
+    n_ref, n_tgt = reference.size, target.size
+    cross, nfft = _cross_spectrum(reference, target, method)
     # cc[k] for k >= 0 is lag +k; negative lags wrap to the end.
-    max_pos = len(tgt) - 1
-    max_neg = len(ref) - 1
+    max_pos = n_tgt - 1
+    max_neg = n_ref - 1
     if max_lag_samples is not None:
         max_pos = min(max_pos, max_lag_samples)
         max_neg = min(max_neg, max_lag_samples)
@@ -139,13 +167,17 @@ def gcc_phat(
     lags = np.arange(lo_lag, max_pos + 1)
     if len(lags) == 0:
         raise ConfigError("the lag range to search is empty")
-    values = cc[lags % nfft]
+    values = scipy.fft.irfft(cross, nfft)[lags % nfft]
     i = int(np.argmax(values))
     lag_int = int(lags[i])
     peak = float(values[i])
     far = np.abs(lags - lag_int) > guard_samples
     runner_up = float(values[far].max()) if np.any(far) else 0.0
     peak_ratio = peak / runner_up if runner_up > 0 else float("inf")
+    del values, far, lags
+    cross[1:] *= 2.0  # the weights of the one-sided sum (exact: a power of two)
+    if nfft % 2 == 0:
+        cross[-1] *= 0.5
     res = scipy.optimize.minimize_scalar(
         lambda x: -_fractional_cc(cross, nfft, x),
         bounds=(lag_int - 1.0, lag_int + 1.0),
@@ -206,6 +238,8 @@ class RecordingAlignment:
     reference_start_s: float
     duration_s: float
     files: bool = False  # reference/target name audio files (recording_id is the path)
+    search: str = "direct"  # "direct", or "coarse+fine" (envelopes first)
+    warnings: tuple[str, ...] = ()  # what was read despite a problem (a truncated file)
 
     def _source(self, ref: ChannelRef) -> dict[str, Any]:
         key = "path" if self.files else "recording_id"
@@ -227,17 +261,9 @@ class RecordingAlignment:
             "peak": self.result.peak,
             "peak_ratio": self.result.peak_ratio if np.isfinite(self.result.peak_ratio) else None,
             "window": {"reference_start_s": self.reference_start_s, "duration_s": self.duration_s},
+            "search": self.search,
+            "warnings": list(self.warnings),
         }
-
-
-def _channel(ws: Workspace, ref: ChannelRef) -> tuple[int, int, float]:
-    rec = ws.recording(ref.recording_id)
-    if not 0 <= ref.channel < rec.channels:
-        raise ConfigError(
-            f"recording {ref.recording_id} has {rec.channels} audio channel(s); "
-            f"channel {ref.channel} does not exist"
-        )
-    return rec.sample_rate_hz, rec.n_samples, rec.audio_start_s
 
 
 @dataclass(frozen=True)
@@ -245,7 +271,13 @@ class AlignOptions:
     """How :func:`align_recordings` and :func:`align_files` search: the reference window
     (``start_s`` .. ``start_s + duration_s`` from its first sample), the lags searched
     (``max_lag_s`` either way), the correlation ``method`` and the clearness required of
-    its peak (``min_peak_ratio``)."""
+    its peak (``min_peak_ratio``). Checked on construction: every number finite and in
+    :data:`OPTION_RANGES` (a search narrower than 10 ms either way has no runner-up to
+    tell a peak from noise).
+
+    Raises:
+        ConfigError: naming the field out of range.
+    """
 
     start_s: float = 0.0
     duration_s: float = 60.0
@@ -253,59 +285,258 @@ class AlignOptions:
     method: str = "gcc-phat"
     min_peak_ratio: float = 1.2
 
+    def __post_init__(self) -> None:
+        for name, (lo, hi) in OPTION_RANGES.items():
+            check_range(name, getattr(self, name), lo, hi, "s" if name.endswith("_s") else "")
+        if self.method not in METHODS:
+            raise ConfigError(
+                f"unknown alignment method {self.method!r}; use one of {', '.join(METHODS)}"
+            )
 
-def _windowed_lag(
-    read_ref: Callable[[int, int], np.ndarray],
-    read_tgt: Callable[[int, int], np.ndarray],
-    rates: tuple[int, int, int],
-    options: AlignOptions,
-    names: tuple[str, str],
-    where: str | Path | None,
-) -> tuple[AlignResult, int, int]:
-    """The lag of a window of the reference in the target (see :func:`align_recordings`).
 
-    Args:
-        read_ref, read_tgt: ``(start, stop) -> (n,)`` samples, zero outside the signal.
-        rates: ``(reference rate, reference length, target rate)``.
+DAY_S = 86400.0
+OPTION_RANGES = {
+    "start_s": (0.0, DAY_S),
+    "duration_s": (0.01, DAY_S),
+    "max_lag_s": (0.01, DAY_S),
+    "min_peak_ratio": (1.0, 1e6),
+}
 
-    Returns:
-        ``(result at the reference rate, window start, window stop)``.
+
+def check_range(name: str, value: float, lo: float, hi: float, unit: str = "") -> None:
+    """Refuse a value that is not a finite number in ``[lo, hi]``, naming it.
+
+    Raises:
+        ConfigError: ``"max_lag_s must be a number from 0.01 to 86400 s, got inf"``.
     """
-    rate, n_ref, t_rate = rates
-    method, min_peak_ratio = options.method, options.min_peak_ratio
-    lo = max(0, round(options.start_s * rate))
-    hi = min(n_ref, lo + round(options.duration_s * rate))
-    if hi - lo < 2:
-        raise ConfigError(f"the reference window starting at {options.start_s} s is empty")
-    max_lag = round(options.max_lag_s * rate)
-    ref_sig = np.asarray(read_ref(lo, hi), np.float64)
-    t_lo = round((lo - max_lag) * t_rate / rate)
-    t_hi = round((hi + max_lag) * t_rate / rate)
-    tgt_sig = np.asarray(read_tgt(t_lo, t_hi), np.float64)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not lo <= value <= hi:
+        raise ConfigError(
+            f"{name} must be a number from {lo:g} to {hi:g}{' ' + unit if unit else ''}, "
+            f"got {value!r}"
+        )
+
+
+# The search at the full rate correlates the reference window with the target range in
+# one FFT while both together hold at most this many samples (60 s against 70 s at
+# 48 kHz: the defaults; about 170 MB). Longer searches first find the lag on envelopes.
+DIRECT_MAX_SAMPLES = 1 << 23
+# The coarse pass: envelopes at up to ENVELOPE_MAX_HZ, as coarse as needed to keep the
+# target's envelope within COARSE_MAX_SAMPLES (2 h at 291 Hz: 3.4 ms steps).
+ENVELOPE_MAX_HZ = 1000.0
+COARSE_MAX_SAMPLES = 1 << 21
+# The fine pass after it: at most this much of the reference window (its busiest part:
+# 21.8 s at 48 kHz) within FINE_MARGIN_S (or four envelope steps) of the coarse lag.
+FINE_REF_MAX_SAMPLES = 1 << 20
+FINE_MARGIN_S = 0.02
+EDGE_GUARD_SAMPLES = 8
+
+
+@dataclass(frozen=True)
+class _Window:
+    """Reference samples ``[lo, hi)`` searched at lags ``center - half .. center + half``."""
+
+    lo: int
+    hi: int
+    center: int
+    half: int
+
+
+def _full_rate_lag(ref: AudioStream, tgt: AudioStream, win: _Window, method: str) -> AlignResult:
+    """GCC-PHAT of ``ref[lo:hi]`` against the target around ``center`` at the reference rate
+    (the target resampled with soxr when its rate differs)."""
+    rate, t_rate = ref.rate_hz, tgt.rate_hz
+    ref_sig = ref.read(win.lo, win.hi)
+    start = win.lo + win.center - win.half
+    t_lo = round(start * t_rate / rate)
+    t_hi = round((win.hi + win.center + win.half) * t_rate / rate)
+    tgt_sig: np.ndarray = tgt.read(t_lo, t_hi)
     if t_rate != rate:
         import soxr
 
-        tgt_sig = soxr.resample(tgt_sig, t_rate, rate, quality="VHQ")
-    # The target window starts max_lag samples before the reference window, so a lag of
-    # 0 between the signals is a lag of max_lag between the windows.
+        tgt_sig = soxr.resample(tgt_sig.astype(np.float64), t_rate, rate, quality="VHQ")
+    # The target window starts `half - center` samples before the reference window's
+    # place, so a lag of L between the signals is a lag of L + half - center between them.
     result = gcc_phat(
-        ref_sig, tgt_sig, rate, max_lag_samples=2 * max_lag, min_lag_samples=0, method=method
+        ref_sig, tgt_sig, rate, max_lag_samples=2 * win.half, min_lag_samples=0, method=method
     )
-    shifted = AlignResult(
-        lag_samples=result.lag_samples - max_lag,
-        lag_int_samples=result.lag_int_samples - max_lag,
+    offset = win.center - win.half
+    return AlignResult(
+        lag_samples=result.lag_samples + offset,
+        lag_int_samples=result.lag_int_samples + offset,
         peak=result.peak,
         peak_ratio=result.peak_ratio,
         method=result.method,
         sample_rate_hz=rate,
     )
-    if shifted.peak_ratio < min_peak_ratio:
+
+
+def _onsets(env: np.ndarray) -> np.ndarray:
+    """Rises of an envelope (``(n,)`` float64): where sounds start, which line up sharper
+    than the envelopes themselves (a tap's envelope decays for tens of milliseconds)."""
+    out = np.zeros(len(env))
+    if len(env) > 1:
+        out[1:] = np.maximum(np.diff(env.astype(np.float64)), 0.0)
+    return out
+
+
+def _ncc(ref: np.ndarray, tgt: np.ndarray) -> np.ndarray:
+    """Normalised cross-correlation (Pearson's r) of ``ref`` (``(n,)``) with each
+    ``tgt[k : k + n]``, ``k = 0 .. len(tgt) - n``: ``(len(tgt) - n + 1,)`` float32, by
+    blocks of lags (overlap-save), so memory is a few times ``n`` plus the output."""
+    n = len(ref)
+    r = ref - ref.mean()
+    r_norm = float(np.sqrt(np.dot(r, r)))
+    n_lags = len(tgt) - n + 1
+    out = np.zeros(max(0, n_lags), np.float32)
+    if n_lags <= 0 or r_norm == 0.0:
+        return out
+    block = max(1 << 18, n)
+    nfft = scipy.fft.next_fast_len(block + n - 1, real=True)
+    spec_r = np.conj(scipy.fft.rfft(r, nfft))
+    for k0 in range(0, n_lags, block):
+        k1 = min(n_lags, k0 + block)
+        seg = tgt[k0 : k1 + n - 1].astype(np.float64)
+        corr = scipy.fft.irfft(scipy.fft.rfft(seg, nfft) * spec_r, nfft)[: k1 - k0]
+        c1 = np.concatenate(([0.0], np.cumsum(seg)))
+        c2 = np.concatenate(([0.0], np.cumsum(seg * seg)))
+        s1 = c1[n : n + k1 - k0] - c1[: k1 - k0]
+        s2 = c2[n : n + k1 - k0] - c2[: k1 - k0]
+        var = np.maximum(s2 - s1 * s1 / n, 0.0)
+        t_norm = np.sqrt(var)
+        ok = t_norm > 1e-12 * max(float(np.sqrt(s2.max(initial=0.0))), 1e-30)
+        out[k0:k1] = np.where(ok, corr / np.maximum(t_norm, 1e-300) / r_norm, 0.0)
+    return out
+
+
+def _peak_and_runner_up(values: np.ndarray, guard: int) -> tuple[int, float, float]:
+    """``(index of the maximum, it, the highest local maximum farther than guard)``."""
+    i = int(np.argmax(values))
+    peak = float(values[i])
+    v = values.astype(np.float64)
+    local = np.ones(len(v), bool)
+    local[1:] &= v[1:] >= v[:-1]
+    local[:-1] &= v[:-1] >= v[1:]
+    local[max(0, i - guard) : i + guard + 1] = False
+    runner_up = float(v[local].max()) if local.any() else 0.0
+    return i, peak, runner_up
+
+
+def _coarse_lag(
+    ref: AudioStream, tgt: AudioStream, lo: int, hi: int, lags: tuple[int, int]
+) -> tuple[int, float, float, np.ndarray]:
+    """The lag (reference samples) from the onsets of the envelopes, searched over
+    ``lags = (smallest, largest)``.
+
+    Returns:
+        ``(lag, peak ratio, envelope rate, the reference window's onsets)``.
+    """
+    rate, t_rate = ref.rate_hz, tgt.rate_hz
+    span_s = (hi - lo + lags[1] - lags[0]) / rate
+    env_hz = min(ENVELOPE_MAX_HZ, COARSE_MAX_SAMPLES / span_s, rate / 4, t_rate / 4)
+    ref_on = _onsets(envelope(ref, lo, hi, env_hz))
+    t0 = int(np.floor((lo + lags[0]) * t_rate / rate))
+    t1 = int(np.ceil((hi + lags[1]) * t_rate / rate)) + 1
+    tgt_on = _onsets(envelope(tgt, t0, t1, env_hz)).astype(np.float32)
+    cc = _ncc(ref_on, tgt_on)
+    if len(cc) == 0 or not np.any(cc):
         raise CalibrationError(
-            f"no clear correlation peak between {names[0]} and {names[1]} (peak ratio "
-            f"{shifted.peak_ratio:.2f} < {min_peak_ratio}); choose a window with distinct sounds",
+            f"no sound starts in the reference window of {ref.name} or in the range of "
+            f"{tgt.name} searched; there is nothing to correlate",
+            ref.where,
+        )
+    guard = max(3, int(np.ceil(0.025 * env_hz)))
+    k, peak, runner_up = _peak_and_runner_up(cc, guard)
+    ratio = peak / runner_up if runner_up > 0 else float("inf")
+    lag_s = t0 / t_rate + k / env_hz - lo / rate
+    return round(lag_s * rate), ratio, env_hz, ref_on
+
+
+def _busiest(onsets: np.ndarray, length: int) -> int:
+    """Start of the ``length``-long piece of ``onsets`` with the most onset energy."""
+    if length >= len(onsets):
+        return 0
+    c = np.concatenate(([0.0], np.cumsum(onsets * onsets)))
+    return int(np.argmax(c[length:] - c[:-length]))
+
+
+def _search(
+    ref: AudioStream, tgt: AudioStream, options: AlignOptions
+) -> tuple[AlignResult, int, int, str]:
+    """The lag of a window of the reference in the target (see :func:`align_files`).
+
+    Returns:
+        ``(result at the reference rate, window start, window stop, how: "direct" or
+        "coarse+fine")``.
+    """
+    rate, t_rate = ref.rate_hz, tgt.rate_hz
+    n_ref = ref.length()
+    lo = max(0, round(options.start_s * rate))
+    if lo >= n_ref:
+        raise ConfigError(
+            f"start_s {options.start_s:g} s is at or past the end of {ref.name} "
+            f"({n_ref / rate:.3f} s long)"
+        )
+    hi = min(n_ref, lo + round(options.duration_s * rate))
+    if hi - lo < 2:
+        raise ConfigError(f"the reference window starting at {options.start_s} s is empty")
+    max_lag = round(options.max_lag_s * rate)
+    # lags at which the reference window overlaps the target at all
+    n_tgt = tgt.length() * rate / t_rate
+    lag_lo, lag_hi = max(-max_lag, 1 - hi), min(max_lag, int(np.ceil(n_tgt)) - lo - 1)
+    if lag_lo > lag_hi:
+        raise ConfigError(
+            f"the reference window {lo / rate:.3f}-{hi / rate:.3f} s of {ref.name} within "
+            f"max_lag_s {options.max_lag_s:g} s lies outside {tgt.name} "
+            f"({n_tgt / rate:.3f} s long); the search range does not fit the files"
+        )
+    names = f"{ref.name} and {tgt.name}"
+    if 2 * (hi - lo) + 2 * max_lag <= DIRECT_MAX_SAMPLES:
+        result = _full_rate_lag(ref, tgt, _Window(lo, hi, 0, max_lag), options.method)
+        _check_peak(result.peak_ratio, options.min_peak_ratio, names, ref.where)
+        edge = result.lag_int_samples
+        if (edge <= -max_lag + EDGE_GUARD_SAMPLES and lag_lo == -max_lag) or (
+            edge >= max_lag - EDGE_GUARD_SAMPLES and lag_hi == max_lag
+        ):
+            raise CalibrationError(
+                f"the correlation peak of {names} is at the edge of the lags searched "
+                f"({result.lag_s:+.4f} s, max_lag_s {options.max_lag_s:g} s): the lag may be "
+                "larger; search wider",
+                ref.where,
+            )
+        return result, lo, hi, "direct"
+    coarse, coarse_ratio, env_hz, ref_on = _coarse_lag(ref, tgt, lo, hi, (lag_lo, lag_hi))
+    _check_peak(coarse_ratio, options.min_peak_ratio, names + " (envelopes)", ref.where)
+    length = min(hi - lo, FINE_REF_MAX_SAMPLES)
+    a = lo + round(_busiest(ref_on, int(length * env_hz / rate)) * rate / env_hz)
+    a = max(lo, min(a, hi - length))
+    half = max(round(FINE_MARGIN_S * rate), round(4 * rate / env_hz))
+    fine = _full_rate_lag(ref, tgt, _Window(a, a + length, coarse, half), options.method)
+    if abs(fine.lag_int_samples - coarse) >= half - EDGE_GUARD_SAMPLES:
+        raise CalibrationError(
+            f"the full-rate correlation of {names} does not confirm the lag of their "
+            f"envelopes ({coarse / rate:+.4f} s); choose a window with distinct sounds",
+            ref.where,
+        )
+    ratio = min(coarse_ratio, fine.peak_ratio)
+    _check_peak(ratio, options.min_peak_ratio, names, ref.where)
+    result = AlignResult(
+        lag_samples=fine.lag_samples,
+        lag_int_samples=fine.lag_int_samples,
+        peak=fine.peak,
+        peak_ratio=ratio,
+        method=fine.method,
+        sample_rate_hz=rate,
+    )
+    return result, lo, hi, "coarse+fine"
+
+
+def _check_peak(ratio: float, min_ratio: float, names: str, where: str | Path) -> None:
+    if not ratio >= min_ratio:  # NaN too
+        raise CalibrationError(
+            f"no clear correlation peak between {names} (peak ratio "
+            f"{ratio:.2f} < {min_ratio}); choose a window with distinct sounds",
             where,
         )
-    return shifted, lo, hi
 
 
 def align_recordings(
@@ -319,35 +550,30 @@ def align_recordings(
     A window of the reference (``options.start_s`` .. ``+ options.duration_s`` seconds from
     its first sample) is searched for in the target within ``options.max_lag_s``. The target is
     resampled to the reference rate when they differ. ``workspace`` is a folder, a URL or
-    an opened :class:`Workspace`.
+    an opened :class:`Workspace`. Only the window and the range searched are read (see
+    :func:`align_files`).
 
     Raises:
         WorkspaceError: when a recording does not exist.
+        ConfigError: when a channel does not exist or the search does not fit the recordings.
+        InputError: a NaN or infinite sample where the search reads.
         CalibrationError: when the correlation peak is not clearly above the rest
-            (``peak_ratio < options.min_peak_ratio``): the lag would be a guess.
+            (``peak_ratio < options.min_peak_ratio``) or lies at the edge of the lags
+            searched: the lag would be a guess.
     """
     ws = Workspace.of(workspace)
-    rate, n_ref, ref_audio_start = _channel(ws, reference)
-    t_rate, _n_tgt, tgt_audio_start = _channel(ws, target)
-    shifted, lo, hi = _windowed_lag(
-        lambda a, b: ws.read_audio(reference.recording_id, a, b)[:, reference.channel],
-        lambda a, b: ws.read_audio(target.recording_id, a, b)[:, target.channel],
-        (rate, n_ref, t_rate),
-        options or AlignOptions(),
-        (
-            f"{reference.recording_id}:{reference.channel}",
-            f"{target.recording_id}:{target.channel}",
-        ),
-        ws.root,
-    )
-    clock = shifted.lag_s + tgt_audio_start - ref_audio_start
+    ref = WorkspaceStream(ws, reference.recording_id, reference.channel)
+    tgt = WorkspaceStream(ws, target.recording_id, target.channel)
+    shifted, lo, hi, how = _search(ref, tgt, options or AlignOptions())
+    clock = shifted.lag_s + tgt.audio_start_s - ref.audio_start_s
     return RecordingAlignment(
         reference=reference,
         target=target,
         result=shifted,
         clock_offset_s=clock,
-        reference_start_s=lo / rate,
-        duration_s=(hi - lo) / rate,
+        reference_start_s=lo / ref.rate_hz,
+        duration_s=(hi - lo) / ref.rate_hz,
+        search=how,
     )
 
 
@@ -405,51 +631,32 @@ def align_files(
     a camera's sound, say); ``recording_id`` of each reference is the file's path. As
     :func:`align_recordings`, at the reference's rate, the target resampled to it.
 
+    Only what the search needs is read, at each file's own rate, as float32: the reference
+    window and the target's range within ``max_lag_s`` of it. When the two together hold
+    more than :data:`DIRECT_MAX_SAMPLES`, the lag is first found on the onsets of both
+    envelopes (RMS at up to 1 kHz, streamed in blocks), then at the full rate on the
+    busiest part of the window within a few milliseconds of it; so memory does not grow
+    with the files or the lags searched.
+
     Raises:
-        InputError: when a file cannot be read.
-        ConfigError: when a channel does not exist.
-        CalibrationError: when the correlation peak is not clear.
+        InputError: when a file cannot be read, or holds a NaN or infinite sample where the
+            search reads.
+        ConfigError: when a channel does not exist, or the search does not fit the files.
+        CalibrationError: when the correlation peak is not clear, or at the edge of the lags.
     """
-    signals = []
-    for ref in (reference, target):
-        x, rate = read_audio_file(ref.recording_id)
-        if not 0 <= ref.channel < x.shape[1]:
-            raise ConfigError(
-                f"{ref.recording_id} has {x.shape[1]} audio channel(s); "
-                f"channel {ref.channel} does not exist"
-            )
-        signals.append((x[:, ref.channel], rate))
-    (ref_x, rate), (tgt_x, t_rate) = signals
-
-    def window(x: np.ndarray) -> Callable[[int, int], np.ndarray]:
-        def read(a: int, b: int) -> np.ndarray:
-            out = np.zeros(max(0, b - a))
-            lo, hi = max(0, a), min(len(x), b)
-            if hi > lo:
-                out[lo - a : hi - a] = x[lo:hi]
-            return out
-
-        return read
-
-    shifted, lo, hi = _windowed_lag(
-        window(ref_x),
-        window(tgt_x),
-        (rate, len(ref_x), t_rate),
-        options or AlignOptions(),
-        (
-            f"{reference.recording_id}:{reference.channel}",
-            f"{target.recording_id}:{target.channel}",
-        ),
-        reference.recording_id,
-    )
+    ref = open_file_stream(reference.recording_id, reference.channel)
+    tgt = open_file_stream(target.recording_id, target.channel)
+    shifted, lo, hi, how = _search(ref, tgt, options or AlignOptions())
     return RecordingAlignment(
         reference=reference,
         target=target,
         result=shifted,
         clock_offset_s=shifted.lag_s,
-        reference_start_s=lo / rate,
-        duration_s=(hi - lo) / rate,
+        reference_start_s=lo / ref.rate_hz,
+        duration_s=(hi - lo) / ref.rate_hz,
         files=True,
+        search=how,
+        warnings=tuple(w for w in (ref.warning, tgt.warning) if w),
     )
 
 

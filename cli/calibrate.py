@@ -161,7 +161,7 @@ def calibrate_command(
         ChannelRef,
         align_files,
         align_recordings,
-        parse_file_ref,
+        file_refs,
         write_alignment,
     )
     from maniwav_data.calibrate.latency import CalibrationConfig, TapConfig, VisualConfig
@@ -173,13 +173,24 @@ def calibrate_command(
     output = as_path_or_url(output_arg) if output_arg is not None else None
     if (reference is None) != (target is None):
         raise ConfigError("--reference and --target go together")
+    config = CalibrationConfig(
+        channel=_channel(channel),
+        max_abs_offset_s=max_offset_s,
+        min_taps=min_taps,
+        image_latency_s=image_latency_s,
+        taps=TapConfig(threshold_db=threshold_db),
+        visual=VisualConfig(roi=_ints(roi, "--roi", 4)),  # type: ignore[arg-type]
+    )
+    config.check()  # every number finite and in range before any work, in both modes
+    if min_taps < 1:
+        raise ConfigError(f"--min-taps must be at least 1, got {min_taps}")
     if reference is not None and target is not None:
-        ref_file, tgt_file = parse_file_ref(reference), parse_file_ref(target)
         options = AlignOptions(
             start_s=start_s, duration_s=duration_s, max_lag_s=max_lag_s, method=method
         )
-        if ref_file is not None and tgt_file is not None:  # two plain audio files
-            ref, tgt = ref_file, tgt_file
+        files = file_refs(reference, target)
+        if files is not None:  # two plain audio files
+            ref, tgt = files
             alignment = align_files(ref, tgt, options)
             default_out: str | Path = Path(ALIGNMENT_FILE)
         else:
@@ -187,6 +198,8 @@ def calibrate_command(
             tgt = ChannelRef.parse(target)
             alignment = align_recordings(source, ref, tgt, options)
             default_out = Location(source).child(ALIGNMENT_FILE)
+        for warning in alignment.warnings:
+            log(f"warning: {warning}")
         path = write_alignment(output or default_out, alignment)
         res = alignment.result
         result(
@@ -205,18 +218,11 @@ def calibrate_command(
                 "lag_s": res.lag_s,
                 "sample_rate_hz": res.sample_rate_hz,
                 "clock_offset_s": alignment.clock_offset_s,
-                "peak_ratio": res.peak_ratio,
+                "peak_ratio": res.peak_ratio if res.peak_ratio != float("inf") else None,
+                "search": alignment.search,
+                "warnings": list(alignment.warnings),
             }
         )
-    roi_box = _ints(roi, "--roi", 4)
-    config = CalibrationConfig(
-        channel=_channel(channel),
-        max_abs_offset_s=max_offset_s,
-        min_taps=min_taps,
-        image_latency_s=image_latency_s,
-        taps=TapConfig(threshold_db=threshold_db),
-        visual=VisualConfig(roi=roi_box),  # type: ignore[arg-type]
-    )
     run_on = executor_config(executor, workers, scheduler)
     with progress_bar("calibrate") as progress:
         run = calibrate_latency(

@@ -329,6 +329,11 @@ COARSE_MAX_SAMPLES = 1 << 21
 FINE_REF_MAX_SAMPLES = 1 << 20
 FINE_MARGIN_S = 0.02
 EDGE_GUARD_SAMPLES = 8
+MIN_SAMPLES = 64  # fewer in a file is no signal to align
+# a lag is only believed where the reference window, moved by it, overlaps this much of
+# the target (or all of the window, when shorter): a peak found against the zeros beyond
+# a file's end is no lag
+MIN_OVERLAP_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -341,15 +346,26 @@ class _Window:
     half: int
 
 
+def _refuse_constant(x: np.ndarray, stream: AudioStream) -> None:
+    if len(x) == 0 or x.min() == x.max():
+        raise CalibrationError(
+            f"channel {stream.name.rsplit(':', 1)[-1]} is silent (constant) where the search "
+            "reads it; there is nothing to correlate",
+            stream.where,
+        )
+
+
 def _full_rate_lag(ref: AudioStream, tgt: AudioStream, win: _Window, method: str) -> AlignResult:
     """GCC-PHAT of ``ref[lo:hi]`` against the target around ``center`` at the reference rate
     (the target resampled with soxr when its rate differs)."""
     rate, t_rate = ref.rate_hz, tgt.rate_hz
     ref_sig = ref.read(win.lo, win.hi)
+    _refuse_constant(ref_sig, ref)
     start = win.lo + win.center - win.half
     t_lo = round(start * t_rate / rate)
     t_hi = round((win.hi + win.center + win.half) * t_rate / rate)
     tgt_sig: np.ndarray = tgt.read(t_lo, t_hi)
+    _refuse_constant(tgt_sig, tgt)
     if t_rate != rate:
         import soxr
 
@@ -470,6 +486,13 @@ def _search(
     """
     rate, t_rate = ref.rate_hz, tgt.rate_hz
     n_ref = ref.length()
+    for stream, n in ((ref, n_ref), (tgt, tgt.length())):
+        if n < MIN_SAMPLES:
+            raise InputError(
+                f"channel {stream.name.rsplit(':', 1)[-1]} holds {n} sample(s); "
+                f"alignment needs at least {MIN_SAMPLES}",
+                stream.where,
+            )
     lo = max(0, round(options.start_s * rate))
     if lo >= n_ref:
         raise ConfigError(
@@ -503,6 +526,7 @@ def _search(
                 "larger; search wider",
                 ref.where,
             )
+        _check_overlap(result, lo, hi, n_tgt, names, ref.where)
         return result, lo, hi, "direct"
     coarse, coarse_ratio, env_hz, ref_on = _coarse_lag(ref, tgt, lo, hi, (lag_lo, lag_hi))
     _check_peak(coarse_ratio, options.min_peak_ratio, names + " (envelopes)", ref.where)
@@ -527,7 +551,23 @@ def _search(
         method=fine.method,
         sample_rate_hz=rate,
     )
+    _check_overlap(result, lo, hi, n_tgt, names, ref.where)
     return result, lo, hi, "coarse+fine"
+
+
+def _check_overlap(
+    result: AlignResult, lo: int, hi: int, n_tgt: float, names: str, where: str | Path
+) -> None:
+    """Refuse a lag at which the window hardly overlaps the target's samples."""
+    overlap = min(hi + result.lag_int_samples, n_tgt) - max(lo + result.lag_int_samples, 0)
+    need = min(hi - lo, MIN_OVERLAP_S * result.sample_rate_hz)
+    if overlap < need:
+        raise CalibrationError(
+            f"the correlation peak of {names} ({result.lag_s:+.4f} s) puts the reference "
+            f"window where the target holds only {max(0.0, overlap) / result.sample_rate_hz:.3f} s "
+            "of samples; there is no lag to trust",
+            where,
+        )
 
 
 def _check_peak(ratio: float, min_ratio: float, names: str, where: str | Path) -> None:
@@ -622,6 +662,81 @@ def parse_file_ref(text: str) -> ChannelRef | None:
         return ChannelRef(text, 0)
     ref = ChannelRef.parse(text)
     return ref if ref.recording_id != text and Path(ref.recording_id).is_file() else None
+
+
+# what a FILE argument looks like when it does not exist (a recording id has no suffix)
+_MEDIA_SUFFIXES = frozenset(
+    [
+        ".wav",
+        ".wave",
+        ".flac",
+        ".ogg",
+        ".oga",
+        ".opus",
+        ".aif",
+        ".aiff",
+        ".aifc",
+        ".caf",
+        ".w64",
+        ".rf64",
+        ".mp3",
+        ".m4a",
+        ".aac",
+        ".mp4",
+        ".mov",
+        ".mkv",
+        ".webm",
+    ]
+)
+
+
+def file_ref(text: str, option: str) -> ChannelRef | None:
+    """``FILE`` or ``FILE:CHANNEL`` (a number, ``contact`` or ``environment``) as a
+    :class:`ChannelRef` whose ``recording_id`` is the path; None when ``text`` names no file
+    and does not look like one (then it is a recording of a workspace).
+
+    Raises:
+        InputError: ``text`` is a folder, or looks like a file (a media suffix or a
+            folder in it) that does not exist; the message names ``option``.
+        ConfigError: the file exists but the channel after its ``:`` is not a channel.
+    """
+    path, sep, chan = text.rpartition(":")
+    if Path(text).is_file():
+        return ChannelRef(text, 0)
+    if sep and Path(path).is_file():
+        if chan.isdigit():
+            return ChannelRef(path, int(chan))
+        if chan.lower() in CHANNEL_NAMES:
+            return ChannelRef(path, CHANNEL_NAMES[chan.lower()])
+        raise ConfigError(
+            f"{option}: channel {chan!r} of {path} is not a channel "
+            "(a number from 0, contact or environment)"
+        )
+    for p in (text, path) if sep else (text,):
+        if p and Path(p).is_dir():
+            raise InputError(f"{option}: is a folder, not an audio file", p)
+    named = path if sep and not chan.isdigit() and chan.lower() not in CHANNEL_NAMES else text
+    named = path if sep and Path(path).suffix.lower() in _MEDIA_SUFFIXES else named
+    if Path(named).suffix.lower() in _MEDIA_SUFFIXES or "/" in named or "\\" in named:
+        raise InputError(f"{option}: no such audio file", named)
+    return None
+
+
+def file_refs(reference: str, target: str) -> tuple[ChannelRef, ChannelRef] | None:
+    """Both arguments as files (see :func:`file_ref`), or None when neither is a file.
+
+    Raises:
+        InputError: one is a file and the other is not (files align only with files).
+    """
+    ref, tgt = file_ref(reference, "--reference"), file_ref(target, "--target")
+    if ref is None and tgt is None:
+        return None
+    if ref is None or tgt is None:
+        option, text = ("--reference", reference) if ref is None else ("--target", target)
+        raise InputError(
+            f"{option}: no such audio file (the other is a file: files align with files)", text
+        )
+    return ref, tgt
 
 
 def align_files(

@@ -157,6 +157,30 @@ class CalibrationConfig:
     taps: TapConfig = field(default_factory=TapConfig)
     visual: VisualConfig = field(default_factory=VisualConfig)
 
+    def check(self) -> None:
+        """Refuse options that are not finite numbers in their sane range (NaN would pass
+        every comparison and an infinite latency would be written into calibration.json as
+        ``Infinity``, which is not JSON). Called before any work.
+
+        Raises:
+            ConfigError: naming the field (the CLI names the option).
+        """
+        for name, value, lo, hi in (
+            ("max_abs_offset_s", self.max_abs_offset_s, 1e-3, 10.0),
+            ("image_latency_s", self.image_latency_s, -10.0, 10.0),
+            ("outlier_frames", self.outlier_frames, 0.0, 1e3),
+            ("pair_tolerance_frames", self.pair_tolerance_frames, 0.0, 1e3),
+            ("threshold_db", self.taps.threshold_db, 0.1, 120.0),
+        ):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not lo <= value <= hi
+            ):
+                raise ConfigError(f"{name} must be a number from {lo:g} to {hi:g}, got {value!r}")
+        if self.channel is not None and self.channel < 0:
+            raise ConfigError(f"channel must be 0 or more, got {self.channel}")
+
 
 @dataclass(frozen=True)
 class Tap:

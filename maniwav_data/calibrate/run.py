@@ -548,6 +548,7 @@ def calibrate_latency(
         raise ConfigError(f"--min-taps must be at least 1, got {cfg.min_taps}")
     if cfg.max_abs_offset_s <= 0:
         raise ConfigError(f"--max-offset must be positive, got {cfg.max_abs_offset_s}")
+    cfg.check()
     # given_workspace: a workspace was given (not an MP4 ingested into a temporary one)
     with open_source(source, progress) as (ws, given_workspace):
         ids = recordings or [r.recording_id for r in ws.recordings()]

@@ -182,12 +182,12 @@ def calibrate_command(
         visual=VisualConfig(roi=_ints(roi, "--roi", 4)),  # type: ignore[arg-type]
     )
     config.check()  # every number finite and in range before any work, in both modes
+    options = AlignOptions(
+        start_s=start_s, duration_s=duration_s, max_lag_s=max_lag_s, method=method
+    )
     if min_taps < 1:
         raise ConfigError(f"--min-taps must be at least 1, got {min_taps}")
     if reference is not None and target is not None:
-        options = AlignOptions(
-            start_s=start_s, duration_s=duration_s, max_lag_s=max_lag_s, method=method
-        )
         files = file_refs(reference, target)
         if files is not None:  # two plain audio files
             ref, tgt = files

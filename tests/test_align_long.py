@@ -1,0 +1,160 @@
+"""Alignment of long files by windows: the lag of generated long recordings to one sample,
+only windows read, and the errors when the search does not fit.
+
+The long pairs here are 10 and 20 minutes (quiet noise with bursts at irregular times,
+written in blocks); the 2 h pair is in benchmarks/bench_align.py, too slow for the suite
+on two cores.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import soundfile as sf
+from typer.testing import CliRunner
+
+from maniwav_data.calibrate import streams
+from maniwav_data.calibrate.align import (
+    DIRECT_MAX_SAMPLES,
+    FINE_REF_MAX_SAMPLES,
+    AlignOptions,
+    ChannelRef,
+    align_files,
+)
+from maniwav_data.errors import CalibrationError, ConfigError, InputError
+from maniwav_data.synth.long_audio import event_times_s, write_events_wav
+
+
+def _pair(folder: Path, minutes: float, rate: int, shift: int, t_rate: int | None = None):
+    times = event_times_s(minutes * 60, 2.0, np.random.default_rng(28))
+    a = write_events_wav(folder / f"ref{rate}.wav", minutes * 60, rate, times, noise_seed=1)
+    if t_rate is None:
+        b = write_events_wav(
+            folder / f"tgt{rate}.wav", minutes * 60, rate, times, shift, noise_seed=2
+        )
+    else:  # the same bursts, later by `shift` reference samples, at another rate
+        b = write_events_wav(
+            folder / f"tgt{t_rate}.wav", minutes * 60, t_rate, times + shift / rate, noise_seed=2
+        )
+    return ChannelRef(str(a), 0), ChannelRef(str(b), 0)
+
+
+@pytest.fixture(scope="module")
+def long16(tmp_path_factory: pytest.TempPathFactory):
+    """20 min at 16 kHz, the target 48.6 s later."""
+    return _pair(tmp_path_factory.mktemp("long16"), 20, 16000, -777_777)
+
+
+class _Reads:
+    """Every read a stream makes: ``(start, stop)``."""
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.sizes: list[int] = []
+        real = streams.SoundFileStream.read
+
+        def read(stream: streams.SoundFileStream, start: int, stop: int) -> np.ndarray:
+            self.sizes.append(stop - start)
+            return real(stream, start, stop)
+
+        monkeypatch.setattr(streams.SoundFileStream, "read", read)
+
+
+def test_a_20_minute_pair_shifted_by_a_known_lag_aligns_to_one_sample_reading_only_blocks(
+    long16: tuple[ChannelRef, ChannelRef], monkeypatch: pytest.MonkeyPatch
+):
+    reads = _Reads(monkeypatch)
+    ref, tgt = long16
+    al = align_files(ref, tgt, AlignOptions(max_lag_s=300.0))
+    assert al.search == "coarse+fine"
+    assert abs(al.result.lag_samples - -777_777) <= 1
+    assert al.result.sample_rate_hz == 16000
+    # no read holds more than a block of the envelope pass or the fine pass's window
+    fine = FINE_REF_MAX_SAMPLES + 2 * round(0.02 * 16000) + 64
+    assert max(reads.sizes) <= max(streams.BLOCK_SAMPLES + 64, fine)
+    assert sum(reads.sizes) < 0.75 * 2 * 20 * 60 * 16000  # not the whole of both files
+
+
+def test_the_whole_length_of_a_long_file_can_be_searched(long16):
+    ref, tgt = long16  # a window at 10 min found 48.6 s earlier, lags of up to 20 min
+    al = align_files(ref, tgt, AlignOptions(start_s=600.0, duration_s=30.0, max_lag_s=1200.0))
+    assert abs(al.result.lag_samples - -777_777) <= 1
+    assert al.reference_start_s == 600.0
+
+
+def test_a_10_minute_pair_at_48_khz_aligns_to_one_sample_with_the_default_search(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    ref, tgt = _pair(tmp_path, 10, 48000, 123_457)
+    reads = _Reads(monkeypatch)
+    al = align_files(ref, tgt)  # 60 s window, 5 s lags: one full-rate search
+    assert al.search == "direct"
+    assert abs(al.result.lag_samples - 123_457) <= 1
+    assert max(reads.sizes) <= DIRECT_MAX_SAMPLES
+    assert sum(reads.sizes) == 60 * 48000 + 70 * 48000  # the window and the range, once
+
+
+def test_a_long_target_at_another_rate_aligns_to_one_sample(tmp_path: Path):
+    ref, tgt = _pair(tmp_path, 10, 48000, 250_001, t_rate=44100)
+    al = align_files(ref, tgt, AlignOptions(max_lag_s=300.0))
+    assert al.search == "coarse+fine"
+    assert abs(al.result.lag_samples - 250_001) <= 1
+
+
+def test_a_search_that_does_not_fit_the_files_is_a_clear_error(long16, tmp_path: Path):
+    ref, _ = long16
+    times = event_times_s(60, 2.0, np.random.default_rng(28))
+    short = ChannelRef(str(write_events_wav(tmp_path / "short.wav", 60, 16000, times)), 0)
+    with pytest.raises(ConfigError, match="does not fit the files"):
+        align_files(ref, short, AlignOptions(start_s=900.0, max_lag_s=10.0))
+    with pytest.raises(ConfigError, match="past the end"):
+        align_files(short, ref, AlignOptions(start_s=61.0))
+
+
+def test_a_shift_beyond_the_lags_searched_is_refused_not_answered(tmp_path: Path):
+    ref, tgt = _pair(tmp_path, 2, 16000, 16000 * 3 // 2)  # 1.5 s later
+    with pytest.raises(CalibrationError):
+        align_files(ref, tgt, AlignOptions(max_lag_s=1.0))
+    al = align_files(ref, tgt, AlignOptions(max_lag_s=2.0))
+    assert abs(al.result.lag_samples - 24000) <= 1
+
+
+def test_nan_in_the_window_is_an_error_naming_the_file_and_the_sample(tmp_path: Path):
+    ref, tgt = _pair(tmp_path, 1, 16000, 400)
+    x, rate = sf.read(tgt.recording_id, dtype="float32")
+    x[16000 * 20 + 3] = np.nan
+    bad = tmp_path / "nan.wav"
+    sf.write(bad, x, rate, subtype="FLOAT")
+    with pytest.raises(InputError, match=r"sample 320003 .* NaN") as err:
+        align_files(ref, ChannelRef(str(bad), 0))
+    assert err.value.path == str(bad)
+
+
+def test_the_cli_warns_about_a_truncated_wav_and_writes_the_lag(tmp_path: Path):
+    from maniwav_cli.app import _register, app
+
+    _register()
+    ref, tgt = _pair(tmp_path, 1, 16000, 400)
+    data = Path(tgt.recording_id).read_bytes()
+    cut = tmp_path / "cut.wav"
+    cut.write_bytes(data[: len(data) // 2])
+    out = tmp_path / "al.json"
+    result = CliRunner().invoke(
+        app,
+        [
+            "calibrate-latency",
+            "--reference",
+            ref.recording_id,
+            "--target",
+            str(cut),
+            "-o",
+            str(out),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert "truncated: its header announces 60.000 s" in result.output
+    doc = json.loads(out.read_text())
+    assert abs(doc["lag_samples"] - 400) <= 1
+    assert doc["warnings"] and "truncated" in doc["warnings"][0]

@@ -72,9 +72,12 @@ class AlignResult:
 FLOAT64_MAX_SAMPLES = 1 << 21
 
 
-def _centred(x: np.ndarray, dtype: type[np.floating], energy: bool) -> tuple[np.ndarray, float]:
-    """``(x - mean as dtype, sum of x**2 if energy else 0)``; refuses a silent signal."""
-    y = np.array(x, dtype).ravel()
+def _centred(
+    x: np.ndarray, dtype: type[np.floating], energy: bool, overwrite: bool
+) -> tuple[np.ndarray, float]:
+    """``(x - mean as dtype, sum of x**2 if energy else 0)``, in ``x`` itself when it may be
+    overwritten and already is ``dtype``; refuses a silent signal."""
+    y = x.ravel() if overwrite and x.dtype == dtype else np.array(x, dtype).ravel()
     energy_sum = float(np.sum(y.astype(np.float64, copy=False) ** 2)) if energy else 0.0
     y -= y.mean()
     if not np.any(y):
@@ -83,7 +86,7 @@ def _centred(x: np.ndarray, dtype: type[np.floating], energy: bool) -> tuple[np.
 
 
 def _cross_spectrum(
-    reference: np.ndarray, target: np.ndarray, method: str
+    reference: np.ndarray, target: np.ndarray, method: str, overwrite: bool = False
 ) -> tuple[np.ndarray, int]:
     """The (whitened or normalised) one-sided cross spectrum of two signals. Each is made
     float64 and transformed only when needed and the product is formed in place, so a
@@ -91,10 +94,10 @@ def _cross_spectrum(
     n = reference.size + target.size - 1
     nfft = scipy.fft.next_fast_len(n, real=True)
     dtype = np.float64 if n < FLOAT64_MAX_SAMPLES else np.float32
-    ref, ref_energy = _centred(reference, dtype, method != "gcc-phat")
+    ref, ref_energy = _centred(reference, dtype, method != "gcc-phat", overwrite)
     spec_ref = scipy.fft.rfft(ref, nfft)
     del ref
-    tgt, tgt_energy = _centred(target, dtype, method != "gcc-phat")
+    tgt, tgt_energy = _centred(target, dtype, method != "gcc-phat", overwrite)
     cross = scipy.fft.rfft(tgt, nfft)
     del tgt
     np.conjugate(spec_ref, out=spec_ref)
@@ -134,6 +137,7 @@ def gcc_phat(
     method: str = "gcc-phat",
     guard_samples: int = 8,
     min_lag_samples: int | None = None,
+    overwrite: bool = False,
 ) -> AlignResult:
     """Lag of ``target`` behind ``reference``.
 
@@ -145,6 +149,8 @@ def gcc_phat(
         min_lag_samples: the smallest lag to search, for a one-sided search.
         method: ``"gcc-phat"`` (whitened) or ``"xcorr"`` (plain, normalised).
         guard_samples: half-width around the peak excluded when finding the runner-up.
+        overwrite: the signals may be overwritten (their mean is removed in place when
+            they already have the dtype the search uses), saving a copy of each.
 
     Raises:
         ConfigError: on an unknown method or empty signal.
@@ -156,7 +162,7 @@ def gcc_phat(
     if reference.size < 2 or target.size < 2:
         raise ConfigError("alignment needs at least two samples in each signal")
     n_ref, n_tgt = reference.size, target.size
-    cross, nfft = _cross_spectrum(reference, target, method)
+    cross, nfft = _cross_spectrum(reference, target, method, overwrite)
     # cc[k] for k >= 0 is lag +k; negative lags wrap to the end.
     max_pos = n_tgt - 1
     max_neg = n_ref - 1
@@ -373,7 +379,13 @@ def _full_rate_lag(ref: AudioStream, tgt: AudioStream, win: _Window, method: str
     # The target window starts `half - center` samples before the reference window's
     # place, so a lag of L between the signals is a lag of L + half - center between them.
     result = gcc_phat(
-        ref_sig, tgt_sig, rate, max_lag_samples=2 * win.half, min_lag_samples=0, method=method
+        ref_sig,
+        tgt_sig,
+        rate,
+        max_lag_samples=2 * win.half,
+        min_lag_samples=0,
+        method=method,
+        overwrite=True,
     )
     offset = win.center - win.half
     return AlignResult(

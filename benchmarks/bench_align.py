@@ -1,0 +1,142 @@
+"""Audio-to-audio alignment of long files: peak memory and time against file length.
+
+Pairs of generated mono 48 kHz PCM-16 recordings (a quiet noise bed with 10 ms bursts at
+irregular times, written in blocks; the target shifted by a known number of samples) of
+10 min, 1 h and 2 h (``--quick``: 2 and 10 min). Each alignment runs in a process of its
+own, which reports its peak resident memory (``ru_maxrss``, imports included) and time:
+
+1. ``default``: ``align_files`` with the default search (a 60 s window, lags of 5 s: one
+   full-rate search of the window and the range);
+2. ``whole``: lags up to the file's length (the envelope pass over the whole target,
+   then the full-rate pass near its peak);
+3. ``baseline`` (the shortest pair only; at 2 h it needs 5.5 GB): what the command did
+   before, both files decoded whole as float64, then the same default search.
+
+Printed per length: MB and seconds of each, the lag error in samples, the ratios to the
+shortest length (memory flat, time at most linear) and to the baseline.
+
+Run: ``python benchmarks/bench_align.py [--quick] [--keep DIR]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+RATE = 48000
+SHIFT = 123_457  # 2.57 s
+
+
+def _child(mode: str, ref: str, tgt: str, max_lag_s: float) -> None:
+    import resource
+
+    import numpy as np
+
+    from maniwav_data.calibrate.align import (
+        AlignOptions,
+        ChannelRef,
+        align_files,
+        gcc_phat,
+        read_audio_file,
+    )
+
+    t0 = time.perf_counter()
+    if mode == "baseline":
+        a, rate = read_audio_file(ref)
+        b, _ = read_audio_file(tgt)
+        max_lag = round(5.0 * rate)
+        n = 60 * rate
+        tw = np.zeros(n + 2 * max_lag)
+        tw[max_lag:] = b[: n + max_lag, 0]
+        lag = gcc_phat(a[:n, 0], tw, rate, 2 * max_lag, min_lag_samples=0).lag_samples - max_lag
+    else:
+        options = AlignOptions(max_lag_s=max_lag_s) if mode == "whole" else AlignOptions()
+        lag = align_files(ChannelRef(ref, 0), ChannelRef(tgt, 0), options).result.lag_samples
+    seconds = time.perf_counter() - t0
+    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(json.dumps({"seconds": seconds, "rss_mb": rss_mb, "lag": lag}))
+
+
+def _run(mode: str, ref: Path, tgt: Path, max_lag_s: float) -> dict[str, float]:
+    out = subprocess.run(
+        [sys.executable, __file__, "--child", mode, str(ref), str(tgt), str(max_lag_s)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="2 and 10 min")
+    parser.add_argument("--keep", type=Path, help="write (and reuse) the pairs here")
+    parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        mode, ref, tgt, lag = args.child
+        _child(mode, ref, tgt, float(lag))
+        return
+    import numpy as np
+
+    from maniwav_data.synth.long_audio import event_times_s, write_events_wav
+
+    minutes = [2, 10] if args.quick else [10, 60, 120]
+    folder = args.keep or Path(tempfile.mkdtemp(prefix="bench-align-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    rows: list[tuple[int, dict[str, dict[str, float]]]] = []
+    try:
+        for m in minutes:
+            ref, tgt = folder / f"ref_{m}min.wav", folder / f"tgt_{m}min.wav"
+            if not (ref.exists() and tgt.exists()):
+                t0 = time.perf_counter()
+                times = event_times_s(m * 60, 2.0, np.random.default_rng(28))
+                write_events_wav(ref, m * 60, RATE, times, noise_seed=1)
+                write_events_wav(tgt, m * 60, RATE, times, SHIFT, noise_seed=2)
+                print(
+                    f"wrote the {m} min pair in {time.perf_counter() - t0:.1f} s", file=sys.stderr
+                )
+            row: dict[str, dict[str, float]] = {}
+            for mode in ("default", "whole") + (("baseline",) if m == minutes[0] else ()):
+                r = _run(mode, ref, tgt, m * 60.0)
+                row[mode] = r
+                print(
+                    f"{m:4d} min {mode:8s}: {r['rss_mb']:7.0f} MB {r['seconds']:7.2f} s  "
+                    f"lag error {r['lag'] - SHIFT:+.3f} samples",
+                    file=sys.stderr,
+                )
+            rows.append((m, row))
+    finally:
+        if args.keep is None:
+            shutil.rmtree(folder, ignore_errors=True)
+    m0, first = rows[0]
+    base = first["baseline"]
+    print(f"pairs of mono {RATE} Hz PCM-16 files, target {SHIFT} samples later")
+    print("length  | default MB  s      | whole-length MB  s  | ratios to the shortest: MB, s")
+    d0, w0 = first["default"], first["whole"]
+    for m, row in rows:
+        d, w = row["default"], row["whole"]
+        print(
+            f"{m:4d} min | {d['rss_mb']:6.0f} {d['seconds']:7.2f} | "
+            f"{w['rss_mb']:6.0f} {w['seconds']:7.2f} | default {d['rss_mb'] / d0['rss_mb']:.2f} "
+            f"{d['seconds'] / d0['seconds']:.2f}; whole {w['rss_mb'] / w0['rss_mb']:.2f} "
+            f"{w['seconds'] / w0['seconds']:.2f} (length x{m / m0:g})"
+        )
+        for mode in ("default", "whole"):
+            if abs(row[mode]["lag"] - SHIFT) > 1:
+                raise SystemExit(f"{m} min {mode}: lag {row[mode]['lag']} != {SHIFT}")
+    print(
+        f"baseline at {m0} min (whole files as float64): {base['rss_mb']:.0f} MB "
+        f"{base['seconds']:.2f} s; default / baseline: memory {d0['rss_mb'] / base['rss_mb']:.2f}, "
+        f"time {d0['seconds'] / base['seconds']:.2f}"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -158,3 +158,85 @@ def test_the_cli_warns_about_a_truncated_wav_and_writes_the_lag(tmp_path: Path):
     doc = json.loads(out.read_text())
     assert abs(doc["lag_samples"] - 400) <= 1
     assert doc["warnings"] and "truncated" in doc["warnings"][0]
+
+
+def _ambience(clips: list[np.ndarray], rng: np.random.Generator, n: int) -> np.ndarray:
+    """Real background noise: random 0.5-2 s excerpts of ``clips`` at random gains, RMS 0.01."""
+    parts, m = [], 0
+    while m < n:
+        c = clips[int(rng.integers(len(clips)))]
+        length = int(rng.uniform(0.5, 2.0) * 44100)
+        a = int(rng.integers(0, len(c) - length))
+        parts.append(c[a : a + length] * rng.uniform(0.5, 2.0))
+        m += length
+    x = np.concatenate(parts)[:n]
+    return (x * (0.01 / np.sqrt(np.mean(x**2)))).astype(np.float32)
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_real_claps_and_knocks_over_real_background_noise_align_through_the_coarse_pass(
+    fixtures_dir: Path, tmp_path: Path, seed: int
+):
+    """Real impulses (claps, snaps, knocks, slaps) at irregular times, 20 dB above real
+    ESC-50 ambience (peak over RMS), 5 min at 44.1 kHz. The second mic hears the impulses
+    53 s later, low-passed (zero phase: no delay of its own) at half the level, over an
+    ambience of its own (other clips); the envelope pass and the full-rate pass find the
+    lag to the sample."""
+    import scipy.signal
+
+    rate = 44100
+    rng = np.random.default_rng(seed)
+    impulses = [
+        sf.read(p, dtype="float32")[0] for p in sorted((fixtures_dir / "impulses").glob("*.wav"))
+    ]
+    clips = [
+        sf.read(p, dtype="float32")[0]
+        for p in sorted((fixtures_dir / "noise" / "esc50-mini" / "audio").glob("*.wav"))
+    ]
+    shift = 2_345_678  # 53.19 s
+    n = 5 * 60 * rate
+    events = np.zeros(n + shift, np.float32)
+    t = 1.0
+    while t < (n + shift) / rate - 1.0:
+        x = impulses[int(rng.integers(len(impulses)))]
+        s = round(t * rate)
+        events[s : s + len(x)] += 0.1 * x / np.abs(x).max()
+        t += rng.uniform(1.5, 6.0)
+    sos = scipy.signal.butter(4, 4000, fs=rate, output="sos")
+    heard = 0.5 * scipy.signal.sosfiltfilt(sos, events)[:n] + 0.5 * _ambience(clips[5:], rng, n)
+    ref = events[shift:] + _ambience(clips[:5], rng, n)
+    sf.write(tmp_path / "camera.wav", ref, rate, subtype="PCM_16")
+    sf.write(tmp_path / "recorder.wav", heard, rate, subtype="PCM_16")
+    al = align_files(
+        ChannelRef(str(tmp_path / "camera.wav"), 0),
+        ChannelRef(str(tmp_path / "recorder.wav"), 0),
+        AlignOptions(max_lag_s=150.0),
+    )
+    assert al.search == "coarse+fine"
+    assert abs(al.result.lag_samples - shift) <= 1
+
+
+def test_an_mp4s_sound_is_read_by_windows_and_aligned_to_a_shifted_copy(
+    fixtures_dir: Path, tmp_path: Path
+):
+    """A real GoPro file's AAC sound (PyAV, decoded only up to the window) against a WAV of
+    it 0.3 s later: the lag to the sample."""
+    from maniwav_data.calibrate.streams import DecodedStream, open_file_stream
+
+    mp4 = fixtures_dir / "gopro" / "hero7.mp4"
+    stream = open_file_stream(mp4, 0)
+    assert isinstance(stream, DecodedStream)
+    x = stream.read(0, stream.length())
+    shift = 14_403
+    rng = np.random.default_rng(9)
+    y = np.concatenate([rng.normal(0, 1e-3, shift), x]).astype(np.float32)
+    sf.write(tmp_path / "copy.wav", y, stream.rate_hz, subtype="FLOAT")
+    al = align_files(
+        ChannelRef(str(mp4), 0),
+        ChannelRef(str(tmp_path / "copy.wav"), 0),
+        AlignOptions(max_lag_s=1.0),
+    )
+    assert al.result.lag_int_samples == shift
+    assert abs(al.result.lag_samples - shift) <= 0.05
+    # a window at 4 s is read without what comes after it
+    assert np.array_equal(stream.read(4 * 48000, 5 * 48000), x[4 * 48000 : 5 * 48000])

@@ -250,7 +250,9 @@ class WorkspaceStream:
 
 
 def envelope(stream: AudioStream, start: int, stop: int, env_rate_hz: float) -> np.ndarray:
-    """The RMS envelope of ``stream[start:stop]``: ``(n,)`` float32 with
+    """The RMS envelope of the first difference of ``stream[start:stop]`` (a high-pass
+    that favours the onsets of impulsive sounds over the rumble of a background, which
+    two microphones hear differently): ``(n,)`` float32 with
     ``n = floor((stop - start) * env_rate_hz / rate)``, value ``j`` over the native samples
     ``[start + floor(j r), start + floor((j + 1) r))``, ``r = rate / env_rate_hz``; so two
     streams at different rates give envelopes on the same time grid. Read in blocks of
@@ -262,8 +264,8 @@ def envelope(stream: AudioStream, start: int, stop: int, env_rate_hz: float) -> 
     for j0 in range(0, n, per_block):
         j1 = min(n, j0 + per_block)
         edges = start + np.floor(np.arange(j0, j1 + 1) * ratio).astype(np.int64)
-        x = stream.read(int(edges[0]), int(edges[-1])).astype(np.float64)
-        x *= x
+        x = np.diff(stream.read(int(edges[0]) - 1, int(edges[-1])).astype(np.float64))
+        x *= x  # squares of the differences, sample edges[0] onwards
         sums = np.add.reduceat(x, edges[:-1] - edges[0]) if len(x) else np.zeros(j1 - j0)
         out[j0:j1] = np.sqrt(sums / np.maximum(np.diff(edges), 1))
     return out

@@ -15,13 +15,21 @@ own, which reports its peak resident memory (``ru_maxrss``, imports included) an
 Printed per length: MB and seconds of each, the lag error in samples, the ratios to the
 shortest length (memory flat, time at most linear) and to the baseline.
 
-Run: ``python benchmarks/bench_align.py [--quick] [--keep DIR]``.
+``--sensitivity``: instead, how weak events may be. Real impulses of the fixtures (claps,
+snaps, knocks, slaps) at irregular times over real ESC-50 ambience, 5 min at 44.1 kHz; the
+second mic hears the impulses 53 s later, low-passed at 4 kHz (zero phase) at half the
+level, over an ambience of its own (other clips). Event peaks 20, 14, 10 and 6 dB over the
+ambience's RMS, two seeds each, aligned with lags up to 150 s (coarse+fine) and with a 30 s
+window and lags up to 60 s (direct): each found to the sample, refused, or WRONG.
+
+Run: ``python benchmarks/bench_align.py [--quick] [--keep DIR] [--sensitivity]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -77,11 +85,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="2 and 10 min")
     parser.add_argument("--keep", type=Path, help="write (and reuse) the pairs here")
+    parser.add_argument("--sensitivity", action="store_true", help="weak real events instead")
     parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         mode, ref, tgt, lag = args.child
         _child(mode, ref, tgt, float(lag))
+        return
+    if args.sensitivity:
+        sensitivity()
         return
     import numpy as np
 
@@ -136,6 +148,81 @@ def main() -> None:
         f"{base['seconds']:.2f} s; default / baseline: memory {d0['rss_mb'] / base['rss_mb']:.2f}, "
         f"time {d0['seconds'] / base['seconds']:.2f}"
     )
+
+
+def _ambience(clips: list, rng, n: int, rate: int):  # type: ignore[no-untyped-def]
+    import numpy as np
+
+    parts, m = [], 0
+    while m < n:
+        c = clips[int(rng.integers(len(clips)))]
+        length = int(rng.uniform(0.5, 2.0) * rate)
+        a = int(rng.integers(0, len(c) - length))
+        parts.append(c[a : a + length] * rng.uniform(0.5, 2.0))
+        m += length
+    x = np.concatenate(parts)[:n]
+    return x * (0.01 / np.sqrt(np.mean(x**2)))
+
+
+def sensitivity() -> None:
+    import numpy as np
+    import scipy.signal
+    import soundfile as sf
+
+    from maniwav_data.calibrate.align import AlignOptions, ChannelRef, align_files
+    from maniwav_data.errors import ManiwavError
+
+    # as tests/conftest.py: ../shared/fixtures beside the project, or $MANIWAV_FIXTURES
+    default = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures"
+    fixtures = Path(os.environ.get("MANIWAV_FIXTURES", default))
+    rate, shift, n = 44100, 2_345_678, 5 * 60 * 44100
+    impulses = [
+        sf.read(p, dtype="float32")[0] for p in sorted((fixtures / "impulses").glob("*.wav"))
+    ]
+    clips = [
+        sf.read(p, dtype="float32")[0]
+        for p in sorted((fixtures / "noise" / "esc50-mini" / "audio").glob("*.wav"))
+    ]
+    sos = scipy.signal.butter(4, 4000, fs=rate, output="sos")
+    folder = Path(tempfile.mkdtemp(prefix="bench-align-sensitivity-"))
+    searches = {
+        "coarse+fine (lags to 150 s)": AlignOptions(max_lag_s=150.0),
+        "direct (30 s, lags to 60 s)": AlignOptions(duration_s=30.0, max_lag_s=60.0),
+    }
+    try:
+        for peak in (0.1, 0.05, 0.03, 0.02):
+            for seed in (5, 6):
+                rng = np.random.default_rng(seed)
+                events = np.zeros(n + shift)
+                t = 1.0
+                while t < (n + shift) / rate - 1.0:
+                    x = impulses[int(rng.integers(len(impulses)))]
+                    s = round(t * rate)
+                    events[s : s + len(x)] += peak * x / np.abs(x).max()
+                    t += rng.uniform(1.5, 6.0)
+                heard = 0.5 * scipy.signal.sosfiltfilt(sos, events)[:n]
+                heard += 0.5 * _ambience(clips[5:], rng, n, rate)
+                ref = events[shift:] + _ambience(clips[:5], rng, n, rate)
+                sf.write(folder / "camera.wav", ref, rate, subtype="PCM_16")
+                sf.write(folder / "recorder.wav", heard, rate, subtype="PCM_16")
+                cells = []
+                for name, options in searches.items():
+                    try:
+                        al = align_files(
+                            ChannelRef(str(folder / "camera.wav"), 0),
+                            ChannelRef(str(folder / "recorder.wav"), 0),
+                            options,
+                        )
+                        err = al.result.lag_samples - shift
+                        cells.append(
+                            f"{name}: {'found' if abs(err) <= 1 else 'WRONG'} ({err:+.2f})"
+                        )
+                    except ManiwavError:
+                        cells.append(f"{name}: refused")
+                db = 20 * np.log10(peak / 0.01)
+                print(f"events {db:4.1f} dB over the ambience, seed {seed}: " + "; ".join(cells))
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -240,3 +240,54 @@ def test_an_mp4s_sound_is_read_by_windows_and_aligned_to_a_shifted_copy(
     assert abs(al.result.lag_samples - shift) <= 0.05
     # a window at 4 s is read without what comes after it
     assert np.array_equal(stream.read(4 * 48000, 5 * 48000), x[4 * 48000 : 5 * 48000])
+
+
+def test_decoded_reads_forward_continue_and_backward_restart(fixtures_dir: Path):
+    from maniwav_data.calibrate.streams import DecodedStream, envelope
+
+    stream = DecodedStream(fixtures_dir / "gopro" / "hero7.mp4", 0)
+    whole = stream.read(0, stream.length())
+    starts = 0
+    real = stream._restart
+
+    def counted() -> None:
+        nonlocal starts
+        starts += 1
+        real()
+
+    stream._restart = counted  # type: ignore[method-assign]
+    pieces = [stream.read(a, a + 10_007) for a in range(-500, len(whole) + 5000, 10_007)]
+    joined = np.concatenate(pieces)[500 : 500 + len(whole)]
+    assert np.array_equal(joined, whole)
+    assert starts == 1  # one decoding for every forward read
+    assert np.array_equal(stream.read(1000, 2000), whole[1000:2000]) and starts == 2
+    env = envelope(stream, 0, len(whole), 1000.0)
+    d = np.diff(np.concatenate(([0.0], whole.astype(np.float64))))
+    edges = np.floor(np.arange(len(env) + 1) * 48.0).astype(int)
+    expected = np.sqrt(np.add.reduceat((d * d)[: edges[-1]], edges[:-1]) / 48.0)
+    assert np.allclose(env, expected, rtol=1e-5, atol=1e-9)
+
+
+def test_a_long_aac_target_decoded_by_pyav_aligns_through_the_coarse_pass(tmp_path: Path):
+    """A 4 min M4A (AAC, encoded here with PyAV) 20.8 s behind a WAV: its envelope is read
+    in forward blocks by one decoding, and the lag comes back to the sample."""
+    import av
+
+    ref, tgt = _pair(tmp_path, 4, 48000, 1_000_003)
+    x, _ = sf.read(tgt.recording_id, dtype="float32")
+    m4a = tmp_path / "recorder.m4a"
+    with av.open(str(m4a), "w") as out:
+        stream = out.add_stream("aac", rate=48000)
+        stream.layout = "mono"
+        for i in range(0, len(x), 1024):
+            frame = av.AudioFrame.from_ndarray(
+                np.ascontiguousarray(x[None, i : i + 1024]), format="flt", layout="mono"
+            )
+            frame.sample_rate, frame.pts = 48000, i
+            for packet in stream.encode(frame):
+                out.mux(packet)
+        for packet in stream.encode(None):
+            out.mux(packet)
+    al = align_files(ref, ChannelRef(str(m4a), 0), AlignOptions(max_lag_s=100.0))
+    assert al.search == "coarse+fine"
+    assert abs(al.result.lag_samples - 1_000_003) <= 1

@@ -15,7 +15,7 @@ low rate, for the coarse pass of a long search.
 from __future__ import annotations
 
 import re
-from collections.abc import Iterator
+from collections.abc import Generator
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
@@ -130,9 +130,10 @@ class SoundFileStream:
 class DecodedStream:
     """A channel of the first audio stream PyAV decodes, for what libsndfile does not read.
 
-    Compressed audio cannot be entered at an exact sample, so each read decodes from the
-    start and keeps only ``[start, stop)``; samples are counted in decoding order from the
-    first one decoded. The length costs one decoding pass (done once, when asked).
+    Compressed audio cannot be entered at an exact sample, so reads decode from the start
+    and keep only ``[start, stop)``; a read after the previous one continues its decoding,
+    so the blocks of an envelope cost one pass. Samples are counted in decoding order from
+    the first one decoded. The length costs one decoding pass (done once, when asked).
     """
 
     def __init__(self, path: str | Path, channel: int) -> None:
@@ -149,6 +150,9 @@ class DecodedStream:
         self.name = f"{path}:{channel}"
         self.warning = ""
         self._length: int | None = None
+        self._decoder: Generator[tuple[int, np.ndarray], None, None] | None = None
+        self._held: tuple[int, np.ndarray] | None = None  # a decoded frame not yet passed
+        self._place = 0  # first sample of the held frame, or of the next one
 
     def _open(self):  # type: ignore[no-untyped-def]
         import contextlib
@@ -164,15 +168,20 @@ class DecodedStream:
 
         return opened()
 
-    def _blocks(self) -> Iterator[tuple[int, np.ndarray]]:
-        """``(first sample, (n,) float32)`` per decoded frame, in order."""
+    def _blocks(self) -> Generator[tuple[int, np.ndarray], None, None]:
+        """``(first sample, (n,) float32)`` per decoded frame, in order: placed by the
+        frame's timestamp from the container (counted from the first frame's), or after
+        the previous frame when it has none."""
         import av
 
-        pos = 0
+        pos, first = 0, None
         try:
             with self._open() as (container, stream):
                 resampler = av.AudioResampler(format="fltp")
                 for frame in container.decode(stream):
+                    if frame.pts is not None and frame.time_base is not None:
+                        first = frame.pts if first is None else first
+                        pos = round((frame.pts - first) * frame.time_base * self.rate_hz)
                     for f in resampler.resample(frame):
                         x = f.to_ndarray()[self.channel].astype(np.float32, copy=False)
                         yield pos, x
@@ -182,21 +191,41 @@ class DecodedStream:
 
     def length(self) -> int:
         if self._length is None:
-            n = sum(len(x) for _, x in self._blocks())
+            n = max((pos + len(x) for pos, x in self._blocks()), default=0)
             if n == 0:
                 raise InputError("no audio samples", self.path)
             self._length = n
         return self._length
 
     def read(self, start: int, stop: int) -> np.ndarray:
+        # Reads that move forward (the blocks of an envelope) continue one decoding; only
+        # a read before the decoder's place starts it again from the beginning.
         out = np.zeros(max(0, stop - start), np.float32)
-        for pos, x in self._blocks():
+        if self._decoder is None or start < self._place:
+            self._restart()
+        assert self._decoder is not None
+        while True:
+            if self._held is None:
+                self._held = next(self._decoder, None)
+                if self._held is None:
+                    break
+            pos, x = self._held
+            self._place = pos
             if pos >= stop:
                 break
             lo, hi = max(start, pos), min(stop, pos + len(x))
             if hi > lo:
                 out[lo - start : hi - start] = x[lo - pos : hi - pos]
+            if pos + len(x) > stop:
+                break  # the rest of this frame may be the next read's
+            self._held = None
+            self._place = pos + len(x)
         return _checked(out, start, self)
+
+    def _restart(self) -> None:
+        if self._decoder is not None:
+            self._decoder.close()
+        self._decoder, self._held, self._place = self._blocks(), None, 0
 
 
 def open_file_stream(path: str | Path, channel: int) -> AudioStream:

@@ -134,13 +134,17 @@ def calibrate_command(
     start_s: float = typer.Option(
         0.0,
         "--start",
-        help="Alignment: start of the reference window, seconds from its first sample. Default: 0.",
+        help="Alignment: start of the reference window, seconds from its first sample (0-86400). Default: 0.",
     ),
     duration_s: float = typer.Option(
-        60.0, "--duration", help="Alignment: length of the reference window, seconds. Default: 60."
+        60.0,
+        "--duration",
+        help="Alignment: length of the reference window, seconds (0.01-86400). Default: 60.",
     ),
     max_lag_s: float = typer.Option(
-        5.0, "--max-lag", help="Alignment: largest |lag| searched, seconds. Default: 5."
+        5.0,
+        "--max-lag",
+        help="Alignment: largest |lag| searched, seconds (0.01-86400; a file's whole length costs no more memory). Default: 5.",
     ),
     workers: int = workers_option("Parallel processes for several recordings"),
     executor: str = executor_option("per-recording tasks"),

@@ -126,3 +126,19 @@ def test_file_arguments_get_errors_about_themselves_not_the_workspace(
         assert result.exception.exit_code == 2
         assert words in str(result.exception)
         assert "not a workspace" not in str(result.exception)
+
+
+def test_a_non_finite_number_is_never_written_as_json(tmp_path: Path):
+    from maniwav_data.calibrate.align import (
+        AlignResult,
+        ChannelRef,
+        RecordingAlignment,
+        write_alignment,
+    )
+    from maniwav_data.errors import CalibrationError
+
+    bad = AlignResult(float("nan"), 0, float("nan"), 2.0, "gcc-phat", 48000)
+    al = RecordingAlignment(ChannelRef("a", 0), ChannelRef("b", 0), bad, float("inf"), 0.0, 1.0)
+    with pytest.raises(CalibrationError, match="not finite"):
+        write_alignment(tmp_path / "al.json", al)
+    assert not (tmp_path / "al.json").exists()

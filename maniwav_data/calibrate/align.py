@@ -18,6 +18,7 @@ reference: target sample ``i + lag`` holds reference sample ``i``.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -791,6 +792,10 @@ def write_alignment(path: str | Path, alignment: RecordingAlignment) -> Path | s
     """Validate and atomically write ``alignment.json`` (a path or URL)."""
     doc = alignment.to_json()
     validate(doc, "alignment", path)
+    try:
+        json.dumps(doc, allow_nan=False)  # NaN and Infinity are not JSON
+    except ValueError:
+        raise CalibrationError("the alignment holds a value that is not finite", path) from None
     folder, name = parent_and_name(path)
     folder.write_json(name, doc)
     return folder.child(name)

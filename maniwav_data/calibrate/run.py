@@ -601,6 +601,7 @@ def calibrate_latency(
         plot_path = None
         if plot_name is not None:
             plot_path = _draw(out_dir, plot_name, ordered, pooled)
+        _refuse_non_finite(doc, out_path)
         out_dir.write_json(out_name, doc)
     return CalibrationResult(
         path=out_path,
@@ -611,6 +612,18 @@ def calibrate_latency(
         recordings=tuple(ordered),
         document=doc,
     )
+
+
+def _refuse_non_finite(doc: dict[str, Any], path: Path | str) -> None:
+    """A NaN or infinity would be written as ``NaN``/``Infinity``, which is not JSON."""
+    import json
+
+    try:
+        json.dumps(doc, allow_nan=False)
+    except ValueError:
+        raise CalibrationError(
+            "the calibration holds a value that is not a finite number; nothing written", path
+        ) from None
 
 
 def _draw(

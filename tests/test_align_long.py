@@ -291,3 +291,27 @@ def test_a_long_aac_target_decoded_by_pyav_aligns_through_the_coarse_pass(tmp_pa
     al = align_files(ref, ChannelRef(str(m4a), 0), AlignOptions(max_lag_s=100.0))
     assert al.search == "coarse+fine"
     assert abs(al.result.lag_samples - 1_000_003) <= 1
+
+
+def test_the_workspace_form_takes_the_same_two_passes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    """The two passes read a workspace recording's stored audio by windows too (forced here
+    on a short generated recording by lowering the size of a direct search)."""
+    from maniwav_data import Workspace, ingest
+    from maniwav_data.calibrate import align
+    from maniwav_data.synth import RecordingSpec, Tap, write_recording
+    from maniwav_data.synth.audio import ENV_TAP_DELAY_SAMPLES
+
+    spec = RecordingSpec(
+        duration_s=4.0, audio_codec="pcm_s16le", taps=(Tap(0.8, 0.8), Tap(1.9, 0.6), Tap(3.1, 0.7))
+    )
+    write_recording(tmp_path / "src" / "clip.mp4", spec)
+    assert not ingest([tmp_path / "src"], tmp_path / "ws", workers=1).failed
+    rid = Workspace.open(tmp_path / "ws").recordings()[0].recording_id
+    monkeypatch.setattr(align, "DIRECT_MAX_SAMPLES", 1000)
+    al = align.align_recordings(
+        tmp_path / "ws", ChannelRef(rid, 0), ChannelRef(rid, 1), AlignOptions(max_lag_s=1.0)
+    )
+    assert al.search == "coarse+fine"
+    assert abs(al.result.lag_samples - ENV_TAP_DELAY_SAMPLES) <= 1

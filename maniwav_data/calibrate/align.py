@@ -12,6 +12,10 @@ from the cross spectrum (an inverse DTFT at fractional lags) and maximises it, s
 integer shift comes back as that integer and a fractional one is interpolated without the
 bias of fitting a parabola to a sharp PHAT peak.
 
+Nothing is decoded whole: the signals are read by windows (:mod:`.streams`), and a search
+too long for one FFT finds the lag on the onsets of the envelopes first, then at the full
+rate near it (:func:`align_files`), so memory does not grow with the files.
+
 Sign: ``lag_samples > 0`` means an event is heard *later* in the target than in the
 reference: target sample ``i + lag`` holds reference sample ``i``.
 """
@@ -325,7 +329,7 @@ def check_range(name: str, value: float, lo: float, hi: float, unit: str = "") -
 
 # The search at the full rate correlates the reference window with the target range in
 # one FFT while both together hold at most this many samples (60 s against 70 s at
-# 48 kHz: the defaults; about 170 MB). Longer searches first find the lag on envelopes.
+# 48 kHz: the defaults). Longer searches first find the lag on envelopes.
 DIRECT_MAX_SAMPLES = 1 << 23
 # The coarse pass: envelopes at up to ENVELOPE_MAX_HZ, as coarse as needed to keep the
 # target's envelope within COARSE_MAX_SAMPLES (2 h at 291 Hz: 3.4 ms steps).

@@ -7,9 +7,11 @@ own, which reports its peak resident memory (``ru_maxrss``, imports included) an
 
 1. ``default``: ``align_files`` with the default search (a 60 s window, lags of 5 s: one
    full-rate search of the window and the range);
-2. ``whole``: lags up to the file's length (the envelope pass over the whole target,
+2. ``command``: the same through ``maniwav calibrate-latency --reference --target`` (in
+   process: the command's imports and its JSON summary too);
+3. ``whole``: lags up to the file's length (the envelope pass over the whole target,
    then the full-rate pass near its peak);
-3. ``baseline`` (the shortest pair only; at 2 h it needs 5.5 GB): what the command did
+4. ``baseline`` (the shortest pair only; at 2 h it needs 5.5 GB): what the command did
    before, both files decoded whole as float64, then the same default search.
 
 Printed per length: MB and seconds of each, the lag error in samples, the ratios to the
@@ -63,6 +65,18 @@ def _child(mode: str, ref: str, tgt: str, max_lag_s: float) -> None:
         tw = np.zeros(n + 2 * max_lag)
         tw[max_lag:] = b[: n + max_lag, 0]
         lag = gcc_phat(a[:n, 0], tw, rate, 2 * max_lag, min_lag_samples=0).lag_samples - max_lag
+    elif mode == "command":  # the same default search as `maniwav calibrate-latency` runs it
+        import io
+        from contextlib import redirect_stdout
+
+        from maniwav_cli.app import main
+
+        argv = ["calibrate-latency", "--reference", ref, "--target", tgt, "--json", "-q"]
+        with tempfile.TemporaryDirectory() as tmp, redirect_stdout(io.StringIO()) as out:
+            code = main([*argv, "-o", str(Path(tmp) / "alignment.json")])
+        if code != 0:
+            raise SystemExit(f"the command failed: {out.getvalue()}")
+        lag = json.loads(out.getvalue())["result"]["lag_samples"]
     else:
         options = AlignOptions(max_lag_s=max_lag_s) if mode == "whole" else AlignOptions()
         lag = align_files(ChannelRef(ref, 0), ChannelRef(tgt, 0), options).result.lag_samples
@@ -115,7 +129,9 @@ def main() -> None:
                     f"wrote the {m} min pair in {time.perf_counter() - t0:.1f} s", file=sys.stderr
                 )
             row: dict[str, dict[str, float]] = {}
-            for mode in ("default", "whole") + (("baseline",) if m == minutes[0] else ()):
+            for mode in ("default", "command", "whole") + (
+                ("baseline",) if m == minutes[0] else ()
+            ):
                 r = _run(mode, ref, tgt, m * 60.0)
                 row[mode] = r
                 print(
@@ -130,17 +146,21 @@ def main() -> None:
     m0, first = rows[0]
     base = first["baseline"]
     print(f"pairs of mono {RATE} Hz PCM-16 files, target {SHIFT} samples later")
-    print("length  | default MB  s      | whole-length MB  s  | ratios to the shortest: MB, s")
+    print(
+        "length  | default MB  s      | command MB  s      | whole-length MB  s  "
+        "| ratios to the shortest: MB, s"
+    )
     d0, w0 = first["default"], first["whole"]
     for m, row in rows:
-        d, w = row["default"], row["whole"]
+        d, c, w = row["default"], row["command"], row["whole"]
         print(
             f"{m:4d} min | {d['rss_mb']:6.0f} {d['seconds']:7.2f} | "
+            f"{c['rss_mb']:6.0f} {c['seconds']:7.2f} | "
             f"{w['rss_mb']:6.0f} {w['seconds']:7.2f} | default {d['rss_mb'] / d0['rss_mb']:.2f} "
             f"{d['seconds'] / d0['seconds']:.2f}; whole {w['rss_mb'] / w0['rss_mb']:.2f} "
             f"{w['seconds'] / w0['seconds']:.2f} (length x{m / m0:g})"
         )
-        for mode in ("default", "whole"):
+        for mode in ("default", "command", "whole"):
             if abs(row[mode]["lag"] - SHIFT) > 1:
                 raise SystemExit(f"{m} min {mode}: lag {row[mode]['lag']} != {SHIFT}")
     print(

@@ -28,7 +28,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import scipy.signal
 
 from maniwav_data.errors import CalibrationError, ConfigError
 
@@ -343,6 +342,8 @@ def detect_events(x: np.ndarray, sample_rate_hz: int, config: TapConfig | None =
     if len(x) == 0:
         raise ConfigError("no audio samples to search for taps")
     if cfg.highpass_hz > 0 and len(x) > 64:
+        import scipy.signal  # on use: CalibrationConfig alone does not need it
+
         sos = scipy.signal.butter(2, cfg.highpass_hz, "highpass", fs=sample_rate_hz, output="sos")
         y = scipy.signal.sosfilt(sos, x - x[: min(len(x), 256)].mean())
     else:

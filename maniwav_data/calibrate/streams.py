@@ -14,10 +14,11 @@ low rate, for the coarse pass of a long search.
 
 from __future__ import annotations
 
+import contextlib
 import re
-from collections.abc import Generator
+from collections.abc import Generator, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -154,19 +155,15 @@ class DecodedStream:
         self._held: tuple[int, np.ndarray] | None = None  # a decoded frame not yet passed
         self._place = 0  # first sample of the held frame, or of the next one
 
-    def _open(self):  # type: ignore[no-untyped-def]
-        import contextlib
-
+    @contextlib.contextmanager
+    def _open(self) -> Iterator[tuple[Any, Any]]:
+        """``(container, its first audio stream)``, opened read-only."""
         from maniwav_data.media.probe import open_media  # read-only; a bad tag is not a bad file
 
-        @contextlib.contextmanager
-        def opened():  # type: ignore[no-untyped-def]
-            with open_media(self.path) as container:
-                if not container.streams.audio:
-                    raise InputError("no audio stream", self.path)
-                yield container, container.streams.audio[0]
-
-        return opened()
+        with open_media(self.path) as container:
+            if not container.streams.audio:
+                raise InputError("no audio stream", self.path)
+            yield container, container.streams.audio[0]
 
     def _blocks(self) -> Generator[tuple[int, np.ndarray], None, None]:
         """``(first sample, (n,) float32)`` per decoded frame, in order: placed by the

@@ -315,3 +315,10 @@ def test_the_workspace_form_takes_the_same_two_passes(
     )
     assert al.search == "coarse+fine"
     assert abs(al.result.lag_samples - ENV_TAP_DELAY_SAMPLES) <= 1
+
+
+def test_a_lag_beyond_a_wide_search_is_refused_by_the_coarse_pass(long16):
+    ref, tgt = long16  # 48.6 s apart; lags searched up to 40 and 48.5 s, with the envelopes
+    for max_lag_s in (40.0, 48.5):
+        with pytest.raises(CalibrationError, match=r"envelopes|edge"):
+            align_files(ref, tgt, AlignOptions(max_lag_s=max_lag_s, duration_s=300.0))

@@ -530,23 +530,29 @@ def _search(
             f"({n_tgt / rate:.3f} s long); the search range does not fit the files"
         )
     names = f"{ref.name} and {tgt.name}"
-    if 2 * (hi - lo) + 2 * max_lag <= DIRECT_MAX_SAMPLES:
-        result = _full_rate_lag(ref, tgt, _Window(lo, hi, 0, max_lag), options.method)
-        _check_peak(result.peak_ratio, options.min_peak_ratio, names, ref.where)
-        edge = result.lag_int_samples
-        if (edge <= -max_lag + EDGE_GUARD_SAMPLES and lag_lo == -max_lag) or (
-            edge >= max_lag - EDGE_GUARD_SAMPLES and lag_hi == max_lag
+
+    def check_edge(lag: int, tolerance: int) -> None:
+        """Refuse a peak at the edge of ``max_lag`` (not at an edge of the files): the lag
+        may be larger than was searched."""
+        if (lag <= -max_lag + tolerance and lag_lo == -max_lag) or (
+            lag >= max_lag - tolerance and lag_hi == max_lag
         ):
             raise CalibrationError(
                 f"the correlation peak of {names} is at the edge of the lags searched "
-                f"({result.lag_s:+.4f} s, max_lag_s {options.max_lag_s:g} s): the lag may be "
+                f"({lag / rate:+.4f} s, max_lag_s {options.max_lag_s:g} s): the lag may be "
                 "larger; search wider",
                 ref.where,
             )
+
+    if 2 * (hi - lo) + 2 * max_lag <= DIRECT_MAX_SAMPLES:
+        result = _full_rate_lag(ref, tgt, _Window(lo, hi, 0, max_lag), options.method)
+        _check_peak(result.peak_ratio, options.min_peak_ratio, names, ref.where)
+        check_edge(result.lag_int_samples, EDGE_GUARD_SAMPLES)
         _check_overlap(result, lo, hi, n_tgt, names, ref.where)
         return result, lo, hi, "direct"
     coarse, coarse_ratio, env_hz, ref_on = _coarse_lag(ref, tgt, lo, hi, (lag_lo, lag_hi))
     _check_peak(coarse_ratio, options.min_peak_ratio, names + " (envelopes)", ref.where)
+    check_edge(coarse, max(EDGE_GUARD_SAMPLES, round(2 * rate / env_hz)))
     length = min(hi - lo, FINE_REF_MAX_SAMPLES)
     a = lo + round(_busiest(ref_on, int(length * env_hz / rate)) * rate / env_hz)
     a = max(lo, min(a, hi - length))

@@ -24,7 +24,12 @@ level, over an ambience of its own (other clips). Event peaks 20, 14, 10 and 6 d
 ambience's RMS, two seeds each, aligned with lags up to 150 s (coarse+fine) and with a 30 s
 window and lags up to 60 s (direct): each found to the sample, refused, or WRONG.
 
-Run: ``python benchmarks/bench_align.py [--quick] [--keep DIR] [--sensitivity]``.
+``--chance``: windows whose lag is not among those searched (the target 30 s later,
+lags up to 20 s; 40 generated 2 min pairs at 16 kHz, bursts 0.5-4 s apart, windows of 3, 10
+or 30 s) and windows of a 20 min pair 48.6 s apart; each refused, or answered (WRONG),
+with the peak ratios of the searches.
+
+Run: ``python benchmarks/bench_align.py [--quick] [--keep DIR] [--sensitivity] [--chance]``.
 """
 
 from __future__ import annotations
@@ -100,6 +105,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="2 and 10 min")
     parser.add_argument("--keep", type=Path, help="write (and reuse) the pairs here")
     parser.add_argument("--sensitivity", action="store_true", help="weak real events instead")
+    parser.add_argument("--chance", action="store_true", help="lags not searched instead")
     parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -108,6 +114,9 @@ def main() -> None:
         return
     if args.sensitivity:
         sensitivity()
+        return
+    if args.chance:
+        chance()
         return
     import numpy as np
 
@@ -242,6 +251,70 @@ def sensitivity() -> None:
                 db = 20 * np.log10(peak / 0.01)
                 print(f"events {db:4.1f} dB over the ambience, seed {seed}: " + "; ".join(cells))
     finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def chance() -> None:
+    import numpy as np
+
+    from maniwav_data.calibrate import align
+    from maniwav_data.errors import ManiwavError
+    from maniwav_data.synth.long_audio import event_times_s, write_events_wav
+
+    ratios: list[float] = []
+    real_check = align._check_peak
+
+    def spy(ratio: float, *rest: object) -> None:
+        ratios.append(ratio)
+        real_check(ratio, *rest)  # type: ignore[arg-type]
+
+    align._check_peak = spy  # type: ignore[assignment]
+    folder = Path(tempfile.mkdtemp(prefix="bench-align-chance-"))
+    try:
+        refused, answered, seen = 0, 0, []
+        for seed in range(40):
+            rng = np.random.default_rng(seed)
+            times = event_times_s(120, float(rng.uniform(0.5, 4.0)), rng)
+            a = write_events_wav(folder / "a.wav", 120, 16000, times, 0, noise_seed=1, seed=seed)
+            b = write_events_wav(
+                folder / "b.wav", 120, 16000, times, 480000, noise_seed=2, seed=seed
+            )
+            options = align.AlignOptions(max_lag_s=20.0, duration_s=float(rng.choice([3, 10, 30])))
+            ratios.clear()
+            try:
+                align.align_files(align.ChannelRef(str(b), 0), align.ChannelRef(str(a), 0), options)
+                answered += 1
+            except ManiwavError:
+                refused += 1
+            seen.append(ratios[0])
+        print(
+            f"2 min pairs, lag not searched: {refused} refused, {answered} answered (WRONG); "
+            f"peak ratios {min(seen):.2f}-{max(seen):.2f}"
+        )
+        times = event_times_s(20 * 60, 2.0, np.random.default_rng(28))
+        ref = write_events_wav(folder / "ref.wav", 1200, 16000, times, noise_seed=1)
+        tgt = write_events_wav(folder / "tgt.wav", 1200, 16000, times, -777_777, noise_seed=2)
+        for lag, dur, start in (
+            (40, 200, 0),
+            (50, 10, 0),
+            (60, 60, 0),
+            (100, 30, 300),
+            (60, 5, 300),
+            (300, 5, 300),
+        ):
+            ratios.clear()
+            options = align.AlignOptions(max_lag_s=lag, duration_s=dur, start_s=start)
+            try:
+                r = align.align_files(
+                    align.ChannelRef(str(ref), 0), align.ChannelRef(str(tgt), 0), options
+                ).result
+                verdict = "found" if abs(r.lag_samples + 777_777) <= 1 else "WRONG"
+                verdict += f" (peak ratio {r.peak_ratio:.2f}, peak {r.peak:.4f})"
+            except ManiwavError:
+                verdict = f"refused (peak ratio {ratios[0]:.2f})" if ratios else "refused"
+            print(f"20 min pair, window {start}+{dur} s, lags to {lag} s: {verdict}")
+    finally:
+        align._check_peak = real_check  # type: ignore[assignment]
         shutil.rmtree(folder, ignore_errors=True)
 
 

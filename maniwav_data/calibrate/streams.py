@@ -116,15 +116,19 @@ class SoundFileStream:
             try:
                 with sf.SoundFile(str(self.path)) as f:
                     f.seek(lo)
-                    x = f.read(hi - lo, dtype="float32", always_2d=True)
+                    # by blocks: every channel of a frame is read, and a file may have many
+                    for b0 in range(lo, hi, BLOCK_SAMPLES):
+                        n = min(BLOCK_SAMPLES, hi - b0)
+                        x = f.read(n, dtype="float32", always_2d=True)
+                        if len(x) != n:
+                            raise InputError(
+                                f"the file ends at sample {b0 + len(x)}, its header says "
+                                f"{self._frames}",
+                                self.path,
+                            )
+                        out[b0 - start : b0 - start + n] = x[:, self.channel]
             except (sf.LibsndfileError, RuntimeError) as err:
                 raise InputError(f"cannot read audio: {err}", self.path) from err
-            if len(x) != hi - lo:
-                raise InputError(
-                    f"the file ends at sample {lo + len(x)}, its header says {self._frames}",
-                    self.path,
-                )
-            out[lo - start : hi - start] = x[:, self.channel]
         return _checked(out, start, self)
 
 

@@ -131,6 +131,10 @@ def alignment_cases(folder: str | Path) -> list[AlignCase]:
     stereo = np.stack([tgt_x, np.zeros(len(tgt_x))], axis=1)
     st = wav("stereo.wav", stereo)
     cases.append(AlignCase("silent second channel", ref, f"{st}:1", "refuse"))
+    six = np.zeros((len(tgt_x), 6))
+    six[:, 4] = tgt_x
+    six[:, 0] = np.random.default_rng(11).normal(0, 0.1, len(tgt_x))  # another sound
+    cases.append(AlignCase("channel 4 of six", ref, f"{wav('six.wav', six)}:4", "lag", lag))
     cases.append(AlignCase("channel that does not exist", ref, f"{st}:5", "refuse"))
     cases.append(AlignCase("channel -1", ref, f"{st}:-1", "refuse"))
     cases.append(AlignCase("channel abc", ref, f"{st}:abc", "refuse"))

@@ -26,8 +26,8 @@ window and lags up to 60 s (direct): each found to the sample, refused, or WRONG
 
 ``--chance``: windows whose lag is not among those searched (the target 30 s later,
 lags up to 20 s; 40 generated 2 min pairs at 16 kHz, bursts 0.5-4 s apart, windows of 3, 10
-or 30 s) and windows of a 20 min pair 48.6 s apart; each refused, or answered (WRONG),
-with the peak ratios of the searches.
+or 30 s) and windows of a 20 min pair 48.6 s apart (two whose lag is not searched, four
+whose lag is); each found, refused, or answered wrong (WRONG), with the peak ratios.
 
 Run: ``python benchmarks/bench_align.py [--quick] [--keep DIR] [--sensitivity] [--chance]``.
 """

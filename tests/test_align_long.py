@@ -322,3 +322,18 @@ def test_a_lag_beyond_a_wide_search_is_refused_by_the_coarse_pass(long16):
     for max_lag_s in (40.0, 48.5):
         with pytest.raises(CalibrationError, match=r"envelopes|edge"):
             align_files(ref, tgt, AlignOptions(max_lag_s=max_lag_s, duration_s=300.0))
+
+
+def test_a_chance_match_when_the_lag_is_not_searched_is_refused(long16):
+    """Windows whose match lies outside the target (the first 10 s, 48.6 s before the
+    target starts) or beyond the lags searched: the best peak matches two different bursts,
+    no higher than that of the window played backwards, and is refused."""
+    ref, tgt = long16
+    for options in (
+        AlignOptions(max_lag_s=50.0, duration_s=10.0),
+        AlignOptions(max_lag_s=40.0, duration_s=200.0),
+    ):
+        with pytest.raises(CalibrationError, match="played backwards"):
+            align_files(ref, tgt, options)
+    al = align_files(ref, tgt, AlignOptions(start_s=300.0, duration_s=5.0, max_lag_s=60.0))
+    assert abs(al.result.lag_samples - -777_777) <= 1

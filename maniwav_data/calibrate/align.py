@@ -340,6 +340,9 @@ COARSE_MAX_SAMPLES = 1 << 21
 FINE_REF_MAX_SAMPLES = 1 << 20
 FINE_MARGIN_S = 0.02
 EDGE_GUARD_SAMPLES = 8
+# a peak less than this many times the runner-up is also checked against chance (the
+# window played backwards); a clearer one is not (one more search saved)
+CONFIRM_RATIO = 2.0
 MIN_SAMPLES = 64  # fewer in a file is no signal to align
 # a lag is only believed where the reference window, moved by it, overlaps this much of
 # the target (or all of the window, when shorter): a peak found against the zeros beyond
@@ -366,11 +369,15 @@ def _refuse_constant(x: np.ndarray, stream: AudioStream) -> None:
         )
 
 
-def _full_rate_lag(ref: AudioStream, tgt: AudioStream, win: _Window, method: str) -> AlignResult:
-    """GCC-PHAT of ``ref[lo:hi]`` against the target around ``center`` at the reference rate
-    (the target resampled with soxr when its rate differs)."""
+def _full_rate_lag(
+    ref: AudioStream, tgt: AudioStream, win: _Window, method: str, backwards: bool = False
+) -> AlignResult:
+    """GCC-PHAT of ``ref[lo:hi]`` (played backwards if asked) against the target around
+    ``center`` at the reference rate (the target resampled with soxr when its rate differs)."""
     rate, t_rate = ref.rate_hz, tgt.rate_hz
     ref_sig = ref.read(win.lo, win.hi)
+    if backwards:
+        ref_sig = np.ascontiguousarray(ref_sig[::-1])
     _refuse_constant(ref_sig, ref)
     start = win.lo + win.center - win.half
     t_lo = round(start * t_rate / rate)
@@ -455,7 +462,12 @@ def _peak_and_runner_up(values: np.ndarray, guard: int) -> tuple[int, float, flo
 
 
 def _coarse_lag(
-    ref: AudioStream, tgt: AudioStream, lo: int, hi: int, lags: tuple[int, int]
+    ref: AudioStream,
+    tgt: AudioStream,
+    lo: int,
+    hi: int,
+    lags: tuple[int, int],
+    min_ratio: float,
 ) -> tuple[int, float, float, np.ndarray]:
     """The lag (reference samples) from the onsets of the envelopes, searched over
     ``lags = (smallest, largest)``.
@@ -480,6 +492,9 @@ def _coarse_lag(
     guard = max(3, int(np.ceil(0.025 * env_hz)))
     k, peak, runner_up = _peak_and_runner_up(cc, guard)
     ratio = peak / runner_up if runner_up > 0 else float("inf")
+    if ratio < CONFIRM_RATIO:
+        chance = float(_ncc(np.ascontiguousarray(ref_on[::-1]), tgt_on).max(initial=0.0))
+        _check_chance(peak, chance, min_ratio, f"{ref.name} and {tgt.name} (envelopes)", ref.where)
     lag_s = t0 / t_rate + k / env_hz - lo / rate
     return round(lag_s * rate), ratio, env_hz, ref_on
 
@@ -545,12 +560,18 @@ def _search(
             )
 
     if 2 * (hi - lo) + 2 * max_lag <= DIRECT_MAX_SAMPLES:
-        result = _full_rate_lag(ref, tgt, _Window(lo, hi, 0, max_lag), options.method)
+        window = _Window(lo, hi, 0, max_lag)
+        result = _full_rate_lag(ref, tgt, window, options.method)
         _check_peak(result.peak_ratio, options.min_peak_ratio, names, ref.where)
+        if result.peak_ratio < CONFIRM_RATIO:
+            chance = _full_rate_lag(ref, tgt, window, options.method, backwards=True).peak
+            _check_chance(result.peak, chance, options.min_peak_ratio, names, ref.where)
         check_edge(result.lag_int_samples, EDGE_GUARD_SAMPLES)
         _check_overlap(result, lo, hi, n_tgt, names, ref.where)
         return result, lo, hi, "direct"
-    coarse, coarse_ratio, env_hz, ref_on = _coarse_lag(ref, tgt, lo, hi, (lag_lo, lag_hi))
+    coarse, coarse_ratio, env_hz, ref_on = _coarse_lag(
+        ref, tgt, lo, hi, (lag_lo, lag_hi), options.min_peak_ratio
+    )
     _check_peak(coarse_ratio, options.min_peak_ratio, names + " (envelopes)", ref.where)
     check_edge(coarse, max(EDGE_GUARD_SAMPLES, round(2 * rate / env_hz)))
     length = min(hi - lo, FINE_REF_MAX_SAMPLES)
@@ -589,6 +610,22 @@ def _check_overlap(
             f"the correlation peak of {names} ({result.lag_s:+.4f} s) puts the reference "
             f"window where the target holds only {max(0.0, overlap) / result.sample_rate_hz:.3f} s "
             "of samples; there is no lag to trust",
+            where,
+        )
+
+
+def _check_chance(
+    peak: float, chance: float, min_ratio: float, names: str, where: str | Path
+) -> None:
+    """Refuse a peak not clearly above ``chance``, the best peak of the same window played
+    backwards over the same lags: what a match of different sounds of these recordings
+    reaches by chance (a reversed sound matches nothing, but has the spectrum and the
+    rhythm of the sounds)."""
+    if chance > 0 and not peak >= min_ratio * chance:
+        raise CalibrationError(
+            f"the correlation peak of {names} is {peak / chance:.2f} x that of the window "
+            f"played backwards (< {min_ratio}): it may be a chance match of different sounds; "
+            "choose a window with more distinct sounds or search wider",
             where,
         )
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import scipy.signal
 
 from maniwav_data.errors import CalibrationError, ConfigError
 
@@ -156,6 +155,30 @@ class CalibrationConfig:
     image_latency_s: float = 0.0
     taps: TapConfig = field(default_factory=TapConfig)
     visual: VisualConfig = field(default_factory=VisualConfig)
+
+    def check(self) -> None:
+        """Refuse options that are not finite numbers in their sane range (NaN would pass
+        every comparison and an infinite latency would be written into calibration.json as
+        ``Infinity``, which is not JSON). Called before any work.
+
+        Raises:
+            ConfigError: naming the field (the CLI names the option).
+        """
+        for name, value, lo, hi in (
+            ("max_abs_offset_s", self.max_abs_offset_s, 1e-3, 10.0),
+            ("image_latency_s", self.image_latency_s, -10.0, 10.0),
+            ("outlier_frames", self.outlier_frames, 0.0, 1e3),
+            ("pair_tolerance_frames", self.pair_tolerance_frames, 0.0, 1e3),
+            ("threshold_db", self.taps.threshold_db, 0.1, 120.0),
+        ):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not lo <= value <= hi
+            ):
+                raise ConfigError(f"{name} must be a number from {lo:g} to {hi:g}, got {value!r}")
+        if self.channel is not None and self.channel < 0:
+            raise ConfigError(f"channel must be 0 or more, got {self.channel}")
 
 
 @dataclass(frozen=True)
@@ -319,6 +342,8 @@ def detect_events(x: np.ndarray, sample_rate_hz: int, config: TapConfig | None =
     if len(x) == 0:
         raise ConfigError("no audio samples to search for taps")
     if cfg.highpass_hz > 0 and len(x) > 64:
+        import scipy.signal  # on use: CalibrationConfig alone does not need it
+
         sos = scipy.signal.butter(2, cfg.highpass_hz, "highpass", fs=sample_rate_hz, output="sos")
         y = scipy.signal.sosfilt(sos, x - x[: min(len(x), 256)].mean())
     else:

@@ -566,6 +566,7 @@ def calibrate_latency(
         raise ConfigError(f"--min-taps must be at least 1, got {cfg.min_taps}")
     if cfg.max_abs_offset_s <= 0:
         raise ConfigError(f"--max-offset must be positive, got {cfg.max_abs_offset_s}")
+    cfg.check()
     # given_workspace: a workspace was given (not an MP4 ingested into a temporary one)
     with open_source(source, progress) as (ws, given_workspace):
         ids = recordings or [r.recording_id for r in ws.recordings()]
@@ -620,6 +621,7 @@ def calibrate_latency(
         plot_path = None
         if plot_name is not None:
             plot_path = _draw(out_dir, plot_name, ordered, pooled)
+        _refuse_non_finite(doc, out_path)
         out_dir.write_json(out_name, doc)
     return CalibrationResult(
         path=out_path,
@@ -630,6 +632,18 @@ def calibrate_latency(
         recordings=tuple(ordered),
         document=doc,
     )
+
+
+def _refuse_non_finite(doc: dict[str, Any], path: Path | str) -> None:
+    """A NaN or infinity would be written as ``NaN``/``Infinity``, which is not JSON."""
+    import json
+
+    try:
+        json.dumps(doc, allow_nan=False)
+    except ValueError:
+        raise CalibrationError(
+            "the calibration holds a value that is not a finite number; nothing written", path
+        ) from None
 
 
 def _draw(

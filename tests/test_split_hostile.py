@@ -179,3 +179,138 @@ def test_nan_poses_in_tracked_trajectory_frames_are_refused(
     )
     got = propose_from_trajectory(rec, tmp_path, None)  # type: ignore[arg-type]
     assert [(c.start_frame, c.stop_frame) for c in got.candidates] == [(0, 30), (31, 40)]
+
+
+def _global(module: str, name: str) -> bytes:
+    return b"c" + module.encode() + b"\n" + name.encode() + b"\n"
+
+
+def _int(n: int) -> bytes:
+    return b"J" + n.to_bytes(4, "little", signed=True)  # BININT
+
+
+def _text(s: str) -> bytes:
+    return b"X" + len(s).to_bytes(4, "little") + s.encode()  # BINUNICODE
+
+
+_DTYPE_O8 = _global("numpy", "dtype") + _text("O8") + b"\x85R"  # dtype("O8")
+_HUGE = 300_000_000  # an object array of these: 2.4 GB of pointers
+_GIB_1 = (1 << 30) - 1  # just under the per-call bytearray limit
+
+
+@pytest.mark.parametrize(
+    ("payload", "reason"),
+    [
+        # numpy.ndarray((3e8,), dtype("O8")): 98 bytes that allocated 2.4 GB before refusal
+        (
+            b"\x80\x02"
+            + _global("numpy", "ndarray")
+            + _int(_HUGE)
+            + b"\x85"
+            + _DTYPE_O8
+            + b"\x86R.",
+            "(ndarray asks for 2400000000), over the",
+        ),
+        # the same through numpy's own reconstructor, as numpy's pickles call it
+        (
+            b"\x80\x02"
+            + _global("numpy.core.multiarray", "_reconstruct")
+            + _global("numpy", "ndarray")
+            + _int(_HUGE)
+            + b"\x85"
+            + _DTYPE_O8
+            + b"\x87R.",
+            "(_reconstruct asks for 2400000000), over the",
+        ),
+        # ... and through NEWOBJ: ndarray.__new__(ndarray, (3e8,), dtype)
+        (
+            b"\x80\x02"
+            + _global("numpy", "ndarray")
+            + _int(_HUGE)
+            + b"\x85"
+            + _DTYPE_O8
+            + b"\x86\x81.",
+            "(ndarray asks for 2400000000), over the",
+        ),
+        # twenty bytearray calls each under the per-call limit: 20 GiB together
+        (
+            b"\x80\x02("
+            + (_global("builtins", "bytearray") + _int(_GIB_1) + b"\x85R") * 20
+            + b"l.",
+            "(bytearray asks for 1073741887), over the",
+        ),
+        # list(range(5e7)): a range is lazy, the list of its ints is 2 GB
+        (
+            b"\x80\x02"
+            + _global("builtins", "list")
+            + _global("builtins", "range")
+            + _int(50_000_000)
+            + b"\x85R\x85R.",
+            "(list asks for 2000000064)",
+        ),
+    ],
+    ids=["ndarray", "reconstruct", "newobj", "twenty-bytearrays", "list-of-range"],
+)
+def test_pickle_calls_are_bounded_in_total_before_they_allocate(
+    tmp_path: Path, payload: bytes, reason: str
+):
+    path = tmp_path / "dataset_plan.pkl"
+    path.write_bytes(payload)
+    assert len(payload) < 800
+    # in a 1 GB process: an allocation made before the refusal would be a MemoryError
+    result = run_python(
+        "import sys, resource\n"
+        "from maniwav_data.split.safe_pickle import load_pickle\n"
+        "from maniwav_data.errors import UnsafePickleError\n"
+        f"try:\n    load_pickle({str(path)!r})\n"
+        "except UnsafePickleError as err:\n"
+        "    print(err.one_line())\n"
+        "    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+        "    sys.exit(2)\n",
+        timeout_s=60,
+    )
+    assert result.returncode == 2, result.stdout + result.stderr
+    line, peak_kib = result.stdout.strip().splitlines()
+    assert line.startswith(f"{path}: ") and reason in line, line
+    assert int(peak_kib) < 300_000  # nothing near the asked-for size was allocated
+
+
+@pytest.mark.parametrize(
+    ("state", "reason"),
+    [
+        # an object array of 3 elements set from 1 value: numpy reads past the list (crash)
+        (b"K\x01K\x03\x85" + _DTYPE_O8 + b"\x89]K\x01at", "object array of 3 elements from 1"),
+        (
+            b"K\x01K\x03\x85"
+            + _global("numpy", "dtype")
+            + _text("f8")
+            + b"\x85R\x89C\x08"
+            + b"\0" * 8
+            + b"t",
+            "array of 24 bytes from 8 bytes",
+        ),
+    ],
+    ids=["object-short-list", "bytes-short"],
+)
+def test_array_states_that_do_not_fill_their_shape_are_refused(
+    tmp_path: Path, state: bytes, reason: str
+):
+    # _reconstruct(ndarray, (0,), b"b") then BUILD with (1, shape, dtype, False, data)
+    head = (
+        b"\x80\x02"
+        + _global("numpy.core.multiarray", "_reconstruct")
+        + _global("numpy", "ndarray")
+        + b"K\x00\x85C\x01b\x87R"
+    )
+    path = tmp_path / "dataset_plan.pkl"
+    path.write_bytes(head + b"(" + state + b"b.")
+    result = run_python(
+        "import sys\n"
+        "from maniwav_data.split.safe_pickle import load_pickle\n"
+        "from maniwav_data.errors import UnsafePickleError\n"
+        f"try:\n    load_pickle({str(path)!r})\n"
+        "except UnsafePickleError as err:\n    print(err.one_line()); sys.exit(2)\n",
+        timeout_s=60,
+    )
+    assert result.returncode == 2, (result.returncode, result.stdout, result.stderr)
+    assert reason in result.stdout, result.stdout

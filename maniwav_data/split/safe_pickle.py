@@ -10,14 +10,25 @@ Plain containers can still be hostile: shared references make a 500-byte pickle 
 whatever walks it afterwards expands, and ``range``/``bytearray`` calls allocate what they
 are asked for. So the file's size, every length a call asks for, and the items and depth
 of the loaded tree (counting a shared object each time it is reached) are bounded.
+
+Every call the pickle makes (``REDUCE``, ``NEWOBJ``, ``INST``/``OBJ``) and every array state
+it sets (``BUILD``) is costed in bytes *before* it runs, and the sum over the whole file is
+bounded (:func:`alloc_budget`): a real pickle's arrays are bytes held in the file, so what it
+allocates is proportional to its size, while twenty 1 GiB ``bytearray`` calls or one
+``ndarray((3e8,), object)`` in a 98-byte file are not. An object array's state must hold
+exactly as many elements as its shape says (numpy crashes the process on a short list).
+This needs the pure-Python unpickler (``pickle._Unpickler``), whose opcodes can be
+overridden; plans are a few MB, so its speed does not matter.
 """
 
 from __future__ import annotations
 
 import io
+import math
 import pickle
+import struct
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -75,19 +86,13 @@ MAX_PICKLE_BYTES = 1 << 30
 MAX_ITEMS = 50_000_000  # values reached walking the loaded tree (array elements included)
 MAX_NODES = 2_000_000  # Python objects visited (each costs a loop step)
 MAX_DEPTH = 64  # containers inside containers
+MIN_ALLOC_BUDGET_BYTES = 256 << 20  # what any pickle may allocate through calls, in total
+ALLOC_PER_FILE_BYTE = 4  # ... plus this much per byte of the file
 
 
-def _bounded(make: Any, limit: int, what: str, path: Path | str) -> Any:
-    """``make`` refusing an int or range argument longer than ``limit``."""
-
-    def call(*args: Any) -> Any:
-        for arg in args:
-            n = len(arg) if isinstance(arg, range) else arg if isinstance(arg, int) else 0
-            if n > limit:
-                raise UnsafePickleError(f"pickle asks for a {what} of {n} items", path)
-        return make(*args)
-
-    return call
+def alloc_budget(file_bytes: int) -> int:
+    """Bytes the calls and array states of a pickle of ``file_bytes`` may allocate in total."""
+    return MIN_ALLOC_BUDGET_BYTES + ALLOC_PER_FILE_BYTE * file_bytes
 
 
 def check_tree(value: Any, path: Path | str, max_items: int = MAX_ITEMS) -> None:
@@ -127,10 +132,52 @@ def check_tree(value: Any, path: Path | str, max_items: int = MAX_ITEMS) -> None
         stack.extend((child, depth + 1) for child in children)
 
 
-class _RestrictedUnpickler(pickle.Unpickler):
-    def __init__(self, file: io.BufferedIOBase, path: Path | str) -> None:
+_RECONSTRUCT = {
+    (module, name)
+    for module in ("numpy.core.multiarray", "numpy._core.multiarray")
+    for name in ("_reconstruct",)
+}
+
+
+def _array_bytes(shape: Any, dtype: Any, path: Path | str) -> int:
+    """Bytes of an array of ``shape`` and ``dtype`` (refusing a shape that is no shape)."""
+    dims = (shape,) if isinstance(shape, int) else shape
+    if not isinstance(dims, tuple | list) or not all(
+        isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in dims
+    ):
+        raise UnsafePickleError(f"pickle asks for an array of shape {shape!r}", path)
+    try:
+        itemsize = np.dtype(dtype).itemsize
+    except Exception:  # numpy refuses it itself when called; cost it as one byte
+        itemsize = 1
+    return math.prod(dims) * max(itemsize, 1)
+
+
+_SIZED = str | bytes | bytearray | list | tuple | dict | set | frozenset | range
+
+
+def _len(value: Any) -> int:
+    """``len(value)`` of a built-in sized value, else 0."""
+    try:
+        return len(value) if isinstance(value, _SIZED) else 0
+    except OverflowError:  # a range longer than sys.maxsize
+        return 1 << 62
+
+
+_PyUnpickler: Any = pickle._Unpickler  # type: ignore[attr-defined]
+
+
+class _RestrictedUnpickler(_PyUnpickler):  # type: ignore[misc]
+    """The pure-Python unpickler with imports restricted and allocations costed."""
+
+    dispatch: ClassVar[dict[int, Any]] = dict(_PyUnpickler.dispatch)
+
+    def __init__(self, file: io.BufferedIOBase, path: Path | str, budget_bytes: int) -> None:
         super().__init__(file)
         self._path = path
+        self._budget = budget_bytes
+        self._spent = 0
+        self._kinds: dict[int, str] = {}  # id of an admitted global -> its name
 
     def find_class(self, module: str, name: str) -> Any:
         if (module, name) not in ALLOWED_GLOBALS:
@@ -140,14 +187,120 @@ class _RestrictedUnpickler(pickle.Unpickler):
                 self._path,
             )
         found = super().find_class(module, name)
-        if name in ("range", "bytearray", "bytes"):  # bytearray(10**12) allocates 1 TB
-            return _bounded(
-                found, MAX_ITEMS if name == "range" else MAX_PICKLE_BYTES, name, self._path
-            )
+        self._kinds[id(found)] = "_reconstruct" if (module, name) in _RECONSTRUCT else name
         return found
 
     def persistent_load(self, pid: Any) -> Any:
         raise UnsafePickleError("refused a persistent reference in the pickle", self._path)
+
+    def _spend(self, n_bytes: int, what: str) -> None:
+        self._spent += n_bytes
+        if self._spent > self._budget:
+            raise UnsafePickleError(
+                f"pickle's calls ask for {self._spent} bytes in all ({what} asks for {n_bytes}), "
+                f"over the {self._budget} a pickle of its size may allocate",
+                self._path,
+            )
+
+    def _cost(self, func: Any, args: tuple[Any, ...], kwargs: dict[str, Any]) -> int:
+        """Bytes calling ``func(*args, **kwargs)`` may allocate, worked out without calling it."""
+        kind = self._kinds.get(id(func), getattr(func, "__name__", "?"))
+        if kind in ("ndarray", "_reconstruct"):
+            rest = args[1:] if kind == "_reconstruct" else args
+            shape = rest[0] if rest else kwargs.get("shape", ())
+            dtype = rest[1] if len(rest) > 1 else kwargs.get("dtype", float)
+            return _array_bytes(shape, dtype, self._path)
+        if kind == "range":
+            n = _len(range(*args)) if all(isinstance(a, int) for a in args) else 0
+            if n > MAX_ITEMS:
+                raise UnsafePickleError(f"pickle asks for a range of {n} items", self._path)
+            return 64
+        cost = 64
+        for arg in (*args, *kwargs.values()):
+            if isinstance(arg, range):  # materialised: an int object per item
+                cost += 40 * _len(arg)
+            elif kind in ("bytearray", "bytes") and type(arg) is int:
+                # bytearray(10**12) allocates 1 TB
+                if arg > MAX_PICKLE_BYTES:
+                    raise UnsafePickleError(f"pickle asks for a {kind} of {arg} items", self._path)
+                cost += arg
+            elif isinstance(arg, bytes | bytearray):  # a copy at most
+                cost += len(arg)
+            else:  # a str or container copied or converted (str(b"..."): 4 characters a byte)
+                cost += 8 * _len(arg)
+        return cost
+
+    def _call(
+        self,
+        func: Any,
+        args: tuple[Any, ...],
+        kwargs: dict[str, Any] | None = None,
+        new: Any = None,
+    ) -> Any:
+        """``func(*args, **kwargs)``, or ``new.__new__(new, *args, **kwargs)`` (NEWOBJ), once
+        its cost is within the budget."""
+        kwargs = kwargs or {}
+        named = new if new is not None else func
+        kind = self._kinds.get(id(named), getattr(named, "__name__", "a call"))
+        self._spend(self._cost(named, args, kwargs), kind)
+        if new is not None:
+            return new.__new__(new, *args, **kwargs)
+        return func(*args, **kwargs)
+
+    def _load_reduce(self) -> None:
+        args = self.stack.pop()
+        self.stack[-1] = self._call(self.stack[-1], tuple(args))
+
+    def _load_newobj(self) -> None:
+        args = self.stack.pop()
+        cls = self.stack.pop()
+        self.append(self._call(None, tuple(args), new=cls))
+
+    def _load_newobj_ex(self) -> None:
+        kwargs = self.stack.pop()
+        args = self.stack.pop()
+        cls = self.stack.pop()
+        self.append(self._call(None, tuple(args), dict(kwargs), new=cls))
+
+    def _instantiate(self, klass: Any, args: list[Any]) -> None:
+        self.append(self._call(klass, tuple(args)))
+
+    def _load_build(self) -> None:
+        state, inst = self.stack[-1], self.stack[-2]
+        if isinstance(inst, np.ndarray):
+            self._check_array_state(state)
+        _PyUnpickler.load_build(self)
+
+    def _check_array_state(self, state: Any) -> None:
+        """Refuse an ndarray state (``(version, shape, dtype, fortran, data)``) whose data
+        does not fill its shape exactly, and cost the array it makes."""
+        if not isinstance(state, tuple) or len(state) not in (4, 5):
+            raise UnsafePickleError("pickle sets an array to a malformed state", self._path)
+        shape, dtype, data = state[-4], state[-3], state[-1]
+        if not isinstance(dtype, np.dtype):
+            raise UnsafePickleError("pickle sets an array to a malformed state", self._path)
+        n_bytes = _array_bytes(shape, dtype, self._path)
+        self._spend(n_bytes, "an array state")
+        n_items = n_bytes // max(dtype.itemsize, 1)
+        if dtype.hasobject:
+            if not isinstance(data, list) or len(data) != n_items:
+                raise UnsafePickleError(
+                    f"pickle sets an object array of {n_items} elements from "
+                    f"{_len(data) if isinstance(data, list) else type(data).__name__} values",
+                    self._path,
+                )
+        elif not isinstance(data, bytes | bytearray | str) or len(data) != n_bytes:
+            raise UnsafePickleError(
+                f"pickle sets an array of {n_bytes} bytes from "
+                f"{_len(data) if isinstance(data, bytes | bytearray | str) else type(data).__name__}"
+                " bytes of data",
+                self._path,
+            )
+
+    dispatch[pickle.BUILD[0]] = _load_build
+    dispatch[pickle.REDUCE[0]] = _load_reduce
+    dispatch[pickle.NEWOBJ[0]] = _load_newobj
+    dispatch[pickle.NEWOBJ_EX[0]] = _load_newobj_ex
 
 
 def load_pickle(path: str | Path) -> Any:
@@ -167,9 +320,10 @@ def load_pickle(path: str | Path) -> Any:
             if size > MAX_PICKLE_BYTES:
                 raise InputError(f"pickle of {size} bytes is over {MAX_PICKLE_BYTES}", path)
             with path.open("rb") as fh:
-                value = _RestrictedUnpickler(fh, path).load()  # type: ignore[arg-type]
+                value = _RestrictedUnpickler(fh, path, alloc_budget(size)).load()  # type: ignore[arg-type]
         else:
-            value = _RestrictedUnpickler(io.BytesIO(read_bytes(path)), path).load()
+            data = read_bytes(path)
+            value = _RestrictedUnpickler(io.BytesIO(data), path, alloc_budget(len(data))).load()
         check_tree(value, path)
         return value
     except InputError:
@@ -180,5 +334,14 @@ def load_pickle(path: str | Path) -> Any:
         raise InputError("no such file", path) from err
     except OSError as err:
         raise InputError(f"cannot read pickle ({err.strerror or err})", path) from err
-    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError) as err:
+    except (
+        pickle.UnpicklingError,
+        EOFError,
+        ValueError,
+        TypeError,
+        AttributeError,
+        KeyError,  # the pure-Python unpickler's unknown opcode or memo key
+        IndexError,  # ... its empty stack
+        struct.error,  # ... its truncated length
+    ) as err:
         raise InputError(f"not a readable pickle ({type(err).__name__}: {err})", path) from err

@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.errors import ConfigError, UnsafePickleError, WorkspaceError
+from maniwav_data.errors import ConfigError, InputError, UnsafePickleError, WorkspaceError
 from maniwav_data.split import SplitOptions, StillConfig, split_workspace
 from maniwav_data.split.hilight import read_hilights_s
 from maniwav_data.split.safe_pickle import load_pickle
@@ -317,3 +317,26 @@ def test_the_cli_splits_and_reports_and_bad_requests_fail(umi):
     assert isinstance(result.exception, ConfigError)
     with pytest.raises(WorkspaceError, match="no episodes"):
         split_workspace(root / "ws", "umi-plan", SplitOptions(min_frames=10_000))
+
+
+def test_a_plan_with_all_nan_gripper_widths_is_refused_by_the_cli(umi, tmp_path: Path, capsys):
+    root, truth = umi
+    plan = [dict(ep) for ep in truth.plan_episodes]
+    for ep in plan:
+        ep["grippers"] = [
+            {**g, "gripper_width": np.full_like(g["gripper_width"], np.nan)} for g in ep["grippers"]
+        ]
+    bad = tmp_path / "dataset_plan.pkl"
+    bad.write_bytes(pickle.dumps(plan))
+    table = root / "ws" / "episode_poses.parquet"
+    before = table.read_bytes() if table.exists() else None
+    from maniwav_cli.app import main
+
+    _app()
+    code = main(["split", str(root / "ws"), "--by", "umi-plan", "--plan", str(bad)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == InputError.exit_code != 0
+    assert err[-1].endswith(
+        f"{bad}: plan episode 0 gripper_width has non-finite values (inf or NaN)"
+    ), err
+    assert (table.read_bytes() if table.exists() else None) == before

@@ -116,6 +116,8 @@ def test_a_well_formed_plan_gives_its_episode(tmp_path: Path):
 
 BAD_POSE = np.zeros((5, 6))
 BAD_POSE[2, 3] = np.nan
+NAN_WIDTH = np.full(5, 0.05)
+NAN_WIDTH[4] = np.nan
 
 
 @pytest.mark.parametrize(
@@ -138,6 +140,14 @@ BAD_POSE[2, 3] = np.nan
         (
             [_episode(grippers=[{**_episode()["grippers"][0], "demo_end_pose": [np.inf] * 6}])],
             "demo_end_pose has non-finite values",
+        ),
+        (
+            [_episode(grippers=[{**_episode()["grippers"][0], "gripper_width": [np.nan] * 5}])],
+            "plan episode 0 gripper_width has non-finite values",
+        ),
+        (
+            [_episode(grippers=[{**_episode()["grippers"][0], "gripper_width": NAN_WIDTH}])],
+            "plan episode 0 gripper_width has non-finite values",
         ),
         ({"not": "a list"}, "a dataset plan must be a list of episode dicts"),
     ],

@@ -209,7 +209,13 @@ def _episode_candidates(
             g = grippers[cam_i]
             pose = _as_array(g["tcp_pose"], (6,), f"plan episode {i} tcp_pose", plan_path)
             _finite(pose, f"plan episode {i} tcp_pose", plan_path)
-            width = np.asarray(g["gripper_width"], np.float64).reshape(-1)
+            # UMI's plan step interpolates widths over frames without tags, so a real plan
+            # has one for every frame; NaN here would be exported as the gripper's width
+            width = _finite(
+                np.asarray(g["gripper_width"], np.float64).reshape(-1),
+                f"plan episode {i} gripper_width",
+                plan_path,
+            )
             ends = [
                 _finite(
                     np.asarray(g.get(key, pose[row]), np.float64).reshape(6),

@@ -142,3 +142,26 @@ def test_audio_stamped_early_is_trimmed_and_counted(gopro_dir: Path, tmp_path: P
     audio = Workspace.open(tmp_path / "ws").manifest["recordings"][0]["audio"]
     assert audio["overlap_trimmed_samples"] == 480  # 10 ms at 48 kHz
     assert audio["n_samples"] == 563_200 - 480
+
+
+def test_a_damaged_gpmf_sample_table_is_named_not_a_file_without_telemetry(
+    gopro_dir: Path, tmp_path: Path
+):
+    from maniwav_data import Workspace, ingest
+
+    src = tmp_path / "src"
+    # stsz's constant sample size (0: sizes listed per sample) set larger than the file:
+    # FFmpeg then returns no packet of the track, as if the camera had written none
+    broken.patch_track_box(
+        gopro_dir / "hero7.mp4", src / "stsz.mp4", b"meta", (*_STBL, b"stsz"), 4, b"\x80\0\0\0"
+    )
+    summary = ingest([src], tmp_path / "ws", workers=1)
+    assert not summary.failed
+    ((rec_id, note),) = summary.warnings
+    assert (rec_id, note) == (
+        "src-stsz",
+        "stsz.mp4: gpmd track lists 11 payloads but 0 could be read (damaged sample table?): "
+        "11 payloads dropped",
+    )
+    record = Workspace.open(tmp_path / "ws").manifest["recordings"][0]
+    assert record["warnings"] == [note] and not record["imu"]

@@ -612,6 +612,7 @@ def read_telemetry_from_file(
                     payloads.append(bytes(packet))
                     starts.append(float(packet.pts * tb))
                     ends.append(float((packet.pts + (packet.duration or 0)) * tb))
+            _check_sample_table(int(gpmd.frames or 0), len(payloads), path, dropped)
         if video_start_s is not None:
             return _read_telemetry_named(payloads, starts, ends, video_start_s, path, dropped)
         # The first frame shown has the least pts; B-frame reordering is shallow, so the
@@ -630,6 +631,23 @@ def read_telemetry_from_file(
     except (av.FFmpegError, OSError) as err:
         raise MediaError(f"cannot demux telemetry: {err}", path) from err
     return _read_telemetry_named(payloads, starts, ends, video_start_s, path, dropped)
+
+
+def _check_sample_table(listed: int, read: int, path: Path, dropped: list[str] | None) -> None:
+    """Name the payloads the track's sample table lists but the demuxer could not read.
+
+    A damaged ``stsz`` (a constant sample size larger than the file) makes FFmpeg return
+    no packet at all for the track, which would otherwise read as a file without telemetry.
+    """
+    if read >= listed:
+        return
+    note = (
+        f"gpmd track lists {listed} payloads but {read} could be read (damaged sample "
+        f"table?): {listed - read} payloads dropped"
+    )
+    if dropped is None:
+        raise TelemetryError(note, path)
+    dropped.append(note)
 
 
 def _read_telemetry_named(

@@ -10,6 +10,7 @@ a deleted array ``zarr.json``.
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -217,3 +218,88 @@ def test_augment_of_a_damaged_store_names_the_chunk_and_writes_nothing(
     err = capfd.readouterr().err
     assert "chunk audio/c/0/0 is missing" in err and "Traceback" not in err, err
     assert not (ws / "augment").exists()
+
+
+@pytest.fixture(scope="module")
+def two_recordings(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str]]:
+    """A workspace of two recordings (different audio) in chunks of 0.5 s."""
+    from dataclasses import replace
+
+    from _export_support import SPEC
+
+    from maniwav_data.ingest import IngestConfig
+    from maniwav_data.synth import write_recording
+
+    root = tmp_path_factory.mktemp("bound")
+    for i in range(2):
+        write_recording(root / "src" / f"GX01000{i + 1}.MP4", replace(SPEC, seed=11 + i))
+    summary = ingest(
+        [root / "src"], root / "ws", workers=1, config=IngestConfig(audio_chunk_samples=24_000)
+    )
+    assert not summary.failed
+    from maniwav_data.split import split_workspace
+
+    split_workspace(root / "ws", "file")
+    return root / "ws", sorted(r.recording_id for r in Workspace.open(root / "ws").recordings())
+
+
+@pytest.mark.parametrize(
+    ("copy", "problem"),
+    [
+        # another recording's chunk, same array and position: valid, and not ours
+        (("B", "audio/c/0/0", "audio/c/0/0"), "chunk audio/c/0/0 is not the chunk written there"),
+        # the same recording's chunk from another position
+        (("A", "audio/c/1/0", "audio/c/0/0"), "chunk audio/c/0/0 is not the chunk written there"),
+        # another array's chunk (the same length: one chunk of frame times)
+        (("A", "frame_pts/c/0", "frame_time_s/c/0"), "chunk frame_time_s/c/0 is not the chunk"),
+        # a whole array, table and all, from the other recording
+        (("B", "frame_time_s", "frame_time_s"), "chunk frame_time_s/c/0 is not the chunk"),
+        # the last audio chunk (a padded part-chunk: other bytes, other length) in place of one
+        (
+            ("A", "audio/c/7/0", "audio/c/0/0"),
+            r"audio/c/0/0 is not the chunk written there \(\d+ bytes where \d+ were written",
+        ),
+    ],
+    ids=["other-recording", "other-position", "other-array", "whole-array", "other-length"],
+)
+def test_a_valid_chunk_that_is_not_the_one_written_there_is_refused(
+    two_recordings: tuple[Path, list[str]],
+    tmp_path: Path,
+    capfd: pytest.CaptureFixture[str],
+    copy: tuple[str, str, str],
+    problem: str,
+) -> None:
+    source, (rec_a, rec_b) = two_recordings
+    ws = tmp_path / "ws"
+    shutil.copytree(source, ws)
+    stores = {"A": ws / "recordings" / f"{rec_a}.zarr", "B": ws / "recordings" / f"{rec_b}.zarr"}
+    which, src_key, dst_key = copy
+    src, dst = stores[which] / src_key, stores["A"] / dst_key
+    if src.is_dir():
+        shutil.rmtree(dst)
+        shutil.copytree(src, dst)
+    else:
+        assert src.read_bytes() != dst.read_bytes()
+        shutil.copyfile(src, dst)
+    array = dst_key.split("/c/")[0]
+    with pytest.raises(StoredDataError, match=problem) as err:
+        Workspace.open(ws).array(rec_a, array)[:]
+    assert err.value.path == str(stores["A"]) and "maniwav ingest --force" in err.value.message
+    code = main(["export", str(ws), "-f", "parquet", "-o", str(tmp_path / "out"), "-q"])
+    assert code == StoredDataError.exit_code
+    assert re.search(problem, _one_error(capfd))
+
+
+def test_a_store_written_before_chunks_were_bound_is_read_as_before(
+    two_recordings: tuple[Path, list[str]], tmp_path: Path
+) -> None:
+    source, (rec_a, _) = two_recordings
+    ws = tmp_path / "ws"
+    shutil.copytree(source, ws)
+    intact = Workspace.open(ws).read_audio(rec_a)
+    for meta in (ws / "recordings" / f"{rec_a}.zarr").rglob("zarr.json"):
+        doc = json.loads(meta.read_text())
+        doc["attributes"].pop("chunk_binding", None)
+        doc["attributes"].pop("chunk_crc32c", None)
+        meta.write_text(json.dumps(doc))
+    np.testing.assert_array_equal(Workspace.open(ws).read_audio(rec_a), intact)

@@ -44,7 +44,7 @@ from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path
 from maniwav_data.store.augmented import AUGMENT_DIR, FORMAT_VERSION, RUN_FILE
-from maniwav_data.store.checked import WRITE_ALL_CHUNKS, checksummed
+from maniwav_data.store.checked import WRITE_ALL_CHUNKS, bind_chunks, checksummed
 from maniwav_data.store.episodes import Episode, select
 from maniwav_data.store.location import Location
 from maniwav_data.store.remote import publishing, url_of
@@ -267,6 +267,7 @@ def augment_episode(task: EpisodeTask) -> list[dict[str, Any]]:
             compressors=checksummed(),
             config=WRITE_ALL_CHUNKS,
         )
+        bind_chunks(tmp, ep.episode_id)
     return rows
 
 

@@ -32,6 +32,7 @@ from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import sweep_folder
 from maniwav_data.store.checked import (
     WRITE_ALL_CHUNKS,
+    bind_chunks,
     check_store,
     checksummed,
     open_group_checked,
@@ -342,6 +343,7 @@ def ingest_recording(
                 audio, imu, chapter_start_s, pts_offsets, warnings = _write_arrays(
                     tmp, rec, probes, containers, config
                 )
+                bind_chunks(tmp, rec.recording_id)
         first = probes[0]
         frame_count = sum(p.video.frame_count for p in probes)
         duration_s = chapter_start_s[-1] + probes[-1].video.duration_s

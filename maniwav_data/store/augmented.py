@@ -76,7 +76,7 @@ class AugmentedVariant:
             group = zarr.open_group(str(self.store).rstrip("/"), mode="r")
         except (FileNotFoundError, zarr.errors.BaseZarrError) as err:
             raise WorkspaceError(f"augmented audio is missing ({err})", self.store) from err
-        return open_checked(group, "audio", self.store, _REPAIR)
+        return open_checked(group, "audio", self.store, _REPAIR, self.episode_id)
 
     def load_mixed(self) -> np.ndarray:
         """``(n_samples, len(mix_channels)) float32``: only the augmented channels."""

@@ -11,24 +11,129 @@ the store and the key.
 
 Arrays we write carry a crc32c of every chunk (:func:`checksummed`), so a flipped bit is a
 decode error too, not a wrong sample.
+
+That checksum travels with the chunk: a valid chunk copied from another recording's store,
+another array or another position decodes fine. So every store we write is *bound*
+(:func:`bind_chunks`, on the local folder before it is committed): each array's
+``zarr.json`` gets a table (attribute :data:`BINDING_ATTR`) of its chunks' keys, each with
+the crc32c of the owner (recording or episode id), the array's name and the key followed
+by the chunk's stored bytes, and the chunk's length; the root group gets
+``chunk_binding: 1``. Reading a bound store, every chunk fetched is checked against its
+array's table (:class:`_BoundStore`), so a chunk that is not the one written there, or cut
+short, is refused by name wherever it is read. A store written before binding (no
+``chunk_binding`` attribute) is read as before; ``maniwav ingest --force`` rebinds it.
 """
 
 from __future__ import annotations
 
 import itertools
+import json
 from pathlib import Path
 from typing import Any
 
+import google_crc32c
 import numpy as np
 import zarr
+from zarr.abc.store import ByteRequest
 from zarr.codecs import Crc32cCodec, ZstdCodec
 from zarr.core.array_spec import ArrayConfigParams
+from zarr.core.buffer import Buffer, BufferPrototype
+from zarr.storage import WrapperStore
 
 from maniwav_data.errors import InputError, ManiwavError, StoredDataError
 
 WRITE_ALL_CHUNKS: ArrayConfigParams = {"write_empty_chunks": True}
 """``config`` of every array we create: store a chunk even when it is all fill value, so a
 missing chunk always means damage."""
+
+
+BINDING_ATTR = "chunk_crc32c"
+"""Array attribute: ``{chunk key: [crc32c of owner/name/key + chunk bytes, length]}``."""
+BINDING_VERSION = 1
+"""Root group attribute ``chunk_binding``: every array of the store has its table."""
+
+
+def chunk_digest(owner: str, name: str, key: str, data: bytes | memoryview) -> int:
+    """crc32c binding ``data`` to the chunk ``key`` of array ``name`` of ``owner``'s store."""
+    seed = google_crc32c.value(f"{owner}\0{name}\0{key}\0".encode())
+    return int(google_crc32c.extend(seed, data))
+
+
+def bind_chunks(store_dir: Path, owner: str) -> None:
+    """Record every array's chunk table in its ``zarr.json`` and mark the root group bound.
+
+    Called on a local store once all its chunks are written and before it is committed
+    (renamed into place or uploaded); reads its chunk files back (from the page cache).
+    """
+    for meta in sorted(store_dir.rglob("zarr.json")):
+        doc = json.loads(meta.read_bytes())
+        if doc.get("node_type") != "array":
+            continue
+        array_dir = meta.parent
+        name = array_dir.relative_to(store_dir).as_posix()
+        table: dict[str, list[int]] = {}
+        for chunk in sorted(array_dir.rglob("*")):
+            if chunk.is_file() and chunk != meta:
+                key = chunk.relative_to(array_dir).as_posix()
+                data = chunk.read_bytes()
+                table[key] = [chunk_digest(owner, name, key, data), len(data)]
+        doc.setdefault("attributes", {})[BINDING_ATTR] = table
+        meta.write_text(json.dumps(doc, indent=2))
+    root = store_dir / "zarr.json"
+    doc = json.loads(root.read_bytes())
+    doc.setdefault("attributes", {})["chunk_binding"] = BINDING_VERSION
+    root.write_text(json.dumps(doc, indent=2))
+
+
+class _BoundStore(WrapperStore[Any]):
+    """A store that checks each chunk of one array against the array's table when read."""
+
+    def __init__(
+        self, store: Any, array_path: str, table: dict[str, Any], owner: str, error: Any
+    ) -> None:
+        super().__init__(store)
+        self._prefix = f"{array_path}/" if array_path else ""
+        self._name = array_path
+        self._table = table
+        self._owner = owner
+        self._raise = error
+
+    def _with_store(self, store: Any) -> _BoundStore:
+        return _BoundStore(store, self._name, self._table, self._owner, self._raise)
+
+    async def get(
+        self, key: str, prototype: BufferPrototype, byte_range: ByteRequest | None = None
+    ) -> Buffer | None:
+        buf = await self._store.get(key, prototype, byte_range)
+        if buf is None or byte_range is not None or not key.startswith(self._prefix):
+            return buf
+        rel = key[len(self._prefix) :]
+        if rel == "zarr.json":
+            return buf
+        data = buf.as_numpy_array().view(np.uint8)
+        entry = self._table.get(rel)
+        where = f"chunk {self._name}/{rel}"
+        if not isinstance(entry, list) or len(entry) != 2:
+            raise self._raise(f"{where} is not listed in the array's chunk table")
+        digest, length = entry
+        if len(data) == length and chunk_digest(self._owner, self._name, rel, data) == digest:
+            return buf
+        if not _self_consistent(data):
+            return buf  # garbled or cut: its own crc32c fails, and decoding says so
+        # a whole, valid chunk, but not the one written here
+        sizes = "" if len(data) == length else f"{len(data)} bytes where {length} were written; "
+        raise self._raise(
+            f"{where} is not the chunk written there ({sizes}copied from another store, "
+            "array or position?)"
+        )
+
+
+def _self_consistent(data: np.ndarray) -> bool:
+    """Whether a chunk's trailing crc32c (:func:`checksummed`) matches the bytes before it."""
+    if len(data) < 4:
+        return False
+    crc = int(google_crc32c.value(data[:-4]))
+    return crc.to_bytes(4, "little") == data[-4:].tobytes()
 
 
 def checksummed(*compressors: Any) -> tuple[Any, ...]:
@@ -135,12 +240,16 @@ def open_group_checked(open_group: Any, store: str | Path, repair: str) -> zarr.
     return group
 
 
-def open_checked(group: zarr.Group, name: str, store: str | Path, repair: str) -> CheckedArray:
-    """The array ``name`` of ``group``, checked complete.
+def open_checked(
+    group: zarr.Group, name: str, store: str | Path, repair: str, owner: str | None = None
+) -> CheckedArray:
+    """The array ``name`` of ``group``, checked complete; in a bound store (see the module
+    docstring) its chunks are checked against its table, for ``owner`` (the recording or
+    episode id the caller expects the store to hold), when read.
 
     Raises:
-        StoredDataError: the array or one of its chunks is missing, or its metadata is
-            unreadable.
+        StoredDataError: the array or one of its chunks is missing, its metadata is
+            unreadable, or a bound store's array has no chunk table.
     """
     try:
         arr = group[name]
@@ -152,9 +261,32 @@ def open_checked(group: zarr.Group, name: str, store: str | Path, repair: str) -
         ) from err
     if not isinstance(arr, zarr.Array):
         raise StoredDataError(f"{name} is not an array; {repair}", store)
+    if group.attrs.get("chunk_binding") is not None:
+        arr = _bound(group, arr, name, store, repair, owner)
     checked = CheckedArray(arr, store, name, repair)
     checked.check_complete()
     return checked
+
+
+def _bound(
+    group: zarr.Group, arr: zarr.Array, name: str, store: str | Path, repair: str, owner: Any
+) -> zarr.Array:
+    """``arr`` reopened on a store that checks its chunks against its table."""
+    table = arr.attrs.get(BINDING_ATTR)
+    if not isinstance(table, dict):
+        raise StoredDataError(f"array {name} has no chunk table; {repair}", store)
+    if owner is None:  # the store's own word: still binds a chunk to its array and place
+        owner = str(group.attrs.get("recording_id") or group.attrs.get("episode_id") or "")
+
+    # ingest checks the stores of unchanged sources by listing their chunks, not reading
+    # them, so only --force rebuilds a store whose chunks are all there but not its own
+    rebuild = repair.replace("`maniwav ingest`", "`maniwav ingest --force`")
+
+    def error(problem: str) -> StoredDataError:
+        return StoredDataError(f"{problem}; the store is damaged, {rebuild}", store)
+
+    bound = _BoundStore(arr.store_path.store, arr.path, table, str(owner), error)
+    return zarr.open_array(store=bound, path=arr.path, mode="r")
 
 
 def check_store(group: zarr.Group, store: str | Path, repair: str) -> None:

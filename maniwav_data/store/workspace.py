@@ -326,7 +326,9 @@ class Workspace:
         if key not in self._checked:
             rel = self.record(recording_id)["arrays"]
             group = self.arrays(recording_id)
-            self._checked[key] = open_checked(group, name, self.location.child(rel), REPAIR)
+            self._checked[key] = open_checked(
+                group, name, self.location.child(rel), REPAIR, recording_id
+            )
         return self._checked[key]
 
     def frame_times_s(self, recording_id: str) -> np.ndarray:

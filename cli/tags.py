@@ -10,7 +10,7 @@ from maniwav_data.errors import ConfigError, ManiwavError
 
 from .app import Done, command, workspace_argument
 from .executor_options import executor_config, executor_option, scheduler_option, workers_option
-from .output import error, plural, result
+from .output import MODE, error, plural, result
 from .progress import progress_bar
 
 if TYPE_CHECKING:
@@ -75,6 +75,8 @@ def detect_tags_command(
             executor=executor_config(executor, workers, scheduler),
         )
     for r in results:  # a failure is an error line (stderr, shown with -q), not a result
+        if r.error and MODE.debug and r.traceback:
+            error(r.traceback.rstrip())  # the worker's own, not the CLI's
         (error if r.error else result)(_line(r))
     failed = [r for r in results if r.error]
     failure = None
@@ -85,7 +87,7 @@ def detect_tags_command(
 
 def _line(r: RecordingTags) -> str:
     if r.n_frames == 0:
-        return f"{r.recording_id}: failed: {r.error}"
+        return f"failed {r.recording_id}: {r.error}"  # as ingest says it
     rates = ", ".join(f"tag {k} {v:.0%}" for k, v in sorted((r.detection_rate or {}).items()))
     who = (
         f"gripper {r.gripper_id}, {r.frames_without_width} of {r.n_frames} frames without width"
@@ -97,6 +99,6 @@ def _line(r: RecordingTags) -> str:
         line += (
             f"; gripper range {r.gripper_range[0] * 1000:.1f}..{r.gripper_range[1] * 1000:.1f} mm"
         )
-    if r.error:
-        line += f"; {r.error}"
+    if r.error:  # detected, then failed (a gripper calibration): a failure all the same
+        return f"failed {line}; {r.error}"
     return line + (" (unchanged)" if r.skipped else "")

@@ -548,6 +548,47 @@ def test_real_gopro_footage_without_finger_tags_gets_no_width(
     assert np.diff(det.time_s).mean() == pytest.approx(1001 / 30000, rel=1e-3)
 
 
+def test_real_gopro_max_footage_gets_no_pose_for_corners_it_cannot_undistort(
+    gopro_dir: Path, tmp_path: Path
+) -> None:
+    """A GoPro MAX file (another lens than the intrinsics'): OpenCV's fisheye model cannot
+    undistort a marker found there (it returns -1e6 for each corner) and solvePnP asserted
+    on the four equal points; the marker has no pose, as a tag not found."""
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "max-heromode.mp4").symlink_to(gopro_dir / "max-heromode.mp4")
+    ingest([src], tmp_path / "ws", workers=1)
+    [r] = detect_tags(tmp_path / "ws", workers=1)
+    assert r.error == "" and r.n_frames == 315
+    assert r.gripper_id is None and r.frames_without_width == 315
+
+
+def test_cli_a_failure_in_a_worker_is_a_failed_line_and_debug_shows_its_traceback(
+    gopro_dir: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    from maniwav_cli.app import main
+
+    src = tmp_path / "src"
+    src.mkdir()
+    for name in ("hero7.mp4", "max-heromode.mp4"):
+        (src / name).write_bytes((gopro_dir / name).read_bytes())
+    ingest([src], tmp_path / "ws", workers=1)
+    data = (src / "hero7.mp4").read_bytes()
+    (src / "hero7.mp4").write_bytes(data[: len(data) // 3])  # cut after ingest
+    args = ["detect-tags", str(tmp_path / "ws"), "--workers", "2"]
+    assert main(args) == 1
+    out, err = capfd.readouterr()
+    assert "src-max-heromode: 315 frames" in out
+    [line] = [x for x in err.splitlines() if "src-hero7" in x]
+    assert line.startswith("failed src-hero7: ") and "cannot open video" in line
+    assert "Traceback" not in err
+    assert main([*args, "--debug"]) == 1
+    err = capfd.readouterr().err
+    # the worker's frames, not only the CLI's
+    assert 'maniwav_data/tags/run.py", line' in err and "in detect_recording" in err
+    assert "failed src-hero7: " in err
+
+
 def test_cli_bad_intrinsics_is_a_one_line_error(tmp_path: Path, capsys) -> None:
     from maniwav_cli.app import main
 
@@ -746,7 +787,7 @@ def test_cli_failures_are_error_lines_and_detect_tags_takes_the_writer_lock(
     assert main([*args, "-q"]) == 1
     out, err = capsys.readouterr()
     assert out == ""  # -q: no results, but the failure is still said
-    assert f"{demo}: failed: RuntimeError: decoder gave up" in err
+    assert f"failed {demo}: RuntimeError: decoder gave up" in err
     monkeypatch.undo()  # the real detection again
     # another stage writing the workspace: refused before anything is written
     before = (ws2 / tags_rel(demo)).read_bytes()

@@ -62,6 +62,22 @@ def _object_points(size_m: float) -> np.ndarray:
     return np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float64)
 
 
+# cv2.fisheye.undistortPoints returns this for a point whose undistortion does not
+# converge (a corner outside the lens model's valid field: another lens, or a tag found
+# in the image's edge)
+_NOT_UNDISTORTED = -1_000_000.0
+
+
+def _solvable(points: np.ndarray) -> bool:
+    """Whether ``(4, 2)`` undistorted corners can give a pose: all finite and undistorted,
+    and a quad of non-zero area (solvePnP asserts on four equal points)."""
+    if not np.all(np.isfinite(points)) or np.any(points == _NOT_UNDISTORTED):
+        return False
+    x, y = points[:, 0], points[:, 1]
+    area = 0.5 * abs(float(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1))))
+    return area > 1e-6
+
+
 class TagDetector:
     """Detects and localises tags in frames of one size (reuse it across frames)."""
 
@@ -97,13 +113,19 @@ class TagDetector:
             if size is None:
                 continue
             undistorted = cv2.fisheye.undistortPoints(this_corners, cam, dist, P=cam)
-            ok, rvec, tvec = cv2.solvePnP(
-                _object_points(size),
-                undistorted.reshape(4, 2),
-                cam,
-                np.zeros((1, 5)),
-                flags=cv2.SOLVEPNP_ITERATIVE,
-            )
+            image_points = np.asarray(undistorted, np.float64).reshape(4, 2)
+            if not _solvable(image_points):
+                continue  # no pose for it, as for a tag not found
+            try:
+                ok, rvec, tvec = cv2.solvePnP(
+                    _object_points(size),
+                    image_points,
+                    cam,
+                    np.zeros((1, 5)),
+                    flags=cv2.SOLVEPNP_ITERATIVE,
+                )
+            except cv2.error:  # a degenerate quad the checks above did not catch
+                continue
             if not ok:
                 continue
             out[tag_id] = TagPose(

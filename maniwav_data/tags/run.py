@@ -10,8 +10,9 @@ recording does not stop the others.
 
 from __future__ import annotations
 
+import traceback
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +56,8 @@ class RecordingTags:
         frames_without_width: frames of that gripper with no width (NaN).
         gripper_range: ``(min_width, max_width)`` for a calibration recording.
         error: why it failed, "" when it did not.
+        traceback: the failure's traceback, as the worker raised it ("" when it did not
+            fail); for ``--debug``, not part of :meth:`to_json`.
     """
 
     recording_id: str
@@ -67,6 +70,7 @@ class RecordingTags:
     frames_without_width: int = 0
     gripper_range: tuple[float, float] | None = None
     error: str = ""
+    traceback: str = field(default="", repr=False, compare=False)
 
     def to_json(self) -> dict[str, Any]:
         """The summary as the CLI's ``--json`` prints it."""
@@ -250,7 +254,13 @@ def _collect(
         # any other failure (a dead worker, an unexpected decoder or OpenCV error) is
         # this recording's, as ingest records it: the batch goes on
         why = err.one_line() if isinstance(err, ManiwavError) else f"{type(err).__name__}: {err}"
-        results[outcome.key] = RecordingTags(outcome.key, roles[outcome.key], error=why)
+        results[outcome.key] = RecordingTags(
+            outcome.key,
+            roles[outcome.key],
+            error=" ".join(why.split()),  # one line: OpenCV's messages end in a newline
+            # a worker's exception carries its own traceback as its cause (loky, Dask)
+            traceback="".join(traceback.format_exception(err)),
+        )
     else:
         assert outcome.value is not None
         results[outcome.key] = outcome.value

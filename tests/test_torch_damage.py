@@ -102,8 +102,8 @@ def test_flipped_audio_bytes_fail_the_zip_crc(folder: Path, tmp_path: Path) -> N
 def test_flipped_audio_bytes_in_a_folder_are_not_served_as_nan(
     folder: Path, tmp_path: Path
 ) -> None:
-    """A folder has no checksums; bytes that make a float NaN or infinite are caught when
-    read (ours: an exponent of all ones)."""
+    """A folder has no ZIP CRCs; the export's chunk table catches the changed bytes
+    before they are read as a NaN float."""
     store = _copy(folder, tmp_path)
     chunk = store / "audio" / "contact" / "0"
     data = bytearray(chunk.read_bytes())
@@ -112,8 +112,8 @@ def test_flipped_audio_bytes_in_a_folder_are_not_served_as_nan(
     ds = ManiwavDataset(store, DatasetConfig(audio_features="log_mel"))
     with pytest.raises(DamagedExportError) as err:
         _read_all(ds)
-    _assert_one_line(err, store, "audio/contact[")
-    assert "NaN" in str(err.value)
+    _assert_one_line(err, store, "audio/contact/0")
+    assert "does not match its crc32c in the export's chunk table" in str(err.value)
 
 
 def test_a_garbled_image_chunk_is_an_error_naming_it(folder: Path, tmp_path: Path) -> None:
@@ -126,7 +126,7 @@ def test_a_garbled_image_chunk_is_an_error_naming_it(folder: Path, tmp_path: Pat
     with pytest.raises(DamagedExportError) as err:
         _read_all(ds)
     _assert_one_line(err, store, "data/camera0_rgb/3.0.0.0")
-    assert "cannot be decoded" in str(err.value)
+    assert "chunk table" in str(err.value)
     # in a ZIP the same damage fails the entry's CRC before decoding
     zipped = _zip(folder, tmp_path / "d.zarr.zip")
     _flip_in_zip(zipped, "data/camera0_rgb/3.0.0.0", at=100)
@@ -142,3 +142,104 @@ def test_an_intact_export_reads_every_sample(folder: Path, tmp_path: Path) -> No
         ds = ManiwavDataset(store, DatasetConfig(audio_features="ast"))
         _read_all(ds)
         assert len(ds) > 0
+
+
+def _rezip(folder: Path, out: Path, replace: dict[str, bytes]) -> Path:
+    """``folder`` zipped with the entries ``replace`` names holding other bytes, each
+    with its valid CRC-32 (as any tool that re-zips a store writes them)."""
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_STORED) as zf:
+        for f in sorted(folder.rglob("*")):
+            name = f.relative_to(folder).as_posix()
+            if f.is_file():
+                zf.writestr(name, replace.get(name, f.read_bytes()))
+    return out
+
+
+def _chunk(folder: Path, key: str) -> bytes:
+    return (folder / key).read_bytes()
+
+
+def test_chunks_cut_replaced_or_swapped_under_valid_crcs_are_refused(
+    folder: Path, tmp_path: Path
+) -> None:
+    import numpy as np
+
+    frame = "data/camera0_rgb/3.0.0.0"
+    pose = "data/robot0_eef_pos/0.0"
+    random = np.random.default_rng(0).bytes(len(_chunk(folder, pose)))
+    cases = {
+        # a JPEG cut to half: libjpeg decodes it with grey rows
+        "cut-jpeg": ({frame: _chunk(folder, frame)[: len(_chunk(folder, frame)) // 2]}, frame),
+        # a raw (uncompressed) pose chunk replaced by random bytes of its length
+        "random-pose": ({pose: random}, pose),
+        # two camera chunks swapped: each a valid JPEG
+        "swapped": (
+            {
+                frame: _chunk(folder, "data/camera0_rgb/4.0.0.0"),
+                "data/camera0_rgb/4.0.0.0": _chunk(folder, frame),
+            },
+            frame,
+        ),
+    }
+    for name, (replace, key) in cases.items():
+        store = _rezip(folder, tmp_path / f"{name}.zarr.zip", replace)
+        with pytest.raises(DamagedExportError) as err:
+            ds = ManiwavDataset(store)
+            _read_all(ds)
+        _assert_one_line(err, store, key)
+        assert "chunk table" in str(err.value), (name, str(err.value))
+    # the same in a folder store (no CRCs at all)
+    store = _copy(folder, tmp_path)
+    (store / pose).write_bytes(random)
+    with pytest.raises(DamagedExportError) as err:
+        _read_all(ManiwavDataset(store))
+    _assert_one_line(err, store, pose)
+
+
+def test_the_chunk_table_the_export_names_must_be_there(folder: Path, tmp_path: Path) -> None:
+    from maniwav_data.torch.store import CHUNK_TABLE
+
+    store = _copy(folder, tmp_path)
+    (store / CHUNK_TABLE).unlink()
+    with pytest.raises(DamagedExportError) as err:
+        ManiwavDataset(store)
+    _assert_one_line(err, store, CHUNK_TABLE)
+
+
+def _without_chunk_table(folder: Path, tmp_path: Path) -> Path:
+    """A copy as an export written before chunk tables: no table, none named."""
+    import json
+
+    from maniwav_data.torch.store import CHUNK_TABLE
+
+    store = _copy(folder, tmp_path)
+    (store / CHUNK_TABLE).unlink()
+    for key in (".zattrs", ".zmetadata"):
+        doc = json.loads((store / key).read_text())
+        attrs = doc["metadata"][".zattrs"] if key == ".zmetadata" else doc
+        del attrs["maniwav_export"]["format_details"]["chunk_table"]
+        (store / key).write_text(json.dumps(doc))
+    return store
+
+
+def test_a_truncated_jpeg_is_refused_without_a_chunk_table(folder: Path, tmp_path: Path) -> None:
+    store = _without_chunk_table(folder, tmp_path)
+    _read_all(ManiwavDataset(store))  # such an export reads
+    frame = store / "data/camera0_rgb/3.0.0.0"
+    frame.write_bytes(frame.read_bytes()[: frame.stat().st_size // 2])
+    with pytest.raises(DamagedExportError) as err:
+        _read_all(ManiwavDataset(store))
+    _assert_one_line(err, store, "data/camera0_rgb/3.0.0.0")
+    assert "no end-of-image marker (truncated)" in str(err.value)
+
+
+def test_the_loader_and_the_export_agree_on_the_chunk_table() -> None:
+    from maniwav_data.export import zarr_v2
+    from maniwav_data.torch import store
+
+    assert store.CHUNK_TABLE == zarr_v2.CHUNK_TABLE
+    key, data = "data/x/0.0", b"\x01\x02\x03"
+    import google_crc32c
+
+    ours = int(google_crc32c.extend(store._chunk_crc32c_start(key), data))
+    assert ours == zarr_v2.chunk_crc32c(key, data)

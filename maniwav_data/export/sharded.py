@@ -332,6 +332,7 @@ class _RemoteV2Store(V2Store):
         self._zip = None
         self._written = set()
         self._metadata = {}
+        self._chunks = {}
         self._fs = fs
         self._root = root
         self._deferred: dict[str, bytes] = {}
@@ -341,6 +342,7 @@ class _RemoteV2Store(V2Store):
         if key in self._written:
             raise ValueError(f"zarr key {key} written twice")
         self._written.add(key)
+        self._track(key, data)
         if key in _ROOT_KEYS:
             self._deferred[key] = data
             return

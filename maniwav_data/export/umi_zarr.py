@@ -57,7 +57,7 @@ from .common import (
     iter_frame_batches,
     square_request,
 )
-from .zarr_v2 import RowStream, V2Array, V2Store, rows_per_chunk
+from .zarr_v2 import CHUNK_TABLE, RowStream, V2Array, V2Store, rows_per_chunk
 
 UMI_JPEGXL_KEYS = (
     "level",
@@ -454,6 +454,9 @@ def export_umi_zarr(plan: ExportPlan, progress: ProgressCallback = no_progress) 
         + [f"mic_{c}" for c in range(len(plan.channel_names))]
         + ["audio_frame_index", "frame_time_s"],
         "audio_arrays": [f"audio/{name}" for name in plan.channel_names],
+        # every chunk's crc32c and length (zarr_v2.CHUNK_TABLE): the training loader
+        # refuses a chunk that is not the one written under its key
+        "chunk_table": CHUNK_TABLE,
     }
     info = export_info(plan, details)
     frame_ends = np.cumsum([e.n_frames for e in plan.episodes]).astype(np.int64)

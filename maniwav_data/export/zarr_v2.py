@@ -6,6 +6,13 @@ lets an export write every key exactly once, in order, straight into a ZIP witho
 building the store in memory first (UMI's ``MemoryStore`` limits datasets to RAM) and
 without rewriting ZIP entries. A consolidated ``.zmetadata`` is added at the end, so
 zarr 2 and 3 open the store with one read. Readers need nothing from this module.
+
+Beside it, :data:`CHUNK_TABLE` (``schemas/chunk_table.schema.json``) lists every chunk
+key with the crc32c of the key and its bytes (:func:`chunk_crc32c`) and its length. A
+ZIP entry's CRC-32 is rebuilt by any tool that re-zips a store and a folder has none; the
+table binds each chunk to its key, so a truncated, swapped or replaced chunk is refused
+by the training loader (:mod:`maniwav_data.torch.store`). zarr and UMI's readers ignore
+the key.
 """
 
 from __future__ import annotations
@@ -16,7 +23,23 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import google_crc32c
 import numpy as np
+
+CHUNK_TABLE = ".maniwav_chunks.json"
+"""The store key of the chunk table."""
+CHUNK_TABLE_VERSION = 1
+_METADATA = (".zarray", ".zattrs", ".zgroup", ".zmetadata")
+
+
+def chunk_crc32c(key: str, data: bytes | memoryview) -> int:
+    """crc32c of ``key``, a NUL, then the chunk's stored bytes."""
+    return int(google_crc32c.extend(google_crc32c.value(key.encode() + b"\0"), data))
+
+
+def is_chunk_key(key: str) -> bool:
+    """Whether ``key`` is a chunk (not zarr metadata, not the chunk table)."""
+    return key != CHUNK_TABLE and key.rsplit("/", 1)[-1] not in _METADATA
 
 
 def _json(doc: Any) -> bytes:
@@ -41,6 +64,7 @@ class V2Store:
             path.mkdir(parents=True, exist_ok=False)
         self._written: set[str] = set()
         self._metadata: dict[str, Any] = {}
+        self._chunks: dict[str, list[int]] = {}
 
     def __enter__(self) -> V2Store:
         return self
@@ -53,6 +77,7 @@ class V2Store:
         if key in self._written:
             raise ValueError(f"zarr key {key} written twice")
         self._written.add(key)
+        self._track(key, data)
         if self._zip is not None:
             info = zipfile.ZipInfo(key, date_time=(1980, 1, 1, 0, 0, 0))
             info.compress_type = zipfile.ZIP_STORED
@@ -61,6 +86,11 @@ class V2Store:
             target = self.path / key
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_bytes(data)
+
+    def _track(self, key: str, data: bytes) -> None:
+        """Note a chunk's digest and length for the chunk table."""
+        if is_chunk_key(key):
+            self._chunks[key] = [chunk_crc32c(key, data), len(data)]
 
     def _meta(self, key: str, doc: dict[str, Any]) -> None:
         self._metadata[key] = doc
@@ -105,6 +135,9 @@ class V2Store:
 
     def close(self, consolidate: bool = True) -> None:
         """Write ``.zmetadata`` (when ``consolidate``) and close the ZIP."""
+        if consolidate and CHUNK_TABLE not in self._written:
+            table = {"version": CHUNK_TABLE_VERSION, "algorithm": "crc32c(key NUL bytes)"}
+            self.put(CHUNK_TABLE, _json({**table, "chunks": self._chunks}))
         if consolidate and ".zmetadata" not in self._written:
             self.put(
                 ".zmetadata",

@@ -17,6 +17,14 @@ decode (the tests compare every array with zarr's own reading of the same store)
 
 One reader belongs to one process: the dataset opens a reader on first use in each
 process, never sharing a file handle across ``fork``.
+
+Every chunk is checked against the export's chunk table (``.maniwav_chunks.json``, written
+by ``maniwav_data.export.zarr_v2``: per key, the crc32c of the key and the chunk's bytes,
+and its length) before it is decoded, so a chunk cut short, swapped with another or
+replaced (also inside a ZIP rebuilt with valid CRC-32s, and in a folder store, which has
+none) is refused by name. A JPEG must also end with its EOI marker: libjpeg decodes a cut
+stream and fills the missing rows with grey. An export whose info names no table
+(written before tables) is read with the ZIP CRCs alone.
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import google_crc32c
 import numcodecs
 import numpy as np
 from numcodecs.compat import ensure_contiguous_ndarray
@@ -41,6 +50,18 @@ from maniwav_data.store.schema import validate
 EXPORT_ATTR = "maniwav_export"
 _LOCAL_HEADER = struct.Struct("<4sHHHHHIIIHH")  # ZIP local file header (30 bytes)
 _CRC_BLOCK_BYTES = 1 << 20
+# the chunk table of maniwav_data/export/zarr_v2.py (not imported: it would import the
+# export stage into every training process; tests/test_torch_damage.py checks they agree)
+CHUNK_TABLE = ".maniwav_chunks.json"
+_METADATA = (".zarray", ".zattrs", ".zgroup", ".zmetadata")
+
+
+def _is_chunk(key: str) -> bool:
+    return key != CHUNK_TABLE and key.rsplit("/", 1)[-1] not in _METADATA
+
+
+def _chunk_crc32c_start(key: str) -> int:
+    return int(google_crc32c.value(key.encode() + b"\0"))
 
 
 class DamagedExportError(ExportError):
@@ -87,6 +108,10 @@ class _JpegDecoder:
     def decode(self, buf: Any) -> Any:
         import imagecodecs
 
+        # libjpeg decodes a stream cut short and fills the rows it lacks with grey
+        tail = bytes(memoryview(buf)[-2:]) if len(buf) >= 2 else b""
+        if tail != b"\xff\xd9":
+            raise ValueError("JPEG stream has no end-of-image marker (truncated)")
         return imagecodecs.jpeg8_decode(
             buf, colorspace=self.colorspace, outcolorspace=self.outcolorspace
         )
@@ -110,6 +135,7 @@ class _Keys:
         self._data_offset: dict[str, int] = {}
         self._verified: set[str] = set()
         self._lock = threading.Lock()
+        self.table: dict[str, Any] | None = None  # the chunk table's "chunks", once read
         if path.is_file():
             try:
                 self._zip = zipfile.ZipFile(path, "r")
@@ -140,8 +166,16 @@ class _Keys:
         :class:`DamagedExportError`. A folder store has no checksums.
         """
         if self._zip is None:
+            bound = self.table is not None and _is_chunk(key)
             try:
                 with open(self.path / key, "rb") as fh:
+                    if length is None and start == 0:
+                        data = fh.read()
+                        if bound:
+                            self._check_table(key, data)
+                        return data
+                    if bound and key not in self._verified:
+                        self._verify_file(key, fh.fileno())
                     if length is None:
                         fh.seek(start)
                         return fh.read()
@@ -165,12 +199,16 @@ class _Keys:
                     data = self._zip.read(key)  # zipfile checks the CRC of a whole read
             except (zipfile.BadZipFile, zlib.error, OSError, EOFError) as err:
                 raise DamagedExportError(self.path, key, f"corrupt ZIP entry ({err})") from err
+            if self.table is not None and _is_chunk(key):
+                self._check_table(key, data)
             return data[start : None if length is None else start + length]
         assert self._fd is not None
         base = self._entry_offset(info)
         if length is None and start == 0:
             data = os.pread(self._fd, info.file_size, base)
             self._check_crc(info, zlib.crc32(data), len(data))
+            if self.table is not None and _is_chunk(key):
+                self._check_table(key, data)
             return data
         if info.filename not in self._verified:
             self._verify_entry(info, base)
@@ -196,15 +234,55 @@ class _Keys:
 
     def _verify_entry(self, info: zipfile.ZipInfo, base: int) -> None:
         assert self._fd is not None
-        crc, done = 0, 0
+        bound = self.table is not None and _is_chunk(info.filename)
+        crc, crc32c, done = 0, _chunk_crc32c_start(info.filename), 0
         while done < info.file_size:
             block = os.pread(self._fd, min(_CRC_BLOCK_BYTES, info.file_size - done), base + done)
             if not block:
                 break
             crc = zlib.crc32(block, crc)
+            if bound:
+                crc32c = google_crc32c.extend(crc32c, block)
             done += len(block)
         self._check_crc(info, crc, done)
+        if bound:
+            self._check_digest(info.filename, int(crc32c), done)
         self._verified.add(info.filename)
+
+    def _verify_file(self, key: str, fd: int) -> None:
+        """Check a folder store's chunk file whole against the table (once per process)."""
+        crc32c, done = _chunk_crc32c_start(key), 0
+        while True:
+            block = os.pread(fd, _CRC_BLOCK_BYTES, done)
+            if not block:
+                break
+            crc32c = google_crc32c.extend(crc32c, block)
+            done += len(block)
+        self._check_digest(key, int(crc32c), done)
+        self._verified.add(key)
+
+    def _check_table(self, key: str, data: bytes) -> None:
+        crc32c = google_crc32c.extend(_chunk_crc32c_start(key), data)
+        self._check_digest(key, int(crc32c), len(data))
+
+    def _check_digest(self, key: str, crc32c: int, size: int) -> None:
+        """Refuse a chunk whose length or crc32c is not the chunk table's for its key."""
+        assert self.table is not None
+        entry = self.table.get(key)
+        if entry is None:
+            raise DamagedExportError(self.path, key, "chunk is not in the export's chunk table")
+        want_crc, want_size = entry
+        if size != want_size:
+            raise DamagedExportError(
+                self.path, key, f"chunk is {size} bytes, the export's chunk table says {want_size}"
+            )
+        if crc32c != want_crc:
+            raise DamagedExportError(
+                self.path,
+                key,
+                "chunk does not match its crc32c in the export's chunk table: it was "
+                "replaced, swapped with another or damaged",
+            )
 
     def json(self, key: str) -> dict[str, Any] | None:
         data = self.get(key)
@@ -399,6 +477,7 @@ class ExportReader:
             validate(info, "export", self.path)
             if info["format"] != "umi-zarr":
                 raise SchemaError(f"export format is {info['format']!r}, not 'umi-zarr'", self.path)
+            self._read_chunk_table(info)
             self.info: dict[str, Any] = info
             audio_attrs = self._meta.get("audio/.zattrs", {})
             self.sample_rate_hz = int(audio_attrs.get("sample_rate_hz", 0))
@@ -439,6 +518,19 @@ class ExportReader:
                 f"cumulative ends {ends[:4].tolist()}... do not rise to the {n_rows} rows "
                 "the arrays hold",
             )
+
+    def _read_chunk_table(self, info: dict[str, Any]) -> None:
+        """Load the chunk table the export info names; the key missing is damage."""
+        named = (info.get("format_details") or {}).get("chunk_table")
+        if named is None:
+            return  # written before chunk tables
+        if named != CHUNK_TABLE:
+            raise SchemaError(f"export names chunk table {named!r}, not {CHUNK_TABLE}", self.path)
+        doc = self._keys.json(CHUNK_TABLE)
+        if doc is None:
+            raise DamagedExportError(self.path, CHUNK_TABLE, "the chunk table is missing")
+        validate(doc, "chunk_table", f"{self.path}/{CHUNK_TABLE}")
+        self._keys.table = doc["chunks"]
 
     def _read_metadata(self) -> dict[str, Any]:
         """``{key: JSON}`` of every ``.zattrs``/``.zarray``/``.zgroup`` (consolidated when

@@ -27,7 +27,7 @@ from typer.core import TyperArgument
 from typer.models import ArgumentInfo, OptionInfo
 
 from maniwav_data import __version__
-from maniwav_data.errors import ManiwavError
+from maniwav_data.errors import ExportError, ManiwavError, StorageError
 
 from . import output
 from .output import MODE
@@ -251,7 +251,7 @@ def command(
                 raise
             failure = done.failure
             if MODE.json:
-                code = getattr(failure, "exit_code", 1) if failure else 0
+                code = _exit_code(failure) if failure else 0
                 message = _one_line(failure) if failure else None
                 output.emit_json("failed" if failure else "ok", code, done.data, message)
             if failure is not None:
@@ -294,6 +294,18 @@ def _register(command: str | None = None) -> None:
             command_info.short_help = _first_sentence(doc)
 
 
+# A write the stage could not make (disk full, read-only) exits with the stage's own code
+# where the README gives the stage one (6: export), else StorageError's (1).
+_STAGE_EXIT_CODES = {"export": ExportError.exit_code}
+
+
+def _exit_code(err: BaseException) -> int:
+    """The exit code of a failed run: the error class's, or the stage's (above)."""
+    if isinstance(err, StorageError) and MODE.command in _STAGE_EXIT_CODES:
+        return _STAGE_EXIT_CODES[MODE.command]
+    return int(getattr(err, "exit_code", 1))
+
+
 def _one_line(err: BaseException) -> str:
     one_line = getattr(err, "one_line", None)
     return one_line() if callable(one_line) else f"{type(err).__name__}: {err}"
@@ -327,7 +339,7 @@ def main(argv: list[str] | None = None) -> int:
     except ManiwavError as err:
         if MODE.debug:
             traceback.print_exc()
-        return _fail(err.exit_code, f"ERROR: {err.one_line()}")
+        return _fail(_exit_code(err), f"ERROR: {err.one_line()}")
     except typer.Exit as exc:
         return int(exc.exit_code or 0)
     except (InterruptError, KeyboardInterrupt, typer.Abort):

@@ -39,7 +39,7 @@ import numpy as np
 import zarr
 
 from maniwav_data import __version__
-from maniwav_data.errors import ConfigError, InputError, WorkspaceError
+from maniwav_data.errors import ConfigError, InputError, StorageError, WorkspaceError
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path
@@ -381,6 +381,10 @@ def augment_workspace(
             run_tasks(augment_episode, tasks, workers, executor=executor), start=1
         ):
             message = None
+            if isinstance(outcome.error, StorageError):
+                # a full disk is no episode's fault: stop, keeping an earlier augment/
+                # whole (the error names the path as it would be, not the temporary)
+                raise outcome.error
             if outcome.error is not None:
                 message = str(outcome.error) or type(outcome.error).__name__
                 failed.append((outcome.key, message))

@@ -46,10 +46,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import soundfile as sf
 
-from maniwav_data.errors import ExportError
+from maniwav_data.errors import ExportError, StorageError
 from maniwav_data.media.prefetch import prefetch
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
-from maniwav_data.store.atomic import atomic_path, write_json_atomic
+from maniwav_data.store.atomic import atomic_path, storage_error, write_json_atomic
 
 from .common import (
     EXPORT_INFO_FILE,
@@ -189,6 +189,33 @@ def x264_options(options: ExportOptions) -> dict[str, str]:
 _SFC_SET_ADD_PEAK_CHUNK = 0x1050  # libsndfile's sf_command: add a PEAK chunk or not
 
 
+def _wav_error(err: Exception, path: Path) -> StorageError:
+    """A WAV write that libsndfile refused, as the storage error it is.
+
+    libsndfile reports a failed ``write(2)`` as "System error", without its errno; the
+    files are ours and float PCM always encodes, so the cause is the disk: full when it
+    has no room left (what other writers say on ENOSPC), else not writable.
+    """
+    try:
+        free = shutil.disk_usage(path.parent).free
+    except OSError:
+        free = 0
+    problem = "disk full" if free < _FULL_BELOW_BYTES else "cannot write"
+    return StorageError(f"{problem} (libsndfile: {err})", path)
+
+
+_FULL_BELOW_BYTES = 1 << 20
+
+
+@contextlib.contextmanager
+def _writing_wav(path: Path) -> Any:
+    """Map libsndfile's errors while writing ``path`` to :func:`_wav_error`."""
+    try:
+        yield
+    except sf.LibsndfileError as err:
+        raise _wav_error(err, path) from err
+
+
 def float_wav(path: Path, rate_hz: int) -> sf.SoundFile:
     """A float32 mono WAV opened for writing, without libsndfile's PEAK chunk.
 
@@ -197,7 +224,8 @@ def float_wav(path: Path, rate_hz: int) -> sf.SoundFile:
     soundfile has no option for it, so the libsndfile command is sent through its
     cffi handle before any sample is written.
     """
-    wav = sf.SoundFile(path, "w", samplerate=rate_hz, channels=1, subtype="FLOAT", format="WAV")
+    with _writing_wav(path):
+        wav = sf.SoundFile(path, "w", samplerate=rate_hz, channels=1, subtype="FLOAT", format="WAV")
     # another soundfile build without the handle: the files are still valid WAVs
     with contextlib.suppress(AttributeError):
         sf._snd.sf_command(wav._file, _SFC_SET_ADD_PEAK_CHUNK, sf._ffi.NULL, 0)
@@ -318,13 +346,15 @@ class _Writer:
 
     def write_audio(self, samples: np.ndarray) -> None:
         for c, wav in enumerate(self._wavs):
-            wav.write(np.ascontiguousarray(samples[:, c], np.float32))
+            with _writing_wav(Path(wav.name)):
+                wav.write(np.ascontiguousarray(samples[:, c], np.float32))
         self.audio.position += len(samples)
 
     def _close_audio(self) -> None:
-        for wav in self._wavs:
-            wav.close()
-        self._wavs = []
+        wavs, self._wavs = self._wavs, []
+        for wav in wavs:
+            with _writing_wav(Path(wav.name)):
+                wav.close()
 
     def close(self) -> None:
         if self._data_writer is not None:
@@ -642,10 +672,12 @@ def write_lerobot_shard(
         try:
             for _offset, samples in iter_audio_segment(ep):
                 for c, wav in enumerate(wavs):
-                    wav.write(np.ascontiguousarray(samples[:, c], np.float32))
+                    with _writing_wav(Path(wav.name)):
+                        wav.write(np.ascontiguousarray(samples[:, c], np.float32))
         finally:
             for wav in wavs:
-                wav.close()
+                with _writing_wav(Path(wav.name)):
+                    wav.close()
         cols = _episode_table(ep, lay.fps, index_base, 0, 0, plan.has_poses, episode_index=k)
         tables.append(_arrow(cols, lay.schema))
         index_base += ep.n_frames
@@ -867,6 +899,14 @@ def export_lerobot(plan: ExportPlan, progress: ProgressCallback = no_progress) -
                 assembler.add(indices, folder, image)
                 shutil.rmtree(folder)  # scratch stays one episode's size
             details = assembler.finish()
+        except (StorageError, OSError) as err:
+            assembler.abort()
+            named = err if isinstance(err, StorageError) else storage_error(err, scratch, True)
+            if named is None or not (named.path or "").startswith(scratch):
+                raise
+            # the scratch folder is ours and gone: name the output the user asked for
+            rel = Path(named.path or scratch).relative_to(scratch).as_posix()
+            raise StorageError(f"{named.message} (writing the shard {rel})", plan.output) from err
         except BaseException:
             assembler.abort()
             raise

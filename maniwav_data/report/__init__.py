@@ -550,6 +550,10 @@ def build_report(
             else:
                 outcomes = run_on.map_unordered(episode_task, tasks)
             for ep_outcome in outcomes:
+                if isinstance(ep_outcome.error, StorageError):
+                    # a full disk is no episode's fault: stop, so that the report being
+                    # replaced is kept whole instead of one with episodes "not drawn"
+                    raise ep_outcome.error
                 done += 1
                 msg = None
                 if ep_outcome.value is not None:

@@ -8,6 +8,7 @@ it writes only inside ``task.assets_dir``. The log-mel image is computed by
 
 from __future__ import annotations
 
+import io
 import os
 import tempfile
 from dataclasses import dataclass, field, replace
@@ -18,7 +19,7 @@ import av
 import numpy as np
 import soundfile as sf
 
-from maniwav_data.errors import ManiwavError, MediaError
+from maniwav_data.errors import ManiwavError, MediaError, StorageError
 from maniwav_data.media.features import DEFAULT_PARAMS, LogMelParams, log_mel
 from maniwav_data.media.frames import FrameRequest, iter_frames
 from maniwav_data.store.atomic import atomic_path
@@ -227,9 +228,13 @@ def _thumbnails(ws: Workspace, task: EpisodeTask) -> tuple[list[np.ndarray], lis
 
 
 def _write_flac(path: Path, audio: np.ndarray, rate: int) -> Path:
+    # 16-bit FLAC: lossless for what a person can hear, a third of the WAV size. Encoded
+    # in memory (an episode's clip is small) and written by Python: libsndfile reports a
+    # full disk as "System error", a plain write as ENOSPC, which names the problem.
+    buf = io.BytesIO()
+    sf.write(buf, np.clip(audio, -1.0, 1.0), rate, format="FLAC", subtype="PCM_16")
     with atomic_path(path) as tmp:
-        # 16-bit FLAC: lossless for what a person can hear, a third of the WAV size
-        sf.write(tmp, np.clip(audio, -1.0, 1.0), rate, format="FLAC", subtype="PCM_16")
+        tmp.write_bytes(buf.getvalue())
     return path
 
 
@@ -307,6 +312,8 @@ def episode_task(task: EpisodeTask) -> EpisodeResult:
             thumb_times = tuple(at)
         else:
             problems.append("no frames decoded for the thumbnail strip")
+    except StorageError:
+        raise  # a full disk is the report's failure, not a thumbnail the video lacks
     except ManiwavError as err:
         problems.append(f"thumbnails: {err.one_line()}")
     variants = []

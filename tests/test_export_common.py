@@ -22,8 +22,6 @@ from maniwav_data.export import (
 from maniwav_data.export.common import AudioCursor
 from maniwav_data.progress import ProgressEvent
 
-FIXTURES = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures"
-
 
 @pytest.fixture(scope="module")
 def gen(tmp_path_factory: pytest.TempPathFactory) -> Generated:
@@ -203,10 +201,10 @@ def test_an_interrupted_export_leaves_nothing_that_looks_finished(
 
 
 def test_frames_are_decoded_once_and_augmented_variants_carry_their_own_audio(
-    gen: Generated, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    gen: Generated, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fixtures_dir: Path
 ):
     augment = pytest.importorskip("maniwav_data.augment")
-    noise = FIXTURES / "noise" / "contact"
+    noise = fixtures_dir / "noise" / "contact"
     if not noise.is_dir():
         pytest.skip(f"noise fixtures not found at {noise}")
     augment.augment_workspace(

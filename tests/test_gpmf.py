@@ -7,7 +7,6 @@ The real recordings live outside the repository (``../shared/fixtures``, or the 
 from __future__ import annotations
 
 import functools
-import os
 import struct
 from pathlib import Path
 
@@ -15,15 +14,11 @@ import av
 import numpy as np
 import py_gpmf_parser as pgfp
 import pytest
+from conftest import FIXTURES
 
 from maniwav_data.errors import ConfigError, MediaError, TelemetryError
 from maniwav_data.media import gpmf
 
-FIXTURES = Path(
-    os.environ.get(
-        "MANIWAV_FIXTURES", Path(__file__).resolve().parents[1] / ".." / "shared" / "fixtures"
-    )
-)
 MP4S = ["hero7.mp4", "max-heromode.mp4"]
 RAWS = ["hero5.raw", "hero6.raw", "Fusion.raw", "hero11.raw"]
 # Measured on the fixtures (and equal to py-gpmf-parser's numbers, checked below).

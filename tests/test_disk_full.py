@@ -4,8 +4,8 @@ to leave a fraction of what the run writes, over an earlier good result (``--for
 Each must exit with the disk-full error and its exit code (export: 6, as the README says;
 the others StorageError's 1), one line naming the path as the user will find it (never a
 hidden temporary), and keep the earlier result byte for byte, with no temporaries left.
-The filesystem is a size-limited tmpfs (tests/_small_fs.py): mounting it needs root, so
-elsewhere these tests are skipped and tests/test_writing_safety.py's RLIMIT_FSIZE and
+The filesystem is a size-limited tmpfs (maniwav_data.synth.hostile.small_fs): mounting it
+needs root, so elsewhere these tests are skipped and tests/test_writing_safety.py's RLIMIT_FSIZE and
 ENOSPC cases remain.
 """
 
@@ -19,14 +19,14 @@ from pathlib import Path
 
 import pytest
 from _export_support import Generated, make_workspace
-from _small_fs import SmallFs, small_fs
 from maniwav_cli.app import main
 
 from maniwav_data.errors import ExportError, StorageError
+from maniwav_data.synth.hostile import SmallFs, small_fs
 
 # fractions of the earlier result's size left free: the new run stops at a different
 # writer each time (video, audio, images, tables, the report's pages)
-LEFT = (0.05, 0.3, 0.6)
+LEFT = (0.05, 0.2, 0.3, 0.6)
 
 
 @pytest.fixture(scope="module")

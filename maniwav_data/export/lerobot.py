@@ -201,7 +201,9 @@ def _wav_error(err: Exception, path: Path) -> StorageError:
     except OSError:
         free = 0
     problem = "disk full" if free < _FULL_BELOW_BYTES else "cannot write"
-    return StorageError(f"{problem} (libsndfile: {err})", path)
+    # its error string alone: the full message names the file, here a scratch path
+    why = getattr(err, "error_string", None) or str(err)
+    return StorageError(f"{problem} (libsndfile: {why.rstrip('.')})", path)
 
 
 _FULL_BELOW_BYTES = 1 << 20

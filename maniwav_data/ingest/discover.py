@@ -13,6 +13,7 @@ discovered as its local copy is.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import posixpath
 import re
@@ -284,7 +285,7 @@ def discover(sources: list[str | Path]) -> Discovery:
             continue
         src = Path(src_in).expanduser()
         if not src.exists():
-            raise InputError("no such file or folder", src)
+            raise InputError(_missing(src), src)
         if src.is_file():  # absolute, for workers in another folder; a link keeps its name
             add_file(src.absolute(), src.parent.resolve(), src.resolve())
             continue
@@ -323,3 +324,17 @@ def _prefer_processed(files: list[ListedFile], folder: str) -> list[ListedFile]:
         ),
         key=lambda f: f.rel,
     )
+
+
+def _missing(src: Path) -> str:
+    """Why ``src`` (which does not exist as far as ``exists()`` can tell) cannot be read."""
+    if not src.is_symlink():
+        return "no such file or folder"
+    try:
+        src.resolve(strict=True)
+    except RuntimeError:  # Python < 3.13 reports a loop so
+        return "a symbolic link loop"
+    except OSError as err:
+        if err.errno == errno.ELOOP:
+            return "a symbolic link loop"
+    return f"a symbolic link to {src.readlink()}, which does not exist"

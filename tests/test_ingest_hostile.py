@@ -165,3 +165,23 @@ def test_a_damaged_gpmf_sample_table_is_named_not_a_file_without_telemetry(
     )
     record = Workspace.open(tmp_path / "ws").manifest["recordings"][0]
     assert record["warnings"] == [note] and not record["imu"]
+
+
+def test_a_symlink_loop_or_a_link_to_nowhere_named_as_a_source_says_so(tmp_path: Path):
+    from maniwav_data import ingest
+    from maniwav_data.errors import InputError
+
+    loop, dangling = tmp_path / "loop.MP4", tmp_path / "dangling.MP4"
+    loop.symlink_to(loop)
+    dangling.symlink_to(tmp_path / "gone.MP4")
+    for path, reason in (
+        (loop, "a symbolic link loop"),
+        (dangling, f"a symbolic link to {tmp_path / 'gone.MP4'}, which does not exist"),
+        (tmp_path / "missing.MP4", "no such file or folder"),
+    ):
+        try:
+            ingest([path], tmp_path / "ws", workers=1)
+        except InputError as err:
+            assert err.one_line() == f"{path}: {reason}"
+        else:
+            raise AssertionError(f"{path} was not refused")

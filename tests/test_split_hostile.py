@@ -269,13 +269,15 @@ def test_pickle_calls_are_bounded_in_total_before_they_allocate(
     assert len(payload) < 800
     # in a 1 GB process: an allocation made before the refusal would be a MemoryError
     result = run_python(
-        "import sys, resource\n"
+        "import sys\n"
         "from maniwav_data.split.safe_pickle import load_pickle\n"
         "from maniwav_data.errors import UnsafePickleError\n"
         f"try:\n    load_pickle({str(path)!r})\n"
         "except UnsafePickleError as err:\n"
         "    print(err.one_line())\n"
-        "    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+        # VmHWM, not ru_maxrss: Linux keeps the latter across the exec from pytest's fork
+        "    print(next(int(x.split()[1]) for x in open('/proc/self/status')"
+        " if x.startswith('VmHWM')))\n"
         "    sys.exit(2)\n",
         timeout_s=60,
     )

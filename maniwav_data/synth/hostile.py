@@ -43,13 +43,14 @@ MEMORY_LIMIT_MIB = 1024
 TIME_LIMIT_S = 120
 FORMATS = ("parquet", "umi-zarr", "lerobot", "mcap")
 
-# run the CLI and report the peak RSS of this process and of its waited-for children
+# run the CLI and report the peak RSS of this process (VmHWM: ru_maxrss would keep the
+# parent's from before the exec) and of its waited-for children (pool workers)
 _CHILD = (
     "import resource, sys\n"
     "from maniwav_cli.app import main\n"
     "code = main(sys.argv[1:])\n"
-    "peak = max(resource.getrusage(w).ru_maxrss for w in "
-    "(resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))\n"
+    "own = next(int(x.split()[1]) for x in open('/proc/self/status') if x.startswith('VmHWM'))\n"
+    "peak = max(own, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)\n"
     "sys.stderr.write(f'\\nPEAK_KIB {peak}\\n')\n"
     "sys.exit(code)\n"
 )

@@ -380,3 +380,15 @@ def test_skipping_the_loop_filter_changes_frames_only_below_visibility(tmp_path:
     assert mse.max() > 0  # the option reached the decoder
     assert 10 * np.log10(255.0**2 / mse.max()) >= 40.0
     assert [read_frame_index(f) for f in fast] == list(gen.truth.frame_numbers[:90])
+
+
+@pytest.mark.parametrize("latency", [100.0, -3.0, 1e9])
+def test_an_offset_that_moves_an_episode_off_its_audio_is_refused(
+    gen: Generated, tmp_path: Path, latency: float
+) -> None:
+    """Zero-filling is for a few samples at a recording's ends: an offset that puts a whole
+    episode's window outside the audio would export silence (it exited 0 before)."""
+    out = tmp_path / "out"
+    with pytest.raises(ConfigError, match=rf"with --latency {latency} episode .* lies outside"):
+        export_workspace(gen.root, "parquet", out, latency=latency)
+    assert not out.exists()

@@ -638,12 +638,29 @@ def build_plan(workspace: Workspace | str | Path, request: ExportRequest) -> Exp
     planned: list[ExportEpisode] = []
     tags = TagReader(ws)  # a recording's detections are decoded once, not per episode
     edge_samples: list[int] = []  # per variant: samples outside its augmented range
+    zero_filled: list[int] = []  # per episode: window samples outside its recording's audio
     for ep in chosen:
         rec = recordings[ep.recording_id]
         times = ws.frame_times_s(rec.recording_id)[ep.start_frame : ep.stop_frame]
         starts = block_starts(times, offset_s, rec.audio_start_s, rate)
         end = int(np.round((ep.end_s + offset_s - rec.audio_start_s) * rate))
         stop = max(end, int(starts[-1]) + spb)
+        outside = max(0, min(stop, 0) - int(starts[0])) + max(
+            0, stop - max(rec.n_samples, int(starts[0]))
+        )
+        if outside >= stop - int(starts[0]):
+            # zero-filling is for a few samples at a recording's ends, not a whole episode
+            given = (
+                f"--latency {offset_s}"
+                if offset_source == "given"
+                else f"the offset {offset_s} s of {offset_source}"
+            )
+            raise ConfigError(
+                f"with {given} episode {ep.episode_id}'s audio window "
+                f"[{int(starts[0])}, {stop}) lies outside its recording's {rec.n_samples} "
+                "samples (it would be all zeros)"
+            )
+        zero_filled.append(outside)
         aligned = _aligned_poses(ep, poses.get(ep.episode_id), ws.path(POSES_FILE))
         width = _gripper_width(ws, rec, ep, aligned, tags)
         rec_id = rec.recording_id
@@ -671,6 +688,11 @@ def build_plan(workspace: Workspace | str | Path, request: ExportRequest) -> Exp
                     gripper_width_m=width,
                 )
             )
+    if any(zero_filled):
+        warnings.append(
+            f"{sum(1 for n in zero_filled if n)} episode(s) have audio window samples outside "
+            f"their recording's audio, zero-filled (up to {max(zero_filled)} samples)"
+        )
     if any(edge_samples):
         warnings.append(
             f"{sum(1 for n in edge_samples if n)} augmented variant(s) cover their episode's "

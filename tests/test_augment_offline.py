@@ -285,3 +285,22 @@ def test_the_cli_augments_with_filters_and_reports_bad_noise_folders(ws, noise, 
     assert code == 2 and "rain" in err
     assert len(read_augmented(ws)) == 6  # failed runs left the earlier output in place
     assert Esc50Filter(folds=(1, 2, 3)).as_dict()["folds"] == [1, 2, 3]
+
+
+def test_a_variant_chunk_copied_from_another_episodes_store_is_refused(ws, noise, tmp_path):
+    """Each episode's store is bound to its episode id (store/checked.py): a valid chunk
+    copied from another episode's store is damage, not that episode's noise."""
+    from maniwav_data.errors import StoredDataError
+
+    augment_workspace(ws, _config(noise, tmp_path / "cache"), workers=1)
+    first, second = sorted((ws / "augment" / "episodes").glob("*.zarr"))[:2]
+    chunk = next(
+        p for p in sorted((first / "audio").rglob("*")) if p.is_file() and p.name != "zarr.json"
+    )
+    target = second / chunk.relative_to(first)
+    assert target.read_bytes() != chunk.read_bytes()
+    target.write_bytes(chunk.read_bytes())
+    victim = next(v for v in read_augmented(ws) if Path(v.store).name == second.name)
+    with pytest.raises(StoredDataError, match="is not the chunk written there") as err:
+        victim.load_mixed()
+    assert "maniwav augment --force" in err.value.message

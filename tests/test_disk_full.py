@@ -171,3 +171,35 @@ def test_ingest_and_split_on_a_full_disk_keep_the_workspace(
     assert code == StorageError.exit_code
     _disk_full_line(capfd, ws)
     assert {p.name: p.read_bytes() for p in ws.glob("episode*.parquet")} == tables
+
+
+@pytest.mark.parametrize("fmt", ["parquet", "umi-zarr", "lerobot", "mcap"])
+def test_a_first_export_on_a_full_disk_exits_6_and_leaves_nothing(
+    fs: SmallFs, generated: Generated, capfd: pytest.CaptureFixture[str], fmt: str
+) -> None:
+    ws = _on_fs(fs, generated)
+    out = fs.root / "out" / f"dataset-{fmt}"
+    out.parent.mkdir()
+    fs.leave(4 << 10)  # less than any format writes
+    try:
+        code = main(["export", str(ws), "-f", fmt, "-o", str(out), "-q"])  # no --force
+    finally:
+        fs.empty()
+    assert code == ExportError.exit_code
+    _disk_full_line(capfd, out.parent)
+    assert list(out.parent.iterdir()) == []  # no output, no temporaries
+
+
+def test_detect_tags_on_a_full_disk_fails_that_recording_and_says_so(
+    fs: SmallFs, generated: Generated, capfd: pytest.CaptureFixture[str]
+) -> None:
+    ws = _on_fs(fs, generated)
+    fs.leave(0)
+    try:
+        code = main(["detect-tags", str(ws), "-j", "1", "-q"])
+    finally:
+        fs.empty()
+    assert code == 1
+    err = capfd.readouterr().err
+    assert f"failed {generated.recording_id}: " in err and "disk full" in err, err
+    assert "Traceback" not in err and _hidden(fs.root) == []

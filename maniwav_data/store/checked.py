@@ -36,9 +36,10 @@ import numpy as np
 import zarr
 from zarr.abc.store import ByteRequest
 from zarr.codecs import Crc32cCodec, ZstdCodec
+from zarr.core.array import AsyncArray
 from zarr.core.array_spec import ArrayConfigParams
 from zarr.core.buffer import Buffer, BufferPrototype
-from zarr.storage import WrapperStore
+from zarr.storage import StorePath, WrapperStore
 
 from maniwav_data.errors import InputError, ManiwavError, StoredDataError
 
@@ -286,7 +287,12 @@ def _bound(
         return StoredDataError(f"{problem}; the store is damaged, {rebuild}", store)
 
     bound = _BoundStore(arr.store_path.store, arr.path, table, str(owner), error)
-    return zarr.open_array(store=bound, path=arr.path, mode="r")
+    # the metadata already read, on the checking store: no second read of zarr.json (a
+    # round trip on object storage)
+    async_array = arr._async_array
+    return zarr.Array(
+        AsyncArray(async_array.metadata, StorePath(bound, arr.path), async_array.config)
+    )
 
 
 def check_store(group: zarr.Group, store: str | Path, repair: str) -> None:

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -197,13 +196,12 @@ def sensitivity() -> None:
     import numpy as np
     import scipy.signal
     import soundfile as sf
+    from _common import FIXTURES
 
     from maniwav_data.calibrate.align import AlignOptions, ChannelRef, align_files
     from maniwav_data.errors import ManiwavError
 
-    # as tests/conftest.py: ../shared/fixtures beside the project, or $MANIWAV_FIXTURES
-    default = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures"
-    fixtures = Path(os.environ.get("MANIWAV_FIXTURES", default))
+    fixtures = FIXTURES
     rate, shift, n = 44100, 2_345_678, 5 * 60 * 44100
     impulses = [
         sf.read(p, dtype="float32")[0] for p in sorted((fixtures / "impulses").glob("*.wav"))

@@ -32,6 +32,7 @@ from maniwav_data.errors import (
     ConfigError,
     ManiwavError,
     SchemaError,
+    StorageError,
     StoredDataError,
     WorkspaceError,
 )

@@ -115,7 +115,8 @@ def test_the_index_reads_in_words_and_human_units(demo_report: Path) -> None:
     assert not re.search(r"\de[+-]\d", text), re.search(r".{20}\de[+-]\d.{20}", text)
     assert "audio/video duration mismatch" in text and "finger-tag detection" in text
     # every check passed on the demo, and the index says so before the tables
-    assert text.index("22 of 22 checks passed") < text.index("Dataset")
+    passed = re.search(r"(\d+) of \1 checks passed", text)
+    assert passed and int(passed[1]) >= 22 and passed.start() < text.index("Dataset"), passed
 
 
 def test_a_json_report_over_an_html_one_removes_the_old_pages_with_a_note(

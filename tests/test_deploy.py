@@ -422,6 +422,44 @@ def test_check_deploy_replays_the_recording_itself(
     assert "the export has no episode of" in err and err.count("\n") == 1
 
 
+def test_one_check_deploy_sample_shows_a_wrong_latency(exports: dict[str, Path]) -> None:
+    """An episode's first frames have their window before the episode's audio: zeros on
+    both sides whatever the latency. The sampled frames are ones whose training window
+    holds audio, so even one sample tells a latency 10 ms off (issue 30's review)."""
+    from maniwav_data.deploy.check import check_deploy
+
+    mp4, export = exports["gen-59.94.mp4"], exports["gen-59.94"]
+    config = DatasetConfig(audio_features="raw")
+    ds = ManiwavDataset(export, config)
+    for error_s in (-0.01, 0.01):
+        report = check_deploy(mp4, export, config, latency=ds.offset_s + error_s, samples=1)
+        assert len(report.times) == 1
+        assert report.times[0].max_abs_diff["mic_0"] > 0.01, (error_s, report.times[0])
+    right = check_deploy(mp4, export, config, samples=1)
+    assert right.times[0].max_abs_diff["mic_0"] == 0.0
+
+
+def test_check_deploy_samples_frames_whose_window_holds_audio(exports: dict[str, Path]) -> None:
+    """Every sampled training window lies inside its episode's audio; where no window
+    fits (the 30 fps episode's samples all reach before its audio), each sampled one
+    still holds some."""
+    from maniwav_data.deploy.check import sample_rows
+
+    for name, whole in (("gen-59.94", True), ("gen-30", False)):
+        ds = ManiwavDataset(exports[name], DatasetConfig(audio_features="raw"))
+        rows = np.flatnonzero(ds.index[:, 3] == 0)
+        picks = sample_rows(ds, rows, 4)
+        assert len(picks) == 4 and len(set(picks.tolist())) == 4
+        for i in picks.tolist():
+            info = ds.describe(i)
+            (lo, hi), (v_lo, v_hi) = info.audio_window, info.audio_valid
+            if whole:
+                assert v_lo <= lo and hi <= v_hi, (i, info)
+            else:
+                assert lo < v_lo < hi <= v_hi, (i, info)
+        assert len(sample_rows(ds, rows, 10_000)) <= len(rows)
+
+
 class _FakeUmiEnv:
     """What ManiWAV's ``UmiEnv`` holds after ``get_obs()`` at time ``now``, from recorded
     streams: the last 30 frames with their capture stamps (delivered 125 ms after

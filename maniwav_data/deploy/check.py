@@ -106,6 +106,26 @@ def _matching(info: dict[str, Any], ws_ids: dict[str, str], wanted: str | None) 
     return out
 
 
+def sample_rows(ds: Any, rows: np.ndarray, samples: int) -> np.ndarray:
+    """``samples`` of an episode's dataset ``rows``, spread evenly over those whose
+    training audio window holds audio throughout (else over those holding some, else all).
+
+    A window wholly before (or after) the episode's audio is zeros on both sides whatever
+    the latency, so a wrong offset could not show there: an episode's first frames, with
+    the window ending at the frame, are such windows. ``ds`` is the ``ManiwavDataset``.
+    """
+    cur, episode = ds.index[rows, 0], ds.index[rows, 3]
+    hi = ds.audio_start_index[cur] + ds.end_after_frame_samples
+    lo = hi - ds.window_samples
+    valid_lo, valid_hi = ds.audio_bounds[episode, 0], ds.audio_bounds[episode, 1]
+    for holds in ((lo >= valid_lo) & (hi <= valid_hi), (hi > valid_lo) & (lo < valid_hi)):
+        if holds.any():
+            rows = rows[holds]
+            break
+    n = min(samples, len(rows))
+    return rows[np.linspace(0, len(rows) - 1, n).round().astype(int)]
+
+
 @contextlib.contextmanager
 def _open_recording(source: str | Path) -> Iterator[Any]:
     """The workspace ``source`` is, or a temporary one an MP4 is ingested into."""
@@ -148,7 +168,9 @@ def check_deploy(
         config: the training's ``DatasetConfig`` (default: the default one).
         latency: the offset the builder applies (seconds or a ``calibration.json``);
             None: the one the training samples use (so the check isolates the stack).
-        samples: sampled observations per episode.
+        samples: sampled observations per episode, spread over the frames whose
+            training audio window holds audio (:func:`sample_rows`), so that even one
+            shows a wrong latency.
         replay_options: block sizes, jitter and camera delay.
         full_size: feed full-size frames (the builder crops and resizes them) instead of
             frames decoded through the export's crop and resize.
@@ -244,9 +266,7 @@ def check_deploy(
             rows_e = np.flatnonzero(ds.index[:, 3] == e)
             if not len(rows_e):
                 continue
-            picks = rows_e[
-                np.linspace(0, len(rows_e) - 1, min(samples, len(rows_e))).round().astype(int)
-            ]
+            picks = sample_rows(ds, rows_e, samples)
             anchors = {int(ds.index[i, 0]) - lo: int(i) for i in picks}
             for anchor, obs in replay(builder, streams, sorted(anchors), rng, opts):
                 sample = ds[anchors[anchor]]["obs"]

@@ -7,7 +7,7 @@ import math
 import typer
 
 from .app import Done, command
-from .output import log, result
+from .output import result
 
 
 def _fmt(value: float) -> str:
@@ -104,9 +104,9 @@ def check_deploy_command(
         recording_id=recording_id,
         seed=seed,
     )
-    for row in report.times:
+    for row in report.times:  # the per-frame results, also in --json's "times"
         diffs = ", ".join(f"{k} {_fmt(v)}" for k, v in row.max_abs_diff.items())
-        log(f"  {row.episode_id} frame {row.frame} ({row.time_s:.3f} s): {diffs}")
+        result(f"  {row.episode_id} frame {row.frame} ({row.time_s:.3f} s): {diffs}")
     worst = ", ".join(f"{k} {_fmt(v)}" for k, v in report.max_abs_diff.items())
     result(
         f"{len(report.times)} observation(s) of {len(report.episodes)} episode(s), offset "

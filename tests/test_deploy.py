@@ -460,6 +460,36 @@ def test_check_deploy_samples_frames_whose_window_holds_audio(exports: dict[str,
         assert len(sample_rows(ds, rows, 10_000)) <= len(rows)
 
 
+def test_check_deploy_results_are_on_stdout_and_in_the_json(
+    exports: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Per sampled frame, one line on stdout (stderr stays for progress and errors); with
+    --json the rows are the summary's ``times``, valid against its schema."""
+    import json
+
+    from maniwav_cli.app import main
+
+    from maniwav_data.errors import SchemaError
+    from maniwav_data.store.schema import validate
+
+    mp4, export = exports["gen-59.94.mp4"], exports["gen-59.94"]
+    argv = ["check-deploy", str(mp4), "--export", str(export), "--features", "raw"]
+    assert main([*argv, "--samples", "2"]) == 0
+    out, err = capsys.readouterr()
+    lines = out.splitlines()
+    assert len(lines) == 3 and err == "", (out, err)
+    assert all(" frame " in line and "mic_0 0," in line for line in lines[:2])
+    assert lines[2].startswith("2 observation(s) of 1 episode(s)")
+    assert main([*argv, "--samples", "2", "--json"]) == 0
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    validate(doc, "cli_summary")
+    assert doc["command"] == "check-deploy" and len(doc["result"]["times"]) == 2
+    del doc["result"]["times"][0]["max_abs_diff"]
+    with pytest.raises(SchemaError, match="max_abs_diff"):
+        validate(doc, "cli_summary")
+
+
 class _FakeUmiEnv:
     """What ManiWAV's ``UmiEnv`` holds after ``get_obs()`` at time ``now``, from recorded
     streams: the last 30 frames with their capture stamps (delivered 125 ms after

@@ -6,8 +6,12 @@ import math
 
 import typer
 
-from .app import Done, command
+from .app import Done, choice, command
 from .output import result
+
+# maniwav_data.torch.AUDIO_FEATURES, written out: importing it loads torch, and `--help`
+# loads no stage (tests/test_deploy.py checks the two are the same)
+AUDIO_FEATURES = ("log_mel", "ast", "raw")
 
 
 def _fmt(value: float) -> str:
@@ -33,7 +37,11 @@ def check_deploy_command(
         ..., "--export", help="The umi-zarr export the policy was trained on."
     ),
     features: str = typer.Option(
-        "log_mel", "--features", help="Audio features: log_mel, ast or raw. Default: log_mel."
+        "log_mel",
+        "--features",
+        click_type=choice(*AUDIO_FEATURES),
+        help="Audio features: log_mel (mel spectrogram), ast (the AST encoder's fbank) or raw "
+        "(the window's samples). Default: log_mel.",
     ),
     latency: str | None = typer.Option(
         None,

@@ -490,6 +490,28 @@ def test_check_deploy_results_are_on_stdout_and_in_the_json(
         validate(doc, "cli_summary")
 
 
+def test_check_deploy_features_are_a_checked_choice(
+    exports: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--features lists the library's feature kinds in its help and suggests the close one
+    for a typo, naming the option (not the library's parameter)."""
+    import re
+
+    from maniwav_cli.app import main
+    from maniwav_cli.deploy import AUDIO_FEATURES
+
+    from maniwav_data.torch import AUDIO_FEATURES as LIBRARY_FEATURES
+
+    assert AUDIO_FEATURES == LIBRARY_FEATURES
+    assert main(["check-deploy", "--help"]) == 0
+    assert re.search(r"--features <log_mel\|ast\|raw>", capsys.readouterr().out)
+    mp4, export = exports["gen-59.94.mp4"], exports["gen-59.94"]
+    assert main(["check-deploy", str(mp4), "--export", str(export), "--features", "astt"]) == 2
+    err = capsys.readouterr().err
+    assert "'--features'" in err and "Did you mean 'ast'?" in err, err
+    assert "audio_features" not in err and err.count("\n") == 1
+
+
 class _FakeUmiEnv:
     """What ManiWAV's ``UmiEnv`` holds after ``get_obs()`` at time ``now``, from recorded
     streams: the last 30 frames with their capture stamps (delivered 125 ms after

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import shutil
 import zipfile
+import zlib
 from pathlib import Path
 
 import pytest
@@ -113,7 +114,7 @@ def test_flipped_audio_bytes_in_a_folder_are_not_served_as_nan(
     with pytest.raises(DamagedExportError) as err:
         _read_all(ds)
     _assert_one_line(err, store, "audio/contact/0")
-    assert "does not match its crc32c in the export's chunk table" in str(err.value)
+    assert "does not match its CRC-32 in the export's chunk table" in str(err.value)
 
 
 def test_a_garbled_image_chunk_is_an_error_naming_it(folder: Path, tmp_path: Path) -> None:
@@ -239,7 +240,5 @@ def test_the_loader_and_the_export_agree_on_the_chunk_table() -> None:
 
     assert store.CHUNK_TABLE == zarr_v2.CHUNK_TABLE
     key, data = "data/x/0.0", b"\x01\x02\x03"
-    import google_crc32c
-
-    ours = int(google_crc32c.extend(store._chunk_crc32c_start(key), data))
-    assert ours == zarr_v2.chunk_crc32c(key, data)
+    ours = zlib.crc32(data, store._chunk_crc32_start(key))
+    assert ours == zarr_v2.chunk_crc32(key, data)

@@ -19,6 +19,8 @@ from typing import Any
 
 from maniwav_data.errors import ExportError
 
+from .zarr_v2 import CHUNK_TABLE
+
 EXPORT_INFO_FILE = "export_info.json"
 ZARR_ATTRS = ".zattrs"
 ZARR_ATTR = "maniwav_export"
@@ -26,7 +28,9 @@ MCAP_METADATA = "maniwav.export"
 MAX_MANIFEST_BYTES = 64 << 20  # an export info names every episode; bounded all the same
 
 OWN_ENTRIES: dict[str, frozenset[str]] = {
-    "umi-zarr": frozenset({".zattrs", ".zgroup", ".zmetadata", "audio", "data", "meta"}),
+    "umi-zarr": frozenset(
+        {".zattrs", ".zgroup", ".zmetadata", CHUNK_TABLE, "audio", "data", "meta"}
+    ),
     "lerobot": frozenset({"audio", "data", "meta", "videos", EXPORT_INFO_FILE}),
     "mcap": frozenset({EXPORT_INFO_FILE}),  # plus one NAME.mcap per episode
     "parquet": frozenset({"episodes.parquet", "frames.parquet", EXPORT_INFO_FILE}),

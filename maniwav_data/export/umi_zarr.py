@@ -454,7 +454,7 @@ def export_umi_zarr(plan: ExportPlan, progress: ProgressCallback = no_progress) 
         + [f"mic_{c}" for c in range(len(plan.channel_names))]
         + ["audio_frame_index", "frame_time_s"],
         "audio_arrays": [f"audio/{name}" for name in plan.channel_names],
-        # every chunk's crc32c and length (zarr_v2.CHUNK_TABLE): the training loader
+        # every chunk's CRC-32 and length (zarr_v2.CHUNK_TABLE): the training loader
         # refuses a chunk that is not the one written under its key
         "chunk_table": CHUNK_TABLE,
     }

@@ -8,22 +8,23 @@ without rewriting ZIP entries. A consolidated ``.zmetadata`` is added at the end
 zarr 2 and 3 open the store with one read. Readers need nothing from this module.
 
 Beside it, :data:`CHUNK_TABLE` (``schemas/chunk_table.schema.json``) lists every chunk
-key with the crc32c of the key and its bytes (:func:`chunk_crc32c`) and its length. A
+key with the CRC-32 of the key and its bytes (:func:`chunk_crc32`) and its length. A
 ZIP entry's CRC-32 is rebuilt by any tool that re-zips a store and a folder has none; the
 table binds each chunk to its key, so a truncated, swapped or replaced chunk is refused
 by the training loader (:mod:`maniwav_data.torch.store`). zarr and UMI's readers ignore
-the key.
+the key. It is zlib's CRC-32, in the standard library, so the torch adapter checks it in
+the environments it installs into without a package of its own.
 """
 
 from __future__ import annotations
 
 import json
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import google_crc32c
 import numpy as np
 
 CHUNK_TABLE = ".maniwav_chunks.json"
@@ -32,9 +33,9 @@ CHUNK_TABLE_VERSION = 1
 _METADATA = (".zarray", ".zattrs", ".zgroup", ".zmetadata")
 
 
-def chunk_crc32c(key: str, data: bytes | memoryview) -> int:
-    """crc32c of ``key``, a NUL, then the chunk's stored bytes."""
-    return int(google_crc32c.extend(google_crc32c.value(key.encode() + b"\0"), data))
+def chunk_crc32(key: str, data: bytes | memoryview) -> int:
+    """CRC-32 of ``key``, a NUL, then the chunk's stored bytes."""
+    return zlib.crc32(data, zlib.crc32(key.encode() + b"\0"))
 
 
 def is_chunk_key(key: str) -> bool:
@@ -90,7 +91,7 @@ class V2Store:
     def _track(self, key: str, data: bytes) -> None:
         """Note a chunk's digest and length for the chunk table."""
         if is_chunk_key(key):
-            self._chunks[key] = [chunk_crc32c(key, data), len(data)]
+            self._chunks[key] = [chunk_crc32(key, data), len(data)]
 
     def _meta(self, key: str, doc: dict[str, Any]) -> None:
         self._metadata[key] = doc
@@ -136,7 +137,7 @@ class V2Store:
     def close(self, consolidate: bool = True) -> None:
         """Write ``.zmetadata`` (when ``consolidate``) and close the ZIP."""
         if consolidate and CHUNK_TABLE not in self._written:
-            table = {"version": CHUNK_TABLE_VERSION, "algorithm": "crc32c(key NUL bytes)"}
+            table = {"version": CHUNK_TABLE_VERSION, "algorithm": "crc32(key NUL bytes)"}
             self.put(CHUNK_TABLE, _json({**table, "chunks": self._chunks}))
         if consolidate and ".zmetadata" not in self._written:
             self.put(

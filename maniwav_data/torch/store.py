@@ -19,7 +19,7 @@ One reader belongs to one process: the dataset opens a reader on first use in ea
 process, never sharing a file handle across ``fork``.
 
 Every chunk is checked against the export's chunk table (``.maniwav_chunks.json``, written
-by ``maniwav_data.export.zarr_v2``: per key, the crc32c of the key and the chunk's bytes,
+by ``maniwav_data.export.zarr_v2``: per key, the CRC-32 of the key and the chunk's bytes,
 and its length) before it is decoded, so a chunk cut short, swapped with another or
 replaced (also inside a ZIP rebuilt with valid CRC-32s, and in a folder store, which has
 none) is refused by name. A JPEG must also end with its EOI marker: libjpeg decodes a cut
@@ -39,7 +39,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import google_crc32c
 import numcodecs
 import numpy as np
 from numcodecs.compat import ensure_contiguous_ndarray
@@ -60,8 +59,8 @@ def _is_chunk(key: str) -> bool:
     return key != CHUNK_TABLE and key.rsplit("/", 1)[-1] not in _METADATA
 
 
-def _chunk_crc32c_start(key: str) -> int:
-    return int(google_crc32c.value(key.encode() + b"\0"))
+def _chunk_crc32_start(key: str) -> int:
+    return zlib.crc32(key.encode() + b"\0")
 
 
 class DamagedExportError(ExportError):
@@ -235,38 +234,37 @@ class _Keys:
     def _verify_entry(self, info: zipfile.ZipInfo, base: int) -> None:
         assert self._fd is not None
         bound = self.table is not None and _is_chunk(info.filename)
-        crc, crc32c, done = 0, _chunk_crc32c_start(info.filename), 0
+        crc, digest, done = 0, _chunk_crc32_start(info.filename), 0
         while done < info.file_size:
             block = os.pread(self._fd, min(_CRC_BLOCK_BYTES, info.file_size - done), base + done)
             if not block:
                 break
             crc = zlib.crc32(block, crc)
             if bound:
-                crc32c = google_crc32c.extend(crc32c, block)
+                digest = zlib.crc32(block, digest)
             done += len(block)
         self._check_crc(info, crc, done)
         if bound:
-            self._check_digest(info.filename, int(crc32c), done)
+            self._check_digest(info.filename, digest, done)
         self._verified.add(info.filename)
 
     def _verify_file(self, key: str, fd: int) -> None:
         """Check a folder store's chunk file whole against the table (once per process)."""
-        crc32c, done = _chunk_crc32c_start(key), 0
+        digest, done = _chunk_crc32_start(key), 0
         while True:
             block = os.pread(fd, _CRC_BLOCK_BYTES, done)
             if not block:
                 break
-            crc32c = google_crc32c.extend(crc32c, block)
+            digest = zlib.crc32(block, digest)
             done += len(block)
-        self._check_digest(key, int(crc32c), done)
+        self._check_digest(key, digest, done)
         self._verified.add(key)
 
     def _check_table(self, key: str, data: bytes) -> None:
-        crc32c = google_crc32c.extend(_chunk_crc32c_start(key), data)
-        self._check_digest(key, int(crc32c), len(data))
+        self._check_digest(key, zlib.crc32(data, _chunk_crc32_start(key)), len(data))
 
-    def _check_digest(self, key: str, crc32c: int, size: int) -> None:
-        """Refuse a chunk whose length or crc32c is not the chunk table's for its key."""
+    def _check_digest(self, key: str, digest: int, size: int) -> None:
+        """Refuse a chunk whose length or CRC-32 is not the chunk table's for its key."""
         assert self.table is not None
         entry = self.table.get(key)
         if entry is None:
@@ -276,11 +274,11 @@ class _Keys:
             raise DamagedExportError(
                 self.path, key, f"chunk is {size} bytes, the export's chunk table says {want_size}"
             )
-        if crc32c != want_crc:
+        if digest != want_crc:
             raise DamagedExportError(
                 self.path,
                 key,
-                "chunk does not match its crc32c in the export's chunk table: it was "
+                "chunk does not match its CRC-32 in the export's chunk table: it was "
                 "replaced, swapped with another or damaged",
             )
 

@@ -34,6 +34,14 @@ def test_each_bad_file_fails_alone_with_a_one_line_reason(mixed_folder: Path, tm
     assert "empty" in failed["src-empty"]
     assert "notes.mp4" in failed["src-notes"]
     assert "truncated.mp4" in failed["src-truncated"]
+    # FFmpeg's reason once, without its errno, and the path once (the review's message was
+    # "not a readable media file ([Errno 1094995529] Invalid data ...: '/tmp/.../fake.mp4')")
+    notes = mixed_folder / "notes.mp4"
+    assert failed["src-notes"] == (
+        f"{notes}: not a readable media file (invalid data found when processing input)"
+    )
+    for reason in failed.values():
+        assert "Errno" not in reason and reason.count(str(mixed_folder)) == 1
     for reason in failed.values():
         assert "\n" not in reason and "Traceback" not in reason
     ws = Workspace.open(tmp_path / "ws")

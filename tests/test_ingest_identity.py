@@ -110,6 +110,11 @@ def test_chapters_of_two_cameras_are_never_joined(gopro_dir: Path, tmp_path: Pat
         ]
         assert {r.raw["camera"]["serial"] for r in recs} == {"C3281324500963", "C3353424500199"}
         assert sorted(r.n_frames for r in recs) == [315, 352]
+        # each named by its first chapter, as a single file is: not GX0042 beside GX020042
+        assert {r.recording_id: Path(r.sources[0]).name for r in recs} == {
+            "100GOPRO-GX010042": "GX010042.MP4",
+            "100GOPRO-GX020042": "GX020042.MP4",
+        }
         ((rid, note),) = [(r, w) for r, w in summary.warnings if "different cameras" in w]
         assert rid in {r.recording_id for r in recs}  # named by an id the workspace has
         assert "GX010042.MP4 from HERO7 Black serial C3281324500963" in note

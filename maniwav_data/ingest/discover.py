@@ -88,6 +88,12 @@ def _safe_id(text: str) -> str:
     return f"{safe[: MAX_ID_CHARS - 9]}-{digest}"
 
 
+def recording_id(session_id: str, name: str) -> str:
+    """The id of recording ``name`` (a file stem, a group key) of a session, before it is
+    made unique: ``<session>-<name>``, safe as a file name and bounded in length."""
+    return _safe_id(f"{session_id}-{name}")
+
+
 P = TypeVar("P", bound=PurePath)
 
 
@@ -250,7 +256,7 @@ def discover(sources: list[str | Path]) -> Discovery:
     def add_recording(
         session_id: str, name: str, role: str, chapters: tuple[Path | str, ...]
     ) -> None:
-        base = _safe_id(f"{session_id}-{name}")
+        base = recording_id(session_id, name)
         rid = base
         n = 2
         while rid in used_ids:

@@ -32,7 +32,7 @@ from maniwav_data.media.probe import CameraInfo, read_camera
 from maniwav_data.store.content import content_key
 from maniwav_data.store.remote import is_url, object_info, source_name
 
-from .discover import DiscoveredRecording
+from .discover import DiscoveredRecording, recording_id
 
 Action = Literal["new", "unchanged", "moved", "changed", "duplicate"]
 
@@ -92,10 +92,20 @@ def split_by_camera(
         shown = "; ".join(
             f"{source_name(rec.chapters[k])} from {_label(cameras[k])}" for k in first_of
         )
+        taken.discard(rec.recording_id)
+        ids: list[str] = []
         for i, run in enumerate(runs):
-            stem = PurePosixPath(source_name(rec.chapters[run[0]])).stem
-            rid = rec.recording_id if i == 0 else _unique(f"{rec.session_id}-{stem}", taken)
+            # discovery's rule for a run of chapters: the capture's group key (GX0042)
+            # for a run of several that starts the capture, else its first chapter's
+            # stem, as a single file is named; so GX010042 from one camera and GX020042
+            # from another are SESSION-GX010042 and SESSION-GX020042
+            if i == 0 and len(run) > 1:
+                rid = rec.recording_id
+            else:
+                stem = PurePosixPath(source_name(rec.chapters[run[0]])).stem
+                rid = _unique(recording_id(rec.session_id, stem), taken)
             taken.add(rid)
+            ids.append(rid)
             out.append(
                 dataclasses.replace(
                     rec, recording_id=rid, chapters=tuple(rec.chapters[k] for k in run)
@@ -103,7 +113,7 @@ def split_by_camera(
             )
         notes.append(
             (
-                rec.recording_id,
+                ids[0],
                 f"chapters of one file number come from different cameras ({shown}): "
                 f"ingested as {len(runs)} recordings, never joined across cameras",
             )

@@ -23,6 +23,7 @@ import numpy as np
 from maniwav_data.errors import MediaError
 
 from .demux import reading_only
+from .probe import ffmpeg_reason
 
 # Timestamp jitter below this is rounding in the container, not a real gap.
 _GAP_TOLERANCE_SAMPLES = 1
@@ -92,7 +93,7 @@ class AudioDecoder:
         try:
             self._container = av.open(str(self.path), mode="r", metadata_errors="replace")
         except (av.error.FFmpegError, OSError) as err:
-            raise MediaError(f"cannot open for audio ({err})", self.path) from err
+            raise MediaError(f"cannot open for audio ({ffmpeg_reason(err)})", self.path) from err
 
     def __enter__(self) -> AudioDecoder:
         return self

@@ -34,6 +34,7 @@ from maniwav_data.errors import MediaError
 
 from .chapters import ChapteredVideo
 from .prefetch import prefetch
+from .probe import ffmpeg_reason
 
 
 @dataclass(frozen=True)
@@ -163,7 +164,7 @@ def _open(
     try:
         container = av.open(str(path), mode="r", metadata_errors="replace")
     except (av.error.FFmpegError, OSError) as err:
-        raise MediaError(f"cannot open video ({err})", name) from err
+        raise MediaError(f"cannot open video ({ffmpeg_reason(err)})", name) from err
     stream = container.streams.video[0]
     stream.thread_type = "AUTO"
     stream.codec_context.thread_count = threads

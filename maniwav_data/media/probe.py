@@ -219,6 +219,15 @@ def _timecode(container: av.container.InputContainer, frame_rate: Fraction) -> T
     return None
 
 
+def ffmpeg_reason(err: BaseException) -> str:
+    """PyAV's error as the reason part of a one-line message: FFmpeg's text, lower case,
+    without the ``[Errno 1094995529]`` and the quoted path that ``str(err)`` adds (the
+    :class:`MediaError` names the file already)."""
+    text = getattr(err, "strerror", None) or str(err)
+    text = str(text).strip().rstrip(".")
+    return text[:1].lower() + text[1:] if text[1:2].islower() else text
+
+
 def open_media(path: str | Path) -> av.container.InputContainer:
     """Open a media file read-only, with the errors ingest reports.
 
@@ -237,7 +246,7 @@ def open_media(path: str | Path) -> av.container.InputContainer:
         # a bit error in a tag must not make the file unreadable: tags are not media
         return av.open(str(path), mode="r", metadata_errors="replace")
     except (av.error.FFmpegError, OSError) as err:
-        raise MediaError(f"not a readable media file ({err})", path) from err
+        raise MediaError(f"not a readable media file ({ffmpeg_reason(err)})", path) from err
 
 
 def probe(path: str | Path, container: av.container.InputContainer | None = None) -> ProbeResult:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from .app import Done, command, workspace_argument
-from .output import plural, result
+from .output import duration, plural, result
 
 
 @command(
@@ -28,18 +28,21 @@ def info_command(workspace: str = workspace_argument("after maniwav ingest")) ->
 
     doc = workspace_info(as_path_or_url(workspace))
     totals = doc["totals"]
+    failed = totals["failed"]
     result(
         f"{doc['workspace']}: {plural(len(doc['sessions']), 'session')}, "
-        f"{plural(len(doc['cameras']), 'camera')}, {plural(totals['recordings'], 'recording')} "
-        f"({totals['hours']:.3f} h; {totals['failed']} failed, "
+        f"{plural(len(doc['cameras']), 'camera')}, {plural(totals['ok'], 'recording')} "
+        f"({duration(3600 * totals['hours'])}; "
         f"{totals['with_missing_sources']} with missing sources)"
+        + (f"; {plural(failed, 'file')} failed to ingest" if failed else "")
     )
     for s in doc["sessions"]:
         gone = "" if s["exists"] else "  (folder gone)"
         result(f"  session {s['session_id']} [{s['layout']}] {s['root']}{gone}")
     for c in doc["cameras"]:
         result(f"  camera {c['label']}: {plural(len(c['recordings']), 'recording')}")
-    for r in doc["recordings"]:
+    # the failed files after the recordings: they are not recordings of any camera
+    for r in sorted(doc["recordings"], key=lambda r: r["status"] != "ok"):
         result("  " + _recording_line(r))
     episodes = doc["episodes"]
     if episodes is None:
@@ -48,7 +51,7 @@ def info_command(workspace: str = workspace_argument("after maniwav ingest")) ->
         sources = ", ".join(f"{n} by {s}" for s, n in episodes["by_source"].items())
         excluded = episodes.get("excluded") or 0
         result(
-            f"  episodes: {episodes['count']} ({sources}; {episodes['duration_s']:.1f} s)"
+            f"  episodes: {episodes['count']} ({sources}; {duration(episodes['duration_s'])})"
             + (f", {excluded} excluded" if excluded else "")
         )
     if not doc["calibrations"]:
@@ -78,11 +81,11 @@ def info_command(workspace: str = workspace_argument("after maniwav ingest")) ->
 
 
 def _recording_line(r: dict[str, Any]) -> str:
-    if r["status"] != "ok":
-        return f"recording {r['recording_id']}: failed: {r['error']}"
+    if r["status"] != "ok":  # the error names the file: "<path>: <reason>"
+        return f"failed {r['error'] or 'to ingest'} (id {r['recording_id']})"
     missing = r["missing_sources"]
     gone = f", {len(missing)} source(s) gone: {', '.join(missing)}" if missing else ""
     return (
-        f"recording {r['recording_id']} [{r['role']}] {r['duration_s']:.1f} s, "
+        f"recording {r['recording_id']} [{r['role']}] {duration(r['duration_s'])}, "
         f"{plural(len(r['chapters']), 'chapter')}{gone}"
     )

@@ -111,9 +111,12 @@ def ingest_command(
         "rebuilt": list(summary.rebuilt),
         "kept": list(summary.kept),
         "warnings": [{"recording_id": r, "warning": w} for r, w in summary.warnings],
+        "split_needed": summary.split_needed,
     }
-    if summary.recordings > len(summary.failed):
+    if summary.split_needed:
         result(next_step("split", output))
+    elif summary.recordings > len(summary.failed):
+        result("the episodes are up to date: nothing new to split")
     failure = None
     if summary.failed:
         failure = ManiwavError(

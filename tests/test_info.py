@@ -103,3 +103,40 @@ def test_unknown_ids_list_the_valid_or_nearest_ones(ws: Path, capsys):
         Workspace.open(ws).recording("zz")
     with pytest.raises(WorkspaceError, match="did you mean 'card-hero7-e000'"):
         export_workspace(ws, "parquet", episodes=["card-hero7-e0"])
+
+
+def test_failed_files_are_no_camera_and_are_listed_with_their_reason(
+    gopro_dir: Path, tmp_path: Path, capsys
+):
+    """The review's folder: a good clip, a truncated copy and a text file named fake.mp4
+    were "3 recordings", "2 cameras" and "an unidentified camera: 2 recordings"."""
+    src = tmp_path / "bad"
+    src.mkdir()
+    shutil.copy(gopro_dir / "hero7.mp4", src / "good.mp4")
+    data = (gopro_dir / "hero7.mp4").read_bytes()
+    (src / "trunc.mp4").write_bytes(data[: len(data) // 3])
+    (src / "fake.mp4").write_text("not a video\n")
+    ingest([src], tmp_path / "wsbad", workers=1)
+    doc = workspace_info(tmp_path / "wsbad")
+    assert [(c["serial"], c["recordings"]) for c in doc["cameras"]] == [
+        ("C3281324500963", ["bad-good"])
+    ]
+    assert main(["info", str(tmp_path / "wsbad")]) == 0
+    out = capsys.readouterr().out
+    head = out.splitlines()[0]
+    assert "1 camera, 1 recording (11.7 s;" in head and "2 files failed to ingest" in head
+    assert "unidentified" not in out
+    fake = src / "fake.mp4"
+    assert f"  failed {fake}: not a readable media file (invalid data found" in out
+    assert f"  failed {src / 'trunc.mp4'}: " in out
+
+
+def test_durations_read_as_a_person_reads_them(ws: Path, capsys):
+    """ "0.006 h" for 22 s was the review's line."""
+    assert main(["info", str(ws)]) == 0
+    out = capsys.readouterr().out
+    assert " h;" not in out and " h)" not in out
+    head = out.splitlines()[0]
+    total_s = sum(r["duration_s"] for r in workspace_info(ws)["recordings"])
+    assert f"3 recordings ({total_s:.1f} s;" in head, head
+    assert "recording card-hero7 [unknown] 11.7 s, 1 chapter" in out

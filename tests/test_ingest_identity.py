@@ -93,6 +93,25 @@ def test_the_summary_says_new_unchanged_moved_duplicated(card: Path, tmp_path: P
     }
 
 
+def test_next_step_is_split_only_when_there_is_something_new(
+    card: Path, tmp_path: Path, capsys
+):
+    """After "0 new" ingest still ended with "next: maniwav split ws"."""
+    ws = tmp_path / "ws"
+    assert main(["ingest", str(card), "-o", str(ws), "-j", "1"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == f"next: maniwav split {ws}"
+    # not split yet: nothing new, but split is still to do
+    assert main(["ingest", str(card), "-o", str(ws), "-j", "1"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == f"next: maniwav split {ws}"
+    assert main(["split", str(ws), "-q"]) == 0
+    assert main(["ingest", str(card), "-o", str(ws), "-j", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "(0 new), 3 unchanged" in out and "next:" not in out
+    assert out.splitlines()[-1] == "the episodes are up to date: nothing new to split"
+    assert main(["ingest", str(card), "-o", str(ws), "-j", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["result"]["split_needed"] is False
+
+
 def test_chapters_of_two_cameras_are_never_joined(gopro_dir: Path, tmp_path: Path):
     """The issue's case: GX010042 from a HERO7 (C3281...) and GX020042 from a MAX
     (C3353...) became one recording with only the first camera recorded."""

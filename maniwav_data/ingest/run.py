@@ -38,6 +38,7 @@ from maniwav_data.store.checked import (
     checksummed,
     open_group_checked,
 )
+from maniwav_data.store.episodes import EPISODES_FILE
 from maniwav_data.store.location import Location
 from maniwav_data.store.remote import fingerprint_url, is_url, local_copies, source_names
 from maniwav_data.store.workspace import MANIFEST, RECORDINGS_DIR, REPAIR, Workspace, new_manifest
@@ -88,6 +89,9 @@ class IngestSummary:
             whose old paths are gone: re-linked under their id, not ingested again.
         duplicated: ``(path, recording id)`` of captures the workspace already has at
             paths that still exist (a second copy), or given twice: not ingested.
+        split_needed: there is something for ``split`` to do: a recording was ingested
+            in this run, or the workspace has ok recordings and no episodes table yet
+            (False when nothing was new, changed or rebuilt since the last split).
     """
 
     workspace: Path | str
@@ -102,6 +106,7 @@ class IngestSummary:
     new: tuple[str, ...] = ()
     moved: tuple[tuple[str, str, str], ...] = ()
     duplicated: tuple[tuple[str, str], ...] = ()
+    split_needed: bool = True
 
 
 def fingerprint(path: Path | str) -> dict[str, Any]:
@@ -629,9 +634,12 @@ def _ingest_locked(
     )
     failed_ids = {rec_id for rec_id, _ in failed}
     moved_ids = {rid for rid, _, _ in moved}
+    ingested = tuple(r for r in attempted if r not in failed_ids)
+    has_ok = any(r["status"] == "ok" for r in ws.manifest["recordings"])
     return IngestSummary(
+        split_needed=bool(ingested) or (has_ok and not loc.exists(EPISODES_FILE)),
         workspace=root,
-        ingested=tuple(r for r in attempted if r not in failed_ids),
+        ingested=ingested,
         skipped=tuple(r for r in skipped if r not in moved_ids),
         new=tuple(r for r in new if r not in failed_ids),
         moved=tuple(moved),

@@ -216,6 +216,8 @@ def workspace_info(workspace: Workspace | str | Path) -> dict[str, Any]:
     recordings = [_recording(r) for r in records]
     cameras: dict[str, dict[str, Any]] = {}
     for r in records:
+        if r["status"] != "ok":  # a file that failed to ingest is no camera's recording
+            continue
         camera = camera_of(r)
         key = camera_key(camera) or "unidentified"
         entry = cameras.setdefault(key, {**camera, "label": camera_label(camera), "recordings": []})

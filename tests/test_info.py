@@ -16,7 +16,7 @@ from maniwav_data import Workspace, ingest, workspace_info
 from maniwav_data.calibrate import calibrate_latency
 from maniwav_data.errors import WorkspaceError
 from maniwav_data.export import export_workspace
-from maniwav_data.split import split_workspace
+from maniwav_data.split import SplitOptions, split_workspace
 from maniwav_data.store.schema import validate
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
 
@@ -67,7 +67,8 @@ def test_info_says_what_is_stale_and_which_sources_are_gone(ws: Path, tmp_path: 
     calibrate_latency(ws, recordings=["card-taps"], workers=1, plot=False)
     export_workspace(ws, "parquet", tmp_path / "tables", latency=0.0)
     time.sleep(0.01)
-    split_workspace(ws)  # the episodes table is newer than the export now
+    split_workspace(ws)  # the same episodes again: the export is not stale for that
+    assert workspace_info(ws)["stale"] == []
     # re-ingest the calibrated recording (its file rewritten in place)
     calibration = ws / "calibration.json"
     past = time.time() - 60
@@ -80,7 +81,7 @@ def test_info_says_what_is_stale_and_which_sources_are_gone(ws: Path, tmp_path: 
     (tmp_path / "card" / "hero7.mp4").unlink()
     doc = workspace_info(ws)
     reasons = {(s["what"], s["reason"].split(":")[0]) for s in doc["stale"]}
-    assert ("export", "older than the episodes table (split again since)") in reasons
+    assert ("export", "recording card-taps re-ingested since") in reasons
     assert ("calibration", "older than the re-ingest of card-taps") in reasons
     recs = {r["recording_id"]: r for r in doc["recordings"]}
     assert recs["card-hero7"]["missing_sources"] == [str(tmp_path / "card" / "hero7.mp4")]
@@ -140,3 +141,46 @@ def test_durations_read_as_a_person_reads_them(ws: Path, capsys):
     total_s = sum(r["duration_s"] for r in workspace_info(ws)["recordings"])
     assert f"3 recordings ({total_s:.1f} s;" in head, head
     assert "recording card-hero7 [unknown] 11.7 s, 1 chapter" in out
+
+
+def test_an_export_is_stale_only_when_what_it_took_changed(ws: Path, tmp_path: Path, capsys):
+    """The review: `exclude --mark` (and --mark then --undo) made every export "older
+    than the episodes table (split again since)", though no split happened and nothing
+    exported changed."""
+    from maniwav_data.store.editing import exclude_episodes
+
+    export_workspace(ws, "parquet", tmp_path / "all", latency=0.0)
+    export_workspace(ws, "parquet", tmp_path / "one", latency=0.0, episodes=["card-taps-e000"])
+
+    def stale() -> dict[str, str]:
+        return {Path(s["path"]).name: s["reason"] for s in workspace_info(ws)["stale"]}
+
+    assert main(["exclude", str(ws), "-e", "0", "--reason", "check audio", "--mark", "-q"]) == 0
+    assert stale() == {}
+    assert main(["exclude", str(ws), "-e", "0", "--undo", "-q"]) == 0
+    assert stale() == {}
+    # an exclusion that changes an export says so, naming the episode and its reason
+    exclude_episodes(ws, ["card-hero7-e000"], "gripper slipped")
+    assert stale() == {
+        "all": "excluded since but still in it: card-hero7-e000 (gripper slipped): export again"
+    }
+    assert main(["info", str(ws)]) == 0
+    assert f"stale export {tmp_path / 'all'}: excluded since but still in it" in (
+        capsys.readouterr().out
+    )
+    # undone: the export matches the workspace again; excluded before exporting: fresh
+    exclude_episodes(ws, ["card-hero7-e000"], undo=True)
+    assert stale() == {}
+    exclude_episodes(ws, ["card-hero7-e000"], "gripper slipped")
+    export_workspace(ws, "parquet", tmp_path / "all", latency=0.0, force=True)
+    assert stale() == {}
+    exclude_episodes(ws, ["card-hero7-e000"], undo=True)
+    assert stale() == {
+        "all": "card-hero7-e000 not in it (split again, or an exclusion undone, since): "
+        "export again"
+    }
+    # a split that gives other episodes: the exports that took them are stale
+    cuts = tmp_path / "cuts.csv"
+    cuts.write_text("recording,start_frame,stop_frame\ncard-taps,0,100\ncard-hero7,0,352\n")
+    split_workspace(ws, "csv", SplitOptions(csv_path=cuts))
+    assert stale()["one"] == "split again since: card-taps-e000 with other frames: export again"

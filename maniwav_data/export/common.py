@@ -39,6 +39,7 @@ from maniwav_data.store.episodes import (
     EpisodePoses,
     select,
 )
+from maniwav_data.store.export_records import export_inputs
 from maniwav_data.store.location import parent_and_name
 from maniwav_data.store.offset import AppliedOffset, resolve_offset
 from maniwav_data.store.remote import is_url
@@ -332,6 +333,7 @@ class ExportPlan:
         calibration_match: ``{recording_id: same|other|unknown|none|given}``, the offset
             against each exported recording's camera (:mod:`maniwav_data.store.camera`).
         other_camera_allowed: ``allow_other_camera`` was asked for.
+        selection: the ids of the episodes asked for (excluded ones too), None for all.
     """
 
     workspace: Workspace
@@ -350,6 +352,7 @@ class ExportPlan:
     calibration_cameras: tuple[dict[str, Any], ...] | None = None
     calibration_match: dict[str, str] = field(default_factory=dict)
     other_camera_allowed: bool = False
+    selection: tuple[str, ...] | None = None
 
     @property
     def n_frames(self) -> int:
@@ -657,6 +660,7 @@ def build_plan(workspace: Workspace | str | Path, request: ExportRequest) -> Exp
     ws = Workspace.of(workspace)
     root = ws.root
     chosen = select(ws.episodes(), list(request.episodes) if request.episodes else None)
+    selection = tuple(e.episode_id for e in chosen) if request.episodes else None
     excluded = [e for e in chosen if e.excluded]
     chosen = [e for e in chosen if not e.excluded]
     if not chosen:
@@ -813,6 +817,7 @@ def build_plan(workspace: Workspace | str | Path, request: ExportRequest) -> Exp
         calibration_cameras=applied.cameras,
         calibration_match=match,
         other_camera_allowed=request.allow_other_camera,
+        selection=selection,
     )
 
 
@@ -879,6 +884,12 @@ def export_info(plan: ExportPlan, extra: dict[str, Any] | None = None) -> dict[s
             for e in plan.episodes
         ],
         "warnings": list(plan.warnings),
+        # what maniwav info judges staleness by (store.export_records.export_inputs)
+        "inputs": export_inputs(
+            [e.episode for e in plan.episodes if e.variant is None],
+            {r["recording_id"]: r for r in ws.manifest["recordings"]},
+            plan.selection,
+        ),
     }
     if extra:
         doc["format_details"] = extra

@@ -12,12 +12,16 @@ exports at once never lose each other's record.
 from __future__ import annotations
 
 import hashlib
+import json
+from collections.abc import Iterable, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from maniwav_data.errors import ManiwavError
 
+from .content import content_key
+from .episodes import Episode
 from .location import Location
 from .remote import filesystem
 from .schema import validate
@@ -25,6 +29,72 @@ from .schema import validate
 RECORDS_DIR = "export_records"
 RECORD_FORMAT_VERSION = 1
 MAX_RECORDS = 10_000  # a workspace's exports are counted in tens; bounded all the same
+
+
+def _content_print(record: Mapping[str, Any] | None) -> str:
+    """A short hash of a recording's content (its chapters' fingerprints), "" unknown."""
+    key = content_key(list(record.get("sources") or [])) if record else None
+    return hashlib.sha256("\n".join(key).encode()).hexdigest()[:16] if key else ""
+
+
+def episode_row(e: Episode) -> list[Any]:
+    """What an export takes from an episode: its id, recording, frame and audio bounds,
+    task and whether it has poses (not its exclusion note: a marked episode is exported
+    as before)."""
+    return [
+        str(e.episode_id),
+        str(e.recording_id),
+        int(e.start_frame),
+        int(e.stop_frame),
+        int(e.audio_start_sample),
+        int(e.audio_stop_sample),
+        str(e.task),
+        bool(e.has_poses),
+    ]
+
+
+def export_inputs(
+    episodes: Iterable[Episode],
+    records: Mapping[str, Mapping[str, Any]],
+    selection: Sequence[str] | None,
+) -> dict[str, Any]:
+    """What an export depends on (its info's ``inputs``): the episode ids asked for
+    (``selection``; None for every episode not excluded), a content fingerprint of the
+    exported episodes and their recordings, and each recording's content hash.
+
+    ``maniwav info`` computes the same of the workspace as it is now: an export is stale
+    exactly when they differ, whatever files were rewritten in between (an exclusion
+    that is only a mark, or excluded and undone, leaves it fresh).
+
+    Args:
+        episodes: the exported (not excluded) original episodes.
+        records: manifest records by recording id (their sources' fingerprints).
+        selection: the episode ids asked for, or None.
+    """
+    rows = sorted(episode_row(e) for e in episodes)
+    recordings = {rid: _content_print(records.get(rid)) for rid in sorted({r[1] for r in rows})}
+    payload = json.dumps([rows, sorted(recordings.items())], separators=(",", ":"))
+    return {
+        "selection": None if selection is None else list(selection),
+        "fingerprint": hashlib.sha256(payload.encode()).hexdigest(),
+        "recordings": recordings,
+    }
+
+
+def current_inputs(
+    episodes: Sequence[Episode],
+    records: Mapping[str, Mapping[str, Any]],
+    selection: Sequence[str] | None,
+) -> tuple[dict[str, Any], list[Episode]]:
+    """:func:`export_inputs` of the same selection made again from the episodes table as
+    it is now (ids that are gone are left out), and the episodes it takes."""
+    if selection is None:
+        chosen = list(episodes)
+    else:
+        wanted = set(selection)
+        chosen = [e for e in episodes if e.episode_id in wanted]
+    taken = [e for e in chosen if not e.excluded]
+    return export_inputs(taken, records, selection), taken
 
 
 def record_key(output: str) -> str:

@@ -2,11 +2,12 @@
 
 Sessions, cameras, recordings (duration, chapters, status, sources that are gone),
 episodes per split source, calibrations and the recordings each applies to, augmented
-variants, exports, and what is stale: a stage output older than what it was made from
-(an export older than the episodes table or made before the last re-ingest, augmented
-audio older than the episodes, a calibration older than a re-ingest of a recording it was
-measured on). Nothing is decoded: it reads the manifest, the tables' metadata and the
-small JSON files, and a file's modification time.
+variants, exports, and what is stale: an export whose episodes are no longer those it
+took (excluded, split again, re-ingested since: judged by what it depends on,
+:func:`export_staleness`, not by file times), augmented audio older than the episodes,
+a calibration older than a re-ingest of a recording it was measured on. Nothing is
+decoded: it reads the manifest, the tables and the small JSON files, and a file's
+modification time.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from typing import Any
 from maniwav_data.errors import WorkspaceError
 
 from .camera import camera_key, camera_label, camera_of, match_any
-from .export_records import read_records
+from .episodes import Episode
+from .export_records import current_inputs, read_records
 from .offset import CALIBRATION_FILE
 from .remote import is_url, object_info
 from .schema import validate
@@ -133,8 +135,79 @@ def _augmentations(ws: Workspace) -> dict[str, Any] | None:
     }
 
 
-def _exports(ws: Workspace) -> list[dict[str, Any]]:
-    out = []
+def _ids(ids: list[str]) -> str:
+    return ", ".join(ids[:3]) + (f" and {len(ids) - 3} more" if len(ids) > 3 else "")
+
+
+def export_staleness(
+    info: dict[str, Any], table: list[Episode] | None, records: dict[str, dict[str, Any]]
+) -> str | None:
+    """Why an export no longer matches the workspace, or None while it does.
+
+    Judged on what the export depends on, never on file times: the episodes it took (ids,
+    frame and audio bounds, tasks, poses) and their recordings' content. An exclusion that
+    is only a mark, or one undone, changes nothing exported; a re-split that gives the
+    same episodes neither. Exports recorded before ``inputs`` was (no selection known) are
+    checked on the episodes they list alone.
+
+    Args:
+        info: the export's info (schemas/export.schema.json).
+        table: the episodes table now (None: there is none).
+        records: the manifest's records by recording id.
+    """
+    exported = {e["episode_id"]: e for e in info["episodes"] if e.get("variant") is None}
+    if table is None:
+        return "the workspace has no episodes table now: split and export again"
+    inputs = info.get("inputs")
+    selection = inputs["selection"] if inputs else list(exported)
+    now, taken = current_inputs(table, records, selection)
+    if inputs and now["fingerprint"] == inputs["fingerprint"]:
+        return None
+    by_id = {e.episode_id: e for e in table}
+    excluded = [i for i in exported if i in by_id and by_id[i].excluded]
+    gone = [i for i in exported if i not in by_id]
+    moved = [
+        i
+        for i, e in exported.items()
+        if i in by_id
+        and (by_id[i].start_frame, by_id[i].stop_frame, by_id[i].recording_id)
+        != (e["start_frame"], e["stop_frame"], e["recording_id"])
+    ]
+    added = [e.episode_id for e in taken if e.episode_id not in exported]
+    before = inputs["recordings"] if inputs else {}
+    reingested = [rid for rid, h in now["recordings"].items() if rid in before and before[rid] != h]
+    reasons = []
+    if excluded:
+        notes = sorted({by_id[i].note for i in excluded if by_id[i].note})
+        reasons.append(
+            f"excluded since but still in it: {_ids(excluded)}"
+            + (f" ({'; '.join(notes)})" if notes else "")
+        )
+    if gone or moved:
+        reasons.append(
+            f"split again since: {_ids(gone + moved)} "
+            + (
+                "gone or with other frames"
+                if gone and moved
+                else "gone"
+                if gone
+                else "with other frames"
+            )
+        )
+    if added:
+        reasons.append(f"{_ids(added)} not in it (split again, or an exclusion undone, since)")
+    if reingested:
+        reasons.append(f"recording {_ids(reingested)} re-ingested since")
+    if not reasons:
+        if inputs is None:
+            return None  # an old record: its episodes are as they were
+        reasons.append("its episodes' tasks or poses changed since")
+    return "; ".join(reasons) + ": export again"
+
+
+def _exports(ws: Workspace) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The exports' entries of the document, and their export infos in the same order."""
+    out, infos = [], []
     for record in read_records(ws.location):
         info = record["export"]
         out.append(
@@ -150,7 +223,8 @@ def _exports(ws: Workspace) -> list[dict[str, Any]]:
                 "exists": _exists(str(record["output"])),
             }
         )
-    return out
+        infos.append(info)
+    return out, infos
 
 
 def _stale(
@@ -159,20 +233,18 @@ def _stale(
     calibrations: list[dict[str, Any]],
     augmentations: dict[str, Any] | None,
     exports: list[dict[str, Any]],
+    export_infos: list[dict[str, Any]],
 ) -> list[dict[str, str]]:
     stale = []
     split_at = episodes["written_utc"] if episodes else None
-    for e in exports:
+    table = ws.episodes() if episodes is not None else None
+    records = {r["recording_id"]: r for r in ws.manifest["recordings"]}
+    for e, info in zip(exports, export_infos, strict=True):
         if not e["exists"]:
             continue
-        if _before(e["recorded_utc"], split_at):
-            stale.append(
-                {
-                    "what": "export",
-                    "path": e["output"],
-                    "reason": "older than the episodes table (split again since): export again",
-                }
-            )
+        reason = export_staleness(info, table, records)
+        if reason is not None:
+            stale.append({"what": "export", "path": e["output"], "reason": reason})
     if augmentations and _before(augmentations["written_utc"], split_at):
         stale.append(
             {
@@ -235,7 +307,7 @@ def workspace_info(workspace: Workspace | str | Path) -> dict[str, Any]:
     episodes = _episodes(ws)
     calibrations = _calibrations(ws)
     augmentations = _augmentations(ws)
-    exports = _exports(ws)
+    exports, export_infos = _exports(ws)
     doc: dict[str, Any] = {
         "format_version": INFO_FORMAT_VERSION,
         "kind": "maniwav-info",
@@ -255,7 +327,7 @@ def workspace_info(workspace: Workspace | str | Path) -> dict[str, Any]:
         "calibrations": calibrations,
         "augmentations": augmentations,
         "exports": exports,
-        "stale": _stale(ws, episodes, calibrations, augmentations, exports),
+        "stale": _stale(ws, episodes, calibrations, augmentations, exports, export_infos),
     }
     validate(doc, "info")
     return doc

@@ -148,3 +148,28 @@ def test_merge_skips_what_is_there_and_renames_taken_ids(tmp_path: Path, gopro_d
     assert len(Workspace.open(a).episodes()) == 2
     with pytest.raises(ConfigError, match="into itself"):
         merge_workspaces(a, [a])
+
+
+def test_merge_binds_a_renamed_store_to_its_new_id_and_refuses_a_damaged_one(
+    tmp_path: Path, gopro_dir: Path
+):
+    """A store copied under a taken id was read against its old id: every chunk "not the
+    chunk written there". Rebinding checks the source's chunks first, so a foreign chunk
+    is refused, not bound anew."""
+    from maniwav_data.errors import StoredDataError
+
+    a = _workspace(tmp_path / "a", {"clip.mp4": gopro_dir / "hero7.mp4"})
+    b = _workspace(tmp_path / "b", {"clip.mp4": gopro_dir / "max-heromode.mp4"})
+    c = _workspace(tmp_path / "c", {"clip.mp4": gopro_dir / "max-heromode.mp4"})
+    merge_workspaces(a, [b])
+    w = Workspace.open(a)
+    assert (w.read_audio("gopro-clip-2") == Workspace.open(b).read_audio("gopro-clip")).all()
+    assert w.frame_times_s("gopro-clip-2").shape == (315,)
+    # c's audio chunk replaced by a whole, valid chunk of another store
+    chunk = "recordings/gopro-clip.zarr/audio/c/0/0"
+    shutil.copy(a / chunk, c / chunk)
+    d = _workspace(tmp_path / "d", {"clip.mp4": gopro_dir / "hero7.mp4"})
+    before = sorted(p.name for p in (d / "recordings").iterdir())
+    with pytest.raises(StoredDataError, match="chunk audio/c/0/0 is not the chunk written"):
+        merge_workspaces(d, [c])
+    assert sorted(p.name for p in (d / "recordings").iterdir()) == before

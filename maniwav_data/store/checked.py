@@ -86,6 +86,48 @@ def bind_chunks(store_dir: Path, owner: str) -> None:
     root.write_text(json.dumps(doc, indent=2))
 
 
+def rebind_chunks(
+    store_dir: Path, old_owner: str, new_owner: str, source: Path | None = None
+) -> None:
+    """Bind a copied store to the id it is read by now (``maniwav merge`` renaming a
+    recording whose id is taken). Every chunk is checked against its table under
+    ``old_owner`` first, so a damaged or foreign chunk of the source is refused, not
+    bound anew. A store written before binding is left as it is. Errors name
+    ``source`` (the store copied) when given, else ``store_dir``.
+
+    Raises:
+        StoredDataError: an array without its table, or a chunk missing or not the one
+            written there.
+    """
+    where = source or store_dir
+    root = store_dir / "zarr.json"
+    doc = json.loads(root.read_bytes())
+    if doc.get("attributes", {}).get("chunk_binding") is None:
+        return
+    for meta in sorted(store_dir.rglob("zarr.json")):
+        array_doc = json.loads(meta.read_bytes())
+        if array_doc.get("node_type") != "array":
+            continue
+        name = meta.parent.relative_to(store_dir).as_posix()
+        table = array_doc.get("attributes", {}).get(BINDING_ATTR)
+        if not isinstance(table, dict):
+            raise StoredDataError(f"array {name} has no chunk table", where)
+        for key, entry in table.items():
+            try:
+                data = (meta.parent / key).read_bytes()
+            except OSError as err:
+                raise StoredDataError(f"chunk {name}/{key} is missing", where) from err
+            ok = isinstance(entry, list) and len(entry) == 2 and len(data) == entry[1]
+            if not ok or chunk_digest(old_owner, name, key, data) != entry[0]:
+                raise StoredDataError(f"chunk {name}/{key} is not the chunk written there", where)
+    bind_chunks(store_dir, new_owner)
+    doc = json.loads(root.read_bytes())
+    attrs = doc.setdefault("attributes", {})
+    if "recording_id" in attrs:
+        attrs["recording_id"] = new_owner
+        root.write_text(json.dumps(doc, indent=2))
+
+
 class _BoundStore(WrapperStore[Any]):
     """A store that checks each chunk of one array against the array's table when read."""
 

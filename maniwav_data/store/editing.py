@@ -18,6 +18,7 @@ from typing import Any
 from maniwav_data.errors import ConfigError, WorkspaceError
 
 from .atomic import atomic_path
+from .checked import rebind_chunks
 from .content import content_key
 from .episodes import EPISODES_FILE, Episode, EpisodePoses, _write_episodes, select
 from .location import Location
@@ -266,6 +267,9 @@ def merge_workspaces(
         added_episodes: list[str] = []
         skipped: list[tuple[str, str]] = []
         copies: list[tuple[Path, str]] = []  # (source path, workspace rel)
+        # a recording store copied under another id: (its rel, old id, new id); its
+        # chunks are bound to the id it is read by (store.checked)
+        renamed: dict[str, tuple[str, str]] = {}
         for src in sources:
             session_map: dict[str, str] = {}
             src_table = _table(src)
@@ -310,6 +314,8 @@ def merge_workspaces(
                 if record.get("arrays"):
                     new_record["arrays"] = rel
                     copies.append((Path(src.root) / record["arrays"], rel))
+                    if new_id != rid:
+                        renamed[rel] = (rid, new_id)
                 for name in (f"{TAGS_DIR}/{rid}.npz", f"{GRIPPER_RANGE_DIR}/{rid}.json"):
                     if (Path(src.root) / name).exists():
                         copies.append((Path(src.root) / name, name.replace(rid, new_id)))
@@ -331,6 +337,8 @@ def merge_workspaces(
                 with atomic_path(root / rel) as tmp:
                     if path.is_dir():
                         shutil.copytree(path, tmp)
+                        if rel in renamed:
+                            rebind_chunks(Path(tmp), *renamed[rel], source=path)
                     else:
                         shutil.copy2(path, tmp)
             Workspace.write_manifest(

@@ -424,7 +424,12 @@ def test_everything_on_the_cluster_and_object_storage_equals_a_local_run(
         latency=0.0,
         options=ExportOptions(image_size=IMAGE_SIZE),
     )
-    volatile = ("maniwav_export.source.workspace", "maniwav_export.source.manifest_updated_utc")
+    # inputs hashes the recordings' source fingerprints, an object's with its ETag
+    volatile = (
+        "maniwav_export.source.workspace",
+        "maniwav_export.source.manifest_updated_utc",
+        "maniwav_export.inputs",
+    )
     assert_zarr_equal(str(want), out, VOLATILE + volatile)
     # the workers decoded frames from the objects, fetched once into the given cache
     fingerprints = {

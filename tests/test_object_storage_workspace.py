@@ -39,6 +39,7 @@ EXPORT_VOLATILE = (  # when and where each was made (the calibration's path name
     "maniwav_export.latency.source",
     "maniwav_export.source.workspace",
     "maniwav_export.source.manifest_updated_utc",
+    "maniwav_export.inputs",  # hashes the sources' fingerprints: an object's has its ETag
 )
 
 

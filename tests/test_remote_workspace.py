@@ -40,6 +40,7 @@ VOLATILE = (
     "maniwav_export.created_utc",
     "maniwav_export.source.workspace",
     "maniwav_export.source.manifest_updated_utc",
+    "maniwav_export.inputs",  # hashes the sources' fingerprints: an object's has its ETag
 )
 URL = "s3://remote-ws/src"
 HILIGHTS_MS = [500, 1000]

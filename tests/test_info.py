@@ -16,7 +16,7 @@ from maniwav_data import Workspace, ingest, workspace_info
 from maniwav_data.calibrate import calibrate_latency
 from maniwav_data.errors import WorkspaceError
 from maniwav_data.export import export_workspace
-from maniwav_data.split import split_workspace
+from maniwav_data.split import SplitOptions, split_workspace
 from maniwav_data.store.schema import validate
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
 
@@ -67,7 +67,8 @@ def test_info_says_what_is_stale_and_which_sources_are_gone(ws: Path, tmp_path: 
     calibrate_latency(ws, recordings=["card-taps"], workers=1, plot=False)
     export_workspace(ws, "parquet", tmp_path / "tables", latency=0.0)
     time.sleep(0.01)
-    split_workspace(ws)  # the episodes table is newer than the export now
+    split_workspace(ws)  # the same episodes again: the export is not stale for that
+    assert workspace_info(ws)["stale"] == []
     # re-ingest the calibrated recording (its file rewritten in place)
     calibration = ws / "calibration.json"
     past = time.time() - 60
@@ -80,7 +81,7 @@ def test_info_says_what_is_stale_and_which_sources_are_gone(ws: Path, tmp_path: 
     (tmp_path / "card" / "hero7.mp4").unlink()
     doc = workspace_info(ws)
     reasons = {(s["what"], s["reason"].split(":")[0]) for s in doc["stale"]}
-    assert ("export", "older than the episodes table (split again since)") in reasons
+    assert ("export", "recording card-taps re-ingested since") in reasons
     assert ("calibration", "older than the re-ingest of card-taps") in reasons
     recs = {r["recording_id"]: r for r in doc["recordings"]}
     assert recs["card-hero7"]["missing_sources"] == [str(tmp_path / "card" / "hero7.mp4")]
@@ -103,3 +104,83 @@ def test_unknown_ids_list_the_valid_or_nearest_ones(ws: Path, capsys):
         Workspace.open(ws).recording("zz")
     with pytest.raises(WorkspaceError, match="did you mean 'card-hero7-e000'"):
         export_workspace(ws, "parquet", episodes=["card-hero7-e0"])
+
+
+def test_failed_files_are_no_camera_and_are_listed_with_their_reason(
+    gopro_dir: Path, tmp_path: Path, capsys
+):
+    """The review's folder: a good clip, a truncated copy and a text file named fake.mp4
+    were "3 recordings", "2 cameras" and "an unidentified camera: 2 recordings"."""
+    src = tmp_path / "bad"
+    src.mkdir()
+    shutil.copy(gopro_dir / "hero7.mp4", src / "good.mp4")
+    data = (gopro_dir / "hero7.mp4").read_bytes()
+    (src / "trunc.mp4").write_bytes(data[: len(data) // 3])
+    (src / "fake.mp4").write_text("not a video\n")
+    ingest([src], tmp_path / "wsbad", workers=1)
+    doc = workspace_info(tmp_path / "wsbad")
+    assert [(c["serial"], c["recordings"]) for c in doc["cameras"]] == [
+        ("C3281324500963", ["bad-good"])
+    ]
+    assert main(["info", str(tmp_path / "wsbad")]) == 0
+    out = capsys.readouterr().out
+    head = out.splitlines()[0]
+    assert "1 camera, 1 recording (11.7 s;" in head and "2 files failed to ingest" in head
+    assert "unidentified" not in out
+    fake = src / "fake.mp4"
+    assert f"  failed {fake}: not a readable media file (invalid data found" in out
+    assert f"  failed {src / 'trunc.mp4'}: " in out
+
+
+def test_durations_read_as_a_person_reads_them(ws: Path, capsys):
+    """ "0.006 h" for 22 s was the review's line."""
+    assert main(["info", str(ws)]) == 0
+    out = capsys.readouterr().out
+    assert " h;" not in out and " h)" not in out
+    head = out.splitlines()[0]
+    total_s = sum(r["duration_s"] for r in workspace_info(ws)["recordings"])
+    assert f"3 recordings ({total_s:.1f} s;" in head, head
+    assert "recording card-hero7 [unknown] 11.7 s, 1 chapter" in out
+
+
+def test_an_export_is_stale_only_when_what_it_took_changed(ws: Path, tmp_path: Path, capsys):
+    """The review: `exclude --mark` (and --mark then --undo) made every export "older
+    than the episodes table (split again since)", though no split happened and nothing
+    exported changed."""
+    from maniwav_data.store.editing import exclude_episodes
+
+    export_workspace(ws, "parquet", tmp_path / "all", latency=0.0)
+    export_workspace(ws, "parquet", tmp_path / "one", latency=0.0, episodes=["card-taps-e000"])
+
+    def stale() -> dict[str, str]:
+        return {Path(s["path"]).name: s["reason"] for s in workspace_info(ws)["stale"]}
+
+    assert main(["exclude", str(ws), "-e", "0", "--reason", "check audio", "--mark", "-q"]) == 0
+    assert stale() == {}
+    assert main(["exclude", str(ws), "-e", "0", "--undo", "-q"]) == 0
+    assert stale() == {}
+    # an exclusion that changes an export says so, naming the episode and its reason
+    exclude_episodes(ws, ["card-hero7-e000"], "gripper slipped")
+    assert stale() == {
+        "all": "excluded since but still in it: card-hero7-e000 (gripper slipped): export again"
+    }
+    assert main(["info", str(ws)]) == 0
+    assert f"stale export {tmp_path / 'all'}: excluded since but still in it" in (
+        capsys.readouterr().out
+    )
+    # undone: the export matches the workspace again; excluded before exporting: fresh
+    exclude_episodes(ws, ["card-hero7-e000"], undo=True)
+    assert stale() == {}
+    exclude_episodes(ws, ["card-hero7-e000"], "gripper slipped")
+    export_workspace(ws, "parquet", tmp_path / "all", latency=0.0, force=True)
+    assert stale() == {}
+    exclude_episodes(ws, ["card-hero7-e000"], undo=True)
+    assert stale() == {
+        "all": "card-hero7-e000 not in it (split again, or an exclusion undone, since): "
+        "export again"
+    }
+    # a split that gives other episodes: the exports that took them are stale
+    cuts = tmp_path / "cuts.csv"
+    cuts.write_text("recording,start_frame,stop_frame\ncard-taps,0,100\ncard-hero7,0,352\n")
+    split_workspace(ws, "csv", SplitOptions(csv_path=cuts))
+    assert stale()["one"] == "split again since: card-taps-e000 with other frames: export again"

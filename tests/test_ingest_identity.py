@@ -93,6 +93,25 @@ def test_the_summary_says_new_unchanged_moved_duplicated(card: Path, tmp_path: P
     }
 
 
+def test_next_step_is_split_only_when_there_is_something_new(
+    card: Path, tmp_path: Path, capsys
+):
+    """After "0 new" ingest still ended with "next: maniwav split ws"."""
+    ws = tmp_path / "ws"
+    assert main(["ingest", str(card), "-o", str(ws), "-j", "1"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == f"next: maniwav split {ws}"
+    # not split yet: nothing new, but split is still to do
+    assert main(["ingest", str(card), "-o", str(ws), "-j", "1"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == f"next: maniwav split {ws}"
+    assert main(["split", str(ws), "-q"]) == 0
+    assert main(["ingest", str(card), "-o", str(ws), "-j", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "(0 new), 3 unchanged" in out and "next:" not in out
+    assert out.splitlines()[-1] == "the episodes are up to date: nothing new to split"
+    assert main(["ingest", str(card), "-o", str(ws), "-j", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["result"]["split_needed"] is False
+
+
 def test_chapters_of_two_cameras_are_never_joined(gopro_dir: Path, tmp_path: Path):
     """The issue's case: GX010042 from a HERO7 (C3281...) and GX020042 from a MAX
     (C3353...) became one recording with only the first camera recorded."""
@@ -110,6 +129,11 @@ def test_chapters_of_two_cameras_are_never_joined(gopro_dir: Path, tmp_path: Pat
         ]
         assert {r.raw["camera"]["serial"] for r in recs} == {"C3281324500963", "C3353424500199"}
         assert sorted(r.n_frames for r in recs) == [315, 352]
+        # each named by its first chapter, as a single file is: not GX0042 beside GX020042
+        assert {r.recording_id: Path(r.sources[0]).name for r in recs} == {
+            "100GOPRO-GX010042": "GX010042.MP4",
+            "100GOPRO-GX020042": "GX020042.MP4",
+        }
         ((rid, note),) = [(r, w) for r, w in summary.warnings if "different cameras" in w]
         assert rid in {r.recording_id for r in recs}  # named by an id the workspace has
         assert "GX010042.MP4 from HERO7 Black serial C3281324500963" in note

@@ -147,6 +147,15 @@ def tree(root: Path, skip: Callable[[str], bool] = lambda rel: False) -> dict[st
 # --------------------------------------------------------------------------- odd sources
 
 
+def _distinct_copy(good: Path, dest: Path, n: int) -> None:
+    """A copy of ``good`` with a trailing MP4 ``free`` box of ``n + 1`` bytes: the same
+    recording to every reader, but not byte-identical, so ingest (which knows recordings
+    by content) takes each as a recording of its own rather than a duplicate."""
+    shutil.copyfile(good, dest)
+    with dest.open("ab") as fh:
+        fh.write((9 + n).to_bytes(4, "big") + b"free" + bytes(n + 1))
+
+
 def odd_sources(folder: Path, good: Path) -> list[Case]:
     """FIFOs, folders, symlink loops, dangling links, unreadable files and odd names given
     as ``.MP4``, each named on the command line beside a good recording (a copy of
@@ -160,13 +169,13 @@ def odd_sources(folder: Path, good: Path) -> list[Case]:
     (src / "loop.MP4").symlink_to(src / "loop.MP4")
     (src / "dangling.MP4").symlink_to(src / "nowhere.MP4")
     unreadable = src / "unreadable.MP4"
-    shutil.copyfile(good, unreadable)
+    _distinct_copy(good, unreadable, 0)
     unreadable.chmod(0)
     (src / "empty.MP4").write_bytes(b"")
     (src / "text.MP4").write_text("not a video\n")
     odd_names = ["sp ace.MP4", "ünïcode.MP4", "-dash.MP4", "semi;colon.MP4"]
-    for name in odd_names:
-        shutil.copyfile(good, src / name)
+    for n, name in enumerate(odd_names, start=1):
+        _distinct_copy(good, src / name, n)
     before = _digest(sorted(src.iterdir()))
     cases: list[Case] = []
     # what each must give beside the good recording: "both" ingested; "alone" the good

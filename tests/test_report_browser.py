@@ -20,9 +20,11 @@ from typing import Any
 import pytest
 from _browser import Browser, chromium_path
 
+from maniwav_data import ingest
 from maniwav_data.demo import run_demo
 from maniwav_data.report import build_report
 from maniwav_data.report.figures import SPECTROGRAM_PX
+from maniwav_data.split import split_workspace
 from maniwav_data.store.schema import read_json
 
 # Every element whose content is wider than its box, or whose box leaves its parent's,
@@ -51,6 +53,13 @@ LAYOUT_PROBLEMS = r"""
 })()
 """
 
+# Scroll containers whose content is wider than they are: a table that scrolls sideways.
+SCROLLING = r"""
+Array.from(document.querySelectorAll(".scroll"))
+  .filter((el) => el.scrollWidth > el.clientWidth + 1)
+  .map((el) => `${el.scrollWidth}px of content in ${el.clientWidth}px`)
+"""
+
 IMAGES = r"""
 Array.from(document.images).map((i) => ({
   src: i.getAttribute("src"), cls: i.className, ok: i.complete && i.naturalWidth > 0,
@@ -65,6 +74,16 @@ def demo_report(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("demo") / "demo"
     summary = run_demo(root, workers=1)
     return Path(summary.outputs["report"]).parent
+
+
+@pytest.fixture(scope="module")
+def findings_report(tmp_path_factory: pytest.TempPathFactory, gopro_dir: Path) -> Path:
+    """The report of the two real GoPro fixtures, ingested and split: its episodes carry
+    findings (a warning and info badges), unlike the demo's."""
+    ws = tmp_path_factory.mktemp("gopro") / "ws"
+    ingest(sorted(gopro_dir.glob("*.mp4")), ws, workers=1)
+    split_workspace(ws)
+    return build_report(ws, tmp_path_factory.mktemp("gopro-report") / "report", workers=1).out_dir
 
 
 @pytest.fixture(scope="module")
@@ -115,8 +134,35 @@ def test_the_index_reads_in_words_and_human_units(demo_report: Path) -> None:
     assert not re.search(r"\de[+-]\d", text), re.search(r".{20}\de[+-]\d.{20}", text)
     assert "audio/video duration mismatch" in text and "finger-tag detection" in text
     # every check passed on the demo, and the index says so before the tables
-    passed = re.search(r"(\d+) of \1 checks passed", text)
-    assert passed and int(passed[1]) >= 22 and passed.start() < text.index("Dataset"), passed
+    glance = re.search(
+        r"(\d+) checks 0 errors, 0 warnings, 0 notes \(info\); \1 found nothing", text
+    )
+    assert glance and int(glance[1]) >= 22 and glance.start() < text.index("Dataset"), text[:300]
+
+
+def test_the_glance_counts_notes_apart_from_failures(findings_report: Path) -> None:
+    """Only warnings and info fired on the GoPro fixtures: the index counts checks by the
+    severity they fired with and does not call the info-level ones failed."""
+    doc = read_json(findings_report / "report.json", "report")
+    fired = {
+        s: {c["check"] for c in doc["checks"] if c["fired"] and c["severity"] == s}
+        for s in ("error", "warning", "info")
+    }
+    assert not fired["error"] and fired["warning"] and fired["info"], fired
+    quiet = sum(1 for c in doc["checks"] if not c["fired"])
+    text = _visible_text(findings_report / "index.html")
+    w, i = len(fired["warning"]), len(fired["info"])
+    line = (
+        f"{len(doc['checks'])} checks 0 errors, {w} warning{'s' if w != 1 else ''}, "
+        f"{i} note{'s' if i != 1 else ''} (info); {quiet} found nothing"
+    )
+    assert line in text, text[:400]
+    assert "checks passed" not in text and f"of {len(doc['checks'])}" not in text
+    counts = doc["counts"]
+    assert (
+        f"findings: error {counts['error']} warning {counts['warning']} info {counts['info']}"
+        in text
+    )
 
 
 def test_a_json_report_over_an_html_one_removes_the_old_pages_with_a_note(
@@ -132,9 +178,12 @@ def test_a_json_report_over_an_html_one_removes_the_old_pages_with_a_note(
     assert again.notes == ()  # nothing left to remove
 
 
-def _check_page(browser: Browser, url: str, widths: tuple[int, ...] = (1400, 1000)) -> None:
+def _check_page(
+    browser: Browser, url: str, widths: tuple[int, ...] = (1400, 1280, 1000), fits: int = 1280
+) -> None:
     """The page loads without errors, every image decodes, nothing overflows its box at
-    a desktop and a narrow window width."""
+    a desktop, a laptop and a narrow window width; from ``fits`` px up, no table needs
+    to scroll sideways."""
     for width in widths:
         browser.call(
             "Emulation.setDeviceMetricsOverride",
@@ -145,6 +194,8 @@ def _check_page(browser: Browser, url: str, widths: tuple[int, ...] = (1400, 100
         assert loaded == "ok", (url, width, browser.evaluate(IMAGES))
         assert browser.evaluate("document.documentElement.dataset.errors") == "0"
         assert browser.evaluate(LAYOUT_PROBLEMS) == [], (url, width)
+        if width >= fits:
+            assert browser.evaluate(SCROLLING) == [], (url, width)
     browser.call(
         "Emulation.setDeviceMetricsOverride",
         {"width": 1400, "height": 1000, "deviceScaleFactor": 1, "mobile": False},
@@ -162,6 +213,33 @@ def test_the_layout_check_finds_an_overflowing_cell(browser: Browser, tmp_path: 
     browser.open(page.as_uri())
     problems = browser.evaluate(LAYOUT_PROBLEMS)
     assert any("td" in p and "recording_with" in p for p in problems), problems
+
+
+def test_an_index_with_findings_fits_a_laptop_window(
+    browser: Browser, findings_report: Path, tmp_path: Path
+) -> None:
+    """Episodes with several findings: the badges wrap inside the checks column, the
+    episodes table fits 1280 px without scrolling and every badge shows its whole name."""
+    doc = read_json(findings_report / "report.json", "report")
+    assert len(doc["findings"]) >= 3
+    index = findings_report / "index.html"
+    _check_page(browser, index.as_uri())
+    browser.call(
+        "Emulation.setDeviceMetricsOverride",
+        {"width": 1280, "height": 1000, "deviceScaleFactor": 1, "mobile": False},
+    )
+    browser.open(index.as_uri())
+    badges = browser.evaluate(
+        "Array.from(document.querySelectorAll('.checks .sev')).map((b) => {"
+        " const r = b.getBoundingClientRect(), t = b.closest('.scroll').getBoundingClientRect();"
+        " return [b.textContent, r.right <= t.right + 1 && b.scrollWidth <= b.clientWidth + 1]; })"
+    )
+    assert len(badges) >= 4 and all(ok for _, ok in badges), badges
+    browser.screenshot(_screenshots(tmp_path) / "report-index-findings.png", full_page=True)
+    browser.call(
+        "Emulation.setDeviceMetricsOverride",
+        {"width": 1400, "height": 1000, "deviceScaleFactor": 1, "mobile": False},
+    )
 
 
 def test_the_demo_report_renders_one_spectrogram_per_episode_in_chromium(

@@ -49,6 +49,7 @@ nav.pages a,nav.pages span{margin-right:8px}code{background:#eef;padding:0 3px;b
 main img{max-width:100%;height:auto}img.spectrogram{display:block;max-width:none}
 .scroll{overflow-x:auto}.checks .sev{display:inline-block;margin:1px 2px 1px 0;white-space:nowrap}
 td{overflow-wrap:break-word}th{white-space:nowrap}code.key{font-size:11px;color:#666;background:none}
+.episodes th{white-space:normal}.episodes .checks{min-width:11em}.episodes .checks .sev{white-space:normal}
 """
 
 # Records resource and script errors, then (after load) whether all images decoded.
@@ -289,11 +290,20 @@ def _glance(doc: dict[str, Any], page_of: dict[str, str]) -> str:
     fired, in words, with where."""
     counts = doc["counts"]
     checks = doc["checks"]
-    passed = sum(1 for c in checks if not c["fired"])
+    # checks by the severity they fired with: an info-level finding is a note, not a
+    # failure, so the line does not say "n of m passed"
+    fired_as = {s: sum(1 for c in checks if c["fired"] and c["severity"] == s) for s in counts}
+    quiet = sum(1 for c in checks if not c["fired"])
+
+    def n(count: int, word: str) -> str:
+        return f"{count} {word}{'' if count == 1 else 's'}"
+
     head = (
-        f'<div class="glance"><span class="big">{passed} of {len(checks)}</span> checks passed'
-        f" &nbsp; {sev('error')} {counts['error']} &nbsp; {sev('warning')} {counts['warning']}"
-        f" &nbsp; {sev('info')} {counts['info']}</div>"
+        f'<div class="glance"><span class="big">{n(len(checks), "check")}</span>'
+        f"<span>{n(fired_as['error'], 'error')}, {n(fired_as['warning'], 'warning')}, "
+        f"{n(fired_as['info'], 'note')} (info); {quiet} found nothing</span>"
+        f"<span>findings: {sev('error')} {counts['error']} &nbsp; {sev('warning')} "
+        f"{counts['warning']} &nbsp; {sev('info')} {counts['info']}</span></div>"
     )
     fired = sorted(
         (c for c in checks if c["fired"]),
@@ -514,7 +524,7 @@ def render_index(doc: dict[str, Any], pages: int, page_of: dict[str, str]) -> by
         _glance(doc, page_of),
         "<h2>Episodes</h2>",
         _pager(0, pages, True) if pages else "<p>No episode pages (JSON only or no episodes).</p>",
-        f'<div class="scroll">{_episode_index(doc, page_of)}</div>',
+        f'<div class="scroll episodes">{_episode_index(doc, page_of)}</div>',
         "<h2>Dataset</h2>",
         _summary(doc),
         "<h2>Checks</h2>",

@@ -13,7 +13,12 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from maniwav_data import Workspace, ingest
 from maniwav_data.calibrate.latency import OffsetEstimate, robust_estimate
-from maniwav_data.calibrate.plot import OFFSET_HALF_RANGE_MS, calibration_figure, offset_limits_ms
+from maniwav_data.calibrate.plot import (
+    ENVELOPE_BELOW_FLOOR_DB,
+    OFFSET_HALF_RANGE_MS,
+    calibration_figure,
+    offset_limits_ms,
+)
 from maniwav_data.calibrate.run import CalibrationConfig, calibrate_recording
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
 
@@ -89,3 +94,39 @@ def test_every_time_panel_covers_the_same_span(two_recordings: list[object]) -> 
     assert low <= 0.05 and np.isclose(
         high, max(float(r.envelope_time_s[-1]) for r in results), atol=0.05
     )  # type: ignore[attr-defined]
+
+
+def test_each_per_tap_title_counts_its_own_taps(two_recordings: list[object]) -> None:
+    """The recordings have 3 and 5 taps: each per-tap panel says its own count (and the
+    pooled one beside it), not the pooled count alone."""
+    results = two_recordings
+    pooled = _pooled(results)
+    fig = calibration_figure(results, pooled)  # type: ignore[arg-type]
+    titles = [ax.get_title(loc="left") for ax in fig.axes[2::3]]
+    counts = [sum(p.used for p in r.pairs) for r in results]  # type: ignore[attr-defined]
+    assert sorted(counts) == [3, 5] and pooled.n_used == 8
+    for title, n in zip(titles, counts, strict=True):
+        assert title.startswith(f"{n} taps of 8 pooled: "), title
+
+
+@pytest.fixture(scope="module")
+def failed_on_gopro(tmp_path_factory: pytest.TempPathFactory, gopro_dir: object) -> list[object]:
+    """The real GoPro fixtures have no taps: calibration fails on each, and their contact
+    envelopes start with digital silence (-200 dBFS)."""
+    tmp = tmp_path_factory.mktemp("calplot-gopro")
+    summary = ingest([gopro_dir], tmp / "ws", workers=1)  # type: ignore[list-item]
+    ws = Workspace.open(tmp / "ws")
+    return [calibrate_recording(ws, rid, CalibrationConfig()) for rid in summary.ingested]
+
+
+def test_the_envelope_axis_stops_near_the_noise_floor(failed_on_gopro: list[object]) -> None:
+    results = failed_on_gopro
+    assert all(r.estimate is None for r in results)  # type: ignore[attr-defined]
+    assert min(float(np.min(r.envelope_db)) for r in results) < -150  # type: ignore[attr-defined]
+    fig = calibration_figure(results, None)  # type: ignore[arg-type]
+    for ax, r in zip(fig.axes[::3], results, strict=True):
+        env = r.envelope_db  # type: ignore[attr-defined]
+        low, high = ax.get_ylim()
+        floor = float(np.median(env))
+        assert floor - ENVELOPE_BELOW_FLOOR_DB - 3 <= low < floor - 10, (low, floor)
+        assert high >= float(np.max(env)) and high - low < 100, (low, high)

@@ -28,6 +28,30 @@ MAX_ROWS = 6  # more recordings than this: the first ones are drawn, the JSON ha
 # spread of microseconds looks like one (the axis grows, in these steps, for outliers);
 # 10 ms is over half a frame at 59.94 fps.
 OFFSET_HALF_RANGE_MS = 10.0
+# The envelope axis stops this far below the recording's noise floor (its median
+# envelope): digital silence (a muted start, -200 dBFS) would otherwise squash the
+# signal into the top of the panel.
+ENVELOPE_BELOW_FLOOR_DB = 30.0
+
+
+def envelope_limits_db(
+    envelope_db: np.ndarray, threshold_db: np.ndarray | None = None
+) -> tuple[float, float] | None:
+    """The envelope axis, dBFS: from :data:`ENVELOPE_BELOW_FLOOR_DB` under the median
+    envelope (or the lowest value, if higher) to just above the loudest of the envelope
+    and the threshold; None without finite values."""
+    env = np.asarray(envelope_db, dtype=np.float64)
+    env = env[np.isfinite(env)]
+    if not len(env):
+        return None
+    low = max(float(env.min()), float(np.median(env)) - ENVELOPE_BELOW_FLOOR_DB)
+    high = float(env.max())
+    if threshold_db is not None and len(threshold_db):
+        thr = np.asarray(threshold_db, dtype=np.float64)
+        thr = thr[np.isfinite(thr)]
+        if len(thr):
+            high = max(high, float(thr.max()))
+    return low - 2.0, high + 3.0
 
 
 def offset_limits_ms(offsets_ms: list[float], centre_ms: float) -> tuple[float, float]:
@@ -113,6 +137,9 @@ def calibration_figure(
         ax_a.set_title(f"{r.recording_id}: {channel} channel envelope", fontsize=9, loc="left")
         ax_a.set_xlabel("video clock (s)")
         ax_a.set_ylabel("dBFS")
+        limits_db = envelope_limits_db(r.envelope_db, r.threshold_db)
+        if limits_db is not None:
+            ax_a.set_ylim(*limits_db)
         if t_range is not None:
             ax_a.set_xlim(*t_range)
 
@@ -142,8 +169,15 @@ def calibration_figure(
                 alpha=0.15,
             )
             ax_o.set_ylim(*offset_limits_ms(offsets_ms, centre_ms))
+            # this panel's taps; the estimate and its spread pool every recording's
+            n_here = sum(1 for _, _, u in offsets if u)
+            dropped = len(offsets) - n_here
+            here = f"{n_here} tap{'' if n_here == 1 else 's'}" + (
+                f" (+{dropped} dropped)" if dropped else ""
+            )
+            pooled_note = f" of {pooled.n_used} pooled" if pooled.n_used != n_here else ""
             ax_o.set_title(
-                f"{centre_ms:+.1f} ms, spread {_ms(1e3 * pooled.spread_s)}, {pooled.n_used} taps",
+                f"{here}{pooled_note}: {centre_ms:+.1f} ms, spread {_ms(1e3 * pooled.spread_s)}",
                 fontsize=9,
                 loc="left",
             )

@@ -374,6 +374,19 @@ def test_real_fixtures_report_states_their_facts(fixture_report: Path) -> None:
     assert hero7["frames"]["dropped_frames"] == 0 and hero7["channels"][0]["clipped_fraction"] == 0
     assert {i["fourcc"]: round(i["rate_hz"]) for i in hero7["imu"]} == {"ACCL": 199, "GYRO": 199}
     assert abs(hero7["audio_duration_s"] - hero7["video_duration_s"]) < 0.05
+    # onset times without float noise: never negative by an epsilon, whole microseconds
+    onsets = [o for e in doc["episodes"] for o in e["onsets_s"]]
+    assert len(onsets) >= 10
+    assert all(o >= 0 and o == round(o, 6) for o in onsets), onsets
+
+
+def test_episode_times_are_rounded_and_never_negative() -> None:
+    from maniwav_data.report.episode import episode_time_s
+
+    assert episode_time_s(0.3 - (0.1 + 0.2)) == 0.0  # -5.6e-17: the first window
+    assert episode_time_s(-2.220446049250313e-16) == 0.0
+    assert episode_time_s(4.3500000000000005) == 4.35
+    assert episode_time_s(0.9099916666666666) == 0.909992
 
 
 # ---- headless Chromium ----------------------------------------------------------------

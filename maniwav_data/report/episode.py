@@ -240,6 +240,17 @@ def _write_flac(path: Path, audio: np.ndarray, rate: int) -> Path:
     return path
 
 
+TIME_DECIMALS = 6
+"""Episode-relative times in the report are rounded to the microsecond (a sample at
+48 kHz is 21 us), so float noise never shows as ``4.3500000000000005`` or ``-2e-16``."""
+
+
+def episode_time_s(t_s: float) -> float:
+    """An episode-relative time, seconds: rounded to :data:`TIME_DECIMALS` and never
+    negative (the first sample read sits at the episode start up to rounding)."""
+    return max(0.0, round(float(t_s), TIME_DECIMALS))
+
+
 def episode_task(task: EpisodeTask) -> EpisodeResult:
     """Measure one episode and (when ``task.render``) write its figure, thumbnails, audio.
 
@@ -280,7 +291,7 @@ def episode_task(task: EpisodeTask) -> EpisodeResult:
         n_frames=ep.n_frames,
         audio_s=len(contact) / rate,
         contact_share=activity.share,
-        onsets_s=tuple(t0_s + o for o in activity.onsets_s),
+        onsets_s=tuple(episode_time_s(t0_s + o) for o in activity.onsets_s),
         peak=peak,
         rms_db=float(20 * np.log10(rms)) if rms > 0 else -120.0,
     )

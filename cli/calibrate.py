@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
+from typer import _click as click
+from typer._types import TyperChoice
 
 from maniwav_data.errors import ConfigError
 
-from .app import WORKSPACE_DEFAULT, Done, command
+from .app import WORKSPACE_DEFAULT, Done, choice, command
 from .executor_options import (
     executor_config,
     executor_option,
@@ -31,6 +34,33 @@ def _ints(text: str | None, what: str, count: int | None = None) -> tuple[int, .
     if count is not None and len(values) != count:
         raise ConfigError(f"{what} needs {count} numbers, got {text!r}")
     return values
+
+
+# The library's names (calibrate.latency.CHANNELS, calibrate.align.METHODS), not
+# imported here: they load scipy (tests/test_cli_messages.py checks they agree).
+CHANNEL_NAMES = ("auto", "contact", "environment")
+ALIGN_METHODS = ("gcc-phat", "xcorr")
+
+
+class _ChannelChoice(TyperChoice[str]):
+    """``--channel``: a name (listed in help, with "did you mean" for a typo) or a
+    channel number."""
+
+    def get_metavar(self, param: click.Parameter, ctx: click.Context) -> str | None:
+        return f"<{'|'.join(self.choices)}|N>"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        if isinstance(value, str) and value.isdigit():
+            return value
+        return super().convert(value, param, ctx)
+
+    def get_invalid_choice_message(self, value: Any, ctx: click.Context | None) -> str:
+        import difflib
+
+        close = difflib.get_close_matches(str(value).casefold(), self.choices, n=1, cutoff=0.6)
+        hint = f" Did you mean {close[0]!r}?" if close else ""
+        names = ", ".join(map(repr, self.choices))
+        return f"{value!r} is not one of {names} or a channel number.{hint}"
 
 
 def _channel(text: str) -> int | None:
@@ -80,6 +110,7 @@ def calibrate_command(
     channel: str = typer.Option(
         "auto",
         "--channel",
+        click_type=_ChannelChoice(CHANNEL_NAMES, case_sensitive=False),
         help="Audio channel with the taps: auto (try contact and environment, keep the one "
         "that pairs with the video), contact (0), environment (1) or a number. Default: auto.",
     ),
@@ -129,6 +160,7 @@ def calibrate_command(
     method: str = typer.Option(
         "gcc-phat",
         "--method",
+        click_type=choice(*ALIGN_METHODS),
         help="Alignment: gcc-phat (whitened) or xcorr (plain). Default: gcc-phat.",
     ),
     start_s: float = typer.Option(

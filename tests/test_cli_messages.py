@@ -102,6 +102,8 @@ def test_mistyped_values_get_a_suggestion() -> None:
         (["augment", "--level", "snrr"], "'snr'"),
         (["export", "-f", "lerobt"], "'lerobot'"),
         (["export", "-f", "parquet", "--mcap-video", "h265"], "'h264'"),
+        (["calibrate-latency", "--channel", "contct"], "'contact'"),
+        (["calibrate-latency", "--method", "xcor", "--reference", "a", "--target", "b"], "'xcorr'"),
     ):
         proc = maniwav(*args)
         assert proc.returncode == 2, proc.stderr
@@ -135,6 +137,8 @@ def test_help_lists_choices_and_every_default() -> None:
     assert helps["split"]["--by"].startswith("<file|umi-plan|hilight|imu-still|csv>")
     assert helps["augment"]["--level"].startswith("<same-scale|snr>")
     assert helps["export"]["--mcap-video"].startswith("<jpeg|h264>")
+    assert helps["calibrate-latency"]["--channel"].startswith("<auto|contact|environment|N>")
+    assert helps["calibrate-latency"]["--method"].startswith("<gcc-phat|xcorr>")
     for name in ("ingest", "report", "export", "calibrate-latency", "detect-tags"):
         assert helps[name]["--executor"].startswith("<local|dask>"), name
     for name, options in helps.items():
@@ -171,6 +175,25 @@ def test_the_cli_choices_are_the_librarys() -> None:
     assert listed(helps["augment"]["--clip"]) == get_args(ClipMode)
     assert listed(helps["augment"]["--noise-channels"]) == get_args(ChannelMode)
     assert listed(helps["augment"]["--executor"]) == EXECUTOR_KINDS
+    from maniwav_data.calibrate.align import METHODS
+    from maniwav_data.calibrate.latency import CHANNELS
+
+    calibrate = _options(maniwav("calibrate-latency", "--help").stdout)
+    assert listed(calibrate["--method"]) == METHODS
+    assert listed(calibrate["--channel"]) == ("auto", *CHANNELS, "N")
+
+
+def test_calibrate_channel_takes_a_name_in_any_case_or_a_number(tmp_path: Path) -> None:
+    """The names are checked while parsing; a number or a capitalised name gets past the
+    parser to the command (which then finds no workspace); a negative number does not."""
+    missing = str(tmp_path / "nothing")
+    for value in ("1", "Environment", "auto"):
+        proc = maniwav("calibrate-latency", missing, "--channel", value)
+        assert "no such recording or workspace" in proc.stderr, (value, proc.stderr)
+        assert "--channel" not in proc.stderr, (value, proc.stderr)
+    bad = maniwav("calibrate-latency", missing, "--channel", "-1")
+    assert bad.returncode == 2
+    assert "is not one of 'auto', 'contact', 'environment' or a channel number" in bad.stderr
 
 
 # -- progress ------------------------------------------------------------------------

@@ -238,11 +238,16 @@ def calibrate_command(
             log(f"warning: {warning}")
         path = write_alignment(output or default_out, alignment)
         res = alignment.result
+        # two audio files have no video clock: their offset is the lag itself
+        clocks = (
+            ""
+            if alignment.files
+            else f"video clocks differ by {1e3 * alignment.clock_offset_s:+.3f} ms; "
+        )
         result(
             f"{tgt.recording_id}:{tgt.channel} lags {ref.recording_id}:{ref.channel} by "
             f"{res.lag_samples:+.2f} samples ({1e3 * res.lag_s:+.3f} ms at {res.sample_rate_hz} Hz); "
-            f"video clocks differ by {1e3 * alignment.clock_offset_s:+.3f} ms; "
-            f"peak ratio {res.peak_ratio:.2f} -> {path}"
+            f"{clocks}peak ratio {res.peak_ratio:.2f} -> {path}"
         )
         return Done(
             {

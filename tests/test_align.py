@@ -151,6 +151,7 @@ def test_the_cli_aligns_two_channels_and_rejects_a_half_pair(workspace: Path):
     )
     assert result.exit_code == 0, result.output
     assert abs(json.loads(out.read_text())["lag_samples"] - ENV_TAP_DELAY_SAMPLES) <= 1
+    assert "video clocks differ by" in result.stdout  # recordings: what the lag means there
     result = CliRunner().invoke(app, ["calibrate-latency", str(workspace), "--target", rid])
     assert result.exit_code != 0
     assert isinstance(result.exception, ConfigError)
@@ -210,4 +211,6 @@ def test_a_file_at_another_rate_is_resampled_to_the_reference_and_the_cli_aligns
     assert result.exit_code == 0, result.output
     doc = json.loads(out.read_text())
     assert abs(doc["lag_samples"] - 4801) <= 1 and doc["target"]["path"] == str(flac)
+    # two audio files have no video clocks: the summary does not mention any
+    assert "lags" in result.stdout and "video" not in result.stdout, result.stdout
     assert parse_file_ref(str(tmp_path / "missing.wav")) is None

@@ -266,3 +266,23 @@ def test_a_mistyped_episode_id_gets_a_suggestion(workspace: Path) -> None:
     assert proc.returncode == 4
     [line] = proc.stderr.splitlines()
     assert line.startswith("ERROR: ") and "did you mean 'gopro-hero7-e000'" in line, line
+
+
+def test_negative_numbers_are_values_not_options(workspace: Path, tmp_path: Path) -> None:
+    """``--latency -5`` is the value -5 s, not an unknown option ``-5`` (no ``=`` needed),
+    wherever the option stands."""
+    out = tmp_path / "neg"
+    assert maniwav("split", str(workspace)).returncode == 0  # (again) the episodes to export
+    proc = maniwav("export", str(workspace), "-f", "parquet", "-o", str(out), "--latency", "-0.005")
+    assert proc.returncode == 0, proc.stderr
+    assert "offset -0.0050 s (given)" in proc.stdout, proc.stdout
+    missing = str(tmp_path / "nothing")
+    for args in (
+        ["export", missing, "--latency", "-5", "-f", "parquet"],
+        ["export", "-f", "parquet", "--latency", "-5", missing],
+        ["calibrate-latency", missing, "--image-latency", "-0.1"],
+        ["calibrate-latency", "--image-latency", "-.1", missing, "--channel", "0"],
+    ):
+        proc = maniwav(*args)
+        assert "No such option" not in proc.stderr, (args, proc.stderr)
+        assert missing in proc.stderr, (args, proc.stderr)

@@ -180,7 +180,11 @@ class InterruptError(Exception):
 
 def _version_callback(value: bool) -> None:
     if value:
-        typer.echo(f"maniwav-data {__version__}")
+        if MODE.json:  # `maniwav --json --version`: the summary object, command "version"
+            MODE.command = "version"
+            output.emit_json("ok", 0, {"name": "maniwav-data", "version": __version__}, None)
+        else:
+            typer.echo(f"maniwav-data {__version__}")
         raise typer.Exit()
 
 

@@ -98,6 +98,19 @@ def test_help_and_version_import_no_stage_libraries(args: list[str]):
         assert proc.stdout.strip() == "maniwav-data 0.1.0"
 
 
+@pytest.mark.parametrize(
+    "args", [["--json", "--version"], ["--version", "--json"], ["-V", "--json"]]
+)
+def test_version_with_json_is_the_summary_object(args: list[str]):
+    from maniwav_data import __version__
+
+    proc = maniwav(*args)
+    assert proc.returncode == 0, proc.stderr
+    document = summary_of(proc)  # schemas/cli_summary.schema.json
+    assert document["command"] == "version" and document["status"] == "ok"
+    assert document["result"] == {"name": "maniwav-data", "version": __version__}
+
+
 def test_a_quiet_ingest_imports_only_what_ingest_uses(tmp_path: Path, gopro_dir: Path):
     # ingest of one file is mostly start-up: stage libraries, and rich with -q, are not loaded;
     # nor is pydantic (Typer 0.29's option coercion; pyproject.toml pins Typer below it)

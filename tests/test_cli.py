@@ -514,6 +514,71 @@ def test_ctrl_c_stops_the_worker_pool_and_cleans_up(tmp_path: Path, gopro_dir: P
     assert not any(_alive(pid) for pid in workers)  # the pool's workers are gone
 
 
+# A pool whose workers take 2 s to start (a sitecustomize that sleeps, on the workers'
+# PYTHONPATH only): Ctrl-C on a terminal reaches them while they import.
+_SLOW_START_POOL = """
+import os, sys, time
+from maniwav_data.execution.executor import LocalExecutor
+os.environ["PYTHONPATH"] = os.pathsep.join([sys.argv[1], os.environ.get("PYTHONPATH", "")])
+print("pool", flush=True)
+try:
+    for _ in LocalExecutor(2).map_unordered(time.sleep, [("a", (20,)), ("b", (20,))]):
+        pass
+except KeyboardInterrupt:
+    sys.stderr.write("Interrupted.\\n")
+    sys.exit(130)
+sys.exit(0)
+"""
+
+
+def test_ctrl_c_while_workers_start_prints_no_worker_traceback(tmp_path: Path):
+    slow = tmp_path / "slow"
+    slow.mkdir()
+    started = tmp_path / "started"
+    (slow / "sitecustomize.py").write_text(
+        f"import pathlib, time\npathlib.Path({str(started)!r}).touch()\ntime.sleep(2)\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _SLOW_START_POOL, str(slow)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a terminal's job
+    )
+    deadline = time.monotonic() + 60
+    while not started.exists():  # a worker is inside its interpreter's start-up
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C on a terminal: every process
+    t0 = time.monotonic()
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert stderr.strip() == "Interrupted.", stderr  # no worker's KeyboardInterrupt
+    # the interrupted workers do not run their tasks (20 s) to the end of the grace time
+    assert time.monotonic() - t0 < 8
+
+
+@pytest.mark.parametrize("delay_s", [3.0, 4.5])
+def test_ctrl_c_to_the_demo_prints_only_interrupted(tmp_path: Path, delay_s: float):
+    """Ctrl-C (to the process group) during ``maniwav demo``, while its stages start
+    their worker pools: one line, exit code 130."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "maniwav_cli", "demo", "-o", str(tmp_path / "d"), "-j", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    time.sleep(delay_s)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    if proc.returncode == 0:
+        pytest.skip(f"the demo finished within {delay_s} s")
+    assert proc.returncode == 130, stderr
+    assert stderr.strip().splitlines()[-1] == "Interrupted."
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
+
+
 def _children(pid: int) -> list[int]:
     out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout
     return [int(p) for p in out.split()]

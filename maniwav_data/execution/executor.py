@@ -155,16 +155,18 @@ class LocalExecutor:
         from joblib.externals.loky import get_reusable_executor
 
         workers = min(self.workers, len(tasks))
-        pool = get_reusable_executor(
-            max_workers=workers,
-            timeout=_IDLE_WORKER_TIMEOUT_S,
-            initializer=_worker_init,
-            initargs=(os.getpid(),),
-            # the environment as it is now: loky reuses a pool only when its arguments are
-            # unchanged, so workers started under an earlier environment (another object-
-            # storage endpoint or credentials, set since in a notebook) are replaced
-            env=dict(os.environ),
-        )
+        with _sigint_blocked():
+            pool = get_reusable_executor(
+                max_workers=workers,
+                timeout=_IDLE_WORKER_TIMEOUT_S,
+                initializer=_worker_init,
+                initargs=(os.getpid(),),
+                # the environment as it is now: loky reuses a pool only when its arguments
+                # are unchanged, so workers started under an earlier environment (another
+                # object-storage endpoint or credentials, set since in a notebook) are
+                # replaced
+                env=dict(os.environ),
+            )
         # At most one task per worker is handed out: the pool would otherwise queue more
         # in each worker, where they cannot be cancelled and would start after Ctrl-C.
         queue = list(reversed(tasks))
@@ -172,7 +174,8 @@ class LocalExecutor:
 
         def submit() -> None:
             key, args = queue.pop()
-            in_flight[pool.submit(_run_task, fn, *args)] = key
+            with _sigint_blocked():  # workers (and loky's manager thread) start here
+                in_flight[pool.submit(_run_task, fn, *args)] = key
 
         try:
             for _ in range(workers):
@@ -193,13 +196,53 @@ class LocalExecutor:
 
 
 _in_task = False  # in a pool worker: whether a task is running
+_interrupted_at_start = False  # in a pool worker: SIGINT came while it started
+
+
+@contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """SIGINT blocked in this thread while pool workers may be started.
+
+    A worker is a fresh interpreter that imports loky, numpy and the stage before its
+    initializer installs :func:`_worker_sigint`; a Ctrl-C on a terminal (sent to the
+    whole process group) in that window printed the worker's KeyboardInterrupt traceback
+    above ``Interrupted.``. The signal mask is inherited through fork and exec (and by
+    loky's manager thread, started here), so workers start with SIGINT blocked, and
+    :func:`_worker_init` unblocks it once its handler is in place. Here a Ctrl-C in the
+    window stays pending and is raised as soon as the mask is restored.
+    """
+    if not hasattr(signal, "pthread_sigmask"):  # Windows: no signal masks
+        yield
+        return
+    # Starting multiprocessing's resource tracker (which a worker's start needs) unblocks
+    # SIGINT afterwards on Python < 3.12 instead of restoring the mask: start the
+    # trackers first, then block.
+    from multiprocessing import resource_tracker as mp_tracker
+
+    from joblib.externals.loky.backend import resource_tracker as loky_tracker
+
+    mp_tracker.ensure_running()
+    loky_tracker.ensure_running()
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _worker_init(parent_pid: int) -> None:
     """In each pool worker: Ctrl-C interrupts a running task (which then removes its
     temporaries), never the worker's own loop between tasks; the worker exits when its
-    parent is gone (killed -9)."""
+    parent is gone (killed -9). SIGINT arrives blocked (:func:`_sigint_blocked`): one
+    sent while the worker started is handled now, by the handler, and ignored."""
+    global _interrupted_at_start
+    if hasattr(signal, "pthread_sigmask"):
+        # a Ctrl-C while starting reached the parent too, which is stopping the pool: its
+        # tasks are interrupted at once rather than run to the end of the grace time
+        _interrupted_at_start = signal.SIGINT in signal.sigpending()
     signal.signal(signal.SIGINT, _worker_sigint)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     watch_parent(parent_pid)
 
 
@@ -210,6 +253,8 @@ def _worker_sigint(_signum: int, _frame: Any) -> None:
 
 def _run_task(fn: Callable[..., T], *args: Any) -> T:
     global _in_task
+    if _interrupted_at_start:  # every task: the parent shuts the pool down after this
+        raise KeyboardInterrupt
     _in_task = True
     try:
         return fn(*args)

@@ -38,7 +38,7 @@ from maniwav_data.store.checked import (
     checksummed,
     open_group_checked,
 )
-from maniwav_data.store.episodes import EPISODES_FILE
+from maniwav_data.store.files import EPISODES_FILE
 from maniwav_data.store.location import Location
 from maniwav_data.store.remote import fingerprint_url, is_url, local_copies, source_names
 from maniwav_data.store.workspace import MANIFEST, RECORDINGS_DIR, REPAIR, Workspace, new_manifest

@@ -26,11 +26,11 @@ import pyarrow.parquet as pq
 
 from maniwav_data.errors import SchemaError, StoredDataError, WorkspaceError
 
+from .files import EPISODES_FILE
 from .location import Location
 from .schema import read_parquet_meta, validate
 from .writer_lock import workspace_lock
 
-EPISODES_FILE = "episodes.parquet"
 POSES_FILE = "episode_poses.parquet"
 FORMAT_VERSION = 1
 SPLIT_SOURCES = ("file", "umi-plan", "hilight", "imu-still", "csv")

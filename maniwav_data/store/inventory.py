@@ -21,13 +21,13 @@ from maniwav_data.errors import WorkspaceError
 from .camera import camera_key, camera_label, camera_of, match_any
 from .episodes import Episode
 from .export_records import current_inputs, read_records
+from .files import EPISODES_FILE
 from .offset import CALIBRATION_FILE
 from .remote import is_url, object_info
 from .schema import validate
 from .workspace import Workspace
 
 INFO_FORMAT_VERSION = 1
-EPISODES_FILE = "episodes.parquet"
 AUGMENT_RUN = "augment/augment.json"
 
 

@@ -389,8 +389,34 @@ def _exported_frames(fmt: str, out: Path) -> list[int] | None:
 def damaged_training_exports(export: Path, folder: Path, max_keys: int = 12) -> list[Case]:
     """Chunks of a umi-zarr export folder (``export``) cut to half, with one bit flipped,
     or replaced by another chunk of the same array, each in a ZIP rebuilt with valid
-    CRC-32s: the torch loader must refuse every one by key, reading the whole dataset in
-    this process (its peak memory is this process's)."""
+    CRC-32s: the torch loader must refuse every one by key, reading the whole dataset.
+
+    The cases run in a fresh process, whose peak memory is theirs alone (in the caller's
+    process it would be whatever the caller peaked at before, a test suite's for one).
+    """
+    code = (
+        "import dataclasses, json, sys\n"
+        "from pathlib import Path\n"
+        "from maniwav_data.synth.hostile import _damaged_training_exports_here\n"
+        "cases = _damaged_training_exports_here(Path(sys.argv[1]), Path(sys.argv[2]), "
+        "int(sys.argv[3]))\n"
+        "print(json.dumps([dataclasses.asdict(c) for c in cases]))\n"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code, str(export), str(folder), str(max_keys)],
+        capture_output=True,
+        text=True,
+        timeout=TIME_LIMIT_S * 2 * max_keys,
+    )
+    if run.returncode != 0:
+        tail = run.stderr.strip().splitlines()[-1:] or ["no output"]
+        return [Case("damaged_training_exports", "reader process", "ok", f"died: {tail[0]}")]
+    return [Case(**doc) for doc in json.loads(run.stdout.strip().splitlines()[-1])]
+
+
+def _damaged_training_exports_here(export: Path, folder: Path, max_keys: int) -> list[Case]:
+    """:func:`damaged_training_exports` in this process (its peak memory is this
+    process's)."""
     import resource
 
     from maniwav_data.errors import ManiwavError

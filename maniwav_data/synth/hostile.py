@@ -416,8 +416,8 @@ def damaged_training_exports(export: Path, folder: Path, max_keys: int = 12) -> 
 
 def _damaged_training_exports_here(export: Path, folder: Path, max_keys: int) -> list[Case]:
     """:func:`damaged_training_exports` in this process (its peak memory is this
-    process's)."""
-    import resource
+    process's: VmHWM, as :data:`_CHILD` reads it; ru_maxrss keeps the parent's from
+    before the exec)."""
 
     from maniwav_data.errors import ManiwavError
     from maniwav_data.torch.store import ExportReader
@@ -458,7 +458,8 @@ def _damaged_training_exports_here(export: Path, folder: Path, max_keys: int) ->
                 problem = f"internal error {type(err).__name__}: {err}"
                 cases.append(Case("damaged_training_exports", name, "refused", problem))
             out.unlink()
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    status = Path("/proc/self/status").read_text().splitlines()
+    peak = next(int(x.split()[1]) for x in status if x.startswith("VmHWM")) / 1024
     return [replace(c, peak_mib=peak) for c in cases]
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import matplotlib.image
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -119,21 +120,12 @@ def episode_figure(
     wave.set_title(title, fontsize=10, loc="left")
 
     n_frames = features.shape[1]
-    extent = (
+    image = _log_mel_image(
+        spec,
+        features,
+        params,
         audio_t0_s - params.hop_s / 2,
         audio_t0_s + (n_frames - 0.5) * params.hop_s,
-        -0.5,
-        params.n_mels - 0.5,
-    )
-    image = spec.imshow(
-        features,
-        origin="lower",
-        aspect="auto",
-        extent=extent,
-        vmin=-1.0,
-        vmax=1.0,
-        cmap="magma",
-        interpolation="nearest",
     )
     _mel_axis(spec, params)
     box = spec.get_position()
@@ -165,6 +157,23 @@ def episode_figure(
     return _save(fig, path)
 
 
+def _log_mel_image(
+    ax: Axes, features: np.ndarray, params: LogMelParams, t0_s: float, t1_s: float
+) -> matplotlib.image.AxesImage:
+    """``features`` (``(n_mels, n_frames)`` in [-1, 1]) drawn on ``ax`` from ``t0_s`` to
+    ``t1_s``, one row a mel band, on the colour scale every log-mel image here shares."""
+    return ax.imshow(
+        features,
+        origin="lower",
+        aspect="auto",
+        extent=(t0_s, t1_s, -0.5, params.n_mels - 0.5),
+        vmin=-1.0,
+        vmax=1.0,
+        cmap="magma",
+        interpolation="nearest",
+    )
+
+
 def features_figure(
     path: Path, features: np.ndarray, title: str, params: LogMelParams = DEFAULT_PARAMS
 ) -> Path:
@@ -172,17 +181,7 @@ def features_figure(
     fig = Figure(figsize=(4.8, 2.2))
     fig.subplots_adjust(left=0.16, right=0.86, top=0.87, bottom=0.2)
     ax = fig.subplots()
-    n_frames = features.shape[1]
-    image = ax.imshow(
-        features,
-        origin="lower",
-        aspect="auto",
-        vmin=-1.0,
-        vmax=1.0,
-        cmap="magma",
-        extent=(0.0, n_frames * params.hop_s, -0.5, params.n_mels - 0.5),
-        interpolation="nearest",
-    )
+    image = _log_mel_image(ax, features, params, 0.0, features.shape[1] * params.hop_s)
     _mel_axis(ax, params)
     ax.set_xlabel("s")
     ax.set_title(title, fontsize=9, loc="left")
@@ -208,17 +207,7 @@ def small_spectrogram(
     # fixed pixel margins: room for the tick labels at this size, and nothing clipped
     left, right, bottom, top = 34 / w, 1 - 52 / w, 20 / h, 1 - 6 / h
     ax = fig.add_axes((left, bottom, right - left, top - bottom))
-    n_frames = features.shape[1]
-    image = ax.imshow(
-        features,
-        origin="lower",
-        aspect="auto",
-        vmin=-1.0,
-        vmax=1.0,
-        cmap="magma",
-        extent=(0.0, max(n_frames, 1) * params.hop_s, -0.5, params.n_mels - 0.5),
-        interpolation="nearest",
-    )
+    image = _log_mel_image(ax, features, params, 0.0, max(features.shape[1], 1) * params.hop_s)
     centres = mel_band_edges_hz(params)[1:-1]
     ticks = [0, params.n_mels - 1]
     ax.set_yticks(ticks)

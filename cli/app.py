@@ -27,8 +27,8 @@ from typer._types import TyperChoice
 from typer.core import TyperArgument
 from typer.models import ArgumentInfo, OptionInfo
 
-from maniwav_data import __version__
 from maniwav_data.errors import ExportError, ManiwavError, StorageError
+from maniwav_data.version import __version__
 
 from . import output
 from .output import MODE

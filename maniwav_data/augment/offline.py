@@ -38,7 +38,6 @@ from typing import Any, Literal
 import numpy as np
 import zarr
 
-from maniwav_data import __version__
 from maniwav_data.errors import ConfigError, InputError, StorageError, WorkspaceError
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
@@ -49,6 +48,7 @@ from maniwav_data.store.episodes import Episode, select
 from maniwav_data.store.location import Location
 from maniwav_data.store.remote import publishing, url_of
 from maniwav_data.store.workspace import Workspace
+from maniwav_data.version import __version__
 
 from .baselines import BaselineConfig
 from .mixer import MixConfig, MixKey, NoiseMixer, rms

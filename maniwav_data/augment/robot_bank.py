@@ -21,12 +21,12 @@ import numpy as np
 import soundfile as sf
 import soxr
 
-from maniwav_data import __version__
 from maniwav_data.errors import ConfigError, InputError, ManiwavError, MediaError
 from maniwav_data.media.audio import AudioDecoder
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path, write_json_atomic
 from maniwav_data.store.schema import validate
+from maniwav_data.version import __version__
 
 from .noise_bank import (
     AUDIO_EXTENSIONS,

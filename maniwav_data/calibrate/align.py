@@ -31,11 +31,11 @@ import numpy as np
 import scipy.fft
 import scipy.optimize
 
-from maniwav_data import __version__
 from maniwav_data.errors import CalibrationError, ConfigError, InputError
 from maniwav_data.store.location import parent_and_name
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
+from maniwav_data.version import __version__
 
 from .streams import AudioStream, WorkspaceStream, envelope, open_file_stream
 

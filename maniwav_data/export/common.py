@@ -27,7 +27,6 @@ from typing import Any
 
 import numpy as np
 
-from maniwav_data import __version__
 from maniwav_data.errors import ConfigError, ExportError, MediaError, WorkspaceError
 from maniwav_data.media.allocator import keep_large_blocks_mapped
 from maniwav_data.media.frames import FrameRequest, iter_frames
@@ -46,6 +45,7 @@ from maniwav_data.store.remote import is_url
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Recording, Workspace
 from maniwav_data.tags import TagReader
+from maniwav_data.version import __version__
 
 from .ownership import EXPORT_INFO_FILE, check_replaceable
 

@@ -27,7 +27,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
-from maniwav_data import __version__
 from maniwav_data.errors import (
     ConfigError,
     ManiwavError,
@@ -53,6 +52,7 @@ from maniwav_data.store.remote import REPLACING_SUFFIX
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
 from maniwav_data.tags import TagReader
+from maniwav_data.version import __version__
 
 from . import html as html_out
 from .augmentation import read_augmentation

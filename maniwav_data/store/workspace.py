@@ -39,10 +39,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import zarr
 
-from maniwav_data import __version__
 from maniwav_data.errors import SchemaError, WorkspaceError
 from maniwav_data.media.chapters import VideoChapter
 from maniwav_data.media.timebase import parse_fraction
+from maniwav_data.version import __version__
 
 from .checked import CheckedArray, open_checked, open_group_checked
 from .location import Location, user_cache_dir

@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from maniwav_data import __version__
 from maniwav_data.errors import CalibrationError, InputError
+from maniwav_data.version import __version__
 
 from .config import GRIPPER_DETECTION_THRESHOLD, NOMINAL_Z_M
 from .detect import TagDetections

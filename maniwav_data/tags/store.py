@@ -16,10 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from maniwav_data import __version__
 from maniwav_data.errors import SchemaError, WorkspaceError
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
+from maniwav_data.version import __version__
 
 from .config import DICTIONARY_SIZE, TagConfig
 from .detect import TagDetections

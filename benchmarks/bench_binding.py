@@ -26,7 +26,7 @@ from maniwav_data import Workspace, ingest
 
 
 def _ingest_s(src: Path, folder: Path, repeats: int, bind: bool) -> float:
-    run: Any = importlib.import_module("maniwav_data.ingest.run")
+    run: Any = importlib.import_module("maniwav_data.ingestion.run")
     original = run.bind_chunks
     if not bind:
         run.bind_chunks = lambda *args, **kwargs: None

@@ -26,7 +26,7 @@ from _common import generated_recording
 
 
 def build_workspace(root: Path, n_recordings: int, duration_s: float) -> Path:
-    from maniwav_data.ingest.run import ingest
+    from maniwav_data.ingestion.run import ingest
     from maniwav_data.store.episodes import write_episodes
     from maniwav_data.store.workspace import Workspace
     from maniwav_data.synth.episodes import frame_range_episodes

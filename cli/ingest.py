@@ -62,7 +62,7 @@ def ingest_command(
     # it); a value the user set is kept.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from maniwav_data.errors import ManiwavError
-    from maniwav_data.ingest.run import ingest
+    from maniwav_data.ingestion.run import ingest
     from maniwav_data.store.remote import as_path_or_url
 
     run_on = executor_config(executor, workers, scheduler)

@@ -63,7 +63,7 @@ def run_demo(
             earlier demo's folder (no :data:`DEMO_MARKER`), ``force`` or not.
     """
     from maniwav_data.calibrate.run import calibrate_latency
-    from maniwav_data.ingest.run import ingest
+    from maniwav_data.ingestion.run import ingest
 
     from . import synth
     from .augment import AugmentConfig, augment_workspace

@@ -22,7 +22,7 @@ from maniwav_data.calibrate.latency import CalibrationConfig
 from maniwav_data.calibrate.run import calibrate_latency
 from maniwav_data.errors import ConfigError, ExportError
 from maniwav_data.export import ExportOptions, export_workspace
-from maniwav_data.ingest.run import ingest
+from maniwav_data.ingestion.run import ingest
 from maniwav_data.store.episodes import write_episodes
 from maniwav_data.store.workspace import Workspace
 from maniwav_data.synth import RecordingSpec, Tap, write_recording

@@ -25,7 +25,7 @@ from maniwav_data.errors import ExportError
 from maniwav_data.execution.executor import DaskExecutor
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.sharded import export_sharded, shards_location
-from maniwav_data.ingest.run import ingest
+from maniwav_data.ingestion.run import ingest
 from maniwav_data.progress import ProgressEvent
 from maniwav_data.store.episodes import write_episodes
 from maniwav_data.store.workspace import Workspace

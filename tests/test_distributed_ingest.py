@@ -27,7 +27,7 @@ from maniwav_data.execution.executor import (
     make_executor,
     run_tasks,
 )
-from maniwav_data.ingest.run import ingest
+from maniwav_data.ingestion.run import ingest
 from maniwav_data.progress import ProgressEvent
 from maniwav_data.store.workspace import Workspace
 

@@ -30,7 +30,7 @@ from maniwav_data.errors import ConfigError, ExportError
 from maniwav_data.execution.executor import DaskExecutor
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.sharded import MARKER_SUFFIX, shards_location
-from maniwav_data.ingest.run import ingest
+from maniwav_data.ingestion.run import ingest
 from maniwav_data.progress import ProgressEvent
 from maniwav_data.store import remote
 from maniwav_data.store.episodes import write_episodes

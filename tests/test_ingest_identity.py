@@ -93,9 +93,7 @@ def test_the_summary_says_new_unchanged_moved_duplicated(card: Path, tmp_path: P
     }
 
 
-def test_next_step_is_split_only_when_there_is_something_new(
-    card: Path, tmp_path: Path, capsys
-):
+def test_next_step_is_split_only_when_there_is_something_new(card: Path, tmp_path: Path, capsys):
     """After "0 new" ingest still ended with "next: maniwav split ws"."""
     ws = tmp_path / "ws"
     assert main(["ingest", str(card), "-o", str(ws), "-j", "1"]) == 0

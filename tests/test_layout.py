@@ -6,16 +6,18 @@ type-only import is still a dependency a reader has to follow. Relative imports 
 resolved; ``from P import name`` is an import of ``P.name`` when that is a module, else of
 ``P`` (an import of a package is an import of its ``__init__``). Importing ``a.b.c`` runs
 ``a/__init__`` and ``a/b/__init__`` too, but those are not counted: the rules are about
-what a module names, and every module would otherwise "import" the root.
+what a module names, and every module would otherwise "import" the root. A package whose
+public names load on first use lists them in ``__init__.pyi``; its imports count as the
+package's.
 
 The layers, bottom up (a module may import its own layer and those listed for it):
 
-* base: ``maniwav_data.errors``, ``maniwav_data.progress`` and ``from maniwav_data import
-  __version__``; everyone may import them;
+* base: ``maniwav_data.errors``, ``maniwav_data.progress`` and ``maniwav_data.version``;
+  everyone may import them;
 * media (reading MP4s): base;
 * store (the workspace): base, media;
 * execution (the task pool): base;
-* the stages (ingest, calibrate, split, augment, export, report, tags, torch, deploy): base,
+* the stages (ingestion, calibrate, split, augment, export, report, tags, torch, deploy): base,
   media, store, execution, their own modules, and another stage only through its package
   (``maniwav_data.tags``, never ``maniwav_data.tags.plan``);
 * top (``maniwav_data/__init__.py``, ``demo.py``, ``torch/demo.py``, ``synth/``): anything.
@@ -36,13 +38,31 @@ from conftest import PROJECT_ROOT
 PACKAGE = "maniwav_data"
 PACKAGE_DIR = PROJECT_ROOT / PACKAGE
 
-BASE = {f"{PACKAGE}.errors", f"{PACKAGE}.progress"}
-STAGES = ("ingest", "calibrate", "split", "augment", "export", "report", "tags", "torch", "deploy")
+BASE = {f"{PACKAGE}.errors", f"{PACKAGE}.progress", f"{PACKAGE}.version"}
+STAGES = (
+    "ingestion",
+    "calibrate",
+    "split",
+    "augment",
+    "export",
+    "report",
+    "tags",
+    "torch",
+    "deploy",
+)
 LAYERS = ("media", "store", "execution")
 TOP_MODULES = {PACKAGE, f"{PACKAGE}.demo", f"{PACKAGE}.torch.demo"}
 # what each layer may import besides base and itself
 LAYER_MAY_IMPORT = {"base": (), "media": (), "store": ("media",), "execution": ()}
-ROOT_FILES = {"__init__.py", "errors.py", "progress.py", "demo.py", "py.typed"}
+ROOT_FILES = {
+    "__init__.py",
+    "__init__.pyi",
+    "errors.py",
+    "progress.py",
+    "version.py",
+    "demo.py",
+    "py.typed",
+}
 
 
 @dataclass(frozen=True)
@@ -86,9 +106,11 @@ def is_package(module: str) -> bool:
 
 
 def imports_of(module: str) -> list[Import]:
-    tree = ast.parse(MODULES[module].read_text(), filename=str(MODULES[module]))
+    path = MODULES[module]
+    stub = path.with_suffix(".pyi")
+    nodes = [n for p in (path, stub) if p.exists() for n in ast.walk(ast.parse(p.read_text()))]
     found = []
-    for node in ast.walk(tree):
+    for node in nodes:
         if isinstance(node, ast.Import):
             found += [
                 Import(module, alias.name, (), node.lineno)
@@ -133,15 +155,9 @@ def layer_of(module: str) -> str:
     raise AssertionError(f"{module} is in no layer or stage: add it to tests/test_layout.py")
 
 
-def is_version_import(imp: Import) -> bool:
-    return imp.target == PACKAGE and imp.names == ("__version__",)
-
-
 def allowed(imp: Import) -> bool:
     source, target = layer_of(imp.importer), layer_of(imp.target)
     if target == "base" or source == "top":
-        return True
-    if is_version_import(imp):
         return True
     if target == "top":
         return False
@@ -226,14 +242,7 @@ def test_no_import_cycles() -> None:
     # Every edge counts, a package's __init__ importing its own submodules included: a
     # submodule that imports its own package's __init__ back runs against a half-initialised
     # package (the order of first imports decides what works), so that is a cycle too.
-    # The one edge left out is `from maniwav_data import __version__`: the version is base
-    # (a constant bound first thing in the root __init__, which imports nothing else eagerly:
-    # its public names load on first use), whereas the root's TYPE_CHECKING imports name
-    # every stage and would put each module that reads the version in one big "cycle".
-    graph = {
-        module: {imp.target for imp in imports if not is_version_import(imp)}
-        for module, imports in GRAPH.items()
-    }
+    graph = {module: {imp.target for imp in imports} for module, imports in GRAPH.items()}
     cycles = strongly_connected(graph)
     lines = []
     for component in cycles:
@@ -285,3 +294,58 @@ def test_importing_a_light_module_loads_no_heavy_one(module: str, not_loaded: tu
     code = f"import sys, {module}; print(','.join(m for m in {not_loaded!r} if m in sys.modules))"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "", f"importing {module} loaded {done.stdout.strip()}"
+
+
+def test_no_module_below_the_top_imports_the_root_package() -> None:
+    upward = [
+        str(imp)
+        for imports in GRAPH.values()
+        for imp in imports
+        if imp.target == PACKAGE and layer_of(imp.importer) != "top"
+    ]
+    assert not upward, "imports of the root package from below it:\n" + "\n".join(upward)
+    # the check reads stubs too: the root's stub names every stage
+    assert f"{PACKAGE}.store.workspace" in {imp.target for imp in GRAPH[PACKAGE]}
+
+
+def test_every_module_imports_in_every_ordinary_form() -> None:
+    """``import a.b.c as x``, ``from a.b import c`` and ``a.b.c`` reach the module, and the
+    public names stay what they are documented to be whatever was imported before."""
+    code = r"""
+import importlib, sys, types
+import maniwav_data
+public = {name: getattr(maniwav_data, name) for name in maniwav_data.__all__}
+bad, skipped = [], []
+for name in sys.argv[1:]:
+    try:
+        importlib.import_module(name)
+    except ImportError as error:  # an optional dependency this machine lacks
+        if (getattr(error, "name", "") or "").startswith("maniwav_data"):
+            raise
+        skipped.append(name)
+        continue
+    head, _, leaf = name.rpartition(".")
+    forms = {}
+    try:
+        exec(f"import {name} as x", forms)
+        exec(f"from {head} import {leaf} as y" if head else f"import {name} as y", forms)
+        exec(f"import {name}", forms)
+        chained = eval(name, forms)
+    except Exception as error:
+        bad.append(f"{name}: {error!r}")
+        continue
+    if not (forms["x"] is forms["y"] is chained is sys.modules[name]):
+        bad.append(f"{name}: another object than the module")
+for name, value in public.items():
+    if getattr(maniwav_data, name) is not value or isinstance(value, types.ModuleType):
+        bad.append(f"maniwav_data.{name} is now {getattr(maniwav_data, name)!r}")
+print(len(skipped), *bad, sep="\n")
+"""
+    names = list(MODULES)
+    done = subprocess.run(
+        [sys.executable, "-c", code, *names], capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    skipped, *bad = done.stdout.splitlines()
+    assert not bad, "modules an ordinary import form does not reach:\n" + "\n".join(bad)
+    assert int(skipped) < len(names) // 4  # the check ran on most of the tree

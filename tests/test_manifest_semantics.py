@@ -14,7 +14,7 @@ import pytest
 
 from maniwav_data import Workspace, ingest
 from maniwav_data.errors import SchemaError
-from maniwav_data.ingest.discover import MAX_ID_CHARS
+from maniwav_data.ingestion.discover import MAX_ID_CHARS
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ from _distributed import s3_server, upload_tree
 
 from maniwav_data import Workspace, ingest
 from maniwav_data.errors import InputError
-from maniwav_data.ingest.discover import Discovery, discover
+from maniwav_data.ingestion.discover import Discovery, discover
 from maniwav_data.split import SplitOptions, split_workspace
 from maniwav_data.synth import (
     RecordingSpec,

@@ -26,7 +26,7 @@ from maniwav_data.calibrate.run import calibrate_latency
 from maniwav_data.errors import MediaError
 from maniwav_data.export import ExportOptions, export_workspace
 from maniwav_data.export.sharded import export_sharded
-from maniwav_data.ingest.run import ingest
+from maniwav_data.ingestion.run import ingest
 from maniwav_data.report import build_report
 from maniwav_data.split import split_workspace
 from maniwav_data.store.remote import local_source

@@ -227,7 +227,7 @@ def two_recordings(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list
 
     from _export_support import SPEC
 
-    from maniwav_data.ingest import IngestConfig
+    from maniwav_data.ingestion import IngestConfig
     from maniwav_data.synth import write_recording
 
     root = tmp_path_factory.mktemp("bound")

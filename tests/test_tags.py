@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from maniwav_data.errors import CalibrationError, InputError, SchemaError, WorkspaceError
-from maniwav_data.ingest.run import ingest
+from maniwav_data.ingestion.run import ingest
 from maniwav_data.split import SplitOptions
 from maniwav_data.store.workspace import Workspace
 from maniwav_data.synth.spec import RecordingSpec

@@ -9,50 +9,11 @@ windows (:mod:`.streams`). Python equivalent of the command::
     from maniwav_data import calibrate_latency
     result = calibrate_latency("./ws")
 
-The names below are imported on first use: aligning two audio files needs neither the
-video decoding of :mod:`.run` nor the scipy.signal/scipy.stats of the tap detector, and
-importing them would add to the memory of a long alignment.
+The names in ``__init__.pyi`` are imported on first use: aligning two audio files needs
+neither the video decoding of :mod:`.run` nor the scipy.signal/scipy.stats of the tap
+detector, and importing them would add to the memory of a long alignment.
 """
 
-from __future__ import annotations
+import lazy_loader
 
-import importlib
-from typing import TYPE_CHECKING, Any
-
-_PUBLIC = {
-    "CalibrationConfig": ".latency",
-    "TapConfig": ".latency",
-    "VisualConfig": ".latency",
-    "RecordingCalibration": ".result",
-    "CalibrationResult": ".run",
-    "calibrate_latency": ".run",
-    "calibrate_recording": ".run",
-}
-
-__all__ = [
-    "CalibrationConfig",
-    "CalibrationResult",
-    "RecordingCalibration",
-    "TapConfig",
-    "VisualConfig",
-    "calibrate_latency",
-    "calibrate_recording",
-]
-
-if TYPE_CHECKING:
-    from .latency import CalibrationConfig, TapConfig, VisualConfig
-    from .result import RecordingCalibration
-    from .run import CalibrationResult, calibrate_latency, calibrate_recording
-
-
-def __getattr__(name: str) -> Any:
-    module = _PUBLIC.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module, __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_PUBLIC})
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

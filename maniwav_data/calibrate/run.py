@@ -20,7 +20,6 @@ from typing import Any
 
 import numpy as np
 
-from maniwav_data import __version__
 from maniwav_data.errors import (
     CalibrationError,
     ConfigError,
@@ -37,6 +36,7 @@ from maniwav_data.store.offset import CALIBRATION_FILE
 from maniwav_data.store.remote import is_url, object_info
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import MANIFEST, Workspace
+from maniwav_data.version import __version__
 
 from .latency import (
     CHANNELS,
@@ -498,7 +498,7 @@ def open_source(
         WorkspaceError: when ``source`` is a folder that is not a workspace.
         InputError / MediaError: when the MP4 cannot be ingested.
     """
-    from maniwav_data.ingest import ingest  # ingest pulls in probing; not needed for a workspace
+    from maniwav_data.ingestion import ingest  # ingest pulls in probing; not needed for a workspace
 
     if isinstance(source, Workspace):
         yield source, True

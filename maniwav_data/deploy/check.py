@@ -129,7 +129,7 @@ def sample_rows(ds: Any, rows: np.ndarray, samples: int) -> np.ndarray:
 @contextlib.contextmanager
 def _open_recording(source: str | Path) -> Iterator[Any]:
     """The workspace ``source`` is, or a temporary one an MP4 is ingested into."""
-    from maniwav_data.ingest import ingest
+    from maniwav_data.ingestion import ingest
     from maniwav_data.store.workspace import Workspace
 
     path = Path(source)

@@ -4,7 +4,7 @@ Discovery names recordings by where they are (``SESSION-GX0042``), so the same c
 ingested again from a copy, another mount or a glob of its files used to become new
 recordings beside the old ones (duplicate episodes in train and validation). A recording
 is known by the fingerprints of its chapters (size and a sha256 of the first and last MiB,
-:func:`~maniwav_data.ingest.run.fingerprint`), which do not depend on the path:
+:func:`~maniwav_data.ingestion.run.fingerprint`), which do not depend on the path:
 
 - the same paths as a recording's are that recording: ``unchanged``, or ``changed`` in
   place (re-ingested under its id);

@@ -23,7 +23,6 @@ import numpy as np
 import zarr
 from zarr.codecs import BloscCodec
 
-from maniwav_data import __version__
 from maniwav_data.errors import InputError, ManiwavError, MediaError, StoredDataError
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.media.audio import AudioDecoder
@@ -43,6 +42,7 @@ from maniwav_data.store.location import Location
 from maniwav_data.store.remote import fingerprint_url, is_url, local_copies, source_names
 from maniwav_data.store.workspace import MANIFEST, RECORDINGS_DIR, REPAIR, Workspace, new_manifest
 from maniwav_data.store.writer_lock import workspace_lock
+from maniwav_data.version import __version__
 
 from .discover import DiscoveredRecording, discover
 from .identity import Matcher, split_by_camera

@@ -1,6 +1,6 @@
 """A recording's content identity: the fingerprints of its chapters, whatever their paths.
 
-Ingest (:mod:`maniwav_data.ingest.identity`) and merge (:mod:`.editing`) know a recording
+Ingest (:mod:`maniwav_data.ingestion.identity`) and merge (:mod:`.editing`) know a recording
 by it: the same chapters copied, moved or mounted elsewhere are the same recording.
 """
 

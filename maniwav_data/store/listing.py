@@ -1,6 +1,6 @@
 """What discovery sees of a folder or a storage prefix: relative POSIX paths, nothing else.
 
-:func:`maniwav_data.ingest.discover.discover` decides sessions, layouts, roles and chapters from a
+:func:`maniwav_data.ingestion.discover.discover` decides sessions, layouts, roles and chapters from a
 :class:`Listing` alone, so a local folder (:func:`list_folder`, an ``os.walk``) and an
 fsspec prefix (:func:`list_prefix`, one recursive ``find``) holding the same tree are
 discovered the same way by the same code. Nothing here opens a media file.

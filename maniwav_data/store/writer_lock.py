@@ -8,7 +8,7 @@ with a one-line error naming the stage and process that holds it (the lock is th
 kernel's, so a killed writer releases it with its last file descriptor).
 
 Object storage has no locks: there ingest merges its records into the manifest as it is
-when it writes (:func:`maniwav_data.ingest.run.ingest`), so two ingests into one workspace
+when it writes (:func:`maniwav_data.ingestion.run.ingest`), so two ingests into one workspace
 both stay recorded unless they write within the same moment.
 """
 

@@ -270,8 +270,8 @@ def fuzz_case(data: bytes, frames: int, samples: int, folder: Path, name: str) -
     original's ``frames``/``samples`` or differing from what the file holds
     (:func:`media_present`).
     """
-    from maniwav_data.ingest.discover import DiscoveredRecording
-    from maniwav_data.ingest.run import IngestConfig, fingerprint, ingest_recording
+    from maniwav_data.ingestion.discover import DiscoveredRecording
+    from maniwav_data.ingestion.run import IngestConfig, fingerprint, ingest_recording
     from maniwav_data.store.location import Location
 
     path = folder / f"{name}.mp4"

@@ -51,7 +51,7 @@ def write_training_export(root: str | Path, spec: TrainingExportSpec | None = No
     """
     from maniwav_data import synth
     from maniwav_data.export import export_workspace
-    from maniwav_data.ingest.run import ingest
+    from maniwav_data.ingestion.run import ingest
     from maniwav_data.split import split_workspace
 
     spec = spec or TrainingExportSpec()

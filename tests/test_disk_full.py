@@ -1,7 +1,7 @@
 """A full disk, for real: every stage and export format run on a small filesystem filled
 to leave a fraction of what the run writes, over an earlier good result (``--force``).
 
-Each must exit with the disk-full error and its exit code (export: 6, as the README says;
+Each must exit with the disk-full error and its exit code (export: 6, as docs/cli.md says;
 the others StorageError's 1), one line naming the path as the user will find it (never a
 hidden temporary), and keep the earlier result byte for byte, with no temporaries left.
 The filesystem is a size-limited tmpfs (maniwav_data.synth.hostile.small_fs): mounting it

@@ -150,7 +150,7 @@ def test_export_on_a_full_disk_is_one_line_naming_the_output(
     out.parent.mkdir()
     with file_size_limit(4096):
         code = main(["export", str(ws_copy), "-f", fmt, "-o", str(out), "-q"])
-    assert code == ExportError.exit_code  # the README's export code, also for a full disk
+    assert code == ExportError.exit_code  # docs/cli.md's export code, also for a full disk
     line = _error_line(capfd)
     assert str(out.parent) in line and "cannot write" in line, line
     assert list(out.parent.iterdir()) == []  # no output, no temporaries

@@ -180,16 +180,14 @@ def _video_stream(path: Path, size: int, fps: int, plan: ExportPlan) -> tuple[An
 
 
 def x264_options(options: ExportOptions) -> dict[str, str]:
-    """libx264 options of the LeRobot videos (also what bench_export.py measures)."""
+    """libx264 options of the LeRobot videos (bench_export.py times the same options)."""
     return {
         "crf": str(options.lerobot_crf),
         "g": str(options.lerobot_gop),
         "bf": "0",
-        # at 224 px, CRF 18 (bench_export.py's x264 table, docs/export.md, one thread):
-        # superfast encodes in 0.75 against veryfast's 0.94 ms a frame at +0.3 dB for ~17 %
-        # more bytes; fastdecode (CAVLC, no in-loop deblocking) takes the training loader's
-        # decode, paid every epoch, from 0.37 to 0.18 ms a frame and the encode to 0.58 ms,
-        # for ~8 % more bytes and 0.1-0.2 dB
+        # superfast: a faster encode than veryfast at the same quality for a few more
+        # bytes; fastdecode (CAVLC, no in-loop deblocking) halves the training loader's
+        # decode, paid every epoch (figures: docs/performance.md, Export)
         "preset": "superfast",
         "tune": "fastdecode",
     }
@@ -410,8 +408,8 @@ class _ImageStats:
         """Add ``(b, H, W, 3) uint8`` frames.
 
         Sums come from a 256-bin histogram per channel (exact, as the direct sums): axis-0
-        reductions over ``(n, 3)`` pixels cost 5 ms a 224x224 frame, more than its H.264
-        encoding; ``bincount`` costs 0.5 ms.
+        reductions over ``(n, 3)`` pixels cost more than the frame's H.264 encoding, a
+        ``bincount`` a tenth of that (docs/performance.md, Export).
         """
         flat = frames.reshape(-1, 3)
         self.frames += len(frames)

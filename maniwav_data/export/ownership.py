@@ -1,7 +1,7 @@
 """What an export may replace: only an earlier maniwav export, never a user's folder or file.
 
-``--force`` used to replace whatever stood at the output path, so ``-o datasets`` on a
-folder of the user's own deleted it whole. An export is recognised by its own manifest,
+``--force`` must not replace whatever stands at the output path: ``-o datasets`` on a
+folder of the user's own would delete it whole. An export is recognised by its own manifest,
 the export info (schemas/export.schema.json) every format writes: ``export_info.json`` at
 the root of a LeRobot, MCAP-folder or parquet export, the root attribute
 ``maniwav_export`` of a UMI zarr (folder or ``.zarr.zip``) and the ``maniwav.export``

@@ -1,8 +1,8 @@
 """Which recording of a workspace a discovered capture is: identity by content, not path.
 
-Discovery names recordings by where they are (``SESSION-GX0042``), so the same card
-ingested again from a copy, another mount or a glob of its files used to become new
-recordings beside the old ones (duplicate episodes in train and validation). A recording
+Discovery names recordings by where they are (``SESSION-GX0042``), so by name alone the
+same card ingested again from a copy, another mount or a glob of its files would become
+new recordings beside the old ones (duplicate episodes in train and validation). A recording
 is known by the fingerprints of its chapters (size and a sha256 of the first and last MiB,
 :func:`~maniwav_data.ingest.run.fingerprint`), which do not depend on the path:
 

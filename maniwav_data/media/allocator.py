@@ -4,19 +4,15 @@ glibc's ``malloc`` serves a block of at least its mmap threshold from a memory m
 own, returned to the system on ``free``, and a smaller one from a heap (one per thread,
 up to 8 per core), whose free space it keeps. The threshold starts at 128 KiB and rises to
 the size of every mapped block freed, up to 32 MiB, so after the first 2.7K frame buffer
-of a closed decoder (8.2 MB), every later frame buffer, frame batch and encoder buffer
-lives in the heaps of threads that come and go with each episode. Their free space is
-seldom where the next episode's threads allocate: measured on a lerobot export of 4
-episodes of 60 s (docs/export.md), the heaps held 170-200 MB free while 175 MB was in use,
-and the peak resident memory rose by that much after the first episode.
+of a closed decoder, every later frame buffer, frame batch and encoder buffer lives in the
+heaps of threads that come and go with each episode. Their free space is seldom where the
+next episode's threads allocate, so peak memory grows with the episodes.
 
 :func:`keep_large_blocks_mapped` fixes the threshold (which also stops it rising), so
-blocks of 1 MiB and more are always mapped and go back on ``free``: the same export's peak
-stayed within 50 MB of one episode's. What it costs is a page fault per 4 KiB each time
-such a block is first written: about 0.5 ms a MB, 2.4 ms for a batch of 32 frames of 224 px
-against 0.15 ms from a heap (0.07 ms a frame, under 1 % of decoding one). What it changes
-is the whole process, for as long as it lives, which is why the exports call it (the
-tool's processes spend their life decoding) and nothing else does.
+blocks of 1 MiB and more are always mapped and go back on ``free``; the cost is a page
+fault per 4 KiB the first time such a block is written (docs/performance.md, Export).
+It changes the whole process for as long as it lives, which is why the exports call it
+(the tool's processes spend their life decoding) and nothing else does.
 """
 
 from __future__ import annotations

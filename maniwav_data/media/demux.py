@@ -3,8 +3,8 @@
 PyAV's ``container.demux(stream)`` reads every packet of every track and drops those of the
 other tracks itself, so a pass over the audio or the telemetry of a GoPro file reads the
 whole file, video included (nearly all of its bytes). Marked discarded, the other tracks'
-samples are skipped by FFmpeg's demuxer instead: on the 30 s 2.7K benchmark clip the audio
-pass reads 9 of 46 MB and the telemetry pass 1.5 MB, with the same packets.
+samples are skipped by FFmpeg's demuxer instead, with the same packets: the audio pass
+reads a fifth of the file (docs/performance.md, Ingest).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Any
 
 import av.stream
 
-# Stream.discard is in PyAV 18 (not in 14); an older PyAV reads every track, as before
+# Stream.discard is in PyAV 18 (not in 14); an older PyAV reads every track
 _DISCARD_ALL = getattr(getattr(av.stream, "Discard", None), "all", None)
 
 

@@ -125,7 +125,7 @@ def mel_power_db(
 def _stft_setup(params: LogMelParams) -> tuple[np.ndarray, scipy.sparse.csr_matrix]:
     """``(n_fft,) float32`` window and ``(n_mels, 1 + n_fft // 2) float32`` sparse Slaney
     filterbank of ``params``, built once per process (rebuilding the filterbank on every
-    call cost 8 ms, more than the transform itself)."""
+    call cost more than the transform itself)."""
     import librosa  # imported on use: the training adapter installs without it (ast, raw)
 
     window = librosa.filters.get_window("hann", params.win_length, fftbins=True)
@@ -147,13 +147,13 @@ def _mel_power(y: np.ndarray, params: LogMelParams) -> np.ndarray:
     """``(n_mels, 1 + len(y) // hop) float32`` power mel spectrogram: what
     ``librosa.feature.melspectrogram(center=True, pad_mode="constant", window="hann")``
     computes, with the frames cut as a strided view and one batched ``rfft`` (librosa's
-    per-call setup was most of its 20 ms on a 2 s window)."""
+    per-call setup is most of its time on a 2 s window)."""
     window, fb = _stft_setup(params)
     half = params.n_fft // 2
     padded = np.pad(y, (half, half))
     frames = np.lib.stride_tricks.sliding_window_view(padded, params.n_fft)[:: params.hop_length]
-    # scipy's pocketfft, not numpy's: on a freshly allocated (201, 400) block numpy's rfft
-    # took 1.8 ms against scipy's 0.3 ms here
+    # scipy's pocketfft, not numpy's: several times faster on a freshly allocated block
+    # (docs/performance.md, Training loader)
     spectrum = scipy.fft.rfft(frames * window, axis=1, overwrite_x=True)
     power = (spectrum.real**2 + spectrum.imag**2).astype(np.float32)
     return fb @ power.T
@@ -310,8 +310,8 @@ class _SincPlan:
     ``S = orig * group`` samples, the ``group`` blocks of row ``r`` read row ``r`` and the
     first ``taps - orig`` samples of row ``r + 1``: ``rows[:-1] @ top + rows[1:, :L] @
     bottom`` with banded matrices ``top (S, group * new)`` and ``bottom (L, group * new)``.
-    Two contiguous products (0.36 ms for a 2 s window at 48 kHz) instead of the 14 narrow
-    ones of a per-row-of-``orig`` loop (1 ms); the result equals it to float64 rounding.
+    Two contiguous products instead of the 14 narrow ones of a per-row-of-``orig`` loop
+    (a third of its time); the result equals it to float64 rounding.
     """
 
     orig: int
@@ -405,7 +405,7 @@ def _symmetric_hann(n: int) -> np.ndarray:
 def _kaldi_mel_sparse(params: AstParams = DEFAULT_AST) -> scipy.sparse.csr_matrix:
     """:func:`kaldi_mel_filters` transposed, sparse: ``(num_mel_bins, fft_length // 2 + 1)``.
     Each FFT bin lies in at most two triangles, so the product reads about 2 of every 64
-    weights the dense one multiplies (0.26 ms of a 2 s window's 1.1 ms went to zeros)."""
+    weights the dense one multiplies (a quarter of the dense chain's time went to zeros)."""
     return scipy.sparse.csr_matrix(kaldi_mel_filters(params).T)
 
 

@@ -47,10 +47,10 @@ class FrameRequest:
             2704x2028) so that the resize keeps the aspect ratio.
         threads: decoder threads; 0 lets FFmpeg choose.
         skip_loop_filter: skip H.264/HEVC in-loop deblocking (FFmpeg's
-            ``skip_loop_filter=all``). Decoding costs about 20 % less on a deblocked 2.7K
-            stream, but every frame differs slightly from the exact decode and the
-            difference drifts until the next keyframe (worst frame 49.0 dB PSNR at 224x224
-            on a 30-frame GOP; invisible after a 9x area reduction, not meant for full size).
+            ``skip_loop_filter=all``). Decoding a deblocked stream is cheaper, but every
+            frame differs slightly from the exact decode and the difference drifts until
+            the next keyframe: invisible after a 9x area reduction, not meant for full size
+            (figures: docs/performance.md, Export).
             Off here; the 224 px exports turn it on for sources at least 4x their image size
             (``ExportOptions.decode_skip_loop_filter``).
         segment_decoders: with ``size`` set, decode keyframe-aligned pieces of the range
@@ -109,9 +109,8 @@ def link_request_filters(
         # scaled straight into planar RGB, then repacked (a shuffle, no arithmetic): each
         # output pixel gets its own chroma and swscale's vectorised planar writer, where
         # scaling into packed rgb24 runs the vertical filter in C and shares one chroma
-        # sample between two pixels. 2028^2 to 224^2: 0.3 ms a frame less, and a worst
-        # frame of 54.7-59.2 dB from an exact float conversion + area average instead of
-        # 42.2-43.9 dB with a colour cast (bench_export.py prints both)
+        # sample between two pixels: faster, and without packed rgb24's colour cast
+        # (bench_export.py prints both; docs/performance.md, Export)
         planar = graph.add("format", "gbrp")
         scale.link_to(planar)
         last = planar
@@ -290,7 +289,7 @@ def _decode_pieces(
             container, stream = _open(path, name, request, 1)
             with container:
                 # one slice thread: the decoders already fill the cores, and swscale's
-                # slice threads cost hand-offs (1.6-1.8 against 1.8-2.3 ms of CPU a frame)
+                # slice threads cost hand-offs
                 graph = _graph(stream, request, threads=1)
                 for j in range(w, len(pieces), decoders):
                     a, b = pieces[j]
@@ -323,7 +322,7 @@ def _decode_pieces(
             del value
             for k, index in enumerate(indices):
                 # a copy: a view would keep the whole piece alive for as long as a consumer
-                # keeps one of its frames (0.02 ms a frame)
+                # keeps one of its frames (the copy is cheap)
                 yield index, frames[k].copy()
             # the piece's memory goes back now, not when the next piece has arrived
             del frames

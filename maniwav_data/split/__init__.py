@@ -153,7 +153,7 @@ def source_of(by: str | None, options: SplitOptions) -> str:
 
     Raises:
         ConfigError: ``by`` names another source than such an option (``--csv`` with
-            ``--by file`` used to be ignored, and the table split by file).
+            ``--by file`` is refused, not ignored).
     """
     implied = [
         (source, flag)

@@ -20,8 +20,8 @@ the crc32c of the owner (recording or episode id), the array's name and the key 
 by the chunk's stored bytes, and the chunk's length; the root group gets
 ``chunk_binding: 1``. Reading a bound store, every chunk fetched is checked against its
 array's table (:class:`_BoundStore`), so a chunk that is not the one written there, or cut
-short, is refused by name wherever it is read. A store written before binding (no
-``chunk_binding`` attribute) is read as before; ``maniwav ingest --force`` rebinds it.
+short, is refused by name wherever it is read. A store without the ``chunk_binding``
+attribute is read unbound; ``maniwav ingest --force`` rebinds it.
 """
 
 from __future__ import annotations

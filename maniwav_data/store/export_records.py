@@ -39,8 +39,8 @@ def _content_print(record: Mapping[str, Any] | None) -> str:
 
 def episode_row(e: Episode) -> list[Any]:
     """What an export takes from an episode: its id, recording, frame and audio bounds,
-    task and whether it has poses (not its exclusion note: a marked episode is exported
-    as before)."""
+    task and whether it has poses (not its exclusion note: a marked episode is still
+    exported)."""
     return [
         str(e.episode_id),
         str(e.recording_id),

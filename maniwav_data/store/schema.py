@@ -40,8 +40,8 @@ def load_schema(name: str) -> dict[str, Any]:
         text = resources.files("maniwav_data.schemas").joinpath(f"{name}.schema.json").read_text()
     except FileNotFoundError as err:
         raise SchemaError(f"no schema named {name!r}") from err
-    # not checked against the 2020-12 meta-schema here: that costs ~0.1 s of every command's
-    # run, and the schemas are package data checked once by tests/test_schemas.py
+    # not checked against the 2020-12 meta-schema here: that is a noticeable part of every
+    # command's start-up (docs/performance.md), and the schemas are package data checked once by tests/test_schemas.py
     schema: dict[str, Any] = json.loads(text)
     return schema
 

@@ -113,7 +113,7 @@ class DatasetConfig:
         blas_threads: BLAS threads (numpy's OpenBLAS) of each process that builds samples,
             set on its first sample with threadpoolctl, as the reference does
             (``threadpool_limits(1)``): parallelism comes from DataLoader workers, and
-            competing BLAS threads make the log-mel's matrix product 3x slower on 2 cores.
+            competing BLAS threads make the log-mel's matrix product several times slower.
             ``None`` leaves the process's setting alone.
         overlap_decode: outside DataLoader workers (``num_workers=0``), use threads: a
             single sample decodes its images in a pool thread while its audio features are

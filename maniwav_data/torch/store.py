@@ -7,10 +7,10 @@ array is read by byte range, so a 2 s audio window costs one ``pread`` of 384 kB
 large its chunk is.
 
 Why not ``zarr.open`` for the reads: every zarr 3 read hands the request to zarr's event
-loop thread and waits for it, 1-5 ms per call on a busy 2-core machine, while decoding a
-224x224 JPEG XL frame takes 2 ms; a sample reads three or four arrays. The layout is plain
-zarr v2 (``.zmetadata``/``.zarray`` JSON, chunk keys ``i.j.k``, numcodecs codecs), so
-this module reads the chunks itself: metadata from the store's JSON, bytes with
+loop thread and waits for it, which can cost more than decoding a 224x224 frame
+(docs/performance.md, Training loader); a sample reads three or four arrays. The layout
+is plain zarr v2 (``.zmetadata``/``.zarray`` JSON, chunk keys ``i.j.k``, numcodecs
+codecs), so this module reads the chunks itself: metadata from the store's JSON, bytes with
 ``os.pread`` (a ZIP's entries are stored uncompressed, so an entry is a byte range of
 the file), decoding with the codec the ``.zarray`` names. Chunks are what zarr would
 decode (the tests compare every array with zarr's own reading of the same store).
@@ -23,8 +23,8 @@ by ``maniwav_data.export.zarr_v2``: per key, the CRC-32 of the key and the chunk
 and its length) before it is decoded, so a chunk cut short, swapped with another or
 replaced (also inside a ZIP rebuilt with valid CRC-32s, and in a folder store, which has
 none) is refused by name. A JPEG must also end with its EOI marker: libjpeg decodes a cut
-stream and fills the missing rows with grey. An export whose info names no table
-(written before tables) is read with the ZIP CRCs alone.
+stream and fills the missing rows with grey. An export whose info names no table is read
+with the ZIP CRCs alone.
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ class _JpegXlDecoder:
 
     Decoding is one ``imagecodecs.jpegxl_decode`` call with the codec's stored settings;
     registering the export's numcodecs class instead would import the export stage
-    (pandas, pyarrow: 70 MiB and a second or two) into every training process.
+    (pandas, pyarrow: a large, slow import) into every training process.
     """
 
     def __init__(self, config: dict[str, Any]) -> None:

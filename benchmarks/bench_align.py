@@ -11,8 +11,8 @@ own, which reports its peak resident memory (``ru_maxrss``, imports included) an
    process: the command's imports and its JSON summary too);
 3. ``whole``: lags up to the file's length (the envelope pass over the whole target,
    then the full-rate pass near its peak);
-4. ``baseline`` (the shortest pair only; at 2 h it needs 5.5 GB): what the command did
-   before, both files decoded whole as float64, then the same default search.
+4. ``baseline`` (the shortest pair only; at 2 h it needs 5.5 GB): the naive way,
+   both files decoded whole as float64, then the same default search.
 
 Printed per length: MB and seconds of each, the lag error in samples, the ratios to the
 shortest length (memory flat, time at most linear) and to the baseline.

@@ -1,6 +1,6 @@
 """What binding chunks to their place costs (store/checked.py): ingest with and without
 ``bind_chunks``, and a whole read of a recording's audio from a bound store and from the
-same store with its tables removed (read as a store written before binding), medians of
+same store with its tables removed (read as an unbound store), medians of
 a few runs in the same process, as ratios bound/unbound.
 
 Run: ``python benchmarks/bench_binding.py [--recording PATH] [--repeats N]`` (default: the

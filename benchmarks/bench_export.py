@@ -2,7 +2,7 @@
 
 Speed: on a generated 2704x2028 59.94 fps H.264 recording (``--preset veryfast``, 2
 B-frames: CABAC and in-loop deblocking as cameras encode, so the exports' skipped
-deblocking counts; ``--preset ultrafast`` for the old clip), in one run, in alternating
+deblocking counts; ``--preset ultrafast`` for the generator's own), in one run, in alternating
 rounds (decode-only, decode+scale, umi-zarr, lerobot, then the same in reverse, and so on):
 
 - decode-only: PyAV decodes every frame with N frame threads, default decoder settings (the
@@ -325,8 +325,8 @@ def _clip_frames(
     path: Path, threads: int, skip: bool, n: int | None = None, before: bool = False
 ) -> list[np.ndarray]:
     """224 px frames of a plain MP4 (its first ``n``) through the exports' own crop + area
-    filter graph, or with ``before`` the graph before issue 18 (area-scaled straight into
-    packed rgb24)."""
+    filter graph, or with ``before`` the packed-rgb24 graph (area-scaled straight into
+    packed rgb24, the baseline of the quality lines)."""
     return [rgb for _, rgb in _decoded_224(path, threads, skip, n, before)]
 
 
@@ -348,7 +348,7 @@ def _decoded_224(
 
 
 def _packed_graph(stream: av.VideoStream) -> av.filter.Graph:
-    """The frame path before issue 18: centre crop, area scale into packed rgb24."""
+    """The packed-rgb24 frame path: centre crop, area scale straight into packed rgb24."""
     ctx = stream.codec_context
     side = min(ctx.width, ctx.height)
     graph = av.filter.Graph()

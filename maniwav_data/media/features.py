@@ -138,8 +138,8 @@ def _stft_setup(params: LogMelParams) -> tuple[np.ndarray, scipy.sparse.csr_matr
         fmax=params.f_max_hz,
     ).astype(np.float32)
     window.setflags(write=False)
-    # sparse: each bin lies in at most two triangles, and the dense product was a fifth
-    # of the log-mel's time
+    # sparse: each bin lies in at most two triangles, so the dense product spends most of
+    # its time on zeros (docs/performance.md, Training loader)
     return window, scipy.sparse.csr_matrix(fb)
 
 

@@ -307,7 +307,134 @@ def _iso(dt: datetime) -> str:
     return dt.astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 
 
+def _add_video_stream(
+    out: av.container.OutputContainer, spec: RecordingSpec, timing: Timing, part: _Part
+) -> av.video.stream.VideoStream:
+    """The video track: fixed GOP without scene cuts, so keyframes fall where GoPro puts them."""
+    gop, bf, crf = spec.gop, spec.b_frames, spec.video_crf
+    if spec.video_codec == "h264":
+        vs = out.add_stream("libx264", rate=spec.frame_rate)
+        vs.options = {
+            "preset": spec.video_preset,
+            "crf": str(crf),
+            "x264-params": f"keyint={gop}:min-keyint={gop}:scenecut=0:bframes={bf}",
+        }
+    else:
+        vs = out.add_stream("libx265", rate=spec.frame_rate)
+        vs.options = {
+            "preset": spec.video_preset,
+            "crf": str(crf),
+            "x265-params": (
+                f"log-level=error:keyint={gop}:min-keyint={gop}:scenecut=0:bframes={bf}:open-gop=0"
+            ),
+        }
+        vs.codec_tag = "hvc1"
+    vs.width, vs.height = spec.width, spec.height
+    vs.pix_fmt = "yuv420p"
+    vs.time_base = timing.video_time_base
+    vs.codec_context.time_base = timing.video_time_base
+    vs.codec_context.gop_size = gop
+    vs.codec_context.max_b_frames = bf
+    vs.metadata["handler_name"] = _HANDLER_VIDEO[spec.video_codec]
+    if part.timecode is not None:
+        vs.metadata["timecode"] = part.timecode
+    return vs
+
+
+def _add_audio_stream(
+    out: av.container.OutputContainer, spec: RecordingSpec
+) -> av.audio.stream.AudioStream:
+    """The audio track, in samples as its time base."""
+    as_ = out.add_stream(spec.audio_codec, rate=spec.audio_rate_hz)
+    assert isinstance(as_, av.audio.stream.AudioStream)
+    as_.layout = _layout(spec)
+    as_.time_base = Fraction(1, spec.audio_rate_hz)
+    if spec.audio_codec == "aac":
+        as_.bit_rate = 96_000 * spec.audio_channels
+    as_.metadata["handler_name"] = "GoPro AAC"
+    return as_
+
+
+def _layout(spec: RecordingSpec) -> str:
+    return "stereo" if spec.audio_channels == 2 else "mono"
+
+
+class _SideTracks:
+    """Muxes the audio frames and gpmd payloads of a part in step with its video.
+
+    Each :meth:`mux_until` writes whatever audio and telemetry starts by a time, so the
+    container interleaves the tracks as a camera does rather than appending them.
+    """
+
+    def __init__(
+        self,
+        out: av.container.OutputContainer,
+        plan: _Plan,
+        part: _Part,
+        audio_stream: av.audio.stream.AudioStream,
+    ) -> None:
+        spec = plan.spec
+        self.out = out
+        self.audio_stream = audio_stream
+        self.data_stream = None
+        self.payloads: list[tuple[int, int, bytes]] = []
+        if spec.imu:
+            self.data_stream = out.add_data_stream("bin_data")
+            self.data_stream.time_base = data_time_base(spec)
+            self.data_stream.metadata["handler_name"] = "GoPro MET"
+            self.payloads = _payloads(plan, part)
+        self.audio = plan.audio[part.audio]
+        self.pcm16 = to_int16(self.audio) if spec.audio_codec == "pcm_s16le" else None
+        self.layout = _layout(spec)
+        self.rate = spec.audio_rate_hz
+        self.audio_off = float(plan.timing.audio_start_s(self.rate))
+        self.data_tb = data_time_base(spec)
+        self.a_pos = 0
+        self.p_idx = 0
+
+    def mux_until(self, t_s: float) -> None:
+        """Mux the audio frames and payloads that start by ``t_s`` (video clock)."""
+        self._mux_audio_until(t_s)
+        self._mux_payloads_until(t_s)
+
+    def _mux_audio_until(self, t_s: float) -> None:
+        n_audio = self.audio.shape[0]
+        while self.a_pos < n_audio and self.audio_off + self.a_pos / self.rate <= t_s:
+            a_pos = self.a_pos
+            e = min(a_pos + AUDIO_FRAME_SAMPLES, n_audio)
+            if self.pcm16 is not None:
+                frame = av.AudioFrame.from_ndarray(
+                    np.ascontiguousarray(self.pcm16[a_pos:e].reshape(1, -1)),
+                    format="s16",
+                    layout=self.layout,
+                )
+            else:
+                frame = av.AudioFrame.from_ndarray(
+                    np.ascontiguousarray(self.audio[a_pos:e].T), format="fltp", layout=self.layout
+                )
+            frame.sample_rate = self.rate
+            frame.pts = a_pos
+            frame.time_base = self.audio_stream.time_base
+            for packet in self.audio_stream.encode(frame):
+                self.out.mux(packet)
+            self.a_pos = e
+
+    def _mux_payloads_until(self, t_s: float) -> None:
+        while self.data_stream is not None and self.p_idx < len(self.payloads):
+            pts, duration, data = self.payloads[self.p_idx]
+            if float(pts * self.data_tb) > t_s:
+                break
+            packet = av.Packet(data)
+            packet.stream = self.data_stream
+            packet.time_base = self.data_tb
+            packet.pts = packet.dts = pts
+            packet.duration = duration
+            self.out.mux(packet)
+            self.p_idx += 1
+
+
 def _encode(path: Path, plan: _Plan, part: _Part, renderer: PictureSource) -> None:
+    """Mux one part into an MP4 at ``path``, then write its track delays and GoPro boxes."""
     spec, timing = plan.spec, plan.timing
     options = {"movie_timescale": str(timing.movie_timescale), "movflags": "use_metadata_tags"}
     try:
@@ -320,110 +447,29 @@ def _encode(path: Path, plan: _Plan, part: _Part, renderer: PictureSource) -> No
         out.metadata["camera_model"] = spec.camera_model
         out.metadata["camera_serial"] = spec.camera_serial
         out.metadata["firmware"] = spec.firmware
-
-        gop, bf, crf = spec.gop, spec.b_frames, spec.video_crf
-        if spec.video_codec == "h264":
-            vs = out.add_stream("libx264", rate=spec.frame_rate)
-            vs.options = {
-                "preset": spec.video_preset,
-                "crf": str(crf),
-                "x264-params": f"keyint={gop}:min-keyint={gop}:scenecut=0:bframes={bf}",
-            }
-        else:
-            vs = out.add_stream("libx265", rate=spec.frame_rate)
-            vs.options = {
-                "preset": spec.video_preset,
-                "crf": str(crf),
-                "x265-params": (
-                    f"log-level=error:keyint={gop}:min-keyint={gop}:scenecut=0:"
-                    f"bframes={bf}:open-gop=0"
-                ),
-            }
-            vs.codec_tag = "hvc1"
-        vs.width, vs.height = spec.width, spec.height
-        vs.pix_fmt = "yuv420p"
-        vs.time_base = timing.video_time_base
-        vs.codec_context.time_base = timing.video_time_base
-        vs.codec_context.gop_size = gop
-        vs.codec_context.max_b_frames = bf
-        vs.metadata["handler_name"] = _HANDLER_VIDEO[spec.video_codec]
-        if part.timecode is not None:
-            vs.metadata["timecode"] = part.timecode
-
-        layout = "stereo" if spec.audio_channels == 2 else "mono"
-        as_ = out.add_stream(spec.audio_codec, rate=spec.audio_rate_hz)
-        assert isinstance(as_, av.audio.stream.AudioStream)
-        as_.layout = layout
-        as_.time_base = Fraction(1, spec.audio_rate_hz)
-        if spec.audio_codec == "aac":
-            as_.bit_rate = 96_000 * spec.audio_channels
-        as_.metadata["handler_name"] = "GoPro AAC"
-
-        ds = None
-        payloads: list[tuple[int, int, bytes]] = []
-        if spec.imu:
-            ds = out.add_data_stream("bin_data")
-            ds.time_base = data_time_base(spec)
-            ds.metadata["handler_name"] = "GoPro MET"
-            payloads = _payloads(plan, part)
-
-        audio = plan.audio[part.audio]
-        pcm16 = to_int16(audio) if spec.audio_codec == "pcm_s16le" else None
-        n_audio = audio.shape[0]
-        rate = spec.audio_rate_hz
-        audio_off = float(timing.audio_start_s(rate))
-        data_tb = data_time_base(spec)
+        vs = _add_video_stream(out, spec, timing, part)
+        as_ = _add_audio_stream(out, spec)
+        side = _SideTracks(out, plan, part, as_)
         fd = float(timing.frame_duration_s)
-        a_pos = 0
-        p_idx = 0
-
-        def push_until(t_s: float) -> None:
-            nonlocal a_pos, p_idx
-            while a_pos < n_audio and audio_off + a_pos / rate <= t_s:
-                e = min(a_pos + AUDIO_FRAME_SAMPLES, n_audio)
-                if pcm16 is not None:
-                    frame = av.AudioFrame.from_ndarray(
-                        np.ascontiguousarray(pcm16[a_pos:e].reshape(1, -1)),
-                        format="s16",
-                        layout=layout,
-                    )
-                else:
-                    frame = av.AudioFrame.from_ndarray(
-                        np.ascontiguousarray(audio[a_pos:e].T), format="fltp", layout=layout
-                    )
-                frame.sample_rate = rate
-                frame.pts = a_pos
-                frame.time_base = as_.time_base
-                for packet in as_.encode(frame):
-                    out.mux(packet)
-                a_pos = e
-            while ds is not None and p_idx < len(payloads):
-                pts, duration, data = payloads[p_idx]
-                if float(pts * data_tb) > t_s:
-                    break
-                packet = av.Packet(data)
-                packet.stream = ds
-                packet.time_base = data_tb
-                packet.pts = packet.dts = pts
-                packet.duration = duration
-                out.mux(packet)
-                p_idx += 1
-
         tb = timing.video_time_base
         for number in plan.frame_numbers[part.frames]:
             local = int(number) - part.origin
-            push_until(local * fd + 0.1)
+            side.mux_until(local * fd + 0.1)
             frame = renderer.video_frame(int(number))
             frame.pts = local * timing.frame_ticks
             frame.time_base = tb
             for packet in vs.encode(frame):
                 out.mux(packet)
-        push_until(float("inf"))
+        side.mux_until(float("inf"))
         for packet in vs.encode(None):
             out.mux(packet)
         for packet in as_.encode(None):
             out.mux(packet)
+    _patch_delays(path, spec, timing)
 
+
+def _patch_delays(path: Path, spec: RecordingSpec, timing: Timing) -> None:
+    """Write each track's start offset as an empty edit, plus GoPro's ``FIRM``/``GPMF`` boxes."""
     ts = timing.movie_timescale
     delays = {
         b"vide": timing.video_delay_s * ts,

@@ -294,84 +294,19 @@ def write_umi_session(
         raise ConfigError(f"n_demos must be >= 0, got {n_demos}")
     root = Path(root)
     raw = root / "raw_videos"
-    elapsed = 0.0
-
-    def next_spec(**changes: Any) -> RecordingSpec:
-        nonlocal elapsed
-        s = dataclasses.replace(spec, **_advance(spec, elapsed), **changes)
-        elapsed += s.duration_s + GAP_BETWEEN_RECORDINGS_S
-        return s
-
-    mapping_spec = next_spec(duration_s=spec.duration_s + 2.0, taps=(), seed=spec.seed + 1000)
-    cal_spec = next_spec(taps=(), seed=spec.seed + 2000)
-    demo_specs = [next_spec(seed=spec.seed + 1 + k) for k in range(n_demos)]
-
+    mapping_spec, cal_spec, *demo_specs = _session_specs(spec, n_demos)
     mapping = write_recording(raw / "mapping.mp4", mapping_spec)
     cal = write_recording(raw / "gripper_calibration" / gopro_name(1, 2), cal_spec)
     demos = [write_recording(raw / gopro_name(1, 3 + k), s) for k, s in enumerate(demo_specs)]
     demo_dirs = [f"demo_{s.camera_serial}_{_folder_stamp(s)}" for s in demo_specs]
-
     if processed:
-        demos_root = root / "demos"
-        mapping = dataclasses.replace(
-            mapping, path=_move_like_umi(root, mapping.path, demos_root / "mapping")
-        )
-        cal_dir = (
-            demos_root / f"gripper_calibration_{cal_spec.camera_serial}_{_folder_stamp(cal_spec)}"
-        )
-        cal = dataclasses.replace(cal, path=_move_like_umi(root, cal.path, cal_dir))
-        moved = []
-        for d, truth in zip(demo_dirs, demos, strict=True):
-            moved.append(
-                dataclasses.replace(truth, path=_move_like_umi(root, truth.path, demos_root / d))
-            )
-        demos = moved
-        for truth in [mapping, cal, *demos]:
-            _write_imu_json(truth.path.parent / "imu_data.json", truth)
-        _write_camera_trajectory(demos_root / "mapping" / "mapping_camera_trajectory.csv", mapping)
-        for truth in [cal, *demos]:
-            _write_tag_detection(truth.path.parent / "tag_detection.pkl", truth)
-        for truth in demos:
-            _write_camera_trajectory(truth.path.parent / "camera_trajectory.csv", truth)
-        rng_json = {
-            "gripper_id": 0,
-            "left_finger_tag_id": 0,
-            "right_finger_tag_id": 1,
-            "max_width": 0.08,
-            "min_width": 0.01,
-        }
-        (cal_dir / "gripper_range.json").write_text(json.dumps(rng_json, indent=2) + "\n")
-
+        mapping, cal, demos = _process_like_umi(root, mapping, cal, demos, demo_dirs)
     plan = None
     if with_plan:
-        plan = []
-        for d, truth, s in zip(demo_dirs, demos, demo_specs, strict=True):
-            start, end = PLAN_START_FRAME, truth.n_frames - PLAN_END_MARGIN_FRAMES
-            if end - start < 2:
-                raise ConfigError("demo too short for a dataset plan episode")
-            t = truth.frame_time_s[start:end]
-            dt = 1.0 / float(s.frame_rate)
-            # UMI calls .timestamp() on its naive start time (local time zone); we fix UTC.
-            t0 = umi_start_datetime(s).replace(tzinfo=UTC).timestamp()
-            tcp = _tcp_pose(t, s.seed)
-            plan.append(
-                {
-                    "episode_timestamps": (t0 + start * dt + np.arange(end - start) * dt).astype(
-                        np.float64
-                    ),
-                    "grippers": [
-                        {
-                            "tcp_pose": tcp,
-                            "gripper_width": gripper_width(t, s.seed),
-                            "demo_start_pose": tcp[0].copy(),
-                            "demo_end_pose": tcp[-1].copy(),
-                        }
-                    ],
-                    "cameras": [
-                        {"video_path": f"{d}/raw_video.mp4", "video_start_end": (start, end)}
-                    ],
-                }
-            )
+        plan = [
+            _plan_episode(d, truth, s)
+            for d, truth, s in zip(demo_dirs, demos, demo_specs, strict=True)
+        ]
         root.mkdir(parents=True, exist_ok=True)
         _dump_pickle(plan, root / "dataset_plan.pkl")
     return UmiSessionTruth(
@@ -382,6 +317,85 @@ def write_umi_session(
         plan_episodes=plan,
         demo_dirs=demo_dirs,
     )
+
+
+def _session_specs(spec: RecordingSpec, n_demos: int) -> list[RecordingSpec]:
+    """Specs of the mapping video, the gripper calibration and the demos, in recording order,
+    each starting :data:`GAP_BETWEEN_RECORDINGS_S` after the previous one ends."""
+    changes: list[dict[str, Any]] = [
+        {"duration_s": spec.duration_s + 2.0, "taps": (), "seed": spec.seed + 1000},
+        {"taps": (), "seed": spec.seed + 2000},
+        *({"seed": spec.seed + 1 + k} for k in range(n_demos)),
+    ]
+    elapsed = 0.0
+    specs = []
+    for change in changes:
+        s = dataclasses.replace(spec, **_advance(spec, elapsed), **change)
+        elapsed += s.duration_s + GAP_BETWEEN_RECORDINGS_S
+        specs.append(s)
+    return specs
+
+
+def _process_like_umi(
+    root: Path,
+    mapping: RecordingTruth,
+    cal: RecordingTruth,
+    demos: list[RecordingTruth],
+    demo_dirs: list[str],
+) -> tuple[RecordingTruth, RecordingTruth, list[RecordingTruth]]:
+    """What UMI's pipeline leaves: videos moved into ``demos/<name>/`` and symlinked back,
+    with the IMU, trajectory, tag and gripper-range files of each folder. Returns the truths
+    with their new paths."""
+    demos_root = root / "demos"
+    mapping = dataclasses.replace(
+        mapping, path=_move_like_umi(root, mapping.path, demos_root / "mapping")
+    )
+    cal_dir = demos_root / f"gripper_calibration_{cal.spec.camera_serial}_{_folder_stamp(cal.spec)}"
+    cal = dataclasses.replace(cal, path=_move_like_umi(root, cal.path, cal_dir))
+    demos = [
+        dataclasses.replace(truth, path=_move_like_umi(root, truth.path, demos_root / d))
+        for d, truth in zip(demo_dirs, demos, strict=True)
+    ]
+    for truth in [mapping, cal, *demos]:
+        _write_imu_json(truth.path.parent / "imu_data.json", truth)
+    _write_camera_trajectory(demos_root / "mapping" / "mapping_camera_trajectory.csv", mapping)
+    for truth in [cal, *demos]:
+        _write_tag_detection(truth.path.parent / "tag_detection.pkl", truth)
+    for truth in demos:
+        _write_camera_trajectory(truth.path.parent / "camera_trajectory.csv", truth)
+    rng_json = {
+        "gripper_id": 0,
+        "left_finger_tag_id": 0,
+        "right_finger_tag_id": 1,
+        "max_width": 0.08,
+        "min_width": 0.01,
+    }
+    (cal_dir / "gripper_range.json").write_text(json.dumps(rng_json, indent=2) + "\n")
+    return mapping, cal, demos
+
+
+def _plan_episode(demo_dir: str, truth: RecordingTruth, spec: RecordingSpec) -> dict[str, Any]:
+    """One ``dataset_plan.pkl`` episode of a demo: its frames but the first and last few."""
+    start, end = PLAN_START_FRAME, truth.n_frames - PLAN_END_MARGIN_FRAMES
+    if end - start < 2:
+        raise ConfigError("demo too short for a dataset plan episode")
+    t = truth.frame_time_s[start:end]
+    dt = 1.0 / float(spec.frame_rate)
+    # UMI calls .timestamp() on its naive start time (local time zone); we fix UTC.
+    t0 = umi_start_datetime(spec).replace(tzinfo=UTC).timestamp()
+    tcp = _tcp_pose(t, spec.seed)
+    return {
+        "episode_timestamps": (t0 + start * dt + np.arange(end - start) * dt).astype(np.float64),
+        "grippers": [
+            {
+                "tcp_pose": tcp,
+                "gripper_width": gripper_width(t, spec.seed),
+                "demo_start_pose": tcp[0].copy(),
+                "demo_end_pose": tcp[-1].copy(),
+            }
+        ],
+        "cameras": [{"video_path": f"{demo_dir}/raw_video.mp4", "video_start_end": (start, end)}],
+    }
 
 
 def hostile_pickle_marker(path: Path) -> Path:

@@ -323,7 +323,7 @@ def _running_floor_db(env_db: np.ndarray, window: int) -> np.ndarray:
 
     if len(env_db) <= window:
         return np.full(len(env_db), float(np.median(env_db)))
-    # the median of a decimated envelope is as good a floor and 8x cheaper
+    # the median of a decimated envelope is as good a floor, at a fraction of the cost
     step = max(1, window // 64)
     coarse = scipy.ndimage.median_filter(
         env_db[::step], size=max(3, window // step), mode="nearest"
@@ -341,44 +341,70 @@ def detect_events(x: np.ndarray, sample_rate_hz: int, config: TapConfig | None =
     x = np.asarray(x, np.float64).ravel()
     if len(x) == 0:
         raise ConfigError("no audio samples to search for taps")
-    if cfg.highpass_hz > 0 and len(x) > 64:
-        import scipy.signal  # on use: CalibrationConfig alone does not need it
-
-        sos = scipy.signal.butter(2, cfg.highpass_hz, "highpass", fs=sample_rate_hz, output="sos")
-        y = scipy.signal.sosfilt(sos, x - x[: min(len(x), 256)].mean())
-    else:
-        y = x - np.median(x)
+    y = _highpass(x, sample_rate_hz, cfg.highpass_hz)
     hop = max(1, round(0.001 * sample_rate_hz))
     env = rms_envelope(y, hop)
     env_db = 20 * np.log10(np.maximum(env, 1e-10))
     per_s = sample_rate_hz / hop
     floor_db = _running_floor_db(env_db, max(3, round(cfg.floor_window_s * per_s)))
     thr_db = np.maximum(floor_db + cfg.threshold_db, cfg.min_level_dbfs)
-    empty = Detection((), (), hop, env_db, floor_db, thr_db)
     if len(env) == 0:
-        return empty
+        return Detection((), (), hop, env_db, floor_db, thr_db)
     # hits: runs above the threshold, gaps under 30 ms joined (one sound's reflections)
     runs = _runs(env_db >= thr_db, max(1, round(0.03 * per_s)))
-    gap = max(1, round(cfg.min_gap_s * per_s))
+    hits, rejected = _judge_hits(runs, env_db, floor_db, hop, per_s, cfg)
+    groups = _group_hits(hits, max(1, round(cfg.min_gap_s * per_s)))
+    taps = _events(groups, x, y, env_db, floor_db, hop, per_s, cfg)
+    return Detection(tuple(taps), tuple(rejected), hop, env_db, floor_db, thr_db)
+
+
+_Hit = tuple[int, int, float, float]  # (first block, peak block, crest dB, duration s)
+
+
+def _highpass(x: np.ndarray, sample_rate_hz: int, highpass_hz: float) -> np.ndarray:
+    """``x`` without rumble and DC: causal high-passed, or less its median when too short."""
+    if highpass_hz > 0 and len(x) > 64:
+        import scipy.signal  # on use: CalibrationConfig alone does not need it
+
+        sos = scipy.signal.butter(2, highpass_hz, "highpass", fs=sample_rate_hz, output="sos")
+        return np.asarray(scipy.signal.sosfilt(sos, x - x[: min(len(x), 256)].mean()))
+    return x - np.median(x)
+
+
+def _hit_shape(
+    env_db: np.ndarray, floor_db: np.ndarray, a: int, b: int, half: int, per_s: float
+) -> tuple[int, float, float]:
+    """``(peak block, crest dB, effective duration s)`` of the hit over blocks ``[a, b)``.
+
+    The effective duration is the energy above the floor around the peak in units of the
+    peak's: a decaying impulse lasts a few ms, friction tens.
+    """
+    p = a + int(np.argmax(env_db[a:b]))
+    crest = float(env_db[p] - np.median(env_db[max(0, p - half) : p + half + 1]))
+    wide = slice(max(0, p - 2 * half), p + 2 * half + 1)
+    excess = np.maximum(10 ** (env_db[wide] / 10) - 10 ** (floor_db[wide] / 10), 0.0)
+    peak_excess = max(10 ** (env_db[p] / 10) - 10 ** (floor_db[p] / 10), 1e-30)
+    return p, crest, float(excess.sum() / peak_excess) / per_s
+
+
+def _judge_hits(
+    runs: list[tuple[int, int]],
+    env_db: np.ndarray,
+    floor_db: np.ndarray,
+    hop: int,
+    per_s: float,
+    cfg: TapConfig,
+) -> tuple[list[_Hit], list[RejectedHit]]:
+    """Split the hits into impulsive ones and sustained sounds, each judged on its own, so
+    that a sustained sound of the background just before an event does not take the event
+    down with it."""
     half = max(1, round(cfg.crest_window_s * per_s / 2))
-    refine = max(1, round(cfg.refine_window_s * per_s))
-    taps: list[Tap] = []
-    rejected: list[RejectedHit] = []
-    last_top = -np.inf
-    # each hit is judged on its own first, so that a sustained sound of the background
-    # just before an event does not take the event down with it
-    hits: list[tuple[int, int, float, float]] = []  # (first block, peak block, crest, duration)
-    sustained: list[tuple[int, float]] = []  # (last block, peak level) of sustained sounds
     tail = max(1, round(cfg.sustained_tail_s * per_s))
+    hits: list[_Hit] = []
+    rejected: list[RejectedHit] = []
+    sustained: list[tuple[int, float]] = []  # (last block, peak level) of sustained sounds
     for a, b in runs:
-        p = a + int(np.argmax(env_db[a:b]))
-        crest = float(env_db[p] - np.median(env_db[max(0, p - half) : p + half + 1]))
-        # effective duration: the energy above the floor around the peak, in units of the
-        # peak's (a decaying impulse lasts a few ms, friction tens)
-        wide = slice(max(0, p - 2 * half), p + 2 * half + 1)
-        excess = np.maximum(10 ** (env_db[wide] / 10) - 10 ** (floor_db[wide] / 10), 0.0)
-        peak_excess = max(10 ** (env_db[p] / 10) - 10 ** (floor_db[p] / 10), 1e-30)
-        duration_s = float(excess.sum() / peak_excess) / per_s
+        p, crest, duration_s = _hit_shape(env_db, floor_db, a, b, half, per_s)
         if duration_s > cfg.max_duration_s:
             why = (
                 f"effective duration {1e3 * duration_s:.0f} ms "
@@ -402,33 +428,70 @@ def detect_events(x: np.ndarray, sample_rate_hz: int, config: TapConfig | None =
         rejected.append(
             RejectedHit(a * hop, float(env_db[p]), f"sustained sound (friction or rubbing): {why}")
         )
-    # events: hits grouped while they start within min_gap of the group's first hit
-    groups: list[list[tuple[int, int, float, float]]] = []
+    return hits, rejected
+
+
+def _group_hits(hits: list[_Hit], gap: int) -> list[list[_Hit]]:
+    """Hits grouped while they start within ``gap`` blocks of the group's first hit."""
+    groups: list[list[_Hit]] = []
     for hit in hits:
         if groups and hit[0] - groups[-1][0][0] < gap:
             groups[-1].append(hit)
         else:
             groups.append([hit])
+    return groups
+
+
+def _onset(
+    y: np.ndarray,
+    env_db: np.ndarray,
+    floor_db: np.ndarray,
+    hop: int,
+    a: int,
+    p: int,
+    refine: int,
+    cfg: TapConfig,
+) -> int:
+    """The sample where the dominant hit (blocks from ``a``, peak ``p``) starts in ``y``."""
+    # the dominant hit's leading edge: its first block within dominant_db of its peak,
+    # then back down the rise while the envelope keeps falling and is above the floor
+    loud = a + int(np.argmax(env_db[a : p + 1] >= env_db[p] - cfg.dominant_db))
+    k = loud
+    lo_limit = max(0, k - refine)
+    while k > lo_limit and env_db[k - 1] < env_db[k] and env_db[k - 1] > floor_db[k - 1] + 3.0:
+        k -= 1
+    # the change point in the leading edge, then constant-fraction timing against the
+    # peak of that edge (not of a later, louder reflection or second transient)
+    lo = max(0, (k - 2) * hop)
+    hi = min(len(y), (loud + 2) * hop)
+    onset = lo + aic_onset(y[lo:hi]) if hi - lo >= 8 else lo
+    if cfg.onset_fraction > 0:
+        seg = np.abs(y[onset:hi])
+        if len(seg):
+            onset += int(np.argmax(seg >= cfg.onset_fraction * seg.max()))
+    return onset
+
+
+def _events(
+    groups: list[list[_Hit]],
+    x: np.ndarray,
+    y: np.ndarray,
+    env_db: np.ndarray,
+    floor_db: np.ndarray,
+    hop: int,
+    per_s: float,
+    cfg: TapConfig,
+) -> list[Tap]:
+    """One tap per group of hits, at the onset of its dominant hit: the first within
+    ``dominant_db`` of the strongest."""
+    gap = max(1, round(cfg.min_gap_s * per_s))
+    refine = max(1, round(cfg.refine_window_s * per_s))
+    taps: list[Tap] = []
+    last_top = -np.inf
     for group in groups:
         top = max(float(env_db[h[1]]) for h in group)
-        # the dominant hit: the first within dominant_db of the strongest
         a, p, crest, duration_s = next(h for h in group if env_db[h[1]] >= top - cfg.dominant_db)
-        # the dominant hit's leading edge: its first block within dominant_db of its peak,
-        # then back down the rise while the envelope keeps falling and is above the floor
-        loud = a + int(np.argmax(env_db[a : p + 1] >= env_db[p] - cfg.dominant_db))
-        k = loud
-        lo_limit = max(0, k - refine)
-        while k > lo_limit and env_db[k - 1] < env_db[k] and env_db[k - 1] > floor_db[k - 1] + 3.0:
-            k -= 1
-        # the change point in the leading edge, then constant-fraction timing against the
-        # peak of that edge (not of a later, louder reflection or second transient)
-        lo = max(0, (k - 2) * hop)
-        hi = min(len(y), (loud + 2) * hop)
-        onset = lo + aic_onset(y[lo:hi]) if hi - lo >= 8 else lo
-        if cfg.onset_fraction > 0:
-            seg = np.abs(y[onset:hi])
-            if len(seg):
-                onset += int(np.argmax(seg >= cfg.onset_fraction * seg.max()))
+        onset = _onset(y, env_db, floor_db, hop, a, p, refine, cfg)
         end = min(len(x), onset + gap * hop)
         peak = float(np.max(np.abs(x[onset:end])))
         if taps and onset - taps[-1].sample < gap * hop:
@@ -451,7 +514,7 @@ def detect_events(x: np.ndarray, sample_rate_hz: int, config: TapConfig | None =
                 crest_db=crest,
             )
         )
-    return Detection(tuple(taps), tuple(rejected), hop, env_db, floor_db, thr_db)
+    return taps
 
 
 def detect_taps(x: np.ndarray, sample_rate_hz: int, config: TapConfig | None = None) -> list[Tap]:
@@ -601,42 +664,15 @@ def pair_events(
     if not nonempty:
         raise CalibrationError("no contact frame was found near any tap in the video")
     pool = np.unique(np.concatenate(nonempty))
-
-    def supporters(o: float) -> list[float]:
-        out = []
-        for c in offsets:
-            if len(c):
-                d = np.abs(c - o)
-                if d.min() <= tol:
-                    out.append(float(d.min()))
-        return out
-
-    scores = np.array([len(supporters(float(o))) for o in pool])
+    scores = np.array([len(_supporters(offsets, float(o), tol)) for o in pool])
     best_score = int(scores.max())
     if best_score < config.min_taps:
         raise CalibrationError(
             f"only {best_score} tap(s) agree on an audio-video offset (need {config.min_taps}); "
             "tap more often, or give --roi / --contact-frames"
         )
-    # Offsets with the best support, grouped into clusters a few frames wide; each cluster
-    # is represented by its member whose supporters agree most closely.
-    tied = np.sort(pool[scores == best_score])
-    clusters: list[list[float]] = [[float(tied[0])]]
-    for o in tied[1:]:
-        if o - clusters[-1][-1] <= 2 * tol:
-            clusters[-1].append(float(o))
-        else:
-            clusters.append([float(o)])
-    reps = [min(c, key=lambda o: float(np.median(supporters(o)))) for c in clusters]
-    # the interval between taps that support these offsets (audio events with no visual
-    # event, such as friction noise, say nothing about how far apart taps are)
-    backed = [
-        t
-        for t, c in zip(tap_times_s, offsets, strict=True)
-        if len(c) and min(float(np.min(np.abs(c - o))) for o in reps) <= tol
-    ]
-    gaps = np.diff(np.sort(backed))
-    min_gap = float(gaps.min()) if len(gaps) else np.inf
+    reps = _tied_offsets(offsets, np.sort(pool[scores == best_score]), tol)
+    min_gap = _shortest_tap_gap(tap_times_s, offsets, reps, tol)
     if len(reps) > 1 and max(reps) - min(reps) >= min_gap - tol:
         raise CalibrationError(
             f"ambiguous pairing: offsets {max(reps):+.3f} s and {min(reps):+.3f} s explain "
@@ -654,6 +690,43 @@ def pair_events(
         j = int(np.argmin(np.abs(c - best)))
         choice.append(j if abs(c[j] - best) <= tol else None)
     return best, choice, runner_up
+
+
+def _supporters(offsets: list[np.ndarray], o: float, tol: float) -> list[float]:
+    """For each tap with a proposed offset within ``tol`` of ``o``, the distance to it."""
+    out = []
+    for c in offsets:
+        if len(c):
+            d = np.abs(c - o)
+            if d.min() <= tol:
+                out.append(float(d.min()))
+    return out
+
+
+def _tied_offsets(offsets: list[np.ndarray], tied: np.ndarray, tol: float) -> list[float]:
+    """The best-supported offsets ``tied`` (sorted), grouped into clusters a few frames wide;
+    each cluster represented by its member whose supporters agree most closely."""
+    clusters: list[list[float]] = [[float(tied[0])]]
+    for o in tied[1:]:
+        if o - clusters[-1][-1] <= 2 * tol:
+            clusters[-1].append(float(o))
+        else:
+            clusters.append([float(o)])
+    return [min(c, key=lambda o: float(np.median(_supporters(offsets, o, tol)))) for c in clusters]
+
+
+def _shortest_tap_gap(
+    tap_times_s: np.ndarray, offsets: list[np.ndarray], reps: list[float], tol: float
+) -> float:
+    """The shortest interval between taps that support one of ``reps`` (audio events with no
+    visual event, such as friction noise, say nothing about how far apart taps are)."""
+    backed = [
+        t
+        for t, c in zip(tap_times_s, offsets, strict=True)
+        if len(c) and min(float(np.min(np.abs(c - o))) for o in reps) <= tol
+    ]
+    gaps = np.diff(np.sort(backed))
+    return float(gaps.min()) if len(gaps) else np.inf
 
 
 def estimate_offset(

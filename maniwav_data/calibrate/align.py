@@ -73,7 +73,7 @@ class AlignResult:
 
 # Signals longer than this together are correlated in float32 (complex64 spectra: half
 # the memory; the lag is still found to the sample, the sub-sample part to about 1e-3);
-# shorter ones, every short clip, in float64 as always.
+# shorter ones, every short clip, in float64.
 FLOAT64_MAX_SAMPLES = 1 << 21
 
 
@@ -516,6 +516,40 @@ def _search(
         ``(result at the reference rate, window start, window stop, how: "direct" or
         "coarse+fine")``.
     """
+    span = _search_span(ref, tgt, options.start_s, options.duration_s, options.max_lag_s)
+    if 2 * (span.hi - span.lo) + 2 * span.max_lag <= DIRECT_MAX_SAMPLES:
+        result = _direct_lag(ref, tgt, span, options.method, options.min_peak_ratio)
+        how = "direct"
+    else:
+        result = _coarse_fine_lag(ref, tgt, span, options.method, options.min_peak_ratio)
+        how = "coarse+fine"
+    _check_overlap(result, span.lo, span.hi, span.n_tgt, _names(ref, tgt), ref.where)
+    return result, span.lo, span.hi, how
+
+
+@dataclass(frozen=True)
+class _Span:
+    """What :func:`_search` searches: reference samples ``[lo, hi)`` at lags
+    ``lag_lo .. lag_hi`` (those of ``+-max_lag`` at which they overlap the target at all);
+    ``n_tgt`` is the target's length in reference samples."""
+
+    lo: int
+    hi: int
+    max_lag: int
+    max_lag_s: float
+    lag_lo: int
+    lag_hi: int
+    n_tgt: float
+
+
+def _names(ref: AudioStream, tgt: AudioStream) -> str:
+    return f"{ref.name} and {tgt.name}"
+
+
+def _search_span(
+    ref: AudioStream, tgt: AudioStream, start_s: float, duration_s: float, max_lag_s: float
+) -> _Span:
+    """The window and lags to search, refusing streams too short and ranges that do not fit."""
     rate, t_rate = ref.rate_hz, tgt.rate_hz
     n_ref = ref.length()
     for stream, n in ((ref, n_ref), (tgt, tgt.length())):
@@ -525,60 +559,77 @@ def _search(
                 f"alignment needs at least {MIN_SAMPLES}",
                 stream.where,
             )
-    lo = max(0, round(options.start_s * rate))
+    lo = max(0, round(start_s * rate))
     if lo >= n_ref:
         raise ConfigError(
-            f"start_s {options.start_s:g} s is at or past the end of {ref.name} "
-            f"({n_ref / rate:.3f} s long)"
+            f"start_s {start_s:g} s is at or past the end of {ref.name} ({n_ref / rate:.3f} s long)"
         )
-    hi = min(n_ref, lo + round(options.duration_s * rate))
+    hi = min(n_ref, lo + round(duration_s * rate))
     if hi - lo < 2:
-        raise ConfigError(f"the reference window starting at {options.start_s} s is empty")
-    max_lag = round(options.max_lag_s * rate)
-    # lags at which the reference window overlaps the target at all
+        raise ConfigError(f"the reference window starting at {start_s} s is empty")
+    max_lag = round(max_lag_s * rate)
     n_tgt = tgt.length() * rate / t_rate
     lag_lo, lag_hi = max(-max_lag, 1 - hi), min(max_lag, int(np.ceil(n_tgt)) - lo - 1)
     if lag_lo > lag_hi:
         raise ConfigError(
             f"the reference window {lo / rate:.3f}-{hi / rate:.3f} s of {ref.name} within "
-            f"max_lag_s {options.max_lag_s:g} s lies outside {tgt.name} "
+            f"max_lag_s {max_lag_s:g} s lies outside {tgt.name} "
             f"({n_tgt / rate:.3f} s long); the search range does not fit the files"
         )
-    names = f"{ref.name} and {tgt.name}"
+    return _Span(lo, hi, max_lag, max_lag_s, lag_lo, lag_hi, n_tgt)
 
-    def check_edge(lag: int, tolerance: int) -> None:
-        """Refuse a peak at the edge of ``max_lag`` (not at an edge of the files): the lag
-        may be larger than was searched."""
-        if (lag <= -max_lag + tolerance and lag_lo == -max_lag) or (
-            lag >= max_lag - tolerance and lag_hi == max_lag
-        ):
-            raise CalibrationError(
-                f"the correlation peak of {names} is at the edge of the lags searched "
-                f"({lag / rate:+.4f} s, max_lag_s {options.max_lag_s:g} s): the lag may be "
-                "larger; search wider",
-                ref.where,
-            )
 
-    if 2 * (hi - lo) + 2 * max_lag <= DIRECT_MAX_SAMPLES:
-        window = _Window(lo, hi, 0, max_lag)
-        result = _full_rate_lag(ref, tgt, window, options.method)
-        _check_peak(result.peak_ratio, options.min_peak_ratio, names, ref.where)
-        if result.peak_ratio < CONFIRM_RATIO:
-            chance = _full_rate_lag(ref, tgt, window, options.method, backwards=True).peak
-            _check_chance(result.peak, chance, options.min_peak_ratio, names, ref.where)
-        check_edge(result.lag_int_samples, EDGE_GUARD_SAMPLES)
-        _check_overlap(result, lo, hi, n_tgt, names, ref.where)
-        return result, lo, hi, "direct"
+def _check_edge(
+    lag: int, tolerance: int, span: _Span, rate: int, names: str, where: str | Path
+) -> None:
+    """Refuse a peak at the edge of ``max_lag`` (not at an edge of the files): the lag
+    may be larger than was searched."""
+    max_lag = span.max_lag
+    if (lag <= -max_lag + tolerance and span.lag_lo == -max_lag) or (
+        lag >= max_lag - tolerance and span.lag_hi == max_lag
+    ):
+        raise CalibrationError(
+            f"the correlation peak of {names} is at the edge of the lags searched "
+            f"({lag / rate:+.4f} s, max_lag_s {span.max_lag_s:g} s): the lag may be "
+            "larger; search wider",
+            where,
+        )
+
+
+def _direct_lag(
+    ref: AudioStream, tgt: AudioStream, span: _Span, method: str, min_peak_ratio: float
+) -> AlignResult:
+    """The lag from one full-rate correlation of the whole window (short searches)."""
+    names = _names(ref, tgt)
+    window = _Window(span.lo, span.hi, 0, span.max_lag)
+    result = _full_rate_lag(ref, tgt, window, method)
+    _check_peak(result.peak_ratio, min_peak_ratio, names, ref.where)
+    if result.peak_ratio < CONFIRM_RATIO:
+        chance = _full_rate_lag(ref, tgt, window, method, backwards=True).peak
+        _check_chance(result.peak, chance, min_peak_ratio, names, ref.where)
+    _check_edge(result.lag_int_samples, EDGE_GUARD_SAMPLES, span, ref.rate_hz, names, ref.where)
+    return result
+
+
+def _coarse_fine_lag(
+    ref: AudioStream, tgt: AudioStream, span: _Span, method: str, min_peak_ratio: float
+) -> AlignResult:
+    """The lag of the onset envelopes, refined by a full-rate correlation of the busiest
+    piece of the window around it (long searches)."""
+    rate = ref.rate_hz
+    lo, hi = span.lo, span.hi
+    names = _names(ref, tgt)
     coarse, coarse_ratio, env_hz, ref_on = _coarse_lag(
-        ref, tgt, lo, hi, (lag_lo, lag_hi), options.min_peak_ratio
+        ref, tgt, lo, hi, (span.lag_lo, span.lag_hi), min_peak_ratio
     )
-    _check_peak(coarse_ratio, options.min_peak_ratio, names + " (envelopes)", ref.where)
-    check_edge(coarse, max(EDGE_GUARD_SAMPLES, round(2 * rate / env_hz)))
+    _check_peak(coarse_ratio, min_peak_ratio, names + " (envelopes)", ref.where)
+    tolerance = max(EDGE_GUARD_SAMPLES, round(2 * rate / env_hz))
+    _check_edge(coarse, tolerance, span, rate, names, ref.where)
     length = min(hi - lo, FINE_REF_MAX_SAMPLES)
     a = lo + round(_busiest(ref_on, int(length * env_hz / rate)) * rate / env_hz)
     a = max(lo, min(a, hi - length))
     half = max(round(FINE_MARGIN_S * rate), round(4 * rate / env_hz))
-    fine = _full_rate_lag(ref, tgt, _Window(a, a + length, coarse, half), options.method)
+    fine = _full_rate_lag(ref, tgt, _Window(a, a + length, coarse, half), method)
     if abs(fine.lag_int_samples - coarse) >= half - EDGE_GUARD_SAMPLES:
         raise CalibrationError(
             f"the full-rate correlation of {names} does not confirm the lag of their "
@@ -586,8 +637,8 @@ def _search(
             ref.where,
         )
     ratio = min(coarse_ratio, fine.peak_ratio)
-    _check_peak(ratio, options.min_peak_ratio, names, ref.where)
-    result = AlignResult(
+    _check_peak(ratio, min_peak_ratio, names, ref.where)
+    return AlignResult(
         lag_samples=fine.lag_samples,
         lag_int_samples=fine.lag_int_samples,
         peak=fine.peak,
@@ -595,8 +646,6 @@ def _search(
         method=fine.method,
         sample_rate_hz=rate,
     )
-    _check_overlap(result, lo, hi, n_tgt, names, ref.where)
-    return result, lo, hi, "coarse+fine"
 
 
 def _check_overlap(

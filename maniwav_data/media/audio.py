@@ -122,82 +122,32 @@ class AudioDecoder:
         stream = self._container.streams.audio[0]
         rate = int(stream.codec_context.sample_rate)
         channels = int(stream.codec_context.channels)
-        pending: list[np.ndarray] = []  # decoded audio not yet yielded, in time order
-        pending_n = 0
-        n_out = 0
-        start_s: float | None = None
-        next_pts: int | None = None  # expected pts (in samples) of the next frame
-        gaps = overlaps = 0
-        decoded_packets = 0
-        # Integer pts -> sample arithmetic: Fraction per frame costs more than decoding.
         tb = stream.time_base
         if tb is None:
             raise MediaError("audio stream without a time base", self.path)
-        tb_num, tb_den = tb.numerator * rate, tb.denominator
-        # Contiguous frames go through an FFmpeg FIFO and come out as one array per block:
-        # converting each 1024-sample frame to numpy costs more than decoding it.
-        fifo = av.AudioFifo()
-
-        def drain() -> None:
-            nonlocal pending_n
-            frame = fifo.read() if fifo.samples else None
-            if frame is not None:
-                data = _frame_to_array(frame, channels)
-                pending.append(data)
-                pending_n += len(data)
-
+        # Integer pts -> sample arithmetic: Fraction per frame costs more than decoding.
+        clock = _Clock(rate, tb.numerator * rate, tb.denominator)
+        blocks = _Blocks(channels, self.block_samples)
+        n_out = 0
+        decoded_packets = 0
         # the other tracks' bytes (the video's: nearly all of the file) are not read
         with reading_only(self._container, stream):
             try:
                 for frame in self._container.decode(stream):
                     decoded_packets += 1  # one frame per packet, overlapping ones included
-                    if frame.pts is not None:
-                        pts_samples = (2 * frame.pts * tb_num + tb_den) // (2 * tb_den)
-                        if start_s is None:
-                            start_s = pts_samples / rate - self.video_first_pts_s
-                            self.start_s = start_s
-                            next_pts = self._first_pts_samples = pts_samples
-                        assert next_pts is not None
-                        delta = pts_samples - next_pts
-                        if delta > _GAP_TOLERANCE_SAMPLES:
-                            self._check_gap(delta, next_pts, start_s, rate)
-                            drain()
-                            pending.append(np.zeros((delta, channels), np.float32))
-                            pending_n += delta
-                            gaps += delta
-                            next_pts += delta
-                        elif delta < -_GAP_TOLERANCE_SAMPLES:
-                            drain()
-                            data = _frame_to_array(frame, channels)
-                            cut = min(-delta, len(data))
-                            overlaps += cut  # the kept tail starts at next_pts
-                            pending.append(data[cut:])
-                            pending_n += len(data) - cut
-                            next_pts += len(data) - cut
-                            continue
-                    if start_s is None:
-                        start_s = self.start_s = -self.video_first_pts_s
-                        next_pts = 0
-                    assert next_pts is not None
-                    next_pts += frame.samples
-                    frame.pts = None  # the FIFO checks continuity itself; ours is done above
-                    fifo.write(frame)
-                    if fifo.samples + pending_n >= self.block_samples:
-                        drain()
-                        # exactly block_samples, so a chunked writer only writes whole chunks
-                        whole = np.concatenate(pending) if len(pending) > 1 else pending[0]
-                        block, rest = whole[: self.block_samples], whole[self.block_samples :]
-                        pending, pending_n = ([rest], len(rest)) if len(rest) else ([], 0)
+                    if not self._place(frame, clock, blocks):
+                        continue
+                    block = blocks.full_block()
+                    if block is not None:
                         n_out += len(block)
                         yield block
             except av.error.FFmpegError as err:
                 raise MediaError(f"audio decode failed ({err})", self.path) from err
-        drain()
-        if pending:
-            block = np.concatenate(pending)
+        block = blocks.last_block()
+        if block is not None:
             n_out += len(block)
             yield block
-        if n_out == 0 or start_s is None:
+        if n_out == 0 or clock.start_s is None:
             raise MediaError("audio track decodes to no samples", self.path)
         entries = stream.index_entries  # the packets the container's index lists
         listed = len(entries) if entries is not None else 0
@@ -207,13 +157,44 @@ class AudioDecoder:
                 self.path,
             )
         self._timing = AudioTiming(
-            start_s=start_s,
+            start_s=clock.start_s,
             sample_rate_hz=rate,
             channels=channels,
             n_samples=n_out,
-            gaps_filled_samples=gaps,
-            overlap_trimmed_samples=overlaps,
+            gaps_filled_samples=clock.gaps,
+            overlap_trimmed_samples=clock.overlaps,
         )
+
+    def _place(self, frame: av.AudioFrame, clock: _Clock, blocks: _Blocks) -> bool:
+        """Put ``frame`` on the timeline after the audio already placed: silence fills a
+        gap before it, the part of it that overlaps is cut. Returns False when the frame
+        overlapped (its kept tail is queued already), True when it went to the FIFO."""
+        if frame.pts is not None:
+            pts_samples = (2 * frame.pts * clock.tb_num + clock.tb_den) // (2 * clock.tb_den)
+            if clock.start_s is None:
+                clock.start_s = pts_samples / clock.rate - self.video_first_pts_s
+                self.start_s = clock.start_s
+                clock.next_pts = self._first_pts_samples = pts_samples
+            delta = pts_samples - clock.next_pts
+            if delta > _GAP_TOLERANCE_SAMPLES:
+                self._check_gap(delta, clock.next_pts, clock.start_s, clock.rate)
+                blocks.queue(np.zeros((delta, blocks.channels), np.float32))
+                clock.gaps += delta
+                clock.next_pts += delta
+            elif delta < -_GAP_TOLERANCE_SAMPLES:
+                data = _frame_to_array(frame, blocks.channels)
+                cut = min(-delta, len(data))
+                clock.overlaps += cut  # the kept tail starts at next_pts
+                blocks.queue(data[cut:])
+                clock.next_pts += len(data) - cut
+                return False
+        if clock.start_s is None:
+            clock.start_s = self.start_s = -self.video_first_pts_s
+            clock.next_pts = 0
+        clock.next_pts += frame.samples
+        frame.pts = None  # the FIFO checks continuity itself; ours is done above
+        blocks.fifo.write(frame)
+        return True
 
     def _check_gap(self, delta: int, at_samples: int, start_s: float, rate: int) -> None:
         """Refuse a jump of ``delta`` samples at ``at_samples`` (pts in samples) that is too
@@ -231,6 +212,69 @@ class AudioDecoder:
                 f"({self.max_span_s:.3f} s with margin): corrupt timestamps",
                 self.path,
             )
+
+
+@dataclass
+class _Clock:
+    """Where decoding stands on the audio timeline, in samples (mutable, one per pass).
+
+    ``tb_num / tb_den`` converts a pts to samples; ``next_pts`` is the expected pts (in
+    samples) of the next frame; ``start_s`` is None until the first frame is placed.
+    """
+
+    rate: int
+    tb_num: int
+    tb_den: int
+    start_s: float | None = None
+    next_pts: int = 0
+    gaps: int = 0
+    overlaps: int = 0
+
+
+class _Blocks:
+    """Decoded audio cut into blocks of exactly ``block_samples``, so a chunked writer only
+    writes whole chunks.
+
+    Contiguous frames go through an FFmpeg FIFO and come out as one array per block:
+    converting each 1024-sample frame to numpy costs more than decoding it. Silence and
+    trimmed frames are queued as arrays, after what the FIFO holds.
+    """
+
+    def __init__(self, channels: int, block_samples: int) -> None:
+        self.channels = channels
+        self.block_samples = block_samples
+        self.fifo = av.AudioFifo()
+        self.pending: list[np.ndarray] = []  # decoded audio not yet yielded, in time order
+        self.pending_n = 0
+
+    def queue(self, data: np.ndarray) -> None:
+        """Append ``(n, channels)`` samples after those the FIFO holds."""
+        self._drain()
+        self.pending.append(data)
+        self.pending_n += len(data)
+
+    def full_block(self) -> np.ndarray | None:
+        """The next block, once ``block_samples`` are held; else None."""
+        if self.fifo.samples + self.pending_n < self.block_samples:
+            return None
+        self._drain()
+        pending = self.pending
+        whole = np.concatenate(pending) if len(pending) > 1 else pending[0]
+        block, rest = whole[: self.block_samples], whole[self.block_samples :]
+        self.pending, self.pending_n = ([rest], len(rest)) if len(rest) else ([], 0)
+        return block
+
+    def last_block(self) -> np.ndarray | None:
+        """Everything still held, or None."""
+        self._drain()
+        return np.concatenate(self.pending) if self.pending else None
+
+    def _drain(self) -> None:
+        frame = self.fifo.read() if self.fifo.samples else None
+        if frame is not None:
+            data = _frame_to_array(frame, self.channels)
+            self.pending.append(data)
+            self.pending_n += len(data)
 
 
 def _frame_to_array(frame: av.AudioFrame, channels: int) -> np.ndarray:

@@ -457,6 +457,21 @@ def read_telemetry(
         raise ConfigError(f"{n[0]} payloads but {n[1]} start and {n[2]} end times")
     start_s = np.asarray(payload_start_s, dtype=np.float64)
     end_s = np.asarray(payload_end_s, dtype=np.float64)
+    per_payload = _parse_payloads(payloads, start_s, dropped)
+    lost = {i for i, chunks in enumerate(per_payload) if not chunks and payloads[i]}
+    out: dict[str, ImuSeries] = {}
+    for key in dict.fromkeys(k for chunks in per_payload for k in chunks):
+        series = _series(key, per_payload, lost, start_s, end_s, video_start_s)
+        if series is not None:
+            out[key] = series
+    return out
+
+
+def _parse_payloads(
+    payloads: Sequence[bytes], start_s: np.ndarray, dropped: list[str] | None
+) -> list[dict[str, _Chunk]]:
+    """Each payload's chunks by fourcc; ``{}`` for a malformed one when ``dropped`` collects
+    notes (see :func:`read_telemetry`)."""
     per_payload: list[dict[str, _Chunk]] = []
     for i, buf in enumerate(payloads):
         try:
@@ -467,57 +482,76 @@ def read_telemetry(
             # one damaged payload loses its second of telemetry, not the recording
             dropped.append(f"gpmd payload {i} at {start_s[i]:.3f} s dropped: {err.message}")
             per_payload.append({})
-    lost = {i for i, chunks in enumerate(per_payload) if not chunks and payloads[i]}
-    out: dict[str, ImuSeries] = {}
-    for key in dict.fromkeys(k for chunks in per_payload for k in chunks):
-        idx = [i for i, chunks in enumerate(per_payload) if key in chunks]
-        stream = [per_payload[i][key] for i in idx]
-        counts = np.array([c.values.shape[0] for c in stream], dtype=np.int64)
-        total, first, last = int(counts.sum()), idx[0], idx[-1]
-        if total == 0:
-            continue
-        # Time base: the STMP of the SHUT (video frame) stream in the stream's first payload,
-        # as py-gpmf-parser asks; without SHUT, that payload's earliest STMP (the C default).
-        shut = per_payload[first].get("SHUT")
-        stamps = [c.stmp_us for c in per_payload[first].values() if c.stmp_us]
-        base_us = shut.stmp_us if shut and shut.stmp_us else min(stamps, default=None)
-        span_s = end_s[last] - start_s[first]
-        # dropped payloads: their samples are counted where they were, so that the rate
-        # and the later samples' times are those of the undamaged recording
-        missing = _missing_before(stream, idx, lost, start_s, end_s)
-        all_counts = np.zeros(len(per_payload), dtype=np.int64)
-        all_counts[idx] = counts + missing
-        timing = _stmp_timing(all_counts[first : last + 1], stream[0], stream[-1], base_us, span_s)
-        if timing is not None:
-            # The reference adds the track's edit-list offset here; our payload times carry
-            # it (and any start of the stream after the first payload).
-            timing = (timing[0], timing[1] + start_s[first])
-        else:
-            # a dropped payload stays a point of the line, with the samples it lost
-            ends = [end_s[i] for i in idx]
-            gaps = [
-                (j, max(i for i in lost if idx[j - 1] < i < idx[j]))
-                for j in np.flatnonzero(missing)
-            ]
-            fit_counts = np.insert(counts, [j for j, _ in gaps], missing[missing > 0])
-            fit_ends = np.insert(
-                np.asarray(ends), [j for j, _ in gaps], [end_s[i] for _, i in gaps]
-            )
-            timing = _fit_timing(fit_counts, fit_ends, stream[-1].timo_s)
-        if timing is None:  # a single payload: its samples spread over its duration
-            if span_s <= 0:
-                continue
-            timing = (total / span_s, start_s[first] - stream[-1].timo_s)
-        rate_hz, first_s = timing
-        out[key] = ImuSeries(
-            fourcc=key,
-            name=stream[0].name,
-            units=stream[0].units,
-            values=_concat(key, stream).astype(np.float32),
-            time_s=(first_s - video_start_s) + _sample_index(counts, missing) / rate_hz,
-            rate_hz=float(rate_hz),
-        )
-    return out
+    return per_payload
+
+
+def _series(
+    key: str,
+    per_payload: list[dict[str, _Chunk]],
+    lost: set[int],
+    start_s: np.ndarray,
+    end_s: np.ndarray,
+    video_start_s: float,
+) -> ImuSeries | None:
+    """Stream ``key`` of all payloads timed on the video clock; None without samples or time.
+
+    The rate and first-sample time come from the STMP stamps as gpmf-parser reads them,
+    else from a line fitted through the payload ends, else (one payload) from its duration.
+    """
+    idx = [i for i, chunks in enumerate(per_payload) if key in chunks]
+    stream = [per_payload[i][key] for i in idx]
+    counts = np.array([c.values.shape[0] for c in stream], dtype=np.int64)
+    total, first, last = int(counts.sum()), idx[0], idx[-1]
+    if total == 0:
+        return None
+    # Time base: the STMP of the SHUT (video frame) stream in the stream's first payload,
+    # as py-gpmf-parser asks; without SHUT, that payload's earliest STMP (the C default).
+    shut = per_payload[first].get("SHUT")
+    stamps = [c.stmp_us for c in per_payload[first].values() if c.stmp_us]
+    base_us = shut.stmp_us if shut and shut.stmp_us else min(stamps, default=None)
+    span_s = end_s[last] - start_s[first]
+    # dropped payloads: their samples are counted where they were, so that the rate
+    # and the later samples' times are those of the undamaged recording
+    missing = _missing_before(stream, idx, lost, start_s, end_s)
+    all_counts = np.zeros(len(per_payload), dtype=np.int64)
+    all_counts[idx] = counts + missing
+    timing = _stmp_timing(all_counts[first : last + 1], stream[0], stream[-1], base_us, span_s)
+    if timing is not None:
+        # The reference adds the track's edit-list offset here; our payload times carry
+        # it (and any start of the stream after the first payload).
+        timing = (timing[0], timing[1] + start_s[first])
+    else:
+        timing = _fit_with_lost(counts, missing, idx, lost, end_s, stream[-1].timo_s)
+    if timing is None:  # a single payload: its samples spread over its duration
+        if span_s <= 0:
+            return None
+        timing = (total / span_s, start_s[first] - stream[-1].timo_s)
+    rate_hz, first_s = timing
+    return ImuSeries(
+        fourcc=key,
+        name=stream[0].name,
+        units=stream[0].units,
+        values=_concat(key, stream).astype(np.float32),
+        time_s=(first_s - video_start_s) + _sample_index(counts, missing) / rate_hz,
+        rate_hz=float(rate_hz),
+    )
+
+
+def _fit_with_lost(
+    counts: np.ndarray,
+    missing: np.ndarray,
+    idx: list[int],
+    lost: set[int],
+    end_s: np.ndarray,
+    timo_s: float,
+) -> tuple[float, float] | None:
+    """:func:`_fit_timing` over the stream's payloads (indices ``idx``), each dropped
+    payload staying a point of the line with the samples it lost."""
+    ends = [end_s[i] for i in idx]
+    gaps = [(j, max(i for i in lost if idx[j - 1] < i < idx[j])) for j in np.flatnonzero(missing)]
+    fit_counts = np.insert(counts, [j for j, _ in gaps], missing[missing > 0])
+    fit_ends = np.insert(np.asarray(ends), [j for j, _ in gaps], [end_s[i] for _, i in gaps])
+    return _fit_timing(fit_counts, fit_ends, timo_s)
 
 
 def _missing_before(

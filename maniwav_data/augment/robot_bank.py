@@ -170,39 +170,16 @@ def build_robot_bank(
                     path, channel, sample_rate_hz, segment_s, min_segment_s
                 )
                 sha = hashlib.sha256(path.read_bytes()).hexdigest()
-                stem = path.stem
-                suffix = 2
-                while stem in used:
-                    stem, suffix = f"{path.stem}-{suffix}", suffix + 1
+                stem = _unique_stem(path.stem, used)
                 used.add(stem)
-                for i, (arr, meta) in enumerate(zip(arrays, metas, strict=True)):
-                    name = f"{stem}.wav" if len(arrays) == 1 else f"{stem}-s{i:03d}.wav"
-                    sf.write(str(tmp / name), arr, meta["sample_rate_hz"], subtype="FLOAT")
-                    clips.append(
-                        {
-                            "file": name,
-                            "source": str(path.resolve()),
-                            "source_sha256": sha,
-                            "source_channel": channel,
-                            **meta,
-                        }
-                    )
+                clips += _write_clips(tmp, path, sha, stem, arrays, metas, channel)
             except (ManiwavError, OSError) as err:
                 message = err.message if isinstance(err, ManiwavError) else str(err)
                 failed.append((str(path), message))
             progress(ProgressEvent("noise-bank", done, len(files), path.name, message))
         if not clips:
             raise MediaError(f"no recording could be used (first: {failed[0][1]})", failed[0][0])
-        doc = {
-            "format_version": FORMAT_VERSION,
-            "kind": "maniwav-noise-bank",
-            "tool": {"name": "maniwav-data", "version": __version__},
-            "created_utc": datetime.now(UTC).isoformat(),
-            "source_channel": channel,
-            "segment_s": segment_s,
-            "clips": clips,
-            "failed": [{"source": s, "error": m} for s, m in failed],
-        }
+        doc = _bank_doc(channel, segment_s, clips, failed)
         validate(doc, "noise_bank", tmp / BANK_FILE)
         write_json_atomic(tmp / BANK_FILE, doc)
     return RobotBankSummary(
@@ -211,3 +188,56 @@ def build_robot_bank(
         duration_s=sum(c["duration_s"] for c in clips),
         failed=tuple(failed),
     )
+
+
+def _unique_stem(stem: str, used: set[str]) -> str:
+    """``stem``, or ``stem-2``, ``stem-3``, ... when sources of the same name came before."""
+    name, suffix = stem, 2
+    while name in used:
+        name, suffix = f"{stem}-{suffix}", suffix + 1
+    return name
+
+
+def _write_clips(
+    folder: Path,
+    path: Path,
+    sha: str,
+    stem: str,
+    arrays: list[np.ndarray],
+    metas: list[dict[str, Any]],
+    channel: int | None,
+) -> list[dict[str, Any]]:
+    """Write a source's clips as float WAVs into ``folder``; their ``bank.json`` entries."""
+    clips = []
+    for i, (arr, meta) in enumerate(zip(arrays, metas, strict=True)):
+        name = f"{stem}.wav" if len(arrays) == 1 else f"{stem}-s{i:03d}.wav"
+        sf.write(str(folder / name), arr, meta["sample_rate_hz"], subtype="FLOAT")
+        clips.append(
+            {
+                "file": name,
+                "source": str(path.resolve()),
+                "source_sha256": sha,
+                "source_channel": channel,
+                **meta,
+            }
+        )
+    return clips
+
+
+def _bank_doc(
+    channel: int | None,
+    segment_s: float | None,
+    clips: list[dict[str, Any]],
+    failed: list[tuple[str, str]],
+) -> dict[str, Any]:
+    """The ``bank.json`` document (``schemas/noise_bank.schema.json``)."""
+    return {
+        "format_version": FORMAT_VERSION,
+        "kind": "maniwav-noise-bank",
+        "tool": {"name": "maniwav-data", "version": __version__},
+        "created_utc": datetime.now(UTC).isoformat(),
+        "source_channel": channel,
+        "segment_s": segment_s,
+        "clips": clips,
+        "failed": [{"source": s, "error": m} for s, m in failed],
+    }

@@ -1,14 +1,14 @@
 """Gripper width of a demo for ``split --by umi-plan``, export and report.
 
 From UMI's ``tag_detection.pkl`` (:func:`detections_from_umi`) or, for a demo without one,
-from ``maniwav detect-tags``; both go the same way, UMI's ``06_generate_dataset_plan.py``: the demo's gripper is
-identified by its finger tags (both seen in >= 80% of frames, else the demo is dropped:
-UMI's "invalid gripper hardware id"), the gripper range is the session's (UMI's
-``gripper_range.json`` when the session has one, else ours from its gripper_calibration
-recording; matched by gripper id, else by camera serial, else the only one), and widths
-are calibrated and interpolated over frames without one (:func:`~.width.calibrated_widths`).
-Without any gripper range the raw tag distance is used (UMI stops there with "Gripper
-calibration not found"); the diagnostics say so.
+from ``maniwav detect-tags``; both go the same way, UMI's ``06_generate_dataset_plan.py``:
+the demo's gripper is identified by its finger tags (both seen in >= 80% of frames, else
+the demo is dropped: UMI's "invalid gripper hardware id"), the gripper range is the
+session's (UMI's ``gripper_range.json`` when the session has one, else ours from its
+gripper_calibration recording; matched by gripper id, else by camera serial, else the only
+one), and widths are calibrated and interpolated over frames without one
+(:func:`~.width.calibrated_widths`). Without any gripper range the raw tag distance is used
+(UMI stops there with "Gripper calibration not found"); the diagnostics say so.
 """
 
 from __future__ import annotations
@@ -123,9 +123,9 @@ def demo_widths(
     """Widths at ``frames`` from ``det`` (default: our detections of the recording, which
     must be current: :func:`~.store.read_tags`); None when there are none (detect-tags has
     not run on it; ``tags`` decodes each recording once over many calls). ``where`` names
-    ``det``'s file in errors. ``umi_ranges``: the session's
-    UMI gripper ranges (checked: :func:`~.gripper_range.checked_range`); the one of the
-    demo's gripper id is used, else ours of the session (:func:`session_ranges`).
+    ``det``'s file in errors. ``umi_ranges``: the session's UMI gripper ranges (checked:
+    :func:`~.gripper_range.checked_range`); the one of the demo's gripper id is used, else
+    ours of the session (:func:`session_ranges`).
 
     Raises:
         WorkspaceError: our detections are of an older ingest; InputError: ``frames``
@@ -159,23 +159,7 @@ def demo_widths(
         return DemoWidths(None, diag, f"gripper not identified: {why}")
     track = gripper_width_m(det, who.left_finger_tag_id, who.right_finger_tag_id)
     has = ~np.isnan(track.width_m)
-    serial = (rec.raw.get("camera") or {}).get("serial")
-    # by gripper id only: in a bimanual session the other gripper's range is not this one's
-    umi = [r for r in umi_ranges or [] if r.get("gripper_id") == who.gripper_id]
-    rng = umi[0] if umi else None
-    note = ""
-    if umi_ranges and rng is None:
-        others = sorted({int(r["gripper_id"]) for r in umi_ranges})
-        note = (
-            f"no UMI gripper_range.json of gripper {who.gripper_id} "
-            f"(only of gripper {', '.join(map(str, others))})"
-        )
-    if rng is None:
-        rng = _pick_range(session_ranges(ws, rec.session_id), who.gripper_id, serial)
-        if rng is not None and note:
-            note += ": maniwav's range of the session's gripper_calibration recording is used"
-    if rng is None:
-        note = "; ".join(filter(None, [note, "no gripper range in the session: raw tag distance"]))
+    rng, from_umi, note = _demo_range(ws, rec, who.gripper_id, umi_ranges)
     diag.update(
         gripper_id=who.gripper_id,
         frames_with_both_tags=int((track.n_tags == 2).sum()),
@@ -184,7 +168,9 @@ def demo_widths(
         gripper_range=None
         if rng is None
         else {"min_width": float(rng["min_width"]), "max_width": float(rng["max_width"])},
-        gripper_range_source=None if rng is None else ("UMI" if umi else "maniwav detect-tags"),
+        gripper_range_source=None
+        if rng is None
+        else ("UMI" if from_umi else "maniwav detect-tags"),
         reason=note,
     )
     lo, hi = (0.0, 0.0) if rng is None else (float(rng["min_width"]), float(rng["max_width"]))
@@ -193,6 +179,31 @@ def demo_widths(
     else:
         width = calibrated_widths(det.time_s, track.width_m, lo, hi, det.time_s[frames])
     return DemoWidths(width, diag)
+
+
+def _demo_range(
+    ws: Workspace, rec: Recording, gripper_id: int, umi_ranges: list[dict[str, Any]] | None
+) -> tuple[dict[str, Any] | None, bool, str]:
+    """``(gripper range, whether it is UMI's, note for the diagnostics)`` of a demo whose
+    gripper is ``gripper_id``: UMI's of that gripper, else ours of the session, else None."""
+    # by gripper id only: in a bimanual session the other gripper's range is not this one's
+    umi = [r for r in umi_ranges or [] if r.get("gripper_id") == gripper_id]
+    rng = umi[0] if umi else None
+    note = ""
+    if umi_ranges and rng is None:
+        others = sorted({int(r["gripper_id"]) for r in umi_ranges})
+        note = (
+            f"no UMI gripper_range.json of gripper {gripper_id} "
+            f"(only of gripper {', '.join(map(str, others))})"
+        )
+    if rng is None:
+        serial = (rec.raw.get("camera") or {}).get("serial")
+        rng = _pick_range(session_ranges(ws, rec.session_id), gripper_id, serial)
+        if rng is not None and note:
+            note += ": maniwav's range of the session's gripper_calibration recording is used"
+    if rng is None:
+        note = "; ".join(filter(None, [note, "no gripper range in the session: raw tag distance"]))
+    return rng, bool(umi), note
 
 
 def _interp_raw(time_s: np.ndarray, width: np.ndarray, at: np.ndarray) -> np.ndarray:

@@ -133,91 +133,104 @@ def finalize(
     for rec_id in sorted(by_rec):
         rec = ws.recording(rec_id)
         times = ws.frame_times_s(rec_id)
-        n = len(times)
-        kept_stop = -1
-        kept_id = ""
+        kept: Episode | None = None  # the last kept episode of this recording
         k = 0
         for c in sorted(by_rec[rec_id], key=lambda c: (c.start_frame, c.stop_frame)):
-            label = f" ({c.label})" if c.label else ""
-
-            def t(i: int, times: np.ndarray = times) -> float | None:
-                return float(times[i]) if 0 <= i < len(times) else None
-
-            if c.start_frame >= c.stop_frame:  # reversed or empty: say so, not "outside"
-                why = f"frame range {c.start_frame}..{c.stop_frame} is empty or reversed"
-                dropped.append(Dropped(rec_id, None, None, f"{why}{label}"))
+            why = _drop_reason(c, rec, times, min_frames, kept)
+            if why is not None:
+                dropped.append(why)
                 continue
-            if c.start_frame < 0 or c.stop_frame > n:
-                dropped.append(
-                    Dropped(
-                        rec_id,
-                        t(c.start_frame),
-                        t(c.stop_frame - 1),
-                        f"frames {c.start_frame}..{c.stop_frame} are not inside the "
-                        f"recording's {n} frames{label}",
-                    )
-                )
-                continue
-            start_s = float(times[c.start_frame])
-            end_s = end_time_s(rec, times, c.stop_frame)
-            if c.stop_frame - c.start_frame < min_frames:
-                dropped.append(
-                    Dropped(
-                        rec_id,
-                        start_s,
-                        end_s,
-                        f"{c.stop_frame - c.start_frame} frames, shorter than the minimum "
-                        f"{min_frames}{label}",
-                    )
-                )
-                continue
-            if c.start_frame < kept_stop:
-                dropped.append(
-                    Dropped(rec_id, start_s, end_s, f"overlaps episode {kept_id}{label}")
-                )
-                continue
-            if c.poses is not None and len(c.poses.pose) != c.stop_frame - c.start_frame:
-                dropped.append(
-                    Dropped(
-                        rec_id,
-                        start_s,
-                        end_s,
-                        f"{len(c.poses.pose)} poses for {c.stop_frame - c.start_frame} "
-                        f"frames{label}",
-                    )
-                )
-                continue
-            episode_id = f"{rec_id}-e{k:03d}"
+            kept = _episode(ws, rec, times, c, f"{rec_id}-e{k:03d}", len(episodes), source)
             k += 1
-            a0, a1 = ws.sample_index(rec_id, np.array([start_s, end_s]))
-            episodes.append(
-                Episode(
-                    episode_id=episode_id,
-                    episode_index=len(episodes),
-                    recording_id=rec_id,
-                    start_s=start_s,
-                    end_s=end_s,
-                    start_frame=c.start_frame,
-                    stop_frame=c.stop_frame,
-                    audio_start_sample=int(a0),
-                    audio_stop_sample=int(a1),
-                    source=source,
-                    task=c.task,
-                    has_poses=c.poses is not None,
-                )
-            )
+            episodes.append(kept)
             if c.poses is not None:
-                frames = np.arange(c.start_frame, c.stop_frame, dtype=np.int64)
-                poses.append(
-                    EpisodePoses(
-                        episode_id=episode_id,
-                        frame_index=frames,
-                        time_s=times[frames],
-                        pose=np.asarray(c.poses.pose, np.float64),
-                        gripper_width_m=np.asarray(c.poses.gripper_width_m, np.float64),
-                        demo_start_pose=np.asarray(c.poses.demo_start_pose, np.float64),
-                        demo_end_pose=np.asarray(c.poses.demo_end_pose, np.float64),
-                    )
-                )
-            kept_stop, kept_id = c.stop_frame, episode_id
+                poses.append(_episode_poses(kept, times, c.poses))
     return episodes, poses, dropped
+
+
+def _drop_reason(
+    c: Candidate,
+    rec: Recording,
+    times: np.ndarray,
+    min_frames: int,
+    kept: Episode | None,
+) -> Dropped | None:
+    """Why candidate ``c`` of ``rec`` (frame times ``times``) is dropped, or None to keep it.
+
+    ``kept`` is the last episode kept before it in the recording (it wins an overlap).
+    """
+    rec_id = c.recording_id
+    label = f" ({c.label})" if c.label else ""
+    n = len(times)
+    if c.start_frame >= c.stop_frame:  # reversed or empty: say so, not "outside"
+        why = f"frame range {c.start_frame}..{c.stop_frame} is empty or reversed"
+        return Dropped(rec_id, None, None, f"{why}{label}")
+    if c.start_frame < 0 or c.stop_frame > n:
+        first, last = c.start_frame, c.stop_frame - 1
+        return Dropped(
+            rec_id,
+            float(times[first]) if 0 <= first < n else None,
+            float(times[last]) if 0 <= last < n else None,
+            f"frames {c.start_frame}..{c.stop_frame} are not inside the "
+            f"recording's {n} frames{label}",
+        )
+    start_s = float(times[c.start_frame])
+    end_s = end_time_s(rec, times, c.stop_frame)
+    length = c.stop_frame - c.start_frame
+    if length < min_frames:
+        return Dropped(
+            rec_id,
+            start_s,
+            end_s,
+            f"{length} frames, shorter than the minimum {min_frames}{label}",
+        )
+    if kept is not None and c.start_frame < kept.stop_frame:
+        return Dropped(rec_id, start_s, end_s, f"overlaps episode {kept.episode_id}{label}")
+    if c.poses is not None and len(c.poses.pose) != length:
+        return Dropped(
+            rec_id, start_s, end_s, f"{len(c.poses.pose)} poses for {length} frames{label}"
+        )
+    return None
+
+
+def _episode(
+    ws: Workspace,
+    rec: Recording,
+    times: np.ndarray,
+    c: Candidate,
+    episode_id: str,
+    episode_index: int,
+    source: str,
+) -> Episode:
+    """The episode of a kept candidate: its times and the audio samples they cover."""
+    start_s = float(times[c.start_frame])
+    end_s = end_time_s(rec, times, c.stop_frame)
+    a0, a1 = ws.sample_index(c.recording_id, np.array([start_s, end_s]))
+    return Episode(
+        episode_id=episode_id,
+        episode_index=episode_index,
+        recording_id=c.recording_id,
+        start_s=start_s,
+        end_s=end_s,
+        start_frame=c.start_frame,
+        stop_frame=c.stop_frame,
+        audio_start_sample=int(a0),
+        audio_stop_sample=int(a1),
+        source=source,
+        task=c.task,
+        has_poses=c.poses is not None,
+    )
+
+
+def _episode_poses(episode: Episode, times: np.ndarray, track: PoseTrack) -> EpisodePoses:
+    """The per-frame poses of ``episode`` from its candidate's track."""
+    frames = np.arange(episode.start_frame, episode.stop_frame, dtype=np.int64)
+    return EpisodePoses(
+        episode_id=episode.episode_id,
+        frame_index=frames,
+        time_s=times[frames],
+        pose=np.asarray(track.pose, np.float64),
+        gripper_width_m=np.asarray(track.gripper_width_m, np.float64),
+        demo_start_pose=np.asarray(track.demo_start_pose, np.float64),
+        demo_end_pose=np.asarray(track.demo_end_pose, np.float64),
+    )

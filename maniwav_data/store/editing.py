@@ -11,7 +11,7 @@ and user scripts refer to them); an excluded episode stays in the table with its
 from __future__ import annotations
 
 import shutil
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -196,28 +196,185 @@ def _unique(base: str, taken: set[str]) -> str:
     return name
 
 
-def _add_episodes(
-    src_table: tuple[list[Episode], dict[str, EpisodePoses], dict[str, Any]] | None,
-    rid: str,
-    new_id: str,
-    episodes: list[Episode],
-    poses: dict[str, EpisodePoses],
-    added: list[str],
-    next_index: int,
-) -> int:
-    """Append the source's episodes of recording ``rid`` as episodes of ``new_id`` (ids
-    renamed with it, the next free indices, poses along); returns the next free index."""
-    for e in src_table[0] if src_table else []:
-        if e.recording_id != rid:
-            continue
-        suffix = e.episode_id[len(rid) :] if e.episode_id.startswith(rid) else f"-{e.episode_id}"
-        eid = new_id + suffix
-        episodes.append(replace(e, episode_id=eid, episode_index=next_index, recording_id=new_id))
-        next_index += 1
-        if src_table and e.episode_id in src_table[1]:
-            poses[eid] = replace(src_table[1][e.episode_id], episode_id=eid)
-        added.append(eid)
-    return next_index
+@dataclass
+class _MergePlan:
+    """A merge decided before anything is written, built source by source: the manifest's
+    records and sessions and the episodes table as they will be, the files to copy, and
+    the lines of the summary.
+
+    Attributes:
+        have: ``{content key: recording id}`` of the recordings the workspace will have.
+        copies: ``(source path, workspace-relative path)`` of stores and finger tags.
+        renamed: ``{store rel: (old id, new id)}`` of the stores copied under another id;
+            their chunks are bound to the id they are read by (:mod:`.checked`).
+    """
+
+    manifest: dict[str, Any]
+    records: list[dict[str, Any]]
+    sessions: list[dict[str, Any]]
+    episodes: list[Episode]
+    poses: dict[str, EpisodePoses]
+    summary: dict[str, Any]
+    have: dict[tuple[str, ...], str]
+    taken_ids: set[str]
+    taken_sessions: set[str]
+    next_index: int
+    changes: list[str] = field(default_factory=list)
+    added: list[str] = field(default_factory=list)
+    added_episodes: list[str] = field(default_factory=list)
+    skipped: list[tuple[str, str]] = field(default_factory=list)
+    copies: list[tuple[Path, str]] = field(default_factory=list)
+    renamed: dict[str, tuple[str, str]] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, ws: Workspace) -> _MergePlan:
+        """A plan that adds nothing yet to ``ws`` (opened under its writer lock)."""
+        manifest = {**ws.manifest}
+        records = list(manifest["recordings"])
+        sessions = list(manifest["sessions"])
+        table = _table(ws)
+        episodes = list(table[0]) if table else []
+        return cls(
+            manifest=manifest,
+            records=records,
+            sessions=sessions,
+            episodes=episodes,
+            poses=dict(table[1]) if table else {},
+            summary=dict(table[2]) if table else {},
+            have={
+                key: r["recording_id"]
+                for r in records
+                if (key := content_key(r.get("sources") or [])) is not None
+            },
+            taken_ids={r["recording_id"] for r in records},
+            taken_sessions={s["session_id"] for s in sessions},
+            next_index=max((e.episode_index for e in episodes), default=-1) + 1,
+        )
+
+    def add_source(self, src: Workspace) -> None:
+        """Add what ``src`` brings: the recordings the workspace does not have (with their
+        sessions, stores, finger tags and episodes), the episodes of those it has without."""
+        session_map: dict[str, str] = {}  # source session id -> the workspace's
+        src_table = _table(src)
+        for record in src.manifest["recordings"]:
+            key = content_key(record.get("sources") or [])
+            rid = record["recording_id"]
+            if key is not None and key in self.have:
+                self._add_known(src, src_table, rid, self.have[key])
+                continue
+            if key is not None:
+                self.have[key] = rid
+            session_id = self._add_session(src, record["session_id"], session_map)
+            new_id = self._add_recording(src, record, session_id)
+            self._add_episodes(src_table, rid, new_id)
+
+    def _add_known(
+        self,
+        src: Workspace,
+        src_table: tuple[list[Episode], dict[str, EpisodePoses], dict[str, Any]] | None,
+        rid: str,
+        mine: str,
+    ) -> None:
+        """Source recording ``rid``, which the workspace has as ``mine``: skipped, and its
+        episodes added when the workspace has none of ``mine``'s."""
+        with_episodes = {e.recording_id for e in self.episodes}
+        src_episodes = src_table[0] if src_table else []
+        if mine in with_episodes or not any(e.recording_id == rid for e in src_episodes):
+            self.skipped.append((f"{src.root}:{rid}", "the workspace has this recording"))
+            return
+        # the workspace has the recording but none of its episodes (a merge cut off
+        # between the manifest and the episodes table, or never split there)
+        self.skipped.append(
+            (
+                f"{src.root}:{rid}",
+                f"the workspace has this recording as {mine}; its episodes are added",
+            )
+        )
+        self._add_episodes(src_table, rid, mine)
+
+    def _add_session(self, src: Workspace, sid: str, session_map: dict[str, str]) -> str:
+        """The workspace's id of source session ``sid``, the session added on first use."""
+        if sid not in session_map:
+            session_map[sid] = _unique(sid, self.taken_sessions)
+            self.taken_sessions.add(session_map[sid])
+            session = next(s for s in src.manifest["sessions"] if s["session_id"] == sid)
+            self.sessions.append({**session, "session_id": session_map[sid]})
+            self.changes.append(
+                f"manifest.json: add session {session_map[sid]} ({session['root']})"
+            )
+        return session_map[sid]
+
+    def _add_recording(self, src: Workspace, record: dict[str, Any], session_id: str) -> str:
+        """Add source ``record`` under a free id in session ``session_id``, its store and
+        finger tags to copy; returns the new id."""
+        rid = record["recording_id"]
+        new_id = _unique(rid, self.taken_ids)
+        self.taken_ids.add(new_id)
+        rel = f"{RECORDINGS_DIR}/{new_id}.zarr"
+        new_record = {**record, "recording_id": new_id, "session_id": session_id}
+        if record.get("arrays"):
+            new_record["arrays"] = rel
+            self.copies.append((Path(src.root) / record["arrays"], rel))
+            if new_id != rid:
+                self.renamed[rel] = (rid, new_id)
+        for name in (f"{TAGS_DIR}/{rid}.npz", f"{GRIPPER_RANGE_DIR}/{rid}.json"):
+            if (Path(src.root) / name).exists():
+                self.copies.append((Path(src.root) / name, name.replace(rid, new_id)))
+        self.records.append(new_record)
+        self.added.append(new_id)
+        self.changes.append(
+            f"manifest.json: add recording {new_id}"
+            + ("" if new_id == rid else f" (was {rid} in {src.root})")
+        )
+        return new_id
+
+    def _add_episodes(
+        self,
+        src_table: tuple[list[Episode], dict[str, EpisodePoses], dict[str, Any]] | None,
+        rid: str,
+        new_id: str,
+    ) -> None:
+        """Append the source's episodes of recording ``rid`` as episodes of ``new_id`` (ids
+        renamed with it, the next free indices, poses along)."""
+        for e in src_table[0] if src_table else []:
+            if e.recording_id != rid:
+                continue
+            suffix = (
+                e.episode_id[len(rid) :] if e.episode_id.startswith(rid) else f"-{e.episode_id}"
+            )
+            eid = new_id + suffix
+            self.episodes.append(
+                replace(e, episode_id=eid, episode_index=self.next_index, recording_id=new_id)
+            )
+            self.next_index += 1
+            if src_table and e.episode_id in src_table[1]:
+                self.poses[eid] = replace(src_table[1][e.episode_id], episode_id=eid)
+            self.added_episodes.append(eid)
+
+    def write(self, ws: Workspace) -> None:
+        """Copy the files, then write the manifest, then the episodes table: nothing names
+        a copied store until the manifest does."""
+        root = Path(ws.root)
+        for path, rel in self.copies:
+            with atomic_path(root / rel) as tmp:
+                if path.is_dir():
+                    shutil.copytree(path, tmp)
+                    if rel in self.renamed:
+                        rebind_chunks(Path(tmp), *self.renamed[rel], source=path)
+                else:
+                    shutil.copy2(path, tmp)
+        Workspace.write_manifest(
+            ws.location,
+            {
+                **self.manifest,
+                "recordings": sorted(self.records, key=lambda r: r["recording_id"]),
+                "sessions": sorted(self.sessions, key=lambda s: s["session_id"]),
+            },
+        )
+        if self.added_episodes:
+            _write_episodes(
+                ws.location, self.episodes, list(self.poses.values()) or None, self.summary
+            )
 
 
 def merge_workspaces(
@@ -247,110 +404,19 @@ def merge_workspaces(
             raise ConfigError("a workspace cannot be merged into itself", src.root)
     with workspace_lock(ws.location, "merge"):
         ws = Workspace.open(ws.location)
-        manifest = {**ws.manifest}
-        records = list(manifest["recordings"])
-        sessions = list(manifest["sessions"])
-        have = {
-            key: r["recording_id"]
-            for r in records
-            if (key := content_key(r.get("sources") or [])) is not None
-        }
-        taken_ids = {r["recording_id"] for r in records}
-        taken_sessions = {s["session_id"] for s in sessions}
-        table = _table(ws)
-        episodes = list(table[0]) if table else []
-        poses = dict(table[1]) if table else {}
-        summary = dict(table[2]) if table else {}
-        next_index = max((e.episode_index for e in episodes), default=-1) + 1
-        changes: list[str] = []
-        added: list[str] = []
-        added_episodes: list[str] = []
-        skipped: list[tuple[str, str]] = []
-        copies: list[tuple[Path, str]] = []  # (source path, workspace rel)
-        # a recording store copied under another id: (its rel, old id, new id); its
-        # chunks are bound to the id it is read by (store.checked)
-        renamed: dict[str, tuple[str, str]] = {}
+        plan = _MergePlan.of(ws)
         for src in sources:
-            session_map: dict[str, str] = {}
-            src_table = _table(src)
-            for record in src.manifest["recordings"]:
-                key = content_key(record.get("sources") or [])
-                rid = record["recording_id"]
-                with_episodes = {e.recording_id for e in episodes}
-                if key is not None and key in have:
-                    mine = have[key]
-                    if mine in with_episodes or not any(
-                        e.recording_id == rid for e in (src_table[0] if src_table else [])
-                    ):
-                        skipped.append((f"{src.root}:{rid}", "the workspace has this recording"))
-                        continue
-                    # the workspace has the recording but none of its episodes (a merge cut
-                    # off between the manifest and the episodes table, or never split there)
-                    skipped.append(
-                        (
-                            f"{src.root}:{rid}",
-                            f"the workspace has this recording as {mine}; its episodes are added",
-                        )
-                    )
-                    next_index = _add_episodes(
-                        src_table, rid, mine, episodes, poses, added_episodes, next_index
-                    )
-                    continue
-                if key is not None:
-                    have[key] = rid
-                sid = record["session_id"]
-                if sid not in session_map:
-                    session_map[sid] = _unique(sid, taken_sessions)
-                    taken_sessions.add(session_map[sid])
-                    session = next(s for s in src.manifest["sessions"] if s["session_id"] == sid)
-                    sessions.append({**session, "session_id": session_map[sid]})
-                    changes.append(
-                        f"manifest.json: add session {session_map[sid]} ({session['root']})"
-                    )
-                new_id = _unique(rid, taken_ids)
-                taken_ids.add(new_id)
-                rel = f"{RECORDINGS_DIR}/{new_id}.zarr"
-                new_record = {**record, "recording_id": new_id, "session_id": session_map[sid]}
-                if record.get("arrays"):
-                    new_record["arrays"] = rel
-                    copies.append((Path(src.root) / record["arrays"], rel))
-                    if new_id != rid:
-                        renamed[rel] = (rid, new_id)
-                for name in (f"{TAGS_DIR}/{rid}.npz", f"{GRIPPER_RANGE_DIR}/{rid}.json"):
-                    if (Path(src.root) / name).exists():
-                        copies.append((Path(src.root) / name, name.replace(rid, new_id)))
-                records.append(new_record)
-                added.append(new_id)
-                changes.append(
-                    f"manifest.json: add recording {new_id}"
-                    + ("" if new_id == rid else f" (was {rid} in {src.root})")
-                )
-                next_index = _add_episodes(
-                    src_table, rid, new_id, episodes, poses, added_episodes, next_index
-                )
-        if added_episodes:
-            changes.append(f"episodes.parquet: add {len(added_episodes)} episode(s)")
-        changes += [f"copy {path} -> {rel}" for path, rel in copies]
-        if not dry_run and (added or added_episodes):
-            root = Path(ws.root)
-            for path, rel in copies:  # nothing names them until the manifest does
-                with atomic_path(root / rel) as tmp:
-                    if path.is_dir():
-                        shutil.copytree(path, tmp)
-                        if rel in renamed:
-                            rebind_chunks(Path(tmp), *renamed[rel], source=path)
-                    else:
-                        shutil.copy2(path, tmp)
-            Workspace.write_manifest(
-                ws.location,
-                {
-                    **manifest,
-                    "recordings": sorted(records, key=lambda r: r["recording_id"]),
-                    "sessions": sorted(sessions, key=lambda s: s["session_id"]),
-                },
-            )
-            if added_episodes:
-                _write_episodes(ws.location, episodes, list(poses.values()) or None, summary)
+            plan.add_source(src)
+        if plan.added_episodes:
+            plan.changes.append(f"episodes.parquet: add {len(plan.added_episodes)} episode(s)")
+        plan.changes += [f"copy {path} -> {rel}" for path, rel in plan.copies]
+        if not dry_run and (plan.added or plan.added_episodes):
+            plan.write(ws)
     return EditSummary(
-        ws.root, dry_run, tuple(changes), tuple(added), tuple(added_episodes), tuple(skipped)
+        ws.root,
+        dry_run,
+        tuple(plan.changes),
+        tuple(plan.added),
+        tuple(plan.added_episodes),
+        tuple(plan.skipped),
     )

@@ -47,7 +47,7 @@ from maniwav_data.store.checked import WRITE_ALL_CHUNKS, bind_chunks, checksumme
 from maniwav_data.store.episodes import Episode, select
 from maniwav_data.store.location import Location
 from maniwav_data.store.remote import publishing, url_of
-from maniwav_data.store.workspace import Workspace
+from maniwav_data.store.workspace import Recording, Workspace
 from maniwav_data.version import __version__
 
 from .baselines import BaselineConfig
@@ -335,20 +335,7 @@ def augment_workspace(
         InputError, MediaError, ConfigError: bad noise folders or options.
     """
     ws = Workspace.of(workspace_root)
-    loc, root = ws.location, ws.root
-    episodes = select(ws.episodes(), list(config.episodes) if config.episodes else None)
-    if not episodes:
-        raise WorkspaceError("the episodes table is empty; nothing to augment", root)
-    out_dir = loc.child(AUGMENT_DIR)
-    if loc.exists(AUGMENT_DIR) and not config.force:
-        raise WorkspaceError("augment output exists; pass --force to replace it", out_dir)
-    recordings = {e.recording_id: ws.recording(e.recording_id) for e in episodes}
-    for rec in recordings.values():
-        if max(config.mix_channels) >= rec.channels:
-            raise ConfigError(
-                f"mix channel {max(config.mix_channels)} does not exist: recording "
-                f"{rec.recording_id} has {rec.channels} channel(s)"
-            )
+    episodes, recordings = _chosen_episodes(ws, config)
     rates = sorted({r.sample_rate_hz for r in recordings.values()})
     banks = {rate: _load_banks(config, rate) for rate in rates}
     dataset_ref = (
@@ -356,96 +343,178 @@ def augment_workspace(
         if config.level_reference == "dataset"
         else None
     )
-    rows: list[dict[str, Any]] = []
-    entries: list[dict[str, Any]] = []
-    failed: list[tuple[str, str]] = []
-    by_id = {e.episode_id: e for e in episodes}
     # one writer at a time: a second augment (or an ingest) is refused, not interleaved
-    with ws.lock("augment"), _staging(loc) as staged:
-        tasks = []
-        for ep in episodes:
-            rate = recordings[ep.recording_id].sample_rate_hz
-            task = EpisodeTask(
-                ws,
-                ep,
-                rate,
-                config,
-                *banks[rate],
-                dataset_ref,
-                staged,
-                f"{EPISODES_DIR}/{ep.episode_id}.zarr",
-            )
-            tasks.append((ep.episode_id, (task,)))
-        progress(ProgressEvent("augment", 0, len(tasks)))
-        for done, outcome in enumerate(
-            run_tasks(augment_episode, tasks, workers, executor=executor), start=1
-        ):
-            message = None
-            if isinstance(outcome.error, StorageError):
-                # a full disk is no episode's fault: stop, keeping an earlier augment/
-                # whole (the error names the path as it would be, not the temporary)
-                raise outcome.error
-            if outcome.error is not None:
-                message = str(outcome.error) or type(outcome.error).__name__
-                failed.append((outcome.key, message))
-            else:
-                assert outcome.value is not None
-                rows += outcome.value
-                ep = by_id[outcome.key]
-                rec = recordings[ep.recording_id]
-                entries.append(
-                    {
-                        "episode_id": ep.episode_id,
-                        "episode_index": ep.episode_index,
-                        "recording_id": ep.recording_id,
-                        "audio_start_sample": ep.audio_start_sample,
-                        "audio_stop_sample": ep.audio_stop_sample,
-                        "sample_rate_hz": rec.sample_rate_hz,
-                        "channels": rec.channels,
-                        "copies": config.copies,
-                        "windows": sum(1 for r in outcome.value if r["copy_index"] == 0),
-                        "store": f"{EPISODES_DIR}/{ep.episode_id}.zarr",
-                    }
-                )
-            progress(ProgressEvent("augment", done, len(tasks), outcome.key, message))
-        if not entries:
-            first = failed[0][1] if failed else "no episodes"
-            raise WorkspaceError(f"every episode failed to augment (first: {first})", root)
-        entries.sort(key=lambda e: e["episode_index"])
-        described = config.describe()
-        bank_docs = {}
-        for name in ("background", "robot"):
-            bank = banks[rates[0]][0 if name == "background" else 1]
-            bank_docs[name] = bank.describe() if bank is not None else None
-        described["dataset_reference_rms"] = dataset_ref
-        write_provenance(staged, rows, described | {"banks": bank_docs}, PROVENANCE_FILE)
-        staged.write_json(  # last: on object storage, the run's commit point
-            RUN_FILE,
-            {
-                "format_version": FORMAT_VERSION,
-                "kind": "maniwav-augmentation",
-                "tool": {"name": "maniwav-data", "version": __version__},
-                "created_utc": datetime.now(UTC).isoformat(),
-                "config": described,
-                "banks": bank_docs,
-                "sample_rates_hz": rates,
-                "episodes": entries,
-                "failed": [{"episode_id": k, "error": m} for k, m in sorted(failed)],
-                "provenance": PROVENANCE_FILE,
-            },
+    with ws.lock("augment"), _staging(ws.location) as staged:
+        tasks = [
+            _episode_task(ws, ep, recordings, config, banks, dataset_ref, staged) for ep in episodes
+        ]
+        results = _run_episodes(tasks, recordings, config, workers, executor, progress)
+        if not results.entries:
+            first = results.failed[0][1] if results.failed else "no episodes"
+            raise WorkspaceError(f"every episode failed to augment (first: {first})", ws.root)
+        _write_run(staged, config, banks[rates[0]], rates, dataset_ref, results)
+    return _summary(ws, config, results)
+
+
+def _chosen_episodes(
+    ws: Workspace, config: AugmentConfig
+) -> tuple[list[Episode], dict[str, Recording]]:
+    """The episodes to augment and their recordings, checked before any work.
+
+    Raises:
+        WorkspaceError: no episodes, or ``augment/`` exists without ``config.force``.
+        ConfigError: a mix channel a recording does not have.
+    """
+    episodes = select(ws.episodes(), list(config.episodes) if config.episodes else None)
+    if not episodes:
+        raise WorkspaceError("the episodes table is empty; nothing to augment", ws.root)
+    if ws.location.exists(AUGMENT_DIR) and not config.force:
+        raise WorkspaceError(
+            "augment output exists; pass --force to replace it", ws.location.child(AUGMENT_DIR)
         )
-    windows = sum(1 for r in rows if r["copy_index"] == 0)
+    recordings = {e.recording_id: ws.recording(e.recording_id) for e in episodes}
+    for rec in recordings.values():
+        if max(config.mix_channels) >= rec.channels:
+            raise ConfigError(
+                f"mix channel {max(config.mix_channels)} does not exist: recording "
+                f"{rec.recording_id} has {rec.channels} channel(s)"
+            )
+    return episodes, recordings
+
+
+def _episode_task(
+    ws: Workspace,
+    ep: Episode,
+    recordings: dict[str, Recording],
+    config: AugmentConfig,
+    banks: dict[int, tuple[NoiseBank | None, NoiseBank | None]],
+    dataset_ref: float | None,
+    staged: Location,
+) -> EpisodeTask:
+    """The task of episode ``ep``: the noise banks of its recording's sample rate, its
+    store under ``staged``."""
+    rate = recordings[ep.recording_id].sample_rate_hz
+    return EpisodeTask(ws, ep, rate, config, *banks[rate], dataset_ref, staged, _store_rel(ep))
+
+
+def _store_rel(ep: Episode) -> str:
+    return f"{EPISODES_DIR}/{ep.episode_id}.zarr"
+
+
+@dataclass(frozen=True)
+class _Results:
+    """What the episode tasks gave: provenance rows, ``augment.json`` entries (by episode
+    index) and ``(episode_id, error)`` of the failed episodes."""
+
+    rows: list[dict[str, Any]]
+    entries: list[dict[str, Any]]
+    failed: list[tuple[str, str]]
+
+
+def _run_episodes(
+    tasks: list[EpisodeTask],
+    recordings: dict[str, Recording],
+    config: AugmentConfig,
+    workers: int | None,
+    executor: ExecutorConfig | Executor | None,
+    progress: ProgressCallback,
+) -> _Results:
+    """Run the episode tasks, an episode's failure listed rather than raised.
+
+    Raises:
+        StorageError: a task's; a full disk is no episode's fault.
+    """
+    results = _Results([], [], [])
+    by_id = {task.episode.episode_id: task.episode for task in tasks}
+    keyed = [(task.episode.episode_id, (task,)) for task in tasks]
+    progress(ProgressEvent("augment", 0, len(tasks)))
+    for done, outcome in enumerate(
+        run_tasks(augment_episode, keyed, workers, executor=executor), start=1
+    ):
+        message = None
+        if isinstance(outcome.error, StorageError):
+            # stop, keeping an earlier augment/ whole (the error names the path as it
+            # would be, not the temporary)
+            raise outcome.error
+        if outcome.error is not None:
+            message = str(outcome.error) or type(outcome.error).__name__
+            results.failed.append((outcome.key, message))
+        else:
+            assert outcome.value is not None
+            results.rows.extend(outcome.value)
+            ep = by_id[outcome.key]
+            entry = _episode_entry(ep, recordings[ep.recording_id], config, outcome.value)
+            results.entries.append(entry)
+        progress(ProgressEvent("augment", done, len(tasks), outcome.key, message))
+    results.entries.sort(key=lambda e: e["episode_index"])
+    return results
+
+
+def _episode_entry(
+    ep: Episode, rec: Recording, config: AugmentConfig, rows: list[dict[str, Any]]
+) -> dict[str, Any]:
+    """Episode ``ep``'s entry in ``augment.json``, from its provenance ``rows``."""
+    return {
+        "episode_id": ep.episode_id,
+        "episode_index": ep.episode_index,
+        "recording_id": ep.recording_id,
+        "audio_start_sample": ep.audio_start_sample,
+        "audio_stop_sample": ep.audio_stop_sample,
+        "sample_rate_hz": rec.sample_rate_hz,
+        "channels": rec.channels,
+        "copies": config.copies,
+        "windows": sum(1 for r in rows if r["copy_index"] == 0),
+        "store": _store_rel(ep),
+    }
+
+
+def _write_run(
+    staged: Location,
+    config: AugmentConfig,
+    banks: tuple[NoiseBank | None, NoiseBank | None],
+    rates: list[int],
+    dataset_ref: float | None,
+    results: _Results,
+) -> None:
+    """Write ``provenance.parquet``, then ``augment.json``: last, on object storage the
+    run's commit point."""
+    described = config.describe()
+    bank_docs = {
+        name: bank.describe() if bank is not None else None
+        for name, bank in zip(("background", "robot"), banks, strict=True)
+    }
+    described["dataset_reference_rms"] = dataset_ref
+    write_provenance(staged, results.rows, described | {"banks": bank_docs}, PROVENANCE_FILE)
+    staged.write_json(
+        RUN_FILE,
+        {
+            "format_version": FORMAT_VERSION,
+            "kind": "maniwav-augmentation",
+            "tool": {"name": "maniwav-data", "version": __version__},
+            "created_utc": datetime.now(UTC).isoformat(),
+            "config": described,
+            "banks": bank_docs,
+            "sample_rates_hz": rates,
+            "episodes": results.entries,
+            "failed": [{"episode_id": k, "error": m} for k, m in sorted(results.failed)],
+            "provenance": PROVENANCE_FILE,
+        },
+    )
+
+
+def _summary(ws: Workspace, config: AugmentConfig, results: _Results) -> AugmentSummary:
+    rows, entries = results.rows, results.entries
     return AugmentSummary(
-        workspace=root,
-        out_dir=out_dir,
+        workspace=ws.root,
+        out_dir=ws.location.child(AUGMENT_DIR),
         episodes=len(entries),
         copies=config.copies,
-        windows=windows,
+        windows=sum(1 for r in rows if r["copy_index"] == 0),
         background_applied=sum(bool(r["background_applied"]) for r in rows),
         robot_applied=sum(bool(r["robot_applied"]) for r in rows),
         audio_s=sum(
             (e["audio_stop_sample"] - e["audio_start_sample"]) / e["sample_rate_hz"]
             for e in entries
         ),
-        failed=tuple(sorted(failed)),
+        failed=tuple(sorted(results.failed)),
     )

@@ -35,12 +35,13 @@ from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.offset import CALIBRATION_FILE
 from maniwav_data.store.remote import is_url, object_info
 from maniwav_data.store.schema import validate
-from maniwav_data.store.workspace import MANIFEST, Workspace
+from maniwav_data.store.workspace import MANIFEST, Recording, Workspace
 from maniwav_data.version import __version__
 
 from .latency import (
     CHANNELS,
     CalibrationConfig,
+    Detection,
     OffsetEstimate,
     TapPair,
     VisualConfig,
@@ -189,6 +190,12 @@ def _calibrate_channel(
     config: CalibrationConfig,
     contact_frames: tuple[int, ...] | None,
 ) -> RecordingCalibration:
+    """Calibrate one recording on one audio ``channel``: taps heard, contact frames seen
+    (or given), pairing and the robust offset; a failure is returned in ``error``.
+
+    Raises:
+        ConfigError: when the contact frames are outside the recording.
+    """
     rec = ws.recording(recording_id)
     frame_times = ws.frame_times_s(recording_id)
     period = (
@@ -197,122 +204,170 @@ def _calibrate_channel(
         else 1 / float(rec.frame_rate)
     )
     audio = np.asarray(ws.audio(recording_id)[:, channel], np.float64)
-    rate = rec.sample_rate_hz
-    detection = detect_events(audio, rate, config.taps)
+    detection = detect_events(audio, rec.sample_rate_hz, config.taps)
     taps = list(detection.taps)
-    # the plot's envelope: the detector's own, every 5th value (5 ms) is plenty to draw
-    step = 5
-    env_t = rec.audio_start_s + (np.arange(0, len(detection.envelope_db), step) + 0.5) * (
-        detection.hop / rate
-    )
-    env_db = detection.envelope_db[::step]
-    thr_db = detection.threshold_db[::step]
-    tap_t = np.array([rec.audio_start_s + t.sample / rate for t in taps], np.float64)
+    tap_t = np.array([rec.audio_start_s + t.sample / rec.sample_rate_hz for t in taps], np.float64)
     method = "manual-contact-frames" if contact_frames else "tap-onset+motion-stop"
-    empty = MotionTrace(np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
-
-    def result(
-        pairs: list[TapPair],
-        motion: MotionTrace = empty,
-        estimate: OffsetEstimate | None = None,
-        error: str | None = None,
-        runner_up: float | None = None,
-    ) -> RecordingCalibration:
-        return RecordingCalibration(
-            recording_id,
-            rate,
-            period,
-            tuple(pairs),
-            estimate,
-            method,
-            motion,
-            env_t,
-            env_db,
-            error,
-            runner_up,
-            channel=channel,
-            rejected=detection.rejected,
-            threshold_db=thr_db,
-        )
-
-    unpaired = [
+    base = _audio_result(rec, channel, period, detection, method)
+    unpaired = tuple(
         TapPair(i, t, float(tap_t[i]), None, None, None, False, "no contact frame paired")
         for i, t in enumerate(taps)
-    ]
+    )
     if not taps:
         why = (
             f" ({len(detection.rejected)} sustained sounds rejected)" if detection.rejected else ""
         )
-        return result([], error=f"no taps found in the audio{why}")
+        return replace(base, error=f"no taps found in the audio{why}")
     if len(taps) < config.min_taps:
-        return result(
-            unpaired, error=f"only {len(taps)} tap(s) in the audio (need {config.min_taps})"
+        return replace(
+            base,
+            pairs=unpaired,
+            error=f"only {len(taps)} tap(s) in the audio (need {config.min_taps})",
         )
     windows = _frame_windows(tap_t, frame_times, config)
     if contact_frames:
-        bad = [f for f in contact_frames if not 0 <= f < len(frame_times)]
-        if bad:
-            raise ConfigError(
-                f"--contact-frames {bad} outside the recording's {len(frame_times)} frames"
-            )
-        events = np.array(sorted(contact_frames), np.int64)
-        motion = empty
+        events = _given_events(contact_frames, len(frame_times))
     else:
-        energy, area = decode_motion(ws, recording_id, _merge(windows), config.visual)
-        idx = np.array(sorted(energy), np.int64)
-        motion = MotionTrace(idx, frame_times[idx], np.array([energy[i] for i in idx]))
-        found: set[int] = set()
-        for lo, hi in windows:
-            frames = np.arange(lo, hi)
-            m = np.array([energy.get(int(f), np.nan) for f in frames])
-            a = np.array([area.get(int(f), np.nan) for f in frames])
-            found.update(int(frames[k]) for k in motion_stops(m, a, config.visual))
-        events = np.array(sorted(found), np.int64)
-    cands = []
-    for t in tap_t:
-        near = (
-            events[np.abs(t - frame_times[events]) <= config.max_abs_offset_s]
-            if len(events)
-            else events
-        )
-        cands.append(near)
+        events, motion = _motion_stop_events(ws, recording_id, windows, frame_times, config)
+        base = replace(base, motion=motion)
+    cands = _candidates(tap_t, events, frame_times, config.max_abs_offset_s)
     try:
         _offset, choice, runner_up = pair_events(
             tap_t, [frame_times[c] for c in cands], period, config
         )
     except CalibrationError as err:
-        return result(unpaired, motion, error=err.message)
-    pairs = []
-    for i, (t, c, j) in enumerate(zip(taps, cands, choice, strict=True)):
-        if j is None:
-            pairs.append(unpaired[i])
-            continue
-        f = int(c[j])
-        v = float(frame_times[f])
-        pairs.append(TapPair(i, t, float(tap_t[i]), f, v, float(tap_t[i] - v), False))
+        return replace(base, pairs=unpaired, error=err.message)
+    pairs = [
+        unpaired[i] if j is None else _pair(unpaired[i], int(c[j]), frame_times)
+        for i, (c, j) in enumerate(zip(cands, choice, strict=True))
+    ]
     try:
         estimate, pairs = estimate_offset(pairs, period, config)
     except CalibrationError as err:
-        return result(pairs, motion, error=err.message)
-    out = result(pairs, motion, estimate, runner_up=runner_up)
-    if runner_up is not None and estimate is not None:
-        # a second offset explained as many taps: the earlier stop was taken as the contact
-        # (the other is then a retracting finger's stop), which a steady rhythm can fool
-        backing = sum(
-            1
-            for t, c in zip(tap_t, cands, strict=True)
-            if len(c)
-            and np.min(np.abs(t - frame_times[c] - runner_up))
-            <= config.pair_tolerance_frames * period
-        )
-        if backing >= estimate.n_used:
-            out = replace(
-                out,
-                warning=f"offset {1e3 * runner_up:+.1f} ms explains as many taps; the earlier "
-                "stop of motion was taken as the contact (check the plot; tap at irregular "
-                "intervals, or give --roi / --contact-frames)",
-            )
-    return out
+        return replace(base, pairs=tuple(pairs), error=err.message)
+    return replace(
+        base,
+        pairs=tuple(pairs),
+        estimate=estimate,
+        runner_up_offset_s=runner_up,
+        warning=_runner_up_warning(tap_t, cands, frame_times, period, estimate, runner_up, config),
+    )
+
+
+def _audio_result(
+    rec: Recording, channel: int, period_s: float, detection: Detection, method: str
+) -> RecordingCalibration:
+    """The result of the audio alone: no pairs, no motion, no estimate yet.
+
+    Its envelope for the plot is the detector's own, every 5th value (5 ms): plenty to draw.
+    """
+    rate = rec.sample_rate_hz
+    step = 5
+    env_t = rec.audio_start_s + (np.arange(0, len(detection.envelope_db), step) + 0.5) * (
+        detection.hop / rate
+    )
+    return RecordingCalibration(
+        rec.recording_id,
+        rate,
+        period_s,
+        (),
+        None,
+        method,
+        _no_motion(),
+        env_t,
+        detection.envelope_db[::step],
+        channel=channel,
+        rejected=detection.rejected,
+        threshold_db=detection.threshold_db[::step],
+    )
+
+
+def _given_events(contact_frames: tuple[int, ...], n_frames: int) -> np.ndarray:
+    """``(m,) int64`` the contact frames given by hand, in order.
+
+    Raises:
+        ConfigError: when one is outside the recording's ``n_frames``.
+    """
+    bad = [f for f in contact_frames if not 0 <= f < n_frames]
+    if bad:
+        raise ConfigError(f"--contact-frames {bad} outside the recording's {n_frames} frames")
+    return np.array(sorted(contact_frames), np.int64)
+
+
+def _motion_stop_events(
+    ws: Workspace,
+    recording_id: str,
+    windows: list[tuple[int, int]],
+    frame_times: np.ndarray,
+    config: CalibrationConfig,
+) -> tuple[np.ndarray, MotionTrace]:
+    """``((m,) int64 frames where motion stops, the motion curve)`` over the taps'
+    ``windows``, decoding only those frames."""
+    energy, area = decode_motion(ws, recording_id, _merge(windows), config.visual)
+    idx = np.array(sorted(energy), np.int64)
+    motion = MotionTrace(idx, frame_times[idx], np.array([energy[i] for i in idx]))
+    found: set[int] = set()
+    for lo, hi in windows:
+        frames = np.arange(lo, hi)
+        m = np.array([energy.get(int(f), np.nan) for f in frames])
+        a = np.array([area.get(int(f), np.nan) for f in frames])
+        found.update(int(frames[k]) for k in motion_stops(m, a, config.visual))
+    return np.array(sorted(found), np.int64), motion
+
+
+def _candidates(
+    tap_t: np.ndarray, events: np.ndarray, frame_times: np.ndarray, max_abs_offset_s: float
+) -> list[np.ndarray]:
+    """Per tap, the event frames within ``max_abs_offset_s`` of its onset."""
+    if not len(events):
+        return [events for _ in tap_t]
+    return [events[np.abs(t - frame_times[events]) <= max_abs_offset_s] for t in tap_t]
+
+
+def _pair(unpaired: TapPair, frame: int, frame_times: np.ndarray) -> TapPair:
+    """Tap ``unpaired`` paired with contact ``frame``."""
+    v = float(frame_times[frame])
+    return TapPair(
+        unpaired.tap_index,
+        unpaired.tap,
+        unpaired.audio_time_s,
+        frame,
+        v,
+        float(unpaired.audio_time_s - v),
+        False,
+    )
+
+
+def _runner_up_warning(
+    tap_t: np.ndarray,
+    cands: list[np.ndarray],
+    frame_times: np.ndarray,
+    period_s: float,
+    estimate: OffsetEstimate,
+    runner_up: float | None,
+    config: CalibrationConfig,
+) -> str:
+    """A warning when the runner-up offset explains as many taps as the estimate, else "".
+
+    The earlier stop was then taken as the contact (the other is a retracting finger's
+    stop), which a steady rhythm can fool.
+    """
+    if runner_up is None:
+        return ""
+    backing = sum(
+        1
+        for t, c in zip(tap_t, cands, strict=True)
+        if len(c)
+        and np.min(np.abs(t - frame_times[c] - runner_up))
+        <= config.pair_tolerance_frames * period_s
+    )
+    if backing < estimate.n_used:
+        return ""
+    return (
+        f"offset {1e3 * runner_up:+.1f} ms explains as many taps; the earlier "
+        "stop of motion was taken as the contact (check the plot; tap at irregular "
+        "intervals, or give --roi / --contact-frames)"
+    )
 
 
 # ----------------------------------------------------------------------------- a run
@@ -659,8 +714,12 @@ def _draw(
     return out_dir.child(plot_name)
 
 
+def _no_motion() -> MotionTrace:
+    """The motion curve of a result whose video was not decoded."""
+    return MotionTrace(np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+
+
 def _failed_result(recording_id: str, message: str) -> RecordingCalibration:
-    empty = MotionTrace(np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
     return RecordingCalibration(
         recording_id,
         0,
@@ -668,7 +727,7 @@ def _failed_result(recording_id: str, message: str) -> RecordingCalibration:
         (),
         None,
         "tap-onset+motion-stop",
-        empty,
+        _no_motion(),
         np.zeros(0),
         np.zeros(0),
         message,

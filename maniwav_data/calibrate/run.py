@@ -617,62 +617,19 @@ def calibrate_latency(
         ConfigError: on bad options (channel, ROI, contact frames for several recordings).
     """
     cfg = config or CalibrationConfig()
-    if cfg.min_taps < 1:
-        raise ConfigError(f"--min-taps must be at least 1, got {cfg.min_taps}")
-    if cfg.max_abs_offset_s <= 0:
-        raise ConfigError(f"--max-offset must be positive, got {cfg.max_abs_offset_s}")
-    cfg.check()
+    _check_config(cfg)
     # given_workspace: a workspace was given (not an MP4 ingested into a temporary one)
     with open_source(source, progress) as (ws, given_workspace):
-        ids = recordings or [r.recording_id for r in ws.recordings()]
-        for rid in ids:
-            ws.recording(rid)  # unknown or failed ids are errors, before any work
-        if not ids:
-            raise CalibrationError("the workspace has no recordings to calibrate", ws.root)
-        if contact_frames and len(ids) != 1:
-            raise ConfigError(
-                "--contact-frames applies to one recording; choose it with --recording"
-            )
+        ids = _chosen_recordings(ws, recordings, contact_frames)
         if output is None and given_workspace:  # written through the opened workspace
             out_dir, out_name = ws.location, CALIBRATION_FILE
         else:
             out_dir, out_name = parent_and_name(output or Path(CALIBRATION_FILE))
         out_path = out_dir.child(out_name)
-        tasks = [(rid, (ws, rid, cfg, contact_frames)) for rid in ids]
-        results: dict[str, RecordingCalibration] = {}
-        for done, outcome in enumerate(
-            run_tasks(calibrate_recording, tasks, workers, executor=executor), 1
-        ):
-            if isinstance(outcome.error, ConfigError):
-                raise outcome.error
-            if outcome.error is not None:
-                if not isinstance(outcome.error, ManiwavError):
-                    raise outcome.error
-                results[outcome.key] = _failed_result(outcome.key, outcome.error.message)
-            else:
-                assert outcome.value is not None
-                results[outcome.key] = outcome.value
-            # a recording without taps is skipped, not failed: the summary lists it
-            progress(ProgressEvent("calibrate", done, len(tasks), item=outcome.key))
-        ordered = [results[rid] for rid in ids]
+        ordered = _calibrate_each(ws, ids, cfg, contact_frames, workers, executor, progress)
         plot_name = str(Path(out_name).with_suffix(PLOT_SUFFIX)) if plot else None
-        try:
-            doc, pooled = calibration_document(
-                ordered, cfg, plot_name, {rid: camera_of(ws.record(rid)) for rid in ids}
-            )
-        except CalibrationError as err:
-            if plot_name is None:
-                raise
-            # no calibration is written, but the picture of what was heard and seen is, under
-            # a name of its own: a calibration kept from an earlier run names its own plot
-            failed_name = str(Path(out_name).with_suffix(FAILED_PLOT_SUFFIX))
-            _draw(out_dir, failed_name, ordered, None)
-            raise CalibrationError(
-                f"{err.message}; diagnostic plot (envelope with the threshold, events, motion) "
-                f"at {out_dir.child(failed_name)}: try a lower --threshold-db, a --roi around "
-                "the microphone, or --contact-frames",
-                err.path,
-            ) from None
+        cameras = {rid: camera_of(ws.record(rid)) for rid in ids}
+        doc, pooled = _document_or_failed_plot(ordered, cfg, plot_name, cameras, out_dir, out_name)
         plot_path = None
         if plot_name is not None:
             plot_path = _draw(out_dir, plot_name, ordered, pooled)
@@ -687,6 +644,103 @@ def calibrate_latency(
         recordings=tuple(ordered),
         document=doc,
     )
+
+
+def _check_config(cfg: CalibrationConfig) -> None:
+    """Refuse options no calibration can use, before any work.
+
+    Raises:
+        ConfigError: naming the option.
+    """
+    if cfg.min_taps < 1:
+        raise ConfigError(f"--min-taps must be at least 1, got {cfg.min_taps}")
+    if cfg.max_abs_offset_s <= 0:
+        raise ConfigError(f"--max-offset must be positive, got {cfg.max_abs_offset_s}")
+    cfg.check()
+
+
+def _chosen_recordings(
+    ws: Workspace, recordings: list[str] | None, contact_frames: tuple[int, ...] | None
+) -> list[str]:
+    """The ids to calibrate: ``recordings``, else every ok recording of ``ws``.
+
+    Raises:
+        WorkspaceError: an unknown or failed id, before any work.
+        CalibrationError: no recordings. ConfigError: contact frames for several.
+    """
+    ids = recordings or [r.recording_id for r in ws.recordings()]
+    for rid in ids:
+        ws.recording(rid)
+    if not ids:
+        raise CalibrationError("the workspace has no recordings to calibrate", ws.root)
+    if contact_frames and len(ids) != 1:
+        raise ConfigError("--contact-frames applies to one recording; choose it with --recording")
+    return ids
+
+
+def _calibrate_each(
+    ws: Workspace,
+    ids: list[str],
+    cfg: CalibrationConfig,
+    contact_frames: tuple[int, ...] | None,
+    workers: int | None,
+    executor: ExecutorConfig | Executor | None,
+    progress: ProgressCallback,
+) -> list[RecordingCalibration]:
+    """Each recording's result, in the order of ``ids``; one that fails with a
+    :class:`ManiwavError` gives a result carrying the error (a recording without taps is
+    skipped, not failed: the summary lists it).
+
+    Raises:
+        ConfigError: a recording's (a bad channel or ROI applies to the whole run).
+    """
+    tasks = [(rid, (ws, rid, cfg, contact_frames)) for rid in ids]
+    results: dict[str, RecordingCalibration] = {}
+    for done, outcome in enumerate(
+        run_tasks(calibrate_recording, tasks, workers, executor=executor), 1
+    ):
+        if isinstance(outcome.error, ConfigError):
+            raise outcome.error
+        if outcome.error is not None:
+            if not isinstance(outcome.error, ManiwavError):
+                raise outcome.error
+            results[outcome.key] = _failed_result(outcome.key, outcome.error.message)
+        else:
+            assert outcome.value is not None
+            results[outcome.key] = outcome.value
+        progress(ProgressEvent("calibrate", done, len(tasks), item=outcome.key))
+    return [results[rid] for rid in ids]
+
+
+def _document_or_failed_plot(
+    results: list[RecordingCalibration],
+    cfg: CalibrationConfig,
+    plot_name: str | None,
+    cameras: dict[str, dict[str, Any]],
+    out_dir: Location,
+    out_name: str,
+) -> tuple[dict[str, Any], OffsetEstimate]:
+    """:func:`calibration_document` of ``results``; when none gives a calibration (and a
+    plot is wanted) the diagnostic plot is drawn and the error says where.
+
+    Raises:
+        CalibrationError: when no recording gave an estimate.
+    """
+    try:
+        return calibration_document(results, cfg, plot_name, cameras)
+    except CalibrationError as err:
+        if plot_name is None:
+            raise
+        # no calibration is written, but the picture of what was heard and seen is, under
+        # a name of its own: a calibration kept from an earlier run names its own plot
+        failed_name = str(Path(out_name).with_suffix(FAILED_PLOT_SUFFIX))
+        _draw(out_dir, failed_name, results, None)
+        raise CalibrationError(
+            f"{err.message}; diagnostic plot (envelope with the threshold, events, motion) "
+            f"at {out_dir.child(failed_name)}: try a lower --threshold-db, a --roi around "
+            "the microphone, or --contact-frames",
+            err.path,
+        ) from None
 
 
 def _refuse_non_finite(doc: dict[str, Any], path: Path | str) -> None:

@@ -398,6 +398,7 @@ def _episode_task(
 
 
 def _store_rel(ep: Episode) -> str:
+    """Episode ``ep``'s variants store, relative to ``augment/``."""
     return f"{EPISODES_DIR}/{ep.episode_id}.zarr"
 
 
@@ -503,6 +504,7 @@ def _write_run(
 
 
 def _summary(ws: Workspace, config: AugmentConfig, results: _Results) -> AugmentSummary:
+    """The counts of a run written from ``results``."""
     rows, entries = results.rows, results.entries
     return AugmentSummary(
         workspace=ws.root,

@@ -88,8 +88,8 @@ class RecordingSpec:
     +-0.5 s; GoPro fixtures show +85 ms and -5 ms), ``video_crf`` the x264/x265 quality
     (20 keeps decoded frames > 35 dB PSNR from :func:`~maniwav_data.synth.expected_frame`),
     ``video_preset`` the x264/x265 preset: ``ultrafast`` (the default: fast to write, but
-    x264 then turns off CABAC and the in-loop deblocking, so it decodes about 2.5x faster
-    than a camera's stream) or ``veryfast`` and slower, which keep both as cameras encode
+    x264 then turns off CABAC and the in-loop deblocking, so it decodes faster than a
+    camera's stream; docs/performance.md) or ``veryfast`` and slower, which keep both as cameras encode
     (what the decode-bound benchmarks use).
     """
 

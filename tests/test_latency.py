@@ -384,9 +384,9 @@ def test_the_plot_gives_offsets_in_plain_milliseconds_and_taps_on_whole_ticks(ta
 
 
 def test_the_report_shows_the_calibration_spread_in_milliseconds():
-    from maniwav_data.report import _calibration_extra
+    from maniwav_data.report.calibration import calibration_extra
 
-    extra = _calibration_extra(
+    extra = calibration_extra(
         {"spread_s": 0.0012, "std_s": 0.002, "n_used": 5, "method": "tap-onset+motion-stop"}
     )
     assert extra["spread_ms"] == pytest.approx(1.2) and extra["std_ms"] == pytest.approx(2.0)

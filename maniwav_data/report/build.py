@@ -133,12 +133,10 @@ def build_report(
             ``executor`` config and no scheduler address: its local cluster's size.
         executor: where the per-recording and per-episode tasks run: None (local, as
             ``workers`` says), an :class:`ExecutorConfig` (opened for this call) or an
-            open :class:`Executor` the caller keeps (a Dask client shared with other
-            stages). On a cluster every task runs on the workers, which must see the
-            workspace (a shared folder or object storage) and, for HTML, the report
-            folder's parent (a shared folder) at the same paths, except for a report on
-            object storage, whose episode files the workers send back; ``report.json``
-            and the pages are assembled here.
+            open :class:`Executor` the caller keeps. Workers of a cluster must see the
+            workspace and, for HTML, the report folder's parent at the same paths (for
+            a report on object storage they send its files back); ``report.json`` and
+            the pages are assembled here (docs/scale-out.md).
         thumbnails: frames per episode in the thumbnail strip.
         episodes_per_page: episodes per HTML page (each page loads its images lazily).
 
@@ -151,9 +149,8 @@ def build_report(
     _check_arguments(fmt, thumbnails, episodes_per_page)
     ws = Workspace.of(ws_root)
     t = thresholds or Thresholds()
-    out_parent, out_name = (
-        (ws.location, REPORT_DIR) if out_dir is None else parent_and_name(out_dir)
-    )
+    default = (ws.location, REPORT_DIR)
+    out_parent, out_name = default if out_dir is None else parent_and_name(out_dir)
     _prepare_out_dir(out_parent, out_name)
     all_episodes, source = _episodes_of(ws)
     selected = select(all_episodes, episodes)  # unknown ids fail here, whatever the format
@@ -172,9 +169,7 @@ def build_report(
         with out_parent.output(out_name, commit_keys=commit_keys) as tmp:
             tmp.mkdir(parents=True)
             variants, aug_summary = read_augmentation(ws, all_episodes, drawn)
-            # A report on object storage is built in a temporary folder here and uploaded;
-            # workers elsewhere cannot write into it, so they send each episode's files back.
-            return_files = not _runs_here(executor) and out_parent.remote
+            return_files = _workers_send_files(executor, out_parent)
             plan = EpisodePlan(tmp, t, drawn, thumbnails, variants, return_files)
             passed = run_episodes(run_on, ws, all_episodes, measured.stats, plan, steps)
             findings += _episode_findings(passed.results, measured.stats, t)
@@ -182,9 +177,8 @@ def build_report(
             tag_rows, tag_findings = tag_section(ws, ok_ids, tags)
             findings += tag_findings
             dataset = dataset_json(ws, all_episodes, source, measured.stats)
-            stats = measured.stats
             sections = {
-                "recordings": [recording_json(r, stats.get(r["recording_id"])) for r in records],
+                "recordings": _recording_rows(records, measured.stats),
                 "episodes": _episode_rows(ws, all_episodes, passed, tags),
                 "tags": tag_rows,
                 "calibration": calibration_section(ws, tmp, copy_plot=fmt == "html"),
@@ -214,13 +208,16 @@ def _check_arguments(fmt: str, thumbnails: int, episodes_per_page: int) -> None:
         raise ConfigError("thumbnails and episodes_per_page must be at least 1")
 
 
-def _runs_here(executor: ExecutorConfig | Executor | None) -> bool:
-    """Whether the tasks run on this machine (a local executor, or none named)."""
-    return (
+def _workers_send_files(executor: ExecutorConfig | Executor | None, parent: Location) -> bool:
+    """Whether episode tasks send their files back instead of writing them: a report on
+    object storage is built in a temporary folder here and uploaded, and workers on other
+    machines cannot write into it."""
+    runs_here = (
         executor is None
         or isinstance(executor, LocalExecutor)
         or (isinstance(executor, ExecutorConfig) and executor.kind == "local")
     )
+    return not runs_here and parent.remote
 
 
 def _prepare_out_dir(parent: Location, name: str) -> None:
@@ -332,6 +329,13 @@ def _episode_findings(
         unusable = contact_unusable(stats[result.recording_id], t)
         findings += run_episode_checks(result.measure(unusable), t)
     return findings
+
+
+def _recording_rows(
+    records: list[dict[str, Any]], stats: dict[str, RecordingStats]
+) -> list[dict[str, Any]]:
+    """The ``recordings`` section, in manifest order."""
+    return [recording_json(r, stats.get(r["recording_id"])) for r in records]
 
 
 def _episode_rows(

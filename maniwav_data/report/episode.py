@@ -180,8 +180,7 @@ def _keyframe_at_or_before(
     """Decode only the keyframe at or before frame ``index``: ``(its index, RGB)``.
 
     A thumbnail does not need the exact frame, and a keyframe needs no other frame
-    decoded: one packet instead of up to a whole GOP (at 2.7K the difference is most of
-    the report's time).
+    decoded: one packet instead of up to a whole GOP (docs/performance.md).
     """
     chapter, offset = _chapter_of(rec, index)
     path = rec.chapter_file(chapter)
@@ -258,33 +257,46 @@ def episode_task(task: EpisodeTask) -> EpisodeResult:
         WorkspaceError: when the episode's recording is missing from the workspace.
     """
     if task.return_files and task.render:
-        with tempfile.TemporaryDirectory(prefix="maniwav-report-") as tmp:
-            here = Path(tmp)
-            result = episode_task(
-                replace(
-                    task,
-                    report_dir=here,
-                    assets_dir=here / task.assets_dir.relative_to(task.report_dir),
-                    return_files=False,
-                )
-            )
-            written = sorted(p for p in here.rglob("*") if p.is_file())
-            files = tuple((p.relative_to(here).as_posix(), p.read_bytes()) for p in written)
-        return replace(result, files=files)
+        return _returning_files(task)
     ws = task.workspace
     ep = task.episode
     rec = ws.recording(ep.recording_id)
     audio = ws.read_audio(ep.recording_id, ep.audio_start_sample, ep.audio_stop_sample)
     contact = np.ascontiguousarray(audio[:, 0]) if audio.shape[1] else np.zeros(0, np.float32)
-    rate = rec.sample_rate_hz
     # episode-relative video-clock time of the first sample read (0 up to rounding)
-    t0_s = rec.audio_start_s + ep.audio_start_sample / rate - ep.start_s
+    t0_s = rec.audio_start_s + ep.audio_start_sample / rec.sample_rate_hz - ep.start_s
+    result = _measure(task, contact, rec.sample_rate_hz, t0_s)
+    if not task.render:
+        return result
+    return _draw(task, rec, contact, t0_s, result)
+
+
+def _returning_files(task: EpisodeTask) -> EpisodeResult:
+    """The task run in a temporary folder, the files it wrote returned as bytes."""
+    with tempfile.TemporaryDirectory(prefix="maniwav-report-") as tmp:
+        here = Path(tmp)
+        result = episode_task(
+            replace(
+                task,
+                report_dir=here,
+                assets_dir=here / task.assets_dir.relative_to(task.report_dir),
+                return_files=False,
+            )
+        )
+        written = sorted(p for p in here.rglob("*") if p.is_file())
+        files = tuple((p.relative_to(here).as_posix(), p.read_bytes()) for p in written)
+    return replace(result, files=files)
+
+
+def _measure(task: EpisodeTask, contact: np.ndarray, rate: int, t0_s: float) -> EpisodeResult:
+    """The episode's contact share, onsets and level from its ``(n,)`` contact audio."""
+    ep = task.episode
     window = max(1, round(rate * ENVELOPE_HOP_S))
     envelope = window_rms_db(contact[:, None], window)[0]
     activity = contact_activity(envelope, task.floor_db, window / rate)
     peak = float(np.abs(contact).max()) if contact.size else 0.0
     rms = float(np.sqrt(np.mean(contact.astype(np.float64) ** 2))) if contact.size else 0.0
-    result = EpisodeResult(
+    return EpisodeResult(
         episode_id=ep.episode_id,
         recording_id=ep.recording_id,
         duration_s=ep.duration_s,
@@ -295,12 +307,16 @@ def episode_task(task: EpisodeTask) -> EpisodeResult:
         peak=peak,
         rms_db=float(20 * np.log10(rms)) if rms > 0 else -120.0,
     )
-    if not task.render:
-        return result
 
+
+def _draw(
+    task: EpisodeTask, rec: Recording, contact: np.ndarray, t0_s: float, result: EpisodeResult
+) -> EpisodeResult:
+    """``result`` with the episode's figure, log-mel image, audio, thumbnails and
+    variants written into ``task.assets_dir``."""
+    ws, ep, rate = task.workspace, task.episode, rec.sample_rate_hz
     assets = task.assets_dir
     assets.mkdir(parents=True, exist_ok=True)
-    problems: list[str] = []
     features = log_mel(contact, rate, task.params)
     fig_path = figures.episode_figure(
         assets / "overview.png",
@@ -315,37 +331,12 @@ def episode_task(task: EpisodeTask) -> EpisodeResult:
     )
     spectrogram = figures.small_spectrogram(assets / "spectrogram.png", features, task.params)
     audio_path = _write_flac(assets / "contact.flac", contact, rate)
-    thumbs_rel: str | None = None
-    thumb_times: tuple[float, ...] = ()
-    try:
-        frames, at = _thumbnails(ws, task)
-        if frames:
-            thumbs_rel = _rel(
-                figures.thumbnail_strip(assets / "thumbs.png", frames), task.report_dir
-            )
-            thumb_times = tuple(at)
-        else:
-            problems.append("no frames decoded for the thumbnail strip")
-    except StorageError:
-        raise  # a full disk is the report's failure, not a thumbnail the video lacks
-    except ManiwavError as err:
-        problems.append(f"thumbnails: {err.one_line()}")
-    variants = []
+    thumbs_rel, thumb_times, problems = _thumbnail_strip(task)
     original = None
     if task.variants:
         original = _rel(
             figures.features_figure(assets / "original.png", features, "original", task.params),
             task.report_dir,
-        )
-    for k, v in enumerate(task.variants):
-        v_audio_arr = np.ascontiguousarray(np.asarray(v.source.load(), np.float32)[:, 0])
-        v_feats = log_mel(v_audio_arr, v.sample_rate_hz, task.params)
-        v_fig = figures.features_figure(assets / f"variant-{k}.png", v_feats, v.name, task.params)
-        v_audio = _write_flac(assets / f"variant-{k}.flac", v_audio_arr, v.sample_rate_hz)
-        variants.append(
-            VariantFiles(
-                v.name, v.description, _rel(v_fig, task.report_dir), _rel(v_audio, task.report_dir)
-            )
         )
     return replace(
         result,
@@ -355,6 +346,40 @@ def episode_task(task: EpisodeTask) -> EpisodeResult:
         audio=_rel(audio_path, task.report_dir),
         spectrogram=_rel(spectrogram, task.report_dir),
         original=original,
-        variants=tuple(variants),
-        problems=tuple(problems),
+        variants=_variant_files(task),
+        problems=problems,
     )
+
+
+def _thumbnail_strip(task: EpisodeTask) -> tuple[str | None, tuple[float, ...], tuple[str, ...]]:
+    """The thumbnail strip written: ``(its path relative to the report, the episode-relative
+    time of each frame, problems)``; a video that does not decode is a problem, not a
+    failure of the task."""
+    try:
+        frames, at = _thumbnails(task.workspace, task)
+        if not frames:
+            return None, (), ("no frames decoded for the thumbnail strip",)
+        path = figures.thumbnail_strip(task.assets_dir / "thumbs.png", frames)
+    except StorageError:
+        raise  # a full disk is the report's failure, not a thumbnail the video lacks
+    except ManiwavError as err:
+        return None, (), (f"thumbnails: {err.one_line()}",)
+    return _rel(path, task.report_dir), tuple(at), ()
+
+
+def _variant_files(task: EpisodeTask) -> tuple[VariantFiles, ...]:
+    """The log-mel image and audio of each augmented variant, written."""
+    out = []
+    for k, v in enumerate(task.variants):
+        audio = np.ascontiguousarray(np.asarray(v.source.load(), np.float32)[:, 0])
+        feats = log_mel(audio, v.sample_rate_hz, task.params)
+        fig = figures.features_figure(
+            task.assets_dir / f"variant-{k}.png", feats, v.name, task.params
+        )
+        flac = _write_flac(task.assets_dir / f"variant-{k}.flac", audio, v.sample_rate_hz)
+        out.append(
+            VariantFiles(
+                v.name, v.description, _rel(fig, task.report_dir), _rel(flac, task.report_dir)
+            )
+        )
+    return tuple(out)

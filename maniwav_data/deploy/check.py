@@ -20,7 +20,7 @@ import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -28,6 +28,12 @@ from maniwav_data.errors import ConfigError, ExportError, InputError
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 
 from .replay import EpisodeStreams, ReplayOptions, max_differences, replay
+
+if TYPE_CHECKING:
+    from maniwav_data.store.workspace import Recording, Workspace
+    from maniwav_data.torch import ExportReader
+
+    from .builder import ObservationBuilder
 
 
 @dataclass(frozen=True)
@@ -89,6 +95,25 @@ class DeployCheck:
             ],
             "options": self.options,
         }
+
+
+@dataclass(frozen=True)
+class _ExportRows:
+    """The export's per-frame rows every episode is cut from.
+
+    Attributes:
+        frame_time_s: ``(N,)`` each frame's time on its recording's clock.
+        poses: ``(N, 6)`` end-effector position and axis-angle rotation.
+        gripper_m: ``(N,)`` gripper width.
+        image_size: the side of the export's square images, pixels.
+        decode_skip_loop_filter: the export's decoding choice (None: its default).
+    """
+
+    frame_time_s: np.ndarray
+    poses: np.ndarray
+    gripper_m: np.ndarray
+    image_size: int
+    decode_skip_loop_filter: bool | None
 
 
 def _matching(info: dict[str, Any], ws_ids: dict[str, str], wanted: str | None) -> list[int]:
@@ -181,8 +206,6 @@ def check_deploy(
         ExportError: the export has no episode of this recording, or its frame times are
             not this recording's.
     """
-    from maniwav_data.export import ExportOptions
-    from maniwav_data.media.frames import FrameRequest, iter_frames
     from maniwav_data.torch import DatasetConfig, ExportReader, ManiwavDataset
 
     from .builder import ObservationBuilder
@@ -200,88 +223,24 @@ def check_deploy(
     replayed: list[str] = []
     with ExportReader(export) as reader, _open_recording(recording) as ws:
         ws_ids = {r.recording_id: Path(str(r.sources[0])).stem for r in ws.recordings()}
-        episodes = _matching(reader.info, ws_ids, recording_id)
-        if not episodes:
-            listed = sorted({str(e["recording_id"]) for e in reader.info["episodes"]})
-            raise ExportError(
-                f"the export has no episode of {', '.join(ws_ids) or 'this recording'} (it has "
-                f"{', '.join(listed[:6])}{' ...' if len(listed) > 6 else ''}); name one with "
-                "--recording-id",
-                export,
-            )
-        images = reader.info.get("images", {})
-        size = int(reader.image_shape[0])
-        times_all = np.asarray(reader.rows("frame_time_s"), np.float64)
-        pose_all = np.concatenate(
-            [reader.rows("robot0_eef_pos"), reader.rows("robot0_eef_rot_axis_angle")], axis=1
-        )
-        grip_all = reader.rows("robot0_gripper_width").reshape(-1)
+        episodes = _episodes_of_recording(reader, ws_ids, recording_id, export)
+        export_rows = _export_rows(reader)
         for n_done, e in enumerate(episodes):
             ep = reader.info["episodes"][e]
-            rec_id = next(
-                (r for r in ws_ids if r == ep["recording_id"]),
-                next(iter(ws_ids)) if len(ws_ids) == 1 else str(ep["recording_id"]),
-            )
-            rec = ws.recording(rec_id)
             lo = int(reader.episode_ends[e - 1]) if e else 0
-            hi = int(reader.episode_ends[e])
-            start, stop = int(ep["start_frame"]), int(ep["stop_frame"])
-            times = ws.frame_times_s(rec_id)[start:stop]
-            if len(times) != hi - lo or not np.allclose(times, times_all[lo:hi], atol=1e-9):
-                raise ExportError(
-                    f"episode {ep['episode_id']}'s frame times are not those of {rec_id} "
-                    f"frames {start}-{stop}: another recording",
-                    export,
-                )
-            if full_size:
-                request = FrameRequest()
-            else:
-                skip = ExportOptions(
-                    image_size=size, decode_skip_loop_filter=images.get("decode_skip_loop_filter")
-                ).skips_loop_filter(rec.width, rec.height)
-                request = FrameRequest(
-                    size=(size, size), center_crop_square=True, skip_loop_filter=skip
-                )
-
-            def frames(
-                rec: Any = rec, start: int = start, stop: int = stop, request: Any = request
-            ) -> Iterator[np.ndarray]:
-                pts, _ = ws.frame_pts(rec.recording_id)
-                for _, image in iter_frames(rec, pts, start, stop, request):
-                    yield image
-
-            rate = rec.sample_rate_hz
-            a_lo = max(0, int(ep["audio_start_sample"]) - rate // 2)  # the mic runs before
-            a_hi = int(ep["audio_stop_sample"])
-            audio = np.asarray(ws.read_audio(rec_id, a_lo, a_hi), np.float32)
-            streams = EpisodeStreams(
-                frame_time_s=times,
-                frames=frames(),
-                poses=pose_all[lo:hi],
-                gripper_m=grip_all[lo:hi],
-                audio=audio,
-                audio_t0_s=float(rec.audio_start_s) + a_lo / rate,
-                sample_rate_hz=rate,
-            )
+            streams = _episode_streams(ws, reader, e, ws_ids, export_rows, full_size, export)
             rows_e = np.flatnonzero(ds.index[:, 3] == e)
             if not len(rows_e):
                 continue
-            picks = sample_rows(ds, rows_e, samples)
-            anchors = {int(ds.index[i, 0]) - lo: int(i) for i in picks}
+            anchors = {int(ds.index[i, 0]) - lo: int(i) for i in sample_rows(ds, rows_e, samples)}
             for anchor, obs in replay(builder, streams, sorted(anchors), rng, opts):
-                sample = ds[anchors[anchor]]["obs"]
-                diff = max_differences(sample, obs)
-                mse = float(((sample["camera0_rgb"] - obs["camera0_rgb"]) ** 2).mean())
-                diff["camera0_rgb_psnr_db"] = 10 * np.log10(1 / mse) if mse > 0 else float("inf")
-                rows.append(CheckedTime(str(ep["episode_id"]), anchor, float(times[anchor]), diff))
+                diff = _differences(ds[anchors[anchor]]["obs"], obs)
+                time_s = float(streams.frame_time_s[anchor])
+                rows.append(CheckedTime(str(ep["episode_id"]), anchor, time_s, diff))
             replayed.append(str(ep["episode_id"]))
             progress(
                 ProgressEvent("check-deploy", n_done + 1, len(episodes), str(ep["episode_id"]))
             )
-    keys = list(rows[0].max_abs_diff) if rows else []
-    worst = {
-        k: (min if k.endswith("_psnr_db") else max)(r.max_abs_diff[k] for r in rows) for k in keys
-    }
     return DeployCheck(
         recording=str(recording),
         export=str(export),
@@ -289,14 +248,141 @@ def check_deploy(
         offset_source=builder.latency.source if latency is not None else "export",
         episodes=tuple(replayed),
         times=tuple(rows),
-        max_abs_diff=worst,
-        options={
-            "min_block_samples": opts.min_block_samples,
-            "max_block_samples": opts.max_block_samples,
-            "jitter_s": opts.jitter_s,
-            "camera_delivery_s": opts.camera_delivery_s,
-            "full_size": full_size,
-            "seed": seed,
-            "builder": builder.record(),
-        },
+        max_abs_diff=_worst(rows),
+        options=_options_record(opts, full_size, seed, builder),
     )
+
+
+def _episodes_of_recording(
+    reader: ExportReader, ws_ids: dict[str, str], wanted: str | None, export: str | Path
+) -> list[int]:
+    """The export's episodes of the workspace's recordings (``ws_ids``: id to file stem).
+
+    Raises:
+        ExportError: there is none, listing the recordings the export has.
+    """
+    episodes = _matching(reader.info, ws_ids, wanted)
+    if not episodes:
+        listed = sorted({str(e["recording_id"]) for e in reader.info["episodes"]})
+        raise ExportError(
+            f"the export has no episode of {', '.join(ws_ids) or 'this recording'} (it has "
+            f"{', '.join(listed[:6])}{' ...' if len(listed) > 6 else ''}); name one with "
+            "--recording-id",
+            export,
+        )
+    return episodes
+
+
+def _export_rows(reader: ExportReader) -> _ExportRows:
+    """The export's frame times, poses, gripper widths and image settings."""
+    return _ExportRows(
+        frame_time_s=np.asarray(reader.rows("frame_time_s"), np.float64),
+        poses=np.concatenate(
+            [reader.rows("robot0_eef_pos"), reader.rows("robot0_eef_rot_axis_angle")], axis=1
+        ),
+        gripper_m=reader.rows("robot0_gripper_width").reshape(-1),
+        image_size=int(reader.image_shape[0]),
+        decode_skip_loop_filter=reader.info.get("images", {}).get("decode_skip_loop_filter"),
+    )
+
+
+def _episode_streams(
+    ws: Workspace,
+    reader: ExportReader,
+    e: int,
+    ws_ids: dict[str, str],
+    rows: _ExportRows,
+    full_size: bool,
+    export: str | Path,
+) -> EpisodeStreams:
+    """Export episode ``e`` as a robot would deliver it, from the recording itself:
+    frames decoded again, audio from half a second before the episode (the mic runs
+    before), poses from the export.
+
+    Raises:
+        ExportError: the episode's frame times are not those of the recording's frames.
+    """
+    ep = reader.info["episodes"][e]
+    rec_id = next(
+        (r for r in ws_ids if r == ep["recording_id"]),
+        next(iter(ws_ids)) if len(ws_ids) == 1 else str(ep["recording_id"]),
+    )
+    rec = ws.recording(rec_id)
+    lo = int(reader.episode_ends[e - 1]) if e else 0
+    hi = int(reader.episode_ends[e])
+    start, stop = int(ep["start_frame"]), int(ep["stop_frame"])
+    times = ws.frame_times_s(rec_id)[start:stop]
+    if len(times) != hi - lo or not np.allclose(times, rows.frame_time_s[lo:hi], atol=1e-9):
+        raise ExportError(
+            f"episode {ep['episode_id']}'s frame times are not those of {rec_id} "
+            f"frames {start}-{stop}: another recording",
+            export,
+        )
+    rate = rec.sample_rate_hz
+    a_lo = max(0, int(ep["audio_start_sample"]) - rate // 2)  # the mic runs before
+    audio = np.asarray(ws.read_audio(rec_id, a_lo, int(ep["audio_stop_sample"])), np.float32)
+    return EpisodeStreams(
+        frame_time_s=times,
+        frames=_frames(ws, rec, start, stop, _frame_request(rec, rows, full_size)),
+        poses=rows.poses[lo:hi],
+        gripper_m=rows.gripper_m[lo:hi],
+        audio=audio,
+        audio_t0_s=float(rec.audio_start_s) + a_lo / rate,
+        sample_rate_hz=rate,
+    )
+
+
+def _frame_request(rec: Recording, rows: _ExportRows, full_size: bool) -> Any:
+    """How frames are decoded: at full size, or through the export's crop and resize."""
+    from maniwav_data.export import ExportOptions
+    from maniwav_data.media.frames import FrameRequest
+
+    if full_size:
+        return FrameRequest()
+    size = rows.image_size
+    skip = ExportOptions(
+        image_size=size, decode_skip_loop_filter=rows.decode_skip_loop_filter
+    ).skips_loop_filter(rec.width, rec.height)
+    return FrameRequest(size=(size, size), center_crop_square=True, skip_loop_filter=skip)
+
+
+def _frames(
+    ws: Workspace, rec: Recording, start: int, stop: int, request: Any
+) -> Iterator[np.ndarray]:
+    """Frames ``start:stop`` of ``rec``, decoded as they are consumed."""
+    from maniwav_data.media.frames import iter_frames
+
+    pts, _ = ws.frame_pts(rec.recording_id)
+    for _, image in iter_frames(rec, pts, start, stop, request):
+        yield image
+
+
+def _differences(sample: dict[str, Any], obs: dict[str, Any]) -> dict[str, float]:
+    """The largest difference of each key, and the images' PSNR (``camera0_rgb_psnr_db``)."""
+    diff = max_differences(sample, obs)
+    mse = float(((sample["camera0_rgb"] - obs["camera0_rgb"]) ** 2).mean())
+    diff["camera0_rgb_psnr_db"] = 10 * np.log10(1 / mse) if mse > 0 else float("inf")
+    return diff
+
+
+def _worst(rows: list[CheckedTime]) -> dict[str, float]:
+    """Each key's largest difference over ``rows`` (for a PSNR, the lowest)."""
+    keys = list(rows[0].max_abs_diff) if rows else []
+    return {
+        k: (min if k.endswith("_psnr_db") else max)(r.max_abs_diff[k] for r in rows) for k in keys
+    }
+
+
+def _options_record(
+    opts: ReplayOptions, full_size: bool, seed: int, builder: ObservationBuilder
+) -> dict[str, Any]:
+    """The replay's settings and the builder's record, for :attr:`DeployCheck.options`."""
+    return {
+        "min_block_samples": opts.min_block_samples,
+        "max_block_samples": opts.max_block_samples,
+        "jitter_s": opts.jitter_s,
+        "camera_delivery_s": opts.camera_delivery_s,
+        "full_size": full_size,
+        "seed": seed,
+        "builder": builder.record(),
+    }

@@ -16,12 +16,14 @@ import itertools
 from collections.abc import Iterable
 from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from maniwav_data.errors import ConfigError
 
 CLIP_TIME_BASE = Fraction(1, 90_000)
+AUDIO_FRAME_SAMPLES = 1024
 
 
 def write_clip(
@@ -50,27 +52,15 @@ def write_clip(
     import av
 
     path = Path(path)
-    samples = np.asarray(audio, np.float32)
-    if samples.ndim == 1:
-        samples = samples[:, None]
-    tmp = path.with_name(f".{path.name}.partial")
     it = iter(frames)
     try:
         t_first, image0 = next(it)
     except StopIteration:
         raise ConfigError("a calibration clip needs frames") from None
     t_ref = float(t_first)
-    first = round((t_ref - audio_t0_s) * sample_rate_hz)
-    if first < 0:
-        raise ConfigError(
-            f"audio starts {-first / sample_rate_hz:.3f} s after the first frame: "
-            "start the microphone before the camera"
-        )
+    pcm16, layout = _clip_audio(audio, round((t_ref - audio_t0_s) * sample_rate_hz), sample_rate_hz)
     h, w = np.asarray(image0).shape[0] & ~1, np.asarray(image0).shape[1] & ~1  # 4:2:0: even
-    layout = "stereo" if samples.shape[1] >= 2 else "mono"
-    pcm16 = np.clip(
-        np.rint(samples[first:, : 2 if layout == "stereo" else 1] * 32767), -32768, 32767
-    ).astype(np.int16)
+    tmp = path.with_name(f".{path.name}.partial")
     try:
         with av.open(str(tmp), mode="w", format="mp4") as out:
             # every stream is added before the first packet (the header is written then)
@@ -82,32 +72,79 @@ def write_clip(
             sound = out.add_stream("pcm_s16le", rate=sample_rate_hz)
             sound.layout = layout
             sound.time_base = Fraction(1, sample_rate_hz)
-            last_pts = -1
-            for t_s, image in itertools.chain([(t_first, image0)], it):
-                pts = round((float(t_s) - t_ref) / CLIP_TIME_BASE)
-                if pts <= last_pts:
-                    raise ConfigError(f"frame stamped {t_s:.4f} s is not after the one before")
-                last_pts = pts
-                rgb = np.ascontiguousarray(np.asarray(image, np.uint8)[:h, :w])
-                frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
-                frame.pts, frame.time_base = pts, CLIP_TIME_BASE
-                for packet in video.encode(frame):
+            _encode_frames(out, video, itertools.chain([(t_first, image0)], it), t_ref, (h, w))
+            _encode_audio(out, sound, pcm16, layout, sample_rate_hz)
+            for stream in (video, sound):
+                for packet in stream.encode(None):
                     out.mux(packet)
-            for a in range(0, len(pcm16), 1024):
-                chunk = pcm16[a : a + 1024]
-                af = av.AudioFrame.from_ndarray(
-                    np.ascontiguousarray(chunk.reshape(1, -1)), format="s16", layout=layout
-                )
-                af.sample_rate, af.pts = sample_rate_hz, a
-                af.time_base = sound.time_base
-                for packet in sound.encode(af):
-                    out.mux(packet)
-            for packet in video.encode(None):
-                out.mux(packet)
-            for packet in sound.encode(None):
-                out.mux(packet)
         tmp.replace(path)
     finally:
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+def _clip_audio(audio: np.ndarray, first: int, sample_rate_hz: int) -> tuple[np.ndarray, str]:
+    """The clip's ``(n, 1 or 2) int16`` samples from stream sample ``first`` on (the one at
+    the first frame's stamp), and their layout.
+
+    Raises:
+        ConfigError: the audio starts after the first frame (``first < 0``).
+    """
+    if first < 0:
+        raise ConfigError(
+            f"audio starts {-first / sample_rate_hz:.3f} s after the first frame: "
+            "start the microphone before the camera"
+        )
+    samples = np.asarray(audio, np.float32)
+    if samples.ndim == 1:
+        samples = samples[:, None]
+    layout = "stereo" if samples.shape[1] >= 2 else "mono"
+    pcm16 = np.clip(
+        np.rint(samples[first:, : 2 if layout == "stereo" else 1] * 32767), -32768, 32767
+    ).astype(np.int16)
+    return pcm16, layout
+
+
+def _encode_frames(
+    out: Any,
+    video: Any,
+    frames: Iterable[tuple[float, np.ndarray]],
+    t_ref: float,
+    size_hw: tuple[int, int],
+) -> None:
+    """Each frame at ``t - t_ref`` on :data:`CLIP_TIME_BASE`, cropped to ``size_hw``.
+
+    Raises:
+        ConfigError: a frame is not stamped after the one before.
+    """
+    import av
+
+    last_pts = -1
+    for t_s, image in frames:
+        pts = round((float(t_s) - t_ref) / CLIP_TIME_BASE)
+        if pts <= last_pts:
+            raise ConfigError(f"frame stamped {t_s:.4f} s is not after the one before")
+        last_pts = pts
+        rgb = np.ascontiguousarray(np.asarray(image, np.uint8)[: size_hw[0], : size_hw[1]])
+        frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
+        frame.pts, frame.time_base = pts, CLIP_TIME_BASE
+        for packet in video.encode(frame):
+            out.mux(packet)
+
+
+def _encode_audio(
+    out: Any, sound: Any, pcm16: np.ndarray, layout: str, sample_rate_hz: int
+) -> None:
+    """``pcm16`` in frames of :data:`AUDIO_FRAME_SAMPLES`, sample ``i`` at ``i / rate``."""
+    import av
+
+    for a in range(0, len(pcm16), AUDIO_FRAME_SAMPLES):
+        chunk = pcm16[a : a + AUDIO_FRAME_SAMPLES]
+        af = av.AudioFrame.from_ndarray(
+            np.ascontiguousarray(chunk.reshape(1, -1)), format="s16", layout=layout
+        )
+        af.sample_rate, af.pts = sample_rate_hz, a
+        af.time_base = sound.time_base
+        for packet in sound.encode(af):
+            out.mux(packet)

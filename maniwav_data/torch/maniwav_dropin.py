@@ -46,7 +46,8 @@ from __future__ import annotations
 
 import math
 import pickle
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -160,6 +161,122 @@ def to_linear_normalizer(normalizer: Normalizer) -> Any:
     return out
 
 
+def _check_supported(
+    temporally_independent_normalization: bool, repeat_frame_prob: float, audio_features: str
+) -> None:
+    """Refuse ManiWAV options the drop-in does not implement."""
+    if temporally_independent_normalization:
+        raise ConfigError("temporally_independent_normalization=True is not supported")
+    if repeat_frame_prob:
+        raise ConfigError(f"repeat_frame_prob={repeat_frame_prob} is not supported (only 0)")
+    if audio_features not in ("raw", "ast"):
+        raise ConfigError(f"audio_features must be 'raw' or 'ast', got {audio_features!r}")
+
+
+def _obs_pose_repr(pose_repr: Mapping[str, str] | None) -> str:
+    """``pose_repr``'s ``obs_pose_repr`` (ManiWAV's default ``rel`` when absent), checked."""
+    repr_name = dict(_plain(pose_repr) or {}).get("obs_pose_repr", "rel")
+    if repr_name not in POSE_REPRS:
+        raise ConfigError(
+            f"obs_pose_repr {repr_name!r} is not supported (one of {sorted(POSE_REPRS)}; "
+            "'rel', ManiWAV's default without pose_repr, is its legacy translation-only "
+            "form; umi_maniwav.yaml passes 'relative')"
+        )
+    return str(repr_name)
+
+
+def _obs_keys(obs: Mapping[str, Any], image_hw: tuple[int, ...]) -> tuple[int, int, list[str]]:
+    """``(horizon, down_sample_steps, audio keys)`` of ``shape_meta``'s ``obs``, checked
+    against the export: one rgb key of its frames' size, the low-dim keys on the image's
+    horizon and stride, no latency steps."""
+    audio_keys = [k for k, a in obs.items() if a.get("type") == "audio"]
+    rgb_keys = [k for k, a in obs.items() if a.get("type") == "rgb"]
+    lowdim = [k for k, a in obs.items() if a.get("type", "low_dim") == "low_dim"]
+    if rgb_keys != [IMAGE_KEY]:
+        raise ConfigError(f"shape_meta must have one rgb key {IMAGE_KEY!r}, has {rgb_keys}")
+    if sorted(lowdim) != sorted(LOWDIM_KEYS):
+        raise ConfigError(f"shape_meta low_dim keys must be {list(LOWDIM_KEYS)}, got {lowdim}")
+    if not audio_keys:
+        raise ConfigError("shape_meta has no audio key (mic_<k>)")
+    cam = obs[IMAGE_KEY]
+    if tuple(cam.get("shape", ()))[1:] != tuple(image_hw):
+        raise ConfigError(
+            f"shape_meta {IMAGE_KEY} shape {cam.get('shape')} does not match the "
+            f"export's frames {tuple(image_hw)}"
+        )
+    horizon = int(_attr(cam, IMAGE_KEY, "horizon"))
+    stride = int(_attr(cam, IMAGE_KEY, "down_sample_steps"))
+    for key in (IMAGE_KEY, *LOWDIM_KEYS, *audio_keys):
+        _zero_latency(obs[key], key)
+    for key in LOWDIM_KEYS:
+        if (int(obs[key]["horizon"]), int(obs[key]["down_sample_steps"])) != (horizon, stride):
+            raise ConfigError(
+                f"shape_meta {key!r} horizon/down_sample_steps must equal {IMAGE_KEY}'s "
+                f"({horizon}, {stride})"
+            )
+    return horizon, stride, audio_keys
+
+
+@dataclass(frozen=True)
+class _AudioKeys:
+    """What ``shape_meta``'s audio keys ask for.
+
+    Attributes:
+        channel_names: the export channel of each key, in key order.
+        layout: each key's sample layout, ``(horizon, shape[0])``.
+        augs: each key's ``aug`` modules (keys without none left out).
+    """
+
+    channel_names: tuple[str, ...]
+    layout: dict[str, tuple[int, int]]
+    augs: dict[str, list[Any]]
+
+
+def _audio_keys(
+    obs: Mapping[str, Any], audio_keys: list[str], channels: Sequence[str], audio_features: str
+) -> _AudioKeys:
+    """Each ``mic_<k>`` key's channel, layout and augmentations, checked against the export's
+    channels and the features' shape; every key must have the same layout."""
+    names: list[str] = []
+    layout: dict[str, tuple[int, int]] = {}
+    augs: dict[str, list[Any]] = {}
+    for key in audio_keys:
+        a = obs[key]
+        try:
+            names.append(channels[int(key.rsplit("_", 1)[1])])
+        except (IndexError, ValueError):
+            raise ConfigError(
+                f"audio key {key!r} names no channel of the export (mic_0 .. "
+                f"mic_{len(channels) - 1}: {list(channels)})"
+            ) from None
+        shape = tuple(int(s) for s in a.get("shape", ()))
+        a_h = int(a.get("horizon", 1))
+        if audio_features == "raw" and len(shape) != 1:
+            raise ConfigError(f"raw audio {key!r} needs a 1-D shape, got {list(shape)}")
+        ast_layout = (AstParams.max_length, AstParams.num_mel_bins)
+        if audio_features == "ast" and (a_h, *shape) != ast_layout:
+            raise ConfigError(
+                f"ast audio {key!r} needs shape_meta shape [{AstParams.num_mel_bins}], "
+                f"horizon {AstParams.max_length} (got shape {list(shape)}, horizon {a_h})"
+            )
+        layout[key] = (a_h, shape[0])
+        if a.get("aug"):
+            augs[key] = list(a["aug"])
+    if len(set(layout.values())) != 1:
+        raise ConfigError("every audio key must have the same shape and horizon")
+    return _AudioKeys(tuple(names), layout, augs)
+
+
+def _audio_window(layout: tuple[int, int], audio_features: str, rate: int) -> tuple[int, int]:
+    """``(window samples, block samples)`` of an audio key's ``(rows, cols)`` layout at
+    ``rate``: raw blocks, or AST fbank frames of 10 ms."""
+    rows, cols = layout
+    if audio_features == "raw":
+        return rows * cols, cols
+    # the fbank's frames are 10 ms: 200 frames are ManiWAV's 2 s of 120 blocks
+    return round(rows * AstParams.hop_length * rate / AstParams.sample_rate_hz), 800
+
+
 class UmiManiwavDataset(ManiwavDataset, _ManiwavBase):  # type: ignore[misc,valid-type]
     """ManiWAV's ``UmiManiWAVDataset`` interface over a maniwav umi-zarr export.
 
@@ -207,93 +324,21 @@ class UmiManiwavDataset(ManiwavDataset, _ManiwavBase):  # type: ignore[misc,vali
         threads: int | None = None,
     ) -> None:
         del cache_dir  # nothing to cache: chunks are read on demand
-        if temporally_independent_normalization:
-            raise ConfigError("temporally_independent_normalization=True is not supported")
-        if repeat_frame_prob:
-            raise ConfigError(f"repeat_frame_prob={repeat_frame_prob} is not supported (only 0)")
-        if audio_features not in ("raw", "ast"):
-            raise ConfigError(f"audio_features must be 'raw' or 'ast', got {audio_features!r}")
+        _check_supported(temporally_independent_normalization, repeat_frame_prob, audio_features)
         meta = _plain(shape_meta)
         obs = dict(_attr(meta, "shape_meta", "obs"))
-        repr_name = dict(_plain(pose_repr) or {}).get("obs_pose_repr", "rel")
-        if repr_name not in POSE_REPRS:
-            raise ConfigError(
-                f"obs_pose_repr {repr_name!r} is not supported (one of {sorted(POSE_REPRS)}; "
-                "'rel', ManiWAV's default without pose_repr, is its legacy translation-only "
-                "form; umi_maniwav.yaml passes 'relative')"
-            )
+        repr_name = _obs_pose_repr(pose_repr)
         with ExportReader(dataset_path) as reader:
             rate = reader.sample_rate_hz
             channels = reader.channel_names
             image_hw = reader.image_shape[:2]
-
-        audio_keys = [k for k, a in obs.items() if a.get("type") == "audio"]
-        rgb_keys = [k for k, a in obs.items() if a.get("type") == "rgb"]
-        lowdim = [k for k, a in obs.items() if a.get("type", "low_dim") == "low_dim"]
-        if rgb_keys != [IMAGE_KEY]:
-            raise ConfigError(f"shape_meta must have one rgb key {IMAGE_KEY!r}, has {rgb_keys}")
-        if sorted(lowdim) != sorted(LOWDIM_KEYS):
-            raise ConfigError(f"shape_meta low_dim keys must be {list(LOWDIM_KEYS)}, got {lowdim}")
-        if not audio_keys:
-            raise ConfigError("shape_meta has no audio key (mic_<k>)")
-        cam = obs[IMAGE_KEY]
-        if tuple(cam.get("shape", ()))[1:] != tuple(image_hw):
-            raise ConfigError(
-                f"shape_meta {IMAGE_KEY} shape {cam.get('shape')} does not match the "
-                f"export's frames {tuple(image_hw)}"
-            )
-        horizon = int(_attr(cam, IMAGE_KEY, "horizon"))
-        stride = int(_attr(cam, IMAGE_KEY, "down_sample_steps"))
-        for key in (IMAGE_KEY, *LOWDIM_KEYS, *audio_keys):
-            _zero_latency(obs[key], key)
-        for key in LOWDIM_KEYS:
-            if (int(obs[key]["horizon"]), int(obs[key]["down_sample_steps"])) != (horizon, stride):
-                raise ConfigError(
-                    f"shape_meta {key!r} horizon/down_sample_steps must equal {IMAGE_KEY}'s "
-                    f"({horizon}, {stride})"
-                )
+        horizon, stride, audio_keys = _obs_keys(obs, tuple(image_hw))
         action = dict(_attr(meta, "shape_meta", "action"))
         _zero_latency(action, "action")
-
-        names: list[str] = []
-        self.audio_layout: dict[str, tuple[int, ...]] = {}
-        augs: dict[str, list[Any]] = {}
-        for key in audio_keys:
-            a = obs[key]
-            try:
-                index = int(key.rsplit("_", 1)[1])
-                names.append(channels[index])
-            except (IndexError, ValueError):
-                raise ConfigError(
-                    f"audio key {key!r} names no channel of the export (mic_0 .. "
-                    f"mic_{len(channels) - 1}: {list(channels)})"
-                ) from None
-            shape = tuple(int(s) for s in a.get("shape", ()))
-            a_h = int(a.get("horizon", 1))
-            if audio_features == "raw":
-                if len(shape) != 1:
-                    raise ConfigError(f"raw audio {key!r} needs a 1-D shape, got {list(shape)}")
-                self.audio_layout[key] = (a_h, shape[0])
-            else:
-                if (a_h, *shape) != (AstParams.max_length, AstParams.num_mel_bins):
-                    raise ConfigError(
-                        f"ast audio {key!r} needs shape_meta shape [{AstParams.num_mel_bins}], "
-                        f"horizon {AstParams.max_length} (got shape {list(shape)}, horizon {a_h})"
-                    )
-                self.audio_layout[key] = (a_h, shape[0])
-            if a.get("aug"):
-                augs[key] = list(a["aug"])
-        if len({self.audio_layout[k] for k in audio_keys}) != 1:
-            raise ConfigError("every audio key must have the same shape and horizon")
-        rows, cols = self.audio_layout[audio_keys[0]]
-        if audio_features == "raw":
-            window_samples, block = rows * cols, cols
-        else:
-            # the fbank's frames are 10 ms: 200 frames are ManiWAV's 2 s of 120 blocks
-            window_samples = round(rows * AstParams.hop_length * rate / AstParams.sample_rate_hz)
-            block = 800
+        audio = _audio_keys(obs, audio_keys, channels, audio_features)
+        self.audio_layout: dict[str, tuple[int, ...]] = dict(audio.layout)
+        window_samples, block = _audio_window(audio.layout[audio_keys[0]], audio_features, rate)
         end = block if audio_end_after_frame_samples is None else audio_end_after_frame_samples
-
         spec = (ast_spec_min, ast_spec_max)
         self.ast_stats_source = "given"
         if audio_features == "ast" and ast_stats_dir is not None:
@@ -313,7 +358,7 @@ class UmiManiwavDataset(ManiwavDataset, _ManiwavBase):  # type: ignore[misc,vali
                 pose_repr=POSE_REPRS[repr_name],
             ),
             audio_features=audio_features,
-            audio_channels=tuple(names),
+            audio_channels=audio.channel_names,
             ast=AstParams(spec_min=float(spec[0]), spec_max=float(spec[1])),
             overlap_decode=overlap_decode,
             threads=threads,
@@ -327,8 +372,8 @@ class UmiManiwavDataset(ManiwavDataset, _ManiwavBase):  # type: ignore[misc,vali
                 f"expressed at {rate} Hz"
             )
         self.shape_meta = meta
-        self.audio_augs = augs
-        for key, modules in augs.items():
+        self.audio_augs = audio.augs
+        for key, modules in audio.augs.items():
             modules[0].key = key  # as ManiWAV's __init__ does (RobotNoiseAug asserts a key)
 
     def _mix(self, i: int, window: np.ndarray) -> tuple[np.ndarray, Any]:

@@ -32,7 +32,7 @@ _ONSET_COLOUR = "#d62728"
 def _save(fig: Figure, path: Path) -> Path:
     FigureCanvasAgg(fig)
     with atomic_path(path) as tmp:
-        # zlib level 3: files ~10 % larger than the default 6, written twice as fast
+        # zlib level 3 rather than the default 6: slightly larger files, saved faster
         fig.savefig(tmp, format="png", dpi=DPI, pil_kwargs={"compress_level": 3})
     return path
 

@@ -6,7 +6,7 @@ report (font cache, librosa start-up, the file in the page cache), timed in the 
 
 1. ``build_report(fmt="html")`` in this process (figures, thumbnails, FLAC, pages);
 2. the same with the default workers (one per core; the pool is used from 24 drawn
-   episodes on, below that they are drawn in-process);
+   episodes on, below that they are drawn in-process; ``--force-pool``: always);
 3. ``build_report(fmt="json")`` (measurements and checks only);
 4. baseline: what a script that dumps a PNG per frame must at least do, decode every frame
    of every episode (PyAV, threaded), plus the log-mel of its audio.
@@ -14,7 +14,7 @@ report (font cache, librosa start-up, the file in the page cache), timed in the 
 Printed: seconds per minute of episode audio for 1-3 and the baseline, and the ratio
 report / baseline (below 1: the report costs less than looking at every frame once).
 
-Run: ``python benchmarks/bench_report.py [--quick]``.
+Run: ``python benchmarks/bench_report.py [--quick] [--force-pool]``.
 """
 
 from __future__ import annotations
@@ -76,7 +76,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="960x720, 12 s, 4 s episodes")
     parser.add_argument("--keep", type=Path, help="copy the HTML report here to look at it")
+    parser.add_argument(
+        "--force-pool",
+        action="store_true",
+        help="draw through the process pool in the default-workers run, however few episodes",
+    )
     args = parser.parse_args()
+    if args.force_pool:
+        from maniwav_data.report import passes
+
+        passes.POOL_MIN_TASKS = 0
     if args.quick:
         w, h, dur, ep_s = 960, 720, 12.0, 4.0
     else:

@@ -180,7 +180,7 @@ def _keyframe_at_or_before(
     """Decode only the keyframe at or before frame ``index``: ``(its index, RGB)``.
 
     A thumbnail does not need the exact frame, and a keyframe needs no other frame
-    decoded: one packet instead of up to a whole GOP (docs/performance.md).
+    decoded: one packet instead of up to a whole GOP.
     """
     chapter, offset = _chapter_of(rec, index)
     path = rec.chapter_file(chapter)

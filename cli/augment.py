@@ -173,7 +173,8 @@ def augment_command(
         NoiseReduceConfig,
         augment_workspace,
     )
-    from maniwav_data.store.remote import as_path_or_url
+
+    from .paths import location
 
     esc50 = local_path(esc50_arg, "--esc50")
     robot_noise = local_path(robot_noise_arg, "--robot-noise")
@@ -213,7 +214,7 @@ def augment_command(
         force=force,
     )
     run_on = executor_config(executor, workers, scheduler)
-    ws = as_path_or_url(workspace)
+    ws = location(workspace)
     # the banks resolve their own folders for workers; this keeps the noise folders that
     # augment/ records absolute for a run on workers, as they were
     if run_on is not None:

@@ -203,10 +203,11 @@ def calibrate_command(
     from maniwav_data.calibrate.latency import CalibrationConfig, TapConfig, VisualConfig
     from maniwav_data.calibrate.run import calibrate_latency, summary_line
     from maniwav_data.store.location import Location
-    from maniwav_data.store.remote import as_path_or_url
 
-    source = as_path_or_url(source_arg)
-    output = as_path_or_url(output_arg) if output_arg is not None else None
+    from .paths import location
+
+    source = location(source_arg)
+    output = location(output_arg) if output_arg is not None else None
     if (reference is None) != (target is None):
         raise ConfigError("--reference and --target go together")
     config = CalibrationConfig(
@@ -233,7 +234,7 @@ def calibrate_command(
             ref = ChannelRef.parse(reference)
             tgt = ChannelRef.parse(target)
             alignment = align_recordings(source, ref, tgt, options)
-            default_out = Location(source).child(ALIGNMENT_FILE)
+            default_out = (Location.of(source) / ALIGNMENT_FILE).path
         for warning in alignment.warnings:
             log(f"warning: {warning}")
         path = write_alignment(output or default_out, alignment)

@@ -54,10 +54,11 @@ def remove_command(
     The source files are never touched; ingesting them again brings the recordings back.
     """
     from maniwav_data.store.editing import remove_recordings
-    from maniwav_data.store.remote import as_path_or_url
+
+    from .paths import location
 
     ids = split_list(recording) or []
-    summary = remove_recordings(as_path_or_url(workspace), ids, dry_run=dry_run)
+    summary = remove_recordings(location(workspace), ids, dry_run=dry_run)
     return _report(summary, "removing " + ", ".join(ids))
 
 
@@ -93,10 +94,11 @@ def exclude_command(
     (and says so), the report lists them, and a new split keeps the choice.
     """
     from maniwav_data.store.editing import exclude_episodes
-    from maniwav_data.store.remote import as_path_or_url
+
+    from .paths import location
 
     summary = exclude_episodes(
-        as_path_or_url(workspace),
+        location(workspace),
         split_list(episodes) or [],
         reason,
         exclude=not mark,

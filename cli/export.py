@@ -178,7 +178,8 @@ def export_command(
     final name only when complete.
     """
     from maniwav_data.export import ExportOptions, export_workspace
-    from maniwav_data.store.remote import as_path_or_url
+
+    from .paths import location
 
     options = ExportOptions(
         samples_per_block=samples_per_block,
@@ -196,9 +197,9 @@ def export_command(
     run_on = executor_config(executor, workers, scheduler)
     with progress_bar("export") as progress:
         summary = export_workspace(
-            as_path_or_url(workspace),
+            location(workspace),
             format.value,
-            as_path_or_url(output) if output is not None else None,
+            location(output) if output is not None else None,
             episodes=split_list(episodes),
             latency=latency,
             include_augmented=include_augmented,

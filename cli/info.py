@@ -24,9 +24,10 @@ def info_command(workspace: str = workspace_argument("after maniwav ingest")) ->
     document of schemas/info.schema.json.
     """
     from maniwav_data.store.inventory import workspace_info
-    from maniwav_data.store.remote import as_path_or_url
 
-    doc = workspace_info(as_path_or_url(workspace))
+    from .paths import location
+
+    doc = workspace_info(location(workspace))
     totals = doc["totals"]
     failed = totals["failed"]
     result(

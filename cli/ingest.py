@@ -63,12 +63,13 @@ def ingest_command(
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from maniwav_data.errors import ManiwavError
     from maniwav_data.ingest.run import ingest
-    from maniwav_data.store.remote import as_path_or_url
+
+    from .paths import location
 
     run_on = executor_config(executor, workers, scheduler)
-    # a URL stays a string; the library hands workers absolute local paths
-    paths = [as_path_or_url(s) for s in sources]
-    workspace = as_path_or_url(output)
+    # sources as given: the library makes them absolute (``~`` expanded) for its workers
+    paths: list[str] = list(sources)
+    workspace = location(output)
     # the summary lists the failures, so the bar does not print them as well
     with progress_bar("ingest", show_messages=False) as progress:
         summary = ingest(

@@ -3,9 +3,20 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from maniwav_data.errors import ConfigError
-from maniwav_data.store.remote import is_url
+
+if TYPE_CHECKING:
+    from maniwav_data.store.location import Location
+
+
+def location(text: str) -> Location:
+    """A location argument: a local path (``file://`` stripped) or a URL, as the library's
+    calls take it."""
+    from maniwav_data.store.location import Location  # the store only when a command runs
+
+    return Location.of(text)
 
 
 def local_path(text: str | None, option: str) -> Path | None:
@@ -13,6 +24,6 @@ def local_path(text: str | None, option: str) -> Path | None:
     with a clear message instead of being folded into a path that does not exist."""
     if text is None:
         return None
-    if is_url(text):
+    if location(text).remote:
         raise ConfigError(f"{option} takes a local folder, not a URL; copy it here first", text)
     return Path(text.removeprefix("file://"))

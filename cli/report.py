@@ -81,11 +81,12 @@ def report_command(
     from maniwav_data.errors import QualityCheckError
     from maniwav_data.report import build_report
     from maniwav_data.store.location import parent_and_name
-    from maniwav_data.store.remote import as_path_or_url
+
+    from .paths import location
 
     run_on = executor_config(executor, workers, scheduler)
-    ws = as_path_or_url(workspace)
-    out = as_path_or_url(output) if output is not None else None
+    ws = location(workspace)
+    out = location(output) if output is not None else None
     with progress_bar("report") as progress:
         summary = build_report(
             ws,

@@ -86,18 +86,19 @@ def split_command(
     unpickler: a pickle that would run code is refused.
     """
     from maniwav_data.split import MAX_DROPPED_LISTED, SplitOptions, StillConfig, split_workspace
-    from maniwav_data.store.remote import as_path_or_url
+
+    from .paths import location
 
     options = SplitOptions(
         min_frames=min_frames,
         recordings=tuple(recording),
-        csv_path=as_path_or_url(csv_path) if csv_path is not None else None,
-        plan_path=None if plan is None else as_path_or_url(plan),
+        csv_path=csv_path,
+        plan_path=plan,
         hilight_mode=hilight_mode,
         still=StillConfig(min_still_s=still_s, gyro_rad_s=gyro_rad_s, accel_m_s2=accel_m_s2),
         task=task,
     )
-    summary = split_workspace(as_path_or_url(workspace), by, options)
+    summary = split_workspace(location(workspace), by, options)
     by = summary.source
     result(
         f"{plural(len(summary.episodes), 'episode')} from "

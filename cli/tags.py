@@ -59,15 +59,16 @@ def detect_tags_command(
         import cv2  # noqa: F401  (the detector's one heavy dependency)
     except ModuleNotFoundError:
         raise ConfigError("detect-tags needs OpenCV: pip install opencv-python-headless") from None
-    from maniwav_data.store.remote import as_path_or_url
     from maniwav_data.tags.run import DetectOptions, detect_tags
+
+    from .paths import location
 
     opts = DetectOptions(
         scale=scale, intrinsics=intrinsics, mask_mirrors=not no_mirror_mask, force=force
     )
     with progress_bar("detect-tags") as progress:
         results = detect_tags(
-            as_path_or_url(workspace),
+            location(workspace),
             recordings=recording or None,
             options=opts,
             workers=workers or None,

@@ -7,7 +7,18 @@ the whole hierarchy to ``ERROR: <path>: <problem>`` and an exit code in one plac
 
 from __future__ import annotations
 
-from pathlib import Path
+from os import PathLike
+from typing import Protocol
+
+
+class SupportsPath(Protocol):
+    """A location that names itself by ``str()`` (a URL or an absolute path)."""
+
+    url: str
+
+
+Where = str | PathLike[str] | SupportsPath
+"""What an error (or a message) names: a path, a URL or a location."""
 
 
 class ManiwavError(Exception):
@@ -15,12 +26,13 @@ class ManiwavError(Exception):
 
     Args:
         message: what is wrong, one line, without the path.
-        path: the file or folder the problem is about, if any.
+        path: the file or folder the problem is about, if any (a path, a URL, or a
+            :class:`~maniwav_data.store.location.Location`: kept as its text).
     """
 
     exit_code = 1
 
-    def __init__(self, message: str, path: str | Path | None = None) -> None:
+    def __init__(self, message: str, path: Where | None = None) -> None:
         self.message = " ".join(str(message).split())  # always one line
         self.path = None if path is None else str(path)
         super().__init__(self.one_line())

@@ -77,7 +77,7 @@ def test_reversed_frame_ranges_are_dropped_as_reversed(ws: Workspace, tmp_path: 
 
     path = tmp_path / "cuts.csv"
     path.write_text("recording,start_frame,stop_frame\nsrc-a,90,40\nsrc-a,100,200\n")
-    summary = split_workspace(ws.root, "csv", SplitOptions(csv_path=path))
+    summary = split_workspace(ws.location, "csv", SplitOptions(csv_path=path))
     assert [(e.start_frame, e.stop_frame) for e in summary.episodes] == [(100, 200)]
     (dropped,) = summary.dropped
     assert dropped.reason == "csv line 2: stop_frame 40 is not after start_frame 90"
@@ -87,13 +87,13 @@ def test_a_200k_row_csv_is_read_in_bounded_memory_and_time(ws: Workspace, tmp_pa
     path = tmp_path / "many.csv"
     rows = "".join(f"src-a,{i % 300},{i % 300 + 30}\n" for i in range(200_000))
     path.write_text("recording,start_frame,stop_frame\n" + rows)
-    result = run_cli("split", str(ws.root), "--by", "csv", "--csv", str(path))
+    result = run_cli("split", str(ws.location), "--by", "csv", "--csv", str(path))
     assert result.returncode == 0, result.stderr
     # frames 0..30 is the first of the 200k rows; every later row overlaps it or another
-    episodes = {(e.start_frame, e.stop_frame) for e in Workspace.open(ws.root).episodes()}
+    episodes = {(e.start_frame, e.stop_frame) for e in Workspace.open(ws.location).episodes()}
     assert (0, 30) in episodes
     assert "... and 199940 more" in result.stderr  # not 200k lines on the terminal
-    summary = Workspace.open(ws.root).split_summary()
+    summary = Workspace.open(ws.location).split_summary()
     assert summary["dropped_count"] == 199_990 and len(summary["dropped"]) == 1000
 
 

@@ -108,13 +108,13 @@ def test_nothing_of_the_remote_workspace_is_written_locally(pipeline: Any) -> No
 
 def test_manifest_and_recording_arrays_equal_the_local_ingest(pipeline: Any) -> None:
     remote, local = Workspace.open(URL), Workspace.open(pipeline["local"])
-    assert remote.root == URL and remote.location.remote
+    assert remote.location.url == URL and remote.location.remote
     assert comparable_manifest(remote.manifest) == comparable_manifest(local.manifest)
     ids = [r.recording_id for r in local.recordings()]
     assert len(ids) >= 3  # mapping, gripper calibration and demos
     for rid in ids:
         rel = local.record(rid)["arrays"]
-        assert_zarr_equal(local.root / rel, f"{URL}/{rel}")  # type: ignore[operator]
+        assert_zarr_equal(local.location.local / rel, f"{URL}/{rel}")
         # the typed readers read chunks from the object store
         np.testing.assert_array_equal(
             remote.read_audio(rid, 100, 5000), local.read_audio(rid, 100, 5000)

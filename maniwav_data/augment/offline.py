@@ -237,7 +237,7 @@ def augment_episode(task: EpisodeTask) -> list[dict[str, Any]]:
     ws = task.workspace
     audio = ws.read_audio(ep.recording_id, ep.audio_start_sample, ep.audio_stop_sample)
     if audio.shape[0] == 0:
-        raise InputError(f"episode {ep.episode_id} has no audio samples", ws.root)
+        raise InputError(f"episode {ep.episode_id} has no audio samples", ws.location)
     clean = np.ascontiguousarray(audio[:, list(task.config.mix_channels)])
     mixer = NoiseMixer(task.config.mix, task.background, task.robot, task.sample_rate_hz)
     variants, rows = render_episode(
@@ -304,7 +304,7 @@ def _staging(loc: Location) -> Iterator[Location]:
     place with ``augment.json`` (what readers start from) last once the block ends."""
     # the one Location made here: of the output being built, never of the workspace
     if not loc.remote:
-        with atomic_path(loc.child(AUGMENT_DIR)) as tmp:
+        with atomic_path((loc / AUGMENT_DIR).local) as tmp:
             (tmp / EPISODES_DIR).mkdir(parents=True)
             yield Location(tmp)
         return
@@ -313,7 +313,7 @@ def _staging(loc: Location) -> Iterator[Location]:
 
 
 def augment_workspace(
-    workspace_root: str | Path | Workspace,
+    workspace: str | Path | Location | Workspace,
     config: AugmentConfig,
     workers: int | None = None,
     progress: ProgressCallback = no_progress,
@@ -321,7 +321,7 @@ def augment_workspace(
 ) -> AugmentSummary:
     """Write ``config.copies`` augmented variants of each episode into ``WORKSPACE/augment/``.
 
-    ``workspace_root`` is the workspace folder or URL, or an opened :class:`Workspace`;
+    ``workspace`` is the workspace folder or URL, or an opened :class:`Workspace`;
     it is opened once here and handed to every episode task.
 
     The folder is built under a temporary name and renamed when complete; an existing one
@@ -334,8 +334,8 @@ def augment_workspace(
             or every episode failed.
         InputError, MediaError, ConfigError: bad noise folders or options.
     """
-    ws = Workspace.of(workspace_root)
-    loc, root = ws.location, ws.root
+    ws = Workspace.of(workspace)
+    loc = root = ws.location
     episodes = select(ws.episodes(), list(config.episodes) if config.episodes else None)
     if not episodes:
         raise WorkspaceError("the episodes table is empty; nothing to augment", root)
@@ -436,8 +436,8 @@ def augment_workspace(
         )
     windows = sum(1 for r in rows if r["copy_index"] == 0)
     return AugmentSummary(
-        workspace=root,
-        out_dir=out_dir,
+        workspace=root.path,
+        out_dir=out_dir.path,
         episodes=len(entries),
         copies=config.copies,
         windows=windows,

@@ -103,7 +103,7 @@ def write_provenance(
     table = table.replace_schema_metadata({b"maniwav": _meta(config)})
     with folder.output(name) as tmp:
         pq.write_table(table, tmp)
-    return path
+    return path.path
 
 
 def read_provenance_meta(path: str | Path) -> dict[str, Any]:

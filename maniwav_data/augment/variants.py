@@ -16,6 +16,7 @@ import numpy as np
 
 from maniwav_data.errors import InputError, SchemaError, WorkspaceError
 from maniwav_data.store.augmented import AUGMENT_DIR, AugmentedVariant
+from maniwav_data.store.location import Location
 from maniwav_data.store.workspace import Workspace
 
 from .baselines import BaselineConfig
@@ -24,13 +25,13 @@ from .noise_bank import Esc50Filter, NoiseBank, load_esc50, load_folder_bank
 from .provenance import PROVENANCE_FILE, run_provenance
 
 
-def _opened(workspace: Workspace | str | Path) -> Workspace:
+def _opened(workspace: Workspace | Location | str | Path) -> Workspace:
     # the public readers take a folder or URL, as documented, or an opened workspace;
     # the stages hand theirs down, so it is opened once per run
     return Workspace.of(workspace)
 
 
-def read_run(workspace: Workspace | str | Path) -> dict[str, Any]:
+def read_run(workspace: Workspace | Location | str | Path) -> dict[str, Any]:
     """The validated ``augment/augment.json`` of a workspace (opened, or its folder/URL).
 
     Raises:
@@ -40,7 +41,7 @@ def read_run(workspace: Workspace | str | Path) -> dict[str, Any]:
     return _opened(workspace).augment_run()
 
 
-def read_augmented(workspace: Workspace | str | Path) -> list[AugmentedVariant]:
+def read_augmented(workspace: Workspace | Location | str | Path) -> list[AugmentedVariant]:
     """Every variant of a workspace (opened, or its folder/URL), ordered by episode index
     then copy index (``[]`` before augment); each :meth:`~AugmentedVariant.load` returns
     ``(n_samples, channels) float32``.
@@ -89,7 +90,7 @@ def _reload_banks(
 
 
 def rebuild_variant(
-    workspace: Workspace | str | Path,
+    workspace: Workspace | Location | str | Path,
     episode_id: str,
     copy_index: int = 0,
     cache_dir: str | Path | None = None,

@@ -33,7 +33,7 @@ import scipy.optimize
 
 from maniwav_data import __version__
 from maniwav_data.errors import CalibrationError, ConfigError, InputError
-from maniwav_data.store.location import parent_and_name
+from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
 
@@ -640,7 +640,7 @@ def _check_peak(ratio: float, min_ratio: float, names: str, where: str | Path) -
 
 
 def align_recordings(
-    workspace: str | Path | Workspace,
+    workspace: str | Path | Location | Workspace,
     reference: ChannelRef,
     target: ChannelRef,
     options: AlignOptions | None = None,
@@ -835,7 +835,7 @@ def align_files(
     )
 
 
-def write_alignment(path: str | Path, alignment: RecordingAlignment) -> Path | str:
+def write_alignment(path: str | Path | Location, alignment: RecordingAlignment) -> Path | str:
     """Validate and atomically write ``alignment.json`` (a path or URL)."""
     doc = alignment.to_json()
     validate(doc, "alignment", path)
@@ -845,4 +845,4 @@ def write_alignment(path: str | Path, alignment: RecordingAlignment) -> Path | s
         raise CalibrationError("the alignment holds a value that is not finite", path) from None
     folder, name = parent_and_name(path)
     folder.write_json(name, doc)
-    return folder.child(name)
+    return (folder / name).path

@@ -26,6 +26,7 @@ from maniwav_data.errors import (
     ConfigError,
     InputError,
     ManiwavError,
+    Where,
     WorkspaceError,
 )
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
@@ -34,7 +35,6 @@ from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.camera import camera_of
 from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.offset import CALIBRATION_FILE
-from maniwav_data.store.remote import is_url, object_info
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import MANIFEST, Workspace
 
@@ -129,7 +129,7 @@ def decode_motion(
 
 
 def calibrate_recording(
-    workspace: Workspace | str | Path,
+    workspace: Workspace | Location | str | Path,
     recording_id: str,
     config: CalibrationConfig,
     contact_frames: tuple[int, ...] | None = None,
@@ -489,7 +489,7 @@ def _distinct(cameras: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 @contextlib.contextmanager
 def open_source(
-    source: str | Path | Workspace, progress: ProgressCallback = no_progress
+    source: str | Path | Location | Workspace, progress: ProgressCallback = no_progress
 ) -> Iterator[tuple[Workspace, bool]]:
     """``(workspace, given)`` for ``source``: the workspace itself (``given``), or a
     temporary one ingested from an MP4.
@@ -503,16 +503,12 @@ def open_source(
     if isinstance(source, Workspace):
         yield source, True
         return
-    location = Location(source)
-    if location.exists(MANIFEST):
-        yield Workspace.open(location), True
+    path = Location.of(source)
+    if path.exists(MANIFEST):
+        yield Workspace.open(path), True
         return
-    path: Path | str = source if is_url(source) else Path(source)
-    if isinstance(path, Path):
-        kind = "directory" if path.is_dir() else "file" if path.exists() else None
-    else:
-        info = object_info(path)
-        kind = None if info is None else str(info.get("type"))
+    info = path.info()
+    kind = None if info is None else str(info.get("type"))
     if kind is None:
         raise InputError("no such recording or workspace", path)
     if kind == "directory":  # a folder (or prefix) that is not a workspace
@@ -522,7 +518,7 @@ def open_source(
         )
     with tempfile.TemporaryDirectory(prefix="maniwav-calibrate-") as tmp:
         built = Location(Path(tmp) / "ws")
-        ingest([path], built, workers=1, progress=progress)
+        ingest([path.path], built, workers=1, progress=progress)
         ws = Workspace.open(built)
         if not ws.recordings():
             failed = ws.failed()
@@ -532,8 +528,8 @@ def open_source(
 
 
 def calibrate_latency(
-    source: str | Path | Workspace,
-    output: str | Path | None = None,
+    source: str | Path | Location | Workspace,
+    output: str | Path | Location | None = None,
     config: CalibrationConfig | None = None,
     recordings: list[str] | None = None,
     contact_frames: tuple[int, ...] | None = None,
@@ -573,7 +569,7 @@ def calibrate_latency(
         for rid in ids:
             ws.recording(rid)  # unknown or failed ids are errors, before any work
         if not ids:
-            raise CalibrationError("the workspace has no recordings to calibrate", ws.root)
+            raise CalibrationError("the workspace has no recordings to calibrate", ws.location)
         if contact_frames and len(ids) != 1:
             raise ConfigError(
                 "--contact-frames applies to one recording; choose it with --recording"
@@ -624,7 +620,7 @@ def calibrate_latency(
         _refuse_non_finite(doc, out_path)
         out_dir.write_json(out_name, doc)
     return CalibrationResult(
-        path=out_path,
+        path=out_path.path,
         plot_path=plot_path,
         estimate=pooled,
         image_latency_s=cfg.image_latency_s,
@@ -634,7 +630,7 @@ def calibrate_latency(
     )
 
 
-def _refuse_non_finite(doc: dict[str, Any], path: Path | str) -> None:
+def _refuse_non_finite(doc: dict[str, Any], path: Where) -> None:
     """A NaN or infinity would be written as ``NaN``/``Infinity``, which is not JSON."""
     import json
 
@@ -656,7 +652,7 @@ def _draw(
 
     with out_dir.output(plot_name) as tmp:
         write_plot(tmp, results, pooled)
-    return out_dir.child(plot_name)
+    return (out_dir / plot_name).path
 
 
 def _failed_result(recording_id: str, message: str) -> RecordingCalibration:

@@ -268,7 +268,7 @@ class WorkspaceStream:
         self._n = int(rec.n_samples)
         self.audio_start_s = float(rec.audio_start_s)
         self.name = f"{recording_id}:{channel}"
-        self.where = ws.root
+        self.where = ws.location.path
         self.warning = ""
 
     def length(self) -> int:

@@ -27,8 +27,7 @@ from typing import Any
 from maniwav_data.errors import ConfigError
 from maniwav_data.execution.executor import Executor, ExecutorConfig
 from maniwav_data.progress import ProgressCallback, no_progress
-from maniwav_data.store.location import parent_and_name
-from maniwav_data.store.remote import is_url
+from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.workspace import Workspace
 
 from .common import (
@@ -101,9 +100,9 @@ class ExportSummary:
 
 
 def export_workspace(
-    ws_root: str | Path | Workspace,
+    workspace: str | Path | Location | Workspace,
     format: str,
-    out: str | Path | None = None,
+    out: str | Path | Location | None = None,
     episodes: list[str] | None = None,
     latency: float | str | Path | None = None,
     include_augmented: bool = False,
@@ -119,7 +118,7 @@ def export_workspace(
     """Export the workspace's episodes in ``format``.
 
     Args:
-        ws_root: the workspace (ingested and split): its folder or URL, or an opened
+        workspace: the workspace (ingested and split): its folder or URL, or an opened
             :class:`~maniwav_data.store.workspace.Workspace`.
         format: ``umi-zarr``, ``lerobot``, ``mcap`` or ``parquet``.
         out: output path; default ``WS/export/dataset.zarr.zip``, ``WS/export/lerobot``,
@@ -172,12 +171,12 @@ def export_workspace(
     # a URL output of a sharded format is written shard by shard (resumable); other
     # formats, and the default output of a workspace on object storage, are written here
     # and uploaded when complete
-    remote_out = out is not None and is_url(str(out)) and not isinstance(out, Path)
+    remote_out = out is not None and Location.of(out).remote
     sharded = executor is not None or workers is not None
     if sharded or (remote_out and format in SHARDED_FORMATS):
         _check_shardable(format, executor)
     request.check()  # bad options are reported before the workspace is looked at
-    ws = Workspace.of(ws_root)
+    ws = Workspace.of(workspace)
     if sharded or (remote_out and format in SHARDED_FORMATS):
         summary = _export_sharded(ws, request, progress, executor, workers)
         return _recorded(ws, summary, None)
@@ -252,7 +251,7 @@ def _export_sharded(
     from .sharded import run_sharded
 
     sharded = run_sharded(ws, request, executor=executor, workers=workers, progress=progress)
-    output: Path | str = sharded.output if is_url(sharded.output) else Path(sharded.output)
+    output = Location(sharded.output).path
     return ExportSummary(
         format=request.format,
         output=output,

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from maniwav_data import __version__
-from maniwav_data.errors import ConfigError, ExportError, MediaError, WorkspaceError
+from maniwav_data.errors import ConfigError, ExportError, MediaError, Where, WorkspaceError
 from maniwav_data.media.allocator import keep_large_blocks_mapped
 from maniwav_data.media.frames import FrameRequest, iter_frames
 from maniwav_data.media.timebase import fraction_str
@@ -40,9 +40,8 @@ from maniwav_data.store.episodes import (
     select,
 )
 from maniwav_data.store.export_records import export_inputs
-from maniwav_data.store.location import parent_and_name
+from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.offset import AppliedOffset, resolve_offset
-from maniwav_data.store.remote import is_url
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Recording, Workspace
 from maniwav_data.tags import TagReader
@@ -237,7 +236,7 @@ class ExportRequest:
     """
 
     format: str = "umi-zarr"
-    out: str | Path | None = None
+    out: str | Path | Location | None = None
     episodes: tuple[str, ...] | None = None
     latency: float | str | Path | None = None
     include_augmented: bool = False
@@ -510,9 +509,7 @@ def square_request(options: ExportOptions, rec: Recording) -> FrameRequest:
     )
 
 
-def _aligned_poses(
-    ep: Episode, poses: EpisodePoses | None, path: Path | str
-) -> EpisodePoses | None:
+def _aligned_poses(ep: Episode, poses: EpisodePoses | None, path: Where) -> EpisodePoses | None:
     if poses is None:
         return None
     expected = np.arange(ep.start_frame, ep.stop_frame, dtype=np.int64)
@@ -562,7 +559,9 @@ def _variant_reader(ws: Workspace, variant: Any) -> AudioReader:
     return read
 
 
-def resolve_output(ws: Workspace, fmt: str, out: str | Path | None, force: bool) -> Path | str:
+def resolve_output(
+    ws: Workspace, fmt: str, out: str | Path | Location | None, force: bool
+) -> Path | str:
     """The output: ``out`` or the format's default inside the workspace (a path, or a URL
     when either is on object storage).
 
@@ -571,14 +570,14 @@ def resolve_output(ws: Workspace, fmt: str, out: str | Path | None, force: bool)
             maniwav export (:func:`~.ownership.check_replaceable`: ``--force`` never
             replaces a folder or file of the user's own).
     """
-    target = out if out is not None else ws.path(DEFAULT_OUTPUTS[fmt])
+    target = Location.of(out) if out is not None else ws.location / DEFAULT_OUTPUTS[fmt]
     folder, name = parent_and_name(target)
-    if is_url(target):
+    if target.remote:
         if folder.exists(name) and not force:
             raise ExportError("output already exists; pass --force to replace it", target)
     else:
-        check_replaceable(Path(str(target).removeprefix("file://")), force)
-    return target if is_url(target) else Path(target)
+        check_replaceable(target.local, force)
+    return target.path
 
 
 def _calibration_match(
@@ -645,7 +644,7 @@ def _gripper_width(
     return got.width_m
 
 
-def build_plan(workspace: Workspace | str | Path, request: ExportRequest) -> ExportPlan:
+def build_plan(workspace: Workspace | Location | str | Path, request: ExportRequest) -> ExportPlan:
     """Decide everything an export writes; raise every problem before writing.
 
     Raises:
@@ -658,7 +657,7 @@ def build_plan(workspace: Workspace | str | Path, request: ExportRequest) -> Exp
     options = request.options
     fmt, include_augmented = request.format, request.include_augmented
     ws = Workspace.of(workspace)
-    root = ws.root
+    root = ws.location
     chosen = select(ws.episodes(), list(request.episodes) if request.episodes else None)
     selection = tuple(e.episode_id for e in chosen) if request.episodes else None
     excluded = [e for e in chosen if e.excluded]
@@ -718,7 +717,7 @@ def build_plan(workspace: Workspace | str | Path, request: ExportRequest) -> Exp
         raise ExportError(
             f"{len(missing)} episode(s) have no poses: {', '.join(missing[:5])}"
             + (" ..." if len(missing) > 5 else ""),
-            ws.path(POSES_FILE),
+            ws.location / POSES_FILE,
         )
     if missing:
         warnings.append(
@@ -756,7 +755,7 @@ def build_plan(workspace: Workspace | str | Path, request: ExportRequest) -> Exp
                 "samples (it would be all zeros)"
             )
         zero_filled.append(outside)
-        aligned = _aligned_poses(ep, poses.get(ep.episode_id), ws.path(POSES_FILE))
+        aligned = _aligned_poses(ep, poses.get(ep.episode_id), ws.location / POSES_FILE)
         width = _gripper_width(ws, rec, ep, aligned, tags)
         rec_id = rec.recording_id
 

@@ -98,7 +98,7 @@ def lerobot_fps(plan: ExportPlan) -> tuple[int, Fraction]:
     if len(rates) != 1:
         raise ExportError(
             f"LeRobot needs one fps; recordings have {sorted(str(r) for r in rates)}",
-            plan.workspace.root,
+            plan.workspace.location,
         )
     rate = rates.pop()
     return plan.options.lerobot_fps or max(1, round(rate)), rate

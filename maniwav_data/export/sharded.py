@@ -41,7 +41,8 @@ from maniwav_data.errors import ConfigError, ExportError, ManiwavError, SchemaEr
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path
-from maniwav_data.store.remote import filesystem, has_dataset, is_url, join, publishing, put_tree
+from maniwav_data.store.location import Location
+from maniwav_data.store.remote import filesystem, has_dataset, join, publishing, put_tree
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import MANIFEST, Workspace
 
@@ -73,7 +74,7 @@ def _shard_plan(ws: Workspace, request: ExportRequest) -> ExportPlan:
     # this module, which checks the real output itself (it may be a URL).
     # (locally a name nothing has, so that what stands at the format's default output
     # inside the workspace is not judged: it is not the output of this export)
-    out = None if ws.location.remote else Path(str(ws.root)) / "export" / ".maniwav-shard-plan"
+    out = None if ws.location.remote else ws.location.local / "export" / ".maniwav-shard-plan"
     return build_plan(ws, dataclasses.replace(request, out=out, force=True))
 
 
@@ -198,10 +199,12 @@ def _check_not_reingested(ws: Workspace) -> None:
     try:
         now = json.loads(ws.location.read_bytes(MANIFEST))
     except (OSError, ValueError) as err:
-        raise ExportError(f"the manifest cannot be read again ({err})", ws.path(MANIFEST)) from err
+        raise ExportError(
+            f"the manifest cannot be read again ({err})", ws.location / MANIFEST
+        ) from err
     if not isinstance(now, dict) or now.get("updated_utc") != ws.manifest.get("updated_utc"):
         raise ExportError(
-            "the workspace was re-ingested while exporting; run the export again", ws.root
+            "the workspace was re-ingested while exporting; run the export again", ws.location
         )
 
 
@@ -224,7 +227,7 @@ def export_shard(
     if group_fingerprint(plan, indices) != fingerprint:
         raise ExportError(
             f"episode {group} changed while exporting (workspace re-split or re-ingested)",
-            ws.root,
+            ws.location,
         )
     fs, root = filesystem(shards)
     marker = join(root, group + MARKER_SUFFIX)
@@ -245,7 +248,7 @@ def export_shard(
         else:
             export_umi_zarr(dataclasses.replace(sub, output=local))  # renamed when complete
 
-    if is_url(shards):
+    if Location(shards).remote:
         with tempfile.TemporaryDirectory(prefix="maniwav-shard-") as tmp:
             write(Path(tmp) / name)
             if fs.exists(store):
@@ -372,9 +375,10 @@ class _RemoteV2Store(V2Store):
 def _final_store(output: str) -> Iterator[V2Store]:
     """The output store, committed atomically when the block finishes without error."""
     as_zip = output.rstrip("/").endswith(".zip")
-    if not is_url(output):
+    where = Location(output)
+    if not where.remote:
         with (
-            atomic_path(Path(output.removeprefix("file://"))) as tmp,
+            atomic_path(where.local) as tmp,
             V2Store(tmp, as_zip=as_zip) as store,
         ):
             yield store
@@ -406,8 +410,9 @@ def _commit_keys(format: str) -> tuple[str, ...]:
 def _output_exists(output: str, format: str = "umi-zarr") -> bool:
     """A finished dataset is at ``output`` (on object storage a leftover without the
     commit keys is not one; locally outputs are renamed into place, so any path is)."""
-    if not is_url(output):
-        return Path(output.removeprefix("file://")).exists()
+    where = Location(output)
+    if not where.remote:
+        return where.local.exists()
     fs, root = filesystem(output)
     if format == "umi-zarr" and root.endswith(".zip"):
         return bool(fs.exists(root))
@@ -514,8 +519,9 @@ def _lerobot_folder(output: str) -> Iterator[Path]:
     :func:`maniwav_data.store.remote.publishing`, so a replaced dataset stays readable until the
     new one is complete).
     """
-    if not is_url(output):
-        with atomic_path(Path(output.removeprefix("file://"))) as tmp:
+    where = Location(output)
+    if not where.remote:
+        with atomic_path(where.local) as tmp:
             yield tmp
         return
     keys = _commit_keys("lerobot")
@@ -556,7 +562,7 @@ def assemble_lerobot(
         try:
             for (group, indices), doc in zip(groups, docs, strict=True):
                 store = join(root, shard_store(group, plan.format))
-                with _local_shard(fs, store, remote=is_url(shards)) as local:
+                with _local_shard(fs, store, remote=Location(shards).remote) as local:
                     assembler.add(indices, local, doc["lerobot"]["image_stats"])
                 done += sum(plan.episodes[i].n_frames for i in indices)
                 progress(ProgressEvent("assemble", done, total, item=group))
@@ -580,8 +586,8 @@ def _local_shard(fs: Any, store: str, remote: bool) -> Iterator[Path]:
 
 
 def export_sharded(
-    ws_root: str | Path | Workspace,
-    out: str | Path | None = None,
+    workspace: str | Path | Location | Workspace,
+    out: str | Path | Location | None = None,
     *,
     episodes: list[str] | None = None,
     latency: float | str | Path | None = None,
@@ -604,7 +610,7 @@ def export_sharded(
     finished shard.
 
     Args:
-        ws_root: the workspace's folder or URL, or an opened ``Workspace``.
+        workspace: the workspace's folder or URL, or an opened ``Workspace``.
         out: final dataset. umi-zarr: ``.zip`` for a ZIP store, anything else a folder
             store; lerobot: a folder (prefix). Default: the format's
             (``WS/export/dataset.zarr.zip``, ``WS/export/lerobot``).
@@ -635,7 +641,7 @@ def export_sharded(
         options=options or ExportOptions(),
     )
     request.check()
-    ws = Workspace.of(ws_root)
+    ws = Workspace.of(workspace)
     return run_sharded(
         ws, request, executor=executor, workers=workers, keep_shards=keep_shards, progress=progress
     )
@@ -653,17 +659,19 @@ def run_sharded(
     """:func:`export_sharded` on an opened workspace and one :class:`ExportRequest`."""
     t0 = time.perf_counter()
     format, out, force, latency = request.format, request.out, request.force, request.latency
-    out_s = str(out if out is not None else ws.path(DEFAULT_OUTPUTS[format]))
-    if not is_url(out_s):  # the shards folder beside it must be the same on every worker
-        out_s = str(Path(out_s.removeprefix("file://")).absolute())
-    if isinstance(latency, (str, Path)) and not is_url(str(latency)) and Path(latency).is_file():
-        latency = str(Path(latency).absolute())  # a calibration.json, read on the workers
+    # local: absolute, so the shards folder beside it is the same on every worker
+    out_loc = Location.of(out) if out is not None else ws.location / DEFAULT_OUTPUTS[format]
+    out_s = out_loc.url
+    if isinstance(latency, (str, Path)):
+        calibration = Location.of(latency)
+        if not calibration.remote and calibration.is_file():
+            latency = calibration.url  # a calibration.json, read on the workers, absolute
     request = dataclasses.replace(
         request, latency=str(latency) if isinstance(latency, Path) else latency
     )
     plan = _shard_plan(ws, request)
-    if not is_url(out_s):
-        check_replaceable(Path(out_s), force)
+    if not out_loc.remote:
+        check_replaceable(out_loc.local, force)
     elif _output_exists(out_s, format) and not force:
         raise ExportError("output already exists; pass --force to replace it", out_s)
     shards = shards_location(out_s)

@@ -24,7 +24,7 @@ from typing import TypeVar
 
 from maniwav_data.errors import InputError
 from maniwav_data.store.listing import NOT_REGULAR, ListedFile, Listing, list_folder, list_prefix
-from maniwav_data.store.remote import is_url, object_info, parent, source_name
+from maniwav_data.store.location import Location
 
 # GoPro names: G + encoding (H=AVC, X=HEVC) or GOPR/GP (HERO5-era); chapter then file number.
 _CHAPTER = re.compile(r"^G([HXLP])(\d{2})(\d{4})$", re.IGNORECASE)
@@ -220,7 +220,7 @@ def _sessions_under(tree: Listing) -> list[str]:
     return [""]
 
 
-def discover(sources: list[str | Path]) -> Discovery:
+def discover(sources: list[str | Path | Location]) -> Discovery:
     """Find every recording under ``sources`` (files, folders or fsspec URLs).
 
     UMI's pipeline moves raw videos into ``demos/*/raw_video.mp4`` and leaves links behind;
@@ -275,7 +275,7 @@ def discover(sources: list[str | Path]) -> Discovery:
             identity = f if isinstance(f, str) else f.resolve()
             if identity not in seen:
                 seen.add(identity)
-                fresh[PurePosixPath(source_name(f))] = f
+                fresh[PurePosixPath(Location.of(f).name)] = f
         if not fresh:
             return
         sid = add_session(folder, "plain")
@@ -349,17 +349,18 @@ def discover(sources: list[str | Path]) -> Discovery:
         files_in[folder].append(location)
 
     for src_in in sources:
-        if is_url(src_in):
+        given = Location.of(src_in)
+        if given.remote:
             url = str(src_in)
-            info = object_info(url)
+            info = given.info()
             if info is None:
                 raise InputError("no such object or prefix", url)
             if info.get("type") != "directory":
-                add_to_folder(parent(url), url)
+                add_to_folder(given.parent.url, url)
             else:
                 work.append(url)
             continue
-        src = Path(src_in).expanduser()
+        src = Path(str(src_in)).expanduser()
         if not src.exists():
             raise InputError(_missing(src), src)
         if src.is_file():  # absolute, for workers in another folder; a link keeps its name

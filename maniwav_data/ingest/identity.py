@@ -30,7 +30,7 @@ from typing import Any, Literal
 from maniwav_data.errors import ManiwavError
 from maniwav_data.media.probe import CameraInfo, read_camera
 from maniwav_data.store.content import content_key
-from maniwav_data.store.remote import is_url, object_info, source_name
+from maniwav_data.store.location import Location
 
 from .discover import DiscoveredRecording, recording_id
 
@@ -67,7 +67,7 @@ def split_by_camera(
     recordings = list(recordings)
     taken = {r.recording_id for r in recordings}
     for rec in recordings:
-        if len(rec.chapters) < 2 or any(is_url(c) for c in rec.chapters):
+        if len(rec.chapters) < 2 or any(Location.of(c).remote for c in rec.chapters):
             out.append(rec)
             continue
         cameras: list[CameraInfo | None] = []
@@ -90,7 +90,7 @@ def split_by_camera(
             continue
         first_of = [run[0] for run in runs]
         shown = "; ".join(
-            f"{source_name(rec.chapters[k])} from {_label(cameras[k])}" for k in first_of
+            f"{Location.of(rec.chapters[k]).name} from {_label(cameras[k])}" for k in first_of
         )
         taken.discard(rec.recording_id)
         ids: list[str] = []
@@ -102,7 +102,7 @@ def split_by_camera(
             if i == 0 and len(run) > 1:
                 rid = rec.recording_id
             else:
-                stem = PurePosixPath(source_name(rec.chapters[run[0]])).stem
+                stem = PurePosixPath(Location.of(rec.chapters[run[0]]).name).stem
                 rid = _unique(recording_id(rec.session_id, stem), taken)
             taken.add(rid)
             ids.append(rid)
@@ -133,12 +133,10 @@ def _paths(sources: list[dict[str, Any]]) -> list[str]:
 
 
 def _exists(path: str) -> bool:
-    if is_url(path):
-        try:
-            return object_info(path) is not None
-        except ManiwavError:
-            return False
-    return Path(path).exists()
+    try:
+        return Location.of(path).info() is not None
+    except ManiwavError:  # unreachable storage: not known to be there
+        return False
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import time
+from collections.abc import Sequence
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime, timedelta
@@ -40,7 +41,7 @@ from maniwav_data.store.checked import (
 )
 from maniwav_data.store.files import EPISODES_FILE
 from maniwav_data.store.location import Location
-from maniwav_data.store.remote import fingerprint_url, is_url, local_copies, source_names
+from maniwav_data.store.remote import fingerprint_url, local_copies, source_names
 from maniwav_data.store.workspace import MANIFEST, RECORDINGS_DIR, REPAIR, Workspace, new_manifest
 from maniwav_data.store.writer_lock import workspace_lock
 
@@ -109,11 +110,12 @@ class IngestSummary:
     split_needed: bool = True
 
 
-def fingerprint(path: Path | str) -> dict[str, Any]:
+def fingerprint(path: Path | str | Location) -> dict[str, Any]:
     """Size, mtime and a sha256 of the size, first and last MiB: cheap change detection."""
-    if is_url(path):  # an object on storage: metadata and ranged reads, no download
-        return fingerprint_url(str(path))
-    path = Path(path)
+    where = Location.of(path)
+    if where.remote:  # an object on storage: metadata and ranged reads, no download
+        return fingerprint_url(where.url)
+    path = Path(str(path))
     stat = path.stat()
     digest = hashlib.sha256(str(stat.st_size).encode())
     with path.open("rb") as fh:
@@ -415,7 +417,7 @@ def ingest_recording(
 
 
 def ingest(
-    sources: list[str | Path],
+    sources: Sequence[str | Path | Location],
     workspace: str | Path | Location,
     *,
     workers: int | None = None,
@@ -686,7 +688,7 @@ def _moved_root(old_root: str, old_path: str, new_path: str, discovered: Path | 
     """Where a session's folder went: its old root moved as its first recording's file
     did (``card/100GOPRO`` -> ``backup/100GOPRO`` when ``card/100GOPRO/GX01.MP4`` is now
     ``backup/100GOPRO/GX01.MP4``), else the folder the moved copy was found in."""
-    if is_url(old_root) or is_url(new_path):
+    if Location(old_root).remote or Location(new_path).remote:
         return discovered
     try:
         rel = Path(old_path).relative_to(old_root)
@@ -699,6 +701,6 @@ def _moved_root(old_root: str, old_path: str, new_path: str, discovered: Path | 
 
 
 def _exists_root(root: str) -> bool:
-    if is_url(root):
+    if Location(root).remote:
         return True  # a prefix on object storage: re-linked only locally
     return Path(root).exists()

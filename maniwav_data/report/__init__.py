@@ -165,7 +165,7 @@ def _pseudo_episodes(ws: Workspace) -> list[Episode]:
 def _calibration(ws: Workspace, out_dir: Path, copy_plot: bool) -> dict[str, Any] | None:
     """The workspace's calibration, its plot copied into the report (HTML only); None
     when the workspace has none."""
-    path = ws.path(CALIBRATION_FILE)
+    path = ws.location / CALIBRATION_FILE
     if not ws.location.exists(CALIBRATION_FILE):
         return None
     try:
@@ -382,8 +382,8 @@ def _prepare_out_dir(parent: Location, name: str) -> None:
 
 
 def build_report(
-    ws_root: str | Path | Workspace,
-    out_dir: str | Path | None = None,
+    workspace: str | Path | Location | Workspace,
+    out_dir: str | Path | Location | None = None,
     episodes: list[str] | None = None,
     fmt: Literal["html", "json"] = "html",
     *,
@@ -397,7 +397,7 @@ def build_report(
     """Build the report of a workspace.
 
     Args:
-        ws_root: the workspace folder or URL, or an opened :class:`Workspace`; it is
+        workspace: the workspace folder or URL, or an opened :class:`Workspace`; it is
             opened once here and handed to every task.
         out_dir: the report folder (default ``WORKSPACE/report``); replaced as a whole
             when complete (``fmt="json"``: only its report.json is replaced, an HTML
@@ -422,7 +422,7 @@ def build_report(
         episodes_per_page: episodes per HTML page (each page loads its images lazily).
 
     Raises:
-        WorkspaceError: when ``ws_root`` is not a workspace, or an episode id is unknown.
+        WorkspaceError: when ``workspace`` is not a workspace, or an episode id is unknown.
         ConfigError: for a bad ``fmt``, an output folder that is not a report, or an
             executor that cannot be started (no Dask installed, no scheduler there).
     """
@@ -431,7 +431,7 @@ def build_report(
         raise ConfigError(f"unknown report format {fmt!r}; use 'html' or 'json'")
     if thumbnails < 1 or episodes_per_page < 1:
         raise ConfigError("thumbnails and episodes_per_page must be at least 1")
-    ws = Workspace.of(ws_root)
+    ws = Workspace.of(workspace)
     t = thresholds or Thresholds()
     out_parent, out_name = (
         (ws.location, REPORT_DIR) if out_dir is None else parent_and_name(out_dir)
@@ -610,9 +610,9 @@ def build_report(
             if fmt == "html":
                 html_out.write_html(tmp, doc, episodes_per_page)
     return ReportSummary(
-        out_dir=out,
-        json_path=out_parent.child(f"{out_name}/{REPORT_JSON}"),
-        html_path=out_parent.child(f"{out_name}/index.html") if fmt == "html" else None,
+        out_dir=out.path,
+        json_path=(out_parent / f"{out_name}/{REPORT_JSON}").path,
+        html_path=(out_parent / f"{out_name}/index.html").path if fmt == "html" else None,
         findings=tuple(findings),
         counts=counts,
         recordings=len(records),

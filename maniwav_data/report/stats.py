@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from maniwav_data.store.location import Location
 from maniwav_data.store.workspace import Recording, Workspace
 
 ENVELOPE_HOP_S = 0.01  # 10 ms: one envelope value per feature frame of the model
@@ -271,7 +272,9 @@ def imu_stats(imu: dict[str, tuple[np.ndarray, np.ndarray]]) -> tuple[ImuStats, 
     return tuple(out)
 
 
-def recording_stats(workspace: Workspace | str | Path, recording_id: str) -> RecordingStats:
+def recording_stats(
+    workspace: Workspace | Location | str | Path, recording_id: str
+) -> RecordingStats:
     """Measure one recording (a pure task: reads the workspace, writes nothing). The
     report hands it the opened workspace, which travels to a worker without its open
     arrays; a folder or URL is opened here.

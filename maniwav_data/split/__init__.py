@@ -21,6 +21,7 @@ from typing import Any
 
 from maniwav_data.errors import ConfigError, ManiwavError, WorkspaceError
 from maniwav_data.store.episodes import EPISODES_FILE, SPLIT_SOURCES, Episode, write_episodes
+from maniwav_data.store.location import Location
 from maniwav_data.store.workspace import Workspace
 
 from . import by_csv, by_file, hilight, imu_still, umi_plan
@@ -107,7 +108,7 @@ def _propose(ws: Workspace, by: str, options: SplitOptions) -> tuple[Proposal, i
     if not recordings:
         raise WorkspaceError(
             f"no recordings to split (roles {', '.join(options.roles)}); name them with --recording",
-            ws.root,
+            ws.location,
         )
     if by == "file":
         return by_file.propose(ws, recordings), len(recordings)
@@ -174,7 +175,9 @@ def source_of(by: str | None, options: SplitOptions) -> str:
 
 
 def split_workspace(
-    workspace: str | Path | Workspace, by: str | None = None, options: SplitOptions | None = None
+    workspace: str | Path | Location | Workspace,
+    by: str | None = None,
+    options: SplitOptions | None = None,
 ) -> SplitSummary:
     """Split the workspace (a folder, a URL or an opened :class:`Workspace`) into episodes
     and write the episodes table.
@@ -201,10 +204,10 @@ def split_workspace(
     if not episodes:
         reasons = "; ".join(f"{d.recording_id}: {d.reason}" for d in all_dropped[:5])
         raise WorkspaceError(
-            f"no episodes from --by {by}" + (f" ({reasons})" if reasons else ""), ws.root
+            f"no episodes from --by {by}" + (f" ({reasons})" if reasons else ""), ws.location
         )
     summary = SplitSummary(
-        path=ws.path(EPISODES_FILE),
+        path=(ws.location / EPISODES_FILE).path,
         source=by,
         episodes=tuple(episodes),
         dropped=all_dropped,

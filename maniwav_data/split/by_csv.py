@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from maniwav_data.errors import ConfigError, InputError
-from maniwav_data.store.remote import is_file, is_url, read_bytes, source_name
+from maniwav_data.store.location import Location
 from maniwav_data.store.workspace import Recording, Workspace
 
 from .common import Candidate, Dropped, Proposal, frames_for_times
@@ -33,7 +33,7 @@ def _lookup(recordings: list[Recording]) -> dict[str, str]:
     for r in recordings:
         names[r.recording_id] = r.recording_id
         if r.sources:
-            name = source_name(r.sources[0])  # a local path's or a URL's file name
+            name = Location.of(r.sources[0]).name  # a local path's or a URL's file name
             names.setdefault(name, r.recording_id)
             names.setdefault(Path(name).stem, r.recording_id)
     return names
@@ -61,14 +61,15 @@ def propose(ws: Workspace, recordings: list[Recording], csv_path: str | Path) ->
         ConfigError: when it lacks the columns, names an unknown recording, or has a row
             with neither times nor frames.
     """
-    path = csv_path if isinstance(csv_path, str) and is_url(csv_path) else Path(csv_path)
-    if not is_file(path):
+    table = Location.of(csv_path)
+    path = table.path if table.remote else Path(str(csv_path))  # as given, in messages
+    if not table.is_file():
         raise InputError("no such CSV file", path)
     # a streaming read of text cells: numbers are parsed per cell below, so that an error
     # names its line and column (pandas' guesses turned 200k rows into minutes, an empty
     # cell into 'nan' and a trailing comma into an index column)
     try:
-        text = io.TextIOWrapper(io.BytesIO(read_bytes(path)), encoding="utf-8-sig", newline="")
+        text = io.TextIOWrapper(io.BytesIO(table.read_bytes()), encoding="utf-8-sig", newline="")
         reader = csv.DictReader(text, restkey=_EXTRA)
         header = [str(c).strip() for c in reader.fieldnames or []]
     except (UnicodeDecodeError, csv.Error) as err:

@@ -33,7 +33,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from maniwav_data.errors import InputError, UnsafePickleError
-from maniwav_data.store.remote import is_url, read_bytes
+from maniwav_data.store.location import Location
 
 # (module, name) pairs a plan may reference. numpy moved its internals from numpy.core to
 # numpy._core in 2.0; pickles written by either carry the name of their own version.
@@ -303,7 +303,7 @@ class _RestrictedUnpickler(_PyUnpickler):  # type: ignore[misc]
     dispatch[pickle.NEWOBJ_EX[0]] = _load_newobj_ex
 
 
-def load_pickle(path: str | Path) -> Any:
+def load_pickle(path: Location | str | Path) -> Any:
     """Unpickle ``path`` (a local file, or an fsspec URL read through fsspec) admitting only
     plain containers and numpy arrays.
 
@@ -313,7 +313,8 @@ def load_pickle(path: str | Path) -> Any:
         InputError: when the file is missing, truncated, not a pickle, or its tree is over
             the limits (:func:`check_tree`).
     """
-    path = path if is_url(path) else Path(path)
+    where = Location.of(path)
+    path = where.path if where.remote else Path(str(path))  # as given, in messages
     try:
         if isinstance(path, Path):
             size = path.stat().st_size
@@ -322,7 +323,7 @@ def load_pickle(path: str | Path) -> Any:
             with path.open("rb") as fh:
                 value = _RestrictedUnpickler(fh, path, alloc_budget(size)).load()  # type: ignore[arg-type]
         else:
-            data = read_bytes(path)
+            data = where.read_bytes()
             value = _RestrictedUnpickler(io.BytesIO(data), path, alloc_budget(len(data))).load()
         check_tree(value, path)
         return value

@@ -46,8 +46,8 @@ import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation
 
-from maniwav_data.errors import InputError, WorkspaceError
-from maniwav_data.store.remote import as_path_or_url, child, glob, is_file, parent, read_bytes
+from maniwav_data.errors import InputError, Where, WorkspaceError
+from maniwav_data.store.location import Location
 from maniwav_data.store.workspace import Recording, Workspace
 from maniwav_data.tags import checked_range, demo_widths, detections_from_umi
 
@@ -61,9 +61,9 @@ RANGE_FILE = "gripper_range.json"
 _TRAJ_COLUMNS = ("frame_idx", "is_lost", "x", "y", "z", "q_x", "q_y", "q_z", "q_w")
 
 
-def _session_roots(ws: Workspace, recordings: list[Recording]) -> dict[str, Path | str]:
-    """Session roots: local folders, or URLs of prefixes for sessions ingested from storage."""
-    roots = {s["session_id"]: as_path_or_url(s["root"]) for s in ws.manifest["sessions"]}
+def _session_roots(ws: Workspace, recordings: list[Recording]) -> dict[str, Location]:
+    """Session roots: local folders, or prefixes for sessions ingested from storage."""
+    roots = {s["session_id"]: Location(s["root"]) for s in ws.manifest["sessions"]}
     return {r.session_id: roots[r.session_id] for r in recordings if r.session_id in roots}
 
 
@@ -117,7 +117,7 @@ def _video_index(recordings: list[Recording]) -> dict[Path | str, Recording]:
     return out
 
 
-def _as_array(value: Any, shape_tail: tuple[int, ...], what: str, path: Path | str) -> np.ndarray:
+def _as_array(value: Any, shape_tail: tuple[int, ...], what: str, path: Where) -> np.ndarray:
     try:
         arr = np.asarray(value, np.float64)
     except (TypeError, ValueError) as err:
@@ -127,7 +127,7 @@ def _as_array(value: Any, shape_tail: tuple[int, ...], what: str, path: Path | s
     return arr
 
 
-def _plan_episodes(plan: Any, path: Path | str) -> list[dict[str, Any]]:
+def _plan_episodes(plan: Any, path: Where) -> list[dict[str, Any]]:
     if not isinstance(plan, list) or not all(isinstance(e, dict) for e in plan):
         raise InputError("a dataset plan must be a list of episode dicts", path)
     for i, ep in enumerate(plan):
@@ -137,15 +137,17 @@ def _plan_episodes(plan: Any, path: Path | str) -> list[dict[str, Any]]:
     return plan
 
 
-def _plan_video(demos_dir: Path | str, rel: str) -> Path | str:
+def _plan_video(demos_dir: Location, rel: str) -> Path | str:
     """The key of a plan's ``video_path`` in :func:`_video_index`: a resolved local path,
     or the URL below a session on storage (whose recordings are keyed by URL)."""
-    located = child(demos_dir, rel)
-    return _resolve(located) if isinstance(located, Path) else located
+    located = demos_dir / rel
+    return located.url if located.remote else _resolve(located.local)
 
 
 def propose_from_plan(
-    plan_path: Path | str, demos_dir: Path | str, by_video: dict[Path | str, Recording]
+    plan_path: Location | Path | str,
+    demos_dir: Location | Path | str,
+    by_video: dict[Path | str, Recording],
 ) -> Proposal:
     """Candidates from one ``dataset_plan.pkl`` (a local file or a URL; ``demos_dir``
     likewise).
@@ -155,6 +157,7 @@ def propose_from_plan(
         InputError: when it is not a UMI plan.
     """
     out = Proposal()
+    plan_path, demos_dir = Location.of(plan_path), Location.of(demos_dir)
     for i, ep in enumerate(_plan_episodes(load_pickle(plan_path), plan_path)):
         try:
             _episode_candidates(i, ep, plan_path, demos_dir, by_video, out)
@@ -166,7 +169,7 @@ def propose_from_plan(
     return out
 
 
-def _finite(arr: np.ndarray, what: str, path: Path | str) -> np.ndarray:
+def _finite(arr: np.ndarray, what: str, path: Where) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{what} has non-finite values (inf or NaN)", path)
     return arr
@@ -175,8 +178,8 @@ def _finite(arr: np.ndarray, what: str, path: Path | str) -> np.ndarray:
 def _episode_candidates(
     i: int,
     ep: dict[str, Any],
-    plan_path: Path | str,
-    demos_dir: Path | str,
+    plan_path: Location,
+    demos_dir: Location,
     by_video: dict[Path | str, Recording],
     out: Proposal,
 ) -> None:
@@ -256,13 +259,13 @@ def _tracked_runs(tracked: np.ndarray) -> list[tuple[int, int]]:
     )
 
 
-def _gripper_ranges(demo_dir: Path | str) -> list[dict[str, Any]]:
+def _gripper_ranges(demo_dir: Location) -> list[dict[str, Any]]:
     """Every UMI gripper range of the demo's session (one per gripper of a bimanual
     session), in path order; the demo's is picked by its gripper id."""
     out = []
-    for path in sorted(glob(parent(demo_dir), f"gripper*/{RANGE_FILE}"), key=str):
+    for path in sorted(demo_dir.parent.glob(f"gripper*/{RANGE_FILE}"), key=str):
         try:
-            doc = json.loads(read_bytes(path))
+            doc = json.loads(path.read_bytes())
         except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
             raise InputError(f"not a readable gripper range ({err})", path) from err
         out.append(checked_range(doc, str(path)))
@@ -270,13 +273,13 @@ def _gripper_ranges(demo_dir: Path | str) -> list[dict[str, Any]]:
 
 
 def _widths(
-    rec: Recording, demo_dir: Path | str, frames: np.ndarray, ws: Workspace
+    rec: Recording, demo_dir: Location, frames: np.ndarray, ws: Workspace
 ) -> tuple[np.ndarray | None, dict[str, Any], str]:
     """Widths at ``frames``, the demo's diagnostics, and why it is dropped (width None)."""
     diag: dict[str, Any] = {"recording_id": rec.recording_id}
-    umi_tags = child(demo_dir, TAGS_FILE)
+    umi_tags = demo_dir / TAGS_FILE
     umi_ranges = _gripper_ranges(demo_dir)
-    if is_file(umi_tags):
+    if umi_tags.is_file():
         det = detections_from_umi(load_pickle(umi_tags), str(umi_tags))
         ours = demo_widths(ws, rec, frames, umi_ranges, det, f"UMI {TAGS_FILE}", str(umi_tags))
     else:
@@ -291,7 +294,9 @@ def _widths(
     return ours.width_m, ours.diagnostics, ours.dropped_reason
 
 
-def propose_from_trajectory(rec: Recording, demo_dir: Path | str, ws: Workspace) -> Proposal:
+def propose_from_trajectory(
+    rec: Recording, demo_dir: Location | Path | str, ws: Workspace
+) -> Proposal:
     """Candidates of one demo from ``camera_trajectory.csv`` (+ ``tag_detection.pkl``, or
     our detections in ``ws`` when the demo has none); ``demo_dir`` is a local folder or a
     URL. A demo whose gripper our detections cannot identify is dropped (as UMI drops it).
@@ -300,9 +305,10 @@ def propose_from_trajectory(rec: Recording, demo_dir: Path | str, ws: Workspace)
         InputError: when the CSV lacks UMI's columns.
     """
     out = Proposal()
-    csv_path = child(demo_dir, TRAJECTORY_FILE)
+    demo_dir = Location.of(demo_dir)
+    csv_path = demo_dir / TRAJECTORY_FILE
     try:
-        df = pd.read_csv(io.BytesIO(read_bytes(csv_path)))
+        df = pd.read_csv(io.BytesIO(csv_path.read_bytes()))
     except (OSError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as err:
         raise InputError(f"not a readable camera trajectory ({err})", csv_path) from err
     missing = [c for c in _TRAJ_COLUMNS if c not in df.columns]
@@ -373,16 +379,16 @@ def propose(ws: Workspace, recordings: list[Recording], plan: str | Path | None 
     by_video = _video_index(recordings)
     out = Proposal()
     if plan is not None:
-        plan_path = as_path_or_url(plan) if isinstance(plan, str) else plan
-        if not is_file(plan_path):
+        plan_path = Location.of(plan)
+        if not plan_path.is_file():
             raise InputError("no such dataset plan", plan_path)
-        return propose_from_plan(plan_path, child(parent(plan_path), "demos"), by_video)
+        return propose_from_plan(plan_path, plan_path.parent / "demos", by_video)
     found_any = False
     for _sid, root in sorted(_session_roots(ws, recordings).items()):
-        plan_path = child(root, PLAN_FILE)
-        if is_file(plan_path):
+        plan_path = root / PLAN_FILE
+        if plan_path.is_file():
             found_any = True
-            got = propose_from_plan(plan_path, child(root, "demos"), by_video)
+            got = propose_from_plan(plan_path, root / "demos", by_video)
             out.candidates += got.candidates
             out.dropped += got.dropped
     if found_any:
@@ -390,8 +396,8 @@ def propose(ws: Workspace, recordings: list[Recording], plan: str | Path | None 
     for rec in recordings:
         if not rec.sources:
             continue
-        demo_dir = parent(rec.sources[0])  # a demo's files are beside its video
-        if is_file(child(demo_dir, TRAJECTORY_FILE)):
+        demo_dir = Location.of(rec.sources[0]).parent  # a demo's files are beside its video
+        if (demo_dir / TRAJECTORY_FILE).is_file():
             found_any = True
             got = propose_from_trajectory(rec, demo_dir, ws)
             out.candidates += got.candidates
@@ -401,6 +407,6 @@ def propose(ws: Workspace, recordings: list[Recording], plan: str | Path | None 
         raise WorkspaceError(
             f"no {PLAN_FILE} in any session and no demo has a {TRAJECTORY_FILE}; run UMI's "
             "SLAM pipeline first, or pass --plan PATH",
-            ws.root,
+            ws.location,
         )
     return out

@@ -146,7 +146,7 @@ def read_augmented(workspace: AudioSource) -> list[AugmentedVariant]:
                     sample_rate_hz=int(e["sample_rate_hz"]),
                     channels=int(e["channels"]),
                     mix_channels=mix_channels,
-                    store=loc.child(f"{AUGMENT_DIR}/{e['store']}"),
+                    store=(loc / f"{AUGMENT_DIR}/{e['store']}").path,
                 )
             )
     return out

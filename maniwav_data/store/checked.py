@@ -41,7 +41,7 @@ from zarr.core.array_spec import ArrayConfigParams
 from zarr.core.buffer import Buffer, BufferPrototype
 from zarr.storage import StorePath, WrapperStore
 
-from maniwav_data.errors import InputError, ManiwavError, StoredDataError
+from maniwav_data.errors import InputError, ManiwavError, StoredDataError, Where
 
 WRITE_ALL_CHUNKS: ArrayConfigParams = {"write_empty_chunks": True}
 """``config`` of every array we create: store a chunk even when it is all fill value, so a
@@ -192,7 +192,7 @@ class CheckedArray:
         name: the array's path inside the store (``audio``, ``imu/ACCL/values``).
     """
 
-    def __init__(self, array: zarr.Array, store: str | Path, name: str, repair: str) -> None:
+    def __init__(self, array: zarr.Array, store: Where, name: str, repair: str) -> None:
         self.array = array
         self.store = store
         self.name = name
@@ -270,7 +270,7 @@ def _exists(store_path: Any, key: str) -> bool:
     return bool(sync((store_path / key).exists()))
 
 
-def open_group_checked(open_group: Any, store: str | Path, repair: str) -> zarr.Group:
+def open_group_checked(open_group: Any, store: Where, repair: str) -> zarr.Group:
     """``open_group()`` (a zarr group, read-only), its failures as StoredDataError."""
     try:
         group: zarr.Group = open_group()
@@ -284,7 +284,7 @@ def open_group_checked(open_group: Any, store: str | Path, repair: str) -> zarr.
 
 
 def open_checked(
-    group: zarr.Group, name: str, store: str | Path, repair: str, owner: str | None = None
+    group: zarr.Group, name: str, store: Where, repair: str, owner: str | None = None
 ) -> CheckedArray:
     """The array ``name`` of ``group``, checked complete; in a bound store (see the module
     docstring) its chunks are checked against its table, for ``owner`` (the recording or
@@ -312,7 +312,7 @@ def open_checked(
 
 
 def _bound(
-    group: zarr.Group, arr: zarr.Array, name: str, store: str | Path, repair: str, owner: Any
+    group: zarr.Group, arr: zarr.Array, name: str, store: Where, repair: str, owner: Any
 ) -> zarr.Array:
     """``arr`` reopened on a store that checks its chunks against its table."""
     table = arr.attrs.get(BINDING_ATTR)
@@ -337,7 +337,7 @@ def _bound(
     )
 
 
-def check_store(group: zarr.Group, store: str | Path, repair: str) -> None:
+def check_store(group: zarr.Group, store: Where, repair: str) -> None:
     """Check every array of ``group`` (recursively) complete: one listing per array.
 
     Raises:

@@ -11,6 +11,7 @@ and user scripts refer to them); an excluded episode stays in the table with its
 from __future__ import annotations
 
 import shutil
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -62,18 +63,18 @@ def _store_rel(ws: Workspace, recording_id: str) -> str:
 
 
 def _remove_tree(loc: Location, rel: str) -> None:
-    where = loc.child(rel)
-    if isinstance(where, Path):
-        if where.is_dir():
-            shutil.rmtree(where)
-        else:
-            where.unlink(missing_ok=True)
-    else:
+    if loc.remote:
         loc.remove(rel)
+        return
+    where = (loc / rel).local
+    if where.is_dir():
+        shutil.rmtree(where)
+    else:
+        where.unlink(missing_ok=True)
 
 
 def remove_recordings(
-    workspace: Workspace | str | Path, recording_ids: list[str], *, dry_run: bool = False
+    workspace: Workspace | Location | str | Path, recording_ids: list[str], *, dry_run: bool = False
 ) -> EditSummary:
     """Remove recordings from the workspace: their manifest records, their episodes (and
     poses), their stores and finger-tag files; a session left without recordings goes too.
@@ -133,11 +134,13 @@ def remove_recordings(
             )
             for rel in files:
                 _remove_tree(ws.location, rel)
-    return EditSummary(ws.root, dry_run, tuple(changes), tuple(gone), tuple(removed_episodes))
+    return EditSummary(
+        ws.location.path, dry_run, tuple(changes), tuple(gone), tuple(removed_episodes)
+    )
 
 
 def exclude_episodes(
-    workspace: Workspace | str | Path,
+    workspace: Workspace | Location | str | Path,
     episode_ids: list[str],
     reason: str = "",
     *,
@@ -165,7 +168,7 @@ def exclude_episodes(
         ws = Workspace.open(ws.location)
         table = _table(ws)
         if table is None:
-            raise WorkspaceError("no episodes yet; run `maniwav split` first", ws.root)
+            raise WorkspaceError("no episodes yet; run `maniwav split` first", ws.location)
         episodes, poses, summary = table
         chosen = {e.episode_id for e in select(episodes, list(episode_ids))}
         verb = "clear" if undo else "exclude" if exclude else "mark"
@@ -186,7 +189,7 @@ def exclude_episodes(
         ]
         if not dry_run and changed:
             _write_episodes(ws.location, after, list(poses.values()) or None, summary)
-    return EditSummary(ws.root, dry_run, tuple(changes), (), tuple(changed))
+    return EditSummary(ws.location.path, dry_run, tuple(changes), (), tuple(changed))
 
 
 def _unique(base: str, taken: set[str]) -> str:
@@ -221,8 +224,8 @@ def _add_episodes(
 
 
 def merge_workspaces(
-    workspace: Workspace | str | Path,
-    others: list[str | Path],
+    workspace: Workspace | Location | str | Path,
+    others: Sequence[str | Path | Location],
     *,
     dry_run: bool = False,
 ) -> EditSummary:
@@ -240,11 +243,11 @@ def merge_workspaces(
     """
     ws = Workspace.of(workspace)
     if ws.location.remote:
-        raise ConfigError("merge works on local workspaces; copy it here first", ws.root)
-    sources = [Workspace.open(Location(Path(o))) for o in others]
+        raise ConfigError("merge works on local workspaces; copy it here first", ws.location)
+    sources = [Workspace.open(Location.of(o)) for o in others]
     for src in sources:
-        if Path(src.root).resolve() == Path(ws.root).resolve():
-            raise ConfigError("a workspace cannot be merged into itself", src.root)
+        if src.location.local.resolve() == ws.location.local.resolve():
+            raise ConfigError("a workspace cannot be merged into itself", src.location)
     with workspace_lock(ws.location, "merge"):
         ws = Workspace.open(ws.location)
         manifest = {**ws.manifest}
@@ -282,13 +285,15 @@ def merge_workspaces(
                     if mine in with_episodes or not any(
                         e.recording_id == rid for e in (src_table[0] if src_table else [])
                     ):
-                        skipped.append((f"{src.root}:{rid}", "the workspace has this recording"))
+                        skipped.append(
+                            (f"{src.location}:{rid}", "the workspace has this recording")
+                        )
                         continue
                     # the workspace has the recording but none of its episodes (a merge cut
                     # off between the manifest and the episodes table, or never split there)
                     skipped.append(
                         (
-                            f"{src.root}:{rid}",
+                            f"{src.location}:{rid}",
                             f"the workspace has this recording as {mine}; its episodes are added",
                         )
                     )
@@ -313,17 +318,17 @@ def merge_workspaces(
                 new_record = {**record, "recording_id": new_id, "session_id": session_map[sid]}
                 if record.get("arrays"):
                     new_record["arrays"] = rel
-                    copies.append((Path(src.root) / record["arrays"], rel))
+                    copies.append((src.location.local / record["arrays"], rel))
                     if new_id != rid:
                         renamed[rel] = (rid, new_id)
                 for name in (f"{TAGS_DIR}/{rid}.npz", f"{GRIPPER_RANGE_DIR}/{rid}.json"):
-                    if (Path(src.root) / name).exists():
-                        copies.append((Path(src.root) / name, name.replace(rid, new_id)))
+                    if (src.location.local / name).exists():
+                        copies.append((src.location.local / name, name.replace(rid, new_id)))
                 records.append(new_record)
                 added.append(new_id)
                 changes.append(
                     f"manifest.json: add recording {new_id}"
-                    + ("" if new_id == rid else f" (was {rid} in {src.root})")
+                    + ("" if new_id == rid else f" (was {rid} in {src.location})")
                 )
                 next_index = _add_episodes(
                     src_table, rid, new_id, episodes, poses, added_episodes, next_index
@@ -332,7 +337,7 @@ def merge_workspaces(
             changes.append(f"episodes.parquet: add {len(added_episodes)} episode(s)")
         changes += [f"copy {path} -> {rel}" for path, rel in copies]
         if not dry_run and (added or added_episodes):
-            root = Path(ws.root)
+            root = ws.location.local
             for path, rel in copies:  # nothing names them until the manifest does
                 with atomic_path(root / rel) as tmp:
                     if path.is_dir():
@@ -352,5 +357,10 @@ def merge_workspaces(
             if added_episodes:
                 _write_episodes(ws.location, episodes, list(poses.values()) or None, summary)
     return EditSummary(
-        ws.root, dry_run, tuple(changes), tuple(added), tuple(added_episodes), tuple(skipped)
+        ws.location.path,
+        dry_run,
+        tuple(changes),
+        tuple(added),
+        tuple(added_episodes),
+        tuple(skipped),
     )

@@ -119,7 +119,7 @@ def _meta(kind: str, source: str, columns: list[str], extra: dict[str, Any] | No
 
 
 def write_episodes(
-    where: Location | str | Path,
+    workspace: Location | str | Path,
     episodes: list[Episode],
     poses: list[EpisodePoses] | None = None,
     summary: dict[str, Any] | None = None,
@@ -132,7 +132,7 @@ def write_episodes(
     Returns:
         the path (or URL) of ``episodes.parquet``.
     """
-    loc = Location.of(where)
+    loc = Location.of(workspace)
     # the two tables of two splits at once must not mix: one writer at a time
     with workspace_lock(loc, "split"):
         return _write_episodes(loc, episodes, poses, summary)
@@ -188,7 +188,7 @@ def _write_episodes(
         # poses of an earlier split must not outlive it, but are removed only once the
         # new table is written: a split that fails (a full disk) keeps the old one whole
         loc.remove(POSES_FILE)
-    return loc.child(EPISODES_FILE)
+    return (loc / EPISODES_FILE).path
 
 
 def _read_table(loc: Location, name: str, kind: str) -> tuple[dict[str, Any], pa.Table]:
@@ -206,14 +206,14 @@ def _read_table(loc: Location, name: str, kind: str) -> tuple[dict[str, Any], pa
         ) from err
 
 
-def read_episodes(where: Location | str | Path) -> list[Episode]:
+def read_episodes(workspace: Location | str | Path) -> list[Episode]:
     """Read and validate ``episodes.parquet``.
 
     Raises:
         WorkspaceError: when the workspace has not been split yet.
         SchemaError: when the table is not ours or lacks columns.
     """
-    loc = Location.of(where)
+    loc = Location.of(workspace)
     try:
         _, table = _read_table(loc, EPISODES_FILE, "episodes")
     except FileNotFoundError:
@@ -236,9 +236,9 @@ def read_episodes(where: Location | str | Path) -> list[Episode]:
     return out
 
 
-def read_split_summary(where: Location | str | Path) -> dict[str, Any]:
+def read_split_summary(workspace: Location | str | Path) -> dict[str, Any]:
     """The summary the split stored in the episodes table's metadata (may be empty)."""
-    loc = Location.of(where)
+    loc = Location.of(workspace)
     data = loc.read_bytes(EPISODES_FILE)
     doc = read_parquet_meta(
         loc.child(EPISODES_FILE), "episodes", "episodes", "`maniwav split`", pa.BufferReader(data)
@@ -246,9 +246,9 @@ def read_split_summary(where: Location | str | Path) -> dict[str, Any]:
     return dict(doc.get("summary") or {})
 
 
-def read_poses(where: Location | str | Path) -> dict[str, EpisodePoses]:
+def read_poses(workspace: Location | str | Path) -> dict[str, EpisodePoses]:
     """Per-episode poses, ``{}`` when the split source had none."""
-    loc = Location.of(where)
+    loc = Location.of(workspace)
     try:
         _, table = _read_table(loc, POSES_FILE, "episode_poses")
     except FileNotFoundError:

@@ -127,18 +127,19 @@ def read_records(workspace: Location) -> list[dict[str, Any]]:
     """
     if not workspace.exists(RECORDS_DIR):
         return []
+    records_dir = workspace / RECORDS_DIR
     if workspace.remote:
-        fs, folder = filesystem(str(workspace.child(RECORDS_DIR)))
+        fs, folder = filesystem(records_dir.url)
         names = sorted(Path(p).name for p in fs.ls(folder, detail=False))
     else:
-        names = sorted(p.name for p in Path(workspace.child(RECORDS_DIR)).glob("*.json"))
+        names = sorted(p.name for p in records_dir.local.glob("*.json"))
     records = []
     for name in names[:MAX_RECORDS]:
         if not name.endswith(".json") or name.startswith("."):
             continue
         rel = f"{RECORDS_DIR}/{name}"
         doc = workspace.read_json(rel, "export_record")
-        validate(doc["export"], "export", workspace.child(rel))
+        validate(doc["export"], "export", workspace / rel)
         records.append(doc)
     return sorted(records, key=lambda d: str(d["recorded_utc"]))
 

@@ -22,8 +22,8 @@ from .camera import camera_key, camera_label, camera_of, match_any
 from .episodes import Episode
 from .export_records import current_inputs, read_records
 from .files import EPISODES_FILE
+from .location import Location
 from .offset import CALIBRATION_FILE
-from .remote import is_url, object_info
 from .schema import validate
 from .workspace import Workspace
 
@@ -33,11 +33,11 @@ AUGMENT_RUN = "augment/augment.json"
 
 def _mtime_utc(ws: Workspace, rel: str) -> str | None:
     """When ``rel`` was last written (ISO UTC), None when it is not there."""
-    where = ws.path(rel)
+    where = ws.location / rel
     try:
-        if isinstance(where, Path):
-            return datetime.fromtimestamp(where.stat().st_mtime, UTC).isoformat()
-        modified = ws.location.fs.modified(str(where).split("://", 1)[1])
+        if not where.remote:
+            return datetime.fromtimestamp(where.local.stat().st_mtime, UTC).isoformat()
+        modified = ws.location.fs.modified(where.url.split("://", 1)[1])
         return modified.astimezone(UTC).isoformat() if isinstance(modified, datetime) else None
     except (OSError, NotImplementedError, ValueError):
         return None
@@ -51,12 +51,10 @@ def _before(a: str | None, b: str | None) -> bool:
 
 
 def _exists(path: str) -> bool:
-    if is_url(path):
-        try:
-            return object_info(path) is not None
-        except Exception:  # unreachable storage: not known to be there
-            return False
-    return Path(path).exists()
+    try:
+        return Location.of(path).info() is not None
+    except Exception:  # unreachable storage: not known to be there
+        return False
 
 
 def _recording(record: dict[str, Any]) -> dict[str, Any]:
@@ -113,7 +111,7 @@ def _calibrations(ws: Workspace) -> list[dict[str, Any]]:
     )
     return [
         {
-            "path": str(ws.path(CALIBRATION_FILE)),
+            "path": str(ws.location / CALIBRATION_FILE),
             "format_version": doc["format_version"],
             "audio_video_offset_s": doc["audio_video_offset_s"],
             "cameras": cameras,
@@ -249,7 +247,7 @@ def _stale(
         stale.append(
             {
                 "what": "augmentation",
-                "path": str(ws.path(AUGMENT_RUN)),
+                "path": str(ws.location / AUGMENT_RUN),
                 "reason": "older than the episodes table: run maniwav augment again",
             }
         )
@@ -277,7 +275,7 @@ def _stale(
     return stale
 
 
-def workspace_info(workspace: Workspace | str | Path) -> dict[str, Any]:
+def workspace_info(workspace: Workspace | Location | str | Path) -> dict[str, Any]:
     """The inventory of a workspace (schemas/info.schema.json), validated.
 
     Raises:
@@ -311,7 +309,7 @@ def workspace_info(workspace: Workspace | str | Path) -> dict[str, Any]:
     doc: dict[str, Any] = {
         "format_version": INFO_FORMAT_VERSION,
         "kind": "maniwav-info",
-        "workspace": str(ws.root),
+        "workspace": str(ws.location),
         "manifest_updated_utc": ws.manifest.get("updated_utc"),
         "sessions": sessions,
         "cameras": list(cameras.values()),

@@ -24,18 +24,19 @@ from __future__ import annotations
 
 import json
 import os
+import posixpath
 import shutil
 import tempfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from functools import cached_property
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 from maniwav_data.errors import ConfigError, InputError
 
 from .atomic import atomic_path, write_bytes_atomic
-from .remote import filesystem, is_url, join, publishing, put_tree, read_bytes
+from .remote import filesystem, is_url, join, publishing, put_tree, url_of
 from .schema import parse_json
 
 _MISSING = (FileNotFoundError, IsADirectoryError, NotADirectoryError)
@@ -54,7 +55,11 @@ def user_cache_dir() -> Path:
 
 
 class Location:
-    """A folder: a local path or an fsspec URL.
+    """A file or folder: a local path or an fsspec URL, read and written alike.
+
+    ``loc / "recordings/x.zarr"`` is a location again (as zarr's ``StorePath``), so stages
+    name places by locations from the workspace down and never test what kind of path
+    they hold. Methods that take ``rel`` act on ``self / rel`` (``rel=""``: on ``self``).
 
     Pickles as its URL (the filesystem object is made again where it is used), so a
     location travels to process-pool and Dask workers as plain data.
@@ -88,6 +93,10 @@ class Location:
     def __hash__(self) -> int:
         return hash(self.url)
 
+    def __truediv__(self, rel: str) -> Location:
+        """The file or folder ``rel`` (``recordings/x.zarr``) below this one."""
+        return self.child(rel)
+
     @cached_property
     def _fs(self) -> tuple[Any, str]:
         return filesystem(self.url)
@@ -99,12 +108,60 @@ class Location:
 
     @property
     def path(self) -> Path | str:
-        """The folder as a caller names it: a :class:`Path` here, the URL otherwise."""
+        """The location as results hand it to callers: a :class:`Path` here, else the URL."""
         return self.url if self.remote else Path(self.url)
 
-    def child(self, rel: str) -> Path | str:
-        """The file or folder ``rel`` (``recordings/x.zarr``): a Path here, else a URL."""
-        return join(self.url, rel) if self.remote else Path(self.url) / rel
+    @property
+    def local(self) -> Path:
+        """The local path, for libraries that want one.
+
+        Raises:
+            ConfigError: the location is on object storage.
+        """
+        if self.remote:
+            raise ConfigError("needs a local path, not a URL", self.url)
+        return Path(self.url)
+
+    @property
+    def name(self) -> str:
+        """The last part of the path or URL (``clip.mp4``)."""
+        return self.url.rsplit("/", 1)[-1] if self.remote else Path(self.url).name
+
+    @property
+    def suffix(self) -> str:
+        """The name's suffix (``.mp4``), as :attr:`pathlib.PurePath.suffix`."""
+        return PurePosixPath(self.name).suffix
+
+    @property
+    def stem(self) -> str:
+        """The name without its suffix."""
+        return PurePosixPath(self.name).stem
+
+    @property
+    def parent(self) -> Location:
+        """The folder (prefix) that holds this one; a bucket is its own parent."""
+        if not self.remote:
+            return Location(Path(self.url).parent)
+        scheme, _, rest = self.url.partition("://")
+        return Location(f"{scheme}://{rest.rsplit('/', 1)[0]}") if "/" in rest else self
+
+    def child(self, rel: str) -> Location:
+        """``self / rel``: ``..`` and ``.`` are folded in a URL, kept in a local path."""
+        if not self.remote:
+            return Location(Path(self.url) / rel)
+        scheme, _, rest = self.url.partition("://")
+        return Location(f"{scheme}://{posixpath.normpath('/'.join([rest, rel.strip('/')]))}")
+
+    def relative_to(self, other: Location) -> str:
+        """This location's path below ``other`` (``a/b.json``).
+
+        Raises:
+            ValueError: it is not below ``other``.
+        """
+        base = other.url.rstrip("/") + "/"
+        if not self.url.startswith(base):
+            raise ValueError(f"{self.url} is not below {other.url}")
+        return self.url[len(base) :]
 
     def _inner(self, rel: str) -> str:
         return join(self._fs[1], rel) if rel else self._fs[1]
@@ -114,8 +171,8 @@ class Location:
         if not self.remote:
             Path(self.url).mkdir(parents=True, exist_ok=True)
 
-    def exists(self, rel: str) -> bool:
-        """Whether the file (or, locally, folder) ``rel`` exists.
+    def exists(self, rel: str = "") -> bool:
+        """Whether the file (or folder, or prefix) ``rel`` exists.
 
         Raises:
             InputError: object storage refused the request (credentials, permissions).
@@ -127,16 +184,75 @@ class Location:
         except OSError as err:
             raise InputError(f"cannot read ({err})", self.child(rel)) from err
 
-    def read_bytes(self, rel: str) -> bytes:
+    def is_file(self, rel: str = "") -> bool:
+        """Whether a file (object) exists at ``rel``; False when it cannot be asked."""
+        if not self.remote:
+            return (Path(self.url) / rel).is_file()
+        try:
+            return bool(self.fs.isfile(self._inner(rel)))
+        except OSError:
+            return False
+
+    def info(self) -> dict[str, Any] | None:
+        """``fs.info`` of an object (``type`` is ``"file"``, or ``"directory"`` for a
+        prefix or folder), or None when nothing exists here.
+
+        Raises:
+            InputError: it cannot be asked (no access, no such bucket endpoint...).
+        """
+        if not self.remote:
+            here = Path(self.url)
+            if here.is_file():
+                return {"name": self.url, "type": "file", "size": here.stat().st_size}
+            return {"name": self.url, "type": "directory"} if here.is_dir() else None
+        inner = self._inner("")
+        try:
+            if self.fs.isfile(inner):
+                return dict(self.fs.info(inner))
+            if self.fs.isdir(inner):
+                return {"name": inner, "type": "directory"}
+        except OSError as err:
+            raise InputError(f"cannot list ({err})", self.url) from err
+        return None
+
+    def glob(self, pattern: str) -> list[Location]:
+        """Files matching ``pattern`` (``*`` within one name) below this folder, sorted;
+        none when object storage cannot be asked."""
+        if not self.remote:
+            return [Location(p) for p in sorted(Path(self.url).glob(pattern))]
+        try:
+            found = self.fs.glob(self._inner(pattern))
+        except OSError:
+            return []
+        return [Location(u) for u in sorted(url_of(self.fs, str(p)) for p in found)]
+
+    @contextmanager
+    def open(self, mode: str = "rb") -> Iterator[Any]:
+        """The file opened for reading (``rb``, ``r``); on object storage a buffered,
+        seekable fsspec file that reads ranges on demand.
+
+        Raises:
+            FileNotFoundError: when it does not exist.
+        """
+        if not self.remote:
+            with open(self.url, mode) as fh:
+                yield fh
+            return
+        with self.fs.open(self._inner(""), mode) as fh:
+            yield fh
+
+    def read_bytes(self, rel: str = "") -> bytes:
         """The bytes of ``rel``.
 
         Raises:
             FileNotFoundError: when it does not exist.
             InputError: object storage refused the request (credentials, permissions).
         """
-        path = self.child(rel)
+        path = self.child(rel) if rel else self
         try:
-            return read_bytes(path)
+            if not self.remote:
+                return Path(path.url).read_bytes()
+            return bytes(self.fs.cat_file(self._inner(rel)))
         except _MISSING:
             raise
         except OSError as err:
@@ -166,6 +282,10 @@ class Location:
             self.fs.pipe_file(self._inner(rel), data)
         except OSError as err:
             raise InputError(f"cannot write ({err})", self.child(rel)) from err
+
+    def write(self, data: bytes) -> None:
+        """Write this file whole (see :meth:`write_bytes`)."""
+        self.write_bytes("", data)
 
     def write_json(self, rel: str, document: Any) -> None:
         """Write ``document`` as indented JSON (see :meth:`write_bytes`)."""
@@ -232,29 +352,22 @@ class Location:
         if self.fs.exists(inner):
             self.fs.rm(inner, recursive=True)
 
-    def open_group(self, rel: str) -> Any:
+    def open_group(self, rel: str = "") -> Any:
         """The zarr group at ``rel``, read-only; on object storage chunks are read on demand."""
         import zarr
 
         if not self.remote:
             return zarr.open_group(str(Path(self.url) / rel), mode="r")
-        return zarr.open_group(join(self.url, rel), mode="r")
+        return zarr.open_group(self.child(rel).url if rel else self.url, mode="r")
 
 
-def parent_and_name(path: str | Path) -> tuple[Location, str]:
-    """``(folder, file name)`` of a local path or URL, to write one file through a Location.
+def parent_and_name(path: Location | str | Path) -> tuple[Location, str]:
+    """``(folder, file name)`` of a location, to write one file through its folder.
 
     Raises:
         ConfigError: a URL that names a bucket, not a key in it (``s3://bucket``).
     """
-    if is_url(path):
-        text = str(path).rstrip("/")
-        scheme, _, rest = text.partition("://")
-        if "/" not in rest.strip("/"):
-            raise ConfigError(
-                "name a key under the bucket (s3://bucket/name), not the bucket", text
-            )
-        head, _, name = rest.rpartition("/")
-        return Location(f"{scheme}://{head}"), name
-    local = Path(str(path).removeprefix("file://"))
-    return Location(local.parent), local.name
+    loc = Location.of(path)
+    if loc.remote and "/" not in loc.url.partition("://")[2].strip("/"):
+        raise ConfigError("name a key under the bucket (s3://bucket/name), not the bucket", loc.url)
+    return loc.parent, loc.name

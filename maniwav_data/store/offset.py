@@ -73,7 +73,7 @@ def resolve_offset(
         ws = Location.of(workspace)
         if not ws.exists(CALIBRATION_FILE):
             return AppliedOffset(0.0, "none")
-        latency = ws.child(CALIBRATION_FILE)
+        latency = (ws / CALIBRATION_FILE).path
     if isinstance(latency, bool):
         raise ConfigError(f"--latency must be seconds or a calibration file, got {latency!r}")
     try:

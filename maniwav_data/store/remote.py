@@ -17,7 +17,6 @@ fetched once into the workspace's cache, named by that fingerprint, and reused a
 from __future__ import annotations
 
 import hashlib
-import posixpath
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -43,14 +42,6 @@ def is_url(path: str | Path) -> bool:
     if "://" not in text or isinstance(path, Path):
         return False
     return text.split("://", 1)[0].lower() not in LOCAL_PROTOCOLS
-
-
-def as_path_or_url(text: str) -> Path | str:
-    """A command-line location: a remote URL stays a str (``Path`` would fold its ``//``),
-    anything else (``file://`` stripped) becomes a :class:`~pathlib.Path`."""
-    if is_url(text):
-        return text
-    return Path(text.removeprefix("file://"))
 
 
 def _fsspec() -> Any:
@@ -90,79 +81,6 @@ def join(root: str, *parts: str) -> str:
 def url_of(fs: Any, inner: str) -> str:
     """The URL of ``inner`` on ``fs`` (``s3://bucket/key``)."""
     return str(fs.unstrip_protocol(inner))
-
-
-def object_info(url: str) -> dict[str, Any] | None:
-    """``fs.info`` of a URL (``type`` is ``"file"`` or ``"directory"``, a prefix), or None
-    when nothing exists there.
-
-    Raises:
-        InputError: it cannot be asked (no access, no such bucket endpoint...).
-        ConfigError: fsspec or the protocol's package is missing.
-    """
-    fs, inner = filesystem(url)
-    try:
-        if fs.isfile(inner):
-            return dict(fs.info(inner))
-        if fs.isdir(inner):
-            return {"name": inner, "type": "directory"}
-    except OSError as err:
-        raise InputError(f"cannot list ({err})", url) from err
-    return None
-
-
-# Session files (UMI's dataset plan, trajectories, tag detections) are read where the
-# session is: a local folder through pathlib, a prefix on object storage through fsspec.
-
-
-def child(location: Path | str, *parts: str) -> Path | str:
-    """``location/part/...`` for a local path or a URL (``..`` and ``.`` folded in a URL)."""
-    if not is_url(location):
-        return Path(location).joinpath(*parts)
-    scheme, _, rest = str(location).partition("://")
-    return f"{scheme}://{posixpath.normpath('/'.join([rest.rstrip('/'), *parts]))}"
-
-
-def parent(location: Path | str) -> Path | str:
-    """The folder (prefix) that holds ``location``."""
-    if not is_url(location):
-        return Path(location).parent
-    return str(location).rstrip("/").rsplit("/", 1)[0]
-
-
-def is_file(location: Path | str) -> bool:
-    """Whether a file (object) exists at ``location``; False when it cannot be asked."""
-    if not is_url(location):
-        return Path(location).is_file()
-    fs, inner = filesystem(location)
-    try:
-        return bool(fs.isfile(inner))
-    except OSError:
-        return False
-
-
-def read_bytes(location: Path | str) -> bytes:
-    """The content of a local file or an object.
-
-    Raises:
-        OSError: it cannot be read (FileNotFoundError when it does not exist).
-    """
-    if not is_url(location):
-        return Path(location).read_bytes()
-    fs, inner = filesystem(location)
-    return bytes(fs.cat_file(inner))
-
-
-def glob(location: Path | str, pattern: str) -> list[Path | str]:
-    """Files matching ``pattern`` (``*`` within one name) below ``location``, sorted."""
-    if not is_url(location):
-        return sorted(Path(location).glob(pattern))
-    fs, inner = filesystem(location)
-    try:
-        found = fs.glob(join(inner, pattern))
-    except OSError:
-        return []
-    return sorted(url_of(fs, str(p)) for p in found)
 
 
 def fingerprint_url(url: str) -> dict[str, Any]:
@@ -298,11 +216,6 @@ def local_source(source: str | Path, fingerprint: str, cache_dir: Path | None) -
         source_cache.touch(cached)
         source_cache.prune(cache_dir, limit, keep=cached)
     return cached
-
-
-def source_name(source: str | Path) -> str:
-    """The file name of a source path or URL (``clip.mp4``)."""
-    return source.name if isinstance(source, Path) else str(source).rstrip("/").rsplit("/", 1)[-1]
 
 
 # ------------------------------------------------------------------ datasets on object storage

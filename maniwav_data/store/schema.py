@@ -15,7 +15,7 @@ from typing import Any
 
 import jsonschema
 
-from maniwav_data.errors import SchemaError
+from maniwav_data.errors import SchemaError, Where
 
 SCHEMA_NAMES = (
     "manifest",
@@ -46,7 +46,7 @@ def load_schema(name: str) -> dict[str, Any]:
     return schema
 
 
-def validate(document: Any, name: str, path: str | Path | None = None) -> None:
+def validate(document: Any, name: str, path: Where | None = None) -> None:
     """Validate ``document`` against schema ``name``.
 
     Raises:
@@ -60,7 +60,7 @@ def validate(document: Any, name: str, path: str | Path | None = None) -> None:
 
 
 def read_parquet_meta(
-    path: str | Path, name: str, kind: str, writer: str, source: Any = None
+    path: Where, name: str, kind: str, writer: str, source: Any = None
 ) -> dict[str, Any]:
     """The ``maniwav`` document in a parquet file's metadata, validated against schema
     ``name`` and required to be of ``kind``.
@@ -77,7 +77,7 @@ def read_parquet_meta(
     import pyarrow.parquet as pq
 
     try:
-        meta = pq.read_schema(path if source is None else source).metadata or {}
+        meta = pq.read_schema(str(path) if source is None else source).metadata or {}
     except (OSError, pa.ArrowInvalid) as err:
         raise SchemaError(f"not a parquet file ({err})", path) from err
     if b"maniwav" not in meta:
@@ -89,7 +89,7 @@ def read_parquet_meta(
     return document  # type: ignore[no-any-return]
 
 
-def parse_json(data: bytes | str, name: str, path: str | Path | None = None) -> dict[str, Any]:
+def parse_json(data: bytes | str, name: str, path: Where | None = None) -> dict[str, Any]:
     """Parse a JSON document we wrote and validate it against schema ``name``.
 
     Raises:

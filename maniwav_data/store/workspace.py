@@ -40,13 +40,13 @@ import numpy as np
 import zarr
 
 from maniwav_data import __version__
-from maniwav_data.errors import SchemaError, WorkspaceError
+from maniwav_data.errors import SchemaError, Where, WorkspaceError
 from maniwav_data.media.chapters import VideoChapter
 from maniwav_data.media.timebase import parse_fraction
 
 from .checked import CheckedArray, open_checked, open_group_checked
 from .location import Location, user_cache_dir
-from .remote import is_url, local_source
+from .remote import local_source
 from .schema import validate
 
 MANIFEST = "manifest.json"
@@ -111,9 +111,7 @@ class Recording:
             recording_id=record["recording_id"],
             session_id=record["session_id"],
             role=record["role"],
-            sources=tuple(
-                s["path"] if is_url(s["path"]) else Path(s["path"]) for s in record["sources"]
-            ),
+            sources=tuple(Location(s["path"]).path for s in record["sources"]),
             frame_rate=parse_fraction(video["frame_rate"]),
             n_frames=int(video["frame_count"]),
             width=int(video["width"]),
@@ -162,7 +160,7 @@ def _positive_fraction(value: Any) -> bool:
     return rate > 0
 
 
-def check_manifest(manifest: dict[str, Any], path: Path | str) -> None:
+def check_manifest(manifest: dict[str, Any], path: Where) -> None:
     """What the schema cannot say: every ``ok`` record has the parts later stages divide
     by and index with (a rate of ``"0/1"`` or ``"30000/0"`` passes a string pattern).
 
@@ -206,13 +204,12 @@ class Workspace:
     that read only the chunks a slice touches.
 
     Attributes:
-        location: where the workspace is; read and write its files through it.
-        root: the folder as given: a :class:`~pathlib.Path`, or the URL of a remote one.
+        location: where the workspace is; read and write its files through it
+            (``ws.location / "episodes.parquet"``).
     """
 
-    def __init__(self, root: str | Path | Location, manifest: dict[str, Any]) -> None:
-        self.location = root if isinstance(root, Location) else Location(root)
-        self.root: Path | str = self.location.path
+    def __init__(self, workspace: str | Path | Location, manifest: dict[str, Any]) -> None:
+        self.location = Location.of(workspace)
         self.manifest = manifest
         self._by_id = {r["recording_id"]: r for r in manifest["recordings"]}
         # arrays checked complete once (one listing each), then read chunk by chunk
@@ -228,38 +225,34 @@ class Workspace:
         return workspace if isinstance(workspace, Workspace) else cls.open(workspace)
 
     @classmethod
-    def open(cls, root: str | Path | Location) -> Workspace:
+    def open(cls, workspace: str | Path | Location) -> Workspace:
         """Open and validate a workspace.
 
         Raises:
             WorkspaceError: when the folder or its manifest is missing.
             SchemaError: when the manifest does not validate.
         """
-        location = root if isinstance(root, Location) else Location(root)
+        location = Location.of(workspace)
         try:
             manifest = location.read_json(MANIFEST, "manifest")
         except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
             raise WorkspaceError(
-                "not a workspace (no manifest.json); run `maniwav ingest` first", location.path
+                "not a workspace (no manifest.json); run `maniwav ingest` first", location
             ) from None
         check_manifest(manifest, location.child(MANIFEST))
         return cls(location, manifest)
 
     @classmethod
-    def write_manifest(cls, root: str | Path | Location, manifest: dict[str, Any]) -> Workspace:
-        """Validate and atomically write ``manifest`` into ``root``; return the workspace."""
-        location = root if isinstance(root, Location) else Location(root)
+    def write_manifest(
+        cls, workspace: str | Path | Location, manifest: dict[str, Any]
+    ) -> Workspace:
+        """Validate and atomically write ``manifest`` into ``workspace``; return it opened."""
+        location = Location.of(workspace)
         manifest = dict(manifest)
         manifest["updated_utc"] = datetime.now(UTC).isoformat()
         validate(manifest, "manifest", location.child(MANIFEST))
         location.write_json(MANIFEST, manifest)
         return cls(location, manifest)
-
-    def path(self, name: str) -> Path | str:
-        """A file or folder of the workspace (``episodes.parquet``, ``calibration.json``...):
-        a Path, or a URL for a workspace on object storage. Read it through
-        :attr:`location` (``ws.location.exists(name)``, ``read_bytes``, ``read_json``)."""
-        return self.location.child(name)
 
     @property
     def source_cache_dir(self) -> Path:
@@ -279,7 +272,7 @@ class Workspace:
             raise WorkspaceError(
                 f"no recording {recording_id!r} in this workspace"
                 + valid_ids_hint(recording_id, sorted(self._by_id)),
-                self.root,
+                self.location,
             ) from None
 
     def recordings(self, role: str | None = None) -> list[Recording]:
@@ -299,7 +292,7 @@ class Workspace:
         record = self.record(recording_id)
         if record["status"] != "ok":
             raise WorkspaceError(
-                f"recording {recording_id} failed to ingest: {record.get('error')}", self.root
+                f"recording {recording_id} failed to ingest: {record.get('error')}", self.location
             )
         return Recording.from_record(record, self.source_cache_dir)
 
@@ -313,7 +306,7 @@ class Workspace:
         rel = self.record(recording_id).get("arrays")
         if not rel or not self.location.exists(f"{rel}/zarr.json"):
             raise WorkspaceError(
-                f"arrays of {recording_id} are missing; re-run `maniwav ingest`", self.root
+                f"arrays of {recording_id} are missing; re-run `maniwav ingest`", self.location
             )
         return open_group_checked(
             lambda: self.location.open_group(rel), self.location.child(rel), REPAIR

@@ -33,13 +33,13 @@ except ImportError:  # not POSIX: no locking, as on object storage
 
 
 @contextmanager
-def workspace_lock(where: Location | str | Path, stage: str) -> Iterator[None]:
+def workspace_lock(workspace: Location | str | Path, stage: str) -> Iterator[None]:
     """Hold the workspace's writer lock for ``stage`` (``ingest``, ``split``...).
 
     Raises:
         WorkspaceError: another process holds it.
     """
-    loc = Location.of(where)
+    loc = Location.of(workspace)
     if loc.remote or fcntl is None:
         yield
         return

@@ -136,7 +136,7 @@ def demo_widths(
         if got is None:
             return None
         det = got[0]
-        where = str(ws.path(tags_rel(rec.recording_id)))
+        where = str(ws.location / tags_rel(rec.recording_id))
     if det.n_frames == 0:
         return None
     frames = np.asarray(frames, np.int64)

@@ -97,7 +97,7 @@ def _intrinsics(opts: DetectOptions) -> FisheyeIntrinsics:
 
 
 def detect_recording(
-    workspace: Workspace | str | Path, recording_id: str, opts: DetectOptions
+    workspace: Workspace | Location | str | Path, recording_id: str, opts: DetectOptions
 ) -> RecordingTags:
     """Detect the tags of one recording and write its files (the per-recording task; the
     opened workspace pickles to a worker without its open arrays; a folder is opened)."""

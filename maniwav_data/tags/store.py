@@ -221,9 +221,9 @@ def read_tags(
         data = ws.location.read_bytes(rel)
     except FileNotFoundError:
         raise WorkspaceError(
-            f"no tag detections of {recording_id}; run `maniwav detect-tags` first", ws.root
+            f"no tag detections of {recording_id}; run `maniwav detect-tags` first", ws.location
         ) from None
-    det, meta = decode(data, str(ws.path(rel)))
+    det, meta = decode(data, str(ws.location / rel))
     if current:
         record = ws.record(recording_id)
         frames = int(record["video"]["frame_count"])
@@ -236,6 +236,6 @@ def read_tags(
             raise WorkspaceError(
                 f"tag detections of {recording_id} are of an older ingest ({why}); "
                 "run maniwav detect-tags",
-                str(ws.path(rel)),
+                str(ws.location / rel),
             )
     return det, meta

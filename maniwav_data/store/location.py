@@ -1,4 +1,4 @@
-"""A folder on this machine or on object storage, whose files are named by relative paths.
+"""A file or folder on this machine or on object storage, named alike (``loc / "a.json"``).
 
 A workspace (and the report or dataset written into it) may live on object storage
 (``s3://bucket/ws``, ``gs://...``) as well as in a local folder. Stages never join paths or

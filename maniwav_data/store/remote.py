@@ -1,8 +1,9 @@
-"""Paths that may be fsspec URLs (``s3://``, ``gs://``, ``file://``) or plain local paths.
+"""The fsspec side of locations: URLs (``s3://``, ``gs://``), sources on object storage,
+and datasets published there.
 
-Stages that run on a cluster read and write through :func:`filesystem`, which returns an
-fsspec filesystem and the path inside it; a plain path (or ``file://``) is the local
-filesystem. Credentials and endpoints come from the usual places of each backend (for S3:
+Stages name places by :class:`~maniwav_data.store.location.Location`, which reads and
+writes through :func:`filesystem` here (an fsspec filesystem and the path inside it; a
+plain path or ``file://`` is the local filesystem). Credentials and endpoints come from the usual places of each backend (for S3:
 ``AWS_ACCESS_KEY_ID``/``AWS_SECRET_ACCESS_KEY``, ``AWS_ENDPOINT_URL`` for an S3-compatible
 server, or ``~/.aws``), never from our options, so they are not written into any output.
 

@@ -360,7 +360,7 @@ def discover(sources: list[str | Path | Location]) -> Discovery:
             else:
                 work.append(url)
             continue
-        src = Path(str(src_in)).expanduser()
+        src = Path(str(src_in).removeprefix("file://")).expanduser()
         if not src.exists():
             raise InputError(_missing(src), src)
         if src.is_file():  # absolute, for workers in another folder; a link keeps its name

@@ -237,7 +237,7 @@ def augment_episode(task: EpisodeTask) -> list[dict[str, Any]]:
     ws = task.workspace
     audio = ws.read_audio(ep.recording_id, ep.audio_start_sample, ep.audio_stop_sample)
     if audio.shape[0] == 0:
-        raise InputError(f"episode {ep.episode_id} has no audio samples", ws.root)
+        raise InputError(f"episode {ep.episode_id} has no audio samples", ws.location)
     clean = np.ascontiguousarray(audio[:, list(task.config.mix_channels)])
     mixer = NoiseMixer(task.config.mix, task.background, task.robot, task.sample_rate_hz)
     variants, rows = render_episode(
@@ -304,7 +304,7 @@ def _staging(loc: Location) -> Iterator[Location]:
     place with ``augment.json`` (what readers start from) last once the block ends."""
     # the one Location made here: of the output being built, never of the workspace
     if not loc.remote:
-        with atomic_path(loc.child(AUGMENT_DIR)) as tmp:
+        with atomic_path((loc / AUGMENT_DIR).local) as tmp:
             (tmp / EPISODES_DIR).mkdir(parents=True)
             yield Location(tmp)
         return
@@ -313,7 +313,7 @@ def _staging(loc: Location) -> Iterator[Location]:
 
 
 def augment_workspace(
-    workspace_root: str | Path | Workspace,
+    workspace: str | Path | Location | Workspace,
     config: AugmentConfig,
     workers: int | None = None,
     progress: ProgressCallback = no_progress,
@@ -321,7 +321,7 @@ def augment_workspace(
 ) -> AugmentSummary:
     """Write ``config.copies`` augmented variants of each episode into ``WORKSPACE/augment/``.
 
-    ``workspace_root`` is the workspace folder or URL, or an opened :class:`Workspace`;
+    ``workspace`` is the workspace folder or URL, or an opened :class:`Workspace`;
     it is opened once here and handed to every episode task.
 
     The folder is built under a temporary name and renamed when complete; an existing one
@@ -334,7 +334,7 @@ def augment_workspace(
             or every episode failed.
         InputError, MediaError, ConfigError: bad noise folders or options.
     """
-    ws = Workspace.of(workspace_root)
+    ws = Workspace.of(workspace)
     episodes, recordings = _chosen_episodes(ws, config)
     rates = sorted({r.sample_rate_hz for r in recordings.values()})
     banks = {rate: _load_banks(config, rate) for rate in rates}
@@ -351,7 +351,7 @@ def augment_workspace(
         results = _run_episodes(tasks, recordings, config, workers, executor, progress)
         if not results.entries:
             first = results.failed[0][1] if results.failed else "no episodes"
-            raise WorkspaceError(f"every episode failed to augment (first: {first})", ws.root)
+            raise WorkspaceError(f"every episode failed to augment (first: {first})", ws.location)
         _write_run(staged, config, banks[rates[0]], rates, dataset_ref, results)
     return _summary(ws, config, results)
 
@@ -367,7 +367,7 @@ def _chosen_episodes(
     """
     episodes = select(ws.episodes(), list(config.episodes) if config.episodes else None)
     if not episodes:
-        raise WorkspaceError("the episodes table is empty; nothing to augment", ws.root)
+        raise WorkspaceError("the episodes table is empty; nothing to augment", ws.location)
     if ws.location.exists(AUGMENT_DIR) and not config.force:
         raise WorkspaceError(
             "augment output exists; pass --force to replace it", ws.location.child(AUGMENT_DIR)
@@ -507,8 +507,8 @@ def _summary(ws: Workspace, config: AugmentConfig, results: _Results) -> Augment
     """The counts of a run written from ``results``."""
     rows, entries = results.rows, results.entries
     return AugmentSummary(
-        workspace=ws.root,
-        out_dir=ws.location.child(AUGMENT_DIR),
+        workspace=ws.location.path,
+        out_dir=(ws.location / AUGMENT_DIR).path,
         episodes=len(entries),
         copies=config.copies,
         windows=sum(1 for r in rows if r["copy_index"] == 0),

@@ -25,6 +25,7 @@ from maniwav_data.errors import (
     ConfigError,
     InputError,
     ManiwavError,
+    Where,
     WorkspaceError,
 )
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
@@ -33,7 +34,6 @@ from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.camera import camera_of
 from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.offset import CALIBRATION_FILE
-from maniwav_data.store.remote import is_url, object_info
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import MANIFEST, Recording, Workspace
 from maniwav_data.version import __version__
@@ -130,7 +130,7 @@ def decode_motion(
 
 
 def calibrate_recording(
-    workspace: Workspace | str | Path,
+    workspace: Workspace | Location | str | Path,
     recording_id: str,
     config: CalibrationConfig,
     contact_frames: tuple[int, ...] | None = None,
@@ -544,7 +544,7 @@ def _distinct(cameras: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 @contextlib.contextmanager
 def open_source(
-    source: str | Path | Workspace, progress: ProgressCallback = no_progress
+    source: str | Path | Location | Workspace, progress: ProgressCallback = no_progress
 ) -> Iterator[tuple[Workspace, bool]]:
     """``(workspace, given)`` for ``source``: the workspace itself (``given``), or a
     temporary one ingested from an MP4.
@@ -558,16 +558,12 @@ def open_source(
     if isinstance(source, Workspace):
         yield source, True
         return
-    location = Location(source)
-    if location.exists(MANIFEST):
-        yield Workspace.open(location), True
+    path = Location.of(source)
+    if path.exists(MANIFEST):
+        yield Workspace.open(path), True
         return
-    path: Path | str = source if is_url(source) else Path(source)
-    if isinstance(path, Path):
-        kind = "directory" if path.is_dir() else "file" if path.exists() else None
-    else:
-        info = object_info(path)
-        kind = None if info is None else str(info.get("type"))
+    info = path.info()
+    kind = None if info is None else str(info.get("type"))
     if kind is None:
         raise InputError("no such recording or workspace", path)
     if kind == "directory":  # a folder (or prefix) that is not a workspace
@@ -577,7 +573,7 @@ def open_source(
         )
     with tempfile.TemporaryDirectory(prefix="maniwav-calibrate-") as tmp:
         built = Location(Path(tmp) / "ws")
-        ingest([path], built, workers=1, progress=progress)
+        ingest([path.path], built, workers=1, progress=progress)
         ws = Workspace.open(built)
         if not ws.recordings():
             failed = ws.failed()
@@ -587,8 +583,8 @@ def open_source(
 
 
 def calibrate_latency(
-    source: str | Path | Workspace,
-    output: str | Path | None = None,
+    source: str | Path | Location | Workspace,
+    output: str | Path | Location | None = None,
     config: CalibrationConfig | None = None,
     recordings: list[str] | None = None,
     contact_frames: tuple[int, ...] | None = None,
@@ -636,7 +632,7 @@ def calibrate_latency(
         _refuse_non_finite(doc, out_path)
         out_dir.write_json(out_name, doc)
     return CalibrationResult(
-        path=out_path,
+        path=out_path.path,
         plot_path=plot_path,
         estimate=pooled,
         image_latency_s=cfg.image_latency_s,
@@ -672,7 +668,7 @@ def _chosen_recordings(
     for rid in ids:
         ws.recording(rid)
     if not ids:
-        raise CalibrationError("the workspace has no recordings to calibrate", ws.root)
+        raise CalibrationError("the workspace has no recordings to calibrate", ws.location)
     if contact_frames and len(ids) != 1:
         raise ConfigError("--contact-frames applies to one recording; choose it with --recording")
     return ids
@@ -743,7 +739,7 @@ def _document_or_failed_plot(
         ) from None
 
 
-def _refuse_non_finite(doc: dict[str, Any], path: Path | str) -> None:
+def _refuse_non_finite(doc: dict[str, Any], path: Where) -> None:
     """A NaN or infinity would be written as ``NaN``/``Infinity``, which is not JSON."""
     import json
 
@@ -765,7 +761,7 @@ def _draw(
 
     with out_dir.output(plot_name) as tmp:
         write_plot(tmp, results, pooled)
-    return out_dir.child(plot_name)
+    return (out_dir / plot_name).path
 
 
 def _no_motion() -> MotionTrace:

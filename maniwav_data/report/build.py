@@ -103,8 +103,8 @@ class ReportSummary:
 
 
 def build_report(
-    ws_root: str | Path | Workspace,
-    out_dir: str | Path | None = None,
+    workspace: str | Path | Location | Workspace,
+    out_dir: str | Path | Location | None = None,
     episodes: list[str] | None = None,
     fmt: Literal["html", "json"] = "html",
     *,
@@ -118,7 +118,7 @@ def build_report(
     """Build the report of a workspace.
 
     Args:
-        ws_root: the workspace folder or URL, or an opened :class:`Workspace`; it is
+        workspace: the workspace folder or URL, or an opened :class:`Workspace`; it is
             opened once here and handed to every task.
         out_dir: the report folder (default ``WORKSPACE/report``); replaced as a whole
             when complete (``fmt="json"``: only its report.json is replaced, an HTML
@@ -141,13 +141,13 @@ def build_report(
         episodes_per_page: episodes per HTML page (each page loads its images lazily).
 
     Raises:
-        WorkspaceError: when ``ws_root`` is not a workspace, or an episode id is unknown.
+        WorkspaceError: when ``workspace`` is not a workspace, or an episode id is unknown.
         ConfigError: for a bad ``fmt``, an output folder that is not a report, or an
             executor that cannot be started (no Dask installed, no scheduler there).
     """
     t0 = time.perf_counter()
     _check_arguments(fmt, thumbnails, episodes_per_page)
-    ws = Workspace.of(ws_root)
+    ws = Workspace.of(workspace)
     t = thresholds or Thresholds()
     default = (ws.location, REPORT_DIR)
     out_parent, out_name = default if out_dir is None else parent_and_name(out_dir)
@@ -187,9 +187,9 @@ def build_report(
             doc = _document(ws, fmt, t, findings, dataset, sections)
             _write_report(tmp, doc, fmt, episodes_per_page)
     return ReportSummary(
-        out_dir=out_parent.child(out_name),
-        json_path=out_parent.child(f"{out_name}/{REPORT_JSON}"),
-        html_path=out_parent.child(f"{out_name}/index.html") if fmt == "html" else None,
+        out_dir=(out_parent / out_name).path,
+        json_path=(out_parent / f"{out_name}/{REPORT_JSON}").path,
+        html_path=(out_parent / f"{out_name}/index.html").path if fmt == "html" else None,
         findings=tuple(findings),
         counts=doc["counts"],
         recordings=len(records),

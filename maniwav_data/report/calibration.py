@@ -16,7 +16,7 @@ CALIBRATION_PLOT = "calibration.png"
 def calibration_section(ws: Workspace, out_dir: Path, copy_plot: bool) -> dict[str, Any] | None:
     """The workspace's calibration, its plot copied into ``out_dir`` when ``copy_plot``
     (HTML only); None when the workspace has none."""
-    path = ws.path(CALIBRATION_FILE)
+    path = ws.location / CALIBRATION_FILE
     if not ws.location.exists(CALIBRATION_FILE):
         return None
     try:

@@ -11,6 +11,7 @@ and user scripts refer to them); an excluded episode stays in the table with its
 from __future__ import annotations
 
 import shutil
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -62,18 +63,18 @@ def _store_rel(ws: Workspace, recording_id: str) -> str:
 
 
 def _remove_tree(loc: Location, rel: str) -> None:
-    where = loc.child(rel)
-    if isinstance(where, Path):
-        if where.is_dir():
-            shutil.rmtree(where)
-        else:
-            where.unlink(missing_ok=True)
-    else:
+    if loc.remote:
         loc.remove(rel)
+        return
+    where = (loc / rel).local
+    if where.is_dir():
+        shutil.rmtree(where)
+    else:
+        where.unlink(missing_ok=True)
 
 
 def remove_recordings(
-    workspace: Workspace | str | Path, recording_ids: list[str], *, dry_run: bool = False
+    workspace: Workspace | Location | str | Path, recording_ids: list[str], *, dry_run: bool = False
 ) -> EditSummary:
     """Remove recordings from the workspace: their manifest records, their episodes (and
     poses), their stores and finger-tag files; a session left without recordings goes too.
@@ -133,11 +134,13 @@ def remove_recordings(
             )
             for rel in files:
                 _remove_tree(ws.location, rel)
-    return EditSummary(ws.root, dry_run, tuple(changes), tuple(gone), tuple(removed_episodes))
+    return EditSummary(
+        ws.location.path, dry_run, tuple(changes), tuple(gone), tuple(removed_episodes)
+    )
 
 
 def exclude_episodes(
-    workspace: Workspace | str | Path,
+    workspace: Workspace | Location | str | Path,
     episode_ids: list[str],
     reason: str = "",
     *,
@@ -165,7 +168,7 @@ def exclude_episodes(
         ws = Workspace.open(ws.location)
         table = _table(ws)
         if table is None:
-            raise WorkspaceError("no episodes yet; run `maniwav split` first", ws.root)
+            raise WorkspaceError("no episodes yet; run `maniwav split` first", ws.location)
         episodes, poses, summary = table
         chosen = {e.episode_id for e in select(episodes, list(episode_ids))}
         verb = "clear" if undo else "exclude" if exclude else "mark"
@@ -186,7 +189,7 @@ def exclude_episodes(
         ]
         if not dry_run and changed:
             _write_episodes(ws.location, after, list(poses.values()) or None, summary)
-    return EditSummary(ws.root, dry_run, tuple(changes), (), tuple(changed))
+    return EditSummary(ws.location.path, dry_run, tuple(changes), (), tuple(changed))
 
 
 def _unique(base: str, taken: set[str]) -> str:
@@ -280,13 +283,13 @@ class _MergePlan:
         with_episodes = {e.recording_id for e in self.episodes}
         src_episodes = src_table[0] if src_table else []
         if mine in with_episodes or not any(e.recording_id == rid for e in src_episodes):
-            self.skipped.append((f"{src.root}:{rid}", "the workspace has this recording"))
+            self.skipped.append((f"{src.location}:{rid}", "the workspace has this recording"))
             return
         # the workspace has the recording but none of its episodes (a merge cut off
         # between the manifest and the episodes table, or never split there)
         self.skipped.append(
             (
-                f"{src.root}:{rid}",
+                f"{src.location}:{rid}",
                 f"the workspace has this recording as {mine}; its episodes are added",
             )
         )
@@ -314,17 +317,17 @@ class _MergePlan:
         new_record = {**record, "recording_id": new_id, "session_id": session_id}
         if record.get("arrays"):
             new_record["arrays"] = rel
-            self.copies.append((Path(src.root) / record["arrays"], rel))
+            self.copies.append((src.location.local / record["arrays"], rel))
             if new_id != rid:
                 self.renamed[rel] = (rid, new_id)
         for name in (f"{TAGS_DIR}/{rid}.npz", f"{GRIPPER_RANGE_DIR}/{rid}.json"):
-            if (Path(src.root) / name).exists():
-                self.copies.append((Path(src.root) / name, name.replace(rid, new_id)))
+            if (src.location.local / name).exists():
+                self.copies.append((src.location.local / name, name.replace(rid, new_id)))
         self.records.append(new_record)
         self.added.append(new_id)
         self.changes.append(
             f"manifest.json: add recording {new_id}"
-            + ("" if new_id == rid else f" (was {rid} in {src.root})")
+            + ("" if new_id == rid else f" (was {rid} in {src.location})")
         )
         return new_id
 
@@ -354,7 +357,7 @@ class _MergePlan:
     def write(self, ws: Workspace) -> None:
         """Copy the files, then write the manifest, then the episodes table: nothing names
         a copied store until the manifest does."""
-        root = Path(ws.root)
+        root = ws.location.local
         for path, rel in self.copies:
             with atomic_path(root / rel) as tmp:
                 if path.is_dir():
@@ -378,8 +381,8 @@ class _MergePlan:
 
 
 def merge_workspaces(
-    workspace: Workspace | str | Path,
-    others: list[str | Path],
+    workspace: Workspace | Location | str | Path,
+    others: Sequence[str | Path | Location],
     *,
     dry_run: bool = False,
 ) -> EditSummary:
@@ -397,11 +400,11 @@ def merge_workspaces(
     """
     ws = Workspace.of(workspace)
     if ws.location.remote:
-        raise ConfigError("merge works on local workspaces; copy it here first", ws.root)
-    sources = [Workspace.open(Location(Path(o))) for o in others]
+        raise ConfigError("merge works on local workspaces; copy it here first", ws.location)
+    sources = [Workspace.open(Location.of(o)) for o in others]
     for src in sources:
-        if Path(src.root).resolve() == Path(ws.root).resolve():
-            raise ConfigError("a workspace cannot be merged into itself", src.root)
+        if src.location.local.resolve() == ws.location.local.resolve():
+            raise ConfigError("a workspace cannot be merged into itself", src.location)
     with workspace_lock(ws.location, "merge"):
         ws = Workspace.open(ws.location)
         plan = _MergePlan.of(ws)
@@ -413,7 +416,7 @@ def merge_workspaces(
         if not dry_run and (plan.added or plan.added_episodes):
             plan.write(ws)
     return EditSummary(
-        ws.root,
+        ws.location.path,
         dry_run,
         tuple(plan.changes),
         tuple(plan.added),

@@ -3,11 +3,13 @@ named, read, written, listed and pickled through the same calls, with the same r
 
 from __future__ import annotations
 
+import ast
 import pickle
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from conftest import PROJECT_ROOT
 
 from maniwav_data.errors import ConfigError
 from maniwav_data.store.location import Location, parent_and_name
@@ -113,3 +115,18 @@ def test_parent_and_name_splits_a_file_and_refuses_a_bare_bucket(tmp_path: Path)
     assert parent_and_name(Location("s3://b/k/x.json")) == (Location("s3://b/k"), "x.json")
     with pytest.raises(ConfigError, match="not the bucket"):
         parent_and_name("s3://bucket")
+
+
+def test_only_the_location_modules_tell_a_url_from_a_path() -> None:
+    """Stages and the CLI ask a Location; they never call ``is_url`` themselves."""
+    allowed = {"maniwav_data/store/location.py", "maniwav_data/store/remote.py"}
+    callers = []
+    for path in sorted(
+        [*(PROJECT_ROOT / "maniwav_data").rglob("*.py"), *(PROJECT_ROOT / "cli").rglob("*.py")]
+    ):
+        rel = path.relative_to(PROJECT_ROOT).as_posix()
+        for node in ast.walk(ast.parse(path.read_text(), rel)):
+            named = node.id if isinstance(node, ast.Name) else getattr(node, "attr", None)
+            if named == "is_url" and rel not in allowed:
+                callers.append(f"{rel}:{node.lineno}")  # type: ignore[attr-defined]
+    assert callers == []

@@ -544,21 +544,21 @@ def _distinct(cameras: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 @contextlib.contextmanager
 def open_source(
-    source: str | Path | Location | Workspace, progress: ProgressCallback = no_progress
+    workspace: str | Path | Location | Workspace, progress: ProgressCallback = no_progress
 ) -> Iterator[tuple[Workspace, bool]]:
-    """``(workspace, given)`` for ``source``: the workspace itself (``given``), or a
+    """``(opened, given)`` for ``workspace``: the workspace itself (``given``), or a
     temporary one ingested from an MP4.
 
     Raises:
-        WorkspaceError: when ``source`` is a folder that is not a workspace.
+        WorkspaceError: when ``workspace`` is a folder that is not a workspace.
         InputError / MediaError: when the MP4 cannot be ingested.
     """
     from maniwav_data.ingestion import ingest  # ingest pulls in probing; not needed for a workspace
 
-    if isinstance(source, Workspace):
-        yield source, True
+    if isinstance(workspace, Workspace):
+        yield workspace, True
         return
-    path = Location.of(source)
+    path = Location.of(workspace)
     if path.exists(MANIFEST):
         yield Workspace.open(path), True
         return
@@ -583,7 +583,7 @@ def open_source(
 
 
 def calibrate_latency(
-    source: str | Path | Location | Workspace,
+    workspace: str | Path | Location | Workspace,
     output: str | Path | Location | None = None,
     config: CalibrationConfig | None = None,
     recordings: list[str] | None = None,
@@ -596,8 +596,8 @@ def calibrate_latency(
     """Calibrate the audio-video offset from taps and write ``calibration.json`` (+ PNG).
 
     Args:
-        source: a workspace (a folder, a URL or an opened :class:`Workspace`), or one MP4
-            recording (ingested into a temporary workspace).
+        workspace: a workspace (a folder, a URL or an opened :class:`Workspace`), or one
+            MP4 recording (ingested into a temporary workspace).
         output: the JSON to write; default ``WORKSPACE/calibration.json`` for a workspace,
             ``./calibration.json`` for a recording. The PNG goes beside it.
         recordings: the recordings to calibrate (default: every ok recording; those
@@ -615,7 +615,7 @@ def calibrate_latency(
     cfg = config or CalibrationConfig()
     _check_config(cfg)
     # given_workspace: a workspace was given (not an MP4 ingested into a temporary one)
-    with open_source(source, progress) as (ws, given_workspace):
+    with open_source(workspace, progress) as (ws, given_workspace):
         ids = _chosen_recordings(ws, recordings, contact_frames)
         if output is None and given_workspace:  # written through the opened workspace
             out_dir, out_name = ws.location, CALIBRATION_FILE

@@ -53,7 +53,7 @@ def _child(mode: str, ref: str, tgt: str, max_lag_s: float) -> None:
     import numpy as np
 
     from maniwav_data.calibrate.align import (
-        AlignOptions,
+        AlignConfig,
         ChannelRef,
         align_files,
         gcc_phat,
@@ -82,7 +82,7 @@ def _child(mode: str, ref: str, tgt: str, max_lag_s: float) -> None:
             raise SystemExit(f"the command failed: {out.getvalue()}")
         lag = json.loads(out.getvalue())["result"]["lag_samples"]
     else:
-        options = AlignOptions(max_lag_s=max_lag_s) if mode == "whole" else AlignOptions()
+        options = AlignConfig(max_lag_s=max_lag_s) if mode == "whole" else AlignConfig()
         lag = align_files(ChannelRef(ref, 0), ChannelRef(tgt, 0), options).result.lag_samples
     seconds = time.perf_counter() - t0
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -198,7 +198,7 @@ def sensitivity() -> None:
     import soundfile as sf
     from _common import FIXTURES
 
-    from maniwav_data.calibrate.align import AlignOptions, ChannelRef, align_files
+    from maniwav_data.calibrate.align import AlignConfig, ChannelRef, align_files
     from maniwav_data.errors import ManiwavError
 
     fixtures = FIXTURES
@@ -213,8 +213,8 @@ def sensitivity() -> None:
     sos = scipy.signal.butter(4, 4000, fs=rate, output="sos")
     folder = Path(tempfile.mkdtemp(prefix="bench-align-sensitivity-"))
     searches = {
-        "coarse+fine (lags to 150 s)": AlignOptions(max_lag_s=150.0),
-        "direct (30 s, lags to 60 s)": AlignOptions(duration_s=30.0, max_lag_s=60.0),
+        "coarse+fine (lags to 150 s)": AlignConfig(max_lag_s=150.0),
+        "direct (30 s, lags to 60 s)": AlignConfig(duration_s=30.0, max_lag_s=60.0),
     }
     try:
         for peak in (0.1, 0.05, 0.03, 0.02):
@@ -277,7 +277,7 @@ def chance() -> None:
             b = write_events_wav(
                 folder / "b.wav", 120, 16000, times, 480000, noise_seed=2, seed=seed
             )
-            options = align.AlignOptions(max_lag_s=20.0, duration_s=float(rng.choice([3, 10, 30])))
+            options = align.AlignConfig(max_lag_s=20.0, duration_s=float(rng.choice([3, 10, 30])))
             ratios.clear()
             try:
                 align.align_files(align.ChannelRef(str(b), 0), align.ChannelRef(str(a), 0), options)
@@ -301,7 +301,7 @@ def chance() -> None:
             (300, 5, 300),
         ):
             ratios.clear()
-            options = align.AlignOptions(max_lag_s=lag, duration_s=dur, start_s=start)
+            options = align.AlignConfig(max_lag_s=lag, duration_s=dur, start_s=start)
             try:
                 r = align.align_files(
                     align.ChannelRef(str(ref), 0), align.ChannelRef(str(tgt), 0), options

@@ -55,10 +55,10 @@ def main() -> None:
     import distributed
 
     from maniwav_data.execution.executor import DaskExecutor
-    from maniwav_data.export import ExportOptions, export_workspace
+    from maniwav_data.export import ExportConfig, export_workspace
     from maniwav_data.export.sharded import export_sharded
 
-    options = ExportOptions(encode_threads=1, decode_threads=1)
+    options = ExportConfig(encode_threads=1, decode_threads=1)
     root = Path(tempfile.mkdtemp(prefix="bench-dist-"))
     try:
         ws = build_workspace(root, args.recordings, args.duration_s)

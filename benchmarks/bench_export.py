@@ -11,7 +11,7 @@ rounds (decode-only, decode+scale, umi-zarr, lerobot, then the same in reverse, 
   :func:`~maniwav_data.export.common.square_request`): centre crop, area resize to 224,
   RGB, decoded in keyframe-aligned pieces on N single-threaded decoders (0: one per core),
   as the exports decode by default (``--one-decoder``: one decoder with N frame threads,
-  ``ExportOptions(decode_pieces=False)``, for exports and decode+scale alike);
+  ``ExportConfig(decode_pieces=False)``, for exports and decode+scale alike);
 - each export with ``decode_threads = encode_threads = N``;
 
 for each N of ``--threads`` (default ``2,0``: two threads, and 0, the automatic choice the
@@ -63,7 +63,7 @@ import numpy as np
 from _common import FIXTURES, run_child
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.export import ExportOptions, export_workspace
+from maniwav_data.export import ExportConfig, export_workspace
 from maniwav_data.export.common import square_request
 from maniwav_data.export.lerobot import x264_options
 from maniwav_data.media.frames import FrameRequest, iter_frames
@@ -158,7 +158,7 @@ def _frames(root: Path, request: FrameRequest, stop: int | None = None) -> list[
     return [rgb for _, rgb in iter_frames(rec, pts, 0, end, request)]
 
 
-def _decode_scale(root: Path, options: ExportOptions) -> int:
+def _decode_scale(root: Path, options: ExportConfig) -> int:
     ws = Workspace.open(root)
     rec = ws.recordings()[0]
     pts, _ = ws.frame_pts(rec.recording_id)
@@ -166,7 +166,7 @@ def _decode_scale(root: Path, options: ExportOptions) -> int:
     return sum(1 for _ in iter_frames(rec, pts, 0, rec.n_frames, request))
 
 
-def _export(root: Path, fmt: str, out: Path, options: ExportOptions) -> int:
+def _export(root: Path, fmt: str, out: Path, options: ExportConfig) -> int:
     return export_workspace(root, fmt, out, force=True, options=options).n_frames
 
 
@@ -204,9 +204,7 @@ def _speed(args: argparse.Namespace, work: Path, source: Path, root: Path) -> No
     n_frames = Workspace.open(root).recordings()[0].n_frames
     sides: dict[str, Callable[[], int]] = {}
     for t in args.threads_list:
-        options = ExportOptions(
-            decode_threads=t, encode_threads=t, decode_pieces=args.decode_pieces
-        )
+        options = ExportConfig(decode_threads=t, encode_threads=t, decode_pieces=args.decode_pieces)
         tag = f" t={_threads_label(t)}"
         sides["decode-only" + tag] = partial(_decode_only, source, t)
         sides["decode+scale" + tag] = partial(_decode_scale, root, options)
@@ -394,7 +392,7 @@ def _colour_accuracy(source: Path, threads: int) -> None:
 
 
 def _quality(args: argparse.Namespace, work: Path, source: Path, root: Path) -> None:
-    options = ExportOptions(decode_threads=args.threads)
+    options = ExportConfig(decode_threads=args.threads)
     rec = Workspace.open(root).recordings()[0]
     exact = replace(square_request(options, rec), skip_loop_filter=False)
     n = 300
@@ -445,13 +443,13 @@ def _quality(args: argparse.Namespace, work: Path, source: Path, root: Path) -> 
             f"umi-zarr camera0_rgb ({codec.get('id')}) vs exact path: worst {_db(worst)}, "
             f"mean {_db(mean)}"
         )
-    _image_codecs(new[:: max(1, len(new) // 40)], "the benchmark clip", ExportOptions())
-    _lerobot_videos(new, ExportOptions())
+    _image_codecs(new[:: max(1, len(new) // 40)], "the benchmark clip", ExportConfig())
+    _lerobot_videos(new, ExportConfig())
     for label, frames in _fixture_frames():
-        _image_codecs(frames, label, ExportOptions())
+        _image_codecs(frames, label, ExportConfig())
 
 
-def _image_codecs(images: list[np.ndarray], label: str, defaults: ExportOptions) -> None:
+def _image_codecs(images: list[np.ndarray], label: str, defaults: ExportConfig) -> None:
     """Encode and decode CPU time of one 224 px frame (one thread each, as the export's
     encoder pool and the training loader), size and worst PSNR, of JPEG XL and JPEG."""
     print(f"camera0_rgb codecs on {len(images)} frames of {label}, one thread:")
@@ -504,7 +502,7 @@ def _image_codecs(images: list[np.ndarray], label: str, defaults: ExportOptions)
             )
 
 
-def _lerobot_videos(images: list[np.ndarray], defaults: ExportOptions) -> None:
+def _lerobot_videos(images: list[np.ndarray], defaults: ExportConfig) -> None:
     """LeRobot's H.264 at 224 px with the export's x264 options and variants: encode CPU per
     frame (from RGB, one thread, as the export), decode CPU per frame (one thread, what the
     training loader pays every epoch), size and PSNR against the frames encoded."""
@@ -578,8 +576,8 @@ def _memory(args: argparse.Namespace, work: Path) -> None:
             ws_root = _workspace(work, long_source, n)
             out = work / f"memory-{n}-{OUTPUTS[fmt]}"
             code = (
-                "from maniwav_data.export import ExportOptions, export_workspace\n"
-                f"options = ExportOptions(decode_pieces={args.decode_pieces!r})\n"
+                "from maniwav_data.export import ExportConfig, export_workspace\n"
+                f"options = ExportConfig(decode_pieces={args.decode_pieces!r})\n"
                 f"s = export_workspace({str(ws_root)!r}, {fmt!r}, {str(out)!r}, force=True, "
                 "options=options)\n"
                 "RESULT = {'frames': s.n_frames}\n"
@@ -620,7 +618,7 @@ def main() -> None:
         "--one-decoder",
         action="store_true",
         help="the exports (speed and memory) and decode+scale decode with one frame-threaded "
-        "decoder instead of keyframe-aligned pieces (ExportOptions(decode_pieces=False))",
+        "decoder instead of keyframe-aligned pieces (ExportConfig(decode_pieces=False))",
     )
     parser.add_argument("--memory-episode-s", type=float, default=60.0, help="episode length (s)")
     parser.add_argument("--skip-memory", action="store_true", help="no memory benchmark")

@@ -39,7 +39,7 @@ def main() -> None:
     from maniwav_data.media.frames import FrameRequest, iter_frames
     from maniwav_data.synth import RecordingSpec
     from maniwav_data.synth.tags import TagRenderer, write_tag_recording
-    from maniwav_data.tags.run import DetectOptions, detect_recording
+    from maniwav_data.tags.run import DetectConfig, detect_recording
     from maniwav_data.tags.store import read_tags
     from maniwav_data.tags.width import gripper_width_m
 
@@ -70,7 +70,7 @@ def main() -> None:
         rows = []
         for scale in (1.0, 0.5):
             t0 = time.perf_counter()
-            detect_recording(ws, rec.recording_id, DetectOptions(scale=scale, force=True))
+            detect_recording(ws, rec.recording_id, DetectConfig(scale=scale, force=True))
             t_det = time.perf_counter() - t0
             det, _ = read_tags(ws, rec.recording_id)
             track = gripper_width_m(det, 0, 1)

@@ -193,7 +193,7 @@ def calibrate_command(
     """
     from maniwav_data.calibrate.align import (
         ALIGNMENT_FILE,
-        AlignOptions,
+        AlignConfig,
         ChannelRef,
         align_files,
         align_recordings,
@@ -218,7 +218,7 @@ def calibrate_command(
         visual=VisualConfig(roi=_ints(roi, "--roi", 4)),  # type: ignore[arg-type]
     )
     config.check()  # every number finite and in range before any work, in both modes
-    options = AlignOptions(
+    options = AlignConfig(
         start_s=start_s, duration_s=duration_s, max_lag_s=max_lag_s, method=method
     )
     if min_taps < 1:

@@ -91,7 +91,7 @@ def check_deploy_command(
     by the export's JPEG (PSNR shown), and with --full-size by resizing in RGB.
     """
     from maniwav_data.deploy.check import check_deploy
-    from maniwav_data.deploy.replay import ReplayOptions
+    from maniwav_data.deploy.replay import ReplayConfig
     from maniwav_data.torch import DatasetConfig, SamplerConfig
 
     config = DatasetConfig(
@@ -103,7 +103,7 @@ def check_deploy_command(
         config,
         latency=latency,
         samples=samples,
-        replay_options=ReplayOptions(
+        replay_options=ReplayConfig(
             max_block_samples=max_block,
             jitter_s=jitter_ms / 1000,
             camera_delivery_s=camera_delay_s,

@@ -28,7 +28,7 @@ class ExportFormat(StrEnum):
 
 
 class DecodeMode(StrEnum):
-    """``ExportOptions.decode_skip_loop_filter``: None, True, False."""
+    """``ExportConfig.decode_skip_loop_filter``: None, True, False."""
 
     auto = "auto"
     fast = "fast"
@@ -36,7 +36,7 @@ class DecodeMode(StrEnum):
 
 
 class CameraCodec(StrEnum):
-    """``ExportOptions.camera_codec`` (``maniwav_data.export.common.CAMERA_CODECS``)."""
+    """``ExportConfig.camera_codec`` (``maniwav_data.export.common.CAMERA_CODECS``)."""
 
     jpeg = "jpeg"
     jpegxl = "jpegxl"
@@ -177,10 +177,10 @@ def export_command(
     44.1 kHz, no 60.00 fps drift). Frames are decoded once; the output appears under its
     final name only when complete.
     """
-    from maniwav_data.export import ExportOptions, export_workspace
+    from maniwav_data.export import ExportConfig, export_workspace
     from maniwav_data.store.remote import as_path_or_url
 
-    options = ExportOptions(
+    options = ExportConfig(
         samples_per_block=samples_per_block,
         image_size=image_size,
         camera_codec=camera_codec.value,

@@ -85,10 +85,10 @@ def split_command(
     total duration, and what was dropped and why. UMI plans are loaded with a restricted
     unpickler: a pickle that would run code is refused.
     """
-    from maniwav_data.split import MAX_DROPPED_LISTED, SplitOptions, StillConfig, split_workspace
+    from maniwav_data.split import MAX_DROPPED_LISTED, SplitConfig, StillConfig, split_workspace
     from maniwav_data.store.remote import as_path_or_url
 
-    options = SplitOptions(
+    options = SplitConfig(
         min_frames=min_frames,
         recordings=tuple(recording),
         csv_path=as_path_or_url(csv_path) if csv_path is not None else None,

@@ -60,9 +60,9 @@ def detect_tags_command(
     except ModuleNotFoundError:
         raise ConfigError("detect-tags needs OpenCV: pip install opencv-python-headless") from None
     from maniwav_data.store.remote import as_path_or_url
-    from maniwav_data.tags.run import DetectOptions, detect_tags
+    from maniwav_data.tags.run import DetectConfig, detect_tags
 
-    opts = DetectOptions(
+    opts = DetectConfig(
         scale=scale, intrinsics=intrinsics, mask_mirrors=not no_mirror_mask, force=force
     )
     with progress_bar("detect-tags") as progress:

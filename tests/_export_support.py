@@ -16,7 +16,7 @@ import av
 import numpy as np
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.export import ExportOptions, ExportPlan, ExportRequest, build_plan
+from maniwav_data.export import ExportConfig, ExportPlan, ExportRequest, build_plan
 from maniwav_data.store.episodes import Episode, EpisodePoses, write_episodes
 from maniwav_data.synth import RecordingSpec, RecordingTruth, Tap, expected_frame, write_recording
 
@@ -114,7 +114,7 @@ def plan_of(
     *,
     episodes: list[str] | None = None,
     latency: float | str | Path | None = None,
-    options: ExportOptions | None = None,
+    options: ExportConfig | None = None,
 ) -> ExportPlan:
     """The export plan of the workspace at ``root``, opened here as a stage entry would."""
     request = ExportRequest(
@@ -122,7 +122,7 @@ def plan_of(
         out,
         episodes=tuple(episodes) if episodes else None,
         latency=latency,
-        options=options or ExportOptions(),
+        options=options or ExportConfig(),
     )
     return build_plan(Workspace.open(root), request)
 

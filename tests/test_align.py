@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from maniwav_data import Workspace, ingest
 from maniwav_data.calibrate.align import (
-    AlignOptions,
+    AlignConfig,
     ChannelRef,
     align_files,
     align_recordings,
@@ -117,7 +117,7 @@ def test_the_environment_mic_lags_the_contact_mic_by_the_generated_delay(workspa
         workspace,
         ChannelRef(rid, 0),
         ChannelRef(rid, 1),
-        AlignOptions(duration_s=3.0, max_lag_s=0.05),
+        AlignConfig(duration_s=3.0, max_lag_s=0.05),
     )
     # synth puts faint copies of the taps on the environment channel 14 samples later
     assert abs(al.result.lag_samples - ENV_TAP_DELAY_SAMPLES) <= 1
@@ -177,7 +177,7 @@ def test_two_plain_wav_files_shifted_by_a_known_number_of_samples_align_to_one_s
     tmp_path: Path, tap: np.ndarray, rate: int, shift: int
 ):
     ref, tgt = _tap_files(tmp_path, tap, rate, shift)
-    al = align_files(ChannelRef(str(ref), 0), ChannelRef(str(tgt), 0), AlignOptions(max_lag_s=1.5))
+    al = align_files(ChannelRef(str(ref), 0), ChannelRef(str(tgt), 0), AlignConfig(max_lag_s=1.5))
     assert al.result.sample_rate_hz == rate
     assert abs(al.result.lag_samples - shift) <= 1
     assert al.clock_offset_s == pytest.approx(al.result.lag_s)
@@ -195,7 +195,7 @@ def test_a_file_at_another_rate_is_resampled_to_the_reference_and_the_cli_aligns
     x, _ = sf.read(tgt)
     flac = tmp_path / "recorder.flac"  # an external recorder at 44.1 kHz
     sf.write(flac, soxr.resample(x, RATE, 44100), 44100)
-    al = align_files(ChannelRef(str(ref), 0), ChannelRef(str(flac), 0), AlignOptions(max_lag_s=0.5))
+    al = align_files(ChannelRef(str(ref), 0), ChannelRef(str(flac), 0), AlignConfig(max_lag_s=0.5))
     assert al.result.sample_rate_hz == RATE
     assert abs(al.result.lag_samples - 4801) <= 1
 

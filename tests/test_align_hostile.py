@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from maniwav_data.calibrate.align import AlignOptions
+from maniwav_data.calibrate.align import AlignConfig
 from maniwav_data.calibrate.latency import CalibrationConfig, TapConfig
 from maniwav_data.errors import ConfigError, ManiwavError
 from maniwav_data.synth.hostile_audio import AlignCase, alignment_cases
@@ -68,7 +68,7 @@ def test_every_numeric_option_is_checked_before_work_and_named(
 
 def test_the_library_checks_the_same_ranges():
     with pytest.raises(ConfigError, match="max_lag_s"):
-        AlignOptions(max_lag_s=float("nan"))
+        AlignConfig(max_lag_s=float("nan"))
     with pytest.raises(ConfigError, match="image_latency_s"):
         CalibrationConfig(image_latency_s=float("inf")).check()
     with pytest.raises(ConfigError, match="threshold_db"):

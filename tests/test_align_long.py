@@ -20,7 +20,7 @@ from maniwav_data.calibrate import streams
 from maniwav_data.calibrate.align import (
     DIRECT_MAX_SAMPLES,
     FINE_REF_MAX_SAMPLES,
-    AlignOptions,
+    AlignConfig,
     ChannelRef,
     align_files,
 )
@@ -67,7 +67,7 @@ def test_a_20_minute_pair_shifted_by_a_known_lag_aligns_to_one_sample_reading_on
 ):
     reads = _Reads(monkeypatch)
     ref, tgt = long16
-    al = align_files(ref, tgt, AlignOptions(max_lag_s=300.0))
+    al = align_files(ref, tgt, AlignConfig(max_lag_s=300.0))
     assert al.search == "coarse+fine"
     assert abs(al.result.lag_samples - -777_777) <= 1
     assert al.result.sample_rate_hz == 16000
@@ -79,7 +79,7 @@ def test_a_20_minute_pair_shifted_by_a_known_lag_aligns_to_one_sample_reading_on
 
 def test_the_whole_length_of_a_long_file_can_be_searched(long16):
     ref, tgt = long16  # a window at 10 min found 48.6 s earlier, lags of up to 20 min
-    al = align_files(ref, tgt, AlignOptions(start_s=600.0, duration_s=30.0, max_lag_s=1200.0))
+    al = align_files(ref, tgt, AlignConfig(start_s=600.0, duration_s=30.0, max_lag_s=1200.0))
     assert abs(al.result.lag_samples - -777_777) <= 1
     assert al.reference_start_s == 600.0
 
@@ -98,7 +98,7 @@ def test_a_10_minute_pair_at_48_khz_aligns_to_one_sample_with_the_default_search
 
 def test_a_long_target_at_another_rate_aligns_to_one_sample(tmp_path: Path):
     ref, tgt = _pair(tmp_path, 10, 48000, 250_001, t_rate=44100)
-    al = align_files(ref, tgt, AlignOptions(max_lag_s=300.0))
+    al = align_files(ref, tgt, AlignConfig(max_lag_s=300.0))
     assert al.search == "coarse+fine"
     assert abs(al.result.lag_samples - 250_001) <= 1
 
@@ -108,16 +108,16 @@ def test_a_search_that_does_not_fit_the_files_is_a_clear_error(long16, tmp_path:
     times = event_times_s(60, 2.0, np.random.default_rng(28))
     short = ChannelRef(str(write_events_wav(tmp_path / "short.wav", 60, 16000, times)), 0)
     with pytest.raises(ConfigError, match="does not fit the files"):
-        align_files(ref, short, AlignOptions(start_s=900.0, max_lag_s=10.0))
+        align_files(ref, short, AlignConfig(start_s=900.0, max_lag_s=10.0))
     with pytest.raises(ConfigError, match="past the end"):
-        align_files(short, ref, AlignOptions(start_s=61.0))
+        align_files(short, ref, AlignConfig(start_s=61.0))
 
 
 def test_a_shift_beyond_the_lags_searched_is_refused_not_answered(tmp_path: Path):
     ref, tgt = _pair(tmp_path, 2, 16000, 16000 * 3 // 2)  # 1.5 s later
     with pytest.raises(CalibrationError):
-        align_files(ref, tgt, AlignOptions(max_lag_s=1.0))
-    al = align_files(ref, tgt, AlignOptions(max_lag_s=2.0))
+        align_files(ref, tgt, AlignConfig(max_lag_s=1.0))
+    al = align_files(ref, tgt, AlignConfig(max_lag_s=2.0))
     assert abs(al.result.lag_samples - 24000) <= 1
 
 
@@ -210,7 +210,7 @@ def test_real_claps_and_knocks_over_real_background_noise_align_through_the_coar
     al = align_files(
         ChannelRef(str(tmp_path / "camera.wav"), 0),
         ChannelRef(str(tmp_path / "recorder.wav"), 0),
-        AlignOptions(max_lag_s=150.0),
+        AlignConfig(max_lag_s=150.0),
     )
     assert al.search == "coarse+fine"
     assert abs(al.result.lag_samples - shift) <= 1
@@ -234,7 +234,7 @@ def test_an_mp4s_sound_is_read_by_windows_and_aligned_to_a_shifted_copy(
     al = align_files(
         ChannelRef(str(mp4), 0),
         ChannelRef(str(tmp_path / "copy.wav"), 0),
-        AlignOptions(max_lag_s=1.0),
+        AlignConfig(max_lag_s=1.0),
     )
     assert al.result.lag_int_samples == shift
     assert abs(al.result.lag_samples - shift) <= 0.05
@@ -288,7 +288,7 @@ def test_a_long_aac_target_decoded_by_pyav_aligns_through_the_coarse_pass(tmp_pa
                 out.mux(packet)
         for packet in stream.encode(None):
             out.mux(packet)
-    al = align_files(ref, ChannelRef(str(m4a), 0), AlignOptions(max_lag_s=100.0))
+    al = align_files(ref, ChannelRef(str(m4a), 0), AlignConfig(max_lag_s=100.0))
     assert al.search == "coarse+fine"
     assert abs(al.result.lag_samples - 1_000_003) <= 1
 
@@ -311,7 +311,7 @@ def test_the_workspace_form_takes_the_same_two_passes(
     rid = Workspace.open(tmp_path / "ws").recordings()[0].recording_id
     monkeypatch.setattr(align, "DIRECT_MAX_SAMPLES", 1000)
     al = align.align_recordings(
-        tmp_path / "ws", ChannelRef(rid, 0), ChannelRef(rid, 1), AlignOptions(max_lag_s=1.0)
+        tmp_path / "ws", ChannelRef(rid, 0), ChannelRef(rid, 1), AlignConfig(max_lag_s=1.0)
     )
     assert al.search == "coarse+fine"
     assert abs(al.result.lag_samples - ENV_TAP_DELAY_SAMPLES) <= 1
@@ -321,7 +321,7 @@ def test_a_lag_beyond_a_wide_search_is_refused_by_the_coarse_pass(long16):
     ref, tgt = long16  # 48.6 s apart; lags searched up to 40 and 48.5 s, with the envelopes
     for max_lag_s in (40.0, 48.5):
         with pytest.raises(CalibrationError, match=r"envelopes|edge"):
-            align_files(ref, tgt, AlignOptions(max_lag_s=max_lag_s, duration_s=300.0))
+            align_files(ref, tgt, AlignConfig(max_lag_s=max_lag_s, duration_s=300.0))
 
 
 def test_a_chance_match_when_the_lag_is_not_searched_is_refused(long16):
@@ -330,10 +330,10 @@ def test_a_chance_match_when_the_lag_is_not_searched_is_refused(long16):
     no higher than that of the window played backwards, and is refused."""
     ref, tgt = long16
     for options in (
-        AlignOptions(max_lag_s=50.0, duration_s=10.0),
-        AlignOptions(max_lag_s=40.0, duration_s=200.0),
+        AlignConfig(max_lag_s=50.0, duration_s=10.0),
+        AlignConfig(max_lag_s=40.0, duration_s=200.0),
     ):
         with pytest.raises(CalibrationError, match="played backwards"):
             align_files(ref, tgt, options)
-    al = align_files(ref, tgt, AlignOptions(start_s=300.0, duration_s=5.0, max_lag_s=60.0))
+    al = align_files(ref, tgt, AlignConfig(start_s=300.0, duration_s=5.0, max_lag_s=60.0))
     assert abs(al.result.lag_samples - -777_777) <= 1

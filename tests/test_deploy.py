@@ -28,7 +28,7 @@ from maniwav_data.deploy import (  # noqa: E402
     StreamRateError,
     TrainingSpec,
 )
-from maniwav_data.deploy.replay import ReplayOptions, export_streams, replay  # noqa: E402
+from maniwav_data.deploy.replay import ReplayConfig, export_streams, replay  # noqa: E402
 from maniwav_data.errors import ConfigError  # noqa: E402
 from maniwav_data.synth import Tap  # noqa: E402
 from maniwav_data.torch import DatasetConfig, ManiwavDataset, SamplerConfig  # noqa: E402
@@ -90,7 +90,7 @@ def _check_parity(
     with ExportReader(export) as reader:
         start = int(ds.index[ds.index[:, 3] == 0][0, 1])
         for anchor, obs in replay(
-            builder, export_streams(reader, 0), _anchors(ds, 0, n_anchors), rng, ReplayOptions()
+            builder, export_streams(reader, 0), _anchors(ds, 0, n_anchors), rng, ReplayConfig()
         ):
             sample = ds[int(np.flatnonzero(ds.index[:, 0] == start + anchor)[0])]["obs"]
             assert set(obs) == set(sample)
@@ -208,7 +208,7 @@ def test_maniwavs_rule_is_off_by_the_camera_latency_and_ours_is_not(
     )
     ds = ManiwavDataset(export, config)
     builder = ObservationBuilder.from_export(export, config, latency=ds.offset_s)
-    opts = ReplayOptions(camera_delivery_s=latency_s, jitter_s=0.0)
+    opts = ReplayConfig(camera_delivery_s=latency_s, jitter_s=0.0)
     start = int(ds.index[0, 1])
     with ExportReader(export) as reader:
         streams = export_streams(reader, 0)

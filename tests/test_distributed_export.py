@@ -23,7 +23,7 @@ from _distributed import (
 
 from maniwav_data.errors import ExportError
 from maniwav_data.execution.executor import DaskExecutor
-from maniwav_data.export import ExportOptions, export_workspace
+from maniwav_data.export import ExportConfig, export_workspace
 from maniwav_data.export.sharded import export_sharded, shards_location
 from maniwav_data.ingest.run import ingest
 from maniwav_data.progress import ProgressEvent
@@ -32,7 +32,7 @@ from maniwav_data.store.workspace import Workspace
 from maniwav_data.synth import RecordingSpec, write_recording
 from maniwav_data.synth.episodes import frame_range_episodes
 
-OPTIONS = ExportOptions(image_size=64, batch_frames=16)
+OPTIONS = ExportConfig(image_size=64, batch_frames=16)
 VOLATILE = ("maniwav_export.created_utc",)
 
 

@@ -28,7 +28,7 @@ from _distributed import (
 
 from maniwav_data.errors import ConfigError, ExportError
 from maniwav_data.execution.executor import DaskExecutor
-from maniwav_data.export import ExportOptions, export_workspace
+from maniwav_data.export import ExportConfig, export_workspace
 from maniwav_data.export.sharded import MARKER_SUFFIX, shards_location
 from maniwav_data.ingest.run import ingest
 from maniwav_data.progress import ProgressEvent
@@ -39,7 +39,7 @@ from maniwav_data.store.workspace import Workspace
 from maniwav_data.synth import RecordingSpec, read_frame_index, write_recording
 from maniwav_data.synth.episodes import frame_range_episodes
 
-OPTIONS = ExportOptions(image_size=64, batch_frames=16)
+OPTIONS = ExportConfig(image_size=64, batch_frames=16)
 VIDEO = "videos/observation.images.camera0/chunk-000/file-000.mp4"
 
 
@@ -293,7 +293,7 @@ def test_umi_zarr_forced_replace_on_s3_keeps_the_old_store_until_the_new_is_comp
     fs = fsspec.filesystem("s3")
     fs.mkdir("zarr-out")
     url = "s3://zarr-out/run.zarr"
-    options = ExportOptions(image_size=32)
+    options = ExportConfig(image_size=32)
     export_workspace(workspace, "umi-zarr", url, options=options, workers=1)
     old = {
         k: fs.cat_file(f"zarr-out/run.zarr/{k}")

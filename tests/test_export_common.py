@@ -14,7 +14,7 @@ from _export_support import Generated, expected_starts, make_workspace, plan_of,
 import maniwav_data.export.common as common
 from maniwav_data.errors import ConfigError, ExportError, WorkspaceError
 from maniwav_data.export import (
-    ExportOptions,
+    ExportConfig,
     block_starts,
     cut_blocks,
     export_workspace,
@@ -118,11 +118,11 @@ def test_plan_errors_name_the_problem(gen: Generated, tmp_path: Path):
     with pytest.raises(ConfigError, match="neither seconds nor a calibration file"):
         plan_of(gen.root, "parquet", tmp_path / "x", latency="missing.json")
     with pytest.raises(ConfigError, match="samples_per_block"):
-        plan_of(gen.root, "parquet", tmp_path / "x", options=ExportOptions(samples_per_block=0))
+        plan_of(gen.root, "parquet", tmp_path / "x", options=ExportConfig(samples_per_block=0))
     with pytest.raises(ConfigError, match="even"):
-        plan_of(gen.root, "lerobot", tmp_path / "x", options=ExportOptions(image_size=225))
+        plan_of(gen.root, "lerobot", tmp_path / "x", options=ExportConfig(image_size=225))
     with pytest.raises(ConfigError, match="mcap_video"):
-        plan_of(gen.root, "mcap", tmp_path / "x", options=ExportOptions(mcap_video="av1"))
+        plan_of(gen.root, "mcap", tmp_path / "x", options=ExportConfig(mcap_video="av1"))
     (tmp_path / "exists").mkdir()
     with pytest.raises(ExportError, match="--force") as err:
         plan_of(gen.root, "parquet", tmp_path / "exists")
@@ -134,7 +134,7 @@ def test_plan_errors_name_the_problem(gen: Generated, tmp_path: Path):
         export_workspace(tmp_path / "nowhere", "hdf5")
     with pytest.raises(ConfigError, match="samples_per_block"):
         export_workspace(
-            tmp_path / "nowhere", "umi-zarr", workers=2, options=ExportOptions(samples_per_block=0)
+            tmp_path / "nowhere", "umi-zarr", workers=2, options=ExportConfig(samples_per_block=0)
         )
 
 
@@ -365,16 +365,16 @@ def test_skipping_the_loop_filter_changes_frames_only_below_visibility(tmp_path:
     assert plan.options.decode_skip_loop_filter is None
     ep = plan.episodes[0]
     assert not plan.options.skips_loop_filter(ep.recording.width, ep.recording.height)
-    assert ExportOptions().skips_loop_filter(2704, 2028)  # a GoPro 2.7K frame to 224 px
+    assert ExportConfig().skips_loop_filter(2704, 2028)  # a GoPro 2.7K frame to 224 px
 
-    def frames(options: ExportOptions) -> np.ndarray:
+    def frames(options: ExportConfig) -> np.ndarray:
         request = square_request(options, ep.recording)
         batches = iter_frame_batches(plan.workspace, ep, request, 32)
         return np.concatenate([b for _, b in batches])
 
-    fast = frames(ExportOptions(decode_skip_loop_filter=True))
-    exact = frames(ExportOptions(decode_skip_loop_filter=False))
-    np.testing.assert_array_equal(frames(ExportOptions()), exact)
+    fast = frames(ExportConfig(decode_skip_loop_filter=True))
+    exact = frames(ExportConfig(decode_skip_loop_filter=False))
+    np.testing.assert_array_equal(frames(ExportConfig()), exact)
     assert fast.shape == exact.shape == (90, 224, 224, 3)
     mse = np.mean((fast.astype(np.float64) - exact.astype(np.float64)) ** 2, axis=(1, 2, 3))
     assert mse.max() > 0  # the option reached the decoder

@@ -16,7 +16,7 @@ from maniwav_data import Workspace, ingest, workspace_info
 from maniwav_data.calibrate import calibrate_latency
 from maniwav_data.errors import WorkspaceError
 from maniwav_data.export import export_workspace
-from maniwav_data.split import SplitOptions, split_workspace
+from maniwav_data.split import SplitConfig, split_workspace
 from maniwav_data.store.schema import validate
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
 
@@ -182,5 +182,5 @@ def test_an_export_is_stale_only_when_what_it_took_changed(ws: Path, tmp_path: P
     # a split that gives other episodes: the exports that took them are stale
     cuts = tmp_path / "cuts.csv"
     cuts.write_text("recording,start_frame,stop_frame\ncard-taps,0,100\ncard-hero7,0,352\n")
-    split_workspace(ws, "csv", SplitOptions(csv_path=cuts))
+    split_workspace(ws, "csv", SplitConfig(csv_path=cuts))
     assert stale()["one"] == "split again since: card-taps-e000 with other frames: export again"

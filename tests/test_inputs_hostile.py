@@ -73,11 +73,11 @@ def test_times_that_are_infinite_are_refused(ws: Workspace, tmp_path: Path):
 
 
 def test_reversed_frame_ranges_are_dropped_as_reversed(ws: Workspace, tmp_path: Path):
-    from maniwav_data.split import SplitOptions, split_workspace
+    from maniwav_data.split import SplitConfig, split_workspace
 
     path = tmp_path / "cuts.csv"
     path.write_text("recording,start_frame,stop_frame\nsrc-a,90,40\nsrc-a,100,200\n")
-    summary = split_workspace(ws.root, "csv", SplitOptions(csv_path=path))
+    summary = split_workspace(ws.root, "csv", SplitConfig(csv_path=path))
     assert [(e.start_frame, e.stop_frame) for e in summary.episodes] == [(100, 200)]
     (dropped,) = summary.dropped
     assert dropped.reason == "csv line 2: stop_frame 40 is not after start_frame 90"

@@ -21,7 +21,7 @@ from maniwav_data.augment import AugmentConfig, augment_workspace, read_augmente
 from maniwav_data.augment.provenance import read_provenance
 from maniwav_data.calibrate.run import calibrate_latency
 from maniwav_data.errors import ConfigError, InputError, WorkspaceError
-from maniwav_data.export import ExportOptions, export_workspace
+from maniwav_data.export import ExportConfig, export_workspace
 from maniwav_data.ingest.run import ingest
 from maniwav_data.report import build_report
 from maniwav_data.split import split_workspace
@@ -71,7 +71,7 @@ def pipeline(tmp_path_factory: pytest.TempPathFactory) -> Any:
     local = root / "ws-local"
     cwd = root / "cwd"  # the CLI runs here: a workspace on S3 must write nothing locally
     cwd.mkdir()
-    options = ExportOptions(image_size=IMAGE_SIZE)
+    options = ExportConfig(image_size=IMAGE_SIZE)
     augment = AugmentConfig(esc50=esc50, robot_noise=robot, copies=1, seed=7)
     with s3_server(), pytest.MonkeyPatch.context() as mp:
         mp.setenv(CACHE_ENV, str(root / "cache"))
@@ -308,7 +308,7 @@ def test_paths_given_on_object_storage_are_read_from_it_or_refused_in_one_line(
 
     # an MCAP export names the calibration it used, read from the bucket
     out = tmp_path / "mcap"
-    export_workspace(URL, "mcap", out, options=ExportOptions(mcap_image_height=48))
+    export_workspace(URL, "mcap", out, options=ExportConfig(mcap_image_height=48))
     from mcap.reader import make_reader
 
     (first,) = sorted(out.glob("*.mcap"))[:1]
@@ -320,6 +320,6 @@ def test_paths_given_on_object_storage_are_read_from_it_or_refused_in_one_line(
 
 
 def _csv_options(path: Path) -> Any:
-    from maniwav_data.split import SplitOptions
+    from maniwav_data.split import SplitConfig
 
-    return SplitOptions(csv_path=path)
+    return SplitConfig(csv_path=path)

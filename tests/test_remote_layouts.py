@@ -18,7 +18,7 @@ from _distributed import s3_server, upload_tree
 from maniwav_data import Workspace, ingest
 from maniwav_data.errors import InputError
 from maniwav_data.ingest.discover import Discovery, discover
-from maniwav_data.split import SplitOptions, split_workspace
+from maniwav_data.split import SplitConfig, split_workspace
 from maniwav_data.synth import (
     RecordingSpec,
     write_chaptered_recording,
@@ -255,7 +255,7 @@ def test_umi_plan_split_reads_the_plan_from_storage(generated: dict[str, Any]) -
     ]
     # the same plan named by its URL
     plan = f"{generated['url']}/sessions/a/dataset_plan.pkl"
-    summary = split_workspace(generated["ws_url"], "umi-plan", SplitOptions(plan_path=plan))
+    summary = split_workspace(generated["ws_url"], "umi-plan", SplitConfig(plan_path=plan))
     assert [e.episode_id for e in summary.episodes] == [e.episode_id for e in episodes]
 
 
@@ -266,7 +266,7 @@ def test_umi_trajectories_and_tags_are_read_from_storage(generated: dict[str, An
             for r in Workspace.open(ws).recordings()
             if r.session_id == "b" and r.role == "demo"
         ]
-        summary = split_workspace(ws, "umi-plan", SplitOptions(recordings=(demo,)))
+        summary = split_workspace(ws, "umi-plan", SplitConfig(recordings=(demo,)))
         assert summary.has_poses and summary.episodes
     episodes = _same_split(generated["ws_local"], generated["ws_url"])
     poses = Workspace.open(generated["ws_url"]).poses()[episodes[0].episode_id]

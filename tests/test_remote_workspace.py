@@ -24,7 +24,7 @@ from matplotlib.image import imread
 from maniwav_data.calibrate.latency import CalibrationConfig
 from maniwav_data.calibrate.run import calibrate_latency
 from maniwav_data.errors import MediaError
-from maniwav_data.export import ExportOptions, export_workspace
+from maniwav_data.export import ExportConfig, export_workspace
 from maniwav_data.export.sharded import export_sharded
 from maniwav_data.ingest.run import ingest
 from maniwav_data.report import build_report
@@ -94,7 +94,7 @@ def _mcap_messages(path: Path) -> list[tuple[str, int, bytes]]:
 
 def _export_umi(ws_root: Path, out: Path) -> Path:
     export_workspace(
-        ws_root, "umi-zarr", out, latency=0.0, options=ExportOptions(image_size=IMAGE_SIZE)
+        ws_root, "umi-zarr", out, latency=0.0, options=ExportConfig(image_size=IMAGE_SIZE)
     )
     return out
 
@@ -150,7 +150,7 @@ def test_split_exports_and_cache_reuse_equal_the_local_pipeline(s3: Any, tmp_pat
         assert _cache(remote) == cached
         for fmt in ("parquet", "mcap", "lerobot"):
             a, b = tmp_path / f"local-{fmt}", tmp_path / f"s3-{fmt}"
-            options = ExportOptions(image_size=IMAGE_SIZE)
+            options = ExportConfig(image_size=IMAGE_SIZE)
             export_workspace(local, fmt, a, latency=0.0, options=options)
             export_workspace(remote, fmt, b, latency=0.0, options=options)
             names = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
@@ -240,7 +240,7 @@ def test_sharded_export_in_worker_processes_shares_one_cache(s3: Any, tmp_path: 
         ws_root.absolute(),
         out,
         latency=0.0,
-        options=ExportOptions(image_size=IMAGE_SIZE),
+        options=ExportConfig(image_size=IMAGE_SIZE),
         workers=2,
     )
     assert_zarr_equal(ref, out, VOLATILE)

@@ -15,8 +15,8 @@ import pytest
 
 from maniwav_data.report.checks import (
     CHECKS,
+    CheckConfig,
     EpisodeMeasure,
-    Thresholds,
     check_audio_offset,
     check_clipping,
     check_contact_activity,
@@ -90,7 +90,7 @@ def _contact_and_room(seconds: float = 2.0, seed: int = 0) -> np.ndarray:
 
 
 def test_clean_signal_fires_nothing() -> None:
-    assert run_recording_checks(_stats(_contact_and_room()), Thresholds()) == []
+    assert run_recording_checks(_stats(_contact_and_room()), CheckConfig()) == []
 
 
 def test_window_rms_ignores_dc_and_handles_a_partial_window() -> None:
@@ -117,7 +117,7 @@ def test_audio_stats_in_blocks_equals_whole_array() -> None:
 
 def test_clipping_threshold() -> None:
     audio = _contact_and_room()
-    t = Thresholds()
+    t = CheckConfig()
     limit = int(t.clipped_fraction * len(audio))
     few = audio.copy()
     few[1000 : 1000 + limit, 0] = 1.0  # exactly at the limit: not clipping
@@ -133,22 +133,22 @@ def test_dead_mic_digital_silence_and_noise_floor() -> None:
     audio = _contact_and_room()
     silent = audio.copy()
     silent[:, 0] = 0.0
-    found = check_dead_mic(_stats(silent), Thresholds())
+    found = check_dead_mic(_stats(silent), CheckConfig())
     assert [f.severity for f in found] == ["error"] and "digital silence" in found[0].message
     floor = audio.copy()
     floor[:, 0] = np.random.default_rng(1).normal(0, 1e-4, len(audio))  # -80 dBFS hiss
-    assert check_dead_mic(_stats(floor), Thresholds())[0].value < -70
-    assert check_dead_mic(_stats(audio), Thresholds()) == []
+    assert check_dead_mic(_stats(floor), CheckConfig())[0].value < -70
+    assert check_dead_mic(_stats(audio), CheckConfig()) == []
     # a dead mic is not also called swapped
-    assert check_swapped(_stats(silent), Thresholds()) == []
+    assert check_swapped(_stats(silent), CheckConfig()) == []
 
 
 def test_swapped_and_identical_channels() -> None:
     audio = _contact_and_room()
-    assert check_swapped(_stats(audio[:, ::-1].copy()), Thresholds())[0].value > 20
+    assert check_swapped(_stats(audio[:, ::-1].copy()), CheckConfig())[0].value > 20
     same = np.repeat(audio[:, :1], 2, axis=1)
-    assert check_identical(_stats(same), Thresholds())[0].severity == "info"
-    assert check_identical(_stats(audio), Thresholds()) == []
+    assert check_identical(_stats(same), CheckConfig())[0].severity == "info"
+    assert check_identical(_stats(audio), CheckConfig()) == []
 
 
 def test_frame_gaps_against_the_typical_interval() -> None:
@@ -162,20 +162,20 @@ def test_frame_gaps_against_the_typical_interval() -> None:
     assert frame_stats(dup, NTSC).duplicated_frames == 1
     jitter = times + np.random.default_rng(0).uniform(-0.004, 0.004, len(times))
     stats = _stats(_contact_and_room(), frames=frame_stats(jitter, NTSC))
-    assert check_vfr(stats, Thresholds())[0].check == "variable_frame_rate"
-    assert check_vfr(_stats(_contact_and_room()), Thresholds()) == []
+    assert check_vfr(stats, CheckConfig())[0].check == "variable_frame_rate"
+    assert check_vfr(_stats(_contact_and_room()), CheckConfig()) == []
 
 
 def test_video_rate_fact_and_sample_rate() -> None:
     times = np.arange(300) * 1001 / 30000
     s = _stats(_contact_and_room(), frames=frame_stats(times, Fraction(30000, 1001)))
-    assert check_video_rate(s, Thresholds())[0].value == pytest.approx(29.97, abs=0.01)
-    assert check_sample_rate(_stats(_contact_and_room(), sample_rate_hz=44_100), Thresholds())
-    assert check_sample_rate(_stats(_contact_and_room()), Thresholds()) == []
+    assert check_video_rate(s, CheckConfig())[0].value == pytest.approx(29.97, abs=0.01)
+    assert check_sample_rate(_stats(_contact_and_room(), sample_rate_hz=44_100), CheckConfig())
+    assert check_sample_rate(_stats(_contact_and_room()), CheckConfig()) == []
 
 
 def test_offset_and_duration_thresholds_are_strict_bounds() -> None:
-    t = Thresholds()
+    t = CheckConfig()
     base = _stats(_contact_and_room())
     assert check_audio_offset(replace(base, audio_start_s=t.audio_start_offset_s), t) == []
     assert check_audio_offset(replace(base, audio_start_s=-0.2), t)[0].message.startswith(
@@ -192,7 +192,7 @@ def test_imu_gaps_and_rate() -> None:
     assert accl.gaps == 1 and accl.max_gap_s == pytest.approx(0.255)
     assert accl.rate_hz < 200
     slow = imu_stats({"ACCL": (np.arange(100) / 50.0, np.zeros((100, 3)))})
-    found = run_recording_checks(_stats(_contact_and_room(), imu=slow), Thresholds())
+    found = run_recording_checks(_stats(_contact_and_room(), imu=slow), CheckConfig())
     assert {f.check for f in found} == {"imu_rate", "imu_missing"}  # 50 Hz, and no GYRO
 
 
@@ -203,9 +203,9 @@ def test_contact_activity_finds_the_taps() -> None:
     assert act.onsets_s == pytest.approx((0.5, 1.3), abs=0.011)
     assert 0.005 < act.share < 0.05
     quiet = EpisodeMeasure("ep", "rec", 5.0, 0.001, 0, contact_unusable=False)
-    assert check_contact_activity(quiet, Thresholds())[0].episode_id == "ep"
-    assert check_contact_activity(replace(quiet, contact_unusable=True), Thresholds()) == []
-    assert check_short_episode(replace(quiet, duration_s=0.4), Thresholds())[0].value == 0.4
+    assert check_contact_activity(quiet, CheckConfig())[0].episode_id == "ep"
+    assert check_contact_activity(replace(quiet, contact_unusable=True), CheckConfig()) == []
+    assert check_short_episode(replace(quiet, duration_s=0.4), CheckConfig())[0].value == 0.4
 
 
 def test_failed_record_and_check_table() -> None:
@@ -215,6 +215,6 @@ def test_failed_record_and_check_table() -> None:
     names = [c.name for c in CHECKS]
     assert len(names) == len(set(names))
     for spec in CHECKS:
-        value = threshold_of(spec, Thresholds())
+        value = threshold_of(spec, CheckConfig())
         assert value is None or isinstance(value, float)
     assert severity_rank("error") > severity_rank("warning") > severity_rank("info")

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from maniwav_data import Workspace, ingest
 from maniwav_data.errors import ConfigError, InputError, UnsafePickleError, WorkspaceError
-from maniwav_data.split import SplitOptions, StillConfig, split_workspace
+from maniwav_data.split import SplitConfig, StillConfig, split_workspace
 from maniwav_data.split.hilight import read_hilights_s
 from maniwav_data.split.safe_pickle import load_pickle
 from maniwav_data.synth import (
@@ -121,7 +121,7 @@ def test_by_csv_recovers_times_and_frames_exactly_and_drops_what_breaks_the_rule
         f"{short_id},,,0,{frames[short_id] + 5},\n"  # past the end
         f"{w.recording(short_id).sources[0].name},,,20,60,pour\n"  # by file name
     )
-    summary = split_workspace(ws, "csv", SplitOptions(csv_path=csv))
+    summary = split_workspace(ws, "csv", SplitConfig(csv_path=csv))
     got = [(e.recording_id, e.start_frame, e.stop_frame, e.task) for e in summary.episodes]
     assert sorted(got) == sorted(
         [(long_id, 10, 70, "wipe"), (long_id, 100, 160, ""), (short_id, 20, 60, "pour")]
@@ -137,10 +137,10 @@ def test_by_csv_recovers_times_and_frames_exactly_and_drops_what_breaks_the_rule
     bad = tmp_path / "bad.csv"
     bad.write_text("recording,start\nx,1\n")
     with pytest.raises(ConfigError, match="start_s,end_s"):
-        split_workspace(ws, "csv", SplitOptions(csv_path=bad))
+        split_workspace(ws, "csv", SplitConfig(csv_path=bad))
     bad.write_text("recording,start_frame,stop_frame\nnobody,0,30\n")
     with pytest.raises(ConfigError, match="no recording 'nobody'"):
-        split_workspace(ws, "csv", SplitOptions(csv_path=bad))
+        split_workspace(ws, "csv", SplitConfig(csv_path=bad))
 
 
 # ----------------------------------------------------------------------------- hilight
@@ -194,7 +194,7 @@ def test_hilights_from_hmmt_and_gpmf_cut_and_pair_episodes_on_frames(tmp_path: P
         (rb, fb[1], fb[2]),
         (rb, fb[2], n),
     }
-    pairs = split_workspace(tmp_path / "ws", "hilight", SplitOptions(hilight_mode="pairs"))
+    pairs = split_workspace(tmp_path / "ws", "hilight", SplitConfig(hilight_mode="pairs"))
     assert {(e.recording_id, e.start_frame, e.stop_frame) for e in pairs.episodes} == {
         (ra, fa[0], fa[1]),
         (rb, fb[0], fb[1]),
@@ -220,7 +220,7 @@ def test_imu_still_boundaries_are_recovered_within_a_tenth_of_a_second(tmp_path:
         assert abs(a - ea) <= 0.1 and abs(b - eb) <= 0.1
     # a longer required stillness than any interval: the recording is one episode
     one = split_workspace(
-        tmp_path / "ws", "imu-still", SplitOptions(still=StillConfig(min_still_s=2.0))
+        tmp_path / "ws", "imu-still", SplitConfig(still=StillConfig(min_still_s=2.0))
     )
     (rec,) = Workspace.open(tmp_path / "ws").recordings()
     assert [(e.start_frame, e.stop_frame) for e in one.episodes] == [(0, rec.n_frames)]
@@ -316,7 +316,7 @@ def test_the_cli_splits_and_reports_and_bad_requests_fail(umi):
     result = runner.invoke(_app(), ["split", str(root / "ws"), "--by", "frames"])
     assert result.exit_code == ConfigError.exit_code == 2  # refused while parsing: a choice
     with pytest.raises(WorkspaceError, match="no episodes"):
-        split_workspace(root / "ws", "umi-plan", SplitOptions(min_frames=10_000))
+        split_workspace(root / "ws", "umi-plan", SplitConfig(min_frames=10_000))
 
 
 def test_csv_implies_by_csv_and_another_by_is_an_error(tmp_path: Path, gopro_dir: Path):

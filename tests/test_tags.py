@@ -16,7 +16,7 @@ import pytest
 
 from maniwav_data.errors import CalibrationError, InputError, SchemaError, WorkspaceError
 from maniwav_data.ingest.run import ingest
-from maniwav_data.split import SplitOptions
+from maniwav_data.split import SplitConfig
 from maniwav_data.store.workspace import Workspace
 from maniwav_data.synth.spec import RecordingSpec
 from maniwav_data.synth.tags import TagRenderer, write_tag_recording
@@ -25,7 +25,7 @@ from maniwav_data.tags.config import TagConfig, marker_sizes
 from maniwav_data.tags.detect import TagDetector, TagPose, from_poses
 from maniwav_data.tags.fisheye import parse_umi_intrinsics, umi_gopro_intrinsics
 from maniwav_data.tags.gripper_range import calibrate_gripper_range, range_rel
-from maniwav_data.tags.run import DetectOptions, detect_tags
+from maniwav_data.tags.run import DetectConfig, detect_tags
 from maniwav_data.tags.store import base_meta, decode, encode, read_tags, tags_rel
 from maniwav_data.tags.width import calibrated_widths, gripper_width_m, identify_gripper
 
@@ -246,7 +246,7 @@ def test_half_scale_detection_trades_accuracy_for_speed(tag_ws, tmp_path: Path) 
 
     ws2 = tmp_path / "ws"
     shutil.copytree(ws_root, ws2, symlinks=True)
-    opts = DetectOptions(scale=0.5, force=True)
+    opts = DetectConfig(scale=0.5, force=True)
     [summary] = detect_tags(ws2, recordings=[_only(ws2)], options=opts, workers=1)
     det, _ = read_tags(Workspace.open(ws2), summary.recording_id)
     assert (det.intrinsics.width, det.intrinsics.height) == (676, 508)  # even sizes
@@ -368,7 +368,7 @@ def test_split_umi_plan_uses_our_detections_when_the_demo_has_none(tag_ws, tmp_p
     ws_root, truth, _ = tag_ws
     ws2 = tmp_path / "ws"
     shutil.copytree(ws_root, ws2, symlinks=True)
-    summary = split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10))
+    summary = split_workspace(ws2, "umi-plan", SplitConfig(min_frames=10))
     assert summary.episodes and summary.has_poses
     [diag] = summary.gripper
     assert diag["width_source"] == "maniwav detect-tags"
@@ -401,7 +401,7 @@ def test_split_drops_a_demo_whose_gripper_is_not_identified(tag_ws, tmp_path: Pa
     det.tvec[:30, det.column(1)] = np.nan
     ws.location.write_bytes(tags_rel(rid), encode(det, meta))
     with pytest.raises(WorkspaceError, match="gripper not identified"):
-        split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10))
+        split_workspace(ws2, "umi-plan", SplitConfig(min_frames=10))
 
 
 def test_cli_detect_tags_json(tag_ws, capsys: pytest.CaptureFixture[str]) -> None:
@@ -431,7 +431,7 @@ def test_export_carries_gripper_width_without_slam_poses(tag_ws, tmp_path: Path)
     ws_root, truth, _ = tag_ws
     ws2 = tmp_path / "ws"
     shutil.copytree(ws_root, ws2, symlinks=True)
-    split_workspace(ws2, "file", SplitOptions(recordings=(_only(ws2),), min_frames=10))
+    split_workspace(ws2, "file", SplitConfig(recordings=(_only(ws2),), min_frames=10))
     out = tmp_path / "dataset.zarr"
     summary = export_workspace(ws2, "umi-zarr", out, latency=0.0, workers=1)
     assert any("finger tags" in w for w in summary.warnings)
@@ -481,7 +481,7 @@ def test_report_shows_width_per_episode_and_flags_rare_tags(tag_ws, tmp_path: Pa
     ws2 = tmp_path / "ws"
     shutil.copytree(ws_root, ws2, symlinks=True)
     demo = _only(ws2)
-    split_workspace(ws2, "file", SplitOptions(recordings=(demo,), min_frames=10))
+    split_workspace(ws2, "file", SplitConfig(recordings=(demo,), min_frames=10))
     # the calibration recording's right tag is hidden in most frames: it must be flagged
     ws = Workspace.open(ws2)
     cal = _rid(ws2, "gripper_calibration")
@@ -605,7 +605,7 @@ def _fail_detection_of(monkeypatch: pytest.MonkeyPatch, recording_id: str, messa
 
     real = run.detect_recording
 
-    def flaky(ws: Workspace, rid: str, opts: DetectOptions):
+    def flaky(ws: Workspace, rid: str, opts: DetectConfig):
         if rid == recording_id:
             raise RuntimeError(message)
         return real(ws, rid, opts)
@@ -643,7 +643,7 @@ def test_detections_of_an_older_ingest_are_refused(tag_ws, tmp_path: Path) -> No
         read_tags(Workspace.open(ws2), rid)
     assert "\n" not in info.value.one_line()
     with pytest.raises(WorkspaceError, match="older ingest"):
-        split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10))
+        split_workspace(ws2, "umi-plan", SplitConfig(min_frames=10))
     # detect-tags sees it is stale and detects again; then it is current
     [summary] = detect_tags(ws2, recordings=[rid], workers=1)
     assert not summary.skipped and summary.error == ""
@@ -681,7 +681,7 @@ def test_a_bad_umi_gripper_range_is_a_one_line_error(tag_ws, tmp_path: Path) -> 
         ):
             path.write_text(json.dumps(doc))
             with pytest.raises(InputError, match=why) as info:
-                split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10))
+                split_workspace(ws2, "umi-plan", SplitConfig(min_frames=10))
             assert str(path) in info.value.one_line() and "\n" not in info.value.one_line()
     finally:
         path.unlink(missing_ok=True)  # the session is the module's fixture
@@ -704,7 +704,7 @@ def test_bimanual_session_uses_each_grippers_own_umi_range(tag_ws, tmp_path: Pat
           "min_width": 0.005, "max_width": 0.2}  # fmt: skip
     try:
         first.write_text(json.dumps(g1))
-        [diag] = split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10)).gripper
+        [diag] = split_workspace(ws2, "umi-plan", SplitConfig(min_frames=10)).gripper
         assert diag["gripper_id"] == 0
         assert diag["gripper_range"] == {
             "min_width": ours["min_width"],
@@ -714,7 +714,7 @@ def test_bimanual_session_uses_each_grippers_own_umi_range(tag_ws, tmp_path: Pat
         assert "no UMI gripper_range.json of gripper 0 (only of gripper 1)" in diag["reason"]
         # without our range either: raw distance, and both reasons said
         (ws2 / range_rel(_rid(ws2, "gripper_calibration"))).unlink()
-        [diag] = split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10)).gripper
+        [diag] = split_workspace(ws2, "umi-plan", SplitConfig(min_frames=10)).gripper
         assert diag["gripper_range"] is None and diag["gripper_range_source"] is None
         assert diag["reason"].startswith("no UMI gripper_range.json of gripper 0")
         assert diag["reason"].endswith("raw tag distance")
@@ -723,7 +723,7 @@ def test_bimanual_session_uses_each_grippers_own_umi_range(tag_ws, tmp_path: Pat
         g0 = {**g1, "gripper_id": 0, "left_finger_tag_id": 0, "right_finger_tag_id": 1,
               "min_width": 0.011, "max_width": 0.088}  # fmt: skip
         second.write_text(json.dumps(g0))
-        [diag] = split_workspace(ws2, "umi-plan", SplitOptions(min_frames=10)).gripper
+        [diag] = split_workspace(ws2, "umi-plan", SplitConfig(min_frames=10)).gripper
         assert diag["gripper_range"] == {"min_width": 0.011, "max_width": 0.088}
         assert diag["gripper_range_source"] == "UMI" and diag["reason"] == ""
     finally:
@@ -811,7 +811,7 @@ def test_export_and_report_decode_each_recordings_tags_once(
     demo = _only(ws2)
     csv = tmp_path / "cuts.csv"
     csv.write_text(f"recording,start_frame,stop_frame\n{demo},0,16\n{demo},16,32\n{demo},32,48\n")
-    split_workspace(ws2, "csv", SplitOptions(csv_path=csv, min_frames=10))
+    split_workspace(ws2, "csv", SplitConfig(csv_path=csv, min_frames=10))
     decoded: list[str] = []
     real = store.decode
 

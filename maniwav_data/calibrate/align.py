@@ -278,7 +278,7 @@ class RecordingAlignment:
 
 
 @dataclass(frozen=True)
-class AlignOptions:
+class AlignConfig:
     """How :func:`align_recordings` and :func:`align_files` search: the reference window
     (``start_s`` .. ``start_s + duration_s`` from its first sample), the lags searched
     (``max_lag_s`` either way), the correlation ``method`` and the clearness required of
@@ -508,7 +508,7 @@ def _busiest(onsets: np.ndarray, length: int) -> int:
 
 
 def _search(
-    ref: AudioStream, tgt: AudioStream, options: AlignOptions
+    ref: AudioStream, tgt: AudioStream, options: AlignConfig
 ) -> tuple[AlignResult, int, int, str]:
     """The lag of a window of the reference in the target (see :func:`align_files`).
 
@@ -643,7 +643,7 @@ def align_recordings(
     workspace: str | Path | Workspace,
     reference: ChannelRef,
     target: ChannelRef,
-    options: AlignOptions | None = None,
+    options: AlignConfig | None = None,
 ) -> RecordingAlignment:
     """Align a channel of one recording to a channel of another (or the same) recording.
 
@@ -664,7 +664,7 @@ def align_recordings(
     ws = Workspace.of(workspace)
     ref = WorkspaceStream(ws, reference.recording_id, reference.channel)
     tgt = WorkspaceStream(ws, target.recording_id, target.channel)
-    shifted, lo, hi, how = _search(ref, tgt, options or AlignOptions())
+    shifted, lo, hi, how = _search(ref, tgt, options or AlignConfig())
     clock = shifted.lag_s + tgt.audio_start_s - ref.audio_start_s
     return RecordingAlignment(
         reference=reference,
@@ -800,7 +800,7 @@ def file_refs(reference: str, target: str) -> tuple[ChannelRef, ChannelRef] | No
 
 
 def align_files(
-    reference: ChannelRef, target: ChannelRef, options: AlignOptions | None = None
+    reference: ChannelRef, target: ChannelRef, options: AlignConfig | None = None
 ) -> RecordingAlignment:
     """Align a channel of one audio file to a channel of another (an external recorder to
     a camera's sound, say); ``recording_id`` of each reference is the file's path. As
@@ -821,7 +821,7 @@ def align_files(
     """
     ref = open_file_stream(reference.recording_id, reference.channel)
     tgt = open_file_stream(target.recording_id, target.channel)
-    shifted, lo, hi, how = _search(ref, tgt, options or AlignOptions())
+    shifted, lo, hi, how = _search(ref, tgt, options or AlignConfig())
     return RecordingAlignment(
         reference=reference,
         target=target,

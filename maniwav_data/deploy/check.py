@@ -27,7 +27,7 @@ import numpy as np
 from maniwav_data.errors import ConfigError, ExportError, InputError
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 
-from .replay import EpisodeStreams, ReplayOptions, max_differences, replay
+from .replay import EpisodeStreams, ReplayConfig, max_differences, replay
 
 
 @dataclass(frozen=True)
@@ -153,7 +153,7 @@ def check_deploy(
     *,
     latency: float | str | Path | None = None,
     samples: int = 8,
-    replay_options: ReplayOptions | None = None,
+    replay_options: ReplayConfig | None = None,
     full_size: bool = False,
     recording_id: str | None = None,
     seed: int = 0,
@@ -181,7 +181,7 @@ def check_deploy(
         ExportError: the export has no episode of this recording, or its frame times are
             not this recording's.
     """
-    from maniwav_data.export import ExportOptions
+    from maniwav_data.export import ExportConfig
     from maniwav_data.media.frames import FrameRequest, iter_frames
     from maniwav_data.torch import DatasetConfig, ExportReader, ManiwavDataset
 
@@ -190,7 +190,7 @@ def check_deploy(
     if samples < 1:
         raise ConfigError(f"samples must be >= 1, got {samples}")
     config = config or DatasetConfig()
-    opts = replay_options or ReplayOptions()
+    opts = replay_options or ReplayConfig()
     ds = ManiwavDataset(export, config)
     builder = ObservationBuilder.from_export(
         export, config, latency=ds.offset_s if latency is None else latency
@@ -236,7 +236,7 @@ def check_deploy(
             if full_size:
                 request = FrameRequest()
             else:
-                skip = ExportOptions(
+                skip = ExportConfig(
                     image_size=size, decode_skip_loop_filter=images.get("decode_skip_loop_filter")
                 ).skips_loop_filter(rec.width, rec.height)
                 request = FrameRequest(

@@ -24,7 +24,7 @@ from .builder import ObservationBuilder
 
 
 @dataclass(frozen=True)
-class ReplayOptions:
+class ReplayConfig:
     """How the streams are delivered.
 
     Attributes:
@@ -87,12 +87,12 @@ def replay(
     streams: EpisodeStreams,
     anchors: Iterable[int],
     rng: np.random.Generator,
-    options: ReplayOptions | None = None,
+    options: ReplayConfig | None = None,
 ) -> Iterator[tuple[int, dict[str, torch.Tensor]]]:
     """Feed ``streams`` to ``builder`` (after :meth:`~ObservationBuilder.reset`) and yield
     ``(anchor, observation)`` for each episode frame in ``anchors`` (ascending), taken
     at that frame's capture time as soon as every stream has delivered what it needs."""
-    opts = options or ReplayOptions()
+    opts = options or ReplayConfig()
     rate = streams.sample_rate_hz
     times = np.asarray(streams.frame_time_s, np.float64)
     cam = builder.latency.camera_latency_s

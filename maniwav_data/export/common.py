@@ -87,7 +87,7 @@ CAMERA_CODECS = ("jpeg", "jpegxl")
 
 
 @dataclass(frozen=True)
-class ExportOptions:
+class ExportConfig:
     """Tuning of an export; the defaults are what UMI/ManiWAV training code expects.
 
     Attributes:
@@ -243,7 +243,7 @@ class ExportRequest:
     include_augmented: bool = False
     require_poses: bool = False
     force: bool = False
-    options: ExportOptions = field(default_factory=ExportOptions)
+    options: ExportConfig = field(default_factory=ExportConfig)
     allow_other_camera: bool = False
 
     def check(self) -> None:
@@ -346,7 +346,7 @@ class ExportPlan:
     channel_names: tuple[str, ...]
     has_poses: bool
     warnings: tuple[str, ...]
-    options: ExportOptions
+    options: ExportConfig
     destination: str | None = None
     has_gripper_width: bool = False
     calibration_cameras: tuple[dict[str, Any], ...] | None = None
@@ -498,7 +498,7 @@ def iter_frame_batches(
         )
 
 
-def square_request(options: ExportOptions, rec: Recording) -> FrameRequest:
+def square_request(options: ExportConfig, rec: Recording) -> FrameRequest:
     """UMI's frames of ``rec``: centre square crop, area-averaging resize to ``image_size``."""
     size = options.image_size
     return FrameRequest(

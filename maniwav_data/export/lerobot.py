@@ -12,7 +12,7 @@ Layout (what lerobot 0.4.x reads with ``LeRobotDataset(repo_id, root=OUT)``)::
     audio/observation.audio.<channel>/chunk-000/file-NNN.wav   our extension (LeRobot's
                                           audio branch layout), float32 mono
 
-With ``ExportOptions.lerobot_audio_blocks`` the data rows also hold, per channel ``k``,
+With ``ExportConfig.lerobot_audio_blocks`` the data rows also hold, per channel ``k``,
 ``observation.audio.mic_<k>``: ``(samples_per_block,) float32``, frame k's block by the
 block rule (what umi-zarr's ``data/mic_<k>`` holds), a plain feature that lerobot 0.4.x
 loads and windows with ``delta_timestamps`` (``info.json["maniwav"]["audio_blocks"]``
@@ -61,8 +61,8 @@ from .common import (
     BLOCK_RULE,
     EXPORT_INFO_FILE,
     AudioCursor,
+    ExportConfig,
     ExportEpisode,
-    ExportOptions,
     ExportPlan,
     episode_blocks,
     export_info,
@@ -179,7 +179,7 @@ def _video_stream(path: Path, size: int, fps: int, plan: ExportPlan) -> tuple[An
     return container, stream
 
 
-def x264_options(options: ExportOptions) -> dict[str, str]:
+def x264_options(options: ExportConfig) -> dict[str, str]:
     """libx264 options of the LeRobot videos (also what bench_export.py measures)."""
     return {
         "crf": str(options.lerobot_crf),

@@ -49,7 +49,7 @@ from .common import (
     COMMIT_KEYS,
     DEFAULT_OUTPUTS,
     SHARDED_FORMATS,
-    ExportOptions,
+    ExportConfig,
     ExportPlan,
     ExportRequest,
     build_plan,
@@ -588,7 +588,7 @@ def export_sharded(
     include_augmented: bool = False,
     require_poses: bool = False,
     force: bool = False,
-    options: ExportOptions | None = None,
+    options: ExportConfig | None = None,
     executor: ExecutorConfig | Executor | None = None,
     workers: int | None = None,
     keep_shards: bool = False,
@@ -632,7 +632,7 @@ def export_sharded(
         include_augmented=include_augmented,
         require_poses=require_poses,
         force=force,
-        options=options or ExportOptions(),
+        options=options or ExportConfig(),
     )
     request.check()
     ws = Workspace.of(ws_root)

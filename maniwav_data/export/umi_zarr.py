@@ -49,8 +49,8 @@ from maniwav_data.store.atomic import atomic_path
 from .common import (
     BLOCK_RULE,
     AudioCursor,
+    ExportConfig,
     ExportEpisode,
-    ExportOptions,
     ExportPlan,
     cut_blocks,
     export_info,
@@ -234,7 +234,7 @@ class Jpeg(Codec):  # type: ignore[misc]
         return out
 
 
-def camera_codec(options: ExportOptions) -> Codec:
+def camera_codec(options: ExportConfig) -> Codec:
     """The numcodecs codec of ``camera0_rgb`` that ``options`` ask for (one encoder thread:
     frames are encoded in parallel by the export's pool)."""
     if options.camera_codec == "jpeg":

@@ -52,7 +52,7 @@ class FrameRequest:
             difference drifts until the next keyframe (worst frame 49.0 dB PSNR at 224x224
             on a 30-frame GOP; invisible after a 9x area reduction, not meant for full size).
             Off here; the 224 px exports turn it on for sources at least 4x their image size
-            (``ExportOptions.decode_skip_loop_filter``).
+            (``ExportConfig.decode_skip_loop_filter``).
         segment_decoders: with ``size`` set, decode keyframe-aligned pieces of the range
             with this many single-threaded decoders at once (0: one per core, at most
             :data:`MAX_SEGMENT_DECODERS`) instead of one decoder with ``threads`` frame

@@ -59,9 +59,9 @@ from .augmentation import read_augmentation
 from .checks import (
     CHECKS,
     SEVERITIES,
+    CheckConfig,
     Finding,
     Severity,
-    Thresholds,
     check_excluded,
     check_export_calibration,
     check_failed,
@@ -79,9 +79,9 @@ from .tags import episode_gripper, tag_section
 
 __all__ = [
     "CHECKS",
+    "CheckConfig",
     "Finding",
     "ReportSummary",
-    "Thresholds",
     "build_report",
     "episode_task",
     "recording_stats",
@@ -338,7 +338,7 @@ def _episode_json(e: Episode, r: EpisodeResult | None, error: str | None) -> dic
     return doc
 
 
-def _check_table(findings: list[Finding], t: Thresholds) -> list[dict[str, Any]]:
+def _check_table(findings: list[Finding], t: CheckConfig) -> list[dict[str, Any]]:
     out = []
     for spec in CHECKS:
         hits = [f for f in findings if f.check == spec.name]
@@ -387,7 +387,7 @@ def build_report(
     episodes: list[str] | None = None,
     fmt: Literal["html", "json"] = "html",
     *,
-    thresholds: Thresholds | None = None,
+    thresholds: CheckConfig | None = None,
     workers: int | None = None,
     executor: ExecutorConfig | Executor | None = None,
     thumbnails: int = 8,
@@ -406,7 +406,7 @@ def build_report(
             the whole workspace.
         fmt: ``"html"`` (figures, pages and report.json) or ``"json"`` (report.json only,
             no figures: fast, for scripts and CI).
-        thresholds: check thresholds (defaults: :class:`Thresholds`).
+        thresholds: check thresholds (defaults: :class:`CheckConfig`).
         workers: processes drawing episodes (None: one per core; fewer than 24 drawn
             episodes are drawn in this process, where they are faster). With a Dask
             ``executor`` config and no scheduler address: its local cluster's size.
@@ -432,7 +432,7 @@ def build_report(
     if thumbnails < 1 or episodes_per_page < 1:
         raise ConfigError("thumbnails and episodes_per_page must be at least 1")
     ws = Workspace.of(ws_root)
-    t = thresholds or Thresholds()
+    t = thresholds or CheckConfig()
     out_parent, out_name = (
         (ws.location, REPORT_DIR) if out_dir is None else parent_and_name(out_dir)
     )

@@ -1,6 +1,6 @@
 """Data-quality checks: each a small function of measured numbers and one threshold.
 
-Every check has a name, a severity, a documented threshold (:class:`Thresholds`, all with
+Every check has a name, a severity, a documented threshold (:class:`CheckConfig`, all with
 units in their names) and returns zero or more :class:`Finding`. Checks never read files:
 they judge :class:`~.stats.RecordingStats` (per recording), episode measurements (per
 episode) or manifest records (ingest failures), so they are cheap to test and to rerun.
@@ -67,7 +67,7 @@ class Finding:
 
 
 @dataclass(frozen=True)
-class Thresholds:
+class CheckConfig:
     """The thresholds of all checks (defaults documented in docs/report.md).
 
     Attributes:
@@ -146,8 +146,8 @@ class EpisodeMeasure:
     contact_unusable: bool
 
 
-RecordingCheck = Callable[[RecordingStats, Thresholds], list[Finding]]
-EpisodeCheck = Callable[[EpisodeMeasure, Thresholds], list[Finding]]
+RecordingCheck = Callable[[RecordingStats, CheckConfig], list[Finding]]
+EpisodeCheck = Callable[[EpisodeMeasure, CheckConfig], list[Finding]]
 
 
 @dataclass(frozen=True)
@@ -188,7 +188,7 @@ CLIPPING = CheckSpec(
 )
 
 
-def check_clipping(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_clipping(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     out = []
     for c, ch in enumerate(s.channels):
         if ch.clipped_fraction > t.clipped_fraction:
@@ -216,7 +216,7 @@ DEAD_MIC = CheckSpec(
 )
 
 
-def contact_mic_dead(s: RecordingStats, t: Thresholds) -> bool:
+def contact_mic_dead(s: RecordingStats, t: CheckConfig) -> bool:
     """Whether the contact channel is digital silence or only noise floor."""
     if not s.channels:
         return True
@@ -224,7 +224,7 @@ def contact_mic_dead(s: RecordingStats, t: Thresholds) -> bool:
     return ch.zero_fraction >= t.dead_mic_zero_fraction or ch.loud_db < t.dead_mic_loud_db
 
 
-def check_dead_mic(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_dead_mic(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     if not contact_mic_dead(s, t):
         return []
     ch = s.channels[0] if s.channels else None
@@ -254,7 +254,7 @@ DC = CheckSpec(
 )
 
 
-def check_dc_offset(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_dc_offset(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     return [
         _f(
             DC,
@@ -278,7 +278,7 @@ RATE = CheckSpec(
 )
 
 
-def check_sample_rate(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_sample_rate(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     if s.sample_rate_hz == t.sample_rate_hz:
         return []
     return [
@@ -303,7 +303,7 @@ CHANNELS = CheckSpec(
 )
 
 
-def check_channels(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_channels(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     if s.n_channels == t.channels:
         return []
     return [
@@ -328,7 +328,7 @@ DURATION = CheckSpec(
 )
 
 
-def check_durations(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_durations(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     diff = s.audio_duration_s - s.video_duration_s
     if abs(diff) <= t.av_duration_mismatch_s:
         return []
@@ -354,7 +354,7 @@ OFFSET = CheckSpec(
 )
 
 
-def check_audio_offset(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_audio_offset(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     if abs(s.audio_start_s) <= t.audio_start_offset_s:
         return []
     side = "after" if s.audio_start_s > 0 else "before"
@@ -380,7 +380,7 @@ DROPPED = CheckSpec(
 )
 
 
-def check_dropped(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_dropped(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     if s.frames.dropped_frames <= t.dropped_frames:
         return []
     return [
@@ -405,7 +405,7 @@ DUPLICATED = CheckSpec(
 )
 
 
-def check_duplicated(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_duplicated(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     if s.frames.duplicated_frames <= t.duplicated_frames:
         return []
     return [
@@ -429,7 +429,7 @@ VFR = CheckSpec(
 )
 
 
-def check_vfr(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_vfr(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     f = s.frames
     nominal_hz = float(Fraction(f.typical_rate))
     rate_error = abs(f.measured_rate_hz - nominal_hz) / nominal_hz if nominal_hz else 0.0
@@ -461,7 +461,7 @@ VIDEO_RATE = CheckSpec(
 )
 
 
-def check_video_rate(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_video_rate(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     rate = Fraction(s.frames.typical_rate)
     if rate == GRIPPER_FRAME_RATE:
         return []
@@ -487,7 +487,7 @@ IMU_MISSING = CheckSpec(
 )
 
 
-def check_imu_missing(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_imu_missing(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     have = {i.fourcc for i in s.imu}
     missing = [f for f in ("ACCL", "GYRO") if f not in have]
     if not missing:
@@ -513,7 +513,7 @@ IMU_RATE = CheckSpec(
 )
 
 
-def check_imu_rate(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_imu_rate(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     return [
         _f(
             IMU_RATE,
@@ -538,7 +538,7 @@ IMU_GAPS = CheckSpec(
 )
 
 
-def check_imu_gaps(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_imu_gaps(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     return [
         _f(
             IMU_GAPS,
@@ -562,19 +562,19 @@ SWAPPED = CheckSpec(
 )
 
 
-def channels_swapped(s: RecordingStats, t: Thresholds) -> bool:
+def channels_swapped(s: RecordingStats, t: CheckConfig) -> bool:
     """Whether the environment channel is far louder than the contact channel."""
     if len(s.channels) < 2 or contact_mic_dead(s, t):
         return False  # a dead contact mic is reported as such, not as a swap
     return s.channels[1].ac_rms_db - s.channels[0].ac_rms_db > t.swapped_channels_db
 
 
-def contact_unusable(s: RecordingStats, t: Thresholds) -> bool:
+def contact_unusable(s: RecordingStats, t: CheckConfig) -> bool:
     """Channel 0 is not a working contact mic (dead or swapped)."""
     return contact_mic_dead(s, t) or channels_swapped(s, t)
 
 
-def check_swapped(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_swapped(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     if not channels_swapped(s, t):
         return []
     diff = s.channels[1].ac_rms_db - s.channels[0].ac_rms_db
@@ -600,7 +600,7 @@ IDENTICAL = CheckSpec(
 )
 
 
-def check_identical(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def check_identical(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     r = s.channel_correlation
     if r is None or r <= t.identical_channels_correlation:
         return []
@@ -626,7 +626,7 @@ SHORT = CheckSpec(
 )
 
 
-def check_short_episode(e: EpisodeMeasure, t: Thresholds) -> list[Finding]:
+def check_short_episode(e: EpisodeMeasure, t: CheckConfig) -> list[Finding]:
     if e.duration_s >= t.min_episode_s:
         return []
     return [
@@ -651,7 +651,7 @@ ACTIVITY = CheckSpec(
 )
 
 
-def check_contact_activity(e: EpisodeMeasure, t: Thresholds) -> list[Finding]:
+def check_contact_activity(e: EpisodeMeasure, t: CheckConfig) -> list[Finding]:
     if e.contact_unusable or e.contact_share >= t.min_contact_share:
         return []
     return [
@@ -835,16 +835,16 @@ CHECKS: tuple[CheckSpec, ...] = (
 )
 
 
-def run_recording_checks(s: RecordingStats, t: Thresholds) -> list[Finding]:
+def run_recording_checks(s: RecordingStats, t: CheckConfig) -> list[Finding]:
     """All recording checks on one recording's measurements."""
     return [f for _, check in RECORDING_CHECKS for f in check(s, t)]
 
 
-def run_episode_checks(e: EpisodeMeasure, t: Thresholds) -> list[Finding]:
+def run_episode_checks(e: EpisodeMeasure, t: CheckConfig) -> list[Finding]:
     """All episode checks on one episode's measurements."""
     return [f for _, check in EPISODE_CHECKS for f in check(e, t)]
 
 
-def threshold_of(spec: CheckSpec, t: Thresholds) -> float | None:
+def threshold_of(spec: CheckSpec, t: CheckConfig) -> float | None:
     """The threshold value a check uses (for the table of checks)."""
     return None if spec.threshold_field is None else float(getattr(t, spec.threshold_field))

@@ -27,13 +27,13 @@ from . import by_csv, by_file, hilight, imu_still, umi_plan
 from .common import Dropped, Proposal, finalize, select_recordings
 from .imu_still import StillConfig
 
-__all__ = ["SplitOptions", "SplitSummary", "StillConfig", "split_workspace"]
+__all__ = ["SplitConfig", "SplitSummary", "StillConfig", "split_workspace"]
 
 DEFAULT_ROLES = ("demo", "unknown")
 
 
 @dataclass(frozen=True)
-class SplitOptions:
+class SplitConfig:
     """Options of every split source (each uses its own).
 
     Attributes:
@@ -102,7 +102,7 @@ class SplitSummary:
         return out
 
 
-def _propose(ws: Workspace, by: str, options: SplitOptions) -> tuple[Proposal, int]:
+def _propose(ws: Workspace, by: str, options: SplitConfig) -> tuple[Proposal, int]:
     recordings = select_recordings(ws, list(options.recordings), options.roles)
     if not recordings:
         raise WorkspaceError(
@@ -147,7 +147,7 @@ def _keep_exclusions(ws: Workspace, episodes: list[Episode]) -> list[Episode]:
     ]
 
 
-def source_of(by: str | None, options: SplitOptions) -> str:
+def source_of(by: str | None, options: SplitConfig) -> str:
     """The split source: ``by``, or the one a source's own option names (``csv_path``:
     ``csv``; ``plan_path``: ``umi-plan``), else ``file``.
 
@@ -174,7 +174,7 @@ def source_of(by: str | None, options: SplitOptions) -> str:
 
 
 def split_workspace(
-    workspace: str | Path | Workspace, by: str | None = None, options: SplitOptions | None = None
+    workspace: str | Path | Workspace, by: str | None = None, options: SplitConfig | None = None
 ) -> SplitSummary:
     """Split the workspace (a folder, a URL or an opened :class:`Workspace`) into episodes
     and write the episodes table.
@@ -188,7 +188,7 @@ def split_workspace(
         WorkspaceError: when there is nothing to split, or no candidate survives.
         UnsafePickleError: when a UMI plan would run code.
     """
-    opts = options or SplitOptions()
+    opts = options or SplitConfig()
     by = source_of(by, opts)
     ws = Workspace.of(workspace)
     proposal, n_recordings = _propose(ws, by, opts)

@@ -35,7 +35,7 @@ from .width import gripper_width_m, identify_gripper
 
 
 @dataclass(frozen=True)
-class DetectOptions:
+class DetectConfig:
     """How to detect. ``scale``: decode at this fraction of the video size (1 = UMI's full
     resolution); ``intrinsics``: a UMI intrinsics JSON (default: UMI's GoPro 2.7K)."""
 
@@ -92,12 +92,12 @@ def _even(x: float) -> int:
     return max(2, round(x / 2) * 2)
 
 
-def _intrinsics(opts: DetectOptions) -> FisheyeIntrinsics:
+def _intrinsics(opts: DetectConfig) -> FisheyeIntrinsics:
     return read_umi_intrinsics(opts.intrinsics) if opts.intrinsics else umi_gopro_intrinsics()
 
 
 def detect_recording(
-    workspace: Workspace | str | Path, recording_id: str, opts: DetectOptions
+    workspace: Workspace | str | Path, recording_id: str, opts: DetectConfig
 ) -> RecordingTags:
     """Detect the tags of one recording and write its files (the per-recording task; the
     opened workspace pickles to a worker without its open arrays; a folder is opened)."""
@@ -212,7 +212,7 @@ def _write_range(
 def detect_tags(
     workspace: str | Path | Location | Workspace,
     recordings: Sequence[str] | None = None,
-    options: DetectOptions | None = None,
+    options: DetectConfig | None = None,
     workers: int | None = None,
     progress: ProgressCallback = no_progress,
     executor: ExecutorConfig | Executor | None = None,
@@ -225,7 +225,7 @@ def detect_tags(
     Raises:
         ConfigError: on a bad ``scale``; WorkspaceError: on an unknown recording id.
     """
-    opts = options or DetectOptions()
+    opts = options or DetectConfig()
     if not 0.1 <= opts.scale <= 1:
         raise ConfigError(f"--scale must be within 0.1..1, got {opts.scale}")
     _intrinsics(opts)  # a bad intrinsics file is an error before any work

@@ -474,26 +474,26 @@ def _image_codecs(images: list[np.ndarray], label: str, defaults: ExportConfig) 
             f"{np.mean([len(b) for b in blobs]) / 1024:5.1f} KiB, worst {worst:.1f} dB{mark}"
         )
 
-    jxl_default = defaults.camera_codec == "jpegxl"
+    jxl_default = defaults.umi_zarr.camera_codec == "jpegxl"
     for effort in (1, 2, 3):
         for speed in (0, 4):
             row(
-                f"JPEG XL level {defaults.jpegxl_level} effort {effort} speed {speed}",
+                f"JPEG XL level {defaults.umi_zarr.jpegxl_level} effort {effort} speed {speed}",
                 partial(
                     imagecodecs.jpegxl_encode,
-                    level=defaults.jpegxl_level,
+                    level=defaults.umi_zarr.jpegxl_level,
                     effort=effort,
                     decodingspeed=speed,
                     numthreads=1,
                 ),
                 partial(imagecodecs.jpegxl_decode, numthreads=1),
                 " (--camera-codec jpegxl)"
-                if effort == defaults.jpegxl_effort and speed == 0
+                if effort == defaults.umi_zarr.jpegxl_effort and speed == 0
                 else "",
             )
     for quality in (90, 95, 97):
         for sub in ("420", "444"):
-            default = quality == defaults.camera_jpeg_quality and sub == "444" and not jxl_default
+            default = quality == defaults.umi_zarr.camera_jpeg_quality and sub == "444" and not jxl_default
             row(
                 f"JPEG quality {quality} {sub}",
                 partial(imagecodecs.jpeg8_encode, level=quality, subsampling=sub),

@@ -419,7 +419,7 @@ def default_export(camera_codec: str) -> Path:
     """A generated session split by its plan: 4 demos x 8 s (about 1900 frames), exported
     afresh with ``camera_codec`` (the workspace is generated once and kept; the export is
     always rewritten, so it is never one an older tree wrote)."""
-    from maniwav_data.export import ExportConfig, export_workspace
+    from maniwav_data.export import ExportConfig, UmiZarrConfig, export_workspace
     from maniwav_data.torch.demo import TrainingExportSpec, write_training_export
 
     root = CACHE / "torch"
@@ -434,7 +434,7 @@ def default_export(camera_codec: str) -> Path:
         latency=spec.latency_s,
         require_poses=True,
         force=True,
-        options=ExportConfig(camera_codec=camera_codec),
+        options=ExportConfig(umi_zarr=UmiZarrConfig(camera_codec=camera_codec)),
     )
     return path
 

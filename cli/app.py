@@ -31,6 +31,7 @@ from maniwav_data import __version__
 from maniwav_data.errors import ExportError, ManiwavError, StorageError
 
 from . import output
+from .options import ConfigOptions
 from .output import MODE
 
 app = typer.Typer(
@@ -263,7 +264,8 @@ def _in_option_names(err: ManiwavError, names: dict[str, str]) -> None:
     """Say ``--image-size must be even``, not ``image_size must be even``: the library
     checks its config objects, whose fields are named as in Python."""
     if names:
-        pattern = re.compile(r"(?<![\w-])(" + "|".join(map(re.escape, names)) + r")(?!\w)")
+        longest_first = sorted(names, key=len, reverse=True)
+        pattern = re.compile(r"(?<![\w-])(" + "|".join(map(re.escape, longest_first)) + r")(?!\w)")
         err.message = pattern.sub(lambda m: names[m.group(1)], err.message)
 
 
@@ -284,6 +286,22 @@ def with_default(info: OptionInfo) -> str | None:
     return f"{text.rstrip()} Default: {shown}.".strip()
 
 
+def _with_config_options(
+    params: list[inspect.Parameter],
+) -> tuple[list[inspect.Parameter], dict[str, ConfigOptions]]:
+    """``params`` with each parameter whose default is a :class:`ConfigOptions` replaced,
+    in place, by its options; and those parameters' names with their options."""
+    out: list[inspect.Parameter] = []
+    configs: dict[str, ConfigOptions] = {}
+    for param in params:
+        if isinstance(param.default, ConfigOptions):
+            configs[param.name] = param.default
+            out += param.default.parameters(param.kind)
+        else:
+            out.append(param)
+    return out, configs
+
+
 def command(
     name: str, examples: Sequence[str], aliases: dict[str, str] | None = None
 ) -> Callable[[Callable[..., Done]], Any]:
@@ -297,8 +315,10 @@ def command(
 
     def register(fn: Callable[..., Done]) -> Callable[..., Done]:
         signature = inspect.signature(fn)
-        params = list(signature.parameters.values())
+        params, configs = _with_config_options(list(signature.parameters.values()))
         names = _option_names(params, aliases or {})
+        for options in configs.values():
+            names.update(options.option_names())
         for param in params:
             # the help texts say their defaults in words; Click's "[default: x]" repeated them
             if isinstance(param.default, OptionInfo | ArgumentInfo):
@@ -319,6 +339,8 @@ def command(
             MODE.json = json_summary or _ROOT_OPTIONS["json"]
             MODE.debug = debug
             try:
+                for param_name, options in configs.items():
+                    kwargs[param_name] = options.build(kwargs)
                 done = fn(*args, **kwargs)
             except KeyboardInterrupt as err:
                 raise InterruptError() from err

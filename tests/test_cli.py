@@ -406,14 +406,17 @@ def test_ingest_failures_are_printed_once_and_not_counted_as_ingested(
 
 
 def test_export_formats_are_the_librarys():
-    from maniwav_cli.export import SHARDED, CameraCodec, ExportFormat
+    import typer.main
+    from maniwav_cli.app import _register, app
 
-    from maniwav_data.export import FORMATS, SHARDED_FORMATS
-    from maniwav_data.export.common import CAMERA_CODECS
+    from maniwav_data.config.export import CAMERA_CODECS
+    from maniwav_data.export import FORMATS
 
-    assert tuple(f.value for f in ExportFormat) == FORMATS
-    assert ", ".join(SHARDED_FORMATS) == SHARDED
-    assert tuple(c.value for c in CameraCodec) == CAMERA_CODECS
+    _register("export")
+    export = typer.main.get_command(app).commands["export"]  # type: ignore[attr-defined]
+    choices = {p.name: tuple(getattr(p.type, "choices", ())) for p in export.params}
+    assert choices["format"] == FORMATS
+    assert choices["camera_codec"] == CAMERA_CODECS
 
 
 def test_episodes_take_repeats_and_commas_in_every_command():

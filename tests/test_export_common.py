@@ -15,6 +15,7 @@ import maniwav_data.export.common as common
 from maniwav_data.errors import ConfigError, ExportError, WorkspaceError
 from maniwav_data.export import (
     ExportConfig,
+    McapConfig,
     block_starts,
     cut_blocks,
     export_workspace,
@@ -121,8 +122,8 @@ def test_plan_errors_name_the_problem(gen: Generated, tmp_path: Path):
         plan_of(gen.root, "parquet", tmp_path / "x", options=ExportConfig(samples_per_block=0))
     with pytest.raises(ConfigError, match="even"):
         plan_of(gen.root, "lerobot", tmp_path / "x", options=ExportConfig(image_size=225))
-    with pytest.raises(ConfigError, match="mcap_video"):
-        plan_of(gen.root, "mcap", tmp_path / "x", options=ExportConfig(mcap_video="av1"))
+    with pytest.raises(ConfigError, match=r"mcap\.video"):
+        plan_of(gen.root, "mcap", tmp_path / "x", options=ExportConfig(mcap=McapConfig(video="av1")))
     (tmp_path / "exists").mkdir()
     with pytest.raises(ExportError, match="--force") as err:
         plan_of(gen.root, "parquet", tmp_path / "exists")

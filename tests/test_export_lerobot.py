@@ -25,7 +25,7 @@ from _export_support import (
     truth_audio,
 )
 
-from maniwav_data.export import ExportConfig, export_workspace
+from maniwav_data.export import ExportConfig, LeRobotConfig, export_workspace
 from maniwav_data.export.common import square_request
 from maniwav_data.export.lerobot import CAMERA_KEY, declared_audio_rate, stats_frame_indices
 from maniwav_data.media.frames import iter_frames
@@ -155,10 +155,10 @@ def test_x264_runs_one_thread_unless_asked():
     """One x264 thread by default (the same bytes on any number of cores); 0 is automatic."""
     from maniwav_data.errors import ConfigError
 
-    assert ExportConfig().lerobot_x264_threads == 1
-    ExportConfig(lerobot_x264_threads=0).check()
-    with pytest.raises(ConfigError, match="lerobot_x264_threads must be >= 0"):
-        ExportConfig(lerobot_x264_threads=-1).check()
+    assert ExportConfig().lerobot.x264_threads == 1
+    ExportConfig(lerobot=LeRobotConfig(x264_threads=0)).check()
+    with pytest.raises(ConfigError, match=r"lerobot\.x264_threads must be >= 0"):
+        ExportConfig(lerobot=LeRobotConfig(x264_threads=-1)).check()
 
 
 def test_lerobots_sample_of_frames():
@@ -276,7 +276,7 @@ def test_audio_features_can_be_declared_for_lerobots_audio_branch(gen: Generated
         "lerobot",
         out,
         episodes=["1"],
-        options=ExportConfig(lerobot_audio_in_features=True),
+        options=ExportConfig(lerobot=LeRobotConfig(audio_in_features=True)),
     )
     info = json.loads((out / "meta/info.json").read_text())
     audio = {k: f for k, f in info["features"].items() if f["dtype"] == "audio"}

@@ -27,7 +27,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from maniwav_data.errors import ExportError
-from maniwav_data.export import ExportConfig, export_workspace
+from maniwav_data.export import ExportConfig, McapConfig, export_workspace
 from maniwav_data.export.mcap_export import recording_epoch_ns, rotvec_to_quaternion
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
@@ -201,7 +201,7 @@ def test_h264_video_is_annex_b_without_b_frames_and_decodes(gen: Generated, tmp_
         out,
         episodes=[gen.episodes[0].episode_id],
         latency=LATENCY_S,
-        options=ExportConfig(mcap_video="h264"),
+        options=ExportConfig(mcap=McapConfig(video="h264")),
     )
     path = out / f"{gen.episodes[0].episode_id}.mcap"  # a folder: one file per episode
     assert _doctor(path)["errors"] == 0
@@ -279,7 +279,7 @@ def test_telemetry_is_under_gpmf_with_the_cameras_units_or_none(fixtures_dir: Pa
     ingest([src], tmp_path / "ws", workers=1)
     split_workspace(tmp_path / "ws", "file")
     out = tmp_path / "hero7.mcap"
-    export_workspace(tmp_path / "ws", "mcap", out, options=ExportConfig(mcap_image_height=64))
+    export_workspace(tmp_path / "ws", "mcap", out, options=ExportConfig(mcap=McapConfig(image_height=64)))
     by_topic, *_ = _read(out)
     telemetry = {t for t in by_topic if not t.startswith(("/camera", "/audio", "/episode"))}
     assert telemetry and all(t.startswith("/gpmf/") for t in telemetry), telemetry

@@ -22,7 +22,7 @@ from _export_support import (
 )
 
 from maniwav_data.errors import ExportError
-from maniwav_data.export import ExportConfig, export_workspace
+from maniwav_data.export import ExportConfig, UmiZarrConfig, export_workspace
 from maniwav_data.export.umi_zarr import UMI_JPEG_KEYS, UMI_JPEGXL_KEYS, Jpeg, JpegXl
 from maniwav_data.store.schema import validate
 from maniwav_data.synth import read_frame_index
@@ -42,7 +42,7 @@ UMI_KEYS = {"imagecodecs_jpeg": UMI_JPEG_KEYS, "imagecodecs_jpegxl": UMI_JPEGXL_
 @pytest.fixture(scope="module", params=list(CODEC_OF))
 def exported(request: pytest.FixtureRequest, gen: Generated) -> tuple[Path, zarr.Group]:
     out = gen.root.parent / request.param
-    options = ExportConfig(camera_codec=CODEC_OF[request.param])
+    options = ExportConfig(umi_zarr=UmiZarrConfig(camera_codec=CODEC_OF[request.param]))
     summary = export_workspace(gen.root, "umi-zarr", out, latency=LATENCY_S, options=options)
     assert summary.output == out and summary.warnings == ()
     store = zarr.storage.ZipStore(out, mode="r") if out.name.endswith(".zip") else out
@@ -204,12 +204,12 @@ def test_the_zip_is_stored_and_its_codec_config_has_only_umis_keys(gen: Generate
 
 
 def test_the_default_camera_codec_is_jpeg_444_at_quality_97():
-    assert ExportConfig().camera_codec == "jpeg"
-    assert ExportConfig().camera_jpeg_quality == 97
+    assert ExportConfig().umi_zarr.camera_codec == "jpeg"
+    assert ExportConfig().umi_zarr.camera_jpeg_quality == 97
     with pytest.raises(Exception, match="camera_codec must be one of jpeg, jpegxl"):
-        ExportConfig(camera_codec="png").check()
+        ExportConfig(umi_zarr=UmiZarrConfig(camera_codec="png")).check()
     with pytest.raises(Exception, match="camera_jpeg_quality"):
-        ExportConfig(camera_jpeg_quality=0).check()
+        ExportConfig(umi_zarr=UmiZarrConfig(camera_jpeg_quality=0)).check()
 
 
 def test_jpeg_codec_round_trip_and_config_compatibility():

@@ -15,6 +15,7 @@ The layers, bottom up (a module may import its own layer and those listed for it
 * media (reading MP4s): base;
 * store (the workspace): base, media;
 * execution (the task pool): base;
+* config (the stages' settings, ``maniwav_data/config/``, read by the CLI at start-up): base;
 * the stages (ingest, calibrate, split, augment, export, report, tags, torch, deploy): base,
   media, store, execution, their own modules, and another stage only through its package
   (``maniwav_data.tags``, never ``maniwav_data.tags.plan``);
@@ -38,10 +39,16 @@ PACKAGE_DIR = PROJECT_ROOT / PACKAGE
 
 BASE = {f"{PACKAGE}.errors", f"{PACKAGE}.progress"}
 STAGES = ("ingest", "calibrate", "split", "augment", "export", "report", "tags", "torch", "deploy")
-LAYERS = ("media", "store", "execution")
+LAYERS = ("media", "store", "execution", "config")
 TOP_MODULES = {PACKAGE, f"{PACKAGE}.demo", f"{PACKAGE}.torch.demo"}
 # what each layer may import besides base and itself
-LAYER_MAY_IMPORT = {"base": (), "media": (), "store": ("media",), "execution": ()}
+LAYER_MAY_IMPORT = {
+    "base": (),
+    "media": (),
+    "store": ("media",),
+    "execution": (),
+    "config": (),
+}
 ROOT_FILES = {"__init__.py", "errors.py", "progress.py", "demo.py", "py.typed"}
 
 

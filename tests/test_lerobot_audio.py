@@ -24,7 +24,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from maniwav_data.export import ExportConfig, export_workspace  # noqa: E402
+from maniwav_data.export import ExportConfig, LeRobotConfig, export_workspace  # noqa: E402
 from maniwav_data.export.common import BLOCK_RULE  # noqa: E402
 from maniwav_data.torch import DatasetConfig, ManiwavDataset, SamplerConfig  # noqa: E402
 from maniwav_data.torch.demo import TrainingExportSpec, write_training_export  # noqa: E402
@@ -47,7 +47,7 @@ def exports(tmp_path_factory) -> tuple[Path, Path]:
         "lerobot",
         lerobot,
         latency=spec.latency_s,
-        options=ExportConfig(lerobot_audio_blocks=True),
+        options=ExportConfig(lerobot=LeRobotConfig(audio_blocks=True)),
     )
     return zarr, lerobot
 
@@ -99,7 +99,7 @@ def test_the_sharded_export_writes_the_same_files(exports: tuple[Path, Path]) ->
         "lerobot",
         sharded,
         latency=0.06,
-        options=ExportConfig(lerobot_audio_blocks=True),
+        options=ExportConfig(lerobot=LeRobotConfig(audio_blocks=True)),
         workers=2,
     )
     for rel in ("data/chunk-000/file-000.parquet", "meta/info.json", "meta/stats.json"):

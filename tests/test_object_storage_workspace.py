@@ -21,7 +21,7 @@ from maniwav_data.augment import AugmentConfig, augment_workspace, read_augmente
 from maniwav_data.augment.provenance import read_provenance
 from maniwav_data.calibrate.run import calibrate_latency
 from maniwav_data.errors import ConfigError, InputError, WorkspaceError
-from maniwav_data.export import ExportConfig, export_workspace
+from maniwav_data.export import ExportConfig, McapConfig, export_workspace
 from maniwav_data.ingest.run import ingest
 from maniwav_data.report import build_report
 from maniwav_data.split import split_workspace
@@ -308,7 +308,7 @@ def test_paths_given_on_object_storage_are_read_from_it_or_refused_in_one_line(
 
     # an MCAP export names the calibration it used, read from the bucket
     out = tmp_path / "mcap"
-    export_workspace(URL, "mcap", out, options=ExportConfig(mcap_image_height=48))
+    export_workspace(URL, "mcap", out, options=ExportConfig(mcap=McapConfig(image_height=48)))
     from mcap.reader import make_reader
 
     (first,) = sorted(out.glob("*.mcap"))[:1]

@@ -24,6 +24,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from maniwav_data.config.export import (
+    FORMATS,
+    SHARDED_FORMATS,
+    ExportConfig,
+    LeRobotConfig,
+    McapConfig,
+    UmiZarrConfig,
+)
 from maniwav_data.errors import ConfigError
 from maniwav_data.execution.executor import Executor, ExecutorConfig
 from maniwav_data.progress import ProgressCallback, no_progress
@@ -34,9 +42,6 @@ from maniwav_data.store.workspace import Workspace
 from .common import (
     BLOCK_RULE,
     COMMIT_KEYS,
-    FORMATS,
-    SHARDED_FORMATS,
-    ExportConfig,
     ExportEpisode,
     ExportPlan,
     ExportRequest,
@@ -56,6 +61,9 @@ __all__ = [
     "ExportPlan",
     "ExportRequest",
     "ExportSummary",
+    "LeRobotConfig",
+    "McapConfig",
+    "UmiZarrConfig",
     "block_starts",
     "build_plan",
     "cut_blocks",

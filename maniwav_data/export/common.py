@@ -28,6 +28,11 @@ from typing import Any
 import numpy as np
 
 from maniwav_data import __version__
+from maniwav_data.config.export import (
+    FORMATS,
+    SKIP_LOOP_FILTER_MIN_REDUCTION,
+    ExportConfig,
+)
 from maniwav_data.errors import ConfigError, ExportError, MediaError, WorkspaceError
 from maniwav_data.media.allocator import keep_large_blocks_mapped
 from maniwav_data.media.frames import FrameRequest, iter_frames
@@ -49,9 +54,6 @@ from maniwav_data.tags import TagReader
 
 from .ownership import EXPORT_INFO_FILE, check_replaceable
 
-FORMATS = ("umi-zarr", "lerobot", "mcap", "parquet")
-SHARDED_FORMATS = ("umi-zarr", "lerobot")
-"""Formats that can be written as parallel episode shards (:mod:`.sharded`)."""
 EXPORT_FORMAT_VERSION = 1
 COMMIT_KEYS: dict[str, tuple[str, ...]] = {
     "umi-zarr": (".zattrs", ".zmetadata", ".zgroup"),
@@ -75,145 +77,6 @@ DEFAULT_OUTPUTS = {
 AudioReader = Callable[[int, int], np.ndarray]
 """``read(start_sample, stop_sample) -> (stop - start, n_channels) float32``, zero-filled
 outside the recorded range."""
-
-
-SKIP_LOOP_FILTER_MIN_REDUCTION = 4
-"""The smallest centre-square-to-image-size ratio at which the automatic default skips the
-decoder's deblocking: its error drifts until the next keyframe and only a strong area
-reduction averages it away (measured: 49.0 dB worst frame at 9.05x, 38.4 dB at 2.1x)."""
-
-
-CAMERA_CODECS = ("jpeg", "jpegxl")
-
-
-@dataclass(frozen=True)
-class ExportConfig:
-    """Tuning of an export; the defaults are what UMI/ManiWAV training code expects.
-
-    Attributes:
-        samples_per_block: length of the per-frame audio blocks ``mic_0``/``mic_1`` (800
-            for ManiWAV compatibility).
-        image_size: side of the square centre-crop frames of umi-zarr and lerobot (pixels).
-        camera_codec: image codec of umi-zarr's ``camera0_rgb``: ``"jpeg"``
-            (``imagecodecs_jpeg``, 4:4:4) or ``"jpegxl"`` (``imagecodecs_jpegxl``, UMI's own
-            choice). Both open in UMI's and ManiWAV's readers (their ``register_codecs``
-            registers both ids). At 224 px JPEG costs ~0.35 ms a frame to encode and ~0.5 ms
-            to decode against ~4.3 ms and ~1.9 ms for JPEG XL level 99, at 0.6-1.6 dB lower
-            PSNR and ~17 % more bytes (measured on the real GoPro fixtures, docs/export.md):
-            the export keeps pace with decoding, and every training epoch decodes each
-            frame again.
-        camera_jpeg_quality: JPEG quality of ``camera0_rgb`` (1-100); 97 is ~45 dB on real
-            GoPro frames, within ~1 dB of JPEG XL level 99.
-        jpegxl_level: JPEG XL level of ``camera0_rgb`` with ``camera_codec="jpegxl"`` (99 as
-            UMI, lossy).
-        jpegxl_effort: JPEG XL encoder effort 1-9. 2 encodes a 224x224 frame in about 4 ms
-            (3-4: about 6 ms for ~0.4 dB more).
-        encode_threads: image encoder threads; 0 means one per core.
-        decode_threads: decoder threads of the 224 px frames of umi-zarr and lerobot: with
-            :attr:`decode_pieces`, that many single-threaded decoders (0: one per core, at
-            most :data:`~maniwav_data.media.frames.MAX_SEGMENT_DECODERS`); without, or for
-            the other formats, one FFmpeg decoder's frame threads (0: FFmpeg chooses).
-        decode_pieces: decode each episode's 224 px frames in keyframe-aligned pieces at
-            once (:attr:`FrameRequest.segment_decoders`): the same frames, but FFmpeg's
-            frame threads keep only about 1.6 of 2 cores busy on 2.7K H.264 (each waits on
-            the reference rows of the frame before), where independent pieces keep them all
-            busy (docs/export.md: the exports then keep pace with decoding alone). Each
-            decoder holds up to two pieces of at least
-            :data:`~maniwav_data.media.frames.SEGMENT_FRAMES` frames (18 MB each at 224 px).
-            False: one frame-threaded decoder, as before.
-        decode_skip_loop_filter: skip the in-loop deblocking filter when decoding the
-            square frames of umi-zarr and lerobot (:attr:`FrameRequest.skip_loop_filter`).
-            None (auto): skip it only where the area resize hides the difference, when the
-            source's centre square is at least :data:`SKIP_LOOP_FILTER_MIN_REDUCTION` times
-            the image size (a 2.7K GoPro frame to 224 px: about 20 % less decoding, worst
-            frame 49.0 dB from the exact decode; a 848x480 GoPro stream to 224 px, a 2.1x
-            reduction, would drift to 38.4 dB, so it is decoded exactly). True always skips
-            it, False always decodes exactly (docs/export.md).
-        batch_frames: frames decoded and written per step (bounds memory).
-        mcap_video: ``"jpeg"`` (foxglove.CompressedImage) or ``"h264"``
-            (foxglove.CompressedVideo, Annex B, no B-frames).
-        mcap_image_height: height of MCAP camera images (pixels), aspect ratio kept.
-        jpeg_quality: JPEG quality of MCAP images (1-100).
-        mcap_audio_block_samples: samples per foxglove.RawAudio message.
-        lerobot_fps: the integer fps LeRobot declares; None rounds the recording's rate.
-        lerobot_crf: x264 CRF of LeRobot videos (lower is better quality).
-        lerobot_gop: keyframe interval of LeRobot videos (frames); small keeps seeks cheap.
-        lerobot_x264_threads: libx264 threads of LeRobot videos; 0 lets x264 choose (one
-            per core and lookahead threads). 1 by default: at 224 px x264's own threads cost
-            ~35 % more CPU a frame (2.4 against 1.7 ms) while the export already runs the
-            encoder beside the decoding threads, and one thread makes the same bytes on
-            machines with any number of cores.
-        lerobot_audio_in_features: declare audio as ``dtype: audio`` features (LeRobot's
-            audio branch); off keeps ``meta/info.json`` loadable by lerobot 0.4.x.
-        lerobot_audio_blocks: also store each channel's per-frame blocks (the block rule,
-            ``samples_per_block`` samples) as a plain ``float32`` feature
-            ``observation.audio.mic_<k>``, which lerobot 0.4.x loads and windows with
-            ``delta_timestamps`` as it is.
-    """
-
-    samples_per_block: int = 800
-    image_size: int = 224
-    camera_codec: str = "jpeg"
-    camera_jpeg_quality: int = 97
-    jpegxl_level: int = 99
-    jpegxl_effort: int = 2
-    encode_threads: int = 0
-    decode_threads: int = 0
-    decode_pieces: bool = True
-    decode_skip_loop_filter: bool | None = None
-    batch_frames: int = 32
-    mcap_video: str = "jpeg"
-    mcap_image_height: int = 480
-    jpeg_quality: int = 90
-    mcap_audio_block_samples: int = 2400
-    lerobot_fps: int | None = None
-    lerobot_crf: int = 18
-    lerobot_gop: int = 4
-    lerobot_x264_threads: int = 1
-    lerobot_audio_in_features: bool = False
-    lerobot_audio_blocks: bool = False
-
-    def check(self) -> None:
-        """Raise :class:`ConfigError` for values out of range."""
-        if self.samples_per_block < 1:
-            raise ConfigError(f"samples_per_block must be >= 1, got {self.samples_per_block}")
-        if not 16 <= self.image_size <= 4096 or self.image_size % 2:
-            raise ConfigError(
-                f"image_size must be even and in 16..4096 pixels (H.264 4:2:0), got {self.image_size}"
-            )
-        if self.camera_codec not in CAMERA_CODECS:
-            raise ConfigError(
-                f"camera_codec must be one of {', '.join(CAMERA_CODECS)}, got {self.camera_codec!r}"
-            )
-        if not 1 <= self.camera_jpeg_quality <= 100:
-            raise ConfigError(
-                f"camera_jpeg_quality must be in 1..100, got {self.camera_jpeg_quality}"
-            )
-        if not 1 <= self.jpegxl_effort <= 9:
-            raise ConfigError(f"jpegxl_effort must be in 1..9, got {self.jpegxl_effort}")
-        if self.mcap_video not in ("jpeg", "h264"):
-            raise ConfigError(f"mcap_video must be jpeg or h264, got {self.mcap_video!r}")
-        if not 1 <= self.jpeg_quality <= 100:
-            raise ConfigError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality}")
-        if self.batch_frames < 1 or self.mcap_audio_block_samples < 1:
-            raise ConfigError("batch_frames and mcap_audio_block_samples must be >= 1")
-        if self.decode_threads < 0:
-            raise ConfigError(
-                f"decode_threads must be >= 0 (0: automatic), got {self.decode_threads}"
-            )
-        if self.lerobot_x264_threads < 0:
-            raise ConfigError(
-                f"lerobot_x264_threads must be >= 0 (0: automatic), got {self.lerobot_x264_threads}"
-            )
-        if self.lerobot_fps is not None and self.lerobot_fps < 1:
-            raise ConfigError(f"lerobot_fps must be >= 1, got {self.lerobot_fps}")
-
-    def skips_loop_filter(self, width: int, height: int) -> bool:
-        """Whether the square frames of a ``width`` x ``height`` source are decoded
-        without in-loop deblocking (:attr:`decode_skip_loop_filter`)."""
-        if self.decode_skip_loop_filter is not None:
-            return self.decode_skip_loop_filter
-        return min(width, height) >= SKIP_LOOP_FILTER_MIN_REDUCTION * self.image_size
 
 
 @dataclass(frozen=True)

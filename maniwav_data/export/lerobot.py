@@ -12,7 +12,7 @@ Layout (what lerobot 0.4.x reads with ``LeRobotDataset(repo_id, root=OUT)``)::
     audio/observation.audio.<channel>/chunk-000/file-NNN.wav   our extension (LeRobot's
                                           audio branch layout), float32 mono
 
-With ``ExportConfig.lerobot_audio_blocks`` the data rows also hold, per channel ``k``,
+With ``LeRobotConfig.audio_blocks`` the data rows also hold, per channel ``k``,
 ``observation.audio.mic_<k>``: ``(samples_per_block,) float32``, frame k's block by the
 block rule (what umi-zarr's ``data/mic_<k>`` holds), a plain feature that lerobot 0.4.x
 loads and windows with ``delta_timestamps`` (``info.json["maniwav"]["audio_blocks"]``
@@ -52,6 +52,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import soundfile as sf
 
+from maniwav_data.config.export import ExportConfig
 from maniwav_data.errors import ExportError, StorageError
 from maniwav_data.media.prefetch import prefetch
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
@@ -61,7 +62,6 @@ from .common import (
     BLOCK_RULE,
     EXPORT_INFO_FILE,
     AudioCursor,
-    ExportConfig,
     ExportEpisode,
     ExportPlan,
     episode_blocks,
@@ -101,7 +101,7 @@ def lerobot_fps(plan: ExportPlan) -> tuple[int, Fraction]:
             plan.workspace.root,
         )
     rate = rates.pop()
-    return plan.options.lerobot_fps or max(1, round(rate)), rate
+    return plan.options.lerobot.fps or max(1, round(rate)), rate
 
 
 def declared_audio_rate(sample_rate_hz: int, fps: int, frame_rate: Fraction) -> int:
@@ -175,15 +175,15 @@ def _video_stream(path: Path, size: int, fps: int, plan: ExportPlan) -> tuple[An
     stream.pix_fmt = "yuv420p"
     stream.time_base = Fraction(1, fps)
     stream.codec_context.options = x264_options(plan.options)
-    stream.codec_context.thread_count = plan.options.lerobot_x264_threads
+    stream.codec_context.thread_count = plan.options.lerobot.x264_threads
     return container, stream
 
 
 def x264_options(options: ExportConfig) -> dict[str, str]:
     """libx264 options of the LeRobot videos (also what bench_export.py measures)."""
     return {
-        "crf": str(options.lerobot_crf),
-        "g": str(options.lerobot_gop),
+        "crf": str(options.lerobot.crf),
+        "g": str(options.lerobot.gop),
         "bf": "0",
         # at 224 px, CRF 18 (bench_export.py's x264 table, docs/export.md, one thread):
         # superfast encodes in 0.75 against veryfast's 0.94 ms a frame at +0.3 dB for ~17 %
@@ -464,7 +464,7 @@ class _ImageStats:
 def block_keys(plan: ExportPlan) -> list[str]:
     """The per-frame block features (``lerobot_audio_blocks``), one per channel, named as
     umi-zarr's ``data/mic_<k>``; empty when the option is off."""
-    if not plan.options.lerobot_audio_blocks:
+    if not plan.options.lerobot.audio_blocks:
         return []
     return [f"observation.audio.mic_{k}" for k in range(len(plan.channel_names))]
 
@@ -870,7 +870,7 @@ class LeRobotAssembler:
             "audio_declared_sample_rate_hz": lay.audio_rate,
             "audio_capture_sample_rate_hz": plan.sample_rate_hz,
             "audio_features": lay.audio_features,
-            "audio_features_in_info_features": plan.options.lerobot_audio_in_features,
+            "audio_features_in_info_features": plan.options.lerobot.audio_in_features,
             "camera_key": CAMERA_KEY,
         }
         if lay.block_keys:
@@ -901,7 +901,7 @@ class LeRobotAssembler:
             "audio_path": AUDIO_PATH,
             "features": {
                 **lay.features,
-                **(lay.audio_features if plan.options.lerobot_audio_in_features else {}),
+                **(lay.audio_features if plan.options.lerobot.audio_in_features else {}),
             },
             "maniwav": details,
         }

@@ -10,7 +10,7 @@ small messages defined here.
 ======================  ==========================================================
 topic                   schema
 ======================  ==========================================================
-/camera                 foxglove.CompressedImage (JPEG), or with ``mcap_video="h264"``
+/camera                 foxglove.CompressedImage (JPEG), or with ``McapConfig(video="h264")``
                         /camera/h264: foxglove.CompressedVideo (H.264 Annex B, one
                         frame per message, SPS/PPS on keyframes, no B-frames)
 /audio/contact          foxglove.RawAudio, pcm-s16 mono blocks (the Audio panel plays it)
@@ -228,7 +228,7 @@ class _AudioMessages:
     def __init__(self, plan: ExportPlan, ep: ExportEpisode, clock: _Clock, prefix: str) -> None:
         self._plan, self._ep, self._clock = plan, ep, clock
         self._topics = [f"{prefix}/audio/{name}" for name in plan.channel_names]
-        self._block = plan.options.mcap_audio_block_samples
+        self._block = plan.options.mcap.audio_block_samples
         self._pos = ep.audio_start_sample
         self._cursor = AudioCursor(ep.read_audio)  # chunk-sized reads, not one per message
         self.topics = tuple(self._topics)
@@ -370,11 +370,11 @@ def _write_group(
     ep = group[0]
     options = plan.options
     times = ep.frame_time_s
-    width, height = _image_size(ep, options.mcap_image_height)
+    width, height = _image_size(ep, options.mcap.image_height)
     request = FrameRequest(size=(width, height), threads=options.decode_threads)
     h264 = (
         _H264(width, height, ep.recording.frame_rate, max(1, round(ep.recording.frame_rate)))
-        if options.mcap_video == "h264"
+        if options.mcap.video == "h264"
         else None
     )
     audio = [_AudioMessages(plan, ep, clock, "")] + [
@@ -407,7 +407,7 @@ def _write_group(
                         )
                     )
         else:
-            jpegs = list(pool.map(partial(_jpeg, quality=options.jpeg_quality), frames))
+            jpegs = list(pool.map(partial(_jpeg, quality=options.mcap.jpeg_quality), frames))
             for j, data in enumerate(jpegs):
                 ns = clock.ns(float(times[lo + j]))
                 msgs.append(
@@ -544,15 +544,15 @@ def export_mcap(plan: ExportPlan, progress: ProgressCallback = no_progress) -> d
     """
     files = _files(plan)
     single = single_file(plan.output)
-    camera_topic = "/camera/h264" if plan.options.mcap_video == "h264" else "/camera"
+    camera_topic = "/camera/h264" if plan.options.mcap.video == "h264" else "/camera"
     details: dict[str, Any] = {
         "layout": "one file" if single else "one file per episode",
         "files": list(files),
         "camera_topic": camera_topic,
         "telemetry_topics": "/gpmf/<FOURCC>",
-        "camera_format": plan.options.mcap_video,
-        "image_height": plan.options.mcap_image_height,
-        "audio_block_samples": plan.options.mcap_audio_block_samples,
+        "camera_format": plan.options.mcap.video,
+        "image_height": plan.options.mcap.image_height,
+        "audio_block_samples": plan.options.mcap.audio_block_samples,
         "log_time": "recording start_time_utc (UNIX ns, 0 when unknown) + video-clock time",
     }
     info = export_info(plan, details)

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from maniwav_data.config.export import SHARDED_FORMATS, ExportConfig
 from maniwav_data.errors import ConfigError, ExportError, ManiwavError, SchemaError
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
@@ -48,8 +49,6 @@ from maniwav_data.store.workspace import MANIFEST, Workspace
 from .common import (
     COMMIT_KEYS,
     DEFAULT_OUTPUTS,
-    SHARDED_FORMATS,
-    ExportConfig,
     ExportPlan,
     ExportRequest,
     build_plan,

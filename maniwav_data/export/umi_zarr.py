@@ -41,6 +41,7 @@ import numcodecs
 import numpy as np
 from numcodecs.abc import Codec
 
+from maniwav_data.config.export import ExportConfig
 from maniwav_data.execution.executor import default_workers
 from maniwav_data.media.prefetch import prefetch
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
@@ -49,7 +50,6 @@ from maniwav_data.store.atomic import atomic_path
 from .common import (
     BLOCK_RULE,
     AudioCursor,
-    ExportConfig,
     ExportEpisode,
     ExportPlan,
     cut_blocks,
@@ -237,9 +237,11 @@ class Jpeg(Codec):  # type: ignore[misc]
 def camera_codec(options: ExportConfig) -> Codec:
     """The numcodecs codec of ``camera0_rgb`` that ``options`` ask for (one encoder thread:
     frames are encoded in parallel by the export's pool)."""
-    if options.camera_codec == "jpeg":
-        return Jpeg(level=options.camera_jpeg_quality, subsampling="444")
-    return JpegXl(level=options.jpegxl_level, effort=options.jpegxl_effort, numthreads=1)
+    if options.umi_zarr.camera_codec == "jpeg":
+        return Jpeg(level=options.umi_zarr.camera_jpeg_quality, subsampling="444")
+    return JpegXl(
+        level=options.umi_zarr.jpegxl_level, effort=options.umi_zarr.jpegxl_effort, numthreads=1
+    )
 
 
 def register_codec() -> None:

@@ -281,6 +281,8 @@ def with_default(info: OptionInfo) -> str | None:
     if value == "" or value == []:
         return text  # an empty default is explained by the option's own words
     shown = value.value if hasattr(value, "value") else value
+    if isinstance(value, float):
+        shown = f"{value:g}"  # 12, not 12.0
     if value is True:
         shown = "on"
     return f"{text.rstrip()} Default: {shown}.".strip()

@@ -9,15 +9,17 @@ import typer
 from typer import _click as click
 from typer._types import TyperChoice
 
+from maniwav_data.config.calibrate import CHANNELS, AlignConfig, CalibrationConfig
 from maniwav_data.errors import ConfigError
 
-from .app import WORKSPACE_DEFAULT, Done, choice, command
+from .app import WORKSPACE_DEFAULT, Done, command
 from .executor_options import (
     executor_config,
     executor_option,
     scheduler_option,
     workers_option,
 )
+from .options import ConfigOptions, Flag
 from .output import log, result
 from .progress import progress_bar
 
@@ -36,10 +38,7 @@ def _ints(text: str | None, what: str, count: int | None = None) -> tuple[int, .
     return values
 
 
-# The library's names (calibrate.latency.CHANNELS, calibrate.align.METHODS), not
-# imported here: they load scipy (tests/test_cli_messages.py checks they agree).
-CHANNEL_NAMES = ("auto", "contact", "environment")
-ALIGN_METHODS = ("gcc-phat", "xcorr")
+CHANNEL_NAMES = ("auto", *CHANNELS)
 
 
 class _ChannelChoice(TyperChoice[str]):
@@ -66,8 +65,6 @@ class _ChannelChoice(TyperChoice[str]):
 def _channel(text: str) -> int | None:
     if text.lower() == "auto":
         return None
-    from maniwav_data.calibrate.latency import CHANNELS
-
     if text.isdigit():
         return int(text)
     if text.lower() in CHANNELS:
@@ -77,15 +74,37 @@ def _channel(text: str) -> int | None:
     )
 
 
+CALIBRATION_OPTIONS = ConfigOptions(
+    CalibrationConfig,
+    {
+        "channel": Flag(
+            "--channel",
+            parse=_channel,
+            click_type=_ChannelChoice(CHANNEL_NAMES, case_sensitive=False),
+        ),
+        "visual.roi": Flag("--roi", parse=lambda text: _ints(text, "--roi", 4)),
+        "image_latency_s": Flag("--image-latency"),
+        "max_abs_offset_s": Flag("--max-offset"),
+        "min_taps": Flag("--min-taps"),
+        "taps.threshold_db": Flag("--threshold-db"),
+    },
+)
+ALIGN_OPTIONS = ConfigOptions(
+    AlignConfig,
+    {
+        name: Flag(flag, lead="Alignment: ")
+        for name, flag in (
+            ("method", "--method"),
+            ("start_s", "--start"),
+            ("duration_s", "--duration"),
+            ("max_lag_s", "--max-lag"),
+        )
+    },
+)
+
+
 @command(
     "calibrate-latency",
-    aliases={
-        "max_abs_offset_s": "--max-offset",
-        "image_latency_s": "--image-latency",
-        "max_lag_s": "--max-lag",
-        "duration_s": "--duration",
-        "start_s": "--start",
-    },
     examples=[
         "maniwav calibrate-latency                    # ./workspace -> workspace/calibration.json",
         "maniwav calibrate-latency taps.MP4 --roi 800,400,600,600",
@@ -107,44 +126,17 @@ def calibrate_command(
         help="JSON to write. Default: WORKSPACE/calibration.json (alignment.json with --target), "
         "./calibration.json for an MP4. The PNG goes beside it.",
     ),
-    channel: str = typer.Option(
-        "auto",
-        "--channel",
-        click_type=_ChannelChoice(CHANNEL_NAMES, case_sensitive=False),
-        help="Audio channel with the taps: auto (try contact and environment, keep the one "
-        "that pairs with the video), contact (0), environment (1) or a number. Default: auto.",
-    ),
-    roi: str | None = typer.Option(
-        None,
-        "--roi",
-        help="Region of the frame to watch, X,Y,W,H in source pixels. Default: the whole frame.",
-    ),
+    config: CalibrationConfig = CALIBRATION_OPTIONS,  # type: ignore[assignment]
     contact_frames: str | None = typer.Option(
         None,
         "--contact-frames",
         help="Contact frame numbers given by hand, F,F,... (no video is decoded). Needs a single recording.",
-    ),
-    image_latency_s: float = typer.Option(
-        0.0,
-        "--image-latency",
-        help="Image latency of the deployment camera chain in seconds, added to the offset for audio_latency_s (the paper measured 0.17). Default: 0.",
     ),
     recording: list[str] = typer.Option(
         [],
         "--recording",
         "-r",
         help="Recording id to calibrate (repeatable). Default: every recording; those without taps are skipped.",
-    ),
-    max_offset_s: float = typer.Option(
-        0.4, "--max-offset", help="Largest |audio - video| offset searched, seconds. Default: 0.4."
-    ),
-    min_taps: int = typer.Option(
-        3, "--min-taps", help="Fewest paired taps for an estimate. Default: 3."
-    ),
-    threshold_db: float = typer.Option(
-        12.0,  # TapConfig.threshold_db, not imported here: it loads scipy (a test checks they agree)
-        "--threshold-db",
-        help="Event detection threshold above the noise floor, dB. Default: 12.",
     ),
     no_plot: bool = typer.Option(False, "--no-plot", help="Do not draw the PNG."),
     reference: str | None = typer.Option(
@@ -157,27 +149,7 @@ def calibrate_command(
         "--target",
         help="Audio-to-audio alignment: target REC[:CHANNEL] or FILE[:CHANNEL], whose lag behind the reference is measured.",
     ),
-    method: str = typer.Option(
-        "gcc-phat",
-        "--method",
-        click_type=choice(*ALIGN_METHODS),
-        help="Alignment: gcc-phat (whitened) or xcorr (plain). Default: gcc-phat.",
-    ),
-    start_s: float = typer.Option(
-        0.0,
-        "--start",
-        help="Alignment: start of the reference window, seconds from its first sample (0-86400). Default: 0.",
-    ),
-    duration_s: float = typer.Option(
-        60.0,
-        "--duration",
-        help="Alignment: length of the reference window, seconds (0.01-86400). Default: 60.",
-    ),
-    max_lag_s: float = typer.Option(
-        5.0,
-        "--max-lag",
-        help="Alignment: largest |lag| searched, seconds (0.01-86400; a file's whole length costs no more memory). Default: 5.",
-    ),
+    align: AlignConfig = ALIGN_OPTIONS,  # type: ignore[assignment]
     workers: int = workers_option("Parallel processes for several recordings"),
     executor: str = executor_option("per-recording tasks"),
     scheduler: str | None = scheduler_option(),
@@ -191,79 +163,16 @@ def calibrate_command(
     from there. With --reference/--target, measures the lag between two recordings' (or
     two channels') audio instead and writes alignment.json.
     """
-    from maniwav_data.calibrate.align import (
-        ALIGNMENT_FILE,
-        AlignConfig,
-        ChannelRef,
-        align_files,
-        align_recordings,
-        file_refs,
-        write_alignment,
-    )
-    from maniwav_data.calibrate.latency import CalibrationConfig, TapConfig, VisualConfig
-    from maniwav_data.calibrate.run import calibrate_latency, summary_line
-    from maniwav_data.store.location import Location
+    from maniwav_data.calibrate.run import calibrate_latency
     from maniwav_data.store.remote import as_path_or_url
 
     source = as_path_or_url(source_arg)
     output = as_path_or_url(output_arg) if output_arg is not None else None
     if (reference is None) != (target is None):
         raise ConfigError("--reference and --target go together")
-    config = CalibrationConfig(
-        channel=_channel(channel),
-        max_abs_offset_s=max_offset_s,
-        min_taps=min_taps,
-        image_latency_s=image_latency_s,
-        taps=TapConfig(threshold_db=threshold_db),
-        visual=VisualConfig(roi=_ints(roi, "--roi", 4)),  # type: ignore[arg-type]
-    )
     config.check()  # every number finite and in range before any work, in both modes
-    options = AlignConfig(
-        start_s=start_s, duration_s=duration_s, max_lag_s=max_lag_s, method=method
-    )
-    if min_taps < 1:
-        raise ConfigError(f"--min-taps must be at least 1, got {min_taps}")
     if reference is not None and target is not None:
-        files = file_refs(reference, target)
-        if files is not None:  # two plain audio files
-            ref, tgt = files
-            alignment = align_files(ref, tgt, options)
-            default_out: str | Path = Path(ALIGNMENT_FILE)
-        else:
-            ref = ChannelRef.parse(reference)
-            tgt = ChannelRef.parse(target)
-            alignment = align_recordings(source, ref, tgt, options)
-            default_out = Location(source).child(ALIGNMENT_FILE)
-        for warning in alignment.warnings:
-            log(f"warning: {warning}")
-        path = write_alignment(output or default_out, alignment)
-        res = alignment.result
-        # two audio files have no video clock: their offset is the lag itself
-        clocks = (
-            ""
-            if alignment.files
-            else f"video clocks differ by {1e3 * alignment.clock_offset_s:+.3f} ms; "
-        )
-        result(
-            f"{tgt.recording_id}:{tgt.channel} lags {ref.recording_id}:{ref.channel} by "
-            f"{res.lag_samples:+.2f} samples ({1e3 * res.lag_s:+.3f} ms at {res.sample_rate_hz} Hz); "
-            f"{clocks}peak ratio {res.peak_ratio:.2f} -> {path}"
-        )
-        return Done(
-            {
-                "mode": "alignment",
-                "path": str(path),
-                "reference": f"{ref.recording_id}:{ref.channel}",
-                "target": f"{tgt.recording_id}:{tgt.channel}",
-                "lag_samples": res.lag_samples,
-                "lag_s": res.lag_s,
-                "sample_rate_hz": res.sample_rate_hz,
-                "clock_offset_s": alignment.clock_offset_s,
-                "peak_ratio": res.peak_ratio if res.peak_ratio != float("inf") else None,
-                "search": alignment.search,
-                "warnings": list(alignment.warnings),
-            }
-        )
+        return _align(source, output, reference, target, align)
     run_on = executor_config(executor, workers, scheduler)
     with progress_bar("calibrate") as progress:
         run = calibrate_latency(
@@ -277,6 +186,79 @@ def calibrate_command(
             progress=progress,
             executor=run_on,
         )
+    return _report_calibration(run)
+
+
+def _align(
+    source: str | Path, output: str | Path | None, reference: str, target: str, align: AlignConfig
+) -> Done:
+    """``--reference``/``--target``: align two recordings' (or two files') audio."""
+    from maniwav_data.calibrate.align import (
+        ALIGNMENT_FILE,
+        ChannelRef,
+        align_files,
+        align_recordings,
+        file_refs,
+        write_alignment,
+    )
+    from maniwav_data.store.location import Location
+
+    files = file_refs(reference, target)
+    if files is not None:  # two plain audio files
+        ref, tgt = files
+        alignment = align_files(ref, tgt, align)
+        default_out: str | Path = Path(ALIGNMENT_FILE)
+    else:
+        ref, tgt = ChannelRef.parse(reference), ChannelRef.parse(target)
+        alignment = align_recordings(source, ref, tgt, align)
+        default_out = Location(source).child(ALIGNMENT_FILE)
+    for warning in alignment.warnings:
+        log(f"warning: {warning}")
+    path = write_alignment(output or default_out, alignment)
+    res = alignment.result
+    # two audio files have no video clock: their offset is the lag itself
+    clocks = (
+        ""
+        if alignment.files
+        else f"video clocks differ by {1e3 * alignment.clock_offset_s:+.3f} ms; "
+    )
+    result(
+        f"{tgt.recording_id}:{tgt.channel} lags {ref.recording_id}:{ref.channel} by "
+        f"{res.lag_samples:+.2f} samples ({1e3 * res.lag_s:+.3f} ms at {res.sample_rate_hz} Hz); "
+        f"{clocks}peak ratio {res.peak_ratio:.2f} -> {path}"
+    )
+    return Done(
+        {
+            "mode": "alignment",
+            "path": str(path),
+            "reference": f"{ref.recording_id}:{ref.channel}",
+            "target": f"{tgt.recording_id}:{tgt.channel}",
+            "lag_samples": res.lag_samples,
+            "lag_s": res.lag_s,
+            "sample_rate_hz": res.sample_rate_hz,
+            "clock_offset_s": alignment.clock_offset_s,
+            "peak_ratio": res.peak_ratio if res.peak_ratio != float("inf") else None,
+            "search": alignment.search,
+            "warnings": list(alignment.warnings),
+        }
+    )
+
+
+_RECORDING_KEYS = (
+    "recording_id",
+    "status",
+    "reason",
+    "channel",
+    "channel_choice",
+    "summary",  # events found, paired, used, dropped and why
+    "warning",
+)
+
+
+def _report_calibration(run: Any) -> Done:
+    """The summary of a tap calibration (a ``CalibrationResult``)."""
+    from maniwav_data.calibrate.run import summary_line
+
     e = run.estimate
     result(
         f"audio-video offset {1e3 * e.offset_s:+.1f} ms (audio later when positive), spread "
@@ -308,19 +290,7 @@ def calibrate_command(
             "audio_latency_s": run.audio_latency_s,
             "image_latency_s": run.image_latency_s,
             "recordings": [
-                {
-                    key: r.get(key)
-                    for key in (
-                        "recording_id",
-                        "status",
-                        "reason",
-                        "channel",
-                        "channel_choice",
-                        "summary",  # events found, paired, used, dropped and why
-                        "warning",
-                    )
-                }
-                for r in run.document["recordings"]
+                {key: r.get(key) for key in _RECORDING_KEYS} for r in run.document["recordings"]
             ],
         }
     )

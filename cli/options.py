@@ -39,6 +39,7 @@ class Flag:
             the option when it cannot); the option is then a string, None by default.
         help: the help, where the command words it otherwise than the field (it names
             other options); default: the field's.
+        lead: words put before the field's help (``"Alignment: "``).
         extra: more ``typer.Option`` arguments (``metavar``, ``click_type``).
     """
 
@@ -46,6 +47,7 @@ class Flag:
     words: Mapping[str, Any] | None = None
     parse: Callable[[str], Any] | None = None
     help: str | None = None
+    lead: str = ""
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     def __init__(
@@ -54,13 +56,20 @@ class Flag:
         words: Mapping[str, Any] | None = None,
         parse: Callable[[str], Any] | None = None,
         help: str | None = None,
+        lead: str = "",
         **extra: Any,
     ) -> None:
         object.__setattr__(self, "decls", decls)
         object.__setattr__(self, "words", words)
         object.__setattr__(self, "parse", parse)
         object.__setattr__(self, "help", help)
+        object.__setattr__(self, "lead", lead)
         object.__setattr__(self, "extra", extra)
+
+    def help_of(self, cls: type, name: str) -> str:
+        """The option's help: its own, or the field's after :attr:`lead`."""
+        text = self.help or help_of(cls, name)
+        return self.lead + text[:1].lower() + text[1:] if self.lead else text
 
     @property
     def param_name(self) -> str:
@@ -103,7 +112,10 @@ class ConfigOptions:
             elif (choices := choices_of(self.cls, name)) is not None:
                 kwargs.setdefault("click_type", TyperChoice(choices))
             info = typer.Option(
-                default, *flag.decls, help=flag.help or help_of(self.cls, name), **kwargs
+                default,
+                *flag.decls,
+                help=flag.help_of(self.cls, name),
+                **kwargs,
             )
             params.append(
                 inspect.Parameter(

@@ -604,13 +604,14 @@ def test_counts_read_as_english():
 
 
 def test_calibrate_threshold_default_is_the_detectors():
-    """cli/calibrate.py spells the default out (importing the detector would load scipy at
-    start-up); it must stay the library's."""
-    import inspect
-
-    from maniwav_cli.calibrate import calibrate_command
+    """The option is built from the detector's config field (maniwav_data.config)."""
+    import typer.main
+    from maniwav_cli.app import _register, app
 
     from maniwav_data.calibrate.latency import TapConfig
 
-    option = inspect.signature(calibrate_command).parameters["threshold_db"].default
-    assert option.default == TapConfig.threshold_db
+    _register("calibrate-latency")
+    group = typer.main.get_command(app)
+    command = group.commands["calibrate-latency"]  # type: ignore[attr-defined]
+    option = next(p for p in command.params if p.name == "threshold_db")
+    assert option.default == TapConfig.threshold_db == TapConfig().threshold_db

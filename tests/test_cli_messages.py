@@ -175,8 +175,7 @@ def test_the_cli_choices_are_the_librarys() -> None:
     assert listed(helps["augment"]["--clip"]) == get_args(ClipMode)
     assert listed(helps["augment"]["--noise-channels"]) == get_args(ChannelMode)
     assert listed(helps["augment"]["--executor"]) == EXECUTOR_KINDS
-    from maniwav_data.calibrate.align import METHODS
-    from maniwav_data.calibrate.latency import CHANNELS
+    from maniwav_data.config.calibrate import CHANNELS, METHODS
 
     calibrate = _options(maniwav("calibrate-latency", "--help").stdout)
     assert listed(calibrate["--method"]) == METHODS

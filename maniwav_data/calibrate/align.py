@@ -32,6 +32,7 @@ import scipy.fft
 import scipy.optimize
 
 from maniwav_data import __version__
+from maniwav_data.config.calibrate import METHODS, AlignConfig
 from maniwav_data.errors import CalibrationError, ConfigError, InputError
 from maniwav_data.store.location import parent_and_name
 from maniwav_data.store.schema import validate
@@ -41,7 +42,6 @@ from .streams import AudioStream, WorkspaceStream, envelope, open_file_stream
 
 ALIGNMENT_FILE = "alignment.json"
 FORMAT_VERSION = 1
-METHODS = ("gcc-phat", "xcorr")
 CHANNEL_NAMES = {"contact": 0, "environment": 1, "env": 1}
 
 
@@ -275,56 +275,6 @@ class RecordingAlignment:
             "search": self.search,
             "warnings": list(self.warnings),
         }
-
-
-@dataclass(frozen=True)
-class AlignConfig:
-    """How :func:`align_recordings` and :func:`align_files` search: the reference window
-    (``start_s`` .. ``start_s + duration_s`` from its first sample), the lags searched
-    (``max_lag_s`` either way), the correlation ``method`` and the clearness required of
-    its peak (``min_peak_ratio``). Checked on construction: every number finite and in
-    :data:`OPTION_RANGES` (a search narrower than 10 ms either way has no runner-up to
-    tell a peak from noise).
-
-    Raises:
-        ConfigError: naming the field out of range.
-    """
-
-    start_s: float = 0.0
-    duration_s: float = 60.0
-    max_lag_s: float = 5.0
-    method: str = "gcc-phat"
-    min_peak_ratio: float = 1.2
-
-    def __post_init__(self) -> None:
-        for name, (lo, hi) in OPTION_RANGES.items():
-            check_range(name, getattr(self, name), lo, hi, "s" if name.endswith("_s") else "")
-        if self.method not in METHODS:
-            raise ConfigError(
-                f"unknown alignment method {self.method!r}; use one of {', '.join(METHODS)}"
-            )
-
-
-DAY_S = 86400.0
-OPTION_RANGES = {
-    "start_s": (0.0, DAY_S),
-    "duration_s": (0.01, DAY_S),
-    "max_lag_s": (0.01, DAY_S),
-    "min_peak_ratio": (1.0, 1e6),
-}
-
-
-def check_range(name: str, value: float, lo: float, hi: float, unit: str = "") -> None:
-    """Refuse a value that is not a finite number in ``[lo, hi]``, naming it.
-
-    Raises:
-        ConfigError: ``"max_lag_s must be a number from 0.01 to 86400 s, got inf"``.
-    """
-    if isinstance(value, bool) or not isinstance(value, int | float) or not lo <= value <= hi:
-        raise ConfigError(
-            f"{name} must be a number from {lo:g} to {hi:g}{' ' + unit if unit else ''}, "
-            f"got {value!r}"
-        )
 
 
 # The search at the full rate correlates the reference window with the target range in

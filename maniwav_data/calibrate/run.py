@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from maniwav_data import __version__
+from maniwav_data.config.calibrate import CHANNELS
 from maniwav_data.errors import (
     CalibrationError,
     ConfigError,
@@ -39,7 +40,6 @@ from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import MANIFEST, Workspace
 
 from .latency import (
-    CHANNELS,
     CalibrationConfig,
     OffsetEstimate,
     TapPair,

@@ -342,7 +342,8 @@ def command(
             MODE.debug = debug
             try:
                 for param_name, options in configs.items():
-                    kwargs[param_name] = options.build(kwargs)
+                    build = options.pop if options.deferred else options.build
+                    kwargs[param_name] = build(kwargs)
                 done = fn(*args, **kwargs)
             except KeyboardInterrupt as err:
                 raise InterruptError() from err

@@ -4,18 +4,21 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import typer
 
+from maniwav_data.config.augment import AugmentConfig, NoiseReduceConfig
 from maniwav_data.errors import ConfigError, InputError
 
-from .app import Done, choice, command, episodes_option, split_list, workspace_argument
+from .app import Done, command, episodes_option, split_list, workspace_argument
 from .executor_options import (
     executor_config,
     executor_option,
     scheduler_option,
     workers_option,
 )
+from .options import Builder, ConfigOptions, Flag, config_option
 from .output import error, log, plural, result
 from .paths import local_path
 from .progress import progress_bar
@@ -35,9 +38,48 @@ def _strs(values: list[str] | str | None) -> tuple[str, ...] | None:
     return tuple(items) if items else None
 
 
+def _local(option: str) -> Any:
+    return lambda text: local_path(text, option)
+
+
+AUGMENT_OPTIONS = ConfigOptions(
+    AugmentConfig,
+    {
+        "esc50": Flag("--esc50", parse=_local("--esc50")),
+        "esc50_filter.categories": Flag("--esc50-categories", parse=_strs),
+        "esc50_filter.targets": Flag(
+            "--esc50-targets", parse=lambda text: _ints(text, "--esc50-targets")
+        ),
+        "esc50_filter.folds": Flag(
+            "--esc50-folds", parse=lambda text: _ints(text, "--esc50-folds")
+        ),
+        "esc50_filter.esc10": Flag("--esc10/--no-esc10"),
+        "robot_noise": Flag("--robot-noise", parse=_local("--robot-noise")),
+        "mix.p_background": Flag("--p-background"),
+        "mix.p_robot": Flag("--p-robot"),
+        "mix.level": Flag("--level"),
+        "mix.snr_db_min": Flag("--snr-db-min"),
+        "mix.snr_db_max": Flag("--snr-db-max"),
+        "level_reference": Flag("--level-reference"),
+        "mix.clip": Flag("--clip"),
+        "copies": Flag("--copies", "-k"),
+        "seed": Flag("--seed"),
+        # 0 is whole episodes; the library refuses < 0 and NaN
+        "window_s": Flag("--window-s", type=float, parse=lambda s: None if s == 0 else s),
+        "mix_channels": Flag(
+            "--mix-channels", parse=lambda text: _ints(text, "--mix-channels") or (0,)
+        ),
+        "channel_mode": Flag("--noise-channels"),
+        "trim_silence": Flag("--trim-silence/--no-trim-silence"),
+        "baselines.mask_below_hz": Flag("--mask-below-hz"),
+    },
+    deferred=True,  # AugmentConfig checks that there is something to do: --noise-reduce too
+)
+
+
 @command(
     "augment",
-    aliases={"prop_decrease": "--noise-reduce-prop", "channel_mode": "--noise-channels"},
+    aliases={"prop_decrease": "--noise-reduce-prop"},
     examples=[
         "maniwav augment --esc50 ESC-50-master     # ./workspace, background noise",
         "maniwav augment ws --esc50 ESC-50-master --esc50-folds 1,2,3,4 -k 3 --seed 7",
@@ -47,116 +89,19 @@ def _strs(values: list[str] | str | None) -> tuple[str, ...] | None:
 )
 def augment_command(
     workspace: str = workspace_argument("after maniwav split"),
-    esc50_arg: str | None = typer.Option(
-        None,
-        "--esc50",
-        help="ESC-50 folder (audio/*.wav + meta/esc50.csv) for background noise. Default: none.",
-    ),
-    esc50_categories: str | None = typer.Option(
-        None,
-        "--esc50-categories",
-        help="Comma-separated ESC-50 categories to use, e.g. dog,rain. Default: all.",
-    ),
-    esc50_targets: str | None = typer.Option(
-        None, "--esc50-targets", help="Comma-separated ESC-50 target numbers (0-49). Default: all."
-    ),
-    esc50_folds: str | None = typer.Option(
-        None,
-        "--esc50-folds",
-        help="Comma-separated ESC-50 folds (1-5), e.g. 1,2,3,4 to hold fold 5 out. Default: all.",
-    ),
-    esc10: bool | None = typer.Option(
-        None,
-        "--esc10/--no-esc10",
-        help="Only the ESC-10 subset / only clips outside it. Default: both.",
-    ),
-    robot_noise_arg: str | None = typer.Option(
-        None,
-        "--robot-noise",
-        help="Folder of robot-motor noise (wav/flac/ogg/mp3, searched recursively). Default: none.",
-    ),
-    p_background: float = typer.Option(
-        0.5, "--p-background", help="Probability (0-1) of background noise per window. Default 0.5."
-    ),
-    p_robot: float = typer.Option(
-        0.5, "--p-robot", help="Probability (0-1) of robot noise per window. Default 0.5."
-    ),
-    level: str = typer.Option(
-        "same-scale",
-        "--level",
-        click_type=choice("same-scale", "snr"),
-        help="Noise level: same-scale (RMS-matched, 0 dB SNR) or snr (drawn from the SNR range). Default same-scale.",
-    ),
-    snr_db_min: float = typer.Option(
-        0.0, "--snr-db-min", help="Lowest SNR (dB) in --level snr. Default 0."
-    ),
-    snr_db_max: float = typer.Option(
-        20.0, "--snr-db-max", help="Highest SNR (dB) in --level snr. Default 20."
-    ),
-    level_reference: str = typer.Option(
-        "window",
-        "--level-reference",
-        click_type=choice("window", "episode", "dataset"),
-        help="What the noise level is matched to: window, episode or dataset RMS. Default window.",
-    ),
-    clip: str = typer.Option(
-        "scale",
-        "--clip",
-        click_type=choice("scale", "clip", "none"),
-        help="Sums beyond full scale: scale the window down, clip hard, or none. Default scale.",
-    ),
-    copies: int = typer.Option(
-        1, "--copies", "-k", help="Augmented variants per episode. Default 1."
-    ),
-    seed: int = typer.Option(
-        0, "--seed", help="Seed (non-negative integer) of every draw. Default 0."
-    ),
-    window_s: float = typer.Option(
-        2.0,
-        "--window-s",
-        help="Window length in seconds, each mixed independently; 0 = whole episodes. Default 2.0 s.",
-    ),
-    mix_channels: str = typer.Option(
-        "0",
-        "--mix-channels",
-        help="Comma-separated workspace audio channels to mix (0 = contact mic). Default 0.",
-    ),
-    noise_channels: str = typer.Option(
-        "mono",
-        "--noise-channels",
-        click_type=choice("mono", "keep"),
-        help="Noise files as mono, or keep their channels (channel j gets j mod n). Default mono.",
-    ),
-    trim_silence: bool = typer.Option(
-        True,
-        "--trim-silence/--no-trim-silence",
-        help="Trim digital silence at the ends of noise files. Default on.",
-    ),
-    mask_below_hz: float | None = typer.Option(
-        None,
-        "--mask-below-hz",
-        help="Baseline: remove all content below this frequency (Hz; the paper used 500). Default off.",
-    ),
+    config: Builder = AUGMENT_OPTIONS,  # type: ignore[assignment]
     noise_reduce: bool = typer.Option(
         False,
         "--noise-reduce",
         help="Baseline: non-stationary spectral-gating noise reduction (noisereduce). Default off.",
     ),
-    noise_reduce_prop: float = typer.Option(
-        1.0,
-        "--noise-reduce-prop",
-        help="Proportion (0-1) of the noise removed by --noise-reduce. Default 1.0.",
+    noise_reduce_prop: float = config_option(
+        NoiseReduceConfig, "prop_decrease", "--noise-reduce-prop"
     ),
     episodes: list[str] | None = episodes_option("to augment"),
-    cache_dir_arg: str | None = typer.Option(
-        None,
-        "--cache-dir",
-        help="Cache of decoded, resampled noise. Default $MANIWAV_CACHE_DIR or ~/.cache/maniwav-data.",
-    ),
+    cache_dir_arg: str | None = config_option(AugmentConfig, "cache_dir", "--cache-dir"),
     workers: int = workers_option(),
-    force: bool = typer.Option(
-        False, "--force", help="Replace an existing WORKSPACE/augment/ folder."
-    ),
+    force: bool = config_option(AugmentConfig, "force", "--force"),
     executor: str = executor_option("episode tasks"),
     scheduler: str | None = scheduler_option(),
 ) -> Done:
@@ -165,72 +110,39 @@ def augment_command(
     provenance table that rebuilds every sample exactly. The paper's baselines (noise
     masking, noise reduction) can be applied instead of or after the noise.
     """
-    from maniwav_data.augment import (
-        AugmentConfig,
-        BaselineConfig,
-        Esc50Filter,
-        MixConfig,
-        NoiseReduceConfig,
-        augment_workspace,
-    )
+    from maniwav_data.augment import augment_workspace
     from maniwav_data.store.remote import as_path_or_url
 
-    esc50 = local_path(esc50_arg, "--esc50")
-    robot_noise = local_path(robot_noise_arg, "--robot-noise")
-    cache_dir = local_path(cache_dir_arg, "--cache-dir")
-    config = AugmentConfig(
-        esc50=esc50,
-        esc50_filter=Esc50Filter(
-            categories=_strs(esc50_categories),
-            targets=_ints(esc50_targets, "--esc50-targets"),
-            folds=_ints(esc50_folds, "--esc50-folds"),
-            esc10=esc10,
-        ),
-        robot_noise=robot_noise,
-        mix=MixConfig(
-            p_background=p_background,
-            p_robot=p_robot,
-            level=level,  # type: ignore[arg-type]  # validated by MixConfig
-            snr_db_min=snr_db_min,
-            snr_db_max=snr_db_max,
-            clip=clip,  # type: ignore[arg-type]
-        ),
-        baselines=BaselineConfig(
-            mask_below_hz=mask_below_hz,
-            noise_reduce=NoiseReduceConfig(prop_decrease=noise_reduce_prop)
-            if noise_reduce
-            else None,
-        ),
-        copies=copies,
-        seed=seed,
-        window_s=None if window_s == 0 else window_s,  # the library refuses < 0 and NaN
-        mix_channels=_ints(mix_channels, "--mix-channels") or (0,),
-        level_reference=level_reference,  # type: ignore[arg-type]
-        channel_mode=noise_channels,  # type: ignore[arg-type]
-        trim_silence=trim_silence,
+    run_on = executor_config(executor, workers, scheduler)
+    reduce = NoiseReduceConfig(prop_decrease=noise_reduce_prop) if noise_reduce else None
+    built: AugmentConfig = config(
+        **{"baselines.noise_reduce": reduce},
         episodes=_strs(episodes),
-        cache_dir=cache_dir,
+        cache_dir=local_path(cache_dir_arg, "--cache-dir"),
         force=force,
     )
-    run_on = executor_config(executor, workers, scheduler)
-    ws = as_path_or_url(workspace)
     # the banks resolve their own folders for workers; this keeps the noise folders that
     # augment/ records absolute for a run on workers, as they were
     if run_on is not None:
-        config = replace(
-            config,
-            esc50=esc50.resolve() if esc50 else None,
-            robot_noise=robot_noise.resolve() if robot_noise else None,
+        built = replace(
+            built,
+            esc50=built.esc50.resolve() if built.esc50 else None,
+            robot_noise=built.robot_noise.resolve() if built.robot_noise else None,
         )
     # the summary lists the failures, so the bar does not print them as well
     with progress_bar("augment", show_messages=False) as progress:
         summary = augment_workspace(
-            ws,
-            config,
+            as_path_or_url(workspace),
+            built,
             workers=workers or None,
             progress=progress,
             executor=run_on,
         )
+    return _report_augment(summary, workspace)
+
+
+def _report_augment(summary: Any, workspace: str) -> Done:
+    """The summary of an ``AugmentSummary``; failed episodes make the run fail."""
     n = summary.windows * summary.copies
     result(
         f"{plural(summary.episodes, 'episode')} x {plural(summary.copies, 'copy')} "

@@ -19,6 +19,7 @@ import inspect
 import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import typer
@@ -35,8 +36,10 @@ class Flag:
         decls: the option's names (``"--workers", "-j"``).
         words: the words the option takes, each standing for a field value
             (``{"auto": None, "fast": True}``); the default is the word of the field's default.
-        parse: turns the option's text into the field's value (a ``ConfigError`` naming
-            the option when it cannot); the option is then a string, None by default.
+        parse: turns the option's value into the field's (a ``ConfigError`` naming the
+            option when it cannot); the option is then a string (the field's default
+            written out: ``0,1``), or of ``type``.
+        type: the option's type where ``parse`` takes other than a string.
         help: the help, where the command words it otherwise than the field (it names
             other options); default: the field's.
         lead: words put before the field's help (``"Alignment: "``).
@@ -48,6 +51,7 @@ class Flag:
     parse: Callable[[str], Any] | None = None
     help: str | None = None
     lead: str = ""
+    type: Any = None
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     def __init__(
@@ -57,6 +61,7 @@ class Flag:
         parse: Callable[[str], Any] | None = None,
         help: str | None = None,
         lead: str = "",
+        type: Any = None,
         **extra: Any,
     ) -> None:
         object.__setattr__(self, "decls", decls)
@@ -64,6 +69,7 @@ class Flag:
         object.__setattr__(self, "parse", parse)
         object.__setattr__(self, "help", help)
         object.__setattr__(self, "lead", lead)
+        object.__setattr__(self, "type", type)
         object.__setattr__(self, "extra", extra)
 
     def help_of(self, cls: type, name: str) -> str:
@@ -74,8 +80,12 @@ class Flag:
     @property
     def param_name(self) -> str:
         """The Python name of the command's parameter, from the long flag."""
-        long = next(d for d in self.decls if d.startswith("--"))
-        return long[2:].replace("-", "_")
+        return self.long[2:].replace("-", "_")
+
+    @property
+    def long(self) -> str:
+        """The long flag (``--trim-silence`` of ``--trim-silence/--no-trim-silence``)."""
+        return next(d for d in self.decls if d.startswith("--")).split("/")[0]
 
 
 def _field_type(cls: type, name: str) -> Any:
@@ -92,10 +102,12 @@ def _word_of(words: Mapping[str, Any], value: Any) -> str:
 @dataclass(frozen=True)
 class ConfigOptions:
     """The options of one config class: ``{field name (dotted into a nested config):
-    Flag}``, in the order they are listed in ``--help``."""
+    Flag}``, in the order they are listed in ``--help``. ``deferred``: the command gets a
+    :class:`Builder` instead of the config."""
 
     cls: type
     flags: Mapping[str, Flag]
+    deferred: bool = False
 
     def parameters(self, kind: Any = inspect.Parameter.KEYWORD_ONLY) -> list[inspect.Parameter]:
         """One parameter (of ``kind``) a field, with the field's default and help."""
@@ -107,8 +119,10 @@ class ConfigOptions:
             if flag.words is not None:
                 annotation, default = str, _word_of(flag.words, default)
                 kwargs.setdefault("click_type", TyperChoice(tuple(flag.words)))
+            elif flag.parse is not None and flag.type is not None:
+                annotation = flag.type
             elif flag.parse is not None:
-                annotation, default = str | None, None
+                annotation, default = str | None, _as_text(default)
             elif (choices := choices_of(self.cls, name)) is not None:
                 kwargs.setdefault("click_type", TyperChoice(choices))
             info = typer.Option(
@@ -128,23 +142,56 @@ class ConfigOptions:
         return params
 
     def option_names(self) -> dict[str, str]:
-        """``{field name: "--flag"}``, for naming the option in a library message."""
-        return {name: flag.decls[0] for name, flag in self.flags.items() if "_" in name}
+        """``{field name: "--flag"}``, for naming the option in a library message (which
+        names a nested field by its own name or dotted: ``threshold_db``, ``mcap.video``)."""
+        names: dict[str, str] = {}
+        for name, flag in self.flags.items():
+            for key in (name, name.rpartition(".")[2]):
+                if "_" in key or "." in key:
+                    names.setdefault(key, flag.long)
+        return names
 
-    def build(self, values: dict[str, Any]) -> Any:
-        """The config from the parsed options (popped from ``values``); the fields no
-        option names keep their defaults."""
+    def build(self, values: dict[str, Any], **fixed: Any) -> Any:
+        """The config from the parsed options (popped from ``values``) and the ``fixed``
+        fields the command sets itself; the fields no option names keep their defaults."""
         given: dict[str, Any] = {}
         for name, flag in self.flags.items():
             value = values.pop(flag.param_name)
             if flag.words is not None:
                 value = flag.words[value]
             elif flag.parse is not None:
-                value = None if value is None else flag.parse(value)
                 if value is None:
                     continue  # not given: the field's default
+                value = flag.parse(value)
             given[name] = value
-        return _construct(self.cls, given)
+        return _construct(self.cls, {**given, **fixed})
+
+    def pop(self, values: dict[str, Any]) -> Builder:
+        """The options' values (popped from ``values``), to build the config with fields
+        only the command knows (``deferred``)."""
+        mine = {flag.param_name: values.pop(flag.param_name) for flag in self.flags.values()}
+        return Builder(self, mine)
+
+
+@dataclass(frozen=True)
+class Builder:
+    """What a command with a ``deferred`` :class:`ConfigOptions` gets: call it with the
+    fields it sets itself to build the config (whose checks may need them all)."""
+
+    options: ConfigOptions
+    values: dict[str, Any]
+
+    def __call__(self, **fixed: Any) -> Any:
+        return self.options.build(dict(self.values), **fixed)
+
+
+def _as_text(default: Any) -> str | None:
+    """A field's default as the option text that parses back to it (``(0, 1)``: ``0,1``)."""
+    if default is None:
+        return None
+    if isinstance(default, tuple | list):
+        return ",".join(map(str, default))
+    return str(default)
 
 
 def _construct(cls: type, given: dict[str, Any]) -> Any:
@@ -162,3 +209,13 @@ def _construct(cls: type, given: dict[str, Any]) -> Any:
         assert isinstance(factory, type) and dataclasses.is_dataclass(factory)
         top[head] = _construct(factory, values)
     return cls(**top)
+
+
+def config_option(cls: type, name: str, *decls: str, **kwargs: Any) -> Any:
+    """One ``typer.Option`` with the default and help of the field ``name`` of ``cls``,
+    for an option the command passes on itself (``--force``, ``--cache-dir``)."""
+    kwargs.setdefault("help", help_of(cls, name))
+    default = default_of(cls, name)
+    if isinstance(default, Path):  # pragma: no cover - no such default today
+        default = str(default)
+    return typer.Option(default, *decls, **kwargs)

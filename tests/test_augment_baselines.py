@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from maniwav_data.augment import BaselineConfig, NoiseReduceConfig, mask_below_hz, reduce_noise
+from maniwav_data.augment import (
+    BaselineConfig,
+    NoiseReduceConfig,
+    apply_baselines,
+    mask_below_hz,
+    reduce_noise,
+)
 from maniwav_data.errors import ConfigError, InputError
 
 RATE = 48_000
@@ -90,7 +96,7 @@ def test_baseline_config_applies_noise_reduction_then_masking(tap: np.ndarray):
     x = np.resize(tap, RATE).astype(np.float32)
     cfg = BaselineConfig(mask_below_hz=500.0, noise_reduce=NoiseReduceConfig(prop_decrease=0.5))
     expected = mask_below_hz(reduce_noise(x, RATE, cfg.noise_reduce), RATE, 500.0)
-    assert cfg(x, RATE).tobytes() == expected.tobytes()
+    assert apply_baselines(cfg, x, RATE).tobytes() == expected.tobytes()
     assert BaselineConfig.from_dict(cfg.describe()) == cfg
     assert BaselineConfig().is_identity and not cfg.is_identity
     with pytest.raises(ConfigError):

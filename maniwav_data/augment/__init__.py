@@ -12,7 +12,13 @@ Offline: :func:`augment_workspace` writes variants to ``WORKSPACE/augment/``;
 re-creates one from provenance alone. See docs/augment.md.
 """
 
-from .baselines import BaselineConfig, NoiseReduceConfig, mask_below_hz, reduce_noise
+from .baselines import (
+    BaselineConfig,
+    NoiseReduceConfig,
+    apply_baselines,
+    mask_below_hz,
+    reduce_noise,
+)
 from .mixer import MixConfig, MixKey, MixRecord, NoiseMixer, SourceDraw, rebuild, rms
 from .noise_bank import (
     Esc50Filter,
@@ -43,6 +49,7 @@ __all__ = [
     "NoiseReduceConfig",
     "RobotBankSummary",
     "SourceDraw",
+    "apply_baselines",
     "augment_episode",
     "augment_workspace",
     "build_robot_bank",

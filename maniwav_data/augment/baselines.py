@@ -12,11 +12,9 @@ policy for each ablation. :class:`BaselineConfig` bundles them as one callable.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from typing import Any
-
 import numpy as np
 
+from maniwav_data.config.augment import BaselineConfig, NoiseReduceConfig
 from maniwav_data.errors import ConfigError, InputError
 
 from .mixer import as_2d_float
@@ -69,32 +67,6 @@ def mask_below_hz(
     return out[:, 0] if np.ndim(audio) == 1 else out
 
 
-@dataclass(frozen=True)
-class NoiseReduceConfig:
-    """Parameters of ``noisereduce.reduce_noise`` (its defaults; non-stationary as in the paper).
-
-    Attributes:
-        stationary: stationary gating instead of the paper's non-stationary one.
-        prop_decrease: how much of the noise to remove, 0..1.
-        time_constant_s: the non-stationary noise floor's time constant.
-        freq_mask_smooth_hz, time_mask_smooth_ms: smoothing of the gating mask.
-        n_fft: STFT size in samples.
-    """
-
-    stationary: bool = False
-    prop_decrease: float = 1.0
-    time_constant_s: float = 2.0
-    freq_mask_smooth_hz: float = 500.0
-    time_mask_smooth_ms: float = 50.0
-    n_fft: int = 1024
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.prop_decrease <= 1.0:
-            raise ConfigError(f"prop_decrease must be in [0, 1], got {self.prop_decrease}")
-        if self.time_constant_s <= 0 or self.n_fft < 16:
-            raise ConfigError("time_constant_s must be positive and n_fft at least 16")
-
-
 def reduce_noise(
     audio: np.ndarray, sample_rate_hz: int, config: NoiseReduceConfig | None = None
 ) -> np.ndarray:
@@ -133,42 +105,12 @@ def reduce_noise(
     return out[:, 0] if np.ndim(audio) == 1 else out
 
 
-@dataclass(frozen=True)
-class BaselineConfig:
-    """Which baselines to apply after mixing: noise reduction first, then masking.
-
-    Attributes:
-        mask_below_hz: cutoff of :func:`mask_below_hz`, ``None`` for no masking.
-        noise_reduce: parameters of :func:`reduce_noise`, ``None`` for none.
-    """
-
-    mask_below_hz: float | None = None
-    noise_reduce: NoiseReduceConfig | None = None
-
-    @property
-    def is_identity(self) -> bool:
-        return self.mask_below_hz is None and self.noise_reduce is None
-
-    def __call__(self, audio: np.ndarray, sample_rate_hz: int) -> np.ndarray:
-        """Apply the configured baselines: ``(n,)``/``(n, c)`` in, float32 of that shape out."""
-        out = np.asarray(audio, dtype=np.float32)
-        if self.noise_reduce is not None:
-            out = reduce_noise(out, sample_rate_hz, self.noise_reduce)
-        if self.mask_below_hz is not None:
-            out = mask_below_hz(out, sample_rate_hz, self.mask_below_hz)
-        return out
-
-    def describe(self) -> dict[str, Any]:
-        return {
-            "mask_below_hz": self.mask_below_hz,
-            "noise_reduce": asdict(self.noise_reduce) if self.noise_reduce else None,
-        }
-
-    @classmethod
-    def from_dict(cls, doc: dict[str, Any] | None) -> BaselineConfig:
-        doc = doc or {}
-        nr = doc.get("noise_reduce")
-        return cls(
-            mask_below_hz=doc.get("mask_below_hz"),
-            noise_reduce=NoiseReduceConfig(**nr) if nr else None,
-        )
+def apply_baselines(config: BaselineConfig, audio: np.ndarray, sample_rate_hz: int) -> np.ndarray:
+    """Apply ``config``'s baselines, noise reduction first, then masking: ``(n,)``/``(n, c)``
+    in, float32 of that shape out."""
+    out = np.asarray(audio, dtype=np.float32)
+    if config.noise_reduce is not None:
+        out = reduce_noise(out, sample_rate_hz, config.noise_reduce)
+    if config.mask_below_hz is not None:
+        out = mask_below_hz(out, sample_rate_hz, config.mask_below_hz)
+    return out

@@ -29,64 +29,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
+from maniwav_data.config.augment import MixConfig
 from maniwav_data.errors import ConfigError, InputError, SchemaError
 
 from .noise_bank import NoiseBank
 
-LevelMode = Literal["same-scale", "snr"]
-ClipMode = Literal["scale", "clip", "none"]
 SOURCES = ("background", "robot")
 _DRAWS_PER_SOURCE = 4
 # RMS below this (about -160 dBFS) is treated as silence: no level can be matched to it.
 _RMS_FLOOR = 1e-8
-
-
-@dataclass(frozen=True)
-class MixConfig:
-    """How noise is mixed.
-
-    Attributes:
-        p_background: probability that background (ESC-50) noise is added to a window.
-        p_robot: probability that robot-motor noise is added to a window.
-        level: ``same-scale`` (noise RMS = reference RMS, 0 dB) or ``snr``.
-        snr_db_min, snr_db_max: SNR range (dB) drawn from in ``snr`` mode.
-        clip: what to do when the sum exceeds [-1, 1]: ``scale`` the window so its peak is
-            1.0 (keeps the SNR), ``clip`` hard, or ``none`` (leave floats beyond 1.0).
-    """
-
-    p_background: float = 0.5
-    p_robot: float = 0.5
-    level: LevelMode = "same-scale"
-    snr_db_min: float = 0.0
-    snr_db_max: float = 20.0
-    clip: ClipMode = "scale"
-
-    def __post_init__(self) -> None:
-        for name in ("p_background", "p_robot"):
-            p = getattr(self, name)
-            if not 0.0 <= p <= 1.0:
-                raise ConfigError(f"{name} must be in [0, 1], got {p}")
-        if self.level not in ("same-scale", "snr"):
-            raise ConfigError(f"level must be 'same-scale' or 'snr', got {self.level!r}")
-        if self.clip not in ("scale", "clip", "none"):
-            raise ConfigError(f"clip must be 'scale', 'clip' or 'none', got {self.clip!r}")
-        if not (math.isfinite(self.snr_db_min) and math.isfinite(self.snr_db_max)):
-            raise ConfigError("SNR limits must be finite")
-        if self.snr_db_min > self.snr_db_max:
-            raise ConfigError(
-                f"snr_db_min ({self.snr_db_min}) is greater than snr_db_max ({self.snr_db_max})"
-            )
-
-    def snr_range_db(self) -> tuple[float, float]:
-        """The SNR range actually drawn from: ``(0, 0)`` in ``same-scale`` mode."""
-        return (0.0, 0.0) if self.level == "same-scale" else (self.snr_db_min, self.snr_db_max)
-
-    def p(self, source: str) -> float:
-        return float(getattr(self, f"p_{source}"))
 
 
 @dataclass(frozen=True)

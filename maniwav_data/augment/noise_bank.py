@@ -30,11 +30,11 @@ import numpy as np
 import soundfile as sf
 import soxr
 
+from maniwav_data.config.augment import ChannelMode, Esc50Filter
 from maniwav_data.errors import ConfigError, InputError, MediaError
 from maniwav_data.store.atomic import write_bytes_atomic
 from maniwav_data.store.schema import read_json
 
-ChannelMode = Literal["mono", "keep"]
 BankKind = Literal["esc50", "folder"]
 
 AUDIO_EXTENSIONS = (".wav", ".flac", ".ogg", ".mp3")
@@ -74,24 +74,6 @@ class NoiseClip:
     target: int | None = None
     fold: int | None = None
     esc10: bool | None = None
-
-
-@dataclass(frozen=True)
-class Esc50Filter:
-    """Which ESC-50 clips to use; ``None`` (or empty) means no restriction on that field."""
-
-    categories: tuple[str, ...] | None = None
-    targets: tuple[int, ...] | None = None
-    folds: tuple[int, ...] | None = None
-    esc10: bool | None = None
-
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "categories": list(self.categories) if self.categories else None,
-            "targets": list(self.targets) if self.targets else None,
-            "folds": list(self.folds) if self.folds else None,
-            "esc10": self.esc10,
-        }
 
 
 @dataclass

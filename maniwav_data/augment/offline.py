@@ -27,18 +27,18 @@ episode's audio, the channels that were not mixed taken from the workspace uncha
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import zarr
 
 from maniwav_data import __version__
+from maniwav_data.config.augment import AugmentConfig
 from maniwav_data.errors import ConfigError, InputError, StorageError, WorkspaceError
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
@@ -50,11 +50,9 @@ from maniwav_data.store.location import Location
 from maniwav_data.store.remote import publishing, url_of
 from maniwav_data.store.workspace import Workspace
 
-from .baselines import BaselineConfig
-from .mixer import MixConfig, MixKey, NoiseMixer, rms
+from .baselines import apply_baselines
+from .mixer import MixKey, NoiseMixer, rms
 from .noise_bank import (
-    ChannelMode,
-    Esc50Filter,
     NoiseBank,
     default_cache_dir,
     load_esc50,
@@ -63,92 +61,7 @@ from .noise_bank import (
 from .provenance import PROVENANCE_FILE, write_provenance
 
 EPISODES_DIR = "episodes"
-LevelReference = Literal["window", "episode", "dataset"]
 _CHUNK_SAMPLES = 1 << 18
-
-
-# 10 ms: shorter windows are no audio horizon, and their count would grow past all use
-MIN_WINDOW_S = 0.01
-
-
-@dataclass(frozen=True)
-class AugmentConfig:
-    """Options of :func:`augment_workspace`.
-
-    Attributes:
-        esc50: ESC-50 root (``audio/`` + ``meta/esc50.csv``), or ``None``.
-        esc50_filter: categories, targets, folds, ESC-10 subset to keep.
-        robot_noise: a folder of robot-motor recordings (searched recursively), or ``None``.
-        mix: probabilities, level mode, clipping.
-        baselines: masking / noise reduction applied after mixing.
-        copies: variants per episode.
-        seed: the run's seed (first element of every window key).
-        window_s: window length in seconds, ``None`` for whole episodes.
-        mix_channels: workspace channels mixed (0 = contact mic).
-        level_reference: what the noise level is matched to: each ``window``'s RMS, the
-            ``episode``'s RMS, or the RMS of all selected episodes (``dataset``).
-        channel_mode: noise banks as ``mono`` or keeping the files' channels.
-        trim_silence: trim digital silence at the ends of noise files.
-        episodes: episode ids or indices to augment (all when ``None``).
-        cache_dir: decoded-noise cache (default :func:`default_cache_dir`).
-        force: replace an existing ``augment/`` folder.
-    """
-
-    esc50: Path | None = None
-    esc50_filter: Esc50Filter = field(default_factory=Esc50Filter)
-    robot_noise: Path | None = None
-    mix: MixConfig = field(default_factory=MixConfig)
-    baselines: BaselineConfig = field(default_factory=BaselineConfig)
-    copies: int = 1
-    seed: int = 0
-    window_s: float | None = 2.0
-    mix_channels: tuple[int, ...] = (0,)
-    level_reference: LevelReference = "window"
-    channel_mode: ChannelMode = "mono"
-    trim_silence: bool = True
-    episodes: tuple[str, ...] | None = None
-    cache_dir: Path | None = None
-    force: bool = False
-
-    def __post_init__(self) -> None:
-        if self.copies < 1:
-            raise ConfigError(f"copies must be at least 1, got {self.copies}")
-        if self.seed < 0:
-            raise ConfigError(f"seed must be non-negative, got {self.seed}")
-        if self.window_s is not None and not (
-            self.window_s >= MIN_WINDOW_S and math.isfinite(self.window_s)
-        ):  # NaN fails both comparisons; a 1 ns window would make a window per sample
-            raise ConfigError(
-                f"window length must be a finite number of seconds, at least {MIN_WINDOW_S} s"
-                f" (0 for whole episodes), got {self.window_s}"
-            )
-        if not self.mix_channels or min(self.mix_channels) < 0:
-            raise ConfigError(f"mix channels must be non-negative indices, got {self.mix_channels}")
-        if len(set(self.mix_channels)) != len(self.mix_channels):
-            raise ConfigError(f"mix channels repeat: {self.mix_channels}")
-        if self.level_reference not in ("window", "episode", "dataset"):
-            raise ConfigError(f"unknown level reference {self.level_reference!r}")
-        if self.esc50 is None and self.robot_noise is None and self.baselines.is_identity:
-            raise ConfigError(
-                "nothing to do: give an ESC-50 folder, a robot-noise folder, or a baseline"
-            )
-
-    def describe(self) -> dict[str, Any]:
-        """JSON-ready form (stored in ``augment.json`` and the provenance metadata)."""
-        return {
-            "esc50": str(self.esc50) if self.esc50 else None,
-            "esc50_filter": self.esc50_filter.as_dict(),
-            "robot_noise": str(self.robot_noise) if self.robot_noise else None,
-            "mix": asdict(self.mix),
-            "baselines": self.baselines.describe(),
-            "copies": self.copies,
-            "seed": self.seed,
-            "window_s": self.window_s,
-            "mix_channels": list(self.mix_channels),
-            "level_reference": self.level_reference,
-            "channel_mode": self.channel_mode,
-            "trim_silence": self.trim_silence,
-        }
 
 
 @dataclass(frozen=True)
@@ -227,7 +140,7 @@ def render_episode(
             rows.append(row)
         if not config.baselines.is_identity:
             # on the whole episode: the STFT mask and noisereduce would mark every window edge
-            out[k] = config.baselines(out[k], rate)
+            out[k] = apply_baselines(config.baselines, out[k], rate)
     return out, rows
 
 

@@ -18,7 +18,7 @@ from maniwav_data.errors import InputError, SchemaError, WorkspaceError
 from maniwav_data.store.augmented import AUGMENT_DIR, AugmentedVariant
 from maniwav_data.store.workspace import Workspace
 
-from .baselines import BaselineConfig
+from .baselines import BaselineConfig, apply_baselines
 from .mixer import MixConfig, MixRecord, NoiseMixer
 from .noise_bank import Esc50Filter, NoiseBank, load_esc50, load_folder_bank
 from .provenance import PROVENANCE_FILE, run_provenance
@@ -134,4 +134,4 @@ def rebuild_variant(
         record = MixRecord.from_row(row)
         a = int(row["window_start_sample"])
         out[a : a + record.n_samples] = mixer.rebuild(clean[a : a + record.n_samples], record)
-    return out if baselines.is_identity else baselines(out, rate)
+    return out if baselines.is_identity else apply_baselines(baselines, out, rate)

@@ -4,15 +4,39 @@ from __future__ import annotations
 
 import typer
 
+from maniwav_data.config.split import SplitConfig
+
 from .app import Done, choice, command, next_step, workspace_argument
+from .options import ConfigOptions, Flag
 from .output import log, plural, result
 
 _DROPPED_SHOWN = 50
 
 
+def _path_or_url(text: str) -> object:
+    from maniwav_data.store.remote import as_path_or_url
+
+    return as_path_or_url(text)
+
+
+SPLIT_OPTIONS = ConfigOptions(
+    SplitConfig,
+    {
+        "min_frames": Flag("--min-frames"),
+        "recordings": Flag("--recording", "-r", type=list[str], parse=tuple),
+        "csv_path": Flag("--csv", parse=_path_or_url),
+        "plan_path": Flag("--plan", parse=_path_or_url),
+        "hilight_mode": Flag("--hilight-mode"),
+        "still.min_still_s": Flag("--still-s"),
+        "still.gyro_rad_s": Flag("--gyro-max"),
+        "still.accel_m_s2": Flag("--accel-max"),
+        "task": Flag("--task"),
+    },
+)
+
+
 @command(
     "split",
-    aliases={"min_still_s": "--still-s", "gyro_rad_s": "--gyro-max", "accel_m_s2": "--accel-max"},
     examples=[
         "maniwav split                           # ./workspace, one episode per recording",
         "maniwav split ws --by umi-plan",
@@ -31,52 +55,7 @@ def split_command(
         "(gripper held still), csv (your own). Default: csv with --csv, umi-plan with "
         "--plan, else file.",
     ),
-    min_frames: int = typer.Option(
-        24, "--min-frames", help="Shorter episodes are dropped, frames. Default: 24 (as UMI)."
-    ),
-    recording: list[str] = typer.Option(
-        [],
-        "--recording",
-        "-r",
-        help="Split only this recording id (repeatable). Default: every demo (and unknown-role) recording.",
-    ),
-    csv_path: str | None = typer.Option(
-        None,
-        "--csv",
-        help="--by csv: CSV with recording,start_s,end_s or recording,start_frame,stop_frame "
-        "(+ optional task); a path or an s3://, gs:// URL.",
-    ),
-    plan: str | None = typer.Option(
-        None,
-        "--plan",
-        help="--by umi-plan: a dataset_plan.pkl other than each session's own (a path or an s3://, gs:// URL).",
-    ),
-    hilight_mode: str = typer.Option(
-        "cuts",
-        "--hilight-mode",
-        click_type=choice("cuts", "pairs"),
-        help="--by hilight: cuts (every tag splits) or pairs (tags 1-2, 3-4 ... are start and end). Default: cuts.",
-    ),
-    still_s: float = typer.Option(
-        0.5,
-        "--still-s",
-        help="--by imu-still: a boundary is a still interval at least this long, seconds. Default: 0.5.",
-    ),
-    gyro_rad_s: float = typer.Option(
-        0.05,
-        "--gyro-max",
-        help="--by imu-still: still when the mean gyro magnitude is below this, rad/s. Default: 0.05.",
-    ),
-    accel_m_s2: float = typer.Option(
-        0.3,
-        "--accel-max",
-        help="--by imu-still: still when the accelerometer magnitude stays within this of its mean, m/s^2. Default: 0.3.",
-    ),
-    task: str = typer.Option(
-        "",
-        "--task",
-        help="Task label for every episode (CSV rows may carry their own). Default: none.",
-    ),
+    config: SplitConfig = SPLIT_OPTIONS,  # type: ignore[assignment]
 ) -> Done:
     """Split recordings into episodes and write WORKSPACE/episodes.parquet.
 
@@ -85,19 +64,10 @@ def split_command(
     total duration, and what was dropped and why. UMI plans are loaded with a restricted
     unpickler: a pickle that would run code is refused.
     """
-    from maniwav_data.split import MAX_DROPPED_LISTED, SplitConfig, StillConfig, split_workspace
+    from maniwav_data.split import MAX_DROPPED_LISTED, split_workspace
     from maniwav_data.store.remote import as_path_or_url
 
-    options = SplitConfig(
-        min_frames=min_frames,
-        recordings=tuple(recording),
-        csv_path=as_path_or_url(csv_path) if csv_path is not None else None,
-        plan_path=None if plan is None else as_path_or_url(plan),
-        hilight_mode=hilight_mode,
-        still=StillConfig(min_still_s=still_s, gyro_rad_s=gyro_rad_s, accel_m_s2=accel_m_s2),
-        task=task,
-    )
-    summary = split_workspace(as_path_or_url(workspace), by, options)
+    summary = split_workspace(as_path_or_url(workspace), by, config)
     by = summary.source
     result(
         f"{plural(len(summary.episodes), 'episode')} from "

@@ -15,49 +15,20 @@ what was dropped and why. Sources, one module each:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from maniwav_data.config.split import SplitConfig, StillConfig
 from maniwav_data.errors import ConfigError, ManiwavError, WorkspaceError
 from maniwav_data.store.episodes import EPISODES_FILE, SPLIT_SOURCES, Episode, write_episodes
 from maniwav_data.store.workspace import Workspace
 
 from . import by_csv, by_file, hilight, imu_still, umi_plan
 from .common import Dropped, Proposal, finalize, select_recordings
-from .imu_still import StillConfig
 
 __all__ = ["SplitConfig", "SplitSummary", "StillConfig", "split_workspace"]
 
-DEFAULT_ROLES = ("demo", "unknown")
-
-
-@dataclass(frozen=True)
-class SplitConfig:
-    """Options of every split source (each uses its own).
-
-    Attributes:
-        min_frames: shorter episodes are dropped (UMI: 24).
-        recordings: split only these recording ids (default: every ok recording of
-            ``roles``).
-        roles: recording roles split by default (mapping and gripper calibration videos
-            are not demonstrations).
-        csv_path: ``--by csv``: the boundaries file.
-        plan_path: ``--by umi-plan``: a plan other than each session's own (a path, or a
-            URL ``str`` such as ``s3://bucket/session/dataset_plan.pkl``).
-        hilight_mode: ``--by hilight``: ``cuts`` or ``pairs``.
-        still: ``--by imu-still`` thresholds.
-        task: a task label for every episode (``--by csv`` rows may carry their own).
-    """
-
-    min_frames: int = 24
-    recordings: tuple[str, ...] = ()
-    roles: tuple[str, ...] = DEFAULT_ROLES
-    csv_path: Path | str | None = None
-    plan_path: Path | str | None = None
-    hilight_mode: str = "cuts"
-    still: StillConfig = field(default_factory=StillConfig)
-    task: str = ""
 
 
 MAX_DROPPED_LISTED = 1000

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from maniwav_data.config.split import HILIGHT_MODES
 from maniwav_data.errors import ConfigError, MediaError, TelemetryError
 from maniwav_data.media.gpmf import KlvItem, parse_klv
 from maniwav_data.media.mp4box import _find_moov, _iter_boxes
@@ -31,7 +32,7 @@ from maniwav_data.store.workspace import Recording, Workspace
 
 from .common import Candidate, Dropped, Proposal, frames_for_times
 
-MODES = ("cuts", "pairs")
+MODES = HILIGHT_MODES
 
 
 def _hmmt_ms(payload: memoryview, path: Path) -> list[int]:

@@ -12,32 +12,14 @@ symmetrically and does not shift the boundaries.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
+from maniwav_data.config.split import StillConfig
 from maniwav_data.errors import ConfigError
 from maniwav_data.store.workspace import Recording, Workspace
 
 from .common import Candidate, Dropped, Proposal, frames_for_times
-
-
-@dataclass(frozen=True)
-class StillConfig:
-    """Stillness thresholds.
-
-    Attributes:
-        min_still_s: a still interval must last this long to be a boundary.
-        gyro_rad_s: mean angular-rate magnitude below this is still.
-        accel_m_s2: accelerometer magnitude within this of its window mean is still.
-        window_s: the averaging window.
-    """
-
-    min_still_s: float = 0.5
-    gyro_rad_s: float = 0.05
-    accel_m_s2: float = 0.3
-    window_s: float = 0.05
 
 
 def still_mask(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import typer
 from typer._types import TyperChoice
 
@@ -134,6 +136,11 @@ def export_command(
             workers=workers or None,
             allow_other_camera=allow_other_camera,
         )
+    return _report_export(summary)
+
+
+def _report_export(summary: Any) -> Done:
+    """Print an ``ExportSummary``."""
     shards = (
         ""
         if summary.shards_written is None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 from enum import StrEnum
+from typing import Any
 
 import typer
 
@@ -78,9 +79,7 @@ def report_command(
     contact onsets, IMU, thumbnails and an audio player. Self-contained HTML (open
     index.html) plus report.json for scripts and CI.
     """
-    from maniwav_data.errors import QualityCheckError
     from maniwav_data.report import build_report
-    from maniwav_data.store.location import parent_and_name
     from maniwav_data.store.remote import as_path_or_url
 
     run_on = executor_config(executor, workers, scheduler)
@@ -97,6 +96,15 @@ def report_command(
             thumbnails=thumbnails,
             progress=progress,
         )
+    return _report_summary(summary, fmt, fail_on)
+
+
+def _report_summary(summary: Any, fmt: ReportFormat, fail_on: FailOn | None) -> Done:
+    """Print a ``ReportSummary`` (the report itself on stdout with ``-f json``); a
+    finding at ``fail_on`` or worse makes the run fail."""
+    from maniwav_data.errors import QualityCheckError
+    from maniwav_data.store.location import parent_and_name
+
     c = summary.counts
     # with -f json the report itself is the result on stdout, so the summary is a log line
     say = log if fmt is ReportFormat.json else result

@@ -2,19 +2,28 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import typer
 
+from maniwav_data.config.tags import DetectConfig
 from maniwav_data.errors import ConfigError, ManiwavError
 
 from .app import Done, command, workspace_argument
 from .executor_options import executor_config, executor_option, scheduler_option, workers_option
+from .options import ConfigOptions, Flag
 from .output import MODE, error, plural, result
 from .progress import progress_bar
 
 if TYPE_CHECKING:
     from maniwav_data.tags.run import RecordingTags
+
+
+DETECT_OPTIONS = ConfigOptions(
+    DetectConfig,
+    {"scale": Flag("--scale"), "intrinsics": Flag("--intrinsics"), "force": Flag("--force")},
+)
 
 
 @command(
@@ -29,21 +38,10 @@ def detect_tags_command(
     recording: list[str] = typer.Option(
         [], "--recording", "-r", help="Only this recording id (repeatable). Default: all."
     ),
-    scale: float = typer.Option(
-        1.0,
-        "--scale",
-        help="Decode at this fraction of the video size (0.1..1). 1 = UMI's full resolution; "
-        "0.5 is faster and less exact (see docs/tags.md). Default: 1.",
-    ),
-    intrinsics: str | None = typer.Option(
-        None,
-        "--intrinsics",
-        help="UMI camera intrinsics JSON (gopro_intrinsics_2_7k.json format). Default: UMI's GoPro.",
-    ),
+    config: DetectConfig = DETECT_OPTIONS,  # type: ignore[assignment]
     no_mirror_mask: bool = typer.Option(
         False, "--no-mirror-mask", help="Do not black out UMI's mirror regions before detecting."
     ),
-    force: bool = typer.Option(False, "--force", help="Detect again even when up to date."),
     workers: int = workers_option(),
     executor: str = executor_option("per-recording tasks"),
     scheduler: str | None = scheduler_option(),
@@ -60,16 +58,13 @@ def detect_tags_command(
     except ModuleNotFoundError:
         raise ConfigError("detect-tags needs OpenCV: pip install opencv-python-headless") from None
     from maniwav_data.store.remote import as_path_or_url
-    from maniwav_data.tags.run import DetectConfig, detect_tags
+    from maniwav_data.tags.run import detect_tags
 
-    opts = DetectConfig(
-        scale=scale, intrinsics=intrinsics, mask_mirrors=not no_mirror_mask, force=force
-    )
     with progress_bar("detect-tags") as progress:
         results = detect_tags(
             as_path_or_url(workspace),
             recordings=recording or None,
-            options=opts,
+            options=replace(config, mask_mirrors=not no_mirror_mask),
             workers=workers or None,
             progress=progress,
             executor=executor_config(executor, workers, scheduler),

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from maniwav_data.config.tags import DetectConfig
 from maniwav_data.errors import CalibrationError, ConfigError, ManiwavError
 from maniwav_data.execution.executor import Executor, ExecutorConfig, TaskOutcome, run_tasks
 from maniwav_data.media.frames import FrameRequest, iter_frames
@@ -32,17 +33,6 @@ from .fisheye import FisheyeIntrinsics, read_umi_intrinsics, umi_gopro_intrinsic
 from .gripper_range import calibrate_gripper_range, range_rel
 from .store import base_meta, encode, read_tags, source_fingerprint, tags_rel
 from .width import gripper_width_m, identify_gripper
-
-
-@dataclass(frozen=True)
-class DetectConfig:
-    """How to detect. ``scale``: decode at this fraction of the video size (1 = UMI's full
-    resolution); ``intrinsics``: a UMI intrinsics JSON (default: UMI's GoPro 2.7K)."""
-
-    scale: float = 1.0
-    intrinsics: str | None = None
-    mask_mirrors: bool = True
-    force: bool = False
 
 
 @dataclass(frozen=True)

@@ -6,12 +6,27 @@ import math
 
 import typer
 
+from maniwav_data.config.deploy import AUDIO_FEATURES, ReplayConfig
+
 from .app import Done, choice, command
+from .options import ConfigOptions, Flag
 from .output import result
 
-# maniwav_data.torch.AUDIO_FEATURES, written out: importing it loads torch, and `--help`
-# loads no stage (tests/test_deploy.py checks the two are the same)
-AUDIO_FEATURES = ("log_mel", "ast", "raw")
+REPLAY_OPTIONS = ConfigOptions(
+    ReplayConfig,
+    {
+        "max_block_samples": Flag("--max-block"),
+        # milliseconds on the command line
+        "jitter_s": Flag(
+            "--jitter-ms",
+            type=float,
+            parse=lambda ms: ms / 1000,
+            unparse=lambda s: 1000 * s,
+            help="Arrival jitter of every delivery, milliseconds.",
+        ),
+        "camera_delivery_s": Flag("--camera-delay"),
+    },
+)
 
 
 def _fmt(value: float) -> str:
@@ -20,7 +35,6 @@ def _fmt(value: float) -> str:
 
 @command(
     "check-deploy",
-    aliases={"jitter_ms": "--jitter-ms", "camera_delay_s": "--camera-delay"},
     examples=[
         "maniwav check-deploy GX010042.MP4 --export ws/export/dataset.zarr.zip",
         "maniwav check-deploy rig.MP4 --export dataset.zarr.zip --features ast --latency rig/calibration.json",
@@ -57,19 +71,7 @@ def check_deploy_command(
     samples: int = typer.Option(
         8, "--samples", help="Observations compared per episode. Default: 8."
     ),
-    max_block: int = typer.Option(
-        4800,
-        "--max-block",
-        help="Largest audio block, samples (sizes are drawn from 1 up). Default: 4800.",
-    ),
-    jitter_ms: float = typer.Option(
-        5.0, "--jitter-ms", help="Arrival jitter of every delivery, milliseconds. Default: 5."
-    ),
-    camera_delay_s: float = typer.Option(
-        0.125,
-        "--camera-delay",
-        help="Frames reach the builder this long after capture, seconds. Default: 0.125 (ManiWAV's).",
-    ),
+    replay: ReplayConfig = REPLAY_OPTIONS,  # type: ignore[assignment]
     full_size: bool = typer.Option(
         False,
         "--full-size",
@@ -91,7 +93,6 @@ def check_deploy_command(
     by the export's JPEG (PSNR shown), and with --full-size by resizing in RGB.
     """
     from maniwav_data.deploy.check import check_deploy
-    from maniwav_data.deploy.replay import ReplayConfig
     from maniwav_data.torch import DatasetConfig, SamplerConfig
 
     config = DatasetConfig(
@@ -103,11 +104,7 @@ def check_deploy_command(
         config,
         latency=latency,
         samples=samples,
-        replay_options=ReplayConfig(
-            max_block_samples=max_block,
-            jitter_s=jitter_ms / 1000,
-            camera_delivery_s=camera_delay_s,
-        ),
+        replay_options=replay,
         full_size=full_size,
         recording_id=recording_id,
         seed=seed,

@@ -40,6 +40,8 @@ class Flag:
             option when it cannot); the option is then a string (the field's default
             written out: ``0,1``), or of ``type``.
         type: the option's type where ``parse`` takes other than a string.
+        unparse: the field's default as the option's value, where ``parse`` changes units
+            (``--jitter-ms``: ``lambda s: 1000 * s``).
         help: the help, where the command words it otherwise than the field (it names
             other options); default: the field's.
         lead: words put before the field's help (``"Alignment: "``).
@@ -48,20 +50,22 @@ class Flag:
 
     decls: tuple[str, ...]
     words: Mapping[str, Any] | None = None
-    parse: Callable[[str], Any] | None = None
+    parse: Callable[[Any], Any] | None = None
     help: str | None = None
     lead: str = ""
     type: Any = None
+    unparse: Callable[[Any], Any] | None = None
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     def __init__(
         self,
         *decls: str,
         words: Mapping[str, Any] | None = None,
-        parse: Callable[[str], Any] | None = None,
+        parse: Callable[[Any], Any] | None = None,
         help: str | None = None,
         lead: str = "",
         type: Any = None,
+        unparse: Callable[[Any], Any] | None = None,
         **extra: Any,
     ) -> None:
         object.__setattr__(self, "decls", decls)
@@ -70,6 +74,7 @@ class Flag:
         object.__setattr__(self, "help", help)
         object.__setattr__(self, "lead", lead)
         object.__setattr__(self, "type", type)
+        object.__setattr__(self, "unparse", unparse)
         object.__setattr__(self, "extra", extra)
 
     def help_of(self, cls: type, name: str) -> str:
@@ -121,6 +126,7 @@ class ConfigOptions:
                 kwargs.setdefault("click_type", TyperChoice(tuple(flag.words)))
             elif flag.parse is not None and flag.type is not None:
                 annotation = flag.type
+                default = default if flag.unparse is None else flag.unparse(default)
             elif flag.parse is not None:
                 annotation, default = str | None, _as_text(default)
             elif (choices := choices_of(self.cls, name)) is not None:

@@ -18,36 +18,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from maniwav_data.errors import ConfigError
+from maniwav_data.config.deploy import ReplayConfig
 
 from .builder import ObservationBuilder
-
-
-@dataclass(frozen=True)
-class ReplayConfig:
-    """How the streams are delivered.
-
-    Attributes:
-        min_block_samples, max_block_samples: audio block sizes, drawn uniformly.
-        jitter_s: each delivery is late by up to this much (uniform in ``[0, jitter_s]``,
-            on top of its nominal time; ``-jitter`` would deliver data before it exists).
-        camera_delivery_s: frames are delivered this long after capture (the camera
-            pipeline's latency; their stamps stay capture times).
-    """
-
-    min_block_samples: int = 1
-    max_block_samples: int = 4800
-    jitter_s: float = 0.005
-    camera_delivery_s: float = 0.125
-
-    def __post_init__(self) -> None:
-        if not 1 <= self.min_block_samples <= self.max_block_samples:
-            raise ConfigError(
-                f"block sizes must satisfy 1 <= min <= max, got {self.min_block_samples}, "
-                f"{self.max_block_samples}"
-            )
-        if self.jitter_s < 0 or self.camera_delivery_s < 0:
-            raise ConfigError("jitter_s and camera_delivery_s must be >= 0")
 
 
 @dataclass(frozen=True)

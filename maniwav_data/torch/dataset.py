@@ -46,6 +46,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, get_worker_info
 
+from maniwav_data.config.deploy import AUDIO_FEATURES
 from maniwav_data.errors import ConfigError, ExportError
 from maniwav_data.media.features import (
     DEFAULT_AST,
@@ -85,7 +86,6 @@ from .store import ExportReader
 if TYPE_CHECKING:
     from maniwav_data.augment import MixRecord, NoiseMixer
 
-AUDIO_FEATURES = ("log_mel", "ast", "raw")
 
 
 @dataclass(frozen=True)

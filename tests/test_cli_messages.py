@@ -163,8 +163,7 @@ def test_help_lists_choices_and_every_default() -> None:
 def test_the_cli_choices_are_the_librarys() -> None:
     from typing import get_args
 
-    from maniwav_data.augment.mixer import ClipMode, LevelMode
-    from maniwav_data.augment.noise_bank import ChannelMode
+    from maniwav_data.config.augment import ChannelMode, ClipMode, LevelMode
     from maniwav_data.execution.executor import EXECUTOR_KINDS
     from maniwav_data.store.episodes import SPLIT_SOURCES
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from maniwav_data.errors import ConfigError
 
@@ -34,14 +34,14 @@ class MixConfig:
     level: LevelMode = setting(
         "same-scale",
         "Noise level: same-scale (RMS-matched, 0 dB SNR) or snr (drawn from the SNR range).",
-        choices=("same-scale", "snr"),
+        choices=get_args(LevelMode),
     )
     snr_db_min: float = setting(0.0, "Lowest SNR (dB) in --level snr.")
     snr_db_max: float = setting(20.0, "Highest SNR (dB) in --level snr.")
     clip: ClipMode = setting(
         "scale",
         "Sums beyond full scale: scale the window down, clip hard, or none.",
-        choices=("scale", "clip", "none"),
+        choices=get_args(ClipMode),
     )
 
     def __post_init__(self) -> None:
@@ -49,9 +49,9 @@ class MixConfig:
             p = getattr(self, name)
             if not 0.0 <= p <= 1.0:
                 raise ConfigError(f"{name} must be in [0, 1], got {p}")
-        if self.level not in ("same-scale", "snr"):
+        if self.level not in get_args(LevelMode):
             raise ConfigError(f"level must be 'same-scale' or 'snr', got {self.level!r}")
-        if self.clip not in ("scale", "clip", "none"):
+        if self.clip not in get_args(ClipMode):
             raise ConfigError(f"clip must be 'scale', 'clip' or 'none', got {self.clip!r}")
         if not (math.isfinite(self.snr_db_min) and math.isfinite(self.snr_db_max)):
             raise ConfigError("SNR limits must be finite")
@@ -189,12 +189,12 @@ class AugmentConfig:
     level_reference: LevelReference = setting(
         "window",
         "What the noise level is matched to: window, episode or dataset RMS.",
-        choices=("window", "episode", "dataset"),
+        choices=get_args(LevelReference),
     )
     channel_mode: ChannelMode = setting(
         "mono",
         "Noise files as mono, or keep their channels (channel j gets j mod n).",
-        choices=("mono", "keep"),
+        choices=get_args(ChannelMode),
     )
     trim_silence: bool = setting(True, "Trim digital silence at the ends of noise files.")
     episodes: tuple[str, ...] | None = None
@@ -220,7 +220,7 @@ class AugmentConfig:
             raise ConfigError(f"mix channels must be non-negative indices, got {self.mix_channels}")
         if len(set(self.mix_channels)) != len(self.mix_channels):
             raise ConfigError(f"mix channels repeat: {self.mix_channels}")
-        if self.level_reference not in ("window", "episode", "dataset"):
+        if self.level_reference not in get_args(LevelReference):
             raise ConfigError(f"unknown level reference {self.level_reference!r}")
         if self.esc50 is None and self.robot_noise is None and self.baselines.is_identity:
             raise ConfigError(

@@ -211,6 +211,9 @@ def _construct(cls: type, given: dict[str, Any]) -> Any:
         else:
             top[name] = value
     for head, values in inner.items():
+        if head in top:  # a whole nested config given, and fields of it
+            top[head] = dataclasses.replace(top[head], **values)
+            continue
         factory = field_of(cls, head).default_factory
         assert isinstance(factory, type) and dataclasses.is_dataclass(factory)
         top[head] = _construct(factory, values)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -121,14 +120,6 @@ def augment_command(
         cache_dir=local_path(cache_dir_arg, "--cache-dir"),
         force=force,
     )
-    # the banks resolve their own folders for workers; this keeps the noise folders that
-    # augment/ records absolute for a run on workers, as they were
-    if run_on is not None:
-        built = replace(
-            built,
-            esc50=built.esc50.resolve() if built.esc50 else None,
-            robot_noise=built.robot_noise.resolve() if built.robot_noise else None,
-        )
     # the summary lists the failures, so the bar does not print them as well
     with progress_bar("augment", show_messages=False) as progress:
         summary = augment_workspace(

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -249,6 +249,14 @@ def augment_workspace(
     """
     ws = Workspace.of(workspace_root)
     loc, root = ws.location, ws.root
+    if executor is not None:
+        # the banks resolve their own folders for workers; this keeps the noise folders
+        # that augment/ records absolute for a run on workers
+        config = replace(
+            config,
+            esc50=config.esc50.resolve() if config.esc50 else None,
+            robot_noise=config.robot_noise.resolve() if config.robot_noise else None,
+        )
     episodes = select(ws.episodes(), list(config.episodes) if config.episodes else None)
     if not episodes:
         raise WorkspaceError("the episodes table is empty; nothing to augment", root)

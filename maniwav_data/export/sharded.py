@@ -120,12 +120,24 @@ class ShardedExportSummary:
         return self.n_frames / self.seconds if self.seconds > 0 else 0.0
 
 
+def _flat_options(options: ExportConfig) -> dict[str, Any]:
+    """The options as one flat dict under the names the fields had before they were
+    grouped per format (``mcap.video`` as ``mcap_video``), so that a shard's fingerprint,
+    and with it the reuse of shards an earlier run wrote, does not depend on the grouping."""
+    doc = dataclasses.asdict(options)
+    flat = {k: v for k, v in doc.items() if k not in ("umi_zarr", "mcap", "lerobot")}
+    flat.update(doc["umi_zarr"])
+    flat.update({k if k == "jpeg_quality" else f"mcap_{k}": v for k, v in doc["mcap"].items()})
+    flat.update({f"lerobot_{k}": v for k, v in doc["lerobot"].items()})
+    return flat
+
+
 def group_fingerprint(plan: ExportPlan, indices: tuple[int, ...]) -> str:
     """sha256 over what a shard's contents depend on; a changed input means a new shard."""
     digest = hashlib.sha256()
     doc = {
         "format_version": SHARD_FORMAT_VERSION,
-        "options": dataclasses.asdict(plan.options),
+        "options": _flat_options(plan.options),
         "offset_s": plan.offset_s,
         "sample_rate_hz": plan.sample_rate_hz,
         "channel_names": list(plan.channel_names),

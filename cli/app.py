@@ -312,7 +312,10 @@ def command(
     reported (text or JSON) before a partial failure is raised.
 
     ``aliases``: library field names whose option is named otherwise
-    (``{"encode_threads": "--threads"}``); same-named ones are found by themselves.
+    (``{"prop_decrease": "--noise-reduce-prop"}``); same-named ones, and the fields of a
+    :class:`~.options.ConfigOptions`, are found by themselves. A parameter whose default is
+    a ``ConfigOptions`` stands for that config's options, and receives the config built
+    from them (cli/options.py).
     """
 
     def register(fn: Callable[..., Done]) -> Callable[..., Done]:

@@ -19,7 +19,6 @@ import inspect
 import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import typer
@@ -224,7 +223,4 @@ def config_option(cls: type, name: str, *decls: str, **kwargs: Any) -> Any:
     """One ``typer.Option`` with the default and help of the field ``name`` of ``cls``,
     for an option the command passes on itself (``--force``, ``--cache-dir``)."""
     kwargs.setdefault("help", help_of(cls, name))
-    default = default_of(cls, name)
-    if isinstance(default, Path):  # pragma: no cover - no such default today
-        default = str(default)
-    return typer.Option(default, *decls, **kwargs)
+    return typer.Option(default_of(cls, name), *decls, **kwargs)

@@ -15,6 +15,7 @@ option per field in its place and hands the command the config object built from
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 import typing
 from collections.abc import Callable, Mapping
@@ -92,10 +93,15 @@ class Flag:
         return next(d for d in self.decls if d.startswith("--")).split("/")[0]
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)  # evaluates every annotation: once a class
+
+
 def _field_type(cls: type, name: str) -> Any:
     """The resolved annotation of the (dotted) field ``name`` of ``cls``."""
     head, _, rest = name.partition(".")
-    hint = typing.get_type_hints(cls)[head]
+    hint = _type_hints(cls)[head]
     return _field_type(hint, rest) if rest else hint
 
 

@@ -406,14 +406,17 @@ def test_ingest_failures_are_printed_once_and_not_counted_as_ingested(
 
 
 def test_export_formats_are_the_librarys():
-    from maniwav_cli.export import SHARDED, CameraCodec, ExportFormat
+    import typer.main
+    from maniwav_cli.app import _register, app
 
-    from maniwav_data.export import FORMATS, SHARDED_FORMATS
-    from maniwav_data.export.common import CAMERA_CODECS
+    from maniwav_data.config.export import CAMERA_CODECS
+    from maniwav_data.export import FORMATS
 
-    assert tuple(f.value for f in ExportFormat) == FORMATS
-    assert ", ".join(SHARDED_FORMATS) == SHARDED
-    assert tuple(c.value for c in CameraCodec) == CAMERA_CODECS
+    _register("export")
+    export = typer.main.get_command(app).commands["export"]  # type: ignore[attr-defined]
+    choices = {p.name: tuple(getattr(p.type, "choices", ())) for p in export.params}
+    assert choices["format"] == FORMATS
+    assert choices["camera_codec"] == CAMERA_CODECS
 
 
 def test_episodes_take_repeats_and_commas_in_every_command():
@@ -601,13 +604,14 @@ def test_counts_read_as_english():
 
 
 def test_calibrate_threshold_default_is_the_detectors():
-    """cli/calibrate.py spells the default out (importing the detector would load scipy at
-    start-up); it must stay the library's."""
-    import inspect
-
-    from maniwav_cli.calibrate import calibrate_command
+    """The option is built from the detector's config field (maniwav_data.config)."""
+    import typer.main
+    from maniwav_cli.app import _register, app
 
     from maniwav_data.calibrate.latency import TapConfig
 
-    option = inspect.signature(calibrate_command).parameters["threshold_db"].default
-    assert option.default == TapConfig.threshold_db
+    _register("calibrate-latency")
+    group = typer.main.get_command(app)
+    command = group.commands["calibrate-latency"]  # type: ignore[attr-defined]
+    option = next(p for p in command.params if p.name == "threshold_db")
+    assert option.default == TapConfig.threshold_db == TapConfig().threshold_db

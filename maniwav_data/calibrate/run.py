@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from maniwav_data.config.calibrate import CHANNELS
 from maniwav_data.errors import (
     CalibrationError,
     ConfigError,
@@ -39,7 +40,6 @@ from maniwav_data.store.workspace import MANIFEST, Recording, Workspace
 from maniwav_data.version import __version__
 
 from .latency import (
-    CHANNELS,
     CalibrationConfig,
     Detection,
     OffsetEstimate,

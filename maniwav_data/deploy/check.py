@@ -27,7 +27,7 @@ import numpy as np
 from maniwav_data.errors import ConfigError, ExportError, InputError
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 
-from .replay import EpisodeStreams, ReplayOptions, max_differences, replay
+from .replay import EpisodeStreams, ReplayConfig, max_differences, replay
 
 if TYPE_CHECKING:
     from maniwav_data.store.workspace import Recording, Workspace
@@ -178,7 +178,7 @@ def check_deploy(
     *,
     latency: float | str | Path | None = None,
     samples: int = 8,
-    replay_options: ReplayOptions | None = None,
+    replay_options: ReplayConfig | None = None,
     full_size: bool = False,
     recording_id: str | None = None,
     seed: int = 0,
@@ -213,7 +213,7 @@ def check_deploy(
     if samples < 1:
         raise ConfigError(f"samples must be >= 1, got {samples}")
     config = config or DatasetConfig()
-    opts = replay_options or ReplayOptions()
+    opts = replay_options or ReplayConfig()
     ds = ManiwavDataset(export, config)
     builder = ObservationBuilder.from_export(
         export, config, latency=ds.offset_s if latency is None else latency
@@ -334,13 +334,13 @@ def _episode_streams(
 
 def _frame_request(rec: Recording, rows: _ExportRows, full_size: bool) -> Any:
     """How frames are decoded: at full size, or through the export's crop and resize."""
-    from maniwav_data.export import ExportOptions
+    from maniwav_data.export import ExportConfig
     from maniwav_data.media.frames import FrameRequest
 
     if full_size:
         return FrameRequest()
     size = rows.image_size
-    skip = ExportOptions(
+    skip = ExportConfig(
         image_size=size, decode_skip_loop_filter=rows.decode_skip_loop_filter
     ).skips_loop_filter(rec.width, rec.height)
     return FrameRequest(size=(size, size), center_crop_square=True, skip_loop_filter=skip)
@@ -374,7 +374,7 @@ def _worst(rows: list[CheckedTime]) -> dict[str, float]:
 
 
 def _options_record(
-    opts: ReplayOptions, full_size: bool, seed: int, builder: ObservationBuilder
+    opts: ReplayConfig, full_size: bool, seed: int, builder: ObservationBuilder
 ) -> dict[str, Any]:
     """The replay's settings and the builder's record, for :attr:`DeployCheck.options`."""
     return {

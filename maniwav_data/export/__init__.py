@@ -24,6 +24,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from maniwav_data.config.export import (
+    FORMATS,
+    SHARDED_FORMATS,
+    ExportConfig,
+    LeRobotConfig,
+    McapConfig,
+    UmiZarrConfig,
+)
 from maniwav_data.errors import ConfigError
 from maniwav_data.execution.executor import Executor, ExecutorConfig
 from maniwav_data.progress import ProgressCallback, no_progress
@@ -33,10 +41,7 @@ from maniwav_data.store.workspace import Workspace
 from .common import (
     BLOCK_RULE,
     COMMIT_KEYS,
-    FORMATS,
-    SHARDED_FORMATS,
     ExportEpisode,
-    ExportOptions,
     ExportPlan,
     ExportRequest,
     block_starts,
@@ -50,11 +55,14 @@ __all__ = [
     "BLOCK_RULE",
     "FORMATS",
     "SHARDED_FORMATS",
+    "ExportConfig",
     "ExportEpisode",
-    "ExportOptions",
     "ExportPlan",
     "ExportRequest",
     "ExportSummary",
+    "LeRobotConfig",
+    "McapConfig",
+    "UmiZarrConfig",
     "block_starts",
     "build_plan",
     "cut_blocks",
@@ -110,7 +118,7 @@ def export_workspace(
     progress: ProgressCallback = no_progress,
     *,
     force: bool = False,
-    options: ExportOptions | None = None,
+    options: ExportConfig | None = None,
     executor: ExecutorConfig | Executor | None = None,
     workers: int | None = None,
     allow_other_camera: bool = False,
@@ -165,7 +173,7 @@ def export_workspace(
         include_augmented=include_augmented,
         require_poses=require_poses,
         force=force,
-        options=options or ExportOptions(),
+        options=options or ExportConfig(),
         allow_other_camera=allow_other_camera,
     )
     # a URL output of a sharded format is written shard by shard (resumable); other

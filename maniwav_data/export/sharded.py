@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from maniwav_data.config.export import SHARDED_FORMATS, ExportConfig
 from maniwav_data.errors import ConfigError, ExportError, ManiwavError, SchemaError
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
@@ -49,8 +50,6 @@ from maniwav_data.store.workspace import MANIFEST, Workspace
 from .common import (
     COMMIT_KEYS,
     DEFAULT_OUTPUTS,
-    SHARDED_FORMATS,
-    ExportOptions,
     ExportPlan,
     ExportRequest,
     build_plan,
@@ -122,12 +121,24 @@ class ShardedExportSummary:
         return self.n_frames / self.seconds if self.seconds > 0 else 0.0
 
 
+def _flat_options(options: ExportConfig) -> dict[str, Any]:
+    """The options as one flat dict under the names the fields had before they were
+    grouped per format (``mcap.video`` as ``mcap_video``), so that a shard's fingerprint,
+    and with it the reuse of shards an earlier run wrote, does not depend on the grouping."""
+    doc = dataclasses.asdict(options)
+    flat = {k: v for k, v in doc.items() if k not in ("umi_zarr", "mcap", "lerobot")}
+    flat.update(doc["umi_zarr"])
+    flat.update({k if k == "jpeg_quality" else f"mcap_{k}": v for k, v in doc["mcap"].items()})
+    flat.update({f"lerobot_{k}": v for k, v in doc["lerobot"].items()})
+    return flat
+
+
 def group_fingerprint(plan: ExportPlan, indices: tuple[int, ...]) -> str:
     """sha256 over what a shard's contents depend on; a changed input means a new shard."""
     digest = hashlib.sha256()
     doc = {
         "format_version": SHARD_FORMAT_VERSION,
-        "options": dataclasses.asdict(plan.options),
+        "options": _flat_options(plan.options),
         "offset_s": plan.offset_s,
         "sample_rate_hz": plan.sample_rate_hz,
         "channel_names": list(plan.channel_names),
@@ -594,7 +605,7 @@ def export_sharded(
     include_augmented: bool = False,
     require_poses: bool = False,
     force: bool = False,
-    options: ExportOptions | None = None,
+    options: ExportConfig | None = None,
     executor: ExecutorConfig | Executor | None = None,
     workers: int | None = None,
     keep_shards: bool = False,
@@ -638,7 +649,7 @@ def export_sharded(
         include_augmented=include_augmented,
         require_poses=require_poses,
         force=force,
-        options=options or ExportOptions(),
+        options=options or ExportConfig(),
     )
     request.check()
     ws = Workspace.of(workspace)

@@ -23,15 +23,15 @@ Example::
 from __future__ import annotations
 
 from .build import ReportSummary, build_report
-from .checks import CHECKS, Finding, Thresholds
+from .checks import CHECKS, CheckConfig, Finding
 from .episode import episode_task
 from .stats import recording_stats
 
 __all__ = [
     "CHECKS",
+    "CheckConfig",
     "Finding",
     "ReportSummary",
-    "Thresholds",
     "build_report",
     "episode_task",
     "recording_stats",

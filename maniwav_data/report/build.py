@@ -36,9 +36,9 @@ from . import html as html_out
 from .augmentation import read_augmentation
 from .calibration import calibration_section
 from .checks import (
+    CheckConfig,
     Finding,
     Severity,
-    Thresholds,
     check_excluded,
     check_export_calibration,
     check_failed,
@@ -108,7 +108,7 @@ def build_report(
     episodes: list[str] | None = None,
     fmt: Literal["html", "json"] = "html",
     *,
-    thresholds: Thresholds | None = None,
+    thresholds: CheckConfig | None = None,
     workers: int | None = None,
     executor: ExecutorConfig | Executor | None = None,
     thumbnails: int = 8,
@@ -127,7 +127,7 @@ def build_report(
             the whole workspace.
         fmt: ``"html"`` (figures, pages and report.json) or ``"json"`` (report.json only,
             no figures: fast, for scripts and CI).
-        thresholds: check thresholds (defaults: :class:`Thresholds`).
+        thresholds: check thresholds (defaults: :class:`CheckConfig`).
         workers: processes drawing episodes (None: one per core; fewer than 24 drawn
             episodes are drawn in this process, where they are faster). With a Dask
             ``executor`` config and no scheduler address: its local cluster's size.
@@ -148,7 +148,7 @@ def build_report(
     t0 = time.perf_counter()
     _check_arguments(fmt, thumbnails, episodes_per_page)
     ws = Workspace.of(workspace)
-    t = thresholds or Thresholds()
+    t = thresholds or CheckConfig()
     default = (ws.location, REPORT_DIR)
     out_parent, out_name = default if out_dir is None else parent_and_name(out_dir)
     _prepare_out_dir(out_parent, out_name)
@@ -306,7 +306,7 @@ def _workspace_findings(
 
 
 def _recording_findings(
-    recording_ids: list[str], measured: RecordingPass, t: Thresholds
+    recording_ids: list[str], measured: RecordingPass, t: CheckConfig
 ) -> list[Finding]:
     """The recording checks, in manifest order whatever order the tasks finished in."""
     findings: list[Finding] = []
@@ -321,7 +321,7 @@ def _recording_findings(
 
 
 def _episode_findings(
-    results: dict[str, EpisodeResult], stats: dict[str, RecordingStats], t: Thresholds
+    results: dict[str, EpisodeResult], stats: dict[str, RecordingStats], t: CheckConfig
 ) -> list[Finding]:
     """The episode checks, in episode order."""
     findings: list[Finding] = []
@@ -355,7 +355,7 @@ def _episode_rows(
 def _document(
     ws: Workspace,
     fmt: str,
-    t: Thresholds,
+    t: CheckConfig,
     findings: list[Finding],
     dataset: dict[str, Any],
     sections: dict[str, Any],

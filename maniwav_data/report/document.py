@@ -8,7 +8,7 @@ from typing import Any
 from maniwav_data.store.episodes import Episode
 from maniwav_data.store.workspace import Workspace
 
-from .checks import CHECKS, SEVERITIES, Finding, Thresholds, threshold_of
+from .checks import CHECKS, SEVERITIES, CheckConfig, Finding, threshold_of
 from .episode import EpisodeResult
 from .stats import RecordingStats
 
@@ -157,7 +157,7 @@ def episode_json(e: Episode, r: EpisodeResult | None, error: str | None) -> dict
     return doc
 
 
-def check_table(findings: list[Finding], t: Thresholds) -> list[dict[str, Any]]:
+def check_table(findings: list[Finding], t: CheckConfig) -> list[dict[str, Any]]:
     """The ``checks`` section: every check, its threshold, and what it fired on."""
     out = []
     for spec in CHECKS:

@@ -22,7 +22,7 @@ from maniwav_data.progress import ProgressCallback, ProgressEvent
 from maniwav_data.store.episodes import Episode
 from maniwav_data.store.workspace import Workspace
 
-from .checks import Thresholds, contact_unusable
+from .checks import CheckConfig, contact_unusable
 from .episode import AugmentVariant, EpisodeResult, EpisodeTask, episode_task
 from .stats import RecordingStats, recording_stats
 
@@ -77,7 +77,7 @@ class EpisodePlan:
     """
 
     report_dir: Path
-    thresholds: Thresholds
+    thresholds: CheckConfig
     drawn: Set[str]
     thumbnails: int
     variants: Mapping[str, Sequence[AugmentVariant]] = field(default_factory=dict)

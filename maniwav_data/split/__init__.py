@@ -15,10 +15,11 @@ what was dropped and why. Sources, one module each:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from maniwav_data.config.split import SplitConfig, StillConfig
 from maniwav_data.errors import ConfigError, ManiwavError, WorkspaceError
 from maniwav_data.store.episodes import EPISODES_FILE, SPLIT_SOURCES, Episode, write_episodes
 from maniwav_data.store.location import Location
@@ -26,39 +27,8 @@ from maniwav_data.store.workspace import Workspace
 
 from . import by_csv, by_file, hilight, imu_still, umi_plan
 from .common import Dropped, Proposal, finalize, select_recordings
-from .imu_still import StillConfig
 
-__all__ = ["SplitOptions", "SplitSummary", "StillConfig", "split_workspace"]
-
-DEFAULT_ROLES = ("demo", "unknown")
-
-
-@dataclass(frozen=True)
-class SplitOptions:
-    """Options of every split source (each uses its own).
-
-    Attributes:
-        min_frames: shorter episodes are dropped (UMI: 24).
-        recordings: split only these recording ids (default: every ok recording of
-            ``roles``).
-        roles: recording roles split by default (mapping and gripper calibration videos
-            are not demonstrations).
-        csv_path: ``--by csv``: the boundaries file.
-        plan_path: ``--by umi-plan``: a plan other than each session's own (a path, or a
-            URL ``str`` such as ``s3://bucket/session/dataset_plan.pkl``).
-        hilight_mode: ``--by hilight``: ``cuts`` or ``pairs``.
-        still: ``--by imu-still`` thresholds.
-        task: a task label for every episode (``--by csv`` rows may carry their own).
-    """
-
-    min_frames: int = 24
-    recordings: tuple[str, ...] = ()
-    roles: tuple[str, ...] = DEFAULT_ROLES
-    csv_path: Path | str | None = None
-    plan_path: Path | str | None = None
-    hilight_mode: str = "cuts"
-    still: StillConfig = field(default_factory=StillConfig)
-    task: str = ""
+__all__ = ["SplitConfig", "SplitSummary", "StillConfig", "split_workspace"]
 
 
 MAX_DROPPED_LISTED = 1000
@@ -103,7 +73,7 @@ class SplitSummary:
         return out
 
 
-def _propose(ws: Workspace, by: str, options: SplitOptions) -> tuple[Proposal, int]:
+def _propose(ws: Workspace, by: str, options: SplitConfig) -> tuple[Proposal, int]:
     recordings = select_recordings(ws, list(options.recordings), options.roles)
     if not recordings:
         raise WorkspaceError(
@@ -148,7 +118,7 @@ def _keep_exclusions(ws: Workspace, episodes: list[Episode]) -> list[Episode]:
     ]
 
 
-def source_of(by: str | None, options: SplitOptions) -> str:
+def source_of(by: str | None, options: SplitConfig) -> str:
     """The split source: ``by``, or the one a source's own option names (``csv_path``:
     ``csv``; ``plan_path``: ``umi-plan``), else ``file``.
 
@@ -177,7 +147,7 @@ def source_of(by: str | None, options: SplitOptions) -> str:
 def split_workspace(
     workspace: str | Path | Location | Workspace,
     by: str | None = None,
-    options: SplitOptions | None = None,
+    options: SplitConfig | None = None,
 ) -> SplitSummary:
     """Split the workspace (a folder, a URL or an opened :class:`Workspace`) into episodes
     and write the episodes table.
@@ -191,7 +161,7 @@ def split_workspace(
         WorkspaceError: when there is nothing to split, or no candidate survives.
         UnsafePickleError: when a UMI plan would run code.
     """
-    opts = options or SplitOptions()
+    opts = options or SplitConfig()
     by = source_of(by, opts)
     ws = Workspace.of(workspace)
     proposal, n_recordings = _propose(ws, by, opts)

@@ -18,8 +18,8 @@ SPLIT_OPTIONS = ConfigOptions(
     {
         "min_frames": Flag("--min-frames"),
         "recordings": Flag("--recording", "-r", type=list[str], parse=tuple),
-        "csv_path": Flag("--csv"),
-        "plan_path": Flag("--plan"),
+        "csv_path": Flag("--csv", parse=str),
+        "plan_path": Flag("--plan", parse=str),
         "hilight_mode": Flag("--hilight-mode"),
         "still.min_still_s": Flag("--still-s"),
         "still.gyro_rad_s": Flag("--gyro-max"),

@@ -15,27 +15,17 @@ from collections.abc import Sequence
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime, timedelta
-from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
-import av
-import numpy as np
-import zarr
-from zarr.codecs import BloscCodec
-
 from maniwav_data.errors import InputError, ManiwavError, MediaError, StoredDataError
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
-from maniwav_data.media.audio import AudioDecoder
 from maniwav_data.media.probe import ProbeResult, open_media, probe
-from maniwav_data.media.timebase import fraction_str, parse_fraction
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import sweep_folder
 from maniwav_data.store.checked import (
-    WRITE_ALL_CHUNKS,
     bind_chunks,
     check_store,
-    checksummed,
     open_group_checked,
 )
 from maniwav_data.store.files import EPISODES_FILE
@@ -45,14 +35,11 @@ from maniwav_data.store.workspace import MANIFEST, RECORDINGS_DIR, REPAIR, Works
 from maniwav_data.store.writer_lock import workspace_lock
 from maniwav_data.version import __version__
 
+from .arrays import ChapterClock, WrittenArrays, chapter_clock, pts_offsets, write_arrays
 from .discover import DiscoveredRecording, discover
 from .identity import Matcher, split_by_camera
 
 _FINGERPRINT_BYTES = 1 << 20
-CHANNEL_NAMES = ("contact", "environment")
-# every chunk stored (a missing one is damage, not silence), each with a crc32c
-_WHOLE: dict[str, Any] = {"compressors": checksummed(), "config": WRITE_ALL_CHUNKS}
-_AUDIO_SPAN_MARGIN_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -166,161 +153,6 @@ def _check_chapters(probes: list[ProbeResult]) -> None:
             raise MediaError(f"chapter {p.path.name} differs in audio format", p.path)
 
 
-def _write_arrays(
-    store_path: Path,
-    rec: DiscoveredRecording,
-    probes: list[ProbeResult],
-    containers: list[av.container.InputContainer],
-    config: IngestConfig,
-) -> tuple[dict[str, Any], dict[str, Any], list[float], list[int], list[str]]:
-    """Write frame times, audio and IMU of all chapters into one zarr store; the last
-    item is a note per part of the data left out as damaged (a GPMF payload)."""
-    v_tb = parse_fraction(probes[0].video.time_base)
-    # attributes are given when a node is created, or set in one update: zarr rewrites a
-    # node's zarr.json for every key set through ``.attrs`` (``attrs.update`` is a loop of
-    # them), three writes per telemetry stream
-    group = zarr.open_group(
-        str(store_path),
-        mode="w",
-        zarr_format=3,
-        attributes={"format_version": 1, "recording_id": rec.recording_id},
-    )
-
-    # Video clock: chapter k starts where chapter k-1's last frame ends.
-    pts_parts = []
-    chapter_start_ticks = [0]
-    for p in probes:
-        offset = chapter_start_ticks[-1]
-        pts_parts.append(p.frame_pts - p.video.first_pts + offset)
-        duration_ticks = round(Fraction(p.video.duration_s).limit_denominator(10**9) / v_tb)
-        chapter_start_ticks.append(offset + duration_ticks)
-    chapter_start_s = [float(t * v_tb) for t in chapter_start_ticks[:-1]]
-    frame_pts = np.concatenate(pts_parts).astype(np.int64)
-    frame_time_s = frame_pts.astype(np.float64) * float(v_tb)
-    group.create_array(
-        "frame_pts",
-        data=frame_pts,
-        chunks=(max(1, len(frame_pts)),),
-        attributes={"time_base": fraction_str(v_tb)},
-        **_WHOLE,
-    )
-    group.create_array(
-        "frame_time_s", data=frame_time_s, chunks=(max(1, len(frame_pts)),), **_WHOLE
-    )
-
-    rate = probes[0].audio.sample_rate_hz
-    channels = probes[0].audio.channels
-    audio = group.create_array(
-        "audio",
-        shape=(0, channels),
-        chunks=(config.audio_chunk_samples, channels),
-        dtype="float32",
-        # lz4 with byte shuffle: lossless, a few times faster than zstd on audio, which
-        # compresses little anyway
-        compressors=checksummed(BloscCodec(cname="lz4", clevel=5, shuffle="shuffle")),
-        config=WRITE_ALL_CHUNKS,
-    )
-    written = 0
-    start_s = 0.0
-    gaps = overlaps = 0
-    for k, p in enumerate(probes):
-        video_first_s = float(p.video.first_pts * v_tb)
-        with AudioDecoder(
-            p.path,
-            video_first_s,
-            config.audio_chunk_samples,
-            container=containers[k],
-            # silence is never inserted past the chapter's video (plus a second of slack)
-            max_span_s=p.video.duration_s + _AUDIO_SPAN_MARGIN_S,
-        ) as decoder:
-            first = True
-            for block in decoder.blocks():
-                if first:
-                    first = False
-                    assert decoder.start_s is not None
-                    if k == 0:
-                        start_s = decoder.start_s  # chapter 0's first sample starts the clock
-                    else:
-                        # place this chapter's sample 0 where its time says, not after the
-                        # last sample written: GoPro chapters are contiguous, but a gap or
-                        # overlap must not shift all later audio
-                        chapter_first_s = chapter_start_s[k] + decoder.start_s
-                        expected = round((chapter_first_s - start_s) * rate)
-                        if expected > written:
-                            audio.append(np.zeros((expected - written, channels), np.float32))
-                            gaps += expected - written
-                            written = expected
-                        elif expected < written:
-                            cut = min(written - expected, len(block))
-                            block = block[cut:]
-                            overlaps += cut
-                audio.append(block)
-                written += len(block)
-            timing = decoder.timing
-        gaps += timing.gaps_filled_samples
-        overlaps += timing.overlap_trimmed_samples
-    channel_names = list(CHANNEL_NAMES[:channels]) + [f"ch{i}" for i in range(2, channels)]
-    audio.update_attributes(
-        {"sample_rate_hz": rate, "start_s": start_s, "channel_names": channel_names}
-    )
-    audio_record = {
-        "codec": probes[0].audio.codec,
-        "sample_rate_hz": rate,
-        "channels": channels,
-        "layout": probes[0].audio.layout,
-        "channel_names": channel_names,
-        "n_samples": written,
-        "duration_s": written / rate,
-        "start_offset_s": start_s,
-        "gaps_filled_samples": gaps,
-        "overlap_trimmed_samples": overlaps,
-    }
-
-    imu_record: dict[str, Any] = {}
-    warnings: list[str] = []  # damage that lost part of the data, kept in the manifest
-    if config.read_imu and any(p.gpmd_stream_index is not None for p in probes):
-        from maniwav_data.media.gpmf import read_telemetry_from_file
-
-        series: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-        meta: dict[str, Any] = {}
-        for k, p in enumerate(probes):
-            if p.gpmd_stream_index is None:
-                continue
-            # a fresh open: rewinding the audio's container could skip early payloads
-            dropped: list[str] = []
-            telemetry = read_telemetry_from_file(
-                p.path, video_start_s=float(p.video.first_pts * v_tb), dropped=dropped
-            )
-            warnings.extend(f"{p.path.name}: {note}" for note in dropped)
-            for fourcc, s in telemetry.items():
-                series.setdefault(fourcc, []).append((s.time_s + chapter_start_s[k], s.values))
-                meta[fourcc] = (s.units, s.name, s.rate_hz)
-        imu = group.create_group("imu")
-        for fourcc, parts in series.items():
-            times = np.concatenate([t for t, _ in parts]).astype(np.float64)
-            values = np.concatenate([v for _, v in parts]).astype(np.float32)
-            if values.ndim == 1:
-                values = values[:, None]
-            units, name, rate_hz = meta[fourcc]
-            sub = imu.create_group(
-                fourcc, attributes={"units": units, "name": name, "rate_hz": rate_hz}
-            )
-            sub.create_array("time_s", data=times, chunks=(max(1, len(times)),), **_WHOLE)
-            sub.create_array(
-                "values", data=values, chunks=(max(1, len(values)), values.shape[1]), **_WHOLE
-            )
-            imu_record[fourcc] = {
-                "count": len(times),
-                "rate_hz": float(rate_hz),
-                "units": units,
-                "name": name,
-                "first_time_s": float(times[0]) if len(times) else None,
-                "columns": int(values.shape[1]),
-            }
-    pts_offsets = [chapter_start_ticks[k] - p.video.first_pts for k, p in enumerate(probes)]
-    return audio_record, imu_record, chapter_start_s, pts_offsets, warnings
-
-
 def _record(
     rec: DiscoveredRecording, sources: list[dict[str, Any]], error: str | None = None
 ) -> dict[str, Any]:
@@ -334,6 +166,48 @@ def _record(
         "sources": sources,
         "arrays": None,
     }
+
+
+def _ok_fields(
+    rel: str, probes: list[ProbeResult], clock: ChapterClock, written: WrittenArrays
+) -> dict[str, Any]:
+    """The manifest fields of a recording ingested into the store ``rel``."""
+    first = probes[0]
+    chapter_start_s = clock.start_s
+    duration_s = chapter_start_s[-1] + probes[-1].video.duration_s
+    video = asdict(first.video)
+    video.update(frame_count=sum(p.video.frame_count for p in probes), duration_s=duration_s)
+    tc = first.timecode
+    fields: dict[str, Any] = {
+        "status": "ok",
+        "arrays": rel,
+        "container": {
+            "format": first.format_name,
+            "duration_s": duration_s,
+            "chapters": len(probes),
+            "chapter_start_s": chapter_start_s,
+            "chapter_frame_counts": [p.video.frame_count for p in probes],
+            # global frame_pts = local pts + offset (per chapter), for decoding by index
+            "chapter_pts_offsets": pts_offsets(probes, clock),
+        },
+        "video": video,
+        "audio": written.audio,
+        "camera": asdict(first.camera),
+        "timecode": None
+        if tc is None
+        else {
+            "text": tc.text,
+            "drop_frame": tc.drop_frame,
+            "frame_number": tc.frame_number,
+            "seconds_of_day_s": tc.seconds_of_day_s,
+        },
+        "creation_time": first.creation_time,
+        "start_time_utc": _start_time_utc(first.creation_time, tc.seconds_of_day_s if tc else None),
+        "imu": written.imu,
+    }
+    if written.warnings:
+        fields["warnings"] = written.warnings
+    return fields
 
 
 def ingest_recording(
@@ -364,48 +238,19 @@ def ingest_recording(
             containers = [stack.enter_context(open_media(path)) for path in local]
             probes = [probe(path, c) for path, c in zip(local, containers, strict=True)]
             _check_chapters(probes)
+            clock = chapter_clock(probes)
             with Location.of(workspace).output(rel, commit_keys=("zarr.json",)) as tmp:
-                audio, imu, chapter_start_s, pts_offsets, warnings = _write_arrays(
-                    tmp, rec, probes, containers, config
+                written = write_arrays(
+                    tmp,
+                    rec.recording_id,
+                    probes,
+                    containers,
+                    clock,
+                    config.audio_chunk_samples,
+                    config.read_imu,
                 )
                 bind_chunks(tmp, rec.recording_id)
-        first = probes[0]
-        frame_count = sum(p.video.frame_count for p in probes)
-        duration_s = chapter_start_s[-1] + probes[-1].video.duration_s
-        video = asdict(first.video)
-        video.update(frame_count=frame_count, duration_s=duration_s)
-        tc = first.timecode
-        record.update(
-            status="ok",
-            arrays=rel,
-            container={
-                "format": first.format_name,
-                "duration_s": duration_s,
-                "chapters": len(probes),
-                "chapter_start_s": chapter_start_s,
-                "chapter_frame_counts": [p.video.frame_count for p in probes],
-                # global frame_pts = local pts + offset (per chapter), for decoding by index
-                "chapter_pts_offsets": pts_offsets,
-            },
-            video=video,
-            audio=audio,
-            camera=asdict(first.camera),
-            timecode=None
-            if tc is None
-            else {
-                "text": tc.text,
-                "drop_frame": tc.drop_frame,
-                "frame_number": tc.frame_number,
-                "seconds_of_day_s": tc.seconds_of_day_s,
-            },
-            creation_time=first.creation_time,
-            start_time_utc=_start_time_utc(
-                first.creation_time, tc.seconds_of_day_s if tc else None
-            ),
-            imu=imu,
-        )
-        if warnings:
-            record["warnings"] = warnings
+        record.update(_ok_fields(rel, probes, clock, written))
     except ManiwavError as err:
         record["error"] = err.one_line()
     except Exception as err:

@@ -13,7 +13,7 @@ import hashlib
 import time
 from collections.abc import Sequence
 from contextlib import ExitStack
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
@@ -36,7 +36,7 @@ from maniwav_data.store.writer_lock import workspace_lock
 from maniwav_data.version import __version__
 
 from .arrays import ChapterClock, WrittenArrays, chapter_clock, pts_offsets, write_arrays
-from .discover import DiscoveredRecording, discover
+from .discover import DiscoveredRecording, Discovery, discover
 from .identity import Matcher, split_by_camera
 
 _FINGERPRINT_BYTES = 1 << 20
@@ -317,8 +317,56 @@ def _store_whole(loc: Location, rel: str) -> bool:
     return True
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """What ingest does with each discovered recording, decided before any task runs.
+
+    Attributes:
+        tasks: ``(recording id, ingest_recording's arguments)`` per recording to ingest.
+        recordings: recording id -> the discovered recording, per task.
+        sources: recording id -> the fingerprints of its chapters, per task.
+        records: the manifest's records as they stand before the tasks run: the earlier
+            ones, moved ones re-linked at their new paths, and a failed record per
+            recording whose files could not be read (listed in ``unreadable``).
+        moved: ``(recording id, old first path, new first path)``.
+        duplicated: ``(path, id of the recording it repeats)``.
+        relinked_sessions: session id -> its new root, for sessions whose folder moved.
+        final_id: discovered recording id -> the id it is kept under.
+    """
+
+    records: dict[str, dict[str, Any]]
+    tasks: list[tuple[str, tuple[Any, ...]]] = field(default_factory=list)
+    recordings: dict[str, DiscoveredRecording] = field(default_factory=dict)
+    sources: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    unreadable: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    rebuilt: list[str] = field(default_factory=list)
+    new: list[str] = field(default_factory=list)
+    moved: list[tuple[str, str, str]] = field(default_factory=list)
+    duplicated: list[tuple[str, str]] = field(default_factory=list)
+    relinked_sessions: dict[str, str] = field(default_factory=dict)
+    final_id: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class _Ran:
+    """What running a plan's tasks gave.
+
+    Attributes:
+        records: the plan's records with each task's record in.
+        attempted: ids ingested or failed in this run (the unreadable ones first).
+        kept: ids whose re-ingest failed and whose earlier, whole store was kept.
+        failures: id -> why, for the ``kept`` ones.
+    """
+
+    records: dict[str, dict[str, Any]]
+    attempted: list[str]
+    kept: list[str]
+    failures: dict[str, str]
+
+
 def _ingest_locked(
-    discovery: Any,
+    discovery: Discovery,
     loc: Location,
     workers: int | None,
     force: bool,
@@ -326,112 +374,160 @@ def _ingest_locked(
     progress: ProgressCallback,
     executor: ExecutorConfig | Executor | None,
 ) -> IngestSummary:
-    root = loc.path
+    """:func:`ingest` under the workspace's writer lock: plan, run the tasks, write the
+    merged manifest, remove the stores of failed recordings."""
     if not loc.remote:  # leftovers of killed ingests, whether or not a store is redone
         for folder in (Path(loc.url), Path(loc.url) / RECORDINGS_DIR):
             sweep_folder(folder)
     manifest = _read_manifest(loc, force) or new_manifest()
     old = {r["recording_id"]: r for r in manifest["recordings"]}
-
-    tasks = []
     # every run: a workspace ingested before chapters were checked may hold a joined pair
     # of two cameras, which this splits (reading the moov's GPMF header is cheap)
     found, camera_notes = split_by_camera(discovery.recordings)
     session_ids = _session_ids(discovery, manifest["sessions"])
+    plan = _plan(discovery, found, session_ids, manifest, loc, force, config)
+    ran = _run_plan(plan, old, loc, workers, executor, progress)
+    manifest = _merged_manifest(
+        manifest,
+        ran.records,
+        set(ran.attempted) | set(plan.skipped),
+        discovery,
+        session_ids,
+        plan.relinked_sessions,
+        _read_manifest(loc, force),
+    )
+    ws = Workspace.write_manifest(loc, manifest)
+    for r in manifest["recordings"]:
+        if r["status"] != "ok" and r.get("arrays") is None:
+            loc.remove(f"{RECORDINGS_DIR}/{r['recording_id']}.zarr")
+    return _summary(loc, ws.manifest, plan, ran, discovery, camera_notes)
+
+
+def _plan(
+    discovery: Discovery,
+    found: Sequence[DiscoveredRecording],
+    session_ids: dict[str, str],
+    manifest: dict[str, Any],
+    loc: Location,
+    force: bool,
+    config: IngestConfig,
+) -> _Plan:
+    """Match each discovered recording to the workspace's by content: new, moved (re-linked
+    at its new paths), a duplicate (left out), unchanged with a whole store (skipped), or
+    to be ingested (new, changed, damaged or forced)."""
     matcher = Matcher(manifest["recordings"])
-    by_id: dict[str, DiscoveredRecording] = {}
-    sources_of: dict[str, list[dict[str, Any]]] = {}
-    records: dict[str, dict[str, Any]] = dict(old)
-    skipped: list[str] = []
-    rebuilt: list[str] = []
-    kept: list[str] = []
-    new: list[str] = []
-    moved: list[tuple[str, str, str]] = []  # (id, old first path, new first path)
-    duplicated: list[tuple[str, str]] = []  # (path, id of the recording it repeats)
-    relinked_sessions: dict[str, str] = {}  # session id -> its new root
-    failures: dict[str, str] = {}  # failed re-ingests whose earlier store was kept
-    attempted: list[str] = []  # ingested or failed in this run
-    final_id: dict[str, str] = {}  # discovered id -> the id it is kept under
+    plan = _Plan(records={r["recording_id"]: r for r in manifest["recordings"]})
     for found_rec in found:
         rec = dataclasses.replace(found_rec, session_id=session_ids[found_rec.session_id])
         try:
             fps = [fingerprint(p) for p in rec.chapters]
         except OSError as err:
-            unread = [
-                {"path": str(p), "size_bytes": 0, "mtime_ns": 0, "fingerprint": ""}
-                for p in rec.chapters
-            ]
-            rid = matcher.resolve(rec, unread).recording_id
-            rec = dataclasses.replace(rec, recording_id=rid)
-            records[rid] = _record(
-                rec, unread, f"{err.filename or rec.chapters[0]}: cannot read ({err.strerror})"
-            )
-            attempted.append(rid)
+            record = _unreadable_record(rec, matcher, err)
+            plan.records[record["recording_id"]] = record
+            plan.unreadable.append(record["recording_id"])
             continue
         match = matcher.resolve(rec, fps)
-        final_id[found_rec.recording_id] = match.recording_id
+        plan.final_id[found_rec.recording_id] = match.recording_id
         if match.action == "duplicate":
-            duplicated.append((str(rec.chapters[0]), match.recording_id))
+            plan.duplicated.append((str(rec.chapters[0]), match.recording_id))
             continue
         rec = dataclasses.replace(rec, recording_id=match.recording_id, session_id=match.session_id)
-        by_id[rec.recording_id] = rec
+        rid = rec.recording_id
+        plan.recordings[rid] = rec
         prev = match.previous
         if match.action == "new":
-            new.append(rec.recording_id)
+            plan.new.append(rid)
         if match.action == "moved" and prev is not None:
-            moved.append((rec.recording_id, prev["sources"][0]["path"], fps[0]["path"]))
-            session = next(
-                (s for s in manifest["sessions"] if s["session_id"] == prev["session_id"]), None
+            plan.moved.append((rid, prev["sources"][0]["path"], fps[0]["path"]))
+            root = _relinked_root(
+                manifest["sessions"], prev, fps[0]["path"], discovery, found_rec.session_id
             )
-            if session is not None and not _exists_root(session["root"]):
-                relinked_sessions[session["session_id"]] = str(
-                    _moved_root(
-                        session["root"],
-                        prev["sources"][0]["path"],
-                        fps[0]["path"],
-                        _discovered_root(discovery, found_rec.session_id),
-                    )
-                )
+            if root is not None:
+                plan.relinked_sessions[prev["session_id"]] = root
             # the same content at its new paths: re-linked, the store stays as it is
             prev = {**prev, "sources": fps}
-            records[rec.recording_id] = prev
-        if (
-            not force
-            and prev is not None
-            and prev["status"] == "ok"
-            and prev["sources"] == fps
-            and prev.get("arrays")
-        ):
-            if _store_whole(loc, prev["arrays"]):
-                skipped.append(rec.recording_id)
+            plan.records[rid] = prev
+        if not force and (arrays := _unchanged_arrays(prev, fps)) is not None:
+            if _store_whole(loc, arrays):
+                plan.skipped.append(rid)
                 continue
-            rebuilt.append(rec.recording_id)  # damaged: a chunk would read as zeros
-        sources_of[rec.recording_id] = fps
-        tasks.append((rec.recording_id, (rec, loc, config, fps)))
+            plan.rebuilt.append(rid)  # damaged: a chunk would read as zeros
+        plan.sources[rid] = fps
+        plan.tasks.append((rid, (rec, loc, config, fps)))
+    return plan
 
-    total = len(tasks)
+
+def _unreadable_record(rec: DiscoveredRecording, matcher: Matcher, err: OSError) -> dict[str, Any]:
+    """The failed record of a recording whose files cannot be read, under its matched id."""
+    unread = [
+        {"path": str(p), "size_bytes": 0, "mtime_ns": 0, "fingerprint": ""} for p in rec.chapters
+    ]
+    rid = matcher.resolve(rec, unread).recording_id
+    return _record(
+        dataclasses.replace(rec, recording_id=rid),
+        unread,
+        f"{err.filename or rec.chapters[0]}: cannot read ({err.strerror})",
+    )
+
+
+def _unchanged_arrays(prev: dict[str, Any] | None, sources: list[dict[str, Any]]) -> str | None:
+    """The store of an earlier ``ok`` record of the same ``sources``, else None."""
+    if prev is None or prev["status"] != "ok" or prev["sources"] != sources:
+        return None
+    return prev.get("arrays") or None
+
+
+def _relinked_root(
+    sessions: list[dict[str, Any]],
+    prev: dict[str, Any],
+    new_path: str,
+    discovery: Discovery,
+    discovered_session_id: str,
+) -> str | None:
+    """The new root of the session of moved recording ``prev`` when its old root is gone,
+    else None (the session keeps its root)."""
+    session = next((s for s in sessions if s["session_id"] == prev["session_id"]), None)
+    if session is None or _exists_root(session["root"]):
+        return None
+    discovered = _discovered_root(discovery, discovered_session_id)
+    return str(_moved_root(session["root"], prev["sources"][0]["path"], new_path, discovered))
+
+
+def _run_plan(
+    plan: _Plan,
+    old: dict[str, dict[str, Any]],
+    loc: Location,
+    workers: int | None,
+    executor: ExecutorConfig | Executor | None,
+    progress: ProgressCallback,
+) -> _Ran:
+    """Run the plan's tasks, reporting each to ``progress``; a failed re-ingest of an
+    unchanged source keeps the earlier record when its store is still whole."""
+    records = dict(plan.records)
+    attempted = list(plan.unreadable)
+    kept: list[str] = []
+    failures: dict[str, str] = {}
+    total = len(plan.tasks)
     progress(ProgressEvent("ingest", 0, total))
     for done, outcome in enumerate(
-        run_tasks(ingest_recording, tasks, workers, executor=executor), start=1
+        run_tasks(ingest_recording, plan.tasks, workers, executor=executor), start=1
     ):
         if outcome.value is not None:
             record = outcome.value
         else:  # the worker itself died
-            rec = by_id[outcome.key]
+            rec = plan.recordings[outcome.key]
             record = _record(
                 rec,
-                sources_of[outcome.key],
+                plan.sources[outcome.key],
                 f"{rec.chapters[0]}: worker failed ({outcome.error})",
             )
         prev = old.get(outcome.key)
         if (
             record["status"] != "ok"
             and prev is not None
-            and prev["status"] == "ok"
-            and prev["sources"] == sources_of[outcome.key]
-            and outcome.key not in rebuilt
-            and prev.get("arrays")
-            and _store_whole(loc, prev["arrays"])
+            and outcome.key not in plan.rebuilt
+            and (arrays := _unchanged_arrays(prev, plan.sources[outcome.key])) is not None
+            and _store_whole(loc, arrays)
         ):
             # --force of an unchanged source failed (disk full...): the new store was
             # never committed, so the earlier one is whole and still matches its source
@@ -442,72 +538,89 @@ def _ingest_locked(
         attempted.append(record["recording_id"])
         msg = None if record["status"] == "ok" else record["error"]
         progress(ProgressEvent("ingest", done, total, item=record["recording_id"], message=msg))
+    return _Ran(records, attempted, kept, failures)
 
+
+def _merged_manifest(
+    manifest: dict[str, Any],
+    records: dict[str, dict[str, Any]],
+    mine: set[str],
+    discovery: Discovery,
+    session_ids: dict[str, str],
+    relinked_sessions: dict[str, str],
+    current: dict[str, Any] | None,
+) -> dict[str, Any]:
+    """``manifest`` with this run's records (``mine``) and their sessions, merged into
+    ``current``, the manifest as it is now: on object storage (no lock) another ingest may
+    have written since this one started."""
     sessions = {s["session_id"]: s for s in manifest["sessions"]}
-    used_sessions = {
-        records[rid]["session_id"] for rid in set(attempted) | set(skipped) if rid in records
-    }
+    used_sessions = {records[rid]["session_id"] for rid in mine if rid in records}
     for s in discovery.sessions:
         sid = session_ids[s.session_id]
         if sid in used_sessions and sid not in relinked_sessions:
             sessions[sid] = {"session_id": sid, "root": str(s.root), "layout": s.layout}
     for sid, new_root in relinked_sessions.items():
         sessions[sid] = {**sessions[sid], "root": new_root}
-    # merged into the manifest as it is now: on object storage (no lock) another ingest
-    # may have written since this one started
-    current = _read_manifest(loc, force) or manifest
+    current = current or manifest
     for s in current["sessions"]:
         sessions.setdefault(s["session_id"], s)
-    mine = set(attempted) | set(skipped)
-    records = {r["recording_id"]: r for r in current["recordings"]} | {
+    merged = {r["recording_id"]: r for r in current["recordings"]} | {
         k: v for k, v in records.items() if k in mine
     }
-    manifest["sessions"] = sorted(sessions.values(), key=lambda s: s["session_id"])
-    manifest["recordings"] = sorted(records.values(), key=lambda r: r["recording_id"])
-    manifest["errors"] = [e.one_line() for e in discovery.errors]
-    manifest["tool"] = {"name": "maniwav-data", "version": __version__}
-    ws = Workspace.write_manifest(loc, manifest)
-    for r in manifest["recordings"]:
-        if r["status"] != "ok" and r.get("arrays") is None:
-            loc.remove(f"{RECORDINGS_DIR}/{r['recording_id']}.zarr")
+    return {
+        **manifest,
+        "sessions": sorted(sessions.values(), key=lambda s: s["session_id"]),
+        "recordings": sorted(merged.values(), key=lambda r: r["recording_id"]),
+        "errors": [e.one_line() for e in discovery.errors],
+        "tool": {"name": "maniwav-data", "version": __version__},
+    }
+
+
+def _summary(
+    loc: Location,
+    manifest: dict[str, Any],
+    plan: _Plan,
+    ran: _Ran,
+    discovery: Discovery,
+    camera_notes: Sequence[tuple[str, str]],
+) -> IngestSummary:
+    """The summary of one ingest from the manifest it wrote."""
+    recordings = manifest["recordings"]
     failed = tuple(
         (r["recording_id"], r["error"])
-        for r in manifest["recordings"]
-        if r["status"] != "ok" and r["recording_id"] in attempted
-    ) + tuple(sorted(failures.items()))
-    hours = (
-        sum(r["container"]["duration_s"] for r in ws.manifest["recordings"] if r["status"] == "ok")
-        / 3600
-    )
+        for r in recordings
+        if r["status"] != "ok" and r["recording_id"] in ran.attempted
+    ) + tuple(sorted(ran.failures.items()))
+    hours = sum(r["container"]["duration_s"] for r in recordings if r["status"] == "ok") / 3600
     failed_ids = {rec_id for rec_id, _ in failed}
-    moved_ids = {rid for rid, _, _ in moved}
-    ingested = tuple(r for r in attempted if r not in failed_ids)
-    has_ok = any(r["status"] == "ok" for r in ws.manifest["recordings"])
+    moved_ids = {rid for rid, _, _ in plan.moved}
+    ingested = tuple(r for r in ran.attempted if r not in failed_ids)
+    has_ok = any(r["status"] == "ok" for r in recordings)
     return IngestSummary(
         split_needed=bool(ingested) or (has_ok and not loc.exists(EPISODES_FILE)),
-        workspace=root,
+        workspace=loc.path,
         ingested=ingested,
-        skipped=tuple(r for r in skipped if r not in moved_ids),
-        new=tuple(r for r in new if r not in failed_ids),
-        moved=tuple(moved),
-        duplicated=tuple(duplicated),
+        skipped=tuple(r for r in plan.skipped if r not in moved_ids),
+        new=tuple(r for r in plan.new if r not in failed_ids),
+        moved=tuple(plan.moved),
+        duplicated=tuple(plan.duplicated),
         failed=failed + tuple((e.path or "", e.one_line()) for e in discovery.errors),
         hours=hours,
-        recordings=len(manifest["recordings"]),
-        rebuilt=tuple(rebuilt),
-        kept=tuple(kept),
+        recordings=len(recordings),
+        rebuilt=tuple(plan.rebuilt),
+        kept=tuple(ran.kept),
         warnings=tuple(
             (r["recording_id"], w)
-            for r in manifest["recordings"]
-            if r["recording_id"] in attempted
+            for r in recordings
+            if r["recording_id"] in ran.attempted
             for w in r.get("warnings", ())
         )
         + tuple(discovery.warnings)
-        + tuple((final_id.get(rid, rid), note) for rid, note in camera_notes),
+        + tuple((plan.final_id.get(rid, rid), note) for rid, note in camera_notes),
     )
 
 
-def _session_ids(discovery: Any, existing: list[dict[str, Any]]) -> dict[str, str]:
+def _session_ids(discovery: Discovery, existing: list[dict[str, Any]]) -> dict[str, str]:
     """Discovered session id -> the id it is kept under: an existing session's of the same
     folder, else its own, made unique against sessions of other folders."""
     by_root = {str(s["root"]): s["session_id"] for s in existing}
@@ -525,7 +638,7 @@ def _session_ids(discovery: Any, existing: list[dict[str, Any]]) -> dict[str, st
     return out
 
 
-def _discovered_root(discovery: Any, session_id: str) -> Path | str:
+def _discovered_root(discovery: Discovery, session_id: str) -> Path | str:
     return next(s.root for s in discovery.sessions if s.session_id == session_id)
 
 

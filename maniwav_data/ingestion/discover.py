@@ -223,129 +223,52 @@ def _sessions_under(tree: Listing) -> list[str]:
 def discover(sources: list[str | Path | Location]) -> Discovery:
     """Find every recording under ``sources`` (files, folders or fsspec URLs).
 
-    UMI's pipeline moves raw videos into ``demos/*/raw_video.mp4`` and leaves links behind;
-    files are de-duplicated by their resolved path (a URL: itself) so a capture is ingested
-    once, under the most descriptive role; on object storage, where an uploaded link is a
-    second object, a ``raw_videos/`` object with the size and ETag of its session's
-    ``demos/*/raw_video.mp4`` is taken for that link (see :mod:`maniwav_data.store.listing`).
-    Mapping videos unnamed by the user are the largest in ``raw_videos/``, as UMI assumes. A source that is an fsspec URL (``s3://bucket/prefix``)
-    is listed on object storage (:func:`maniwav_data.store.listing.list_prefix`) and discovered
-    by the same rules as a local copy of that tree: the same sessions, layouts, roles,
-    recording ids and chapters, with URLs for paths.
+    A file is discovered once, by its resolved path (a URL: itself), under its most
+    descriptive role: UMI's pipeline moves raw videos into ``demos/*/raw_video.mp4`` and
+    leaves links behind (on object storage, an uploaded link is a ``raw_videos/`` object
+    with the size and ETag of the processed one, see :mod:`maniwav_data.store.listing`).
+    Mapping videos unnamed by the user are the largest in ``raw_videos/``, as UMI assumes.
+    A prefix on object storage is discovered as a local copy of that tree would be, with
+    URLs for paths.
 
     Raises:
         InputError: when a source does not exist (or a URL cannot be listed). A source that
             exists but holds no recordings is not an error here; the caller decides.
     """
-    sessions: list[DiscoveredSession] = []
-    recordings: list[DiscoveredRecording] = []
-    errors: list[InputError] = []
-    seen: set[Path | str] = set()
-    used_ids: set[str] = set()
+    found = _Found()
+    for item in _sources_in_order(sources):
+        if item.files is not None:
+            _add_files(found, item.where, item.files)
+        elif isinstance(item.where, str):
+            _add_tree(found, list_prefix(item.where))
+        elif not item.where.is_dir():
+            found.errors.append(InputError(NOT_REGULAR, item.where))
+        else:
+            _add_tree(found, list_folder(item.where.resolve(), found.errors))
+    return Discovery(
+        tuple(found.sessions), tuple(found.recordings), tuple(found.errors), tuple(found.warnings)
+    )
 
-    def add_session(root: Path | str, layout: str) -> str:
-        base = _safe_id(_root_name(root) or "session")
-        sid = base
-        n = 2
-        while any(s.session_id == sid for s in sessions):
-            sid = f"{base}-{n}"
-            n += 1
-        sessions.append(DiscoveredSession(session_id=sid, root=root, layout=layout))
-        return sid
 
-    def add_recording(
-        session_id: str, name: str, role: str, chapters: tuple[Path | str, ...]
-    ) -> None:
-        base = recording_id(session_id, name)
-        rid = base
-        n = 2
-        while rid in used_ids:
-            rid = f"{base}-{n}"
-            n += 1
-        used_ids.add(rid)
-        recordings.append(DiscoveredRecording(rid, session_id, role, chapters))
+@dataclass(frozen=True)
+class _Work:
+    """One thing to discover: a folder or prefix (``files`` None), or the files of
+    ``where`` that were given one by one."""
 
-    warnings: list[tuple[str, str]] = []
+    where: Path | str
+    files: list[Path | str] | None = None
 
-    def add_files(folder: Path | str, files: list[Path | str]) -> None:
-        """Files (or objects) given one by one (``100GOPRO/*.MP4``): one ``plain`` session
-        per folder, with the chapters of a capture joined, as when the folder is given."""
-        fresh: dict[PurePosixPath, Path | str] = {}
-        for f in files:
-            identity = f if isinstance(f, str) else f.resolve()
-            if identity not in seen:
-                seen.add(identity)
-                fresh[PurePosixPath(Location.of(f).name)] = f
-        if not fresh:
-            return
-        sid = add_session(folder, "plain")
-        missing: list[str] = []
-        for name, chapters in group_chapters(list(fresh), missing, lambda _: str(folder)):
-            add_recording(sid, name, "unknown", tuple(fresh[c] for c in chapters))
-        warnings.extend((sid, line) for line in missing)
 
-    def add_tree(tree: Listing) -> None:
-        roots = _sessions_under(tree)
-        umi_children = [c for c in roots if c and _is_umi_session(tree, c)]
-        for folder in roots:
-            layout = _session_layout(tree, folder)
-            files = [
-                f
-                for f in tree.files
-                if _under(f.rel, folder)
-                and f.identity not in seen
-                and (folder or not f.via_link)  # os.walk follows a link only at its top
-            ]
-            if layout != "umi":
-                # a folder of sessions also contains the sessions themselves: skip them
-                files = [f for f in files if not any(_under(f.rel, c) for c in umi_children)]
-            if not files:
-                continue
-            sid = add_session(tree.location(folder), layout)
-            rel = {f.rel: _below(f.rel, folder) for f in files}
-            roles: dict[str, str] = {}
-            if layout == "umi":
-                kept = _prefer_processed(files, folder)
-                # an uploaded link is a name of its target: a later source skips it too
-                kept_ids = {f.identity for f in kept}
-                seen.update(f.identity for f in files if f.identity not in kept_ids)
-                files = kept
-                roles = {f.rel: _umi_role(rel[f.rel]) for f in files}
-                if "mapping" not in roles.values():
-                    raw = [
-                        f
-                        for f in files
-                        if roles[f.rel] == "demo"
-                        and "raw_videos" in PurePosixPath(rel[f.rel]).parts
-                    ]
-                    if len(raw) > 1:
-                        roles[max(raw, key=lambda f: f.size_bytes).rel] = "mapping"
-            by_rel = {f.rel: f for f in files}
-            missing: list[str] = []
-
-            def shown(rel: str, tree: Listing = tree) -> str:
-                return str(tree.location("" if rel == "." else rel))
-
-            grouped = group_chapters([PurePosixPath(f.rel) for f in files], missing, shown)
-            warnings.extend((sid, line) for line in missing)
-            for name, chapters in grouped:
-                members = [by_rel[c.as_posix()] for c in chapters]
-                if any(m.identity in seen for m in members):
-                    continue
-                seen.update(m.identity for m in members)
-                role = roles[members[0].rel] if layout == "umi" else "unknown"
-                if layout == "umi" and chapters[0].name == "raw_video.mp4":
-                    name = chapters[0].parent.name
-                add_recording(sid, name, role, tuple(m.location for m in members))
-
-    # files given one by one are taken together per folder, where the first of them is
+def _sources_in_order(sources: list[str | Path | Location]) -> list[_Work]:
+    """What to discover, in the order given, every source checked first; files given one
+    by one are taken together per folder, where the first of them is."""
+    work: list[_Work] = []
     files_in: dict[Path | str, list[Path | str]] = {}
-    work: list[Path | str | tuple[Path | str]] = []
 
     def add_to_folder(folder: Path | str, location: Path | str) -> None:
         if folder not in files_in:
             files_in[folder] = []
-            work.append((folder,))
+            work.append(_Work(folder, files_in[folder]))
         files_in[folder].append(location)
 
     for src_in in sources:
@@ -358,7 +281,7 @@ def discover(sources: list[str | Path | Location]) -> Discovery:
             if info.get("type") != "directory":
                 add_to_folder(given.parent.url, url)
             else:
-                work.append(url)
+                work.append(_Work(url))
             continue
         src = Path(str(src_in).removeprefix("file://")).expanduser()
         if not src.exists():
@@ -366,17 +289,138 @@ def discover(sources: list[str | Path | Location]) -> Discovery:
         if src.is_file():  # absolute, for workers in another folder; a link keeps its name
             add_to_folder(src.parent.resolve(), src.absolute())
             continue
-        work.append(src)
-    for item in work:
-        if isinstance(item, tuple):
-            add_files(item[0], files_in[item[0]])
-        elif isinstance(item, str):
-            add_tree(list_prefix(item))
-        elif not item.is_dir():
-            errors.append(InputError(NOT_REGULAR, item))
-        else:
-            add_tree(list_folder(item.resolve(), errors))
-    return Discovery(tuple(sessions), tuple(recordings), tuple(errors), tuple(warnings))
+        work.append(_Work(src))
+    return work
+
+
+@dataclass(frozen=True)
+class _Found:
+    """What discovery has found so far. ``seen`` holds the identity (resolved path, URL)
+    of every file taken, so a file reached twice (a link, a source given twice) is
+    discovered once; ``used_ids`` the recording ids given."""
+
+    sessions: list[DiscoveredSession] = field(default_factory=list)
+    recordings: list[DiscoveredRecording] = field(default_factory=list)
+    errors: list[InputError] = field(default_factory=list)
+    warnings: list[tuple[str, str]] = field(default_factory=list)
+    seen: set[Path | str] = field(default_factory=set)
+    used_ids: set[str] = field(default_factory=set)
+
+    def add_session(self, root: Path | str, layout: str) -> str:
+        """Add a session of ``root``; return its id, made unique."""
+        base = _safe_id(_root_name(root) or "session")
+        sid = base
+        n = 2
+        while any(s.session_id == sid for s in self.sessions):
+            sid = f"{base}-{n}"
+            n += 1
+        self.sessions.append(DiscoveredSession(session_id=sid, root=root, layout=layout))
+        return sid
+
+    def add_recording(
+        self, session_id: str, name: str, role: str, chapters: tuple[Path | str, ...]
+    ) -> None:
+        """Add a recording, its id made unique."""
+        base = recording_id(session_id, name)
+        rid = base
+        n = 2
+        while rid in self.used_ids:
+            rid = f"{base}-{n}"
+            n += 1
+        self.used_ids.add(rid)
+        self.recordings.append(DiscoveredRecording(rid, session_id, role, chapters))
+
+
+def _add_files(found: _Found, folder: Path | str, files: list[Path | str]) -> None:
+    """Files (or objects) given one by one (``100GOPRO/*.MP4``): one ``plain`` session
+    per folder, with the chapters of a capture joined, as when the folder is given."""
+    fresh: dict[PurePosixPath, Path | str] = {}
+    for f in files:
+        identity = f if isinstance(f, str) else f.resolve()
+        if identity not in found.seen:
+            found.seen.add(identity)
+            fresh[PurePosixPath(Location.of(f).name)] = f
+    if not fresh:
+        return
+    sid = found.add_session(folder, "plain")
+    missing: list[str] = []
+    for name, chapters in group_chapters(list(fresh), missing, lambda _: str(folder)):
+        found.add_recording(sid, name, "unknown", tuple(fresh[c] for c in chapters))
+    found.warnings.extend((sid, line) for line in missing)
+
+
+def _add_tree(found: _Found, tree: Listing) -> None:
+    """The sessions of a listed folder or prefix: the root, or each UMI session in it."""
+    roots = _sessions_under(tree)
+    umi_children = [c for c in roots if c and _is_umi_session(tree, c)]
+    for folder in roots:
+        layout = _session_layout(tree, folder)
+        files = [
+            f
+            for f in tree.files
+            if _under(f.rel, folder)
+            and f.identity not in found.seen
+            and (folder or not f.via_link)  # os.walk follows a link only at its top
+        ]
+        if layout != "umi":
+            # a folder of sessions also contains the sessions themselves: skip them
+            files = [f for f in files if not any(_under(f.rel, c) for c in umi_children)]
+        if not files:
+            continue
+        sid = found.add_session(tree.location(folder), layout)
+        umi_roles = None
+        if layout == "umi":
+            kept = _prefer_processed(files, folder)
+            # an uploaded link is a name of its target: a later source skips it too
+            kept_ids = {f.identity for f in kept}
+            found.seen.update(f.identity for f in files if f.identity not in kept_ids)
+            files = kept
+            umi_roles = _umi_roles(files, folder)
+        _add_captures(found, tree, sid, files, umi_roles)
+
+
+def _umi_roles(files: list[ListedFile], folder: str) -> dict[str, str]:
+    """The role of each file of the UMI session at ``folder``, by ``rel``; without a
+    video named as mapping, the largest in ``raw_videos/`` is taken for it."""
+    rel = {f.rel: _below(f.rel, folder) for f in files}
+    roles = {f.rel: _umi_role(rel[f.rel]) for f in files}
+    if "mapping" not in roles.values():
+        raw = [
+            f
+            for f in files
+            if roles[f.rel] == "demo" and "raw_videos" in PurePosixPath(rel[f.rel]).parts
+        ]
+        if len(raw) > 1:
+            roles[max(raw, key=lambda f: f.size_bytes).rel] = "mapping"
+    return roles
+
+
+def _add_captures(
+    found: _Found,
+    tree: Listing,
+    sid: str,
+    files: list[ListedFile],
+    umi_roles: dict[str, str] | None,
+) -> None:
+    """A recording per capture among ``files`` of session ``sid`` (GoPro chapters
+    joined); ``umi_roles`` gives a UMI session's roles, else every role is ``unknown``."""
+    by_rel = {f.rel: f for f in files}
+    missing: list[str] = []
+
+    def shown(rel: str) -> str:
+        return str(tree.location("" if rel == "." else rel))
+
+    grouped = group_chapters([PurePosixPath(f.rel) for f in files], missing, shown)
+    found.warnings.extend((sid, line) for line in missing)
+    for name, chapters in grouped:
+        members = [by_rel[c.as_posix()] for c in chapters]
+        if any(m.identity in found.seen for m in members):
+            continue
+        found.seen.update(m.identity for m in members)
+        role = "unknown" if umi_roles is None else umi_roles[members[0].rel]
+        if umi_roles is not None and chapters[0].name == "raw_video.mp4":
+            name = chapters[0].parent.name  # the demo's folder names it
+        found.add_recording(sid, name, role, tuple(m.location for m in members))
 
 
 def _prefer_processed(files: list[ListedFile], folder: str) -> list[ListedFile]:

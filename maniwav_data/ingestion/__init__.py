@@ -1,8 +1,9 @@
 """``maniwav ingest``: discover GoPro/UMI sessions, probe every MP4, build a workspace.
 
 :mod:`.discover` finds sessions and chapters in folders or object-storage prefixes;
-:mod:`.run` probes each recording (a pure task per recording), extracts its audio and
-telemetry and writes the workspace. Python equivalent of the command::
+:mod:`.identity` matches them to the workspace's recordings by content; :mod:`.run`
+probes each recording (a pure task per recording) and writes the workspace; :mod:`.arrays`
+writes a recording's frame times, audio and telemetry. Python equivalent of the command::
 
     from maniwav_data import ingest
     summary = ingest(["./gopro"], "./ws")

@@ -1,9 +1,11 @@
 """``maniwav ingest``: discover recordings, probe them, extract audio and telemetry.
 
 The work per recording is :func:`ingest_recording`, a pure task of (discovered recording,
-workspace location, config) that writes one zarr store and returns the manifest record; it
-never raises for a bad file, it returns a ``failed`` record that says why. :func:`ingest`
-schedules those tasks, skips unchanged sources, and writes the manifest atomically.
+workspace location, config) that probes the chapters, writes one zarr store
+(:mod:`.arrays`) and returns the manifest record; it never raises for a bad file, it
+returns a ``failed`` record that says why. :func:`ingest` plans those tasks against the
+workspace (skipping unchanged sources, re-linking moved ones), runs them, and writes the
+merged manifest atomically.
 """
 
 from __future__ import annotations
@@ -23,11 +25,7 @@ from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.media.probe import ProbeResult, open_media, probe
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import sweep_folder
-from maniwav_data.store.checked import (
-    bind_chunks,
-    check_store,
-    open_group_checked,
-)
+from maniwav_data.store.checked import bind_chunks, check_store, open_group_checked
 from maniwav_data.store.files import EPISODES_FILE
 from maniwav_data.store.location import Location
 from maniwav_data.store.remote import fingerprint_url, local_copies, source_names
@@ -246,8 +244,8 @@ def ingest_recording(
                     probes,
                     containers,
                     clock,
-                    config.audio_chunk_samples,
-                    config.read_imu,
+                    audio_chunk_samples=config.audio_chunk_samples,
+                    read_imu=config.read_imu,
                 )
                 bind_chunks(tmp, rec.recording_id)
         record.update(_ok_fields(rel, probes, clock, written))

@@ -9,7 +9,7 @@ that joined clock.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -184,11 +184,11 @@ def _write_audio(
         ) as decoder:
             tally = _append_chapter(audio, decoder, k, clock.start_s[k], rate, tally)
             timing = decoder.timing
-        tally = _AudioTally(
-            tally.written,
-            tally.start_s,
-            tally.gaps + timing.gaps_filled_samples,
-            tally.overlaps + timing.overlap_trimmed_samples,
+        # and what the decoder itself filled or cut within the chapter
+        tally = replace(
+            tally,
+            gaps=tally.gaps + timing.gaps_filled_samples,
+            overlaps=tally.overlaps + timing.overlap_trimmed_samples,
         )
     channel_names = list(CHANNEL_NAMES[:channels]) + [f"ch{i}" for i in range(2, channels)]
     audio.update_attributes(

@@ -59,8 +59,8 @@ def split_by_camera(
 
     Only groups of local files with more than one chapter are read (the GPMF header in
     their moov, else their tags; no frames). A chapter that cannot be read stays in its
-    group (ingest then fails it with the reason). Returns the recordings and ``(recording id, line)`` per split,
-    naming the files and their cameras.
+    group (ingest then fails it with the reason). Returns the recordings and
+    ``(recording id, line)`` per split, naming the files and their cameras.
     """
     out: list[DiscoveredRecording] = []
     notes: list[tuple[str, str]] = []
@@ -70,21 +70,8 @@ def split_by_camera(
         if len(rec.chapters) < 2 or any(Location.of(c).remote for c in rec.chapters):
             out.append(rec)
             continue
-        cameras: list[CameraInfo | None] = []
-        for chapter in rec.chapters:
-            try:
-                cameras.append(read(Path(chapter)))
-            except ManiwavError:
-                cameras.append(None)
-        runs: list[list[int]] = []
-        last: str | None = None
-        for k, camera in enumerate(cameras):
-            key = _camera_key(camera)
-            if runs and (key is None or last is None or key == last):
-                runs[-1].append(k)
-            else:
-                runs.append([k])
-            last = key or last
+        cameras = [_read_or_none(read, Path(chapter)) for chapter in rec.chapters]
+        runs = _camera_runs(cameras)
         if len(runs) == 1:
             out.append(rec)
             continue
@@ -119,6 +106,28 @@ def split_by_camera(
             )
         )
     return out, notes
+
+
+def _read_or_none(read: Callable[[Path], CameraInfo], path: Path) -> CameraInfo | None:
+    try:
+        return read(path)
+    except ManiwavError:
+        return None
+
+
+def _camera_runs(cameras: list[CameraInfo | None]) -> list[list[int]]:
+    """Indices of the chapters, in runs from one camera; a chapter whose camera is unknown
+    stays in the run it is in."""
+    runs: list[list[int]] = []
+    last: str | None = None
+    for k, camera in enumerate(cameras):
+        key = _camera_key(camera)
+        if runs and (key is None or last is None or key == last):
+            runs[-1].append(k)
+        else:
+            runs.append([k])
+        last = key or last
+    return runs
 
 
 def _unique(base: str, taken: set[str]) -> str:

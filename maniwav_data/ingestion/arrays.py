@@ -168,7 +168,7 @@ def _write_audio(
         shape=(0, channels),
         chunks=(chunk_samples, channels),
         dtype="float32",
-        # lz4 with byte shuffle: lossless and fast; audio compresses little anyway
+        # lz4 with byte shuffle: lossless and cheap to write; audio compresses little anyway
         compressors=checksummed(BloscCodec(cname="lz4", clevel=5, shuffle="shuffle")),
         config=WRITE_ALL_CHUNKS,
     )

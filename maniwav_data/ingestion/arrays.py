@@ -30,7 +30,7 @@ _WHOLE: dict[str, Any] = {"compressors": checksummed(), "config": WRITE_ALL_CHUN
 _AUDIO_SPAN_MARGIN_S = 1.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compared by identity
 class ChapterClock:
     """Where each chapter sits on the recording's clock.
 
@@ -65,7 +65,7 @@ class WrittenArrays:
     warnings: list[str]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compared by identity
 class _Stream:
     """One GPMF stream of all chapters: ``time_s (n,)`` float64, ``values (n, columns)``."""
 

@@ -317,7 +317,8 @@ def _store_whole(loc: Location, rel: str) -> bool:
 
 @dataclass(frozen=True)
 class _Plan:
-    """What ingest does with each discovered recording, decided before any task runs.
+    """What ingest does with each discovered recording, decided before any task runs
+    (:func:`_plan` fills it in).
 
     Attributes:
         tasks: ``(recording id, ingest_recording's arguments)`` per recording to ingest.
@@ -326,6 +327,9 @@ class _Plan:
         records: the manifest's records as they stand before the tasks run: the earlier
             ones, moved ones re-linked at their new paths, and a failed record per
             recording whose files could not be read (listed in ``unreadable``).
+        skipped: ids whose sources are unchanged and whose stores are whole.
+        rebuilt: ids whose sources are unchanged but whose stores are damaged (tasks).
+        new: ids the workspace did not have.
         moved: ``(recording id, old first path, new first path)``.
         duplicated: ``(path, id of the recording it repeats)``.
         relinked_sessions: session id -> its new root, for sessions whose folder moved.
@@ -392,7 +396,7 @@ def _ingest_locked(
         discovery,
         session_ids,
         plan.relinked_sessions,
-        _read_manifest(loc, force),
+        _read_manifest(loc, force),  # read again: as it is now, after the tasks
     )
     ws = Workspace.write_manifest(loc, manifest)
     for r in manifest["recordings"]:

@@ -8,7 +8,7 @@ the whole hierarchy to ``ERROR: <path>: <problem>`` and an exit code in one plac
 from __future__ import annotations
 
 from os import PathLike
-from typing import Protocol
+from typing import Protocol, Union
 
 
 class SupportsPath(Protocol):
@@ -17,7 +17,9 @@ class SupportsPath(Protocol):
     url: str
 
 
-Where = str | PathLike[str] | SupportsPath
+# typing.Union, not `|`: the alias is evaluated at import, and the torch adapter runs on
+# Python 3.9 (ManiWAV's stack), where `str | PathLike[str]` is a TypeError
+Where = Union[str, "PathLike[str]", SupportsPath]
 """What an error (or a message) names: a path, a URL or a location."""
 
 

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import os
+from typing import Any
 
 import typer
+
+from maniwav_data.config.ingest import IngestConfig
 
 from .app import WORKSPACE_DEFAULT, Done, command, next_step
 from .executor_options import (
@@ -13,8 +16,11 @@ from .executor_options import (
     scheduler_option,
     workers_option,
 )
+from .options import ConfigOptions, Flag
 from .output import duration, error, log, plural, result
 from .progress import progress_bar
+
+INGEST_OPTIONS = ConfigOptions(IngestConfig, {"force": Flag("--force")})
 
 
 @command(
@@ -42,9 +48,7 @@ def ingest_command(
         "Default: ./workspace.",
     ),
     workers: int = workers_option(),
-    force: bool = typer.Option(
-        False, "--force", help="Re-ingest recordings even when their sources are unchanged."
-    ),
+    config: IngestConfig = INGEST_OPTIONS,  # type: ignore[assignment]
     executor: str = executor_option("per-recording tasks"),
     scheduler: str | None = scheduler_option(),
 ) -> Done:
@@ -61,7 +65,6 @@ def ingest_command(
     # on bigger machines. One thread is enough here (and in the workers, which inherit
     # it); a value the user set is kept.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    from maniwav_data.errors import ManiwavError
     from maniwav_data.ingestion.run import ingest
 
     from .paths import location
@@ -76,10 +79,17 @@ def ingest_command(
             paths,
             workspace,
             workers=workers or None,
-            force=force,
+            config=config,
             progress=progress,
             executor=run_on,
         )
+    return _report_ingest(summary, output)
+
+
+def _report_ingest(summary: Any, output: str) -> Done:
+    """Print an ``IngestSummary``; failed recordings make the run fail (exit 1)."""
+    from maniwav_data.errors import ManiwavError
+
     ok = list(summary.ingested)
     result(
         f"{plural(summary.recordings, 'recording')} in {summary.workspace} "

@@ -10,7 +10,15 @@ from maniwav_cli.options import ConfigOptions
 
 from maniwav_data.config import help_of
 
-COMMANDS = ("export", "calibrate-latency", "augment", "split", "detect-tags", "check-deploy")
+COMMANDS = (
+    "ingest",
+    "export",
+    "calibrate-latency",
+    "augment",
+    "split",
+    "detect-tags",
+    "check-deploy",
+)
 
 
 def _config_options() -> list[tuple[str, str, ConfigOptions]]:

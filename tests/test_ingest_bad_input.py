@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from maniwav_data import Workspace, ingest
+from maniwav_data import IngestConfig, Workspace, ingest
 from maniwav_data.errors import InputError, MediaError
 from maniwav_data.media.probe import probe
 
@@ -100,7 +100,7 @@ def test_rerun_skips_unchanged_and_force_redoes(gopro_dir: Path, tmp_path: Path)
     assert first.ingested == ("src-a",) and not first.skipped
     again = ingest([src], tmp_path / "ws", workers=1)
     assert again.ingested == () and again.skipped == ("src-a",)
-    forced = ingest([src], tmp_path / "ws", workers=1, force=True)
+    forced = ingest([src], tmp_path / "ws", workers=1, config=IngestConfig(force=True))
     assert forced.ingested == ("src-a",)
     # a changed source is re-ingested
     shutil.copy(gopro_dir / "max-heromode.mp4", src / "a.mp4")

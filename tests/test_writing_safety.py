@@ -31,7 +31,7 @@ import zarr
 from _export_support import SPEC, Generated, make_workspace
 from maniwav_cli.app import main
 
-from maniwav_data import Workspace, ingest
+from maniwav_data import IngestConfig, Workspace, ingest
 from maniwav_data.errors import ExportError, StorageError, WorkspaceError
 from maniwav_data.store.atomic import (
     atomic_path,
@@ -107,7 +107,7 @@ def test_ingest_force_on_a_full_disk_keeps_the_good_stores(
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), f"{self}/{key}")
 
     monkeypatch.setattr(zarr.storage.LocalStore, "set", no_space)
-    summary = ingest([two_sources], ws, workers=1, force=True)
+    summary = ingest([two_sources], ws, workers=1, config=IngestConfig(force=True))
     monkeypatch.undo()
 
     assert sorted(summary.kept) == sorted(intact)

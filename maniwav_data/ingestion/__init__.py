@@ -9,6 +9,8 @@ writes a recording's frame times, audio and telemetry. Python equivalent of the 
     summary = ingest(["./gopro"], "./ws")
 """
 
-from .run import IngestConfig, IngestSummary, ingest, ingest_recording
+from maniwav_data.config.ingest import IngestConfig
+
+from .run import IngestSummary, ingest, ingest_recording
 
 __all__ = ["IngestConfig", "IngestSummary", "ingest", "ingest_recording"]

@@ -20,6 +20,7 @@ from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
+from maniwav_data.config.ingest import IngestConfig
 from maniwav_data.errors import InputError, ManiwavError, MediaError, StoredDataError
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.media.probe import ProbeResult, open_media, probe
@@ -38,20 +39,6 @@ from .discover import DiscoveredRecording, Discovery, discover
 from .identity import Matcher, split_by_camera
 
 _FINGERPRINT_BYTES = 1 << 20
-
-
-@dataclass(frozen=True)
-class IngestConfig:
-    """Options of one ingest.
-
-    Attributes:
-        audio_chunk_samples: zarr chunk length of the audio array (10 s at 48 kHz), the
-            unit later stages read.
-        read_imu: extract GPMF telemetry when the file has it.
-    """
-
-    audio_chunk_samples: int = 480_000
-    read_imu: bool = True
 
 
 @dataclass(frozen=True)
@@ -264,7 +251,6 @@ def ingest(
     workspace: str | Path | Location,
     *,
     workers: int | None = None,
-    force: bool = False,
     config: IngestConfig | None = None,
     progress: ProgressCallback = no_progress,
     executor: ExecutorConfig | Executor | None = None,
@@ -272,7 +258,7 @@ def ingest(
     """Ingest recordings from ``sources`` into the workspace folder ``workspace``.
 
     Re-running skips recordings whose sources are unchanged (size, mtime and a hash of the
-    head and tail); ``force`` redoes them. Failed recordings are retried on every run.
+    head and tail); ``config.force`` redoes them. Failed recordings are retried on every run.
     ``executor`` runs the per-recording tasks elsewhere (a Dask cluster, see
     docs/scale-out.md); its workers must reach the sources and the workspace folder.
     A source may be an fsspec URL (``s3://bucket/prefix``): each task fetches its objects
@@ -291,7 +277,7 @@ def ingest(
         raise InputError("no recordings (.mp4) found", where)
     loc.makedirs()
     with workspace_lock(loc, "ingest"):
-        return _ingest_locked(discovery, loc, workers, force, config, progress, executor)
+        return _ingest_locked(discovery, loc, workers, config, progress, executor)
 
 
 def _read_manifest(loc: Location, force: bool) -> dict[str, Any] | None:
@@ -371,13 +357,13 @@ def _ingest_locked(
     discovery: Discovery,
     loc: Location,
     workers: int | None,
-    force: bool,
     config: IngestConfig,
     progress: ProgressCallback,
     executor: ExecutorConfig | Executor | None,
 ) -> IngestSummary:
     """:func:`ingest` under the workspace's writer lock: plan, run the tasks, write the
     merged manifest, remove the stores of failed recordings."""
+    force = config.force
     if not loc.remote:  # leftovers of killed ingests, whether or not a store is redone
         for folder in (Path(loc.url), Path(loc.url) / RECORDINGS_DIR):
             sweep_folder(folder)
@@ -387,7 +373,7 @@ def _ingest_locked(
     # of two cameras, which this splits (reading the moov's GPMF header is cheap)
     found, camera_notes = split_by_camera(discovery.recordings)
     session_ids = _session_ids(discovery, manifest["sessions"])
-    plan = _plan(discovery, found, session_ids, manifest, loc, force, config)
+    plan = _plan(discovery, found, session_ids, manifest, loc, config)
     ran = _run_plan(plan, old, loc, workers, executor, progress)
     manifest = _merged_manifest(
         manifest,
@@ -411,7 +397,6 @@ def _plan(
     session_ids: dict[str, str],
     manifest: dict[str, Any],
     loc: Location,
-    force: bool,
     config: IngestConfig,
 ) -> _Plan:
     """Match each discovered recording to the workspace's by content: new, moved (re-linked
@@ -449,7 +434,7 @@ def _plan(
             # the same content at its new paths: re-linked, the store stays as it is
             prev = {**prev, "sources": fps}
             plan.records[rid] = prev
-        if not force and (arrays := _unchanged_arrays(prev, fps)) is not None:
+        if not config.force and (arrays := _unchanged_arrays(prev, fps)) is not None:
             if _store_whole(loc, arrays):
                 plan.skipped.append(rid)
                 continue

@@ -270,8 +270,9 @@ def fuzz_case(data: bytes, frames: int, samples: int, folder: Path, name: str) -
     original's ``frames``/``samples`` or differing from what the file holds
     (:func:`media_present`).
     """
+    from maniwav_data.config.ingest import IngestConfig
     from maniwav_data.ingestion.discover import DiscoveredRecording
-    from maniwav_data.ingestion.run import IngestConfig, fingerprint, ingest_recording
+    from maniwav_data.ingestion.run import fingerprint, ingest_recording
     from maniwav_data.store.location import Location
 
     path = folder / f"{name}.mp4"

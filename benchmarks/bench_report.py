@@ -4,10 +4,10 @@ A generated 59.94 fps H.264 recording (2704x2028, 30 s; ``--quick``: 960x720, 12
 ingested and cut into episodes of 5 s (``--quick``: 4 s). After one untimed warm-up
 report (font cache, librosa start-up, the file in the page cache), timed in the same run:
 
-1. ``build_report(fmt="html")`` in this process (figures, thumbnails, FLAC, pages);
+1. ``build_report(config=ReportConfig(format="html"))`` in this process (figures, thumbnails, FLAC, pages);
 2. the same with the default workers (one per core; the pool is used from 24 drawn
    episodes on, below that they are drawn in-process; ``--force-pool``: always);
-3. ``build_report(fmt="json")`` (measurements and checks only);
+3. ``build_report(config=ReportConfig(format="json"))`` (measurements and checks only);
 4. baseline: what a script that dumps a PNG per frame must at least do, decode every frame
    of every episode (PyAV, threaded), plus the log-mel of its audio.
 
@@ -92,7 +92,7 @@ def main() -> None:
         w, h, dur, ep_s = 2704, 2028, 30.0, 5.0
     from maniwav_data import ingest
     from maniwav_data.media.features import log_mel
-    from maniwav_data.report import build_report
+    from maniwav_data.report import ReportConfig, build_report
     from maniwav_data.synth import Tap
 
     taps = tuple(Tap(t + 0.9) for t in np.arange(0.0, dur - 2.0, 2.5))
@@ -109,13 +109,13 @@ def main() -> None:
         build_report(ws, work / "out", episodes=["0"], workers=1)  # warm-up, untimed
 
         rows = []
-        for label, kwargs in [
-            ("report html, in-process", {"fmt": "html", "workers": 1}),
-            ("report html, default workers", {"fmt": "html", "workers": None}),
-            ("report json (checks only)", {"fmt": "json", "workers": 1}),
+        for label, config, workers in [
+            ("report html, in-process", ReportConfig(format="html"), 1),
+            ("report html, default workers", ReportConfig(format="html"), None),
+            ("report json (checks only)", ReportConfig(format="json"), 1),
         ]:
             t0 = time.perf_counter()
-            summary = build_report(ws, work / "out", **kwargs)  # type: ignore[arg-type]
+            summary = build_report(ws, work / "out", config, workers=workers)
             rows.append((label, time.perf_counter() - t0))
             assert summary.episode_audio_s > 0
         base_s = _baseline(ws)

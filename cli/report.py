@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 import sys
-from enum import StrEnum
 from typing import Any
 
 import typer
+
+from maniwav_data.config.report import ReportConfig
 
 from .app import Done, command, episodes_option, split_list, workspace_argument
 from .executor_options import (
@@ -16,18 +17,18 @@ from .executor_options import (
     scheduler_option,
     workers_option,
 )
+from .options import ConfigOptions, Flag
 from .output import MODE, error, log, plural, result
 from .progress import progress_bar
 
-
-class ReportFormat(StrEnum):
-    html = "html"
-    json = "json"
-
-
-class FailOn(StrEnum):
-    warning = "warning"
-    error = "error"
+REPORT_OPTIONS = ConfigOptions(
+    ReportConfig,
+    {
+        "format": Flag("--format", "-f"),
+        "fail_on": Flag("--fail-on"),
+        "thumbnails": Flag("--thumbnails"),
+    },
+)
 
 
 @command(
@@ -52,24 +53,10 @@ def report_command(
     episodes: list[str] | None = episodes_option(
         "to draw (checks always cover the whole workspace)"
     ),
-    fmt: ReportFormat = typer.Option(
-        ReportFormat.html,
-        "--format",
-        "-f",
-        help="html: pages, figures, audio and report.json; json: report.json only (no "
-        "figures), also printed to stdout unless --json. Default: html.",
-    ),
-    fail_on: FailOn | None = typer.Option(
-        None,
-        "--fail-on",
-        help="Exit with code 7 when a check of this severity or worse fires (warning or error). Default: never.",
-    ),
+    config: ReportConfig = REPORT_OPTIONS,  # type: ignore[assignment]
     workers: int = workers_option(
         "Processes drawing episodes (locally fewer than 24 are drawn in-process), or the "
         "local Dask cluster's workers"
-    ),
-    thumbnails: int = typer.Option(
-        8, "--thumbnails", help="Frames in each episode's thumbnail strip. Default: 8."
     ),
     executor: str = executor_option("per-recording and per-episode tasks"),
     scheduler: str | None = scheduler_option(),
@@ -90,25 +77,25 @@ def report_command(
         summary = build_report(
             ws,
             out,
+            config,
             episodes=split_list(episodes),
-            fmt=fmt.value,
             workers=workers or None,
             executor=run_on,
-            thumbnails=thumbnails,
             progress=progress,
         )
-    return _report_summary(summary, fmt, fail_on)
+    return _report_summary(summary, config)
 
 
-def _report_summary(summary: Any, fmt: ReportFormat, fail_on: FailOn | None) -> Done:
+def _report_summary(summary: Any, config: ReportConfig) -> Done:
     """Print a ``ReportSummary`` (the report itself on stdout with ``-f json``); a
-    finding at ``fail_on`` or worse makes the run fail."""
+    finding at ``--fail-on`` or worse makes the run fail."""
     from maniwav_data.errors import QualityCheckError
     from maniwav_data.store.location import parent_and_name
 
     c = summary.counts
     # with -f json the report itself is the result on stdout, so the summary is a log line
-    say = log if fmt is ReportFormat.json else result
+    as_json = config.format == "json"
+    say = log if as_json else result
     say(
         f"report of {plural(summary.recordings, 'recording')}, "
         f"{plural(summary.episodes, 'episode')} in {summary.seconds:.1f} s: "
@@ -123,24 +110,22 @@ def _report_summary(summary: Any, fmt: ReportFormat, fail_on: FailOn | None) -> 
     for note in summary.notes:
         log(f"  note: {note}")
     say(f"  {summary.html_path or summary.json_path}")
-    if fmt is ReportFormat.json and not MODE.json:
+    if as_json and not MODE.json:
         folder, name = parent_and_name(summary.json_path)
         sys.stdout.write(json.dumps(json.loads(folder.read_bytes(name)), indent=2) + "\n")
     failure = None
-    if fail_on is not None:
-        hits = summary.at_least(fail_on.value)
-        if hits:
-            failure = QualityCheckError(
-                f"{plural(len(hits), 'finding')} of severity {fail_on.value} or worse "
-                f"(first: {hits[0].check} on {hits[0].episode_id or hits[0].recording_id})",
-                summary.json_path,
-            )
+    if hits := summary.failing:
+        failure = QualityCheckError(
+            f"{plural(len(hits), 'finding')} of severity {config.fail_on} or worse "
+            f"(first: {hits[0].check} on {hits[0].episode_id or hits[0].recording_id})",
+            summary.json_path,
+        )
     return Done(
         {
             "out_dir": str(summary.out_dir),
             "json_path": str(summary.json_path),
             "html_path": None if summary.html_path is None else str(summary.html_path),
-            "format": fmt.value,
+            "format": config.format,
             "recordings": summary.recordings,
             "episodes": summary.episodes,
             "counts": dict(c),

@@ -15,7 +15,7 @@ from maniwav_data.calibrate import calibrate_latency
 from maniwav_data.errors import ExportError
 from maniwav_data.export import export_workspace
 from maniwav_data.export.ownership import read_export_info
-from maniwav_data.report import build_report
+from maniwav_data.report import ReportConfig, build_report
 from maniwav_data.split import split_workspace
 from maniwav_data.store.offset import resolve_offset
 from maniwav_data.store.schema import read_json
@@ -82,7 +82,7 @@ def test_calibration_records_its_camera_and_export_refuses_another_cameras(
     cameras = {e["recording_id"]: e["camera"] for e in info["episodes"]}
     assert cameras[other] == MAX
 
-    report = build_report(ws, tmp_path / "report", fmt="json", workers=1)
+    report = build_report(ws, tmp_path / "report", ReportConfig(format="json"), workers=1)
     fired = [f for f in report.findings if f.check == "export_calibration"]
     assert {f.recording_id for f in fired} == {other}
     assert all(str(tmp_path / "t") in f.message and "GoPro Max" in f.message for f in fired)
@@ -117,11 +117,11 @@ def test_an_export_without_calibration_says_so_and_the_report_checks_it(
     assert code == 0
     assert "offset +0.0000 s (no calibration)" in captured.out
     assert "no latency calibration" in captured.err and "calibrate-latency" in captured.err
-    report = build_report(root, tmp_path / "report", fmt="json", workers=1)
+    report = build_report(root, tmp_path / "report", ReportConfig(format="json"), workers=1)
     fired = [f for f in report.findings if f.check == "export_calibration"]
     assert len(fired) == len(Workspace.open(root).episodes()) == 1
     assert "without a latency calibration" in fired[0].message
     # a given offset is the user's word: no warning, no finding
     export_workspace(root, "parquet", tmp_path / "t", latency=0.05, force=True)
-    report = build_report(root, tmp_path / "report", fmt="json", workers=1)
+    report = build_report(root, tmp_path / "report", ReportConfig(format="json"), workers=1)
     assert not [f for f in report.findings if f.check == "export_calibration"]

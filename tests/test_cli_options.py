@@ -18,6 +18,7 @@ COMMANDS = (
     "split",
     "detect-tags",
     "check-deploy",
+    "report",
 )
 
 

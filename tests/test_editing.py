@@ -21,7 +21,7 @@ from maniwav_data import (
 from maniwav_data.errors import ConfigError, WorkspaceError
 from maniwav_data.export import export_workspace
 from maniwav_data.export.ownership import read_export_info
-from maniwav_data.report import build_report
+from maniwav_data.report import ReportConfig, build_report
 from maniwav_data.split import split_workspace
 from maniwav_data.store.episodes import write_episodes
 
@@ -90,7 +90,7 @@ def test_exclude_mark_and_undo_are_honoured_by_export_report_and_split(
     assert any("gopro-max-e000 (gripper slipped)" in w for w in summary.warnings)
     info = read_export_info(tmp_path / "t")
     assert info is not None and [e["episode_id"] for e in info["episodes"]] == ["gopro-hero7-e000"]
-    report = build_report(ws, tmp_path / "report", fmt="json", workers=1)
+    report = build_report(ws, tmp_path / "report", ReportConfig(format="json"), workers=1)
     (finding,) = [f for f in report.findings if f.check == "episode_excluded"]
     assert finding.episode_id == "gopro-max-e000" and "gripper slipped" in finding.message
     split_workspace(ws)  # a new split keeps the choice

@@ -23,7 +23,7 @@ from maniwav_data.calibrate.run import calibrate_latency
 from maniwav_data.errors import ConfigError, InputError, WorkspaceError
 from maniwav_data.export import ExportConfig, McapConfig, export_workspace
 from maniwav_data.ingestion.run import ingest
-from maniwav_data.report import build_report
+from maniwav_data.report import ReportConfig, build_report
 from maniwav_data.split import split_workspace
 from maniwav_data.store.location import CACHE_ENV, Location
 from maniwav_data.store.workspace import Workspace
@@ -84,7 +84,7 @@ def pipeline(tmp_path_factory: pytest.TempPathFactory) -> Any:
         augment_workspace(local, augment, workers=1)
         export_workspace(local, "umi-zarr", include_augmented=True, latency=None, options=options)
         export_workspace(local, "lerobot", options=options)
-        build_report(local, fmt="json", workers=1)
+        build_report(local, None, ReportConfig(format="json"), workers=1)
 
         mp.chdir(cwd)
         _cli(["ingest", str(session), "-o", URL, "-j", "1", "-q"])
@@ -206,7 +206,7 @@ def test_missing_remote_workspace_is_a_one_line_error(
 def test_a_report_replaced_on_object_storage_is_published_whole(pipeline: Any) -> None:
     fs = pipeline["fs"]
     before = Location(URL).read_json("report/report.json", "report")
-    build_report(URL, fmt="json", workers=1)  # replaces WS/report
+    build_report(URL, None, ReportConfig(format="json"), workers=1)  # replaces WS/report
     after = Location(URL).read_json("report/report.json", "report")
     assert after["created_utc"] >= before["created_utc"]
     assert after["findings"] == before["findings"] and after["episodes"] == before["episodes"]
@@ -219,14 +219,14 @@ def test_a_report_replaced_on_object_storage_is_published_whole(pipeline: Any) -
     # a replacement cut off during its swap leaves a report's files without report.json:
     # still a report, rebuilt by the next run; anything else there is refused
     fs.pipe_file(f"{BUCKET}/lab/cut-off/index.html", b"<html></html>")
-    build_report(URL, f"s3://{BUCKET}/lab/cut-off", fmt="json", workers=1)
+    build_report(URL, f"s3://{BUCKET}/lab/cut-off", ReportConfig(format="json"), workers=1)
     assert Location(f"s3://{BUCKET}/lab").exists("cut-off/report.json")
     fs.pipe_file(f"{BUCKET}/lab/notes/todo.txt", b"mine")
     with pytest.raises(ConfigError, match="not a maniwav report"):
-        build_report(URL, f"s3://{BUCKET}/lab/notes", fmt="json", workers=1)
+        build_report(URL, f"s3://{BUCKET}/lab/notes", ReportConfig(format="json"), workers=1)
     # a bucket that does not exist is a one-line error after the work, not a traceback
     with pytest.raises(InputError, match="cannot write"):
-        build_report(URL, "s3://no-such-bucket/report", fmt="json", workers=1)
+        build_report(URL, "s3://no-such-bucket/report", ReportConfig(format="json"), workers=1)
 
 
 def test_a_forced_augment_on_object_storage_keeps_the_old_run_until_the_new_is_whole(

@@ -52,6 +52,7 @@ def test_stages_given_relative_paths_run_their_tasks_from_another_folder(
 ) -> None:
     from maniwav_data import build_report, calibrate_latency, ingest, split_workspace
     from maniwav_data.augment import AugmentConfig, augment_workspace, read_augmented
+    from maniwav_data.report import ReportConfig
 
     monkeypatch.chdir(tmp_path)
     source = Path(os.path.relpath(gopro_dir / "hero7.mp4"))
@@ -72,7 +73,7 @@ def test_stages_given_relative_paths_run_their_tasks_from_another_folder(
     assert len(on.outcomes) == 1 and not on.errors(), on.errors()
 
     on = ElsewhereExecutor(tmp_path / "report-worker")
-    report = build_report(ws, Path("report"), fmt="json", executor=on)
+    report = build_report(ws, Path("report"), ReportConfig(format="json"), executor=on)
     assert len(on.outcomes) >= 2 and not on.errors(), on.errors()  # a recording, an episode
     assert (tmp_path / "report" / "report.json").is_file(), report
 

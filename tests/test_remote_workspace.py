@@ -27,7 +27,7 @@ from maniwav_data.errors import MediaError
 from maniwav_data.export import ExportConfig, export_workspace
 from maniwav_data.export.sharded import export_sharded
 from maniwav_data.ingestion.run import ingest
-from maniwav_data.report import build_report
+from maniwav_data.report import ReportConfig, build_report
 from maniwav_data.split import split_workspace
 from maniwav_data.store.remote import local_source
 from maniwav_data.store.workspace import SOURCE_CACHE_DIR, Workspace
@@ -177,7 +177,7 @@ def test_report_thumbnails_and_calibration_from_remote_sources(s3: Any, tmp_path
         split_workspace(ws_root, "file")
     reports = {}
     for name, ws_root in (("s3", remote), ("local", local)):
-        summary = build_report(ws_root, tmp_path / name, thumbnails=2, workers=1)
+        summary = build_report(ws_root, tmp_path / name, ReportConfig(thumbnails=2), workers=1)
         doc = json.loads(summary.json_path.read_text())
         reports[name] = doc
         episodes = doc["episodes"]

@@ -28,7 +28,7 @@ import pytest
 from maniwav_data import Workspace, ingest
 from maniwav_data.errors import ConfigError, WorkspaceError
 from maniwav_data.execution.executor import LocalExecutor, Task
-from maniwav_data.report import build_report
+from maniwav_data.report import ReportConfig, build_report
 from maniwav_data.store.episodes import Episode, write_episodes
 from maniwav_data.store.schema import read_json
 from maniwav_data.synth import RecordingSpec, Tap, write_recording
@@ -113,7 +113,7 @@ def synth_ws(tmp_path_factory: pytest.TempPathFactory, fixtures_dir: Path) -> Pa
 
 @pytest.fixture(scope="module")
 def synth_report(synth_ws: Path) -> Path:
-    summary = build_report(synth_ws, workers=1, episodes_per_page=3)
+    summary = build_report(synth_ws, None, ReportConfig(episodes_per_page=3), workers=1)
     assert summary.html_path == synth_ws / "report" / "index.html"
     assert summary.episode_audio_s == pytest.approx(3.0 * 6 - 0.5, abs=0.1)
     return summary.out_dir
@@ -254,7 +254,7 @@ def test_thumbnails_show_the_frames_they_are_labelled_with(synth_report: Path) -
 
 def test_json_only_and_episode_selection(synth_ws: Path, tmp_path: Path) -> None:
     out = tmp_path / "json"
-    summary = build_report(synth_ws, out, fmt="json", workers=1)
+    summary = build_report(synth_ws, out, ReportConfig(format="json"), workers=1)
     assert summary.html_path is None and sorted(p.name for p in out.iterdir()) == ["report.json"]
     doc = _doc(out)
     assert all(e["files"] is None for e in doc["episodes"])
@@ -320,10 +320,10 @@ def test_refuses_to_replace_a_folder_that_is_not_a_report(synth_ws: Path, tmp_pa
     keep.mkdir()
     (keep / "mine.txt").write_text("do not delete")
     with pytest.raises(ConfigError, match="not a maniwav report"):
-        build_report(synth_ws, keep, fmt="json", workers=1)
+        build_report(synth_ws, keep, ReportConfig(format="json"), workers=1)
     assert (keep / "mine.txt").read_text() == "do not delete"
     with pytest.raises(WorkspaceError):
-        build_report(tmp_path / "nowhere", fmt="json")
+        build_report(tmp_path / "nowhere", None, ReportConfig(format="json"))
 
 
 def test_cli_fail_on_and_json_output(

@@ -22,7 +22,7 @@ from _browser import Browser, chromium_path
 
 from maniwav_data import ingest
 from maniwav_data.demo import run_demo
-from maniwav_data.report import build_report
+from maniwav_data.report import ReportConfig, build_report
 from maniwav_data.report.figures import SPECTROGRAM_PX
 from maniwav_data.split import split_workspace
 from maniwav_data.store.schema import read_json
@@ -171,10 +171,10 @@ def test_a_json_report_over_an_html_one_removes_the_old_pages_with_a_note(
     folder = tmp_path / "report"
     shutil.copytree(demo_report, folder)
     workspace = read_json(folder / "report.json", "report")["workspace"]
-    summary = build_report(workspace, folder, fmt="json", workers=1)
+    summary = build_report(workspace, folder, ReportConfig(format="json"), workers=1)
     assert sorted(p.name for p in folder.iterdir()) == ["report.json"]
     assert len(summary.notes) == 1 and "removed the HTML pages" in summary.notes[0]
-    again = build_report(workspace, folder, fmt="json", workers=1)
+    again = build_report(workspace, folder, ReportConfig(format="json"), workers=1)
     assert again.notes == ()  # nothing left to remove
 
 

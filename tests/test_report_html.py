@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from maniwav_data import Workspace, ingest
-from maniwav_data.report import build_report
+from maniwav_data.report import ReportConfig, build_report
 from maniwav_data.report.html import EPISODES_PER_PAGE, esc, page_name, write_html
 from maniwav_data.store.episodes import Episode, write_episodes
 from maniwav_data.store.schema import read_json, validate
@@ -38,7 +38,7 @@ def hero7_report(tmp_path_factory: pytest.TempPathFactory, gopro_dir: Path) -> P
             Episode(ep_id, k, rec.recording_id, float(times[a]), end_s, a, b, int(s0), int(s1), "file", task="<b>pick</b>")
         )  # fmt: skip
     write_episodes(ws.location, episodes)
-    return build_report(ws_root, workers=1, thumbnails=3).out_dir
+    return build_report(ws_root, None, ReportConfig(thumbnails=3), workers=1).out_dir
 
 
 def test_markup_in_data_is_escaped(hero7_report: Path) -> None:

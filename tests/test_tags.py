@@ -474,7 +474,7 @@ def test_export_carries_gripper_width_without_slam_poses(tag_ws, tmp_path: Path)
 def test_report_shows_width_per_episode_and_flags_rare_tags(tag_ws, tmp_path: Path) -> None:
     import shutil
 
-    from maniwav_data.report import build_report
+    from maniwav_data.report import ReportConfig, build_report
     from maniwav_data.split import split_workspace
 
     ws_root, truth, _ = tag_ws
@@ -495,7 +495,7 @@ def test_report_shows_width_per_episode_and_flags_rare_tags(tag_ws, tmp_path: Pa
         },
     }
     ws.location.write_bytes(tags_rel(cal), encode(det, meta))
-    summary = build_report(ws2, tmp_path / "report", fmt="html", workers=1, thumbnails=1)
+    summary = build_report(ws2, tmp_path / "report", ReportConfig(thumbnails=1), workers=1)
     doc = json.loads((tmp_path / "report" / "report.json").read_text())
     rows = {r["recording_id"]: r for r in doc["tags"]}
     assert rows[demo]["gripper_id"] == 0 and rows[demo]["frames_without_width"] == 2
@@ -804,7 +804,7 @@ def test_export_and_report_decode_each_recordings_tags_once(
     import maniwav_data.tags.store as store
     from maniwav_data.export import export_workspace
     from maniwav_data.export.common import ExportRequest, build_plan
-    from maniwav_data.report import build_report
+    from maniwav_data.report import ReportConfig, build_report
     from maniwav_data.split import split_workspace
 
     ws2 = _copy_ws(tag_ws, tmp_path)
@@ -829,7 +829,7 @@ def test_export_and_report_decode_each_recordings_tags_once(
     export_workspace(ws2, "parquet", tmp_path / "tables", latency=0.0)
     assert decoded == [demo]
     decoded.clear()
-    build_report(ws2, tmp_path / "report", fmt="html", workers=1, thumbnails=1)
+    build_report(ws2, tmp_path / "report", ReportConfig(thumbnails=1), workers=1)
     assert sorted(decoded) == sorted([demo, _rid(ws2, "gripper_calibration")])
     doc = json.loads((tmp_path / "report" / "report.json").read_text())
     assert [e["gripper_width"]["source"] for e in doc["episodes"]] == ["finger tags"] * 3

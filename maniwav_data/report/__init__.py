@@ -22,6 +22,8 @@ Example::
 
 from __future__ import annotations
 
+from maniwav_data.config.report import ReportConfig
+
 from .build import ReportSummary, build_report
 from .checks import CHECKS, CheckConfig, Finding
 from .episode import episode_task
@@ -31,6 +33,7 @@ __all__ = [
     "CHECKS",
     "CheckConfig",
     "Finding",
+    "ReportConfig",
     "ReportSummary",
     "build_report",
     "episode_task",

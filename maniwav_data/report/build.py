@@ -9,11 +9,13 @@ the findings of the checks (:mod:`.checks`) in manifest and episode order, and w
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
+from maniwav_data.config.report import ReportConfig
 from maniwav_data.errors import ConfigError, StoredDataError, WorkspaceError
 from maniwav_data.execution.executor import (
     Executor,
@@ -74,7 +76,7 @@ class ReportSummary:
     Attributes:
         out_dir: the report folder.
         json_path: ``report.json``.
-        html_path: ``index.html``, None for ``fmt="json"``.
+        html_path: ``index.html``, None for ``format="json"``.
         findings: every finding, recording checks first.
         counts: findings per severity.
         episode_audio_s: seconds of episode audio measured (the benchmark's unit).
@@ -82,6 +84,8 @@ class ReportSummary:
         problems: episodes that could not be drawn, with why.
         notes: what the run did to the folder beyond writing the report (the HTML pages
             of an earlier run removed by a JSON report).
+        failing: the findings at ``config.fail_on`` or worse, which fail the run (none
+            without ``fail_on``).
     """
 
     out_dir: Path | str
@@ -95,24 +99,29 @@ class ReportSummary:
     seconds: float
     problems: tuple[str, ...] = field(default=())
     notes: tuple[str, ...] = field(default=())
+    failing: tuple[Finding, ...] = field(default=())
 
     def at_least(self, severity: Severity) -> tuple[Finding, ...]:
         """Findings of ``severity`` or worse."""
-        rank = severity_rank(severity)
-        return tuple(f for f in self.findings if severity_rank(f.severity) >= rank)
+        return _at_least(self.findings, severity)
+
+
+def _at_least(findings: Sequence[Finding], severity: str | None) -> tuple[Finding, ...]:
+    """The findings of ``severity`` or worse; none for None."""
+    if severity is None:
+        return ()
+    rank = severity_rank(severity)
+    return tuple(f for f in findings if severity_rank(f.severity) >= rank)
 
 
 def build_report(
     workspace: str | Path | Location | Workspace,
     out_dir: str | Path | Location | None = None,
-    episodes: list[str] | None = None,
-    fmt: Literal["html", "json"] = "html",
+    config: ReportConfig | None = None,
     *,
-    thresholds: CheckConfig | None = None,
+    episodes: list[str] | None = None,
     workers: int | None = None,
     executor: ExecutorConfig | Executor | None = None,
-    thumbnails: int = 8,
-    episodes_per_page: int = html_out.EPISODES_PER_PAGE,
     progress: ProgressCallback = no_progress,
 ) -> ReportSummary:
     """Build the report of a workspace.
@@ -121,13 +130,14 @@ def build_report(
         workspace: the workspace folder or URL, or an opened :class:`Workspace`; it is
             opened once here and handed to every task.
         out_dir: the report folder (default ``WORKSPACE/report``); replaced as a whole
-            when complete (``fmt="json"``: only its report.json is replaced, an HTML
+            when complete (``format="json"``: only its report.json is replaced, an HTML
             report there is kept). An existing folder that is not a report is refused.
+        config: the format (``"html"``: figures, pages and report.json; ``"json"``:
+            report.json only, no figures: fast, for scripts and CI), the thumbnails and
+            episodes per page, the check thresholds and the severity that fails the run
+            (:class:`ReportConfig`; default: its defaults).
         episodes: episode ids or indices to draw (default all); the checks always cover
             the whole workspace.
-        fmt: ``"html"`` (figures, pages and report.json) or ``"json"`` (report.json only,
-            no figures: fast, for scripts and CI).
-        thresholds: check thresholds (defaults: :class:`CheckConfig`).
         workers: processes drawing episodes (None: one per core; fewer than 24 drawn
             episodes are drawn in this process, where they are faster). With a Dask
             ``executor`` config and no scheduler address: its local cluster's size.
@@ -137,18 +147,16 @@ def build_report(
             workspace and, for HTML, the report folder's parent at the same paths (for
             a report on object storage they send its files back); ``report.json`` and
             the pages are assembled here (docs/scale-out.md).
-        thumbnails: frames per episode in the thumbnail strip.
-        episodes_per_page: episodes per HTML page (each page loads its images lazily).
 
     Raises:
         WorkspaceError: when ``workspace`` is not a workspace, or an episode id is unknown.
-        ConfigError: for a bad ``fmt``, an output folder that is not a report, or an
-            executor that cannot be started (no Dask installed, no scheduler there).
+        ConfigError: for an output folder that is not a report, or an executor that
+            cannot be started (no Dask installed, no scheduler there).
     """
     t0 = time.perf_counter()
-    _check_arguments(fmt, thumbnails, episodes_per_page)
+    config = config or ReportConfig()
+    fmt, t = config.format, config.checks
     ws = Workspace.of(workspace)
-    t = thresholds or CheckConfig()
     default = (ws.location, REPORT_DIR)
     out_parent, out_name = default if out_dir is None else parent_and_name(out_dir)
     _prepare_out_dir(out_parent, out_name)
@@ -170,7 +178,7 @@ def build_report(
             tmp.mkdir(parents=True)
             variants, aug_summary = read_augmentation(ws, all_episodes, drawn)
             return_files = _workers_send_files(executor, out_parent)
-            plan = EpisodePlan(tmp, t, drawn, thumbnails, variants, return_files)
+            plan = EpisodePlan(tmp, t, drawn, config.thumbnails, variants, return_files)
             passed = run_episodes(run_on, ws, all_episodes, measured.stats, plan, steps)
             findings += _episode_findings(passed.results, measured.stats, t)
             tags = TagReader(ws)  # each recording's detections decoded once for the report
@@ -185,7 +193,7 @@ def build_report(
                 "augmentation": aug_summary,
             }
             doc = _document(ws, fmt, t, findings, dataset, sections)
-            _write_report(tmp, doc, fmt, episodes_per_page)
+            _write_report(tmp, doc, fmt, config.episodes_per_page)
     return ReportSummary(
         out_dir=(out_parent / out_name).path,
         json_path=(out_parent / f"{out_name}/{REPORT_JSON}").path,
@@ -198,14 +206,8 @@ def build_report(
         seconds=time.perf_counter() - t0,
         problems=passed.failed,
         notes=tuple(notes),
+        failing=_at_least(findings, config.fail_on),
     )
-
-
-def _check_arguments(fmt: str, thumbnails: int, episodes_per_page: int) -> None:
-    if fmt not in ("html", "json"):
-        raise ConfigError(f"unknown report format {fmt!r}; use 'html' or 'json'")
-    if thumbnails < 1 or episodes_per_page < 1:
-        raise ConfigError("thumbnails and episodes_per_page must be at least 1")
 
 
 def _workers_send_files(executor: ExecutorConfig | Executor | None, parent: Location) -> bool:

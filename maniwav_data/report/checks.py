@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any, Literal
 
+from maniwav_data.config.report import CheckConfig
 from maniwav_data.store.camera import camera_label
 
 from .stats import RecordingStats
@@ -64,67 +65,6 @@ class Finding:
             "threshold": self.threshold,
             "message": self.message,
         }
-
-
-@dataclass(frozen=True)
-class CheckConfig:
-    """The thresholds of all checks (defaults documented in docs/report.md).
-
-    Attributes:
-        clipped_fraction: share of samples at full scale (``|x| >= 0.95``, see
-            :data:`~.stats.CLIP_LEVEL`) above which a channel is clipping: 20 per million,
-            about one sample per second at 48 kHz. Clean audio never gets there; a signal
-            that hits the ADC's rails does every time it peaks.
-        dead_mic_loud_db: the contact channel is dead when even its 95th-percentile 10 ms
-            level is below this (dBFS); a connected piezo's self-noise and handling noise
-            is well above -70 dBFS.
-        dead_mic_zero_fraction: ...or when this share of its samples are exactly zero.
-        dc_offset: absolute mean sample value (full scale 1.0) that counts as DC offset.
-        sample_rate_hz: the rate the model pipeline expects.
-        channels: the channel count expected (contact + environment).
-        av_duration_mismatch_s: audio and video durations may differ by this much (an AAC
-            frame is 21 ms, a video frame 17 ms).
-        audio_start_offset_s: ``|audio start - first frame|`` above which the offset is
-            reported (ingest corrects it; other tools ignore it).
-        dropped_frames: missing frames tolerated per recording.
-        duplicated_frames: zero/half-length frame intervals tolerated per recording.
-        irregular_interval_fraction: share of frame intervals more than 10 % off nominal
-            above which the frame rate is variable.
-        frame_rate_error_fraction: relative difference of the measured and nominal rates
-            above which the frame rate is variable.
-        imu_rate_min_hz, imu_rate_max_hz: expected ACCL/GYRO rate range (GoPro: ~200 Hz,
-            some models 400 Hz gyro).
-        imu_gaps: IMU gaps (intervals over 5x the median) tolerated.
-        min_episode_s: episodes shorter than this cannot fill the policy's horizon (16
-            actions at stride 3 plus 2 observations at 59.94 fps is 0.9 s).
-        min_contact_share: share of an episode's 10 ms windows with contact sound below
-            which the contact mic heard nothing (0.5 %).
-        swapped_channels_db: the environment channel louder than the contact channel by
-            more than this (dB, RMS without DC) means the channels are swapped: a contact
-            mic carries the contact events and is far louder than the room (20-30 dB).
-        identical_channels_correlation: correlation of the two channels above which they
-            carry the same signal (a camera's stereo mic, not a contact mic).
-    """
-
-    clipped_fraction: float = 2e-5
-    dead_mic_loud_db: float = -70.0
-    dead_mic_zero_fraction: float = 0.99
-    dc_offset: float = 0.02
-    sample_rate_hz: int = 48_000
-    channels: int = 2
-    av_duration_mismatch_s: float = 0.05
-    audio_start_offset_s: float = 0.01
-    dropped_frames: int = 0
-    duplicated_frames: int = 0
-    irregular_interval_fraction: float = 0.01
-    frame_rate_error_fraction: float = 0.005
-    imu_rate_min_hz: float = 150.0
-    imu_rate_max_hz: float = 450.0
-    imu_gaps: int = 0
-    min_episode_s: float = 1.0
-    min_contact_share: float = 0.005
-    swapped_channels_db: float = 6.0
-    identical_channels_correlation: float = 0.98
 
 
 @dataclass(frozen=True)

@@ -23,12 +23,11 @@ from string import Template
 from typing import Any
 from urllib.parse import quote
 
+from maniwav_data.config.report import EPISODES_PER_PAGE
 from maniwav_data.store.atomic import write_bytes_atomic
 
 from . import words
 from .figures import SPECTROGRAM_PX
-
-EPISODES_PER_PAGE = 20
 
 CSS = """
 body{font:14px/1.45 system-ui,-apple-system,"Segoe UI",sans-serif;margin:0;color:#1d1d1f;background:#fafafa}

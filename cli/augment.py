@@ -7,7 +7,7 @@ from typing import Any
 
 import typer
 
-from maniwav_data.config.augment import AugmentConfig, NoiseReduceConfig
+from maniwav_data.config.augment import AugmentConfig, NoiseReduceConfig, RobotBankConfig
 from maniwav_data.errors import ConfigError, InputError
 
 from .app import Done, command, episodes_option, split_list, workspace_argument
@@ -165,6 +165,28 @@ def _report_augment(summary: Any, workspace: str) -> Done:
     )
 
 
+def _bank_channel(text: str) -> int | None:
+    """``--channel``: one index, or ``mean`` (None: every channel averaged)."""
+    if text.strip().lower() == "mean":
+        return None
+    parsed = _ints(text, "--channel")
+    if not parsed or len(parsed) != 1:
+        raise ConfigError(f"--channel takes one index or 'mean', got {text!r}")
+    return parsed[0]
+
+
+BANK_OPTIONS = ConfigOptions(
+    RobotBankConfig,
+    {
+        "channel": Flag("--channel", parse=_bank_channel),
+        "sample_rate_hz": Flag("--sample-rate-hz"),
+        "segment_s": Flag("--segment-s"),
+        "min_segment_s": Flag("--min-segment-s"),
+        "force": Flag("--force"),
+    },
+)
+
+
 @command(
     "build-noise-bank",
     examples=[
@@ -181,48 +203,14 @@ def build_noise_bank_command(
     output: Path = typer.Option(
         ..., "-o", "--output", help="Noise-bank folder to create (WAVs + bank.json)."
     ),
-    channel: str = typer.Option(
-        "0",
-        "--channel",
-        help="Audio channel to keep (0 = contact mic), or 'mean' to average all. Default 0.",
-    ),
-    sample_rate_hz: int | None = typer.Option(
-        None,
-        "--sample-rate-hz",
-        help="Resample clips to this rate (Hz, soxr VHQ). Default: keep each file's rate.",
-    ),
-    segment_s: float | None = typer.Option(
-        None,
-        "--segment-s",
-        help="Cut recordings into clips of this many seconds. Default: whole recordings.",
-    ),
-    min_segment_s: float = typer.Option(
-        0.5, "--min-segment-s", help="Drop clips shorter than this (seconds). Default 0.5 s."
-    ),
-    force: bool = typer.Option(False, "--force", help="Replace an existing output folder."),
+    config: RobotBankConfig = BANK_OPTIONS,  # type: ignore[assignment]
 ) -> Done:
     """Build a robot-noise bank for `maniwav augment --robot-noise` from recordings of the
     robot moving with the contact mic where it sits at deployment."""
     from maniwav_data.augment import build_robot_bank
 
-    if channel.strip().lower() == "mean":
-        ch: int | None = None
-    else:
-        parsed = _ints(channel, "--channel")
-        if not parsed or len(parsed) != 1:
-            raise ConfigError(f"--channel takes one index or 'mean', got {channel!r}")
-        ch = parsed[0]
     with progress_bar("noise bank") as progress:
-        summary = build_robot_bank(
-            list(sources),
-            output,
-            channel=ch,
-            sample_rate_hz=sample_rate_hz,
-            segment_s=segment_s,
-            min_segment_s=min_segment_s,
-            force=force,
-            progress=progress,
-        )
+        summary = build_robot_bank(list(sources), output, config, progress=progress)
     result(
         f"{plural(summary.clips, 'clip')} ({summary.duration_s:.1f} s) in {summary.out_dir}; "
         f"{plural(len(summary.failed), 'recording')} skipped"

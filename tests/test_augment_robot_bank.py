@@ -11,7 +11,13 @@ import pytest
 import soundfile as sf
 from maniwav_cli.app import main
 
-from maniwav_data.augment import MixConfig, NoiseMixer, build_robot_bank, load_folder_bank
+from maniwav_data.augment import (
+    MixConfig,
+    NoiseMixer,
+    RobotBankConfig,
+    build_robot_bank,
+    load_folder_bank,
+)
 from maniwav_data.errors import InputError, MediaError, SchemaError
 from maniwav_data.store.schema import read_json
 
@@ -59,7 +65,9 @@ def test_a_bank_from_an_mp4_and_wavs_keeps_the_contact_channel(tmp_path: Path, f
 def test_segments_resampling_and_channel_choice(tmp_path: Path, fixtures_dir: Path):
     mp4 = fixtures_dir / "gopro" / "hero7.mp4"
     out = tmp_path / "seg"
-    summary = build_robot_bank([mp4], out, channel=1, sample_rate_hz=16_000, segment_s=2.0)
+    summary = build_robot_bank(
+        [mp4], out, RobotBankConfig(channel=1, sample_rate_hz=16_000, segment_s=2.0)
+    )
     doc = json.loads((out / "bank.json").read_text())
     clips = doc["clips"]
     assert summary.clips == len(clips) >= 5 and doc["segment_s"] == 2.0
@@ -75,7 +83,7 @@ def test_bad_sources_are_skipped_or_refused_with_their_path(tmp_path: Path, fixt
     broken = tmp_path / "broken.wav"
     broken.write_bytes(b"RIFF....WAVEnot really")
     out = tmp_path / "bank"
-    summary = build_robot_bank([contact / "tap.wav", broken], out, channel=0)
+    summary = build_robot_bank([contact / "tap.wav", broken], out, RobotBankConfig(channel=0))
     assert summary.clips == 1 and summary.failed[0][0] == str(broken)
     assert read_json(out / "bank.json", "noise_bank")["failed"][0]["source"] == str(broken)
     with pytest.raises(InputError, match="exists"):
@@ -84,7 +92,7 @@ def test_bad_sources_are_skipped_or_refused_with_their_path(tmp_path: Path, fixt
         build_robot_bank([tmp_path / "missing.mp4"], tmp_path / "b2")
     assert err.value.path == str(tmp_path / "missing.mp4")
     with pytest.raises(MediaError, match="no channel 3"):
-        build_robot_bank([contact / "tap.wav"], tmp_path / "b3", channel=3)
+        build_robot_bank([contact / "tap.wav"], tmp_path / "b3", RobotBankConfig(channel=3))
     assert not (tmp_path / "b3").exists()  # nothing half-written
     # a bank.json that lists a file that is gone, or does not validate
     (out / "tap.wav").unlink()

@@ -19,30 +19,24 @@ COMMANDS = (
     "detect-tags",
     "check-deploy",
     "report",
+    "build-noise-bank",
 )
 
 
 def _config_options() -> list[tuple[str, str, ConfigOptions]]:
     """``(command, parameter, options)`` of every config parameter of the commands."""
-    import importlib
     import inspect
-
-    from maniwav_cli.app import COMMANDS as MODULES
 
     found = []
     for name in COMMANDS:
-        module = importlib.import_module(f"maniwav_cli.{MODULES[name]}")
-        for value in vars(module).values():
-            if callable(value) and getattr(value, "__module__", None) == module.__name__:
-                try:
-                    params = inspect.signature(value).parameters.values()
-                except (TypeError, ValueError):
-                    continue
-                found += [
-                    (name, p.name, p.default)
-                    for p in params
-                    if isinstance(p.default, ConfigOptions)
-                ]
+        _register(name)
+        info = next(c for c in app.registered_commands if c.name == name)
+        fn = info.callback.__wrapped__  # type: ignore[union-attr]  # the command as written
+        found += [
+            (name, p.name, p.default)
+            for p in inspect.signature(fn).parameters.values()
+            if isinstance(p.default, ConfigOptions)
+        ]
     return found
 
 

@@ -30,7 +30,7 @@ from .noise_bank import (
 )
 from .offline import AugmentConfig, AugmentSummary, augment_episode, augment_workspace
 from .provenance import PROVENANCE_COLUMNS, read_provenance, run_provenance
-from .robot_bank import RobotBankSummary, build_robot_bank
+from .robot_bank import RobotBankConfig, RobotBankSummary, build_robot_bank
 from .variants import AugmentedVariant, read_augmented, read_run, rebuild_variant
 
 __all__ = [
@@ -47,6 +47,7 @@ __all__ = [
     "NoiseClip",
     "NoiseMixer",
     "NoiseReduceConfig",
+    "RobotBankConfig",
     "RobotBankSummary",
     "SourceDraw",
     "apply_baselines",

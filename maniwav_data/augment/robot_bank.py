@@ -21,7 +21,8 @@ import numpy as np
 import soundfile as sf
 import soxr
 
-from maniwav_data.errors import ConfigError, InputError, ManiwavError, MediaError
+from maniwav_data.config.augment import RobotBankConfig
+from maniwav_data.errors import InputError, ManiwavError, MediaError
 from maniwav_data.media.audio import AudioDecoder
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path, write_json_atomic
@@ -126,11 +127,7 @@ def _clip_entries(
 def build_robot_bank(
     sources: list[str | Path],
     out_dir: str | Path,
-    channel: int | None = 0,
-    sample_rate_hz: int | None = None,
-    segment_s: float | None = None,
-    min_segment_s: float = 0.5,
-    force: bool = False,
+    config: RobotBankConfig | None = None,
     progress: ProgressCallback = no_progress,
 ) -> RobotBankSummary:
     """Write a robot-noise bank folder from recordings of the robot moving.
@@ -138,22 +135,19 @@ def build_robot_bank(
     Args:
         sources: MP4/MOV files, sound files (wav, flac, ogg, mp3) or folders of them.
         out_dir: the bank folder to create.
-        channel: which audio channel to keep (0 = contact mic); ``None`` averages all.
-        sample_rate_hz: resample to this rate (soxr VHQ); ``None`` keeps each file's rate.
-        segment_s: cut recordings into clips of this length; ``None`` keeps them whole.
-        min_segment_s: drop clips (tails) shorter than this.
-        force: replace an existing ``out_dir``.
+        config: the channel kept (0 = contact mic; ``None`` averages all), the rate
+            resampled to (soxr VHQ; ``None`` keeps each file's), the clip length
+            (``None`` keeps recordings whole), the shortest clip (tail) kept, and whether
+            an existing ``out_dir`` is replaced (:class:`RobotBankConfig`).
 
     Raises:
         InputError: a source that does not exist, ``out_dir`` exists without ``force``.
         MediaError: when no source could be decoded (single failures are listed instead).
     """
+    config = config or RobotBankConfig()
+    channel, segment_s = config.channel, config.segment_s
     out_dir = Path(out_dir)
-    if segment_s is not None and segment_s <= 0:
-        raise ConfigError(f"segment length must be positive, got {segment_s} s")
-    if channel is not None and channel < 0:
-        raise ConfigError(f"channel must be a non-negative index, got {channel}")
-    if out_dir.exists() and not force:
+    if out_dir.exists() and not config.force:
         raise InputError("output folder exists; pass --force to replace it", out_dir)
     files = _sources([Path(s) for s in sources])
     if not files:
@@ -167,7 +161,7 @@ def build_robot_bank(
             message = None
             try:
                 arrays, metas, _ = _clip_entries(
-                    path, channel, sample_rate_hz, segment_s, min_segment_s
+                    path, channel, config.sample_rate_hz, segment_s, config.min_segment_s
                 )
                 sha = hashlib.sha256(path.read_bytes()).hexdigest()
                 stem = _unique_stem(path.stem, used)

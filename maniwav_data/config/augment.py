@@ -1,6 +1,7 @@
 """The settings of ``maniwav augment``: the noise mix (:class:`MixConfig`), the paper's
 baselines (:class:`BaselineConfig`, :class:`NoiseReduceConfig`), which ESC-50 clips
-(:class:`Esc50Filter`) and a run (:class:`AugmentConfig`).
+(:class:`Esc50Filter`) and a run (:class:`AugmentConfig`); and of ``maniwav
+build-noise-bank`` (:class:`RobotBankConfig`).
 
 A field the command line sets is declared with :func:`~maniwav_data.config.setting` and
 carries its help there; the docstrings describe the others."""
@@ -243,3 +244,30 @@ class AugmentConfig:
             "channel_mode": self.channel_mode,
             "trim_silence": self.trim_silence,
         }
+
+
+@dataclass(frozen=True)
+class RobotBankConfig:
+    """Options of :func:`maniwav_data.augment.build_robot_bank`.
+
+    Attributes:
+        channel: ``None`` averages all channels (the CLI's ``mean``).
+    """
+
+    channel: int | None = setting(
+        0, "Audio channel to keep (0 = contact mic), or 'mean' to average all. Default 0."
+    )
+    sample_rate_hz: int | None = setting(
+        None, "Resample clips to this rate (Hz, soxr VHQ). Default: keep each file's rate."
+    )
+    segment_s: float | None = setting(
+        None, "Cut recordings into clips of this many seconds. Default: whole recordings."
+    )
+    min_segment_s: float = setting(0.5, "Drop clips shorter than this (seconds). Default 0.5 s.")
+    force: bool = setting(False, "Replace an existing output folder.")
+
+    def __post_init__(self) -> None:
+        if self.segment_s is not None and self.segment_s <= 0:
+            raise ConfigError(f"segment length must be positive, got {self.segment_s} s")
+        if self.channel is not None and self.channel < 0:
+            raise ConfigError(f"channel must be a non-negative index, got {self.channel}")

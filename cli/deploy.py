@@ -6,25 +6,30 @@ import math
 
 import typer
 
-from maniwav_data.config.deploy import AUDIO_FEATURES, ReplayConfig
+from maniwav_data.config.deploy import DeployCheckConfig
 
-from .app import Done, choice, command
+from .app import Done, command
 from .options import ConfigOptions, Flag
 from .output import result
 
-REPLAY_OPTIONS = ConfigOptions(
-    ReplayConfig,
+DEPLOY_OPTIONS = ConfigOptions(
+    DeployCheckConfig,
     {
-        "max_block_samples": Flag("--max-block"),
+        "audio_features": Flag("--features"),
+        "window_end_s": Flag("--window-end"),
+        "samples": Flag("--samples"),
+        "replay.max_block_samples": Flag("--max-block"),
         # milliseconds on the command line
-        "jitter_s": Flag(
+        "replay.jitter_s": Flag(
             "--jitter-ms",
             type=float,
             parse=lambda ms: ms / 1000,
             unparse=lambda s: 1000 * s,
             help="Arrival jitter of every delivery, milliseconds.",
         ),
-        "camera_delivery_s": Flag("--camera-delay"),
+        "replay.camera_delivery_s": Flag("--camera-delay"),
+        "full_size": Flag("--full-size"),
+        "seed": Flag("--seed"),
     },
 )
 
@@ -50,40 +55,18 @@ def check_deploy_command(
     export: str = typer.Option(
         ..., "--export", help="The umi-zarr export the policy was trained on."
     ),
-    features: str = typer.Option(
-        "log_mel",
-        "--features",
-        click_type=choice(*AUDIO_FEATURES),
-        help="Audio features: log_mel (mel spectrogram), ast (the AST encoder's fbank) or raw "
-        "(the window's samples). Default: log_mel.",
-    ),
+    config: DeployCheckConfig = DEPLOY_OPTIONS,  # type: ignore[assignment]
     latency: str | None = typer.Option(
         None,
         "--latency",
         help="Audio-video offset the deployment applies, seconds or a calibration.json. "
         "Default: the one the training samples use.",
     ),
-    window_end_s: float = typer.Option(
-        0.0,
-        "--window-end",
-        help="Audio window end after the frame, seconds (1/60 = 0.016667 is ManiWAV's). Default: 0.",
-    ),
-    samples: int = typer.Option(
-        8, "--samples", help="Observations compared per episode. Default: 8."
-    ),
-    replay: ReplayConfig = REPLAY_OPTIONS,  # type: ignore[assignment]
-    full_size: bool = typer.Option(
-        False,
-        "--full-size",
-        help="Feed full-size frames (the builder crops and resizes them) instead of frames "
-        "decoded through the export's crop and resize.",
-    ),
     recording_id: str | None = typer.Option(
         None,
         "--recording-id",
         help="The export's id of the recording, when its file name does not tell.",
     ),
-    seed: int = typer.Option(0, "--seed", help="Seed of block sizes and jitter. Default: 0."),
 ) -> Done:
     """Replay a recording as live streams through the deployment observation builder and
     report, per sampled frame, the largest difference from the training sample.
@@ -93,22 +76,8 @@ def check_deploy_command(
     by the export's JPEG (PSNR shown), and with --full-size by resizing in RGB.
     """
     from maniwav_data.deploy.check import check_deploy
-    from maniwav_data.torch import DatasetConfig, SamplerConfig
 
-    config = DatasetConfig(
-        audio_features=features, sampler=SamplerConfig(audio_end_after_frame_s=window_end_s)
-    )
-    report = check_deploy(
-        recording,
-        export,
-        config,
-        latency=latency,
-        samples=samples,
-        replay_options=replay,
-        full_size=full_size,
-        recording_id=recording_id,
-        seed=seed,
-    )
+    report = check_deploy(recording, export, config, latency=latency, recording_id=recording_id)
     for row in report.times:  # the per-frame results, also in --json's "times"
         diffs = ", ".join(f"{k} {_fmt(v)}" for k, v in row.max_abs_diff.items())
         result(f"  {row.episode_id} frame {row.frame} ({row.time_s:.3f} s): {diffs}")

@@ -426,16 +426,18 @@ def test_one_check_deploy_sample_shows_a_wrong_latency(exports: dict[str, Path])
     """An episode's first frames have their window before the episode's audio: zeros on
     both sides whatever the latency. The sampled frames are ones whose training window
     holds audio, so even one sample tells a latency 10 ms off (issue 30's review)."""
+    from maniwav_data.config.deploy import DeployCheckConfig
     from maniwav_data.deploy.check import check_deploy
 
     mp4, export = exports["gen-59.94.mp4"], exports["gen-59.94"]
     config = DatasetConfig(audio_features="raw")
+    one = DeployCheckConfig(samples=1)
     ds = ManiwavDataset(export, config)
     for error_s in (-0.01, 0.01):
-        report = check_deploy(mp4, export, config, latency=ds.offset_s + error_s, samples=1)
+        report = check_deploy(mp4, export, one, dataset=config, latency=ds.offset_s + error_s)
         assert len(report.times) == 1
         assert report.times[0].max_abs_diff["mic_0"] > 0.01, (error_s, report.times[0])
-    right = check_deploy(mp4, export, config, samples=1)
+    right = check_deploy(mp4, export, one, dataset=config)
     assert right.times[0].max_abs_diff["mic_0"] == 0.0
 
 
@@ -498,11 +500,12 @@ def test_check_deploy_features_are_a_checked_choice(
     import re
 
     from maniwav_cli.app import main
-    from maniwav_cli.deploy import AUDIO_FEATURES
+    from maniwav_cli.deploy import DEPLOY_OPTIONS
 
+    from maniwav_data.config import choices_of
     from maniwav_data.torch import AUDIO_FEATURES as LIBRARY_FEATURES
 
-    assert AUDIO_FEATURES == LIBRARY_FEATURES
+    assert choices_of(DEPLOY_OPTIONS.cls, "audio_features") == LIBRARY_FEATURES
     assert main(["check-deploy", "--help"]) == 0
     assert re.search(r"--features <log_mel\|ast\|raw>", capsys.readouterr().out)
     mp4, export = exports["gen-59.94.mp4"], exports["gen-59.94"]

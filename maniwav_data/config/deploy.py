@@ -1,9 +1,10 @@
 """The settings of ``maniwav check-deploy``: how a recording is replayed as live streams
-(:class:`ReplayConfig`), and the audio features a training sample can hold."""
+(:class:`ReplayConfig`), what a check compares (:class:`DeployCheckConfig`), and the audio
+features a training sample can hold."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from maniwav_data.errors import ConfigError
 
@@ -43,3 +44,37 @@ class ReplayConfig:
             )
         if self.jitter_s < 0 or self.camera_delivery_s < 0:
             raise ConfigError("jitter_s and camera_delivery_s must be >= 0")
+
+
+@dataclass(frozen=True)
+class DeployCheckConfig:
+    """Options of :func:`maniwav_data.deploy.check.check_deploy`.
+
+    Attributes:
+        audio_features, window_end_s: the training's audio features and where its audio
+            window ends after the frame (``SamplerConfig.audio_end_after_frame_s``), for
+            the ``DatasetConfig`` built when the check is given none.
+        replay: block sizes, jitter and camera delay of the replayed streams.
+    """
+
+    audio_features: str = setting(
+        "log_mel",
+        "Audio features: log_mel (mel spectrogram), ast (the AST encoder's fbank) or raw "
+        "(the window's samples).",
+        choices=AUDIO_FEATURES,
+    )
+    window_end_s: float = setting(
+        0.0, "Audio window end after the frame, seconds (1/60 = 0.016667 is ManiWAV's)."
+    )
+    samples: int = setting(8, "Observations compared per episode.")
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    full_size: bool = setting(
+        False,
+        "Feed full-size frames (the builder crops and resizes them) instead of frames "
+        "decoded through the export's crop and resize.",
+    )
+    seed: int = setting(0, "Seed of block sizes and jitter.")
+
+    def __post_init__(self) -> None:
+        if self.samples < 1:
+            raise ConfigError(f"samples must be >= 1, got {self.samples}")

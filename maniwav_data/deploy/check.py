@@ -24,7 +24,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from maniwav_data.errors import ConfigError, ExportError, InputError
+from maniwav_data.config.deploy import DeployCheckConfig
+from maniwav_data.errors import ExportError, InputError
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 
 from .replay import EpisodeStreams, ReplayConfig, max_differences, replay
@@ -174,14 +175,11 @@ def _open_recording(source: str | Path) -> Iterator[Any]:
 def check_deploy(
     recording: str | Path,
     export: str | Path,
-    config: Any = None,
+    config: DeployCheckConfig | None = None,
     *,
+    dataset: Any = None,
     latency: float | str | Path | None = None,
-    samples: int = 8,
-    replay_options: ReplayConfig | None = None,
-    full_size: bool = False,
     recording_id: str | None = None,
-    seed: int = 0,
     progress: ProgressCallback = no_progress,
 ) -> DeployCheck:
     """Replay ``recording`` through an :class:`~maniwav_data.deploy.ObservationBuilder`
@@ -190,33 +188,35 @@ def check_deploy(
     Args:
         recording: an MP4 (ingested to a temporary workspace) or a workspace.
         export: the umi-zarr export the policy was trained on.
-        config: the training's ``DatasetConfig`` (default: the default one).
+        config: the observations sampled per episode (spread over the frames whose
+            training audio window holds audio, :func:`sample_rows`, so that even one
+            shows a wrong latency), the replay's block sizes, jitter and camera delay,
+            full-size frames (the builder crops and resizes them) or frames decoded
+            through the export's crop and resize, and the seed of the block sizes and
+            jitter (:class:`DeployCheckConfig`; default: its defaults).
+        dataset: the training's ``DatasetConfig``; default: the default one with
+            ``config``'s audio features and window end.
         latency: the offset the builder applies (seconds or a ``calibration.json``);
             None: the one the training samples use (so the check isolates the stack).
-        samples: sampled observations per episode, spread over the frames whose
-            training audio window holds audio (:func:`sample_rows`), so that even one
-            shows a wrong latency.
-        replay_options: block sizes, jitter and camera delay.
-        full_size: feed full-size frames (the builder crops and resizes them) instead of
-            frames decoded through the export's crop and resize.
         recording_id: the export's id of the recording, when its file name does not tell.
-        seed: seed of the block sizes and jitter.
 
     Raises:
         ExportError: the export has no episode of this recording, or its frame times are
             not this recording's.
     """
-    from maniwav_data.torch import DatasetConfig, ExportReader, ManiwavDataset
+    from maniwav_data.torch import DatasetConfig, ExportReader, ManiwavDataset, SamplerConfig
 
     from .builder import ObservationBuilder
 
-    if samples < 1:
-        raise ConfigError(f"samples must be >= 1, got {samples}")
-    config = config or DatasetConfig()
-    opts = replay_options or ReplayConfig()
-    ds = ManiwavDataset(export, config)
+    check = config or DeployCheckConfig()
+    training = dataset or DatasetConfig(
+        audio_features=check.audio_features,
+        sampler=SamplerConfig(audio_end_after_frame_s=check.window_end_s),
+    )
+    opts, samples, full_size, seed = check.replay, check.samples, check.full_size, check.seed
+    ds = ManiwavDataset(export, training)
     builder = ObservationBuilder.from_export(
-        export, config, latency=ds.offset_s if latency is None else latency
+        export, training, latency=ds.offset_s if latency is None else latency
     )
     rng = np.random.default_rng(seed)
     rows: list[CheckedTime] = []

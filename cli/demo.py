@@ -6,14 +6,25 @@ from pathlib import Path
 
 import typer
 
+from maniwav_data.config.demo import DemoConfig
+
 from .app import Done, command
+from .options import ConfigOptions, Flag
 from .output import result
 from .progress import progress_bar
+
+DEMO_OPTIONS = ConfigOptions(
+    DemoConfig,
+    {
+        "n_demos": Flag("--demos", min=1),
+        "duration_s": Flag("--duration", min=2.0),
+        "force": Flag("--force"),
+    },
+)
 
 
 @command(
     "demo",
-    aliases={"n_demos": "--demos", "duration_s": "--duration"},
     examples=[
         "maniwav demo                   # into ./maniwav-demo",
         "maniwav demo -o /tmp/demo --demos 3 --force",
@@ -28,17 +39,9 @@ def demo_command(
         help="Folder to write the demo into. Default: ./maniwav-demo, replaced on every "
         "run when it holds an earlier demo.",
     ),
-    demos: int = typer.Option(2, "--demos", min=1, help="Generated demonstrations. Default: 2."),
-    duration: float = typer.Option(
-        6.0, "--duration", min=2.0, help="Length of each demonstration, seconds. Default: 6."
-    ),
+    config: DemoConfig = DEMO_OPTIONS,  # type: ignore[assignment]
     workers: int = typer.Option(
         0, "--workers", "-j", help="Processes per stage; 0 = one per core. Default: 0."
-    ),
-    force: bool = typer.Option(
-        False,
-        "--force",
-        help="Replace an -o folder that holds an earlier demo (never a folder of your own).",
     ),
 ) -> Done:
     """Run every stage on a generated sample session and print where the results are.
@@ -50,14 +53,7 @@ def demo_command(
     from maniwav_data.demo import run_demo
 
     with progress_bar("demo") as progress:
-        summary = run_demo(
-            output,
-            n_demos=demos,
-            duration_s=duration,
-            force=force,
-            workers=workers or None,
-            progress=progress,
-        )
+        summary = run_demo(output, config, workers=workers or None, progress=progress)
     result(f"maniwav demo wrote {summary.root}/")
     for name, path in summary.outputs.items():
         result(f"  {name:<16} {_shown(path)}")

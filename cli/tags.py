@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import typer
@@ -22,7 +21,19 @@ if TYPE_CHECKING:
 
 DETECT_OPTIONS = ConfigOptions(
     DetectConfig,
-    {"scale": Flag("--scale"), "intrinsics": Flag("--intrinsics"), "force": Flag("--force")},
+    {
+        "scale": Flag("--scale"),
+        "intrinsics": Flag("--intrinsics"),
+        "force": Flag("--force"),
+        # a flag that turns the field off
+        "mask_mirrors": Flag(
+            "--no-mirror-mask",
+            type=bool,
+            parse=lambda no_mask: not no_mask,
+            unparse=lambda mask: not mask,
+            help="Do not black out UMI's mirror regions before detecting.",
+        ),
+    },
 )
 
 
@@ -39,9 +50,6 @@ def detect_tags_command(
         [], "--recording", "-r", help="Only this recording id (repeatable). Default: all."
     ),
     config: DetectConfig = DETECT_OPTIONS,  # type: ignore[assignment]
-    no_mirror_mask: bool = typer.Option(
-        False, "--no-mirror-mask", help="Do not black out UMI's mirror regions before detecting."
-    ),
     workers: int = workers_option(),
     executor: str = executor_option("per-recording tasks"),
     scheduler: str | None = scheduler_option(),
@@ -65,7 +73,7 @@ def detect_tags_command(
         results = detect_tags(
             location(workspace),
             recordings=recording or None,
-            options=replace(config, mask_mirrors=not no_mirror_mask),
+            options=config,
             workers=workers or None,
             progress=progress,
             executor=executor_config(executor, workers, scheduler),

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .config.demo import DemoConfig
 from .errors import ConfigError
 from .progress import ProgressCallback, ProgressEvent, no_progress
 
@@ -49,33 +50,31 @@ class DemoSummary:
 
 def run_demo(
     root: str | Path | None = None,
+    config: DemoConfig | None = None,
     *,
-    n_demos: int = 2,
-    duration_s: float = 6.0,
-    force: bool = False,
     workers: int | None = None,
     progress: ProgressCallback = no_progress,
 ) -> DemoSummary:
     """Generate a sample session under ``root`` and run every pipeline stage on it.
 
     Args:
-        root: a new (or, with ``force``, replaced) folder; None is
+        root: a new (or, with ``config.force``, replaced) folder; None is
             :data:`DEFAULT_DEMO_DIR`, which is replaced on every run when it holds an
             earlier demo (as ``maniwav demo`` without ``-o``).
-        n_demos: demonstrations in the generated session.
-        duration_s: length of each demonstration.
+        config: the demonstrations in the generated session, the length of each, and
+            whether ``root`` is replaced (:class:`DemoConfig`; default: its defaults).
         workers: processes per stage (default: one per core).
 
     Raises:
         ConfigError: when ``root`` exists and ``force`` is not set, or it is not an
             earlier demo's folder (no :data:`DEMO_MARKER`), ``force`` or not.
     """
+    config = config or DemoConfig()
+    force = config.force
     if root is None:
         root, force = Path(DEFAULT_DEMO_DIR), True  # the user's own folders stay refused
     root = _prepare_root(Path(root), force)
-    if duration_s < 4.0:
-        raise ConfigError(f"demo recordings need at least 4 s for their taps, got {duration_s} s")
-    steps = _steps(root, n_demos, _recording_spec(duration_s), workers)
+    steps = _steps(root, config.n_demos, _recording_spec(config.duration_s), workers)
     summary = DemoSummary(root=root)
     for done, (name, run) in enumerate(steps):
         progress(ProgressEvent("demo", done, len(steps), item=name))

@@ -20,6 +20,7 @@ COMMANDS = (
     "check-deploy",
     "report",
     "build-noise-bank",
+    "demo",
 )
 
 

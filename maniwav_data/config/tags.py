@@ -10,7 +10,7 @@ from . import setting
 
 @dataclass(frozen=True)
 class DetectConfig:
-    """How to detect. ``mask_mirrors``: black out UMI's mirror regions before detecting."""
+    """How to detect."""
 
     scale: float = setting(
         1.0,
@@ -21,5 +21,5 @@ class DetectConfig:
         None,
         "UMI camera intrinsics JSON (gopro_intrinsics_2_7k.json format). Default: UMI's GoPro.",
     )
-    mask_mirrors: bool = True
+    mask_mirrors: bool = setting(True, "Black out UMI's mirror regions before detecting.")
     force: bool = setting(False, "Detect again even when up to date.")

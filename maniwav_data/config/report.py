@@ -12,8 +12,8 @@ from maniwav_data.errors import ConfigError
 
 from . import setting
 
-FORMATS = ("html", "json")
-SEVERITIES = ("warning", "error")
+REPORT_FORMATS = ("html", "json")
+FAIL_ON_SEVERITIES = ("warning", "error")
 """The severities ``fail_on`` takes (``info`` findings never fail a run)."""
 EPISODES_PER_PAGE = 20
 
@@ -92,22 +92,22 @@ class ReportConfig:
         "html",
         "html: pages, figures, audio and report.json; json: report.json only (no "
         "figures), also printed to stdout unless --json. Default: html.",
-        choices=FORMATS,
+        choices=REPORT_FORMATS,
     )
     fail_on: str | None = setting(
         None,
         "Exit with code 7 when a check of this severity or worse fires (warning or error). "
         "Default: never.",
-        choices=SEVERITIES,
+        choices=FAIL_ON_SEVERITIES,
     )
     thumbnails: int = setting(8, "Frames in each episode's thumbnail strip.")
     episodes_per_page: int = EPISODES_PER_PAGE
     checks: CheckConfig = field(default_factory=CheckConfig)
 
     def __post_init__(self) -> None:
-        if self.format not in FORMATS:
+        if self.format not in REPORT_FORMATS:
             raise ConfigError(f"unknown report format {self.format!r}; use 'html' or 'json'")
-        if self.fail_on is not None and self.fail_on not in SEVERITIES:
+        if self.fail_on is not None and self.fail_on not in FAIL_ON_SEVERITIES:
             raise ConfigError(f"fail_on must be 'warning' or 'error', got {self.fail_on!r}")
         if self.thumbnails < 1 or self.episodes_per_page < 1:
             raise ConfigError("thumbnails and episodes_per_page must be at least 1")

@@ -260,10 +260,8 @@ def cut_blocks(
     """
     rel = np.asarray(starts, np.int64) - segment_start
     out = np.zeros((len(rel), samples_per_block, segment.shape[1]), np.float32)
-    # one slice copy per block: a (n, samples_per_block) index array and a boolean mask
-    # over it cost the export's main thread (which shares the cores with the decoder)
-    # 0.035 ms a frame at 800 samples a block and 1.25 ms at 48 000 (a 1 s window); the
-    # copies 0.002 and 0.016 ms
+    # one slice copy per block: cheaper for the export's main thread (which shares the
+    # cores with the decoder) than an index array and a mask (docs/performance.md, Export)
     m = len(segment)
     for i, s in enumerate(rel.tolist()):
         a, b = max(0, s), min(m, s + samples_per_block)
@@ -517,51 +515,112 @@ def build_plan(workspace: Workspace | Location | str | Path, request: ExportRequ
             ``require_poses``, augmented variants requested but unavailable.
     """
     request.check()
-    options = request.options
-    fmt, include_augmented = request.format, request.include_augmented
     ws = Workspace.of(workspace)
-    root = ws.location
-    chosen = select(ws.episodes(), list(request.episodes) if request.episodes else None)
-    selection = tuple(e.episode_id for e in chosen) if request.episodes else None
+    chosen, excluded, selection = _selected_episodes(ws, request.episodes)
+    target = resolve_output(ws, request.format, request.out, request.force)
+    # an output on object storage is written locally and uploaded when complete
+    output = Path(parent_and_name(target)[1]) if isinstance(target, str) else target
+    applied = resolve_offset(request.latency, ws.location)
+    poses = ws.poses()
+    variants = _augmented_variants(ws) if request.include_augmented else {}
+
+    warnings = [_excluded_warning(excluded)] if excluded else []
+    recordings = _episode_recordings(ws, chosen)
+    match, calibration_warnings = _calibration_match(
+        list(recordings.values()), applied, request.allow_other_camera
+    )
+    warnings += calibration_warnings
+    rate, names = _shared_audio(recordings, ws.location)
+    if len(names) < 2:
+        warnings.append("mono audio: only the contact channel (mic_0) is exported")
+    missing = [e.episode_id for e in chosen if e.episode_id not in poses]
+    warnings += _poses_warnings(ws, missing, len(chosen), request.require_poses)
+    if request.include_augmented and not any(e.episode_id in variants for e in chosen):
+        warnings.append("no augmented variants exist for the chosen episodes")
+
+    planned, episode_warnings = _planned_episodes(
+        ws, chosen, recordings, poses, variants, applied, rate, request.options
+    )
+    warnings += episode_warnings
+    return ExportPlan(
+        workspace=ws,
+        format=request.format,
+        output=output,
+        destination=target if isinstance(target, str) else None,
+        episodes=tuple(planned),
+        offset_s=applied.offset_s,
+        offset_source=applied.source,
+        sample_rate_hz=rate,
+        channel_names=names,
+        has_poses=not missing,
+        has_gripper_width=all(e.gripper_width_m is not None for e in planned),
+        warnings=tuple(warnings),
+        options=request.options,
+        calibration_cameras=applied.cameras,
+        calibration_match=match,
+        other_camera_allowed=request.allow_other_camera,
+        selection=selection,
+    )
+
+
+def _selected_episodes(
+    ws: Workspace, asked: tuple[str, ...] | None
+) -> tuple[list[Episode], list[Episode], tuple[str, ...] | None]:
+    """``(to export, excluded, selection)``: the episodes asked for (all for None), split
+    by ``maniwav exclude``, and the ids asked for (None for all).
+
+    Raises:
+        WorkspaceError: unknown ids, or nothing left to export.
+    """
+    chosen = select(ws.episodes(), list(asked) if asked else None)
+    selection = tuple(e.episode_id for e in chosen) if asked else None
     excluded = [e for e in chosen if e.excluded]
     chosen = [e for e in chosen if not e.excluded]
     if not chosen:
         raise WorkspaceError(
             "no episodes to export"
             + (f" ({len(excluded)} excluded: `maniwav exclude --undo`)" if excluded else ""),
-            root,
+            ws.location,
         )
-    target = resolve_output(ws, fmt, request.out, request.force)
-    # an output on object storage is written locally and uploaded when complete
-    output = Path(parent_and_name(target)[1]) if isinstance(target, str) else target
-    applied = resolve_offset(request.latency, ws.location)
-    offset_s, offset_source = applied.offset_s, applied.source
-    poses = ws.poses()
-    variants = _augmented_variants(ws) if include_augmented else {}
+    return chosen, excluded, selection
 
-    warnings: list[str] = []
-    if excluded:
-        warnings.append(
-            f"{len(excluded)} excluded episode(s) left out: "
-            + "; ".join(f"{e.episode_id} ({e.note})" for e in excluded[:3])
-            + (" ..." if len(excluded) > 3 else "")
-        )
+
+def _excluded_warning(excluded: list[Episode]) -> str:
+    return (
+        f"{len(excluded)} excluded episode(s) left out: "
+        + "; ".join(f"{e.episode_id} ({e.note})" for e in excluded[:3])
+        + (" ..." if len(excluded) > 3 else "")
+    )
+
+
+def _episode_recordings(ws: Workspace, chosen: list[Episode]) -> dict[str, Recording]:
+    """``{recording_id: recording}`` of the episodes, in first-use order.
+
+    Raises:
+        WorkspaceError: an episode with no frames or past its recording's end.
+    """
     recordings: dict[str, Recording] = {}
     for ep in chosen:
         if ep.recording_id not in recordings:
             recordings[ep.recording_id] = ws.recording(ep.recording_id)
         if ep.stop_frame <= ep.start_frame:
-            raise WorkspaceError(f"episode {ep.episode_id} has no frames", root)
+            raise WorkspaceError(f"episode {ep.episode_id} has no frames", ws.location)
         if ep.stop_frame > recordings[ep.recording_id].n_frames:
             raise WorkspaceError(
                 f"episode {ep.episode_id} ends at frame {ep.stop_frame} but "
                 f"{ep.recording_id} has {recordings[ep.recording_id].n_frames}",
-                root,
+                ws.location,
             )
-    match, calibration_warnings = _calibration_match(
-        list(recordings.values()), applied, request.allow_other_camera
-    )
-    warnings += calibration_warnings
+    return recordings
+
+
+def _shared_audio(recordings: dict[str, Recording], root: Location) -> tuple[int, tuple[str, ...]]:
+    """``(sample_rate_hz, channel names)`` every recording has: ``contact``, then
+    ``environment`` where all recordings have two channels.
+
+    Raises:
+        ExportError: the recordings' sample rates differ.
+    """
     rates = {r.sample_rate_hz for r in recordings.values()}
     if len(rates) != 1:
         raise ExportError(
@@ -569,82 +628,154 @@ def build_plan(workspace: Workspace | Location | str | Path, request: ExportRequ
             "separately (--episodes)",
             root,
         )
-    rate = rates.pop()
     n_channels = min(r.channels for r in recordings.values())
-    names = ("contact", "environment")[: min(2, n_channels)]
-    if n_channels < 2:
-        warnings.append("mono audio: only the contact channel (mic_0) is exported")
+    return rates.pop(), ("contact", "environment")[: min(2, n_channels)]
 
-    missing = [e.episode_id for e in chosen if e.episode_id not in poses]
-    if missing and request.require_poses:
+
+def _poses_warnings(ws: Workspace, missing: list[str], n_chosen: int, required: bool) -> list[str]:
+    """The warning for episodes without poses (none when all have them).
+
+    Raises:
+        ExportError: some have none and ``required`` is set.
+    """
+    if missing and required:
         raise ExportError(
             f"{len(missing)} episode(s) have no poses: {', '.join(missing[:5])}"
             + (" ..." if len(missing) > 5 else ""),
             ws.location / POSES_FILE,
         )
-    if missing:
-        warnings.append(
-            f"{len(missing)} of {len(chosen)} episode(s) have no poses "
-            f"({', '.join(missing[:3])}{' ...' if len(missing) > 3 else ''}): "
-            "robot0_*/observation.state/action are not exported"
-        )
-    if include_augmented and not any(e.episode_id in variants for e in chosen):
-        warnings.append("no augmented variants exist for the chosen episodes")
+    if not missing:
+        return []
+    return [
+        f"{len(missing)} of {n_chosen} episode(s) have no poses "
+        f"({', '.join(missing[:3])}{' ...' if len(missing) > 3 else ''}): "
+        "robot0_*/observation.state/action are not exported"
+    ]
 
-    spb = options.samples_per_block
+
+def _planned_episodes(
+    ws: Workspace,
+    chosen: list[Episode],
+    recordings: dict[str, Recording],
+    poses: dict[str, EpisodePoses],
+    variants: dict[str, list[tuple[str, AudioReader, tuple[int, int]]]],
+    applied: AppliedOffset,
+    rate: int,
+    options: ExportConfig,
+) -> tuple[list[ExportEpisode], list[str]]:
+    """``(episodes as exported, warnings)``: each chosen episode (its frames, audio window,
+    poses and width) followed by its augmented variants.
+
+    Raises:
+        ConfigError: an episode's audio window lies outside its recording.
+        WorkspaceError: poses that do not cover an episode's frames.
+    """
     planned: list[ExportEpisode] = []
     tags = TagReader(ws)  # a recording's detections are decoded once, not per episode
     edge_samples: list[int] = []  # per variant: samples outside its augmented range
     zero_filled: list[int] = []  # per episode: window samples outside its recording's audio
     for ep in chosen:
         rec = recordings[ep.recording_id]
-        times = ws.frame_times_s(rec.recording_id)[ep.start_frame : ep.stop_frame]
-        starts = block_starts(times, offset_s, rec.audio_start_s, rate)
-        end = int(np.round((ep.end_s + offset_s - rec.audio_start_s) * rate))
-        stop = max(end, int(starts[-1]) + spb)
-        outside = max(0, min(stop, 0) - int(starts[0])) + max(
-            0, stop - max(rec.n_samples, int(starts[0]))
-        )
-        if outside >= stop - int(starts[0]):
-            # zero-filling is for a few samples at a recording's ends, not a whole episode
-            given = (
-                f"--latency {offset_s}"
-                if offset_source == "given"
-                else f"the offset {offset_s} s of {offset_source}"
-            )
-            raise ConfigError(
-                f"with {given} episode {ep.episode_id}'s audio window "
-                f"[{int(starts[0])}, {stop}) lies outside its recording's {rec.n_samples} "
-                "samples (it would be all zeros)"
-            )
-        zero_filled.append(outside)
+        window = _audio_window(ws, ep, rec, applied, rate, options.samples_per_block)
+        zero_filled.append(window.zero_filled_samples)
         aligned = _aligned_poses(ep, poses.get(ep.episode_id), ws.location / POSES_FILE)
         width = _gripper_width(ws, rec, ep, aligned, tags)
-        rec_id = rec.recording_id
-
-        def base_reader(a: int, b: int, rec_id: str = rec_id) -> np.ndarray:
-            return ws.read_audio(rec_id, a, b)
-
-        sources: list[tuple[str | None, AudioReader]] = [(None, base_reader)]
-        for vid, reader, (lo, hi) in variants.get(ep.episode_id, []):
-            sources.append((vid, reader))
-            edge_samples.append(max(0, lo - int(starts[0])) + max(0, stop - hi))
-        for variant_id, reader in sources:
+        sources = _audio_sources(ws, rec, variants.get(ep.episode_id, []))
+        for variant_id, reader, span in sources:
+            if span is not None:
+                edge_samples.append(
+                    max(0, span[0] - window.start_sample) + max(0, window.stop_sample - span[1])
+                )
             planned.append(
                 ExportEpisode(
                     export_index=len(planned),
                     episode=ep,
                     recording=rec,
                     variant=variant_id,
-                    frame_time_s=times,
-                    block_start_sample=starts,
-                    audio_start_sample=int(starts[0]),
-                    audio_stop_sample=stop,
+                    frame_time_s=window.frame_time_s,
+                    block_start_sample=window.block_start_sample,
+                    audio_start_sample=window.start_sample,
+                    audio_stop_sample=window.stop_sample,
                     poses=aligned,
                     read_audio=reader,
                     gripper_width_m=width,
                 )
             )
+    return planned, _window_warnings(planned, zero_filled, edge_samples)
+
+
+@dataclass(frozen=True)
+class _AudioWindow:
+    """One episode's frames and the audio exported with them (the block rule).
+
+    Attributes:
+        frame_time_s: ``(n_frames,) float64`` video-clock time of each frame.
+        block_start_sample: ``(n_frames,) int64`` recording sample where block k starts.
+        start_sample, stop_sample: the continuous audio exported, in recording samples.
+        zero_filled_samples: how many of them lie outside the recording's audio.
+    """
+
+    frame_time_s: np.ndarray
+    block_start_sample: np.ndarray
+    start_sample: int
+    stop_sample: int
+    zero_filled_samples: int
+
+
+def _audio_window(
+    ws: Workspace,
+    ep: Episode,
+    rec: Recording,
+    applied: AppliedOffset,
+    rate: int,
+    samples_per_block: int,
+) -> _AudioWindow:
+    """The episode's frame times and audio window at the applied offset.
+
+    Raises:
+        ConfigError: the whole window lies outside the recording's audio (zero-filling
+            is for a few samples at a recording's ends, not a whole episode).
+    """
+    offset_s = applied.offset_s
+    times = ws.frame_times_s(rec.recording_id)[ep.start_frame : ep.stop_frame]
+    starts = block_starts(times, offset_s, rec.audio_start_s, rate)
+    first = int(starts[0])
+    end = int(np.round((ep.end_s + offset_s - rec.audio_start_s) * rate))
+    stop = max(end, int(starts[-1]) + samples_per_block)
+    outside = max(0, min(stop, 0) - first) + max(0, stop - max(rec.n_samples, first))
+    if outside >= stop - first:
+        given = (
+            f"--latency {offset_s}"
+            if applied.source == "given"
+            else f"the offset {offset_s} s of {applied.source}"
+        )
+        raise ConfigError(
+            f"with {given} episode {ep.episode_id}'s audio window "
+            f"[{first}, {stop}) lies outside its recording's {rec.n_samples} "
+            "samples (it would be all zeros)"
+        )
+    return _AudioWindow(times, starts, first, stop, outside)
+
+
+def _audio_sources(
+    ws: Workspace, rec: Recording, variants: list[tuple[str, AudioReader, tuple[int, int]]]
+) -> list[tuple[str | None, AudioReader, tuple[int, int] | None]]:
+    """``[(variant id, reader, augmented sample range)]``: the recording's own audio
+    (variant None, no range) followed by the episode's augmented variants."""
+    rec_id = rec.recording_id
+
+    def base_reader(a: int, b: int) -> np.ndarray:
+        return ws.read_audio(rec_id, a, b)
+
+    return [(None, base_reader, None), *variants]
+
+
+def _window_warnings(
+    planned: list[ExportEpisode], zero_filled: list[int], edge_samples: list[int]
+) -> list[str]:
+    """Warnings for zero-filled window samples, variants not covering the window and
+    widths taken from finger tags."""
+    warnings = []
     if any(zero_filled):
         warnings.append(
             f"{sum(1 for n in zero_filled if n)} episode(s) have audio window samples outside "
@@ -662,25 +793,7 @@ def build_plan(workspace: Workspace | Location | str | Path, request: ExportRequ
             f"{from_tags} episode(s) without poses carry robot0_gripper_width from their "
             "finger tags (maniwav detect-tags)"
         )
-    return ExportPlan(
-        workspace=ws,
-        format=fmt,
-        output=output,
-        destination=target if isinstance(target, str) else None,
-        episodes=tuple(planned),
-        offset_s=offset_s,
-        offset_source=offset_source,
-        sample_rate_hz=rate,
-        channel_names=names,
-        has_poses=not missing,
-        has_gripper_width=all(e.gripper_width_m is not None for e in planned),
-        warnings=tuple(warnings),
-        options=options,
-        calibration_cameras=applied.cameras,
-        calibration_match=match,
-        other_camera_allowed=request.allow_other_camera,
-        selection=selection,
-    )
+    return warnings
 
 
 def export_info(plan: ExportPlan, extra: dict[str, Any] | None = None) -> dict[str, Any]:

@@ -432,27 +432,36 @@ def export_umi_zarr(plan: ExportPlan, progress: ProgressCallback = no_progress) 
         format details stored in the export info (array names, layout).
     """
     as_zip = plan.output.name.endswith(".zip")
-    options = plan.options
-    codec = camera_codec(options)
-    details: dict[str, Any] = {
+    codec = camera_codec(plan.options)
+    details = _format_details(plan, codec, as_zip)
+    info = export_info(plan, details)
+    with atomic_path(plan.output) as tmp, V2Store(tmp, as_zip=as_zip) as store:
+        _write_groups(store, plan, info)
+        arrays = _Arrays(store, plan, codec.get_config())
+        _write_episodes(arrays, plan, codec, tmp.parent, progress)
+        arrays.close()
+    return details
+
+
+def _format_details(plan: ExportPlan, codec: Codec, as_zip: bool) -> dict[str, Any]:
+    """The export info's ``format_details``: the store, the codec and the array names."""
+    if plan.has_poses:
+        pose_arrays = [
+            "robot0_eef_pos",
+            "robot0_eef_rot_axis_angle",
+            "robot0_gripper_width",
+            "robot0_demo_start_pose",
+            "robot0_demo_end_pose",
+        ]
+    else:
+        pose_arrays = ["robot0_gripper_width"] if plan.has_gripper_width else []
+    return {
         "store": "zip" if as_zip else "directory",
         "zarr_format": 2,
-        "image_size": options.image_size,
+        "image_size": plan.options.image_size,
         "camera_codec": codec.get_config(),
         "frame_arrays": ["camera0_rgb"]
-        + (
-            [
-                "robot0_eef_pos",
-                "robot0_eef_rot_axis_angle",
-                "robot0_gripper_width",
-                "robot0_demo_start_pose",
-                "robot0_demo_end_pose",
-            ]
-            if plan.has_poses
-            else ["robot0_gripper_width"]
-            if plan.has_gripper_width
-            else []
-        )
+        + pose_arrays
         + [f"mic_{c}" for c in range(len(plan.channel_names))]
         + ["audio_frame_index", "frame_time_s"],
         "audio_arrays": [f"audio/{name}" for name in plan.channel_names],
@@ -460,69 +469,81 @@ def export_umi_zarr(plan: ExportPlan, progress: ProgressCallback = no_progress) 
         # refuses a chunk that is not the one written under its key
         "chunk_table": CHUNK_TABLE,
     }
-    info = export_info(plan, details)
+
+
+def _episode_ends(plan: ExportPlan) -> tuple[np.ndarray, np.ndarray]:
+    """``(n_episodes,) int64`` cumulative frame and audio-sample ends of the episodes."""
     frame_ends = np.cumsum([e.n_frames for e in plan.episodes]).astype(np.int64)
     audio_ends = np.cumsum([e.n_audio_samples for e in plan.episodes]).astype(np.int64)
+    return frame_ends, audio_ends
+
+
+def _write_groups(store: V2Store, plan: ExportPlan, info: dict[str, Any]) -> None:
+    """The root, ``meta``, ``data`` and ``audio`` groups with their attributes, and the
+    episode ends (``meta/episode_ends``, ``audio/episode_ends``)."""
+    store.group("", {"maniwav_export": info})
+    store.group("meta")
+    store.group("data")
+    store.group(
+        "audio",
+        {
+            "sample_rate_hz": plan.sample_rate_hz,
+            "channel_names": list(plan.channel_names),
+            "audio_video_offset_s": plan.offset_s,
+            "offset_source": plan.offset_source,
+            "samples_per_block": plan.options.samples_per_block,
+            "block_rule": BLOCK_RULE,
+            "episode_start_sample": [e.audio_start_sample for e in plan.episodes],
+        },
+    )
+    frame_ends, audio_ends = _episode_ends(plan)
+    ends = store.array("meta/episode_ends", frame_ends.shape, frame_ends.shape, "int64")
+    ends.put_raw((0,), frame_ends)
+    aends = store.array("audio/episode_ends", audio_ends.shape, audio_ends.shape, "int64")
+    aends.put_raw((0,), audio_ends)
+
+
+def _write_episodes(
+    arrays: _Arrays, plan: ExportPlan, codec: Codec, spool_dir: Path, progress: ProgressCallback
+) -> None:
+    """Write every episode in order: an original's frames are decoded and encoded once,
+    and spooled (in ``spool_dir``) for the augmented variants that follow it."""
+    options = plan.options
+    frame_ends, audio_ends = _episode_ends(plan)
     workers = options.encode_threads or default_workers()
     total = plan.n_frames
     done = 0
+    progress(ProgressEvent("export", 0, total))
+    spool: _Spool | None = None
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="camera-codec") as pool:
+        for k, ep in enumerate(plan.episodes):
+            nxt = plan.episodes[k + 1] if k + 1 < len(plan.episodes) else None
+            has_variants = nxt is not None and nxt.variant is not None and nxt.episode is ep.episode
+            if ep.variant is None:
+                if spool is not None:
+                    spool.close()
+                spool = _Spool(spool_dir) if has_variants else None
+                chunks = _encoded_frames(plan, ep, codec, pool)
+                writing_spool = spool
+            else:
+                assert spool is not None, "a variant follows its original"
+                chunks = spool.replay(options.batch_frames)
+                writing_spool = None
 
-    with atomic_path(plan.output) as tmp, V2Store(tmp, as_zip=as_zip) as store:
-        store.group("", {"maniwav_export": info})
-        store.group("meta")
-        store.group("data")
-        store.group(
-            "audio",
-            {
-                "sample_rate_hz": plan.sample_rate_hz,
-                "channel_names": list(plan.channel_names),
-                "audio_video_offset_s": plan.offset_s,
-                "offset_source": plan.offset_source,
-                "samples_per_block": options.samples_per_block,
-                "block_rule": BLOCK_RULE,
-                "episode_start_sample": [e.audio_start_sample for e in plan.episodes],
-            },
-        )
-        ends = store.array("meta/episode_ends", frame_ends.shape, frame_ends.shape, "int64")
-        ends.put_raw((0,), frame_ends)
-        aends = store.array("audio/episode_ends", audio_ends.shape, audio_ends.shape, "int64")
-        aends.put_raw((0,), audio_ends)
-        arrays = _Arrays(store, plan, codec.get_config())
-        progress(ProgressEvent("export", 0, total))
-        spool: _Spool | None = None
-        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="camera-codec") as pool:
-            for k, ep in enumerate(plan.episodes):
-                nxt = plan.episodes[k + 1] if k + 1 < len(plan.episodes) else None
-                has_variants = (
-                    nxt is not None and nxt.variant is not None and nxt.episode is ep.episode
-                )
-                if ep.variant is None:
-                    if spool is not None:
-                        spool.close()
-                    spool = _Spool(tmp.parent) if has_variants else None
-                    chunks = _encoded_frames(plan, ep, codec, pool)
-                    writing_spool = spool
-                else:
-                    assert spool is not None, "a variant follows its original"
-                    chunks = spool.replay(options.batch_frames)
-                    writing_spool = None
+            def on_batch(n: int, item: str = ep.export_id) -> None:
+                nonlocal done
+                done += n
+                progress(ProgressEvent("export", done, total, item=item))
 
-                def on_batch(n: int, item: str = ep.export_id) -> None:
-                    nonlocal done
-                    done += n
-                    progress(ProgressEvent("export", done, total, item=item))
-
-                _write_episode(
-                    arrays,
-                    plan,
-                    ep,
-                    chunks,
-                    int(frame_ends[k] - ep.n_frames),
-                    int(audio_ends[k] - ep.n_audio_samples),
-                    writing_spool,
-                    on_batch,
-                )
-        if spool is not None:
-            spool.close()
-        arrays.close()
-    return details
+            _write_episode(
+                arrays,
+                plan,
+                ep,
+                chunks,
+                int(frame_ends[k] - ep.n_frames),
+                int(audio_ends[k] - ep.n_audio_samples),
+                writing_spool,
+                on_batch,
+            )
+    if spool is not None:
+        spool.close()

@@ -40,6 +40,7 @@ import contextlib
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -658,70 +659,106 @@ def write_lerobot_shard(
     """
     lay = _layout(plan)
     folder.mkdir(parents=True, exist_ok=True)
-    total = plan.n_frames
     done = done_base
+
+    def advance(n_frames: int, item: str) -> None:
+        nonlocal done
+        done += n_frames
+        progress(ProgressEvent("export", done, plan.n_frames, item=item))
+
     original = plan.episodes[indices[0]]
-    container, stream = _video_stream(folder / SEGMENT_FILE, plan.options.image_size, lay.fps, plan)
+    image_doc = _encode_segment(
+        plan, original, folder / SEGMENT_FILE, lay.fps, lambda n: advance(n, original.export_id)
+    )
+    tables = []
+    index_base = 0
+    for k, i in enumerate(indices):
+        ep = plan.episodes[i]
+        if k:  # a variant's frames are its original's, already encoded
+            advance(ep.n_frames, ep.export_id)
+        _write_episode_audio(ep, folder, k, lay)
+        tables.append(_shard_rows(plan, lay, ep, k, index_base))
+        index_base += ep.n_frames
+    pq.write_table(pa.concat_tables(tables), folder / ROWS_FILE)
+    return image_doc
+
+
+def _encode_segment(
+    plan: ExportPlan,
+    ep: ExportEpisode,
+    path: Path,
+    fps: int,
+    on_batch: Callable[[int], None],
+) -> dict[str, Any]:
+    """Encode the episode's frames into one H.264 segment at ``path`` (frame i at i/fps),
+    calling ``on_batch(frames)`` per batch.
+
+    Returns:
+        The episode's image statistics as exact sums (:meth:`_ImageStats.to_doc`).
+    """
+    container, stream = _video_stream(path, plan.options.image_size, fps, plan)
     image = _ImageStats()
-    sampled = stats_frame_indices(original.n_frames)
+    sampled = stats_frame_indices(ep.n_frames)
     try:
         position = 0
         batches = iter_frame_batches(
             plan.workspace,
-            original,
-            square_request(plan.options, original.recording),
+            ep,
+            square_request(plan.options, ep.recording),
             plan.options.batch_frames,
         )
         for lo, frames in prefetch(batches, depth=2):
             for rgb in frames:
                 frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
                 frame.pts = position
-                frame.time_base = Fraction(1, lay.fps)
+                frame.time_base = Fraction(1, fps)
                 position += 1
                 for packet in stream.encode(frame):
                     container.mux(packet)
             picked = sampled[(sampled >= lo) & (sampled < lo + len(frames))] - lo
             if len(picked):
                 image.add(frames[picked])
-            done += len(frames)
-            progress(ProgressEvent("export", done, total, item=original.export_id))
+            on_batch(len(frames))
         for packet in stream.encode(None):
             container.mux(packet)
     finally:
         container.close()
-    tables = []
-    index_base = 0
-    for k, i in enumerate(indices):
-        ep = plan.episodes[i]
-        if k:
-            done += ep.n_frames
-            progress(ProgressEvent("export", done, total, item=ep.export_id))
-        wavs = [
-            float_wav(folder / segment_audio_file(k, key), lay.audio_rate) for key in lay.audio_keys
-        ]
-        try:
-            for _offset, samples in iter_audio_segment(ep):
-                for c, wav in enumerate(wavs):
-                    with _writing_wav(Path(wav.name)):
-                        wav.write(np.ascontiguousarray(samples[:, c], np.float32))
-        finally:
-            for wav in wavs:
-                with _writing_wav(Path(wav.name)):
-                    wav.close()
-        blocks = None
-        if lay.block_keys:
-            # the block rule's blocks, as umi-zarr's data/mic_<k> (one read of the episode)
-            cut = episode_blocks(
-                ep, AudioCursor(ep.read_audio), 0, ep.n_frames, plan.options.samples_per_block
-            )
-            blocks = {key: cut[:, :, c] for c, key in enumerate(lay.block_keys)}
-        cols = _episode_table(
-            ep, lay.fps, index_base, 0, 0, plan.has_poses, episode_index=k, blocks=blocks
-        )
-        tables.append(_arrow(cols, lay.schema))
-        index_base += ep.n_frames
-    pq.write_table(pa.concat_tables(tables), folder / ROWS_FILE)
     return image.to_doc()
+
+
+def _write_episode_audio(ep: ExportEpisode, folder: Path, k: int, lay: _Layout) -> None:
+    """The episode's continuous audio, one float32 WAV per channel
+    (:func:`segment_audio_file`) at the declared rate."""
+    wavs = [
+        float_wav(folder / segment_audio_file(k, key), lay.audio_rate) for key in lay.audio_keys
+    ]
+    try:
+        for _offset, samples in iter_audio_segment(ep):
+            for c, wav in enumerate(wavs):
+                with _writing_wav(Path(wav.name)):
+                    wav.write(np.ascontiguousarray(samples[:, c], np.float32))
+    finally:
+        for wav in wavs:
+            with _writing_wav(Path(wav.name)):
+                wav.close()
+
+
+def _shard_rows(
+    plan: ExportPlan, lay: _Layout, ep: ExportEpisode, k: int, index_base: int
+) -> pa.Table:
+    """The episode's rows in the dataset's schema, group-local (``episode_index`` k,
+    ``index`` from ``index_base``), with the block rule's blocks where exported."""
+    blocks = None
+    if lay.block_keys:
+        # the block rule's blocks, as umi-zarr's data/mic_<k> (one read of the episode)
+        cut = episode_blocks(
+            ep, AudioCursor(ep.read_audio), 0, ep.n_frames, plan.options.samples_per_block
+        )
+        blocks = {key: cut[:, :, c] for c, key in enumerate(lay.block_keys)}
+    cols = _episode_table(
+        ep, lay.fps, index_base, 0, 0, plan.has_poses, episode_index=k, blocks=blocks
+    )
+    return _arrow(cols, lay.schema)
 
 
 class LeRobotAssembler:

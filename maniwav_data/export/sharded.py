@@ -669,58 +669,38 @@ def run_sharded(
 ) -> ShardedExportSummary:
     """:func:`export_sharded` on an opened workspace and one :class:`ExportRequest`."""
     t0 = time.perf_counter()
-    format, out, force, latency = request.format, request.out, request.force, request.latency
+    format = request.format
     # local: absolute, so the shards folder beside it is the same on every worker
-    out_loc = Location.of(out) if out is not None else ws.location / DEFAULT_OUTPUTS[format]
-    out_s = out_loc.url
-    if isinstance(latency, (str, Path)):
-        calibration = Location.of(latency)
-        if not calibration.remote and calibration.is_file():
-            latency = calibration.url  # a calibration.json, read on the workers, absolute
-    request = dataclasses.replace(
-        request, latency=str(latency) if isinstance(latency, Path) else latency
+    out_loc = (
+        Location.of(request.out)
+        if request.out is not None
+        else ws.location / DEFAULT_OUTPUTS[format]
     )
+    out_s = out_loc.url
+    request = _worker_request(request)
     plan = _shard_plan(ws, request)
     if not out_loc.remote:
-        check_replaceable(out_loc.local, force)
-    elif _output_exists(out_s, format) and not force:
+        check_replaceable(out_loc.local, request.force)
+    elif _output_exists(out_s, format) and not request.force:
         raise ExportError("output already exists; pass --force to replace it", out_s)
     shards = shards_location(out_s)
     fs, root = filesystem(shards)
     groups = shard_groups(plan)
     prints = [group_fingerprint(plan, idx) for _, idx in groups]
-    frames = {g: sum(plan.episodes[i].n_frames for i in idx) for g, idx in groups}
-    total = plan.n_frames
-
     reused = [
         g
         for (g, _), fp in zip(groups, prints, strict=True)
         if _marker_ok(fs, join(root, g + MARKER_SUFFIX), fp)
     ]
-    done = sum(frames[g] for g in reused)
-    progress(ProgressEvent("export", done, total))
     tasks = [
         (g, (ws, request, k, shards, prints[k]))
         for k, (g, _) in enumerate(groups)
         if g not in reused
     ]
-    written: list[str] = []
-    failed: list[tuple[str, str]] = []
-    for outcome in run_tasks(export_shard, tasks, workers, executor=executor):
-        done += frames[outcome.key]
-        if outcome.value is not None:
-            written.append(outcome.key)
-            progress(ProgressEvent("export", done, total, item=outcome.key))
-        else:
-            err = outcome.error
-            line = (
-                err.one_line()
-                if isinstance(err, ManiwavError)
-                else f"worker failed: {type(err).__name__}: {err}"
-            )
-            line = " ".join(line.split())
-            failed.append((outcome.key, line))
-            progress(ProgressEvent("export", done, total, item=outcome.key, message=line))
+    frames = {g: sum(plan.episodes[i].n_frames for i in idx) for g, idx in groups}
+    written, failed = _write_shards(
+        tasks, frames, reused, plan.n_frames, workers, executor, progress
+    )
     if failed:
         raise ExportError(
             f"{len(failed)} of {len(groups)} episode shard(s) failed (first: {failed[0][0]}: "
@@ -733,13 +713,80 @@ def run_sharded(
         assemble(plan, shards, out_s, progress)
     if not keep_shards and fs.exists(root):
         fs.rm(root, recursive=True)
+    return _sharded_summary(plan, out_s, shards, written, reused, time.perf_counter() - t0)
+
+
+def _worker_request(request: ExportRequest) -> ExportRequest:
+    """``request`` as every worker reads it alike: a local calibration.json given as
+    ``latency`` becomes its absolute URL."""
+    latency = request.latency
+    if isinstance(latency, (str, Path)):
+        calibration = Location.of(latency)
+        if not calibration.remote and calibration.is_file():
+            latency = calibration.url  # a calibration.json, read on the workers, absolute
+    return dataclasses.replace(
+        request, latency=str(latency) if isinstance(latency, Path) else latency
+    )
+
+
+def _write_shards(
+    tasks: list[tuple[str, tuple[Any, ...]]],
+    frames: dict[str, int],
+    reused: list[str],
+    total: int,
+    workers: int | None,
+    executor: ExecutorConfig | Executor | None,
+    progress: ProgressCallback,
+) -> tuple[list[str], list[tuple[str, str]]]:
+    """Run the shard tasks (``(episode id, export_shard's arguments)``).
+
+    Returns:
+        ``(written, failed)``: the episodes written, and ``(episode id, one-line error)``
+        of those that failed, in finishing order. ``frames`` counts each episode's frames
+        for the progress, which starts at the reused shards'.
+    """
+    done = sum(frames[g] for g in reused)
+    progress(ProgressEvent("export", done, total))
+    written: list[str] = []
+    failed: list[tuple[str, str]] = []
+    for outcome in run_tasks(export_shard, tasks, workers, executor=executor):
+        done += frames[outcome.key]
+        if outcome.value is not None:
+            written.append(outcome.key)
+            progress(ProgressEvent("export", done, total, item=outcome.key))
+        else:
+            line = _failure_line(outcome.error)
+            failed.append((outcome.key, line))
+            progress(ProgressEvent("export", done, total, item=outcome.key, message=line))
+    return written, failed
+
+
+def _failure_line(err: BaseException | None) -> str:
+    """A failed shard's error on one line."""
+    line = (
+        err.one_line()
+        if isinstance(err, ManiwavError)
+        else f"worker failed: {type(err).__name__}: {err}"
+    )
+    return " ".join(line.split())
+
+
+def _sharded_summary(
+    plan: ExportPlan,
+    out_s: str,
+    shards: str,
+    written: list[str],
+    reused: list[str],
+    seconds: float,
+) -> ShardedExportSummary:
+    """What the sharded export of ``plan`` did."""
     return ShardedExportSummary(
         output=out_s,
         shards=shards,
         written=tuple(written),
         reused=tuple(reused),
-        n_frames=total,
-        seconds=time.perf_counter() - t0,
+        n_frames=plan.n_frames,
+        seconds=seconds,
         episodes=tuple(e.export_id for e in plan.episodes),
         n_audio_samples=plan.n_audio_samples,
         offset_s=plan.offset_s,

@@ -11,13 +11,13 @@ Layout (what lerobot 0.4.x reads with ``LeRobotDataset(repo_id, root=OUT)``)::
     videos/observation.images.camera0/chunk-000/file-NNN.mp4   CFR H.264, frame i at i/fps
     audio/observation.audio.<channel>/chunk-000/file-NNN.wav   our extension (LeRobot's
                                           audio branch layout), float32 mono
+    export_info.json                      the export info (schemas/export)
 
 With ``LeRobotConfig.audio_blocks`` the data rows also hold, per channel ``k``,
 ``observation.audio.mic_<k>``: ``(samples_per_block,) float32``, frame k's block by the
 block rule (what umi-zarr's ``data/mic_<k>`` holds), a plain feature that lerobot 0.4.x
 loads and windows with ``delta_timestamps`` (``info.json["maniwav"]["audio_blocks"]``
 names the block length and rule).
-    export_info.json                      the export info (schemas/export)
 
 Time. LeRobot's ``fps`` is an integer and a frame's ``timestamp`` is ``frame_index / fps``.
 59.94 fps footage is declared as ``fps = 60``: LeRobot time runs at 1000/1001 of capture

@@ -28,9 +28,9 @@ topic                   schema
 
 Log times are the recording's clock: ``start_time_utc`` of the recording (UNIX ns, 0 when
 unknown) plus the video-clock time; one file of several recordings holds their episodes
-in order of that time (recordings without a start time all start at 0 and overlap). Audio is shifted by the applied offset (sample ``i``
-is logged at ``audio_start_s + i / rate - audio_video_offset_s``) so a tap is heard when it
-is seen. Metadata records ``maniwav.export``, ``maniwav.calibration`` and
+in order of that time (recordings without a start time all start at 0 and overlap).
+Audio is shifted by the applied offset (sample ``i`` is logged at
+``audio_start_s + i / rate - audio_video_offset_s``) so a tap is heard when it is seen. Metadata records ``maniwav.export``, ``maniwav.calibration`` and
 ``maniwav.recording`` hold the export info, the offset and its source, and the recording's
 manifest record (one per recording in the file). Messages are written in log-time order,
 one frame batch at a time.

@@ -76,6 +76,8 @@ DEFAULT_OUTPUTS = {
 AudioReader = Callable[[int, int], np.ndarray]
 """``read(start_sample, stop_sample) -> (stop - start, n_channels) float32``, zero-filled
 outside the recorded range."""
+_Variant = tuple[str, AudioReader, tuple[int, int]]
+"""An augmented variant of an episode: ``(variant id, audio reader, augmented sample range)``."""
 
 
 @dataclass(frozen=True)
@@ -384,10 +386,10 @@ def _aligned_poses(ep: Episode, poses: EpisodePoses | None, path: Where) -> Epis
     return poses
 
 
-def _augmented_variants(ws: Workspace) -> dict[str, list[tuple[str, AudioReader, tuple[int, int]]]]:
+def _augmented_variants(ws: Workspace) -> dict[str, list[_Variant]]:
     """``{episode_id: [(variant id, audio reader, augmented sample range)]}`` of what
     ``maniwav augment`` wrote."""
-    out: dict[str, list[tuple[str, AudioReader, tuple[int, int]]]] = {}
+    out: dict[str, list[_Variant]] = {}
     for variant in ws.augmented():
         span = (int(variant.audio_start_sample), int(variant.audio_stop_sample))
         out.setdefault(str(variant.episode_id), []).append(
@@ -658,7 +660,7 @@ def _planned_episodes(
     chosen: list[Episode],
     recordings: dict[str, Recording],
     poses: dict[str, EpisodePoses],
-    variants: dict[str, list[tuple[str, AudioReader, tuple[int, int]]]],
+    variants: dict[str, list[_Variant]],
     applied: AppliedOffset,
     rate: int,
     options: ExportConfig,
@@ -758,7 +760,7 @@ def _audio_window(
 
 
 def _audio_sources(
-    ws: Workspace, rec: Recording, variants: list[tuple[str, AudioReader, tuple[int, int]]]
+    ws: Workspace, rec: Recording, variants: list[_Variant]
 ) -> list[tuple[str | None, AudioReader, tuple[int, int] | None]]:
     """``[(variant id, reader, augmented sample range)]``: the recording's own audio
     (variant None, no range) followed by the episode's augmented variants."""

@@ -819,12 +819,7 @@ class LeRobotAssembler:
             w.start_audio(lay.audio_keys)
             audio_first = w.audio.position
             self._append_audio(folder, k, ep)
-            audio_entry: dict[str, Any] = {}
-            for key in lay.audio_keys:
-                audio_entry[f"audio/{key}/chunk_index"] = w.audio.chunk
-                audio_entry[f"audio/{key}/file_index"] = w.audio.file
-                audio_entry[f"audio/{key}/from_timestamp"] = audio_first / lay.audio_rate
-                audio_entry[f"audio/{key}/to_timestamp"] = w.audio.position / lay.audio_rate
+            audio_entry = self._audio_entry(audio_first)
 
             # group-local positions become dataset positions
             cols["audio_sample_index"] += audio_first
@@ -833,38 +828,60 @@ class LeRobotAssembler:
             cols["task_index"][:] = self.tasks[ep.episode.task]
             w.start_data()
             w.write_rows(_arrow(cols, lay.schema))
-            ep_stats: dict[str, Any] = {}
-            for key, values in cols.items():
-                st = RunningStats(values.shape[1:] or (1,))
-                st.add(values.reshape(len(values), -1))
-                self.totals.setdefault(key, RunningStats(st.sum.shape)).merge(st, st.n)
-                ep_stats[key] = st.as_dict(n)
+            ep_stats = self._episode_stats(cols, n)
             ep_stats[CAMERA_KEY] = image_stats.as_dict()
-            self.rows.append(
-                {
-                    "episode_index": ep.export_index,
-                    "tasks": [ep.episode.task],
-                    "length": n,
-                    "data/chunk_index": w.data.chunk,
-                    "data/file_index": w.data.file,
-                    "dataset_from_index": self.index_base,
-                    "dataset_to_index": self.index_base + n,
-                    **video_entry,
-                    **audio_entry,
-                    "meta/episodes/chunk_index": 0,
-                    "meta/episodes/file_index": 0,
-                    "maniwav/episode_id": ep.episode.episode_id,
-                    "maniwav/variant": ep.variant,
-                    "maniwav/recording_id": ep.recording.recording_id,
-                    **{
-                        f"stats/{key}/{stat}": value
-                        for key, s in ep_stats.items()
-                        for stat, value in s.items()
-                    },
-                }
-            )
+            self.rows.append(self._episode_row(ep, {**video_entry, **audio_entry}, ep_stats))
             self.index_base += n
             lo += n
+
+    def _audio_entry(self, audio_first: int) -> dict[str, Any]:
+        """The episode row's ``audio/<key>/...`` file and time range, from sample
+        ``audio_first`` of the current audio file to its end."""
+        w, rate = self.writer, self.lay.audio_rate
+        entry: dict[str, Any] = {}
+        for key in self.lay.audio_keys:
+            entry[f"audio/{key}/chunk_index"] = w.audio.chunk
+            entry[f"audio/{key}/file_index"] = w.audio.file
+            entry[f"audio/{key}/from_timestamp"] = audio_first / rate
+            entry[f"audio/{key}/to_timestamp"] = w.audio.position / rate
+        return entry
+
+    def _episode_stats(self, cols: dict[str, np.ndarray], n: int) -> dict[str, Any]:
+        """Per-feature statistics of one episode's rows, also merged into the dataset's."""
+        ep_stats: dict[str, Any] = {}
+        for key, values in cols.items():
+            st = RunningStats(values.shape[1:] or (1,))
+            st.add(values.reshape(len(values), -1))
+            self.totals.setdefault(key, RunningStats(st.sum.shape)).merge(st, st.n)
+            ep_stats[key] = st.as_dict(n)
+        return ep_stats
+
+    def _episode_row(
+        self, ep: ExportEpisode, files: dict[str, Any], ep_stats: dict[str, Any]
+    ) -> dict[str, Any]:
+        """The episode's row of ``meta/episodes``: its place in the data, video and audio
+        ``files`` (their entries), our ids, and its statistics."""
+        w, n = self.writer, ep.n_frames
+        return {
+            "episode_index": ep.export_index,
+            "tasks": [ep.episode.task],
+            "length": n,
+            "data/chunk_index": w.data.chunk,
+            "data/file_index": w.data.file,
+            "dataset_from_index": self.index_base,
+            "dataset_to_index": self.index_base + n,
+            **files,
+            "meta/episodes/chunk_index": 0,
+            "meta/episodes/file_index": 0,
+            "maniwav/episode_id": ep.episode.episode_id,
+            "maniwav/variant": ep.variant,
+            "maniwav/recording_id": ep.recording.recording_id,
+            **{
+                f"stats/{key}/{stat}": value
+                for key, s in ep_stats.items()
+                for stat, value in s.items()
+            },
+        }
 
     def _append_audio(self, folder: Path, k: int, ep: ExportEpisode) -> None:
         lay = self.lay

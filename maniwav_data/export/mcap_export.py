@@ -390,35 +390,9 @@ def _write_group(
         msgs: list[tuple[int, str, Any]] = []
         if lo == 0:
             msgs.append(_event(ep, clock, "start", ep.episode.start_s))
-        if h264 is not None:
-            packets = [h264.encode(f) for f in frames]
-            if last:
-                packets[-1] = packets[-1] + h264.flush()
-            for j, frame_packets in enumerate(packets):
-                ns = clock.ns(float(times[lo + j]))
-                for data in frame_packets:
-                    msgs.append(
-                        (
-                            ns,
-                            "/camera/h264",
-                            CompressedVideo(
-                                timestamp=_stamp(ns), frame_id="camera", data=data, format="h264"
-                            ),
-                        )
-                    )
-        else:
-            jpegs = list(pool.map(partial(_jpeg, quality=options.mcap.jpeg_quality), frames))
-            for j, data in enumerate(jpegs):
-                ns = clock.ns(float(times[lo + j]))
-                msgs.append(
-                    (
-                        ns,
-                        "/camera",
-                        CompressedImage(
-                            timestamp=_stamp(ns), frame_id="camera", data=data, format="jpeg"
-                        ),
-                    )
-                )
+        msgs += _camera_messages(
+            times[lo:hi], frames, last, clock, h264, pool, options.mcap.jpeg_quality
+        )
         msgs += _pose_messages(ep, clock, lo, hi)
         for a in audio:
             msgs += a.until(None if last else t_hi)
@@ -426,12 +400,65 @@ def _write_group(
         if last:
             msgs.append(_event(ep, clock, "end", ep.episode.end_s))
         msgs.sort(key=lambda m: m[0])  # stable: same-time messages keep their topic order
-        for ns, topic, msg in msgs:
-            seq = sequences.get(topic, 0)
-            sequences[topic] = seq + 1
-            writer.write_message(topic, msg, log_time=ns, publish_time=ns, sequence=seq)
-            topics.add(topic)
+        topics |= _write_messages(writer, msgs, sequences)
         on_batch(hi - lo)
+    return topics
+
+
+def _camera_messages(
+    times: np.ndarray,
+    frames: np.ndarray,
+    last: bool,
+    clock: _Clock,
+    h264: _H264 | None,
+    pool: ThreadPoolExecutor,
+    jpeg_quality: int,
+) -> list[tuple[int, str, Any]]:
+    """``(log ns, topic, message)`` of a batch of ``(b, H, W, 3)`` frames at video-clock
+    ``times`` ``(b,)``: H.264 packets on ``/camera/h264`` (the encoder flushed after the
+    episode's ``last`` batch), else JPEGs encoded in ``pool`` on ``/camera``."""
+    msgs: list[tuple[int, str, Any]] = []
+    if h264 is not None:
+        packets = [h264.encode(f) for f in frames]
+        if last:
+            packets[-1] = packets[-1] + h264.flush()
+        for j, frame_packets in enumerate(packets):
+            ns = clock.ns(float(times[j]))
+            for data in frame_packets:
+                msgs.append(
+                    (
+                        ns,
+                        "/camera/h264",
+                        CompressedVideo(
+                            timestamp=_stamp(ns), frame_id="camera", data=data, format="h264"
+                        ),
+                    )
+                )
+        return msgs
+    jpegs = list(pool.map(partial(_jpeg, quality=jpeg_quality), frames))
+    for j, data in enumerate(jpegs):
+        ns = clock.ns(float(times[j]))
+        msgs.append(
+            (
+                ns,
+                "/camera",
+                CompressedImage(timestamp=_stamp(ns), frame_id="camera", data=data, format="jpeg"),
+            )
+        )
+    return msgs
+
+
+def _write_messages(
+    writer: Writer, msgs: list[tuple[int, str, Any]], sequences: dict[str, int]
+) -> set[str]:
+    """Write ``(log ns, topic, message)`` in the given order, numbering each topic's
+    messages on from ``sequences`` (updated); returns the topics written."""
+    topics: set[str] = set()
+    for ns, topic, msg in msgs:
+        seq = sequences.get(topic, 0)
+        sequences[topic] = seq + 1
+        writer.write_message(topic, msg, log_time=ns, publish_time=ns, sequence=seq)
+        topics.add(topic)
     return topics
 
 

@@ -834,32 +834,7 @@ def export_info(plan: ExportPlan, extra: dict[str, Any] | None = None) -> dict[s
         "has_gripper_width": plan.has_gripper_width,
         "n_frames": plan.n_frames,
         "n_audio_samples": plan.n_audio_samples,
-        "episodes": [
-            {
-                "export_index": e.export_index,
-                "episode_id": e.episode.episode_id,
-                "variant": e.variant,
-                "episode_index": e.episode.episode_index,
-                "recording_id": e.recording.recording_id,
-                "task": e.episode.task,
-                "start_frame": e.episode.start_frame,
-                "stop_frame": e.episode.stop_frame,
-                "n_frames": e.n_frames,
-                "start_s": e.episode.start_s,
-                "end_s": e.episode.end_s,
-                "frame_rate": fraction_str(e.recording.frame_rate),
-                "audio_start_s": e.recording.audio_start_s,
-                "audio_start_sample": e.audio_start_sample,
-                "audio_stop_sample": e.audio_stop_sample,
-                "has_poses": e.poses is not None,
-                "has_gripper_width": e.gripper_width_m is not None,
-                "camera": camera_of(e.recording.raw),
-                "calibration_match": plan.calibration_match.get(
-                    e.recording.recording_id, "unknown"
-                ),
-            }
-            for e in plan.episodes
-        ],
+        "episodes": [_episode_info(plan, e) for e in plan.episodes],
         "warnings": list(plan.warnings),
         # what maniwav info judges staleness by (store.export_records.export_inputs)
         "inputs": export_inputs(
@@ -872,3 +847,28 @@ def export_info(plan: ExportPlan, extra: dict[str, Any] | None = None) -> dict[s
         doc["format_details"] = extra
     validate(doc, "export")
     return doc
+
+
+def _episode_info(plan: ExportPlan, e: ExportEpisode) -> dict[str, Any]:
+    """One entry of the export info's ``episodes``."""
+    return {
+        "export_index": e.export_index,
+        "episode_id": e.episode.episode_id,
+        "variant": e.variant,
+        "episode_index": e.episode.episode_index,
+        "recording_id": e.recording.recording_id,
+        "task": e.episode.task,
+        "start_frame": e.episode.start_frame,
+        "stop_frame": e.episode.stop_frame,
+        "n_frames": e.n_frames,
+        "start_s": e.episode.start_s,
+        "end_s": e.episode.end_s,
+        "frame_rate": fraction_str(e.recording.frame_rate),
+        "audio_start_s": e.recording.audio_start_s,
+        "audio_start_sample": e.audio_start_sample,
+        "audio_stop_sample": e.audio_stop_sample,
+        "has_poses": e.poses is not None,
+        "has_gripper_width": e.gripper_width_m is not None,
+        "camera": camera_of(e.recording.raw),
+        "calibration_match": plan.calibration_match.get(e.recording.recording_id, "unknown"),
+    }

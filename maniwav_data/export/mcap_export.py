@@ -562,6 +562,21 @@ def _telemetry(
     }
 
 
+def _format_details(plan: ExportPlan, files: list[str], single: bool) -> dict[str, Any]:
+    """The export info's ``format_details``: the layout, the files and the topics."""
+    mcap = plan.options.mcap
+    return {
+        "layout": "one file" if single else "one file per episode",
+        "files": files,
+        "camera_topic": "/camera/h264" if mcap.video == "h264" else "/camera",
+        "telemetry_topics": "/gpmf/<FOURCC>",
+        "camera_format": mcap.video,
+        "image_height": mcap.image_height,
+        "audio_block_samples": mcap.audio_block_samples,
+        "log_time": "recording start_time_utc (UNIX ns, 0 when unknown) + video-clock time",
+    }
+
+
 def export_mcap(plan: ExportPlan, progress: ProgressCallback = no_progress) -> dict[str, Any]:
     """Write the MCAP file ``plan.output`` (a ``.mcap`` name) with every episode, or the
     folder ``plan.output`` of one file per episode plus ``export_info.json``.
@@ -571,17 +586,7 @@ def export_mcap(plan: ExportPlan, progress: ProgressCallback = no_progress) -> d
     """
     files = _files(plan)
     single = single_file(plan.output)
-    camera_topic = "/camera/h264" if plan.options.mcap.video == "h264" else "/camera"
-    details: dict[str, Any] = {
-        "layout": "one file" if single else "one file per episode",
-        "files": list(files),
-        "camera_topic": camera_topic,
-        "telemetry_topics": "/gpmf/<FOURCC>",
-        "camera_format": plan.options.mcap.video,
-        "image_height": plan.options.mcap.image_height,
-        "audio_block_samples": plan.options.mcap.audio_block_samples,
-        "log_time": "recording start_time_utc (UNIX ns, 0 when unknown) + video-clock time",
-    }
+    details = _format_details(plan, list(files), single)
     info = export_info(plan, details)
     calibration = _calibration(plan)
     total, done = plan.n_frames, 0

@@ -446,6 +446,60 @@ def _concat_rows(
     stream.close()
 
 
+def _finished_shards(plan: ExportPlan, shards: str) -> list[_Shard]:
+    """The shards of ``plan``'s episode groups, in export order.
+
+    Raises:
+        ExportError: a shard is missing or its marker does not match its fingerprint.
+    """
+    fs, root = filesystem(shards)
+    opened: list[_Shard] = []
+    for group, indices in shard_groups(plan):
+        if not _marker_ok(fs, join(root, group + MARKER_SUFFIX), group_fingerprint(plan, indices)):
+            raise ExportError(f"shard of episode {group} is missing or unfinished", shards)
+        opened.append(_Shard(fs, join(root, group + ".zarr")))
+    return opened
+
+
+def _copy_frame_chunks(
+    store: V2Store,
+    name: str,
+    opened: list[_Shard],
+    frame_base: list[int],
+    shards: str,
+    progress: ProgressCallback,
+) -> None:
+    """Copy the encoded frames of array ``name``, one per chunk, from every shard to its
+    place in ``store`` (never re-encoded); ``frame_base[k]`` is shard k's first frame.
+
+    Raises:
+        ExportError: the shard's array is not one frame per chunk.
+    """
+    first = opened[0]
+    meta = first.zarray(name)
+    total = frame_base[-1]
+    shape = (total, *meta["shape"][1:])
+    if tuple(meta["chunks"][1:]) != tuple(meta["shape"][1:]) or meta["chunks"][0] != 1:
+        raise ExportError(f"shard array {name} is not one frame per chunk", shards)
+    array = store.array(
+        name,
+        shape,
+        tuple(meta["chunks"]),
+        meta["dtype"],
+        meta["compressor"],
+        first.attrs(name) or None,
+    )
+    rest = (0,) * (len(shape) - 1)
+    for s, base in zip(opened, frame_base, strict=False):
+        n = s.zarray(name)["shape"][0]
+        for lo in range(0, n, _PUT_BATCH):
+            idx = range(lo, min(n, lo + _PUT_BATCH))
+            keys = [f"{name}/{'.'.join(str(j) for j in (i, *rest))}" for i in idx]
+            for i, data in zip(idx, s.get_many(keys), strict=True):
+                array.put_chunk((base + i, *rest), data)
+            progress(ProgressEvent("assemble", base + idx[-1] + 1, total))
+
+
 def assemble(
     plan: ExportPlan, shards: str, output: str, progress: ProgressCallback = no_progress
 ) -> None:
@@ -454,13 +508,7 @@ def assemble(
     Raises:
         ExportError: when a shard is missing or unfinished (nothing is written then).
     """
-    fs, root = filesystem(shards)
-    groups = shard_groups(plan)
-    opened: list[_Shard] = []
-    for group, indices in groups:
-        if not _marker_ok(fs, join(root, group + MARKER_SUFFIX), group_fingerprint(plan, indices)):
-            raise ExportError(f"shard of episode {group} is missing or unfinished", shards)
-        opened.append(_Shard(fs, join(root, group + ".zarr")))
+    opened = _finished_shards(plan, shards)
     first = opened[0]
     details = first.attrs("")["maniwav_export"].get("format_details")
     frame_base = [0]
@@ -487,22 +535,7 @@ def assemble(
             meta = first.zarray(name)
             attrs = first.attrs(name) or None
             if meta["compressor"] is not None:
-                # encoded frames, one per chunk: copied as they are, never re-encoded
-                shape = (total, *meta["shape"][1:])
-                if tuple(meta["chunks"][1:]) != tuple(meta["shape"][1:]) or meta["chunks"][0] != 1:
-                    raise ExportError(f"shard array {name} is not one frame per chunk", shards)
-                array = store.array(
-                    name, shape, tuple(meta["chunks"]), meta["dtype"], meta["compressor"], attrs
-                )
-                rest = (0,) * (len(shape) - 1)
-                for s, base in zip(opened, frame_base, strict=False):
-                    n = s.zarray(name)["shape"][0]
-                    for lo in range(0, n, _PUT_BATCH):
-                        idx = range(lo, min(n, lo + _PUT_BATCH))
-                        keys = [f"{name}/{'.'.join(str(j) for j in (i, *rest))}" for i in idx]
-                        for i, data in zip(idx, s.get_many(keys), strict=True):
-                            array.put_chunk((base + i, *rest), data)
-                        progress(ProgressEvent("assemble", base + idx[-1] + 1, total))
+                _copy_frame_chunks(store, name, opened, frame_base, shards, progress)
                 continue
             # sample indices into the continuous audio move with the audio before them
             shift = attrs is not None and "audio_group" in attrs

@@ -268,21 +268,30 @@ def export_shard(
     else:
         fs.makedirs(root, exist_ok=True)
         write(Path(store))
+    doc = _shard_marker(sub, group, fingerprint, details)
+    validate(doc, "export_shard", marker)
+    fs.pipe_file(marker, (json.dumps(doc, indent=2) + "\n").encode())
+    return ShardResult(group, frames, reused=False)
+
+
+def _shard_marker(
+    sub: ExportPlan, group: str, fingerprint: str, details: dict[str, Any]
+) -> dict[str, Any]:
+    """The marker (schemas/export_shard) of the finished shard of ``sub``'s episodes;
+    ``details`` are a LeRobot shard's (its image statistics)."""
     doc: dict[str, Any] = {
         "format_version": SHARD_FORMAT_VERSION,
         "kind": "maniwav-export-shard",
         "group": group,
         "fingerprint": fingerprint,
-        "episodes": [sub.episodes[k].export_id for k in range(len(sub.episodes))],
+        "episodes": [e.export_id for e in sub.episodes],
         "n_frames": sub.n_frames,
         "n_audio_samples": sub.n_audio_samples,
     }
-    if plan.format != "umi-zarr":  # umi-zarr markers stay as older versions wrote them
-        doc["format"] = plan.format
+    if sub.format != "umi-zarr":  # umi-zarr markers keep the keys their first version had
+        doc["format"] = sub.format
         doc["lerobot"] = details
-    validate(doc, "export_shard", marker)
-    fs.pipe_file(marker, (json.dumps(doc, indent=2) + "\n").encode())
-    return ShardResult(group, frames, reused=False)
+    return doc
 
 
 class _Shard:

@@ -761,6 +761,31 @@ def _shard_rows(
     return _arrow(cols, lay.schema)
 
 
+def _format_details(plan: ExportPlan, lay: _Layout) -> dict[str, Any]:
+    """The export info's ``format_details`` (also ``info.json["maniwav"]``): the time
+    and audio rates LeRobot declares against the captured ones, and the audio blocks."""
+    details: dict[str, Any] = {
+        "fps": lay.fps,
+        "capture_frame_rate": f"{lay.frame_rate.numerator}/{lay.frame_rate.denominator}",
+        "lerobot_time_per_capture_time": str(lay.frame_rate / lay.fps),
+        "audio_declared_sample_rate_hz": lay.audio_rate,
+        "audio_capture_sample_rate_hz": plan.sample_rate_hz,
+        "audio_features": lay.audio_features,
+        "audio_features_in_info_features": plan.options.lerobot.audio_in_features,
+        "camera_key": CAMERA_KEY,
+    }
+    if lay.block_keys:
+        details["audio_blocks"] = {
+            "features": dict(zip(lay.block_keys, plan.channel_names, strict=True)),
+            "samples_per_block": plan.options.samples_per_block,
+            "sample_rate_hz": plan.sample_rate_hz,
+            "audio_video_offset_s": plan.offset_s,
+            "block_rule": BLOCK_RULE,
+            "start_column": "audio_sample_index",
+        }
+    return details
+
+
 class LeRobotAssembler:
     """Builds the dataset folder ``root`` from the shards of a plan, group by group in
     export order: video segments are remuxed into the rolling video files (packets copied,
@@ -915,25 +940,7 @@ class LeRobotAssembler:
         format details (``export_info.format_details``)."""
         plan, lay = self.plan, self.lay
         self.writer.close()
-        details: dict[str, Any] = {
-            "fps": lay.fps,
-            "capture_frame_rate": f"{lay.frame_rate.numerator}/{lay.frame_rate.denominator}",
-            "lerobot_time_per_capture_time": str(lay.frame_rate / lay.fps),
-            "audio_declared_sample_rate_hz": lay.audio_rate,
-            "audio_capture_sample_rate_hz": plan.sample_rate_hz,
-            "audio_features": lay.audio_features,
-            "audio_features_in_info_features": plan.options.lerobot.audio_in_features,
-            "camera_key": CAMERA_KEY,
-        }
-        if lay.block_keys:
-            details["audio_blocks"] = {
-                "features": dict(zip(lay.block_keys, plan.channel_names, strict=True)),
-                "samples_per_block": plan.options.samples_per_block,
-                "sample_rate_hz": plan.sample_rate_hz,
-                "audio_video_offset_s": plan.offset_s,
-                "block_rule": BLOCK_RULE,
-                "start_column": "audio_sample_index",
-            }
+        details = _format_details(plan, lay)
         stats = {key: st.as_dict(st.n) for key, st in self.totals.items()}
         stats[CAMERA_KEY] = self.image_total.as_dict()
         info = {

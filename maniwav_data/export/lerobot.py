@@ -11,13 +11,13 @@ Layout (what lerobot 0.4.x reads with ``LeRobotDataset(repo_id, root=OUT)``)::
     videos/observation.images.camera0/chunk-000/file-NNN.mp4   CFR H.264, frame i at i/fps
     audio/observation.audio.<channel>/chunk-000/file-NNN.wav   our extension (LeRobot's
                                           audio branch layout), float32 mono
+    export_info.json                      the export info (schemas/export)
 
 With ``LeRobotConfig.audio_blocks`` the data rows also hold, per channel ``k``,
 ``observation.audio.mic_<k>``: ``(samples_per_block,) float32``, frame k's block by the
 block rule (what umi-zarr's ``data/mic_<k>`` holds), a plain feature that lerobot 0.4.x
 loads and windows with ``delta_timestamps`` (``info.json["maniwav"]["audio_blocks"]``
 names the block length and rule).
-    export_info.json                      the export info (schemas/export)
 
 Time. LeRobot's ``fps`` is an integer and a frame's ``timestamp`` is ``frame_index / fps``.
 59.94 fps footage is declared as ``fps = 60``: LeRobot time runs at 1000/1001 of capture
@@ -40,6 +40,7 @@ import contextlib
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -658,70 +659,131 @@ def write_lerobot_shard(
     """
     lay = _layout(plan)
     folder.mkdir(parents=True, exist_ok=True)
-    total = plan.n_frames
     done = done_base
+
+    def advance(n_frames: int, item: str) -> None:
+        nonlocal done
+        done += n_frames
+        progress(ProgressEvent("export", done, plan.n_frames, item=item))
+
     original = plan.episodes[indices[0]]
-    container, stream = _video_stream(folder / SEGMENT_FILE, plan.options.image_size, lay.fps, plan)
+    image_doc = _encode_segment(
+        plan, original, folder / SEGMENT_FILE, lay.fps, lambda n: advance(n, original.export_id)
+    )
+    tables = []
+    index_base = 0
+    for k, i in enumerate(indices):
+        ep = plan.episodes[i]
+        if k:  # a variant's frames are its original's, already encoded
+            advance(ep.n_frames, ep.export_id)
+        _write_episode_audio(ep, folder, k, lay)
+        tables.append(_shard_rows(plan, lay, ep, k, index_base))
+        index_base += ep.n_frames
+    pq.write_table(pa.concat_tables(tables), folder / ROWS_FILE)
+    return image_doc
+
+
+def _encode_segment(
+    plan: ExportPlan,
+    ep: ExportEpisode,
+    path: Path,
+    fps: int,
+    on_batch: Callable[[int], None],
+) -> dict[str, Any]:
+    """Encode the episode's frames into one H.264 segment at ``path`` (frame i at i/fps),
+    calling ``on_batch(frames)`` per batch.
+
+    Returns:
+        The episode's image statistics as exact sums (:meth:`_ImageStats.to_doc`).
+    """
+    container, stream = _video_stream(path, plan.options.image_size, fps, plan)
     image = _ImageStats()
-    sampled = stats_frame_indices(original.n_frames)
+    sampled = stats_frame_indices(ep.n_frames)
     try:
         position = 0
         batches = iter_frame_batches(
             plan.workspace,
-            original,
-            square_request(plan.options, original.recording),
+            ep,
+            square_request(plan.options, ep.recording),
             plan.options.batch_frames,
         )
         for lo, frames in prefetch(batches, depth=2):
             for rgb in frames:
                 frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
                 frame.pts = position
-                frame.time_base = Fraction(1, lay.fps)
+                frame.time_base = Fraction(1, fps)
                 position += 1
                 for packet in stream.encode(frame):
                     container.mux(packet)
             picked = sampled[(sampled >= lo) & (sampled < lo + len(frames))] - lo
             if len(picked):
                 image.add(frames[picked])
-            done += len(frames)
-            progress(ProgressEvent("export", done, total, item=original.export_id))
+            on_batch(len(frames))
         for packet in stream.encode(None):
             container.mux(packet)
     finally:
         container.close()
-    tables = []
-    index_base = 0
-    for k, i in enumerate(indices):
-        ep = plan.episodes[i]
-        if k:
-            done += ep.n_frames
-            progress(ProgressEvent("export", done, total, item=ep.export_id))
-        wavs = [
-            float_wav(folder / segment_audio_file(k, key), lay.audio_rate) for key in lay.audio_keys
-        ]
-        try:
-            for _offset, samples in iter_audio_segment(ep):
-                for c, wav in enumerate(wavs):
-                    with _writing_wav(Path(wav.name)):
-                        wav.write(np.ascontiguousarray(samples[:, c], np.float32))
-        finally:
-            for wav in wavs:
-                with _writing_wav(Path(wav.name)):
-                    wav.close()
-        blocks = None
-        if lay.block_keys:
-            # the block rule's blocks, as umi-zarr's data/mic_<k> (one read of the episode)
-            cut = episode_blocks(
-                ep, AudioCursor(ep.read_audio), 0, ep.n_frames, plan.options.samples_per_block
-            )
-            blocks = {key: cut[:, :, c] for c, key in enumerate(lay.block_keys)}
-        cols = _episode_table(
-            ep, lay.fps, index_base, 0, 0, plan.has_poses, episode_index=k, blocks=blocks
-        )
-        tables.append(_arrow(cols, lay.schema))
-        index_base += ep.n_frames
-    pq.write_table(pa.concat_tables(tables), folder / ROWS_FILE)
     return image.to_doc()
+
+
+def _write_episode_audio(ep: ExportEpisode, folder: Path, k: int, lay: _Layout) -> None:
+    """The episode's continuous audio, one float32 WAV per channel
+    (:func:`segment_audio_file`) at the declared rate."""
+    wavs = [
+        float_wav(folder / segment_audio_file(k, key), lay.audio_rate) for key in lay.audio_keys
+    ]
+    try:
+        for _offset, samples in iter_audio_segment(ep):
+            for c, wav in enumerate(wavs):
+                with _writing_wav(Path(wav.name)):
+                    wav.write(np.ascontiguousarray(samples[:, c], np.float32))
+    finally:
+        for wav in wavs:
+            with _writing_wav(Path(wav.name)):
+                wav.close()
+
+
+def _shard_rows(
+    plan: ExportPlan, lay: _Layout, ep: ExportEpisode, k: int, index_base: int
+) -> pa.Table:
+    """The episode's rows in the dataset's schema, group-local (``episode_index`` k,
+    ``index`` from ``index_base``), with the block rule's blocks where exported."""
+    blocks = None
+    if lay.block_keys:
+        # the block rule's blocks, as umi-zarr's data/mic_<k> (one read of the episode)
+        cut = episode_blocks(
+            ep, AudioCursor(ep.read_audio), 0, ep.n_frames, plan.options.samples_per_block
+        )
+        blocks = {key: cut[:, :, c] for c, key in enumerate(lay.block_keys)}
+    cols = _episode_table(
+        ep, lay.fps, index_base, 0, 0, plan.has_poses, episode_index=k, blocks=blocks
+    )
+    return _arrow(cols, lay.schema)
+
+
+def _format_details(plan: ExportPlan, lay: _Layout) -> dict[str, Any]:
+    """The export info's ``format_details`` (also ``info.json["maniwav"]``): the time
+    and audio rates LeRobot declares against the captured ones, and the audio blocks."""
+    details: dict[str, Any] = {
+        "fps": lay.fps,
+        "capture_frame_rate": f"{lay.frame_rate.numerator}/{lay.frame_rate.denominator}",
+        "lerobot_time_per_capture_time": str(lay.frame_rate / lay.fps),
+        "audio_declared_sample_rate_hz": lay.audio_rate,
+        "audio_capture_sample_rate_hz": plan.sample_rate_hz,
+        "audio_features": lay.audio_features,
+        "audio_features_in_info_features": plan.options.lerobot.audio_in_features,
+        "camera_key": CAMERA_KEY,
+    }
+    if lay.block_keys:
+        details["audio_blocks"] = {
+            "features": dict(zip(lay.block_keys, plan.channel_names, strict=True)),
+            "samples_per_block": plan.options.samples_per_block,
+            "sample_rate_hz": plan.sample_rate_hz,
+            "audio_video_offset_s": plan.offset_s,
+            "block_rule": BLOCK_RULE,
+            "start_column": "audio_sample_index",
+        }
+    return details
 
 
 class LeRobotAssembler:
@@ -782,12 +844,7 @@ class LeRobotAssembler:
             w.start_audio(lay.audio_keys)
             audio_first = w.audio.position
             self._append_audio(folder, k, ep)
-            audio_entry: dict[str, Any] = {}
-            for key in lay.audio_keys:
-                audio_entry[f"audio/{key}/chunk_index"] = w.audio.chunk
-                audio_entry[f"audio/{key}/file_index"] = w.audio.file
-                audio_entry[f"audio/{key}/from_timestamp"] = audio_first / lay.audio_rate
-                audio_entry[f"audio/{key}/to_timestamp"] = w.audio.position / lay.audio_rate
+            audio_entry = self._audio_entry(audio_first)
 
             # group-local positions become dataset positions
             cols["audio_sample_index"] += audio_first
@@ -796,38 +853,60 @@ class LeRobotAssembler:
             cols["task_index"][:] = self.tasks[ep.episode.task]
             w.start_data()
             w.write_rows(_arrow(cols, lay.schema))
-            ep_stats: dict[str, Any] = {}
-            for key, values in cols.items():
-                st = RunningStats(values.shape[1:] or (1,))
-                st.add(values.reshape(len(values), -1))
-                self.totals.setdefault(key, RunningStats(st.sum.shape)).merge(st, st.n)
-                ep_stats[key] = st.as_dict(n)
+            ep_stats = self._episode_stats(cols, n)
             ep_stats[CAMERA_KEY] = image_stats.as_dict()
-            self.rows.append(
-                {
-                    "episode_index": ep.export_index,
-                    "tasks": [ep.episode.task],
-                    "length": n,
-                    "data/chunk_index": w.data.chunk,
-                    "data/file_index": w.data.file,
-                    "dataset_from_index": self.index_base,
-                    "dataset_to_index": self.index_base + n,
-                    **video_entry,
-                    **audio_entry,
-                    "meta/episodes/chunk_index": 0,
-                    "meta/episodes/file_index": 0,
-                    "maniwav/episode_id": ep.episode.episode_id,
-                    "maniwav/variant": ep.variant,
-                    "maniwav/recording_id": ep.recording.recording_id,
-                    **{
-                        f"stats/{key}/{stat}": value
-                        for key, s in ep_stats.items()
-                        for stat, value in s.items()
-                    },
-                }
-            )
+            self.rows.append(self._episode_row(ep, {**video_entry, **audio_entry}, ep_stats))
             self.index_base += n
             lo += n
+
+    def _audio_entry(self, audio_first: int) -> dict[str, Any]:
+        """The episode row's ``audio/<key>/...`` file and time range, from sample
+        ``audio_first`` of the current audio file to its end."""
+        w, rate = self.writer, self.lay.audio_rate
+        entry: dict[str, Any] = {}
+        for key in self.lay.audio_keys:
+            entry[f"audio/{key}/chunk_index"] = w.audio.chunk
+            entry[f"audio/{key}/file_index"] = w.audio.file
+            entry[f"audio/{key}/from_timestamp"] = audio_first / rate
+            entry[f"audio/{key}/to_timestamp"] = w.audio.position / rate
+        return entry
+
+    def _episode_stats(self, cols: dict[str, np.ndarray], n: int) -> dict[str, Any]:
+        """Per-feature statistics of one episode's rows, also merged into the dataset's."""
+        ep_stats: dict[str, Any] = {}
+        for key, values in cols.items():
+            st = RunningStats(values.shape[1:] or (1,))
+            st.add(values.reshape(len(values), -1))
+            self.totals.setdefault(key, RunningStats(st.sum.shape)).merge(st, st.n)
+            ep_stats[key] = st.as_dict(n)
+        return ep_stats
+
+    def _episode_row(
+        self, ep: ExportEpisode, files: dict[str, Any], ep_stats: dict[str, Any]
+    ) -> dict[str, Any]:
+        """The episode's row of ``meta/episodes``: its place in the data, video and audio
+        ``files`` (their entries), our ids, and its statistics."""
+        w, n = self.writer, ep.n_frames
+        return {
+            "episode_index": ep.export_index,
+            "tasks": [ep.episode.task],
+            "length": n,
+            "data/chunk_index": w.data.chunk,
+            "data/file_index": w.data.file,
+            "dataset_from_index": self.index_base,
+            "dataset_to_index": self.index_base + n,
+            **files,
+            "meta/episodes/chunk_index": 0,
+            "meta/episodes/file_index": 0,
+            "maniwav/episode_id": ep.episode.episode_id,
+            "maniwav/variant": ep.variant,
+            "maniwav/recording_id": ep.recording.recording_id,
+            **{
+                f"stats/{key}/{stat}": value
+                for key, s in ep_stats.items()
+                for stat, value in s.items()
+            },
+        }
 
     def _append_audio(self, folder: Path, k: int, ep: ExportEpisode) -> None:
         lay = self.lay
@@ -861,25 +940,7 @@ class LeRobotAssembler:
         format details (``export_info.format_details``)."""
         plan, lay = self.plan, self.lay
         self.writer.close()
-        details: dict[str, Any] = {
-            "fps": lay.fps,
-            "capture_frame_rate": f"{lay.frame_rate.numerator}/{lay.frame_rate.denominator}",
-            "lerobot_time_per_capture_time": str(lay.frame_rate / lay.fps),
-            "audio_declared_sample_rate_hz": lay.audio_rate,
-            "audio_capture_sample_rate_hz": plan.sample_rate_hz,
-            "audio_features": lay.audio_features,
-            "audio_features_in_info_features": plan.options.lerobot.audio_in_features,
-            "camera_key": CAMERA_KEY,
-        }
-        if lay.block_keys:
-            details["audio_blocks"] = {
-                "features": dict(zip(lay.block_keys, plan.channel_names, strict=True)),
-                "samples_per_block": plan.options.samples_per_block,
-                "sample_rate_hz": plan.sample_rate_hz,
-                "audio_video_offset_s": plan.offset_s,
-                "block_rule": BLOCK_RULE,
-                "start_column": "audio_sample_index",
-            }
+        details = _format_details(plan, lay)
         stats = {key: st.as_dict(st.n) for key, st in self.totals.items()}
         stats[CAMERA_KEY] = self.image_total.as_dict()
         info = {

@@ -28,9 +28,9 @@ topic                   schema
 
 Log times are the recording's clock: ``start_time_utc`` of the recording (UNIX ns, 0 when
 unknown) plus the video-clock time; one file of several recordings holds their episodes
-in order of that time (recordings without a start time all start at 0 and overlap). Audio is shifted by the applied offset (sample ``i``
-is logged at ``audio_start_s + i / rate - audio_video_offset_s``) so a tap is heard when it
-is seen. Metadata records ``maniwav.export``, ``maniwav.calibration`` and
+in order of that time (recordings without a start time all start at 0 and overlap).
+Audio is shifted by the applied offset (sample ``i`` is logged at
+``audio_start_s + i / rate - audio_video_offset_s``) so a tap is heard when it is seen. Metadata records ``maniwav.export``, ``maniwav.calibration`` and
 ``maniwav.recording`` hold the export info, the offset and its source, and the recording's
 manifest record (one per recording in the file). Messages are written in log-time order,
 one frame batch at a time.
@@ -390,35 +390,9 @@ def _write_group(
         msgs: list[tuple[int, str, Any]] = []
         if lo == 0:
             msgs.append(_event(ep, clock, "start", ep.episode.start_s))
-        if h264 is not None:
-            packets = [h264.encode(f) for f in frames]
-            if last:
-                packets[-1] = packets[-1] + h264.flush()
-            for j, frame_packets in enumerate(packets):
-                ns = clock.ns(float(times[lo + j]))
-                for data in frame_packets:
-                    msgs.append(
-                        (
-                            ns,
-                            "/camera/h264",
-                            CompressedVideo(
-                                timestamp=_stamp(ns), frame_id="camera", data=data, format="h264"
-                            ),
-                        )
-                    )
-        else:
-            jpegs = list(pool.map(partial(_jpeg, quality=options.mcap.jpeg_quality), frames))
-            for j, data in enumerate(jpegs):
-                ns = clock.ns(float(times[lo + j]))
-                msgs.append(
-                    (
-                        ns,
-                        "/camera",
-                        CompressedImage(
-                            timestamp=_stamp(ns), frame_id="camera", data=data, format="jpeg"
-                        ),
-                    )
-                )
+        msgs += _camera_messages(
+            times[lo:hi], frames, last, clock, h264, pool, options.mcap.jpeg_quality
+        )
         msgs += _pose_messages(ep, clock, lo, hi)
         for a in audio:
             msgs += a.until(None if last else t_hi)
@@ -426,12 +400,65 @@ def _write_group(
         if last:
             msgs.append(_event(ep, clock, "end", ep.episode.end_s))
         msgs.sort(key=lambda m: m[0])  # stable: same-time messages keep their topic order
-        for ns, topic, msg in msgs:
-            seq = sequences.get(topic, 0)
-            sequences[topic] = seq + 1
-            writer.write_message(topic, msg, log_time=ns, publish_time=ns, sequence=seq)
-            topics.add(topic)
+        topics |= _write_messages(writer, msgs, sequences)
         on_batch(hi - lo)
+    return topics
+
+
+def _camera_messages(
+    times: np.ndarray,
+    frames: np.ndarray,
+    last: bool,
+    clock: _Clock,
+    h264: _H264 | None,
+    pool: ThreadPoolExecutor,
+    jpeg_quality: int,
+) -> list[tuple[int, str, Any]]:
+    """``(log ns, topic, message)`` of a batch of ``(b, H, W, 3)`` frames at video-clock
+    ``times`` ``(b,)``: H.264 packets on ``/camera/h264`` (the encoder flushed after the
+    episode's ``last`` batch), else JPEGs encoded in ``pool`` on ``/camera``."""
+    msgs: list[tuple[int, str, Any]] = []
+    if h264 is not None:
+        packets = [h264.encode(f) for f in frames]
+        if last:
+            packets[-1] = packets[-1] + h264.flush()
+        for j, frame_packets in enumerate(packets):
+            ns = clock.ns(float(times[j]))
+            for data in frame_packets:
+                msgs.append(
+                    (
+                        ns,
+                        "/camera/h264",
+                        CompressedVideo(
+                            timestamp=_stamp(ns), frame_id="camera", data=data, format="h264"
+                        ),
+                    )
+                )
+        return msgs
+    jpegs = list(pool.map(partial(_jpeg, quality=jpeg_quality), frames))
+    for j, data in enumerate(jpegs):
+        ns = clock.ns(float(times[j]))
+        msgs.append(
+            (
+                ns,
+                "/camera",
+                CompressedImage(timestamp=_stamp(ns), frame_id="camera", data=data, format="jpeg"),
+            )
+        )
+    return msgs
+
+
+def _write_messages(
+    writer: Writer, msgs: list[tuple[int, str, Any]], sequences: dict[str, int]
+) -> set[str]:
+    """Write ``(log ns, topic, message)`` in the given order, numbering each topic's
+    messages on from ``sequences`` (updated); returns the topics written."""
+    topics: set[str] = set()
+    for ns, topic, msg in msgs:
+        seq = sequences.get(topic, 0)
+        sequences[topic] = seq + 1
+        writer.write_message(topic, msg, log_time=ns, publish_time=ns, sequence=seq)
+        topics.add(topic)
     return topics
 
 
@@ -535,6 +562,21 @@ def _telemetry(
     }
 
 
+def _format_details(plan: ExportPlan, files: list[str], single: bool) -> dict[str, Any]:
+    """The export info's ``format_details``: the layout, the files and the topics."""
+    mcap = plan.options.mcap
+    return {
+        "layout": "one file" if single else "one file per episode",
+        "files": files,
+        "camera_topic": "/camera/h264" if mcap.video == "h264" else "/camera",
+        "telemetry_topics": "/gpmf/<FOURCC>",
+        "camera_format": mcap.video,
+        "image_height": mcap.image_height,
+        "audio_block_samples": mcap.audio_block_samples,
+        "log_time": "recording start_time_utc (UNIX ns, 0 when unknown) + video-clock time",
+    }
+
+
 def export_mcap(plan: ExportPlan, progress: ProgressCallback = no_progress) -> dict[str, Any]:
     """Write the MCAP file ``plan.output`` (a ``.mcap`` name) with every episode, or the
     folder ``plan.output`` of one file per episode plus ``export_info.json``.
@@ -544,17 +586,7 @@ def export_mcap(plan: ExportPlan, progress: ProgressCallback = no_progress) -> d
     """
     files = _files(plan)
     single = single_file(plan.output)
-    camera_topic = "/camera/h264" if plan.options.mcap.video == "h264" else "/camera"
-    details: dict[str, Any] = {
-        "layout": "one file" if single else "one file per episode",
-        "files": list(files),
-        "camera_topic": camera_topic,
-        "telemetry_topics": "/gpmf/<FOURCC>",
-        "camera_format": plan.options.mcap.video,
-        "image_height": plan.options.mcap.image_height,
-        "audio_block_samples": plan.options.mcap.audio_block_samples,
-        "log_time": "recording start_time_utc (UNIX ns, 0 when unknown) + video-clock time",
-    }
+    details = _format_details(plan, list(files), single)
     info = export_info(plan, details)
     calibration = _calibration(plan)
     total, done = plan.n_frames, 0

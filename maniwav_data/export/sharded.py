@@ -268,21 +268,30 @@ def export_shard(
     else:
         fs.makedirs(root, exist_ok=True)
         write(Path(store))
+    doc = _shard_marker(sub, group, fingerprint, details)
+    validate(doc, "export_shard", marker)
+    fs.pipe_file(marker, (json.dumps(doc, indent=2) + "\n").encode())
+    return ShardResult(group, frames, reused=False)
+
+
+def _shard_marker(
+    sub: ExportPlan, group: str, fingerprint: str, details: dict[str, Any]
+) -> dict[str, Any]:
+    """The marker (schemas/export_shard) of the finished shard of ``sub``'s episodes;
+    ``details`` are a LeRobot shard's (its image statistics)."""
     doc: dict[str, Any] = {
         "format_version": SHARD_FORMAT_VERSION,
         "kind": "maniwav-export-shard",
         "group": group,
         "fingerprint": fingerprint,
-        "episodes": [sub.episodes[k].export_id for k in range(len(sub.episodes))],
+        "episodes": [e.export_id for e in sub.episodes],
         "n_frames": sub.n_frames,
         "n_audio_samples": sub.n_audio_samples,
     }
-    if plan.format != "umi-zarr":  # umi-zarr markers stay as older versions wrote them
-        doc["format"] = plan.format
+    if sub.format != "umi-zarr":  # umi-zarr markers keep the keys their first version had
+        doc["format"] = sub.format
         doc["lerobot"] = details
-    validate(doc, "export_shard", marker)
-    fs.pipe_file(marker, (json.dumps(doc, indent=2) + "\n").encode())
-    return ShardResult(group, frames, reused=False)
+    return doc
 
 
 class _Shard:
@@ -446,6 +455,60 @@ def _concat_rows(
     stream.close()
 
 
+def _finished_shards(plan: ExportPlan, shards: str) -> list[_Shard]:
+    """The shards of ``plan``'s episode groups, in export order.
+
+    Raises:
+        ExportError: a shard is missing or its marker does not match its fingerprint.
+    """
+    fs, root = filesystem(shards)
+    opened: list[_Shard] = []
+    for group, indices in shard_groups(plan):
+        if not _marker_ok(fs, join(root, group + MARKER_SUFFIX), group_fingerprint(plan, indices)):
+            raise ExportError(f"shard of episode {group} is missing or unfinished", shards)
+        opened.append(_Shard(fs, join(root, group + ".zarr")))
+    return opened
+
+
+def _copy_frame_chunks(
+    store: V2Store,
+    name: str,
+    opened: list[_Shard],
+    frame_base: list[int],
+    shards: str,
+    progress: ProgressCallback,
+) -> None:
+    """Copy the encoded frames of array ``name``, one per chunk, from every shard to its
+    place in ``store`` (never re-encoded); ``frame_base[k]`` is shard k's first frame.
+
+    Raises:
+        ExportError: the shard's array is not one frame per chunk.
+    """
+    first = opened[0]
+    meta = first.zarray(name)
+    total = frame_base[-1]
+    shape = (total, *meta["shape"][1:])
+    if tuple(meta["chunks"][1:]) != tuple(meta["shape"][1:]) or meta["chunks"][0] != 1:
+        raise ExportError(f"shard array {name} is not one frame per chunk", shards)
+    array = store.array(
+        name,
+        shape,
+        tuple(meta["chunks"]),
+        meta["dtype"],
+        meta["compressor"],
+        first.attrs(name) or None,
+    )
+    rest = (0,) * (len(shape) - 1)
+    for s, base in zip(opened, frame_base, strict=False):
+        n = s.zarray(name)["shape"][0]
+        for lo in range(0, n, _PUT_BATCH):
+            idx = range(lo, min(n, lo + _PUT_BATCH))
+            keys = [f"{name}/{'.'.join(str(j) for j in (i, *rest))}" for i in idx]
+            for i, data in zip(idx, s.get_many(keys), strict=True):
+                array.put_chunk((base + i, *rest), data)
+            progress(ProgressEvent("assemble", base + idx[-1] + 1, total))
+
+
 def assemble(
     plan: ExportPlan, shards: str, output: str, progress: ProgressCallback = no_progress
 ) -> None:
@@ -454,13 +517,7 @@ def assemble(
     Raises:
         ExportError: when a shard is missing or unfinished (nothing is written then).
     """
-    fs, root = filesystem(shards)
-    groups = shard_groups(plan)
-    opened: list[_Shard] = []
-    for group, indices in groups:
-        if not _marker_ok(fs, join(root, group + MARKER_SUFFIX), group_fingerprint(plan, indices)):
-            raise ExportError(f"shard of episode {group} is missing or unfinished", shards)
-        opened.append(_Shard(fs, join(root, group + ".zarr")))
+    opened = _finished_shards(plan, shards)
     first = opened[0]
     details = first.attrs("")["maniwav_export"].get("format_details")
     frame_base = [0]
@@ -487,22 +544,7 @@ def assemble(
             meta = first.zarray(name)
             attrs = first.attrs(name) or None
             if meta["compressor"] is not None:
-                # encoded frames, one per chunk: copied as they are, never re-encoded
-                shape = (total, *meta["shape"][1:])
-                if tuple(meta["chunks"][1:]) != tuple(meta["shape"][1:]) or meta["chunks"][0] != 1:
-                    raise ExportError(f"shard array {name} is not one frame per chunk", shards)
-                array = store.array(
-                    name, shape, tuple(meta["chunks"]), meta["dtype"], meta["compressor"], attrs
-                )
-                rest = (0,) * (len(shape) - 1)
-                for s, base in zip(opened, frame_base, strict=False):
-                    n = s.zarray(name)["shape"][0]
-                    for lo in range(0, n, _PUT_BATCH):
-                        idx = range(lo, min(n, lo + _PUT_BATCH))
-                        keys = [f"{name}/{'.'.join(str(j) for j in (i, *rest))}" for i in idx]
-                        for i, data in zip(idx, s.get_many(keys), strict=True):
-                            array.put_chunk((base + i, *rest), data)
-                        progress(ProgressEvent("assemble", base + idx[-1] + 1, total))
+                _copy_frame_chunks(store, name, opened, frame_base, shards, progress)
                 continue
             # sample indices into the continuous audio move with the audio before them
             shift = attrs is not None and "audio_group" in attrs
@@ -669,58 +711,38 @@ def run_sharded(
 ) -> ShardedExportSummary:
     """:func:`export_sharded` on an opened workspace and one :class:`ExportRequest`."""
     t0 = time.perf_counter()
-    format, out, force, latency = request.format, request.out, request.force, request.latency
+    format = request.format
     # local: absolute, so the shards folder beside it is the same on every worker
-    out_loc = Location.of(out) if out is not None else ws.location / DEFAULT_OUTPUTS[format]
-    out_s = out_loc.url
-    if isinstance(latency, (str, Path)):
-        calibration = Location.of(latency)
-        if not calibration.remote and calibration.is_file():
-            latency = calibration.url  # a calibration.json, read on the workers, absolute
-    request = dataclasses.replace(
-        request, latency=str(latency) if isinstance(latency, Path) else latency
+    out_loc = (
+        Location.of(request.out)
+        if request.out is not None
+        else ws.location / DEFAULT_OUTPUTS[format]
     )
+    out_s = out_loc.url
+    request = _worker_request(request)
     plan = _shard_plan(ws, request)
     if not out_loc.remote:
-        check_replaceable(out_loc.local, force)
-    elif _output_exists(out_s, format) and not force:
+        check_replaceable(out_loc.local, request.force)
+    elif _output_exists(out_s, format) and not request.force:
         raise ExportError("output already exists; pass --force to replace it", out_s)
     shards = shards_location(out_s)
     fs, root = filesystem(shards)
     groups = shard_groups(plan)
     prints = [group_fingerprint(plan, idx) for _, idx in groups]
-    frames = {g: sum(plan.episodes[i].n_frames for i in idx) for g, idx in groups}
-    total = plan.n_frames
-
     reused = [
         g
         for (g, _), fp in zip(groups, prints, strict=True)
         if _marker_ok(fs, join(root, g + MARKER_SUFFIX), fp)
     ]
-    done = sum(frames[g] for g in reused)
-    progress(ProgressEvent("export", done, total))
     tasks = [
         (g, (ws, request, k, shards, prints[k]))
         for k, (g, _) in enumerate(groups)
         if g not in reused
     ]
-    written: list[str] = []
-    failed: list[tuple[str, str]] = []
-    for outcome in run_tasks(export_shard, tasks, workers, executor=executor):
-        done += frames[outcome.key]
-        if outcome.value is not None:
-            written.append(outcome.key)
-            progress(ProgressEvent("export", done, total, item=outcome.key))
-        else:
-            err = outcome.error
-            line = (
-                err.one_line()
-                if isinstance(err, ManiwavError)
-                else f"worker failed: {type(err).__name__}: {err}"
-            )
-            line = " ".join(line.split())
-            failed.append((outcome.key, line))
-            progress(ProgressEvent("export", done, total, item=outcome.key, message=line))
+    frames = {g: sum(plan.episodes[i].n_frames for i in idx) for g, idx in groups}
+    written, failed = _write_shards(
+        tasks, frames, reused, plan.n_frames, workers, executor, progress
+    )
     if failed:
         raise ExportError(
             f"{len(failed)} of {len(groups)} episode shard(s) failed (first: {failed[0][0]}: "
@@ -733,13 +755,80 @@ def run_sharded(
         assemble(plan, shards, out_s, progress)
     if not keep_shards and fs.exists(root):
         fs.rm(root, recursive=True)
+    return _sharded_summary(plan, out_s, shards, written, reused, time.perf_counter() - t0)
+
+
+def _worker_request(request: ExportRequest) -> ExportRequest:
+    """``request`` as every worker reads it alike: a local calibration.json given as
+    ``latency`` becomes its absolute URL."""
+    latency = request.latency
+    if isinstance(latency, (str, Path)):
+        calibration = Location.of(latency)
+        if not calibration.remote and calibration.is_file():
+            latency = calibration.url  # a calibration.json, read on the workers, absolute
+    return dataclasses.replace(
+        request, latency=str(latency) if isinstance(latency, Path) else latency
+    )
+
+
+def _write_shards(
+    tasks: list[tuple[str, tuple[Any, ...]]],
+    frames: dict[str, int],
+    reused: list[str],
+    total: int,
+    workers: int | None,
+    executor: ExecutorConfig | Executor | None,
+    progress: ProgressCallback,
+) -> tuple[list[str], list[tuple[str, str]]]:
+    """Run the shard tasks (``(episode id, export_shard's arguments)``).
+
+    Returns:
+        ``(written, failed)``: the episodes written, and ``(episode id, one-line error)``
+        of those that failed, in finishing order. ``frames`` counts each episode's frames
+        for the progress, which starts at the reused shards'.
+    """
+    done = sum(frames[g] for g in reused)
+    progress(ProgressEvent("export", done, total))
+    written: list[str] = []
+    failed: list[tuple[str, str]] = []
+    for outcome in run_tasks(export_shard, tasks, workers, executor=executor):
+        done += frames[outcome.key]
+        if outcome.value is not None:
+            written.append(outcome.key)
+            progress(ProgressEvent("export", done, total, item=outcome.key))
+        else:
+            line = _failure_line(outcome.error)
+            failed.append((outcome.key, line))
+            progress(ProgressEvent("export", done, total, item=outcome.key, message=line))
+    return written, failed
+
+
+def _failure_line(err: BaseException | None) -> str:
+    """A failed shard's error on one line."""
+    line = (
+        err.one_line()
+        if isinstance(err, ManiwavError)
+        else f"worker failed: {type(err).__name__}: {err}"
+    )
+    return " ".join(line.split())
+
+
+def _sharded_summary(
+    plan: ExportPlan,
+    out_s: str,
+    shards: str,
+    written: list[str],
+    reused: list[str],
+    seconds: float,
+) -> ShardedExportSummary:
+    """What the sharded export of ``plan`` did."""
     return ShardedExportSummary(
         output=out_s,
         shards=shards,
         written=tuple(written),
         reused=tuple(reused),
-        n_frames=total,
-        seconds=time.perf_counter() - t0,
+        n_frames=plan.n_frames,
+        seconds=seconds,
         episodes=tuple(e.export_id for e in plan.episodes),
         n_audio_samples=plan.n_audio_samples,
         offset_s=plan.offset_s,

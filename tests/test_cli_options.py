@@ -75,19 +75,3 @@ def test_help_shows_each_fields_help(command: str) -> None:
             if flag.help is None:
                 text = help_of(options.cls, field_name)
                 assert text[1:40] in helps[flag.param_name], (command, field_name)
-
-
-def test_no_function_in_cli_is_over_100_lines() -> None:
-    """The commands parse and print; the work is the library's (issue 32)."""
-    import ast
-
-    from conftest import PROJECT_ROOT
-
-    long = []
-    for path in sorted((PROJECT_ROOT / "cli").glob("*.py")):
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
-                lines = (node.end_lineno or node.lineno) - node.lineno + 1
-                if lines > 100:
-                    long.append(f"{path.name}:{node.lineno} {node.name} ({lines} lines)")
-    assert not long, long

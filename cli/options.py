@@ -219,7 +219,7 @@ def _construct(cls: type, given: dict[str, Any]) -> Any:
         if head in top:  # a whole nested config given, and fields of it
             top[head] = dataclasses.replace(top[head], **values)
             continue
-        factory = field_of(cls, head).default_factory
+        factory: Any = field_of(cls, head).default_factory  # a nested config's class
         assert isinstance(factory, type) and dataclasses.is_dataclass(factory)
         top[head] = _construct(factory, values)
     return cls(**top)

@@ -326,6 +326,16 @@ def test_refuses_to_replace_a_folder_that_is_not_a_report(synth_ws: Path, tmp_pa
         build_report(tmp_path / "nowhere", None, ReportConfig(format="json"))
 
 
+def test_writes_into_an_empty_folder_made_for_it(synth_ws: Path, tmp_path: Path) -> None:
+    empty = tmp_path / "report-here"
+    empty.mkdir()
+    summary = build_report(synth_ws, empty, ReportConfig(format="json"), workers=1)
+    assert summary.json_path == empty / "report.json" and summary.json_path.exists()
+    with pytest.raises(ConfigError, match="not a maniwav report"):  # a file is not a folder
+        (tmp_path / "a-file").write_text("x")
+        build_report(synth_ws, tmp_path / "a-file", ReportConfig(format="json"), workers=1)
+
+
 def test_cli_fail_on_and_json_output(
     synth_ws: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -129,7 +129,7 @@ def workspace_argument(after: str) -> Any:
     return typer.Argument(
         WORKSPACE_DEFAULT,
         metavar="WORKSPACE",
-        help=f"Workspace folder or URL (s3://bucket/ws), {after}. Default: ./workspace.",
+        help=f"Workspace folder or URL (s3://bucket/ws), {after}. Default: ./{WORKSPACE_DEFAULT}.",
         show_default=False,
     )
 

@@ -120,7 +120,7 @@ def calibrate_command(
         WORKSPACE_DEFAULT,
         metavar="SOURCE",
         help="A workspace folder or URL (s3://bucket/ws), or one MP4 recording (ingested "
-        "to a temporary workspace). Default: ./workspace.",
+        f"to a temporary workspace). Default: ./{WORKSPACE_DEFAULT}.",
     ),
     output_arg: str | None = typer.Option(
         None,

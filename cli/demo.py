@@ -6,9 +6,10 @@ from pathlib import Path
 
 import typer
 
-from maniwav_data.config.demo import DemoConfig
+from maniwav_data.config.demo import DEFAULT_DEMO_DIR, DemoConfig
 
 from .app import Done, command
+from .executor_options import workers_option
 from .options import ConfigOptions, Flag
 from .output import result
 from .progress import progress_bar
@@ -36,13 +37,11 @@ def demo_command(
         "-o",
         "--output",
         metavar="FOLDER",
-        help="Folder to write the demo into. Default: ./maniwav-demo, replaced on every "
-        "run when it holds an earlier demo.",
+        help=f"Folder to write the demo into. Default: ./{DEFAULT_DEMO_DIR}, replaced on "
+        "every run when it holds an earlier demo.",
     ),
     config: DemoConfig = DEMO_OPTIONS,  # type: ignore[assignment]
-    workers: int = typer.Option(
-        0, "--workers", "-j", help="Processes per stage; 0 = one per core. Default: 0."
-    ),
+    workers: int = workers_option("Processes per stage"),
 ) -> Done:
     """Run every stage on a generated sample session and print where the results are.
 

@@ -7,7 +7,7 @@ from typing import Any
 import typer
 from typer._types import TyperChoice
 
-from maniwav_data.config.export import FORMATS, SHARDED_FORMATS, ExportConfig
+from maniwav_data.config.export import DEFAULT_OUTPUTS, FORMATS, SHARDED_FORMATS, ExportConfig
 
 from .app import Done, command, episodes_option, split_list, workspace_argument
 from .executor_options import (
@@ -69,9 +69,9 @@ def export_command(
         "are then written shard by shard, the others uploaded when complete). "
         "mcap: a name ending in .mcap writes one MCAP file with every episode, any other "
         "name a folder of one file per episode. "
-        "Default: WORKSPACE/export/dataset.zarr.zip (umi-zarr; a name ending in "
-        ".zip writes a ZIP store, else a folder), WORKSPACE/export/lerobot, "
-        "WORKSPACE/export/mcap, WORKSPACE/export/tables.",
+        "umi-zarr: a name ending in .zip writes a ZIP store, any other a folder. Default: "
+        + ", ".join(f"WORKSPACE/{path} ({fmt})" for fmt, path in DEFAULT_OUTPUTS.items())
+        + ".",
     ),
     episodes: list[str] | None = episodes_option("to export"),
     latency: str | None = typer.Option(

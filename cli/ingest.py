@@ -45,7 +45,7 @@ def ingest_command(
         "--output",
         metavar="WORKSPACE",
         help="Workspace folder to create or update, or an object-storage URL (s3://bucket/ws). "
-        "Default: ./workspace.",
+        f"Default: ./{WORKSPACE_DEFAULT}.",
     ),
     workers: int = workers_option(),
     config: IngestConfig = INGEST_OPTIONS,  # type: ignore[assignment]

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .config.demo import DemoConfig
+from .config.demo import DEFAULT_DEMO_DIR, DemoConfig
 from .errors import ConfigError
 from .progress import ProgressCallback, ProgressEvent, no_progress
 
@@ -27,7 +27,6 @@ if TYPE_CHECKING:
 
 DEMO_LATENCY_S = 0.06  # the paper's measured audio-after-image offset
 DEMO_MARKER = ".maniwav-demo"
-DEFAULT_DEMO_DIR = "maniwav-demo"
 
 Step = Callable[[], tuple[Path | str, str]]
 """One stage of the demo: runs it, returns ``(where its output is, what it found)``."""
@@ -59,7 +58,7 @@ def run_demo(
 
     Args:
         root: a new (or, with ``config.force``, replaced) folder; None is
-            :data:`DEFAULT_DEMO_DIR`, which is replaced on every run when it holds an
+            :data:`~maniwav_data.config.demo.DEFAULT_DEMO_DIR`, which is replaced on every run when it holds an
             earlier demo (as ``maniwav demo`` without ``-o``).
         config: the demonstrations in the generated session, the length of each, and
             whether ``root`` is replaced (:class:`DemoConfig`; default: its defaults).

@@ -8,6 +8,8 @@ from maniwav_data.errors import ConfigError
 
 from . import setting
 
+DEFAULT_DEMO_DIR = "maniwav-demo"
+"""Where ``maniwav demo`` writes when given no folder (replaced on every run)."""
 MIN_DURATION_S = 4.0
 """The generated recordings' taps need this long."""
 

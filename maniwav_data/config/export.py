@@ -17,6 +17,13 @@ SHARDED_FORMATS = ("umi-zarr", "lerobot")
 """Formats that can be written as parallel episode shards (``maniwav_data.export.sharded``)."""
 CAMERA_CODECS = ("jpeg", "jpegxl")
 MCAP_VIDEO = ("jpeg", "h264")
+DEFAULT_OUTPUTS = {
+    "umi-zarr": "export/dataset.zarr.zip",
+    "lerobot": "export/lerobot",
+    "mcap": "export/mcap",
+    "parquet": "export/tables",
+}
+"""Where each format is written in the workspace when no output is given."""
 SKIP_LOOP_FILTER_MIN_REDUCTION = 4
 """The smallest centre-square-to-image-size ratio at which the automatic default skips the
 decoder's deblocking: its error drifts until the next keyframe, and only a strong area

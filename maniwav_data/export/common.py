@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from maniwav_data.config.export import (
+    DEFAULT_OUTPUTS,
     FORMATS,
     SKIP_LOOP_FILTER_MIN_REDUCTION,
     ExportConfig,
@@ -66,12 +67,6 @@ BLOCK_RULE = (
     "block k starts at recording sample round((t_k + audio_video_offset_s - audio_start_s)"
     " * sample_rate_hz) and holds samples_per_block samples, zero-filled outside the audio"
 )
-DEFAULT_OUTPUTS = {
-    "umi-zarr": "export/dataset.zarr.zip",
-    "lerobot": "export/lerobot",
-    "mcap": "export/mcap",
-    "parquet": "export/tables",
-}
 
 AudioReader = Callable[[int, int], np.ndarray]
 """``read(start_sample, stop_sample) -> (stop - start, n_channels) float32``, zero-filled

@@ -426,7 +426,7 @@ def kaldi_fbank(audio_16k: np.ndarray, params: AstParams = DEFAULT_AST) -> np.nd
     # Pre-emphasis after DC removal, (x[k] - m) - c (x[k - 1] - m) = (x[k] - c x[k - 1])
     # - (1 - c) m, taken once over the whole signal rather than per overlapping frame, and
     # written, windowed, straight into the zero-padded FFT input: three passes over the
-    # frames instead of six (the per-frame form took longer than the FFT itself)
+    # frames instead of six, so the features cost little more than the FFT itself
     c = params.preemphasis
     diff = np.empty_like(y)
     diff[0] = 0.0

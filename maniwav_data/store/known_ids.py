@@ -1,7 +1,5 @@
-"""What an error about an unknown id says: the valid ids, or the nearest ones.
-
-``calibrate-latency ws -r taps`` said "no recording 'taps'" and ``export -e 7`` "no such
-episode(s): 7" and left the user to find the ids; the message now names them.
+"""What an error about an unknown id says: the valid ids, or the nearest ones, so that
+``calibrate-latency ws -r taps`` or ``export -e 7`` tells the user which ids there are.
 """
 
 from __future__ import annotations

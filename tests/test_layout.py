@@ -276,7 +276,7 @@ def test_the_graph_is_read_from_the_real_tree() -> None:
     assert f"{PACKAGE}.store.workspace" in by_importer
     assert f"{PACKAGE}.errors" in by_importer
     # a relative import in a package __init__ resolves against the package itself
-    assert f"{PACKAGE}.split.by_csv" in {imp.target for imp in GRAPH[f"{PACKAGE}.split"]}
+    assert f"{PACKAGE}.split.run" in {imp.target for imp in GRAPH[f"{PACKAGE}.split"]}
     # imports inside functions count
     assert f"{PACKAGE}.export.sharded" in {imp.target for imp in GRAPH[f"{PACKAGE}.export.run"]}
 

@@ -73,7 +73,7 @@ def detect_tags_command(
         results = detect_tags(
             location(workspace),
             recordings=recording or None,
-            options=config,
+            config=config,
             workers=workers or None,
             progress=progress,
             executor=executor_config(executor, workers, scheduler),

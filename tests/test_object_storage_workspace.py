@@ -300,7 +300,7 @@ def test_paths_given_on_object_storage_are_read_from_it_or_refused_in_one_line(
 
     shutil.copytree(pipeline["local"], local_copy)
     split_workspace_local = split_workspace(
-        local_copy, "csv", options=_csv_options(tmp_path / "cut.csv")
+        local_copy, "csv", config=_csv_options(tmp_path / "cut.csv")
     )
     _cli(["split", URL, "--by", "csv", "--csv", f"s3://{BUCKET}/lab/cut.csv"])
     assert Workspace.open(URL).episodes() == list(split_workspace_local.episodes)

@@ -247,7 +247,7 @@ def test_half_scale_detection_trades_accuracy_for_speed(tag_ws, tmp_path: Path) 
     ws2 = tmp_path / "ws"
     shutil.copytree(ws_root, ws2, symlinks=True)
     opts = DetectConfig(scale=0.5, force=True)
-    [summary] = detect_tags(ws2, recordings=[_only(ws2)], options=opts, workers=1)
+    [summary] = detect_tags(ws2, recordings=[_only(ws2)], config=opts, workers=1)
     det, _ = read_tags(Workspace.open(ws2), summary.recording_id)
     assert (det.intrinsics.width, det.intrinsics.height) == (676, 508)  # even sizes
     track = gripper_width_m(det, 0, 1)

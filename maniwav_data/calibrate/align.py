@@ -458,7 +458,7 @@ def _busiest(onsets: np.ndarray, length: int) -> int:
 
 
 def _search(
-    ref: AudioStream, tgt: AudioStream, options: AlignConfig
+    ref: AudioStream, tgt: AudioStream, config: AlignConfig
 ) -> tuple[AlignResult, int, int, str]:
     """The lag of a window of the reference in the target (see :func:`align_files`).
 
@@ -466,12 +466,12 @@ def _search(
         ``(result at the reference rate, window start, window stop, how: "direct" or
         "coarse+fine")``.
     """
-    span = _search_span(ref, tgt, options.start_s, options.duration_s, options.max_lag_s)
+    span = _search_span(ref, tgt, config.start_s, config.duration_s, config.max_lag_s)
     if 2 * (span.hi - span.lo) + 2 * span.max_lag <= DIRECT_MAX_SAMPLES:
-        result = _direct_lag(ref, tgt, span, options.method, options.min_peak_ratio)
+        result = _direct_lag(ref, tgt, span, config.method, config.min_peak_ratio)
         how = "direct"
     else:
-        result = _coarse_fine_lag(ref, tgt, span, options.method, options.min_peak_ratio)
+        result = _coarse_fine_lag(ref, tgt, span, config.method, config.min_peak_ratio)
         how = "coarse+fine"
     _check_overlap(result, span.lo, span.hi, span.n_tgt, _names(ref, tgt), ref.where)
     return result, span.lo, span.hi, how
@@ -642,12 +642,12 @@ def align_recordings(
     workspace: str | Path | Location | Workspace,
     reference: ChannelRef,
     target: ChannelRef,
-    options: AlignConfig | None = None,
+    config: AlignConfig | None = None,
 ) -> RecordingAlignment:
     """Align a channel of one recording to a channel of another (or the same) recording.
 
-    A window of the reference (``options.start_s`` .. ``+ options.duration_s`` seconds from
-    its first sample) is searched for in the target within ``options.max_lag_s``. The target is
+    A window of the reference (``config.start_s`` .. ``+ config.duration_s`` seconds from
+    its first sample) is searched for in the target within ``config.max_lag_s``. The target is
     resampled to the reference rate when they differ. ``workspace`` is a folder, a URL or
     an opened :class:`Workspace`. Only the window and the range searched are read (see
     :func:`align_files`).
@@ -657,13 +657,13 @@ def align_recordings(
         ConfigError: when a channel does not exist or the search does not fit the recordings.
         InputError: a NaN or infinite sample where the search reads.
         CalibrationError: when the correlation peak is not clearly above the rest
-            (``peak_ratio < options.min_peak_ratio``) or lies at the edge of the lags
+            (``peak_ratio < config.min_peak_ratio``) or lies at the edge of the lags
             searched: the lag would be a guess.
     """
     ws = Workspace.of(workspace)
     ref = WorkspaceStream(ws, reference.recording_id, reference.channel)
     tgt = WorkspaceStream(ws, target.recording_id, target.channel)
-    shifted, lo, hi, how = _search(ref, tgt, options or AlignConfig())
+    shifted, lo, hi, how = _search(ref, tgt, config or AlignConfig())
     clock = shifted.lag_s + tgt.audio_start_s - ref.audio_start_s
     return RecordingAlignment(
         reference=reference,
@@ -799,7 +799,7 @@ def file_refs(reference: str, target: str) -> tuple[ChannelRef, ChannelRef] | No
 
 
 def align_files(
-    reference: ChannelRef, target: ChannelRef, options: AlignConfig | None = None
+    reference: ChannelRef, target: ChannelRef, config: AlignConfig | None = None
 ) -> RecordingAlignment:
     """Align a channel of one audio file to a channel of another (an external recorder to
     a camera's sound, say); ``recording_id`` of each reference is the file's path. As
@@ -820,7 +820,7 @@ def align_files(
     """
     ref = open_file_stream(reference.recording_id, reference.channel)
     tgt = open_file_stream(target.recording_id, target.channel)
-    shifted, lo, hi, how = _search(ref, tgt, options or AlignConfig())
+    shifted, lo, hi, how = _search(ref, tgt, config or AlignConfig())
     return RecordingAlignment(
         reference=reference,
         target=target,

@@ -60,12 +60,12 @@ def replay(
     streams: EpisodeStreams,
     anchors: Iterable[int],
     rng: np.random.Generator,
-    options: ReplayConfig | None = None,
+    config: ReplayConfig | None = None,
 ) -> Iterator[tuple[int, dict[str, torch.Tensor]]]:
     """Feed ``streams`` to ``builder`` (after :meth:`~ObservationBuilder.reset`) and yield
     ``(anchor, observation)`` for each episode frame in ``anchors`` (ascending), taken
     at that frame's capture time as soon as every stream has delivered what it needs."""
-    opts = options or ReplayConfig()
+    config = config or ReplayConfig()
     rate = streams.sample_rate_hz
     times = np.asarray(streams.frame_time_s, np.float64)
     cam = builder.latency.camera_latency_s
@@ -73,12 +73,12 @@ def replay(
     def frames() -> Iterator[tuple[float, Any]]:
         for k, image in enumerate(streams.frames):
             t = float(times[k])
-            yield t + opts.camera_delivery_s, (t + cam, image)
+            yield t + config.camera_delivery_s, (t + cam, image)
 
     def blocks() -> Iterator[tuple[float, Any]]:
         pos, n = 0, len(streams.audio)
         while pos < n:
-            size = int(rng.integers(opts.min_block_samples, opts.max_block_samples + 1))
+            size = int(rng.integers(config.min_block_samples, config.max_block_samples + 1))
             end = min(n, pos + size)
             t_first = streams.audio_t0_s + pos / rate
             yield streams.audio_t0_s + end / rate, (t_first, streams.audio[pos:end])
@@ -91,9 +91,9 @@ def replay(
     builder.reset()
     pending = sorted(set(int(a) for a in anchors))
     events = heapq.merge(
-        _stream_events(0, frames(), opts.jitter_s, rng),
-        _stream_events(1, blocks(), opts.jitter_s, rng),
-        _stream_events(2, poses(), opts.jitter_s, rng),
+        _stream_events(0, frames(), config.jitter_s, rng),
+        _stream_events(1, blocks(), config.jitter_s, rng),
+        _stream_events(2, poses(), config.jitter_s, rng),
     )
     for _, kind, _, payload in events:
         if kind == 0:

@@ -63,27 +63,27 @@ class SplitSummary:
         return out
 
 
-def _propose(ws: Workspace, by: str, options: SplitConfig) -> tuple[Proposal, int]:
-    recordings = select_recordings(ws, list(options.recordings), options.roles)
+def _propose(ws: Workspace, by: str, config: SplitConfig) -> tuple[Proposal, int]:
+    recordings = select_recordings(ws, list(config.recordings), config.roles)
     if not recordings:
         raise WorkspaceError(
-            f"no recordings to split (roles {', '.join(options.roles)}); name them with --recording",
+            f"no recordings to split (roles {', '.join(config.roles)}); name them with --recording",
             ws.location,
         )
     if by == "file":
         return by_file.propose(ws, recordings), len(recordings)
     if by == "csv":
-        if options.csv_path is None:
+        if config.csv_path is None:
             raise ConfigError("--by csv needs --csv PATH")
         # a CSV may name any ok recording, not only those of the default roles
-        named = recordings if options.recordings else ws.recordings()
-        return by_csv.propose(ws, named, options.csv_path), len(named)
+        named = recordings if config.recordings else ws.recordings()
+        return by_csv.propose(ws, named, config.csv_path), len(named)
     if by == "umi-plan":
-        return umi_plan.propose(ws, recordings, options.plan_path), len(recordings)
+        return umi_plan.propose(ws, recordings, config.plan_path), len(recordings)
     if by == "hilight":
-        return hilight.propose(ws, recordings, options.hilight_mode), len(recordings)
+        return hilight.propose(ws, recordings, config.hilight_mode), len(recordings)
     if by == "imu-still":
-        return imu_still.propose(ws, recordings, options.still), len(recordings)
+        return imu_still.propose(ws, recordings, config.still), len(recordings)
     raise ConfigError(f"--by must be one of {', '.join(SPLIT_SOURCES)}, got {by!r}")
 
 
@@ -108,7 +108,7 @@ def _keep_exclusions(ws: Workspace, episodes: list[Episode]) -> list[Episode]:
     ]
 
 
-def source_of(by: str | None, options: SplitConfig) -> str:
+def source_of(by: str | None, config: SplitConfig) -> str:
     """The split source: ``by``, or the one a source's own option names (``csv_path``:
     ``csv``; ``plan_path``: ``umi-plan``), else ``file``.
 
@@ -119,8 +119,8 @@ def source_of(by: str | None, options: SplitConfig) -> str:
     implied = [
         (source, flag)
         for source, flag, value in (
-            ("csv", "--csv", options.csv_path),
-            ("umi-plan", "--plan", options.plan_path),
+            ("csv", "--csv", config.csv_path),
+            ("umi-plan", "--plan", config.plan_path),
         )
         if value is not None
     ]
@@ -137,13 +137,13 @@ def source_of(by: str | None, options: SplitConfig) -> str:
 def split_workspace(
     workspace: str | Path | Location | Workspace,
     by: str | None = None,
-    options: SplitConfig | None = None,
+    config: SplitConfig | None = None,
 ) -> SplitSummary:
     """Split the workspace (a folder, a URL or an opened :class:`Workspace`) into episodes
     and write the episodes table.
 
     ``by`` is the source of the boundaries (:data:`SPLIT_SOURCES`); None means the one
-    the options imply (``csv_path``: csv, ``plan_path``: umi-plan), else ``file``.
+    the config implies (``csv_path``: csv, ``plan_path``: umi-plan), else ``file``.
 
     Raises:
         ConfigError: on an unknown source or missing source option, or an option of
@@ -151,14 +151,14 @@ def split_workspace(
         WorkspaceError: when there is nothing to split, or no candidate survives.
         UnsafePickleError: when a UMI plan would run code.
     """
-    opts = options or SplitConfig()
-    by = source_of(by, opts)
+    config = config or SplitConfig()
+    by = source_of(by, config)
     ws = Workspace.of(workspace)
-    proposal, n_recordings = _propose(ws, by, opts)
+    proposal, n_recordings = _propose(ws, by, config)
     candidates = proposal.candidates
-    if opts.task:
-        candidates = [c if c.task else replace(c, task=opts.task) for c in candidates]
-    episodes, poses, dropped = finalize(ws, candidates, by, opts.min_frames)
+    if config.task:
+        candidates = [c if c.task else replace(c, task=config.task) for c in candidates]
+    episodes, poses, dropped = finalize(ws, candidates, by, config.min_frames)
     episodes = _keep_exclusions(ws, episodes)
     all_dropped = tuple(proposal.dropped + dropped)
     if not episodes:

@@ -82,12 +82,12 @@ def _even(x: float) -> int:
     return max(2, round(x / 2) * 2)
 
 
-def _intrinsics(opts: DetectConfig) -> FisheyeIntrinsics:
-    return read_umi_intrinsics(opts.intrinsics) if opts.intrinsics else umi_gopro_intrinsics()
+def _intrinsics(config: DetectConfig) -> FisheyeIntrinsics:
+    return read_umi_intrinsics(config.intrinsics) if config.intrinsics else umi_gopro_intrinsics()
 
 
 def detect_recording(
-    workspace: Workspace | Location | str | Path, recording_id: str, opts: DetectConfig
+    workspace: Workspace | Location | str | Path, recording_id: str, config: DetectConfig
 ) -> RecordingTags:
     """Detect the tags of one recording and write its files (the per-recording task; the
     opened workspace pickles to a worker without its open arrays; a folder is opened)."""
@@ -95,12 +95,14 @@ def detect_recording(
     rec = ws.recording(recording_id)
     fingerprint = source_fingerprint(rec.raw)
     size = (
-        None if opts.scale == 1 else (_even(rec.width * opts.scale), _even(rec.height * opts.scale))
+        None
+        if config.scale == 1
+        else (_even(rec.width * config.scale), _even(rec.height * config.scale))
     )
     out_w, out_h = size or (rec.width, rec.height)
-    intr = _intrinsics(opts).at_resolution(out_w, out_h)
+    intr = _intrinsics(config).at_resolution(out_w, out_h)
     rel = tags_rel(recording_id)
-    if not opts.force and ws.location.exists(rel):
+    if not config.force and ws.location.exists(rel):
         try:
             det, meta = read_tags(ws, recording_id, current=False)
         except ManiwavError:
@@ -109,7 +111,7 @@ def detect_recording(
             meta is not None
             and meta.get("source_fingerprint") == fingerprint
             and meta["intrinsics"] == intr.to_json()
-            and meta.get("mask_mirrors") == opts.mask_mirrors
+            and meta.get("mask_mirrors") == config.mask_mirrors
             and det.n_frames == rec.n_frames
         ):
             summary = _summary(ws, rec.role, meta, skipped=True)
@@ -120,7 +122,7 @@ def detect_recording(
                 # current, so compute it from them again rather than report success without one
                 summary = _write_range(ws, rec.recording_id, rec.session_id, det, summary)
             return summary
-    detector = TagDetector(TagConfig(), intr, mask_mirrors=opts.mask_mirrors)
+    detector = TagDetector(TagConfig(), intr, mask_mirrors=config.mask_mirrors)
     pts, _tb = ws.frame_pts(recording_id)
     time_s = ws.frame_times_s(recording_id)
     decoded = 0
@@ -134,7 +136,7 @@ def detect_recording(
     meta = base_meta(det, recording_id)
     meta["source_fingerprint"] = fingerprint
     meta["n_decoded"] = decoded
-    meta["mask_mirrors"] = opts.mask_mirrors
+    meta["mask_mirrors"] = config.mask_mirrors
     meta["gripper"] = _gripper_meta(det)
     ws.location.write_bytes(rel, encode(det, meta))
     summary = _summary(ws, rec.role, meta, skipped=False)
@@ -202,7 +204,7 @@ def _write_range(
 def detect_tags(
     workspace: str | Path | Location | Workspace,
     recordings: Sequence[str] | None = None,
-    options: DetectConfig | None = None,
+    config: DetectConfig | None = None,
     workers: int | None = None,
     progress: ProgressCallback = no_progress,
     executor: ExecutorConfig | Executor | None = None,
@@ -215,14 +217,14 @@ def detect_tags(
     Raises:
         ConfigError: on a bad ``scale``; WorkspaceError: on an unknown recording id.
     """
-    opts = options or DetectConfig()
-    if not 0.1 <= opts.scale <= 1:
-        raise ConfigError(f"--scale must be within 0.1..1, got {opts.scale}")
-    _intrinsics(opts)  # a bad intrinsics file is an error before any work
+    config = config or DetectConfig()
+    if not 0.1 <= config.scale <= 1:
+        raise ConfigError(f"--scale must be within 0.1..1, got {config.scale}")
+    _intrinsics(config)  # a bad intrinsics file is an error before any work
     ws = Workspace.of(workspace)
     ids = list(recordings) if recordings else [r.recording_id for r in ws.recordings()]
     roles = {rid: ws.recording(rid).role for rid in ids}
-    tasks = [(rid, (ws, rid, opts)) for rid in ids]
+    tasks = [(rid, (ws, rid, config)) for rid in ids]
     results: dict[str, RecordingTags] = {}
     with ws.lock("detect-tags"):  # it writes tags/, as ingest its arrays
         for done, outcome in enumerate(

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from maniwav_data.augment import Esc50Filter, load_esc50, load_folder_bank
+from maniwav_data.augment import Esc50FilterConfig, load_esc50, load_folder_bank
 from maniwav_data.errors import ConfigError, InputError, MediaError
 
 
@@ -64,24 +64,24 @@ def test_a_clip_at_the_target_rate_is_only_trimmed_not_resampled(contact_dir: Pa
 
 
 def test_esc50_filters_by_category_target_fold_and_esc10(esc50_dir: Path):
-    cats = load_esc50(esc50_dir, 16_000, Esc50Filter(categories=("dog", "cat")))
+    cats = load_esc50(esc50_dir, 16_000, Esc50FilterConfig(categories=("dog", "cat")))
     assert sorted(c.category for c in cats.clips) == ["cat", "dog"]
-    folds = load_esc50(esc50_dir, 16_000, Esc50Filter(folds=(1, 2, 3)))
+    folds = load_esc50(esc50_dir, 16_000, Esc50FilterConfig(folds=(1, 2, 3)))
     assert len(folds) == 6 and {c.fold for c in folds.clips} == {1, 2, 3}
     assert all(c.clip_id.split("/")[1][0] in "123" for c in folds.clips)
-    esc10 = load_esc50(esc50_dir, 16_000, Esc50Filter(esc10=True))
+    esc10 = load_esc50(esc50_dir, 16_000, Esc50FilterConfig(esc10=True))
     assert sorted(c.category for c in esc10.clips) == ["dog", "rooster"]
-    target = load_esc50(esc50_dir, 16_000, Esc50Filter(targets=(44,)))
+    target = load_esc50(esc50_dir, 16_000, Esc50FilterConfig(targets=(44,)))
     assert [c.category for c in target.clips] == ["engine"]
     assert folds.fingerprint != cats.fingerprint
 
 
 def test_esc50_filter_errors_name_the_unknown_value_and_the_meta_file(esc50_dir: Path):
     with pytest.raises(ConfigError, match=r"rain") as err:
-        load_esc50(esc50_dir, 48_000, Esc50Filter(categories=("dog", "rain")))
+        load_esc50(esc50_dir, 48_000, Esc50FilterConfig(categories=("dog", "rain")))
     assert err.value.path and err.value.path.endswith("esc50.csv")
     with pytest.raises(ConfigError, match="no ESC-50 clip"):
-        load_esc50(esc50_dir, 48_000, Esc50Filter(categories=("dog",), folds=(2,)))
+        load_esc50(esc50_dir, 48_000, Esc50FilterConfig(categories=("dog",), folds=(2,)))
 
 
 def test_folder_banks_are_searched_recursively_in_every_format(tmp_path: Path, contact_dir: Path):

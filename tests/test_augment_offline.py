@@ -18,7 +18,7 @@ from maniwav_data import Workspace, ingest
 from maniwav_data.augment import (
     AugmentConfig,
     BaselineConfig,
-    Esc50Filter,
+    Esc50FilterConfig,
     MixConfig,
     augment_workspace,
     mask_below_hz,
@@ -284,7 +284,7 @@ def test_the_cli_augments_with_filters_and_reports_bad_noise_folders(ws, noise, 
     err = capsys.readouterr().err
     assert code == 2 and "rain" in err
     assert len(read_augmented(ws)) == 6  # failed runs left the earlier output in place
-    assert Esc50Filter(folds=(1, 2, 3)).as_dict()["folds"] == [1, 2, 3]
+    assert Esc50FilterConfig(folds=(1, 2, 3)).as_dict()["folds"] == [1, 2, 3]
 
 
 def test_a_variant_chunk_copied_from_another_episodes_store_is_refused(ws, noise, tmp_path):

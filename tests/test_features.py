@@ -9,8 +9,8 @@ import soundfile as sf
 from maniwav_data.errors import ConfigError
 from maniwav_data.media.features import (
     DEFAULT_PARAMS,
-    AstParams,
-    LogMelParams,
+    AstConfig,
+    LogMelConfig,
     ast_features,
     frame_times_s,
     kaldi_fbank,
@@ -140,9 +140,9 @@ def test_bad_input_is_refused() -> None:
     with pytest.raises(ConfigError):
         log_mel(np.zeros(10, np.float32), 0)
     with pytest.raises(ConfigError):
-        LogMelParams(win_length=500)
+        LogMelConfig(win_length=500)
     with pytest.raises(ConfigError):
-        LogMelParams(min_db=0.0, max_db=-10.0)
+        LogMelConfig(min_db=0.0, max_db=-10.0)
 
 
 # ---- ManiWAV's AST chain ---------------------------------------------------------------------
@@ -186,12 +186,12 @@ def test_ast_features_scale_with_the_spectrogram_range() -> None:
     assert feats.shape == (200, 64) and feats.dtype == np.float32
     np.testing.assert_allclose(feats, (fbank + 16.0) / 26.6 * 2 - 1, atol=1e-6)
     np.testing.assert_allclose(feats[198:], 16.0 / 26.6 * 2 - 1, atol=1e-6)
-    own = AstParams(spec_min=float(fbank.min()), spec_max=float(fbank.max()))
+    own = AstConfig(spec_min=float(fbank.min()), spec_max=float(fbank.max()))
     scaled = ast_features(y48, 48_000, own)
     assert scaled.min() == pytest.approx(-1.0) and scaled.max() == pytest.approx(1.0)
     np.testing.assert_array_equal(ast_features(y48, 48_000, scale=False), fbank)
     with pytest.raises(ConfigError):
-        AstParams(spec_min=1.0, spec_max=1.0)
+        AstConfig(spec_min=1.0, spec_max=1.0)
 
 
 def test_sinc_resampler_passes_the_band_and_keeps_torchaudio_lengths() -> None:

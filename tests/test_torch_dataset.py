@@ -622,7 +622,7 @@ def test_window_end_option_reproduces_maniwavs_window_end(export: Path) -> None:
 def test_ast_features_are_maniwavs_model_input(export: Path) -> None:
     """``audio_features="ast"``: (B, 200, 64) batches, equal to the AST chain on the raw
     window, scaled with the spectrogram range in the config."""
-    from maniwav_data.media.features import AstParams, ast_features
+    from maniwav_data.media.features import AstConfig, ast_features
 
     ast = ManiwavDataset(export, DatasetConfig(audio_features="ast"))
     raw = ManiwavDataset(export, DatasetConfig(audio_features="raw"))
@@ -633,7 +633,7 @@ def test_ast_features_are_maniwavs_model_input(export: Path) -> None:
         expected = ast_features(raw[i]["obs"]["mic_0"].numpy(), RATE)
         np.testing.assert_array_equal(batch["obs"]["mic_0"][j].numpy(), expected)
     own = ManiwavDataset(
-        export, DatasetConfig(audio_features="ast", ast=AstParams(spec_min=-20.0, spec_max=5.0))
+        export, DatasetConfig(audio_features="ast", ast=AstConfig(spec_min=-20.0, spec_max=5.0))
     )
     fbank = ast_features(raw[60]["obs"]["mic_0"].numpy(), RATE, scale=False)
     np.testing.assert_allclose(

@@ -16,7 +16,7 @@ torch = pytest.importorskip("torch")
 from test_torch_adapter import POSE_REPR, SHAPE_META  # noqa: E402
 
 from maniwav_data.errors import ConfigError  # noqa: E402
-from maniwav_data.media.features import AstParams  # noqa: E402
+from maniwav_data.media.features import AstConfig  # noqa: E402
 from maniwav_data.torch import DatasetConfig, ManiwavDataset, Normalizer, SamplerConfig  # noqa: E402
 from maniwav_data.torch.demo import TrainingExportSpec, write_training_export  # noqa: E402
 from maniwav_data.torch.maniwav_dropin import UmiManiwavDataset, read_spec_stats  # noqa: E402
@@ -91,7 +91,7 @@ def test_ast_features_and_spec_stats(export: Path, tmp_path: Path) -> None:
         DatasetConfig(
             audio_features="ast",
             sampler=MANIWAV_END,
-            ast=AstParams(spec_min=s["min"], spec_max=s["max"]),
+            ast=AstConfig(spec_min=s["min"], spec_max=s["max"]),
         ),
     )
     assert scaled.ast_stats_source.endswith("spec_stats.pkl")

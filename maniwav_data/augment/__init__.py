@@ -21,7 +21,7 @@ from .baselines import (
 )
 from .mixer import MixConfig, MixKey, MixRecord, NoiseMixer, SourceDraw, rebuild, rms
 from .noise_bank import (
-    Esc50Filter,
+    Esc50FilterConfig,
     NoiseBank,
     NoiseClip,
     default_cache_dir,
@@ -39,7 +39,7 @@ __all__ = [
     "AugmentSummary",
     "AugmentedVariant",
     "BaselineConfig",
-    "Esc50Filter",
+    "Esc50FilterConfig",
     "MixConfig",
     "MixKey",
     "MixRecord",

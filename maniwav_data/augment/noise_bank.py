@@ -30,7 +30,7 @@ import numpy as np
 import soundfile as sf
 import soxr
 
-from maniwav_data.config.augment import ChannelMode, Esc50Filter
+from maniwav_data.config.augment import ChannelMode, Esc50FilterConfig
 from maniwav_data.errors import ConfigError, InputError, MediaError
 from maniwav_data.store.atomic import write_bytes_atomic
 from maniwav_data.store.schema import read_json
@@ -90,7 +90,7 @@ class NoiseBank:
     channel_mode: ChannelMode
     trim_silence: bool
     clips: tuple[NoiseClip, ...]
-    esc50_filter: Esc50Filter | None = None
+    esc50_filter: Esc50FilterConfig | None = None
     _arrays: list[np.ndarray | None] = field(default_factory=list, repr=False)
     _cache_files: list[Path | None] = field(default_factory=list, repr=False)
     _index: dict[str, int] = field(default_factory=dict, repr=False)
@@ -309,7 +309,7 @@ def _build(
     channel_mode: ChannelMode,
     trim_silence: bool,
     cache_dir: str | Path | None,
-    esc50_filter: Esc50Filter | None,
+    esc50_filter: Esc50FilterConfig | None,
 ) -> NoiseBank:
     if sample_rate_hz <= 0:
         raise ConfigError(f"sample rate must be positive, got {sample_rate_hz} Hz")
@@ -405,7 +405,9 @@ def read_esc50_meta(root: str | Path) -> list[dict[str, Any]]:
     return rows
 
 
-def select_esc50(rows: list[dict[str, Any]], flt: Esc50Filter, meta: Path) -> list[dict[str, Any]]:
+def select_esc50(
+    rows: list[dict[str, Any]], flt: Esc50FilterConfig, meta: Path
+) -> list[dict[str, Any]]:
     """The rows that pass ``flt``.
 
     Raises:
@@ -438,7 +440,7 @@ def select_esc50(rows: list[dict[str, Any]], flt: Esc50Filter, meta: Path) -> li
 def load_esc50(
     root: str | Path,
     sample_rate_hz: int,
-    esc50_filter: Esc50Filter | None = None,
+    esc50_filter: Esc50FilterConfig | None = None,
     channel_mode: ChannelMode = "mono",
     trim_silence: bool = True,
     cache_dir: str | Path | None = None,
@@ -447,7 +449,7 @@ def load_esc50(
 
     Args:
         esc50_filter: keep only some categories, targets, folds or the ESC-10 subset, e.g.
-            ``Esc50Filter(folds=(1, 2, 3, 4))`` to hold fold 5 out for evaluation.
+            ``Esc50FilterConfig(folds=(1, 2, 3, 4))`` to hold fold 5 out for evaluation.
         cache_dir: where to keep decoded clips between runs (``None``: this process only).
 
     Raises:
@@ -456,7 +458,7 @@ def load_esc50(
         ConfigError: a filter naming something the meta file does not have.
     """
     root = Path(root).resolve()
-    flt = esc50_filter or Esc50Filter()
+    flt = esc50_filter or Esc50FilterConfig()
     rows = select_esc50(read_esc50_meta(root), flt, root / ESC50_META)
     entries = []
     for r in sorted(rows, key=lambda r: r["filename"]):

@@ -21,7 +21,7 @@ from maniwav_data.store.workspace import Workspace
 
 from .baselines import BaselineConfig, apply_baselines
 from .mixer import MixConfig, MixRecord, NoiseMixer
-from .noise_bank import Esc50Filter, NoiseBank, load_esc50, load_folder_bank
+from .noise_bank import Esc50FilterConfig, NoiseBank, load_esc50, load_folder_bank
 from .provenance import PROVENANCE_FILE, run_provenance
 
 
@@ -66,7 +66,7 @@ def _reload_banks(
             continue
         if name == "background":
             f = config["esc50_filter"]
-            flt = Esc50Filter(
+            flt = Esc50FilterConfig(
                 categories=tuple(f["categories"]) if f.get("categories") else None,
                 targets=tuple(f["targets"]) if f.get("targets") else None,
                 folds=tuple(f["folds"]) if f.get("folds") else None,

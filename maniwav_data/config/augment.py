@@ -1,6 +1,6 @@
 """The settings of ``maniwav augment``: the noise mix (:class:`MixConfig`), the paper's
 baselines (:class:`BaselineConfig`, :class:`NoiseReduceConfig`), which ESC-50 clips
-(:class:`Esc50Filter`) and a run (:class:`AugmentConfig`); and of ``maniwav
+(:class:`Esc50FilterConfig`) and a run (:class:`AugmentConfig`); and of ``maniwav
 build-noise-bank`` (:class:`RobotBankConfig`).
 
 A field the command line sets is declared with :func:`~maniwav_data.config.setting` and
@@ -129,7 +129,7 @@ class BaselineConfig:
 
 
 @dataclass(frozen=True)
-class Esc50Filter:
+class Esc50FilterConfig:
     """Which ESC-50 clips to use; ``None`` (or empty) means no restriction on that field."""
 
     categories: tuple[str, ...] | None = setting(
@@ -172,7 +172,7 @@ class AugmentConfig:
     esc50: Path | None = setting(
         None, "ESC-50 folder (audio/*.wav + meta/esc50.csv) for background noise. Default: none."
     )
-    esc50_filter: Esc50Filter = field(default_factory=Esc50Filter)
+    esc50_filter: Esc50FilterConfig = field(default_factory=Esc50FilterConfig)
     robot_noise: Path | None = setting(
         None,
         "Folder of robot-motor noise (wav/flac/ogg/mp3, searched recursively). Default: none.",

@@ -3,7 +3,7 @@
 This is *the* feature code: the torch adapter (training) and the report (figures) both
 call :func:`log_mel`, so what a user looks at is exactly what the model sees.
 
-Pipeline (the paper's parameters, ``LogMelParams`` defaults):
+Pipeline (the paper's parameters, ``LogMelConfig`` defaults):
 
 1. resample to 16 kHz with soxr (``HQ``; skipped when the input already is 16 kHz);
 2. power mel spectrogram with librosa: ``n_fft = win_length = 400`` (25 ms), ``hop = 160``
@@ -33,7 +33,7 @@ from maniwav_data.errors import ConfigError
 
 
 @dataclass(frozen=True)
-class LogMelParams:
+class LogMelConfig:
     """Parameters of the model's audio features (defaults: the ManiWAV paper).
 
     Attributes:
@@ -79,7 +79,7 @@ class LogMelParams:
         return 1 + n_samples_model_rate // self.hop_length
 
 
-DEFAULT_PARAMS = LogMelParams()
+DEFAULT_PARAMS = LogMelConfig()
 
 
 def _check_mono(audio: np.ndarray) -> np.ndarray:
@@ -93,7 +93,7 @@ def _check_mono(audio: np.ndarray) -> np.ndarray:
 
 
 def resample_to_model_rate(
-    audio: np.ndarray, sample_rate_hz: int, params: LogMelParams = DEFAULT_PARAMS
+    audio: np.ndarray, sample_rate_hz: int, params: LogMelConfig = DEFAULT_PARAMS
 ) -> np.ndarray:
     """``(n,) float32`` audio at ``sample_rate_hz`` -> ``(m,) float32`` at the model rate (soxr)."""
     audio = _check_mono(audio)
@@ -110,7 +110,7 @@ def resample_to_model_rate(
 
 
 def mel_power_db(
-    audio: np.ndarray, sample_rate_hz: int, params: LogMelParams = DEFAULT_PARAMS
+    audio: np.ndarray, sample_rate_hz: int, params: LogMelConfig = DEFAULT_PARAMS
 ) -> np.ndarray:
     """Unscaled log-mel power: ``(n,) float32`` audio -> ``(n_mels, n_frames) float32`` in dB
     (re 1.0, floored at ``10 * log10(amin)``, not clipped to ``max_db``)."""
@@ -122,7 +122,7 @@ def mel_power_db(
 
 
 @functools.lru_cache(maxsize=8)
-def _stft_setup(params: LogMelParams) -> tuple[np.ndarray, scipy.sparse.csr_matrix]:
+def _stft_setup(params: LogMelConfig) -> tuple[np.ndarray, scipy.sparse.csr_matrix]:
     """``(n_fft,) float32`` window and ``(n_mels, 1 + n_fft // 2) float32`` sparse Slaney
     filterbank of ``params``, built once per process (rebuilding the filterbank on every
     call cost more than the transform itself)."""
@@ -143,7 +143,7 @@ def _stft_setup(params: LogMelParams) -> tuple[np.ndarray, scipy.sparse.csr_matr
     return window, scipy.sparse.csr_matrix(fb)
 
 
-def _mel_power(y: np.ndarray, params: LogMelParams) -> np.ndarray:
+def _mel_power(y: np.ndarray, params: LogMelConfig) -> np.ndarray:
     """``(n_mels, 1 + len(y) // hop) float32`` power mel spectrogram: what
     ``librosa.feature.melspectrogram(center=True, pad_mode="constant", window="hann")``
     computes, with the frames cut as a strided view and one batched ``rfft`` (librosa's
@@ -159,21 +159,21 @@ def _mel_power(y: np.ndarray, params: LogMelParams) -> np.ndarray:
     return fb @ power.T
 
 
-def scale_db(db: np.ndarray, params: LogMelParams = DEFAULT_PARAMS) -> np.ndarray:
+def scale_db(db: np.ndarray, params: LogMelConfig = DEFAULT_PARAMS) -> np.ndarray:
     """Map dB to the model's ``[-1, 1]``: ``min_db -> -1``, ``max_db -> +1``, linear, clipped."""
     span = params.max_db - params.min_db
     scaled = 2.0 * (np.clip(db, params.min_db, params.max_db) - params.min_db) / span - 1.0
     return scaled.astype(np.float32)
 
 
-def unscale_db(scaled: np.ndarray, params: LogMelParams = DEFAULT_PARAMS) -> np.ndarray:
+def unscale_db(scaled: np.ndarray, params: LogMelConfig = DEFAULT_PARAMS) -> np.ndarray:
     """Inverse of :func:`scale_db` (within the clipped range): ``[-1, 1]`` -> dB."""
     span = params.max_db - params.min_db
     return (np.asarray(scaled, np.float32) + 1.0) / 2.0 * span + params.min_db
 
 
 def log_mel(
-    audio: np.ndarray, sample_rate_hz: int, params: LogMelParams = DEFAULT_PARAMS
+    audio: np.ndarray, sample_rate_hz: int, params: LogMelConfig = DEFAULT_PARAMS
 ) -> np.ndarray:
     """The model's audio features.
 
@@ -193,12 +193,12 @@ def log_mel(
     return scale_db(mel_power_db(audio, sample_rate_hz, params), params)
 
 
-def frame_times_s(n_frames: int, params: LogMelParams = DEFAULT_PARAMS) -> np.ndarray:
+def frame_times_s(n_frames: int, params: LogMelConfig = DEFAULT_PARAMS) -> np.ndarray:
     """``(n_frames,) float64`` centre time of each feature frame, from the clip's first sample."""
     return np.arange(n_frames, dtype=np.float64) * params.hop_s
 
 
-def mel_band_edges_hz(params: LogMelParams = DEFAULT_PARAMS) -> np.ndarray:
+def mel_band_edges_hz(params: LogMelConfig = DEFAULT_PARAMS) -> np.ndarray:
     """``(n_mels + 2,) float64`` mel filter corner frequencies, for axis labels."""
     import librosa
 
@@ -210,7 +210,7 @@ def mel_band_edges_hz(params: LogMelParams = DEFAULT_PARAMS) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class AstParams:
+class AstConfig:
     """ManiWAV's audio input to its AST encoder (``train_diffusion_unet_maniwav_workspace.yaml``,
     ``maniwav_obs_encoder.py`` in real-stanford/maniwav).
 
@@ -266,7 +266,7 @@ class AstParams:
             raise ConfigError(f"spec_max ({self.spec_max}) must exceed spec_min ({self.spec_min})")
 
 
-DEFAULT_AST = AstParams()
+DEFAULT_AST = AstConfig()
 # the log floor of Kaldi's fbank and of ASTFeatureExtractor: float32 epsilon
 _KALDI_LOG_FLOOR = float(np.finfo(np.float32).eps)
 
@@ -342,7 +342,7 @@ def _sinc_plan(orig_hz: int, new_hz: int, lowpass_filter_width: int, rolloff: fl
 
 
 def sinc_resample(
-    audio: np.ndarray, orig_hz: int, new_hz: int, params: AstParams = DEFAULT_AST
+    audio: np.ndarray, orig_hz: int, new_hz: int, params: AstConfig = DEFAULT_AST
 ) -> np.ndarray:
     """``(n,) float32`` at ``orig_hz`` -> ``(ceil(n * new / orig),) float32`` at ``new_hz``,
     as ``torchaudio.transforms.Resample(orig_hz, new_hz)`` computes it: zero-pad ``width``
@@ -371,7 +371,7 @@ def sinc_resample(
 
 
 @functools.lru_cache(maxsize=8)
-def kaldi_mel_filters(params: AstParams = DEFAULT_AST) -> np.ndarray:
+def kaldi_mel_filters(params: AstConfig = DEFAULT_AST) -> np.ndarray:
     """``(fft_length // 2 + 1, num_mel_bins) float64`` Kaldi mel filterbank, triangles in
     mel space (``1127 ln(1 + f / 700)``), ``low_freq_hz`` to Nyquist, the Nyquist bin zero:
     ``ASTFeatureExtractor``'s ``mel_filter_bank(..., mel_scale="kaldi",
@@ -402,14 +402,14 @@ def _symmetric_hann(n: int) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=8)
-def _kaldi_mel_sparse(params: AstParams = DEFAULT_AST) -> scipy.sparse.csr_matrix:
+def _kaldi_mel_sparse(params: AstConfig = DEFAULT_AST) -> scipy.sparse.csr_matrix:
     """:func:`kaldi_mel_filters` transposed, sparse: ``(num_mel_bins, fft_length // 2 + 1)``.
     Each FFT bin lies in at most two triangles, so the product reads about 2 of every 64
     weights the dense one multiplies (a quarter of the dense chain's time went to zeros)."""
     return scipy.sparse.csr_matrix(kaldi_mel_filters(params).T)
 
 
-def kaldi_fbank(audio_16k: np.ndarray, params: AstParams = DEFAULT_AST) -> np.ndarray:
+def kaldi_fbank(audio_16k: np.ndarray, params: AstConfig = DEFAULT_AST) -> np.ndarray:
     """``(n,) float32`` audio at ``params.sample_rate_hz`` -> ``(max_length, num_mel_bins)
     float32`` log mel filterbank: what ``ASTFeatureExtractor(num_mel_bins, max_length,
     do_normalize=False)`` returns for it (frames ``1 + (n - 400) // 160``, snip edges,
@@ -452,7 +452,7 @@ def kaldi_fbank(audio_16k: np.ndarray, params: AstParams = DEFAULT_AST) -> np.nd
     return out
 
 
-def scale_spec(fbank: np.ndarray, params: AstParams = DEFAULT_AST) -> np.ndarray:
+def scale_spec(fbank: np.ndarray, params: AstConfig = DEFAULT_AST) -> np.ndarray:
     """ManiWAV's min-max scaling: ``(x - spec_min) / (spec_max - spec_min) * 2 - 1``
     (not clipped, as theirs is not)."""
     span = params.spec_max - params.spec_min
@@ -460,14 +460,14 @@ def scale_spec(fbank: np.ndarray, params: AstParams = DEFAULT_AST) -> np.ndarray
 
 
 def ast_features(
-    audio: np.ndarray, sample_rate_hz: int, params: AstParams = DEFAULT_AST, *, scale: bool = True
+    audio: np.ndarray, sample_rate_hz: int, params: AstConfig = DEFAULT_AST, *, scale: bool = True
 ) -> np.ndarray:
     """ManiWAV's model input for one window.
 
     Args:
         audio: ``(n,) float32`` mono samples (the contact mic; 96000 at 48 kHz for 2 s).
         sample_rate_hz: rate of ``audio`` (resampled to 16 kHz as torchaudio's Resample).
-        params: the chain's parameters (:class:`AstParams`, ManiWAV's defaults).
+        params: the chain's parameters (:class:`AstConfig`, ManiWAV's defaults).
         scale: apply the ``[-1, 1]`` min-max scaling (False: the raw log fbank, what
             ``spec_stats.pkl``'s minimum and maximum are taken over).
 

@@ -20,7 +20,7 @@ import numpy as np
 import soundfile as sf
 
 from maniwav_data.errors import ManiwavError, MediaError, StorageError
-from maniwav_data.media.features import DEFAULT_PARAMS, LogMelParams, log_mel
+from maniwav_data.media.features import DEFAULT_PARAMS, LogMelConfig, log_mel
 from maniwav_data.media.frames import FrameRequest, iter_frames
 from maniwav_data.store.atomic import atomic_path
 from maniwav_data.store.episodes import Episode
@@ -85,7 +85,7 @@ class EpisodeTask:
     render: bool = True
     thumbnails: int = 8
     thumb_width: int = 160
-    params: LogMelParams = DEFAULT_PARAMS
+    params: LogMelConfig = DEFAULT_PARAMS
     variants: tuple[AugmentVariant, ...] = ()
     return_files: bool = False
 

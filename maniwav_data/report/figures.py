@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 
 from maniwav_data.media.features import (
     DEFAULT_PARAMS,
-    LogMelParams,
+    LogMelConfig,
     mel_band_edges_hz,
     scale_db,
     unscale_db,
@@ -51,7 +51,7 @@ def envelope_minmax(audio: np.ndarray, columns: int = _WAVE_COLUMNS) -> tuple[np
     return edges[:-1].astype(np.float64), lo, hi
 
 
-def _mel_axis(ax: object, params: LogMelParams) -> None:
+def _mel_axis(ax: object, params: LogMelConfig) -> None:
     """Label the mel-bin axis in Hz at a few bins."""
     centres = mel_band_edges_hz(params)[1:-1]
     ticks = [0, params.n_mels // 4, params.n_mels // 2, 3 * params.n_mels // 4, params.n_mels - 1]
@@ -60,7 +60,7 @@ def _mel_axis(ax: object, params: LogMelParams) -> None:
     ax.set_ylabel("mel band (Hz)")  # type: ignore[attr-defined]
 
 
-def _colour_bar(fig: Figure, image: object, cax: object, params: LogMelParams, size: int) -> None:
+def _colour_bar(fig: Figure, image: object, cax: object, params: LogMelConfig, size: int) -> None:
     """A colour bar for a log-mel image, ticked in dB: the features are dB mapped linearly
     to [-1, 1], so the dB each colour stands for is what a reader can use."""
     bar = fig.colorbar(image, cax=cax)  # type: ignore[arg-type]
@@ -83,7 +83,7 @@ def episode_figure(
     onsets_s: tuple[float, ...] | list[float],
     imu: dict[str, tuple[np.ndarray, np.ndarray]],
     title: str,
-    params: LogMelParams = DEFAULT_PARAMS,
+    params: LogMelConfig = DEFAULT_PARAMS,
     audio_t0_s: float = 0.0,
 ) -> Path:
     """Waveform, log-mel and IMU magnitude of one episode on a shared time axis.
@@ -158,7 +158,7 @@ def episode_figure(
 
 
 def _log_mel_image(
-    ax: Axes, features: np.ndarray, params: LogMelParams, t0_s: float, t1_s: float
+    ax: Axes, features: np.ndarray, params: LogMelConfig, t0_s: float, t1_s: float
 ) -> matplotlib.image.AxesImage:
     """``features`` (``(n_mels, n_frames)`` in [-1, 1]) drawn on ``ax`` from ``t0_s`` to
     ``t1_s``, one row a mel band, on the colour scale every log-mel image here shares."""
@@ -175,7 +175,7 @@ def _log_mel_image(
 
 
 def features_figure(
-    path: Path, features: np.ndarray, title: str, params: LogMelParams = DEFAULT_PARAMS
+    path: Path, features: np.ndarray, title: str, params: LogMelConfig = DEFAULT_PARAMS
 ) -> Path:
     """A small log-mel image (for augmented variants beside the original)."""
     fig = Figure(figsize=(4.8, 2.2))
@@ -194,7 +194,7 @@ SPECTROGRAM_PX = (420, 120)
 
 
 def small_spectrogram(
-    path: Path, features: np.ndarray, params: LogMelParams = DEFAULT_PARAMS
+    path: Path, features: np.ndarray, params: LogMelConfig = DEFAULT_PARAMS
 ) -> Path:
     """The index page's small log-mel image of an episode, with a colour bar in dB.
 

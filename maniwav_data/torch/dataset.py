@@ -51,8 +51,8 @@ from maniwav_data.errors import ConfigError, ExportError
 from maniwav_data.media.features import (
     DEFAULT_AST,
     DEFAULT_PARAMS,
-    AstParams,
-    LogMelParams,
+    AstConfig,
+    LogMelConfig,
 )
 
 from . import normalizer as norm
@@ -129,8 +129,8 @@ class DatasetConfig:
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     audio_features: str = "log_mel"
     audio_channels: tuple[str, ...] = ("contact",)
-    log_mel: LogMelParams = DEFAULT_PARAMS
-    ast: AstParams = DEFAULT_AST
+    log_mel: LogMelConfig = DEFAULT_PARAMS
+    ast: AstConfig = DEFAULT_AST
     audio_video_offset_s: float | str | Path | None = None
     noise_reduction: NoiseReduction | None = None
     blas_threads: int | None = 1

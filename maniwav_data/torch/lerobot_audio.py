@@ -37,8 +37,8 @@ from maniwav_data.errors import ConfigError, ExportError
 from maniwav_data.media.features import (
     DEFAULT_AST,
     DEFAULT_PARAMS,
-    AstParams,
-    LogMelParams,
+    AstConfig,
+    LogMelConfig,
     ast_features,
     log_mel,
 )
@@ -87,8 +87,8 @@ class LeRobotAudioWindows(torch.utils.data.Dataset):  # type: ignore[type-arg]
         audio_features: str = "raw",
         audio_window_s: float = 2.0,
         audio_end_after_frame_s: float = 0.0,
-        ast: AstParams = DEFAULT_AST,
-        log_mel: LogMelParams = DEFAULT_PARAMS,
+        ast: AstConfig = DEFAULT_AST,
+        log_mel: LogMelConfig = DEFAULT_PARAMS,
         root: str | Path | None = None,
     ) -> None:
         import pyarrow.parquet as pq  # LeRobot's own dependency (its tables are parquet)

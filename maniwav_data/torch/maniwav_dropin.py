@@ -55,7 +55,7 @@ import numpy as np
 import torch
 
 from maniwav_data.errors import ConfigError
-from maniwav_data.media.features import AstParams
+from maniwav_data.media.features import AstConfig
 
 from .dataset import GRIPPER_KEY, IMAGE_KEY, POS_KEY, ROT_KEY, DatasetConfig, ManiwavDataset
 from .normalizer import Normalizer
@@ -253,11 +253,11 @@ def _audio_keys(
         a_h = int(a.get("horizon", 1))
         if audio_features == "raw" and len(shape) != 1:
             raise ConfigError(f"raw audio {key!r} needs a 1-D shape, got {list(shape)}")
-        ast_layout = (AstParams.max_length, AstParams.num_mel_bins)
+        ast_layout = (AstConfig.max_length, AstConfig.num_mel_bins)
         if audio_features == "ast" and (a_h, *shape) != ast_layout:
             raise ConfigError(
-                f"ast audio {key!r} needs shape_meta shape [{AstParams.num_mel_bins}], "
-                f"horizon {AstParams.max_length} (got shape {list(shape)}, horizon {a_h})"
+                f"ast audio {key!r} needs shape_meta shape [{AstConfig.num_mel_bins}], "
+                f"horizon {AstConfig.max_length} (got shape {list(shape)}, horizon {a_h})"
             )
         layout[key] = (a_h, shape[0])
         if a.get("aug"):
@@ -274,7 +274,7 @@ def _audio_window(layout: tuple[int, int], audio_features: str, rate: int) -> tu
     if audio_features == "raw":
         return rows * cols, cols
     # the fbank's frames are 10 ms: 200 frames are ManiWAV's 2 s of 120 blocks
-    return round(rows * AstParams.hop_length * rate / AstParams.sample_rate_hz), 800
+    return round(rows * AstConfig.hop_length * rate / AstConfig.sample_rate_hz), 800
 
 
 class UmiManiwavDataset(ManiwavDataset, _ManiwavBase):  # type: ignore[misc,valid-type]
@@ -318,8 +318,8 @@ class UmiManiwavDataset(ManiwavDataset, _ManiwavBase):  # type: ignore[misc,vali
         audio_features: str = "raw",
         audio_end_after_frame_samples: int | None = None,
         ast_stats_dir: str | None = None,
-        ast_spec_min: float = AstParams.spec_min,
-        ast_spec_max: float = AstParams.spec_max,
+        ast_spec_min: float = AstConfig.spec_min,
+        ast_spec_max: float = AstConfig.spec_max,
         overlap_decode: bool = True,
         threads: int | None = None,
     ) -> None:
@@ -359,7 +359,7 @@ class UmiManiwavDataset(ManiwavDataset, _ManiwavBase):  # type: ignore[misc,vali
             ),
             audio_features=audio_features,
             audio_channels=audio.channel_names,
-            ast=AstParams(spec_min=float(spec[0]), spec_max=float(spec[1])),
+            ast=AstConfig(spec_min=float(spec[0]), spec_max=float(spec[1])),
             overlap_decode=overlap_decode,
             threads=threads,
             val_ratio=float(val_ratio),

@@ -25,7 +25,7 @@ from maniwav_data.errors import ConfigError
 from .sampler import cut_window
 
 if TYPE_CHECKING:
-    from maniwav_data.media.features import AstParams, LogMelParams
+    from maniwav_data.media.features import AstConfig, LogMelConfig
 
 IMAGE_KEY = "camera0_rgb"
 POS_KEY, ROT_KEY, GRIPPER_KEY = (
@@ -168,8 +168,8 @@ def audio_features(
     window: np.ndarray,
     sample_rate_hz: int,
     kind: str,
-    ast: AstParams,
-    log_mel: LogMelParams,
+    ast: AstConfig,
+    log_mel: LogMelConfig,
     *,
     scale: bool = True,
 ) -> np.ndarray:
@@ -189,8 +189,8 @@ def window_features(
     window: np.ndarray,
     sample_rate_hz: int,
     kind: str,
-    ast: AstParams,
-    log_mel: LogMelParams,
+    ast: AstConfig,
+    log_mel: LogMelConfig,
     noise_reduction: NoiseReduction | None = None,
     *,
     valid: tuple[int, int] | None = None,

@@ -134,6 +134,7 @@ def export_with_a_recording_unreadable(
     from maniwav_data.errors import ExportError
     from maniwav_data.execution.executor import DaskExecutor, ExecutorConfig
     from maniwav_data.export.sharded import MARKER_SUFFIX, shards_location
+    from maniwav_data.store.location import Location
     from maniwav_data.store.workspace import Workspace
 
     ws = Workspace.open(workspace)
@@ -143,7 +144,7 @@ def export_with_a_recording_unreadable(
     with source_hidden(victim.sources[0]), pytest.raises(ExportError, match="2 of 4 episode shard"):
         export(executor, events.append)
     assert not out.exists()  # no half dataset
-    shards = Path(shards_location(out))
+    shards = shards_location(Location(out)).local
     kept = [f"{ws.recordings()[0].recording_id}-e00{j}" for j in (0, 1)]
     done = sorted(p.name for p in shards.glob(f"*{MARKER_SUFFIX}"))
     assert done == [k + MARKER_SUFFIX for k in kept]

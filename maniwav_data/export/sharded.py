@@ -27,7 +27,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -38,12 +37,11 @@ from typing import Any
 import numpy as np
 
 from maniwav_data.config.export import SHARDED_FORMATS, ExportConfig
-from maniwav_data.errors import ConfigError, ExportError, ManiwavError, SchemaError
+from maniwav_data.errors import ConfigError, ExportError, InputError, ManiwavError, SchemaError
 from maniwav_data.execution.executor import Executor, ExecutorConfig, run_tasks
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path
 from maniwav_data.store.location import Location
-from maniwav_data.store.remote import filesystem, has_dataset, join, publishing, put_tree
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import MANIFEST, Workspace
 
@@ -177,25 +175,24 @@ def group_fingerprint(plan: ExportPlan, indices: tuple[int, ...]) -> str:
     return digest.hexdigest()
 
 
-def shards_location(output: str | Path) -> str:
+def shards_location(output: Location) -> Location:
     """``OUT.shards``: the folder (or prefix) beside the output that holds the shards."""
-    return f"{str(output).rstrip('/')}{SHARDS_SUFFIX}"
+    return output.with_name(output.name + SHARDS_SUFFIX)
 
 
-def _read_marker(fs: Any, marker: str, fingerprint: str) -> dict[str, Any] | None:
+def _read_marker(marker: Location, fingerprint: str) -> dict[str, Any] | None:
     """The marker document when the shard is finished for ``fingerprint``, else None."""
-    if not fs.exists(marker):
+    if not marker.exists():
         return None
     try:
-        doc = json.loads(fs.cat_file(marker))
-        validate(doc, "export_shard", marker)
-    except (ValueError, OSError, SchemaError):  # unreadable or invalid: not finished
+        doc = marker.read_json("", "export_shard")
+    except (OSError, InputError, SchemaError):  # unreadable or invalid: not finished
         return None
     return doc if doc.get("fingerprint") == fingerprint else None
 
 
-def _marker_ok(fs: Any, marker: str, fingerprint: str) -> bool:
-    return _read_marker(fs, marker, fingerprint) is not None
+def _marker_ok(marker: Location, fingerprint: str) -> bool:
+    return _read_marker(marker, fingerprint) is not None
 
 
 def shard_store(group: str, format: str) -> str:
@@ -220,7 +217,7 @@ def _check_not_reingested(ws: Workspace) -> None:
 
 
 def export_shard(
-    ws: Workspace, request: ExportRequest, group_index: int, shards: str, fingerprint: str
+    ws: Workspace, request: ExportRequest, group_index: int, shards: Location, fingerprint: str
 ) -> ShardResult:
     """Write the shard of group ``group_index`` of the plan into ``shards`` (the task).
 
@@ -240,14 +237,11 @@ def export_shard(
             f"episode {group} changed while exporting (workspace re-split or re-ingested)",
             ws.location,
         )
-    fs, root = filesystem(shards)
-    marker = join(root, group + MARKER_SUFFIX)
+    marker = shards / (group + MARKER_SUFFIX)
     frames = sum(plan.episodes[i].n_frames for i in indices)
-    if _marker_ok(fs, marker, fingerprint):
+    if _marker_ok(marker, fingerprint):
         return ShardResult(group, frames, reused=True)
     sub = dataclasses.replace(plan, episodes=tuple(plan.episodes[i] for i in indices))
-    name = shard_store(group, plan.format)
-    store = join(root, name)
     details: dict[str, Any] = {}
 
     def write(local: Path) -> None:
@@ -259,18 +253,14 @@ def export_shard(
         else:
             export_umi_zarr(dataclasses.replace(sub, output=local))  # renamed when complete
 
-    if Location(shards).remote:
-        with tempfile.TemporaryDirectory(prefix="maniwav-shard-") as tmp:
-            write(Path(tmp) / name)
-            if fs.exists(store):
-                fs.rm(store, recursive=True)
-            fs.put(str(Path(tmp) / name), store, recursive=True)
-    else:
-        fs.makedirs(root, exist_ok=True)
-        write(Path(store))
+    # the store is built locally and committed (renamed, or uploaded) before its marker
+    with (shards / shard_store(group, plan.format)).output(
+        commit_keys=_commit_keys(plan.format)
+    ) as local:
+        write(local)
     doc = _shard_marker(sub, group, fingerprint, details)
     validate(doc, "export_shard", marker)
-    fs.pipe_file(marker, (json.dumps(doc, indent=2) + "\n").encode())
+    marker.write_json("", doc)
     return ShardResult(group, frames, reused=False)
 
 
@@ -297,21 +287,16 @@ def _shard_marker(
 class _Shard:
     """Raw read access to one finished shard store (zarr v2 keys)."""
 
-    def __init__(self, fs: Any, root: str) -> None:
-        self.fs = fs
+    def __init__(self, root: Location) -> None:
         self.root = root
-        self.meta: dict[str, Any] = json.loads(fs.cat_file(join(root, ".zmetadata")))["metadata"]
+        self.meta: dict[str, Any] = json.loads(root.read_bytes(".zmetadata"))["metadata"]
 
     def get(self, key: str) -> bytes:
-        return bytes(self.fs.cat_file(join(self.root, key)))
+        return self.root.read_bytes(key)
 
     def get_many(self, keys: list[str]) -> list[bytes]:
         """Values of ``keys`` in order; object stores fetch them concurrently."""
-        paths = [join(self.root, k) for k in keys]
-        got = self.fs.cat(paths, on_error="raise") if paths else {}
-        if len(paths) == 1 and not isinstance(got, dict):
-            got = {paths[0]: got}
-        return [bytes(got[p]) for p in paths]
+        return self.root.read_many(keys)
 
     def attrs(self, node: str) -> dict[str, Any]:
         return dict(self.meta.get(f"{node}/.zattrs" if node else ".zattrs", {}))
@@ -354,13 +339,12 @@ class _RemoteV2Store(V2Store):
     only once all of it is written.
     """
 
-    def __init__(self, fs: Any, root: str) -> None:  # no folder or ZIP: the object store
-        self.path = Path(root)
+    def __init__(self, root: Location) -> None:  # no folder or ZIP: the object store
+        self.path = Path(root.name)
         self._zip = None
         self._written = set()
         self._metadata = {}
         self._chunks = {}
-        self._fs = fs
         self._root = root
         self._deferred: dict[str, bytes] = {}
         self._pending: dict[str, bytes] = {}
@@ -373,13 +357,13 @@ class _RemoteV2Store(V2Store):
         if key in _ROOT_KEYS:
             self._deferred[key] = data
             return
-        self._pending[join(self._root, key)] = data
+        self._pending[key] = data
         if len(self._pending) >= _PUT_BATCH:
             self._flush()
 
     def _flush(self) -> None:
         if self._pending:  # one concurrent request batch instead of a round trip per key
-            self._fs.pipe(self._pending)
+            self._root.write_many(self._pending)
             self._pending = {}
 
     def close(self, consolidate: bool = True) -> None:
@@ -388,32 +372,22 @@ class _RemoteV2Store(V2Store):
         if consolidate:
             for key in _ROOT_COMMIT:  # .zgroup last: the commit
                 if key in self._deferred:
-                    self._fs.pipe_file(join(self._root, key), self._deferred.pop(key))
+                    self._root.write_bytes(key, self._deferred.pop(key))
 
 
 @contextmanager
-def _final_store(output: str) -> Iterator[V2Store]:
+def _final_store(output: Location) -> Iterator[V2Store]:
     """The output store, committed atomically when the block finishes without error."""
-    as_zip = output.rstrip("/").endswith(".zip")
-    where = Location(output)
-    if not where.remote:
-        with (
-            atomic_path(where.local) as tmp,
-            V2Store(tmp, as_zip=as_zip) as store,
-        ):
+    as_zip = output.name.endswith(".zip")
+    # a local store is renamed into place; a ZIP on object storage is one object, which
+    # appears only when its upload completes
+    if as_zip or not output.remote:
+        with output.output() as tmp, V2Store(tmp, as_zip=as_zip) as store:
             yield store
         return
-    fs, root = filesystem(output)
-    if as_zip:  # one object: it appears only when the upload completes
-        with tempfile.TemporaryDirectory(prefix="maniwav-assemble-") as tmp_dir:
-            local = Path(tmp_dir) / Path(root).name
-            with V2Store(local, as_zip=True) as store:
-                yield store
-            fs.put_file(str(local), root)
-        return
-    # a replaced dataset stays readable until the new one is complete (remote.publishing)
-    with publishing(output, _ROOT_COMMIT) as (fs, target):
-        store = _RemoteV2Store(fs, target)
+    # a replaced dataset stays readable until the new one is complete (Location.publishing)
+    with output.publishing(_ROOT_COMMIT) as target:
+        store = _RemoteV2Store(target)
         try:
             yield store
         except BaseException:
@@ -427,16 +401,12 @@ def _commit_keys(format: str) -> tuple[str, ...]:
     return COMMIT_KEYS[format]
 
 
-def _output_exists(output: str, format: str = "umi-zarr") -> bool:
+def _output_exists(output: Location, format: str = "umi-zarr") -> bool:
     """A finished dataset is at ``output`` (on object storage a leftover without the
     commit keys is not one; locally outputs are renamed into place, so any path is)."""
-    where = Location(output)
-    if not where.remote:
-        return where.local.exists()
-    fs, root = filesystem(output)
-    if format == "umi-zarr" and root.endswith(".zip"):
-        return bool(fs.exists(root))
-    return has_dataset(fs, root, _commit_keys(format))
+    if not output.remote or (format == "umi-zarr" and output.name.endswith(".zip")):
+        return output.exists()
+    return output.exists(_commit_keys(format)[-1])  # the last key written: the commit
 
 
 def _concat_rows(
@@ -455,18 +425,17 @@ def _concat_rows(
     stream.close()
 
 
-def _finished_shards(plan: ExportPlan, shards: str) -> list[_Shard]:
+def _finished_shards(plan: ExportPlan, shards: Location) -> list[_Shard]:
     """The shards of ``plan``'s episode groups, in export order.
 
     Raises:
         ExportError: a shard is missing or its marker does not match its fingerprint.
     """
-    fs, root = filesystem(shards)
     opened: list[_Shard] = []
     for group, indices in shard_groups(plan):
-        if not _marker_ok(fs, join(root, group + MARKER_SUFFIX), group_fingerprint(plan, indices)):
+        if not _marker_ok(shards / (group + MARKER_SUFFIX), group_fingerprint(plan, indices)):
             raise ExportError(f"shard of episode {group} is missing or unfinished", shards)
-        opened.append(_Shard(fs, join(root, group + ".zarr")))
+        opened.append(_Shard(shards / (group + ".zarr")))
     return opened
 
 
@@ -475,7 +444,7 @@ def _copy_frame_chunks(
     name: str,
     opened: list[_Shard],
     frame_base: list[int],
-    shards: str,
+    shards: Location,
     progress: ProgressCallback,
 ) -> None:
     """Copy the encoded frames of array ``name``, one per chunk, from every shard to its
@@ -510,7 +479,7 @@ def _copy_frame_chunks(
 
 
 def assemble(
-    plan: ExportPlan, shards: str, output: str, progress: ProgressCallback = no_progress
+    plan: ExportPlan, shards: Location, output: Location, progress: ProgressCallback = no_progress
 ) -> None:
     """Concatenate the finished shards of ``plan`` into the umi-zarr store ``output``.
 
@@ -563,30 +532,8 @@ def assemble(
         progress(ProgressEvent("assemble", total, total))
 
 
-@contextmanager
-def _lerobot_folder(output: str) -> Iterator[Path]:
-    """A local folder to build the LeRobot dataset in, committed when the block finishes.
-
-    Local output: built under a temporary sibling name and renamed. URL output: built in a
-    temporary folder, then uploaded with ``meta/info.json`` last (through
-    :func:`maniwav_data.store.remote.publishing`, so a replaced dataset stays readable until the
-    new one is complete).
-    """
-    where = Location(output)
-    if not where.remote:
-        with atomic_path(where.local) as tmp:
-            yield tmp
-        return
-    keys = _commit_keys("lerobot")
-    with tempfile.TemporaryDirectory(prefix="maniwav-assemble-") as tmp_dir:
-        local = Path(tmp_dir) / "dataset"
-        yield local
-        with publishing(output, keys) as (fs, target):
-            put_tree(fs, local, target, keys)
-
-
 def assemble_lerobot(
-    plan: ExportPlan, shards: str, output: str, progress: ProgressCallback = no_progress
+    plan: ExportPlan, shards: Location, output: Location, progress: ProgressCallback = no_progress
 ) -> None:
     """Build the LeRobot dataset ``output`` from the finished shards of ``plan``.
 
@@ -600,22 +547,22 @@ def assemble_lerobot(
     """
     from .lerobot import LeRobotAssembler
 
-    fs, root = filesystem(shards)
     groups = shard_groups(plan)
     docs = []
     for group, indices in groups:
-        doc = _read_marker(fs, join(root, group + MARKER_SUFFIX), group_fingerprint(plan, indices))
+        doc = _read_marker(shards / (group + MARKER_SUFFIX), group_fingerprint(plan, indices))
         if doc is None or "image_stats" not in doc.get("lerobot", {}):
             raise ExportError(f"shard of episode {group} is missing or unfinished", shards)
         docs.append(doc)
     total, done = plan.n_frames, 0
     progress(ProgressEvent("assemble", 0, total))
-    with _lerobot_folder(output) as folder:
+    # built locally: renamed into place, or uploaded with meta/info.json last (a replaced
+    # dataset on object storage stays readable until the new one is complete)
+    with output.output(commit_keys=_commit_keys("lerobot")) as folder:
         assembler = LeRobotAssembler(plan, folder)
         try:
             for (group, indices), doc in zip(groups, docs, strict=True):
-                store = join(root, shard_store(group, plan.format))
-                with _local_shard(fs, store, remote=Location(shards).remote) as local:
+                with (shards / shard_store(group, plan.format)).as_local() as local:
                     assembler.add(indices, local, doc["lerobot"]["image_stats"])
                 done += sum(plan.episodes[i].n_frames for i in indices)
                 progress(ProgressEvent("assemble", done, total, item=group))
@@ -623,19 +570,6 @@ def assemble_lerobot(
         except BaseException:
             assembler.abort()
             raise
-
-
-@contextmanager
-def _local_shard(fs: Any, store: str, remote: bool) -> Iterator[Path]:
-    """The shard folder ``store`` as a local path (fetched into a temporary folder when
-    it is on object storage)."""
-    if not remote:
-        yield Path(store)
-        return
-    with tempfile.TemporaryDirectory(prefix="maniwav-shard-") as tmp:
-        local = Path(tmp) / "shard"
-        fs.get(store, str(local), recursive=True)
-        yield local
 
 
 def export_sharded(
@@ -712,27 +646,20 @@ def run_sharded(
     """:func:`export_sharded` on an opened workspace and one :class:`ExportRequest`."""
     t0 = time.perf_counter()
     format = request.format
-    # local: absolute, so the shards folder beside it is the same on every worker
-    out_loc = (
-        Location.of(request.out)
-        if request.out is not None
-        else ws.location / DEFAULT_OUTPUTS[format]
-    )
-    out_s = out_loc.url
+    out = sharded_output(ws, request)
     request = _worker_request(request)
     plan = _shard_plan(ws, request)
-    if not out_loc.remote:
-        check_replaceable(out_loc.local, request.force)
-    elif _output_exists(out_s, format) and not request.force:
-        raise ExportError("output already exists; pass --force to replace it", out_s)
-    shards = shards_location(out_s)
-    fs, root = filesystem(shards)
+    if not out.remote:
+        check_replaceable(out.local, request.force)
+    elif _output_exists(out, format) and not request.force:
+        raise ExportError("output already exists; pass --force to replace it", out)
+    shards = shards_location(out)
     groups = shard_groups(plan)
     prints = [group_fingerprint(plan, idx) for _, idx in groups]
     reused = [
         g
         for (g, _), fp in zip(groups, prints, strict=True)
-        if _marker_ok(fs, join(root, g + MARKER_SUFFIX), fp)
+        if _marker_ok(shards / (g + MARKER_SUFFIX), fp)
     ]
     tasks = [
         (g, (ws, request, k, shards, prints[k]))
@@ -747,15 +674,24 @@ def run_sharded(
         raise ExportError(
             f"{len(failed)} of {len(groups)} episode shard(s) failed (first: {failed[0][0]}: "
             f"{failed[0][1]}); finished shards are kept in {shards} and a re-run resumes",
-            out_s,
+            out,
         )
     if format == "lerobot":
-        assemble_lerobot(plan, shards, out_s, progress)
+        assemble_lerobot(plan, shards, out, progress)
     else:
-        assemble(plan, shards, out_s, progress)
-    if not keep_shards and fs.exists(root):
-        fs.rm(root, recursive=True)
-    return _sharded_summary(plan, out_s, shards, written, reused, time.perf_counter() - t0)
+        assemble(plan, shards, out, progress)
+    if not keep_shards and shards.exists():
+        shards.remove()
+    return _sharded_summary(plan, out, shards, written, reused, time.perf_counter() - t0)
+
+
+def sharded_output(ws: Workspace, request: ExportRequest) -> Location:
+    """The dataset a sharded export of ``request`` writes: ``request.out`` or the format's
+    default in the workspace (local: absolute, so the shards folder beside it is the same
+    on every worker)."""
+    if request.out is not None:
+        return Location.of(request.out)
+    return ws.location / DEFAULT_OUTPUTS[request.format]
 
 
 def _worker_request(request: ExportRequest) -> ExportRequest:
@@ -815,16 +751,16 @@ def _failure_line(err: BaseException | None) -> str:
 
 def _sharded_summary(
     plan: ExportPlan,
-    out_s: str,
-    shards: str,
+    out: Location,
+    shards: Location,
     written: list[str],
     reused: list[str],
     seconds: float,
 ) -> ShardedExportSummary:
     """What the sharded export of ``plan`` did."""
     return ShardedExportSummary(
-        output=out_s,
-        shards=shards,
+        output=out.url,
+        shards=shards.url,
         written=tuple(written),
         reused=tuple(reused),
         n_frames=plan.n_frames,

@@ -145,6 +145,22 @@ class Location:
         scheme, _, rest = self.url.partition("://")
         return Location(f"{scheme}://{rest.rsplit('/', 1)[0]}") if "/" in rest else self
 
+    def with_name(self, name: str) -> Location:
+        """The sibling ``name`` of this location (``OUT`` -> ``OUT.shards``)."""
+        if not self.remote:
+            return Location(Path(self.url).with_name(name))
+        return Location(f"{self.url.rsplit('/', 1)[0]}/{name}")
+
+    def resolved(self) -> Location:
+        """Symbolic links resolved here (a moved or linked file keyed by its real path);
+        a URL is itself."""
+        if self.remote:
+            return self
+        try:
+            return Location(Path(self.url).resolve())
+        except OSError:
+            return self
+
     def child(self, rel: str) -> Location:
         """``self / rel``: ``..`` and ``.`` are folded in a URL, kept in a local path."""
         if not self.remote:
@@ -283,6 +299,30 @@ class Location:
         except OSError as err:
             raise InputError(f"cannot write ({err})", self.child(rel)) from err
 
+    def read_many(self, rels: Sequence[str]) -> list[bytes]:
+        """The bytes of each of ``rels``, in order; object storage fetches them concurrently.
+
+        Raises:
+            FileNotFoundError: when one does not exist.
+        """
+        if not self.remote:
+            return [(Path(self.url) / rel).read_bytes() for rel in rels]
+        paths = [self._inner(rel) for rel in rels]
+        got = self.fs.cat(paths, on_error="raise") if paths else {}
+        if len(paths) == 1 and not isinstance(got, dict):
+            got = {paths[0]: got}
+        return [bytes(got[p]) for p in paths]
+
+    def write_many(self, files: dict[str, bytes]) -> None:
+        """Write each ``{rel: bytes}`` whole (see :meth:`write_bytes`); object storage
+        writes them in one concurrent batch instead of a round trip per file."""
+        if not self.remote:
+            for rel, data in files.items():
+                write_bytes_atomic(Path(self.url) / rel, data)
+            return
+        if files:
+            self.fs.pipe({self._inner(rel): data for rel, data in files.items()})
+
     def write(self, data: bytes) -> None:
         """Write this file whole (see :meth:`write_bytes`)."""
         self.write_bytes("", data)
@@ -292,14 +332,19 @@ class Location:
         self.write_bytes(rel, (json.dumps(document, indent=2) + "\n").encode())
 
     @contextmanager
-    def output(self, rel: str, commit_keys: Sequence[str] = ()) -> Iterator[Path]:
-        """A local path to build the file or folder ``rel`` in, committed on success.
+    def output(self, rel: str = "", commit_keys: Sequence[str] = ()) -> Iterator[Path]:
+        """A local path to build the file or folder ``rel`` (``""``: this one) in,
+        committed on success.
 
         Here: a temporary sibling renamed into place (:func:`maniwav_data.store.atomic.atomic_path`).
         On object storage: a local temporary, uploaded when the block ends without error
         (see :meth:`upload` for folders and ``commit_keys``); on an error nothing is
         uploaded.
         """
+        if not rel:
+            with self.parent.output(self.name, commit_keys) as built:
+                yield built
+            return
         if not self.remote:
             with atomic_path(Path(self.url) / rel) as tmp:
                 yield tmp
@@ -339,7 +384,35 @@ class Location:
         except OSError as err:  # no bucket, no permission, expired credentials...
             raise InputError(f"cannot write ({err})", self.child(rel)) from err
 
-    def remove(self, rel: str) -> None:
+    @contextmanager
+    def publishing(self, commit_keys: Sequence[str]) -> Iterator[Location]:
+        """Where to write a folder that is published here on object storage, its
+        ``commit_keys`` last: this prefix when no dataset is here yet, else a sibling
+        ``.replacing`` prefix, moved into place when the block ends without error (see
+        :func:`maniwav_data.store.remote.publishing`); the old one stays readable until then.
+
+        Raises:
+            ConfigError: a local location (a local folder is renamed into place instead:
+                :meth:`output`).
+        """
+        if not self.remote:
+            raise ConfigError("publishing is for object storage, not a local folder", self.url)
+        with publishing(self.url, commit_keys) as (fs, prefix):
+            yield Location(url_of(fs, prefix))
+
+    @contextmanager
+    def as_local(self) -> Iterator[Path]:
+        """The file or folder as a local path for the block: itself here; on object
+        storage a temporary copy, fetched first and removed after."""
+        if not self.remote:
+            yield Path(self.url)
+            return
+        with tempfile.TemporaryDirectory(prefix="maniwav-fetch-") as tmp:
+            local = Path(tmp) / (self.name or "fetched")
+            self.fs.get(self._inner(""), str(local), recursive=True)
+            yield local
+
+    def remove(self, rel: str = "") -> None:
         """Delete the file or folder ``rel`` if it exists."""
         if not self.remote:
             target = Path(self.url) / rel

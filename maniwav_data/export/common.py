@@ -179,8 +179,8 @@ class ExportPlan:
         workspace: the source workspace.
         format: one of :data:`FORMATS`.
         output: where the writer writes (a local path).
-        destination: the URL the finished ``output`` is uploaded to, for an output on
-            object storage (``output`` is then a local temporary of the same name).
+        destination: for an output on object storage, where the finished ``output`` is
+            uploaded (``output`` is then a local temporary of the same name).
         episodes: in export order; variants directly follow their original.
         offset_s: the audio-video offset applied (audio for frame k read at t_k + offset).
         offset_source: ``"given"``, a calibration file path, or ``"none"``.
@@ -211,7 +211,7 @@ class ExportPlan:
     has_poses: bool
     warnings: tuple[str, ...]
     options: ExportConfig
-    destination: str | None = None
+    destination: Location | None = None
     has_gripper_width: bool = False
     calibration_cameras: tuple[dict[str, Any], ...] | None = None
     calibration_match: dict[str, str] = field(default_factory=dict)
@@ -424,9 +424,8 @@ def _variant_reader(ws: Workspace, variant: Any) -> AudioReader:
 
 def resolve_output(
     ws: Workspace, fmt: str, out: str | Path | Location | None, force: bool
-) -> Path | str:
-    """The output: ``out`` or the format's default inside the workspace (a path, or a URL
-    when either is on object storage).
+) -> Location:
+    """The output: ``out`` or the format's default inside the workspace.
 
     Raises:
         ExportError: when it exists and ``force`` is not set, or it is not an earlier
@@ -440,7 +439,7 @@ def resolve_output(
             raise ExportError("output already exists; pass --force to replace it", target)
     else:
         check_replaceable(target.local, force)
-    return target.path
+    return target
 
 
 def _calibration_match(
@@ -521,7 +520,7 @@ def build_plan(workspace: Workspace | Location | str | Path, request: ExportRequ
     chosen, excluded, selection = _selected_episodes(ws, request.episodes)
     target = resolve_output(ws, request.format, request.out, request.force)
     # an output on object storage is written locally and uploaded when complete
-    output = Path(parent_and_name(target)[1]) if isinstance(target, str) else target
+    output = Path(target.name) if target.remote else target.local
     applied = resolve_offset(request.latency, ws.location)
     poses = ws.poses()
     variants = _augmented_variants(ws) if request.include_augmented else {}
@@ -548,7 +547,7 @@ def build_plan(workspace: Workspace | Location | str | Path, request: ExportRequ
         workspace=ws,
         format=request.format,
         output=output,
-        destination=target if isinstance(target, str) else None,
+        destination=target if target.remote else None,
         episodes=tuple(planned),
         offset_s=applied.offset_s,
         offset_source=applied.source,

@@ -17,7 +17,8 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from maniwav_data.errors import ExportError
+from maniwav_data.errors import ExportError, InputError
+from maniwav_data.store.location import Location
 
 from .zarr_v2 import CHUNK_TABLE
 
@@ -108,20 +109,17 @@ def read_export_info(target: Path) -> dict[str, Any] | None:
     return _folder_info(target) if target.is_dir() else None
 
 
-def remote_export_info(url: str, fmt: str) -> dict[str, Any] | None:
+def remote_export_info(where: Location, fmt: str) -> dict[str, Any] | None:
     """The export info of a finished export on object storage (``export_info.json``, or
     the zarr root attributes of a umi-zarr folder store), or None."""
-    from maniwav_data.store.remote import filesystem, join
-
     try:
-        fs, root = filesystem(url)
         if fmt == "umi-zarr":
-            if root.endswith(".zip"):
+            if where.name.endswith(".zip"):
                 return None  # a ZIP store is read whole; its record is the plan's
-            doc = _json_of(fs.cat_file(join(root, ZARR_ATTRS)))
+            doc = _json_of(where.read_bytes(ZARR_ATTRS))
             return _ours(doc.get(ZARR_ATTR) if isinstance(doc, dict) else None)
-        return _ours(_json_of(fs.cat_file(join(root, EXPORT_INFO_FILE))))
-    except (OSError, ValueError):
+        return _ours(_json_of(where.read_bytes(EXPORT_INFO_FILE)))
+    except (OSError, ValueError, InputError):
         return None
 
 
@@ -154,20 +152,15 @@ def foreign_reason(target: Path) -> str | None:
     return None
 
 
-def check_replaceable(target: Path | str, force: bool) -> None:
-    """Refuse an output that exists unless ``force`` is set and it is an earlier export.
-
-    A URL (object storage) is checked by its writer: it is replaced only where the
-    format's commit keys are, the files an export writes last.
+def check_replaceable(target: Path, force: bool) -> None:
+    """Refuse a local output that exists unless ``force`` is set and it is an earlier
+    export. (An output on object storage is checked by its writer: it is replaced only
+    where the format's commit keys are, the files an export writes last.)
 
     Raises:
         ExportError: naming ``target``: it exists and ``force`` is not set, or it is not
             something a maniwav export wrote (the message says what it is).
     """
-    if isinstance(target, str):
-        if "://" in target and not target.startswith("file://"):
-            return
-        target = Path(target.removeprefix("file://"))
     if not (target.exists() or target.is_symlink()):
         return
     reason = foreign_reason(target)

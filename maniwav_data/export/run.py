@@ -20,7 +20,7 @@ from maniwav_data.config.export import FORMATS, SHARDED_FORMATS, ExportConfig
 from maniwav_data.errors import ConfigError
 from maniwav_data.execution.executor import Executor, ExecutorConfig
 from maniwav_data.progress import ProgressCallback, no_progress
-from maniwav_data.store.location import Location, parent_and_name
+from maniwav_data.store.location import Location
 from maniwav_data.store.workspace import Workspace
 
 from .common import COMMIT_KEYS, ExportPlan, ExportRequest, build_plan, export_info
@@ -124,9 +124,10 @@ def export_workspace(
         WorkspaceError, ExportError, MediaError, SchemaError: with the path.
     """
     t0 = time.perf_counter()
+    where = Location.of(out) if out is not None else None
     request = ExportRequest(
         format=format,
-        out=out,
+        out=where,
         episodes=tuple(episodes) if episodes else None,
         latency=latency,
         include_augmented=include_augmented,
@@ -138,19 +139,21 @@ def export_workspace(
     # a URL output of a sharded format is written shard by shard (resumable); other
     # formats, and the default output of a workspace on object storage, are written here
     # and uploaded when complete
-    remote_out = out is not None and Location.of(out).remote
+    remote_out = where is not None and where.remote
     sharded = executor is not None or workers is not None
     if sharded or (remote_out and format in SHARDED_FORMATS):
         _check_shardable(format, executor)
     request.check()  # bad options are reported before the workspace is looked at
     ws = Workspace.of(workspace)
     if sharded or (remote_out and format in SHARDED_FORMATS):
-        summary = _export_sharded(ws, request, progress, executor, workers)
-        return _record_export(ws, summary, None)
+        summary, written = _export_sharded(ws, request, progress, executor, workers)
+        return _record_export(ws, summary, written, None)
     plan = build_plan(ws, request)
     _write(plan, _writer(format), progress)
     summary = _summary(plan, time.perf_counter() - t0)
-    return _record_export(ws, summary, export_info(plan) if plan.destination else None)
+    if plan.destination is None:
+        return _record_export(ws, summary, Location(plan.output), None)
+    return _record_export(ws, summary, plan.destination, export_info(plan))
 
 
 Writer = Callable[[ExportPlan, ProgressCallback], Any]
@@ -182,8 +185,7 @@ def _write(plan: ExportPlan, writer: Writer, progress: ProgressCallback) -> None
     if plan.destination is None:
         writer(plan, progress)
         return
-    folder, name = parent_and_name(plan.destination)
-    with folder.output(name, commit_keys=COMMIT_KEYS[plan.format]) as tmp:
+    with plan.destination.output(commit_keys=COMMIT_KEYS[plan.format]) as tmp:
         writer(dataclasses.replace(plan, output=tmp), progress)
 
 
@@ -191,7 +193,7 @@ def _summary(plan: ExportPlan, seconds: float) -> ExportSummary:
     """What a one-process export of ``plan`` wrote."""
     return ExportSummary(
         format=plan.format,
-        output=plan.destination or plan.output,
+        output=plan.destination.path if plan.destination else plan.output,
         episodes=tuple(e.export_id for e in plan.episodes),
         n_frames=plan.n_frames,
         n_audio_samples=plan.n_audio_samples,
@@ -204,19 +206,18 @@ def _summary(plan: ExportPlan, seconds: float) -> ExportSummary:
 
 
 def _record_export(
-    ws: Workspace, summary: ExportSummary, info: dict[str, Any] | None
+    ws: Workspace, summary: ExportSummary, output: Location, info: dict[str, Any] | None
 ) -> ExportSummary:
-    """Record the finished export in the workspace (:mod:`~maniwav_data.store.export_records`);
-    a record that cannot be written is a warning, the export is complete."""
+    """Record the export finished at ``output`` in the workspace
+    (:mod:`~maniwav_data.store.export_records`), with its export ``info`` (None: read from
+    the output); a record that cannot be written is a warning, the export is complete."""
     from maniwav_data.store.export_records import record_quietly
 
-    output = summary.output
-    if isinstance(output, Path):
-        output = output.absolute()
-        info = read_export_info(output)
+    if not output.remote:
+        info = read_export_info(output.local)
     elif info is None:
-        info = remote_export_info(str(output), summary.format)
-    problem = record_quietly(ws.location, str(output), info)
+        info = remote_export_info(output, summary.format)
+    problem = record_quietly(ws.location, output.url, info)
     if problem is None:
         return summary
     return dataclasses.replace(summary, warnings=(*summary.warnings, problem))
@@ -242,14 +243,15 @@ def _export_sharded(
     progress: ProgressCallback,
     executor: ExecutorConfig | Executor | None,
     workers: int | None,
-) -> ExportSummary:
-    from .sharded import run_sharded
+) -> tuple[ExportSummary, Location]:
+    """The sharded export's summary, and the dataset it wrote."""
+    from .sharded import run_sharded, sharded_output
 
+    output = sharded_output(ws, request)
     sharded = run_sharded(ws, request, executor=executor, workers=workers, progress=progress)
-    output = Location(sharded.output).path
-    return ExportSummary(
+    summary = ExportSummary(
         format=request.format,
-        output=output,
+        output=output.path,
         episodes=sharded.episodes,
         n_frames=sharded.n_frames,
         n_audio_samples=sharded.n_audio_samples,
@@ -261,3 +263,4 @@ def _export_sharded(
         shards_written=sharded.written,
         shards_reused=sharded.reused,
     )
+    return summary, output

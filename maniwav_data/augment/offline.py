@@ -46,7 +46,6 @@ from maniwav_data.store.augmented import AUGMENT_DIR, FORMAT_VERSION, RUN_FILE
 from maniwav_data.store.checked import WRITE_ALL_CHUNKS, bind_chunks, checksummed
 from maniwav_data.store.episodes import Episode, select
 from maniwav_data.store.location import Location
-from maniwav_data.store.remote import publishing, url_of
 from maniwav_data.store.workspace import Recording, Workspace
 from maniwav_data.version import __version__
 
@@ -212,7 +211,7 @@ def _dataset_rms(ws: Workspace, episodes: list[Episode], channels: tuple[int, ..
 def _staging(loc: Location) -> Iterator[Location]:
     """Where this run builds ``augment/``: a local workspace's temporary sibling, renamed
     into place when complete. On object storage (no rename) ``augment/`` is published with
-    :func:`maniwav_data.store.remote.publishing`: written in place when there is no run yet,
+    :meth:`Location.publishing`: written in place when there is no run yet,
     else under ``augment.replacing/`` while the old run stays readable, and moved into
     place with ``augment.json`` (what readers start from) last once the block ends."""
     # the one Location made here: of the output being built, never of the workspace
@@ -221,8 +220,8 @@ def _staging(loc: Location) -> Iterator[Location]:
             (tmp / EPISODES_DIR).mkdir(parents=True)
             yield Location(tmp)
         return
-    with publishing(str(loc.child(AUGMENT_DIR)), (RUN_FILE,)) as (fs, prefix):
-        yield Location(url_of(fs, prefix))
+    with (loc / AUGMENT_DIR).publishing((RUN_FILE,)) as target:
+        yield target
 
 
 def augment_workspace(

@@ -474,10 +474,11 @@ def _relinked_root(
     """The new root of the session of moved recording ``prev`` when its old root is gone,
     else None (the session keeps its root)."""
     session = next((s for s in sessions if s["session_id"] == prev["session_id"]), None)
-    if session is None or _exists_root(session["root"]):
+    if session is None or _exists_root(Location(session["root"])):
         return None
-    discovered = _discovered_root(discovery, discovered_session_id)
-    return str(_moved_root(session["root"], prev["sources"][0]["path"], new_path, discovered))
+    discovered = Location.of(_discovered_root(discovery, discovered_session_id))
+    old_root, old_path = Location(session["root"]), Location(prev["sources"][0]["path"])
+    return str(_moved_root(old_root, old_path, Location(new_path), discovered).path)
 
 
 def _run_plan(
@@ -629,23 +630,25 @@ def _discovered_root(discovery: Discovery, session_id: str) -> Path | str:
     return next(s.root for s in discovery.sessions if s.session_id == session_id)
 
 
-def _moved_root(old_root: str, old_path: str, new_path: str, discovered: Path | str) -> Path | str:
+def _moved_root(
+    old_root: Location, old_path: Location, new_path: Location, discovered: Location
+) -> Location:
     """Where a session's folder went: its old root moved as its first recording's file
     did (``card/100GOPRO`` -> ``backup/100GOPRO`` when ``card/100GOPRO/GX01.MP4`` is now
     ``backup/100GOPRO/GX01.MP4``), else the folder the moved copy was found in."""
-    if Location(old_root).remote or Location(new_path).remote:
+    if old_root.remote or old_path.remote or new_path.remote:
         return discovered
     try:
-        rel = Path(old_path).relative_to(old_root)
+        rel = old_path.local.relative_to(old_root.local)
     except ValueError:
         return discovered
-    new = Path(new_path)
+    new = new_path.local
     if new.parts[-len(rel.parts) :] != rel.parts:
         return discovered
-    return Path(*new.parts[: -len(rel.parts)])
+    return Location(Path(*new.parts[: -len(rel.parts)]))
 
 
-def _exists_root(root: str) -> bool:
-    if Location(root).remote:
+def _exists_root(root: Location) -> bool:
+    if root.remote:
         return True  # a prefix on object storage: re-linked only locally
-    return Path(root).exists()
+    return root.exists()

@@ -64,7 +64,7 @@ def main() -> None:
         ws = build_workspace(root, args.recordings, args.duration_s)
         t0 = time.perf_counter()
         fmt = args.format
-        ref = export_workspace(ws, fmt, root / "ref.out", options=options)
+        ref = export_workspace(ws, fmt, root / "ref.out", config=options)
         one_process_s = time.perf_counter() - t0
         frames = ref.n_frames
         print(
@@ -91,7 +91,7 @@ def main() -> None:
                 summary = export_sharded(
                     ws,
                     root / f"dask{n_workers}.out",
-                    options=options,
+                    config=options,
                     executor=DaskExecutor(client=client),
                     format=fmt,
                 )

@@ -167,7 +167,7 @@ def _decode_scale(root: Path, options: ExportConfig) -> int:
 
 
 def _export(root: Path, fmt: str, out: Path, options: ExportConfig) -> int:
-    return export_workspace(root, fmt, out, force=True, options=options).n_frames
+    return export_workspace(root, fmt, out, force=True, config=options).n_frames
 
 
 def _psnr_db(a: list[np.ndarray], b: list[np.ndarray]) -> tuple[float, float]:
@@ -583,7 +583,7 @@ def _memory(args: argparse.Namespace, work: Path) -> None:
                 "from maniwav_data.export import ExportConfig, export_workspace\n"
                 f"options = ExportConfig(decode_pieces={args.decode_pieces!r})\n"
                 f"s = export_workspace({str(ws_root)!r}, {fmt!r}, {str(out)!r}, force=True, "
-                "options=options)\n"
+                "config=options)\n"
                 "RESULT = {'frames': s.n_frames}\n"
             )
             seconds, peak, result = run_child(code)

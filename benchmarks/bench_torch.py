@@ -434,7 +434,7 @@ def default_export(camera_codec: str) -> Path:
         latency=spec.latency_s,
         require_poses=True,
         force=True,
-        options=ExportConfig(umi_zarr=UmiZarrConfig(camera_codec=camera_codec)),
+        config=ExportConfig(umi_zarr=UmiZarrConfig(camera_codec=camera_codec)),
     )
     return path
 

@@ -132,7 +132,7 @@ def export_command(
             require_poses=require_poses,
             progress=progress,
             force=force,
-            options=config,
+            config=config,
             executor=run_on,
             workers=workers or None,
             allow_other_camera=allow_other_camera,

@@ -76,7 +76,7 @@ def reference(workspace: Path, tmp_path_factory: pytest.TempPathFactory) -> Path
     """The one-process export through the library, which every CLI export must equal."""
     out = tmp_path_factory.mktemp("ref") / "dataset.zarr"
     export_workspace(
-        workspace, "umi-zarr", out, latency=0.0, options=ExportConfig(image_size=IMAGE_SIZE)
+        workspace, "umi-zarr", out, latency=0.0, config=ExportConfig(image_size=IMAGE_SIZE)
     )
     return out
 
@@ -172,7 +172,7 @@ def test_cli_lerobot_export_on_a_dask_scheduler_equals_the_local_export(
 ) -> None:
     reference = tmp_path / "reference"
     export_workspace(
-        workspace, "lerobot", reference, latency=0.0, options=ExportConfig(image_size=IMAGE_SIZE)
+        workspace, "lerobot", reference, latency=0.0, config=ExportConfig(image_size=IMAGE_SIZE)
     )
     out = tmp_path / "lerobot"
     args = [*_export_args(workspace, str(out)), "--executor", "dask", "--scheduler", env["address"]]
@@ -422,7 +422,7 @@ def test_everything_on_the_cluster_and_object_storage_equals_a_local_run(
         "umi-zarr",
         want,
         latency=0.0,
-        options=ExportConfig(image_size=IMAGE_SIZE),
+        config=ExportConfig(image_size=IMAGE_SIZE),
     )
     # inputs hashes the recordings' source fingerprints, an object's with its ETag
     volatile = (

@@ -28,6 +28,7 @@ from maniwav_data.export.sharded import export_sharded, shards_location
 from maniwav_data.ingestion.run import ingest
 from maniwav_data.progress import ProgressEvent
 from maniwav_data.store.episodes import write_episodes
+from maniwav_data.store.location import Location
 from maniwav_data.store.workspace import Workspace
 from maniwav_data.synth import RecordingSpec, write_recording
 from maniwav_data.synth.episodes import frame_range_episodes
@@ -63,7 +64,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def reference(workspace: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The one-process export every sharded export must equal."""
     out = tmp_path_factory.mktemp("ref") / "dataset.zarr"
-    export_workspace(workspace, "umi-zarr", out, options=OPTIONS)
+    export_workspace(workspace, "umi-zarr", out, config=OPTIONS)
     return out
 
 
@@ -100,7 +101,7 @@ def test_sharded_export_on_dask_equals_local_export(env, workspace, reference, t
     summary = export_sharded(
         workspace,
         out,
-        options=OPTIONS,
+        config=OPTIONS,
         executor=DaskExecutor(client=env["client"]),
         progress=events.append,
     )
@@ -109,7 +110,7 @@ def test_sharded_export_on_dask_equals_local_export(env, workspace, reference, t
     )
     assert summary.reused == ()
     assert_same_export(reference, str(out))
-    assert not Path(shards_location(out)).exists()  # removed after success
+    assert not shards_location(Location(out)).exists()  # removed after success
     shard_events = [e for e in events if e.stage == "export" and e.item]
     assert len(shard_events) == 4 and shard_events[-1].done == shard_events[-1].total
     assert all(e.message is None for e in events)
@@ -126,7 +127,7 @@ def test_killed_worker_is_retried_and_the_export_is_identical(env, workspace, re
     run = run_killing_a_worker(
         env["client"],
         tmp_path,
-        lambda executor: export_sharded(workspace, out, options=OPTIONS, executor=executor),
+        lambda executor: export_sharded(workspace, out, config=OPTIONS, executor=executor),
     )
     assert len(run.result.written) == 4
     assert_same_export(reference, str(out))
@@ -140,17 +141,17 @@ def test_failed_shard_leaves_no_dataset_and_rerun_resumes(env, workspace, refere
         workspace,
         out,
         lambda executor, progress: export_sharded(
-            workspace, out, options=OPTIONS, executor=executor, progress=progress
+            workspace, out, config=OPTIONS, executor=executor, progress=progress
         ),
     )
     assert all("\n" not in e.message for e in failed.errors)
 
-    summary = export_sharded(workspace, out, options=OPTIONS, executor=failed.executor)
+    summary = export_sharded(workspace, out, config=OPTIONS, executor=failed.executor)
     assert sorted(summary.reused) == failed.kept
     assert sorted(summary.written) == [f"{failed.victim}-e00{j}" for j in (0, 1)]
     assert_same_export(reference, str(out))
     with pytest.raises(ExportError, match="already exists"):
-        export_sharded(workspace, out, options=OPTIONS, executor=failed.executor)
+        export_sharded(workspace, out, config=OPTIONS, executor=failed.executor)
 
 
 @pytest.mark.parametrize("name", ["dataset.zarr", "dataset.zarr.zip"])
@@ -163,10 +164,10 @@ def test_export_to_s3_reads_back_identically(env, workspace, reference, tmp_path
     fs.mkdir(bucket)
     url = f"s3://{bucket}/exports/{name}"
     summary = export_sharded(
-        workspace, url, options=OPTIONS, executor=DaskExecutor(client=env["client"])
+        workspace, url, config=OPTIONS, executor=DaskExecutor(client=env["client"])
     )
     assert summary.output == url and len(summary.written) == 4
-    assert not fs.exists(shards_location(url).removeprefix("s3://"))
+    assert not fs.exists(shards_location(Location(url)).url.removeprefix("s3://"))
     if name.endswith(".zip"):
         local = tmp_path / name
         fs.get_file(url, str(local))

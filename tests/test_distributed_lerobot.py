@@ -34,6 +34,7 @@ from maniwav_data.ingestion.run import ingest
 from maniwav_data.progress import ProgressEvent
 from maniwav_data.store import remote
 from maniwav_data.store.episodes import write_episodes
+from maniwav_data.store.location import Location
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
 from maniwav_data.synth import RecordingSpec, read_frame_index, write_recording
@@ -77,7 +78,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory, fixtures_dir: Path) -> P
 
 
 def _export(ws: Path, out: Any, **kw: Any) -> Any:
-    return export_workspace(ws, "lerobot", out, include_augmented=True, options=OPTIONS, **kw)
+    return export_workspace(ws, "lerobot", out, include_augmented=True, config=OPTIONS, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -155,7 +156,7 @@ def test_sharded_lerobot_on_dask_equals_the_one_process_export(env, workspace, r
     assert len(originals) == 4 and sorted(summary.shards_written or ()) == originals
     assert summary.shards_reused == ()
     assert_same_dataset(reference, out)
-    assert not Path(shards_location(out)).exists()  # removed after success
+    assert not shards_location(Location(out)).exists()  # removed after success
     shard_events = [e for e in events if e.stage == "export" and e.item]
     assert len(shard_events) == 4 and shard_events[-1].done == shard_events[-1].total
     assert [e for e in events if e.stage == "assemble"][-1].done == summary.n_frames
@@ -212,8 +213,8 @@ def test_one_process_formats_to_s3_are_uploaded_when_complete(env, workspace, tm
     for fmt in ("mcap", "parquet"):
         url = f"s3://one-process-out/{fmt}"
         local = tmp_path / f"local-{fmt}"
-        got = export_workspace(workspace, fmt, url, latency=0.0, options=OPTIONS)
-        export_workspace(workspace, fmt, local, latency=0.0, options=OPTIONS)
+        got = export_workspace(workspace, fmt, url, latency=0.0, config=OPTIONS)
+        export_workspace(workspace, fmt, local, latency=0.0, config=OPTIONS)
         assert got.output == url and got.shards_written is None
         fetched = _get(fs, url, tmp_path / f"s3-{fmt}")
         names = sorted(p.relative_to(local) for p in local.rglob("*") if p.is_file())
@@ -225,7 +226,7 @@ def test_one_process_formats_to_s3_are_uploaded_when_complete(env, workspace, tm
             elif name.suffix == ".mcap":
                 assert _messages(local / name) == _messages(fetched / name), name
         with pytest.raises(ExportError, match="already exists"):
-            export_workspace(workspace, fmt, url, latency=0.0, options=OPTIONS)
+            export_workspace(workspace, fmt, url, latency=0.0, config=OPTIONS)
 
 
 def _messages(path: Path) -> list[tuple[str, int, bytes]]:
@@ -265,7 +266,7 @@ def test_lerobot_to_s3_and_a_forced_replace_keeps_the_old_dataset_until_the_new_
 
     # a smaller dataset replaces it: while the new one is written the old one is intact
     smaller = tmp_path / "smaller"
-    export_workspace(workspace, "lerobot", smaller, episodes=["0"], options=OPTIONS)
+    export_workspace(workspace, "lerobot", smaller, episodes=["0"], config=OPTIONS)
     seen: list[str] = []
     swap = remote._swap
 
@@ -278,8 +279,8 @@ def test_lerobot_to_s3_and_a_forced_replace_keeps_the_old_dataset_until_the_new_
 
     monkeypatch.setattr(remote, "_swap", checked_swap)
     with pytest.raises(ExportError, match="already exists"):
-        export_workspace(workspace, "lerobot", url, episodes=["0"], options=OPTIONS)
-    export_workspace(workspace, "lerobot", url, episodes=["0"], options=OPTIONS, force=True)
+        export_workspace(workspace, "lerobot", url, episodes=["0"], config=OPTIONS)
+    export_workspace(workspace, "lerobot", url, episodes=["0"], config=OPTIONS, force=True)
     assert seen
     assert_same_dataset(smaller, _get(fs, url, tmp_path / "second"))  # no stale keys either
     assert not fs.exists("lerobot-out/datasets/run1.replacing")
@@ -294,13 +295,13 @@ def test_umi_zarr_forced_replace_on_s3_keeps_the_old_store_until_the_new_is_comp
     fs.mkdir("zarr-out")
     url = "s3://zarr-out/run.zarr"
     options = ExportConfig(image_size=32)
-    export_workspace(workspace, "umi-zarr", url, options=options, workers=1)
+    export_workspace(workspace, "umi-zarr", url, config=options, workers=1)
     old = {
         k: fs.cat_file(f"zarr-out/run.zarr/{k}")
         for k in remote.prefix_keys(fs, url.removeprefix("s3://"))
     }
     smaller = tmp_path / "smaller.zarr"
-    export_workspace(workspace, "umi-zarr", smaller, episodes=["1"], options=options)
+    export_workspace(workspace, "umi-zarr", smaller, episodes=["1"], config=options)
     swap = remote._swap
     seen: list[str] = []
 
@@ -312,7 +313,7 @@ def test_umi_zarr_forced_replace_on_s3_keeps_the_old_store_until_the_new_is_comp
 
     monkeypatch.setattr(remote, "_swap", checked_swap)
     export_workspace(
-        workspace, "umi-zarr", url, episodes=["1"], options=options, force=True, workers=1
+        workspace, "umi-zarr", url, episodes=["1"], config=options, force=True, workers=1
     )
     assert seen
     assert_zarr_equal(str(smaller), url, ("maniwav_export.created_utc",))

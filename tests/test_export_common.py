@@ -137,7 +137,7 @@ def test_plan_errors_name_the_problem(gen: Generated, tmp_path: Path):
         export_workspace(tmp_path / "nowhere", "hdf5")
     with pytest.raises(ConfigError, match="samples_per_block"):
         export_workspace(
-            tmp_path / "nowhere", "umi-zarr", workers=2, options=ExportConfig(samples_per_block=0)
+            tmp_path / "nowhere", "umi-zarr", workers=2, config=ExportConfig(samples_per_block=0)
         )
 
 
@@ -168,6 +168,7 @@ def test_a_shard_task_refuses_a_workspace_re_ingested_since_the_export_began(
     from maniwav_data.export import ExportRequest
     from maniwav_data.export.common import shard_groups
     from maniwav_data.export.sharded import _shard_plan, export_shard, group_fingerprint
+    from maniwav_data.store.location import Location
 
     root = tmp_path / "ws"
     shutil.copytree(gen.root, root)
@@ -178,7 +179,7 @@ def test_a_shard_task_refuses_a_workspace_re_ingested_since_the_export_began(
     printed = group_fingerprint(plan, indices)
     Workspace.write_manifest(root, {**ws.manifest, "updated_utc": "2027-01-01T00:00:00+00:00"})
     with pytest.raises(ExportError, match="re-ingested while exporting"):
-        export_shard(ws, request, 0, str(tmp_path / "out.zarr.shards"), printed)
+        export_shard(ws, request, 0, Location(tmp_path / "out.zarr.shards"), printed)
     assert not (tmp_path / "out.zarr.shards").exists()
 
 

@@ -276,7 +276,7 @@ def test_audio_features_can_be_declared_for_lerobots_audio_branch(gen: Generated
         "lerobot",
         out,
         episodes=["1"],
-        options=ExportConfig(lerobot=LeRobotConfig(audio_in_features=True)),
+        config=ExportConfig(lerobot=LeRobotConfig(audio_in_features=True)),
     )
     info = json.loads((out / "meta/info.json").read_text())
     audio = {k: f for k, f in info["features"].items() if f["dtype"] == "audio"}

@@ -201,7 +201,7 @@ def test_h264_video_is_annex_b_without_b_frames_and_decodes(gen: Generated, tmp_
         out,
         episodes=[gen.episodes[0].episode_id],
         latency=LATENCY_S,
-        options=ExportConfig(mcap=McapConfig(video="h264")),
+        config=ExportConfig(mcap=McapConfig(video="h264")),
     )
     path = out / f"{gen.episodes[0].episode_id}.mcap"  # a folder: one file per episode
     assert _doctor(path)["errors"] == 0
@@ -280,7 +280,7 @@ def test_telemetry_is_under_gpmf_with_the_cameras_units_or_none(fixtures_dir: Pa
     split_workspace(tmp_path / "ws", "file")
     out = tmp_path / "hero7.mcap"
     export_workspace(
-        tmp_path / "ws", "mcap", out, options=ExportConfig(mcap=McapConfig(image_height=64))
+        tmp_path / "ws", "mcap", out, config=ExportConfig(mcap=McapConfig(image_height=64))
     )
     by_topic, *_ = _read(out)
     telemetry = {t for t in by_topic if not t.startswith(("/camera", "/audio", "/episode"))}

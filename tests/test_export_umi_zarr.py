@@ -43,7 +43,7 @@ UMI_KEYS = {"imagecodecs_jpeg": UMI_JPEG_KEYS, "imagecodecs_jpegxl": UMI_JPEGXL_
 def exported(request: pytest.FixtureRequest, gen: Generated) -> tuple[Path, zarr.Group]:
     out = gen.root.parent / request.param
     options = ExportConfig(umi_zarr=UmiZarrConfig(camera_codec=CODEC_OF[request.param]))
-    summary = export_workspace(gen.root, "umi-zarr", out, latency=LATENCY_S, options=options)
+    summary = export_workspace(gen.root, "umi-zarr", out, latency=LATENCY_S, config=options)
     assert summary.output == out and summary.warnings == ()
     store = zarr.storage.ZipStore(out, mode="r") if out.name.endswith(".zip") else out
     return out, zarr.open_group(store, mode="r")
@@ -259,7 +259,7 @@ def test_without_poses_the_export_says_so_and_writes_no_robot_arrays(tmp_path: P
     gen = make_workspace(tmp_path, frames=((10, 40),), with_poses=False)
     out = tmp_path / "nopose.zarr"
     summary = export_workspace(
-        gen.root, "umi-zarr", out, latency=0.0, options=ExportConfig(samples_per_block=1024)
+        gen.root, "umi-zarr", out, latency=0.0, config=ExportConfig(samples_per_block=1024)
     )
     assert not summary.has_poses
     assert any("no poses" in w for w in summary.warnings)

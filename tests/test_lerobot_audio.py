@@ -47,7 +47,7 @@ def exports(tmp_path_factory) -> tuple[Path, Path]:
         "lerobot",
         lerobot,
         latency=spec.latency_s,
-        options=ExportConfig(lerobot=LeRobotConfig(audio_blocks=True)),
+        config=ExportConfig(lerobot=LeRobotConfig(audio_blocks=True)),
     )
     return zarr, lerobot
 
@@ -99,7 +99,7 @@ def test_the_sharded_export_writes_the_same_files(exports: tuple[Path, Path]) ->
         "lerobot",
         sharded,
         latency=0.06,
-        options=ExportConfig(lerobot=LeRobotConfig(audio_blocks=True)),
+        config=ExportConfig(lerobot=LeRobotConfig(audio_blocks=True)),
         workers=2,
     )
     for rel in ("data/chunk-000/file-000.parquet", "meta/info.json", "meta/stats.json"):

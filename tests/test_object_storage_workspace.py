@@ -82,8 +82,8 @@ def pipeline(tmp_path_factory: pytest.TempPathFactory) -> Any:
         calibrate_latency(local, workers=1)
         split_workspace(local, "umi-plan")
         augment_workspace(local, augment, workers=1)
-        export_workspace(local, "umi-zarr", include_augmented=True, latency=None, options=options)
-        export_workspace(local, "lerobot", options=options)
+        export_workspace(local, "umi-zarr", include_augmented=True, latency=None, config=options)
+        export_workspace(local, "lerobot", config=options)
         build_report(local, None, ReportConfig(format="json"), workers=1)
 
         mp.chdir(cwd)
@@ -308,7 +308,7 @@ def test_paths_given_on_object_storage_are_read_from_it_or_refused_in_one_line(
 
     # an MCAP export names the calibration it used, read from the bucket
     out = tmp_path / "mcap"
-    export_workspace(URL, "mcap", out, options=ExportConfig(mcap=McapConfig(image_height=48)))
+    export_workspace(URL, "mcap", out, config=ExportConfig(mcap=McapConfig(image_height=48)))
     from mcap.reader import make_reader
 
     (first,) = sorted(out.glob("*.mcap"))[:1]

@@ -94,7 +94,7 @@ def _mcap_messages(path: Path) -> list[tuple[str, int, bytes]]:
 
 def _export_umi(ws_root: Path, out: Path) -> Path:
     export_workspace(
-        ws_root, "umi-zarr", out, latency=0.0, options=ExportConfig(image_size=IMAGE_SIZE)
+        ws_root, "umi-zarr", out, latency=0.0, config=ExportConfig(image_size=IMAGE_SIZE)
     )
     return out
 
@@ -151,8 +151,8 @@ def test_split_exports_and_cache_reuse_equal_the_local_pipeline(s3: Any, tmp_pat
         for fmt in ("parquet", "mcap", "lerobot"):
             a, b = tmp_path / f"local-{fmt}", tmp_path / f"s3-{fmt}"
             options = ExportConfig(image_size=IMAGE_SIZE)
-            export_workspace(local, fmt, a, latency=0.0, options=options)
-            export_workspace(remote, fmt, b, latency=0.0, options=options)
+            export_workspace(local, fmt, a, latency=0.0, config=options)
+            export_workspace(remote, fmt, b, latency=0.0, config=options)
             names = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
             assert names == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
             assert names, fmt
@@ -240,7 +240,7 @@ def test_sharded_export_in_worker_processes_shares_one_cache(s3: Any, tmp_path: 
         ws_root.absolute(),
         out,
         latency=0.0,
-        options=ExportConfig(image_size=IMAGE_SIZE),
+        config=ExportConfig(image_size=IMAGE_SIZE),
         workers=2,
     )
     assert_zarr_equal(ref, out, VOLATILE)

@@ -77,7 +77,7 @@ def export_workspace(
     progress: ProgressCallback = no_progress,
     *,
     force: bool = False,
-    options: ExportConfig | None = None,
+    config: ExportConfig | None = None,
     executor: ExecutorConfig | Executor | None = None,
     workers: int | None = None,
     allow_other_camera: bool = False,
@@ -98,7 +98,7 @@ def export_workspace(
         require_poses: fail when an episode has no poses instead of exporting without.
         progress: receives ``ProgressEvent("export", frames done, frames total)``.
         force: replace an existing output.
-        options: tuning (block length, image size, codecs); defaults match UMI/ManiWAV.
+        config: tuning (block length, image size, codecs); defaults match UMI/ManiWAV.
         executor: run a sharded export on it (an :class:`ExecutorConfig`, opened and
             closed for the call, or an open executor); a Dask cluster's workers must see
             the workspace at the same path.
@@ -133,7 +133,7 @@ def export_workspace(
         include_augmented=include_augmented,
         require_poses=require_poses,
         force=force,
-        options=options or ExportConfig(),
+        options=config or ExportConfig(),
         allow_other_camera=allow_other_camera,
     )
     # a URL output of a sharded format is written shard by shard (resumable); other

@@ -581,7 +581,7 @@ def export_sharded(
     include_augmented: bool = False,
     require_poses: bool = False,
     force: bool = False,
-    options: ExportConfig | None = None,
+    config: ExportConfig | None = None,
     executor: ExecutorConfig | Executor | None = None,
     workers: int | None = None,
     keep_shards: bool = False,
@@ -625,7 +625,7 @@ def export_sharded(
         include_augmented=include_augmented,
         require_poses=require_poses,
         force=force,
-        options=options or ExportConfig(),
+        options=config or ExportConfig(),
     )
     request.check()
     ws = Workspace.of(workspace)

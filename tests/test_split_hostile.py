@@ -18,6 +18,7 @@ from _bounded import run_python
 from maniwav_data.errors import InputError, UnsafePickleError
 from maniwav_data.split.safe_pickle import MAX_DEPTH, load_pickle
 from maniwav_data.split.umi_plan import propose_from_plan
+from maniwav_data.store.location import Location
 
 
 def _laughs(levels: int = 20, fanout: int = 10) -> bytes:
@@ -105,7 +106,7 @@ def _plan(tmp_path: Path, plan: Any) -> tuple[Path, Path, dict]:
     path = tmp_path / "dataset_plan.pkl"
     path.write_bytes(pickle.dumps(plan))
     video = (demos / "demo_a" / "raw_video.mp4").resolve()
-    return path, demos, {video: SimpleNamespace(recording_id="s-demo_a")}
+    return path, demos, {Location(video): SimpleNamespace(recording_id="s-demo_a")}
 
 
 def test_a_well_formed_plan_gives_its_episode(tmp_path: Path):

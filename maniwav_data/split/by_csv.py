@@ -33,7 +33,7 @@ def _lookup(recordings: list[Recording]) -> dict[str, str]:
     for r in recordings:
         names[r.recording_id] = r.recording_id
         if r.sources:
-            name = Location.of(r.sources[0]).name  # a local path's or a URL's file name
+            name = r.locations[0].name  # a local path's or a URL's file name
             names.setdefault(name, r.recording_id)
             names.setdefault(Path(name).stem, r.recording_id)
     return names

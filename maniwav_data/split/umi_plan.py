@@ -28,7 +28,8 @@ is used as the pose: the SLAM-to-table and camera-to-TCP transforms need UMI's c
 files, which only UMI's own plan step applies.
 
 A session ingested from an fsspec URL (``s3://bucket/session``) keeps its files there:
-they are read through :mod:`maniwav_data.store.remote` (fsspec), a local session's from its folder.
+they are read through :class:`~maniwav_data.store.location.Location` (fsspec), a local
+session's from its folder.
 """
 
 from __future__ import annotations
@@ -67,13 +68,6 @@ def _session_roots(ws: Workspace, recordings: list[Recording]) -> dict[str, Loca
     return {r.session_id: roots[r.session_id] for r in recordings if r.session_id in roots}
 
 
-def _resolve(path: Path) -> Path:
-    try:
-        return path.resolve()
-    except OSError:
-        return path.absolute()
-
-
 _TIMECODE = re.compile(r"^(\d{1,2}):(\d{2}):(\d{2})[:;.,](\d{2,3})$")
 
 
@@ -105,13 +99,13 @@ def umi_folder_names(rec: Recording) -> list[str]:
     return [f"{kind}_{serial}_{stamp}" for kind in ("demo", "gripper_calibration")]
 
 
-def _video_index(recordings: list[Recording]) -> dict[Path | str, Recording]:
-    """Recordings by the resolved path of their first chapter and by UMI folder name."""
-    out: dict[Path | str, Recording] = {}
+def _video_index(recordings: list[Recording]) -> dict[Location | str, Recording]:
+    """Recordings by the resolved location of their first chapter (a URL is its own key:
+    plans name local files) and by UMI folder name."""
+    out: dict[Location | str, Recording] = {}
     for r in recordings:
         if r.sources:
-            first = r.sources[0]  # a URL is its own key (plans name local files)
-            out[_resolve(first) if isinstance(first, Path) else first] = r
+            out[r.locations[0].resolved()] = r
         for name in umi_folder_names(r):
             out.setdefault(name, r)
     return out
@@ -137,17 +131,16 @@ def _plan_episodes(plan: Any, path: Where) -> list[dict[str, Any]]:
     return plan
 
 
-def _plan_video(demos_dir: Location, rel: str) -> Path | str:
-    """The key of a plan's ``video_path`` in :func:`_video_index`: a resolved local path,
-    or the URL below a session on storage (whose recordings are keyed by URL)."""
-    located = demos_dir / rel
-    return located.url if located.remote else _resolve(located.local)
+def _plan_video(demos_dir: Location, rel: str) -> Location:
+    """The key of a plan's ``video_path`` in :func:`_video_index`: its resolved location
+    below ``demos_dir`` (on storage, the URL its recording is keyed by)."""
+    return (demos_dir / rel).resolved()
 
 
 def propose_from_plan(
     plan_path: Location | Path | str,
     demos_dir: Location | Path | str,
-    by_video: dict[Path | str, Recording],
+    by_video: dict[Location | str, Recording],
 ) -> Proposal:
     """Candidates from one ``dataset_plan.pkl`` (a local file or a URL; ``demos_dir``
     likewise).
@@ -180,7 +173,7 @@ def _episode_candidates(
     ep: dict[str, Any],
     plan_path: Location,
     demos_dir: Location,
-    by_video: dict[Path | str, Recording],
+    by_video: dict[Location | str, Recording],
     out: Proposal,
 ) -> None:
     """Append the candidates (or drops) of plan episode ``i`` to ``out``."""
@@ -199,7 +192,7 @@ def _episode_candidates(
             ) from err
         rec = (
             by_video.get(_plan_video(demos_dir, rel))
-            or by_video.get(_resolve(Path(rel)))
+            or by_video.get(Location(Path(rel)).resolved())
             or by_video.get(Path(rel).parts[0] if Path(rel).parts else rel)
         )
         if rec is None:
@@ -396,7 +389,7 @@ def propose(ws: Workspace, recordings: list[Recording], plan: str | Path | None 
     for rec in recordings:
         if not rec.sources:
             continue
-        demo_dir = Location.of(rec.sources[0]).parent  # a demo's files are beside its video
+        demo_dir = rec.locations[0].parent  # a demo's files are beside its video
         if (demo_dir / TRAJECTORY_FILE).is_file():
             found_any = True
             got = propose_from_trajectory(rec, demo_dir, ws)

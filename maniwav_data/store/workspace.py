@@ -82,7 +82,8 @@ class Recording:
             own timestamps, use :meth:`Workspace.frame_times_s` for time.
         audio_start_s: video-clock time of audio sample 0.
         sources: the MP4 chapters in order: local ``Path``s, or ``str`` URLs (``s3://...``)
-            for remote sources; decode through :meth:`chapter_file`.
+            for remote sources, as results show them; stages name them by
+            :attr:`locations` and decode through :meth:`chapter_file`.
         raw: the manifest record itself.
         source_cache_dir: where remote sources are fetched to (the workspace's cache).
     """
@@ -125,6 +126,11 @@ class Recording:
             raw=record,
             source_cache_dir=source_cache_dir,
         )
+
+    @property
+    def locations(self) -> tuple[Location, ...]:
+        """The MP4 chapters in order, as :class:`Location`s."""
+        return tuple(Location.of(s) for s in self.sources)
 
     def video_chapters(self) -> list[VideoChapter]:
         """The chapters with their first global frame, frame count and pts offset (what

@@ -224,11 +224,11 @@ def _workers_send_files(executor: ExecutorConfig | Executor | None, parent: Loca
 
 def _prepare_out_dir(parent: Location, name: str) -> None:
     """Refuse to replace a folder that is not an earlier report."""
-    out_dir = parent.child(name)
-    if isinstance(out_dir, Path):
-        is_other = out_dir.exists() and (
-            not out_dir.is_dir()
-            or (any(out_dir.iterdir()) and not (out_dir / REPORT_JSON).exists())
+    out_dir = parent / name
+    if not out_dir.remote:
+        local = out_dir.local
+        is_other = local.exists() and (
+            not local.is_dir() or (any(local.iterdir()) and not (local / REPORT_JSON).exists())
         )
     else:
         # an upload or replacement cut off half-way leaves a report's own files (or a

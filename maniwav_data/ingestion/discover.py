@@ -239,12 +239,12 @@ def discover(sources: list[str | Path | Location]) -> Discovery:
     for item in _sources_in_order(sources):
         if item.files is not None:
             _add_files(found, item.where, item.files)
-        elif isinstance(item.where, str):
-            _add_tree(found, list_prefix(item.where))
-        elif not item.where.is_dir():
+        elif item.remote:
+            _add_tree(found, list_prefix(str(item.where)))
+        elif not Path(item.where).is_dir():
             found.errors.append(InputError(NOT_REGULAR, item.where))
         else:
-            _add_tree(found, list_folder(item.where.resolve(), found.errors))
+            _add_tree(found, list_folder(Path(item.where).resolve(), found.errors))
     return Discovery(
         tuple(found.sessions), tuple(found.recordings), tuple(found.errors), tuple(found.warnings)
     )
@@ -253,10 +253,12 @@ def discover(sources: list[str | Path | Location]) -> Discovery:
 @dataclass(frozen=True)
 class _Work:
     """One thing to discover: a folder or prefix (``files`` None), or the files of
-    ``where`` that were given one by one."""
+    ``where`` that were given one by one; ``remote``: ``where`` is a prefix URL (as its
+    :class:`Location` says), else a local path as given."""
 
     where: Path | str
     files: list[Path | str] | None = None
+    remote: bool = False
 
 
 def _sources_in_order(sources: list[str | Path | Location]) -> list[_Work]:
@@ -281,7 +283,7 @@ def _sources_in_order(sources: list[str | Path | Location]) -> list[_Work]:
             if info.get("type") != "directory":
                 add_to_folder(given.parent.url, url)
             else:
-                work.append(_Work(url))
+                work.append(_Work(url, remote=True))
             continue
         src = Path(str(src_in).removeprefix("file://")).expanduser()
         if not src.exists():
@@ -336,7 +338,7 @@ def _add_files(found: _Found, folder: Path | str, files: list[Path | str]) -> No
     per folder, with the chapters of a capture joined, as when the folder is given."""
     fresh: dict[PurePosixPath, Path | str] = {}
     for f in files:
-        identity = f if isinstance(f, str) else f.resolve()
+        identity = Location.of(f).resolved().path
         if identity not in found.seen:
             found.seen.add(identity)
             fresh[PurePosixPath(Location.of(f).name)] = f

@@ -314,13 +314,14 @@ def load_pickle(path: Location | str | Path) -> Any:
             the limits (:func:`check_tree`).
     """
     where = Location.of(path)
-    path = where.path if where.remote else Path(str(path))  # as given, in messages
+    local = None if where.remote else Path(str(path))  # as given, in messages
+    path = where.url if local is None else local
     try:
-        if isinstance(path, Path):
-            size = path.stat().st_size
+        if local is not None:
+            size = local.stat().st_size
             if size > MAX_PICKLE_BYTES:
                 raise InputError(f"pickle of {size} bytes is over {MAX_PICKLE_BYTES}", path)
-            with path.open("rb") as fh:
+            with local.open("rb") as fh:
                 value = _RestrictedUnpickler(fh, path, alloc_budget(size)).load()  # type: ignore[arg-type]
         else:
             data = where.read_bytes()

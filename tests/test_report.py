@@ -326,6 +326,21 @@ def test_refuses_to_replace_a_folder_that_is_not_a_report(synth_ws: Path, tmp_pa
         build_report(tmp_path / "nowhere", None, ReportConfig(format="json"))
 
 
+def test_a_local_empty_folder_takes_a_report_and_a_page_of_ones_own_does_not(
+    synth_ws: Path, tmp_path: Path
+) -> None:
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    build_report(synth_ws, empty, ReportConfig(format="json"), workers=1)
+    assert (empty / "report.json").is_file()
+    pages = tmp_path / "pages"
+    pages.mkdir()
+    (pages / "index.html").write_text("<p>mine</p>")
+    with pytest.raises(ConfigError, match="not a maniwav report"):
+        build_report(synth_ws, pages, ReportConfig(format="json"), workers=1)
+    assert (pages / "index.html").read_text() == "<p>mine</p>"
+
+
 def test_cli_fail_on_and_json_output(
     synth_ws: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -59,20 +59,22 @@ class Listing:
     ``dirs`` holds every folder as a POSIX path below the root, including the prefixes that
     object keys imply (object storage has no empty folders, so an empty local folder is the
     one thing a listing of an upload lacks; discovery only asks about folders holding
-    recordings or UMI's ``raw_videos``/``demos``, which an upload keeps).
+    recordings or UMI's ``raw_videos``/``demos``, which an upload keeps). ``remote``: the
+    root is a prefix URL (a listing of object storage), else a local folder.
     """
 
     root: Path | str
     files: tuple[ListedFile, ...]
     dirs: frozenset[str]
+    remote: bool = False
 
     def location(self, rel: str) -> Path | str:
         """The path or URL of ``rel`` below the root (``""``: the root)."""
         if not rel:
             return self.root
-        if isinstance(self.root, Path):
-            return self.root / rel
-        return f"{self.root.rstrip('/')}/{rel}"
+        if not self.remote:
+            return Path(self.root) / rel
+        return f"{str(self.root).rstrip('/')}/{rel}"
 
 
 NOT_REGULAR = "not a regular file (a FIFO, socket or device): skipped"
@@ -163,4 +165,4 @@ def list_prefix(url: str) -> Listing:
             content = f"{size}:{etag}" if etag else None
             files.append(ListedFile(rel, object_url, size, object_url, content))
     files.sort(key=lambda f: f.rel)
-    return Listing(url_of(fs, inner), tuple(files), frozenset(dirs))
+    return Listing(url_of(fs, inner), tuple(files), frozenset(dirs), remote=True)

@@ -29,7 +29,6 @@ from maniwav_data.store.atomic import sweep_folder
 from maniwav_data.store.checked import bind_chunks, check_store, open_group_checked
 from maniwav_data.store.files import EPISODES_FILE
 from maniwav_data.store.location import Location
-from maniwav_data.store.remote import fingerprint_url, local_copies, source_names
 from maniwav_data.store.workspace import MANIFEST, RECORDINGS_DIR, REPAIR, Workspace, new_manifest
 from maniwav_data.store.writer_lock import workspace_lock
 from maniwav_data.version import __version__
@@ -86,7 +85,7 @@ def fingerprint(path: Path | str | Location) -> dict[str, Any]:
     """Size, mtime and a sha256 of the size, first and last MiB: cheap change detection."""
     where = Location.of(path)
     if where.remote:  # an object on storage: metadata and ranged reads, no download
-        return fingerprint_url(where.url)
+        return where.fingerprint()
     path = Path(str(path))
     stat = path.stat()
     digest = hashlib.sha256(str(stat.st_size).encode())
@@ -218,7 +217,7 @@ def ingest_recording(
         rel = f"{RECORDINGS_DIR}/{rec.recording_id}.zarr"
         with ExitStack() as stack:
             # an object on storage is fetched to a local file first: PyAV needs to seek
-            local = stack.enter_context(local_copies(rec.chapters))
+            local = [stack.enter_context(Location.of(c).as_local()) for c in rec.chapters]
             # one open per chapter: probing, audio and telemetry share it
             containers = [stack.enter_context(open_media(path)) for path in local]
             probes = [probe(path, c) for path, c in zip(local, containers, strict=True)]
@@ -241,9 +240,21 @@ def ingest_recording(
     except Exception as err:
         name = rec.chapters[0]
         record["error"] = f"{name}: unexpected {type(err).__name__}: {err}"
-    record["error"] = source_names(record["error"], local, rec.chapters)  # URLs, not copies
+    record["error"] = _source_names(record["error"], local, rec.chapters)  # URLs, not copies
     record["probe_seconds"] = time.perf_counter() - t0
     return record
+
+
+def _source_names(
+    text: str | None, local: Sequence[Path], sources: Sequence[str | Path]
+) -> str | None:
+    """``text`` (an error message) naming each source as given, not its local copy."""
+    if text is None:
+        return None
+    for path, src in zip(local, sources, strict=False):
+        if str(path) != str(src):
+            text = text.replace(str(path), str(src))
+    return text
 
 
 def ingest(

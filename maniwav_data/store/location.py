@@ -36,7 +36,7 @@ from typing import Any
 from maniwav_data.errors import ConfigError, InputError
 
 from .atomic import atomic_path, write_bytes_atomic
-from .remote import filesystem, is_url, join, publishing, put_tree, url_of
+from .remote import filesystem, fingerprint_url, is_url, join, publishing, put_tree, url_of
 from .schema import parse_json
 
 _MISSING = (FileNotFoundError, IsADirectoryError, NotADirectoryError)
@@ -403,14 +403,31 @@ class Location:
     @contextmanager
     def as_local(self) -> Iterator[Path]:
         """The file or folder as a local path for the block: itself here; on object
-        storage a temporary copy, fetched first and removed after."""
+        storage a temporary copy, fetched first and removed after.
+
+        Raises:
+            InputError: object storage refused the fetch (one line naming the URL).
+        """
         if not self.remote:
             yield Path(self.url)
             return
         with tempfile.TemporaryDirectory(prefix="maniwav-fetch-") as tmp:
             local = Path(tmp) / (self.name or "fetched")
-            self.fs.get(self._inner(""), str(local), recursive=True)
+            try:
+                self.fs.get(self._inner(""), str(local), recursive=True)
+            except OSError as err:
+                raise InputError(f"cannot fetch ({err})", self.url) from err
             yield local
+
+    def fingerprint(self) -> dict[str, Any]:
+        """The manifest source record of an object on storage (size, mtime, a sha256 of
+        size, ETag and ranged reads: :func:`~maniwav_data.store.remote.fingerprint_url`),
+        without downloading it.
+
+        Raises:
+            OSError: the object cannot be read (FileNotFoundError when it does not exist).
+        """
+        return fingerprint_url(self.url)
 
     def remove(self, rel: str = "") -> None:
         """Delete the file or folder ``rel`` if it exists."""

@@ -9,7 +9,8 @@ server, or ``~/.aws``), never from our options, so they are not written into any
 
 Sources (MP4s) may be URLs too: discovery lists a prefix (:func:`maniwav_data.store.listing.list_prefix`)
 and finds the same sessions in it as in a local copy of the tree; each ingest task fetches
-its object to a local temporary file (:func:`local_copies`) because PyAV needs a seekable file; the workspace records the URL, and :func:`fingerprint_url` tells
+its object to a local temporary file (``Location.as_local``) because PyAV needs a seekable
+file; the workspace records the URL, and :func:`fingerprint_url` tells
 an unchanged object from its metadata and a few ranged reads, without downloading it.
 Later stages that decode frames get a local file from :func:`local_source`: the object is
 fetched once into the workspace's cache, named by that fingerprint, and reused after.
@@ -18,7 +19,6 @@ fetched once into the workspace's cache, named by that fingerprint, and reused a
 from __future__ import annotations
 
 import hashlib
-import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from datetime import datetime
@@ -122,46 +122,6 @@ def _digest(size: int, etag: str, read: Callable[[int, int | None], bytes]) -> s
     if size > FINGERPRINT_BYTES:
         digest.update(read(max(FINGERPRINT_BYTES, size - FINGERPRINT_BYTES), None))
     return digest.hexdigest()
-
-
-@contextmanager
-def local_copies(sources: Sequence[str | Path]) -> Iterator[list[Path]]:
-    """Local paths of ``sources``: URLs are fetched into a temporary folder (removed on
-    exit) under their own file names, local paths are passed through.
-
-    Raises:
-        InputError: an object cannot be fetched (one line naming its URL).
-    """
-    if not any(is_url(s) for s in sources):
-        yield [Path(s) for s in sources]
-        return
-    with tempfile.TemporaryDirectory(prefix="maniwav-source-") as tmp:
-        out: list[Path] = []
-        for k, src in enumerate(sources):
-            if not is_url(src):
-                out.append(Path(src))
-                continue
-            fs, inner = filesystem(src)
-            local = Path(tmp) / str(k) / inner.rsplit("/", 1)[-1]
-            local.parent.mkdir()
-            try:
-                fs.get_file(inner, str(local))
-            except OSError as err:
-                raise InputError(f"cannot fetch ({err})", str(src)) from err
-            out.append(local)
-        yield out
-
-
-def source_names(
-    text: str | None, local: Sequence[Path], sources: Sequence[str | Path]
-) -> str | None:
-    """``text`` (an error message) naming each source as given, not its local copy."""
-    if text is None:
-        return None
-    for path, src in zip(local, sources, strict=False):
-        if str(path) != str(src):
-            text = text.replace(str(path), str(src))
-    return text
 
 
 def local_source(source: str | Path, fingerprint: str, cache_dir: Path | None) -> Path:

@@ -28,7 +28,6 @@ from maniwav_data.store.atomic import write_json_atomic
 from maniwav_data.store.episodes import Episode, select
 from maniwav_data.store.export_records import read_records
 from maniwav_data.store.location import Location, parent_and_name
-from maniwav_data.store.remote import REPLACING_SUFFIX
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
 from maniwav_data.tags import TagReader
@@ -235,8 +234,7 @@ def _prepare_out_dir(parent: Location, name: str) -> None:
         # complete one beside it, under .replacing) without report.json: still ours
         ours = (f"{name}/{REPORT_JSON}", f"{name}/index.html", f"{name}/assets")
         is_other = parent.exists(name) and not (
-            any(parent.exists(key) for key in ours)
-            or parent.exists(f"{name}{REPLACING_SUFFIX}/{REPORT_JSON}")
+            any(parent.exists(key) for key in ours) or out_dir.replacing.exists(REPORT_JSON)
         )
     if is_other:
         raise ConfigError(

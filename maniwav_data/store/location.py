@@ -36,7 +36,16 @@ from typing import Any
 from maniwav_data.errors import ConfigError, InputError
 
 from .atomic import atomic_path, write_bytes_atomic
-from .remote import filesystem, fingerprint_url, is_url, join, publishing, put_tree, url_of
+from .remote import (
+    REPLACING_SUFFIX,
+    filesystem,
+    fingerprint_url,
+    is_url,
+    join,
+    publishing,
+    put_tree,
+    url_of,
+)
 from .schema import parse_json
 
 _MISSING = (FileNotFoundError, IsADirectoryError, NotADirectoryError)
@@ -399,6 +408,12 @@ class Location:
             raise ConfigError("publishing is for object storage, not a local folder", self.url)
         with publishing(self.url, commit_keys) as (fs, prefix):
             yield Location(url_of(fs, prefix))
+
+    @property
+    def replacing(self) -> Location:
+        """The sibling (``OUT.replacing``) where :meth:`publishing` builds a folder that
+        replaces this one on object storage."""
+        return self.with_name(self.name + REPLACING_SUFFIX)
 
     @contextmanager
     def as_local(self) -> Iterator[Path]:

@@ -130,3 +130,58 @@ def test_only_the_location_modules_tell_a_url_from_a_path() -> None:
             if named == "is_url" and rel not in allowed:
                 callers.append(f"{rel}:{node.lineno}")  # type: ignore[attr-defined]
     assert callers == []
+
+
+def test_many_files_a_sibling_and_a_local_copy_alike(root: Location) -> None:
+    root.write_many({"m/a.bin": b"a", "m/b.bin": b"bb"})
+    assert root.read_many(["m/b.bin", "m/a.bin"]) == [b"bb", b"a"]
+    assert root.read_many([]) == []
+    folder = root / "m"
+    assert folder.with_name("m.shards") == root / "m.shards"
+    assert folder.replacing == root / "m.replacing"
+    with folder.as_local() as local:
+        assert sorted(p.name for p in local.iterdir()) == ["a.bin", "b.bin"]
+        assert (local / "b.bin").read_bytes() == b"bb"
+    with (root / "built").output(commit_keys=("x.txt",)) as tmp:  # no rel: the location itself
+        tmp.mkdir()
+        (tmp / "x.txt").write_text("x")
+    assert (root / "built").read_bytes("x.txt") == b"x"
+    (root / "built").remove()
+    assert not root.exists("built/x.txt")
+    assert (root / "m").resolved() == root / "m"
+
+
+def test_a_folder_is_published_whole_on_object_storage_only(root: Location) -> None:
+    target = root / "ds"
+    if not target.remote:
+        with pytest.raises(ConfigError, match="object storage"), target.publishing(("k.json",)):
+            pass
+        return
+    with target.publishing(("k.json",)) as first:
+        assert first == target  # nothing there yet: written in place
+        first.write_bytes("body.bin", b"1")
+        first.write_bytes("k.json", b"{}")
+    with target.publishing(("k.json",)) as second:
+        assert second == target.replacing  # the old one stays readable meanwhile
+        assert target.read_bytes("body.bin") == b"1"
+        second.write_bytes("body.bin", b"2")
+        second.write_bytes("k.json", b"{}")
+    assert target.read_bytes("body.bin") == b"2" and not target.replacing.exists()
+
+
+def test_stages_import_nothing_from_the_fsspec_module() -> None:
+    """Outside store/, places are read and written through Location, never through the
+    free functions of ``store/remote.py``."""
+    importers = []
+    for path in sorted(
+        [*(PROJECT_ROOT / "maniwav_data").rglob("*.py"), *(PROJECT_ROOT / "cli").rglob("*.py")]
+    ):
+        rel = path.relative_to(PROJECT_ROOT).as_posix()
+        if rel.startswith("maniwav_data/store/"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), rel)):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").endswith("store.remote"):
+                importers.append(f"{rel}:{node.lineno}")
+            if isinstance(node, ast.ImportFrom) and any(a.name == "remote" for a in node.names):
+                importers.append(f"{rel}:{node.lineno}")
+    assert importers == []

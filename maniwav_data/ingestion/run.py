@@ -29,7 +29,6 @@ from maniwav_data.store.atomic import sweep_folder
 from maniwav_data.store.checked import bind_chunks, check_store, open_group_checked
 from maniwav_data.store.files import EPISODES_FILE
 from maniwav_data.store.location import Location
-from maniwav_data.store.remote import fingerprint_url, local_copies, source_names
 from maniwav_data.store.workspace import MANIFEST, RECORDINGS_DIR, REPAIR, Workspace, new_manifest
 from maniwav_data.store.writer_lock import workspace_lock
 from maniwav_data.version import __version__
@@ -86,7 +85,7 @@ def fingerprint(path: Path | str | Location) -> dict[str, Any]:
     """Size, mtime and a sha256 of the size, first and last MiB: cheap change detection."""
     where = Location.of(path)
     if where.remote:  # an object on storage: metadata and ranged reads, no download
-        return fingerprint_url(where.url)
+        return where.fingerprint()
     path = Path(str(path))
     stat = path.stat()
     digest = hashlib.sha256(str(stat.st_size).encode())
@@ -218,7 +217,7 @@ def ingest_recording(
         rel = f"{RECORDINGS_DIR}/{rec.recording_id}.zarr"
         with ExitStack() as stack:
             # an object on storage is fetched to a local file first: PyAV needs to seek
-            local = stack.enter_context(local_copies(rec.chapters))
+            local = [stack.enter_context(Location.of(c).as_local()) for c in rec.chapters]
             # one open per chapter: probing, audio and telemetry share it
             containers = [stack.enter_context(open_media(path)) for path in local]
             probes = [probe(path, c) for path, c in zip(local, containers, strict=True)]
@@ -241,9 +240,21 @@ def ingest_recording(
     except Exception as err:
         name = rec.chapters[0]
         record["error"] = f"{name}: unexpected {type(err).__name__}: {err}"
-    record["error"] = source_names(record["error"], local, rec.chapters)  # URLs, not copies
+    record["error"] = _source_names(record["error"], local, rec.chapters)  # URLs, not copies
     record["probe_seconds"] = time.perf_counter() - t0
     return record
+
+
+def _source_names(
+    text: str | None, local: Sequence[Path], sources: Sequence[str | Path]
+) -> str | None:
+    """``text`` (an error message) naming each source as given, not its local copy."""
+    if text is None:
+        return None
+    for path, src in zip(local, sources, strict=False):
+        if str(path) != str(src):
+            text = text.replace(str(path), str(src))
+    return text
 
 
 def ingest(
@@ -474,10 +485,11 @@ def _relinked_root(
     """The new root of the session of moved recording ``prev`` when its old root is gone,
     else None (the session keeps its root)."""
     session = next((s for s in sessions if s["session_id"] == prev["session_id"]), None)
-    if session is None or _exists_root(session["root"]):
+    if session is None or _exists_root(Location(session["root"])):
         return None
-    discovered = _discovered_root(discovery, discovered_session_id)
-    return str(_moved_root(session["root"], prev["sources"][0]["path"], new_path, discovered))
+    discovered = Location.of(_discovered_root(discovery, discovered_session_id))
+    old_root, old_path = Location(session["root"]), Location(prev["sources"][0]["path"])
+    return str(_moved_root(old_root, old_path, Location(new_path), discovered).path)
 
 
 def _run_plan(
@@ -629,23 +641,25 @@ def _discovered_root(discovery: Discovery, session_id: str) -> Path | str:
     return next(s.root for s in discovery.sessions if s.session_id == session_id)
 
 
-def _moved_root(old_root: str, old_path: str, new_path: str, discovered: Path | str) -> Path | str:
+def _moved_root(
+    old_root: Location, old_path: Location, new_path: Location, discovered: Location
+) -> Location:
     """Where a session's folder went: its old root moved as its first recording's file
     did (``card/100GOPRO`` -> ``backup/100GOPRO`` when ``card/100GOPRO/GX01.MP4`` is now
     ``backup/100GOPRO/GX01.MP4``), else the folder the moved copy was found in."""
-    if Location(old_root).remote or Location(new_path).remote:
+    if old_root.remote or old_path.remote or new_path.remote:
         return discovered
     try:
-        rel = Path(old_path).relative_to(old_root)
+        rel = old_path.local.relative_to(old_root.local)
     except ValueError:
         return discovered
-    new = Path(new_path)
+    new = new_path.local
     if new.parts[-len(rel.parts) :] != rel.parts:
         return discovered
-    return Path(*new.parts[: -len(rel.parts)])
+    return Location(Path(*new.parts[: -len(rel.parts)]))
 
 
-def _exists_root(root: str) -> bool:
-    if Location(root).remote:
+def _exists_root(root: Location) -> bool:
+    if root.remote:
         return True  # a prefix on object storage: re-linked only locally
-    return Path(root).exists()
+    return root.exists()

@@ -28,7 +28,7 @@ from typer.core import TyperArgument
 from typer.models import ArgumentInfo, OptionInfo
 
 from maniwav_data.errors import ExportError, ManiwavError, StorageError
-from maniwav_data.version import __version__
+from maniwav_data.version import __version__, tool_record
 
 from . import output
 from .options import ConfigOptions
@@ -183,7 +183,7 @@ def _version_callback(value: bool) -> None:
     if value:
         if MODE.json:  # `maniwav --json --version`: the summary object, command "version"
             MODE.command = "version"
-            output.emit_json("ok", 0, {"name": "maniwav-data", "version": __version__}, None)
+            output.emit_json("ok", 0, tool_record(), None)
         else:
             typer.echo(f"maniwav-data {__version__}")
         raise typer.Exit()

@@ -47,7 +47,7 @@ from maniwav_data.store.checked import WRITE_ALL_CHUNKS, bind_chunks, checksumme
 from maniwav_data.store.episodes import Episode, select
 from maniwav_data.store.location import Location
 from maniwav_data.store.workspace import Recording, Workspace
-from maniwav_data.version import __version__
+from maniwav_data.version import tool_record
 
 from .baselines import apply_baselines
 from .mixer import MixKey, NoiseMixer, rms
@@ -411,7 +411,7 @@ def _write_run(
         {
             "format_version": FORMAT_VERSION,
             "kind": "maniwav-augmentation",
-            "tool": {"name": "maniwav-data", "version": __version__},
+            "tool": tool_record(),
             "created_utc": datetime.now(UTC).isoformat(),
             "config": described,
             "banks": bank_docs,

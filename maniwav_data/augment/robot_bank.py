@@ -27,7 +27,7 @@ from maniwav_data.media.audio import AudioDecoder
 from maniwav_data.progress import ProgressCallback, ProgressEvent, no_progress
 from maniwav_data.store.atomic import atomic_path, write_json_atomic
 from maniwav_data.store.schema import validate
-from maniwav_data.version import __version__
+from maniwav_data.version import tool_record
 
 from .noise_bank import (
     AUDIO_EXTENSIONS,
@@ -228,7 +228,7 @@ def _bank_doc(
     return {
         "format_version": FORMAT_VERSION,
         "kind": "maniwav-noise-bank",
-        "tool": {"name": "maniwav-data", "version": __version__},
+        "tool": tool_record(),
         "created_utc": datetime.now(UTC).isoformat(),
         "source_channel": channel,
         "segment_s": segment_s,

@@ -36,7 +36,7 @@ from maniwav_data.errors import CalibrationError, ConfigError, InputError
 from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
-from maniwav_data.version import __version__
+from maniwav_data.version import tool_record
 
 from .streams import AudioStream, WorkspaceStream, envelope, open_file_stream
 
@@ -260,7 +260,7 @@ class RecordingAlignment:
         return {
             "format_version": FORMAT_VERSION,
             "kind": "maniwav-alignment",
-            "tool": {"name": "maniwav-data", "version": __version__},
+            "tool": tool_record(),
             "method": self.result.method,
             "reference": self._source(self.reference),
             "target": self._source(self.target),

@@ -37,7 +37,7 @@ from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.offset import CALIBRATION_FILE
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import MANIFEST, Recording, Workspace
-from maniwav_data.version import __version__
+from maniwav_data.version import tool_record
 
 from .latency import (
     CalibrationConfig,
@@ -479,7 +479,7 @@ def calibration_document(
     doc: dict[str, Any] = {
         "format_version": FORMAT_VERSION,
         "kind": "maniwav-calibration",
-        "tool": {"name": "maniwav-data", "version": __version__},
+        "tool": tool_record(),
         "audio_video_offset_s": pooled.offset_s,
         "image_latency_s": config.image_latency_s,
         "audio_latency_s": config.image_latency_s + pooled.offset_s,

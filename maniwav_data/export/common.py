@@ -50,7 +50,7 @@ from maniwav_data.store.offset import AppliedOffset, resolve_offset
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Recording, Workspace
 from maniwav_data.tags import TagReader
-from maniwav_data.version import __version__
+from maniwav_data.version import tool_record
 
 from .ownership import EXPORT_INFO_FILE, check_replaceable
 
@@ -800,7 +800,7 @@ def export_info(plan: ExportPlan, extra: dict[str, Any] | None = None) -> dict[s
         "kind": "maniwav-export",
         "format": plan.format,
         "created_utc": datetime.now(UTC).isoformat(),
-        "tool": {"name": "maniwav-data", "version": __version__},
+        "tool": tool_record(),
         "source": {
             "workspace": str(ws.location),
             "manifest_updated_utc": ws.manifest.get("updated_utc"),

@@ -31,7 +31,7 @@ from maniwav_data.store.files import EPISODES_FILE
 from maniwav_data.store.location import Location
 from maniwav_data.store.workspace import MANIFEST, RECORDINGS_DIR, REPAIR, Workspace, new_manifest
 from maniwav_data.store.writer_lock import workspace_lock
-from maniwav_data.version import __version__
+from maniwav_data.version import tool_record
 
 from .arrays import ChapterClock, WrittenArrays, chapter_clock, pts_offsets, write_arrays
 from .discover import DiscoveredRecording, Discovery, discover
@@ -571,7 +571,7 @@ def _merged_manifest(
         "sessions": sorted(sessions.values(), key=lambda s: s["session_id"]),
         "recordings": sorted(merged.values(), key=lambda r: r["recording_id"]),
         "errors": [e.one_line() for e in discovery.errors],
-        "tool": {"name": "maniwav-data", "version": __version__},
+        "tool": tool_record(),
     }
 
 

@@ -31,7 +31,7 @@ from maniwav_data.store.location import Location, parent_and_name
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
 from maniwav_data.tags import TagReader
-from maniwav_data.version import __version__
+from maniwav_data.version import tool_record
 
 from . import html as html_out
 from .augmentation import read_augmentation
@@ -365,7 +365,7 @@ def _document(
     doc: dict[str, Any] = {
         "format_version": FORMAT_VERSION,
         "kind": "maniwav-report",
-        "tool": {"name": "maniwav-data", "version": __version__},
+        "tool": tool_record(),
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "workspace": str(ws.location),
         "format": fmt,

@@ -42,7 +42,7 @@ import zarr
 from maniwav_data.errors import SchemaError, Where, WorkspaceError
 from maniwav_data.media.chapters import VideoChapter
 from maniwav_data.media.timebase import parse_fraction
-from maniwav_data.version import __version__
+from maniwav_data.version import tool_record
 
 from .checked import CheckedArray, open_checked, open_group_checked
 from .location import Location, user_cache_dir
@@ -65,7 +65,7 @@ def new_manifest() -> dict[str, Any]:
     return {
         "format_version": FORMAT_VERSION,
         "kind": "maniwav-workspace",
-        "tool": {"name": "maniwav-data", "version": __version__},
+        "tool": tool_record(),
         "updated_utc": datetime.now(UTC).isoformat(),
         "sessions": [],
         "recordings": [],

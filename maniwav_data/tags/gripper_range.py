@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from maniwav_data.errors import CalibrationError, InputError
-from maniwav_data.version import __version__
+from maniwav_data.version import tool_record
 
 from .config import GRIPPER_DETECTION_THRESHOLD, NOMINAL_Z_M
 from .detect import TagDetections
@@ -48,7 +48,7 @@ class GripperRange:
         return {
             "format_version": FORMAT_VERSION,
             "kind": "maniwav-gripper-range",
-            "tool": {"name": "maniwav-data", "version": __version__},
+            "tool": tool_record(),
             "recording_id": recording_id,
             "session_id": session_id,
             "camera_serial": serial,

@@ -19,7 +19,7 @@ import numpy as np
 from maniwav_data.errors import SchemaError, WorkspaceError
 from maniwav_data.store.schema import validate
 from maniwav_data.store.workspace import Workspace
-from maniwav_data.version import __version__
+from maniwav_data.version import tool_record
 
 from .config import DICTIONARY_SIZE, TagConfig
 from .detect import TagDetections
@@ -54,7 +54,7 @@ def base_meta(det: TagDetections, recording_id: str) -> dict[str, Any]:
     return {
         "format_version": FORMAT_VERSION,
         "kind": "maniwav-tags",
-        "tool": {"name": "maniwav-data", "version": __version__},
+        "tool": tool_record(),
         "recording_id": recording_id,
         "n_frames": det.n_frames,
         "dictionary": cfg.dictionary,
